@@ -47,9 +47,9 @@ frequency_hz = 3.4
 
 
 def study_case(folder: Path) -> None:
-    from calib.campaign import Settings, calibrate
-    from calib.targets import read_targets_toml
-    from model.params import load_parameters
+    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.targets import read_targets_toml
+    from torsion.model.params import load_parameters
 
     path = folder / "study.toml"
     path.write_text(STUDY_TOML, encoding="utf-8")
@@ -69,11 +69,11 @@ def study_case(folder: Path) -> None:
 
 
 def joint_modal(folder: Path) -> None:
-    from calib.campaign import Settings, calibrate
-    from calib.free import HALFSHAFT_KEYS
-    from calib.targets import Case, Observation, TargetSet, case_name
-    from model.params import load_parameters
-    from model.powertrain import gear_sweep
+    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.free import HALFSHAFT_KEYS
+    from torsion.calib.targets import Case, Observation, TargetSet, case_name
+    from torsion.model.params import load_parameters
+    from torsion.model.powertrain import gear_sweep
 
     base = load_parameters()
     moved = {
@@ -133,12 +133,12 @@ def joint_modal(folder: Path) -> None:
 
 
 def nonlinear_swarm(folder: Path, population: int, iterations: int) -> None:
-    from calib.campaign import Settings, calibrate
-    from calib.free import parse_free
-    from calib.objective import Objective
-    from calib.predict import CaseModel, case_parameters
-    from calib.targets import Case, Observation, TargetSet
-    from model.params import load_parameters
+    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.free import parse_free
+    from torsion.calib.objective import Objective
+    from torsion.calib.predict import CaseModel, case_parameters
+    from torsion.calib.targets import Case, Observation, TargetSet
+    from torsion.model.params import load_parameters
 
     base = load_parameters()
     case = Case("g10_full_wot", 10, "full", 48400.0, 1.0)

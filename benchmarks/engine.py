@@ -18,7 +18,7 @@ from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from model import engine as eng
+from torsion.model import engine as eng
 
 RPM = math.pi / 30.0
 

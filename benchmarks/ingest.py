@@ -47,7 +47,7 @@ def baseline(signal: np.ndarray, rate_hz: float, teeth: int) -> np.ndarray:
 
 
 def main() -> None:
-    from ingest.speed import pulses_to_speed
+    from torsion.ingest.speed import pulses_to_speed
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)

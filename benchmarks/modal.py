@@ -14,11 +14,10 @@ import math
 import time
 
 import numpy as np
-
-from model.linear import RPM, linearize
-from model.modal import modal_analysis
-from model.params import ParameterSet
-from model.powertrain import Powertrain, gear_sweep
+from torsion.model.linear import RPM, linearize
+from torsion.model.modal import modal_analysis
+from torsion.model.params import ParameterSet
+from torsion.model.powertrain import Powertrain, gear_sweep
 
 
 def best_of(fn, repeat: int = 7, number: int = 200) -> float:

@@ -25,7 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from reports.report.html import write_report
+from torsion.reports.report.html import write_report
+
 from tests.reports.campaign import write_calibration, write_case, write_index
 
 ACCEPTANCE_S = 30.0
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"report, serial:    {serial.seconds:6.2f} s  (baseline)")
             print(f"speed-up parallel / serial: {serial.seconds / parallel.seconds:.2f}x")
         if args.rrd:
-            from reports.recording import record_results
+            from torsion.reports.recording import record_results
 
             t0 = time.perf_counter()
             path = record_results(root, Path(tmp) / "campaign.rrd")

@@ -14,11 +14,10 @@ import os
 import time
 
 import numpy as np
-
-from model import nonlinear_kernel as k
-from model.linear import RPM
-from model.nonlinear import Scenario, Simulator, simulate_batch
-from model.params import ParameterSet
+from torsion.model import nonlinear_kernel as k
+from torsion.model.linear import RPM
+from torsion.model.nonlinear import Scenario, Simulator, simulate_batch
+from torsion.model.params import ParameterSet
 
 
 def main() -> None:

@@ -22,10 +22,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ingest.tracking import synthetic, track_run
-from ingest.tracking.fluctuation import reference_angle_rev, speed_fluctuation, speed_trend
-from ingest.tracking.maps import tracking_points
-from ingest.tracking.vkf import vkf_normal_matrix, vold_kalman
+from torsion.ingest.tracking import synthetic, track_run
+from torsion.ingest.tracking.fluctuation import reference_angle_rev, speed_fluctuation, speed_trend
+from torsion.ingest.tracking.maps import tracking_points
+from torsion.ingest.tracking.vkf import vkf_normal_matrix, vold_kalman
 
 
 def best_of(fn, repeat: int) -> float:

@@ -128,7 +128,7 @@ class StateFile:
         return data.get("state")
 
     def save(self, state) -> None:
-        from model.io import write_json
+        from torsion.model.io import write_json
 
         write_json(self.path, {"fingerprint": self.fingerprint, "state": state})
 
@@ -644,7 +644,7 @@ def _display_value(free, name, value):
 
 
 def write_outputs(context, status: str) -> dict:
-    from model.io import write_json
+    from torsion.model.io import write_json
 
     from .free import apply
     from .output import write_parameters, write_table

@@ -104,7 +104,7 @@ def optimize_clutch(
     report=None,
 ) -> dict:
     """Run each method on the clutch design objective; return the report (module doc)."""
-    from model.params import load_mass_kg
+    from torsion.model.params import load_mass_kg
 
     report = report or (lambda text: None)
     for m in methods:
@@ -206,8 +206,8 @@ def optimize_clutch(
 
 
 def optimize_clutch_command(args) -> int:
-    from model.io import write_json
-    from model.params import load_parameters
+    from torsion.model.io import write_json
+    from torsion.model.params import load_parameters
 
     from .campaign import Reporter
     from .executor import make_executor

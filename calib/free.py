@@ -94,7 +94,7 @@ class FreeParameter:
         """An SI value (or factor) in the display unit."""
         if self.kind == "scale" or not self.unit:
             return value
-        from model.units import to_si
+        from torsion.model.units import to_si
 
         return value / to_si(1.0, self.unit, self.si_unit)
 
@@ -143,7 +143,7 @@ def _default_bounds(initial: float, positive: bool) -> tuple[float, float]:
 
 def parse_free(texts, params) -> list[FreeParameter]:
     """Free parameters from ``--free`` values (each a comma-separated list)."""
-    from model.errors import ParameterError
+    from torsion.model.errors import ParameterError
 
     names: list[str] = []
     for text in texts:
@@ -201,7 +201,7 @@ def _find(free: list[FreeParameter], name: str, option: str, text: str) -> int:
 
 
 def _to_si(f: FreeParameter, value: float, unit: str, option: str, text: str) -> float:
-    from model.units import UnitError, to_si
+    from torsion.model.units import UnitError, to_si
 
     if f.kind == "scale":
         if unit:
@@ -254,7 +254,7 @@ def apply_bounds(free: list[FreeParameter], texts) -> list[FreeParameter]:
 
 
 def _is_positive(f: FreeParameter) -> bool:
-    from model.params import _is_positive_dimension
+    from torsion.model.params import _is_positive_dimension
 
     return _is_positive_dimension(f.si_unit) if f.si_unit else False
 

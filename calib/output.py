@@ -68,7 +68,7 @@ def preset_name(params) -> str | None:
 
     origin = Path(params.origin)
     try:
-        presets = Path(str(resources.files("model.presets")))
+        presets = Path(str(resources.files("torsion.model.presets")))
     except (ModuleNotFoundError, TypeError):
         return None
     if origin.parent.resolve() == presets.resolve() and origin.suffix == ".toml":
@@ -78,7 +78,7 @@ def preset_name(params) -> str | None:
 
 def parameters_toml(calibrated, header: list[str], base=None) -> str:
     """The text of ``parameters.toml`` (module doc)."""
-    from model.params import ParameterSet
+    from torsion.model.params import ParameterSet
 
     lines = [f"# {h}" for h in header]
     base_name = preset_name(calibrated)
@@ -121,14 +121,14 @@ def parameters_toml(calibrated, header: list[str], base=None) -> str:
 
 
 def write_parameters(path, calibrated, header: list[str], base=None) -> Path:
-    from model.io import write_atomic
+    from torsion.model.io import write_atomic
 
     return write_atomic(path, parameters_toml(calibrated, header, base).encode("utf-8"))
 
 
 def write_table(folder, stem: str, rows: list[dict], columns: list[str], parquet: bool = True):
     """``stem.csv`` (and ``stem.parquet``) from ``rows`` with ``columns`` in that order."""
-    from model.io import write_atomic
+    from torsion.model.io import write_atomic
 
     folder = Path(folder)
     buffer = io.StringIO()

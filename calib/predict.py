@@ -80,8 +80,8 @@ _EXCITATION: dict = {}
 
 def powertrain(params):
     """A :class:`model.powertrain.Powertrain` with the network description parsed once."""
-    from model.network import Network
-    from model.powertrain import Powertrain
+    from torsion.model.network import Network
+    from torsion.model.powertrain import Powertrain
 
     ref = (params.meta.get("network"), params.origin)
     net = _NETWORKS.get(ref)
@@ -127,7 +127,7 @@ def clutch_frequency(result, target_hz: float | None = None) -> float:
 
 def modal_result(params, case: Case):
     """The linear model's modes for ``case`` (``params`` carry the load)."""
-    from model.linear import RPM
+    from torsion.model.linear import RPM
 
     train = powertrain(params)
     return train.modes(case.gear, train.operating_point(case.rpm * RPM, case.throttle))
@@ -143,7 +143,7 @@ def modal_frequencies(params, case: Case) -> tuple[float, float]:
 def _cached_excitation(train, params, throttle: float):
     """The engine's order torques, memoized per engine parameter set, throttle, speed and order:
     the engine cycle costs ~3 ms per speed and does not change with driveline parameters."""
-    from model.response import engine_excitation
+    from torsion.model.response import engine_excitation
 
     engine_values = tuple(
         (k, tuple(np.atleast_1d(params.value(k)).tolist()))
@@ -171,8 +171,8 @@ def _cached_excitation(train, params, throttle: float):
 def response_peaks(params, case: Case, orders) -> tuple[dict, float, float]:
     """Order-response resonances {(order, place): (critical rpm, frequency Hz, peak rpm)} on a
     5 rpm lattice around the modal crossing, and the modal (clutch, shuffle) frequencies."""
-    from model.linear import RPM
-    from model.response import order_response
+    from torsion.model.linear import RPM
+    from torsion.model.response import order_response
 
     train = powertrain(params)
     modes = train.modes(case.gear, train.operating_point(case.rpm * RPM, case.throttle))
@@ -208,8 +208,8 @@ def response_peaks(params, case: Case, orders) -> tuple[dict, float, float]:
 
 def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
     """A nonlinear run-up of ``case`` tracked like a measured run: peaks per place, RMS, shuffle."""
-    from ingest.tracking import track_speeds
-    from model.nonlinear import Scenario, Simulator
+    from torsion.ingest.tracking import track_speeds
+    from torsion.model.nonlinear import Scenario, Simulator
 
     scenario = Scenario(
         kind="run_up",
@@ -255,7 +255,7 @@ def predict(params, model: CaseModel) -> np.ndarray:
             peaks, _, shuffle = response_peaks(params, model.case, model.orders)
             sim = None
         else:
-            from model.nonlinear import SimulationError
+            from torsion.model.nonlinear import SimulationError
 
             try:
                 sim = simulate_case(params, model.case, model.end_rpm, model.orders, model.tracking)

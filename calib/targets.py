@@ -206,8 +206,8 @@ def _number(entry: dict, key: str, where: str, positive: bool = True) -> float |
 
 def read_targets_toml(path: str | Path, params) -> TargetSet:
     """Read a targets TOML (module doc) against ``params`` (for gears and load masses)."""
-    from model.errors import ParameterError
-    from model.params import load_mass_kg
+    from torsion.model.errors import ParameterError
+    from torsion.model.params import load_mass_kg
 
     path = Path(path)
     try:
@@ -433,7 +433,7 @@ EDGE_STEPS = 3  # rpm increments from either end of a run within which a maximum
 
 def track_run_targets(path: str, order: float, method: str) -> dict:
     """Track one run CSV: the clutch-mode resonance, peaks per place, clutch RMS, shuffle."""
-    from ingest.tracking import read_speed_csv, track_run
+    from torsion.ingest.tracking import read_speed_csv, track_run
 
     run = read_speed_csv(path)
     result = track_run(run, orders=(order,), method=method, rpm_step=TRACKING_RPM_STEP)
@@ -492,9 +492,8 @@ def targets_from_campaign(
     (an executor's map for parallel tracking).
     """
     import numpy as np
-
-    from model.errors import ParameterError
-    from model.params import load_mass_kg
+    from torsion.model.errors import ParameterError
+    from torsion.model.params import load_mass_kg
 
     folder = Path(folder)
     runs_csv, runs_dir = _campaign_paths(folder)

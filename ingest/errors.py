@@ -1,7 +1,7 @@
 """Errors the user can act on.
 
 Every message names the file and the place (line, byte offset, block, timestamp) and says what was
-expected and what was found. ``torsion_cli`` prints ``ValueError`` subclasses without a traceback.
+expected and what was found. ``torsion.cli.main`` prints them without a traceback.
 """
 
 from __future__ import annotations

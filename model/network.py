@@ -262,7 +262,7 @@ class Network:
 
     @classmethod
     def preset(cls, name: str) -> Network:
-        files = resources.files("model.presets")
+        files = resources.files("torsion.model.presets")
         candidate = files / f"{name}.network.toml"
         if not re.fullmatch(r"[A-Za-z0-9_]+", name) or not candidate.is_file():
             raise NetworkError(f"unknown network preset {name!r}")

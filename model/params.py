@@ -39,7 +39,7 @@ import numpy as np
 from .errors import ParameterError
 from .units import UnitError, _unit, quantity_to_si, to_si
 
-PRESET_PACKAGE = "model.presets"
+PRESET_PACKAGE = "torsion.model.presets"
 DEFAULT_PRESET = "heavy_truck_6x4"
 ENTRY_FIELDS = {"value", "unit", "si_unit", "meaning", "source", "assumption", "per", "positive"}
 

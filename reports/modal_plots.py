@@ -13,8 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-
-from model.io import write_atomic
+from torsion.model.io import write_atomic
 
 _KIND_COLOURS = {"shuffle": "tab:green", "clutch": "tab:red"}
 

@@ -111,7 +111,7 @@ def _decimate(time_s: np.ndarray, values: dict[str, np.ndarray], max_rate_hz: fl
 
 
 def _trend(speed: np.ndarray, rate_hz: float) -> np.ndarray:
-    from ingest.tracking.fluctuation import speed_trend
+    from torsion.ingest.tracking.fluctuation import speed_trend
 
     return speed_trend(np.asarray(speed, dtype=float), rate_hz, TREND_CUTOFF_HZ)
 
@@ -424,8 +424,7 @@ def record_results(
     speeds, fluctuations, order cuts, colormaps and metadata; the modal results of the model
     (``/modal/…``); the calibration (``/calibration/…``); every warning (``/warnings``)."""
     import rerun as rr
-
-    from ingest.tracking.io import read_speed_csv
+    from torsion.ingest.tracking.io import read_speed_csv
 
     from .report.figures import _track
     from .report.html import _summary_warnings

@@ -1,6 +1,6 @@
 """Generate the sample campaign: a virtual test of the 6x4 truck, made by the nonlinear model.
 
-    python -m sample_data.generate [--out sample_data] [--seed 2026]
+    python -m torsion.sample_data.generate [--out sample_data] [--seed 2026]
 
 THE DATA ARE SIMULATED. A hidden "true" parameter set (``truth.toml``, the preset with several
 values moved, so that calibration has something to find) drives the 16-DOF nonlinear model through
@@ -62,15 +62,15 @@ def cases() -> list[dict]:
 
 
 def truth_parameters():
-    from model.params import ParameterSet
+    from torsion.model.params import ParameterSet
 
     return ParameterSet.preset().with_values(TRUTH, "sample_data truth")
 
 
 def _end_rpm(params, gear: int) -> float:
     """Run-ups go to 2000 rpm, or past the 3rd-order clutch resonance in the slow top gears."""
-    from model.campbell import campbell, rpm_of_crossing
-    from model.powertrain import Powertrain
+    from torsion.model.campbell import campbell, rpm_of_crossing
+    from torsion.model.powertrain import Powertrain
 
     grid = np.arange(600.0, 2200.0, 20.0)
     result = campbell(Powertrain(params), gear, rpm=grid, engine_orders=(3,))
@@ -183,11 +183,11 @@ def _can_frames(result, case, params, rng):
 
 
 def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
-    from ingest.testlog import write_testlog
-    from ingest.types import EdgeChannel, SampledChannel, TestLog
-    from model.io import write_atomic
-    from model.nonlinear import THROTTLES, Scenario, Simulator
-    from model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
+    from torsion.ingest.testlog import write_testlog
+    from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
+    from torsion.model.io import write_atomic
+    from torsion.model.nonlinear import THROTTLES, Scenario, Simulator
+    from torsion.model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -303,8 +303,7 @@ def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
 def _other_formats(out: Path, case: dict, result, frames) -> None:
     """The same run as a Vector BLF (CAN) and a CSV of the speed channels."""
     import can
-
-    from model.io import write_atomic
+    from torsion.model.io import write_atomic
 
     folder = out / "other_formats"
     folder.mkdir(exist_ok=True)
@@ -334,8 +333,8 @@ def _other_formats(out: Path, case: dict, result, frames) -> None:
 
 
 def _write_manifest(out: Path, files) -> None:
-    from model.io import write_atomic
-    from model.sensors import DEFAULT_TEETH
+    from torsion.model.io import write_atomic
+    from torsion.model.sensors import DEFAULT_TEETH
 
     lines = [
         "# The sample campaign (SIMULATED data; see sample_data/README.md and generate.py).",

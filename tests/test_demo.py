@@ -10,9 +10,9 @@ import json
 from pathlib import Path
 
 import pytest
+from torsion.model.params import load_parameters
 
-from model.params import load_parameters
-from torsion_cli import main
+from torsion.cli.main import main
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 

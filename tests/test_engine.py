@@ -14,8 +14,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from model import engine as eng
+from torsion.model import engine as eng
 
 RPM = math.pi / 30.0
 DEG = math.pi / 180.0

@@ -195,7 +195,7 @@ def run_from_testlog(path: str | Path, reference: str | None = None) -> Run:
     """
     path = Path(path)
     try:
-        from ingest.testlog import read_testlog  # heavy (mcap): imported only when needed
+        from torsion.ingest.testlog import read_testlog  # heavy (mcap): imported only when needed
     except ModuleNotFoundError as exc:
         raise SpeedFileError(
             f"{path}: reading MCAP test logs needs the module ingest.testlog, which is not "

@@ -308,7 +308,7 @@ def _check_order_limits(run: Run, names, reference: str, orders, ref_rpm) -> Non
     teeth = run.metadata.get("teeth") or {}
     if not teeth:
         return
-    from ingest.speed import check_order_limit
+    from torsion.ingest.speed import check_order_limit
 
     for name in names:
         if name not in teeth:

@@ -113,8 +113,8 @@ _TRACK_OPTIONS = (
 
 def _track(csv_path: str, tracking: dict[str, Any] | None, channels: Sequence[str] | None):
     """Track a run CSV with the settings of its tracking JSON (defaults without one)."""
-    from ingest.tracking.io import read_speed_csv
-    from ingest.tracking.track import track_run
+    from torsion.ingest.tracking.io import read_speed_csv
+    from torsion.ingest.tracking.track import track_run
 
     settings = (tracking or {}).get("settings") or {}
     reference = (tracking or {}).get("reference") or settings.get("reference")
@@ -128,7 +128,7 @@ def _track(csv_path: str, tracking: dict[str, Any] | None, channels: Sequence[st
 
 def render_case(job: CaseJob) -> CaseOutput:
     """The colormaps and order-cut comparison of one case; problems become warnings."""
-    from reports.tracking_plots import frequency_colormap
+    from torsion.reports.tracking_plots import frequency_colormap
 
     warnings: list[str] = []
     figures: list[FigurePNG] = []

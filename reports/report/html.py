@@ -569,8 +569,8 @@ def _settings_text(tracking: dict[str, Any] | None) -> str:
 
 
 def _modal_view(cache: ModelCache, gear: int, load: str | None, warnings: list[str]):
-    from model.campbell import campbell
-    from reports.modal_plots import plot_campbell, plot_modal_energy, plot_mode_shapes
+    from torsion.model.campbell import campbell
+    from torsion.reports.modal_plots import plot_campbell, plot_modal_energy, plot_mode_shapes
 
     label = f"gear {gear}, {load or 'preset'} load"
     view: dict[str, Any] = {"label": label, "modes": [], "crossings": [], "figures": []}
@@ -649,7 +649,7 @@ def _render(context: dict[str, Any]) -> str:
 
 def write_report(results_dir: str | Path, html_path: str | Path, **options: Any) -> ReportStats:
     """Write the report of ``results_dir`` to ``html_path`` atomically (see ``build_report``)."""
-    from model.io import write_atomic
+    from torsion.model.io import write_atomic
 
     started = time.perf_counter()
     html, context = build_report(results_dir, **options)

@@ -32,7 +32,7 @@ class ParameterSets:
 
 
 def load_parameter_sets(results: CampaignResults, preset: str | None = None) -> ParameterSets:
-    from model.params import load_parameters
+    from torsion.model.params import load_parameters
 
     warnings: list[str] = []
     initial = None
@@ -120,14 +120,14 @@ class ModelCache:
         self._modes: dict[tuple, Any] = {}
 
     def train(self, load: str | None):
-        from model.powertrain import Powertrain
+        from torsion.model.powertrain import Powertrain
 
         if load not in self._trains:
             self._trains[load] = Powertrain(self.params.with_load(load))
         return self._trains[load]
 
     def modes(self, gear: int, load: str | None, rpm: float = 1000.0, throttle: float = 1.0):
-        from model.linear import RPM
+        from torsion.model.linear import RPM
 
         key = (gear, load, round(rpm, 1), throttle)
         if key not in self._modes:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.sampled import write_sampled_csv
-from ingest.tracking.synthetic import OrderComponent, SyntheticChannel, swept_run
+from torsion.ingest.sampled import write_sampled_csv
+from torsion.ingest.tracking.synthetic import OrderComponent, SyntheticChannel, swept_run
 
 
 def write_campaign(folder, runs, shuffle_hz: float = 3.3):

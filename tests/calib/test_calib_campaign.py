@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from torsion.calib.campaign import Settings, calibrate
+from torsion.calib.targets import Case, Observation, TargetSet, case_name
+from torsion.ingest.tracking import track_speeds
+from torsion.model.nonlinear import Scenario, simulate
+from torsion.model.params import load_parameters
+from torsion.model.powertrain import gear_sweep
 
-import torsion_cli
-from calib.campaign import Settings, calibrate
-from calib.targets import Case, Observation, TargetSet, case_name
-from ingest.tracking import track_speeds
-from model.nonlinear import Scenario, simulate
-from model.params import load_parameters
-from model.powertrain import gear_sweep
+import torsion.cli.main
 
 from .conftest import write_campaign
 
@@ -51,7 +51,7 @@ def test_outputs_and_resume(tmp_path, preset, capsys):
     args = ["calibrate", "--targets", str(targets), "--out", str(out), "--method", "pso"]
     args += ["--population", "8", "--iterations", "6", "--free", "damper.main_stiffness"]
     args += ["--case-method", "lsq"]
-    assert torsion_cli.main(args) == 0
+    assert torsion.cli.main.main(args) == 0
     first = json.loads((out / "calibration.json").read_text())
     assert first["status"] == "done" and first["method"] == "pso"
     assert len(first["case_fits"]) == 4
@@ -72,7 +72,7 @@ def test_outputs_and_resume(tmp_path, preset, capsys):
     # a run killed after its cases: calibration.json and the joint result are gone
     (out / "calibration.json").unlink()
     (out / "state" / "joint.json").unlink()
-    assert torsion_cli.main([*args, "--resume"]) == 0
+    assert torsion.cli.main.main([*args, "--resume"]) == 0
     err = capsys.readouterr().err
     assert err.count("finished before; skipped (--resume)") == 4
     second = json.loads((out / "calibration.json").read_text())
@@ -80,7 +80,7 @@ def test_outputs_and_resume(tmp_path, preset, capsys):
     assert second["cost"] == first["cost"]
 
     # other settings: the finished cases do not match, everything is fitted again
-    assert torsion_cli.main([*args, "--resume", "--seed", "1"]) == 0
+    assert torsion.cli.main.main([*args, "--resume", "--seed", "1"]) == 0
     assert "skipped" not in capsys.readouterr().err
 
 
@@ -91,7 +91,7 @@ def test_campaign_folder_end_to_end(tmp_path, preset):
     )
     out = tmp_path / "cal"
     args = ["calibrate", str(folder), "--out", str(out), "--free", "damper.main_stiffness"]
-    assert torsion_cli.main([*args, "--executor", "serial", "--quiet"]) == 0
+    assert torsion.cli.main.main([*args, "--executor", "serial", "--quiet"]) == 0
     result = json.loads((out / "calibration.json").read_text())
     measured = {(c["case"], c["quantity"], c["mode"]): c for c in result["cases"]}
     clutch = measured[("g10_full_wot", "frequency", "clutch")]
@@ -111,9 +111,8 @@ def response_targets(preset, factor):
     """Clutch-mode frequency and gearbox-input peak of the order response, 10th gear, both
     loads, of the preset with the damper main stiffness × ``factor``."""
     import numpy as np
-
-    from model.powertrain import Powertrain
-    from model.response import order_response
+    from torsion.model.powertrain import Powertrain
+    from torsion.model.response import order_response
 
     truth = preset.with_values(
         {"damper.main_stiffness": f"{factor * preset.value('damper.main_stiffness')!r} N*m/rad"},

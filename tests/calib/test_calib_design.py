@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from torsion.calib.design import optimize_clutch
+from torsion.calib.executor import SerialExecutor
+from torsion.model.params import load_parameters
+from torsion.model.powertrain import Powertrain
+from torsion.model.response import order_response
 
-import torsion_cli
-from calib.design import optimize_clutch
-from calib.executor import SerialExecutor
-from model.params import load_parameters
-from model.powertrain import Powertrain
-from model.response import order_response
+import torsion.cli.main
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_optimize_clutch_command(tmp_path, capsys):
     out = tmp_path / "opt"
     args = ["optimize", "clutch", "--method", "pso", "--population", "4", "--iterations", "2"]
     args += ["--bounds", "damper.main_stiffness=300:400 Nm/deg", "--executor", "serial"]
-    assert torsion_cli.main([*args, "--quiet", "--out", str(out)]) == 0
+    assert torsion.cli.main.main([*args, "--quiet", "--out", str(out)]) == 0
     result = json.loads((out / "optimization.json").read_text())
     stiffness = result["parameters"]["damper.main_stiffness"]["display"]
     assert stiffness["bounds"] == pytest.approx([300.0, 400.0])
@@ -96,7 +96,7 @@ def test_calibrate_command_errors(tmp_path, capsys, args, words):
         encoding="utf-8",
     )
     args = [str(targets) if a == "T" else str(tmp_path / a) if a == "X" else a for a in args]
-    assert torsion_cli.main(args) == 2
+    assert torsion.cli.main.main(args) == 2
     err = capsys.readouterr().err
     assert "torsion calibrate: error:" in err
     for word in words:

@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from calib.errors import CalibrationError
-from calib.free import (
+from torsion.calib.errors import CalibrationError
+from torsion.calib.free import (
     HALFSHAFT_KEYS,
     apply,
     apply_bounds,
@@ -15,8 +14,8 @@ from calib.free import (
     default_free_names,
     parse_free,
 )
-from calib.targets import Observation
-from model.params import load_parameters
+from torsion.calib.targets import Observation
+from torsion.model.params import load_parameters
 
 NM_PER_DEG = 180.0 / math.pi  # N m/rad in one N m/deg
 

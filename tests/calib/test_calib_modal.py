@@ -12,13 +12,13 @@ import math
 
 import numpy as np
 import pytest
+from torsion.calib.campaign import Settings, calibrate
+from torsion.calib.free import HALFSHAFT_KEYS
+from torsion.calib.targets import Case, Observation, TargetSet, case_name
+from torsion.model.params import load_parameters
+from torsion.model.powertrain import Powertrain, gear_sweep
 
-import torsion_cli
-from calib.campaign import Settings, calibrate
-from calib.free import HALFSHAFT_KEYS
-from calib.targets import Case, Observation, TargetSet, case_name
-from model.params import load_parameters
-from model.powertrain import Powertrain, gear_sweep
+import torsion.cli.main
 
 CLUTCH_SIGMA, SHUFFLE_SIGMA = 0.25, 0.1
 S_FACTOR, H_FACTOR, SIGMA_FACTOR = 0.85, 1.15, 1.12
@@ -75,7 +75,9 @@ def test_joint_fit_from_a_targets_toml_recovers_the_truth(tmp_path, preset, trut
     targets = tmp_path / "targets.toml"
     targets.write_text("\n".join(lines), encoding="utf-8")
     out = tmp_path / "calibration"
-    code = torsion_cli.main(["calibrate", "--targets", str(targets), "--out", str(out), "--quiet"])
+    code = torsion.cli.main.main(
+        ["calibrate", "--targets", str(targets), "--out", str(out), "--quiet"]
+    )
     assert code == 0
     result = json.loads((out / "calibration.json").read_text())
     p = result["parameters"]
@@ -150,7 +152,7 @@ def test_study_10th_gear_values(tmp_path, preset):
         encoding="utf-8",
     )
     out = tmp_path / "out"
-    assert torsion_cli.main(["calibrate", "--targets", str(targets), "--out", str(out)]) == 0
+    assert torsion.cli.main.main(["calibrate", "--targets", str(targets), "--out", str(out)]) == 0
     result = json.loads((out / "calibration.json").read_text())
     after = {c["mode"]: c["after_hz"] for c in result["cases"]}
     assert after["clutch"] == pytest.approx(40.0, abs=0.01)
@@ -185,7 +187,7 @@ def test_a_tight_prior_pins_its_parameter(tmp_path, preset, truth):
 def test_clutch_mode_pairing_in_the_top_gear(preset):
     """In 16th gear the damper's energy spreads over two modes; a target pairs with the nearer
     of them, and without a target the clutch mode is the largest damper share."""
-    from calib.predict import clutch_frequency
+    from torsion.calib.predict import clutch_frequency
 
     train = Powertrain(preset.with_load("full"))
     result = train.modes(16, train.operating_point(1000 * 2 * math.pi / 60))

@@ -7,9 +7,8 @@ import json
 
 import numpy as np
 import pytest
-
-from calib.objective import FunctionObjective, uncertainty
-from calib.optimizers import optimise, particle_swarm
+from torsion.calib.objective import FunctionObjective, uncertainty
+from torsion.calib.optimizers import optimise, particle_swarm
 
 
 def linear_problem(noise: float = 0.0, seed: int = 0):

@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
-
-from calib.errors import TargetError
-from calib.targets import read_targets_toml, shuffle_frequency, targets_from_campaign
-from model.params import load_parameters
+from torsion.calib.errors import TargetError
+from torsion.calib.targets import read_targets_toml, shuffle_frequency, targets_from_campaign
+from torsion.model.params import load_parameters
 
 from .conftest import write_campaign
 

@@ -33,7 +33,7 @@ def tp_mf4() -> Path:
 
 @pytest.fixture(scope="session")
 def truck_signals():
-    from ingest import canlogs, j1939
+    from torsion.ingest import canlogs, j1939
 
     path = EXTERNAL / "systemscyber/truck_drive_normal.log"
     if not path.is_file():

@@ -6,10 +6,10 @@ import shutil
 
 import numpy as np
 import pytest
+from torsion.ingest import canlogs
+from torsion.ingest.errors import CorruptFileError, IngestError, MalformedLineError
 
-import ingest
-from ingest import canlogs
-from ingest.errors import CorruptFileError, IngestError, MalformedLineError
+from torsion import ingest
 
 from .conftest import external_file
 
@@ -190,7 +190,7 @@ def test_mf4_corrupted_compressed_block_names_the_block(tmp_path, idle_mf4):
 
     compressed = tmp_path / "compressed.mf4"
     MDF(str(idle_mf4)).save(str(compressed), compression=2, overwrite=True)
-    from ingest.mf4 import _data_block_addresses
+    from torsion.ingest.mf4 import _data_block_addresses
 
     size = compressed.stat().st_size
     with open(compressed, "rb") as handle:
@@ -210,7 +210,7 @@ def test_mf4_corrupted_compressed_block_names_the_block(tmp_path, idle_mf4):
 
 
 def _truck_testlog(tmp_path):
-    from ingest.testlog import write_testlog
+    from torsion.ingest.testlog import write_testlog
 
     log = ingest.read(external_file("systemscyber/truck_drive_normal.log"))
     path = write_testlog(tmp_path / "drive.mcap", log)

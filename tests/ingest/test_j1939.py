@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
-from ingest import j1939
-from ingest.runs import gear_shifts
+from torsion.ingest import j1939
+from torsion.ingest.runs import gear_shifts
 
 from .conftest import external_file
 
@@ -68,7 +67,7 @@ def test_table_columns_and_roles(truck_signals):
 
 
 def test_idle_mf4_with_the_dbc_beside_it(idle_mf4):
-    from ingest.mf4 import read_mf4
+    from torsion.ingest.mf4 import read_mf4
 
     log = read_mf4(idle_mf4)
     dbc = external_file("css-electronics/CSS-Electronics-SAE-J1939-DEMO.dbc")
@@ -81,7 +80,7 @@ def test_idle_mf4_with_the_dbc_beside_it(idle_mf4):
 
 
 def test_transport_protocol_reassembly(tp_mf4):
-    from ingest.mf4 import read_mf4
+    from torsion.ingest.mf4 import read_mf4
 
     log = read_mf4(tp_mf4)
     dbc = external_file("css-electronics/tp_j1939.dbc")

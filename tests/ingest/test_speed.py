@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.errors import OrderLimitError
-from ingest.speed import (
+from torsion.ingest.errors import OrderLimitError
+from torsion.ingest.speed import (
     check_order_limit,
     detect_edges,
     edges_to_speed,
     pulses_to_speed,
     stream_speed,
 )
-from ingest.types import SampledChannel
+from torsion.ingest.types import SampledChannel
 
 RATE = 51200.0
 TEETH = 60
@@ -174,7 +173,7 @@ def test_order_limit():
 
 
 def test_flat_signal_is_refused():
-    from ingest.errors import IngestError
+    from torsion.ingest.errors import IngestError
 
     with pytest.raises(IngestError, match="flat"):
         pulses_to_speed(np.zeros(1000), RATE, TEETH)

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from ingest.testlog import read_testlog
+from torsion.ingest.testlog import read_testlog
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "logs" / "g10_full_wot.mcap"
 SENSORS = "".join(
@@ -35,8 +34,8 @@ def _manifest(folder: Path, stream_above_mb: float) -> Path:
 def test_streamed_ingest_equals_the_in_memory_ingest(tmp_path):
     if not SAMPLE.is_file():
         pytest.skip(f"sample log {SAMPLE} not present")
-    from ingest.manifest import load_manifest
-    from ingest.pipeline import ingest_batch
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
 
     # the header-only read holds no samples
     header = read_testlog(SAMPLE, samples=False)

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from torsion.ingest.testlog import iter_channel_chunks, read_testlog, write_testlog
+from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
 
-import ingest
-from ingest.testlog import iter_channel_chunks, read_testlog, write_testlog
-from ingest.types import EdgeChannel, SampledChannel, TestLog
+from torsion import ingest
 
 from .conftest import EXTERNAL
 
@@ -85,7 +85,7 @@ def test_mcap_readable_by_the_mcap_library(tmp_path):
 
 
 def test_sampled_csv_and_numpy(tmp_path):
-    from ingest.sampled import write_sampled_csv
+    from torsion.ingest.sampled import write_sampled_csv
 
     t = np.arange(2000) / 2000.0
     write_sampled_csv(
@@ -120,7 +120,7 @@ def test_sampled_csv_malformed_line(tmp_path):
 
 
 def test_truck_drive_runs(truck_signals):
-    from ingest.runs import find_runs, runs_table
+    from torsion.ingest.runs import find_runs, runs_table
 
     _, signals = truck_signals
     table = runs_table(find_runs(signals, file="drive"))
@@ -135,7 +135,7 @@ def test_truck_drive_runs(truck_signals):
 
 
 def test_batch_survives_a_bad_file_and_writes_everything(tmp_path, truck_log, idle_mf4):
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     broken = tmp_path / "inputs" / "broken.MF4"
     broken.parent.mkdir()
@@ -188,7 +188,7 @@ def test_batch_survives_a_bad_file_and_writes_everything(tmp_path, truck_log, id
 
 
 def test_manifest_with_sensors_and_overrides(tmp_path, truck_log):
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     manifest = tmp_path / "campaign.toml"
     manifest.write_text(
@@ -220,7 +220,7 @@ throttle = "wot"
 
 
 def test_refuses_to_write_beside_inputs(tmp_path):
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     log = tmp_path / "x.log"
     log.write_text((EXTERNAL / "pretty_j1939/candump.log").read_text() if EXTERNAL.exists() else "")
@@ -229,8 +229,8 @@ def test_refuses_to_write_beside_inputs(tmp_path):
 
 
 def test_bad_manifest_names_the_key(tmp_path):
-    from ingest.errors import ManifestError
-    from ingest.manifest import load_manifest
+    from torsion.ingest.errors import ManifestError
+    from torsion.ingest.manifest import load_manifest
 
     path = tmp_path / "m.toml"
     path.write_text('[[files]]\npath = "a.log"\nthrottle = "half"\n')
@@ -240,8 +240,8 @@ def test_bad_manifest_names_the_key(tmp_path):
 
 def test_pulse_channel_in_a_test_log_becomes_run_speeds(tmp_path):
     """A simulated MCAP test log: a 60-tooth flywheel pickup through a run-up, no CAN."""
-    from ingest.manifest import manifest_from_files
-    from ingest.pipeline import ingest_batch
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
 
     rate = 51200.0
     t = np.arange(int(rate * 4)) / rate

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from model.linear import OperatingPoint, linearize
-from model.modal import modal_analysis
-from model.network import Network
-from model.params import ParameterSet
+from torsion.model.linear import OperatingPoint, linearize
+from torsion.model.modal import modal_analysis
+from torsion.model.network import Network
+from torsion.model.params import ParameterSet
 
 EMPTY = ParameterSet({}, {}, "test")
 
@@ -65,9 +65,8 @@ def run_kernel(
     import math
 
     import numpy as np
-
-    from model import nonlinear_kernel as k
-    from model.nonlinear import compile_network
+    from torsion.model import nonlinear_kernel as k
+    from torsion.model.nonlinear import compile_network
 
     resolved = net.resolve(EMPTY)
     resolved.places.setdefault("engine_front", 0)

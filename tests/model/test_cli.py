@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from torsion_cli import main
+from torsion.cli.main import main
 
 
 def run(*argv: str) -> int:
@@ -86,7 +86,10 @@ def test_errors_are_messages_not_tracebacks(argv, fragment, capsys):
 
 def test_console_script_starts():
     proc = subprocess.run(
-        [sys.executable, "-m", "torsion_cli", "--help"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "torsion.cli.main", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 0
     for command in ("params", "modes", "campbell", "response"):

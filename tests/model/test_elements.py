@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
+from torsion.model import elements as el
+from torsion.model import nonlinear_kernel as k
 
-from model import elements as el
-from model import nonlinear_kernel as k
 from tests.model.helpers import network, run_kernel
 
 DEG = math.pi / 180.0
@@ -164,7 +164,8 @@ def _mesh_args(backlash=4e-5, eps=2.78, teeth=20.0, k_mean=6.73e8):
 
 
 def test_mesh_force_inside_and_outside_the_backlash():
-    from model.nonlinear import compile_network
+    from torsion.model.nonlinear import compile_network
+
     from tests.model.helpers import EMPTY, dummy_engine_args
 
     half, k_mesh = 2e-5, 6.73e8

@@ -8,12 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from torsion.model.linear import RPM, OperatingPoint, linearize
+from torsion.model.modal import modal_analysis
+from torsion.model.nonlinear import Scenario, SimulationError, Simulator, simulate, simulate_batch
+from torsion.model.params import ParameterSet
 
-from model.linear import RPM, OperatingPoint, linearize
-from model.modal import modal_analysis
-from model.nonlinear import Scenario, SimulationError, Simulator, simulate, simulate_batch
-from model.params import ParameterSet
-from torsion_cli import main
+from torsion.cli.main import main
 
 PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 
@@ -30,7 +30,7 @@ def run_up(preset):
 
 @pytest.fixture(scope="module")
 def tracked(run_up):
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
 
     return track_speeds(run_up.time_s, run_up.place_speeds(), orders=(3,), method="vkf")
 
@@ -56,7 +56,7 @@ def test_third_order_resonance_at_the_gearbox_input(tracked):
 
 
 def test_flywheel_and_wheels_are_not_amplified(run_up, tracked):
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
 
     gbi = tracked.order("gearbox_input", 3)
     cut_rpm = np.asarray(gbi.rpm)
@@ -77,7 +77,7 @@ def test_flywheel_and_wheels_are_not_amplified(run_up, tracked):
 
 
 def test_damper_twist_peaks_at_the_resonance(run_up, tracked):
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
 
     # the 3rd-order component of the damper twist (deg), tracked like a speed channel
     twist = track_speeds(
@@ -132,7 +132,7 @@ def test_energy_balance_over_the_run(run_up):
 
 
 def test_halving_the_step_changes_the_peak_by_less_than_2_percent(preset):
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
 
     scenario = Scenario(end_rpm=1150.0)
     peaks = []
@@ -146,7 +146,7 @@ def test_halving_the_step_changes_the_peak_by_less_than_2_percent(preset):
 def test_linearization_of_the_elements_reproduces_the_linear_modes():
     # Jacobian of the compiled right-hand side at a loaded steady state (damping switched off,
     # constant mesh stiffness) against the linear model's natural frequencies: within 1 %.
-    from model import nonlinear_kernel as k
+    from torsion.model import nonlinear_kernel as k
 
     params = (
         ParameterSet.preset()
@@ -212,8 +212,7 @@ def test_rk4_kernel_against_solve_ivp_with_a_plain_python_rhs(preset):
     # Cross-check: the same model as a plain Python right-hand side (the kernel's .py_func)
     # integrated by scipy's adaptive RK45 over a short span, clutch stuck.
     from scipy.integrate import solve_ivp
-
-    from model import nonlinear_kernel as k
+    from torsion.model import nonlinear_kernel as k
 
     sim = Simulator(preset, 10)
     y0, _ = sim.initial_state(900 * RPM)
@@ -305,9 +304,9 @@ def test_batch_in_parallel_equals_serial(preset):
 
 
 def test_simulate_command_csv_and_test_log_with_pulses(tmp_path):
-    from ingest.speed import channel_to_speed
-    from ingest.testlog import read_testlog
-    from ingest.tracking.io import read_speed_csv
+    from torsion.ingest.speed import channel_to_speed
+    from torsion.ingest.testlog import read_testlog
+    from torsion.ingest.tracking.io import read_speed_csv
 
     csv = tmp_path / "run.csv"
     assert (
@@ -353,10 +352,9 @@ def test_order_cut_agrees_with_the_linear_forced_response_near_resonance(preset,
     # torque over two revolutions; the charge lags the throttle), against the Vold-Kalman cut of
     # the simulated run-up: within 10 % through the resonance (issue 5's model check).
     from scipy.optimize import brentq
-
-    from model.engine import EngineParameters, engine_order_torques, mean_brake_torque
-    from model.modal import receptance
-    from model.powertrain import Powertrain
+    from torsion.model.engine import EngineParameters, engine_order_torques, mean_brake_torque
+    from torsion.model.modal import receptance
+    from torsion.model.powertrain import Powertrain
 
     engine = EngineParameters.from_params(preset)
     train = Powertrain(preset)
@@ -392,7 +390,8 @@ def test_order_cut_agrees_with_the_linear_forced_response_near_resonance(preset,
 def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
     # A user-supplied pressure table (here tabulated from the Wiebe model every 200 rpm) gives the
     # same run-up as the Wiebe model itself: the table path is a real alternative excitation.
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
+
     from tests.test_engine import _write_table
 
     table = _write_table(tmp_path / "pressure.csv", speeds_rpm=tuple(range(600, 2201, 200)))

@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
-
-from model.errors import NetworkError, ParameterError
-from model.network import Network
-from model.params import ParameterSet, load_parameters
-from model.units import UnitError, quantity_to_si
+from torsion.model.errors import NetworkError, ParameterError
+from torsion.model.network import Network
+from torsion.model.params import ParameterSet, load_parameters
+from torsion.model.units import UnitError, quantity_to_si
 
 REQUIRED = [
     "damper.main_stiffness",
@@ -247,7 +246,7 @@ def test_a_complete_user_parameter_set_with_its_own_network(tmp_path):
         '[rig]\nmotor_inertia = "0.2 kg m^2"\nload_inertia = "0.6 kg m^2"\n'
         'shaft_stiffness = "1e4 Nm/rad"\n'
     )
-    from model.powertrain import Powertrain
+    from torsion.model.powertrain import Powertrain
 
     params = load_parameters(params_file=tmp_path / "rig.toml")
     train = Powertrain(params)

@@ -212,7 +212,8 @@ def test_modal_damping_matches_state_space_eigenvalues():
     n = len(m)
     a = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(m, k), -np.linalg.solve(m, c)]])
     lam = np.linalg.eigvals(a)
-    lam = lam[(lam.imag > 1e-6)]
+    # the rigid-body pair sits at λ ≈ 0 with round-off imaginary parts: keep the oscillating modes
+    lam = lam[(lam.imag > 1e-6) & (np.abs(lam) > 1e-3 * np.abs(lam).max())]
     lam = lam[np.argsort(np.abs(lam))]
     zeta_state_space = -lam.real / np.abs(lam)
     flexible = ~result.rigid
@@ -223,8 +224,8 @@ def test_modal_damping_matches_state_space_eigenvalues():
 
 
 def test_receptance_single_dof_and_modal_superposition():
-    from model.linear import OperatingPoint, linearize
-    from model.modal import modal_analysis, receptance
+    from torsion.model.linear import OperatingPoint, linearize
+    from torsion.model.modal import modal_analysis, receptance
 
     # grounded 1-DOF with viscous damping: X/T = 1/(k − ω²J + iωc)
     j, k, c = 0.4, 3e4, 5.0

@@ -12,11 +12,10 @@ import math
 
 import numpy as np
 import pytest
-
-from model.campbell import campbell, rpm_of_crossing
-from model.linear import RPM
-from model.params import ParameterSet
-from model.powertrain import Powertrain, gear_sweep
+from torsion.model.campbell import campbell, rpm_of_crossing
+from torsion.model.linear import RPM
+from torsion.model.params import ParameterSet
+from torsion.model.powertrain import Powertrain, gear_sweep
 
 STUDY_SPRINGS = {
     "k2",

@@ -14,10 +14,10 @@ import csv
 import json
 from pathlib import Path
 
-from ingest.sampled import write_sampled_csv
-from ingest.tracking import synthetic as sy
-from ingest.tracking.track import track_run
-from model.io import write_json
+from torsion.ingest.sampled import write_sampled_csv
+from torsion.ingest.tracking import synthetic as sy
+from torsion.ingest.tracking.track import track_run
+from torsion.model.io import write_json
 
 HOSTILE = "<script>alert(1)</script>"
 MEASURED = {"peak_rpm": 69.3, "critical_rpm": 800.0}

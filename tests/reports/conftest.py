@@ -33,7 +33,7 @@ def campaign(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def report(campaign, tmp_path_factory):
     """The report of ``campaign`` drawn in a process pool of two workers."""
-    from reports.report.html import write_report
+    from torsion.reports.report.html import write_report
 
     path = tmp_path_factory.mktemp("report") / "report.html"
     stats = write_report(campaign, path, workers=2)

@@ -15,8 +15,8 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
+from torsion.reports.report.html import build_report, write_report
 
-from reports.report.html import build_report, write_report
 from tests.reports.campaign import (
     HOSTILE,
     INGEST_WARNINGS,
@@ -304,7 +304,7 @@ def test_damaged_and_extended_calibration_files_are_tolerated(tmp_path):
 
 
 def test_command_line(campaign, tmp_path, monkeypatch):
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     monkeypatch.setenv("HOME", str(tmp_path))  # the rerun CLI/SDK may keep state there
     html, rrd = tmp_path / "out" / "report.html", tmp_path / "out" / "recording.rrd"
@@ -317,7 +317,7 @@ def test_command_line(campaign, tmp_path, monkeypatch):
 
 
 def test_default_output_is_inside_the_results_folder(tmp_path):
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     root = make_campaign(tmp_path / "results", calibration=False)
     assert main(["report", str(root), "--workers", "1"]) == 0

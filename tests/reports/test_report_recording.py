@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from torsion.reports.recording import record_calibration, record_results, record_simulation
 
-from reports.recording import record_calibration, record_results, record_simulation
 from tests.reports.campaign import HOSTILE
 
 
@@ -136,14 +136,14 @@ def test_campaign_recording_reads_back(campaign, campaign_rrd):
 @pytest.fixture(scope="module")
 def simulation():
     """A short 10th-gear full-load run-up of the nonlinear model (about 1 s)."""
-    from model.nonlinear import Scenario, simulate
-    from model.params import load_parameters
+    from torsion.model.nonlinear import Scenario, simulate
+    from torsion.model.params import load_parameters
 
     return simulate(load_parameters(load="full"), 10, Scenario(end_rpm=1100))
 
 
 def test_simulation_recording(simulation, tmp_path, rerun_home):
-    from ingest.tracking import track_speeds
+    from torsion.ingest.tracking import track_speeds
 
     tracking = track_speeds(simulation.time_s, simulation.place_speeds(), orders=(3,))
     path = record_simulation(simulation, tmp_path / "sim.rrd", tracking=tracking)
@@ -203,7 +203,7 @@ def test_a_truncated_recording_fails_verification(campaign_rrd, tmp_path, rerun_
 def test_fast_runs_are_decimated_without_losing_the_orders(tmp_path, rerun_home):
     """An 8192 Hz run recorded at most 2048 Hz: every 4th sample of the low-passed signal; a
     60 Hz fluctuation (order 3 at 1200 rpm) keeps its amplitude within 0.5 %."""
-    from reports.recording import _recording, log_speeds
+    from torsion.reports.recording import _recording, log_speeds
 
     rate = 8192.0
     t = np.arange(int(2 * rate)) / rate
@@ -239,7 +239,7 @@ def test_calibration_recording_with_one_history_per_fit(tmp_path, rerun_home):
 
 def test_calibrate_and_simulate_commands_write_verified_recordings(tmp_path, rerun_home):
     # --rrd on the commands: the fit's convergence and the run's speeds land in valid recordings
-    from torsion_cli import main
+    from torsion.cli.main import main
 
     targets = tmp_path / "targets.toml"
     targets.write_text(

@@ -5,8 +5,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
-
-from ingest.tracking import synthetic as sy
+from torsion.ingest.tracking import synthetic as sy
 
 # The study's simulated gearbox-input resonance (Figure 9): 71.9 rpm peak at 850 rpm, 42.5 Hz.
 TRUTH = SimpleNamespace(rate_hz=2048.0, peak_rpm=71.9, critical_rpm=850.0, width_rpm=120.0)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import torsion_cli
+import torsion.cli.main
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -34,7 +34,7 @@ def speed_csv(tmp_path_factory, make_run):
 @pytest.mark.parametrize("method, tolerance", [("vkf", 0.02), ("map", 0.05)])
 def test_track_writes_the_json_layout(speed_csv, tmp_path, capsys, method, tolerance, truth):
     out = tmp_path / "res" / "track.json"
-    rc = torsion_cli.main(
+    rc = torsion.cli.main.main(
         ["track", str(speed_csv), "--orders", "3", "--method", method, "--json", str(out)]
     )
     assert rc == 0
@@ -49,7 +49,7 @@ def test_track_writes_the_json_layout(speed_csv, tmp_path, capsys, method, toler
 
 
 def test_plots_and_channel_selection(speed_csv, tmp_path):
-    rc = torsion_cli.main(
+    rc = torsion.cli.main.main(
         [
             "track",
             str(speed_csv),
@@ -70,16 +70,16 @@ def test_plots_and_channel_selection(speed_csv, tmp_path):
 
 
 def test_user_error_is_one_line_without_traceback(speed_csv, capsys):
-    rc = torsion_cli.main(["track", str(speed_csv), "--channels", "rear_axle"])
+    rc = torsion.cli.main.main(["track", str(speed_csv), "--channels", "rear_axle"])
     err = capsys.readouterr().err
     assert rc == 2 and "rear_axle" in err and "Traceback" not in err
-    rc = torsion_cli.main(["track", str(speed_csv), "--orders", "3,x"])
+    rc = torsion.cli.main.main(["track", str(speed_csv), "--orders", "3,x"])
     assert rc == 2 and "--orders" in capsys.readouterr().err
 
 
 def test_registration_imports_nothing_heavy():
     code = (
-        "import sys, argparse; import ingest.tracking.cli as c; "
+        "import sys, argparse; import torsion.cli.track as c; "
         "c.register(argparse.ArgumentParser().add_subparsers()); "
         "print(sorted(m for m in ('numpy', 'scipy', 'matplotlib') if m in sys.modules))"
     )

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.tracking.fluctuation import (
+from torsion.ingest.tracking.fluctuation import (
     clutch_relative_speed,
     reference_angle_rev,
     rms,

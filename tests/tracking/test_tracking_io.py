@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.tracking.errors import SpeedFileError
-from ingest.tracking.io import load_run, read_speed_csv
+from torsion.ingest.tracking.errors import SpeedFileError
+from torsion.ingest.tracking.io import load_run, read_speed_csv
 
 
 def _write(path, header, rows):
@@ -111,8 +110,8 @@ def test_ingested_run_directory(tmp_path):
 
 
 def test_mcap_test_log_round_trip(tmp_path):
-    testlog = pytest.importorskip("ingest.testlog")
-    from ingest.types import SampledChannel, TestLog
+    testlog = pytest.importorskip("torsion.ingest.testlog")
+    from torsion.ingest.types import SampledChannel, TestLog
 
     rate = 1000.0
     t = np.arange(2000) / rate

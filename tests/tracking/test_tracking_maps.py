@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.tracking import track_run
-from ingest.tracking.maps import tracking_points
+from torsion.ingest.tracking import track_run
+from torsion.ingest.tracking.maps import tracking_points
 
 
 def test_tracking_points_run_up_and_run_down():
@@ -72,7 +71,7 @@ def test_order_map_and_frequency_map_agree_on_lines_and_cuts(slow_run, truth):
 def test_map_of_a_stationary_order_reads_its_amplitude_with_each_correction(truth):
     # Constant 3rd-order amplitude 10 rpm peak: amplitude correction reads ~10 at the ridge line
     # (the order map puts order 3 exactly on a line); energy correction reads 10 × 1.63 / 2.
-    from ingest.tracking import synthetic as sy
+    from torsion.ingest.tracking import synthetic as sy
 
     ch = {"gearbox_input": sy.SyntheticChannel([sy.OrderComponent(3.0, 10.0)])}
     run = sy.swept_run(ch, 800, 1600, 10.0, truth.rate_hz)

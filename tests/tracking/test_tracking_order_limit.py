@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from ingest.tracking import track_run
-from ingest.tracking.errors import TrackingError
-from ingest.tracking.io import read_speed_csv
+from torsion.ingest.tracking import track_run
+from torsion.ingest.tracking.errors import TrackingError
+from torsion.ingest.tracking.io import read_speed_csv
 
 
 def _run_csv(folder, teeth):

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.tracking.spectrum import (
+from torsion.ingest.tracking.spectrum import (
     amplitude_spectrum,
     averaged_spectrum,
     correction_factors,

@@ -7,9 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
-from ingest.tracking import TrackingError, track_run, track_speeds
-from ingest.tracking import synthetic as sy
+from torsion.ingest.tracking import TrackingError, track_run, track_speeds
+from torsion.ingest.tracking import synthetic as sy
 
 
 def _two_channel_run():

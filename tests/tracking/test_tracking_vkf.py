@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from ingest.tracking import synthetic as sy
-from ingest.tracking import track_run, vold_kalman
-from ingest.tracking.fluctuation import reference_angle_rev
-from ingest.tracking.vkf import _banded_system, vkf_normal_matrix, weight_for_bandwidth
+from torsion.ingest.tracking import synthetic as sy
+from torsion.ingest.tracking import track_run, vold_kalman
+from torsion.ingest.tracking.fluctuation import reference_angle_rev
+from torsion.ingest.tracking.vkf import _banded_system, vkf_normal_matrix, weight_for_bandwidth
 
 RATE = 1024.0
 

@@ -1,7 +1,7 @@
 """The ``torsion`` command line: a thin layer that parses arguments and calls the packages.
 
-Each package that offers commands has a ``cli`` module with ``register(subparsers)``; it adds its
-subcommands and sets ``func`` on each. Registration imports nothing heavy: the work (numpy, scipy,
+Each module of :mod:`torsion.cli` has ``register(subparsers)``; it adds its subcommands and sets
+``func`` on each. Registration imports nothing heavy: the work (numpy, scipy,
 python-can, matplotlib …) is imported inside the command functions, so ``torsion --help`` is fast.
 """
 
@@ -13,12 +13,12 @@ import sys
 
 # Packages whose ``cli`` module adds subcommands, in the order of the pipeline.
 COMMAND_MODULES = (
-    "model.cli",
-    "ingest.cli",
-    "ingest.tracking.cli",
-    "calib.cli",
-    "reports.cli",
-    "reports.demo",
+    "torsion.cli.model",
+    "torsion.cli.ingest",
+    "torsion.cli.track",
+    "torsion.cli.calibrate",
+    "torsion.cli.report",
+    "torsion.cli.demo",
 )
 
 
@@ -26,11 +26,18 @@ class UserError(Exception):
     """An error the user can act on; printed without a traceback."""
 
 
+def _version() -> str:
+    from torsion import __version__
+
+    return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="torsion",
         description="Torsional-vibration workbench: test logs to calibrated powertrain models.",
     )
+    parser.add_argument("--version", action="version", version=f"torsion {_version()}")
     parser.add_argument(
         "--debug", action="store_true", help="show the full traceback when a command fails"
     )

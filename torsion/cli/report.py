@@ -63,7 +63,7 @@ def register(subparsers) -> None:
 def run_report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .report.html import write_report
+    from torsion.reports.report.html import write_report
 
     places = [p.strip() for p in args.places.split(",") if p.strip()]
     if not places:
@@ -92,7 +92,7 @@ def run_report(args: argparse.Namespace) -> int:
         f"{stats.bytes / 1e6:.1f} MB, {stats.warnings} warnings ({stats.seconds:.1f} s)"
     )
     if args.rrd:
-        from .recording import record_results
+        from torsion.reports.recording import record_results
 
         path = record_results(results_dir, args.rrd, colormap_places=places, preset=args.preset)
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it with 'rerun {path}'")

@@ -156,8 +156,8 @@ def run_track(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from .io import load_run
-    from .track import track_run
+    from torsion.ingest.tracking.io import load_run
+    from torsion.ingest.tracking.track import track_run
 
     channels = None
     if args.channels:
@@ -221,7 +221,7 @@ def run_track(args: argparse.Namespace) -> int:
             raise
         print(f"wrote {target}")
     if args.plot:
-        from reports.tracking_plots import write_tracking_plots
+        from torsion.reports.tracking_plots import write_tracking_plots
 
         natural = (
             _numbers(args.natural_frequencies, "--natural-frequencies")

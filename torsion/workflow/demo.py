@@ -7,7 +7,7 @@ with the calibrated model and track it -> HTML report and rerun recording. Print
 and a summary table: per gear the measured, preset and calibrated resonance; the recovered
 parameters against the hidden truth the sample data were made with.
 
-It lives in ``reports`` because it composes every other package (nothing imports upward).
+It is a workflow: it composes every package below it (ingest, model, calib, reports).
 """
 
 from __future__ import annotations
@@ -17,22 +17,16 @@ import sys
 import time
 from pathlib import Path
 
-SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+def sample_folder() -> Path:
+    """The shipped sample campaign (package data of :mod:`torsion.sample_data`)."""
+    from importlib import resources
+
+    return Path(str(resources.files("torsion.sample_data")))
+
+
 DEFAULT_OUT = "torsion-demo"
 PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "demo",
-        help="run the whole workbench on the shipped sample campaign (simulated data)",
-        description=__doc__.split("\n\n")[1],
-    )
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default {DEFAULT_OUT})")
-    p.add_argument("--sample", default=str(SAMPLE), help="sample campaign folder (manifest.toml)")
-    p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=cmd_demo)
 
 
 def _step(text: str, quiet: bool) -> float:
@@ -43,9 +37,9 @@ def _step(text: str, quiet: bool) -> float:
 
 def _track_job(job):
     """Track one run CSV and write its tracking JSON (process-pool job)."""
-    from ingest.tracking import track_run
-    from ingest.tracking.io import read_speed_csv
-    from model.io import write_json
+    from torsion.ingest.tracking import track_run
+    from torsion.ingest.tracking.io import read_speed_csv
+    from torsion.model.io import write_json
 
     csv, out = job
     run = read_speed_csv(csv)
@@ -56,9 +50,9 @@ def _track_job(job):
 
 def _simulate_job(job):
     """Simulate one case like its measured run and write the speeds CSV (process-pool job)."""
-    from model.cli import write_simulation_csv
-    from model.nonlinear import THROTTLES, Scenario, Simulator
-    from model.params import load_parameters
+    from torsion.model.nonlinear import THROTTLES, Scenario, Simulator
+    from torsion.model.params import load_parameters
+    from torsion.workflow.virtual_test import write_simulation_csv
 
     params_file, gear, load, throttle, start_rpm, end_rpm, end_s, out = job
     params = load_parameters(params_file=params_file, load=load)
@@ -80,20 +74,20 @@ def cmd_demo(args) -> int:
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from calib.campaign import Settings, calibrate
-    from calib.targets import targets_from_campaign
-    from ingest.manifest import load_manifest
-    from ingest.pipeline import ingest_batch
-    from model.errors import ParameterError
-    from model.params import load_parameters
+    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.targets import targets_from_campaign
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.model.errors import ParameterError
+    from torsion.model.params import load_parameters
 
     started = time.perf_counter()
-    sample = Path(args.sample)
+    sample = Path(args.sample) if args.sample else sample_folder()
     manifest_path = sample / "manifest.toml"
     if not manifest_path.is_file():
         raise ParameterError(
             f"{manifest_path}: the sample campaign is missing (regenerate it with "
-            "'python -m sample_data.generate')"
+            "'python -m torsion.sample_data.generate')"
         )
     out = Path(args.out)
     for part in ("ingest", "tracking", "simulation", "calibration"):
@@ -183,13 +177,13 @@ def cmd_demo(args) -> int:
 
     # 5. report and recording
     t = _step("report", quiet)
-    from reports.report.html import write_report
+    from torsion.reports.report.html import write_report
 
     stats = write_report(out, out / "report.html", workers=workers)
     timings["report"] = time.perf_counter() - t
     if not args.no_rrd:
         t = _step("recording", quiet)
-        from reports.recording import record_results
+        from torsion.reports.recording import record_results
 
         record_results(out, out / "recording.rrd")
         timings["recording"] = time.perf_counter() - t
@@ -210,9 +204,9 @@ def cmd_demo(args) -> int:
 
 
 def _print_summary(out, sample, preset, calibrated, summary, stats, timings, total, json, targeted):
-    from calib.targets import case_name, parse_throttle
-    from model.params import load_mass_kg
-    from model.powertrain import Powertrain
+    from torsion.calib.targets import case_name, parse_throttle
+    from torsion.model.params import load_mass_kg
+    from torsion.model.powertrain import Powertrain
 
     print(
         f"\nsample campaign (SIMULATED data, see {sample / 'README.md'}): "
@@ -280,13 +274,13 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
 
 
 def load_parameters_file(path):
-    from model.params import load_parameters
+    from torsion.model.params import load_parameters
 
     return load_parameters(params_file=path)
 
 
 def _display(params, key, unit):
-    from model.units import from_si
+    from torsion.model.units import from_si
 
     p = params.parameter(key)
     value = from_si(float(params.value(key)), p.si_unit, unit) if unit else float(p.value)

@@ -155,13 +155,13 @@ def register(subparsers) -> None:
 
 # ---- helpers ----------------------------------------------------------------------------------
 def _parameters(args, load=None):
-    from model.params import load_parameters
+    from torsion.model.params import load_parameters
 
     return load_parameters(args.preset, args.params, args.overrides, load)
 
 
 def _gears(args, params) -> list[int]:
-    from model.errors import ParameterError
+    from torsion.model.errors import ParameterError
 
     if str(args.gear).lower() == "all":
         return list(range(1, params.gear_count + 1))
@@ -178,7 +178,7 @@ def _loads(args) -> list[str]:
 
 
 def _orders(text: str) -> list[float]:
-    from model.errors import ParameterError
+    from torsion.model.errors import ParameterError
 
     try:
         orders = [float(o) for o in text.split(",") if o.strip()]
@@ -192,7 +192,7 @@ def _orders(text: str) -> list[float]:
 def _rpm_grid(text: str, step: float):
     import numpy as np
 
-    from model.errors import ParameterError
+    from torsion.model.errors import ParameterError
 
     try:
         lo, hi = (float(v) for v in text.split(":"))
@@ -209,7 +209,7 @@ def _rpm_grid(text: str, step: float):
 
 def _one_case(args, command: str):
     """The parameter set at the one gear and load a single-case command takes."""
-    from model.errors import ParameterError
+    from torsion.model.errors import ParameterError
 
     base = _parameters(args)
     gears = _gears(args, base)
@@ -221,10 +221,10 @@ def _one_case(args, command: str):
 def _op(train, args):
     import math
 
-    from model.linear import RPM
+    from torsion.model.linear import RPM
 
     if not 0.0 <= args.throttle <= 1.0:
-        from model.errors import ParameterError
+        from torsion.model.errors import ParameterError
 
         raise ParameterError(f"--throttle {args.throttle}: expected 0-1")
     return train.operating_point(
@@ -238,7 +238,7 @@ def _say(text: str = "") -> None:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_params(args) -> int:
-    from model.io import write_json
+    from torsion.model.io import write_json
 
     params = _parameters(args, args.load)
     rows = params.rows()
@@ -259,8 +259,8 @@ def cmd_params(args) -> int:
 
 
 def cmd_modes(args) -> int:
-    from model.io import write_json
-    from model.powertrain import Powertrain
+    from torsion.model.io import write_json
+    from torsion.model.powertrain import Powertrain
 
     base = _parameters(args)
     gears = _gears(args, base)
@@ -324,8 +324,8 @@ def _print_gear_table(results) -> None:
 
 
 def cmd_campbell(args) -> int:
-    from model.campbell import campbell
-    from model.powertrain import Powertrain
+    from torsion.model.campbell import campbell
+    from torsion.model.powertrain import Powertrain
 
     params, gear = _one_case(args, "campbell")
     train = Powertrain(params)
@@ -348,13 +348,13 @@ def cmd_campbell(args) -> int:
 
 def _write_outputs(args, result, plot: str) -> int:
     """``--json`` (the result's dict) and ``--plot`` (a figure of ``reports.modal_plots``)."""
-    from model.io import write_json
+    from torsion.model.io import write_json
 
     if args.json:
         write_json(args.json, result.to_dict())
         _say(f"wrote {args.json}")
     if args.plot:
-        from reports import modal_plots
+        from torsion.reports import modal_plots
 
         getattr(modal_plots, plot)(result, args.plot)
         _say(f"wrote {args.plot}")
@@ -362,8 +362,8 @@ def _write_outputs(args, result, plot: str) -> int:
 
 
 def cmd_response(args) -> int:
-    from model.powertrain import Powertrain
-    from model.response import order_response
+    from torsion.model.powertrain import Powertrain
+    from torsion.model.response import order_response
 
     params, gear = _one_case(args, "response")
     train = Powertrain(params)
@@ -388,8 +388,8 @@ def cmd_response(args) -> int:
 
 
 def _throttle(text: str) -> float:
-    from model.errors import ParameterError
-    from model.nonlinear import THROTTLES
+    from torsion.model.errors import ParameterError
+    from torsion.model.nonlinear import THROTTLES
 
     if str(text).lower() in THROTTLES:
         return THROTTLES[str(text).lower()]
@@ -412,9 +412,10 @@ def _progress_printer(label: str):
 def cmd_simulate(args) -> int:
     from pathlib import Path
 
-    from model.errors import ParameterError
-    from model.nonlinear import Scenario, Simulator
-    from model.sensors import DEFAULT_TEETH
+    from torsion.model.errors import ParameterError
+    from torsion.model.nonlinear import Scenario, Simulator
+    from torsion.model.sensors import DEFAULT_TEETH
+    from torsion.workflow.virtual_test import write_simulation_csv, write_simulation_testlog
 
     out = Path(args.out)
     if out.suffix.lower() not in (".csv", ".mcap"):
@@ -460,81 +461,11 @@ def cmd_simulate(args) -> int:
     )
     _say(f"wrote {out}")
     if args.rrd:
-        from reports.recording import record_simulation
+        from torsion.reports.recording import record_simulation
 
         record_simulation(result, args.rrd)
         _say(f"wrote {args.rrd}")
     return 0
-
-
-def write_simulation_csv(path, result) -> None:
-    """``time [s]``, then ``<place> [rpm]`` for the measurement places (the tracking input)."""
-    import io
-
-    import numpy as np
-
-    from model.io import write_atomic
-
-    speeds = result.place_speeds()
-    header = ",".join(["time [s]", *[f"{p} [rpm]" for p in speeds]])
-    data = np.column_stack([result.time_s, *speeds.values()])
-    buffer = io.StringIO()
-    np.savetxt(buffer, data, delimiter=",", header=header, comments="", fmt="%.9g")
-    write_atomic(path, buffer.getvalue().encode())
-
-
-def write_simulation_testlog(path, result, params, pulses: bool = False, errors=None) -> None:
-    """The run in the workbench's MCAP test-log format: speeds in rpm, damper twist, throttle,
-    engine torque, and with ``pulses`` the pickup voltages at the step rate."""
-    import numpy as np
-
-    from ingest.testlog import write_testlog
-    from ingest.types import SampledChannel, TestLog
-    from model.sensors import DEFAULT_TEETH, pickup_signal
-
-    rate = result.rate_hz
-    channels = {}
-    for place, speed in result.place_speeds().items():
-        channels[f"{place}_speed"] = SampledChannel(
-            f"{place}_speed", "rpm", 0.0, rate, speed.astype(np.float32), {"location": place}
-        )
-    channels["damper_twist"] = SampledChannel(
-        "damper_twist", "deg", 0.0, rate, result.damper_twist_deg.astype(np.float32), {}
-    )
-    channels["throttle"] = SampledChannel(
-        "throttle", "%", 0.0, rate, (100 * result.throttle).astype(np.float32), {}
-    )
-    channels["engine_torque"] = SampledChannel(
-        "engine_torque", "Nm", 0.0, rate, result.engine_torque_nm.astype(np.float32), {}
-    )
-    if pulses:
-        step_rate = 1.0 / result.step_s
-        names = {v: k for k, v in result.places.items()}
-        for inertia, angle in result.angles_rad.items():
-            place = names.get(inertia, inertia)
-            teeth = DEFAULT_TEETH.get(place, 60)
-            volts = pickup_signal(
-                angle, step_rate, teeth, errors=(errors or {}).get(place) if errors else None
-            )
-            channels[place] = SampledChannel(
-                place,
-                "V",
-                0.0,
-                step_rate,
-                volts.astype(np.float32),
-                {"location": place, "teeth": teeth},
-            )
-    metadata = {
-        "source": "simulation",
-        "vehicle": result.metadata.get("network", ""),
-        "gear": result.gear,
-        "load_kg": result.load_kg,
-        "throttle": result.scenario.throttle,
-        "scenario": result.scenario.kind,
-        "step_s": result.step_s,
-        "parameter_set": params.meta.get("name", params.origin),
-    }
-    write_testlog(path, TestLog(source=str(path), channels=channels, metadata=metadata))
 
 
 if __name__ == "__main__":  # pragma: no cover

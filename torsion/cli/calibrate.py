@@ -40,7 +40,7 @@ def _add_run_options(p: argparse.ArgumentParser, population_default: int = 30) -
 
 
 def register(subparsers) -> None:
-    from model.cli import add_model_options
+    from torsion.cli.model import add_model_options
 
     p = subparsers.add_parser(
         "calibrate",
@@ -173,11 +173,10 @@ def _help(parser) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from model.params import load_parameters
-
-    from .campaign import Reporter, Settings, calibrate
-    from .errors import CalibrationError
-    from .targets import read_targets_toml, targets_from_campaign
+    from torsion.calib.campaign import Reporter, Settings, calibrate
+    from torsion.calib.errors import CalibrationError
+    from torsion.calib.targets import read_targets_toml, targets_from_campaign
+    from torsion.model.params import load_parameters
 
     if (args.campaign is None) == (args.targets is None):
         raise CalibrationError("give either CAMPAIGN_DIR or --targets FILE.toml (one of them)")
@@ -190,7 +189,7 @@ def cmd_calibrate(args) -> int:
     if args.targets:
         targets = read_targets_toml(args.targets, base)
     else:
-        from .executor import make_executor
+        from torsion.calib.executor import make_executor
 
         executor = make_executor(args.executor, args.workers)
         try:
@@ -218,7 +217,7 @@ def cmd_calibrate(args) -> int:
     )
     print_summary(result)
     if args.rrd:
-        from reports.recording import record_calibration
+        from torsion.reports.recording import record_calibration
 
         record_calibration(args.out, args.rrd)
         print(f"wrote {args.rrd}")
@@ -260,7 +259,7 @@ def print_summary(result: dict) -> None:
 
 
 def cmd_optimize_clutch(args) -> int:
-    from .design import optimize_clutch_command
+    from torsion.calib.design import optimize_clutch_command
 
     return optimize_clutch_command(args)
 

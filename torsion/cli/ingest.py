@@ -35,9 +35,9 @@ def register(subparsers) -> None:
 def run_ingest(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .errors import IngestError
-    from .manifest import load_manifest, manifest_from_files
-    from .pipeline import ingest_batch
+    from torsion.ingest.errors import IngestError
+    from torsion.ingest.manifest import load_manifest, manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
 
     manifests = [p for p in args.inputs if Path(p).suffix.lower() == ".toml"]
     if manifests and len(args.inputs) > 1:

@@ -1,0 +1,1 @@
+"""The ``torsion`` command line: parses arguments and calls the layers below it."""
