@@ -12,6 +12,7 @@ from typing import Any
 
 _EXPORTS = {
     "track_run": "track",
+    "TrackingSettings": "settings",
     "track_speeds": "track",
     "TrackingResult": "track",
     "ChannelTracking": "track",
