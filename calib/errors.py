@@ -1,7 +1,9 @@
 """Errors of the calibration package: each message names the file, target, option or key."""
 
+from torsion.errors import TorsionError
 
-class CalibrationError(ValueError):
+
+class CalibrationError(TorsionError, ValueError):
     """Settings of a calibration that cannot be used (free parameters, bounds, methods …)."""
 
 

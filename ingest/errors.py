@@ -6,8 +6,10 @@ expected and what was found. ``torsion.cli.main`` prints them without a tracebac
 
 from __future__ import annotations
 
+from torsion.errors import TorsionError
 
-class IngestError(ValueError):
+
+class IngestError(TorsionError, ValueError):
     """A log, manifest or signal that cannot be ingested as asked."""
 
 

@@ -14,10 +14,8 @@ Outputs in ``out_dir`` (each written atomically: a temporary file, then ``os.rep
 from __future__ import annotations
 
 import json
-import os
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -29,16 +27,10 @@ from .manifest import Manifest
 
 
 def _atomic_write(path: Path, write) -> None:
-    handle = tempfile.NamedTemporaryFile(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
-    handle.close()
-    try:
-        write(handle.name)
-        os.replace(handle.name, path)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
+    from torsion.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
+        write(str(tmp))
 
 
 def _check_outputs(manifest: Manifest, out_dir: Path) -> None:

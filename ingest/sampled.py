@@ -104,27 +104,17 @@ def write_sampled_csv(path: str | os.PathLike, time_s: np.ndarray, columns: dict
 
     Atomic (temporary file, then rename), full float64 precision.
     """
-    import tempfile
-
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = ["time [s]", *columns]
     matrix = np.column_stack(
         [np.asarray(time_s, dtype=np.float64)]
         + [np.asarray(v, dtype=np.float64) for v in columns.values()]
     )
-    handle = tempfile.NamedTemporaryFile(
-        "w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False, newline=""
-    )
-    try:
+    from torsion.fileio import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:
         handle.write(",".join(names) + "\n")
         np.savetxt(handle, matrix, delimiter=",", fmt="%.17g")
-        handle.close()
-        os.replace(handle.name, path)
-    except BaseException:
-        handle.close()
-        Path(handle.name).unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import base64
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -122,9 +121,9 @@ def write_testlog(path: str | os.PathLike, testlog: TestLog) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle = tempfile.NamedTemporaryFile(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
+    from torsion.fileio import temp_name
+
+    handle = open(temp_name(path), "xb")
     try:
         writer = Writer(handle, compression=CompressionType.ZSTD)
         writer.start(profile=PROFILE, library="torsion-workbench")

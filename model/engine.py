@@ -65,6 +65,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from torsion.errors import TorsionError
+
 _RPM = math.pi / 30.0  # rad/s per rpm
 _DEG = math.pi / 180.0  # rad per deg
 _CYCLE = 4.0 * math.pi  # one four-stroke cycle [rad]
@@ -892,7 +894,7 @@ def operating_charge(speed_rad_s, throttle, engine: EngineParameters):
 # ---------------------------------------------------------------------------------------------
 # User-supplied pressure table
 # ---------------------------------------------------------------------------------------------
-class PressureTableError(ValueError):
+class PressureTableError(TorsionError, ValueError):
     """A pressure-table CSV that cannot be read; the message names file, line and column."""
 
 

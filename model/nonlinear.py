@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from torsion.errors import TorsionError
+
 from .errors import ParameterError
 from .linear import RPM, OperatingPoint, linearize
 from .modal import modal_analysis
@@ -42,7 +44,7 @@ ENERGY_NAMES = (
 )
 
 
-class SimulationError(RuntimeError):
+class SimulationError(TorsionError, RuntimeError):
     """The integration diverged; the message names the time and the element."""
 
 

@@ -16,6 +16,8 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
+from torsion.errors import TorsionError
+
 # Spellings engineers write, mapped onto the registry's names. Angles get their own dimension.
 _ALIASES = {
     "deg": "angle_degree",
@@ -43,7 +45,7 @@ _NUMBER = re.compile(
 )
 
 
-class UnitError(ValueError):
+class UnitError(TorsionError, ValueError):
     """A quantity whose number or unit cannot be read, or whose unit has the wrong dimension."""
 
 

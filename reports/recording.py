@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -54,8 +53,9 @@ def _recording(path: str | Path, name: str) -> Iterator[Any]:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    from torsion.fileio import temp_name
+
+    tmp = str(temp_name(path))
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
     try:
         rec.save(tmp)

@@ -13,3 +13,8 @@ try:
     __version__ = _metadata.version("torsion-workbench")
 except _metadata.PackageNotFoundError:  # running from a source tree that was not installed
     __version__ = "0+unknown"
+
+# numba's cache next to the package, or a writable folder in a read-only install (before numba)
+from torsion.deploy import prepare_environment as _prepare
+
+_prepare()

@@ -22,8 +22,69 @@ COMMAND_MODULES = (
 )
 
 
-class UserError(Exception):
-    """An error the user can act on; printed without a traceback."""
+# options naming what a command reads and what it writes (the check that no output is an input)
+INPUT_OPTIONS = (
+    "inputs",
+    "file",
+    "params",
+    "pressure_table",
+    "dbc",
+    "campaign",
+    "targets",
+    "results_dir",
+)
+OUTPUT_OPTIONS = {
+    "out": "--out",
+    "json": "--json",
+    "plot": "--plot",
+    "html": "--html",
+    "rrd": "--rrd",
+}
+# outputs that are folders, per command (the others are files)
+FOLDER_OUTPUTS = {
+    "ingest": {"--out"},
+    "calibrate": {"--out"},
+    "demo": {"--out"},
+    "optimize": {"--out"},
+    "track": {"--plot"},
+}
+
+BUG_REPORT = "a defect of the workbench: please report it with the command line"
+
+
+def _inputs(args: argparse.Namespace) -> list[str]:
+    found: list[str] = []
+    for name in INPUT_OPTIONS:
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        found += [str(v) for v in value] if isinstance(value, list | tuple) else [str(value)]
+    return found
+
+
+def check_io(args: argparse.Namespace) -> None:
+    """No output option of the command may name (or hard-link to) one of its inputs."""
+    from torsion import fileio
+
+    outputs = {
+        flag: getattr(args, dest)
+        for dest, flag in OUTPUT_OPTIONS.items()
+        if getattr(args, dest, None)
+    }
+    inputs = _inputs(args)
+    fileio.check_outputs(
+        outputs,
+        inputs,
+        force=getattr(args, "force", False),
+        output_folders=FOLDER_OUTPUTS.get(args.command, ()),
+    )
+    fileio.clear_protected()
+    fileio.protect_inputs(inputs)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text
 
 
 def _version() -> str:
@@ -50,6 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # that package offers no commands yet
             raise
         module.register(subparsers)
+    for name, sub in subparsers.choices.items():
+        dests = {action.dest for action in sub._actions}
+        if "out" in dests and "force" not in dests:
+            sub.add_argument(
+                "--force",
+                action="store_true",
+                help="overwrite an existing measured log (MCAP, MF4, BLF, ASC, TRC, .log, CAN CSV)",
+            )
+        sub.set_defaults(command=name)
     return parser
 
 
@@ -59,22 +129,49 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from torsion.errors import TorsionError
+
     try:
+        check_io(args)
         result = args.func(args)
     except BrokenPipeError:
         # the reader of our output went away (`torsion params | head`): not an error
         sys.stderr.close()
         return 0
-    except (ValueError, OSError, UserError) as exc:
-        # ValueError subclasses carry the package errors (ParameterError, NetworkError, …) whose
-        # messages name the file, key or option and what was expected.
+    except (TorsionError, ValueError, OSError) as exc:
+        # the package errors name the file, key or option and what was expected (a bare
+        # ValueError of a library check too)
         if args.debug:
             raise
-        print(f"torsion {args.command}: error: {exc}", file=sys.stderr)
+        print(f"torsion {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if args.debug:
+            raise
+        print(
+            f"torsion {args.command}: error: out of memory; make the grid, time span or output "
+            "smaller (coarser --rpm-step, shorter --end-time, lower --rate) or use a machine "
+            "with more memory",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("torsion: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a defect: one short line, the traceback only under --debug
+        if args.debug:
+            raise
+        print(
+            f"torsion {args.command}: internal error ({type(exc).__name__}: "
+            f"{_one_line(exc)[:160]}); {BUG_REPORT}; 'torsion --debug {args.command} …' "
+            "shows the traceback",
+            file=sys.stderr,
+        )
+        return 3
+    finally:
+        from torsion import fileio
+
+        fileio.clear_protected()
     return int(result or 0)
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from torsion.errors import TorsionError
+
 DESCRIPTION = """\
 Track speed channels against the reference speed: colormaps (frequency-rpm and order-rpm),
 order cuts by map (RMS band sum) or Vold-Kalman filter, and per channel and order the critical
@@ -18,7 +20,7 @@ directory). Amplitudes are speed fluctuations in rpm (peak by default; RMS = pea
 """
 
 
-class CommandLineError(ValueError):
+class CommandLineError(TorsionError, ValueError):
     """A command-line value that cannot be used; the message names the option."""
 
 
@@ -150,10 +152,7 @@ def _bandwidth(text: str | None) -> dict:
 
 
 def run_track(args: argparse.Namespace) -> int:
-    import json
-    import os
     import sys
-    import tempfile
     from pathlib import Path
 
     from torsion.ingest.tracking.io import load_run
@@ -206,19 +205,9 @@ def run_track(args: argparse.Namespace) -> int:
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if args.json:
-        target = Path(args.json)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                json.dump(result.to_json_dict(), handle, indent=1, allow_nan=False)
-                handle.write("\n")
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        from torsion.model.io import write_json
+
+        target = write_json(args.json, result.to_json_dict())
         print(f"wrote {target}")
     if args.plot:
         from torsion.reports.tracking_plots import write_tracking_plots

@@ -1,0 +1,379 @@
+"""Writing files safely: atomic writes, inputs never overwritten, results folders as units of work.
+
+- :func:`write_atomic` / :func:`atomic_path`: a temporary file in the target's folder (its name
+  within ``NAME_MAX``), then one ``os.replace``; the file gets the mode a plain ``open`` would
+  give under the process's umask (not ``mkstemp``'s 0600).
+- :func:`check_outputs`: an output option that resolves (through symlinks and hard links) to one
+  of the command's inputs is refused, naming both; an existing measured log is never overwritten
+  unless ``force``.
+- :func:`results_stage`: a stage (ingest, calibrate …) holds a lock on its folder (a second
+  writer is refused), journals every file it writes (``.torsion-journal``: while it exists the
+  folder is incomplete), removes files an earlier run of the same stage wrote and this run did
+  not, never touches other files, and writes its index ``.torsion-stage.json`` last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import secrets
+import time
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from torsion.errors import OutputError
+
+NAME_MAX = 255
+LOCK_NAME = ".torsion.lock"
+JOURNAL_NAME = ".torsion-journal"
+INDEX_NAME = ".torsion-stage.json"
+
+# suffixes of measured logs: never overwritten by a command without --force
+LOG_SUFFIXES = {".mcap", ".mf4", ".blf", ".asc", ".trc", ".log"}
+
+# (st_dev, st_ino) -> path of every input of the running command: no atomic write replaces one
+_PROTECTED: dict[tuple[int, int], Path] = {}
+
+# in an input folder, files of these kinds are outputs (report.html, recording.rrd, plots)
+DATA_SUFFIXES_SKIPPED = {".html", ".rrd", ".png", ".svg"}
+
+
+def protect_inputs(inputs: Iterable[str | os.PathLike]) -> None:
+    """Register the command's inputs (files, and the data files in input folders)."""
+    for value in inputs:
+        if value is None or str(value) == "":
+            continue
+        source = Path(value)
+        paths = (
+            (p for p in _files_under(source) if p.suffix.lower() not in DATA_SUFFIXES_SKIPPED)
+            if source.is_dir()
+            else [source]
+        )
+        for p in paths:
+            with contextlib.suppress(OSError):
+                st = p.stat()
+                _PROTECTED[(st.st_dev, st.st_ino)] = p
+
+
+def clear_protected() -> None:
+    _PROTECTED.clear()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def temp_name(path: Path) -> Path:
+    """A hidden temporary name next to ``path``, within NAME_MAX bytes whatever its length."""
+    tag = secrets.token_hex(4)
+    stem = path.name
+    room = NAME_MAX - len(f"..{tag}.tmp".encode())
+    encoded = stem.encode("utf-8", "surrogateescape")
+    if len(encoded) > room:
+        stem = encoded[:room].decode("utf-8", "ignore")
+    return path.with_name(f".{stem}.{tag}.tmp")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``path`` in one rename."""
+    path = Path(path)
+    source = _protected_input(path) if _PROTECTED else None
+    if source is not None:
+        raise OutputError(f"{path}: is the input {source}; refusing to overwrite an input")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _journal(path)
+    tmp = temp_name(path)
+    try:
+        yield tmp
+        if tmp.exists():
+            os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def _protected_input(path: Path) -> Path | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return _PROTECTED.get((st.st_dev, st.st_ino))
+
+
+def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename); returns ``path``."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+    return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    return write_atomic(path, text.encode("utf-8"))
+
+
+# --- inputs are never outputs --------------------------------------------------------------
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def is_measured_log(path: Path) -> bool:
+    """A log a measurement produced: a CAN/test-log suffix, or a CSV that is not a speed CSV."""
+    suffix = path.suffix.lower()
+    if suffix in LOG_SUFFIXES:
+        return True
+    if suffix == ".csv":
+        try:
+            with open(path, encoding="utf-8", errors="replace") as handle:
+                head = handle.readline().strip().lower()
+        except OSError:
+            return False
+        # python-can's CSV log format; the workbench's own CSVs start with "time [s]"
+        return head.startswith("timestamp,arbitration_id")
+    return False
+
+
+def _files_under(folder: Path, limit: int = 20000) -> Iterator[Path]:
+    count = 0
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            count += 1
+            if count > limit:
+                return
+            yield Path(root) / name
+
+
+def check_outputs(
+    outputs: dict[str, Any],
+    inputs: Iterable[str | os.PathLike],
+    *,
+    force: bool = False,
+    output_folders: Iterable[str] = (),
+) -> None:
+    """Refuse an output that is one of the inputs (resolved, through symlinks and hard links).
+
+    ``outputs`` maps an option (``--json``) to its path; ``inputs`` are the files and folders the
+    command reads. A folder input protects the data files inside it. ``output_folders`` names the
+    options that are folders. An existing measured log (:data:`LOG_SUFFIXES`, CAN CSV) is refused
+    unless ``force``.
+    """
+    input_paths = [Path(p) for p in inputs if p is not None and str(p) != ""]
+    folders = set(output_folders)
+    for option, value in outputs.items():
+        if value is None or str(value) == "":
+            continue
+        out = Path(value)
+        resolved = out.resolve()
+        for source in input_paths:
+            if not source.exists():
+                continue
+            if source.is_dir():
+                src = source.resolve()
+                if option in folders:
+                    if resolved == src:
+                        raise OutputError(
+                            f"{option} {out}: is the input folder {source}; choose another folder"
+                        )
+                    continue
+                if out.exists() and out.is_file() and resolved.is_relative_to(src):
+                    for inner in _files_under(src):
+                        if inner.suffix.lower() in DATA_SUFFIXES_SKIPPED:
+                            continue  # outputs of the command itself
+                        if _same_file(out, inner):
+                            raise OutputError(
+                                f"{option} {out}: would overwrite the input {inner} (in {source})"
+                            )
+                continue
+            if resolved == source.resolve() or _same_file(out, source):
+                raise OutputError(
+                    f"{option} {out}: is the input {source} (the same file); refusing to "
+                    "overwrite an input, choose another output"
+                )
+        if option not in folders and out.is_file() and not force and is_measured_log(out):
+            raise OutputError(
+                f"{option} {out}: the file exists and is a measured log; refusing to overwrite "
+                "it (give --force to replace it)"
+            )
+
+
+# --- results folders as units of work ---------------------------------------------------------
+
+_ACTIVE: list[Stage] = []
+
+
+def _journal(path: Path) -> None:
+    for stage in _ACTIVE:
+        stage.record(path)
+
+
+class Stage:
+    """One run of a stage in its results folder (use :func:`results_stage`)."""
+
+    def __init__(self, folder: Path, name: str, keep_stale: bool) -> None:
+        self.folder = folder
+        self.root = folder.resolve()
+        self.name = name
+        self.keep_stale = keep_stale
+        self.written: set[str] = set()
+        self._journal_handle = None
+        self._lock_fd: int | None = None
+
+    def record(self, path: Path) -> None:
+        try:
+            rel = path.resolve().relative_to(self.root).as_posix()
+        except ValueError:
+            return  # not inside this stage's folder
+        if rel in self.written or self._journal_handle is None:
+            return
+        self.written.add(rel)
+        self._journal_handle.write(rel + "\n")
+        self._journal_handle.flush()
+        os.fsync(self._journal_handle.fileno())
+
+    # the lock is an flock: the kernel releases it when the process dies, even under kill -9
+    def _lock(self) -> None:
+        import fcntl
+
+        path = self.folder / LOCK_NAME
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                holder = ""
+                with contextlib.suppress(OSError):
+                    holder = path.read_text(encoding="utf-8").strip()
+                raise OutputError(
+                    f"{self.folder}: another torsion command is writing this results folder"
+                    + (f" ({holder})" if holder else "")
+                    + "; wait for it to finish or choose another folder"
+                ) from None
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{self.name} pid {os.getpid()}".encode())
+        self._lock_fd = fd
+
+    def _previous_files(self) -> set[str]:
+        files: set[str] = set()
+        index = self.folder / INDEX_NAME
+        with contextlib.suppress(OSError, ValueError):
+            data = json.loads(index.read_text(encoding="utf-8"))
+            stages = data.get("stages", {})
+            files |= set(stages.get(self.name, {}).get("files", []))
+        journal = self.folder / JOURNAL_NAME
+        with contextlib.suppress(OSError):
+            lines = journal.read_text(encoding="utf-8").splitlines()
+            if lines and lines[0].startswith("#"):
+                header = json.loads(lines[0][1:])
+                if header.get("stage") == self.name:
+                    files |= {line for line in lines[1:] if line}
+        return files
+
+    def _remove_orphan_temps(self, files: Iterable[str]) -> None:
+        """Temporary files of an interrupted write (``.<name>.<8 hex>.tmp``) of a stage file."""
+        for rel in files:
+            target = self.folder / rel
+            parent = target.parent
+            if not parent.is_dir():
+                continue
+            prefix = temp_name(target).name[:-13]
+            for candidate in parent.glob(".*.tmp"):
+                name = candidate.name
+                if name.startswith(prefix) and len(name) == len(prefix) + 13:
+                    with contextlib.suppress(OSError):
+                        candidate.unlink()
+
+    def open(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._lock()
+        self.previous = self._previous_files()
+        self._remove_orphan_temps(self.previous)
+        header = {"stage": self.name, "pid": os.getpid(), "started": time.time()}
+        journal = self.folder / JOURNAL_NAME
+        self._journal_handle = open(journal, "w", encoding="utf-8")
+        self._journal_handle.write("#" + json.dumps(header) + "\n")
+        for rel in sorted(self.previous):
+            # earlier files stay listed until the index replaces them: a crash keeps them known
+            self._journal_handle.write(rel + "\n")
+        self._journal_handle.flush()
+        os.fsync(self._journal_handle.fileno())
+        self.written = set()
+
+    def commit(self) -> None:
+        stale = set() if self.keep_stale else self.previous - self.written
+        for rel in sorted(stale):
+            target = self.folder / rel
+            with contextlib.suppress(OSError):
+                if target.is_file() or target.is_symlink():
+                    target.unlink()
+        kept = self.written | (self.previous if self.keep_stale else set())
+        index = self.folder / INDEX_NAME
+        data: dict[str, Any] = {"format": 1, "stages": {}}
+        with contextlib.suppress(OSError, ValueError):
+            data = json.loads(index.read_text(encoding="utf-8"))
+        data.setdefault("stages", {})[self.name] = {
+            "files": sorted(kept),
+            "completed": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        handle, self._journal_handle = self._journal_handle, None  # the index is not journaled
+        write_atomic(index, (json.dumps(data, indent=1) + "\n").encode())
+        handle.close()
+        (self.folder / JOURNAL_NAME).unlink()
+
+    def close(self) -> None:
+        if self._journal_handle is not None:
+            self._journal_handle.close()
+            self._journal_handle = None
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+
+@contextlib.contextmanager
+def results_stage(folder: str | os.PathLike, name: str, *, keep_stale: bool = False):
+    """Run a stage in ``folder`` as a unit of work (see the module docstring).
+
+    On an exception the journal stays: the folder is reported incomplete until a re-run.
+    ``keep_stale`` (a resumed run) keeps the files of the earlier run.
+    """
+    stage = Stage(Path(folder), name, keep_stale)
+    stage.open()
+    _ACTIVE.append(stage)
+    try:
+        yield stage
+        _ACTIVE.remove(stage)
+        stage.commit()
+    finally:
+        if stage in _ACTIVE:
+            _ACTIVE.remove(stage)
+        stage.close()
+
+
+def incomplete_stage(folder: str | os.PathLike) -> str | None:
+    """The name of the stage whose run in ``folder`` did not finish, or None."""
+    journal = Path(folder) / JOURNAL_NAME
+    if not journal.is_file():
+        return None
+    try:
+        first = journal.read_text(encoding="utf-8").splitlines()[0]
+        return str(json.loads(first[1:]).get("stage", "unknown"))
+    except (OSError, ValueError, IndexError):
+        return "unknown"
