@@ -39,6 +39,143 @@ from typing import Any
 from .errors import ManifestError
 
 THROTTLES = ("wot", "pot")
+LOAD_WORDS = ("empty", "full")
+DEFAULT_GEARS = (1, 16)  # the preset truck's gearbox; a campaign may give its own `gears`
+
+CAMPAIGN_KEYS = {
+    "name",
+    "vehicle",
+    "description",
+    "load",
+    "throttle",
+    "gear",
+    "gears",
+    "speed_rate_hz",
+    "dbc",
+    "gear_ratios",
+    "stream_above_mb",
+}
+SENSOR_KEYS = {
+    "channel",
+    "location",
+    "teeth",
+    "keep_orders",
+    "compensate",
+    "calibration_s",
+    "missing",
+    "index",
+}
+FILE_KEYS = {"path", "gear", "load", "throttle", "dbc", "channels"}
+RUN_KEYS = {"run", "gear", "load", "throttle"}
+
+
+def _unknown_keys(table: dict, known: set[str], where: str) -> None:
+    import difflib
+
+    for key in table:
+        if key in known:
+            continue
+        close = difflib.get_close_matches(str(key), sorted(known), n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else f" (known: {', '.join(sorted(known))})"
+        raise ManifestError(f"{where}: unknown key {key!r}{hint}")
+
+
+def _table(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ManifestError(f"{where}: must be a table, found {type(value).__name__} {value!r}")
+    return value
+
+
+def _tables(data: dict, key: str, where: str) -> list[dict]:
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise ManifestError(
+            f"{where}: [[{key}]] must be an array of tables, found a {type(value).__name__}"
+        )
+    for number, item in enumerate(value, start=1):
+        _table(item, f"{where}: {key}[{number}]")
+    return value
+
+
+def _string(value: Any, where: str, key: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ManifestError(f"{where}: {key} must be a text, found {value!r}")
+    return value
+
+
+def _gear_range(campaign: dict, where: str) -> tuple[int, int]:
+    gears = campaign.get("gears")
+    if gears is None:
+        return DEFAULT_GEARS
+    if (
+        not isinstance(gears, list)
+        or len(gears) != 2
+        or not all(isinstance(g, int) and not isinstance(g, bool) for g in gears)
+        or not 1 <= gears[0] <= gears[1]
+    ):
+        raise ManifestError(f"{where}: campaign.gears must be [first, last] gear, found {gears!r}")
+    return gears[0], gears[1]
+
+
+def _check_gear(value: Any, where: str, gears: tuple[int, int]) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ManifestError(f"{where}: gear must be a whole number, found {value!r}")
+    if not gears[0] <= value <= gears[1]:
+        raise ManifestError(
+            f"{where}: gear {value} does not exist (gears {gears[0]}-{gears[1]}; a campaign of "
+            "another vehicle gives its range as campaign.gears = [first, last])"
+        )
+    return value
+
+
+def check_load(value: Any, where: str) -> str | None:
+    """``empty``, ``full``, or a mass: a number [kg] or a text such as ``"30 t"``/``"30000 kg"``."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ManifestError(f"{where}: load must be empty, full or a mass, found {value!r}")
+    if isinstance(value, int | float):
+        mass = float(value)
+    else:
+        if not isinstance(value, str):
+            raise ManifestError(f"{where}: load must be empty, full or a mass, found {value!r}")
+        text = value.strip().lower()
+        if text in LOAD_WORDS:
+            return text
+        number, _, unit = text.partition(" ")
+        scale = {"": 1.0, "kg": 1.0, "t": 1000.0}.get(unit.strip())
+        try:
+            mass = float(number) * (scale if scale is not None else float("nan"))
+        except ValueError:
+            mass = float("nan")
+        if scale is None or not mass == mass:
+            raise ManifestError(
+                f"{where}: load {value!r} is not a known load (empty, full, or a mass such as "
+                "30000 or '30 t')"
+            )
+    import math
+
+    if not math.isfinite(mass) or mass <= 0:
+        raise ManifestError(f"{where}: load mass must be positive and finite, found {value!r}")
+    return str(value)
+
+
+def _check_throttle(value: Any, where: str) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or value.lower() not in THROTTLES:
+        raise ManifestError(f"{where}: throttle must be one of {THROTTLES}, found {value!r}")
+    return value.lower()
+
+
+def _number(value: Any, where: str, key: str) -> float:
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ManifestError(f"{where}: {key} must be a number, found {value!r}")
+    return float(value)
 
 
 @dataclass
@@ -65,15 +202,6 @@ class Manifest:
     stream_above_mb: float = 512.0
 
 
-def _check_throttle(value: Any, where: str) -> str | None:
-    if value is None:
-        return None
-    text = str(value).lower()
-    if text not in THROTTLES:
-        raise ManifestError(f"{where}: throttle must be one of {THROTTLES}, found {value!r}")
-    return text
-
-
 def load_manifest(path: str | Path) -> Manifest:
     """Read and check a campaign manifest; errors name the file and the key."""
     path = Path(path)
@@ -84,21 +212,48 @@ def load_manifest(path: str | Path) -> Manifest:
     except OSError as exc:
         raise ManifestError(f"{path}: cannot read the manifest: {exc}") from exc
     base = path.parent
-    campaign = data.get("campaign", {})
-    if not isinstance(campaign, dict):
-        raise ManifestError(f"{path}: [campaign] must be a table")
     known = {"campaign", "sensors", "files", "runs"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ManifestError(f"{path}: unknown sections {unknown} (known: {sorted(known)})")
+    _unknown_keys(data, known, f"{path}: section")
+    campaign = _table(data.get("campaign", {}), f"{path}: [campaign]")
+    _unknown_keys(campaign, CAMPAIGN_KEYS, f"{path}: [campaign]")
+    gears = _gear_range(campaign, str(path))
+    _check_gear(campaign.get("gear"), f"{path}: [campaign]", gears)
+    check_load(campaign.get("load"), f"{path}: [campaign]")
+    _check_throttle(campaign.get("throttle"), f"{path}: [campaign]")
+    for key in ("name", "vehicle", "description", "dbc"):
+        if key in campaign:
+            _string(campaign[key], f"{path}: [campaign]", key)
     sensors: dict[str, dict[str, Any]] = {}
-    for number, sensor in enumerate(data.get("sensors", []), start=1):
+    for number, sensor in enumerate(_tables(data, "sensors", str(path)), start=1):
         where = f"{path}: sensors[{number}]"
+        _unknown_keys(sensor, SENSOR_KEYS, where)
         if "channel" not in sensor:
             raise ManifestError(f"{where}: missing key 'channel'")
+        _string(sensor["channel"], where, "channel")
+        if "location" in sensor:
+            _string(sensor["location"], where, "location")
+        if "index" in sensor:
+            _string(sensor["index"], where, "index")
         teeth = sensor.get("teeth")
-        if teeth is not None and (not isinstance(teeth, int) or teeth < 1):
+        if teeth is not None and (
+            isinstance(teeth, bool) or not isinstance(teeth, int) or teeth < 1
+        ):
             raise ManifestError(f"{where}: teeth must be a positive integer, found {teeth!r}")
+        missing = sensor.get("missing")
+        if missing is not None and (
+            isinstance(missing, bool)
+            or not isinstance(missing, int)
+            or missing < 0
+            or (isinstance(teeth, int) and missing >= teeth)
+        ):
+            raise ManifestError(
+                f"{where}: missing (teeth left out of the wheel) must be a whole number from 0 "
+                f"to teeth - 1, found {missing!r}"
+            )
+        if "compensate" in sensor and not isinstance(sensor["compensate"], bool):
+            raise ManifestError(
+                f"{where}: compensate must be true or false, found {sensor['compensate']!r}"
+            )
         keep = sensor.get("keep_orders")
         if keep is not None and (
             not isinstance(keep, list)
@@ -111,7 +266,10 @@ def load_manifest(path: str | Path) -> Manifest:
             )
         window = sensor.get("calibration_s")
         if window is not None and (
-            not isinstance(window, list) or len(window) != 2 or not window[0] < window[1]
+            not isinstance(window, list)
+            or len(window) != 2
+            or not all(isinstance(w, int | float) and not isinstance(w, bool) for w in window)
+            or not window[0] < window[1]
         ):
             raise ManifestError(
                 f"{where}: calibration_s must be [start, end] in s, found {window!r}"
@@ -120,43 +278,61 @@ def load_manifest(path: str | Path) -> Manifest:
         meta.setdefault("location", sensor["channel"])
         sensors[str(sensor["channel"])] = meta
     files = []
-    entries = data.get("files", [])
+    entries = _tables(data, "files", str(path))
     if not entries:
         raise ManifestError(f"{path}: no [[files]] entries")
     for number, entry in enumerate(entries, start=1):
         where = f"{path}: files[{number}]"
+        _unknown_keys(entry, FILE_KEYS, where)
         if "path" not in entry:
             raise ManifestError(f"{where}: missing key 'path'")
-        gear = entry.get("gear", campaign.get("gear"))
+        _string(entry["path"], where, "path")
+        if "dbc" in entry:
+            _string(entry["dbc"], where, "dbc")
+        channels = entry.get("channels")
+        if channels is not None and (
+            not isinstance(channels, list) or not all(isinstance(c, str) for c in channels)
+        ):
+            raise ManifestError(f"{where}: channels must be a list of names, found {channels!r}")
+        gear = _check_gear(entry.get("gear", campaign.get("gear")), where, gears)
+        load = check_load(entry.get("load", campaign.get("load")), where)
         files.append(
             FileEntry(
                 path=(base / entry["path"]).resolve(),
-                gear=int(gear) if gear is not None else None,
-                load=str(entry["load"]) if "load" in entry else campaign.get("load"),
+                gear=gear,
+                load=load,
                 throttle=_check_throttle(entry.get("throttle", campaign.get("throttle")), where),
                 dbc=(base / entry["dbc"]).resolve() if "dbc" in entry else None,
-                channels=entry.get("channels"),
+                channels=channels,
             )
         )
     overrides = {}
-    for number, run in enumerate(data.get("runs", []), start=1):
+    for number, run in enumerate(_tables(data, "runs", str(path)), start=1):
         where = f"{path}: runs[{number}]"
+        _unknown_keys(run, RUN_KEYS, where)
         if "run" not in run:
             raise ManifestError(f"{where}: missing key 'run' (the run name as in runs.csv)")
+        _string(run["run"], where, "run")
         values = {k: v for k, v in run.items() if k != "run"}
-        bad = sorted(set(values) - {"gear", "load", "throttle"})
-        if bad:
-            raise ManifestError(f"{where}: unknown keys {bad} (known: gear, load, throttle)")
         if "throttle" in values:
             values["throttle"] = _check_throttle(values["throttle"], where)
+        if "gear" in values:
+            values["gear"] = _check_gear(values["gear"], where, gears)
+        if "load" in values:
+            values["load"] = check_load(values["load"], where)
         overrides[str(run["run"])] = values
     ratios = campaign.get("gear_ratios")
+    if ratios is not None:
+        _table(ratios, f"{path}: campaign.gear_ratios")
     try:
         gear_ratios = {int(k): float(v) for k, v in ratios.items()} if ratios else None
     except (TypeError, ValueError) as exc:
         raise ManifestError(f"{path}: campaign.gear_ratios must map gear to ratio: {exc}") from exc
+    for gear, ratio in (gear_ratios or {}).items():
+        if not ratio > 0 or ratio == float("inf"):
+            raise ManifestError(f"{path}: campaign.gear_ratios.{gear} must be positive, {ratio}")
     rate = campaign.get("speed_rate_hz", 4096.0)
-    if not isinstance(rate, int | float) or rate <= 0:
+    if _number(rate, f"{path}: [campaign]", "speed_rate_hz") <= 0:
         raise ManifestError(f"{path}: campaign.speed_rate_hz must be a positive number [Hz]")
     stream = campaign.get("stream_above_mb", 512.0)
     if isinstance(stream, bool) or not isinstance(stream, int | float) or stream < 0:

@@ -133,7 +133,23 @@ def ingest_batch(
     strict: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Ingest every file of ``manifest`` into ``out_dir``; returns the summary (also written)."""
+    """Ingest every file of ``manifest`` into ``out_dir``; returns the summary (also written).
+
+    The folder is a unit of work (:func:`torsion.fileio.results_stage`): a second ingest into it
+    is refused while one runs, and a crash leaves it marked incomplete until a re-run.
+    """
+    from torsion.fileio import results_stage
+
+    out_dir = Path(out_dir)
+    _check_outputs(manifest, out_dir)
+    # a unit of work: locked, journaled, stale runs of an earlier ingest removed, index last
+    with results_stage(out_dir, "ingest"):
+        return _ingest_into(manifest, out_dir, dbc, strict, progress)
+
+
+def _ingest_into(
+    manifest: Manifest, out_dir: Path, dbc: str | Path | None, strict: bool, progress: bool
+) -> dict[str, Any]:
     import pandas as pd
 
     from . import j1939
@@ -141,9 +157,6 @@ def ingest_batch(
     from .runs import apply_overrides, find_runs, gear_shifts, runs_table
     from .sampled import write_sampled_csv
 
-    out_dir = Path(out_dir)
-    _check_outputs(manifest, out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
     summary: dict[str, Any] = {

@@ -483,10 +483,46 @@ def _parse_cli_value(raw: str) -> Any:
         return raw
 
 
+# physics at the edge, by the name of the key's last part: a loss (damping, hysteresis, friction)
+# cannot be negative; a size, ratio, mass, inertia, stiffness or capacity must be positive
+_NON_NEGATIVE_WORDS = ("damping", "hysteresis", "friction", "viscous")
+_POSITIVE_WORDS = (
+    "radius",
+    "ratio",
+    "mass",
+    "inertia",
+    "stiffness",
+    "capacity",
+    "speed_scale",
+    "duration",
+)
+
+
+def physical_sign(key: str) -> str:
+    """``"non-negative"``, ``"positive"`` or ``""`` for a parameter key."""
+    name = key.rsplit(".", 1)[-1].lower()
+    if any(word in name for word in _NON_NEGATIVE_WORDS):
+        return "non-negative"
+    if any(word in name for word in _POSITIVE_WORDS):
+        return "positive"
+    return ""
+
+
 def _check_value(p: Parameter, where: str) -> None:
     values = np.atleast_1d(np.asarray(p.value, dtype=float))
     if not np.all(np.isfinite(values)):
         raise ParameterError(f"{where}: expected finite values, found {p.display_value()}")
+    sign = physical_sign(p.key)
+    if sign == "non-negative" and np.any(values < 0):
+        raise ParameterError(
+            f"{where}: a loss cannot be negative (it would feed energy in); found "
+            f"{p.display_value()} {p.unit}".rstrip()
+        )
+    if sign == "positive" and np.any(values <= 0):
+        raise ParameterError(
+            f"{where}: expected a positive value ({p.si_unit or 'ratio'}), found "
+            f"{p.display_value()} {p.unit}".rstrip()
+        )
     if p.positive and np.any(values <= 0):
         raise ParameterError(
             f"{where}: expected a positive value ({p.si_unit}), found {p.display_value()} {p.unit}"

@@ -71,6 +71,7 @@ class CampaignResults:
     calibrated_parameters: Path | None = None  # calibration/parameters.toml
     initial_parameters: Path | None = None  # parameters/preset.toml
     warnings: list[str] = field(default_factory=list)  # problems met reading the folder
+    incomplete: list[str] = field(default_factory=list)  # stage folders whose run did not finish
 
     @property
     def calibration_dir(self) -> Path:
@@ -86,8 +87,68 @@ class CampaignResults:
         )
 
 
+# the folder being read: every file read must resolve inside it (set by load_results)
+_ROOT: list[Path] = []
+
+
+def _inside(path: Path, warnings: list[str]) -> bool:
+    """True for a regular file inside the results folder; a link or name out of it is a warning."""
+    if not _ROOT:
+        return path.is_file()
+    if not (path.is_file() or path.is_symlink()):
+        return False
+    try:
+        resolved = path.resolve(strict=True)
+    except (OSError, RuntimeError):
+        warnings.append(f"{path}: a broken link; not read")
+        return False
+    if not resolved.is_relative_to(_ROOT[-1]):
+        warnings.append(f"{path}: points out of the results folder (to {resolved}); not read")
+        return False
+    if not resolved.is_file():
+        return False
+    return True
+
+
+def safe_run_name(name: str) -> bool:
+    """A run name that can be a file name: no folder separators, no '..', no control characters."""
+    return bool(
+        name
+        and name not in (".", "..")
+        and not name.startswith(".")
+        and "/" not in name
+        and "\\" not in name
+        and not any(ord(c) < 32 for c in name)
+        and len(name.encode("utf-8", "surrogateescape")) <= 200
+    )
+
+
+def _valid_tracking(data: dict[str, Any] | None, path: Path, warnings: list[str]):
+    """A tracking JSON whose ``channels`` is an object of objects (else a warning, None)."""
+    if data is None:
+        return None
+    channels = data.get("channels")
+    if channels is None:
+        return data
+    if not isinstance(channels, dict):
+        warnings.append(
+            f"{path}: 'channels' must be an object of channel name to results, found a "
+            f"{type(channels).__name__}; not used"
+        )
+        return None
+    for name, entry in channels.items():
+        orders = entry.get("orders") if isinstance(entry, dict) else None
+        if not isinstance(entry, dict) or not isinstance(orders, dict | None):
+            warnings.append(f"{path}: channel {name!r} is not a tracking result; not used")
+            return None
+        if any(not isinstance(v, dict) for v in (orders or {}).values()):
+            warnings.append(f"{path}: channel {name!r}: an order is not an object; not used")
+            return None
+    return data
+
+
 def _read_json(path: Path, warnings: list[str]) -> dict[str, Any] | None:
-    if not path.is_file():
+    if not _inside(path, warnings):
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -104,7 +165,7 @@ def _read_json(path: Path, warnings: list[str]) -> dict[str, Any] | None:
 
 
 def _read_csv_rows(path: Path, warnings: list[str]) -> list[dict[str, str]]:
-    if not path.is_file():
+    if not _inside(path, warnings):
         return []
     try:
         with open(path, encoding="utf-8-sig", newline="") as handle:
@@ -163,15 +224,44 @@ def read_convergence(path: Path, warnings: list[str]) -> dict[str, dict[str, lis
 
 
 def load_results(root: str | Path) -> CampaignResults:
-    """Read whatever parts of the results folder ``root`` exist."""
+    """Read whatever parts of the results folder ``root`` exist.
+
+    Only regular files inside ``root`` are read: a link or a run name pointing out of it is a
+    warning. A stage folder whose run did not finish (``torsion.fileio`` journal) is reported.
+    """
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(
             f"{root}: no such results folder; expected the folder written by 'torsion ingest "
             f"--out', 'torsion track --json', 'torsion calibrate --out' (see docs/results.md)"
         )
+    _ROOT.append(root.resolve())
+    try:
+        return _load(root)
+    finally:
+        _ROOT.pop()
+
+
+def incomplete_stages(root: Path) -> list[str]:
+    """Messages for each stage folder of ``root`` whose last run did not finish."""
+    from torsion.fileio import incomplete_stage
+
+    found = []
+    for folder in (root, *sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink())):
+        stage = incomplete_stage(folder)
+        if stage:
+            found.append(
+                f"{folder}: INCOMPLETE — the '{stage}' run writing this folder did not finish "
+                "(interrupted or failed); its files may mix two runs: re-run it"
+            )
+    return found
+
+
+def _load(root: Path) -> CampaignResults:
     out = CampaignResults(root=root)
     w = out.warnings
+    out.incomplete = incomplete_stages(root)
+    w += out.incomplete
     out.summary = _read_json(root / "ingest" / "summary.json", w)
 
     cases: dict[str, Case] = {}
@@ -179,6 +269,12 @@ def load_results(root: str | Path) -> CampaignResults:
         name = row.get("run", "")
         if not name:
             w.append(f"{root / 'ingest' / 'runs.csv'}: a row without a run name was skipped")
+            continue
+        if not safe_run_name(name):
+            w.append(
+                f"{root / 'ingest' / 'runs.csv'}: run name {name!r} is not a file name (folder "
+                "separators, '..' or control characters); skipped"
+            )
             continue
         cases[name] = Case(
             run=name,
@@ -190,19 +286,21 @@ def load_results(root: str | Path) -> CampaignResults:
     # Runs tracked or simulated but not in runs.csv are cases too (gear / load unknown).
     for folder in ("tracking", "simulation"):
         for path in sorted((root / folder).glob("*.json")):
-            cases.setdefault(path.stem, Case(run=path.stem))
+            if safe_run_name(path.stem) and _inside(path, w):
+                cases.setdefault(path.stem, Case(run=path.stem))
     for folder in ("ingest/runs", "simulation"):
         for path in sorted((root / folder).glob("*.csv")):
-            cases.setdefault(path.stem, Case(run=path.stem))
+            if safe_run_name(path.stem) and _inside(path, w):
+                cases.setdefault(path.stem, Case(run=path.stem))
     for case in cases.values():
         measured_csv = root / "ingest" / "runs" / f"{case.run}.csv"
         simulated_csv = root / "simulation" / f"{case.run}.csv"
-        case.measured_csv = measured_csv if measured_csv.is_file() else None
-        case.simulated_csv = simulated_csv if simulated_csv.is_file() else None
+        case.measured_csv = measured_csv if _inside(measured_csv, []) else None
+        case.simulated_csv = simulated_csv if _inside(simulated_csv, []) else None
         measured_json = root / "tracking" / f"{case.run}.json"
         simulated_json = root / "simulation" / f"{case.run}.json"
-        case.measured = _read_json(measured_json, w)
-        case.simulated = _read_json(simulated_json, w)
+        case.measured = _valid_tracking(_read_json(measured_json, w), measured_json, w)
+        case.simulated = _valid_tracking(_read_json(simulated_json, w), simulated_json, w)
         case.measured_json = measured_json if case.measured is not None else None
         case.simulated_json = simulated_json if case.simulated is not None else None
     out.cases = sorted(cases.values(), key=lambda c: c.sort_key)
@@ -211,9 +309,9 @@ def load_results(root: str | Path) -> CampaignResults:
     out.calibration = _read_json(calib / "calibration.json", w)
     out.calibration_cases = _read_csv_rows(calib / "cases.csv", w)
     out.convergence = read_convergence(calib / "convergence.csv", w)
-    if (calib / "parameters.toml").is_file():
+    if _inside(calib / "parameters.toml", w):
         out.calibrated_parameters = calib / "parameters.toml"
-    if (root / "parameters" / "preset.toml").is_file():
+    if _inside(root / "parameters" / "preset.toml", w):
         out.initial_parameters = root / "parameters" / "preset.toml"
     return out
 

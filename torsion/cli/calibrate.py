@@ -212,9 +212,12 @@ def cmd_calibrate(args) -> int:
         resume=args.resume,
         quiet=args.quiet,
     )
-    result = calibrate(
-        base, targets, args.out, args.free, args.bounds, args.prior, settings, report
-    )
+    from torsion.fileio import results_stage
+
+    with results_stage(args.out, "calibrate", keep_stale=args.resume):
+        result = calibrate(
+            base, targets, args.out, args.free, args.bounds, args.prior, settings, report
+        )
     print_summary(result)
     if args.rrd:
         from torsion.reports.recording import record_calibration

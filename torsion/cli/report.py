@@ -61,22 +61,27 @@ def register(subparsers) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
+    import sys
     from pathlib import Path
 
+    from torsion.errors import InputError
     from torsion.reports.report.html import write_report
+    from torsion.reports.report.results import incomplete_stages
 
     places = [p.strip() for p in args.places.split(",") if p.strip()]
     if not places:
-        raise ValueError("--places: give at least one place, e.g. gearbox_input")
+        raise InputError("--places: give at least one place, e.g. gearbox_input")
     for option in ("frequency_tolerance", "amplitude_tolerance"):
         if not getattr(args, option) > 0:
-            raise ValueError(f"--{option.replace('_', '-')}: expected a positive percentage")
+            raise InputError(f"--{option.replace('_', '-')}: expected a positive percentage")
     if args.workers is not None and args.workers < 1:
-        raise ValueError("--workers: expected 1 or more")
+        raise InputError("--workers: expected 1 or more")
     results_dir = Path(args.results_dir)
     if not results_dir.is_dir():
         raise FileNotFoundError(f"{results_dir}: no such results folder")
     html = Path(args.html) if args.html else results_dir / "report.html"
+    for message in incomplete_stages(results_dir):
+        print(f"warning: {message}", file=sys.stderr)
     stats = write_report(
         results_dir,
         html,
