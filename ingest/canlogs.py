@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .errors import CorruptFileError, IngestError, MalformedLineError
+from .errors import CorruptFileError, MalformedLineError
 from .types import TestLog
 
 FRAME_COLUMNS = ("time_s", "arbitration_id", "is_extended", "dlc", "data", "channel")
@@ -117,10 +117,23 @@ class LineAudit:
         self.strict = strict
         self.malformed: list[tuple[int, str]] = []
         self.line_number = 0
-        self._file = open(path, encoding="utf-8", errors="replace", newline=None)
+        self.offset = 0  # byte offset of the current line
+        self.cut: tuple[int, int] | None = None  # (line, byte) of a last line cut short
+        self._file = open(path, encoding="utf-8", errors="surrogateescape", newline="")
+
+    def _lines(self) -> Iterator[str]:
+        """Lines; a last line without its line end is a record cut short: held back."""
+        position = 0
+        for line in self._file:
+            self.offset = position
+            position += len(line.encode("utf-8", "surrogateescape"))
+            if not line.endswith(("\n", "\r")) and line.strip():
+                self.cut = (self.line_number + 1, self.offset)
+                return
+            yield line
 
     def __iter__(self) -> Iterator[str]:
-        for line in self._file:
+        for line in self._lines():
             self.line_number += 1
             reason = self.kind(line)
             if reason is None:
@@ -138,6 +151,12 @@ class LineAudit:
         if not line:
             raise StopIteration
         return line
+
+    def truncation(self, last_time: float | None) -> list[str]:
+        if self.cut is None:
+            return []
+        line, byte = self.cut
+        return [truncated_message(self.path, f"line {line}, byte {byte}", last_time)]
 
     def close(self) -> None:
         self._file.close()
@@ -324,21 +343,39 @@ def _messages_to_log(
     return TestLog(source=source, can_frames=frames, metadata=metadata or {}, warnings=warnings)
 
 
+def truncated_message(path: Path | str, where: str, last_time: float | None) -> str:
+    """The one wording of a damaged log (``ingest.errors.is_damage`` recognises it)."""
+    last = "none" if last_time is None else f"{last_time:.6f} s"
+    return (
+        f"{path}: truncated or damaged at {where}; read up to the last complete record, last "
+        f"good timestamp {last}"
+    )
+
+
 def _read_text_with(reader_class, path: Path, kind, strict: bool, **kwargs) -> tuple[list, list]:
     audit = LineAudit(path, kind, strict)
+    messages: list = []
+    damage: list[str] = []
     try:
         reader = reader_class(audit, **kwargs)
         try:
-            messages = list(reader)
+            for message in reader:
+                messages.append(message)
         except MalformedLineError:
             raise
-        except (ValueError, IndexError) as exc:
-            raise IngestError(
-                f"{path}, line {audit.line_number}: python-can could not parse the line: {exc}"
-            ) from exc
+        except (ValueError, IndexError, KeyError) as exc:
+            # python-can stops at a line it cannot parse: keep the records before it
+            last = float(messages[-1].timestamp) if messages else None
+            text = truncated_message(
+                path, f"line {audit.line_number}, byte {audit.offset} ({exc})", last
+            ).replace("truncated or damaged", "stopped reading: unreadable line")
+            if strict:
+                raise MalformedLineError(text) from exc
+            damage.append(text)
     finally:
         audit.close()
-    return messages, audit.report()
+    last = float(messages[-1].timestamp) if messages else None
+    return messages, audit.report() + damage + audit.truncation(last)
 
 
 def read_asc(path: str | os.PathLike, strict: bool = False) -> TestLog:
@@ -391,8 +428,14 @@ def _read_candump_plain(path: Path, strict: bool) -> TestLog:
     times, ids, extended, dlcs, datas, channels = [], [], [], [], [], []
     malformed: list[int] = []
     match = _CANDUMP_PLAIN.match
-    with open(path, encoding="utf-8", errors="replace") as handle:
+    cut = None
+    position = 0
+    with open(path, encoding="utf-8", errors="replace", newline="") as handle:
         for number, line in enumerate(handle, start=1):
+            offset, position = position, position + len(line.encode("utf-8", "replace"))
+            if not line.endswith(("\n", "\r")) and line.strip():
+                cut = f"line {number}, byte {offset}"  # the last record, cut short
+                break
             found = match(line)
             if found is None:
                 if not line.strip():
@@ -416,6 +459,8 @@ def _read_candump_plain(path: Path, strict: bool) -> TestLog:
         warnings.append(
             f"{path}: {len(malformed)} malformed lines skipped, first at line {_first(malformed)}"
         )
+    if cut is not None:
+        warnings.append(truncated_message(path, cut, times[-1] if times else None))
     frames = frames_table(times, ids, extended, dlcs, datas, channels)
     frames, frame_warnings = check_frames(frames, str(path))
     return TestLog(source=str(path), can_frames=frames, warnings=warnings + frame_warnings)

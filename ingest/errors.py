@@ -27,3 +27,14 @@ class OrderLimitError(IngestError):
 
 class ManifestError(IngestError):
     """A campaign manifest that is not valid."""
+
+
+# Damaged logs, one rule for every format: a reader keeps every complete record before the
+# damage and says where it is (byte or line, last good timestamp) in a warning holding one of
+# these words; ``read(..., strict=True)`` turns such a warning into a CorruptFileError.
+DAMAGE_WORDS = ("truncated", "corrupted", "unreadable", "stopped reading")
+
+
+def is_damage(warning: str) -> bool:
+    text = warning.lower()
+    return any(word in text for word in DAMAGE_WORDS)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .errors import IngestError
+from .errors import CorruptFileError, IngestError, is_damage
 from .types import TestLog
 
 FORMATS = {
@@ -36,10 +36,42 @@ def read(
 ) -> TestLog:
     """Read any supported log into a :class:`TestLog`.
 
-    ``strict``: malformed text lines and truncation are errors instead of warnings.
+    One rule for every format: a damaged file (cut short, a corrupted block, a line that cannot
+    be parsed) is read up to its last complete record, with a warning naming the byte or line and
+    the last good timestamp; under ``strict`` that is a :class:`CorruptFileError`, as are
+    malformed text lines. A file with no readable record is a :class:`CorruptFileError`.
     ``channel_names``: names of the columns of a 2-D ``.npy`` (or of a 1-D edge array).
     """
+    import struct
+    import zipfile
+    import zlib
+
     path = Path(path)
+    try:
+        log = _read(path, strict, channel_names)
+    except IngestError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, struct.error, EOFError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(
+            f"{path}: damaged {_kind(path)} ({type(exc).__name__}: {exc})"
+        ) from exc
+    except (ValueError, KeyError, IndexError) as exc:
+        raise CorruptFileError(f"{path}: not a readable {_kind(path)}: {exc}") from exc
+    damage = [w for w in log.warnings if is_damage(w)]
+    if strict and damage:
+        raise CorruptFileError(f"{damage[0]} (--strict)")
+    frames = 0 if log.can_frames is None else len(log.can_frames)
+    if not frames and not log.channels and not log.edges:
+        why = f": {log.warnings[0]}" if log.warnings else ""
+        raise CorruptFileError(f"{path}: no readable record ({_kind(path)}){why}")
+    return log
+
+
+def _kind(path: Path) -> str:
+    return FORMATS.get(path.suffix.lower(), "log").split(" (")[0]
+
+
+def _read(path: Path, strict: bool, channel_names: list[str] | None) -> TestLog:
     if not path.is_file():
         raise IngestError(f"{path}: file not found")
     suffix = path.suffix.lower()

@@ -248,12 +248,15 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                 chunk_number += 1
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
-                except Exception as exc:  # zstd/lz4 errors, CRC mismatch
-                    raise CorruptFileError(
-                        f"{path}: compressed chunk {chunk_number} at byte {offset} "
-                        f"(messages from {record.message_start_time / 1e9:.6f} s) is "
-                        f"corrupted: {exc}"
-                    ) from exc
+                except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
+                    warnings.append(
+                        f"{path}: compressed chunk {chunk_number} at byte {offset} (messages "
+                        f"{record.message_start_time / 1e9:.6f} s to "
+                        f"{record.message_end_time / 1e9:.6f} s) is corrupted ({exc}); its "
+                        "messages are left out, the other chunks are read"
+                    )
+                    offset = end
+                    continue
                 yield from inner
             else:
                 yield record

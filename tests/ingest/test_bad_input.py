@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import numpy as np
@@ -231,14 +232,23 @@ def test_mcap_truncated_recovers_and_warns(tmp_path):
 
 
 def test_mcap_corrupted_chunk_names_chunk(tmp_path):
-    _, path = _truck_testlog(tmp_path)
+    log, path = _truck_testlog(tmp_path)
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
     data[middle : middle + 64] = bytes(range(64))
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(bytes(data))
+    # issue 15 pt 4: one bad chunk loses that chunk, not the file
+    back = ingest.read(broken)
+    assert any(re.search(r"chunk \d+ at byte \d+ .* corrupted", w) for w in back.warnings)
+    original = log.can_frames.data.tolist()
+    got = back.can_frames.data.tolist()
+    assert 0 < len(got) < len(original)
+    # what was read is the original with one contiguous block (the chunk) left out
+    k = next((i for i, (a, b) in enumerate(zip(got, original, strict=False)) if a != b), len(got))
+    assert got[k:] == original[k + len(original) - len(got) :]
     with pytest.raises(CorruptFileError, match=r"chunk \d+ at byte \d+"):
-        ingest.read(broken)
+        ingest.read(broken, strict=True)
 
 
 def test_not_an_mcap_file(tmp_path):
