@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # that package offers no commands yet
             raise
         module.register(subparsers)
+    from torsion.cli.guards import add_limit_options
+
     for name, sub in subparsers.choices.items():
         dests = {action.dest for action in sub._actions}
         if "out" in dests and "force" not in dests:
@@ -119,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
                 action="store_true",
                 help="overwrite an existing measured log (MCAP, MF4, BLF, ASC, TRC, .log, CAN CSV)",
             )
+        if "max_points" not in dests:
+            add_limit_options(sub)
         sub.set_defaults(command=name)
     return parser
 
@@ -132,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     from torsion.errors import TorsionError
 
     try:
+        from torsion.cli.guards import check
+
+        check(args)
         check_io(args)
         result = args.func(args)
     except BrokenPipeError:

@@ -227,9 +227,15 @@ def _op(train, args):
         from torsion.model.errors import ParameterError
 
         raise ParameterError(f"--throttle {args.throttle}: expected 0-1")
-    return train.operating_point(
+    op = train.operating_point(
         args.rpm * RPM, args.throttle, args.torque, math.radians(args.damper_amplitude)
     )
+    from torsion.cli.guards import clutch_capacity_warning
+
+    warning = clutch_capacity_warning(train.params, op.torque)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+    return op
 
 
 def _say(text: str = "") -> None:
