@@ -98,6 +98,11 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
                 speeds[name] = result
+            else:
+                warnings.append(
+                    f"{log.source}: channel {name!r} is in {unit!r}, not a speed (rpm) or pulse "
+                    "(V, mV, edges) channel; not used for runs"
+                )
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds

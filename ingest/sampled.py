@@ -48,6 +48,63 @@ def _uniform(
     return float(time_s[0]), rate, None
 
 
+# units a sampled CSV channel may have: speeds, pickup voltages, edges, and the workbench's
+# other measured quantities; anything else is refused rather than silently dropped
+KNOWN_UNITS = {
+    "rpm",
+    "1/min",
+    "rad/s",
+    "Hz",
+    "V",
+    "mV",
+    "edges",
+    "",
+    "deg",
+    "rad",
+    "%",
+    "N m",
+    "Nm",
+    "km/h",
+    "m/s",
+    "bar",
+    "Pa",
+    "s",
+}
+# the largest magnitude stored (channels are float32): beyond it a value would become infinite
+_LARGEST = 1e30
+
+
+def _check_columns(path: Path, parsed) -> None:
+    """Duplicated channel names and unknown units, named by line 1 and the column."""
+    seen: dict[str, int] = {}
+    for column, match in enumerate(parsed, start=1):
+        name, unit = match["name"].strip(), match["unit"].strip()
+        if name in seen:
+            raise IngestError(
+                f"{path}, line 1, column {column}: duplicate column {name!r} (first in column "
+                f"{seen[name]})"
+            )
+        seen[name] = column
+        if unit not in KNOWN_UNITS:
+            raise IngestError(
+                f"{path}, line 1, column {column}: {name!r} in unknown unit {unit!r}; expected "
+                f"one of {', '.join(sorted(u for u in KNOWN_UNITS if u))}"
+            )
+
+
+def _check_values(path: Path, values, parsed) -> None:
+    """Non-finite or unrepresentable values, named by line and column."""
+    matrix = values.to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(matrix) | (np.abs(matrix) > _LARGEST)
+    if bad.any():
+        row, column = (int(v) for v in np.argwhere(bad)[0])
+        line = int(values.index[row]) + 2
+        raise IngestError(
+            f"{path}, line {line}, column {column + 1} ({parsed[column]['name'].strip()}): "
+            f"value {matrix[row, column]!r} is not a finite measurement"
+        )
+
+
 def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A CSV of sampled channels: ``time [s]`` then ``name [unit]`` columns."""
     import pandas as pd
@@ -67,6 +124,7 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
             raise IngestError(
                 f"{path}, line 1: expected a column header 'name [unit]', found {column!r}"
             )
+    _check_columns(path, parsed)
     table = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
     values = table.apply(pd.to_numeric, errors="coerce")
     bad_rows = np.flatnonzero(values.isna().any(axis=1).to_numpy())
@@ -81,6 +139,7 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
         shown = ", ".join(str(n) for n in lines[:5]) + (", …" if len(lines) > 5 else "")
         warnings.append(f"{path}: {len(lines)} malformed lines skipped, first at line {shown}")
         values = values.drop(index=values.index[bad_rows])
+    _check_values(path, values, parsed)
     time_s = values.iloc[:, 0].to_numpy(dtype=np.float64)
     start, rate, uniform = _uniform(time_s, str(path), header[0], warnings)
     log = TestLog(source=str(path), warnings=warnings)

@@ -157,6 +157,8 @@ def write_tracking_plots(
     result, directory: str | Path, natural_frequencies_hz: Iterable[float] = ()
 ) -> list[Path]:
     """Every tracking figure as PNG in ``directory``: colormaps per channel, cuts per order."""
+    from torsion.fileio import inside
+
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     natural = list(natural_frequencies_hz)
@@ -167,7 +169,7 @@ def write_tracking_plots(
                 frequency_colormap(
                     result,
                     name,
-                    directory / f"{name}_frequency_map.png",
+                    inside(directory, f"{name}_frequency_map.png"),
                     natural_frequencies_hz=natural,
                 )
             )
@@ -176,7 +178,7 @@ def write_tracking_plots(
                 order_colormap(
                     result,
                     name,
-                    directory / f"{name}_order_map.png",
+                    inside(directory, f"{name}_order_map.png"),
                     natural_frequencies_hz=natural,
                 )
             )
@@ -207,7 +209,9 @@ def _floor(values: np.ndarray, db: bool) -> float | None:
 
 
 def _save(fig, path: str | Path) -> Path:
+    from torsion.fileio import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png")
     return path

@@ -124,6 +124,40 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return write_atomic(path, text.encode("utf-8"))
 
 
+# --- names from data ------------------------------------------------------------------------
+
+
+def safe_file_name(name: str, limit: int = 120) -> str:
+    """A name from data (channel, run) as one file name: no folder parts, no dots in front.
+
+    Everything but letters, digits, ``_ - . +`` becomes ``_``, runs of dots too, so ``..`` cannot
+    survive; a changed or long name gets a short hash so that two names stay distinct. A final
+    extension (``.png``) is kept.
+    """
+    import hashlib
+    import re
+
+    original = str(name)
+    stem, dot, extension = original.rpartition(".")
+    if not dot or not re.fullmatch(r"[A-Za-z0-9]{1,8}", extension) or not stem:
+        stem, extension = original, ""
+    text = re.sub(r"[^A-Za-z0-9_.+-]+", "_", stem)
+    text = re.sub(r"\.{2,}", "_", text).strip("._") or "unnamed"
+    if text != stem or len(text) > limit:
+        digest = hashlib.sha1(original.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+        text = f"{text[: limit - 9]}_{digest}"
+    return f"{text}.{extension}" if extension else text
+
+
+def inside(folder: str | os.PathLike, name: str) -> Path:
+    """``folder / safe_file_name(name)``, checked to resolve inside ``folder``."""
+    base = Path(folder)
+    path = base / safe_file_name(name)
+    if not path.resolve().is_relative_to(base.resolve()):  # pragma: no cover - defensive
+        raise OutputError(f"{name!r}: would be written outside {folder}")
+    return path
+
+
 # --- inputs are never outputs --------------------------------------------------------------
 
 
