@@ -216,6 +216,8 @@ def _write_frames(writer: Any, schema_id: int, frames: pd.DataFrame) -> None:
 
 def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterator[Any]:
     """Records of an MCAP file in file order, chunks broken up here to name a corrupted one."""
+    import struct
+
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader, breakup_chunk
@@ -236,7 +238,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                     ) from exc
                 _truncated(path, offset, warnings, last_time)  # footer magic cut off
                 return
-            except (EndOfFile, McapError, EOFError, ValueError) as exc:
+            except (EndOfFile, McapError, EOFError, ValueError, struct.error) as exc:
                 if isinstance(exc, EndOfFile) or handle.tell() >= path.stat().st_size:
                     _truncated(path, offset, warnings, last_time)
                     return
