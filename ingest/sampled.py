@@ -101,7 +101,7 @@ def _check_values(path: Path, values, parsed) -> None:
         line = int(values.index[row]) + 2
         raise IngestError(
             f"{path}, line {line}, column {column + 1} ({parsed[column]['name'].strip()}): "
-            f"value {matrix[row, column]!r} is not a finite measurement"
+            f"value {float(matrix[row, column])!r} is not a finite measurement"
         )
 
 

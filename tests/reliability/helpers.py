@@ -70,16 +70,21 @@ def write_can_log(path: Path, count: int = 200) -> Path:
     if suffix == ".log":
         with open(path, "w") as handle:
             for m in messages:
-                handle.write(f"({m.timestamp:.6f}) can0 {m.arbitration_id:08X}#{m.data.hex().upper()}\n")
+                handle.write(
+                    f"({m.timestamp:.6f}) can0 {m.arbitration_id:08X}#{m.data.hex().upper()}\n"
+                )
         return path
     if suffix == ".mcap":
         from torsion.ingest.testlog import write_testlog
         from torsion.ingest.types import TestLog
 
         return write_testlog(path, TestLog(source=str(path), can_frames=table))
-    writer = {".asc": can.ASCWriter, ".trc": can.TRCWriter, ".csv": can.CSVWriter, ".blf": can.BLFWriter}[
-        suffix
-    ](str(path))
+    writer = {
+        ".asc": can.ASCWriter,
+        ".trc": can.TRCWriter,
+        ".csv": can.CSVWriter,
+        ".blf": can.BLFWriter,
+    }[suffix](str(path))
     for m in messages:
         writer.on_message_received(m)
     writer.stop()

@@ -15,7 +15,7 @@ from torsion.ingest.errors import CorruptFileError, IngestError
 
 from torsion import ingest
 
-from .helpers import assert_clean_failure, run_cli, write_can_log
+from .helpers import run_cli, write_can_log
 
 TEXT_FORMATS = [".asc", ".trc", ".csv", ".log"]
 

@@ -15,7 +15,6 @@ from torsion import fileio
 
 from .helpers import SAMPLE, assert_clean_failure, run_cli, speed_csv, tree_snapshot, write_can_log
 
-
 # --- pt 1: outputs overwrite inputs -----------------------------------------------------------
 
 
@@ -175,7 +174,7 @@ def test_track_plot_with_hostile_channel_names_writes_only_inside(tmp_path):
     run.write_text(run.read_text().replace("gearbox_input [rpm]", "../../escape/x [rpm]", 1))
     outside = tree_snapshot(tmp_path)
     plots = tmp_path / "plots"
-    code, out, err = run_cli(["track", run, "--reference", "flywheel", "--plot", plots])
+    code, _out, err = run_cli(["track", run, "--reference", "flywheel", "--plot", plots])
     after = tree_snapshot(tmp_path)
     new = sorted(set(after) - set(outside))
     assert code == 0, err
@@ -238,9 +237,8 @@ def test_temp_names_of_244_byte_names_fit_name_max(tmp_path):
     assert len(fileio.temp_name(tmp_path / name).name.encode()) <= 255
     fileio.write_atomic(tmp_path / name, b"x")
     assert (tmp_path / name).read_bytes() == b"x"
-    from torsion.ingest.sampled import write_sampled_csv
-
     import numpy as np
+    from torsion.ingest.sampled import write_sampled_csv
 
     write_sampled_csv(tmp_path / ("s" * 240 + ".csv"), np.arange(3.0), {"a [rpm]": np.ones(3)})
     wide = "é" * 122  # 244 bytes in UTF-8
@@ -251,7 +249,16 @@ def test_temp_names_of_244_byte_names_fit_name_max(tmp_path):
 def test_concurrent_ingests_into_one_folder_one_refused(tmp_path):
     out = tmp_path / "out"
     log = SAMPLE / "logs" / "g10_full_wot.mcap"
-    cmd = [sys.executable, "-m", "torsion.cli.main", "ingest", str(log), "--out", str(out), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torsion.cli.main",
+        "ingest",
+        str(log),
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     first = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     time.sleep(0.05)
     results = []

@@ -1,0 +1,258 @@
+"""Issue 15 pts 5-9 and issue 13 pt 8: one error path, strict manifests and CSVs, physics checks,
+resource guards, the numba cache of a read-only install."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from torsion.ingest.errors import IngestError, ManifestError
+from torsion.ingest.manifest import load_manifest
+
+from torsion.errors import TorsionError
+
+from .helpers import SAMPLE, assert_clean_failure, run_cli, speed_csv
+
+# --- one error path ---------------------------------------------------------------------------
+
+
+def test_every_package_error_base_is_a_torsion_error():
+    from torsion.calib.errors import CalibrationError
+    from torsion.ingest.tracking.errors import TrackingError
+    from torsion.model.errors import NetworkError, ParameterError
+    from torsion.model.nonlinear import SimulationError
+
+    for cls in (ParameterError, NetworkError, IngestError, TrackingError, CalibrationError):
+        assert issubclass(cls, TorsionError) and issubclass(cls, ValueError)
+    assert issubclass(SimulationError, TorsionError)
+    import torsion.cli.main as main
+
+    assert not hasattr(main, "UserError")  # issue 13: the never-raised UserError is gone
+
+
+def test_an_unexpected_exception_asks_for_a_bug_report(monkeypatch):
+    import torsion.cli.model as model
+
+    def boom(args):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(model, "cmd_params", boom)
+    code, _, err = run_cli(["params"])
+    assert code == 3 and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert "please report it" in err and "--debug" in err
+    with pytest.raises(ZeroDivisionError):
+        from torsion.cli.main import main
+
+        main(["--debug", "params"])
+
+
+def test_memory_error_is_a_clear_message(monkeypatch):
+    import torsion.cli.model as model
+
+    def oom(args):
+        raise MemoryError
+
+    monkeypatch.setattr(model, "cmd_params", oom)
+    code, _, err = run_cli(["params"])
+    line = assert_clean_failure(code, err)
+    assert "out of memory" in line
+
+
+def test_a_diverged_simulation_is_one_line_naming_time_and_element(tmp_path):
+    # a step far beyond the stiffest element's RK4 limit diverges in the first milliseconds
+    out = tmp_path / "x.csv"
+    argv = ["simulate", "--step", "1e-3", "--rate", "1000", "--end-time", "0.5", "--out", out]
+    code, _, err = run_cli(argv)
+    line = assert_clean_failure(code, err)
+    assert "diverged at t = " in line and "J" in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("body", "expected"),
+    [
+        ("[[files]]\npath = 5\n", "path must be a text"),
+        ('[[files]]\npath = "a.mcap"\ngear = [10]\n', "gear must be a whole number"),
+        ('[files]\npath = "a.mcap"\n', "array of tables"),
+        ('[[files]]\npath = "a.mcap"\ngear = 10.7\n', "gear must be a whole number"),
+        ('[[files]]\npath = "a.mcap"\ngear = 99\n', "gear 99 does not exist"),
+        ('[[files]]\npath = "a.mcap"\ngear = -3\n', "gear -3 does not exist"),
+        ('[[files]]\npath = "a.mcap"\nload = "abc"\n', "not a known load"),
+        ('[[files]]\npath = "a.mcap"\ngeer = 10\n', "did you mean 'gear'"),
+        (
+            '[campaign]\nspeed_rate = 2048\n[[files]]\npath = "a.mcap"\n',
+            "did you mean 'speed_rate_hz'",
+        ),
+        ('[[sensors]]\nchanel = "x"\n[[files]]\npath = "a.mcap"\n', "did you mean 'channel'"),
+        (
+            '[[sensors]]\nchannel = "x"\nteeth = 60\nmissing = 60\n[[files]]\npath = "a"\n',
+            "missing",
+        ),
+        ('[[files]]\npath = "a.mcap"\nthrottle = 1\n', "throttle must be one of"),
+        ('[campaign]\nload = -5\n[[files]]\npath = "a.mcap"\n', "positive"),
+        ('[[runs]]\nrun = "r"\ngear = 17\n[[files]]\npath = "a.mcap"\n', "gear 17 does not exist"),
+    ],
+)
+def test_manifest_is_strict(tmp_path, body, expected):
+    path = tmp_path / "m.toml"
+    path.write_text(body)
+    with pytest.raises(ManifestError, match=expected):
+        load_manifest(path)
+    code, _, err = run_cli(["ingest", path, "--out", tmp_path / "out"])
+    line = assert_clean_failure(code, err)
+    assert "m.toml" in line
+
+
+def test_manifest_accepts_the_documented_keys_and_another_vehicles_gears(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(
+        '[campaign]\nname = "x"\ngears = [1, 20]\nload = "30 t"\n'
+        '[[sensors]]\nchannel = "flywheel"\nteeth = 60\nmissing = 2\nindex = "once_per_rev"\n'
+        '[[files]]\npath = "a.mcap"\ngear = 18\nload = 30000\n'
+    )
+    manifest = load_manifest(path)
+    assert manifest.files[0].gear == 18
+    assert manifest.sensors["flywheel"]["missing"] == 2
+    assert len(load_manifest(SAMPLE / "manifest.toml").files) == 14
+
+
+@pytest.mark.parametrize(
+    ("mutate", "expected"),
+    [
+        (
+            lambda rows: [*rows[:5], "0.1,inf,700", *rows[5:]],
+            r"line 6, column 2 .*inf is not a finite",
+        ),
+        (lambda rows: [*rows[:5], "0.1,1e308,700", *rows[5:]], r"line 6, column 2"),
+        (
+            lambda rows: ["time [s],flywheel [rpm],flywheel [rpm]", *rows[1:]],
+            r"column 3: duplicate",
+        ),
+        (
+            lambda rows: ["time [s],flywheel [furlongs],gearbox_input [rpm]", *rows[1:]],
+            r"unknown unit",
+        ),
+    ],
+)
+def test_speed_csv_refuses_bad_values_with_line_and_column(tmp_path, mutate, expected):
+    path = speed_csv(tmp_path / "s.csv", rows=64)
+    rows = path.read_text().splitlines()
+    path.write_text("\n".join(mutate(rows)) + "\n")
+    from torsion.ingest.sampled import read_sampled_csv
+
+    with pytest.raises(IngestError, match=expected):
+        read_sampled_csv(path)
+
+
+# --- physics at the edge ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("assignment", "key"),
+    [
+        ("damper.viscous_damping=-5 Nm s/rad", "damper.viscous_damping"),
+        ("tyre.radius=-0.5 m", "tyre.radius"),
+        ("vehicle.mass=-100 kg", "vehicle.mass"),
+        ("flywheel.inertia=-1 kg m^2", "flywheel.inertia"),
+        ("driveline.final_drive_ratio=0", "driveline.final_drive_ratio"),
+        ("driveline.shaft_damping_ratio=-0.1", "driveline.shaft_damping_ratio"),
+    ],
+)
+def test_negative_physics_is_an_error_naming_the_key(assignment, key):
+    code, _, err = run_cli(["modes", "--set", assignment])
+    line = assert_clean_failure(code, err)
+    assert key in line
+
+
+def test_torque_beyond_the_clutch_capacity_warns():
+    code, out, err = run_cli(["modes", "--torque", "1e9"])
+    assert code == 0
+    assert "beyond the clutch's static capacity" in err
+    code, _out, err = run_cli(["modes", "--torque", "1000"])
+    assert "static capacity" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "option"),
+    [
+        (["simulate", "--rate", "0"], "--rate"),
+        (["simulate", "--rate", "-100"], "--rate"),
+        (["simulate", "--rate", "1e7"], "--rate"),
+        (["simulate", "--rate", "5000"], "--rate"),  # not a whole fraction: never replaced
+        (["simulate", "--rate", "1e-3", "--end-time", "0.5"], "--rate"),
+        (["simulate", "--step", "1e-12"], "--step"),
+        (["simulate", "--step", "0"], "--step"),
+        (["simulate", "--end-time", "1e6"], "--max-points"),
+        (["track", "RUN", "--rpm-step", "1e-6"], "--max-points"),
+        (["track", "RUN", "--frame", "0"], "--frame"),
+        (["track", "RUN", "--rpm-step", "0"], "--rpm-step"),
+        (["campbell", "--rpm-range", "1:1e9"], "--max-points"),
+        (["response", "--rpm-step", "1e-9"], "--max-points"),
+        (["campbell", "--rpm-step", "0.01", "--max-memory", "1MB"], "--max-memory"),
+    ],
+)
+def test_out_of_range_and_oversized_work_is_refused_naming_the_option(tmp_path, argv, option):
+    run = speed_csv(tmp_path / "run.csv", rows=256)
+    argv = [str(run) if a == "RUN" else a for a in argv]
+    if argv[0] == "simulate":
+        argv += ["--out", str(tmp_path / "x.csv")]
+    code, _, err = run_cli(argv)
+    line = assert_clean_failure(code, err)
+    assert option in line
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_an_explicit_rate_is_honoured():
+    from torsion.cli.guards import SAMPLE_RATE_HZ
+
+    # 51200 / 10: the sample grid divides exactly, nothing is replaced
+    code, _, _err = run_cli(["simulate", "--rate", str(SAMPLE_RATE_HZ / 10), "--help"])
+    assert code == 0
+
+
+# --- deployment: the numba cache of a read-only install ----------------------------------------
+
+
+def test_numba_cache_falls_back_to_a_writable_folder(tmp_path, monkeypatch):
+    from torsion import deploy
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(deploy, "_package_cache_writable", lambda: False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    chosen = deploy.prepare_environment()
+    assert chosen == str(tmp_path / "xdg" / "torsion" / "numba")
+    assert os.environ["NUMBA_CACHE_DIR"] == chosen
+
+
+def test_numba_runs_uncached_with_a_warning_when_nothing_is_writable(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    # a child process: the package folder 'read-only', no folder writable (all under a file)
+    code = (
+        "import os, warnings\n"
+        "from torsion import deploy\n"
+        "deploy._package_cache_writable = lambda: False\n"
+        "from pathlib import Path\n"
+        f"deploy.numba_cache_candidates = lambda: [Path({str(blocker)!r}) / 'x']\n"
+        "os.environ.pop('NUMBA_CACHE_DIR', None)\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    warnings.simplefilter('always')\n"
+        "    deploy.prepare_environment()\n"
+        "assert any('compiled again' in str(w.message) for w in caught)\n"
+        "from numba import njit\n"
+        "@njit(cache=True)\n"
+        "def f(x):\n"
+        "    return 2 * x\n"
+        "assert f(21) == 42\n"
+        "print('ok')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path
+    )
+    assert done.stdout.strip() == "ok", done.stderr
+    assert not list(tmp_path.rglob("*.nbi"))
