@@ -168,7 +168,7 @@ def test_negative_physics_is_an_error_naming_the_key(assignment, key):
 
 
 def test_torque_beyond_the_clutch_capacity_warns():
-    code, out, err = run_cli(["modes", "--torque", "1e9"])
+    code, _, err = run_cli(["modes", "--torque", "1e9"])
     assert code == 0
     assert "beyond the clutch's static capacity" in err
     code, _out, err = run_cli(["modes", "--torque", "1000"])
