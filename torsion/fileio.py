@@ -281,25 +281,27 @@ class Stage:
         self._journal_handle.flush()
         os.fsync(self._journal_handle.fileno())
 
-    # the lock is an flock: the kernel releases it when the process dies, even under kill -9
+    # a POSIX record lock: the kernel releases it when the process dies (even under kill -9),
+    # and worker processes forked by the stage (a local executor's pool) do not inherit it
     def _lock(self) -> None:
         import fcntl
 
         path = self.folder / LOCK_NAME
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666 & ~_umask())
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
-            os.close(fd)
             if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
                 holder = ""
                 with contextlib.suppress(OSError):
-                    holder = path.read_text(encoding="utf-8").strip()
+                    holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip()
+                os.close(fd)
                 raise OutputError(
                     f"{self.folder}: another torsion command is writing this results folder"
                     + (f" ({holder})" if holder else "")
                     + "; wait for it to finish or choose another folder"
                 ) from None
+            os.close(fd)
             raise
         os.ftruncate(fd, 0)
         os.write(fd, f"{self.name} pid {os.getpid()}".encode())

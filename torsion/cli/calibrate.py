@@ -173,6 +173,14 @@ def _help(parser) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    """The calibration folder is a unit of work (torsion.fileio.results_stage)."""
+    from torsion.fileio import results_stage
+
+    with results_stage(args.out, "calibrate", keep_stale=args.resume):
+        return _cmd_calibrate(args)
+
+
+def _cmd_calibrate(args) -> int:
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.errors import CalibrationError
     from torsion.calib.targets import read_targets_toml, targets_from_campaign
@@ -212,12 +220,9 @@ def cmd_calibrate(args) -> int:
         resume=args.resume,
         quiet=args.quiet,
     )
-    from torsion.fileio import results_stage
-
-    with results_stage(args.out, "calibrate", keep_stale=args.resume):
-        result = calibrate(
-            base, targets, args.out, args.free, args.bounds, args.prior, settings, report
-        )
+    result = calibrate(
+        base, targets, args.out, args.free, args.bounds, args.prior, settings, report
+    )
     print_summary(result)
     if args.rrd:
         from torsion.reports.recording import record_calibration
