@@ -45,7 +45,10 @@ class ProcessExecutor:
         if self._pool is None:
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            from torsion.deploy import die_with_parent
+
+            # workers end with the command, even when it is killed (kill -9)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=die_with_parent)
         return self._pool
 
     def map(self, fn: Callable, items: Iterable) -> list:

@@ -80,3 +80,24 @@ def disable_numba_cache() -> None:
     except ImportError:  # pragma: no cover - numba absent
         return
     dispatcher.Dispatcher.enable_caching = lambda self: None
+
+
+def die_with_parent() -> None:
+    """In a worker process: end when the parent process dies (Linux ``PR_SET_PDEATHSIG``).
+
+    A pool's workers otherwise outlive a command killed with ``kill -9`` and wait forever.
+    """
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    except OSError:  # pragma: no cover - no libc: workers end when their queue closes
+        return
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)

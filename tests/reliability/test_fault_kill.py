@@ -86,6 +86,9 @@ def _kill_loop(cmd, folder: Path, stage: str, key_file: str, rng: random.Random)
         process.wait()
         seen[_state(folder, stage, key_file, reference)] += 1
     _run(cmd)  # a re-run finishes it
+    time.sleep(0.5)
+    orphans = subprocess.run(["pgrep", "-f", str(folder)], capture_output=True, text=True)
+    assert not orphans.stdout.split(), "worker processes outlived their killed command"
     assert _state(folder, stage, key_file, reference) == "complete"
     leftovers = [p for p in folder.rglob(".*.tmp")]
     assert not leftovers, leftovers
