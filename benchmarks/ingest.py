@@ -6,6 +6,11 @@ per-edge Python speed loop, timed on a 0.5 s slice and scaled to the full length
 
 Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5]``. The issue asks for at most
 0.5 s for the whole run (2.56 M samples).
+
+``--candump-mb N`` (default 40; 0 skips it) also prints the peak memory (maximum resident set
+size, from ``wait4``) of ``torsion ingest`` on a generated candump log of about N MB, with its
+ratio to the file size, against the floor of a process that only imports what ingest imports,
+measured in the same run (issue 15: CAN ingest held about 14x the file size).
 """
 
 from __future__ import annotations
@@ -53,7 +58,10 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--channels", type=int, default=5)
     parser.add_argument("--rate", type=float, default=51200.0)
+    parser.add_argument("--candump-mb", type=float, default=40.0)
     args = parser.parse_args()
+    if args.candump_mb > 0:
+        candump_memory(args.candump_mb)
     plan = [(120, 800, 2200), (60, 800, 2200), (60, 200, 700), (40, 70, 250), (40, 70, 250)]
     plan = (plan * (args.channels // len(plan) + 1))[: args.channels]
     signals = [pulse_train(args.rate, args.seconds, *p, seed=i) for i, p in enumerate(plan)]
@@ -86,6 +94,70 @@ def main() -> None:
     print(
         f"  speed-up: {naive / workbench:.0f}x; target <= 0.5 s: "
         f"{'met' if workbench <= 0.5 else 'NOT met'}"
+    )
+
+
+def _peak_rss(cmd: list[str]) -> float:
+    """Maximum resident set size [bytes] of one child process (``wait4``'s rusage)."""
+    import os
+    import subprocess
+
+    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
+    if status:
+        raise SystemExit(f"{' '.join(cmd)} failed ({status})")
+    return usage.ru_maxrss * 1024.0
+
+
+def candump_memory(megabytes: float) -> None:
+    import tempfile
+
+    rng = np.random.default_rng(1)
+    with tempfile.TemporaryDirectory() as folder:
+        log = Path(folder) / "large.log"
+        # candump -L lines of J1939 EEC1 and ETC2 frames at 1 ms, about 44 bytes a line
+        lines = int(megabytes * 1e6 / 44)
+        with open(log, "w") as handle:
+            t0 = 1_600_000_000.0
+            block = 100_000
+            for first in range(0, lines, block):
+                n = min(block, lines - first)
+                t = t0 + (first + np.arange(n)) * 1e-3
+                payload = rng.integers(0, 256, size=(n, 8), dtype=np.uint8)
+                ids = np.where(np.arange(n) % 2, "0CF00400", "18F00503")
+                handle.writelines(
+                    f"({ti:.6f}) can0 {ident}#{row.tobytes().hex().upper()}\n"
+                    for ti, ident, row in zip(t, ids, payload, strict=True)
+                )
+        size = log.stat().st_size
+        python = sys.executable
+        floor = _peak_rss(
+            [
+                python,
+                "-c",
+                "import pandas, can, cantools, torsion.ingest.pipeline, "
+                "torsion.ingest.j1939, torsion.ingest.canlogs",
+            ]
+        )
+        start = time.perf_counter()
+        peak = _peak_rss(
+            [
+                python,
+                "-m",
+                "torsion.cli.main",
+                "ingest",
+                str(log),
+                "--out",
+                str(Path(folder) / "out"),
+                "--quiet",
+            ]
+        )
+        seconds = time.perf_counter() - start
+    print(f"candump ingest: {size / 1e6:.1f} MB file, {lines:,} frames, {seconds:.1f} s")
+    print(
+        f"  peak memory {peak / 1e6:.0f} MB = {peak / size:.1f}x the file size; above the "
+        f"import floor ({floor / 1e6:.0f} MB): {(peak - floor) / 1e6:.0f} MB = "
+        f"{(peak - floor) / size:.1f}x the file size"
     )
 
 

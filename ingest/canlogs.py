@@ -417,11 +417,86 @@ def read_candump(path: str | os.PathLike, strict: bool = False) -> TestLog:
         else:
             line = ""
     if "#" in line:
-        import can
-
-        messages, warnings = _read_text_with(can.CanutilsLogReader, path, _candump_l_kind, strict)
-        return _messages_to_log(messages, str(path), warnings)
+        return _read_candump_l(path, strict)
     return _read_candump_plain(path, strict)
+
+
+_CANDUMP_L_FRAME = re.compile(
+    rb"^\s*\((\d+(?:\.\d+)?)\)\s+(\S+)\s+([0-9A-Fa-f]{1,8})#(#[0-9A-Fa-f])?([0-9A-Fa-f]*)"
+    rb"(R\d?)?(?:\s+[RTrt])?\s*$"
+)
+_CAN_ERR_FLAG = 0x20000000
+
+
+def _read_candump_l(path: Path, strict: bool) -> TestLog:
+    """candump ``-L`` (``(t) can0 ID#DATA``), parsed line by line into arrays (no per-frame
+    python-can objects: about a tenth of the time and memory of python-can's reader). Error
+    frames (``CAN_ERR_FLAG`` in the ID) and remote frames (``ID#R``) are counted and left out."""
+    times: list[float] = []
+    ids: list[int] = []
+    extended: list[bool] = []
+    datas: list[bytes] = []
+    channels: list[str] = []
+    malformed: list[tuple[int, str]] = []
+    error_times: list[float] = []
+    remote = 0
+    cut = None
+    match = _CANDUMP_L_FRAME.match
+    position = 0
+    with open(path, "rb") as handle:
+        for number, line in enumerate(handle, start=1):
+            offset, position = position, position + len(line)
+            if not line.endswith((b"\n", b"\r")) and line.strip():
+                cut = f"line {number}, byte {offset}"  # the last record, cut short
+                break
+            found = match(line)
+            if found is None:
+                if not line.strip():
+                    continue
+                reason = "expected '(time) interface ID#data'"
+                if strict:
+                    text = line.decode("utf-8", "replace").strip()[:80]
+                    raise MalformedLineError(f"{path}, line {number}: {reason}: {text!r}")
+                malformed.append((number, reason))
+                continue
+            stamp, channel, ident, _fd, data, rtr = found.groups()
+            can_id = int(ident, 16)
+            t = float(stamp)
+            if len(ident) == 8 and can_id & _CAN_ERR_FLAG:
+                error_times.append(t)
+                continue
+            if rtr is not None:
+                remote += 1
+                continue
+            if len(data) % 2:
+                if strict:
+                    raise MalformedLineError(f"{path}, line {number}: odd number of data digits")
+                malformed.append((number, "odd number of data digits"))
+                continue
+            times.append(t)
+            ids.append(can_id & 0x1FFFFFFF)
+            extended.append(len(ident) > 3)
+            datas.append(bytes.fromhex(data.decode("ascii")))
+            channels.append(channel.decode("utf-8", "replace"))
+    warnings: list[str] = []
+    if malformed:
+        numbers = [n for n, _ in malformed]
+        warnings.append(
+            f"{path}: {len(numbers)} malformed lines skipped, first at line "
+            f"{_first(numbers)} ({malformed[0][1]})"
+        )
+    if error_times:
+        warnings.append(
+            f"{path}: {len(error_times)} error frames, at {_first(error_times, '{:.6f} s')}"
+        )
+    if remote:
+        warnings.append(f"{path}: {remote} remote frames (no data) left out")
+    if cut is not None:
+        warnings.append(truncated_message(path, cut, times[-1] if times else None))
+    dlcs = [len(d) for d in datas]
+    frames = frames_table(times, ids, extended, dlcs, datas, channels)
+    frames, frame_warnings = check_frames(frames, str(path))
+    return TestLog(source=str(path), can_frames=frames, warnings=warnings + frame_warnings)
 
 
 def _read_candump_plain(path: Path, strict: bool) -> TestLog:
