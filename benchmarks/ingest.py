@@ -112,22 +112,26 @@ def _peak_rss(cmd: list[str]) -> float:
 def candump_memory(megabytes: float) -> None:
     import tempfile
 
-    rng = np.random.default_rng(1)
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / "large.log"
-        # candump -L lines of J1939 EEC1 and ETC2 frames at 1 ms, about 44 bytes a line
+        # candump -L lines at 1 ms, about 44 bytes a line: EEC1 (engine speed ramping 700 to
+        # 2100 rpm and back every 60 s) and ETC2 (10th gear), as a truck's bus carries them
         lines = int(megabytes * 1e6 / 44)
+        etc2 = bytes([135, 0xFF, 0xFF, 135, 0xFF, 0xFF, 0xFF, 0xFF]).hex().upper()
         with open(log, "w") as handle:
             t0 = 1_600_000_000.0
             block = 100_000
             for first in range(0, lines, block):
-                n = min(block, lines - first)
-                t = t0 + (first + np.arange(n)) * 1e-3
-                payload = rng.integers(0, 256, size=(n, 8), dtype=np.uint8)
-                ids = np.where(np.arange(n) % 2, "0CF00400", "18F00503")
+                index = first + np.arange(min(block, lines - first))
+                t = t0 + index * 1e-3
+                phase = (index * 1e-3) % 60.0
+                rpm = 700 + 1400 * np.minimum(phase, 60 - phase) / 30
+                raw = (rpm / 0.125).astype(np.int64)
                 handle.writelines(
-                    f"({ti:.6f}) can0 {ident}#{row.tobytes().hex().upper()}\n"
-                    for ti, ident, row in zip(t, ids, payload, strict=True)
+                    f"({ti:.6f}) can0 0CF00400#FF7D7D{r & 0xFF:02X}{r >> 8:02X}FFFFFF\n"
+                    if i % 2
+                    else f"({ti:.6f}) can0 18F00503#{etc2}\n"
+                    for ti, i, r in zip(t, index, raw, strict=True)
                 )
         size = log.stat().st_size
         python = sys.executable
