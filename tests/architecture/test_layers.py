@@ -1,0 +1,138 @@
+"""The layer contract of docs/architecture.md, checked on the source tree.
+
+Layers, top to bottom: ``torsion.cli`` > ``torsion.workflow`` > ``torsion.sample_data`` >
+``torsion.reports`` > ``torsion.calib`` > (``torsion.ingest`` | ``torsion.model``) > the shared
+modules (``torsion.vocabulary``, ``torsion.fileio``, ``torsion.errors``). A module may import its
+own layer and any layer below it; ``ingest`` and ``model`` never import each other. Every import
+counts, also the lazy ones inside functions. (import-linter cannot be used: its graph builder
+only takes top-level packages, and ours are mapped into one namespace by package-dir.)
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# folder in the repository -> installed package
+FOLDERS = {
+    "torsion/cli": "torsion.cli",
+    "torsion/workflow": "torsion.workflow",
+    "sample_data": "torsion.sample_data",
+    "reports": "torsion.reports",
+    "calib": "torsion.calib",
+    "ingest": "torsion.ingest",
+    "model": "torsion.model",
+}
+SHARED = ("torsion.vocabulary", "torsion.fileio", "torsion.errors", "torsion")
+RANK = {
+    "torsion.cli": 6,
+    "torsion.workflow": 5,
+    "torsion.sample_data": 4,
+    "torsion.reports": 3,
+    "torsion.calib": 2,
+    "torsion.ingest": 1,
+    "torsion.model": 1,
+}
+for _name in SHARED:
+    RANK[_name] = 0
+INDEPENDENT = {("torsion.ingest", "torsion.model"), ("torsion.model", "torsion.ingest")}
+
+
+def layer_of(module: str) -> str | None:
+    """The layer a dotted ``torsion.…`` module belongs to (the longest matching prefix)."""
+    best = None
+    for name in RANK:
+        if (module == name or module.startswith(name + ".")) and (
+            best is None or len(name) > len(best)
+        ):
+            best = name
+    return best
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT)
+    for folder, package in sorted(FOLDERS.items(), key=lambda kv: -len(kv[0])):
+        if rel.as_posix().startswith(folder + "/"):
+            inner = rel.relative_to(folder).with_suffix("")
+            parts = [p for p in inner.parts if p != "__init__"]
+            return ".".join([package, *parts])
+    parts = [p for p in rel.with_suffix("").parts if p != "__init__"]
+    return ".".join(parts)
+
+
+def imported_modules(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
+    """Every ``torsion.…`` module ``source`` imports (absolute or relative), with its line."""
+    out = []
+    package = module if is_package else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join([*base, node.module] if node.module else base)
+            else:
+                target = node.module or ""
+            out.append((node.lineno, target))
+            out += [(node.lineno, f"{target}.{a.name}") for a in node.names]
+    return [(line, name) for line, name in out if name == "torsion" or name.startswith("torsion.")]
+
+
+def violations(source: str, module: str, is_package: bool = False) -> list[str]:
+    here = layer_of(module)
+    if here is None:
+        return []
+    found = []
+    for line, target in imported_modules(source, module, is_package):
+        there = layer_of(target)
+        if there is None or there == here:
+            continue
+        if RANK[there] > RANK[here] or (here, there) in INDEPENDENT:
+            found.append(f"{module}:{line} imports {target} ({here} may not import {there})")
+    return sorted(set(found))
+
+
+def source_files():
+    for folder in FOLDERS:
+        yield from sorted((ROOT / folder).rglob("*.py"))
+    yield from sorted((ROOT / "torsion").glob("*.py"))
+
+
+def test_no_module_imports_upward():
+    problems = []
+    files = list(source_files())
+    assert len(files) > 50  # the tree was found
+    for path in files:
+        problems += violations(
+            path.read_text(encoding="utf-8"), module_name(path), path.name == "__init__.py"
+        )
+    assert not problems, "layer contract broken:\n" + "\n".join(problems)
+
+
+@pytest.mark.parametrize(
+    ("module", "source"),
+    [
+        ("torsion.model.linear", "from torsion.ingest.tracking import track_run\n"),
+        ("torsion.ingest.runs", "def f():\n    import torsion.model.params\n"),
+        ("torsion.calib.predict", "from torsion.reports.figures import draw\n"),
+        ("torsion.reports.html", "from torsion.workflow import demo\n"),
+        ("torsion.workflow.demo", "from torsion.cli.model import add_model_options\n"),
+        ("torsion.ingest.tracking.track", "from ...cli import main\n"),
+        ("torsion.vocabulary", "from torsion.model.params import load_parameters\n"),
+    ],
+)
+def test_the_contract_fails_on_an_upward_import(module, source):
+    # the checker itself: each of these breaks the contract and must be reported
+    assert violations(source, module), f"{module}: an upward import went unnoticed"
+
+
+def test_allowed_imports_pass():
+    assert not violations("from torsion.model.params import load_parameters\n", "torsion.calib.x")
+    assert not violations("from torsion.vocabulary import PLACES\n", "torsion.ingest.runs")
+    assert not violations("from .tracking import track_run\n", "torsion.ingest.runs")
+    assert not violations("from torsion.workflow.demo import cmd_demo\n", "torsion.cli.demo")
