@@ -87,7 +87,8 @@ def load_manifest(path: str | Path) -> Manifest:
     campaign = data.get("campaign", {})
     if not isinstance(campaign, dict):
         raise ManifestError(f"{path}: [campaign] must be a table")
-    known = {"campaign", "sensors", "files", "runs"}
+    # [tracking] and [calibration] are read by the workflow layer (torsion run)
+    known = {"campaign", "sensors", "files", "runs", "tracking", "calibration"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ManifestError(f"{path}: unknown sections {unknown} (known: {sorted(known)})")

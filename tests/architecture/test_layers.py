@@ -136,3 +136,29 @@ def test_allowed_imports_pass():
     assert not violations("from torsion.vocabulary import PLACES\n", "torsion.ingest.runs")
     assert not violations("from .tracking import track_run\n", "torsion.ingest.runs")
     assert not violations("from torsion.workflow.demo import cmd_demo\n", "torsion.cli.demo")
+
+
+def test_every_package_folder_is_installed():
+    # pyproject.toml lists the installed packages explicitly (package-dir mapping): every folder
+    # with an __init__.py under a mapped folder must be in that list, or a wheel misses it
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(config["tool"]["setuptools"]["packages"])
+    mapping = config["tool"]["setuptools"]["package-dir"]
+    found = set()
+    for package, folder in mapping.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            inner = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join([package, *inner]))
+    assert found == listed, (
+        f"not installed: {sorted(found - listed)}; gone: {sorted(listed - found)}"
+    )
+
+
+def test_the_bare_folders_are_not_importable():
+    # the namespace is the only way in: no top-level model, ingest, calib or reports
+    import importlib.util
+
+    for name in ("model", "ingest", "calib", "reports", "sample_data"):
+        assert importlib.util.find_spec(name) is None, name

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "torsion.cli.track",
     "torsion.cli.calibrate",
     "torsion.cli.report",
+    "torsion.cli.run",
     "torsion.cli.demo",
 )
 

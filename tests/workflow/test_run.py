@@ -1,0 +1,98 @@
+"""``torsion run``: the whole chain on a hand-written manifest.
+
+Independent truths: the separate stages (``torsion calibrate`` on the same ingested folder gives
+the same calibrated parameters as the chain), the resume rule (a second run with ``--resume``
+skips every finished stage and changes no result), and real CAN logs (CAN-only runs cannot
+carry the 3rd order: the chain ends with a clear message, exit 2 and no traceback).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from torsion.cli.main import main
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "sample_data"
+EXTERNAL = Path(os.environ.get("TORSION_TEST_DATA", ROOT.parent / "shared" / "data" / "external"))
+
+
+def _manifest(tmp_path: Path, runs: list[str]) -> Path:
+    sensors = (SAMPLE / "manifest.toml").read_text(encoding="utf-8")
+    head = sensors[: sensors.index("[[files]]")]
+    text = head.replace('name = "6x4 truck', 'name = "two runs of the 6x4 truck')
+    for stem in runs:
+        gear = int(stem[1:3])
+        load, throttle = stem.split("_")[1:3]
+        text += (
+            f'\n[[files]]\npath = "{(SAMPLE / "logs" / stem).as_posix()}.mcap"\n'
+            f'gear = {gear}\nload = "{load}"\nthrottle = "{throttle}"\n'
+        )
+    text += (
+        '\n[tracking]\norders = [3]\nmethod = "vkf"\n'
+        '\n[calibration]\nfree = ["damper.main_stiffness"]\nfidelity = "modal"\nfits = "joint"\n'
+    )
+    path = tmp_path / "campaign.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
+    if not (SAMPLE / "logs" / "g10_full_wot.mcap").is_file():
+        pytest.skip("sample campaign not present")
+    manifest = _manifest(tmp_path, ["g10_full_wot", "g10_empty_wot"])
+    out = tmp_path / "results"
+    assert main(["run", str(manifest), "--out", str(out), "--no-rrd", "--workers", "2"]) == 0
+    printed = capsys.readouterr()
+    assert "two runs of the 6x4 truck" in printed.out
+    for part in ("ingest/runs.csv", "calibration/parameters.toml", "report.html"):
+        assert (out / part).is_file(), part
+    runs = (out / "ingest" / "runs.csv").read_text().splitlines()[1:]
+    assert len(runs) == 2
+    for run in (r.split(",")[0] for r in runs):
+        measured = json.loads((out / "tracking" / f"{run}.json").read_text())
+        simulated = json.loads((out / "simulation" / f"{run}.json").read_text())
+        # the simulation is tracked with the measurement's settings, stored with both
+        assert measured["settings"]["tracking"] == simulated["settings"]["tracking"]
+        assert measured["settings"]["tracking"]["method"] == "vkf"
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "two runs of the 6x4 truck" in html  # the title is the campaign's name
+
+    # the separate stage on the same ingested runs gives the same calibration
+    separate = tmp_path / "separate"
+    args = ["calibrate", str(out / "ingest"), "--free", "damper.main_stiffness"]
+    args += ["--tracking", "vkf", "--fits", "joint", "--out", str(separate), "--quiet"]
+    assert main(args) == 0
+    chain = tomllib.loads((out / "calibration" / "parameters.toml").read_text())
+    alone = tomllib.loads((separate / "parameters.toml").read_text())
+    assert chain["damper"]["main_stiffness"] == alone["damper"]["main_stiffness"]
+
+    # --resume: every stage finished with the same inputs is skipped, results unchanged
+    before = (out / "calibration" / "calibration.json").read_bytes()
+    assert main(["run", str(manifest), "--out", str(out), "--no-rrd", "--resume"]) == 0
+    printed = capsys.readouterr()
+    assert "skipped (--resume): ingest, track, calibrate, simulate" in printed.out
+    assert (out / "calibration" / "calibration.json").read_bytes() == before
+
+
+def test_can_only_logs_end_with_a_clear_message(tmp_path, capsys):
+    log = EXTERNAL / "systemscyber" / "truck_drive_normal.log"
+    if not log.is_file():
+        pytest.skip(f"real CAN log {log} not present (set TORSION_TEST_DATA)")
+    manifest = tmp_path / "can.toml"
+    manifest.write_text(
+        f'[campaign]\nname = "CAN only"\nload = "full"\n\n[[files]]\npath = "{log.as_posix()}"\n'
+        '\n[calibration]\nfree = ["damper.main_stiffness"]\n',
+        encoding="utf-8",
+    )
+    rc = main(["run", str(manifest), "--out", str(tmp_path / "out"), "--no-rrd", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "Traceback" not in err
+    assert "pickup or encoder" in err and "truck_drive_normal_r01" in err

@@ -1,0 +1,75 @@
+"""``torsion run``: the whole chain on the user's own campaign manifest
+(:mod:`torsion.workflow.campaign`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run",
+        help="the whole chain on your campaign: ingest, track, calibrate, simulate, report",
+        description=(
+            "Ingest the manifest's logs, track every run once (the manifest's [tracking] table), "
+            "calibrate what its [calibration] table names, simulate every measured case under "
+            "its own conditions, track the simulations with the same settings, and write the "
+            "report and the recording into --out (layout: docs/results.md)."
+        ),
+    )
+    p.add_argument("manifest", metavar="CAMPAIGN.toml", help="the campaign manifest")
+    p.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    p.add_argument(
+        "--resume", action="store_true", help="skip stages finished before with the same inputs"
+    )
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from torsion.workflow.campaign import load_plan, run_campaign
+
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    plan = load_plan(args.manifest)
+    result = run_campaign(
+        plan,
+        args.out,
+        resume=args.resume,
+        workers=args.workers,
+        recording=not args.no_rrd,
+        say=say,
+    )
+    stats = result.report
+    print(f"campaign:  {plan.name} ({len(result.runs)} runs)")
+    if result.calibration is not None:
+        c = result.calibration
+        chi2 = c.get("chi2_per_dof")
+        print(
+            f"calibrate: {', '.join(c.get('free', [])) or '-'}; χ²/dof "
+            + (f"{chi2:.3g}" if chi2 is not None else "-")
+        )
+    print(f"report:    {stats.path} ({stats.cases} cases, {stats.figures} figures)")
+    if not args.no_rrd:
+        print(f"recording: {result.out / 'recording.rrd'}")
+    print(
+        "time:      "
+        + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items())
+        + (f"; skipped (--resume): {', '.join(result.skipped)}" if result.skipped else "")
+    )
+    if result.warnings:
+        print(f"{len(result.warnings)} warning(s):", file=sys.stderr)
+        for w in result.warnings[:10]:
+            print(f"  warning: {w}", file=sys.stderr)
+        if len(result.warnings) > 10:
+            print(
+                f"  … and {len(result.warnings) - 10} more in "
+                f"{result.out / 'ingest' / 'summary.json'} and the report",
+                file=sys.stderr,
+            )
+    return 0

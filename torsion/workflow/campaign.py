@@ -1,0 +1,420 @@
+"""A whole campaign on the user's own manifest: ingest → track → calibrate → simulate → report.
+
+As pvlib's ModelChain composes models, :func:`run_campaign` composes the layers below: it ingests
+the manifest's logs, tracks every run once with one :class:`TrackingSettings` (the manifest's
+``[tracking]`` table over the defaults), calibrates the free parameters the ``[calibration]``
+table names, simulates every measured case under its own conditions (gear, load, throttle, start
+and end speed, duration) with the calibrated parameters, tracks the simulations with the same
+settings, and writes the report and the recording. The results folder is ``docs/results.md``.
+
+Each stage records, when it ends, a ``<stage>/stage.json`` with a fingerprint of what it was made
+from; ``resume=True`` skips a stage whose record matches (a stage that did not finish has no
+record and is run again).
+
+Manifest tables read here (the rest is ingest's)::
+
+    [tracking]                        # TrackingSettings fields (torsion track's options)
+    orders = [3]
+    method = "vkf"
+
+    [calibration]
+    free = ["damper.main_stiffness", "damper.viscous_damping"]
+    bounds = ["damper.main_stiffness=250:500 Nm/deg"]   # as torsion calibrate --bounds
+    priors = []                                          # as --prior
+    fidelity = "modal"                                   # as --fidelity
+    method = "lsq"
+    params = "my_truck.toml"                             # parameter set (default: the preset)
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from torsion.ingest.tracking.settings import TrackingSettings
+from torsion.vocabulary import THROTTLES
+
+STAGES = ("ingest", "track", "calibrate", "simulate", "report")
+CALIBRATION_KEYS = {"free", "bounds", "priors", "fidelity", "method", "params", "fits"}
+DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
+
+
+_ORDER_HINT = (
+    "Engine-order resonances (the 3rd order's clutch mode near 40-50 Hz) need pickup or encoder "
+    "speed channels (declare them in the manifest's [[sensors]]): a CAN engine speed, sent about "
+    "every 10-20 ms, cannot carry them. Check the ingest warnings, or track lower orders with the "
+    "manifest's [tracking] orders = [...]."
+)
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot go on; the message names the file, run or table and the fix."""
+
+
+@dataclass(frozen=True)
+class CalibrationPlan:
+    """What ``[calibration]`` asks for (``free`` empty: the defaults of ``torsion calibrate``)."""
+
+    free: tuple[str, ...] = ()
+    bounds: tuple[str, ...] = ()
+    priors: tuple[str, ...] = ()
+    fidelity: str = "modal"
+    method: str = "lsq"
+    fits: str = "both"
+    params: Path | None = None
+
+
+@dataclass(frozen=True)
+class CampaignPlan:
+    manifest: Path
+    name: str
+    tracking: TrackingSettings
+    calibration: CalibrationPlan | None
+
+
+@dataclass
+class CampaignResult:
+    out: Path
+    runs: list[dict[str, str]]
+    timings: dict[str, float] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    calibration: dict[str, Any] | None = None
+    report: Any = None
+
+
+def _as_tuple(value: Any, where: str) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    if isinstance(value, str):
+        return (value,)
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    raise CampaignError(f"{where}: expected a text or a list of texts, found {value!r}")
+
+
+def load_plan(manifest_path: str | Path) -> CampaignPlan:
+    """The campaign's plan from its manifest (the ``[tracking]`` and ``[calibration]`` tables)."""
+    path = Path(manifest_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CampaignError(f"{path}: cannot read the manifest ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path}: not valid TOML ({exc})") from None
+    table = data.get("tracking") or {}
+    if not isinstance(table, dict):
+        raise CampaignError(f"{path}: [tracking] must be a table")
+    try:
+        tracking = DEFAULT_TRACKING.with_(**table)
+    except (TypeError, ValueError) as exc:
+        raise CampaignError(f"{path}: [tracking]: {exc}") from None
+    calibration = None
+    table = data.get("calibration")
+    if table is not None:
+        if not isinstance(table, dict):
+            raise CampaignError(f"{path}: [calibration] must be a table")
+        unknown = sorted(set(table) - CALIBRATION_KEYS)
+        if unknown:
+            raise CampaignError(
+                f"{path}: [calibration]: unknown key(s) {', '.join(unknown)} (known: "
+                f"{', '.join(sorted(CALIBRATION_KEYS))})"
+            )
+        where = f"{path}: [calibration]"
+        params = table.get("params")
+        calibration = CalibrationPlan(
+            free=_as_tuple(table.get("free"), f"{where} free"),
+            bounds=_as_tuple(table.get("bounds"), f"{where} bounds"),
+            priors=_as_tuple(table.get("priors"), f"{where} priors"),
+            fidelity=str(table.get("fidelity", "modal")),
+            method=str(table.get("method", "lsq")),
+            fits=str(table.get("fits", "both")),
+            params=(path.parent / params) if params else None,
+        )
+    name = str((data.get("campaign") or {}).get("name") or path.stem)
+    return CampaignPlan(path, name, tracking, calibration)
+
+
+def _fingerprint(*parts: Any) -> str:
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:20]
+
+
+def _stage_done(folder: Path, fingerprint: str) -> bool:
+    try:
+        record = json.loads((folder / "stage.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return record.get("fingerprint") == fingerprint and record.get("status") == "done"
+
+
+def _mark_done(folder: Path, fingerprint: str, elapsed_s: float) -> None:
+    from torsion.model.io import write_json
+
+    write_json(
+        folder / "stage.json",
+        {"status": "done", "fingerprint": fingerprint, "elapsed_s": round(elapsed_s, 3)},
+    )
+
+
+def _files_fingerprint(paths) -> list[tuple[str, int, int]]:
+    out = []
+    for p in paths:
+        try:
+            st = os.stat(p)
+            out.append((str(p), st.st_size, st.st_mtime_ns))
+        except OSError:
+            out.append((str(p), -1, -1))
+    return out
+
+
+def read_runs(ingest_dir: Path) -> list[dict[str, str]]:
+    with open(ingest_dir / "runs.csv", newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def track_job(job) -> str | None:
+    """Track one speeds CSV with the given settings and write its tracking JSON (pool job).
+
+    Returns ``None`` on success, else the reason the run cannot be tracked (the batch goes on).
+    """
+    from torsion.ingest.tracking import track_run
+    from torsion.ingest.tracking.errors import TrackingError
+    from torsion.ingest.tracking.io import read_speed_csv
+    from torsion.model.io import write_json
+
+    csv_path, out, settings_dict = job
+    settings = TrackingSettings.from_dict(settings_dict)
+    try:
+        run = read_speed_csv(csv_path)
+        result = track_run(run, **settings.kwargs())
+    except (TrackingError, ValueError) as exc:
+        return str(exc)
+    payload = result.to_json_dict()
+    payload["settings"] = {**payload.get("settings", {}), "tracking": settings.to_dict()}
+    write_json(out, payload)
+    return None
+
+
+def simulate_job(job) -> str:
+    """Simulate one measured case under its own conditions and write the speeds CSV."""
+    from torsion.model.nonlinear import Scenario, Simulator
+    from torsion.model.params import load_parameters
+    from torsion.workflow.virtual_test import write_simulation_csv
+
+    params_file, row, rate_hz, out = job
+    params = load_parameters(params_file=params_file, load=row["load"])
+    start_rpm, end_rpm = float(row["start_rpm"]), float(row["end_rpm"])
+    duration = float(row["end_s"]) - float(row["start_s"])
+    scenario = Scenario(
+        kind="run_up",
+        throttle=_throttle(row["throttle"]),
+        start_rpm=min(650.0, start_rpm),
+        end_rpm=max(end_rpm, start_rpm + 200.0),
+        end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
+    )
+    result = Simulator(params, int(float(row["gear"]))).run(scenario, rate_hz=rate_hz)
+    write_simulation_csv(out, result)
+    return str(out)
+
+
+def _throttle(text: str) -> float:
+    text = str(text).strip().lower()
+    if text in THROTTLES:
+        return THROTTLES[text]
+    value = float(text)
+    return value / 100.0 if value > 1.0 else value
+
+
+def check_runs(runs: list[dict[str, str]], runs_csv: Path) -> list[str]:
+    """Which runs can be simulated and calibrated; raises when none can, naming each gap."""
+    problems = []
+    for r in runs:
+        missing = [k for k in ("gear", "load", "throttle") if not str(r.get(k) or "").strip()]
+        if missing:
+            problems.append(
+                f"run {r.get('run')}: no {', no '.join(missing)}: set "
+                + " and ".join(f"`{k}`" for k in missing)
+                + " in the manifest's [[files]] (or [[runs]] by run name)"
+            )
+    if not runs:
+        raise CampaignError(
+            f"{runs_csv}: ingest found no acceleration run in these logs (a run is a held "
+            "pedal with a rising engine speed; see the ingest warnings)"
+        )
+    if len(problems) == len(runs):
+        raise CampaignError(f"{runs_csv}: no run can be simulated:\n  " + "\n  ".join(problems))
+    return problems
+
+
+def run_campaign(
+    plan: CampaignPlan,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    workers: int | None = None,
+    recording: bool = True,
+    say: Callable[[str], None] = print,
+) -> CampaignResult:
+    """Run every stage of ``plan`` into ``out``; see the module doc."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.model.params import load_parameters
+
+    out = Path(out)
+    workers = workers or os.cpu_count() or 1
+    result = CampaignResult(out=out, runs=[])
+    manifest = load_manifest(plan.manifest)
+    tracking = plan.tracking.to_dict()
+
+    def stage(name: str, fingerprint: str, folder: Path) -> bool:
+        if resume and _stage_done(folder, fingerprint):
+            result.skipped.append(name)
+            say(f"== {name}: finished before with the same inputs; skipped (--resume)")
+            return False
+        say(f"== {name}")
+        return True
+
+    # 1. ingest
+    ingest_dir = out / "ingest"
+    fp_ingest = _fingerprint(_files_fingerprint([plan.manifest, *[f.path for f in manifest.files]]))
+    t = time.perf_counter()
+    if stage("ingest", fp_ingest, ingest_dir):
+        summary = ingest_batch(manifest, ingest_dir, progress=True)
+        _mark_done(ingest_dir, fp_ingest, time.perf_counter() - t)
+    else:
+        summary = json.loads((ingest_dir / "summary.json").read_text(encoding="utf-8"))
+    result.warnings += list(summary.get("warnings", []))  # each names its file already
+    result.runs = runs = read_runs(ingest_dir)
+    result.timings["ingest"] = time.perf_counter() - t
+    problems = check_runs(runs, ingest_dir / "runs.csv")
+    result.warnings += problems
+    usable = [r for r in runs if all(str(r.get(k) or "").strip() for k in ("gear", "load"))]
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        # 2. track every run once
+        tracking_dir = out / "tracking"
+        fp_track = _fingerprint(fp_ingest, tracking)
+        t = time.perf_counter()
+        if stage("track", fp_track, tracking_dir):
+            tracking_dir.mkdir(parents=True, exist_ok=True)
+            runs_dir = ingest_dir / "runs"
+            jobs = [
+                (runs_dir / f"{r['run']}.csv", tracking_dir / f"{r['run']}.json", tracking)
+                for r in runs
+            ]
+            failed = []
+            for i, (job, error) in enumerate(
+                zip(jobs, pool.map(track_job, jobs), strict=True), start=1
+            ):
+                name = job[1].stem
+                say(f"   tracked {i}/{len(jobs)}: {name}" + (" (failed)" if error else ""))
+                if error:
+                    failed.append(f"run {name}: not tracked: {error}")
+            result.warnings += failed
+            if len(failed) == len(jobs):
+                raise CampaignError(
+                    f"{ingest_dir}: no run could be tracked with orders "
+                    f"{', '.join(f'{o:g}' for o in plan.tracking.orders)}. "
+                    + _ORDER_HINT
+                    + "\n  "
+                    + "\n  ".join(failed[:10])
+                )
+            _mark_done(tracking_dir, fp_track, time.perf_counter() - t)
+        result.timings["track"] = time.perf_counter() - t
+
+        # 3. calibrate
+        calibration_dir = out / "calibration"
+        base_file = plan.calibration.params if plan.calibration else None
+        params_file = base_file
+        if plan.calibration is not None:
+            params_file = calibration_dir / "parameters.toml"
+            fp_cal = _fingerprint(fp_track, plan.calibration, _files_fingerprint([base_file or ""]))
+            t = time.perf_counter()
+            if stage("calibrate", fp_cal, calibration_dir):
+                result.calibration = _calibrate(plan, ingest_dir, calibration_dir, pool, say)
+                _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
+            else:
+                result.calibration = json.loads(
+                    (calibration_dir / "calibration.json").read_text(encoding="utf-8")
+                )
+            result.warnings += [f"calibration: {w}" for w in result.calibration.get("warnings", [])]
+            result.timings["calibrate"] = time.perf_counter() - t
+        load_parameters(params_file=params_file)  # a bad parameter file fails here, named
+
+        # 4. simulate every usable case like its run, and track it with the same settings
+        simulation_dir = out / "simulation"
+        fp_sim = _fingerprint(fp_track, _files_fingerprint([params_file or "preset"]))
+        t = time.perf_counter()
+        if stage("simulate", fp_sim, simulation_dir):
+            simulation_dir.mkdir(parents=True, exist_ok=True)
+            rate = float(manifest.speed_rate_hz)
+            jobs = [
+                (params_file and str(params_file), r, rate, simulation_dir / f"{r['run']}.csv")
+                for r in usable
+            ]
+            for i, done in enumerate(pool.map(simulate_job, jobs), start=1):
+                say(f"   simulated {i}/{len(jobs)}: {Path(done).stem}")
+            jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in jobs]
+            for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
+                if error:
+                    result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
+            _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
+        result.timings["simulate"] = time.perf_counter() - t
+
+    # 5. report and recording
+    t = time.perf_counter()
+    say("== report")
+    from torsion.reports.report.html import write_report
+
+    result.report = write_report(
+        out, out / "report.html", workers=workers, title=f"Validation report — {plan.name}"
+    )
+    result.timings["report"] = time.perf_counter() - t
+    if recording:
+        t = time.perf_counter()
+        say("== recording")
+        from torsion.reports.recording import record_results
+
+        record_results(out, out / "recording.rrd")
+        result.timings["recording"] = time.perf_counter() - t
+    return result
+
+
+def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> dict:
+    from torsion.calib.campaign import Reporter, Settings, calibrate
+    from torsion.calib.targets import targets_from_campaign
+    from torsion.model.params import load_parameters
+
+    cal = plan.calibration
+    assert cal is not None
+    base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
+    targets = targets_from_campaign(ingest_dir, base, method=plan.tracking.method, mapper=pool.map)
+    if not targets.observations:
+        raise CampaignError(f"{ingest_dir}: no calibration target in these runs. " + _ORDER_HINT)
+    settings = Settings(
+        method=cal.method,
+        fidelity=cal.fidelity,
+        fits=cal.fits,
+        tracking=plan.tracking.method,
+        quiet=False,
+    )
+    report = Reporter(False, prefix="   calibrate")
+    result = calibrate(
+        base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
+    )
+    chi2 = result.get("chi2_per_dof")
+    if chi2 is not None and math.isfinite(chi2):
+        say(f"   calibration: χ²/dof {chi2:.3g}")
+    return result
