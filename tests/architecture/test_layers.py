@@ -162,3 +162,36 @@ def test_the_bare_folders_are_not_importable():
 
     for name in ("model", "ingest", "calib", "reports", "sample_data"):
         assert importlib.util.find_spec(name) is None, name
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
+    # a regular (not editable) install must hold everything under torsion/, the sample
+    # campaign as package data included, and no generic top-level package
+    import subprocess
+    import sys
+    import zipfile
+
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if build.returncode != 0:
+        pytest.skip(f"cannot build a wheel here: {build.stderr.strip()[-300:]}")
+    (wheel,) = tmp_path.glob("*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
+    assert tops == {"torsion"}, tops
+    for needed in (
+        "torsion/sample_data/manifest.toml",
+        "torsion/sample_data/truth.toml",
+        "torsion/sample_data/logs/g10_full_wot.mcap",
+        "torsion/model/presets/heavy_truck_6x4.toml",
+        "torsion/ingest/data/j1939_workbench.dbc",
+        "torsion/reports/templates/report.html.j2",
+        "torsion/workflow/campaign.py",
+        "torsion/cli/main.py",
+    ):
+        assert needed in names, needed
