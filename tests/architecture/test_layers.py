@@ -27,7 +27,7 @@ FOLDERS = {
     "ingest": "torsion.ingest",
     "model": "torsion.model",
 }
-SHARED = ("torsion.vocabulary", "torsion.fileio", "torsion.errors", "torsion")
+SHARED = ("torsion.vocabulary", "torsion.fileio", "torsion.errors", "torsion.progress", "torsion")
 RANK = {
     "torsion.cli": 6,
     "torsion.workflow": 5,

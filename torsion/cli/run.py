@@ -43,6 +43,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         resume=args.resume,
         workers=args.workers,
         recording=not args.no_rrd,
+        quiet=args.quiet,
         say=say,
     )
     stats = result.report

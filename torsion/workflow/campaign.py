@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from torsion.ingest.tracking.settings import TrackingSettings
+from torsion.progress import Progress
 from torsion.vocabulary import THROTTLES
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
@@ -263,6 +264,7 @@ def run_campaign(
     resume: bool = False,
     workers: int | None = None,
     recording: bool = True,
+    quiet: bool = False,
     say: Callable[[str], None] = print,
 ) -> CampaignResult:
     """Run every stage of ``plan`` into ``out``; see the module doc."""
@@ -291,7 +293,7 @@ def run_campaign(
     fp_ingest = _fingerprint(_files_fingerprint([plan.manifest, *[f.path for f in manifest.files]]))
     t = time.perf_counter()
     if stage("ingest", fp_ingest, ingest_dir):
-        summary = ingest_batch(manifest, ingest_dir, progress=True)
+        summary = ingest_batch(manifest, ingest_dir, progress=not quiet)
         _mark_done(ingest_dir, fp_ingest, time.perf_counter() - t)
     else:
         summary = json.loads((ingest_dir / "summary.json").read_text(encoding="utf-8"))
@@ -315,13 +317,12 @@ def run_campaign(
                 for r in runs
             ]
             failed = []
-            for i, (job, error) in enumerate(
-                zip(jobs, pool.map(track_job, jobs), strict=True), start=1
-            ):
-                name = job[1].stem
-                say(f"   tracked {i}/{len(jobs)}: {name}" + (" (failed)" if error else ""))
-                if error:
-                    failed.append(f"run {name}: not tracked: {error}")
+            with Progress("track", len(jobs), quiet) as bar:
+                for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
+                    name = job[1].stem
+                    bar.step(name + (" (not tracked)" if error else ""))
+                    if error:
+                        failed.append(f"run {name}: not tracked: {error}")
             result.warnings += failed
             if len(failed) == len(jobs):
                 raise CampaignError(
@@ -364,8 +365,9 @@ def run_campaign(
                 (params_file and str(params_file), r, rate, simulation_dir / f"{r['run']}.csv")
                 for r in usable
             ]
-            for i, done in enumerate(pool.map(simulate_job, jobs), start=1):
-                say(f"   simulated {i}/{len(jobs)}: {Path(done).stem}")
+            with Progress("simulate", len(jobs), quiet) as bar:
+                for done in pool.map(simulate_job, jobs):
+                    bar.step(Path(done).stem)
             jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in jobs]
             for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
                 if error:

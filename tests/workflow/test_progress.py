@@ -1,0 +1,42 @@
+"""Progress: one plain line per step when stderr is not a terminal, a bar that redraws in place
+(carriage returns, no newline per step) when it is."""
+
+from __future__ import annotations
+
+import io
+
+from torsion.progress import Progress
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_plain_lines_in_a_log():
+    log = io.StringIO()
+    with Progress("simulate", 3, stream=log) as bar:
+        for name in ("a", "b", "c"):
+            bar.step(name)
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 3  # one line per step, never two steps on one line
+    assert lines[0].startswith("simulate [1/3,") and lines[0].endswith(": a")
+    assert lines[2].startswith("simulate [3/3,")
+    assert "\r" not in log.getvalue()
+
+
+def test_a_bar_on_a_terminal():
+    tty = _Terminal()
+    with Progress("track", 4, stream=tty) as bar:
+        for _ in range(4):
+            bar.step()
+    text = tty.getvalue()
+    assert "\r" in text and "4/4" in text
+    assert text.count("\n") <= 1  # redrawn in place, closed with one newline
+
+
+def test_quiet_prints_nothing():
+    log = io.StringIO()
+    with Progress("x", 2, quiet=True, stream=log) as bar:
+        bar.step("a")
+    assert log.getvalue() == ""

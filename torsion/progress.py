@@ -1,0 +1,66 @@
+"""Progress of long stages: a bar in a terminal, one plain line per step elsewhere.
+
+Every long stage (ingest files, tracking runs, calibration evaluations, simulations, report
+figures) reports through :class:`Progress`. On a terminal (stderr a TTY) it draws a tqdm bar
+that redraws in place; in a log file or CI (not a TTY) it prints one line per step, so nothing is
+ever written twice on one line. ``quiet`` prints nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import IO
+
+
+class Progress:
+    """``with Progress("track", total=14) as p: … p.step("g10_full_wot_r01")``."""
+
+    def __init__(
+        self, label: str, total: int | None = None, quiet: bool = False, stream: IO | None = None
+    ):
+        self.label = label
+        self.total = total
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self.started = time.perf_counter()
+        self._bar = None
+        if not quiet and _is_tty(self.stream):
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=total, desc=label, file=self.stream, leave=True, dynamic_ncols=True
+            )
+
+    def step(self, text: str = "", n: int = 1) -> None:
+        self.done += n
+        if self.quiet:
+            return
+        if self._bar is not None:
+            if text:
+                self._bar.set_postfix_str(text, refresh=False)
+            self._bar.update(n)
+            return
+        count = f"{self.done}/{self.total}" if self.total else f"{self.done}"
+        elapsed = time.perf_counter() - self.started
+        tail = f": {text}" if text else ""
+        print(f"{self.label} [{count}, {elapsed:.1f} s]{tail}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _is_tty(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
