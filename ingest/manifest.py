@@ -36,10 +36,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.vocabulary import LOADS as LOAD_WORDS
+from torsion.vocabulary import THROTTLES as _THROTTLE_FRACTIONS
+
 from .errors import ManifestError
 
-THROTTLES = ("wot", "pot")
-LOAD_WORDS = ("empty", "full")
+THROTTLES = tuple(_THROTTLE_FRACTIONS)
 DEFAULT_GEARS = (1, 16)  # the preset truck's gearbox; a campaign may give its own `gears`
 
 CAMPAIGN_KEYS = {
@@ -212,7 +214,8 @@ def load_manifest(path: str | Path) -> Manifest:
     except OSError as exc:
         raise ManifestError(f"{path}: cannot read the manifest: {exc}") from exc
     base = path.parent
-    known = {"campaign", "sensors", "files", "runs"}
+    # [tracking] and [calibration] are read by the workflow layer (torsion run)
+    known = {"campaign", "sensors", "files", "runs", "tracking", "calibration"}
     _unknown_keys(data, known, f"{path}: section")
     campaign = _table(data.get("campaign", {}), f"{path}: [campaign]")
     _unknown_keys(campaign, CAMPAIGN_KEYS, f"{path}: [campaign]")

@@ -140,6 +140,8 @@ def _cases() -> list[tuple[str, list[str]]]:
     cases.append(("simulate-scenario", ["simulate", "--scenario", "jump", "--out", "OUT/s.csv"]))
     for name in MANIFESTS:
         cases.append((f"ingest-manifest-{name}", ["ingest", f"IN/m_{name}.toml", "--out", "OUT/i"]))
+    for name in list(MANIFESTS)[::3]:
+        cases.append((f"run-manifest-{name}", ["run", f"IN/m_{name}.toml", "--out", "OUT/r"]))
     for suffix, junk in itertools.product(LOG_SUFFIXES, JUNK):
         cases.append((f"ingest-{junk}{suffix}", ["ingest", f"IN/{junk}{suffix}", "--out", "OUT/i"]))
     cases += [

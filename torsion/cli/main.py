@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "torsion.cli.track",
     "torsion.cli.calibrate",
     "torsion.cli.report",
+    "torsion.cli.run",
     "torsion.cli.demo",
 )
 
@@ -32,6 +33,7 @@ INPUT_OPTIONS = (
     "campaign",
     "targets",
     "results_dir",
+    "manifest",
 )
 OUTPUT_OPTIONS = {
     "out": "--out",
@@ -47,6 +49,7 @@ FOLDER_OUTPUTS = {
     "demo": {"--out"},
     "optimize": {"--out"},
     "track": {"--plot"},
+    "run": {"--out"},
 }
 
 BUG_REPORT = "a defect of the workbench: please report it with the command line"
