@@ -203,7 +203,7 @@ def _decode_group(
     source_address: np.ndarray,
     pgn: int,
     j1939_codes: bool,
-) -> list[pd.DataFrame]:
+) -> list[_Piece]:
     width = max(message.length, 8)
     payload, lengths = _payload_matrix(data, width)
     pieces = []
@@ -220,20 +220,67 @@ def _decode_group(
         missing |= lengths * 8 < _signal_end_bit(plan)
         value = np.where(missing, np.nan, value)
         pieces.append(
-            pd.DataFrame(
-                {
-                    "time_s": times,
-                    "pgn": pgn,
-                    "spn": plan.spn,
-                    "signal": plan.name,
-                    "role": ROLE_BY_SPN.get(plan.spn, ""),
-                    "value": value,
-                    "unit": plan.unit,
-                    "source_address": source_address,
-                }
+            _Piece(
+                np.asarray(times, dtype=np.float64),
+                pgn,
+                plan.spn,
+                plan.name,
+                ROLE_BY_SPN.get(plan.spn, ""),
+                value,
+                plan.unit,
+                np.asarray(source_address, dtype=np.int64),
             )
         )
     return pieces
+
+
+@dataclass
+class _Piece:
+    """One signal of one message group: arrays, and the text columns as one value each."""
+
+    time_s: np.ndarray
+    pgn: int
+    spn: int | None
+    signal: str
+    role: str
+    value: np.ndarray
+    unit: str
+    source_address: np.ndarray
+
+
+def _assemble(pieces: list[_Piece]) -> pd.DataFrame:
+    """The signals table of ``pieces``, sorted by time, built once (no per-piece frames: the
+    text columns are categorical, a few bytes a row instead of a string each)."""
+    sizes = np.array([len(p.time_s) for p in pieces])
+    order = np.argsort(np.concatenate([p.time_s for p in pieces]), kind="stable")
+
+    def numbers(name: str, dtype) -> np.ndarray:
+        return np.concatenate(
+            [np.broadcast_to(getattr(p, name), n) for p, n in zip(pieces, sizes, strict=True)]
+        ).astype(dtype)[order]
+
+    def text(name: str) -> pd.Categorical:
+        words = [getattr(p, name) for p in pieces]
+        categories = list(dict.fromkeys(words))
+        code_of = {w: i for i, w in enumerate(categories)}
+        codes = np.repeat(np.array([code_of[w] for w in words], dtype=np.int32), sizes)[order]
+        return pd.Categorical.from_codes(codes, categories=categories)
+
+    spn = np.repeat(
+        np.array([-1 if p.spn is None else p.spn for p in pieces], dtype=np.int64), sizes
+    )[order]
+    return pd.DataFrame(
+        {
+            "time_s": numbers("time_s", np.float64),
+            "pgn": numbers("pgn", np.int64),
+            "spn": pd.arrays.IntegerArray(np.where(spn < 0, 0, spn), spn < 0),
+            "signal": text("signal"),
+            "role": text("role"),
+            "value": numbers("value", np.float64),
+            "unit": text("unit"),
+            "source_address": numbers("source_address", np.int64),
+        }
+    )
 
 
 def _signal_end_bit(plan: _SignalPlan) -> int:
@@ -416,7 +463,7 @@ def decode(
     pgn = np.where(extended, pgn_from_id(ident), -1)
     source_address = np.where(extended, ident & 0xFF, -1)
 
-    pieces: list[pd.DataFrame] = []
+    pieces: list[_Piece] = []
     for group_pgn, (message, plans) in by_pgn.items():
         selected = np.flatnonzero(pgn == group_pgn)
         if len(selected) == 0:
@@ -464,12 +511,7 @@ def decode(
         )
     if not pieces:
         return empty_signals()
-    table = pd.concat(pieces, ignore_index=True)
-    table["spn"] = table["spn"].astype("Int64")
-    table["pgn"] = table["pgn"].astype("int64")
-    table["source_address"] = table["source_address"].astype("int64")
-    table = table.sort_values("time_s", kind="stable", ignore_index=True)
-    return table.loc[:, list(SIGNAL_COLUMNS)]
+    return _assemble(pieces).loc[:, list(SIGNAL_COLUMNS)]
 
 
 def signal_series(

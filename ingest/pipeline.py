@@ -236,7 +236,10 @@ def _ingest_into(
                     )
             all_runs += runs
             if len(signals):
-                signal_tables.append(signals.assign(file=str(entry.path)))
+                file_column = pd.Categorical.from_codes(
+                    np.zeros(len(signals), dtype=np.int8), categories=[str(entry.path)]
+                )
+                signal_tables.append(signals.assign(file=file_column))
             shifts = gear_shifts(signals)
             summary["files"].append(
                 {
@@ -271,7 +274,7 @@ def _ingest_into(
                 print(f"[{number}/{total}] {entry.path.name}: FAILED: {exc}", file=sys.stderr)
 
     signals_all = (
-        pd.concat(signal_tables, ignore_index=True)
+        _concat_signals(signal_tables)
         if signal_tables
         else j1939.empty_signals().assign(file=pd.Series(dtype="object"))
     )
@@ -291,6 +294,19 @@ def _ingest_into(
 
     _atomic_write(out_dir / "summary.json", write_summary)
     return summary
+
+
+def _concat_signals(tables: list) -> Any:
+    """One signals table of every file's, the text columns kept categorical (a few bytes a row:
+    pandas would turn categoricals of different categories into one string per row)."""
+    import pandas as pd
+
+    for column in ("signal", "role", "unit", "file"):
+        if all(isinstance(t[column].dtype, pd.CategoricalDtype) for t in tables):
+            union = pd.api.types.union_categoricals([t[column] for t in tables]).categories
+            for t in tables:
+                t[column] = t[column].cat.set_categories(union)
+    return pd.concat(tables, ignore_index=True)
 
 
 def _json_default(value: Any) -> Any:
