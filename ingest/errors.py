@@ -6,8 +6,10 @@ expected and what was found. ``torsion.cli.main`` prints them without a tracebac
 
 from __future__ import annotations
 
+from torsion.errors import TorsionError
 
-class IngestError(ValueError):
+
+class IngestError(TorsionError, ValueError):
     """A log, manifest or signal that cannot be ingested as asked."""
 
 
@@ -25,3 +27,14 @@ class OrderLimitError(IngestError):
 
 class ManifestError(IngestError):
     """A campaign manifest that is not valid."""
+
+
+# Damaged logs, one rule for every format: a reader keeps every complete record before the
+# damage and says where it is (byte or line, last good timestamp) in a warning holding one of
+# these words; ``read(..., strict=True)`` turns such a warning into a CorruptFileError.
+DAMAGE_WORDS = ("truncated", "corrupted", "unreadable", "stopped reading")
+
+
+def is_damage(warning: str) -> bool:
+    text = warning.lower()
+    return any(word in text for word in DAMAGE_WORDS)
