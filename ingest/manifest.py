@@ -36,10 +36,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.vocabulary import LOADS as LOAD_WORDS
+from torsion.vocabulary import THROTTLES as _THROTTLE_FRACTIONS
+
 from .errors import ManifestError
 
-THROTTLES = ("wot", "pot")
-LOAD_WORDS = ("empty", "full")
+THROTTLES = tuple(_THROTTLE_FRACTIONS)
 DEFAULT_GEARS = (1, 16)  # the preset truck's gearbox; a campaign may give its own `gears`
 
 CAMPAIGN_KEYS = {

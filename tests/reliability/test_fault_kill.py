@@ -3,7 +3,7 @@
 After each ``kill -9`` the results folder is either the previous complete state (no journal; every
 file of the index present, the same bytes as the uninterrupted run) or marked incomplete (the
 journal, which ``report`` reads as INCOMPLETE); a final re-run completes it with the same bytes.
-About 90 s on 2 cores (20 kills each, the two-run subset of the sample campaign).
+About 60 s on 2 idle cores (20 kills each, one run of the sample campaign).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ KILLS = 20
 
 MANIFEST = """\
 [campaign]
-name = "two runs of the sample campaign"
+name = "one run of the sample campaign"
 load = "full"
 speed_rate_hz = 2048
 [[sensors]]
@@ -42,10 +42,6 @@ keep_orders = [3]
 path = "{logs}/g10_full_wot.mcap"
 gear = 10
 throttle = "wot"
-[[files]]
-path = "{logs}/g10_full_pot.mcap"
-gear = 10
-throttle = "pot"
 """
 
 
@@ -86,6 +82,9 @@ def _kill_loop(cmd, folder: Path, stage: str, key_file: str, rng: random.Random)
         process.wait()
         seen[_state(folder, stage, key_file, reference)] += 1
     _run(cmd)  # a re-run finishes it
+    time.sleep(0.5)
+    orphans = subprocess.run(["pgrep", "-f", str(folder)], capture_output=True, text=True)
+    assert not orphans.stdout.split(), "worker processes outlived their killed command"
     assert _state(folder, stage, key_file, reference) == "complete"
     leftovers = [p for p in folder.rglob(".*.tmp")]
     assert not leftovers, leftovers

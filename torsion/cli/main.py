@@ -33,6 +33,7 @@ INPUT_OPTIONS = (
     "campaign",
     "targets",
     "results_dir",
+    "manifest",
 )
 OUTPUT_OPTIONS = {
     "out": "--out",
@@ -48,6 +49,7 @@ FOLDER_OUTPUTS = {
     "demo": {"--out"},
     "optimize": {"--out"},
     "track": {"--plot"},
+    "run": {"--out"},
 }
 
 BUG_REPORT = "a defect of the workbench: please report it with the command line"
