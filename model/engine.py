@@ -1485,7 +1485,7 @@ def build_engine_tables(
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bracket(grid, x):
     """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
     n = grid.shape[0]
@@ -1497,7 +1497,7 @@ def _bracket(grid, x):
     return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
     """Trilinear interpolation of table[section, load, speed, angle] (no allocation)."""
     a00 = table[section, l0, s0, i0] + fa * (
@@ -1517,7 +1517,7 @@ def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
     return low + fl * (high - low)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def engine_torque(
     theta_rad,
     omega_rad_s,

@@ -20,6 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from .elements import clutch as el_clutch
+from .elements import damper as el_damper
+from .elements import mesh as el_mesh
+from .elements import road as el_road
+from .elements import shaft as el_shaft
+from .elements import tyre as el_tyre
 from .errors import ParameterError
 from .linear import RPM, OperatingPoint, linearize
 from .modal import modal_analysis
@@ -29,8 +35,7 @@ from .powertrain import Powertrain
 
 SAMPLE_RATE_HZ = 51_200.0  # the test system's rate (LMS SCADAS, study "Experimental validation")
 RK4_STABILITY = 2.785  # |h λ| limit of classical RK4 on the imaginary axis
-STEP_MARGIN = 8.0  # h = RK4 limit / margin at the highest natural frequency
-MESH_WAVE_SHARPNESS = 50.0  # tanh sharpness of the tooth-pair change, per mesh period
+STEP_MARGIN = 4.0  # h = RK4 limit / margin at the highest natural frequency
 N_ENERGY = 6
 ENERGY_NAMES = (
     "engine_work",
@@ -42,8 +47,10 @@ ENERGY_NAMES = (
 )
 
 
-class SimulationError(RuntimeError):
-    """The integration diverged; the message names the time and the element."""
+class SimulationError(ValueError):
+    """The integration diverged (or found no initial state); the message names the time and the
+    element. A ValueError, so the command line prints it as a one-line error (the shared
+    ``TorsionError`` base of the reliability work will replace it)."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +108,8 @@ class SimulationResult:
     load_kg: float
     scenario: Scenario
     wall_time_s: float = 0.0
-    angles_rad: dict[str, np.ndarray] = field(default_factory=dict)  # every step, if asked
+    angles_rad: dict[str, np.ndarray] = field(default_factory=dict)  # at angle_rate_hz, if asked
+    angle_rate_hz: float = SAMPLE_RATE_HZ
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -117,9 +125,38 @@ class SimulationResult:
         return {p: self.place(p) for p in wanted if p in self.places}
 
 
+_STATUS = {1: "end speed reached", 2: "end time reached"}
+
+
+@dataclass
+class SimulationChunk:
+    """A piece of a streamed run (:meth:`Simulator.stream`): output rows [time, ω of every
+    inertia (rad/s), throttle, engine torque, clutch torque, damper twist (rad), clutch stuck]
+    and the recorded angles from sample ``angle_start`` on at ``angle_rate_hz``."""
+
+    rows: np.ndarray
+    names: list[str]
+    angle_start: int
+    angle_rate_hz: float
+    angles_rad: dict[str, np.ndarray]
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.rows[:, 0]
+
+    def speed_rpm(self, inertia: str) -> np.ndarray:
+        return self.rows[:, 1 + self.names.index(inertia)] / RPM
+
+    def column(self, offset: int) -> np.ndarray:
+        """The column ``offset`` after the speeds: 0 throttle, 1 engine torque, 2 clutch torque,
+        3 damper twist [rad], 4 clutch stuck."""
+        return self.rows[:, 1 + len(self.names) + offset]
+
+
 @dataclass
 class CompiledNetwork:
-    """The network packed into the kernel's plain arrays."""
+    """The network packed into the kernel's plain arrays: one (idx, par) pair per element type,
+    ``par`` rows in the named slots of that type's module (:mod:`torsion.model.elements`)."""
 
     net: ResolvedNetwork
     inertia: np.ndarray
@@ -138,52 +175,25 @@ class CompiledNetwork:
     engine_idx: np.ndarray
     element_of_state: dict[int, list[str]]
 
-    def packed(self, without: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's element table: ints rows [kind, a, b], pars rows of values, by kind
-        (clutch last); ``without`` leaves kinds out (the statics have no clutch and no road)."""
-        from . import nonlinear_kernel as k
+    def kernel_net(self, without: tuple[str, ...] = ()) -> tuple:
+        """The kernel's ``net`` tuple (see :mod:`torsion.model.nonlinear_kernel`); ``without``
+        leaves element types out (the statics have no ``"clutch"`` and no ``"road_load"``)."""
 
-        groups = [
-            (k.SHAFT, self.shaft_idx, self.shaft_par),
-            (k.MESH, self.mesh_idx, self.mesh_par),
-            (k.DAMPER, self.damper_idx, self.damper_par),
-            (k.TYRE, self.tyre_idx, self.tyre_par),
-            (k.ROAD, np.column_stack([self.road_idx, self.road_idx]), self.road_par),
-            (k.ENGINE, self.engine_idx.reshape(1, 2), np.zeros((1, 0))),
-            (k.CLUTCH, self.clutch_idx, self.clutch_par),
-        ]
-        ints, pars = [], []
-        for kind, idx, par in groups:
+        def group(kind, idx, par):
             if kind in without:
-                continue
-            for row in range(len(idx)):
-                ints.append([kind, idx[row][0], idx[row][1]])
-                values = np.zeros(k.PAR_WIDTH)
-                values[: par.shape[1]] = par[row]
-                pars.append(values)
-        return (
-            np.array(ints, dtype=np.int64).reshape(-1, 3),
-            np.array(pars, dtype=np.float64).reshape(-1, k.PAR_WIDTH),
-        )
+                return np.zeros((0, *idx.shape[1:]), np.int64), np.zeros((0, par.shape[1]))
+            return idx, par
 
-    def kernel_args(self, without: tuple[int, ...] = ()) -> tuple:
-        """(inertia, ints, pars, n_tyres) for :func:`model.nonlinear_kernel.rhs`."""
-        ints, pars = self.packed(without)
-        return self.inertia, ints, pars, len(self.tyre_idx)
-
-    def integrate_args(self) -> tuple:
-        """(inertia, ints, pars, n_tyres, engine, clutch_row) for ``integrate``."""
-        from . import nonlinear_kernel as k
-
-        ints, pars = self.packed()
-        rows = np.flatnonzero(ints[:, 0] == k.CLUTCH)
         return (
             self.inertia,
-            ints,
-            pars,
-            len(self.tyre_idx),
-            int(self.engine_idx[0]),
-            int(rows[0]) if len(rows) else -1,
+            *group("shaft", self.shaft_idx, self.shaft_par),
+            *group("mesh", self.mesh_idx, self.mesh_par),
+            *group("damper", self.damper_idx, self.damper_par),
+            *group("tyre", self.tyre_idx, self.tyre_par),
+            *group("road_load", self.road_idx, self.road_par),
+            *group("clutch", self.clutch_idx, self.clutch_par),
+            self.engine_idx,
+            1.0 / self.inertia,
         )
 
 
@@ -196,96 +206,44 @@ def _idx(rows: list, width: int = 2) -> np.ndarray:
 
 
 def _par(rows: list, width: int) -> np.ndarray:
-    return np.array(rows, dtype=np.float64).reshape(-1, width)
+    return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, width))
 
 
 def compile_network(net: ResolvedNetwork, step_s: float) -> CompiledNetwork:
+    """Pack ``net`` for the kernel; ``step_s`` sets the meshes' squeeze-film floor (the largest
+    step the floor keeps stable, see :func:`torsion.model.elements.mesh.film_floor`)."""
     inertia = np.array([i.inertia for i in net.inertias])
     attached: dict[int, list[str]] = {}
-    shafts, shaft_par, meshes, mesh_par = [], [], [], []
-    dampers, damper_par, clutches, clutch_par = [], [], [], []
-    tyres, tyre_par, roads, road_par = [], [], [], []
+    groups: dict[str, tuple[list, list]] = {
+        kind: ([], []) for kind in ("shaft", "mesh", "damper", "clutch", "tyre", "road_load")
+    }
     for e in net.elements:
         for node in e.nodes:
             attached.setdefault(node, []).append(e.name)
         v = e.values
         if e.type == "shaft":
-            shafts.append(e.nodes)
-            shaft_par.append([v["stiffness"], v["damping"], v.get("cardan_angle", 0.0)])
+            row = el_shaft.pack(v)
         elif e.type == "mesh":
             a, b = e.nodes
-            m_eq = 1.0 / (
-                v["base_radius_from"] ** 2 / inertia[a] + v["base_radius_to"] ** 2 / inertia[b]
-            )
-            half = 0.5 * v["backlash"]
-            coef = v["oil_viscosity"] * v["squeeze_width"] * v["squeeze_length"] ** 3
-            # Explicit RK4 is stable for a damper c on m_eq if h c / m_eq < 2.78: the squeeze film
-            # floor is raised to keep c(h) below m_eq / h (reconstruction 4: clamp h >= ~10 µm).
-            floor = (
-                max(v["min_film_thickness"], (coef * step_s / m_eq) ** (1.0 / 3.0)) if coef else 0
-            )
-            eps = v["total_contact_ratio"]
-            meshes.append(e.nodes)
-            mesh_par.append(
-                [
-                    v["base_radius_from"],
-                    v["base_radius_to"],
-                    v["stiffness"],
-                    v["damping"],
-                    half,
-                    v["teeth_from"],
-                    eps,
-                    MESH_WAVE_SHARPNESS,
-                    10.0 / half if half > 0 else 0.0,
-                    coef,
-                    floor,
-                ]
-            )
+            row = el_mesh.pack(v, inertia[a], inertia[b], step_s)
         elif e.type == "damper":
-            dampers.append(e.nodes)
-            damper_par.append(
-                [
-                    v["pre_stiffness"],
-                    v["main_stiffness"],
-                    v["stop_stiffness"],
-                    v["drive_pre_angle"],
-                    v["drive_stop_angle"],
-                    v["coast_pre_angle"],
-                    v["coast_stop_angle"],
-                    v["pre_hysteresis"],
-                    v["main_hysteresis"],
-                    v["stop_hysteresis"],
-                    v["smoothing"],
-                    v["viscous_damping"],
-                    v["hysteresis_speed_scale"],
-                ]
-            )
+            row = el_damper.pack(v)
         elif e.type == "clutch":
-            clutches.append(e.nodes)
-            clutch_par.append([v["static_capacity"], v["kinetic_ratio"], v["stick_speed_band"]])
+            row = el_clutch.pack(v)
         elif e.type == "tyre":
-            tyres.append(e.nodes)
-            tyre_par.append(
-                [v["slip_stiffness"], v["relaxation_length"], v["radius"], v["coordinate_ratio"]]
-            )
+            row = el_tyre.pack(v)
         elif e.type == "road_load":
-            roads.append(e.nodes[0])
-            road_par.append(
-                [
-                    v["mass"],
-                    v["radius"],
-                    v["coordinate_ratio"],
-                    v["rolling_resistance"],
-                    0.5 * v["air_density"] * v["drag_coefficient"] * v["frontal_area"],
-                    math.cos(math.atan(v["grade"])),
-                    math.sin(math.atan(v["grade"])),
-                ]
-            )
+            row = el_road.pack(v)
         elif e.type in ("rigid_gear", "ground_spring"):
             raise ParameterError(
                 f"element {e.name!r}: the nonlinear simulation does not support {e.type} yet"
             )
-    if len(clutches) > 1:
+        else:
+            continue
+        nodes, rows = groups[e.type]
+        nodes.append(e.nodes[0] if e.type == "road_load" else e.nodes)
+        rows.append(row)
+    if len(groups["clutch"][0]) > 1:
         raise ParameterError("the nonlinear simulation supports at most one clutch")
     if "engine_front" not in net.places:
         raise ParameterError(f"network {net.name!r}: [places] names no engine_front inertia")
@@ -293,21 +251,27 @@ def compile_network(net: ResolvedNetwork, step_s: float) -> CompiledNetwork:
         [net.places["engine_front"], net.places.get("engine_rear", net.places["engine_front"])],
         dtype=np.int64,
     )
+    widths = {
+        "shaft": el_shaft.WIDTH,
+        "mesh": el_mesh.WIDTH,
+        "damper": el_damper.WIDTH,
+        "clutch": el_clutch.WIDTH,
+        "tyre": el_tyre.WIDTH,
+        "road_load": el_road.WIDTH,
+    }
+    packed = {}
+    for kind, (nodes, rows) in groups.items():
+        idx = _idx(nodes, 1) if kind == "road_load" else _idx(nodes)
+        packed[kind] = (idx, _par(rows, widths[kind]))
     return CompiledNetwork(
         net,
         inertia,
-        _idx(shafts),
-        _par(shaft_par, 3),
-        _idx(meshes),
-        _par(mesh_par, 11),
-        _idx(dampers),
-        _par(damper_par, 13),
-        _idx(clutches),
-        _par(clutch_par, 3),
-        _idx(tyres),
-        _par(tyre_par, 4),
-        np.array(roads, dtype=np.int64),
-        _par(road_par, 7),
+        *packed["shaft"],
+        *packed["mesh"],
+        *packed["damper"],
+        *packed["clutch"],
+        *packed["tyre"],
+        *packed["road_load"],
         engine_idx,
         attached,
     )
@@ -325,12 +289,28 @@ def highest_natural_frequency(train: Powertrain, gear: int | None) -> float:
     return top * math.sqrt(peak)
 
 
+def stability_step(train: Powertrain, gear: int | None) -> float:
+    """The RK4 stability limit [s] at the highest natural frequency of the network."""
+    return RK4_STABILITY / (2 * math.pi * highest_natural_frequency(train, gear))
+
+
+def grid_step(h_max: float) -> float:
+    """The largest multiple or submultiple of the 51.2 kHz sample period not above ``h_max``
+    (outputs on the test system's grid then fall on step ends)."""
+    period = 1.0 / SAMPLE_RATE_HZ
+    if h_max >= period:
+        return period * math.floor(h_max / period)
+    return period / math.ceil(period / h_max)
+
+
 def default_step(train: Powertrain, gear: int | None) -> float:
-    """RK4 step: the stability limit at the highest natural frequency over a margin, put on the
-    51.2 kHz sample grid (1/51200 s for the study's truck, about 9x below the limit)."""
-    h_max = RK4_STABILITY / (2 * math.pi * highest_natural_frequency(train, gear)) / STEP_MARGIN
-    divisions = max(1, math.ceil(1.0 / (h_max * SAMPLE_RATE_HZ)))
-    return 1.0 / (SAMPLE_RATE_HZ * divisions)
+    """RK4 step chosen for accuracy, not stability: the stability limit at the highest natural
+    frequency over :data:`STEP_MARGIN` (|h λ| <= 0.7 at the highest mode), put on the 51.2 kHz
+    grid (1/25600 s for the study's truck). Justified by step halving
+    (``tests/model/test_step.py``, :func:`torsion.workflow.step_check.step_convergence`): the
+    tracked orders 3, 6 and 9 and the gear-mesh order at the gearbox input agree with a
+    half-step run within 0.5 %. Outputs do not need the step: they come from the dense output."""
+    return grid_step(stability_step(train, gear) / STEP_MARGIN)
 
 
 class Simulator:
@@ -351,8 +331,13 @@ class Simulator:
         self.gear = gear
         self.train = Powertrain(params)
         self.net = self.train.resolved(gear)
-        self.step_s = step_s or default_step(self.train, gear)
-        self.compiled = compile_network(self.net, self.step_s)
+        h_default = default_step(self.train, gear)
+        self.step_s = step_s or h_default
+        # The squeeze film floor keeps h c / m_eq <= 1 at the default step (and at any larger
+        # step), and does not change for smaller steps: a step-halving run integrates the same
+        # equations (reconstruction 4 regularises the film by the step).
+        self.floor_step_s = max(h_default, self.step_s)
+        self.compiled = compile_network(self.net, self.floor_step_s)
         self.engine = EngineParameters.from_params(params)
         if isinstance(pressure_table, str | os.PathLike):
             pressure_table = load_pressure_table(pressure_table)
@@ -366,16 +351,8 @@ class Simulator:
 
     def resistance_force(self, vehicle_speed: float) -> float:
         """Driving resistance [N] at ``vehicle_speed`` [m/s] (rolling, grade, air drag)."""
-        c = self.compiled
-        force = 0.0
-        for i in range(len(c.road_idx)):
-            mass, _, _, f, drag, cos_grade, sin_grade = c.road_par[i]
-            force += (
-                f * mass * 9.80665 * cos_grade
-                + mass * 9.80665 * sin_grade
-                + drag * vehicle_speed * abs(vehicle_speed)
-            )
-        return force
+        par = self.compiled.road_par
+        return sum(el_road.force(par, i, vehicle_speed) for i in range(len(par)))
 
     def initial_state(self, engine_speed: float) -> tuple[np.ndarray, float]:
         """Steady rotation at ``engine_speed`` [rad/s] with the springs preloaded by the torque
@@ -392,16 +369,21 @@ class Simulator:
         forces = np.zeros(nt)
         torque0 = 0.0
         if nt:
-            r, ratio = c.tyre_par[0, 2], c.tyre_par[0, 3]
+            r = c.tyre_par[0, el_tyre.RADIUS]
+            ratio = c.tyre_par[0, el_tyre.COORDINATE_RATIO]
             force = self.resistance_force(omega[vehicle] * r / ratio)
             forces[:] = force / nt  # equal slip on every tyre at steady state: equal forces
             torque0 = force * omega[vehicle] * r / ratio / engine_speed
-            slip = forces / c.tyre_par[:, 0]  # u/σ = F/C
+            slip = forces / c.tyre_par[:, el_tyre.SLIP_STIFFNESS]  # u/σ = F/C
             # u̇ = 0: r ω_w / n − v = v u/σ  =>  the vehicle turns slightly slower than the wheels
             omega[vehicle] = omega[c.tyre_idx[0, 0]] / (1.0 + slip[0])
         y = np.zeros(2 * n + nt + 2 + N_ENERGY)
         y[n : 2 * n] = omega
-        y[2 * n : 2 * n + nt] = forces * c.tyre_par[:, 1] / c.tyre_par[:, 0]
+        y[2 * n : 2 * n + nt] = (
+            forces
+            * c.tyre_par[:, el_tyre.RELAXATION_LENGTH]
+            / c.tyre_par[:, el_tyre.SLIP_STIFFNESS]
+        )
         y[2 * n + nt] = engine_speed  # the turbocharger-lagged speed the charge follows
         # Statics: a stuck clutch is a rigid link (its two sides one body), the engine's front
         # section is the angle reference, the vehicle is held by the tyre forces set above.
@@ -414,27 +396,16 @@ class Simulator:
         out = np.zeros(3)
         statics = y.copy()
         statics[n : 2 * n] = 0.0  # no damping torques at rest relative to the steady rotation
-        statics_args = c.kernel_args(without=(k.CLUTCH, k.ROAD))
+        statics_net = c.kernel_net(without=("clutch", "road_load"))
+        engine_args = self.tables.kernel_args
+        zeros, work = np.zeros(n), np.zeros(n)
 
         def residual(theta_free):
             state = statics.copy()
             state[free] = theta_free
             for b, a in linked.items():
                 state[b] = state[a]
-            k.rhs.py_func(
-                0.0,
-                state,
-                dy,
-                *statics_args,
-                0.0,
-                0.0,
-                False,
-                np.zeros(n),
-                0.0,
-                *self.tables.kernel_args,
-                out,
-                np.zeros(n),
-            )
+            k.rhs(0.0, state, dy, statics_net, engine_args, 0.0, 0.0, False, zeros, 0.0, out, work)
             net = dy[n : 2 * n] * c.inertia + external
             for b, a in linked.items():
                 net[a] += net[b]
@@ -525,25 +496,10 @@ class Simulator:
         return brentq(f, 0.0, 1.0, xtol=1e-6)
 
     # ---- run --------------------------------------------------------------------------------
-    def run(
-        self,
-        scenario: Scenario,
-        rate_hz: float | None = 5120.0,
-        record_angles: Sequence[str] = (),
-        progress: Callable[[float, float], None] | None = None,
-    ) -> SimulationResult:
-        import threading
-        import time
-
-        from . import nonlinear_kernel as k
-
-        c = self.compiled
-        n, nt = len(c.inertia), len(c.tyre_idx)
-        start = scenario.start_rpm * RPM
-        y0, torque0 = self.initial_state(start)
-        creep = self.throttle_for_torque(start, torque0)
-        y0[2 * n + nt + 1] = creep  # the charge (load fraction) at steady creep
+    def _schedule(self, scenario: Scenario, creep: float):
+        """(throttle schedule times, values, end speed rad/s, end time s, governor)."""
         target = scenario.throttle
+        start = scenario.start_rpm * RPM
         if scenario.kind == "run_up":
             delay = max(scenario.delay_s, 0.0)
             sched_t = np.array([0.0, delay, delay + max(scenario.ramp_s, 1e-9)])
@@ -569,14 +525,48 @@ class Simulator:
             # PI on engine speed: full throttle per 50 rpm of error, integral time 0.5 s
             gain = 1.0 / (50.0 * RPM)
             governor[:] = [1.0, start, gain, gain / 0.5, creep]
-        decimate = max(1, round(1.0 / (rate_hz * self.step_s))) if rate_hz else 1
+        return sched_t, sched_v, end_speed, t_end, governor
+
+    def stream(
+        self,
+        scenario: Scenario,
+        sink: Callable[[SimulationChunk], None],
+        rate_hz: float | None = 5120.0,
+        record_angles: Sequence[str] = (),
+        progress: Callable[[float, float], None] | None = None,
+        angle_rate_hz: float = SAMPLE_RATE_HZ,
+        chunk_s: float = 1.0,
+    ) -> SimulationResult:
+        """Run ``scenario`` and hand the outputs to ``sink`` in chunks of about ``chunk_s``
+        seconds (bounded memory for any duration). Output rows every 1/``rate_hz`` (every step
+        if None) and the angles of ``record_angles`` every 1/``angle_rate_hz``, interpolated from
+        the integrator's dense output (cubic Hermite), so neither is tied to the step. Returns
+        the result with the last row only in its arrays (the sink has the rest)."""
+        import threading
+        import time
+
+        from . import nonlinear_kernel as k
+
+        c = self.compiled
+        n, nt = len(c.inertia), len(c.tyre_idx)
+        start = scenario.start_rpm * RPM
+        y0, torque0 = self.initial_state(start)
+        creep = self.throttle_for_torque(start, torque0)
+        y0[2 * n + nt + 1] = creep  # the charge (load fraction) at steady creep
+        sched_t, sched_v, end_speed, t_end, governor = self._schedule(scenario, creep)
+        out_dt = 1.0 / rate_hz if rate_hz else self.step_s
         angle_idx = np.array([self.net.index(a) for a in record_angles], dtype=np.int64)
+        angle_dt = 1.0 / angle_rate_hz
+        rows = np.zeros((max(16, math.ceil(chunk_s / out_dt)), n + k.ROW_EXTRA))
+        angles = np.zeros((len(angle_idx), max(16, math.ceil(chunk_s / angle_dt))))
         limit = (
             10.0
             * max(scenario.end_rpm, scenario.start_rpm)
             * RPM
             * max(1.0, np.max(np.abs(self._speed_ratios())))
         )
+        y, carry, ints, scratch = k.new_state(y0)
+        net = c.kernel_net()
         status_box = np.zeros(1)
         done = threading.Event()
 
@@ -588,54 +578,103 @@ class Simulator:
         if progress is not None:
             reporter = threading.Thread(target=report, daemon=True)
             reporter.start()
-        t0 = time.perf_counter()
+        wall = 0.0
+        names = self.net.inertia_names
+        record = list(record_angles)
+        last = None
         try:
-            rows, angles, n_rows, status, t_last, y_last = k.integrate(
-                y0,
-                self.step_s,
-                t_end,
-                end_speed,
-                decimate,
-                *c.integrate_args(),
-                True,
-                sched_t,
-                sched_v,
-                governor,
-                True,
-                np.zeros(n),
-                self.charge_lag_s,
-                *self.tables.kernel_args,
-                angle_idx,
-                limit,
-                status_box,
-            )
+            while True:
+                t0 = time.perf_counter()
+                k.integrate(
+                    y,
+                    carry,
+                    ints,
+                    scratch,
+                    self.step_s,
+                    net,
+                    self.tables.kernel_args,
+                    True,
+                    sched_t,
+                    sched_v,
+                    governor,
+                    True,
+                    np.zeros(n),
+                    self.charge_lag_s,
+                    out_dt,
+                    rows,
+                    angle_dt,
+                    angle_idx,
+                    angles,
+                    end_speed,
+                    t_end,
+                    limit,
+                    status_box,
+                )
+                wall += time.perf_counter() - t0
+                n_rows, n_angles = int(ints[k.N_ROWS]), int(ints[k.N_ANGLES])
+                if n_rows or n_angles:
+                    chunk = SimulationChunk(
+                        rows[:n_rows].copy(),
+                        names,
+                        int(ints[k.I_ANGLE]) - n_angles,
+                        angle_rate_hz,
+                        {name: angles[j, :n_angles].copy() for j, name in enumerate(record)},
+                    )
+                    if n_rows:
+                        last = chunk.rows[-1:]
+                    sink(chunk)
+                if ints[k.STATUS] != k.RUNNING:
+                    break
         finally:
             done.set()
-        wall = time.perf_counter() - t0
+        status = int(ints[k.STATUS])
+        t_last = float(carry[3 * len(y) + k.T_RIGHT])
         if progress is not None:
-            progress(float(t_last), t_end)
+            progress(t_last, t_end)
         if status == k.DIVERGED:
-            bad = [
-                j
-                for j in range(n)
-                if not math.isfinite(y_last[j])
-                or not math.isfinite(y_last[n + j])
-                or abs(y_last[n + j]) > limit
-            ]
-            where = bad[0] if bad else 0
-            elements = ", ".join(c.element_of_state.get(where, [])) or "?"
-            raise SimulationError(
-                f"the simulation diverged at t = {t_last:.6f} s: {self.net.inertias[where].name} "
-                f"({self.net.inertias[where].label}) left the physical range; elements attached: "
-                f"{elements}. Reduce the step (now {self.step_s:.3g} s) or check their parameters."
-            )
-        rows = rows[:n_rows]
-        to_rpm = 1.0 / RPM
-        names = self.net.inertia_names
-        energies = y_last[2 * n + nt + 2 :]
+            self._diverged(y, t_last, limit)
+        energies = y[2 * n + nt + 2 :]
         energy = dict(zip(ENERGY_NAMES, (float(e) for e in energies), strict=True))
-        balance = self.energy_balance(y0, y_last, energy)
-        result = SimulationResult(
+        return self._result(
+            last if last is not None else np.zeros((0, n + k.ROW_EXTRA)),
+            {name: np.zeros(0) for name in record},
+            energy,
+            self.energy_balance(y0, y, energy),
+            status,
+            scenario,
+            wall,
+            creep,
+            torque0,
+            angle_rate_hz,
+        )
+
+    def _diverged(self, y_last: np.ndarray, t_last: float, limit: float) -> None:
+        n = len(self.compiled.inertia)
+        bad = [
+            j
+            for j in range(n)
+            if not math.isfinite(y_last[j])
+            or not math.isfinite(y_last[n + j])
+            or abs(y_last[n + j]) > limit
+        ]
+        where = bad[0] if bad else 0
+        elements = ", ".join(self.compiled.element_of_state.get(where, [])) or "?"
+        inertia = self.net.inertias[where]
+        raise SimulationError(
+            f"the simulation diverged at t = {t_last:.6f} s: {inertia.name} ({inertia.label}) "
+            f"left the physical range; elements attached: {elements}. Reduce the step (now "
+            f"{self.step_s:.3g} s) or check their parameters."
+        )
+
+    def _result(
+        self, rows, angles, energy, balance, status, scenario, wall, creep, torque0, angle_rate
+    ) -> SimulationResult:
+        from . import nonlinear_kernel as k
+
+        n = len(self.compiled.inertia)
+        names = self.net.inertia_names
+        to_rpm = 1.0 / RPM
+        return SimulationResult(
             time_s=rows[:, 0],
             speeds_rpm={name: rows[:, 1 + j] * to_rpm for j, name in enumerate(names)},
             places={p: names[i] for p, i in self.net.places.items()},
@@ -654,51 +693,59 @@ class Simulator:
             load_kg=self.train.vehicle_mass(),
             scenario=scenario,
             wall_time_s=wall,
-            angles_rad={
-                name: angles[j, : round(t_last / self.step_s) + 1]
-                for j, name in enumerate(record_angles)
-            },
+            angles_rad=angles,
+            angle_rate_hz=angle_rate,
             metadata={
                 "creep_throttle": creep,
                 "initial_torque_nm": torque0,
                 "network": self.net.name,
             },
         )
+
+    def run(
+        self,
+        scenario: Scenario,
+        rate_hz: float | None = 5120.0,
+        record_angles: Sequence[str] = (),
+        progress: Callable[[float, float], None] | None = None,
+        angle_rate_hz: float = SAMPLE_RATE_HZ,
+    ) -> SimulationResult:
+        """Run ``scenario``: output rows every 1/``rate_hz`` s (every step if None), the angles
+        of ``record_angles`` every 1/``angle_rate_hz`` s (the pickups' 51.2 kHz by default), both
+        interpolated from the integrator's dense output. For long runs see :meth:`stream`."""
+        chunks: list[SimulationChunk] = []
+        summary = self.stream(
+            scenario, chunks.append, rate_hz, record_angles, progress, angle_rate_hz, chunk_s=2.0
+        )
+        rows = np.concatenate([ch.rows for ch in chunks]) if chunks else np.zeros((0, 1))
+        angles = {
+            name: np.concatenate([ch.angles_rad[name] for ch in chunks]) if chunks else np.zeros(0)
+            for name in record_angles
+        }
+        result = self._result(
+            rows,
+            angles,
+            summary.energy_j,
+            summary.energy_balance,
+            {v: k for k, v in _STATUS.items()}.get(summary.status, -1),
+            scenario,
+            summary.wall_time_s,
+            summary.metadata["creep_throttle"],
+            summary.metadata["initial_torque_nm"],
+            angle_rate_hz,
+        )
         return result
 
     # ---- energy ---------------------------------------------------------------------------
     def potential_energy(self, y: np.ndarray) -> float:
         """Stored energy of every spring, from closed forms (damper: quadrature of its curve)."""
-        from scipy.integrate import quad
-
-        from . import nonlinear_kernel as k
-
         c = self.compiled
-        n = len(c.inertia)
-        energy = 0.0
-        for (a, b), (stiffness, _, beta) in zip(c.shaft_idx, c.shaft_par, strict=True):
-            delta, _ = k.cardan_offset.py_func(y[a], beta)
-            energy += 0.5 * stiffness * (y[a] + delta - y[b]) ** 2
-        for (a, b), p in zip(c.mesh_idx, c.mesh_par, strict=True):
-            delta = p[0] * y[a] - p[1] * y[b]
-            half = p[4]
-            kmesh, _ = k._mesh_stiffness.py_func(y[a], p[5], p[6], p[2], p[7])
-            if half > 0:
-                fb = k._smooth_ramp.py_func(delta - half, p[8]) - k._smooth_ramp.py_func(
-                    -delta - half, p[8]
-                )
-            else:
-                fb = delta
-            energy += 0.5 * kmesh * fb * fb
-        for (a, b), p in zip(c.damper_idx, c.damper_par, strict=True):
-            phi = y[a] - y[b]
-            energy += quad(
-                lambda x, p=p: k._damper_torque.py_func(x, p)[0], 0.0, phi, epsabs=1e-9, limit=200
-            )[0]
-        for i, p in enumerate(c.tyre_par):
-            u = y[2 * n + i]
-            energy += 0.5 * p[0] / p[1] * u * u
-        return energy
+        return (
+            el_shaft.energy(y, c.shaft_idx, c.shaft_par)
+            + el_mesh.energy(y, c.mesh_idx, c.mesh_par)
+            + el_damper.energy(y, c.damper_idx, c.damper_par)
+            + el_tyre.energy(y, len(c.inertia), c.tyre_par)
+        )
 
     def kinetic_energy(self, y: np.ndarray) -> float:
         n = len(self.compiled.inertia)

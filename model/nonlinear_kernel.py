@@ -1,26 +1,30 @@
 """Compiled right-hand side and RK4 integrator of the nonlinear torsional network (numba).
 
-Plain array arguments only (house style: hot loops in small compiled kernels). The element laws
-are those of :mod:`model.elements`, written out here for numba:
+The element laws live with their parameters, kernel slots and energy in one module per element
+type (:mod:`torsion.model.elements.shaft`, ``mesh``, ``damper``, ``clutch``, ``tyre``, ``road``);
+this module evaluates them grouped by type, each group a structure of arrays (``idx`` rows
+[a, b], ``par`` rows of named slots), and integrates the network:
 
-- shafts: k (θ_b − θ'_a) + c (ω_b − ω'_a), with θ'_a = θ_a + Δ(θ_a) the output angle of a cardan
-  joint of bending angle β at the shaft's input (Δ = 0 for β = 0); the torque on the input is
-  T dθ'_a/dθ_a (virtual work), so the joint is conservative;
-- gear meshes: potential ½ k(φ) f_b(δ)² with δ = r_a θ_a − r_b θ_b, f_b the tanh-smoothed
-  backlash dead zone, k(φ) the time-varying mesh stiffness (a smoothed rectangular wave between
-  ⌊ε⌋ and ⌊ε⌋+1 tooth pairs, mean = the table value) of the mesh phase φ = z θ_a/2π; mesh
-  damping c δ̇ in contact, oil squeeze μ B H³ δ̇ / h³ inside the backlash (film h = b/2 − |δ|,
-  floored);
-- the staged clutch damper: spring curve, hysteresis (H(φ)/2) tanh(Δω/v_s), viscous damping;
-- the Karnopp clutch: stuck (the torque that keeps flywheel and disc together, while below the
-  static capacity) or slipping (kinetic friction); mode changes happen between steps, with
-  sign-change capture (momentum conserved) so sticking does not rely on landing in the band;
-- tyres: relaxation-length slip model u̇ = r(ω_w − ω_v)/n − |v| u/σ, F = C u/σ;
-- driving resistance on the vehicle inertia; engine torque from the compiled engine tables.
+- the network is one tuple ``net`` = (inertia, shaft_idx, shaft_par, mesh_idx, mesh_par,
+  damper_idx, damper_par, tyre_idx, tyre_par, road_idx, road_par, clutch_idx, clutch_par,
+  engine_idx, 1/inertia) (:meth:`torsion.model.nonlinear.CompiledNetwork.kernel_net`), the
+  engine tables a second tuple (``EngineTables.kernel_args``): few arguments, no per-row
+  views, no dispatch;
+- the clutch comes last, because its stuck torque needs every other torque on its two inertias;
+  its modes are :data:`~torsion.model.elements.clutch.STUCK`, ``SLIP_FORWARD``,
+  ``SLIP_BACKWARD``; mode changes happen between steps, with sign-change capture (momentum
+  conserved) so sticking does not rely on landing in the band;
+- the engine torque comes from the compiled engine tables, the turbocharger's charge lag from two
+  states.
 
 State y = [θ (n), ω (n), u (tyres), ω_charge, load, energies (6)]; the energies are integrated with
 the motion so that the energy balance can be checked: engine work, clutch friction, viscous, mesh
 and squeeze damping, damper hysteresis, driving resistance, tyre relaxation dissipation.
+
+Outputs come from the integrator's dense output, independent of the step: speeds and angles by
+cubic Hermite interpolation between the step ends (states and their derivatives, which RK4 has at
+hand), torques and throttle linearly. The integrator is resumable: it fills fixed-size output
+buffers and returns when one is full, so a caller can stream long runs to disk in chunks.
 """
 
 from __future__ import annotations
@@ -30,266 +34,97 @@ import math
 import numpy as np
 from numba import njit
 
+from .elements import clutch, damper, mesh, road, shaft, tyre
+from .elements.clutch import SLIP_BACKWARD, SLIP_FORWARD, STUCK
 from .engine import engine_torque
 
 N_ENERGY = 6  # engine work, clutch, viscous, hysteresis, resistance, tyre
-GRAVITY = 9.80665
 
 # status codes
 RUNNING, FINISHED_SPEED, FINISHED_TIME, DIVERGED = 0, 1, 2, 3
 
-
-@njit(cache=True, error_model="numpy")
-def _smooth_step(x, s):
-    z = s * x
-    if z > 20.0:  # tanh(20) = 1 - 8e-18: the exact value, without the transcendental call
-        return 1.0
-    if z < -20.0:
-        return 0.0
-    return 0.5 * (1.0 + math.tanh(z))
-
-
-@njit(cache=True, error_model="numpy")
-def _smooth_ramp(x, s):
-    z = abs(s * x)
-    if z > 20.0:  # ln(1 + e^-40) = 4e-18
-        return 0.5 * (x + (z - math.log(2.0)) / s)
-    return 0.5 * (x + (z + math.log1p(math.exp(-2.0 * z)) - math.log(2.0)) / s)
+# Slots of the integrator's integer state (``ints``) ...
+I_OUT, I_ANGLE, PHASE, STATUS, STEP, N_ROWS, N_ANGLES = 0, 1, 2, 3, 4, 5, 6
+N_INTS = 7
+# ... and of the scalars after the three state-sized blocks (left state, left and right
+# derivative) of its float state (``carry``)
+T_LEFT, T_RIGHT, MODE, INTEGRAL = 0, 1, 2, 3
+THR_LEFT, THR_RIGHT, ENG_LEFT, ENG_RIGHT, CL_LEFT, CL_RIGHT, STUCK_LEFT = 4, 5, 6, 7, 8, 9, 10
+N_SCALARS = 11
+# phases of a step: derivative at the current state, outputs inside the last step, the step
+PH_DERIVATIVE, PH_OUTPUT, PH_STEP = 0, 1, 2
+# jobs of the integrator's loop (one right-hand side each, except the outputs)
+J_DERIVATIVE, J_BREAKOUT, J_OUTPUT, J_K2, J_K3, J_K4, J_CAPTURE = 0, 1, 2, 3, 4, 5, 6
+ROW_EXTRA = 6  # columns of an output row besides the speeds: time, throttle, engine torque,
+# clutch torque, damper twist, clutch stuck
 
 
-@njit(cache=True, error_model="numpy")
-def _damper_torque(phi, p):
-    """(spring torque, tangent stiffness, hysteresis height) of the staged damper at twist phi."""
-    kp, km, ks = p[0], p[1], p[2]
-    dp, ds, cp, cs, sig = p[3], p[4], p[5], p[6], p[10]
-    d1 = km - kp
-    d2 = ks - km
-    torque = (
-        kp * phi
-        + d1 * (_smooth_ramp(phi - dp, sig) - _smooth_ramp(-phi - cp, sig))
-        + d2 * (_smooth_ramp(phi - ds, sig) - _smooth_ramp(-phi - cs, sig))
-    )
-    s1 = _smooth_step(phi - dp, sig) + _smooth_step(-phi - cp, sig)
-    s2 = _smooth_step(phi - ds, sig) + _smooth_step(-phi - cs, sig)
-    stiffness = kp + d1 * s1 + d2 * s2
-    hysteresis = p[7] + (p[8] - p[7]) * s1 + (p[9] - p[8]) * s2
-    return torque, stiffness, hysteresis
-
-
-@njit(cache=True, error_model="numpy")
-def _mesh_stiffness(theta_a, teeth, eps, k_mean, sharp):
-    """Time-varying mesh stiffness and its derivative d k / d θ_a."""
-    if teeth <= 0.0 or eps <= 0.0:
-        return k_mean, 0.0
-    whole = math.floor(eps)
-    extra = eps - whole
-    if extra <= 0.0:
-        return k_mean, 0.0
-    per_pair = k_mean / eps
-    phase = teeth * theta_a / (2.0 * math.pi)
-    d = phase - math.floor(phase) - 0.5 * extra
-    if d >= 0.5:
-        d -= 1.0
-    elif d < -0.5:
-        d += 1.0
-    a = 2.0 * _smooth_step(d + 0.5 * extra, sharp) - 1.0
-    b = 2.0 * _smooth_step(d - 0.5 * extra, sharp) - 1.0
-    square = 0.5 * (a - b)
-    dsquare = 0.5 * sharp * ((1.0 - a * a) - (1.0 - b * b))
-    k = per_pair * (whole + square)
-    dk = per_pair * dsquare * teeth / (2.0 * math.pi)
-    return k, dk
-
-
-@njit(cache=True, error_model="numpy")
-def cardan_offset(theta, beta):
-    """Output-angle lead Δ(θ) of a cardan joint and dθ'/dθ (ω_out/ω_in)."""
-    if beta == 0.0:
-        return 0.0, 1.0
-    c = math.cos(beta)
-    s = math.sin(theta)
-    co = math.cos(theta)
-    delta = math.atan2(s * co * (1.0 - c), c * co * co + s * s)
-    sb = math.sin(beta)
-    ratio = c / (1.0 - sb * sb * co * co)
-    return delta, ratio
-
-
-# Kinds of the rows of the packed element table (ints[:, 0]); rows are sorted by kind and the
-# clutch comes last, because its stuck torque needs every other torque on its two inertias.
-SHAFT, MESH, DAMPER, TYRE, ROAD, ENGINE, CLUTCH = 0, 1, 2, 3, 4, 5, 6
-PAR_WIDTH = 13
-
-
-@njit(cache=True, error_model="numpy")
-def rhs(
-    t,
-    y,
-    dy,
-    inertia,
-    ints,
-    pars,
-    n_tyres,
-    clutch_mode,
-    throttle,
-    engine_on,
-    external,
-    charge_lag,
-    e_angle_step,
-    e_speed_grid,
-    e_load_grid,
-    e_gas,
-    e_ring,
-    e_kin,
-    e_coef,
-    torque_out,
-    work,
-):
-    """dy/dt of the network. ``ints`` rows are [kind, a, b], ``pars`` rows the element's values;
-    ``torque_out`` receives [engine total, clutch torque, damper twist]. Few array arguments on
-    purpose: each costs reference counting on every one of the four calls per step."""
+@njit(cache=True, error_model="numpy", inline="always")
+def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work):
+    """dy/dt of the network; ``out`` receives [engine total, clutch torque, damper twist].
+    ``work`` is a preallocated torque buffer of n values (no allocation per call)."""
+    (
+        inertia,
+        shaft_idx,
+        shaft_par,
+        mesh_idx,
+        mesh_par,
+        damper_idx,
+        damper_par,
+        tyre_idx,
+        tyre_par,
+        road_idx,
+        road_par,
+        clutch_idx,
+        clutch_par,
+        engine_idx,
+        inv_inertia,
+    ) = net
     n = inertia.shape[0]
-    nt = n_tyres
-    torque = work  # preallocated by the caller: no allocation per call
+    nt = tyre_idx.shape[0]
+    torque = work
     for j in range(n):
         torque[j] = external[j]
-    p_visc = 0.0
-    p_hyst = 0.0
-    p_tyre = 0.0
-    p_road = 0.0
-    p_engine = 0.0
-    p_clutch = 0.0
-    total_engine = 0.0
-    clutch_torque = 0.0
-    twist_out = 0.0
-    tyre = 0
     lag_state = 2 * n + nt  # the speed the charge follows
     load_state = lag_state + 1  # the load (charge) fraction, following the throttle
     dy[lag_state] = 0.0
     dy[load_state] = 0.0
-    for i in range(ints.shape[0]):
-        kind = ints[i, 0]
-        a = ints[i, 1]
-        b = ints[i, 2]
-        p = pars[i]
-        if kind == SHAFT:
-            # shaft, with an optional cardan joint at its input
-            delta, ratio = cardan_offset(y[a], p[2])
-            twist = y[a] + delta - y[b]
-            rate = y[n + a] * ratio - y[n + b]
-            tq = p[0] * twist + p[1] * rate
-            torque[a] -= tq * ratio
-            torque[b] += tq
-            p_visc += p[1] * rate * rate
-        elif kind == MESH:
-            ra = p[0]
-            rb = p[1]
-            delta = ra * y[a] - rb * y[b]
-            rate = ra * y[n + a] - rb * y[n + b]
-            half = p[4]
-            kmesh, dk = _mesh_stiffness(y[a], p[5], p[6], p[2], p[7])
-            if half > 0.0:
-                sb = p[8]
-                fb = _smooth_ramp(delta - half, sb) - _smooth_ramp(-delta - half, sb)
-                contact = _smooth_step(delta - half, sb) + _smooth_step(-delta - half, sb)
-            else:
-                fb = delta
-                contact = 1.0
-            force = kmesh * fb * contact + p[3] * contact * rate
-            p_visc += p[3] * contact * rate * rate
-            if p[9] > 0.0 and half > 0.0:
-                film = half - abs(delta)
-                if film < p[10]:
-                    film = p[10]
-                c_sq = p[9] / (film * film * film) * (1.0 - contact)
-                force += c_sq * rate
-                p_visc += c_sq * rate * rate
-            torque[a] -= force * ra + 0.5 * dk * fb * fb
-            torque[b] += force * rb
-        elif kind == DAMPER:
-            phi = y[a] - y[b]
-            rate = y[n + a] - y[n + b]
-            spring, _, height = _damper_torque(phi, p)
-            friction = 0.5 * height * math.tanh(rate / p[12])
-            tq = spring + friction + p[11] * rate
-            torque[a] -= tq
-            torque[b] += tq
-            p_visc += p[11] * rate * rate
-            p_hyst += friction * rate
-            twist_out = phi
-        elif kind == TYRE:
-            # relaxation-length slip: u' = r (w_a - w_b) / n - |v| u / sigma, F = C u / sigma
-            cs = p[0]
-            sigma = p[1]
-            r = p[2]
-            ratio = p[3]
-            u = y[2 * n + tyre]
-            v = y[n + b] * r / ratio
-            force = cs * u / sigma
-            dy[2 * n + tyre] = r * (y[n + a] - y[n + b]) / ratio - abs(v) * u / sigma
-            torque[a] -= force * r / ratio
-            torque[b] += force * r / ratio
-            p_tyre += cs * abs(v) * u * u / (sigma * sigma)
-            tyre += 1
-        elif kind == ROAD:
-            mass = p[0]
-            r = p[1]
-            ratio = p[2]
-            v = y[n + a] * r / ratio
-            # p[5], p[6]: cos and sin of the grade angle (precomputed)
-            rolling = p[3] * mass * GRAVITY * p[5] * (2.0 * _smooth_step(v, 100.0) - 1.0)
-            force = rolling + mass * GRAVITY * p[6] + p[4] * v * abs(v)
-            torque[a] -= force * r / ratio
-            p_road += force * v
-        elif kind == ENGINE:
-            # The turbocharger: the charge follows the demand with its time constant. The load
-            # fraction lags the throttle (boost builds up after a tip-in), and the speed the
-            # charge is calibrated at lags the engine speed, so the full-load curve's slope does
-            # not act as negative damping on the shuffle mode.
-            omega_charge = y[n + a]
-            load = throttle
-            if charge_lag > 0.0 and engine_on:
-                omega_charge = y[lag_state]
-                load = y[load_state]
-                dy[lag_state] = (y[n + a] - omega_charge) / charge_lag
-                dy[load_state] = (throttle - load) / charge_lag
-            if engine_on:
-                front, rear = engine_torque(
-                    y[a],
-                    omega_charge,
-                    0.0,
-                    load,
-                    e_angle_step,
-                    e_speed_grid,
-                    e_load_grid,
-                    e_gas,
-                    e_ring,
-                    e_kin,
-                    e_coef,
-                )
-                torque[a] += front
-                torque[b] += rear
-                p_engine += front * y[n + a] + rear * y[n + b]
-                total_engine = front + rear
-        elif kind == CLUTCH:
-            if clutch_mode == 0.0:
-                # stuck: the torque that gives both sides the same acceleration
-                ja = inertia[a]
-                jb = inertia[b]
-                clutch_torque = (jb * torque[a] - ja * torque[b]) / (ja + jb)
-            else:
-                # slipping: kinetic friction in the direction fixed for the whole step (a sign
-                # taken from the RK4 stages would cancel itself when the relative speed
-                # crosses zero)
-                rel = y[n + a] - y[n + b]
-                clutch_torque = p[0] * p[1] * clutch_mode
-                p_clutch += clutch_torque * rel
-            torque[a] -= clutch_torque
-            torque[b] += clutch_torque
+    p_visc = shaft.evaluate(y, n, shaft_idx, shaft_par, torque)
+    p_visc += mesh.evaluate(y, n, mesh_idx, mesh_par, torque)
+    v_damper, p_hyst, twist = damper.evaluate(y, n, damper_idx, damper_par, torque)
+    p_visc += v_damper
+    p_tyre = tyre.evaluate(y, dy, n, tyre_idx, tyre_par, torque)
+    p_road = road.evaluate(y, n, road_idx, road_par, torque)
+    p_engine = 0.0
+    total_engine = 0.0
+    if engine_on:
+        # The turbocharger: the charge follows the demand with its time constant. The load
+        # fraction lags the throttle (boost builds up after a tip-in), and the speed the charge is
+        # calibrated at lags the engine speed, so the full-load curve's slope does not act as
+        # negative damping on the shuffle mode.
+        a = engine_idx[0]
+        b = engine_idx[1]
+        omega_charge = y[n + a]
+        load = throttle
+        if charge_lag > 0.0:
+            omega_charge = y[lag_state]
+            load = y[load_state]
+            dy[lag_state] = (y[n + a] - omega_charge) / charge_lag
+            dy[load_state] = (throttle - load) / charge_lag
+        front, rear = engine_torque(
+            y[a], omega_charge, 0.0, load, eng[0], eng[1], eng[2], eng[3], eng[4], eng[5], eng[6]
+        )
+        torque[a] += front
+        torque[b] += rear
+        p_engine += front * y[n + a] + rear * y[n + b]
+        total_engine = front + rear
+    clutch_torque, p_clutch = clutch.evaluate(
+        y, n, inertia, clutch_idx, clutch_par, torque, clutch_mode
+    )
     for j in range(n):
         p_engine += external[j] * y[n + j]
         dy[j] = y[n + j]
-        dy[n + j] = torque[j] / inertia[j]
+        dy[n + j] = torque[j] * inv_inertia[j]
     base = 2 * n + nt + 2
     dy[base + 0] = p_engine
     dy[base + 1] = p_clutch
@@ -297,12 +132,12 @@ def rhs(
     dy[base + 3] = p_hyst
     dy[base + 4] = p_road
     dy[base + 5] = p_tyre
-    torque_out[0] = total_engine
-    torque_out[1] = clutch_torque
-    torque_out[2] = twist_out
+    out[0] = total_engine
+    out[1] = clutch_torque
+    out[2] = twist
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _throttle_at(t, sched_t, sched_v):
     m = sched_t.shape[0]
     if t <= sched_t[0]:
@@ -314,19 +149,42 @@ def _throttle_at(t, sched_t, sched_v):
     return sched_v[m - 1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def _hermite(s, span, y0, f0, y1, f1):
+    """Cubic Hermite interpolant at fraction s of a step of length span."""
+    s2 = s * s
+    s3 = s2 * s
+    return (
+        (2.0 * s3 - 3.0 * s2 + 1.0) * y0
+        + (s3 - 2.0 * s2 + s) * span * f0
+        + (-2.0 * s3 + 3.0 * s2) * y1
+        + (s3 - s2) * span * f1
+    )
+
+
+def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(y, carry, ints, scratch) for :func:`integrate`, starting at t = 0 from ``y0``."""
+    ny = y0.shape[0]
+    return (
+        y0.astype(np.float64).copy(),
+        np.zeros(3 * ny + N_SCALARS),
+        np.zeros(N_INTS, np.int64),
+        np.zeros((6, ny)),
+    )
+
+
+# No reference counting (``_nrt=False``): every function it calls is inlined into it and no array
+# is allocated inside (the caller passes ``scratch``), so the arrays' reference-count updates,
+# about 130 atomic operations per right-hand side, are not compiled in at all.
+@njit(cache=True, error_model="numpy", _nrt=False)
 def integrate(
-    y0,
-    h,
-    t_end,
-    end_speed,
-    decimate,
-    inertia,
+    y,
+    carry,
     ints,
-    pars,
-    n_tyres,
-    engine,
-    clutch_row,
+    scratch,
+    h,
+    net,
+    eng,
     clutch_stuck0,
     sched_t,
     sched_v,
@@ -334,270 +192,308 @@ def integrate(
     engine_on,
     external,
     charge_lag,
-    e_angle_step,
-    e_speed_grid,
-    e_load_grid,
-    e_gas,
-    e_ring,
-    e_kin,
-    e_coef,
+    out_dt,
+    rows,
+    angle_dt,
     angle_idx,
+    angles,
+    end_speed,
+    t_end,
     speed_limit,
     progress,
 ):
-    """Fixed-step RK4 from y0 until the engine reaches ``end_speed`` or ``t_end``.
+    """Fixed-step RK4 from the state (y, carry, ints) until the engine reaches ``end_speed`` or
+    ``t_end``, or until an output buffer is full (then call again with the same state).
+
+    Outputs: every ``out_dt`` a row of ``rows`` (time, ω of every inertia, throttle, engine
+    torque, clutch torque, damper twist, clutch stuck flag); every ``angle_dt`` the angles of the
+    ``angle_idx`` inertias in ``angles`` (for pulse trains). ``ints[N_ROWS]``, ``ints[N_ANGLES]``
+    say how many were written by this call; ``ints[STATUS]`` is RUNNING when a buffer filled up.
 
     ``governor`` = [on, target speed rad/s, gain 1/(rad/s), integral gain 1/rad, offset]: when
-    on, the throttle is a PI controller on engine speed (steady-speed runs). Every ``decimate``
-    steps a row is written: time, ω of every inertia, throttle, engine torque, clutch torque,
-    damper twist, clutch stuck flag. ``angle_idx`` inertias have their angle stored at every step
-    (for pulse trains). ``progress[0]`` is updated with the simulated time.
+    on, the throttle is a PI controller on engine speed (steady-speed runs). ``progress[0]`` is
+    updated with the simulated time.
 
     The clutch's mode is fixed for a step. A stuck clutch breaks loose when the torque that keeps
     it stuck (from the step's first stage) exceeds the static capacity; a slipping one is captured
     when its relative speed changes sign during a step (or closes inside the Karnopp band), with
     momentum conserved, and stays stuck if it can carry the torque.
-    Returns (rows, angles, n_rows, status, t_last, y_last).
     """
+    inertia = net[0]
+    engine = net[13][0]
+    clutch_idx = net[11]
+    clutch_par = net[12]
+    damper_idx = net[5]
     n = inertia.shape[0]
-    ny = y0.shape[0]
-    n_steps = math.ceil(t_end / h)
-    n_steps = ((n_steps + decimate - 1) // decimate) * decimate
-    n_out = n_steps // decimate + 2
-    rows = np.zeros((n_out, n + 6))
-    angles = np.zeros((angle_idx.shape[0], n_steps + 1 if angle_idx.shape[0] > 0 else 0))
-    y = y0.copy()
-    k1 = np.zeros(ny)
-    k2 = np.zeros(ny)
-    k3 = np.zeros(ny)
-    k4 = np.zeros(ny)
-    tmp = np.zeros(ny)
-    out = np.zeros(3)
-    work = np.zeros(n)
-    has_clutch = clutch_row >= 0
-    ca = ints[clutch_row, 1] if has_clutch else 0
-    cb = ints[clutch_row, 2] if has_clutch else 0
-    capacity = pars[clutch_row, 0] if has_clutch else 0.0
-    band = pars[clutch_row, 2] if has_clutch else 0.0
-    # clutch mode: 0 stuck, +1 / -1 slipping with the input side faster / slower
-    mode = 0.0
-    if has_clutch and not clutch_stuck0:
-        mode = 1.0 if y0[n + ca] >= y0[n + cb] else -1.0
-    energy_clutch = 2 * n + n_tyres + 3
-    integral = 0.0
-    status = RUNNING
-    t = 0.0
-    row = 0
-    for step in range(n_steps + 1):
-        if governor[0] > 0.0:
-            error = governor[1] - y[n + engine]
-            thr = governor[4] + governor[2] * error + governor[3] * integral
-            thr = min(max(thr, 0.0), 1.0)
-        else:
-            thr = _throttle_at(t, sched_t, sched_v)
-        for j in range(angle_idx.shape[0]):
-            angles[j, step] = y[angle_idx[j]]
-        # stop at the first output row at or after the end (rows stay on a uniform grid)
-        if status == RUNNING and y[n + engine] >= end_speed:
-            status = FINISHED_SPEED
-        if status == RUNNING and step == n_steps:
-            status = FINISHED_TIME
-        # first RK4 stage; it also gives the output row and the stuck clutch's torque
-        rhs(
-            t,
-            y,
-            k1,
-            inertia,
-            ints,
-            pars,
-            n_tyres,
-            mode,
-            thr,
-            engine_on,
-            external,
-            charge_lag,
-            e_angle_step,
-            e_speed_grid,
-            e_load_grid,
-            e_gas,
-            e_ring,
-            e_kin,
-            e_coef,
-            out,
-            work,
-        )
-        if has_clutch and mode == 0.0 and abs(out[1]) > capacity:
-            mode = 1.0 if out[1] > 0.0 else -1.0
-            rhs(
-                t,
-                y,
-                k1,
-                inertia,
-                ints,
-                pars,
-                n_tyres,
-                mode,
-                thr,
-                engine_on,
-                external,
-                charge_lag,
-                e_angle_step,
-                e_speed_grid,
-                e_load_grid,
-                e_gas,
-                e_ring,
-                e_kin,
-                e_coef,
-                out,
-                work,
-            )
-        if step % decimate == 0:
-            rows[row, 0] = t
-            for j in range(n):
-                rows[row, 1 + j] = y[n + j]
-            rows[row, n + 1] = thr
-            rows[row, n + 2] = out[0]
-            rows[row, n + 3] = out[1]
-            rows[row, n + 4] = out[2]
-            rows[row, n + 5] = 1.0 if mode == 0.0 else 0.0
-            row += 1
-            progress[0] = t
-            if status != RUNNING:
+    ny = y.shape[0]
+    nt = net[7].shape[0]
+    has_clutch = clutch_idx.shape[0] > 0
+    has_damper = damper_idx.shape[0] > 0
+    ca = clutch_idx[0, 0] if has_clutch else 0
+    cb = clutch_idx[0, 1] if has_clutch else 0
+    da = damper_idx[damper_idx.shape[0] - 1, 0] if has_damper else 0
+    db = damper_idx[damper_idx.shape[0] - 1, 1] if has_damper else 0
+    capacity = clutch_par[0, clutch.CAPACITY] if has_clutch else 0.0
+    band = clutch_par[0, clutch.STICK_BAND] if has_clutch else 0.0
+    energy_clutch = 2 * n + nt + 3
+    yl = carry[0:ny]
+    fl = carry[ny : 2 * ny]
+    fr = carry[2 * ny : 3 * ny]
+    sc = 3 * ny  # the scalars
+    k2 = scratch[0]
+    k3 = scratch[1]
+    k4 = scratch[2]
+    tmp = scratch[3]
+    out = scratch[4, :3]
+    work = scratch[5, :n]
+    n_rows = 0
+    n_angles = 0
+    n_out_rows = rows.shape[0]
+    n_out_angles = angles.shape[1]
+    n_ang = angle_idx.shape[0]
+    t = carry[sc + T_RIGHT]
+    mode = carry[sc + MODE]
+    if ints[STEP] == 0 and ints[PHASE] == PH_DERIVATIVE:
+        mode = STUCK
+        if has_clutch and not clutch_stuck0:
+            mode = SLIP_FORWARD if y[n + ca] >= y[n + cb] else SLIP_BACKWARD
+    rel_before = 0.0
+    status = ints[STATUS]
+    # One call site of the (inlined) right-hand side: each pass of the loop is one job.
+    job = J_DERIVATIVE if ints[PHASE] == PH_DERIVATIVE else J_OUTPUT
+    thr = carry[sc + THR_RIGHT]
+    while True:
+        if job == J_OUTPUT:
+            # ---- outputs inside the last step [t_left, t]
+            tl = carry[sc + T_LEFT]
+            span = t - tl
+            limit = t + 1e-9 * h
+            if status != RUNNING:  # resumed after the last row: the angles end with it
+                limit = (ints[I_OUT] - 1) * out_dt + 1e-9 * h
+            full = False
+            while status == RUNNING:
+                tau = ints[I_OUT] * out_dt
+                if tau > limit:
+                    break
+                if n_rows == n_out_rows:
+                    full = True
+                    break
+                s = (tau - tl) / span if span > 0.0 else 1.0
+                rows[n_rows, 0] = tau
+                for j in range(n):
+                    rows[n_rows, 1 + j] = _hermite(
+                        s, span, yl[n + j], fl[n + j], y[n + j], fr[n + j]
+                    )
+                rows[n_rows, n + 1] = carry[sc + THR_LEFT] + s * (
+                    carry[sc + THR_RIGHT] - carry[sc + THR_LEFT]
+                )
+                rows[n_rows, n + 2] = carry[sc + ENG_LEFT] + s * (
+                    carry[sc + ENG_RIGHT] - carry[sc + ENG_LEFT]
+                )
+                rows[n_rows, n + 3] = carry[sc + CL_LEFT] + s * (
+                    carry[sc + CL_RIGHT] - carry[sc + CL_LEFT]
+                )
+                twist = 0.0
+                if has_damper:
+                    twist = _hermite(s, span, yl[da], fl[da], y[da], fr[da]) - _hermite(
+                        s, span, yl[db], fl[db], y[db], fr[db]
+                    )
+                rows[n_rows, n + 4] = twist
+                rows[n_rows, n + 5] = carry[sc + STUCK_LEFT]
+                ints[I_OUT] += 1
+                # stop at the first output row at or after the end (rows on a uniform grid)
+                if rows[n_rows, 1 + engine] >= end_speed:
+                    status = FINISHED_SPEED
+                elif tau >= t_end - 1e-9 * out_dt:
+                    status = FINISHED_TIME
+                n_rows += 1
+                if status != RUNNING:
+                    limit = tau + 1e-9 * h  # the angles end with the last row
+            if not full:
+                while n_ang > 0:
+                    tau = ints[I_ANGLE] * angle_dt
+                    if tau > limit:
+                        break
+                    if n_angles == n_out_angles:
+                        full = True
+                        break
+                    s = (tau - tl) / span if span > 0.0 else 1.0
+                    for jj in range(n_ang):
+                        j = angle_idx[jj]
+                        angles[jj, n_angles] = _hermite(s, span, yl[j], fl[j], y[j], fr[j])
+                    ints[I_ANGLE] += 1
+                    n_angles += 1
+            if full or status != RUNNING:  # full: the caller drains the buffers, calls again
+                ints[PHASE] = PH_OUTPUT
                 break
-        for j in range(ny):
-            tmp[j] = y[j] + 0.5 * h * k1[j]
-        rhs(
-            t + 0.5 * h,
-            tmp,
-            k2,
-            inertia,
-            ints,
-            pars,
-            n_tyres,
-            mode,
-            thr,
-            engine_on,
-            external,
-            charge_lag,
-            e_angle_step,
-            e_speed_grid,
-            e_load_grid,
-            e_gas,
-            e_ring,
-            e_kin,
-            e_coef,
-            out,
-            work,
-        )
-        for j in range(ny):
-            tmp[j] = y[j] + 0.5 * h * k2[j]
-        rhs(
-            t + 0.5 * h,
-            tmp,
-            k3,
-            inertia,
-            ints,
-            pars,
-            n_tyres,
-            mode,
-            thr,
-            engine_on,
-            external,
-            charge_lag,
-            e_angle_step,
-            e_speed_grid,
-            e_load_grid,
-            e_gas,
-            e_ring,
-            e_kin,
-            e_coef,
-            out,
-            work,
-        )
-        for j in range(ny):
-            tmp[j] = y[j] + h * k3[j]
-        rhs(
-            t + h,
-            tmp,
-            k4,
-            inertia,
-            ints,
-            pars,
-            n_tyres,
-            mode,
-            thr,
-            engine_on,
-            external,
-            charge_lag,
-            e_angle_step,
-            e_speed_grid,
-            e_load_grid,
-            e_gas,
-            e_ring,
-            e_kin,
-            e_coef,
-            out,
-            work,
-        )
-        rel_before = 0.0
-        if has_clutch:
-            rel_before = y[n + ca] - y[n + cb]
-        for j in range(ny):
-            y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        t += h
-        if governor[0] > 0.0:
-            integral += h * (governor[1] - y[n + engine])
-        # ---- divergence
-        bad = False
-        for j in range(ny):
-            if not math.isfinite(y[j]):
-                bad = True
-                break
-        if not bad:
-            for j in range(n):
-                if abs(y[n + j]) > speed_limit:
+            # ---- the step starts: the current state becomes the left end
+            for j in range(ny):
+                yl[j] = y[j]
+                fl[j] = fr[j]
+            carry[sc + T_LEFT] = t
+            carry[sc + THR_LEFT] = carry[sc + THR_RIGHT]
+            carry[sc + ENG_LEFT] = carry[sc + ENG_RIGHT]
+            carry[sc + CL_LEFT] = carry[sc + CL_RIGHT]
+            carry[sc + STUCK_LEFT] = 1.0 if mode == STUCK else 0.0
+            rel_before = y[n + ca] - y[n + cb] if has_clutch else 0.0
+            job = J_K2
+        # ---- one right-hand side
+        src = y
+        dst = fr
+        te = t
+        m = mode
+        if job == J_DERIVATIVE:
+            if governor[0] > 0.0:
+                error = governor[1] - y[n + engine]
+                thr = governor[4] + governor[2] * error + governor[3] * carry[sc + INTEGRAL]
+                thr = min(max(thr, 0.0), 1.0)
+            else:
+                thr = _throttle_at(t, sched_t, sched_v)
+            carry[sc + THR_RIGHT] = thr
+        elif job == J_K2:
+            for j in range(ny):
+                tmp[j] = y[j] + 0.5 * h * fl[j]
+            src = tmp
+            dst = k2
+            te = t + 0.5 * h
+        elif job == J_K3:
+            for j in range(ny):
+                tmp[j] = y[j] + 0.5 * h * k2[j]
+            src = tmp
+            dst = k3
+            te = t + 0.5 * h
+        elif job == J_K4:
+            for j in range(ny):
+                tmp[j] = y[j] + h * k3[j]
+            src = tmp
+            dst = k4
+            te = t + h
+        elif job == J_CAPTURE:
+            dst = k2
+            m = STUCK
+        rhs(te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work)
+        # ---- what follows it
+        if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:
+            # the stuck clutch breaks loose: the step's derivative again, slipping
+            mode = SLIP_FORWARD if out[1] > 0.0 else SLIP_BACKWARD
+            job = J_BREAKOUT
+        elif job == J_DERIVATIVE or job == J_BREAKOUT:
+            carry[sc + ENG_RIGHT] = out[0]
+            carry[sc + CL_RIGHT] = out[1]
+            if ints[STEP] == 0:  # the first point: a step of length zero
+                for j in range(ny):
+                    yl[j] = y[j]
+                    fl[j] = fr[j]
+                carry[sc + T_LEFT] = t
+                carry[sc + THR_LEFT] = thr
+                carry[sc + ENG_LEFT] = out[0]
+                carry[sc + CL_LEFT] = out[1]
+                carry[sc + STUCK_LEFT] = 1.0 if mode == STUCK else 0.0
+            job = J_OUTPUT
+        elif job == J_K2:
+            job = J_K3
+        elif job == J_K3:
+            job = J_K4
+        elif job == J_K4:
+            sixth = h / 6.0
+            for j in range(ny):
+                y[j] += sixth * (fl[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            ints[STEP] += 1
+            t = ints[STEP] * h
+            if governor[0] > 0.0:
+                carry[sc + INTEGRAL] += h * (governor[1] - y[n + engine])
+            # ---- divergence
+            bad = False
+            for j in range(ny):
+                if not math.isfinite(y[j]):
                     bad = True
                     break
-        if bad:
-            status = DIVERGED
+            if not bad:
+                for j in range(n):
+                    if abs(y[n + j]) > speed_limit:
+                        bad = True
+                        break
+            if bad:
+                status = DIVERGED
+                ints[PHASE] = PH_DERIVATIVE
+                break
+            job = J_DERIVATIVE
+            # ---- slip -> stick capture (between steps), momentum conserved
+            if has_clutch and mode != STUCK:
+                rel = y[n + ca] - y[n + cb]
+                if rel * rel_before < 0.0 or (abs(rel) < band and abs(rel) < abs(rel_before)):
+                    ja = inertia[ca]
+                    jb = inertia[cb]
+                    common = (ja * y[n + ca] + jb * y[n + cb]) / (ja + jb)
+                    y[n + ca] = common
+                    y[n + cb] = common
+                    y[energy_clutch] += 0.5 * ja * jb / (ja + jb) * rel * rel
+                    job = J_CAPTURE
+        else:  # J_CAPTURE: stays stuck if the clutch can carry the torque
+            if abs(out[1]) <= capacity:
+                mode = STUCK
+            else:
+                mode = SLIP_FORWARD if out[1] > 0.0 else SLIP_BACKWARD
+            job = J_DERIVATIVE
+    carry[sc + T_RIGHT] = t
+    carry[sc + MODE] = mode
+    ints[STATUS] = status
+    ints[N_ROWS] = n_rows
+    ints[N_ANGLES] = n_angles
+    progress[0] = t
+
+
+def integrate_all(
+    y0,
+    h,
+    t_end,
+    net,
+    eng,
+    *,
+    out_dt=None,
+    end_speed=math.inf,
+    clutch_stuck0=True,
+    throttle=(np.array([0.0]), np.array([0.0])),
+    governor=None,
+    engine_on=False,
+    external=None,
+    charge_lag=0.0,
+    speed_limit=1e9,
+):
+    """Plain-Python driver of :func:`integrate` for tests and small studies: runs to the end and
+    returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step)."""
+    n = net[0].shape[0]
+    y, carry, ints, scratch = new_state(np.asarray(y0, dtype=float))
+    out_dt = out_dt or h
+    rows = np.zeros((4096, n + ROW_EXTRA))
+    chunks = []
+    while True:
+        integrate(
+            y,
+            carry,
+            ints,
+            scratch,
+            h,
+            net,
+            eng,
+            clutch_stuck0,
+            throttle[0],
+            throttle[1],
+            np.zeros(5) if governor is None else governor,
+            engine_on,
+            np.zeros(n) if external is None else np.asarray(external, dtype=float),
+            charge_lag,
+            out_dt,
+            rows,
+            1.0,
+            np.zeros(0, np.int64),
+            np.zeros((0, 1)),
+            end_speed,
+            t_end,
+            speed_limit,
+            np.zeros(1),
+        )
+        chunks.append(rows[: ints[N_ROWS]].copy())
+        if ints[STATUS] != RUNNING:
             break
-        # ---- slip -> stick capture (between steps)
-        if has_clutch and mode != 0.0:
-            a = ca
-            b = cb
-            rel = y[n + a] - y[n + b]
-            if rel * rel_before < 0.0 or (abs(rel) < band and abs(rel) < abs(rel_before)):
-                ja = inertia[a]
-                jb = inertia[b]
-                common = (ja * y[n + a] + jb * y[n + b]) / (ja + jb)
-                y[n + a] = common
-                y[n + b] = common
-                y[energy_clutch] += 0.5 * ja * jb / (ja + jb) * rel * rel
-                rhs(
-                    t,
-                    y,
-                    k1,
-                    inertia,
-                    ints,
-                    pars,
-                    n_tyres,
-                    0.0,
-                    thr,
-                    engine_on,
-                    external,
-                    charge_lag,
-                    e_angle_step,
-                    e_speed_grid,
-                    e_load_grid,
-                    e_gas,
-                    e_ring,
-                    e_kin,
-                    e_coef,
-                    out,
-                    work,
-                )
-                if abs(out[1]) <= capacity:
-                    mode = 0.0
-                else:
-                    mode = 1.0 if out[1] > 0.0 else -1.0
-    return rows, angles, row, status, t, y
+    return np.concatenate(chunks), int(ints[STATUS]), float(carry[3 * len(y) + T_RIGHT]), y

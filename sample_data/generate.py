@@ -213,7 +213,7 @@ def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
             delay_s=1.0,
         )
         result = sim.run(scenario, rate_hz=2048.0, record_angles=record)
-        step_rate = 1.0 / sim.step_s
+        step_rate = result.angle_rate_hz
         channels, edges = {}, {}
         showcase = number == 0
         for place, inertia in zip(PLACES, record, strict=True):

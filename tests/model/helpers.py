@@ -62,8 +62,6 @@ def run_kernel(
 
     Returns (rows, status, t_last, y_last); rows[:, 0] time, rows[:, 1:n+1] speeds.
     """
-    import math
-
     import numpy as np
     from torsion.model import nonlinear_kernel as k
     from torsion.model.nonlinear import compile_network
@@ -73,23 +71,14 @@ def run_kernel(
     c = compile_network(resolved, step)
     n = len(c.inertia)
     ext = np.zeros(n) if external is None else np.asarray(external, dtype=float)
-    rows, _, n_rows, status, t_last, y_last = k.integrate(
+    rows, status, t_last, y_last = k.integrate_all(
         np.asarray(y0, dtype=float),
         step,
         t_end,
-        math.inf,
-        decimate,
-        *c.integrate_args(),
-        stuck,
-        np.array([0.0]),
-        np.array([0.0]),
-        np.zeros(5),
-        False,
-        ext,
-        0.0,
-        *dummy_engine_args(),
-        np.zeros(0, np.int64),
-        1e9,
-        np.zeros(1),
+        c.kernel_net(),
+        dummy_engine_args(),
+        out_dt=decimate * step,
+        clutch_stuck0=stuck,
+        external=ext,
     )
-    return rows[:n_rows], status, t_last, y_last, c
+    return rows, status, t_last, y_last, c

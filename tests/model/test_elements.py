@@ -10,31 +10,38 @@ import numpy as np
 import pytest
 from torsion.model import elements as el
 from torsion.model import nonlinear_kernel as k
+from torsion.model.elements import damper as el_damper
+from torsion.model.elements import mesh as el_mesh
+from torsion.model.elements import shaft as el_shaft
 
 from tests.model.helpers import network, run_kernel
 
 DEG = math.pi / 180.0
-DAMPER = np.array(
-    [
-        6.4 / DEG,
-        379 / DEG,
-        3e4 / DEG,
-        3.5 * DEG,
-        11.3 * DEG,
-        1.5 * DEG,
-        9.3 * DEG,
-        4.0,
-        80.0,
-        100.0,
-        1000.0,
-        0.0,
-        0.1,
-    ]
-)
+DAMPER_VALUES = {
+    "pre_stiffness": 6.4 / DEG,
+    "main_stiffness": 379 / DEG,
+    "stop_stiffness": 3e4 / DEG,
+    "drive_pre_angle": 3.5 * DEG,
+    "drive_stop_angle": 11.3 * DEG,
+    "coast_pre_angle": 1.5 * DEG,
+    "coast_stop_angle": 9.3 * DEG,
+    "pre_hysteresis": 4.0,
+    "main_hysteresis": 80.0,
+    "stop_hysteresis": 100.0,
+    "smoothing": 1000.0,
+    "viscous_damping": 0.0,
+    "hysteresis_speed_scale": 0.1,
+}
+DAMPER_PAR = np.array([el_damper.pack(DAMPER_VALUES)])  # one kernel row, named slots
+
+
+def _damper(phi):
+    """(spring torque, stiffness, hysteresis height) of the test damper, compiled law."""
+    return el_damper.spring.py_func(phi, DAMPER_PAR, 0)
 
 
 def test_damper_curve_stages_and_continuity():
-    torque = lambda phi: k._damper_torque.py_func(phi, DAMPER)[0]  # noqa: E731
+    torque = lambda phi: _damper(phi)[0]  # noqa: E731
     # far from the transitions, the slope of each stage is its stiffness
     for phi, stiffness in (
         (1.0 * DEG, 6.4),
@@ -54,7 +61,7 @@ def test_damper_curve_stages_and_continuity():
         -(6.4 * 1.5 + 379 * 7.8) - 3e4 / DEG * 0.01, rel=2e-3
     )
     # the numpy law the linear model differentiates is the same curve
-    args = (*DAMPER[:7], DAMPER[10])
+    args = (*DAMPER_PAR[0, : el_damper.COAST_STOP_ANGLE + 1], DAMPER_PAR[0, el_damper.SMOOTHING])
     phis = np.linspace(-12 * DEG, 12 * DEG, 97)
     assert el.damper_spring_torque(phis, *args) == pytest.approx(
         [torque(p) for p in phis], rel=1e-12, abs=1e-9
@@ -67,12 +74,12 @@ def test_damper_hysteresis_loop_dissipates_2_h_a_per_cycle():
     t = np.linspace(0.0, 2 * math.pi / omega, 40001)
     phi = phi0 + amplitude * np.sin(omega * t)
     rate = amplitude * omega * np.cos(omega * t)
-    height = np.array([k._damper_torque.py_func(p, DAMPER)[2] for p in phi])
-    friction = 0.5 * height * np.tanh(rate / DAMPER[12])
+    height = np.array([_damper(p)[2] for p in phi])
+    friction = 0.5 * height * np.tanh(rate / DAMPER_VALUES["hysteresis_speed_scale"])
     work = np.trapezoid(friction * rate, t)
     assert work == pytest.approx(2 * 80.0 * amplitude, rel=5e-3)
     # the spring part is conservative: no net work over the loop
-    spring = np.array([k._damper_torque.py_func(p, DAMPER)[0] for p in phi])
+    spring = np.array([_damper(p)[0] for p in phi])
     assert abs(np.trapezoid(spring * rate, t)) < 1e-6 * work * 1e3
 
 
@@ -147,22 +154,6 @@ def test_karnopp_slip_to_stick_capture_conserves_momentum():
         assert dissipated == pytest.approx(0.5 * ja * jb / (ja + jb) * (w_a - w_b) ** 2, rel=1e-6)
 
 
-def _mesh_args(backlash=4e-5, eps=2.78, teeth=20.0, k_mean=6.73e8):
-    return (
-        0.0382,
-        0.1146,
-        k_mean,
-        0.0,
-        0.5 * backlash,
-        teeth,
-        eps,
-        50.0,
-        10.0 / (0.5 * backlash),
-        0.0,
-        0.0,
-    )
-
-
 def test_mesh_force_inside_and_outside_the_backlash():
     from torsion.model.nonlinear import compile_network
 
@@ -188,7 +179,8 @@ def test_mesh_force_inside_and_outside_the_backlash():
     resolved = net.resolve(EMPTY)
     resolved.places["engine_front"] = 0
     c = compile_network(resolved, 1e-5)
-    inertia, ints, pars, n_tyres = c.kernel_args()
+    net_args = c.kernel_net()
+    inertia = c.inertia
 
     def force(delta):
         y = np.zeros(4 + 8)
@@ -198,16 +190,13 @@ def test_mesh_force_inside_and_outside_the_backlash():
             0.0,
             y,
             dy,
-            inertia,
-            ints,
-            pars,
-            n_tyres,
+            net_args,
+            dummy_engine_args(),
             0.0,
             0.0,
             False,
             np.zeros(2),
             0.0,
-            *dummy_engine_args(),
             np.zeros(3),
             np.zeros(2),
         )
@@ -223,7 +212,7 @@ def test_mesh_force_inside_and_outside_the_backlash():
 def test_time_varying_mesh_stiffness_mean_and_extremes():
     k_mean, eps, teeth = 6.73e8, 2.78, 20.0
     theta = np.linspace(0, 2 * math.pi / teeth, 20001)[:-1]
-    values = np.array([k._mesh_stiffness.py_func(t, teeth, eps, k_mean, 50.0)[0] for t in theta])
+    values = np.array([el_mesh.stiffness.py_func(t, teeth, eps, k_mean, 50.0)[0] for t in theta])
     assert values.mean() == pytest.approx(k_mean, rel=2e-3)
     assert values.max() == pytest.approx(k_mean * 3 / eps, rel=1e-3)
     assert values.min() == pytest.approx(k_mean * 2 / eps, rel=1e-3)
@@ -231,10 +220,10 @@ def test_time_varying_mesh_stiffness_mean_and_extremes():
     assert np.mean(values > k_mean * 2.5 / eps) == pytest.approx(eps - 2, abs=0.01)
     # the derivative the kernel uses for the parametric torque is that of the wave
     t0 = 0.3 * 2 * math.pi / teeth * 0.1
-    dk = k._mesh_stiffness.py_func(t0, teeth, eps, k_mean, 50.0)[1]
+    dk = el_mesh.stiffness.py_func(t0, teeth, eps, k_mean, 50.0)[1]
     num = (
-        k._mesh_stiffness.py_func(t0 + 1e-7, teeth, eps, k_mean, 50.0)[0]
-        - k._mesh_stiffness.py_func(t0 - 1e-7, teeth, eps, k_mean, 50.0)[0]
+        el_mesh.stiffness.py_func(t0 + 1e-7, teeth, eps, k_mean, 50.0)[0]
+        - el_mesh.stiffness.py_func(t0 - 1e-7, teeth, eps, k_mean, 50.0)[0]
     ) / 2e-7
     assert dk == pytest.approx(num, rel=1e-4, abs=1e-3 * k_mean)
 
@@ -242,7 +231,7 @@ def test_time_varying_mesh_stiffness_mean_and_extremes():
 def test_cardan_joint_second_order_ripple():
     beta = 3 * DEG
     theta = np.linspace(0, 2 * math.pi, 3601)
-    ratio = np.array([k.cardan_offset.py_func(t, beta)[1] for t in theta])
+    ratio = np.array([el_shaft.cardan_offset.py_func(t, beta)[1] for t in theta])
     # exact range: cos β … 1/cos β; ripple half-amplitude ≈ β²/2 (0.14 % at 3°)
     assert ratio.min() == pytest.approx(math.cos(beta), rel=1e-9)
     assert ratio.max() == pytest.approx(1 / math.cos(beta), rel=1e-9)
@@ -251,11 +240,11 @@ def test_cardan_joint_second_order_ripple():
     spectrum = np.abs(np.fft.rfft(ratio[:-1] - ratio.mean()))
     assert np.argmax(spectrum) == 2
     # the output angle is the derivative-consistent integral of the ratio
-    delta = np.array([k.cardan_offset.py_func(t, beta)[0] for t in theta])
+    delta = np.array([el_shaft.cardan_offset.py_func(t, beta)[0] for t in theta])
     assert np.gradient(theta + delta, theta)[1:-1] == pytest.approx(ratio[1:-1], rel=1e-5)
     # and the classic relation tan θ_out = tan θ_in / cos β
     t = 0.7
-    assert math.tan(t + k.cardan_offset.py_func(t, beta)[0]) == pytest.approx(
+    assert math.tan(t + el_shaft.cardan_offset.py_func(t, beta)[0]) == pytest.approx(
         math.tan(t) / math.cos(beta), rel=1e-12
     )
 

@@ -177,17 +177,17 @@ def test_linearization_of_the_elements_reproduces_the_linear_modes():
 
     def f(y):
         dy = np.zeros(len(y0))
-        k.rhs.py_func(
+        k.rhs(
             0.0,
             y,
             dy,
-            *c.kernel_args(),
+            c.kernel_net(),
+            sim.tables.kernel_args,
             0.0,
             0.0,
             False,
             np.zeros(n),
             0.0,
-            *sim.tables.kernel_args,
             np.zeros(3),
             np.zeros(n),
         )
@@ -226,39 +226,29 @@ def test_rk4_kernel_against_solve_ivp_with_a_plain_python_rhs(preset):
             t,
             y,
             dy,
-            *c.kernel_args(),
+            c.kernel_net(),
+            sim.tables.kernel_args,
             0.0,
             0.5,
             True,
             np.zeros(n),
             sim.charge_lag_s,
-            *sim.tables.kernel_args,
             np.zeros(3),
             np.zeros(n),
         )
         return dy
 
     reference = solve_ivp(f, (0.0, span), y0, method="RK45", rtol=1e-9, atol=1e-9)
-    rows, _, n_rows, *_ = k.integrate(
+    rows, *_ = k.integrate_all(
         y0,
         sim.step_s,
         span,
-        math.inf,
-        1,
-        *c.integrate_args(),
-        True,
-        np.array([0.0]),
-        np.array([0.5]),
-        np.zeros(5),
-        True,
-        np.zeros(n),
-        sim.charge_lag_s,
-        *sim.tables.kernel_args,
-        np.zeros(0, np.int64),
-        1e9,
-        np.zeros(1),
+        c.kernel_net(),
+        sim.tables.kernel_args,
+        throttle=(np.array([0.0]), np.array([0.5])),
+        engine_on=True,
+        charge_lag=sim.charge_lag_s,
     )
-    rows = rows[:n_rows]
     final = reference.y[n : 2 * n, -1]
     kernel = rows[-1, 1 : n + 1]
     assert rows[-1, 0] == pytest.approx(span, abs=sim.step_s)
@@ -361,7 +351,9 @@ def test_order_cut_agrees_with_the_linear_forced_response_near_resonance(preset,
     cut = tracked.order("gearbox_input", 3)
     fly = run_up.place("flywheel")
     for rpm in np.arange(780.0, 1160.0, 40.0):
-        at = int(np.argmin(np.abs(fly - rpm)))
+        # where the run-up first reaches rpm (the engine lingers near some speeds while the
+        # boost builds, so the closest sample would be an arbitrary one of several)
+        at = int(np.argmax(fly >= rpm))
         half = int(run_up.rate_hz * 60.0 / rpm)  # two revolutions around it
         torque = float(run_up.engine_torque_nm[max(0, at - half) : at + half].mean())
         full = float(mean_brake_torque(rpm * RPM, 1.0, engine))

@@ -27,7 +27,7 @@ def write_simulation_csv(path, result) -> None:
 
 def write_simulation_testlog(path, result, params, pulses: bool = False, errors=None) -> None:
     """The run in the workbench's MCAP test-log format: speeds in rpm, damper twist, throttle,
-    engine torque, and with ``pulses`` the pickup voltages at the step rate."""
+    engine torque, and with ``pulses`` the pickup voltages at the angles' rate (51.2 kHz)."""
     import numpy as np
 
     from torsion.ingest.testlog import write_testlog
@@ -50,7 +50,7 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
         "engine_torque", "Nm", 0.0, rate, result.engine_torque_nm.astype(np.float32), {}
     )
     if pulses:
-        step_rate = 1.0 / result.step_s
+        step_rate = result.angle_rate_hz  # 51.2 kHz, from the dense output
         names = {v: k for k, v in result.places.items()}
         for inertia, angle in result.angles_rad.items():
             place = names.get(inertia, inertia)

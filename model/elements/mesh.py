@@ -1,0 +1,170 @@
+"""Gear-mesh element: time-varying stiffness, backlash and oil squeeze on the line of action.
+
+Law (study, "Gear mesh model"; reconstruction 4): potential ½ k(φ) f_b(δ)² with
+δ = r_a θ_a − r_b θ_b, f_b the tanh-smoothed backlash dead zone, k(φ) the time-varying mesh
+stiffness (a smoothed rectangular wave between ⌊ε⌋ and ⌊ε⌋+1 tooth pairs, mean = the table
+value) of the mesh phase φ = z θ_a/2π; mesh damping c δ̇ in contact, oil squeeze μ B H³ δ̇ / h³
+inside the backlash (film h = b/2 − |δ|, floored). Linearised (``model.linear``): k r² at the mean
+stiffness, past the backlash.
+
+Kernel slots of a mesh row (``par[i, SLOT]``):
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .smooth import smooth_ramp, smooth_ramp_step, smooth_step
+
+RADIUS_FROM = 0  # base radius r_a [m]
+RADIUS_TO = 1  # base radius r_b [m]
+STIFFNESS = 2  # mean mesh stiffness [N/m]
+DAMPING = 3  # mesh damping [N s/m]
+HALF_BACKLASH = 4  # b/2 [m]
+TEETH = 5  # teeth z of the driving gear (mesh order of θ_a)
+CONTACT_RATIO = 6  # total contact ratio ε
+WAVE_SHARPNESS = 7  # tanh sharpness of the tooth-pair change, per mesh period
+BACKLASH_SHARPNESS = 8  # tanh sharpness of the dead zone [1/m]
+SQUEEZE = 9  # μ B H³ [N s m]
+FILM_FLOOR = 10  # smallest squeeze film [m]
+# derived (set by :func:`pack`)
+WHOLE_PAIRS = 11  # ⌊ε⌋
+EXTRA_PAIR = 12  # ε − ⌊ε⌋, the share of the mesh period with one more pair in contact
+PER_PAIR = 13  # stiffness of one tooth pair, k / ε [N/m]
+PHASE_PER_RAD = 14  # z / 2π, mesh periods per radian of θ_a
+WIDTH = 15
+
+WAVE_SHARPNESS_DEFAULT = 50.0
+
+
+def squeeze_coefficient(values: dict) -> float:
+    return values["oil_viscosity"] * values["squeeze_width"] * values["squeeze_length"] ** 3
+
+
+def film_floor(values: dict, m_eq: float, step_s: float) -> float:
+    """Explicit RK4 is stable for a damper c on m_eq if h c / m_eq < 2.78: the squeeze film floor
+    is raised to keep c(h) below m_eq / h (reconstruction 4: clamp h >= ~10 µm)."""
+    coef = squeeze_coefficient(values)
+    if not coef:
+        return 0.0
+    return max(values["min_film_thickness"], (coef * step_s / m_eq) ** (1.0 / 3.0))
+
+
+def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: float) -> list[float]:
+    """The kernel row of a resolved mesh's SI ``values``; ``floor_step_s`` sets the film floor."""
+    m_eq = 1.0 / (
+        values["base_radius_from"] ** 2 / inertia_from + values["base_radius_to"] ** 2 / inertia_to
+    )
+    half = 0.5 * values["backlash"]
+    row = [0.0] * WIDTH
+    row[RADIUS_FROM] = values["base_radius_from"]
+    row[RADIUS_TO] = values["base_radius_to"]
+    row[STIFFNESS] = values["stiffness"]
+    row[DAMPING] = values["damping"]
+    row[HALF_BACKLASH] = half
+    row[TEETH] = values["teeth_from"]
+    row[CONTACT_RATIO] = values["total_contact_ratio"]
+    row[WAVE_SHARPNESS] = WAVE_SHARPNESS_DEFAULT
+    row[BACKLASH_SHARPNESS] = 10.0 / half if half > 0 else 0.0
+    row[SQUEEZE] = squeeze_coefficient(values)
+    row[FILM_FLOOR] = film_floor(values, m_eq, floor_step_s)
+    eps = row[CONTACT_RATIO]
+    row[WHOLE_PAIRS] = math.floor(eps) if eps > 0 else 0.0
+    row[EXTRA_PAIR] = eps - row[WHOLE_PAIRS] if eps > 0 and row[TEETH] > 0 else 0.0
+    row[PER_PAIR] = row[STIFFNESS] / eps if eps > 0 else 0.0
+    row[PHASE_PER_RAD] = row[TEETH] / (2.0 * math.pi)
+    return row
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def stiffness(theta_a, teeth, eps, k_mean, sharp):
+    """Time-varying mesh stiffness and its derivative d k / d θ_a."""
+    if teeth <= 0.0 or eps <= 0.0:
+        return k_mean, 0.0
+    whole = math.floor(eps)
+    return _wave(theta_a, whole, eps - whole, k_mean / eps, teeth / (2.0 * math.pi), k_mean, sharp)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp):
+    if extra <= 0.0:
+        return k_mean, 0.0
+    phase = per_rad * theta_a
+    d = phase - math.floor(phase) - 0.5 * extra
+    if d >= 0.5:
+        d -= 1.0
+    elif d < -0.5:
+        d += 1.0
+    a = 2.0 * smooth_step(d + 0.5 * extra, sharp) - 1.0
+    b = 2.0 * smooth_step(d - 0.5 * extra, sharp) - 1.0
+    square = 0.5 * (a - b)
+    dsquare = 0.5 * sharp * ((1.0 - a * a) - (1.0 - b * b))
+    k = per_pair * (whole + square)
+    dk = per_pair * dsquare * per_rad
+    return k, dk
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def evaluate(y, n, idx, par, torque):
+    """Add every mesh's torques to ``torque``; returns the viscous and squeeze power."""
+    p_visc = 0.0
+    for i in range(idx.shape[0]):
+        a = idx[i, 0]
+        b = idx[i, 1]
+        ra = par[i, RADIUS_FROM]
+        rb = par[i, RADIUS_TO]
+        c = par[i, DAMPING]
+        delta = ra * y[a] - rb * y[b]
+        rate = ra * y[n + a] - rb * y[n + b]
+        half = par[i, HALF_BACKLASH]
+        kmesh, dk = _wave(
+            y[a],
+            par[i, WHOLE_PAIRS],
+            par[i, EXTRA_PAIR],
+            par[i, PER_PAIR],
+            par[i, PHASE_PER_RAD],
+            par[i, STIFFNESS],
+            par[i, WAVE_SHARPNESS],
+        )
+        if half > 0.0:
+            sb = par[i, BACKLASH_SHARPNESS]
+            r1, s1 = smooth_ramp_step(delta - half, sb)
+            r2, s2 = smooth_ramp_step(-delta - half, sb)
+            fb = r1 - r2
+            contact = s1 + s2
+        else:
+            fb = delta
+            contact = 1.0
+        force = kmesh * fb * contact + c * contact * rate
+        p_visc += c * contact * rate * rate
+        squeeze = par[i, SQUEEZE]
+        if squeeze > 0.0 and half > 0.0:
+            film = half - abs(delta)
+            if film < par[i, FILM_FLOOR]:
+                film = par[i, FILM_FLOOR]
+            c_sq = squeeze / (film * film * film) * (1.0 - contact)
+            force += c_sq * rate
+            p_visc += c_sq * rate * rate
+        torque[a] -= force * ra + 0.5 * dk * fb * fb
+        torque[b] += force * rb
+    return p_visc
+
+
+def energy(y, idx, par) -> float:
+    """Stored energy ½ k(φ) f_b(δ)² of every mesh [J]."""
+    total = 0.0
+    for (a, b), p in zip(idx, par, strict=True):
+        delta = p[RADIUS_FROM] * y[a] - p[RADIUS_TO] * y[b]
+        half = p[HALF_BACKLASH]
+        kmesh, _ = stiffness.py_func(
+            y[a], p[TEETH], p[CONTACT_RATIO], p[STIFFNESS], p[WAVE_SHARPNESS]
+        )
+        if half > 0:
+            sb = p[BACKLASH_SHARPNESS]
+            fb = smooth_ramp.py_func(delta - half, sb) - smooth_ramp.py_func(-delta - half, sb)
+        else:
+            fb = delta
+        total += 0.5 * kmesh * fb * fb
+    return total

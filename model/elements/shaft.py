@@ -1,0 +1,109 @@
+"""Shaft element: a linear spring and viscous damper, with an optional cardan joint at its input.
+
+Law (study, "Cardan joint model"; reconstruction 6): T = k (θ_b − θ'_a) + c (ω_b − ω'_a), with
+θ'_a = θ_a + Δ(θ_a) the output angle of a cardan joint of bending angle β (Δ = 0 for β = 0).
+The torque on the input is T dθ'_a/dθ_a (virtual work), so the joint is conservative.
+Energy: ½ k (θ'_a − θ_b)². Linearised (``model.linear``): the spring k and damper c.
+
+Kernel slots of a shaft row (``par[i, SLOT]``):
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+STIFFNESS = 0  # k [N m/rad]
+DAMPING = 1  # c [N m s/rad]
+CARDAN_ANGLE = 2  # β [rad] of the joint at the input, 0 for none
+# derived (set by :func:`pack`)
+COS_CARDAN = 3  # cos β
+SIN2_CARDAN = 4  # sin² β
+WIDTH = 5
+
+
+def pack(values: dict) -> list[float]:
+    """The kernel row of a resolved shaft's SI ``values``."""
+    row = [0.0] * WIDTH
+    row[STIFFNESS] = values["stiffness"]
+    row[DAMPING] = values["damping"]
+    row[CARDAN_ANGLE] = values.get("cardan_angle", 0.0)
+    row[COS_CARDAN] = math.cos(row[CARDAN_ANGLE])
+    row[SIN2_CARDAN] = math.sin(row[CARDAN_ANGLE]) ** 2
+    return row
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def cardan_offset(theta, beta):
+    """Output-angle lead Δ(θ) of a cardan joint and dθ'/dθ (ω_out/ω_in)."""
+    if beta == 0.0:
+        return 0.0, 1.0
+    return _cardan(theta, math.cos(beta), math.sin(beta) ** 2)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cardan(theta, c, sb2):
+    s = math.sin(theta)
+    co = math.cos(theta)
+    # δ = atan2(s co (1 − cos β), cos β co² + s²); the denominator is positive for β < 90°,
+    # and the lead is small (|u| <= (1 − cos β)/(2 cos β)): atan by its series, exact to double
+    # precision for |u| < 0.05 (the omitted term u^17/17 < 5e-24)
+    u = s * co * (1.0 - c) / (c * co * co + s * s)
+    if abs(u) < 0.05:
+        u2 = u * u
+        delta = u * (
+            1.0
+            - u2
+            * (
+                1.0 / 3.0
+                - u2
+                * (
+                    0.2
+                    - u2
+                    * (
+                        1.0 / 7.0
+                        - u2 * (1.0 / 9.0 - u2 * (1.0 / 11.0 - u2 * (1.0 / 13.0 - u2 / 15.0)))
+                    )
+                )
+            )
+        )
+    else:
+        delta = math.atan(u)
+    ratio = c / (1.0 - sb2 * co * co)
+    return delta, ratio
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def evaluate(y, n, idx, par, torque):
+    """Add every shaft's torques to ``torque``; returns the viscous power."""
+    p_visc = 0.0
+    for i in range(idx.shape[0]):
+        a = idx[i, 0]
+        b = idx[i, 1]
+        k = par[i, STIFFNESS]
+        c = par[i, DAMPING]
+        beta = par[i, CARDAN_ANGLE]
+        if beta == 0.0:
+            twist = y[a] - y[b]
+            rate = y[n + a] - y[n + b]
+            tq = k * twist + c * rate
+            torque[a] -= tq
+        else:
+            delta, ratio = _cardan(y[a], par[i, COS_CARDAN], par[i, SIN2_CARDAN])
+            twist = y[a] + delta - y[b]
+            rate = y[n + a] * ratio - y[n + b]
+            tq = k * twist + c * rate
+            torque[a] -= tq * ratio
+        torque[b] += tq
+        p_visc += c * rate * rate
+    return p_visc
+
+
+def energy(y, idx, par) -> float:
+    """Stored energy ½ k (θ'_a − θ_b)² of every shaft [J]."""
+    total = 0.0
+    for (a, b), p in zip(idx, par, strict=True):
+        delta, _ = cardan_offset.py_func(y[a], p[CARDAN_ANGLE])
+        total += 0.5 * p[STIFFNESS] * (y[a] + delta - y[b]) ** 2
+    return total
