@@ -1,9 +1,12 @@
 """Nonlinear simulation speed: a 10 s full-load WOT run-up of the 16-DOF truck in 10th gear.
 
-Target (issue 3): at most 2 s wall on a 2-core machine once compiled. Prints the wall time, the
+Targets: issue 16 -- within 4x of a minimal numba RK4 of a 16-DOF spring-damper chain at the
+floor's step (1/51200 s, the former step), measured in the same run, or at most 0.5 s wall (issue
+3: at most 2 s). Prints the run-up's wall and CPU time (best of 3), its ratio to the floor, the
 RK4 steps per second, the batch throughput on all cores, and the ratio against
 ``scipy.integrate.solve_ivp`` (RK45) on the same model written as a plain Python right-hand side
-(the kernel's ``.py_func``), measured in the same run over a short span and scaled.
+(the kernel's ``.py_func``), measured in the same run over a short span and scaled. CPU times are
+printed beside wall times because the machine is shared: the ratio of CPU times is the steadier.
 
 Run: python benchmarks/simulate.py
 """
@@ -14,10 +17,74 @@ import os
 import time
 
 import numpy as np
+from numba import njit
 from torsion.model import nonlinear_kernel as k
 from torsion.model.linear import RPM
 from torsion.model.nonlinear import Scenario, Simulator, simulate_batch
 from torsion.model.params import ParameterSet
+
+
+@njit(cache=True)
+def _chain_rhs(y, dy, inv_j, k, c, n):
+    for j in range(n):
+        dy[j] = y[n + j]
+        dy[n + j] = 0.0
+    for i in range(n - 1):
+        tq = k[i] * (y[i] - y[i + 1]) + c[i] * (y[n + i] - y[n + i + 1])
+        dy[n + i] -= tq
+        dy[n + i + 1] += tq
+    for j in range(n):
+        dy[n + j] *= inv_j[j]
+
+
+@njit(cache=True)
+def _chain_rk4(y0, h, steps, inv_j, k, c, decimate):
+    """The floor: classical RK4 of an n-DOF linear chain, rows of speeds every decimate steps."""
+    n = inv_j.shape[0]
+    m = 2 * n
+    y = y0.copy()
+    k1, k2, k3, k4, tmp = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    out = np.empty((steps // decimate + 1, n))
+    r = 0
+    for s in range(steps):
+        if s % decimate == 0:
+            for j in range(n):
+                out[r, j] = y[n + j]
+            r += 1
+        _chain_rhs(y, k1, inv_j, k, c, n)
+        for j in range(m):
+            tmp[j] = y[j] + 0.5 * h * k1[j]
+        _chain_rhs(tmp, k2, inv_j, k, c, n)
+        for j in range(m):
+            tmp[j] = y[j] + 0.5 * h * k2[j]
+        _chain_rhs(tmp, k3, inv_j, k, c, n)
+        for j in range(m):
+            tmp[j] = y[j] + h * k3[j]
+        _chain_rhs(tmp, k4, inv_j, k, c, n)
+        for j in range(m):
+            y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    return y, out
+
+
+def floor_times(duration_s: float = 10.0, step_s: float = 1 / 51200, repeats: int = 3):
+    """(wall, CPU) of the minimal 16-DOF RK4 chain over ``duration_s``, best of ``repeats``."""
+    n = 16
+    rng = np.random.default_rng(0)
+    inv_j = 1.0 / rng.uniform(0.05, 2.0, n)
+    stiffness = rng.uniform(1e4, 1e6, n - 1)
+    damping = 0.01 * np.sqrt(stiffness)
+    y0 = np.zeros(2 * n)
+    y0[n:] = 100.0
+    y0[0] = 1e-3
+    steps = round(duration_s / step_s)
+    _chain_rk4(y0, step_s, 10, inv_j, stiffness, damping, 10)
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        _chain_rk4(y0, step_s, steps, inv_j, stiffness, damping, 10)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
 
 
 def main() -> None:
@@ -27,40 +94,49 @@ def main() -> None:
     setup = time.perf_counter() - t0
     scenario = Scenario(kind="run_up", throttle=1.0, end_rpm=1e9, end_time_s=10.0)
     sim.run(Scenario(end_time_s=0.01))  # compile / load the cache
-    walls = []
+    walls, cpus = [], []
     for _ in range(3):
+        t0, c0 = time.perf_counter(), time.process_time()
         result = sim.run(scenario)
-        walls.append(result.wall_time_s)
-    wall = min(walls)
+        cpus.append(time.process_time() - c0)
+        walls.append(time.perf_counter() - t0)
+    wall, cpu = min(walls), min(cpus)
     steps = result.time_s[-1] / sim.step_s
+    floor_wall, floor_cpu = floor_times()
     print(
-        f"10 s run-up, 10th gear, full load, WOT: {wall:.2f} s wall (target <= 2 s), "
-        f"step {sim.step_s:.3g} s, {steps / wall / 1e3:.0f} k RK4 steps/s; set-up "
-        f"(network, engine tables) {setup:.2f} s; energy residual "
-        f"{result.energy_balance['relative_residual']:.1e}"
+        f"10 s run-up, 10th gear, full load, WOT: {wall:.3f} s wall, {cpu:.3f} s CPU (whole "
+        f"Simulator.run: initial state, kernel, energy balance); step {sim.step_s:.3g} s, "
+        f"{steps / wall / 1e3:.0f} k RK4 steps/s; set-up (network, engine tables) {setup:.2f} s; "
+        f"energy residual {result.energy_balance['relative_residual']:.1e}"
+    )
+    print(
+        f"floor (minimal numba RK4, 16-DOF chain, 1/51200 s, 10 s): {floor_wall:.3f} s wall, "
+        f"{floor_cpu:.3f} s CPU; ratio {wall / floor_wall:.2f}x wall, {cpu / floor_cpu:.2f}x CPU "
+        f"(target <= 4x, or <= 0.5 s wall)"
     )
 
-    # solve_ivp RK45 on the plain-Python right-hand side, over a short span, scaled to 10 s
+    # solve_ivp RK45 calling the right-hand side from Python (one compiled call per
+    # evaluation, as a user of scipy would), over a short span, scaled to 10 s
     y0, _ = sim.initial_state(900 * RPM)
     n = len(sim.compiled.inertia)
-    args = sim.compiled.kernel_args()
+    net = sim.compiled.kernel_net()
     out, work = np.zeros(3), np.zeros(n)
     calls = [0]
 
     def f(t, y):
         calls[0] += 1
         dy = np.zeros_like(y)
-        k.rhs.py_func(
+        k.rhs(
             t,
             y,
             dy,
-            *args,
+            net,
+            sim.tables.kernel_args,
             0.0,
             1.0,
             True,
             np.zeros(n),
             sim.charge_lag_s,
-            *sim.tables.kernel_args,
             out,
             work,
         )
@@ -73,7 +149,7 @@ def main() -> None:
     solve_ivp(f, (0.0, span), y0, method="RK45", rtol=1e-6, atol=1e-8)
     python = (time.perf_counter() - t0) * 10.0 / span
     print(
-        f"solve_ivp RK45, plain Python right-hand side: {python:.0f} s for 10 s (scaled from "
+        f"solve_ivp RK45, right-hand side called from Python: {python:.0f} s for 10 s (scaled from "
         f"{span} s, {calls[0]} calls); compiled RK4 is {python / wall:.0f}x faster"
     )
 

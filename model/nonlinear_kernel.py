@@ -453,7 +453,7 @@ def integrate_all(
     out_dt=None,
     end_speed=math.inf,
     clutch_stuck0=True,
-    throttle=(np.array([0.0]), np.array([0.0])),
+    throttle=None,
     governor=None,
     engine_on=False,
     external=None,
@@ -461,8 +461,10 @@ def integrate_all(
     speed_limit=1e9,
 ):
     """Plain-Python driver of :func:`integrate` for tests and small studies: runs to the end and
-    returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step)."""
+    returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step);
+    ``throttle`` = (schedule times, values), default closed."""
     n = net[0].shape[0]
+    throttle = throttle or (np.array([0.0]), np.array([0.0]))
     y, carry, ints, scratch = new_state(np.asarray(y0, dtype=float))
     out_dt = out_dt or h
     rows = np.zeros((4096, n + ROW_EXTRA))

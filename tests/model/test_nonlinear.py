@@ -410,3 +410,25 @@ def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
         )
         == 0
     )
+
+
+def test_a_diverged_simulation_is_a_one_line_command_error(tmp_path, capsys):
+    # A step far above the RK4 stability limit (6e-4 s against about 1.7e-4 s) diverges: the
+    # command prints one line naming the time and the inertia's elements, no traceback.
+    code = main(
+        [
+            "simulate",
+            "--step",
+            "6e-4",
+            "--end-time",
+            "0.5",
+            "--out",
+            str(tmp_path / "x.csv"),
+        ]
+    )
+    assert code == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1
+    assert "diverged at t = " in err[0] and "elements attached" in err[0]
+    assert "Traceback" not in capsys.readouterr().err
+    assert issubclass(SimulationError, ValueError)
