@@ -34,7 +34,8 @@ WHOLE_PAIRS = 11  # ⌊ε⌋
 EXTRA_PAIR = 12  # ε − ⌊ε⌋, the share of the mesh period with one more pair in contact
 PER_PAIR = 13  # stiffness of one tooth pair, k / ε [N/m]
 PHASE_PER_RAD = 14  # z / 2π, mesh periods per radian of θ_a
-WIDTH = 15
+WAVE_SHIFT = 15  # exp(−sharpness (ε − ⌊ε⌋)), the shift between the wave's two edges
+WIDTH = 16
 
 WAVE_SHARPNESS_DEFAULT = 50.0
 
@@ -75,6 +76,7 @@ def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: flo
     row[EXTRA_PAIR] = eps - row[WHOLE_PAIRS] if eps > 0 and row[TEETH] > 0 else 0.0
     row[PER_PAIR] = row[STIFFNESS] / eps if eps > 0 else 0.0
     row[PHASE_PER_RAD] = row[TEETH] / (2.0 * math.pi)
+    row[WAVE_SHIFT] = math.exp(-row[WAVE_SHARPNESS] * row[EXTRA_PAIR])
     return row
 
 
@@ -84,11 +86,21 @@ def stiffness(theta_a, teeth, eps, k_mean, sharp):
     if teeth <= 0.0 or eps <= 0.0:
         return k_mean, 0.0
     whole = math.floor(eps)
-    return _wave(theta_a, whole, eps - whole, k_mean / eps, teeth / (2.0 * math.pi), k_mean, sharp)
+    extra = eps - whole
+    return _wave(
+        theta_a,
+        whole,
+        extra,
+        k_mean / eps,
+        teeth / (2.0 * math.pi),
+        k_mean,
+        sharp,
+        math.exp(-sharp * extra),
+    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp):
+def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift):
     if extra <= 0.0:
         return k_mean, 0.0
     phase = per_rad * theta_a
@@ -97,8 +109,15 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp):
         d -= 1.0
     elif d < -0.5:
         d += 1.0
-    a = 2.0 * smooth_step(d + 0.5 * extra, sharp) - 1.0
-    b = 2.0 * smooth_step(d - 0.5 * extra, sharp) - 1.0
+    if sharp * (1.0 + extra) < 600.0:
+        # both steps ½(1 + tanh z) = 1/(1 + e^{-2z}) of z = sharp (d ± extra/2) from one
+        # exponential: e^{-2z} = e^{-2 sharp d} e^{∓ sharp extra} (no overflow below e^600)
+        common = math.exp(-2.0 * sharp * d)
+        a = 2.0 / (1.0 + common * shift) - 1.0
+        b = 2.0 / (1.0 + common / shift) - 1.0
+    else:
+        a = 2.0 * smooth_step(d + 0.5 * extra, sharp) - 1.0
+        b = 2.0 * smooth_step(d - 0.5 * extra, sharp) - 1.0
     square = 0.5 * (a - b)
     dsquare = 0.5 * sharp * ((1.0 - a * a) - (1.0 - b * b))
     k = per_pair * (whole + square)
@@ -127,6 +146,7 @@ def evaluate(y, n, idx, par, torque):
             par[i, PHASE_PER_RAD],
             par[i, STIFFNESS],
             par[i, WAVE_SHARPNESS],
+            par[i, WAVE_SHIFT],
         )
         if half > 0.0:
             sb = par[i, BACKLASH_SHARPNESS]

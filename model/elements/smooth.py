@@ -10,7 +10,7 @@ from numba import njit
 LOG2 = math.log(2.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def smooth_step(x, s):
     """½(1 + tanh(s x)), with the exact saturated value beyond |s x| > 20 (tanh(20) = 1 − 8e-18)."""
     z = s * x
@@ -18,7 +18,8 @@ def smooth_step(x, s):
         return 1.0
     if z < -20.0:
         return 0.0
-    return 0.5 * (1.0 + math.tanh(z))
+    # ½(1 + tanh z) = 1 / (1 + e^{-2z}): one exponential, cheaper than tanh
+    return 1.0 / (1.0 + math.exp(-2.0 * z))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -33,13 +34,11 @@ def smooth_ramp_step(x, s):
         return 0.5 * (x + (-z - LOG2) / s), 0.0
     az = abs(z)
     e = math.exp(-2.0 * az)
-    th = (1.0 - e) / (1.0 + e)
-    if z < 0.0:
-        th = -th
-    return 0.5 * (x + (az + math.log1p(e) - LOG2) / s), 0.5 * (1.0 + th)
+    step = 1.0 / (1.0 + e) if z >= 0.0 else e / (1.0 + e)  # ½(1 + tanh z)
+    return 0.5 * (x + (az + math.log1p(e) - LOG2) / s), step
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def smooth_ramp(x, s):
     """½(x + ln cosh(s x)/s): a smoothed max(x, 0), the integral of :func:`smooth_step`."""
     z = abs(s * x)
