@@ -384,7 +384,7 @@ def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
     # same run-up as the Wiebe model itself: the table path is a real alternative excitation.
     from torsion.ingest.tracking import track_speeds
 
-    from tests.test_engine import _write_table
+    from tests.model.test_engine import _write_table
 
     table = _write_table(tmp_path / "pressure.csv", speeds_rpm=tuple(range(600, 2201, 200)))
     scenario = Scenario(end_rpm=1050.0)

@@ -1,4 +1,5 @@
-"""Tests of the engine excitation element (model/engine.py) against independent truths.
+"""Tests of the engine excitation (the model/engine/ package) against independent truths, on the
+shipped preset's engine (its full-load curve and parameters).
 
 Truths used: closed-form crank-slider geometry and numerical differentiation; the Lagrange form of
 the reciprocating inertia torque; the first law integrated by an ODE solver; the work integral
@@ -15,10 +16,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from torsion.model import engine as eng
+from torsion.model.params import ParameterSet
 
 RPM = math.pi / 30.0
 DEG = math.pi / 180.0
-E = eng.EngineParameters()
+PRESET = ParameterSet.preset()
+E = eng.EngineParameters.from_params(PRESET)
 R, L = E.crank_radius_m, E.conrod_length_m
 LAM = R / L
 
@@ -191,6 +194,31 @@ def test_energy_imep_equals_mean_indicated_torque(speed_rpm):
 
 
 # --- full load, calibration, spectra ---------------------------------------------------------
+def test_defaults_are_the_presets_values():
+    # One key table (eng.KEYS); the defaults of EngineParameters are the shipped preset's values
+    # for every key the preset holds (truth: the preset file, resolved to SI).
+    defaults = eng.EngineParameters()
+    held = [(field, key) for field, key, _, _ in eng.KEYS if key in PRESET]
+    assert len(held) >= 30
+    for field, key in held:
+        assert np.allclose(getattr(defaults, field), getattr(E, field), rtol=1e-12), key
+
+
+def test_the_presets_full_load_curve_is_met_at_wot():
+    # Truth: the preset file's engine.full_load_speed [rpm] and engine.full_load_torque [N m];
+    # the calibrated Wiebe model's mean brake torque at WOT meets it within 0.2 %.
+    import tomllib
+    from importlib.resources import files
+
+    raw = tomllib.loads(files("torsion.model.presets").joinpath("heavy_truck_6x4.toml").read_text())
+    speeds_rpm = np.asarray(raw["engine"]["full_load_speed"]["value"], float)
+    torque_nm = np.asarray(raw["engine"]["full_load_torque"]["value"], float)
+    assert np.allclose(np.asarray(E.full_load_speed) / RPM, speeds_rpm)
+    np.testing.assert_allclose(
+        eng.mean_brake_torque(speeds_rpm * RPM, 1.0, E), torque_nm, rtol=2e-3
+    )
+
+
 def test_full_load_mean_brake_torque_follows_curve(tables):
     speeds = np.array([600, 650, 850, 1000, 1200, 1400, 1650, 1900, 2000, 2100]) * RPM
     curve = eng.full_load_torque(speeds, E)
@@ -358,7 +386,7 @@ def test_from_params_reads_keys_and_defaults():
     assert p.full_load_torque == (1800.0, 1500.0)
     assert p.friction_valve_train == 12.0
     assert p.crank_radius_m == E.crank_radius_m
-    assert eng.EngineParameters.from_params(_Params({})) == E
+    assert eng.EngineParameters.from_params(_Params({})) == eng.EngineParameters()
     with pytest.raises(ValueError, match="firing_order"):
         eng.EngineParameters.from_params(_Params({"engine.firing_order": [1, 2, 3, 4, 5, 5]}))
 

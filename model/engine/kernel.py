@@ -1,0 +1,357 @@
+"""Precomputed engine tables and the compiled engine torque of the time-domain kernel (numba)."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .combustion import full_load_charge
+from .kinematics import (
+    cylinder_phases,
+    front_cylinder_mask,
+    piston_acceleration_factor,
+    piston_velocity_factor,
+    wrap_cycle_angle,
+)
+from .parameters import _CYCLE, _RPM, EngineParameters
+from .pressure_table import PressureTable
+from .torque import _cylinder_pressures
+
+
+# ---------------------------------------------------------------------------------------------
+# Precomputed tables and the compiled kernel
+# ---------------------------------------------------------------------------------------------
+class EngineTables(NamedTuple):
+    """Tables of the compiled engine model, plain float64 arrays (see :func:`build_engine_tables`).
+
+    Attributes
+    ----------
+    angle_step : float
+        Crank-angle step of the tables [rad]; the tables cover [0, 4 pi) periodically.
+    speed_grid : numpy.ndarray
+        Speeds [rad/s], increasing; outside, the end values are held.
+    load_grid : numpy.ndarray
+        Throttle / load fractions [-], increasing; outside, the end values are held.
+    gas : numpy.ndarray
+        Gas torque of each section [N m], shape (2, load, speed, angle); section 0 = front (J1).
+    ring : numpy.ndarray
+        Magnitude of the gas-loaded ring friction torque of each section [N m], same shape.
+    kinematics : numpy.ndarray
+        Section sums of x'' x' [m^2/rad^3], x'^2 [m^2/rad^2] and |x'|^1.5 [m^1.5/rad^1.5], shape
+        (2, 3, angle).
+    coefficients : numpy.ndarray
+        [m_rec kg, c_rv, c_ps, crank viscous N m s/rad, crank constant N m, omega_s rad/s, front
+        share of the crank friction].
+    full_load_intake_pressure : numpy.ndarray
+        Calibrated WOT intake (boost) pressure at the speed grid [Pa abs] (Wiebe model; NaN for
+        a pressure table).
+    full_load_heat_release : numpy.ndarray
+        Calibrated WOT heat release per cylinder and cycle [J] (NaN for a pressure table).
+    full_load_peak_pressure : numpy.ndarray
+        Peak cylinder pressure at WOT at the speed grid [Pa abs].
+    """
+
+    angle_step: float
+    speed_grid: np.ndarray
+    load_grid: np.ndarray
+    gas: np.ndarray
+    ring: np.ndarray
+    kinematics: np.ndarray
+    coefficients: np.ndarray
+    full_load_intake_pressure: np.ndarray
+    full_load_heat_release: np.ndarray
+    full_load_peak_pressure: np.ndarray
+
+    @property
+    def kernel_args(self):
+        """Arguments of :func:`engine_torque` after (theta, omega, alpha, throttle)."""
+        return (
+            self.angle_step,
+            self.speed_grid,
+            self.load_grid,
+            self.gas,
+            self.ring,
+            self.kinematics,
+            self.coefficients,
+        )
+
+
+def _speed_grid(engine, step_rpm):
+    low, high = engine.full_load_speed[0], engine.full_load_speed[-1]
+    if engine.boost_speed:
+        low, high = min(low, engine.boost_speed[0]), max(high, engine.boost_speed[-1])
+    uniform = np.arange(low, high + 1e-9, step_rpm * _RPM)
+    grid = np.unique(np.concatenate((uniform, engine.full_load_speed, engine.boost_speed, [high])))
+    keep = np.concatenate(([True], np.diff(grid) > 1e-6))
+    return grid[keep]
+
+
+def build_engine_tables(
+    engine: EngineParameters,
+    pressure_table: PressureTable | None = None,
+    angle_step_deg=0.5,
+    speed_step_rpm=25.0,
+) -> EngineTables:
+    """Precompute the tables of the compiled engine model.
+
+    For each crank section (front: cylinders 1..cylinders_front on J1; rear on J2), each load and
+    each speed of the grid, the gas torque and the gas-loaded ring-friction magnitude are summed
+    over the section's cylinders at crank angles 0, angle_step, ... < 720 deg of cylinder 1.
+
+    Wiebe model (default): loads [0, 1] (motored and calibrated WOT; the model is linear in the
+    throttle, so two loads are exact), speeds from the full-load curve range every
+    ``speed_step_rpm`` plus its break points. Pressure table: its own loads and speeds.
+
+    Parameters
+    ----------
+    engine : EngineParameters
+        Engine model.
+    pressure_table : PressureTable, optional
+        Measured pressure (from :func:`load_pressure_table`) instead of the Wiebe model.
+    angle_step_deg : float
+        Crank-angle step [deg]; 720 must be a multiple of it.
+    speed_step_rpm : float
+        Speed step of the Wiebe grid [rpm].
+
+    Returns
+    -------
+    EngineTables
+        Plain float64 arrays for :func:`engine_torque` (``tables.kernel_args``).
+    """
+    n_angle = round(720.0 / angle_step_deg)
+    if abs(n_angle * angle_step_deg - 720.0) > 1e-9:
+        raise ValueError(f"720 deg must be a multiple of angle_step_deg, got {angle_step_deg}")
+    step = _CYCLE / n_angle
+    theta = step * np.arange(n_angle)
+    phi = wrap_cycle_angle(theta[:, None] - cylinder_phases(engine))  # (angle, cylinder)
+    front = front_cylinder_mask(engine)
+    r, l_rod = engine.crank_radius_m, engine.conrod_length_m
+    x1 = piston_velocity_factor(phi, r, l_rod)
+    x2 = piston_acceleration_factor(phi, r, l_rod)
+    ring_shape = np.abs(x1) * (1.0 - np.abs(np.sin(phi)))
+    if pressure_table is None:
+        speeds = _speed_grid(engine, speed_step_rpm)
+        loads = np.array([0.0, 1.0])
+    else:
+        speeds = np.asarray(pressure_table.speed, float)
+        loads = np.asarray(pressure_table.load, float)
+    load_mesh, speed_mesh = np.meshgrid(loads, speeds, indexing="ij")
+    pressure = _cylinder_pressures(
+        phi[None, None], speed_mesh[..., None], load_mesh[..., None], engine, pressure_table
+    )  # (load, speed, angle, cylinder)
+    gas_cyl = (pressure - engine.crankcase_pressure_pa) * engine.piston_area_m2 * x1
+    ring_load = np.maximum(
+        pressure - engine.crankcase_pressure_pa + engine.friction_ring_elastic_pressure, 0.0
+    )
+    ring_cyl = engine.friction_ring_mixed * ring_load * ring_shape
+    gas = np.stack((gas_cyl[..., front].sum(-1), gas_cyl[..., ~front].sum(-1)))
+    ring = np.stack((ring_cyl[..., front].sum(-1), ring_cyl[..., ~front].sum(-1)))
+    shapes = np.stack((x2 * x1, x1**2, np.abs(x1) ** 1.5))  # (3, angle, cylinder)
+    kinematics = np.stack((shapes[..., front].sum(-1), shapes[..., ~front].sum(-1)))
+    coefficients = np.array(
+        [
+            engine.reciprocating_mass_kg,
+            engine.friction_ring_viscous,
+            engine.friction_skirt_viscous,
+            engine.friction_bearing_viscous + engine.friction_auxiliary_viscous,
+            engine.friction_valve_train + engine.friction_auxiliary,
+            engine.friction_speed_scale,
+            engine.cylinders_front / engine.cylinders,
+        ]
+    )
+    if pressure_table is None:
+        p_int, heat = full_load_charge(speeds, engine)
+    else:
+        p_int = heat = np.full(speeds.shape, np.nan)
+    peak = pressure[-1].max(axis=(-2, -1))
+    return EngineTables(
+        angle_step=float(step),
+        speed_grid=np.ascontiguousarray(speeds, dtype=np.float64),
+        load_grid=np.ascontiguousarray(loads, dtype=np.float64),
+        gas=np.ascontiguousarray(gas, dtype=np.float64),
+        ring=np.ascontiguousarray(ring, dtype=np.float64),
+        kinematics=np.ascontiguousarray(kinematics, dtype=np.float64),
+        coefficients=coefficients,
+        full_load_intake_pressure=np.asarray(p_int, float),
+        full_load_heat_release=np.asarray(heat, float),
+        full_load_peak_pressure=np.asarray(peak, float),
+    )
+
+
+@njit(cache=True, inline="always")
+def _bracket(grid, x):
+    """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
+    n = grid.shape[0]
+    if n == 1 or x <= grid[0]:
+        return 0, min(1, n - 1), 0.0
+    if x >= grid[n - 1]:
+        return n - 2, n - 1, 1.0
+    i = np.searchsorted(grid, x, side="right") - 1
+    return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
+
+
+@njit(cache=True, inline="always")
+def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
+    """Trilinear interpolation of table[section, load, speed, angle] (no allocation)."""
+    a00 = table[section, l0, s0, i0] + fa * (
+        table[section, l0, s0, i1] - table[section, l0, s0, i0]
+    )
+    a01 = table[section, l0, s1, i0] + fa * (
+        table[section, l0, s1, i1] - table[section, l0, s1, i0]
+    )
+    a10 = table[section, l1, s0, i0] + fa * (
+        table[section, l1, s0, i1] - table[section, l1, s0, i0]
+    )
+    a11 = table[section, l1, s1, i0] + fa * (
+        table[section, l1, s1, i1] - table[section, l1, s1, i0]
+    )
+    low = a00 + fs * (a01 - a00)
+    high = a10 + fs * (a11 - a10)
+    return low + fl * (high - low)
+
+
+@njit(cache=True, inline="always")
+def engine_torque(
+    theta_rad,
+    omega_rad_s,
+    alpha_rad_s2,
+    throttle,
+    angle_step,
+    speed_grid,
+    load_grid,
+    gas,
+    ring,
+    kinematics,
+    coefficients,
+):
+    """Engine torque on the front (J1) and rear (J2) crank sections, compiled (numba) [N m].
+
+    Trilinear interpolation of the gas and gas-loaded ring-friction tables (angle periodic over
+    720 deg; speed and load clamped to the grid), plus the reciprocating inertia torque
+    -m_rec (omega^2 sum x''x' + alpha sum x'^2) and the speed-dependent Rezeka-Henein friction
+    terms. No allocation; callable from another njit function.
+
+    The alpha term is the variable reciprocating inertia J_rec(theta) = m_rec sum x'^2 of each
+    section (see :func:`engine_reciprocating_inertia`): a right-hand side may pass alpha = 0 and
+    add J_rec to the section's inertia instead, which avoids an implicit equation.
+
+    Parameters
+    ----------
+    theta_rad : float
+        Crank angle of cylinder 1 from its firing TDC [rad] (any value; taken modulo 4 pi).
+    omega_rad_s : float
+        Crank speed [rad/s].
+    alpha_rad_s2 : float
+        Crank angular acceleration [rad/s^2].
+    throttle : float
+        Throttle / load fraction [-] (0 motored, 1 full load).
+    angle_step, speed_grid, load_grid, gas, ring, kinematics, coefficients
+        ``EngineTables.kernel_args`` from :func:`build_engine_tables`.
+
+    Returns
+    -------
+    (float, float)
+        Torque on the front and the rear crank section [N m].
+
+    References
+    ----------
+    Reconstruction section 5 (T_e = sum_i (T_g,i + T_j,i) - T_f, applied to J1/J2);
+    Rezeka & Henein (1984), SAE 840179.
+    """
+    n_angle = gas.shape[3]
+    cycle = angle_step * n_angle
+    wrapped = theta_rad - cycle * math.floor(theta_rad / cycle)
+    u = wrapped / angle_step
+    i0 = int(u)
+    if i0 >= n_angle:
+        i0 = n_angle - 1
+    fa = u - i0
+    i1 = i0 + 1
+    if i1 == n_angle:
+        i1 = 0
+    s0, s1, fs = _bracket(speed_grid, omega_rad_s)
+    l0, l1, fl = _bracket(load_grid, throttle)
+    m_rec = coefficients[0]
+    c_rv = coefficients[1]
+    c_ps = coefficients[2]
+    sign = math.tanh(omega_rad_s / coefficients[5])
+    speed = abs(omega_rad_s)
+    crank = sign * (coefficients[3] * speed + coefficients[4])
+    share = coefficients[6]
+    root_speed = math.sqrt(speed)
+    out0 = 0.0
+    out1 = 0.0
+    for section in range(2):
+        total = _trilinear(gas, section, l0, l1, s0, s1, i0, i1, fl, fs, fa)
+        total -= sign * _trilinear(ring, section, l0, l1, s0, s1, i0, i1, fl, fs, fa)
+        k_acc = kinematics[section, 0, i0] + fa * (
+            kinematics[section, 0, i1] - kinematics[section, 0, i0]
+        )
+        k_sq = kinematics[section, 1, i0] + fa * (
+            kinematics[section, 1, i1] - kinematics[section, 1, i0]
+        )
+        k_15 = kinematics[section, 2, i0] + fa * (
+            kinematics[section, 2, i1] - kinematics[section, 2, i0]
+        )
+        total -= m_rec * (omega_rad_s * omega_rad_s * k_acc + alpha_rad_s2 * k_sq)
+        total -= sign * (c_rv * root_speed * k_15 + c_ps * speed * k_sq)
+        if section == 0:
+            out0 = total - share * crank
+        else:
+            out1 = total - (1.0 - share) * crank
+    return out0, out1
+
+
+@njit(cache=True)
+def engine_reciprocating_inertia(theta_rad, angle_step, kinematics, reciprocating_mass_kg):
+    """Variable reciprocating inertia of the front and rear sections, m_rec sum x'^2 [kg m^2].
+
+    Parameters
+    ----------
+    theta_rad : float
+        Crank angle of cylinder 1 from its firing TDC [rad].
+    angle_step, kinematics : float, numpy.ndarray
+        From :class:`EngineTables`.
+    reciprocating_mass_kg : float
+        m_rec [kg] (``EngineTables.coefficients[0]``).
+    """
+    n_angle = kinematics.shape[2]
+    cycle = angle_step * n_angle
+    wrapped = theta_rad - cycle * math.floor(theta_rad / cycle)
+    u = wrapped / angle_step
+    i0 = min(int(u), n_angle - 1)
+    fa = u - i0
+    i1 = 0 if i0 + 1 == n_angle else i0 + 1
+    front = kinematics[0, 1, i0] + fa * (kinematics[0, 1, i1] - kinematics[0, 1, i0])
+    rear = kinematics[1, 1, i0] + fa * (kinematics[1, 1, i1] - kinematics[1, 1, i0])
+    return reciprocating_mass_kg * front, reciprocating_mass_kg * rear
+
+
+@njit(cache=True)
+def idle_governor_load(throttle, omega_rad_s, creep_speed, governor_droop):
+    """Load demanded by a proportional low-idle governor, max(throttle, (w_creep - w)/droop) [-].
+
+    The engine holds its creep speed (about 650 rpm, issue 3 run-up scenario) against the driving
+    resistance: below ``creep_speed`` the load rises linearly, reaching 1 at
+    ``creep_speed - governor_droop``. ``governor_droop <= 0`` disables the governor.
+
+    Parameters
+    ----------
+    throttle : float
+        Driver throttle [-].
+    omega_rad_s : float
+        Engine speed [rad/s].
+    creep_speed, governor_droop : float
+        ``EngineParameters.creep_speed`` and ``governor_droop`` [rad/s].
+    """
+    if governor_droop <= 0.0:
+        return throttle
+    demand = (creep_speed - omega_rad_s) / governor_droop
+    if demand < 0.0:
+        demand = 0.0
+    elif demand > 1.0:
+        demand = 1.0
+    return throttle if throttle > demand else demand
