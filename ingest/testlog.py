@@ -1,19 +1,24 @@
 """The workbench's test-log format: an MCAP file (see ``docs/formats.md``).
 
-- Sampled channels as chunks on topic ``/channels/<name>`` (schema ``torsion.SampledChunk``): start
-  time, sample rate, unit, index of the first sample and the samples as little-endian float32,
-  base64-encoded in a JSON message.
-- Encoder edge timestamps on ``/edges/<name>`` (``torsion.EdgeChunk``, float64).
+- Sampled channels as chunks on topic ``/channels/<name>``: format version 2 writes them as raw
+  binary messages (schema ``torsion.SampledChunkRaw``, a fixed 40-byte little-endian header and
+  the samples as little-endian float32, see :data:`RAW_SAMPLED_LAYOUT`); version 1 wrote JSON
+  messages (``torsion.SampledChunk``: start time, rate, unit, first sample, base64 samples), which
+  the reader still reads.
+- Encoder edge timestamps on ``/edges/<name>`` (``torsion.EdgeChunkRaw`` or, version 1, the JSON
+  ``torsion.EdgeChunk``; float64).
 - CAN frames on ``/can`` (``torsion.CanFrame``), one message per frame.
 - Sensor metadata (location, teeth per revolution …) as ``torsion.sensor`` metadata records, one per
   channel; test metadata (vehicle, gear, load, throttle …) as one ``torsion.test`` record. Metadata
   values are JSON-encoded text, so numbers and strings round-trip with their types.
 
-Messages use JSON encoding with JSON schemas, so Foxglove, ``mcap`` tools and ``rerun mcap
-convert`` read them. A write is atomic (temporary file, then ``os.replace``). Reading is a single
-forward pass (what ``mcap``'s ``NonSeekingReader`` does), so a truncated file yields everything
-before the cut, with a warning naming the file and the last good timestamp; a corrupted chunk is an
-error naming the chunk and its byte offset.
+JSON messages use JSON schemas, so Foxglove, ``mcap`` tools and ``rerun mcap convert`` read them;
+the raw messages carry their layout as the schema text. :class:`TestLogWriter` writes a log as
+the data comes (bounded memory for any duration); :func:`write_testlog` writes a whole one. A
+write is atomic (temporary file, then ``os.replace``). Reading is a single forward pass (what
+``mcap``'s ``NonSeekingReader`` does), so a truncated file yields everything before the cut, with
+a warning naming the file and the last good timestamp; a corrupted chunk is an error naming the
+chunk and its byte offset.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import struct
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -33,7 +39,7 @@ from .errors import CorruptFileError, IngestError
 from .types import EdgeChannel, SampledChannel, TestLog
 
 FORMAT_NAME = "torsion-testlog"
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"  # 2: raw binary sample and edge payloads; 1: base64 in JSON (still read)
 PROFILE = "torsion"
 CHUNK_SAMPLES = 65536  # samples per sampled-channel message (1.28 s at 51.2 kHz, 256 KiB)
 CHUNK_EDGES = 32768
@@ -94,6 +100,26 @@ CAN_SCHEMA = {
 }
 
 
+# Raw binary payloads (format version 2). Message encoding and schema encoding "torsion.raw"; the
+# schema data is the layout below as UTF-8 text; the channel's MCAP metadata holds name and unit.
+RAW_ENCODING = "torsion.raw"
+RAW_MAGIC_SAMPLED = b"TSC2"
+RAW_MAGIC_EDGES = b"TEC2"
+RAW_SAMPLED_HEADER = struct.Struct("<4sHHQQdd")  # 40 bytes
+RAW_EDGES_HEADER = struct.Struct("<4sHHQQ")  # 24 bytes
+RAW_FLOAT32, RAW_FLOAT64 = 1, 2
+RAW_SAMPLED_LAYOUT = (
+    "torsion.SampledChunkRaw v2, little-endian: magic 4s 'TSC2', version u16 (2), sample type "
+    "u16 (1 float32, 2 float64), first_sample u64, sample_count u64, start_s f64, rate_hz f64 "
+    "(40 bytes), then sample_count samples. Channel metadata: name, unit."
+)
+RAW_EDGES_LAYOUT = (
+    "torsion.EdgeChunkRaw v2, little-endian: magic 4s 'TEC2', version u16 (2), reserved u16 (0), "
+    "first_edge u64, edge_count u64 (24 bytes), then edge_count float64 edge times [s]. Channel "
+    "metadata: name."
+)
+
+
 def _log_time(time_s: float) -> int:
     return max(0, round(time_s * 1e9))
 
@@ -115,81 +141,217 @@ def _decode_metadata(values: dict[str, str]) -> dict[str, Any]:
     return decoded
 
 
-def write_testlog(path: str | os.PathLike, testlog: TestLog) -> Path:
-    """Write a :class:`TestLog` as an MCAP test log, atomically. Returns the path."""
-    from mcap.well_known import MessageEncoding, SchemaEncoding
-    from mcap.writer import CompressionType, Writer
+class TestLogWriter:
+    """Write an MCAP test log as the data comes: metadata and channels first, then samples and
+    edges appended in pieces of any length (written in chunks of :data:`CHUNK_SAMPLES`), so the
+    memory does not grow with the duration. Atomic: the file appears at ``path`` on
+    :meth:`close` (a temporary file until then; removed if the writer is abandoned by an error).
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle = tempfile.NamedTemporaryFile(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
-    try:
-        writer = Writer(handle, compression=CompressionType.ZSTD)
-        writer.start(profile=PROFILE, library="torsion-workbench")
-        # Metadata first, so that a file cut short still carries it.
-        writer.add_metadata("torsion.format", {"format": FORMAT_NAME, "version": FORMAT_VERSION})
-        writer.add_metadata("torsion.test", _encode_metadata(testlog.metadata))
-        for kind, table in (("sampled", testlog.channels), ("edges", testlog.edges)):
-            for name, channel in table.items():
-                record = {"channel": name, "kind": kind, **channel.meta}
-                writer.add_metadata("torsion.sensor", _encode_metadata(record))
+    ``channels``: name -> (unit, rate_hz, start_s, sensor meta); ``edges``: name -> sensor meta.
+    ``payload``: ``"raw"`` (format version 2, the default) or ``"json"`` (version 1).
+    """
 
-        def schema(definition: dict) -> int:
-            return writer.register_schema(
-                definition["title"], SchemaEncoding.JSONSchema, json.dumps(definition).encode()
-            )
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        metadata: dict[str, Any],
+        channels: dict[str, tuple[str, float, float, dict]],
+        edges: dict[str, dict] | None = None,
+        payload: str = "raw",
+    ):
+        from mcap.well_known import MessageEncoding, SchemaEncoding
+        from mcap.writer import CompressionType, Writer
 
-        sampled_schema, edge_schema = schema(SAMPLED_SCHEMA), schema(EDGE_SCHEMA)
+        if payload not in ("raw", "json"):
+            raise IngestError(f"test-log payload {payload!r}: expected raw or json")
+        self.path = Path(path)
+        self.payload = payload
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._handle = tempfile.NamedTemporaryFile(
+            dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp", delete=False
+        )
+        try:
+            # raw float samples hardly compress; zstd at its fastest level keeps the reading cheap
+            self._writer = writer = Writer(self._handle, compression=CompressionType.ZSTD)
+            writer.start(profile=PROFILE, library="torsion-workbench")
+            # Metadata first, so that a file cut short still carries it.
+            version = FORMAT_VERSION if payload == "raw" else "1"
+            writer.add_metadata("torsion.format", {"format": FORMAT_NAME, "version": version})
+            writer.add_metadata("torsion.test", _encode_metadata(metadata))
+            edges = edges or {}
+            for kind, table in (
+                ("sampled", {n: c[3] for n, c in channels.items()}),
+                ("edges", edges),
+            ):
+                for name, meta in table.items():
+                    record = {"channel": name, "kind": kind, **meta}
+                    writer.add_metadata("torsion.sensor", _encode_metadata(record))
+            if payload == "raw":
+                sampled_schema = writer.register_schema(
+                    "torsion.SampledChunkRaw", RAW_ENCODING, RAW_SAMPLED_LAYOUT.encode()
+                )
+                edge_schema = writer.register_schema(
+                    "torsion.EdgeChunkRaw", RAW_ENCODING, RAW_EDGES_LAYOUT.encode()
+                )
+                encoding = RAW_ENCODING
+            else:
+
+                def schema(definition: dict) -> int:
+                    return writer.register_schema(
+                        definition["title"],
+                        SchemaEncoding.JSONSchema,
+                        json.dumps(definition).encode(),
+                    )
+
+                sampled_schema, edge_schema = schema(SAMPLED_SCHEMA), schema(EDGE_SCHEMA)
+                encoding = MessageEncoding.JSON
+            self._channels = {}
+            for name, (unit, rate_hz, start_s, _) in channels.items():
+                channel_id = writer.register_channel(
+                    f"/channels/{name}", encoding, sampled_schema, {"name": name, "unit": unit}
+                )
+                self._channels[name] = [channel_id, unit, float(rate_hz), float(start_s), 0, []]
+            self._edges = {}
+            for name in edges:
+                channel_id = writer.register_channel(
+                    f"/edges/{name}", encoding, edge_schema, {"name": name}
+                )
+                self._edges[name] = [channel_id, 0, []]
+            self._schema = schema if payload == "json" else None
+        except BaseException:
+            self._abandon()
+            raise
+
+    # ---- data
+    def append(self, name: str, samples: np.ndarray) -> None:
+        """Append samples to sampled channel ``name`` (written out in full chunks)."""
+        state = self._channels[name]
+        state[5].append(np.ascontiguousarray(samples, dtype="<f4"))
+        if sum(len(p) for p in state[5]) >= CHUNK_SAMPLES:
+            self._flush_channel(name, final=False)
+
+    def append_edges(self, name: str, times_s: np.ndarray) -> None:
+        state = self._edges[name]
+        state[2].append(np.ascontiguousarray(times_s, dtype="<f8"))
+        if sum(len(p) for p in state[2]) >= CHUNK_EDGES:
+            self._flush_edges(name, final=False)
+
+    def _flush_channel(self, name: str, final: bool) -> None:
+        channel_id, unit, rate, start, written, pending = self._channels[name]
+        data = np.concatenate(pending) if pending else np.empty(0, "<f4")
+        cut = len(data) if final else len(data) - len(data) % CHUNK_SAMPLES
+        # an empty channel still gets one (empty) message, so that it exists in the file
+        stop = 1 if final and written == 0 and cut == 0 else cut
+        for first in range(0, stop, CHUNK_SAMPLES):
+            piece = data[first : min(first + CHUNK_SAMPLES, cut)]
+            index = written + first
+            start_s = start if index == 0 else start + index / rate
+            stamp = _log_time(start_s)
+            if self.payload == "raw":
+                header = RAW_SAMPLED_HEADER.pack(
+                    RAW_MAGIC_SAMPLED, 2, RAW_FLOAT32, index, len(piece), start_s, rate
+                )
+                message = header + piece.tobytes()
+            else:
+                message = json.dumps(
+                    {
+                        "name": name,
+                        "unit": unit,
+                        "start_s": start_s,
+                        "rate_hz": rate,
+                        "first_sample": index,
+                        "sample_count": len(piece),
+                        "data": base64.b64encode(piece.tobytes()).decode("ascii"),
+                    }
+                ).encode()
+            self._writer.add_message(channel_id, stamp, message, stamp)
+        self._channels[name][4] = written + cut
+        self._channels[name][5] = [data[cut:]] if cut < len(data) else []
+
+    def _flush_edges(self, name: str, final: bool) -> None:
+        channel_id, written, pending = self._edges[name]
+        times = np.concatenate(pending) if pending else np.empty(0, "<f8")
+        cut = len(times) if final else len(times) - len(times) % CHUNK_EDGES
+        stop = 1 if final and written == 0 and cut == 0 else cut
+        for first in range(0, stop, CHUNK_EDGES):
+            piece = times[first : min(first + CHUNK_EDGES, cut)]
+            index = written + first
+            stamp = _log_time(float(piece[0])) if len(piece) else 0
+            if self.payload == "raw":
+                message = (
+                    RAW_EDGES_HEADER.pack(RAW_MAGIC_EDGES, 2, 0, index, len(piece))
+                    + piece.tobytes()
+                )
+            else:
+                message = json.dumps(
+                    {
+                        "name": name,
+                        "first_edge": index,
+                        "edge_count": len(piece),
+                        "edge_times_s": base64.b64encode(piece.tobytes()).decode("ascii"),
+                    }
+                ).encode()
+            self._writer.add_message(channel_id, stamp, message, stamp)
+        self._edges[name][1] = written + cut
+        self._edges[name][2] = [times[cut:]] if cut < len(times) else []
+
+    def can_frames(self, frames: pd.DataFrame) -> None:
+        """Write CAN frames (JSON ``torsion.CanFrame`` messages, in either payload)."""
+        if frames is None or not len(frames):
+            return
+        from mcap.well_known import SchemaEncoding
+
+        schema_id = self._writer.register_schema(
+            CAN_SCHEMA["title"], SchemaEncoding.JSONSchema, json.dumps(CAN_SCHEMA).encode()
+        )
+        _write_frames(self._writer, schema_id, frames)
+
+    # ---- end
+    def close(self) -> Path:
+        try:
+            for name in self._channels:
+                self._flush_channel(name, final=True)
+            for name in self._edges:
+                self._flush_edges(name, final=True)
+            self._writer.finish()
+            self._handle.close()
+            umask = os.umask(0)  # the temporary file is 0600; give it a normal file's permissions
+            os.umask(umask)
+            os.chmod(self._handle.name, 0o666 & ~umask)
+            os.replace(self._handle.name, self.path)
+        except BaseException:
+            self._abandon()
+            raise
+        return self.path
+
+    def _abandon(self) -> None:
+        self._handle.close()
+        Path(self._handle.name).unlink(missing_ok=True)
+
+    def __enter__(self) -> TestLogWriter:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self._abandon()
+
+
+def write_testlog(path: str | os.PathLike, testlog: TestLog, payload: str = "raw") -> Path:
+    """Write a :class:`TestLog` as an MCAP test log, atomically. Returns the path.
+    ``payload``: ``"raw"`` binary samples (format version 2) or ``"json"`` (version 1)."""
+    channels = {
+        name: (c.unit, c.rate_hz, c.start_s, c.meta) for name, c in testlog.channels.items()
+    }
+    edges = {name: e.meta for name, e in testlog.edges.items()}
+    with TestLogWriter(path, testlog.metadata, channels, edges, payload) as writer:
         for name, channel in testlog.channels.items():
-            channel_id = writer.register_channel(
-                f"/channels/{name}", MessageEncoding.JSON, sampled_schema
-            )
-            data = np.ascontiguousarray(channel.data, dtype="<f4")
-            for first in range(0, max(len(data), 1), CHUNK_SAMPLES):
-                piece = data[first : first + CHUNK_SAMPLES]
-                start_s = channel.start_s + first / channel.rate_hz
-                message = {
-                    "name": name,
-                    "unit": channel.unit,
-                    "start_s": float(channel.start_s) if first == 0 else start_s,
-                    "rate_hz": float(channel.rate_hz),
-                    "first_sample": first,
-                    "sample_count": len(piece),
-                    "data": base64.b64encode(piece.tobytes()).decode("ascii"),
-                }
-                stamp = _log_time(start_s)
-                writer.add_message(channel_id, stamp, json.dumps(message).encode(), stamp)
-        for name, edges in testlog.edges.items():
-            channel_id = writer.register_channel(
-                f"/edges/{name}", MessageEncoding.JSON, edge_schema
-            )
-            times = np.ascontiguousarray(edges.edge_times_s, dtype="<f8")
-            for first in range(0, max(len(times), 1), CHUNK_EDGES):
-                piece = times[first : first + CHUNK_EDGES]
-                message = {
-                    "name": name,
-                    "first_edge": first,
-                    "edge_count": len(piece),
-                    "edge_times_s": base64.b64encode(piece.tobytes()).decode("ascii"),
-                }
-                stamp = _log_time(float(piece[0])) if len(piece) else 0
-                writer.add_message(channel_id, stamp, json.dumps(message).encode(), stamp)
-        frames = testlog.can_frames
-        if frames is not None and len(frames):
-            _write_frames(writer, schema(CAN_SCHEMA), frames)
-        writer.finish()
-        handle.close()
-        umask = os.umask(0)  # the temporary file is 0600; give it a normal file's permissions
-        os.umask(umask)
-        os.chmod(handle.name, 0o666 & ~umask)
-        os.replace(handle.name, path)
-    except BaseException:
-        handle.close()
-        Path(handle.name).unlink(missing_ok=True)
-        raise
-    return path
+            writer.append(name, channel.data)
+        for name, edge in testlog.edges.items():
+            writer.append_edges(name, edge.edge_times_s)
+        writer.can_frames(testlog.can_frames)
+    return Path(path)
 
 
 def _write_frames(writer: Any, schema_id: int, frames: pd.DataFrame) -> None:
@@ -284,6 +446,7 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
     log = TestLog(source=str(path))
     schemas: dict[int, str] = {}
     topics: dict[int, tuple[str, str]] = {}
+    names: dict[int, tuple[str, str]] = {}  # raw channels: id -> (name, unit)
     sampled: dict[str, list[dict]] = {}
     edge_chunks: dict[str, list[dict]] = {}
     frames: list[tuple] = []
@@ -295,6 +458,10 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
             schemas[record.id] = record.name
         elif isinstance(record, Channel):
             topics[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+            names[record.id] = (
+                record.metadata.get("name", record.topic.rsplit("/", 1)[-1]),
+                record.metadata.get("unit", ""),
+            )
         elif isinstance(record, Metadata):
             values = _decode_metadata(record.metadata)
             if record.name == "torsion.test":
@@ -303,6 +470,22 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
                 sensors[str(values.pop("channel", ""))] = values
         elif isinstance(record, Message):
             topic, schema_name = topics.get(record.channel_id, ("", ""))
+            if schema_name in ("torsion.SampledChunkRaw", "torsion.EdgeChunkRaw"):
+                try:
+                    body = _raw_body(record.data, schema_name, *names[record.channel_id])
+                except ValueError:
+                    skipped[topic] = skipped.get(topic, 0) + 1
+                    continue
+                if schema_name == "torsion.SampledChunkRaw":
+                    if not samples:
+                        body["data"] = b""
+                    sampled.setdefault(body["name"], []).append(body)
+                    end = body["start_s"] + body["sample_count"] / body["rate_hz"]
+                    last_time[0] = max(last_time[0], end)
+                else:
+                    edge_chunks.setdefault(body["name"], []).append(body)
+                    last_time[0] = max(last_time[0], record.log_time / 1e9)
+                continue
             try:
                 body = json.loads(record.data)
             except (json.JSONDecodeError, UnicodeDecodeError):
@@ -345,7 +528,7 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
             )
     for name, chunks in edge_chunks.items():
         chunks.sort(key=lambda c: c["first_edge"])
-        times = [np.frombuffer(base64.b64decode(c["edge_times_s"]), dtype="<f8") for c in chunks]
+        times = [_payload(c["edge_times_s"], "<f8") for c in chunks]
         meta = sensors.pop(name, {})
         meta.pop("kind", None)
         log.edges[name] = EdgeChannel(
@@ -359,6 +542,38 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
         log.can_frames = table
         log.warnings += frame_warnings
     return log
+
+
+def _payload(data, dtype: str) -> np.ndarray:
+    """The samples of a chunk: raw (already an array) or base64 text (format version 1)."""
+    if isinstance(data, np.ndarray):
+        return data
+    return np.frombuffer(base64.b64decode(data), dtype=dtype)
+
+
+def _raw_body(data: bytes, schema_name: str, name: str, unit: str) -> dict:
+    """A raw (format version 2) message as the JSON chunk's dict, samples as an array view."""
+    if schema_name == "torsion.SampledChunkRaw":
+        magic, _, kind, first, count, start_s, rate_hz = RAW_SAMPLED_HEADER.unpack_from(data)
+        if magic != RAW_MAGIC_SAMPLED or kind not in (RAW_FLOAT32, RAW_FLOAT64):
+            raise ValueError("not a raw sampled chunk")
+        dtype = "<f4" if kind == RAW_FLOAT32 else "<f8"
+        samples = np.frombuffer(data, dtype=dtype, count=count, offset=RAW_SAMPLED_HEADER.size)
+        return {
+            "name": name,
+            "unit": unit,
+            "start_s": start_s,
+            "rate_hz": rate_hz,
+            "first_sample": first,
+            "sample_count": count,
+            "data": samples,
+            "dtype": dtype,
+        }
+    magic, _, _, first, count = RAW_EDGES_HEADER.unpack_from(data)
+    if magic != RAW_MAGIC_EDGES:
+        raise ValueError("not a raw edge chunk")
+    times = np.frombuffer(data, dtype="<f8", count=count, offset=RAW_EDGES_HEADER.size)
+    return {"name": name, "first_edge": first, "edge_count": count, "edge_times_s": times}
 
 
 def _looks_like_frame(body: dict) -> bool:
@@ -397,7 +612,7 @@ def _join_sampled(path, name, chunks, meta, warnings) -> SampledChannel:
                 f"{chunk['first_sample'] - 1} missing; data after the gap left out"
             )
             break
-        piece = np.frombuffer(base64.b64decode(chunk["data"]), dtype="<f4")
+        piece = _payload(chunk["data"], chunk.get("dtype", "<f4"))
         pieces.append(piece)
         expected += len(piece)
     meta = dict(meta)
@@ -424,18 +639,25 @@ def iter_channel_chunks(path: str | os.PathLike, name: str) -> Iterator[SampledC
     path = Path(path)
     warnings: list[str] = []
     schemas: dict[int, str] = {}
-    wanted: set[int] = set()
+    wanted: dict[int, tuple[str, str]] = {}
     expected = 0
     for record in _records(path, warnings, [-np.inf]):
         if isinstance(record, Schema):
             schemas[record.id] = record.name
         elif isinstance(record, Channel):
             if record.topic == f"/channels/{name}":
-                wanted.add(record.id)
+                wanted[record.id] = (
+                    schemas.get(record.schema_id, ""),
+                    record.metadata.get("unit", ""),
+                )
         elif isinstance(record, Message) and record.channel_id in wanted:
-            body = json.loads(record.data)
+            schema_name, unit = wanted[record.channel_id]
+            if schema_name == "torsion.SampledChunkRaw":
+                body = _raw_body(record.data, schema_name, name, unit)
+            else:
+                body = json.loads(record.data)
             if body["first_sample"] != expected:
                 return
-            data = np.frombuffer(base64.b64decode(body["data"]), dtype="<f4")
+            data = _payload(body["data"], body.get("dtype", "<f4"))
             expected += len(data)
             yield SampledChannel(name, body["unit"], body["start_s"], body["rate_hz"], data)

@@ -80,7 +80,7 @@ def test_mcap_readable_by_the_mcap_library(tmp_path):
         schemas = {schema.name for schema in reader.get_summary().schemas.values()}
         names = [record.name for record in reader.iter_metadata()]
     assert topics == {"/channels/flywheel", "/channels/rear_axle", "/edges/gearbox_output"}
-    assert {"torsion.SampledChunk", "torsion.EdgeChunk"} <= schemas
+    assert {"torsion.SampledChunkRaw", "torsion.EdgeChunkRaw"} <= schemas  # format version 2
     assert names.count("torsion.sensor") == 3 and "torsion.test" in names
 
 

@@ -415,7 +415,11 @@ def cmd_simulate(args) -> int:
     from torsion.model.errors import ParameterError
     from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.sensors import DEFAULT_TEETH
-    from torsion.workflow.virtual_test import write_simulation_csv, write_simulation_testlog
+    from torsion.workflow.virtual_test import (
+        stream_simulation,
+        write_simulation_csv,
+        write_simulation_testlog,
+    )
 
     out = Path(args.out)
     if out.suffix.lower() not in (".csv", ".mcap"):
@@ -435,19 +439,20 @@ def cmd_simulate(args) -> int:
         ramp_s=args.ramp,
     )
     sim = Simulator(params, gear, args.step, args.pressure_table)
-    places = [p for p in DEFAULT_TEETH if p in sim.net.places]
-    record = [sim.net.inertias[sim.net.places[p]].name for p in places] if args.pulses else []
-    result = sim.run(
-        scenario,
-        rate_hz=args.rate,
-        record_angles=record,
-        progress=_progress_printer(f"gear {gear}, {args.load}"),
-    )
+    progress = _progress_printer(f"gear {gear}, {args.load}")
+    if args.rrd:  # the recording needs the whole run in memory
+        places = [p for p in DEFAULT_TEETH if p in sim.net.places]
+        record = [sim.net.inertias[sim.net.places[p]].name for p in places] if args.pulses else []
+        result = sim.run(scenario, rate_hz=args.rate, record_angles=record, progress=progress)
+        if out.suffix.lower() == ".csv":
+            write_simulation_csv(out, result)
+        else:
+            write_simulation_testlog(out, result, params, pulses=args.pulses)
+    else:  # streamed to disk in chunks: bounded memory for any duration
+        result = stream_simulation(
+            out, sim, scenario, params, pulses=args.pulses, rate_hz=args.rate, progress=progress
+        )
     print(file=sys.stderr)
-    if out.suffix.lower() == ".csv":
-        write_simulation_csv(out, result)
-    else:
-        write_simulation_testlog(out, result, params, pulses=args.pulses)
     balance = result.energy_balance
     _say(
         f"{sim.net.name}: gear {gear}, load {args.load} ({result.load_kg:.0f} kg), "
