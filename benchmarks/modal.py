@@ -5,6 +5,12 @@ Targets (issue 2): a modal solve of the 15-DOF truck in under 1 ms; the 16 x 2 s
 solves (openTorsion-style: a 30 x 30 non-symmetric eig returning every mode twice, then sorted),
 with the same energy post-processing.
 
+When ``opentorsion`` is importable (it is not a dependency: ``pip install opentorsion`` into a
+development venv), one solve is also compared with openTorsion's
+``Assembly.undamped_modal_analysis`` on the same model (our reduced M and K handed to an openTorsion
+assembly; its solve computes eigenvalues and vectors only, no energies, damping or kinds); target
+(issue 16): no slower than it. Otherwise that line says why it is skipped.
+
 Run: python benchmarks/modal.py
 """
 
@@ -44,6 +50,34 @@ def state_space_baseline(model):
     return np.abs(lam.imag) / (2 * math.pi), strain / np.maximum(strain.sum(axis=0), 1e-300)
 
 
+def opentorsion_line(model, solve: float) -> None:
+    try:
+        import opentorsion as ot
+    except ImportError:
+        print(
+            "openTorsion comparison skipped: opentorsion is not installed (pip install opentorsion)"
+        )
+        return
+    n = len(model.mass)
+    # an openTorsion assembly of the right size, then our reduced matrices: the same model
+    shafts = [ot.Shaft(i, i + 1, k=1.0, I=0.0) for i in range(n - 1)]
+    disks = [ot.Disk(i, I=1.0) for i in range(n)]
+    assembly = ot.Assembly(shafts, disk_elements=disks)
+    assembly.M = np.array(model.mass, dtype=float)
+    assembly.K = np.array(model.stiffness, dtype=float)
+    lam, _ = assembly.undamped_modal_analysis()
+    theirs = np.sort(np.sqrt(np.abs(lam.real))) / (2 * math.pi)
+    ours = np.sort(modal_analysis(model).frequencies_hz)
+    flexible = ours > 1e-6
+    agree = np.max(np.abs(theirs[flexible] / ours[flexible] - 1))
+    other = best_of(assembly.undamped_modal_analysis)
+    print(
+        f"openTorsion undamped_modal_analysis on the same M, K: {other * 1e3:.3f} ms; ours "
+        f"{solve * 1e3:.3f} ms: {other / solve:.2f}x (target >= 1); frequencies agree to "
+        f"{agree:.1e}"
+    )
+
+
 def main() -> None:
     params = ParameterSet.preset()
     train = Powertrain(params)
@@ -61,6 +95,7 @@ def main() -> None:
         f"ratio {baseline / solve:.1f}x"
     )
     print(f"linearize + modal solve: {full * 1e3:.3f} ms")
+    opentorsion_line(model, solve)
 
     gear_sweep(params, ["full", "empty"])
     times = []

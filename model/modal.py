@@ -98,31 +98,66 @@ class ModalResult:
         }
 
 
+class _SpringArrays:
+    """The springs of a linear model as arrays, built once per model (a sweep of one model over
+    speeds or a repeated solve does not rebuild them)."""
+
+    def __init__(self, model: LinearModel):
+        springs = model.springs
+        self.coupling_full = model.coupling_matrix() @ model.transform  # springs x coordinates
+        self.stiffness = np.array([s.stiffness for s in springs], dtype=float)
+        self.eta = np.array([s.loss_factor for s in springs], dtype=float)
+        self.c_over_k = np.array([s.damping for s in springs], dtype=float) / self.stiffness
+        series = np.array([s.series_damping for s in springs], dtype=float)
+        self.maxwell = np.isfinite(series)
+        with np.errstate(divide="ignore"):
+            self.k_over_cs = np.where(self.maxwell, self.stiffness / series, 0.0)
+        self.damper_rows = np.array([j for j, s in enumerate(springs) if s.type == "damper"], int)
+        self.groups = [s.group for s in springs]
+        self.is_damper = [s.type == "damper" for s in springs]
+        mass = np.diag(model.mass)
+        if np.any(np.abs(model.mass - np.diag(mass)) > 0):
+            raise ValueError("the reduced mass matrix is not diagonal")
+        self.scale = 1.0 / np.sqrt(mass)
+
+    @classmethod
+    def of(cls, model: LinearModel) -> _SpringArrays:
+        cached = model.__dict__.get("_spring_arrays")
+        if cached is None:
+            cached = model.__dict__["_spring_arrays"] = cls(model)
+        return cached
+
+
 def modal_analysis(model: LinearModel) -> ModalResult:
     """Undamped modes of ``model`` with energy fractions, kinds and modal damping."""
-    m = np.diag(model.mass)
-    if np.any(np.abs(model.mass - np.diag(m)) > 0):
-        raise ValueError("the reduced mass matrix is not diagonal")
-    scale = 1.0 / np.sqrt(m)
+    arrays = _SpringArrays.of(model)
+    scale = arrays.scale
     a = model.stiffness * scale[:, None] * scale[None, :]
     omega2, vectors = np.linalg.eigh(a)
     rigid = omega2 < RIGID_TOLERANCE * max(omega2.max(), 1e-300)
-    omega2 = np.where(rigid, 0.0, omega2)
+    omega2[rigid] = 0.0
     mass_normalized = vectors * scale[:, None]
     full = model.transform @ mass_normalized
     # normalize each shape to a largest component of +1
     peak = full[np.argmax(np.abs(full), axis=0), np.arange(full.shape[1])]
     shapes = full / peak
-    b = model.coupling_matrix()
-    k = np.array([s.stiffness for s in model.springs])
-    strain = 0.5 * k[:, None] * (b @ full) ** 2
+    deformation = arrays.coupling_full @ mass_normalized
+    strain = 0.5 * arrays.stiffness[:, None] * deformation * deformation
     total = strain.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        energy = np.where(rigid[None, :], 0.0, strain / np.where(total > 0, total, 1.0))
+    total[total <= 0] = 1.0
+    energy = strain / total
+    energy[:, rigid] = 0.0
     omega = np.sqrt(omega2)
-    eta = np.array([[s.loss_factor_at(w) for w in omega] for s in model.springs])
-    damping = np.where(rigid, 0.0, 0.5 * np.sum(energy * eta, axis=0))
-    kinds = _classify(model, energy, rigid)
+    # the loss factor of every spring at every mode's frequency (vectorised loss_factor_at)
+    safe = np.where(rigid, 1.0, omega)
+    eta = arrays.eta[:, None] + np.where(
+        rigid[None, :],
+        0.0,
+        arrays.c_over_k[:, None] * safe[None, :] + arrays.k_over_cs[:, None] / safe[None, :],
+    )
+    damping = 0.5 * np.einsum("ij,ij->j", energy, eta)
+    damping[rigid] = 0.0
+    kinds = _classify(arrays, energy, rigid)
     return ModalResult(
         model=model,
         frequencies_hz=omega / (2.0 * math.pi),
@@ -135,16 +170,31 @@ def modal_analysis(model: LinearModel) -> ModalResult:
     )
 
 
-def _classify(model: LinearModel, energy: np.ndarray, rigid: np.ndarray) -> list[str]:
+def loss_factors(springs, omega: np.ndarray) -> np.ndarray:
+    """Total loss factor of every spring at every ω, (n_springs, n_omega): the vectorised
+    :meth:`~torsion.model.linear.Spring.loss_factor_at` (hysteretic η, viscous c ω/k and the
+    Maxwell part k/(ω c_s); only η at ω = 0)."""
+    omega = np.asarray(omega, dtype=float)
+    eta = np.array([s.loss_factor for s in springs], dtype=float)[:, None]
+    k = np.array([s.stiffness for s in springs], dtype=float)[:, None]
+    c = np.array([s.damping for s in springs], dtype=float)[:, None]
+    cs = np.array([s.series_damping for s in springs], dtype=float)[:, None]
+    moving = omega[None, :] > 0
+    safe = np.where(moving, omega[None, :], 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        viscous = c * safe / k
+        maxwell = np.where(np.isinf(cs), 0.0, k / (safe * cs))
+    return eta + np.where(moving, viscous + maxwell, 0.0)
+
+
+def _classify(arrays: _SpringArrays, energy: np.ndarray, rigid: np.ndarray) -> list[str]:
     n_modes = energy.shape[1]
     kinds = ["rigid" if rigid[r] else "" for r in range(n_modes)]
     flexible = [r for r in range(n_modes) if not rigid[r]]
     if not flexible:
         return kinds
-    damper_rows = [j for j, s in enumerate(model.springs) if s.type == "damper"]
-    clutch = None
-    if damper_rows:
-        share = energy[damper_rows].sum(axis=0)
+    if len(arrays.damper_rows):
+        share = energy[arrays.damper_rows].sum(axis=0)
         clutch = max(flexible, key=lambda r: share[r])
         kinds[clutch] = "clutch"
     shuffle = min(flexible)  # eigh sorts ascending
@@ -153,13 +203,13 @@ def _classify(model: LinearModel, energy: np.ndarray, rigid: np.ndarray) -> list
     # the others after the group of their dominant spring; the names the identification gives
     # (one clutch, one shuffle mode) are not handed out twice: another damper-dominated mode is
     # a "damper" mode, never a second "clutch" mode
-    groups = [s.group for s in model.springs]
+    dominant = np.argmax(energy, axis=0)
     for r in flexible:
         if kinds[r] == "":
-            j = int(np.argmax(energy[:, r]))
-            group = groups[j]
+            j = int(dominant[r])
+            group = arrays.groups[j]
             if group in ("clutch", "shuffle", "rigid"):
-                group = "damper" if model.springs[j].type == "damper" else f"{group}_other"
+                group = "damper" if arrays.is_damper[j] else f"{group}_other"
             kinds[r] = group
     return kinds
 

@@ -179,6 +179,9 @@ class Inertia:
     index: int
 
 
+_RESOLVE_CACHE: dict[tuple, ResolvedNetwork] = {}  # see Network.resolve
+
+
 @dataclass
 class Element:
     """An element resolved to SI at one gear and load: ``values`` holds its properties."""
@@ -407,7 +410,50 @@ class Network:
         return keys
 
     def resolve(self, params: ParameterSet, gear: int | None = None) -> ResolvedNetwork:
-        """Every property in SI for ``gear`` (per-gear parameters take that gear's value)."""
+        """Every property in SI for ``gear`` (per-gear parameters take that gear's value).
+
+        Cached per parameter set: the values of the keys the network refers to and the gear
+        (a sweep over gears and loads resolves each case once; the unit checks are the cost).
+        Each call returns its own copy, so a caller may change it."""
+        import dataclasses
+
+        keys = sorted(self.parameter_keys())
+        fingerprint = [gear]
+        for key in keys:
+            p = params._parameters.get(key)
+            if p is None:
+                fingerprint.append((key, None))
+                continue
+            value = p.value
+            value = value.tobytes() if isinstance(value, np.ndarray) else float(value)
+            fingerprint.append((key, p.si_unit, p.per, value))
+        fingerprint = (self._fingerprint(), tuple(fingerprint))
+        cache = _RESOLVE_CACHE
+        hit = cache.get(fingerprint)
+        if hit is None:
+            hit = self._resolve(params, gear)
+            if len(cache) >= 256:
+                cache.pop(next(iter(cache)))
+            cache[fingerprint] = hit
+        return ResolvedNetwork(
+            hit.name,
+            list(hit.inertias),
+            [dataclasses.replace(e, values=dict(e.values)) for e in hit.elements],
+            dict(hit.places),
+            hit.gear,
+        )
+
+    def _fingerprint(self) -> str:
+        """The description's content (two Network objects read from one file are equal)."""
+        if "_content" not in self.__dict__:
+            specs = [
+                (type(spec).__name__, repr(sorted(vars(spec).items(), key=lambda kv: kv[0])))
+                for spec in [*self.inertias, *self.elements]
+            ]
+            self._content = repr((self.name, specs, sorted(self.places.items())))
+        return self._content
+
+    def _resolve(self, params: ParameterSet, gear: int | None = None) -> ResolvedNetwork:
         if gear is None and any(
             params.parameter(k).per == "gear" for k in self.parameter_keys() if k in params
         ):

@@ -228,3 +228,38 @@ def test_one_clutch_mode_in_every_gear(preset):
         assert clutch == int(np.argmax(shares))
     top = train.modes(16, train.operating_point(1000 * RPM))
     assert top.damper_share(top.index_of("clutch")) > 0.5
+
+
+def test_vectorised_loss_factors_equal_the_per_spring_law():
+    # Second method: Spring.loss_factor_at, one spring and one frequency at a time (tyres give the
+    # Maxwell part, shafts the viscous part, the damper the hysteretic part; ω = 0 as well).
+    import numpy as np
+    from torsion.model.modal import loss_factors
+    from torsion.model.params import ParameterSet
+    from torsion.model.powertrain import Powertrain
+
+    train = Powertrain(ParameterSet.preset().with_load("full"))
+    model = train.linear_model(10)
+    omega = np.array([0.0, 3.0, 270.0, 1.6e4])
+    expected = np.array([[s.loss_factor_at(w) for w in omega] for s in model.springs])
+    assert np.allclose(loss_factors(model.springs, omega), expected, rtol=1e-13, atol=0.0)
+
+
+def test_resolved_network_is_cached_per_parameter_set_and_copied():
+    # The second resolve of the same values is the cache's; a changed value is resolved anew;
+    # callers get their own copies (changing one does not change the next).
+    from torsion.model.params import ParameterSet
+    from torsion.model.powertrain import Powertrain
+
+    params = ParameterSet.preset().with_load("full")
+    a = Powertrain(params).resolved(10)
+    b = Powertrain(ParameterSet.preset().with_load("full")).resolved(10)
+    assert a is not b and a.places == b.places
+    assert [e.values for e in a.elements] == [e.values for e in b.elements]
+    a.places["engine_front"] = 99
+    a.elements[0].values["stiffness"] = -1.0
+    c = Powertrain(params).resolved(10)
+    assert c.places["engine_front"] != 99 and c.elements[0].values["stiffness"] > 0
+    heavier = Powertrain(params.with_load("empty")).resolved(10)
+    vehicle = [i.inertia for i in heavier.inertias] != [i.inertia for i in c.inertias]
+    assert vehicle  # another load: other vehicle inertia
