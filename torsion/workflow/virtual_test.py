@@ -126,7 +126,6 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
 
     import numpy as np
 
-    from torsion.ingest.testlog import TestLogWriter
     from torsion.model.sensors import DEFAULT_TEETH
 
     path = Path(path)
@@ -158,6 +157,8 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
             Path(handle.name).unlink(missing_ok=True)
             raise
         return summary
+    from torsion.ingest.testlog import TestLogWriter  # (pandas, mcap: only for a test log)
+
     channels = {f"{p}_speed": ("rpm", rate, 0.0, {"location": p}) for p in places}
     channels["damper_twist"] = ("deg", rate, 0.0, {})
     channels["throttle"] = ("%", rate, 0.0, {})
