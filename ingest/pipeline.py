@@ -14,10 +14,8 @@ Outputs in ``out_dir`` (each written atomically: a temporary file, then ``os.rep
 from __future__ import annotations
 
 import json
-import os
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -29,16 +27,10 @@ from .manifest import Manifest
 
 
 def _atomic_write(path: Path, write) -> None:
-    handle = tempfile.NamedTemporaryFile(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
-    handle.close()
-    try:
-        write(handle.name)
-        os.replace(handle.name, path)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
+    from torsion.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
+        write(str(tmp))
 
 
 def _check_outputs(manifest: Manifest, out_dir: Path) -> None:
@@ -106,6 +98,11 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
                 speeds[name] = result
+            else:
+                warnings.append(
+                    f"{log.source}: channel {name!r} is in {unit!r}, not a speed (rpm) or pulse "
+                    "(V, mV, edges) channel; not used for runs"
+                )
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
@@ -141,7 +138,23 @@ def ingest_batch(
     strict: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Ingest every file of ``manifest`` into ``out_dir``; returns the summary (also written)."""
+    """Ingest every file of ``manifest`` into ``out_dir``; returns the summary (also written).
+
+    The folder is a unit of work (:func:`torsion.fileio.results_stage`): a second ingest into it
+    is refused while one runs, and a crash leaves it marked incomplete until a re-run.
+    """
+    from torsion.fileio import results_stage
+
+    out_dir = Path(out_dir)
+    _check_outputs(manifest, out_dir)
+    # a unit of work: locked, journaled, stale runs of an earlier ingest removed, index last
+    with results_stage(out_dir, "ingest"):
+        return _ingest_into(manifest, out_dir, dbc, strict, progress)
+
+
+def _ingest_into(
+    manifest: Manifest, out_dir: Path, dbc: str | Path | None, strict: bool, progress: bool
+) -> dict[str, Any]:
     import pandas as pd
 
     from . import j1939
@@ -149,9 +162,6 @@ def ingest_batch(
     from .runs import apply_overrides, find_runs, gear_shifts, runs_table
     from .sampled import write_sampled_csv
 
-    out_dir = Path(out_dir)
-    _check_outputs(manifest, out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
     summary: dict[str, Any] = {

@@ -27,7 +27,6 @@ import base64
 import json
 import os
 import struct
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -167,11 +166,11 @@ class TestLogWriter:
         self.path = Path(path)
         self.payload = payload
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._handle = tempfile.NamedTemporaryFile(
-            dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp", delete=False
-        )
+        from torsion.fileio import temp_name
+
+        self._handle = open(temp_name(self.path), "xb")  # closed in close() or _abandon()
         try:
-            # raw float samples hardly compress; zstd at its fastest level keeps the reading cheap
+            # zstd chunks (raw float samples compress little, but CAN frames and metadata do)
             self._writer = writer = Writer(self._handle, compression=CompressionType.ZSTD)
             writer.start(profile=PROFILE, library="torsion-workbench")
             # Metadata first, so that a file cut short still carries it.
@@ -379,6 +378,8 @@ def _write_frames(writer: Any, schema_id: int, frames: pd.DataFrame) -> None:
 
 def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterator[Any]:
     """Records of an MCAP file in file order, chunks broken up here to name a corrupted one."""
+    import struct
+
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader, breakup_chunk
@@ -399,7 +400,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                     ) from exc
                 _truncated(path, offset, warnings, last_time)  # footer magic cut off
                 return
-            except (EndOfFile, McapError, EOFError, ValueError) as exc:
+            except (EndOfFile, McapError, EOFError, ValueError, struct.error) as exc:
                 if isinstance(exc, EndOfFile) or handle.tell() >= path.stat().st_size:
                     _truncated(path, offset, warnings, last_time)
                     return
@@ -411,12 +412,15 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                 chunk_number += 1
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
-                except Exception as exc:  # zstd/lz4 errors, CRC mismatch
-                    raise CorruptFileError(
-                        f"{path}: compressed chunk {chunk_number} at byte {offset} "
-                        f"(messages from {record.message_start_time / 1e9:.6f} s) is "
-                        f"corrupted: {exc}"
-                    ) from exc
+                except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
+                    warnings.append(
+                        f"{path}: compressed chunk {chunk_number} at byte {offset} (messages "
+                        f"{record.message_start_time / 1e9:.6f} s to "
+                        f"{record.message_end_time / 1e9:.6f} s) is corrupted ({exc}); its "
+                        "messages are left out, the other chunks are read"
+                    )
+                    offset = end
+                    continue
                 yield from inner
             else:
                 yield record

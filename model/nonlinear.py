@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from torsion.errors import TorsionError
+
 from .elements import clutch as el_clutch
 from .elements import damper as el_damper
 from .elements import mesh as el_mesh
@@ -47,10 +49,10 @@ ENERGY_NAMES = (
 )
 
 
-class SimulationError(ValueError):
+class SimulationError(TorsionError, ValueError):
     """The integration diverged (or found no initial state); the message names the time and the
-    element. A ValueError, so the command line prints it as a one-line error (the shared
-    ``TorsionError`` base of the reliability work will replace it)."""
+    element. A TorsionError (and a ValueError, like the other package errors), so the command
+    line prints it as a one-line error."""
 
 
 @dataclass(frozen=True)

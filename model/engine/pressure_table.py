@@ -10,13 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
+from torsion.errors import TorsionError
+
 from .parameters import _CYCLE, _DEG, _RPM
 
 
 # ---------------------------------------------------------------------------------------------
 # User-supplied pressure table
 # ---------------------------------------------------------------------------------------------
-class PressureTableError(ValueError):
+class PressureTableError(TorsionError, ValueError):
     """A pressure-table CSV that cannot be read; the message names file, line and column."""
 
 

@@ -120,8 +120,6 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     voltages at 51.2 kHz). Memory stays bounded for any duration (chunks of about a second).
     Returns the run's summary (:meth:`Simulator.stream`). ``run_options``: ``rate_hz``,
     ``progress``, ``angle_rate_hz``."""
-    import os
-    import tempfile
     from pathlib import Path
 
     import numpy as np
@@ -135,27 +133,18 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     angle_rate = run_options.get("angle_rate_hz", 51_200.0)
     record = [inertia[p] for p in places if p in DEFAULT_TEETH] if pulses else []
     if path.suffix.lower() == ".csv":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle = tempfile.NamedTemporaryFile(
-            "w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-        )
-        handle.write(",".join(["time [s]", *[f"{p} [rpm]" for p in places]]) + "\n")
+        from torsion.fileio import atomic_path
 
-        def sink(chunk):
-            data = np.column_stack([chunk.time_s, *[chunk.speed_rpm(inertia[p]) for p in places]])
-            np.savetxt(handle, data, delimiter=",", fmt="%.9g")
+        with atomic_path(path) as tmp, open(tmp, "w") as handle:
+            handle.write(",".join(["time [s]", *[f"{p} [rpm]" for p in places]]) + "\n")
 
-        try:
+            def sink(chunk):
+                columns = [chunk.speed_rpm(inertia[p]) for p in places]
+                np.savetxt(
+                    handle, np.column_stack([chunk.time_s, *columns]), delimiter=",", fmt="%.9g"
+                )
+
             summary = sim.stream(scenario, sink, record_angles=(), **run_options)
-            handle.close()
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(handle.name, 0o666 & ~umask)
-            os.replace(handle.name, path)
-        except BaseException:
-            handle.close()
-            Path(handle.name).unlink(missing_ok=True)
-            raise
         return summary
     from torsion.ingest.testlog import TestLogWriter  # (pandas, mcap: only for a test log)
 
