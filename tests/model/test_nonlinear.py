@@ -413,13 +413,15 @@ def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
 
 
 def test_a_diverged_simulation_is_a_one_line_command_error(tmp_path, capsys):
-    # A step far above the RK4 stability limit (6e-4 s against about 1.7e-4 s) diverges: the
+    # A step far above the RK4 stability limit (5e-4 s against about 1.7e-4 s) diverges: the
     # command prints one line naming the time and the inertia's elements, no traceback.
     code = main(
         [
             "simulate",
             "--step",
-            "6e-4",
+            "5e-4",
+            "--rate",
+            "1000",
             "--end-time",
             "0.5",
             "--out",
