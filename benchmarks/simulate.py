@@ -94,18 +94,20 @@ def main() -> None:
     setup = time.perf_counter() - t0
     scenario = Scenario(kind="run_up", throttle=1.0, end_rpm=1e9, end_time_s=10.0)
     sim.run(Scenario(end_time_s=0.01))  # compile / load the cache
-    walls, cpus = [], []
+    walls, cpus, kernels = [], [], []
     for _ in range(3):
         t0, c0 = time.perf_counter(), time.process_time()
         result = sim.run(scenario)
         cpus.append(time.process_time() - c0)
         walls.append(time.perf_counter() - t0)
-    wall, cpu = min(walls), min(cpus)
+        kernels.append(result.wall_time_s)
+    wall, cpu, kernel = min(walls), min(cpus), min(kernels)
     steps = result.time_s[-1] / sim.step_s
     floor_wall, floor_cpu = floor_times()
     print(
         f"10 s run-up, 10th gear, full load, WOT: {wall:.3f} s wall, {cpu:.3f} s CPU (whole "
-        f"Simulator.run: initial state, kernel, energy balance); step {sim.step_s:.3g} s, "
+        f"Simulator.run: initial state, kernel, energy balance; the kernel alone {kernel:.3f} s "
+        f"wall); step {sim.step_s:.3g} s, "
         f"{steps / wall / 1e3:.0f} k RK4 steps/s; set-up (network, engine tables) {setup:.2f} s; "
         f"energy residual {result.energy_balance['relative_residual']:.1e}"
     )

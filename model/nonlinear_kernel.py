@@ -50,7 +50,8 @@ N_INTS = 7
 # derivative) of its float state (``carry``)
 T_LEFT, T_RIGHT, MODE, INTEGRAL = 0, 1, 2, 3
 THR_LEFT, THR_RIGHT, ENG_LEFT, ENG_RIGHT, CL_LEFT, CL_RIGHT, STUCK_LEFT = 4, 5, 6, 7, 8, 9, 10
-N_SCALARS = 11
+SWAPPED = 11  # 1 when the left and right derivative blocks have swapped places
+N_SCALARS = 12
 # phases of a step: derivative at the current state, outputs inside the last step, the step
 PH_DERIVATIVE, PH_OUTPUT, PH_STEP = 0, 1, 2
 # jobs of the integrator's loop (one right-hand side each, except the outputs)
@@ -236,10 +237,12 @@ def integrate(
     capacity = clutch_par[0, clutch.CAPACITY] if has_clutch else 0.0
     band = clutch_par[0, clutch.STICK_BAND] if has_clutch else 0.0
     energy_clutch = 2 * n + nt + 3
-    yl = carry[0:ny]
-    fl = carry[ny : 2 * ny]
-    fr = carry[2 * ny : 3 * ny]
     sc = 3 * ny  # the scalars
+    yl = carry[0:ny]
+    # the derivatives at the step's ends swap blocks at every step instead of being copied
+    swapped = carry[sc + SWAPPED] > 0.5
+    fl = carry[2 * ny : 3 * ny] if swapped else carry[ny : 2 * ny]
+    fr = carry[ny : 2 * ny] if swapped else carry[2 * ny : 3 * ny]
     k2 = scratch[0]
     k3 = scratch[1]
     k4 = scratch[2]
@@ -329,7 +332,8 @@ def integrate(
             # ---- the step starts: the current state becomes the left end
             for j in range(ny):
                 yl[j] = y[j]
-                fl[j] = fr[j]
+            fl, fr = fr, fl
+            swapped = not swapped
             carry[sc + T_LEFT] = t
             carry[sc + THR_LEFT] = carry[sc + THR_RIGHT]
             carry[sc + ENG_LEFT] = carry[sc + ENG_RIGHT]
@@ -403,17 +407,14 @@ def integrate(
             if governor[0] > 0.0:
                 carry[sc + INTEGRAL] += h * (governor[1] - y[n + engine])
             # ---- divergence
-            bad = False
+            # 0 * y is NaN for a NaN or infinite y: one branch-free pass finds either
+            poison = 0.0
+            fastest = 0.0
             for j in range(ny):
-                if not math.isfinite(y[j]):
-                    bad = True
-                    break
-            if not bad:
-                for j in range(n):
-                    if abs(y[n + j]) > speed_limit:
-                        bad = True
-                        break
-            if bad:
+                poison += 0.0 * y[j]
+            for j in range(n):
+                fastest = max(fastest, abs(y[n + j]))
+            if poison != 0.0 or fastest > speed_limit:
                 status = DIVERGED
                 ints[PHASE] = PH_DERIVATIVE
                 break
@@ -436,6 +437,7 @@ def integrate(
                 mode = SLIP_FORWARD if out[1] > 0.0 else SLIP_BACKWARD
             job = J_DERIVATIVE
     carry[sc + T_RIGHT] = t
+    carry[sc + SWAPPED] = 1.0 if swapped else 0.0
     carry[sc + MODE] = mode
     ints[STATUS] = status
     ints[N_ROWS] = n_rows
