@@ -119,6 +119,8 @@ class _SpringArrays:
         if np.any(np.abs(model.mass - np.diag(mass)) > 0):
             raise ValueError("the reduced mass matrix is not diagonal")
         self.scale = 1.0 / np.sqrt(mass)
+        self.scale2 = self.scale[:, None] * self.scale[None, :]
+        self.columns = np.arange(len(mass))
 
     @classmethod
     def of(cls, model: LinearModel) -> _SpringArrays:
@@ -132,14 +134,13 @@ def modal_analysis(model: LinearModel) -> ModalResult:
     """Undamped modes of ``model`` with energy fractions, kinds and modal damping."""
     arrays = _SpringArrays.of(model)
     scale = arrays.scale
-    a = model.stiffness * scale[:, None] * scale[None, :]
-    omega2, vectors = np.linalg.eigh(a)
+    omega2, vectors = np.linalg.eigh(model.stiffness * arrays.scale2)
     rigid = omega2 < RIGID_TOLERANCE * max(omega2.max(), 1e-300)
     omega2[rigid] = 0.0
     mass_normalized = vectors * scale[:, None]
     full = model.transform @ mass_normalized
     # normalize each shape to a largest component of +1
-    peak = full[np.argmax(np.abs(full), axis=0), np.arange(full.shape[1])]
+    peak = full[np.argmax(np.abs(full), axis=0), arrays.columns]
     shapes = full / peak
     deformation = arrays.coupling_full @ mass_normalized
     strain = 0.5 * arrays.stiffness[:, None] * deformation * deformation
@@ -148,15 +149,15 @@ def modal_analysis(model: LinearModel) -> ModalResult:
     energy = strain / total
     energy[:, rigid] = 0.0
     omega = np.sqrt(omega2)
-    # the loss factor of every spring at every mode's frequency (vectorised loss_factor_at)
+    # the loss factor of every spring at every mode's frequency (vectorised loss_factor_at; the
+    # rigid modes' columns do not matter: their energy is zero)
     safe = np.where(rigid, 1.0, omega)
-    eta = arrays.eta[:, None] + np.where(
-        rigid[None, :],
-        0.0,
-        arrays.c_over_k[:, None] * safe[None, :] + arrays.k_over_cs[:, None] / safe[None, :],
+    eta = (
+        arrays.eta[:, None]
+        + arrays.c_over_k[:, None] * safe[None, :]
+        + arrays.k_over_cs[:, None] / safe[None, :]
     )
-    damping = 0.5 * np.einsum("ij,ij->j", energy, eta)
-    damping[rigid] = 0.0
+    damping = 0.5 * (energy * eta).sum(axis=0)
     kinds = _classify(arrays, energy, rigid)
     return ModalResult(
         model=model,
