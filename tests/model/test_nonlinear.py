@@ -177,17 +177,17 @@ def test_linearization_of_the_elements_reproduces_the_linear_modes():
 
     def f(y):
         dy = np.zeros(len(y0))
-        k.rhs.py_func(
+        k.rhs(
             0.0,
             y,
             dy,
-            *c.kernel_args(),
+            c.kernel_net(),
+            sim.tables.kernel_args,
             0.0,
             0.0,
             False,
             np.zeros(n),
             0.0,
-            *sim.tables.kernel_args,
             np.zeros(3),
             np.zeros(n),
         )
@@ -226,39 +226,29 @@ def test_rk4_kernel_against_solve_ivp_with_a_plain_python_rhs(preset):
             t,
             y,
             dy,
-            *c.kernel_args(),
+            c.kernel_net(),
+            sim.tables.kernel_args,
             0.0,
             0.5,
             True,
             np.zeros(n),
             sim.charge_lag_s,
-            *sim.tables.kernel_args,
             np.zeros(3),
             np.zeros(n),
         )
         return dy
 
     reference = solve_ivp(f, (0.0, span), y0, method="RK45", rtol=1e-9, atol=1e-9)
-    rows, _, n_rows, *_ = k.integrate(
+    rows, *_ = k.integrate_all(
         y0,
         sim.step_s,
         span,
-        math.inf,
-        1,
-        *c.integrate_args(),
-        True,
-        np.array([0.0]),
-        np.array([0.5]),
-        np.zeros(5),
-        True,
-        np.zeros(n),
-        sim.charge_lag_s,
-        *sim.tables.kernel_args,
-        np.zeros(0, np.int64),
-        1e9,
-        np.zeros(1),
+        c.kernel_net(),
+        sim.tables.kernel_args,
+        throttle=(np.array([0.0]), np.array([0.5])),
+        engine_on=True,
+        charge_lag=sim.charge_lag_s,
     )
-    rows = rows[:n_rows]
     final = reference.y[n : 2 * n, -1]
     kernel = rows[-1, 1 : n + 1]
     assert rows[-1, 0] == pytest.approx(span, abs=sim.step_s)
@@ -361,7 +351,9 @@ def test_order_cut_agrees_with_the_linear_forced_response_near_resonance(preset,
     cut = tracked.order("gearbox_input", 3)
     fly = run_up.place("flywheel")
     for rpm in np.arange(780.0, 1160.0, 40.0):
-        at = int(np.argmin(np.abs(fly - rpm)))
+        # where the run-up first reaches rpm (the engine lingers near some speeds while the
+        # boost builds, so the closest sample would be an arbitrary one of several)
+        at = int(np.argmax(fly >= rpm))
         half = int(run_up.rate_hz * 60.0 / rpm)  # two revolutions around it
         torque = float(run_up.engine_torque_nm[max(0, at - half) : at + half].mean())
         full = float(mean_brake_torque(rpm * RPM, 1.0, engine))
@@ -392,7 +384,7 @@ def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
     # same run-up as the Wiebe model itself: the table path is a real alternative excitation.
     from torsion.ingest.tracking import track_speeds
 
-    from tests.test_engine import _write_table
+    from tests.model.test_engine import _write_table
 
     table = _write_table(tmp_path / "pressure.csv", speeds_rpm=tuple(range(600, 2201, 200)))
     scenario = Scenario(end_rpm=1050.0)
@@ -418,3 +410,27 @@ def test_a_measured_pressure_table_drives_the_simulation(tmp_path, preset):
         )
         == 0
     )
+
+
+def test_a_diverged_simulation_is_a_one_line_command_error(tmp_path, capsys):
+    # A step far above the RK4 stability limit (5e-4 s against about 1.7e-4 s) diverges: the
+    # command prints one line naming the time and the inertia's elements, no traceback.
+    code = main(
+        [
+            "simulate",
+            "--step",
+            "5e-4",
+            "--rate",
+            "1000",
+            "--end-time",
+            "0.5",
+            "--out",
+            str(tmp_path / "x.csv"),
+        ]
+    )
+    assert code == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1
+    assert "diverged at t = " in err[0] and "elements attached" in err[0]
+    assert "Traceback" not in capsys.readouterr().err
+    assert issubclass(SimulationError, ValueError)
