@@ -91,14 +91,10 @@ class OrderTrack:
 
     def to_json_dict(self) -> dict:
         d: dict[str, Any] = {
-            "critical_rpm": self.resonance.critical_rpm,
-            "frequency_hz": self.resonance.frequency_hz,
-            "peak_amplitude_rpm": self.resonance.peak_amplitude_rpm,
+            **self.resonance.to_json_dict(),
             "amplitude": self.amplitude,
             "method": self.method,
             "cut": {"rpm": self.rpm.tolist(), "amplitude_rpm": self.amplitude_rpm.tolist()},
-            "width_3db_rpm": self.resonance.width_3db_rpm,
-            "width_3db_hz": self.resonance.width_3db_hz,
         }
         if self.phase_deg is not None:
             d["cut"]["phase_deg"] = self.phase_deg.tolist()
@@ -557,7 +553,14 @@ def track_run(
                     rpm=source.rpm,
                     time_s=source.time_s,
                     amplitude_rpm=cut,
-                    resonance=find_resonance(source.rpm, cut, o, amplitude),
+                    resonance=find_resonance(
+                        source.rpm,
+                        cut,
+                        o,
+                        amplitude,
+                        time_s=source.time_s,
+                        settle_s=_map_settle_s(source),
+                    ),
                     source=f"{cut_from}_map",
                     band=_band_text(band_orders, band_hz, source),
                 )
@@ -566,12 +569,21 @@ def track_run(
                 vk, band = _vkf_auto_bandwidth(
                     x, fs, angle_rev, ref_rpm, orders, sweep, filter_order
                 )
+                band_rows = band
                 band_at_peak = [
                     float(band[i, int(np.argmax(vk.amplitude_rpm[i]))]) for i in range(len(orders))
                 ]
             else:
                 vk = vold_kalman(
                     x, fs, angle_rev, orders, bandwidth_hz, bandwidth_fraction, filter_order
+                )
+                band_rows = np.array(
+                    [
+                        np.full(n, float(bandwidth_hz))
+                        if bandwidth_hz is not None
+                        else bandwidth_fraction * o * ref_rpm / 60.0
+                        for o in orders
+                    ]
                 )
                 band_at_peak = [
                     float(bandwidth_hz)
@@ -592,7 +604,15 @@ def track_run(
                 cut = format_amplitude(np.abs(env_pts) / math.sqrt(2), amplitude)
                 env_fmt = format_amplitude(peak_env / math.sqrt(2), amplitude)
                 # Resonance from the envelope itself (every retained sample), not the rpm grid.
-                res = find_resonance(ref_rpm[::step], env_fmt[::step], o, amplitude)
+                # Samples within the filter's settling time of either end are never a peak.
+                res = find_resonance(
+                    ref_rpm[::step],
+                    env_fmt[::step],
+                    o,
+                    amplitude,
+                    time_s=np.arange(0, n, step) / fs,
+                    settle_s=_vkf_settle_s(band_rows[i]),
+                )
                 ch.orders[o] = OrderTrack(
                     channel=name,
                     order=o,
@@ -657,6 +677,24 @@ def track_run(
         settings=settings,
         warnings=list(run.warnings) + warnings,
     )
+
+
+def _vkf_settle_s(band_hz: np.ndarray) -> float:
+    """Settling time of a Vold-Kalman envelope: ``1 / B`` for the narrowest band ``B`` used.
+
+    The envelope is low-passed at ``B / 2`` (see :mod:`.vkf`); its start-up and end transients
+    decay within about one period of that cutoff's double, ``1 / B``.
+    """
+    b = float(np.min(band_hz)) if np.size(band_hz) else math.nan
+    return 1.0 / b if b > 0 and math.isfinite(b) else 0.0
+
+
+def _map_settle_s(source: TrackedMap) -> float:
+    """Half the frame at the run's ends: earlier or later frames reach beyond the record."""
+    frames = np.asarray(source.frame_s, dtype=float)
+    if frames.size == 0:
+        return 0.0
+    return 0.5 * float(max(frames[0], frames[-1]))
 
 
 def _median(values: np.ndarray) -> float:

@@ -22,13 +22,16 @@ def test_json_layout_of_the_issue():
     d = json.loads(json.dumps(result.to_json_dict(), allow_nan=False))
     assert d["reference"] == "flywheel"
     o3 = d["channels"]["gearbox_input"]["orders"]["3"]
-    for key in ("critical_rpm", "frequency_hz", "peak_amplitude_rpm"):
-        assert isinstance(o3[key], float)
+    # A constant-amplitude order is no resonance (issue 12): no critical speed nor frequency,
+    # only its maximum and where it is.
+    assert o3["resonance"] is False
+    assert o3["critical_rpm"] is None and o3["frequency_hz"] is None
+    assert o3["max_amplitude_rpm"] == pytest.approx(40.0, rel=0.01)
+    assert 800.0 <= o3["max_at_rpm"] <= 1400.0
     assert o3["amplitude"] == "peak" and o3["method"] == "vkf"
     assert len(o3["cut"]["rpm"]) == len(o3["cut"]["amplitude_rpm"]) > 50
     assert set(d["channels"]["gearbox_input"]["orders"]) == {"3", "6"}
     assert np.allclose(o3["cut"]["amplitude_rpm"][5:-5], 40.0, rtol=0.01)
-    assert o3["frequency_hz"] == pytest.approx(3 * o3["critical_rpm"] / 60)
     # Clutch relative speed: |6 − 40 e^{2j}| / sqrt 2 for two 3rd-order phasors.
     expected = abs(6.0 - 40.0 * np.exp(2.0j)) / math.sqrt(2)
     assert d["clutch_relative_rms_rpm"] == pytest.approx(expected, rel=0.01)
