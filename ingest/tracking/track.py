@@ -1,7 +1,9 @@
 """Order tracking of a run: colormaps, order cuts, resonances, clutch relative speed.
 
-:func:`track_run` takes a :class:`~ingest.types.Run` (measured or simulated alike) and returns a
-:class:`TrackingResult`; :func:`track_speeds` does the same from plain arrays. The pipeline:
+:func:`track_run` takes a :class:`~ingest.types.Run` (measured or simulated alike) and a
+:class:`~.settings.TrackingSettings` (or keyword overrides of the defaults) and returns a
+:class:`~.result.TrackingResult` that carries those settings and can be saved and loaded;
+:func:`track_speeds` does the same from plain arrays. The pipeline, one function each:
 
 1. reference speed = slow trend of the reference channel (flywheel, or CAN engine speed);
    reference angle = its integral (:mod:`.fluctuation`);
@@ -29,15 +31,8 @@ import numpy as np
 
 from ..types import Run
 from .errors import TrackingError
-from .fluctuation import (
-    DEFAULT_TREND_CUTOFF_HZ,
-    clutch_relative_speed,
-    reference_angle_rev,
-    rms,
-    speed_trend,
-)
+from .fluctuation import clutch_relative_speed, reference_angle_rev, rms, speed_trend
 from .maps import (
-    DEFAULT_FRAME_SPAN_RPM,
     TrackedMap,
     TrackingPoints,
     auto_frame_revolutions,
@@ -49,164 +44,15 @@ from .maps import (
     to_angle_domain,
     tracking_points,
 )
-from .resonance import Resonance, find_resonance
+from .resonance import find_resonance
+from .result import ChannelTracking, OrderTrack, TrackingResult, order_key
+from .settings import TrackingSettings
 from .spectrum import AMPLITUDES, CORRECTIONS, WINDOWS, check_choice, format_amplitude
-from .vkf import DEFAULT_FILTER_ORDER, VoldKalmanResult, vold_kalman
+from .vkf import VoldKalmanResult, vold_kalman
 
 METHODS = ("map", "vkf")
 CUT_SOURCES = ("order", "frequency")
 CLUTCH_CHANNELS = ("flywheel", "gearbox_input")
-
-
-def order_key(order: float) -> str:
-    """The JSON key of an order: ``3`` for 3.0, ``3.5`` for 3.5."""
-    return f"{float(order):g}"
-
-
-@dataclass
-class OrderTrack:
-    """One order of one channel: the cut against rpm and its resonance.
-
-    ``amplitude_rpm`` is in the format ``amplitude`` (peak, rms or pp) at ``rpm`` (ascending, the
-    rpm increments; ``time_s`` the instants they were reached). With ``method="vkf"`` also the
-    phase against ``order × reference angle`` at those points (``phase_deg``), and on the full
-    time base the envelope (``envelope_rpm``, same format) and the order waveform
-    (``waveform_rpm``, instantaneous rpm).
-    """
-
-    channel: str
-    order: float
-    method: str
-    amplitude: str
-    rpm: np.ndarray
-    time_s: np.ndarray
-    amplitude_rpm: np.ndarray
-    resonance: Resonance
-    source: str  # "order_map", "frequency_map" or "vkf"
-    band: str = ""
-    bandwidth_hz: float = math.nan
-    phase_deg: np.ndarray | None = None
-    envelope_rpm: np.ndarray | None = None
-    waveform_rpm: np.ndarray | None = None
-
-    def to_json_dict(self) -> dict:
-        d: dict[str, Any] = {
-            **self.resonance.to_json_dict(),
-            "amplitude": self.amplitude,
-            "method": self.method,
-            "cut": {"rpm": self.rpm.tolist(), "amplitude_rpm": self.amplitude_rpm.tolist()},
-        }
-        if self.phase_deg is not None:
-            d["cut"]["phase_deg"] = self.phase_deg.tolist()
-        if self.method == "vkf":
-            d["bandwidth_hz"] = self.bandwidth_hz
-        else:
-            d["band"] = self.band
-        return d
-
-
-@dataclass
-class ChannelTracking:
-    """Tracking of one channel: maps, overall level, order tracks."""
-
-    name: str
-    fluctuation_rms_rpm: float
-    frequency_map: TrackedMap | None
-    order_map: TrackedMap | None
-    overall_rpm: np.ndarray
-    overall_rms_rpm: np.ndarray
-    orders: dict[float, OrderTrack] = field(default_factory=dict)
-
-
-@dataclass
-class TrackingResult:
-    """Everything :func:`track_run` found; ``to_json_dict`` gives the ``torsion track`` layout."""
-
-    reference: str
-    run_name: str
-    source: str
-    rate_hz: float
-    direction: str
-    time_s: np.ndarray
-    reference_rpm: np.ndarray  # slow trend of the reference, full time base
-    channels: dict[str, ChannelTracking]
-    clutch_relative_rms_rpm: float | None
-    clutch_relative_speed_rpm: np.ndarray | None  # fluctuation, full time base
-    settings: dict[str, Any]
-    warnings: list[str] = field(default_factory=list)
-
-    def order(self, channel: str, order: float) -> OrderTrack:
-        try:
-            return self.channels[channel].orders[float(order)]
-        except KeyError:
-            raise TrackingError(
-                f"no order {order_key(order)} of channel {channel!r} in this result "
-                f"(channels: {', '.join(self.channels)})"
-            ) from None
-
-    def to_json_dict(self) -> dict:
-        """``{"reference", "channels": {name: {"orders": {"3": {…}}}}, "clutch_relative_rms_rpm"}``.
-
-        Non-finite numbers become ``null``. Also carries ``settings`` and ``warnings``.
-        """
-        d = {
-            "reference": self.reference,
-            "channels": {
-                name: {
-                    "orders": {
-                        order_key(o): track.to_json_dict() for o, track in ch.orders.items()
-                    },
-                    "fluctuation_rms_rpm": ch.fluctuation_rms_rpm,
-                }
-                for name, ch in self.channels.items()
-            },
-            "clutch_relative_rms_rpm": self.clutch_relative_rms_rpm,
-            "run": self.run_name,
-            "settings": self.settings,
-            "warnings": list(self.warnings),
-        }
-        return _json_clean(d)
-
-    def table(self) -> str:
-        """A text table: channel, order, critical rpm, frequency, peak amplitude, −3 dB width."""
-        amp = self.settings.get("amplitude", "peak")
-        header = (
-            f"{'channel':<16} {'order':>5} {'critical [rpm]':>14} {'frequency [Hz]':>14} "
-            f"{amp + ' [rpm]':>12} {'-3 dB width [rpm]':>17}  method"
-        )
-        lines = [header, "-" * len(header)]
-        for name, ch in self.channels.items():
-            for o, track in ch.orders.items():
-                r = track.resonance
-                lines.append(
-                    f"{name:<16} {order_key(o):>5} {_fmt(r.critical_rpm, 1):>14} "
-                    f"{_fmt(r.frequency_hz, 2):>14} {_fmt(r.peak_amplitude_rpm, 2):>12} "
-                    f"{_fmt(r.width_3db_rpm, 0):>17}  {track.method}"
-                )
-        if self.clutch_relative_rms_rpm is not None:
-            lines.append(
-                f"clutch relative speed (flywheel - gearbox_input): "
-                f"RMS {self.clutch_relative_rms_rpm:.2f} rpm over the run"
-            )
-        return "\n".join(lines)
-
-
-def _fmt(value: float, digits: int) -> str:
-    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
-
-
-def _json_clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _json_clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_clean(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _parse_orders(orders: Any) -> tuple[float, ...]:
@@ -221,6 +67,439 @@ def _parse_orders(orders: Any) -> tuple[float, ...]:
     if len(set(out)) != len(out):
         raise TrackingError(f"orders must be distinct, found {[order_key(o) for o in out]}")
     return out
+
+
+def resolve_settings(settings: Any = None, **overrides: Any) -> TrackingSettings:
+    """The checked :class:`TrackingSettings` of ``settings`` (default: the defaults) with
+    ``overrides``; a bare order or sequence of orders in place of ``settings`` is ``orders``."""
+    if settings is None:
+        settings = TrackingSettings()
+    elif not isinstance(settings, TrackingSettings):
+        if "orders" in overrides:
+            raise TrackingError("orders given twice (positionally and as orders=)")
+        overrides["orders"] = settings
+        settings = TrackingSettings()
+    if isinstance(overrides.get("channels"), str):
+        overrides["channels"] = (overrides["channels"],)
+    if overrides:
+        settings = settings.with_(**overrides)
+    s = settings
+    check_choice(s.method, METHODS, "tracking method")
+    check_choice(s.amplitude, AMPLITUDES, "amplitude format")
+    check_choice(s.window, WINDOWS, "window")
+    check_choice(s.correction, CORRECTIONS, "window correction")
+    check_choice(s.cut_from, CUT_SOURCES, "cut source")
+    _parse_orders(s.orders)
+    if s.method == "map" and not s.maps:
+        raise TrackingError("method 'map' cuts orders from the maps: maps=False is not possible")
+    if s.frame_s is not None and s.resolution_hz is not None:
+        raise TrackingError("give the frequency-map frame as frame_s or resolution_hz, not both")
+    if s.resolution_hz is not None and s.resolution_hz <= 0:
+        raise TrackingError(f"resolution must be positive, found {s.resolution_hz:g} Hz")
+    if s.bandwidth_hz is not None and s.bandwidth_fraction is not None:
+        raise TrackingError("give the Vold-Kalman band as bandwidth_hz or bandwidth_fraction")
+    return s
+
+
+@dataclass
+class _Context:
+    """What every step of tracking one run shares (derived once from the run and settings)."""
+
+    run: Run
+    settings: TrackingSettings
+    reference: str
+    names: list[str]
+    fs: float
+    n: int
+    ref_rpm: np.ndarray
+    angle_rev: np.ndarray
+    points: TrackingPoints
+    sweep: float
+    info: dict[str, Any]
+    warnings: list[str] = field(default_factory=list)
+    frame_s: float | None = None
+    frame_revolutions: float | None = None
+    samples_per_rev: int = 0
+
+    @property
+    def orders(self) -> tuple[float, ...]:
+        return self.settings.orders
+
+    @property
+    def rpm_min(self) -> float:
+        return float(np.min(self.ref_rpm))
+
+    @property
+    def rpm_max(self) -> float:
+        return float(np.max(self.ref_rpm))
+
+
+def _channel_names(run: Run, s: TrackingSettings) -> list[str]:
+    if s.channels is None:
+        return list(run.speeds_rpm)
+    names = list(s.channels)
+    missing = [c for c in names if c not in run.speeds_rpm]
+    if missing:
+        raise TrackingError(
+            f"channel(s) {', '.join(missing)} not in run {run.name!r}; "
+            f"speed channels found: {', '.join(run.speeds_rpm)}"
+        )
+    return names
+
+
+def _check_samples(run: Run, reference: str, fs: float) -> int:
+    n = len(run.speeds_rpm[reference])
+    for name, values in run.speeds_rpm.items():
+        if len(values) != n:
+            raise TrackingError(
+                f"channel {name!r} has {len(values)} samples, the reference {reference!r} {n}"
+            )
+        if not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise TrackingError(
+                f"channel {name!r} of run {run.name!r} has a non-finite value at sample {bad} "
+                f"(t = {run.start_s + bad / fs:.6f} s); fill or cut the gap before tracking"
+            )
+    return n
+
+
+def _prepare(run: Run, s: TrackingSettings) -> _Context:
+    """Reference trend and angle, tracking points, the checks that need the run."""
+    reference = s.reference or run.reference
+    if reference not in run.speeds_rpm:
+        raise TrackingError(
+            f"reference channel {reference!r} is not in run {run.name!r}; "
+            f"speed channels found: {', '.join(run.speeds_rpm) or 'none'}"
+        )
+    names = _channel_names(run, s)
+    fs = float(run.rate_hz)
+    n = _check_samples(run, reference, fs)
+    warnings: list[str] = []
+    ref_rpm = speed_trend(run.speeds_rpm[reference], fs, s.trend_cutoff_hz)
+    if np.min(ref_rpm) <= 0:
+        raise TrackingError(
+            f"reference {reference!r} falls to {np.min(ref_rpm):.1f} rpm: order tracking needs "
+            f"a turning reference shaft; cut the run where it turns"
+        )
+    rpm_min, rpm_max = float(np.min(ref_rpm)), float(np.max(ref_rpm))
+    _check_order_limits(run, names, reference, s.orders, ref_rpm)
+    top = max(s.orders) * rpm_max / 60.0
+    if top >= 0.45 * fs:
+        raise TrackingError(
+            f"order {order_key(max(s.orders))} reaches {top:.1f} Hz at {rpm_max:.0f} rpm, above "
+            f"45 % of the sample rate {fs:g} Hz: choose lower orders or a faster-sampled run"
+        )
+    lowest_hz = min(s.orders) * rpm_min / 60.0
+    if s.trend_cutoff_hz > 0.5 * lowest_hz:
+        warnings.append(
+            f"trend cutoff {s.trend_cutoff_hz:g} Hz is not well below the lowest order frequency "
+            f"({lowest_hz:.1f} Hz for order {order_key(min(s.orders))} at {rpm_min:.0f} rpm): "
+            f"the order is partly removed with the trend"
+        )
+    points = tracking_points(ref_rpm, fs, s.rpm_step, s.direction)
+    sweep = sweep_rate_for_frames(points)
+    if len(points.rpm) < 3:
+        warnings.append(
+            f"the reference covers only {rpm_min:.0f}–{rpm_max:.0f} rpm: "
+            f"{len(points.rpm)} tracking points at {s.rpm_step:g} rpm"
+        )
+    info: dict[str, Any] = {
+        "reference": reference,
+        "rpm_step": s.rpm_step,
+        "direction": points.direction,
+        "sweep_rate_rpm_per_s": sweep * (1 if points.direction == "up" else -1),
+        "rpm_range": [rpm_min, rpm_max],
+        "orders": [float(o) for o in s.orders],
+        "method": s.method,
+        "amplitude": s.amplitude,
+        "window": s.window,
+        "correction": s.correction,
+        "db": s.db,
+        "trend": f"zero-phase 4th-order Butterworth low-pass, {s.trend_cutoff_hz:g} Hz",
+        "trend_cutoff_hz": s.trend_cutoff_hz,
+    }
+    ctx = _Context(
+        run,
+        s,
+        reference,
+        names,
+        fs,
+        n,
+        ref_rpm,
+        reference_angle_rev(ref_rpm, fs),
+        points,
+        sweep,
+        info,
+        warnings,
+    )
+    if s.maps:
+        _setup_maps(ctx, lowest_hz)
+    return ctx
+
+
+def _setup_maps(ctx: _Context, lowest_hz: float) -> None:
+    """Frame lengths of the frequency map and order map, and the angle-domain resampling."""
+    s, fs = ctx.settings, ctx.fs
+    frame_s = 1.0 / s.resolution_hz if s.resolution_hz is not None else s.frame_s
+    if frame_s is None:
+        frame_s = auto_frame_s(ctx.points, lowest_hz, s.frame_span_rpm)
+    revolutions = s.frame_revolutions
+    if revolutions is None:
+        revolutions = auto_frame_revolutions(ctx.points, s.frame_span_rpm)
+    top_order = s.max_map_order or max(12.0, 1.5 * max(s.orders))
+    spr = samples_per_rev_for(top_order, ctx.rpm_min, ctx.rpm_max)
+    ctx.frame_s, ctx.frame_revolutions, ctx.samples_per_rev = frame_s, revolutions, spr
+    ctx.info.update(
+        frame_s=float(round(frame_s * fs) / fs),
+        resolution_hz=float(fs / round(frame_s * fs)),
+        frame_revolutions=float(revolutions),
+        order_resolution=1.0 / float(revolutions),
+        samples_per_rev=spr,
+        cut_from=s.cut_from,
+    )
+
+
+def _channel_maps(ctx: _Context, name: str, x: np.ndarray) -> ChannelTracking:
+    """Frequency and order maps of one channel's fluctuation (when the settings want maps)."""
+    s = ctx.settings
+    fmap = omap = None
+    overall_rpm = overall = np.zeros(0)
+    if s.maps:
+        assert ctx.frame_s is not None and ctx.frame_revolutions is not None
+        fmap = frequency_map(x, ctx.fs, ctx.points, ctx.frame_s, s.window, name)
+        angle_domain = to_angle_domain(x, ctx.fs, ctx.angle_rev, ctx.samples_per_rev, ctx.rpm_min)
+        omap = order_map(
+            angle_domain, ctx.angle_rev, ctx.fs, ctx.points, ctx.frame_revolutions, s.window, name
+        )
+        overall_rpm, overall = fmap.rpm, fmap.overall_rms()
+    return ChannelTracking(name, rms(x), fmap, omap, overall_rpm, overall)
+
+
+def _map_orders(ctx: _Context, ch: ChannelTracking) -> None:
+    """Order cuts of one channel from its order map (or frequency map) and their resonances."""
+    s = ctx.settings
+    source = ch.order_map if s.cut_from == "order" else ch.frequency_map
+    assert source is not None
+    for o in s.orders:
+        cut = source.cut(o, s.band_orders, s.band_hz, s.amplitude)
+        ch.orders[o] = OrderTrack(
+            channel=ch.name,
+            order=o,
+            method="map",
+            amplitude=s.amplitude,
+            rpm=source.rpm,
+            time_s=source.time_s,
+            amplitude_rpm=cut,
+            resonance=find_resonance(
+                source.rpm,
+                cut,
+                o,
+                s.amplitude,
+                time_s=source.time_s,
+                settle_s=_map_settle_s(source),
+            ),
+            source=f"{s.cut_from}_map",
+            band=_band_text(s.band_orders, s.band_hz, source),
+        )
+
+
+def _vkf_filter(ctx: _Context, x: np.ndarray) -> tuple[VoldKalmanResult, np.ndarray]:
+    """The Vold-Kalman filter of one channel with the settings' band; returns it and the band
+    used (Hz, shape ``(K, N)``)."""
+    s = ctx.settings
+    orders = s.orders
+    if s.bandwidth_hz is None and s.bandwidth_fraction is None:
+        return _vkf_auto_bandwidth(
+            x, ctx.fs, ctx.angle_rev, ctx.ref_rpm, orders, ctx.sweep, s.filter_order
+        )
+    vk = vold_kalman(
+        x, ctx.fs, ctx.angle_rev, orders, s.bandwidth_hz, s.bandwidth_fraction, s.filter_order
+    )
+    if s.bandwidth_hz is not None:
+        band = np.full((len(orders), ctx.n), float(s.bandwidth_hz))
+    else:
+        band = np.array([s.bandwidth_fraction * o * ctx.ref_rpm / 60.0 for o in orders])
+    return vk, band
+
+
+def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, float]:
+    """Vold-Kalman cuts of one channel and their resonances; returns the band at each peak."""
+    s, fs, n = ctx.settings, ctx.fs, ctx.n
+    vk, band = _vkf_filter(ctx, x)
+    at = ctx.points.time_s * fs
+    sample = np.arange(n, dtype=float)
+    step = max(1, vk.decimation)
+    band_at_peak: dict[str, float] = {}
+    for i, o in enumerate(s.orders):
+        env = vk.envelope[i]
+        env_pts = np.interp(at, sample, env.real) + 1j * np.interp(at, sample, env.imag)
+        cut = format_amplitude(np.abs(env_pts) / math.sqrt(2), s.amplitude)
+        env_fmt = format_amplitude(np.abs(env) / math.sqrt(2), s.amplitude)
+        # Resonance from the envelope itself (every retained sample), not the rpm grid;
+        # samples within the filter's settling time of either end are never a peak.
+        res = find_resonance(
+            ctx.ref_rpm[::step],
+            env_fmt[::step],
+            o,
+            s.amplitude,
+            time_s=np.arange(0, n, step) / fs,
+            settle_s=_vkf_settle_s(band[i]),
+        )
+        peak_at = int(np.argmax(vk.amplitude_rpm[i]))
+        band_at_peak[order_key(o)] = float(band[i, peak_at])
+        ch.orders[o] = OrderTrack(
+            channel=ch.name,
+            order=o,
+            method="vkf",
+            amplitude=s.amplitude,
+            rpm=ctx.points.rpm,
+            time_s=ctx.points.time_s,
+            amplitude_rpm=cut,
+            resonance=res,
+            source="vkf",
+            bandwidth_hz=band_at_peak[order_key(o)],
+            phase_deg=np.rad2deg(np.angle(env_pts)),
+            envelope_rpm=env_fmt if s.keep_waveforms else None,
+            waveform_rpm=vk.waveform_rpm[i] if s.keep_waveforms else None,
+        )
+    return band_at_peak
+
+
+def _track_channel(ctx: _Context, name: str) -> tuple[ChannelTracking, dict[str, float] | None]:
+    """Maps, order cuts and resonances of one channel."""
+    s = ctx.settings
+    speed = np.asarray(ctx.run.speeds_rpm[name], dtype=float)
+    x = speed - speed_trend(speed, ctx.fs, s.trend_cutoff_hz)
+    ch = _channel_maps(ctx, name, x)
+    if s.method == "map":
+        _map_orders(ctx, ch)
+        return ch, None
+    return ch, _vkf_orders(ctx, ch, x)
+
+
+def _describe(
+    ctx: _Context, results: dict[str, ChannelTracking], bands: dict[str, dict[str, float]]
+) -> None:
+    """Add what the maps and the Vold-Kalman filter used to ``ctx.info``."""
+    s, info = ctx.settings, ctx.info
+    if s.method == "vkf":
+        info["vkf"] = {
+            "filter_order": s.filter_order,
+            "bandwidth": (
+                f"{s.bandwidth_hz:g} Hz"
+                if s.bandwidth_hz is not None
+                else f"{s.bandwidth_fraction:g} × order frequency"
+                if s.bandwidth_fraction is not None
+                else "auto: 4 / (half the -3 dB passage time), capped"
+            ),
+            "bandwidth_hz_at_peak": bands,
+        }
+    if s.maps and results:
+        first = next(iter(results.values()))
+        fm, om = first.frequency_map, first.order_map
+        assert fm is not None and om is not None
+        info["frame_span_rpm"] = _median(np.abs(fm.frame_span_rpm))
+        info["overlap"] = _median(fm.overlap)
+        info["order_map_span_rpm"] = _median(np.abs(om.frame_span_rpm))
+        info["order_map_overlap"] = _median(om.overlap)
+        info["anti_alias_hz"] = om.anti_alias_hz
+
+
+def _clutch(ctx: _Context) -> tuple[float | None, np.ndarray | None]:
+    """RMS and fluctuation of the clutch relative speed (flywheel − gearbox input)."""
+    run = ctx.run
+    if not all(c in run.speeds_rpm for c in CLUTCH_CHANNELS):
+        ctx.warnings.append(
+            "no clutch relative speed: the run needs both flywheel and gearbox_input channels"
+        )
+        return None, None
+    rel = clutch_relative_speed(run.speeds_rpm["flywheel"], run.speeds_rpm["gearbox_input"])
+    relative = rel - speed_trend(rel, ctx.fs, ctx.settings.trend_cutoff_hz)
+    return rms(relative), relative
+
+
+def track_run(
+    run: Run, settings: TrackingSettings | None = None, **overrides: Any
+) -> TrackingResult:
+    """Track ``run`` against its reference speed; see the module doc for the pipeline.
+
+    ``settings`` is a :class:`~.settings.TrackingSettings` (default: its defaults);
+    ``overrides`` are field names of it (``track_run(run, orders=(3,), method="vkf")``). The
+    result carries the settings as ``result.tracking``. The fields:
+
+    orders : float or sequence of float
+        Orders of the reference shaft to cut (3 = the firing order of a six-cylinder
+        four-stroke engine).
+    method : {"map", "vkf"}
+        Order cuts from the maps (RMS band sum) or by the Vold-Kalman filter (all orders
+        jointly; also phase and waveform).
+    rpm_step : float
+        rpm increment of the tracked spectra and of the cuts (default 5 rpm, as the study).
+    amplitude : {"peak", "rms", "pp"}
+        Amplitude format of cuts, resonances and the displayed maps (peak = sqrt 2 RMS).
+    channels : sequence of str, optional
+        Channels to track (default: all speed channels of the run, the reference included).
+    reference : str, optional
+        Reference channel (default ``run.reference``).
+    window, correction : str
+        Window (``hann`` default, ``flattop``, ``uniform``) and the correction the maps are
+        displayed with (``amplitude`` default, or ``energy``). Cuts always sum energy-corrected
+        lines.
+    db, db_reference_rpm : bool, float
+        Display maps in dB re ``db_reference_rpm`` (cuts stay linear).
+    frame_s, resolution_hz : float, optional
+        Frequency-map frame (seconds) or its resolution Δf = 1 / frame. Default: the frame over
+        which the reference moves by ``frame_span_rpm`` at the run's sweep rate.
+    frame_revolutions : float, optional
+        Order-map block (revolutions; Δorder = 1 / revolutions). Default from
+        ``frame_span_rpm`` at the lowest rpm, 2–32 revolutions.
+    cut_from : {"order", "frequency"}
+        Map the ``map`` cuts come from (order map by default: constant order resolution and no
+        smear of the order across the frame).
+    band_orders, band_hz : float, optional
+        Full width of the cut band, as an order width or in Hz; default two lines either side
+        plus the order's smear over the frame.
+    bandwidth_hz, bandwidth_fraction : float, optional
+        Vold-Kalman full −3 dB band in Hz, or as a fraction of the order frequency. Default:
+        set from the run (``4 / τ`` of the resonance passage, see ``_vkf_auto_bandwidth``).
+    filter_order : int
+        Vold-Kalman structural order ``s`` (1–3; 2 by default).
+    direction : {"auto", "up", "down"}
+        Run-up or run-down (auto: from the first and last reference speed).
+    trend_cutoff_hz : float
+        Cutoff of the slow trend removed from every speed (2 Hz).
+    max_map_order : float, optional
+        Top of the order map (default ``max(12, 1.5 × highest order)``).
+    maps : bool
+        Compute the colormaps (needed for ``method="map"``).
+    keep_waveforms : bool
+        Keep the Vold-Kalman envelopes and waveforms on the full time base.
+    """
+    s = resolve_settings(settings, **overrides)
+    ctx = _prepare(run, s)
+    results: dict[str, ChannelTracking] = {}
+    bands: dict[str, dict[str, float]] = {}
+    for name in ctx.names:
+        results[name], band = _track_channel(ctx, name)
+        if band is not None:
+            bands[name] = band
+    _describe(ctx, results, bands)
+    relative_rms, relative = _clutch(ctx)
+    return TrackingResult(
+        reference=ctx.reference,
+        run_name=run.name,
+        source=run.source,
+        rate_hz=ctx.fs,
+        direction=ctx.points.direction,
+        time_s=run.start_s + np.arange(ctx.n) / ctx.fs,
+        reference_rpm=ctx.ref_rpm,
+        channels=results,
+        clutch_relative_rms_rpm=relative_rms,
+        clutch_relative_speed_rpm=relative,
+        settings=ctx.info,
+        warnings=list(run.warnings) + ctx.warnings,
+        tracking=s,
+    )
 
 
 def _vkf_auto_bandwidth(
@@ -326,359 +605,6 @@ def _check_order_limits(run: Run, names, reference: str, orders, ref_rpm) -> Non
                 ) from None
 
 
-def track_run(
-    run: Run,
-    orders: Any = (3.0,),
-    method: str = "map",
-    rpm_step: float = 5.0,
-    amplitude: str = "peak",
-    channels: Any = None,
-    reference: str | None = None,
-    *,
-    window: str = "hann",
-    correction: str = "amplitude",
-    db: bool = False,
-    db_reference_rpm: float = 1.0,
-    frame_s: float | None = None,
-    resolution_hz: float | None = None,
-    frame_revolutions: float | None = None,
-    frame_span_rpm: float = DEFAULT_FRAME_SPAN_RPM,
-    cut_from: str = "order",
-    band_orders: float | None = None,
-    band_hz: float | None = None,
-    bandwidth_hz: float | None = None,
-    bandwidth_fraction: float | None = None,
-    filter_order: int = DEFAULT_FILTER_ORDER,
-    direction: str = "auto",
-    trend_cutoff_hz: float = DEFAULT_TREND_CUTOFF_HZ,
-    max_map_order: float | None = None,
-    maps: bool = True,
-    keep_waveforms: bool = True,
-) -> TrackingResult:
-    """Track ``run`` against its reference speed; see the module doc for the pipeline.
-
-    Parameters
-    ----------
-    run : Run
-        Speeds in rpm on one uniform time base (measured or simulated).
-    orders : float or sequence of float
-        Orders of the reference shaft to cut (3 = the firing order of a six-cylinder
-        four-stroke engine).
-    method : {"map", "vkf"}
-        Order cuts from the maps (RMS band sum) or by the Vold-Kalman filter (all orders
-        jointly; also phase and waveform).
-    rpm_step : float
-        rpm increment of the tracked spectra and of the cuts (default 5 rpm, as the study).
-    amplitude : {"peak", "rms", "pp"}
-        Amplitude format of cuts, resonances and the displayed maps (peak = sqrt 2 RMS).
-    channels : sequence of str, optional
-        Channels to track (default: all speed channels of the run, the reference included).
-    reference : str, optional
-        Reference channel (default ``run.reference``).
-    window, correction : str
-        Window (``hann`` default, ``flattop``, ``uniform``) and the correction the maps are
-        displayed with (``amplitude`` default, or ``energy``). Cuts always sum energy-corrected
-        lines.
-    db, db_reference_rpm : bool, float
-        Display maps in dB re ``db_reference_rpm`` (cuts stay linear).
-    frame_s, resolution_hz : float, optional
-        Frequency-map frame (seconds) or its resolution Δf = 1 / frame. Default: the frame over
-        which the reference moves by ``frame_span_rpm`` at the run's sweep rate.
-    frame_revolutions : float, optional
-        Order-map block (revolutions; Δorder = 1 / revolutions). Default from
-        ``frame_span_rpm`` at the lowest rpm, 2–32 revolutions.
-    cut_from : {"order", "frequency"}
-        Map the ``map`` cuts come from (order map by default: constant order resolution and no
-        smear of the order across the frame).
-    band_orders, band_hz : float, optional
-        Full width of the cut band, as an order width or in Hz; default two lines either side
-        plus the order's smear over the frame.
-    bandwidth_hz, bandwidth_fraction : float, optional
-        Vold-Kalman full −3 dB band in Hz, or as a fraction of the order frequency. Default:
-        set from the run (``4 / τ`` of the resonance passage, see ``_vkf_auto_bandwidth``).
-    filter_order : int
-        Vold-Kalman structural order ``s`` (1–3; 2 by default).
-    direction : {"auto", "up", "down"}
-        Run-up or run-down (auto: from the first and last reference speed).
-    trend_cutoff_hz : float
-        Cutoff of the slow trend removed from every speed (2 Hz).
-    max_map_order : float, optional
-        Top of the order map (default ``max(12, 1.5 × highest order)``).
-    maps : bool
-        Compute the colormaps (needed for ``method="map"``).
-    keep_waveforms : bool
-        Keep the Vold-Kalman envelopes and waveforms on the full time base.
-    """
-    check_choice(method, METHODS, "tracking method")
-    check_choice(amplitude, AMPLITUDES, "amplitude format")
-    check_choice(window, WINDOWS, "window")
-    check_choice(correction, CORRECTIONS, "window correction")
-    check_choice(cut_from, CUT_SOURCES, "cut source")
-    orders = _parse_orders(orders)
-    if method == "map" and not maps:
-        raise TrackingError("method 'map' cuts orders from the maps: maps=False is not possible")
-    if frame_s is not None and resolution_hz is not None:
-        raise TrackingError("give the frequency-map frame as frame_s or resolution_hz, not both")
-    if resolution_hz is not None:
-        if resolution_hz <= 0:
-            raise TrackingError(f"resolution must be positive, found {resolution_hz:g} Hz")
-        frame_s = 1.0 / resolution_hz
-    if bandwidth_hz is not None and bandwidth_fraction is not None:
-        raise TrackingError("give the Vold-Kalman band as bandwidth_hz or bandwidth_fraction")
-
-    reference = reference or run.reference
-    if reference not in run.speeds_rpm:
-        raise TrackingError(
-            f"reference channel {reference!r} is not in run {run.name!r}; "
-            f"speed channels found: {', '.join(run.speeds_rpm) or 'none'}"
-        )
-    if channels is None:
-        names = list(run.speeds_rpm)
-    else:
-        names = [channels] if isinstance(channels, str) else list(channels)
-        missing = [c for c in names if c not in run.speeds_rpm]
-        if missing:
-            raise TrackingError(
-                f"channel(s) {', '.join(missing)} not in run {run.name!r}; "
-                f"speed channels found: {', '.join(run.speeds_rpm)}"
-            )
-    fs = float(run.rate_hz)
-    n = len(run.speeds_rpm[reference])
-    for name, values in run.speeds_rpm.items():
-        if len(values) != n:
-            raise TrackingError(
-                f"channel {name!r} has {len(values)} samples, the reference {reference!r} {n}"
-            )
-        if not np.all(np.isfinite(values)):
-            bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise TrackingError(
-                f"channel {name!r} of run {run.name!r} has a non-finite value at sample {bad} "
-                f"(t = {run.start_s + bad / fs:.6f} s); fill or cut the gap before tracking"
-            )
-    warnings: list[str] = []
-
-    ref_rpm = speed_trend(run.speeds_rpm[reference], fs, trend_cutoff_hz)
-    if np.min(ref_rpm) <= 0:
-        raise TrackingError(
-            f"reference {reference!r} falls to {np.min(ref_rpm):.1f} rpm: order tracking needs "
-            f"a turning reference shaft; cut the run where it turns"
-        )
-    rpm_min, rpm_max = float(np.min(ref_rpm)), float(np.max(ref_rpm))
-    _check_order_limits(run, names, reference, orders, ref_rpm)
-    top = max(orders) * rpm_max / 60.0
-    if top >= 0.45 * fs:
-        raise TrackingError(
-            f"order {order_key(max(orders))} reaches {top:.1f} Hz at {rpm_max:.0f} rpm, above "
-            f"45 % of the sample rate {fs:g} Hz: choose lower orders or a faster-sampled run"
-        )
-    lowest_hz = min(orders) * rpm_min / 60.0
-    if trend_cutoff_hz > 0.5 * lowest_hz:
-        warnings.append(
-            f"trend cutoff {trend_cutoff_hz:g} Hz is not well below the lowest order frequency "
-            f"({lowest_hz:.1f} Hz for order {order_key(min(orders))} at {rpm_min:.0f} rpm): "
-            f"the order is partly removed with the trend"
-        )
-    angle_rev = reference_angle_rev(ref_rpm, fs)
-    points = tracking_points(ref_rpm, fs, rpm_step, direction)
-    sweep = sweep_rate_for_frames(points)
-    if len(points.rpm) < 3:
-        warnings.append(
-            f"the reference covers only {rpm_min:.0f}–{rpm_max:.0f} rpm: "
-            f"{len(points.rpm)} tracking points at {rpm_step:g} rpm"
-        )
-
-    settings: dict[str, Any] = {
-        "reference": reference,
-        "rpm_step": rpm_step,
-        "direction": points.direction,
-        "sweep_rate_rpm_per_s": sweep * (1 if points.direction == "up" else -1),
-        "rpm_range": [rpm_min, rpm_max],
-        "orders": [float(o) for o in orders],
-        "method": method,
-        "amplitude": amplitude,
-        "window": window,
-        "correction": correction,
-        "db": db,
-        "trend": f"zero-phase 4th-order Butterworth low-pass, {trend_cutoff_hz:g} Hz",
-        "trend_cutoff_hz": trend_cutoff_hz,
-    }
-
-    if maps:
-        if frame_s is None:
-            frame_s = auto_frame_s(points, lowest_hz, frame_span_rpm)
-        if frame_revolutions is None:
-            frame_revolutions = auto_frame_revolutions(points, frame_span_rpm)
-        top_order = max_map_order or max(12.0, 1.5 * max(orders))
-        spr = samples_per_rev_for(top_order, rpm_min, rpm_max)
-        settings.update(
-            frame_s=float(round(frame_s * fs) / fs),
-            resolution_hz=float(fs / round(frame_s * fs)),
-            frame_revolutions=float(frame_revolutions),
-            order_resolution=1.0 / float(frame_revolutions),
-            samples_per_rev=spr,
-            cut_from=cut_from,
-        )
-
-    vkf_settings: dict[str, Any] = {}
-    results: dict[str, ChannelTracking] = {}
-    for name in names:
-        speed = np.asarray(run.speeds_rpm[name], dtype=float)
-        x = speed - speed_trend(speed, fs, trend_cutoff_hz)
-        fmap = omap = None
-        overall_rpm = overall = np.zeros(0)
-        if maps:
-            fmap = frequency_map(x, fs, points, frame_s, window, name)  # type: ignore[arg-type]
-            angle_domain = to_angle_domain(x, fs, angle_rev, spr, rpm_min)
-            omap = order_map(
-                angle_domain,
-                angle_rev,
-                fs,
-                points,
-                frame_revolutions,
-                window,
-                name,  # type: ignore[arg-type]
-            )
-            overall_rpm, overall = fmap.rpm, fmap.overall_rms()
-        ch = ChannelTracking(name, rms(x), fmap, omap, overall_rpm, overall)
-        if method == "map":
-            source = omap if cut_from == "order" else fmap
-            assert source is not None
-            for o in orders:
-                cut = source.cut(o, band_orders, band_hz, amplitude)
-                ch.orders[o] = OrderTrack(
-                    channel=name,
-                    order=o,
-                    method="map",
-                    amplitude=amplitude,
-                    rpm=source.rpm,
-                    time_s=source.time_s,
-                    amplitude_rpm=cut,
-                    resonance=find_resonance(
-                        source.rpm,
-                        cut,
-                        o,
-                        amplitude,
-                        time_s=source.time_s,
-                        settle_s=_map_settle_s(source),
-                    ),
-                    source=f"{cut_from}_map",
-                    band=_band_text(band_orders, band_hz, source),
-                )
-        else:
-            if bandwidth_hz is None and bandwidth_fraction is None:
-                vk, band = _vkf_auto_bandwidth(
-                    x, fs, angle_rev, ref_rpm, orders, sweep, filter_order
-                )
-                band_rows = band
-                band_at_peak = [
-                    float(band[i, int(np.argmax(vk.amplitude_rpm[i]))]) for i in range(len(orders))
-                ]
-            else:
-                vk = vold_kalman(
-                    x, fs, angle_rev, orders, bandwidth_hz, bandwidth_fraction, filter_order
-                )
-                band_rows = np.array(
-                    [
-                        np.full(n, float(bandwidth_hz))
-                        if bandwidth_hz is not None
-                        else bandwidth_fraction * o * ref_rpm / 60.0
-                        for o in orders
-                    ]
-                )
-                band_at_peak = [
-                    float(bandwidth_hz)
-                    if bandwidth_hz is not None
-                    else bandwidth_fraction * o * ref_rpm[int(np.argmax(vk.amplitude_rpm[i]))] / 60
-                    for i, o in enumerate(orders)
-                ]
-            vkf_settings[name] = {
-                order_key(o): b for o, b in zip(orders, band_at_peak, strict=True)
-            }
-            at = points.time_s * fs
-            sample = np.arange(n, dtype=float)
-            step = max(1, vk.decimation)
-            for i, o in enumerate(orders):
-                env = vk.envelope[i]
-                env_pts = np.interp(at, sample, env.real) + 1j * np.interp(at, sample, env.imag)
-                peak_env = np.abs(env)
-                cut = format_amplitude(np.abs(env_pts) / math.sqrt(2), amplitude)
-                env_fmt = format_amplitude(peak_env / math.sqrt(2), amplitude)
-                # Resonance from the envelope itself (every retained sample), not the rpm grid.
-                # Samples within the filter's settling time of either end are never a peak.
-                res = find_resonance(
-                    ref_rpm[::step],
-                    env_fmt[::step],
-                    o,
-                    amplitude,
-                    time_s=np.arange(0, n, step) / fs,
-                    settle_s=_vkf_settle_s(band_rows[i]),
-                )
-                ch.orders[o] = OrderTrack(
-                    channel=name,
-                    order=o,
-                    method="vkf",
-                    amplitude=amplitude,
-                    rpm=points.rpm,
-                    time_s=points.time_s,
-                    amplitude_rpm=cut,
-                    resonance=res,
-                    source="vkf",
-                    bandwidth_hz=band_at_peak[i],
-                    phase_deg=np.rad2deg(np.angle(env_pts)),
-                    envelope_rpm=env_fmt if keep_waveforms else None,
-                    waveform_rpm=vk.waveform_rpm[i] if keep_waveforms else None,
-                )
-        results[name] = ch
-
-    if method == "vkf":
-        settings["vkf"] = {
-            "filter_order": filter_order,
-            "bandwidth": (
-                f"{bandwidth_hz:g} Hz"
-                if bandwidth_hz is not None
-                else f"{bandwidth_fraction:g} × order frequency"
-                if bandwidth_fraction is not None
-                else "auto: 4 / (half the -3 dB passage time), capped"
-            ),
-            "bandwidth_hz_at_peak": vkf_settings,
-        }
-    if maps and names:
-        fm = next(iter(results.values())).frequency_map
-        om = next(iter(results.values())).order_map
-        assert fm is not None and om is not None
-        settings["frame_span_rpm"] = _median(np.abs(fm.frame_span_rpm))
-        settings["overlap"] = _median(fm.overlap)
-        settings["order_map_span_rpm"] = _median(np.abs(om.frame_span_rpm))
-        settings["order_map_overlap"] = _median(om.overlap)
-        settings["anti_alias_hz"] = om.anti_alias_hz
-
-    relative_rms = None
-    relative = None
-    if all(c in run.speeds_rpm for c in CLUTCH_CHANNELS):
-        rel = clutch_relative_speed(run.speeds_rpm["flywheel"], run.speeds_rpm["gearbox_input"])
-        relative = rel - speed_trend(rel, fs, trend_cutoff_hz)
-        relative_rms = rms(relative)
-    else:
-        warnings.append(
-            "no clutch relative speed: the run needs both flywheel and gearbox_input channels"
-        )
-    time_s = run.start_s + np.arange(n) / fs
-    return TrackingResult(
-        reference=reference,
-        run_name=run.name,
-        source=run.source,
-        rate_hz=fs,
-        direction=points.direction,
-        time_s=time_s,
-        reference_rpm=ref_rpm,
-        channels=results,
-        clutch_relative_rms_rpm=relative_rms,
-        clutch_relative_speed_rpm=relative,
-        settings=settings,
-        warnings=list(run.warnings) + warnings,
-    )
-
-
 def _vkf_settle_s(band_hz: np.ndarray) -> float:
     """Settling time of a Vold-Kalman envelope: ``1 / B`` for the narrowest band ``B`` used.
 
@@ -738,7 +664,12 @@ def track_speeds(
         reference=reference,
         source="arrays",
     )
-    return track_run(run, reference=reference, **kwargs)
+    settings = kwargs.pop("settings", None)
+    if settings is not None and "reference" not in kwargs:
+        kwargs["reference"] = settings.reference or reference
+    else:
+        kwargs.setdefault("reference", reference)
+    return track_run(run, settings, **kwargs)
 
 
 __all__ = [
@@ -746,7 +677,9 @@ __all__ = [
     "OrderTrack",
     "TrackingPoints",
     "TrackingResult",
+    "TrackingSettings",
     "order_key",
+    "resolve_settings",
     "track_run",
     "track_speeds",
 ]

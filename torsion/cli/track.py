@@ -15,6 +15,10 @@ engine speed, resonant frequency (order x rpm / 60), peak amplitude and -3 dB wi
 of the clutch relative speed (flywheel - gearbox_input). FILE_OR_RUN is a speed CSV ('time [s]'
 then 'name [rpm]' columns), a test-log MCAP, or an ingested run (runs/<name>.csv or its
 directory). Amplitudes are speed fluctuations in rpm (peak by default; RMS = peak / sqrt 2).
+
+An ingest folder (runs.csv + runs/*.csv, what 'torsion ingest --out DIR' writes) is tracked run
+by run with the same settings; each result is saved into --out DIR as <run>.json + <run>.npz
+(the settings, the resonances and every array; reloadable). --out also saves a single run.
 """
 
 
@@ -56,6 +60,12 @@ def register(subparsers) -> None:
         help="order cuts from the maps (RMS band sum) or by Vold-Kalman filter (default map)",
     )
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON (atomically)")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        help="save each tracking result (JSON + arrays .npz, with its settings) into DIR; "
+        "required for an ingest folder",
+    )
     parser.add_argument("--plot", metavar="DIR", help="write PNG colormaps and order-cut plots")
     group = parser.add_argument_group("processing settings")
     group.add_argument("--frame", type=float, metavar="S", help="frequency-map frame length [s]")
@@ -149,32 +159,17 @@ def _bandwidth(text: str | None) -> dict:
         ) from None
 
 
-def run_track(args: argparse.Namespace) -> int:
-    import json
-    import os
-    import sys
-    import tempfile
-    from pathlib import Path
+def settings_from_args(args: argparse.Namespace, channels=None):
+    """The :class:`TrackingSettings` the command line asks for."""
+    from torsion.ingest.tracking.track import resolve_settings
 
-    from torsion.ingest.tracking.io import load_run
-    from torsion.ingest.tracking.track import track_run
-
-    channels = None
-    if args.channels:
-        channels = [c.strip() for item in args.channels for c in item.split(",") if c.strip()]
-    path = args.file
-    if path is None and channels and Path(channels[-1]).exists():
-        path = channels.pop()  # 'torsion track --channels a b FILE': the file came last
-    if path is None:
-        raise CommandLineError("FILE_OR_RUN: give the speed CSV, MCAP or run to track")
-    run = load_run(path, args.reference)
-    result = track_run(
-        run,
-        orders=_numbers(args.orders, "--orders"),
+    return resolve_settings(
+        None,
+        orders=tuple(_numbers(args.orders, "--orders")),
         method=args.method,
         rpm_step=args.rpm_step,
         amplitude=args.amplitude,
-        channels=channels,
+        channels=tuple(channels) if channels else None,
         reference=args.reference,
         window=args.window,
         correction=args.correction,
@@ -187,6 +182,58 @@ def run_track(args: argparse.Namespace) -> int:
         **_band(args.band),
         **_bandwidth(args.bandwidth),
     )
+
+
+def _track_folder(args: argparse.Namespace, settings) -> int:
+    import sys
+
+    from torsion.ingest.tracking.batch import track_folder
+
+    if not args.out:
+        raise CommandLineError(
+            f"--out: {args.file} is an ingest folder (runs.csv + runs/*.csv); give --out DIR "
+            f"for the saved results of its runs"
+        )
+    if args.json or args.plot:
+        raise CommandLineError("--json/--plot take one run; an ingest folder is saved by --out")
+    done = track_folder(args.file, args.out, settings)
+    failed = [d for d in done if d.error]
+    for d in done:
+        if d.error:
+            print(f"{d.name}: not tracked: {d.error}", file=sys.stderr)
+        else:
+            print(f"{d.name}: wrote {d.saved}")
+            for w in d.warnings:
+                print(f"warning: {d.name}: {w}", file=sys.stderr)
+    print(f"tracked {len(done) - len(failed)} of {len(done)} runs into {args.out}")
+    return 1 if failed else 0
+
+
+def run_track(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from torsion.ingest.tracking.batch import is_ingest_folder
+    from torsion.ingest.tracking.io import load_run
+    from torsion.ingest.tracking.track import track_run
+
+    channels = None
+    if args.channels:
+        channels = [c.strip() for item in args.channels for c in item.split(",") if c.strip()]
+    path = args.file
+    if path is None and channels and Path(channels[-1]).exists():
+        path = channels.pop()  # 'torsion track --channels a b FILE': the file came last
+        args.file = path
+    if path is None:
+        raise CommandLineError("FILE_OR_RUN: give the speed CSV, MCAP or run to track")
+    settings = settings_from_args(args, channels)
+    if is_ingest_folder(path) and len(list((Path(path) / "runs").glob("*.csv"))) != 1:
+        return _track_folder(args, settings)
+    run = load_run(path, args.reference)
+    result = track_run(run, settings)
     s = result.settings
     print(
         f"{run.name}: {len(run.time_s) / run.rate_hz:.2f} s at {run.rate_hz:g} Hz, reference "
@@ -230,4 +277,6 @@ def run_track(args: argparse.Namespace) -> int:
         )
         written = write_tracking_plots(result, args.plot, natural_frequencies_hz=natural)
         print(f"wrote {len(written)} plots to {args.plot}")
+    if args.out:
+        print(f"wrote {result.save(Path(args.out) / f'{run.name}.json')}")
     return 0
