@@ -39,6 +39,7 @@ class TrackingSettings:
     bandwidth_hz: float | None = None
     bandwidth_fraction: float | None = None
     filter_order: int = 2
+    joint_neighbours: bool = True
     direction: str = "auto"
     trend_cutoff_hz: float = 2.0
     max_map_order: float | None = None

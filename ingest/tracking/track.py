@@ -120,6 +120,7 @@ class _Context:
     frame_s: float | None = None
     frame_revolutions: float | None = None
     samples_per_rev: int = 0
+    vkf_plan: VkfPlan | None = None
 
     @property
     def orders(self) -> tuple[float, ...]:
@@ -234,6 +235,8 @@ def _prepare(run: Run, s: TrackingSettings) -> _Context:
     )
     if s.maps:
         _setup_maps(ctx, lowest_hz)
+    if s.method == "vkf":
+        ctx.vkf_plan = _vkf_plan(ctx)
     return ctx
 
 
@@ -303,18 +306,76 @@ def _map_orders(ctx: _Context, ch: ChannelTracking) -> None:
         )
 
 
+CLUSTER_GAP_ENGINE_ORDERS = 1.0  # orders this far apart (engine orders) are solved apart
+
+
+def _vkf_clustered(
+    ctx: _Context,
+    x: np.ndarray,
+    joint: tuple[float, ...],
+    bandwidth_hz: float | np.ndarray | None,
+    bandwidth_fraction: float | None,
+) -> VoldKalmanResult:
+    """The requested orders by Vold-Kalman, each cluster of close orders solved jointly.
+
+    Orders (requested and jointly tracked neighbours) closer than one engine order form a
+    cluster that shares one solve; clusters further apart hardly couple (the band caps keep
+    each band within an engine order), so they are solved apart, each at the sample rate its
+    own top frequency needs: the cost grows with the cluster size cubed, not the order count.
+    """
+    s = ctx.settings
+    orders = s.orders
+    everything = (*orders, *joint)
+    gap = CLUSTER_GAP_ENGINE_ORDERS * (ctx.vkf_plan.engine_ratio if ctx.vkf_plan else 1.0)
+    by_value = sorted(range(len(everything)), key=lambda i: everything[i])
+    clusters: list[list[int]] = [[by_value[0]]]
+    for i in by_value[1:]:
+        if everything[i] - everything[clusters[-1][-1]] < gap - 1e-9:
+            clusters[-1].append(i)
+        else:
+            clusters.append([i])
+    band_all = None
+    if bandwidth_hz is not None:
+        band_all = np.broadcast_to(
+            np.asarray(bandwidth_hz, dtype=float).reshape(
+                (-1, 1) if np.ndim(bandwidth_hz) == 1 else np.shape(bandwidth_hz)
+            ),
+            (len(everything), ctx.n),
+        )
+    n = ctx.n
+    env = np.empty((len(orders), n), dtype=complex)
+    wave = np.empty((len(orders), n))
+    bands = np.full(len(orders), np.nan)
+    decimation = 1
+    for members in clusters:
+        kept = [i for i in members if i < len(orders)]
+        if not kept:
+            continue
+        members = kept + [i for i in members if i >= len(orders)]
+        vk = vold_kalman(
+            x,
+            ctx.fs,
+            ctx.angle_rev,
+            tuple(everything[i] for i in members),
+            None if band_all is None else band_all[members],
+            bandwidth_fraction,
+            s.filter_order,
+            keep=tuple(range(len(kept))),
+        )
+        env[kept], wave[kept], bands[kept] = vk.envelope, vk.waveform_rpm, vk.bandwidth_hz
+        decimation = max(decimation, vk.decimation)
+    return VoldKalmanResult(orders, env, wave, bands, s.filter_order, decimation)
+
+
 def _vkf_filter(ctx: _Context, x: np.ndarray) -> tuple[VoldKalmanResult, np.ndarray]:
     """The Vold-Kalman filter of one channel with the settings' band; returns it and the band
     used (Hz, shape ``(K, N)``)."""
     s = ctx.settings
     orders = s.orders
     if s.bandwidth_hz is None and s.bandwidth_fraction is None:
-        return _vkf_auto_bandwidth(
-            x, ctx.fs, ctx.angle_rev, ctx.ref_rpm, orders, ctx.sweep, s.filter_order
-        )
-    vk = vold_kalman(
-        x, ctx.fs, ctx.angle_rev, orders, s.bandwidth_hz, s.bandwidth_fraction, s.filter_order
-    )
+        return _vkf_auto_bandwidth(ctx, x)
+    joint = ctx.vkf_plan.joint if ctx.vkf_plan is not None else ()
+    vk = _vkf_clustered(ctx, x, joint, s.bandwidth_hz, s.bandwidth_fraction)
     if s.bandwidth_hz is not None:
         band = np.full((len(orders), ctx.n), float(s.bandwidth_hz))
     else:
@@ -361,6 +422,7 @@ def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, 
             phase_deg=np.rad2deg(np.angle(env_pts)),
             envelope_rpm=env_fmt if s.keep_waveforms else None,
             waveform_rpm=vk.waveform_rpm[i] if s.keep_waveforms else None,
+            joint_orders=ctx.vkf_plan.joint if ctx.vkf_plan is not None else (),
         )
     return band_at_peak
 
@@ -390,10 +452,27 @@ def _describe(
                 if s.bandwidth_hz is not None
                 else f"{s.bandwidth_fraction:g} × order frequency"
                 if s.bandwidth_fraction is not None
-                else "auto: 4 / (half the -3 dB passage time), capped"
+                else "auto: 4 / (half the -3 dB passage time), capped by the engine half orders"
             ),
             "bandwidth_hz_at_peak": bands,
         }
+        plan = ctx.vkf_plan
+        if plan is not None:
+            info["vkf"].update(
+                joint_orders=list(plan.joint),
+                engine_half_order=plan.half_order,
+                engine_ratio=plan.engine_ratio,
+                half_orders_distinguishable=plan.distinguishable,
+                band_cap_orders={
+                    order_key(o): c for o, c in zip(s.orders, plan.cap_orders, strict=True)
+                },
+            )
+            if not plan.distinguishable and s.joint_neighbours:
+                ctx.warnings.append(
+                    f"the sweep ({abs(ctx.sweep):.0f} rpm/s) is too fast to separate the engine "
+                    f"half orders next to {', '.join(order_key(o) for o in s.orders)} at "
+                    f"{ctx.rpm_min:.0f} rpm: they are not tracked jointly and may leak in"
+                )
     if s.maps and results:
         first = next(iter(results.values()))
         fm, om = first.frequency_map, first.order_map
@@ -464,6 +543,10 @@ def track_run(
         set from the run (``4 / τ`` of the resonance passage, see ``_vkf_auto_bandwidth``).
     filter_order : int
         Vold-Kalman structural order ``s`` (1–3; 2 by default).
+    joint_neighbours : bool
+        Track the engine half orders next to each requested order (``o ± 0.5`` engine orders)
+        jointly with it when the sweep leaves them distinguishable (default ``True``); they are
+        named in ``settings["vkf"]["joint_orders"]`` and not returned.
     direction : {"auto", "up", "down"}
         Run-up or run-down (auto: from the first and last reference speed).
     trend_cutoff_hz : float
@@ -502,41 +585,138 @@ def track_run(
     )
 
 
+ENGINE_ORDER_STEP = 0.5  # a four-stroke engine excites every half order of its crankshaft
+ENGINE_CHANNELS = ("flywheel", "engine", "engine_speed")
+# Cap of the automatic band, in spacings to the nearest engine half order: the band may reach
+# the neighbours' centres when they are tracked jointly (modelled, so not let in), and only half
+# way to them when they are not (attenuated about 8 times at their frequency, s = 2).
+JOINT_CAP_SPACINGS = 2.0
+ALONE_CAP_SPACINGS = 1.0
+
+
+@dataclass
+class VkfPlan:
+    """What the automatic Vold-Kalman settings of a run are built from (see ``_vkf_plan``).
+
+    ``half_order`` is the spacing of the engine's half orders in orders of the reference
+    (0.5 × engine speed / reference speed); ``joint`` the adjacent half orders tracked jointly
+    with the requested ones; ``cap_orders[i]`` the largest full band of requested order ``i``,
+    in orders of the reference (× reference rev/s gives Hz along the run).
+    """
+
+    engine_ratio: float
+    half_order: float
+    joint: tuple[float, ...]
+    cap_orders: tuple[float, ...]
+    distinguishable: bool
+
+
+def _engine_ratio(ctx: _Context) -> float:
+    """Engine speed / reference speed over the run (1 when the reference is the engine)."""
+    run = ctx.run
+    name = next((c for c in ENGINE_CHANNELS if c in run.speeds_rpm), ctx.reference)
+    if name == ctx.reference:
+        return 1.0
+    engine = speed_trend(run.speeds_rpm[name], ctx.fs, ctx.settings.trend_cutoff_hz)
+    ratio = np.abs(engine) / ctx.ref_rpm
+    ratio = ratio[np.isfinite(ratio)]
+    return float(np.median(ratio)) if len(ratio) else 1.0
+
+
+def _nearest_half_order_distance(order: float, half: float) -> float:
+    """Distance (orders) from ``order`` to the nearest other engine half order ``m × half``."""
+    m = order / half
+    lattice = [j * half for j in (math.floor(m) - 1, math.floor(m), math.ceil(m), math.ceil(m) + 1)]
+    # within a tenth of a spacing of a half order, the order is that half order (the measured
+    # engine ratio is a median, never exact)
+    gaps = [abs(order - x) for x in lattice if x > 0 and abs(order - x) > 0.1 * half]
+    return min(gaps) if gaps else half
+
+
+def _vkf_plan(ctx: _Context) -> VkfPlan:
+    """Neighbours to track jointly and the band caps, from the engine's half orders.
+
+    Every engine half order ``m / 2`` of the engine turns at ``m / 2 × engine speed`` on every
+    shaft (on a shaft turning ``i`` times slower it is that shaft's order ``i m / 2``); as an
+    order of the reference it is ``m / 2 × engine_ratio``. The automatic band of a requested
+    order is capped by the distance ``d`` to the nearest such half order, requested or not, so
+    that a neighbour is not let in: ``2 d`` when the neighbours are tracked jointly, ``d``
+    otherwise (``JOINT_CAP_SPACINGS``, ``ALONE_CAP_SPACINGS``). The adjacent half orders
+    (``o ± half``) are tracked jointly when the run's sweep leaves them distinguishable: the
+    narrowest band that follows an order sweeping at ``α`` Hz/s is ``sqrt(α)`` (it crosses one
+    band in one filter time), and it must fit between neighbours at the lowest speed,
+    ``sqrt(α) ≤ half × rev/s``.
+    """
+    s = ctx.settings
+    ratio = _engine_ratio(ctx)
+    half = ENGINE_ORDER_STEP * ratio
+    rev_min = ctx.rpm_min / 60.0
+    alpha = max(s.orders) * abs(ctx.sweep) / 60.0
+    distinguishable = math.sqrt(alpha) <= half * rev_min
+    joint: list[float] = []
+    if s.joint_neighbours and distinguishable:
+        top_hz = 0.45 * ctx.fs
+        for o in s.orders:
+            for nb in (o - half, o + half):
+                nb = round(nb, 9)
+                if nb <= 0 or nb * ctx.rpm_max / 60.0 >= top_hz:
+                    continue
+                if any(abs(nb - p) < 1e-6 for p in (*s.orders, *joint)):
+                    continue
+                joint.append(nb)
+    tracked = (*s.orders, *joint)
+    spacings = JOINT_CAP_SPACINGS if joint else ALONE_CAP_SPACINGS
+    caps = []
+    for o in s.orders:
+        others = min((abs(o - p) for p in tracked if p != o), default=math.inf)
+        nearest = _nearest_half_order_distance(o, half)
+        caps.append(min(0.5 * o, 3.0 * others, spacings * nearest))
+    return VkfPlan(ratio, half, tuple(sorted(joint)), tuple(caps), distinguishable)
+
+
 def _vkf_auto_bandwidth(
-    fluctuation: np.ndarray,
-    rate_hz: float,
-    angle_rev: np.ndarray,
-    reference_rpm: np.ndarray,
-    orders: tuple[float, ...],
-    sweep_rpm_per_s: float,
-    filter_order: int,
+    ctx: _Context, fluctuation: np.ndarray
 ) -> tuple[VoldKalmanResult, np.ndarray]:
     """Vold-Kalman with a bandwidth set from the run: ``4 / τ`` for the resonance passage.
 
     ``τ`` is half the time the envelope spends above −3 dB of its peak (first pass with
     ``4 sqrt(order sweep rate in Hz/s)``, at least 2 Hz); the band is widened and the filter
-    run again (at most twice) until it covers it. Caps: half the order frequency, and three
-    times the spacing to the nearest other order, both along the run. Returns the result and
-    the band used (Hz, shape ``(K, N)``).
+    run again (at most twice) until it covers it. Caps (along the run): half the order
+    frequency, three times the spacing to the nearest other tracked order, and the distance to
+    the nearest engine half order (:func:`_vkf_plan`). The jointly tracked neighbours keep
+    their own capped first-pass band. Returns the result of the requested orders and their
+    band (Hz, shape ``(K, N)``).
     """
-    rev_hz = np.maximum(reference_rpm / 60.0, 1e-6)
+    s, plan = ctx.settings, ctx.vkf_plan
+    assert plan is not None
+    orders = s.orders
+    rev_hz = np.maximum(ctx.ref_rpm / 60.0, 1e-6)
     k = len(orders)
-    cap = np.empty((k, len(rev_hz)))
-    for i, o in enumerate(orders):
-        spacing = min((abs(o - p) for p in orders if p != o), default=math.inf)
-        cap[i] = np.minimum(0.5 * o, 3.0 * spacing) * rev_hz
-    alpha = np.array(orders) * abs(sweep_rpm_per_s) / 60.0  # order frequency rate, Hz/s
+    cap = np.array(plan.cap_orders)[:, None] * rev_hz[None, :]
+    alpha = np.array(orders) * abs(ctx.sweep) / 60.0  # order frequency rate, Hz/s
     start = np.maximum(4.0 * np.sqrt(alpha), 2.0)
     band = np.minimum(start[:, None], cap)
-    result = vold_kalman(
-        fluctuation, rate_hz, angle_rev, orders, bandwidth_hz=band, filter_order=filter_order
-    )
+    joint = plan.joint
+    if joint:
+        j_alpha = np.array(joint) * abs(ctx.sweep) / 60.0
+        # the narrowest band that follows a sweeping order (module doc of _vkf_plan): a
+        # neighbour takes only its own line, not the requested order's fast passage
+        j_start = np.maximum(np.sqrt(j_alpha), 2.0)
+        j_caps = [min(0.5 * o, _nearest_half_order_distance(o, plan.half_order)) for o in joint]
+        j_band = np.minimum(j_start[:, None], np.array(j_caps)[:, None] * rev_hz[None, :])
+    else:
+        j_band = np.zeros((0, len(rev_hz)))
+
+    def solve(b: np.ndarray) -> VoldKalmanResult:
+        return _vkf_clustered(ctx, fluctuation, joint, np.vstack([b, j_band]), None)
+
+    result = solve(band)
     for _ in range(2):
         wider = False
         new_band = band.copy()
         for i in range(k):
             amp = result.amplitude_rpm[i]
-            target = _band_for_envelope(amp, rate_hz)
+            target = _band_for_envelope(amp, ctx.fs)
             if target is None:
                 continue
             here = float(np.median(band[i]))
@@ -548,9 +728,7 @@ def _vkf_auto_bandwidth(
         if not wider:
             break
         band = new_band
-        result = vold_kalman(
-            fluctuation, rate_hz, angle_rev, orders, bandwidth_hz=band, filter_order=filter_order
-        )
+        result = solve(band)
     return result, band
 
 

@@ -32,7 +32,7 @@ more noise.
 
 **Decimation.** When the sample rate is far above the highest order frequency, the fluctuation
 is low-passed (zero-phase Butterworth) and decimated by an integer factor before the solve so
-that about 8 samples remain per period of the highest order frequency plus band; envelopes are
+that about 4 samples remain per period of the highest order frequency plus band; envelopes are
 interpolated back to the full rate. This changes nothing in band and makes 51.2 kHz records
 cheap.
 """
@@ -46,6 +46,10 @@ import numpy as np
 from .errors import TrackingError
 
 DEFAULT_FILTER_ORDER = 2
+# Samples kept per period of the highest order frequency plus band when decimating: with the
+# 8th-order anti-alias low-pass at 0.8 of the new Nyquist frequency the top of the band then
+# loses 0.05 % (twice (1 / 1.6)^16 / 2, zero phase).
+SAMPLES_PER_PERIOD = 4.0
 
 
 @dataclass
@@ -155,6 +159,7 @@ def vold_kalman(
     bandwidth_fraction: float | None = None,
     filter_order: int = DEFAULT_FILTER_ORDER,
     decimate: bool = True,
+    keep: tuple[int, ...] | None = None,
 ) -> VoldKalmanResult:
     """Extract ``orders`` of ``fluctuation`` (rpm) jointly with a 2nd-generation Vold-Kalman filter.
 
@@ -162,7 +167,9 @@ def vold_kalman(
     ``bandwidth_hz`` (full −3 dB width in Hz: one value, one per order, or an array of shape
     ``(len(orders), len(fluctuation))`` varying along the run) or ``bandwidth_fraction`` (full
     width as a fraction of each order's instantaneous frequency). Returns complex envelopes
-    whose modulus is the **peak** amplitude in rpm (RMS = peak / sqrt 2).
+    whose modulus is the **peak** amplitude in rpm (RMS = peak / sqrt 2). ``keep`` (indices into
+    ``orders``) returns only those orders (the others are tracked jointly and dropped: they
+    model neighbours that would otherwise leak into the kept ones).
     """
     from scipy import linalg, signal
 
@@ -200,7 +207,7 @@ def vold_kalman(
     if np.any(~np.isfinite(band)) or np.any(band <= 0):
         raise TrackingError("Vold-Kalman bandwidth must be positive and finite")
     f_top = float(np.max(order_hz + band))
-    q = max(1, int(rate_hz // (8.0 * f_top))) if decimate else 1
+    q = max(1, int(rate_hz // (SAMPLES_PER_PERIOD * f_top))) if decimate else 1
     if q > 1:
         sos = signal.butter(8, 0.8 * rate_hz / (2 * q), fs=rate_hz, output="sos")
         y_d = signal.sosfiltfilt(sos, y)[::q]
@@ -220,6 +227,10 @@ def vold_kalman(
     rhs = (g * y_d[:, None]).ravel()
     u = linalg.solveh_banded(ab, rhs, lower=True, check_finite=False).reshape(len(y_d), -1)
     env_d = (u[:, 0::2] + 1j * u[:, 1::2]).T  # (K, n)
+    if keep is not None:
+        rows = [int(i) for i in keep]
+        env_d, band = env_d[rows], band[rows]
+        orders = tuple(orders[i] for i in rows)
     if q > 1:
         t_full = np.arange(n_full, dtype=float)
         t_d = t_full[::q]

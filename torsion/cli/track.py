@@ -103,6 +103,13 @@ def register(subparsers) -> None:
         "(default: set from the resonance passage)",
     )
     group.add_argument(
+        "--no-joint",
+        dest="joint_neighbours",
+        action="store_false",
+        help="Vold-Kalman: do not track the adjacent engine half orders jointly (default: "
+        "tracked jointly when the sweep leaves them distinguishable)",
+    )
+    group.add_argument(
         "--direction", choices=("auto", "up", "down"), default="auto", help="run-up or run-down"
     )
     group.add_argument(
@@ -179,6 +186,7 @@ def settings_from_args(args: argparse.Namespace, channels=None):
         frame_revolutions=args.revolutions,
         cut_from=args.cut_from,
         direction=args.direction,
+        joint_neighbours=args.joint_neighbours,
         **_band(args.band),
         **_bandwidth(args.bandwidth),
     )
@@ -249,6 +257,14 @@ def run_track(args: argparse.Namespace) -> int:
             f"{s['order_resolution']:.3g}), {s['order_map_span_rpm']:.0f} rpm per block; "
             f"{s['window']} window"
         )
+    if "vkf" in s:
+        v = s["vkf"]
+        at_peak = "; ".join(
+            f"{ch} " + ", ".join(f"order {o} {b:.1f} Hz" for o, b in bands.items())
+            for ch, bands in v.get("bandwidth_hz_at_peak", {}).items()
+        )
+        joint = ", ".join(f"{o:g}" for o in v.get("joint_orders", [])) or "none"
+        print(f"Vold-Kalman: band at the peak {at_peak}; jointly tracked neighbours: {joint}")
     print(result.table())
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
