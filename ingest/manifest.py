@@ -110,6 +110,14 @@ def load_manifest(path: str | Path) -> Manifest:
             raise ManifestError(
                 f"{where}: keep_orders must be a list of positive shaft orders, found {keep!r}"
             )
+        ratio = sensor.get("shaft_ratio")
+        if ratio is not None and (
+            not isinstance(ratio, int | float) or isinstance(ratio, bool) or not ratio > 0
+        ):
+            raise ManifestError(
+                f"{where}: shaft_ratio must be a positive number (shaft speed / engine speed), "
+                f"found {ratio!r}"
+            )
         window = sensor.get("calibration_s")
         if window is not None and (
             not isinstance(window, list) or len(window) != 2 or not window[0] < window[1]

@@ -70,7 +70,11 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
 
     rate = manifest.speed_rate_hz
     speeds: dict[str, Any] = {}
-    for name, channel in {**log.channels, **log.edges}.items():
+    everything = {**log.channels, **log.edges}
+    engine = _engine_channel(everything, manifest)
+    # the engine's speed first: the other shafts' ratios to it map the engine orders onto them
+    ordered = sorted(everything.items(), key=lambda item: item[0] != engine)
+    for name, channel in ordered:
         meta = {**manifest.sensors.get(name, {}), **channel.meta}
         channel.meta = meta
         unit = getattr(channel, "unit", "edges")
@@ -94,6 +98,7 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                 options = {k: meta[k] for k in ("keep_orders", "compensate") if k in meta}
                 if "calibration_s" in meta:
                     options["calibration_s"] = tuple(meta["calibration_s"])
+                options.update(_shaft_options(name, meta, engine, speeds))
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
@@ -109,6 +114,35 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+ENGINE_PLACES = ("flywheel", "engine", "engine_speed")
+
+
+def _engine_channel(channels: dict[str, Any], manifest: Manifest) -> str | None:
+    """The channel that turns at engine speed (the flywheel, or an engine-speed signal)."""
+    for place in ENGINE_PLACES:
+        for name, channel in channels.items():
+            meta = {**manifest.sensors.get(name, {}), **getattr(channel, "meta", {})}
+            if name == place or meta.get("location") == place:
+                return name
+    return None
+
+
+def _shaft_options(name: str, meta: dict, engine: str | None, speeds: dict) -> dict[str, Any]:
+    """How a pulse sensor's shaft relates to the engine, for the tooth-spacing estimate.
+
+    The manifest's ``shaft_ratio`` (shaft speed / engine speed) if given; 1 for the engine's own
+    channel; else the engine speed computed before, from which the ratio is measured.
+    """
+    if "shaft_ratio" in meta:
+        return {"shaft_ratio": float(meta["shaft_ratio"])}
+    if name == engine:
+        return {"shaft_ratio": 1.0}
+    if engine is not None and engine in speeds:
+        reference = speeds[engine]
+        return {"engine_speed": (reference.time_s, reference.speed_rpm)}
+    return {}
 
 
 class _Resampled:

@@ -22,12 +22,14 @@ pulse sensors"). The chain here:
    is estimated from the whole record or from a calibration window (``calibration_s``) — use a
    coast-down or motored segment when the shaft carries strong vibration locked to its angle
    (engine orders), which an average over revolutions cannot tell from geometry.
-4. **Uniform resampling**: the mean speed of each interval stands at the interval's middle (exact
-   to second order); the speed at the output instants is interpolated linearly between middles, a
-   convex combination that does not amplify edge-timing jitter (a cubic through the edge angles
-   did, about threefold). Where the output period is longer than the edge interval the speed is
-   the angle change over one output period divided by that period (a boxcar average), so
-   decimation does not alias tooth-rate noise.
+4. **Uniform resampling**: the mean speed of each interval stands at the interval's middle, made
+   exact to fourth order by the cell-average correction (:func:`_point_values`); the speed at the
+   output instants is a cubic spline through the middles, which keeps a shaft order ``k`` of an
+   ``N``-tooth wheel to ``O((πk/N)⁴)`` (linear interpolation lost ``(πk/N)²/3``, 1.6 % at order 9
+   of 128 teeth) and does not amplify edge-timing jitter (a cubic through the edge angles did,
+   about threefold; this one adds 8 %). Where the output period is longer than the edge
+   interval the speed is the angle change over one output period divided by that period (a
+   boxcar average), so decimation does not alias tooth-rate noise.
 
 Order limit: N pulses per revolution sample the torsional motion N times per revolution, so no
 order above N/2 can be tracked from such a channel (:func:`check_order_limit`).
@@ -43,6 +45,9 @@ from numba import njit
 from .errors import IngestError, OrderLimitError
 
 DEFAULT_HYSTERESIS = 0.2  # half-width of the hysteresis band, as a fraction of the half-range
+ENGINE_ORDER_STEP = 0.5  # a four-stroke engine excites every half order of its crankshaft
+DEFAULT_MAX_ENGINE_ORDER = 12.0  # engine orders of interest: half orders up to this one
+RATIO_UNCERTAINTY = 0.005  # relative: a ratio measured over a run (clutch slip, backlash)
 
 
 def check_order_limit(order: float, teeth: int) -> float:
@@ -314,11 +319,78 @@ def _respace(times: np.ndarray, spans: list[tuple[int, int]], spacing: np.ndarra
         times[first + 1 : first + pitches] = t0 + (t1 - t0) * fraction
 
 
+def shaft_ratio_from_engine(
+    edge_times_s: np.ndarray, teeth: int, engine_time_s: np.ndarray, engine_rpm: np.ndarray
+) -> float | None:
+    """This shaft's speed over the engine's: the median over the run of their ratio.
+
+    Both speeds are means over the same windows of one shaft revolution (``teeth`` intervals:
+    free of pitch errors, and of every vibration locked to the revolution, which an
+    instantaneous engine speed is not). ``None`` without overlap.
+    """
+    times = np.asarray(edge_times_s, dtype=np.float64)
+    if len(times) <= teeth + 1:
+        return None
+    rev_time = times[teeth:] - times[:-teeth]
+    engine_time_s = np.asarray(engine_time_s, dtype=np.float64)
+    engine_rpm = np.asarray(engine_rpm, dtype=np.float64)
+    ok = np.isfinite(engine_rpm)
+    if ok.sum() < 2:
+        return None
+    t_e, rpm_e = engine_time_s[ok], np.abs(engine_rpm[ok])
+    start, end = times[:-teeth], times[teeth:]
+    inside = (start >= t_e[0]) & (end <= t_e[-1])
+    if not inside.any():
+        return None
+    # engine revolutions × 60 (rpm·s) by the trapezoidal integral, then its mean over each window
+    turns = np.concatenate(([0.0], np.cumsum(0.5 * (rpm_e[1:] + rpm_e[:-1]) * np.diff(t_e))))
+    engine = (np.interp(end[inside], t_e, turns) - np.interp(start[inside], t_e, turns)) / (
+        rev_time[inside]
+    )
+    shaft = 60.0 / rev_time[inside]
+    good = np.abs(engine) > 1.0
+    if not good.any():
+        return None
+    return float(np.median(shaft[good] / np.abs(engine[good])))
+
+
+def engine_harmonics(
+    teeth: int,
+    shaft_ratio: float,
+    revolutions: float,
+    max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER,
+) -> dict[int, float]:
+    """Tooth-pattern harmonics an engine order of interest falls on: ``{harmonic: engine order}``.
+
+    Engine half order ``k`` (0.5, 1, … ``max_engine_order``) turns at ``k × engine speed``,
+    i.e. at shaft order ``k / shaft_ratio`` (``shaft_ratio`` = shaft speed / engine speed). The
+    pitch-error pattern of a ``teeth`` wheel has harmonics ``m = 1 … teeth / 2`` of the shaft;
+    averaged per tooth over ``revolutions`` revolutions, a vibration ``δ`` shaft orders off a
+    harmonic leaks into it by ``|sin(π δ R) / (R sin(π δ))|``, so harmonics within
+    ``δ < 1.5 / R`` of an engine order cannot be told from it; nor within the uncertainty of a
+    measured ratio (``RATIO_UNCERTAINTY`` of the shaft order): they are returned.
+    """
+    if not shaft_ratio > 0:
+        raise IngestError(f"shaft ratio must be positive, got {shaft_ratio!r}")
+    base_tol = 1.5 / max(revolutions, 1.0)
+    found: dict[int, float] = {}
+    steps = int(np.floor(max_engine_order / ENGINE_ORDER_STEP + 1e-9))
+    for j in range(1, steps + 1):
+        k = j * ENGINE_ORDER_STEP
+        shaft_order = k / shaft_ratio
+        m = round(shaft_order)
+        tol = max(base_tol, RATIO_UNCERTAINTY * shaft_order)
+        if 1 <= m <= teeth // 2 and abs(shaft_order - m) < tol:
+            found.setdefault(m, k)
+    return found
+
+
 def estimate_tooth_spacing(
     edge_times_s: np.ndarray,
     teeth: int,
     weights: np.ndarray | None = None,
     keep_orders: tuple[float, ...] | None = None,
+    keep_harmonics: tuple[int, ...] | None = None,
 ) -> np.ndarray | None:
     """Relative pitch of each tooth (mean 1) from edges whose tooth index is k mod ``teeth``.
 
@@ -331,6 +403,8 @@ def estimate_tooth_spacing(
     pattern are left out of the compensation, so real vibration at those orders is not removed;
     the pitch errors' share at those orders then stays (for that, estimate the pattern on a
     segment without such vibration with ``calibration_s``, or give a measured ``tooth_spacing``).
+    ``keep_harmonics`` lists harmonics of the pattern to leave out directly (see
+    :func:`engine_harmonics`).
     """
     intervals = np.diff(edge_times_s)
     n, count = teeth, len(intervals)
@@ -361,14 +435,17 @@ def estimate_tooth_spacing(
         return None
     spacing = sums / counts
     spacing = spacing / spacing.mean()
-    if keep_orders:
+    if keep_orders or keep_harmonics:
         pattern = np.fft.rfft(spacing - 1.0)
         harmonics = np.arange(len(pattern))
-        for order in keep_orders:
+        for order in keep_orders or ():
             if order <= 0:
                 raise IngestError(f"keep_orders must be positive shaft orders, got {order!r}")
             multiple = harmonics / order
             pattern[(harmonics > 0) & (np.abs(multiple - np.round(multiple)) < 1e-9)] = 0.0
+        for m in keep_harmonics or ():
+            if 0 < m < len(pattern):
+                pattern[m] = 0.0
         spacing = 1.0 + np.fft.irfft(pattern, n)
     return spacing
 
@@ -382,6 +459,9 @@ def edges_to_speed(
     tooth_spacing: np.ndarray | None = None,
     calibration_s: tuple[float, float] | None = None,
     keep_orders: tuple[float, ...] | None = None,
+    shaft_ratio: float | None = None,
+    engine_speed: tuple[np.ndarray, np.ndarray] | None = None,
+    max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER,
     tolerance: float | None = None,
     max_fill: int = 4,
     median_window: int = 9,
@@ -404,7 +484,12 @@ def edges_to_speed(
     calibration_s : (start, end) [s] of the segment the pitch is estimated from (default all).
     keep_orders : shaft orders (with their multiples) left out of the estimated compensation,
         because vibration locked to the shaft angle at them is real (see
-        :func:`estimate_tooth_spacing`).
+        :func:`estimate_tooth_spacing`). Overrides the engine orders below.
+    shaft_ratio, engine_speed : this shaft's speed over the engine's, or the engine speed
+        ``(time_s, rpm)`` to take it from (the median ratio over the run). With either, the
+        estimate leaves alone every engine half order up to ``max_engine_order`` mapped onto
+        this shaft (:func:`engine_harmonics`) and says which harmonics that keeps in a warning.
+    max_engine_order : highest engine order of interest (default 12).
     tolerance : how far an interval's ratio to the running median of intervals may be from 1
         before it is irregular (default from the spread of the ratios, within 0.1 … 0.4).
     max_fill : up to this many consecutive missing pulses are bridged; more is a signal loss (NaN).
@@ -462,7 +547,10 @@ def edges_to_speed(
         if calibration_s is not None:
             middle = 0.5 * (times[:-1] + times[1:])
             weights &= (middle >= calibration_s[0]) & (middle <= calibration_s[1])
-        spacing = estimate_tooth_spacing(times, teeth, weights, keep_orders)
+        keep_harmonics = _engine_keep(
+            times, teeth, keep_orders, shaft_ratio, engine_speed, max_engine_order, warnings
+        )
+        spacing = estimate_tooth_spacing(times, teeth, weights, keep_orders, keep_harmonics)
         if spacing is not None and repair.spans:
             _respace(times, repair.spans, spacing)
             dropouts = times[synthetic][: len(dropouts)] if len(dropouts) else dropouts
@@ -498,9 +586,10 @@ def edges_to_speed(
     out_time = np.arange(i0, i1 + 1) / out_rate_hz
     period = 1.0 / out_rate_hz
 
-    # The mean speed of an interval is the speed at its middle to second order; between middles
-    # the speed is interpolated linearly (a convex combination: timing jitter is not amplified).
-    speed = np.interp(out_time, middle, interval_speed)
+    # The mean speed of an interval is the speed at its middle to second order; the fourth-order
+    # cell-average correction and a cubic spline between middles keep what a boxcar over one
+    # pitch and a linear interpolation took (-1.6 % and -0.8 % at shaft order 9 of 128 teeth).
+    speed = _speed_segments(out_time, middle, interval_speed, gaps)
     index = np.clip(np.searchsorted(times, out_time, side="right") - 1, 0, len(intervals) - 1)
     short = intervals[index] < period
     if short.any():
@@ -537,6 +626,82 @@ def edges_to_speed(
         tooth_spacing=spacing,
         warnings=warnings,
     )
+
+
+def _point_values(means: np.ndarray) -> np.ndarray:
+    """Speeds at the intervals' middles from their means (cell averages), to fourth order.
+
+    A mean over an interval ``h`` is ``u + h² u'' / 24 + O(h⁴)`` of the value ``u`` at its middle;
+    with the second difference of the neighbouring means for ``h² u''``,
+    ``u ≈ ū_i − (ū_{i+1} − 2 ū_i + ū_{i−1}) / 24`` (the ends keep their means). A tone at shaft
+    order ``k`` of an ``N``-tooth wheel keeps its amplitude to ``O((π k / N)⁴)`` instead of losing
+    ``(π k / N)² / 6``; white timing noise grows by 8 % RMS.
+    """
+    out = means.astype(np.float64, copy=True)
+    if len(means) >= 3:
+        out[1:-1] -= (means[2:] - 2.0 * means[1:-1] + means[:-2]) / 24.0
+    return out
+
+
+def _speed_segments(out_time, middle, interval_speed, gaps) -> np.ndarray:
+    """Point values and spline per stretch between signal losses (a loss is never bridged)."""
+    if not gaps:
+        return _speed_at(out_time, middle, _point_values(interval_speed))
+    lost = np.zeros(len(middle), dtype=bool)
+    for a, b in gaps:
+        lost |= (middle > a) & (middle < b)
+    speed = np.interp(out_time, middle, interval_speed)  # only the lost spans keep this
+    bounds = np.flatnonzero(np.diff(np.concatenate(([0], (~lost).astype(np.int8), [0]))))
+    for lo, hi in zip(bounds[::2], bounds[1::2], strict=True):
+        m, v = middle[lo:hi], _point_values(interval_speed[lo:hi])
+        here = (out_time >= m[0]) & (out_time <= m[-1])
+        speed[here] = _speed_at(out_time[here], m, v)
+    return speed
+
+
+def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Cubic spline through ``(middle, values)`` at ``out_time`` (clamped to the ends)."""
+    if len(middle) < 4:
+        return np.interp(out_time, middle, values)
+    from scipy.interpolate import CubicSpline
+
+    spline = CubicSpline(middle, values, bc_type="natural", extrapolate=False)
+    return spline(np.clip(out_time, middle[0], middle[-1]))
+
+
+def _engine_keep(
+    times: np.ndarray,
+    teeth: int,
+    keep_orders,
+    shaft_ratio: float | None,
+    engine_speed,
+    max_engine_order: float,
+    warnings: list[str],
+) -> tuple[int, ...] | None:
+    """Harmonics of the pitch pattern the engine orders fall on (None: not known or overridden)."""
+    if keep_orders:
+        return None  # the user's override
+    if shaft_ratio is None and engine_speed is not None:
+        shaft_ratio = shaft_ratio_from_engine(times, teeth, engine_speed[0], engine_speed[1])
+        if shaft_ratio is None:
+            warnings.append(
+                "no overlap with the engine speed: its orders cannot be mapped onto this shaft, "
+                "and the tooth-spacing estimate may take them for pitch errors (give keep_orders)"
+            )
+            return None
+    if shaft_ratio is None:
+        return None
+    revolutions = (len(times) - 1) / teeth
+    found = engine_harmonics(teeth, shaft_ratio, revolutions, max_engine_order)
+    if found:
+        pairs = ", ".join(f"{m} ({k:g})" for m, k in sorted(found.items()))
+        warnings.append(
+            f"engine orders fall on tooth-pitch harmonics of this {teeth}-tooth wheel (shaft "
+            f"speed {shaft_ratio:.4g} x engine): harmonics {pairs} are not compensated, since "
+            f"pitch errors there cannot be told from the engine orders; give a measured "
+            f"tooth_spacing or a calibration_s window without such vibration to remove them"
+        )
+    return tuple(sorted(found))
 
 
 def pulses_to_speed(
