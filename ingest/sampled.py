@@ -20,10 +20,50 @@ from .types import EdgeChannel, SampledChannel, TestLog
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]+?)\s*\[(?P<unit>[^\]]*)\]\s*$")
 
 
+def printed_resolution(texts) -> float:
+    """The resolution of numbers as printed: ``10**-d`` for ``d`` decimals (0 if unknown).
+
+    ``texts`` are a sample of the printed values; exponent notation gives 0 (full precision).
+    """
+    decimals = 0
+    for text in texts:
+        text = str(text).strip()
+        if "e" in text.lower():
+            return 0.0
+        if "." in text:
+            decimals = max(decimals, len(text) - text.index(".") - 1)
+    return 10.0**-decimals if decimals else 1.0
+
+
+def uniform_rate(time_s: np.ndarray, resolution_s: float = 0.0) -> tuple[float, float]:
+    """Rate of a time column and the deviation from it that its printed precision explains.
+
+    The rate is the mean over the whole column (first to last sample), which rounding of each
+    time to ``resolution_s`` changes by only ``resolution / duration``; it is snapped to a whole
+    number of Hz when within that. The returned tolerance is half the resolution (rounding) plus
+    1 % of a period.
+    """
+    n = len(time_s)
+    duration = float(time_s[-1] - time_s[0])
+    rate = (n - 1) / duration
+    slack = rate * (resolution_s + 4 * np.finfo(float).eps * abs(float(time_s[-1]))) / duration
+    if abs(rate - round(rate)) <= max(slack, 1e-9 * rate):
+        rate = float(round(rate))
+    return rate, 0.5 * resolution_s + 0.01 / rate
+
+
 def _uniform(
-    time_s: np.ndarray, source: str, name: str, warnings: list[str]
+    time_s: np.ndarray,
+    source: str,
+    name: str,
+    warnings: list[str],
+    resolution_s: float = 0.0,
 ) -> tuple[float, float, np.ndarray | None]:
-    """Start and rate of a time column; the uniform time base if it had to be resampled."""
+    """Start and rate of a time column; the uniform time base if it had to be resampled.
+
+    Times uniform to their printed precision (``resolution_s``, e.g. 1e-8 s for 8 decimals)
+    are uniform: no resampling, no warning.
+    """
     if len(time_s) < 2:
         raise IngestError(f"{source}: channel {name!r} needs at least two samples")
     steps = np.diff(time_s)
@@ -33,16 +73,13 @@ def _uniform(
             f"{source}: time column not increasing at row {first + 2} "
             f"({time_s[first]!r} s then {time_s[first + 1]!r} s)"
         )
-    period = float(np.median(steps))
-    rate = 1.0 / period
-    if abs(rate - round(rate)) < 1e-6 * rate:
-        rate = float(round(rate))
+    rate, tolerance = uniform_rate(time_s, resolution_s)
     uniform = time_s[0] + np.arange(len(time_s)) / rate
     deviation = float(np.max(np.abs(time_s - uniform)))
-    if deviation > 0.01 / rate:
+    if deviation > tolerance:
         warnings.append(
-            f"{source}: time column not uniform (up to {deviation:.3g} s from {rate:.6g} Hz); "
-            "channels resampled linearly"
+            f"{source}: time column not uniform (up to {deviation:.3g} s from {rate:.6g} Hz, "
+            f"more than its printed precision explains); channels resampled linearly"
         )
         return float(time_s[0]), rate, uniform
     return float(time_s[0]), rate, None
@@ -82,7 +119,8 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
         warnings.append(f"{path}: {len(lines)} malformed lines skipped, first at line {shown}")
         values = values.drop(index=values.index[bad_rows])
     time_s = values.iloc[:, 0].to_numpy(dtype=np.float64)
-    start, rate, uniform = _uniform(time_s, str(path), header[0], warnings)
+    resolution = printed_resolution(table.iloc[:1000, 0]) if len(table) else 0.0
+    start, rate, uniform = _uniform(time_s, str(path), header[0], warnings, resolution)
     log = TestLog(source=str(path), warnings=warnings)
     for column, match in zip(values.columns[1:], parsed[1:], strict=True):
         data = values[column].to_numpy(dtype=np.float64)

@@ -100,11 +100,15 @@ def read_speed_csv(path: str | Path, reference: str | None = None) -> Run:
             f"{path}, line {_line_of(body, i, first_data_line)}, column 1: time must increase; "
             f"found {time_s[i]!r} s after {time_s[i - 1]!r} s"
         )
-    rate_hz = (len(time_s) - 1) / (time_s[-1] - time_s[0])
+    from ..sampled import printed_resolution, uniform_rate
+
+    rows = [line for line in body[:1000] if line.strip()]
+    resolution = printed_resolution(_split(line, delimiter)[0] for line in rows)
+    rate_hz, tolerance = uniform_rate(time_s, resolution)
     ideal = time_s[0] + np.arange(len(time_s)) / rate_hz
     deviation = np.abs(time_s - ideal)
     worst = int(np.argmax(deviation))
-    if deviation[worst] > 0.25 / rate_hz:
+    if deviation[worst] > max(0.25 / rate_hz, tolerance):
         raise SpeedFileError(
             f"{path}, line {_line_of(body, worst, first_data_line)}, column 1: time is not "
             f"uniformly sampled (expected {ideal[worst]:.6f} s at {rate_hz:g} Hz, found "

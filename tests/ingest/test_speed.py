@@ -177,3 +177,44 @@ def test_flat_signal_is_refused():
 
     with pytest.raises(IngestError, match="flat"):
         pulses_to_speed(np.zeros(1000), RATE, TEETH)
+
+
+# ----------------------------------------------------------------------------------------------
+# Uniformity judged against the file's own precision (issue 12 point 5)
+
+
+@pytest.mark.parametrize("rate, decimals", [(51200.0, 8), (2048.0, 6), (1000.0, 3)])
+def test_csv_uniform_to_its_printed_decimals_gives_no_warning(tmp_path, rate, decimals):
+    # Truth: the times were printed from exact multiples of 1 / rate, so they are uniform to
+    # half the last printed decimal; the rate is recovered exactly.
+    from torsion.ingest.sampled import read_sampled_csv
+    from torsion.ingest.tracking.io import read_speed_csv
+
+    n = int(0.5 * rate)
+    t = 12.345 + np.arange(n) / rate
+    path = tmp_path / "export.csv"
+    with path.open("w") as f:
+        f.write("time [s],gearbox_input [rpm]\n")
+        for ti, v in zip(t, 1000 + np.sin(t), strict=True):
+            f.write(f"{ti:.{decimals}f},{v:.4f}\n")
+    log = read_sampled_csv(path)
+    assert not [w for w in log.warnings if "not uniform" in w]
+    assert log.channels["gearbox_input"].rate_hz == rate
+    assert read_speed_csv(path).rate_hz == rate
+
+
+def test_csv_with_real_jitter_still_warns(tmp_path):
+    # 2 µs timing jitter at 2048 Hz printed with 9 decimals: far more than the precision explains
+    from torsion.ingest.sampled import read_sampled_csv
+
+    t = np.arange(2048) / 2048 + np.random.default_rng(3).normal(0, 2e-6, 2048)
+    path = tmp_path / "jitter.csv"
+    np.savetxt(
+        path,
+        np.column_stack([t, np.ones_like(t)]),
+        delimiter=",",
+        fmt="%.9f",
+        header="time [s],x [V]",
+        comments="",
+    )
+    assert [w for w in read_sampled_csv(path).warnings if "not uniform" in w]
