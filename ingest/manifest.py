@@ -110,6 +110,22 @@ def load_manifest(path: str | Path) -> Manifest:
             raise ManifestError(
                 f"{where}: keep_orders must be a list of positive shaft orders, found {keep!r}"
             )
+        missing = sensor.get("missing")
+        if missing is not None and (
+            not isinstance(missing, int)
+            or isinstance(missing, bool)
+            or missing < 0
+            or (teeth is not None and missing >= teeth - 1)
+        ):
+            raise ManifestError(
+                f"{where}: missing must be the number of missing teeth (0 … teeth - 2; "
+                f"2 for a 60-2 wheel), found {missing!r}"
+            )
+        index = sensor.get("index")
+        if index is not None and not (isinstance(index, str) and index.strip()):
+            raise ManifestError(
+                f"{where}: index must name the once-per-revolution channel, found {index!r}"
+            )
         ratio = sensor.get("shaft_ratio")
         if ratio is not None and (
             not isinstance(ratio, int | float) or isinstance(ratio, bool) or not ratio > 0

@@ -74,10 +74,15 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
     engine = _engine_channel(everything, manifest)
     # the engine's speed first: the other shafts' ratios to it map the engine orders onto them
     ordered = sorted(everything.items(), key=lambda item: item[0] != engine)
+    index_channels = {
+        str(m["index"]) for m in manifest.sensors.values() if m.get("index") is not None
+    }
     for name, channel in ordered:
         meta = {**manifest.sensors.get(name, {}), **channel.meta}
         channel.meta = meta
         unit = getattr(channel, "unit", "edges")
+        if name in index_channels and meta.get("teeth") is None:
+            continue  # a once-per-revolution index: used by the sensor that names it
         source = meta.get("streamed_from")
         try:
             if source and unit == "rpm":
@@ -99,6 +104,10 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                 if "calibration_s" in meta:
                     options["calibration_s"] = tuple(meta["calibration_s"])
                 options.update(_shaft_options(name, meta, engine, speeds))
+                if meta.get("missing"):
+                    options["missing"] = int(meta["missing"])
+                if meta.get("index") is not None:
+                    options["index_times_s"] = _index_edges(log, str(meta["index"]), name)
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
@@ -127,6 +136,21 @@ def _engine_channel(channels: dict[str, Any], manifest: Manifest) -> str | None:
             if name == place or meta.get("location") == place:
                 return name
     return None
+
+
+def _index_edges(log, index: str, user: str) -> np.ndarray:
+    """Edge times of the once-per-revolution index channel ``index`` named by sensor ``user``."""
+    from .speed import detect_edges
+
+    channel = log.channels.get(index) or log.edges.get(index)
+    if channel is None:
+        raise IngestError(
+            f"sensor {user!r}: its index channel {index!r} is not in the log (channels: "
+            f"{', '.join([*log.channels, *log.edges])})"
+        )
+    if hasattr(channel, "edge_times_s"):
+        return np.asarray(channel.edge_times_s, dtype=np.float64)
+    return detect_edges(channel.data, channel.rate_hz, start_s=channel.start_s, threshold="fixed")
 
 
 def _shaft_options(name: str, meta: dict, engine: str | None, speeds: dict) -> dict[str, Any]:

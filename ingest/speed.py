@@ -96,6 +96,66 @@ def _schmitt_edges(x, lower, upper, level, state, previous, last_cross, first_in
     return count, state, previous, last_cross
 
 
+ADAPTIVE_HYSTERESIS = 0.5  # thresholds at ± this fraction of the local amplitude
+DECAY_PERIODS = 2.0  # the envelope decays with this time constant, in tooth periods
+INIT_SAMPLES = 8192  # the adaptive detector's start values come from this many first samples
+FLOOR_FRACTION = 0.005  # the local amplitude never counts below this part of the first one
+
+
+@njit(cache=True, nogil=True)
+def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, period, last_edge,
+                    first_index, out):  # fmt: skip
+    """Rising edges of ``x`` with thresholds that follow the signal's envelope.
+
+    ``env`` follows ``|x − centre|``: it jumps up to every peak and decays towards the centre
+    with a time constant of ``DECAY_PERIODS`` tooth periods (``period`` samples, from the last
+    edges); the thresholds are ``centre ± h max(env, floor)``, a Schmitt trigger whose
+    hysteresis scales with the local amplitude (a pickup's voltage grows with speed and with
+    the air gap's run-out). Edge times as :func:`_schmitt_edges`: the interpolated upward
+    crossing of the (fixed) centre level, which does not depend on the amplitude.
+    """
+    count = 0
+    for i in range(x.shape[0]):
+        value = x[i]
+        a = abs(value - centre)
+        decayed = env * (1.0 - 1.0 / (DECAY_PERIODS * period))
+        env = a if a > decayed else decayed
+        amp = env if env > floor else floor
+        if previous < centre <= value:
+            last_cross = first_index + i - 1 + (centre - previous) / (value - previous)
+        if state == 0:
+            if value >= centre + h * amp:
+                state = 1
+                if last_cross == last_cross:  # not NaN
+                    out[count] = last_cross
+                    count += 1
+                    if last_edge == last_edge:
+                        interval = last_cross - last_edge
+                        # follow speed changes, but a missing-tooth gap widens it only a little
+                        period = interval if interval < 1.5 * period else 1.5 * period
+                    last_edge = last_cross
+        elif value <= centre - h * amp:
+            state = 0
+        previous = value
+    return count, state, previous, last_cross, env, period, last_edge
+
+
+def _adaptive_start(x: np.ndarray) -> tuple[float, float, float]:
+    """Centre, first envelope and first tooth period (samples) from the signal's first samples."""
+    head = np.asarray(x[:INIT_SAMPLES], dtype=np.float64)
+    low, high = np.percentile(head, [1.0, 99.0])
+    if not high > low:
+        raise IngestError(
+            "the pulse signal is flat (1st and 99th percentiles equal): no pulses to detect"
+        )
+    centre = 0.5 * float(low + high)  # mid-range: the median leans towards a tooth gap
+    amplitude = 0.5 * float(high - low)
+    above = head > centre
+    rises = np.flatnonzero(~above[:-1] & above[1:])
+    period = float(np.median(np.diff(rises))) if len(rises) > 2 else len(head) / 2.0
+    return centre, amplitude, max(period, 2.0)
+
+
 def auto_thresholds(signal: np.ndarray, hysteresis: float = DEFAULT_HYSTERESIS) -> tuple:
     """(lower, upper) thresholds about the centre of the 1st-99th percentile range of a signal."""
     step = max(1, len(signal) // 400_000)  # a subsample is plenty for percentiles
@@ -112,8 +172,11 @@ class EdgeDetector:
     """Streaming edge detection: feed chunks of a pulse signal, collect edge times.
 
     Memory is the chunk plus the edges (a few per tooth), so files larger than memory can be
-    processed chunk by chunk. Thresholds are fixed for the whole stream: give them, or they are
-    taken from the first chunk.
+    processed chunk by chunk. Given thresholds (``lower``, ``upper``) are fixed for the whole
+    stream; without them the thresholds follow the signal's envelope (:func:`_adaptive_edges`,
+    hysteresis ``ADAPTIVE_HYSTERESIS`` of the local amplitude about the centre of the first
+    samples), so pulses are neither lost nor added when the amplitude changes 50:1 with speed or
+    by an air gap's run-out.
     """
 
     def __init__(
@@ -129,7 +192,10 @@ class EdgeDetector:
         self.rate_hz = float(rate_hz)
         self.start_s = float(start_s)
         self.lower, self.upper, self.hysteresis = lower, upper, hysteresis
+        self.adaptive = lower is None or upper is None
         self._state, self._previous, self._last_cross = 1, np.inf, np.nan
+        self._env = self._period = self._centre = self._floor = 0.0
+        self._last_edge = np.nan
         self._samples = 0
         self._pieces: list[np.ndarray] = []
 
@@ -139,8 +205,9 @@ class EdgeDetector:
             chunk = chunk.astype(np.float64)
         if len(chunk) == 0:
             return
-        if self.lower is None or self.upper is None:
-            self.lower, self.upper = auto_thresholds(chunk, self.hysteresis)
+        if self.adaptive:
+            self._feed_adaptive(chunk)
+            return
         if not self.upper > self.lower:
             raise IngestError(
                 f"upper threshold {self.upper} must be above the lower threshold {self.lower}"
@@ -165,6 +232,38 @@ class EdgeDetector:
         self._pieces.append(out[:count].copy())
         self._samples += len(chunk)
 
+    def _feed_adaptive(self, chunk: np.ndarray) -> None:
+        if self._samples == 0:
+            self._centre, self._env, self._period = _adaptive_start(chunk)
+            self._floor = FLOOR_FRACTION * self._env
+            self._state = 1 if chunk[0] >= self._centre else 0
+            self._previous = float(chunk[0])
+        out = np.empty(len(chunk) // 2 + 2, dtype=np.float64)
+        (
+            count,
+            self._state,
+            self._previous,
+            self._last_cross,
+            self._env,
+            self._period,
+            self._last_edge,
+        ) = _adaptive_edges(
+            chunk,
+            float(self._centre),
+            float(ADAPTIVE_HYSTERESIS),
+            float(self._floor),
+            self._state,
+            float(self._previous),
+            float(self._last_cross),
+            float(self._env),
+            float(self._period),
+            float(self._last_edge),
+            float(self._samples),
+            out,
+        )
+        self._pieces.append(out[:count].copy())
+        self._samples += len(chunk)
+
     def edge_times_s(self) -> np.ndarray:
         samples = np.concatenate(self._pieces) if self._pieces else np.empty(0)
         return self.start_s + samples / self.rate_hz
@@ -180,10 +279,15 @@ def detect_edges(
 ) -> np.ndarray:
     """Rising-edge times [s] of a pulse signal sampled at ``rate_hz``.
 
-    ``threshold`` is (lower, upper) in the signal's unit; by default the centre of the 1st-99th
-    percentile range ± ``hysteresis`` × half that range.
+    ``threshold`` is (lower, upper) in the signal's unit, fixed; by default the thresholds follow
+    the signal's envelope (:class:`EdgeDetector`). ``threshold="fixed"`` takes fixed ones about
+    the centre of the 1st-99th percentile range ± ``hysteresis`` × half that range.
     """
-    lower, upper = threshold if threshold is not None else auto_thresholds(signal, hysteresis)
+    if isinstance(threshold, str):
+        if threshold != "fixed":
+            raise IngestError(f"threshold must be (lower, upper) or 'fixed', got {threshold!r}")
+        threshold = auto_thresholds(signal, hysteresis)
+    lower, upper = threshold if threshold is not None else (None, None)
     detector = EdgeDetector(rate_hz, start_s, lower, upper)
     detector.feed(signal)
     return detector.edge_times_s()
@@ -215,6 +319,8 @@ class SpeedResult:
     gaps_s: list[tuple[float, float]] = field(default_factory=list)
     tooth_spacing: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
+    reference_s: np.ndarray | None = None  # once-per-revolution marks: gap ends or index pulses
+    reference_tooth: int | None = None  # tooth (index into tooth_spacing) after the mark
 
     @property
     def start_s(self) -> float:
@@ -247,6 +353,7 @@ class _Repair:
     retimed: list[float]
     gaps: list[tuple[float, float]]
     unresolved: list[float]
+    span_dropouts: list[list[float]] = field(default_factory=list)  # per span: inserted edges
 
 
 def _repair_edges(times: np.ndarray, tolerance: float | None, max_fill: int, window: int):
@@ -294,6 +401,9 @@ def _repair_edges(times: np.ndarray, tolerance: float | None, max_fill: int, win
         pieces.append(inserted)
         flags.append(np.ones(len(inserted), dtype=bool))
         result.spans.append((first_new, pitches))
+        result.span_dropouts.append(
+            list(inserted[: len(inserted) - len(inner)]) if len(inserted) > len(inner) else []
+        )
         if len(inserted) > len(inner):
             result.dropouts += list(inserted[: len(inserted) - len(inner)])
         elif len(inserted) < len(inner):
@@ -310,11 +420,37 @@ def _repair_edges(times: np.ndarray, tolerance: float | None, max_fill: int, win
 
 
 def _respace(times: np.ndarray, spans: list[tuple[int, int]], spacing: np.ndarray) -> None:
-    """Place inserted edges by the teeth's relative pitch instead of evenly in time (in place)."""
+    """Place inserted edges by the teeth's pitch and the speed's trend (in place).
+
+    The time of an edge is a smooth function of the shaft angle: a cubic in angle fitted to the
+    three real edges either side of a span (by their pitches) gives the inserted edges, so the
+    speed keeps its slope across a missing-tooth gap or a dropout instead of standing still
+    (constant speed over the span, -0.3 % at each end of a 60-2 gap at 300 rpm/s). Without
+    enough neighbours, the edges divide the span by pitch, evenly in time.
+    """
     teeth = len(spacing)
+    n = len(times)
     for first, pitches in spans:
+        idx = first + np.arange(pitches + 1)
         pitch = spacing[(first + np.arange(pitches)) % teeth]
-        fraction = np.cumsum(pitch)[:-1] / pitch.sum()
+        inner_angle = np.cumsum(pitch)[:-1]
+        before = np.arange(max(0, first - 3), first)
+        after = np.arange(first + pitches + 1, min(n, first + pitches + 4))
+        if len(before) + len(after) >= 3:
+            known = np.concatenate((before, [first, first + pitches], after))
+            known.sort()
+            k = np.arange(known[0], known[-1] + 1)
+            angle = np.concatenate(([0.0], np.cumsum(spacing[k[:-1] % teeth])))
+            at = dict(zip(k.tolist(), angle.tolist(), strict=True))
+            x = np.array([at[j] for j in known]) - at[first]
+            y = times[known] - times[first]
+            scale = max(float(np.max(np.abs(x))), 1e-12)
+            coef = np.polyfit(x / scale, y, min(3, len(known) - 1))
+            placed = times[first] + np.polyval(coef, inner_angle / scale)
+            if np.all(np.diff(np.concatenate(([times[first]], placed, [times[idx[-1]]]))) > 0):
+                times[first + 1 : first + pitches] = placed
+                continue
+        fraction = inner_angle / pitch.sum()
         t0, t1 = times[first], times[first + pitches]
         times[first + 1 : first + pitches] = t0 + (t1 - t0) * fraction
 
@@ -391,6 +527,7 @@ def estimate_tooth_spacing(
     weights: np.ndarray | None = None,
     keep_orders: tuple[float, ...] | None = None,
     keep_harmonics: tuple[int, ...] | None = None,
+    allow_unmeasured: bool = False,
 ) -> np.ndarray | None:
     """Relative pitch of each tooth (mean 1) from edges whose tooth index is k mod ``teeth``.
 
@@ -431,10 +568,19 @@ def estimate_tooth_spacing(
     tooth = k % n
     sums = np.bincount(tooth[usable], weights=ratio[usable], minlength=n)
     counts = np.bincount(tooth[usable], minlength=n)
-    if counts.min() < 3:
+    measured = counts >= 3
+    if not measured.any() or (not allow_unmeasured and not measured.all()):
         return None
-    spacing = sums / counts
-    spacing = spacing / spacing.mean()
+    if measured.all():
+        spacing = sums / counts
+        spacing = spacing / spacing.mean()
+    else:
+        # the pitches of a missing-tooth gap are not measured one by one: they are taken as
+        # nominal, the measured teeth relative to their own mean (a bias common to every
+        # ratio, e.g. from the acceleration, must not pile up on the gap)
+        spacing = np.ones(n)
+        measured_ratio = sums[measured] / counts[measured]
+        spacing[measured] = measured_ratio / measured_ratio.mean()
     if keep_orders or keep_harmonics:
         pattern = np.fft.rfft(spacing - 1.0)
         harmonics = np.arange(len(pattern))
@@ -462,6 +608,8 @@ def edges_to_speed(
     shaft_ratio: float | None = None,
     engine_speed: tuple[np.ndarray, np.ndarray] | None = None,
     max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER,
+    missing: int = 0,
+    index_times_s: np.ndarray | None = None,
     tolerance: float | None = None,
     max_fill: int = 4,
     median_window: int = 9,
@@ -490,6 +638,11 @@ def edges_to_speed(
         estimate leaves alone every engine half order up to ``max_engine_order`` mapped onto
         this shaft (:func:`engine_harmonics`) and says which harmonics that keeps in a warning.
     max_engine_order : highest engine order of interest (default 12).
+    missing : teeth missing from the wheel (a 60−2 wheel: ``teeth=60, missing=2``): the gap,
+        once per revolution, is a reference mark, not a dropout; edges are placed in it by the
+        tooth pitch so the speed is right across it (``reference_s`` holds the gap ends).
+    index_times_s : times of a once-per-revolution index pulse: the reference marks; every
+        revolution between two must hold ``teeth`` edges (else a warning names it).
     tolerance : how far an interval's ratio to the running median of intervals may be from 1
         before it is irregular (default from the spread of the ratios, within 0.1 … 0.4).
     max_fill : up to this many consecutive missing pulses are bridged; more is a signal loss (NaN).
@@ -512,8 +665,19 @@ def edges_to_speed(
             "and duplicates dropped"
         )
         times = np.unique(times)
-    repair, tolerance = _repair_edges(times, tolerance, max_fill, median_window)
+    if not 0 <= int(missing) < teeth - 1:
+        raise IngestError(f"missing teeth must be 0 … {teeth - 2}, got {missing!r}")
+    missing = int(missing)
+    index_s = None
+    if index_times_s is not None:  # checked on the edges as measured, before any repair
+        index_s = _check_index(times, teeth - missing, np.asarray(index_times_s, float), warnings)
+    repair, tolerance = _repair_edges(
+        times, tolerance, max_fill, max(median_window, 2 * missing + 3)
+    )
+    reference_s = _reference_gaps(repair, teeth, missing, warnings) if missing else None
     times, synthetic, gaps = repair.times, repair.synthetic, repair.gaps
+    if repair.spans:
+        _respace(times, repair.spans, np.ones(teeth))  # follow the speed's trend
     dropouts, extra_times = np.asarray(repair.dropouts), np.asarray(repair.extras)
     if len(dropouts):
         warnings.append(
@@ -550,7 +714,9 @@ def edges_to_speed(
         keep_harmonics = _engine_keep(
             times, teeth, keep_orders, shaft_ratio, engine_speed, max_engine_order, warnings
         )
-        spacing = estimate_tooth_spacing(times, teeth, weights, keep_orders, keep_harmonics)
+        spacing = estimate_tooth_spacing(
+            times, teeth, weights, keep_orders, keep_harmonics, allow_unmeasured=missing > 0
+        )
         if spacing is not None and repair.spans:
             _respace(times, repair.spans, spacing)
             dropouts = times[synthetic][: len(dropouts)] if len(dropouts) else dropouts
@@ -614,6 +780,12 @@ def edges_to_speed(
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
+    reference_tooth = None
+    if index_s is not None:
+        reference_s = index_s
+    if reference_s is not None and len(reference_s):
+        first = int(np.searchsorted(times, reference_s[0] - 1e-9))
+        reference_tooth = first % teeth
     return SpeedResult(
         time_s=out_time,
         speed_rpm=speed_rpm,
@@ -625,7 +797,60 @@ def edges_to_speed(
         gaps_s=gaps,
         tooth_spacing=spacing,
         warnings=warnings,
+        reference_s=reference_s,
+        reference_tooth=reference_tooth,
     )
+
+
+def _reference_gaps(repair: _Repair, teeth: int, missing: int, warnings: list[str]) -> np.ndarray:
+    """Take the missing-tooth gaps out of the repaired spans' dropouts: they are the reference.
+
+    A gap is a repaired span of ``missing + 1`` pitches with no edge inside; the gaps of a wheel
+    come once per revolution, so they share one position modulo ``teeth`` in the repaired edge
+    list (the most common one; spans elsewhere stay dropouts). Returns the times of the first
+    edge after each gap.
+    """
+    candidates = [
+        i
+        for i, (first, pitches) in enumerate(repair.spans)
+        if pitches == missing + 1 and len(repair.span_dropouts[i]) == missing
+    ]
+    if not candidates:
+        warnings.append(
+            f"no {missing}-tooth gap found on this {teeth}-{missing} wheel: no reference mark"
+        )
+        return np.empty(0)
+    residues = np.array([repair.spans[i][0] % teeth for i in candidates])
+    mode = int(np.bincount(residues, minlength=teeth).argmax())
+    gaps = [i for i, r in zip(candidates, residues, strict=True) if r == mode]
+    inserted = {t for i in gaps for t in repair.span_dropouts[i]}
+    repair.dropouts = [t for t in repair.dropouts if t not in inserted]
+    revolutions = (len(repair.times) - 1) / teeth
+    if len(gaps) < revolutions - 1.5:
+        warnings.append(
+            f"the {teeth}-{missing} wheel's gap was found {len(gaps)} times in "
+            f"{revolutions:.1f} revolutions"
+        )
+    return np.array([repair.times[repair.spans[i][0] + repair.spans[i][1]] for i in gaps])
+
+
+def _check_index(
+    times: np.ndarray, teeth: int, index_s: np.ndarray, warnings: list[str]
+) -> np.ndarray:
+    """Index pulses as reference marks; each revolution between two must hold ``teeth`` edges
+    (the teeth present: 58 on a 60-2 wheel)."""
+    index_s = np.sort(index_s[(index_s >= times[0]) & (index_s <= times[-1])])
+    if len(index_s) < 2:
+        warnings.append("fewer than two index pulses within the edges: no revolution check")
+        return index_s
+    counts = np.diff(np.searchsorted(times, index_s))
+    wrong = np.flatnonzero(counts != teeth)
+    if len(wrong):
+        warnings.append(
+            f"{len(wrong)} of {len(counts)} revolutions between index pulses do not hold "
+            f"{teeth} edges (first from {index_s[wrong[0]]:.6f} s: {counts[wrong[0]]} edges)"
+        )
+    return index_s
 
 
 def _point_values(means: np.ndarray) -> np.ndarray:

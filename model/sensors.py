@@ -44,10 +44,22 @@ def pickup_signal(
     angle: np.ndarray,
     rate_hz: float,
     teeth: int,
-    amplitude_v: float = 1.0,
+    amplitude_v: float | np.ndarray = 1.0,
     errors: PickupErrors | None = None,
+    *,
+    missing: int = 0,
+    runout: float = 0.0,
+    runout_phase_rad: float = 0.0,
 ) -> np.ndarray:
-    """Voltage of a magnetic pickup [V] sampled at ``rate_hz`` from the shaft angle [rad]."""
+    """Voltage of a magnetic pickup [V] sampled at ``rate_hz`` from the shaft angle [rad].
+
+    ``teeth`` tooth positions per revolution; with ``missing`` the last ``missing`` of them are
+    absent (a 60−2 trigger wheel is ``teeth=60, missing=2``; the first tooth after the gap has
+    its rising zero crossing at angle 0 of each revolution), and over the gap the voltage has no
+    positive half-wave (no tooth passes; the negative ones stay, so the edge after the gap has
+    the shape of every other). ``runout`` is the air gap's relative amplitude change,
+    ``1 + runout cos(angle + runout_phase_rad)``. ``amplitude_v`` may vary per sample (an array).
+    """
     errors = errors or PickupErrors()
     rng = np.random.default_rng(errors.seed)
     speed = np.gradient(angle) * rate_hz
@@ -62,6 +74,12 @@ def pickup_signal(
         nxt = (tooth + 1) % teeth
         tooth_angle = tooth_angle - (offsets[tooth] * (1 - frac) + offsets[nxt] * frac)
     signal = amplitude_v * (np.abs(speed) / REFERENCE_SPEED) * np.sin(tooth_angle)
+    if runout:
+        signal = signal * (1.0 + runout * np.cos(angle + runout_phase_rad))
+    if missing:
+        position = np.floor(tooth_angle / (2 * math.pi)).astype(np.int64) % teeth
+        gap = position >= teeth - missing
+        signal[gap] = np.minimum(signal[gap], 0.0)  # no tooth passes: no positive half-wave
     for t_drop in errors.dropouts_s:
         # a missing pulse: one tooth period blanked from the first upward zero crossing after t
         i = round(t_drop * rate_hz)
@@ -76,3 +94,13 @@ def pickup_signal(
     if errors.noise_rms > 0:
         signal = signal + rng.normal(0.0, errors.noise_rms, len(signal))
     return signal
+
+
+def index_signal(
+    angle: np.ndarray, rate_hz: float, amplitude_v: float = 5.0, width_rev: float = 0.02
+) -> np.ndarray:
+    """A once-per-revolution index (reference) pulse [V]: high for ``width_rev`` of a revolution
+    from angle 0 of each revolution (``2π k``), low otherwise."""
+    del rate_hz  # the pulse is placed by angle; the rate is the caller's sampling
+    phase = np.mod(np.asarray(angle, dtype=float) / (2 * math.pi), 1.0)
+    return np.where(phase < width_rev, amplitude_v, 0.0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from torsion.ingest.errors import OrderLimitError
@@ -218,3 +220,135 @@ def test_csv_with_real_jitter_still_warns(tmp_path):
         comments="",
     )
     assert [w for w in read_sampled_csv(path).warnings if "not uniform" in w]
+
+
+# ----------------------------------------------------------------------------------------------
+# Pickups as they are (issue 12 point 4): 50:1 amplitude, air-gap run-out, missing teeth, index
+
+
+def _pickup_run(teeth, missing=0, duration=6.0, seed=4, noise=0.01):
+    """A pickup on a run-up 300 -> 2100 rpm (7:1 in speed, so in voltage) whose gain also grows
+    5:1 along the run (the air gap closing), with ±20 % air-gap run-out: 52:1 in amplitude, plus
+    noise at 1 % of the smallest amplitude. The shaft starts half a tooth before a tooth edge.
+    Truth: the analytic angle (closed form) and its derivative."""
+    from torsion.model.sensors import PickupErrors, pickup_signal
+
+    t = np.arange(int(RATE * duration)) / RATE
+    rpm0, rpm1 = 300.0, 2100.0
+    rpm = rpm0 + (rpm1 - rpm0) * t / duration
+    start = -np.pi / teeth
+    angle = start + 2 * np.pi / 60 * (rpm0 * t + 0.5 * (rpm1 - rpm0) * t**2 / duration)
+    gain = np.exp(np.log(6.0) * (t / duration - 1.0))  # 1/6 -> 1
+    amplitude = gain * rpm / 1000.0 * (1 + 0.2 * np.cos(angle + 0.7))
+    volts = pickup_signal(
+        angle,
+        RATE,
+        teeth,
+        amplitude_v=gain,
+        errors=PickupErrors(noise_rms=noise * amplitude.min(), seed=seed),
+        missing=missing,
+        runout=0.2,
+        runout_phase_rad=0.7,
+    )
+    return t, rpm, angle, volts.astype(np.float32), amplitude
+
+
+def test_adaptive_thresholds_lose_and_add_no_pulse_over_50_to_1():
+    t, rpm, angle, volts, amplitude = _pickup_run(TEETH)
+    assert amplitude.max() / amplitude.min() > 50  # the range of the issue
+    edges = detect_edges(volts, RATE)
+    # truth: one rising zero crossing per tooth, at angle 2π k / teeth
+    expected = np.interp(2 * np.pi * np.arange(0, int(angle[-1] * TEETH / (2 * np.pi)) + 1)
+                         / TEETH, angle, t)  # fmt: skip
+    assert len(edges) == len(expected)
+    # timing within 5 sigma of the noise's jitter: noise / slope of the voltage at the edge
+    sigma_v = 0.01 * amplitude.min()
+    slope = np.interp(expected, t, amplitude * 2 * np.pi * TEETH * rpm / 60)
+    assert np.max(np.abs(edges - expected) / (sigma_v / slope)) < 5.0
+    # the fixed thresholds of old lose the small pulses at the start
+    assert len(detect_edges(volts, RATE, threshold="fixed")) < len(expected)
+    result = edges_to_speed(edges, TEETH, out_rate_hz=2048)
+    assert not result.dropouts_s.size and not result.extra_pulses_s.size
+
+
+@pytest.mark.parametrize("teeth, missing", [(60, 2), (36, 1)])
+def test_missing_tooth_wheel_gap_is_a_reference_and_speed_is_right_across_it(teeth, missing):
+    # noise at 0.1 % of the smallest amplitude: timing jitter then costs < 0.03 % per tooth
+    t, rpm, angle, volts, _ = _pickup_run(teeth, missing, noise=0.001)
+    result = pulses_to_speed(volts, RATE, teeth, missing=missing, out_rate_hz=4096)
+    assert not result.dropouts_s.size and not result.extra_pulses_s.size
+    assert not [w for w in result.warnings if "missing pulses" in w or "extra" in w]
+    # one reference per revolution, at the first tooth after the gap: angle 2π k (truth)
+    revolutions = np.arange(1, int(angle[-1] / (2 * np.pi)) + 1)
+    marks = np.interp(2 * np.pi * revolutions, angle, t)
+    marks = marks[(marks > result.edge_times_s[0]) & (marks < result.edge_times_s[-1])]
+    assert len(result.reference_s) == len(marks)
+    # within half a sample: the voltage's slope changes at the gap's end (pickup_signal's model)
+    assert np.max(np.abs(result.reference_s - marks)) < 0.5 / RATE
+    inner = (result.time_s > 0.3) & (result.time_s < t[-1] - 0.3)
+    truth = np.interp(result.time_s[inner], t, rpm)
+    error = np.abs(result.speed_rpm[inner] / truth - 1)
+    assert np.max(error) < 1e-3
+    # right across the gaps too: the output samples within a gap of each mark
+    near = np.zeros(inner.sum(), bool)
+    for mark in result.reference_s:
+        near |= np.abs(result.time_s[inner] - mark) < 3 * 60 / (teeth * 300)
+    assert near.any() and np.max(error[near]) < 1e-3
+
+
+def test_index_channel_checks_every_revolution():
+    from torsion.model.sensors import index_signal
+
+    _, _, angle, volts, _ = _pickup_run(TEETH)
+    index = index_signal(angle + np.pi / TEETH, RATE)  # half a tooth before tooth 0's edge
+    index_edges = detect_edges(index, RATE, threshold=(1.0, 4.0))
+    edges = detect_edges(volts, RATE)
+    result = edges_to_speed(edges, TEETH, index_times_s=index_edges)
+    assert not [w for w in result.warnings if "revolutions between index" in w]
+    assert len(result.reference_s) == len(index_edges)
+    # one lost pulse: its revolution holds 59 edges, and the check names it
+    damaged = np.delete(edges, 1000)
+    checked = edges_to_speed(damaged, TEETH, index_times_s=index_edges)
+    named = [w for w in checked.warnings if "revolutions between index" in w]
+    assert len(named) == 1 and "1 of" in named[0] and "59 edges" in named[0]
+
+
+def test_manifest_60_minus_2_wheel_with_index_through_ingest(tmp_path):
+    # A flywheel 60-2 trigger wheel and a once-per-revolution index in a test log, ingested with
+    # a manifest giving teeth = 60, missing = 2, index = "crank_index". Truth: the run-up's
+    # closed form 900 + 300 t rpm; the gap gives no dropout warning.
+    import pandas as pd
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.testlog import write_testlog
+    from torsion.ingest.types import TestLog
+    from torsion.model.sensors import index_signal, pickup_signal
+
+    t = np.arange(int(RATE * 4)) / RATE
+    angle = 2 * np.pi / 60 * (900.0 * t + 150.0 * t**2) - np.pi / 60
+    volts = pickup_signal(angle, RATE, 60, missing=2, runout=0.2).astype(np.float32)
+    index = index_signal(angle + np.pi / 60, RATE).astype(np.float32)
+    log = TestLog(
+        "sim",
+        channels={
+            "flywheel": SampledChannel("flywheel", "V", 0.0, RATE, volts, {}),
+            "crank_index": SampledChannel("crank_index", "V", 0.0, RATE, index, {}),
+        },
+    )
+    source = tmp_path / "sim.mcap"
+    write_testlog(source, log)
+    manifest = tmp_path / "m.toml"
+    manifest.write_text(
+        "[campaign]\nname = 'x'\nspeed_rate_hz = 2048\n\n[[sensors]]\nchannel = 'flywheel'\n"
+        "teeth = 60\nmissing = 2\nindex = 'crank_index'\n\n[[files]]\npath = 'sim.mcap'\n"
+    )
+    from torsion.ingest.manifest import load_manifest
+
+    summary = ingest_batch(load_manifest(manifest), tmp_path / "out", progress=False)
+    assert summary["failures"] == [] and summary["runs"] == 1
+    text = json.dumps(summary)
+    assert "missing pulses" not in text and "revolutions between index" not in text, [
+        w for w in summary.get("warnings", []) if "flywheel" in w
+    ]
+    run = pd.read_csv(tmp_path / "out" / "runs" / "sim_r01.csv")
+    truth = 900.0 + 300.0 * run["time [s]"]
+    np.testing.assert_allclose(run["flywheel [rpm]"], truth, rtol=1e-3)
