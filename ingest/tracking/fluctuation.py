@@ -14,11 +14,25 @@ fluctuation. At 3.3 Hz a 2 Hz cutoff keeps 98 % of the fluctuation; at 32.5 Hz a
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .errors import TrackingError
 
 DEFAULT_TREND_CUTOFF_HZ = 2.0
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
+    from scipy import signal
+
+    return signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")
+
+
+def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
+    """A Butterworth low-pass as second-order sections, designed once per (order, cutoff, rate)."""
+    return _butter_sos(int(order), float(cutoff_hz), float(rate_hz)).copy()
 
 
 def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -> np.ndarray:
@@ -33,7 +47,7 @@ def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -
         )
     if len(speed_rpm) < 8:
         raise TrackingError(f"a speed needs at least 8 samples, found {len(speed_rpm)}")
-    sos = signal.butter(4, cutoff_hz, fs=rate_hz, output="sos")
+    sos = butter_sos(4, cutoff_hz, rate_hz)
     n = len(speed_rpm)
     pad = int(min(n - 1, round(3.0 * rate_hz / cutoff_hz)))
     fit = int(min(n, max(4, round(rate_hz / cutoff_hz))))

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import TrackingError
+from .fluctuation import butter_sos
 from .spectrum import correction_factors, format_amplitude, rms_lines, window_array
 
 DEFAULT_FRAME_SPAN_RPM = 40.0
@@ -337,7 +338,7 @@ def to_angle_domain(
     cutoff = 0.8 * (samples_per_rev / 2.0) * rpm_min / 60.0
     anti_alias_hz = None
     if cutoff < 0.9 * rate_hz / 2.0:
-        sos = signal.butter(8, cutoff, fs=rate_hz, output="sos")
+        sos = butter_sos(8, cutoff, rate_hz)
         x = signal.sosfiltfilt(sos, x)
         anti_alias_hz = cutoff
     n_rev = angle_rev[-1] - angle_rev[0]

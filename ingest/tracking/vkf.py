@@ -32,7 +32,7 @@ more noise.
 
 **Decimation.** When the sample rate is far above the highest order frequency, the fluctuation
 is low-passed (zero-phase Butterworth) and decimated by an integer factor before the solve so
-that about 4 samples remain per period of the highest order frequency plus band; envelopes are
+that about 3 samples remain per period of the highest order frequency plus band; envelopes are
 interpolated back to the full rate. This changes nothing in band and makes 51.2 kHz records
 cheap.
 """
@@ -44,12 +44,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import TrackingError
+from .fluctuation import butter_sos
 
 DEFAULT_FILTER_ORDER = 2
 # Samples kept per period of the highest order frequency plus band when decimating: with the
-# 8th-order anti-alias low-pass at 0.8 of the new Nyquist frequency the top of the band then
-# loses 0.05 % (twice (1 / 1.6)^16 / 2, zero phase).
-SAMPLES_PER_PERIOD = 4.0
+# 16th-order anti-alias low-pass at 0.9 of the new Nyquist frequency (1.35 × that top) the top
+# of the band loses 0.01 % (twice (1 / 1.35)^32 / 2, zero phase); what folds back lands near
+# the new Nyquist frequency, far from every order tracked.
+SAMPLES_PER_PERIOD = 3.0
+ANTI_ALIAS_ORDER = 16
 
 
 @dataclass
@@ -209,7 +212,7 @@ def vold_kalman(
     f_top = float(np.max(order_hz + band))
     q = max(1, int(rate_hz // (SAMPLES_PER_PERIOD * f_top))) if decimate else 1
     if q > 1:
-        sos = signal.butter(8, 0.8 * rate_hz / (2 * q), fs=rate_hz, output="sos")
+        sos = butter_sos(ANTI_ALIAS_ORDER, 0.9 * rate_hz / (2 * q), rate_hz)
         y_d = signal.sosfiltfilt(sos, y)[::q]
     else:
         y_d = y
