@@ -17,10 +17,9 @@ again only when asked to with different settings (compare ``result.tracking``).
 
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -194,7 +193,9 @@ class TrackingResult:
         """
         target = Path(folder_or_path)
         if target.suffix.lower() != ".json":
-            target = target / f"{_safe_name(self.run_name)}.json"
+            from torsion.fileio import safe_file_name
+
+            target = target / f"{safe_file_name(self.run_name or 'run')}.json"
         target.parent.mkdir(parents=True, exist_ok=True)
         arrays_path = target.with_suffix(".npz")
         arrays, layout = self._arrays()
@@ -202,9 +203,12 @@ class TrackingResult:
         payload["format"] = FORMAT
         payload["arrays"] = arrays_path.name
         payload["layout"] = json_clean(layout)
-        _atomic_write(arrays_path, lambda handle: np.savez(handle, **arrays), binary=True)
-        text = json.dumps(payload, indent=1, allow_nan=False) + "\n"
-        _atomic_write(target, lambda handle: handle.write(text), binary=False)
+        from torsion.fileio import write_atomic, write_text_atomic
+
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        write_atomic(arrays_path, buffer.getvalue())
+        write_text_atomic(target, json.dumps(payload, indent=1, allow_nan=False) + "\n")
         return target
 
     @classmethod
@@ -361,25 +365,6 @@ def _from_saved(payload: dict, arrays: dict[str, np.ndarray], where: str) -> Tra
         warnings=list(payload.get("warnings") or []),
         tracking=tracking,
     )
-
-
-def _safe_name(name: str) -> str:
-    out = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip(".")
-    return out or "run"
-
-
-def _atomic_write(path: Path, write, binary: bool) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        mode = {"mode": "wb"} if binary else {"mode": "w", "encoding": "utf-8"}
-        with os.fdopen(fd, **mode) as h:
-            write(h)
-            h.flush()
-            os.fsync(h.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _fmt(value: float, digits: int) -> str:
