@@ -62,10 +62,19 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
 
     rate = manifest.speed_rate_hz
     speeds: dict[str, Any] = {}
-    for name, channel in {**log.channels, **log.edges}.items():
+    everything = {**log.channels, **log.edges}
+    engine = _engine_channel(everything, manifest)
+    # the engine's speed first: the other shafts' ratios to it map the engine orders onto them
+    ordered = sorted(everything.items(), key=lambda item: item[0] != engine)
+    index_channels = {
+        str(m["index"]) for m in manifest.sensors.values() if m.get("index") is not None
+    }
+    for name, channel in ordered:
         meta = {**manifest.sensors.get(name, {}), **channel.meta}
         channel.meta = meta
         unit = getattr(channel, "unit", "edges")
+        if name in index_channels and meta.get("teeth") is None:
+            continue  # a once-per-revolution index: used by the sensor that names it
         source = meta.get("streamed_from")
         try:
             if source and unit == "rpm":
@@ -86,6 +95,11 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                 options = {k: meta[k] for k in ("keep_orders", "compensate") if k in meta}
                 if "calibration_s" in meta:
                     options["calibration_s"] = tuple(meta["calibration_s"])
+                options.update(_shaft_options(name, meta, engine, speeds))
+                if meta.get("missing"):
+                    options["missing"] = int(meta["missing"])
+                if meta.get("index") is not None:
+                    options["index_times_s"] = _index_edges(log, str(meta["index"]), name)
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
@@ -106,6 +120,50 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+ENGINE_PLACES = ("flywheel", "engine", "engine_speed")
+
+
+def _engine_channel(channels: dict[str, Any], manifest: Manifest) -> str | None:
+    """The channel that turns at engine speed (the flywheel, or an engine-speed signal)."""
+    for place in ENGINE_PLACES:
+        for name, channel in channels.items():
+            meta = {**manifest.sensors.get(name, {}), **getattr(channel, "meta", {})}
+            if name == place or meta.get("location") == place:
+                return name
+    return None
+
+
+def _index_edges(log, index: str, user: str) -> np.ndarray:
+    """Edge times of the once-per-revolution index channel ``index`` named by sensor ``user``."""
+    from .speed import detect_edges
+
+    channel = log.channels.get(index) or log.edges.get(index)
+    if channel is None:
+        raise IngestError(
+            f"sensor {user!r}: its index channel {index!r} is not in the log (channels: "
+            f"{', '.join([*log.channels, *log.edges])})"
+        )
+    if hasattr(channel, "edge_times_s"):
+        return np.asarray(channel.edge_times_s, dtype=np.float64)
+    return detect_edges(channel.data, channel.rate_hz, start_s=channel.start_s, threshold="fixed")
+
+
+def _shaft_options(name: str, meta: dict, engine: str | None, speeds: dict) -> dict[str, Any]:
+    """How a pulse sensor's shaft relates to the engine, for the tooth-spacing estimate.
+
+    The manifest's ``shaft_ratio`` (shaft speed / engine speed) if given; 1 for the engine's own
+    channel; else the engine speed computed before, from which the ratio is measured.
+    """
+    if "shaft_ratio" in meta:
+        return {"shaft_ratio": float(meta["shaft_ratio"])}
+    if name == engine:
+        return {"shaft_ratio": 1.0}
+    if engine is not None and engine in speeds:
+        reference = speeds[engine]
+        return {"engine_speed": (reference.time_s, reference.speed_rpm)}
+    return {}
 
 
 class _Resampled:
