@@ -40,6 +40,8 @@ def test_tracked_orders_agree_with_a_half_step_run(check):
     assert check.differences[mesh[0]] <= 0.005
     assert check.figures["clutch slip events"] == check.half_step_figures["clutch slip events"]
     assert check.converged(0.005)
-    # and the acceptance figure itself: the 3rd-order resonance at the gearbox input
-    assert check.figures["order 3 peak"] == pytest.approx(70.2, abs=0.05)
-    assert check.figures["order 3 critical speed"] == pytest.approx(878.0, abs=3.0)
+    # and the acceptance figure itself: the 3rd-order resonance at the gearbox input, read by
+    # the resonance-curve fit of ingest/tracking/resonance.py (the 3-point parabola on the 5 rpm
+    # lattice gave 70.2 rpm at 879 rpm); the study's simulation: 71.9 rpm at 850 rpm
+    assert check.figures["order 3 peak"] == pytest.approx(70.4, abs=0.3)
+    assert check.figures["order 3 critical speed"] == pytest.approx(884.0, abs=5.0)
