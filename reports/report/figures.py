@@ -55,6 +55,8 @@ class CaseJob:
     colormap_places: Sequence[str]
     natural_frequencies_hz: dict[str, float] = field(default_factory=dict)
     order: str = "3"
+    measured_json: str | None = None  # a saved TrackingResult (JSON + arrays) to load
+    simulated_json: str | None = None
 
 
 @dataclass
@@ -111,18 +113,44 @@ _TRACK_OPTIONS = (
 )
 
 
-def _track(csv_path: str, tracking: dict[str, Any] | None, channels: Sequence[str] | None):
-    """Track a run CSV with the settings of its tracking JSON (defaults without one)."""
+def _track(
+    csv_path: str,
+    tracking: dict[str, Any] | None,
+    channels: Sequence[str] | None,
+    saved: str | None = None,
+):
+    """The tracked run behind a figure: the saved result when its arrays hold the maps (a run is
+    tracked once), else the run CSV tracked with the settings of its tracking JSON (defaults
+    without one)."""
     from torsion.ingest.tracking.io import read_speed_csv
     from torsion.ingest.tracking.track import track_run
 
+    if saved and tracking and tracking.get("arrays"):
+        from torsion.ingest.tracking.result import TrackingResult
+
+        try:
+            result = TrackingResult.load(saved)
+        except ValueError:
+            result = None
+        if result is not None:
+            wanted = [c for c in (channels or result.channels) if c in result.channels]
+            if all(result.channels[c].frequency_map is not None for c in wanted):
+                return result
     settings = (tracking or {}).get("settings") or {}
     reference = (tracking or {}).get("reference") or settings.get("reference")
     run = read_speed_csv(csv_path, reference=reference)
-    options = {k: settings[k] for k in _TRACK_OPTIONS if settings.get(k) is not None}
-    orders = settings.get("orders") or [3.0]
     if channels is not None:
         channels = [c for c in channels if c in run.speeds_rpm]
+    if settings.get("tracking"):
+        # the very settings that tracked the run, maps on (the figures need them)
+        from torsion.ingest.tracking.settings import TrackingSettings
+
+        chosen = TrackingSettings.from_dict(settings["tracking"]).with_(
+            maps=True, channels=channels, keep_waveforms=False
+        )
+        return track_run(run, chosen)
+    options = {k: settings[k] for k in _TRACK_OPTIONS if settings.get(k) is not None}
+    orders = settings.get("orders") or [3.0]
     return track_run(run, orders=orders, method="map", channels=channels, **options)
 
 
@@ -137,6 +165,7 @@ def render_case(job: CaseJob) -> CaseOutput:
         "simulated": job.simulated,
     }
     results: dict[str, Any] = {}
+    saved = {"measured": job.measured_json, "simulated": job.simulated_json}
     for kind, csv_path in (("measured", job.measured_csv), ("simulated", job.simulated_csv)):
         if csv_path is None:
             continue
@@ -144,7 +173,8 @@ def render_case(job: CaseJob) -> CaseOutput:
         try:
             # Without a tracking JSON every channel is tracked (cuts and resonances are needed);
             # with one, only the colormap places.
-            result = _track(csv_path, tracking, None if tracking is None else job.colormap_places)
+            places = None if tracking is None else job.colormap_places
+            result = _track(csv_path, tracking, places, saved[kind])
         except (ValueError, OSError) as exc:
             warnings.append(f"{csv_path}: no colormap for {kind} run {job.run!r}: {exc}")
             continue

@@ -353,6 +353,8 @@ def build_report(
                 simulated=case.simulated,
                 colormap_places=list(colormap_places),
                 natural_frequencies_hz=natural,
+                measured_json=str(case.measured_json) if case.measured_json else None,
+                simulated_json=str(case.simulated_json) if case.simulated_json else None,
             )
         )
     pending = render_cases(jobs, workers)

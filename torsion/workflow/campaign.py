@@ -191,18 +191,15 @@ def track_job(job) -> str | None:
     from torsion.ingest.tracking import track_run
     from torsion.ingest.tracking.errors import TrackingError
     from torsion.ingest.tracking.io import read_speed_csv
-    from torsion.model.io import write_json
 
     csv_path, out, settings_dict = job
     settings = TrackingSettings.from_dict(settings_dict)
     try:
         run = read_speed_csv(csv_path)
-        result = track_run(run, **settings.kwargs())
+        result = track_run(run, settings)
     except (TrackingError, ValueError) as exc:
         return str(exc)
-    payload = result.to_json_dict()
-    payload["settings"] = {**payload.get("settings", {}), "tracking": settings.to_dict()}
-    write_json(out, payload)
+    result.save(out)  # <run>.json with its settings + <run>.npz: loaded, never re-tracked
     return None
 
 
