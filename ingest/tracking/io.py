@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..types import Run
+from ingest.types import Run
 from .errors import SpeedFileError
 
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*\[\s*(?P<unit>[^\[\]]+?)\s*\]\s*$")
@@ -100,7 +100,7 @@ def read_speed_csv(path: str | Path, reference: str | None = None) -> Run:
             f"{path}, line {_line_of(body, i, first_data_line)}, column 1: time must increase; "
             f"found {time_s[i]!r} s after {time_s[i - 1]!r} s"
         )
-    from ..sampled import printed_resolution, uniform_rate
+    from ingest.sampled import printed_resolution, uniform_rate
 
     rows = [line for line in body[:1000] if line.strip()]
     resolution = printed_resolution(_split(line, delimiter)[0] for line in rows)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..types import Run
+from ingest.types import Run
 from .fluctuation import reference_angle_rev
 
 

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..types import Run
+from ingest.types import Run
 from .errors import TrackingError
 from .fluctuation import clutch_relative_speed, reference_angle_rev, rms, speed_trend
 from .maps import (
