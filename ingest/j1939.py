@@ -59,7 +59,7 @@ def pgn_from_id(arbitration_id: np.ndarray | int) -> np.ndarray | int:
 
 def workbench_dbc_path() -> Path:
     """Path of the J1939 DBC that ships with the workbench."""
-    return Path(str(resources.files("ingest") / "data" / WORKBENCH_DBC))
+    return Path(str(resources.files("torsion.ingest") / "data" / WORKBENCH_DBC))
 
 
 @lru_cache(maxsize=8)

@@ -1,0 +1,234 @@
+"""Shuffle frequency and damping from a tip-in: a damped oscillation fitted by matrix pencil.
+
+The shuffle is the lowest flexible mode of the driveline: the engine and gearbox swing against
+the vehicle on the half-shafts and tyres (study, Figures 8 and 14: 3.4 Hz in 10th gear). A
+throttle step (tip-in) excites it; it then rings down while the torque is held. The ringing is
+clearest in the speed difference across the driveline,
+
+    d(t) = n_engine(t) − i · n_wheel_side(t),
+
+with ``i`` the ratio of the two speeds, taken from the data (their median ratio over the
+segment: ingest does not know the model's gear ratios). ``d`` is low-passed (zero-phase
+Butterworth, ``cutoff_hz``), decimated to ``fit_rate_hz`` and, from ``settle_s`` after the
+throttle step ends, fitted by the matrix pencil method (Hua & Sarkar, IEEE Trans. ASSP 38 (1990)
+814) with ``model_order`` poles: a constant (the new mean twist), slow real poles (the
+turbocharger's torque build-up, the vehicle's acceleration) and the oscillation. The shuffle is
+the complex pole pair inside ``band_hz`` with the largest amplitude.
+
+Quality: ``r2`` = 1 − residual energy / energy of the oscillation-free-mean signal of the
+reconstruction from all poles, and the number of cycles in the window. An estimate with
+``r2 < min_r2``, fewer than ``min_cycles`` cycles, no pole pair in the band, or a damping ratio
+outside ``(0, max_zeta)`` is not returned: :func:`shuffle_estimate` gives ``None`` and the reason
+in ``warnings``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+WHEEL_SIDE = ("gearbox_output", "middle_axle", "rear_axle")
+ENGINE_SIDE = ("flywheel", "engine_speed", "gearbox_input")
+
+
+@dataclass(frozen=True)
+class ShuffleEstimate:
+    """``frequency_hz`` is the undamped natural frequency |s|/2π (what a modal analysis gives);
+    ``damped_hz`` the ringing frequency seen in the data."""
+
+    frequency_hz: float
+    damped_hz: float
+    damping_ratio: float
+    amplitude_rpm: float
+    r2: float
+    cycles: float
+    sigma_hz: float
+    sigma_zeta: float
+    channels: tuple[str, str]
+    ratio: float
+
+
+def damped_poles(x: np.ndarray, rate_hz: float, model_order: int, pencil: float = 0.4):
+    """Matrix pencil: continuous-time poles ``s`` and complex amplitudes of ``x`` (uniform).
+
+    ``x[k] ≈ Σ a_i exp(s_i k / rate)``; the pencil parameter ``L = pencil × N``; the model
+    order ``model_order`` poles (the rank of the SVD truncation).
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    big_l = max(model_order + 1, int(pencil * n))
+    big_l = min(big_l, n - model_order - 1)
+    if big_l <= model_order:
+        raise ValueError("too few samples for the matrix pencil")
+    y = np.lib.stride_tricks.sliding_window_view(x, big_l + 1)  # (N-L, L+1)
+    _, _, vh = np.linalg.svd(y, full_matrices=False)
+    v = vh[:model_order].conj().T  # (L+1, M)
+    v1, v2 = v[:-1], v[1:]
+    z = np.linalg.eigvals(np.linalg.pinv(v1) @ v2)
+    z = z[np.abs(z) > 1e-12]
+    basis = z[None, :] ** np.arange(n)[:, None]
+    amps, *_ = np.linalg.lstsq(basis, x.astype(complex), rcond=None)
+    s = np.log(z) * rate_hz
+    fit = (basis @ amps).real
+    return s, amps, fit
+
+
+def fit_damped_oscillation(
+    t: np.ndarray,
+    x: np.ndarray,
+    band_hz: tuple[float, float] = (1.0, 10.0),
+    model_order: int = 6,
+) -> dict | None:
+    """Frequency, damping ratio, amplitude and fit quality of the dominant damped oscillation
+    of ``x(t)`` in ``band_hz`` (matrix pencil; see the module doc). ``None`` if there is none."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if len(t) < 4 * model_order:
+        return None
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    s, amps, fit = damped_poles(x, rate, model_order)
+    freq = np.abs(s.imag) / (2 * math.pi)
+    inside = np.flatnonzero((freq >= band_hz[0]) & (freq <= band_hz[1]) & (s.imag > 0))
+    if not len(inside):
+        return None
+    best = inside[int(np.argmax(np.abs(amps[inside])))]
+    pole = s[best]
+    omega_n = abs(pole)
+    zeta = -pole.real / omega_n
+    resid = x - fit
+    centred = x - np.mean(x)
+    r2 = 1.0 - float(resid @ resid) / max(float(centred @ centred), 1e-300)
+    # the oscillation alone against the residual: its share of the signal's variance
+    k = np.arange(len(x))
+    z = np.exp(pole / rate)
+    osc = 2.0 * (amps[best] * z**k).real
+    return {
+        "damped_hz": float(pole.imag / (2 * math.pi)),
+        "frequency_hz": float(omega_n / (2 * math.pi)),
+        "natural_hz": float(omega_n / (2 * math.pi)),
+        "damping_ratio": float(zeta),
+        "amplitude": float(2.0 * abs(amps[best])),
+        "r2": r2,
+        "cycles": float(pole.imag / (2 * math.pi) * (t[-1] - t[0])),
+        "damped": float(pole.imag / (2 * math.pi)),
+        "oscillation_rms": float(np.sqrt(np.mean(osc**2))),
+        "residual_rms": float(np.sqrt(np.mean(resid**2))),
+        "duration_s": float(t[-1] - t[0]),
+    }
+
+
+def _pick(speeds: dict, names: tuple[str, ...]) -> str | None:
+    return next((n for n in names if n in speeds), None)
+
+
+def shuffle_estimate(
+    time_s,
+    speeds_rpm: dict,
+    step_end_s: float,
+    stop_s: float | None = None,
+    *,
+    settle_s: float = 0.1,
+    window_s: float = 2.0,
+    cutoff_hz: float = 10.0,
+    fit_rate_hz: float = 64.0,
+    band_hz: tuple[float, float] = (1.0, 9.0),
+    model_order: int = 8,
+    min_r2: float = 0.9,
+    min_cycles: float = 2.0,
+    max_zeta: float = 0.6,
+    where: str = "",
+    warnings: list | None = None,
+) -> ShuffleEstimate | None:
+    """The shuffle of one tip-in segment (see the module doc), or ``None`` with a warning.
+
+    ``time_s`` and ``speeds_rpm`` (name → rpm) on one uniform time base; ``step_end_s`` is when
+    the throttle step ends (the pedal reaches its held value), ``stop_s`` when the pedal is
+    released (default: the end of the data). The fit covers ``[step_end_s + settle_s,
+    min(stop_s, step_end_s + settle_s + window_s)]``. The frequency reported is the undamped natural one
+    (|s|/2π, comparable with a modal analysis), ``damped_hz`` the observed ringing; σ from the residual (Cramér-Rao of one exponentially damped sinusoid in
+    white noise, Yao & Pandit IEEE TSP 43 (1995) 1010, at least 0.5 % of it).
+    """
+    from scipy.signal import butter, resample_poly, sosfiltfilt
+
+    warnings = warnings if warnings is not None else []
+    label = f"{where}: " if where else ""
+    t = np.asarray(time_s, dtype=float)
+    engine = _pick(speeds_rpm, ENGINE_SIDE)
+    wheel = _pick(speeds_rpm, WHEEL_SIDE)
+    if engine is None or wheel is None or len(t) < 16:
+        warnings.append(
+            f"{label}shuffle needs an engine-side ({'/'.join(ENGINE_SIDE)}) and a wheel-side "
+            f"({'/'.join(WHEEL_SIDE)}) speed; none estimated"
+        )
+        return None
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    n_eng = np.asarray(speeds_rpm[engine], dtype=float)
+    n_whl = np.asarray(speeds_rpm[wheel], dtype=float)
+    ok = np.isfinite(n_eng) & np.isfinite(n_whl) & (np.abs(n_whl) > 1.0)
+    if ok.sum() < 16:
+        warnings.append(f"{label}no valid {engine}/{wheel} speeds; no shuffle estimate")
+        return None
+    ratio = float(np.median(n_eng[ok] / n_whl[ok]))
+    d = np.interp(t, t[ok], n_eng[ok] - ratio * n_whl[ok])
+    sos = butter(6, cutoff_hz, fs=rate, output="sos")
+    d = sosfiltfilt(sos, d - d[0])
+    down = max(1, round(rate / fit_rate_hz))
+    d_low = resample_poly(d, 1, down, padtype="line") if down > 1 else d
+    rate_low = rate / down
+    t_low = t[0] + np.arange(len(d_low)) / rate_low
+    stop = t[-1] if stop_s is None else min(stop_s, t[-1])
+    lo = step_end_s + settle_s
+    hi = min(stop, lo + window_s)
+    keep = (t_low >= lo) & (t_low <= hi)
+    if keep.sum() < 4 * model_order:
+        warnings.append(
+            f"{label}tip-in window {lo:.2f}-{hi:.2f} s is too short for a shuffle fit; none "
+            "estimated"
+        )
+        return None
+    fit = fit_damped_oscillation(t_low[keep], d_low[keep], band_hz, model_order)
+    if fit is None:
+        warnings.append(
+            f"{label}no damped oscillation in {band_hz[0]:g}-{band_hz[1]:g} Hz after the "
+            "tip-in; no shuffle target"
+        )
+        return None
+    reasons = []
+    if fit["r2"] < min_r2:
+        reasons.append(f"fit quality r2 {fit['r2']:.2f} < {min_r2:g}")
+    if fit["cycles"] < min_cycles:
+        reasons.append(f"{fit['cycles']:.1f} cycles < {min_cycles:g}")
+    if not 0.0 < fit["damping_ratio"] < max_zeta:
+        reasons.append(f"damping ratio {fit['damping_ratio']:.2f} outside (0, {max_zeta:g})")
+    if reasons:
+        warnings.append(
+            f"{label}shuffle estimate {fit['frequency_hz']:.2f} Hz rejected ("
+            + "; ".join(reasons)
+            + "): no shuffle target"
+        )
+        return None
+    n = int(keep.sum())
+    snr = fit["oscillation_rms"] / max(fit["residual_rms"], 1e-12)
+    omega = 2 * math.pi * fit["frequency_hz"]
+    alpha = fit["damping_ratio"] * omega
+    # Cramér-Rao bound of frequency / decay rate for a damped sinusoid (approximate form):
+    # var(ω) ≈ var(α) ≈ 2 α³ T³ ... reduces to ~ 1/(SNR² n) × (rate·α)² scale; kept simple:
+    # σ_ω = rate_low / (snr · n^1.5) · (1 + α·T)
+    duration = fit["duration_s"]
+    sig_w = rate_low / (snr * n**1.5) * (1.0 + alpha * duration) * math.sqrt(12.0)
+    sigma_hz = max(0.005 * fit["frequency_hz"], sig_w / (2 * math.pi))
+    sigma_zeta = max(0.05 * fit["damping_ratio"], sig_w / omega)
+    return ShuffleEstimate(
+        frequency_hz=fit["frequency_hz"],
+        damped_hz=fit["damped_hz"],
+        damping_ratio=fit["damping_ratio"],
+        amplitude_rpm=fit["amplitude"],
+        r2=fit["r2"],
+        cycles=fit["cycles"],
+        sigma_hz=sigma_hz,
+        sigma_zeta=sigma_zeta,
+        channels=(engine, wheel),
+        ratio=ratio,
+    )
