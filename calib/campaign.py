@@ -78,7 +78,7 @@ CASE_COLUMNS = [
 @dataclass
 class Settings:
     method: str = "lsq"
-    fidelity: str = "modal"
+    fidelity: str = "corrected"
     seed: int = 0
     population: int = 30
     iterations: int | None = None
@@ -89,6 +89,8 @@ class Settings:
     workers: int | None = None
     resume: bool = False
     quiet: bool = False
+    outer_iterations: int = 6  # corrected: at most this many re-simulations
+    outer_tolerance: float = 1e-3  # corrected: stop when no parameter moves by more (relative)
 
     def options(self) -> dict:
         return {"population": self.population, "iterations": self.iterations}
@@ -269,7 +271,7 @@ def calibrate(
     free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
-    parallel = settings.fidelity != "modal" or executor.kind == "dask"
+    parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
     try:
         return _run(
             base,
@@ -333,9 +335,20 @@ def _run(
         f"{len(models)} case(s), {len(targets.observations)} target(s); fidelity "
         f"{settings.fidelity}, method {settings.method}; free: "
         f"{', '.join(f.describe() for f in free)}; evaluations on {executor.describe()}"
-        + ("" if parallel else " (serial in this process: modal)")
+        + ("" if parallel else " (surrogate evaluations serial in this process)")
     )
-    before = joint.predictions(joint.z0)
+    outer = None
+    if settings.fidelity == "corrected":
+        outer = space_mapping(base, free, models, settings, executor, report)
+        joint = Objective(base, free, models, executor, parallel)
+        before = np.asarray(outer["before"], dtype=float)
+        for name in outer["failed"]:
+            warnings.append(
+                f"{name}: the nonlinear like-for-like prediction failed; its targets use the "
+                "linear model without a correction"
+            )
+    else:
+        before = joint.predictions(joint.z0)
     context = {
         "base": base,
         "targets": targets,
@@ -352,6 +365,7 @@ def _run(
         "case_fits": {},
         "joint": None,
         "executor": executor.describe(),
+        "outer": outer,
     }
     # ---- per-case fits ----------------------------------------------------------------------
     if settings.fits in ("both", "cases") and len(models) > 1:
@@ -399,11 +413,90 @@ def _run(
             context["joint"] = _joint_fit(joint, settings, state_dir, fingerprint, report, context)
             state.save(context["joint"])
     result = write_outputs(context, status="done")
+    if result["quality"]["warning"]:
+        warnings.append(f"fit quality: {result['quality']['warning']}")
+        result = write_outputs(context, status="done")
+        report(f"WARNING fit quality: {result['quality']['warning']}")
     report(
         f"done: cost {result.get('cost_before', math.nan):.4g} -> "
         f"{result.get('cost', math.nan):.4g}; wrote {out_dir}"
     )
     return result
+
+
+def space_mapping(base, free, models, settings: Settings, executor, report) -> dict:
+    """The corrected surrogate's outer loop (output space mapping, zeroth order).
+
+    At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
+    the executor; a process pool keeps its workers, and their compiled kernel, across
+    iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case;
+    ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k``. It stops when no parameter moves by
+    more than ``settings.outer_tolerance`` (relative; then the corrections are refreshed at the
+    final point, so the surrogate equals the nonlinear prediction there) or after
+    ``settings.outer_iterations`` re-simulations. At a fixed point whose residuals vanish the
+    nonlinear model matches the targets: the linear model only has to point the way.
+    """
+    from .predict import correction_task
+
+    probe = Objective(base, free, models)
+    x = probe.values(probe.z0)
+    scale = np.where(probe.reference != 0, probe.reference, 1.0)
+    history, failed = [], set()
+    before = None
+    started = time.perf_counter()
+
+    def refresh(values):
+        results = executor.map(correction_task, [(base, free, values, m) for m in models])
+        nls = []
+        for model, (nl, lin) in zip(models, results, strict=True):
+            corr = nl - lin
+            bad = ~np.isfinite(corr)
+            if bad.any():
+                failed.add(model.case.name)
+            model.corrections = np.where(bad, 0.0, corr)
+            nls.append(nl)
+        return np.concatenate(nls) if nls else np.zeros(0)
+
+    nl = refresh(x)
+    before = nl
+    change = math.inf
+    for k in range(1, max(1, settings.outer_iterations) + 1):
+        obj = Objective(base, free, models)
+        obj.z0 = np.clip(x / scale, obj.lower, obj.upper)
+        outcome = optimise(obj, settings.method, settings.seed, settings.options())
+        x_new = obj.values(outcome.z)
+        change = float(np.max(np.abs(x_new - x) / np.maximum(np.abs(x), 1e-12 * scale)))
+        x = x_new
+        nl = refresh(x)
+        cost = float(np.sum(((nl - obj.y) / obj.sigma)[np.isfinite(nl)] ** 2))
+        history.append(
+            {
+                "iteration": k,
+                "values": x.tolist(),
+                "relative_change": change,
+                "cost_nonlinear": cost,
+                "elapsed_s": time.perf_counter() - started,
+            }
+        )
+        text = ", ".join(
+            f"{f.name} {_fmt_value(free, f.name, v)}" for f, v in zip(free, x, strict=True)
+        )
+        report(
+            f"[outer {k}] corrected surrogate: {text}; change {change:.2e}; nonlinear cost "
+            f"{cost:.4g} ({time.perf_counter() - started:.1f} s)"
+        )
+        if change < settings.outer_tolerance:
+            break
+    return {
+        "iterations": len(history),
+        "converged": change < settings.outer_tolerance,
+        "history": history,
+        "before": before.tolist(),
+        "after_nonlinear": nl.tolist(),
+        "values": x.tolist(),
+        "failed": sorted(failed),
+        "elapsed_s": time.perf_counter() - started,
+    }
 
 
 def _fmt_value(free, name, value) -> str:
@@ -530,7 +623,7 @@ def _json_cases(rows: list[dict]) -> list[dict]:
         }
         if r["location"]:
             entry["location"] = r["location"]
-        suffix = "hz" if r["unit"] == "Hz" else "rpm"
+        suffix = {"Hz": "hz", "1": "ratio"}.get(r["unit"], "rpm")
         entry.update(
             {
                 f"target_{suffix}": r["target"],
@@ -687,6 +780,10 @@ def write_outputs(context, status: str) -> dict:
         {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
         for fit in context["case_fits"].values()
     ]
+    result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
+    if context.get("outer"):
+        outer = context["outer"]
+        result["outer"] = {k: v for k, v in outer.items() if k not in ("before",)}
     result.update(
         {
             "free": [f.describe() for f in free],
@@ -733,6 +830,61 @@ def write_outputs(context, status: str) -> dict:
         )
     write_json(out_dir / "calibration.json", result)
     return result
+
+
+QUALITY_LIMIT = 3.0  # χ²/dof above which a fit is flagged
+
+
+def fit_quality(rows, chi2_per_dof, parameters) -> dict:
+    """``{"chi2_per_dof", "warning", "worst", "at_bound"}``: the fit's honesty block (the report
+    shows a badge from it). ``worst``: the three targets with the largest |residual| after."""
+    ranked = sorted(
+        (r for r in rows if math.isfinite(r["residual_after"])),
+        key=lambda r: -abs(r["residual_after"]),
+    )
+    worst = [
+        {
+            "case": r["case"],
+            "target": _row_label(r),
+            "measured": r["target"],
+            "predicted": r["after"],
+            "unit": r["unit"],
+            "residual_sigma": r["residual_after"],
+        }
+        for r in ranked[:3]
+    ]
+    at_bound = [n for n, p in parameters.items() if p.get("at_bound")]
+    problems = []
+    if chi2_per_dof is not None and chi2_per_dof > QUALITY_LIMIT:
+        problems.append(
+            f"chi2/dof {chi2_per_dof:.3g} > {QUALITY_LIMIT:g}: the model does not explain the "
+            "targets within their sigmas (worst: "
+            + "; ".join(
+                f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in worst
+            )
+            + ")"
+        )
+    if at_bound:
+        problems.append(f"at a bound: {', '.join(at_bound)} (widen --bounds or check the data)")
+    return {
+        "chi2_per_dof": chi2_per_dof,
+        "limit": QUALITY_LIMIT,
+        "warning": "; ".join(problems) or None,
+        "worst": worst,
+        "at_bound": at_bound,
+    }
+
+
+def _row_label(row) -> str:
+    if row["quantity"] == "frequency":
+        return f"{row['mode']} frequency"
+    if row["quantity"] == "damping":
+        return f"{row['mode']} damping ratio"
+    if row["quantity"] == "amplitude":
+        return f"order {row['order']:g} peak at {row['location']}"
+    if row["quantity"] == "critical_speed":
+        return f"order {row['order']:g} critical speed"
+    return row["quantity"]
 
 
 def _prior_cost(free, values) -> float:

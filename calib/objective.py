@@ -23,10 +23,11 @@ from .free import FreeParameter, apply, start_vector
 from .predict import CaseModel, evaluate_task, predict
 
 PENALTY = 100.0
-DIFF_STEP = {"modal": 1e-4, "response": 1e-3, "nonlinear": 2e-2}
+MIN_SENSITIVITY = 1.0  # residual norm per 100 % change for a parameter to count as determined
+DIFF_STEP = {"modal": 1e-4, "response": 1e-3, "nonlinear": 2e-2, "corrected": 1e-3}
 # least-squares termination (relative step and cost change): a simulated run-up tracked on a
 # 5 rpm grid does not resolve changes below about 1e-3
-TOLERANCE = {"modal": 1e-8, "response": 1e-6, "nonlinear": 1e-3}
+TOLERANCE = {"modal": 1e-8, "response": 1e-6, "nonlinear": 1e-3, "corrected": 1e-6}
 
 
 class BaseObjective:
@@ -248,7 +249,9 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
     """Indices of the free parameters the data residuals determine, taken in ``order``.
 
     A parameter is kept when a 100 % change of it moves the σ-weighted residuals by at least
-    0.1 (norm), and adding its (normalised) Jacobian column keeps the smallest singular value
+    ``MIN_SENSITIVITY`` (norm; 1: the targets determine it to better than its own size,
+    so a case does not drive a parameter it hardly sees to a bound), and adding its
+    (normalised) Jacobian column keeps the smallest singular value
     of the kept columns above 1e-3 of the largest. Used for per-case fits and the default free
     set (one clutch-mode frequency cannot tell a damper stiffness from a half-shaft factor).
     """
@@ -260,7 +263,7 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
     kept: list[int] = []
     for j in order:
         norm = float(np.linalg.norm(jac[:, j]))
-        if norm < 0.1:
+        if norm < MIN_SENSITIVITY:
             continue
         cols = [*kept, j]
         a = jac[:, cols] / np.linalg.norm(jac[:, cols], axis=0)

@@ -9,9 +9,19 @@
   frequency, critical speed and peak amplitude of the order's resonance at each place, as the
   tracking reads them from a measured run-up. The shuffle frequency stays modal (no engine
   order reaches 3 Hz in the speed range).
-- ``nonlinear``: a full run-up of the nonlinear model (:mod:`model.nonlinear`), tracked with the
-  same tracking code as the measured runs (:func:`ingest.tracking.track_speeds`), the shuffle
-  read from the simulated run's start like a measured one; the clutch relative RMS as well.
+- ``nonlinear``: like for like. Each case is simulated under its measured run's conditions
+  (gear, load, throttle; a run-up from below the measured start speed, cut at the measured start
+  and end speeds; a tip-in with the measured creep speed, pedal ramp and hold), brought to the
+  measured run's sample rate by anti-alias decimation (:func:`scipy.signal.resample_poly` from a
+  simulation rate of at least four times it), and tracked with exactly the
+  :class:`~torsion.ingest.tracking.settings.TrackingSettings` that tracked the measurement
+  (stored in the :class:`~calib.targets.Case`); a tip-in goes through the same shuffle estimator
+  (:func:`torsion.ingest.shuffle.shuffle_estimate`) as the measured one.
+- ``corrected`` (the default of ``torsion calibrate``): the linear model (modal frequencies and
+  damping, order-response amplitudes) plus a per-target correction, the difference between the
+  like-for-like nonlinear prediction and the linear one at the last outer iterate
+  (:mod:`calib.campaign` iterates: fit the corrected surrogate, re-simulate, update, until the
+  parameters stop moving). Fast like the linear model, unbiased like the nonlinear one.
 
 A prediction that cannot be made (no such mode, a diverged simulation) is ``nan``; the objective
 turns it into a large residual.
@@ -24,9 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .targets import Case, Observation, shuffle_frequency
+from .targets import Case, Observation
 
-FIDELITIES = ("modal", "response", "nonlinear")
+FIDELITIES = ("modal", "response", "nonlinear", "corrected")
 RESPONSE_RPM_STEP = 5.0  # rpm lattice of the order response (the tracking's increment)
 RESPONSE_WINDOW = (0.75, 1.15)  # around the modal crossing; widened when the peak is at an edge
 ENGINE_RPM_RANGE = (500.0, 2400.0)
@@ -34,10 +44,14 @@ SIMULATION_RATE_HZ = 1024.0  # output rate of simulated runs (order 3 at 2000 rp
 MAX_SIMULATED_RPM = 2000.0
 
 SUPPORTED = {
-    "modal": {"frequency", "critical_speed"},
-    "response": {"frequency", "critical_speed", "amplitude"},
-    "nonlinear": {"frequency", "critical_speed", "amplitude", "clutch_rms"},
+    "modal": {"frequency", "critical_speed", "damping"},
+    "response": {"frequency", "critical_speed", "amplitude", "damping"},
+    "nonlinear": {"frequency", "critical_speed", "amplitude", "clutch_rms", "damping"},
+    "corrected": {"frequency", "critical_speed", "amplitude", "damping"},
 }
+MIN_SIMULATION_FACTOR = 4.0  # simulate at >= 4x the measured rate, then decimate (anti-alias)
+RUN_UP_LEAD_RPM = 40.0  # the simulated run-up starts this far below the measured start speed
+TIP_IN_AT_S = 0.5  # the simulated tip-in starts here (steady creep before)
 
 
 def supports(fidelity: str, obs: Observation) -> bool:
@@ -54,13 +68,17 @@ class CaseModel:
     tracking: str = "map"
     end_rpm: float = 0.0  # nonlinear: end of the simulated run-up (set by ``prepare``)
     orders: tuple[float, ...] = field(default=(3.0,))
+    corrections: np.ndarray | None = None  # corrected: nonlinear − linear, per observation
 
     def prepare(self, params) -> None:
         """Fix the simulated run-up's end from the initial model: 40 % past the modal crossing
         (not beyond the measured run's end), or the measured run's end when an RMS over the run
         is a target."""
         self.orders = tuple(sorted({o.order for o in self.observations})) or (3.0,)
-        if self.fidelity != "nonlinear":
+        if self.fidelity not in ("nonlinear", "corrected"):
+            return
+        if self.case.end_rpm > self.case.start_rpm or self.case.kind == "tip_in":
+            self.end_rpm = float(self.case.end_rpm)  # like for like: the measured run's end
             return
         if any(o.quantity == "clutch_rms" for o in self.observations):
             self.end_rpm = self.case.end_rpm or MAX_SIMULATED_RPM
@@ -206,81 +224,240 @@ def response_peaks(params, case: Case, orders) -> tuple[dict, float, float]:
     return out, f_clutch, f_shuffle
 
 
-def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
-    """A nonlinear run-up of ``case`` tracked like a measured run: peaks per place, RMS, shuffle."""
-    from torsion.ingest.tracking import track_speeds
-    from torsion.model.nonlinear import Scenario, Simulator
+def tracking_settings(case: Case, orders, tracking: str = "map"):
+    """The settings that tracked the case's measured runs (stored with the case), or the
+    campaign default (``orders``, ``tracking`` method, 5 rpm) for typed targets."""
+    from torsion.ingest.tracking.settings import TrackingSettings
 
+    if case.tracking is not None:
+        return case.tracking
+    return TrackingSettings(orders=tuple(orders), method=tracking, rpm_step=5.0)
+
+
+def decimate_to(time_s, speeds: dict, rate_hz: float) -> tuple[np.ndarray, dict]:
+    """``speeds`` (uniform, at the rate of ``time_s``) at ``rate_hz`` by polyphase resampling
+    with its anti-alias FIR (:func:`scipy.signal.resample_poly`), never by plain subsampling."""
+    from fractions import Fraction
+
+    from scipy.signal import resample_poly
+
+    time_s = np.asarray(time_s, dtype=float)
+    rate = (len(time_s) - 1) / (time_s[-1] - time_s[0])
+    ratio = Fraction(rate_hz / rate).limit_denominator(4000)
+    if ratio == 1:
+        return time_s, {k: np.asarray(v, float) for k, v in speeds.items()}
+    up, down = ratio.numerator, ratio.denominator
+    out = {
+        k: resample_poly(np.asarray(v, float), up, down, padtype="line") for k, v in speeds.items()
+    }
+    n = len(next(iter(out.values())))
+    return time_s[0] + np.arange(n) * down / (up * rate), out
+
+
+def _simulate(params, case: Case, scenario):
+    """Simulate ``scenario``; the output at the case's measured rate (anti-aliased)."""
+    from torsion.model.nonlinear import Simulator
+
+    sim = Simulator(params, case.gear)
+    rate = case.rate_hz or SIMULATION_RATE_HZ
+    step_rate = 1.0 / sim.step_s
+    keep = max(1, int(step_rate // (MIN_SIMULATION_FACTOR * rate)))
+    result = sim.run(scenario, rate_hz=step_rate / keep)
+    t, speeds = decimate_to(result.time_s, result.place_speeds(), rate)
+    return result, t, speeds
+
+
+def simulate_tip_in(params, case: Case) -> dict:
+    """A tip-in like the measured one: creep at the measured speed, the pedal ramp and hold of
+    the measurement; the shuffle by the same estimator."""
+    from torsion.ingest.shuffle import shuffle_estimate
+    from torsion.model.nonlinear import Scenario
+
+    hold = max(case.duration_s, 1.0)
+    ramp = max(case.ramp_s, 0.02)
+    scenario = Scenario(
+        kind="tip_in_out",
+        throttle=case.throttle,
+        start_rpm=case.start_rpm,
+        end_time_s=TIP_IN_AT_S + hold + 0.05,
+        ramp_s=ramp,
+        tip_in_s=TIP_IN_AT_S,
+        tip_out_s=TIP_IN_AT_S + hold,
+    )
+    _, t, speeds = _simulate(params, case, scenario)
+    warnings: list[str] = []
+    est = shuffle_estimate(
+        t, speeds, TIP_IN_AT_S + ramp, TIP_IN_AT_S + hold, warnings=warnings, where=case.name
+    )
+    return {"shuffle": est, "warnings": warnings}
+
+
+def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
+    """A nonlinear run-up of ``case`` like its measured run (module doc): peaks per place, RMS."""
+    from torsion.ingest.tracking import track_speeds
+    from torsion.model.nonlinear import Scenario
+
+    settings = tracking_settings(case, orders, tracking)
+    measured_end = case.end_rpm > case.start_rpm
+    top = end_rpm if end_rpm > case.start_rpm else MAX_SIMULATED_RPM
     scenario = Scenario(
         kind="run_up",
         throttle=case.throttle,
-        start_rpm=case.start_rpm,
-        end_rpm=end_rpm,
-        end_time_s=120.0,
+        start_rpm=max(300.0, case.start_rpm - RUN_UP_LEAD_RPM),
+        end_rpm=top + (5.0 if measured_end else 0.0),
+        end_time_s=max(30.0, 3.0 * case.duration_s + 5.0),
+        delay_s=0.2,
     )
-    result = Simulator(params, case.gear).run(scenario, rate_hz=SIMULATION_RATE_HZ)
-    speeds = result.place_speeds()
+    _, t, speeds = _simulate(params, case, scenario)
+    # cut like the measurement: from the measured start speed to the measured end speed
+    reference = speeds["flywheel"]
+    from scipy.ndimage import uniform_filter1d
+
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    smooth = uniform_filter1d(reference, max(1, round(0.05 * rate)))
+    above = np.flatnonzero(smooth >= case.start_rpm)
+    i0 = int(above[0]) if len(above) else 0
+    i1 = len(t) - 1
+    if measured_end:
+        past = np.flatnonzero(smooth[i0:] >= case.end_rpm)
+        if len(past):
+            i1 = i0 + int(past[0])
+    cut = slice(i0, i1 + 1)
+    kwargs = settings.kwargs()
+    reference_name = kwargs.pop("reference", None) or "flywheel"
     tracked = track_speeds(
-        result.time_s, speeds, orders=tuple(orders), method=tracking, rpm_step=5.0
+        t[cut], {k: v[cut] for k, v in speeds.items()}, reference=reference_name, **kwargs
     )
     peaks = {}
     for place in speeds:
         for order in orders:
-            r = tracked.order(place, order).resonance
+            try:
+                r = tracked.order(place, order).resonance
+            except Exception:
+                continue
             peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
-    shuffle = shuffle_frequency(result.time_s, speeds)
+    duration = float(t[i1] - t[i0])
     return {
         "peaks": peaks,
         "clutch_relative_rms_rpm": tracked.clutch_relative_rms_rpm,
-        "shuffle_hz": shuffle[0] if shuffle else math.nan,
+        "sweep_rpm_s": (smooth[i1] - smooth[i0]) / duration if duration > 0 else math.nan,
     }
+
+
+def linear_predictions(params, model: CaseModel) -> np.ndarray:
+    """The linear model's values for ``model.observations`` (``params`` carry the load):
+    modal frequencies and shuffle damping ratio, order-response peak amplitudes."""
+    case, obs = model.case, model.observations
+    out = np.full(len(obs), np.nan)
+    result = modal_result(params, case)
+    shuffle_i = result.index_of("shuffle")
+    peaks = {}
+    if any(o.quantity == "amplitude" for o in obs):
+        peaks = response_peaks(params, case, model.orders)[0]
+    for i, o in enumerate(obs):
+        if o.quantity == "frequency":
+            if o.mode == "shuffle":
+                out[i] = result.frequency_of("shuffle")
+            else:
+                out[i] = clutch_frequency(result, o.value)
+        elif o.quantity == "damping":
+            out[i] = float(result.damping_ratios[shuffle_i]) if shuffle_i is not None else math.nan
+        elif o.quantity == "critical_speed":
+            out[i] = 60.0 * clutch_frequency(result, o.value * o.order / 60.0) / o.order
+        elif o.quantity == "amplitude":
+            place = o.location or "gearbox_input"
+            out[i] = peaks.get((o.order, place), (math.nan,) * 3)[2]
+    return out
+
+
+def nonlinear_predictions(params, model: CaseModel) -> np.ndarray:
+    """Like-for-like nonlinear values for ``model.observations`` (``params`` carry the load)."""
+    from torsion.model.nonlinear import SimulationError
+
+    obs = model.observations
+    out = np.full(len(obs), np.nan)
+    try:
+        if model.case.kind == "tip_in":
+            est = simulate_tip_in(params, model.case)["shuffle"]
+            for i, o in enumerate(obs):
+                if est is None:
+                    continue
+                if o.quantity == "frequency":
+                    out[i] = est.frequency_hz
+                elif o.quantity == "damping":
+                    out[i] = est.damping_ratio
+            return out
+        sim = simulate_case(params, model.case, model.end_rpm, model.orders, model.tracking)
+    except SimulationError:
+        return out
+    peaks = sim["peaks"]
+    for i, o in enumerate(obs):
+        place = o.location or "gearbox_input"
+        peak = peaks.get((o.order, place), (math.nan,) * 3)
+        if o.quantity == "frequency":
+            out[i] = modal_frequencies(params, model.case)[1] if o.mode == "shuffle" else peak[1]
+        elif o.quantity == "critical_speed":
+            out[i] = peak[0]
+        elif o.quantity == "amplitude":
+            out[i] = peak[2]
+        elif o.quantity == "clutch_rms":
+            rms = sim["clutch_relative_rms_rpm"]
+            out[i] = rms if rms is not None else math.nan
+        elif o.quantity == "damping":
+            result = modal_result(params, model.case)
+            k = result.index_of("shuffle")
+            out[i] = float(result.damping_ratios[k]) if k is not None else math.nan
+    return out
 
 
 def predict(params, model: CaseModel) -> np.ndarray:
     """Predictions for ``model.observations`` (``params`` without the case's load applied)."""
     params = case_parameters(params, model.case)
     obs = model.observations
-    out = np.full(len(obs), np.nan)
     try:
         if model.fidelity == "modal":
-            result = modal_result(params, model.case)
-            shuffle = result.frequency_of("shuffle")
-            for i, o in enumerate(obs):
-                if o.quantity == "frequency":
-                    out[i] = shuffle if o.mode == "shuffle" else clutch_frequency(result, o.value)
-                elif o.quantity == "critical_speed":
-                    out[i] = 60.0 * clutch_frequency(result, o.value * o.order / 60.0) / o.order
+            out = linear_predictions(params, model)
+            amplitude = np.array([o.quantity == "amplitude" for o in obs], bool)
+            out[amplitude] = np.nan
             return out
         if model.fidelity == "response":
-            peaks, _, shuffle = response_peaks(params, model.case, model.orders)
-            sim = None
-        else:
-            from torsion.model.nonlinear import SimulationError
-
-            try:
-                sim = simulate_case(params, model.case, model.end_rpm, model.orders, model.tracking)
-            except SimulationError:
-                return out
-            peaks = sim["peaks"]
-            shuffle = sim["shuffle_hz"]
-            if not math.isfinite(shuffle) and any(o.mode == "shuffle" for o in obs):
-                shuffle = modal_frequencies(params, model.case)[1]
-        for i, o in enumerate(obs):
-            place = o.location or "gearbox_input"
-            peak = peaks.get((o.order, place), (math.nan,) * 3)
-            if o.quantity == "frequency":
-                out[i] = shuffle if o.mode == "shuffle" else peak[1]
-            elif o.quantity == "critical_speed":
-                out[i] = peak[0]
-            elif o.quantity == "amplitude":
-                out[i] = peak[2]
-            elif o.quantity == "clutch_rms" and sim is not None:
-                rms = sim["clutch_relative_rms_rpm"]
-                out[i] = rms if rms is not None else math.nan
+            peaks, _, _ = response_peaks(params, model.case, model.orders)
+            out = linear_predictions(params, model)
+            for i, o in enumerate(obs):
+                place = o.location or "gearbox_input"
+                peak = peaks.get((o.order, place), (math.nan,) * 3)
+                if o.quantity == "frequency" and o.mode != "shuffle":
+                    out[i] = peak[1]
+                elif o.quantity == "critical_speed":
+                    out[i] = peak[0]
+            return out
+        if model.fidelity == "corrected":
+            out = linear_predictions(params, model)
+            if model.corrections is not None:
+                out = out + np.nan_to_num(model.corrections, nan=0.0)
+            return out
+        return nonlinear_predictions(params, model)
     except (ValueError, np.linalg.LinAlgError, FloatingPointError):
         # a parameter combination the model refuses (e.g. a negative stiffness): no prediction
         return np.full(len(obs), np.nan)
-    return out
+
+
+def correction_task(task) -> tuple[np.ndarray, np.ndarray]:
+    """Worker entry of the corrected surrogate: ``(base, free, values, case model)`` ->
+    (nonlinear, linear) predictions at ``values`` (one task per case)."""
+    from .free import apply
+
+    base, free, values, model = task
+    params = case_parameters(apply(base, free, values), model.case)
+    try:
+        nl = nonlinear_predictions(params, model)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+        nl = np.full(len(model.observations), np.nan)
+    try:
+        lin = linear_predictions(params, model)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+        lin = np.full(len(model.observations), np.nan)
+    return nl, lin
 
 
 def evaluate_task(task) -> np.ndarray:

@@ -51,7 +51,7 @@ MIN_AMPLITUDE_SIGMA_RPM = 0.5
 DEFAULT_LINEARIZATION_RPM = 1000.0  # as `torsion modes`
 THROTTLES = {"wot": 1.0, "pot": 0.5}
 MODES = ("clutch", "shuffle")
-QUANTITIES = ("frequency", "critical_speed", "amplitude", "clutch_rms")
+QUANTITIES = ("frequency", "critical_speed", "amplitude", "clutch_rms", "damping")
 PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 
 TARGET_FIELDS = {
@@ -104,6 +104,11 @@ class Case:
     start_rpm: float = 650.0
     end_rpm: float = 0.0
     runs: tuple[str, ...] = ()
+    kind: str = "run_up"  # or "tip_in": a tip-in test (shuffle targets)
+    rate_hz: float = 0.0  # sample rate of the measured runs (0: the simulation default)
+    duration_s: float = 0.0  # run-up: measured duration; tip-in: pedal hold
+    ramp_s: float = 0.0  # tip-in: pedal ramp duration
+    tracking: Any = None  # the TrackingSettings that tracked the measured runs
 
     def label(self) -> str:
         thr = {1.0: "WOT", 0.5: "POT"}.get(self.throttle, f"throttle {self.throttle:g}")
@@ -130,9 +135,13 @@ class Observation:
 
     @property
     def unit(self) -> str:
+        if self.quantity == "damping":
+            return "1"
         return "Hz" if self.quantity == "frequency" else "rpm"
 
     def label(self) -> str:
+        if self.quantity == "damping":
+            return f"{self.mode} damping ratio"
         if self.quantity == "frequency":
             return f"{self.mode} frequency"
         if self.quantity == "critical_speed":
@@ -431,14 +440,42 @@ def read_runs_table(folder: str | Path) -> list[dict[str, str]]:
 EDGE_STEPS = 3  # rpm increments from either end of a run within which a maximum is an edge
 
 
-def track_run_targets(path: str, order: float, method: str) -> dict:
-    """Track one run CSV: the clutch-mode resonance, peaks per place, clutch RMS, shuffle."""
-    from torsion.ingest.tracking import read_speed_csv, track_run
+def campaign_tracking(order: float = DEFAULT_ORDER, method: str = "map"):
+    """The one :class:`TrackingSettings` of a campaign's runs (stored with every case, reused
+    for its predictions)."""
+    from torsion.ingest.tracking.settings import TrackingSettings
+
+    return TrackingSettings(orders=(float(order),), method=method, rpm_step=TRACKING_RPM_STEP)
+
+
+def tip_in_targets(path: str, row: dict) -> dict:
+    """The shuffle of one tip-in run CSV (:func:`torsion.ingest.shuffle.shuffle_estimate`)."""
+    from torsion.ingest.shuffle import shuffle_estimate
+    from torsion.ingest.tracking import read_speed_csv
 
     run = read_speed_csv(path)
-    result = track_run(run, orders=(order,), method=method, rpm_step=TRACKING_RPM_STEP)
+    ramp = float(row.get("ramp_s") or 0.0)
+    warnings: list[str] = []
+    t = run.time_s
+    est = shuffle_estimate(
+        t, run.speeds_rpm, t[0] + ramp, t[-1], warnings=warnings, where=str(path)
+    )
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    return {"shuffle": est, "warnings": warnings, "rate_hz": rate, "duration_s": t[-1] - t[0]}
+
+
+def track_run_targets(path: str, order: float, method: str, settings=None) -> dict:
+    """Track one run CSV: the clutch-mode resonance, peaks per place, clutch RMS."""
+    from torsion.ingest.tracking import read_speed_csv, track_run
+
+    settings = settings or campaign_tracking(order, method)
+    run = read_speed_csv(path)
+    result = track_run(run, **settings.kwargs())
     peaks = {}
     warnings = list(result.warnings)
+    t = run.time_s
+    rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
+    edge_places = []
     for place in run.speeds_rpm:
         if place in PLACES:
             track = result.order(place, order)
@@ -459,6 +496,7 @@ def track_run_targets(path: str, order: float, method: str) -> dict:
                 and max(lower, upper) < max(rpm[0], rpm[-1]) - margin
             )
             if at_edge or not resolved:
+                edge_places.append(place)
                 warnings.append(
                     f"{path}: {place} order {order:g} maximum at {r.critical_rpm:.0f} rpm is not "
                     f"a resonance inside the run ({rpm[0]:.0f}-{rpm[-1]:.0f} rpm; "
@@ -466,12 +504,14 @@ def track_run_targets(path: str, order: float, method: str) -> dict:
                 )
                 continue
             peaks[place] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
-    shuffle = shuffle_frequency(run.time_s, run.speeds_rpm)
     return {
         "peaks": peaks,
         "clutch_relative_rms_rpm": result.clutch_relative_rms_rpm,
-        "shuffle": shuffle,
+        "channels": sorted(run.speeds_rpm),
+        "not_resonant": edge_places,
         "rpm_range": result.settings.get("rpm_range"),
+        "rate_hz": rate,
+        "duration_s": float(t[-1] - t[0]) if len(t) > 1 else 0.0,
         "warnings": warnings,
     }
 
@@ -531,10 +571,25 @@ def targets_from_campaign(
         usable.append((row, gear, load, load_kg, throttle, str(csv_path)))
     if not usable:
         raise TargetError(f"{runs_csv}: no run with gear, load and throttle to calibrate against")
-    tracked = list(mapper(_track_job, [(u[5], order, method) for u in usable]))
+    settings = campaign_tracking(order, method)
+    jobs = [
+        (u[5], order, method, settings, dict(u[0]))
+        if (u[0].get("kind") or "run_up") != "tip_in"
+        else (u[5], None, None, None, dict(u[0]))
+        for u in usable
+    ]
+    tracked = list(mapper(_track_job, jobs))
     groups: dict[str, list] = {}
+    tip_groups: dict[str, list] = {}
     for (row, gear, load, load_kg, throttle, _), result in zip(usable, tracked, strict=True):
         name = case_name(gear, load, load_kg, throttle)
+        if (row.get("kind") or "run_up") == "tip_in":
+            name = f"{name}_tipin"
+            tip_groups.setdefault(name, []).append((row, gear, load, load_kg, throttle, result))
+            warnings += [f"run {row['run']}: {w}" for w in result["warnings"]]
+            if progress:
+                progress(f"shuffle of tip-in {row['run']} -> case {name}")
+            continue
         groups.setdefault(name, []).append((row, gear, load, load_kg, throttle, result))
         warnings += [f"run {row['run']}: {w}" for w in result["warnings"]]
         if progress:
@@ -563,7 +618,15 @@ def targets_from_campaign(
         gbi = [r["peaks"].get("gearbox_input") for r in results]
         gbi = [p for p in gbi if p is not None]
         if not gbi:
-            warnings.append(f"case {name}: no gearbox_input channel; no clutch-mode target")
+            present = any("gearbox_input" in r.get("channels", ()) for r in results)
+            if present:
+                warnings.append(
+                    f"case {name}: the gearbox_input 3rd-order maximum is not a resonance "
+                    "inside the run (at its edge, or no -3 dB point on both sides); no "
+                    "clutch-mode target"
+                )
+            else:
+                warnings.append(f"case {name}: no gearbox_input channel; no clutch-mode target")
         else:
             freq = combine([p[1] for p in gbi], res_hz)
             crit = combine([p[0] for p in gbi], TRACKING_RPM_STEP)
@@ -595,15 +658,72 @@ def targets_from_campaign(
                     source=source,
                 )
             )
-        shuffles = [r["shuffle"] for r in results if r["shuffle"] is not None]
-        if shuffles:
-            sh = combine([s[0] for s in shuffles], max(s[1] for s in shuffles))
-            observations.append(Observation(name, "frequency", *sh, "shuffle", source=source))
         cases.append(
-            Case(name, gear, load, load_kg, throttle, start_rpm=start, end_rpm=end, runs=runs)
+            Case(
+                name,
+                gear,
+                load,
+                load_kg,
+                throttle,
+                start_rpm=start,
+                end_rpm=end,
+                runs=runs,
+                rate_hz=float(np.median([r["rate_hz"] for r in results])),
+                duration_s=float(np.median([r["duration_s"] for r in results])),
+                tracking=settings,
+            )
+        )
+    for name, members in tip_groups.items():
+        _, gear, load, load_kg, throttle, _ = members[0]
+        results = [m[5] for m in members]
+        runs = tuple(m[0]["run"] for m in members)
+        source = f"tip-ins {', '.join(runs)}"
+        good = [r["shuffle"] for r in results if r["shuffle"] is not None]
+        if not good:
+            warnings.append(f"case {name}: no trustworthy shuffle estimate; no shuffle target")
+            continue
+        freq = [e.frequency_hz for e in good]
+        zeta = [e.damping_ratio for e in good]
+        spread_f = float(np.std(freq, ddof=1)) / math.sqrt(len(freq)) if len(freq) > 1 else 0.0
+        spread_z = float(np.std(zeta, ddof=1)) / math.sqrt(len(zeta)) if len(zeta) > 1 else 0.0
+        sigma_f = math.hypot(
+            float(np.mean([e.sigma_hz for e in good])) / math.sqrt(len(good)), spread_f
+        )
+        sigma_z = math.hypot(
+            float(np.mean([e.sigma_zeta for e in good])) / math.sqrt(len(good)), spread_z
+        )
+        observations.append(
+            Observation(name, "frequency", float(np.mean(freq)), sigma_f, "shuffle", source=source)
+        )
+        observations.append(
+            Observation(name, "damping", float(np.mean(zeta)), sigma_z, "shuffle", source=source)
+        )
+        rows = [m[0] for m in members]
+        start = float(np.median([float(r.get("start_rpm") or 0.0) for r in rows]))
+        ramp = float(np.median([float(r.get("ramp_s") or 0.0) for r in rows]))
+        cases.append(
+            Case(
+                name,
+                gear,
+                load,
+                load_kg,
+                throttle,
+                rpm=start,
+                start_rpm=start,
+                end_rpm=0.0,
+                runs=runs,
+                kind="tip_in",
+                rate_hz=float(np.median([r["rate_hz"] for r in results])),
+                duration_s=float(np.median([r["duration_s"] for r in results])),
+                ramp_s=ramp,
+                tracking=None,
+            )
         )
     return TargetSet(cases, observations, str(folder), warnings)
 
 
 def _track_job(job):
-    return track_run_targets(*job)
+    path, order, method, settings, row = job
+    if order is None:
+        return tip_in_targets(path, row)
+    return track_run_targets(path, order, method, settings)

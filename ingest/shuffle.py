@@ -146,9 +146,11 @@ def shuffle_estimate(
     ``time_s`` and ``speeds_rpm`` (name → rpm) on one uniform time base; ``step_end_s`` is when
     the throttle step ends (the pedal reaches its held value), ``stop_s`` when the pedal is
     released (default: the end of the data). The fit covers ``[step_end_s + settle_s,
-    min(stop_s, step_end_s + settle_s + window_s)]``. The frequency reported is the undamped natural one
-    (|s|/2π, comparable with a modal analysis), ``damped_hz`` the observed ringing; σ from the residual (Cramér-Rao of one exponentially damped sinusoid in
-    white noise, Yao & Pandit IEEE TSP 43 (1995) 1010, at least 0.5 % of it).
+    min(stop_s, step_end_s + settle_s + window_s)]``. The frequency reported is the undamped
+    natural one (|s|/2π, comparable with a modal analysis), ``damped_hz`` the observed ringing.
+    σ: a Cramér-Rao-like scaling for a damped tone in white noise, σ_ω ≈ √12 · rate /
+    (SNR · n^1.5) · (1 + αT) with SNR = oscillation RMS / residual RMS over the n samples of the
+    window T (α the decay rate); at least 0.5 % of the frequency and 5 % of the damping ratio.
     """
     from scipy.signal import butter, resample_poly, sosfiltfilt
 
@@ -213,9 +215,6 @@ def shuffle_estimate(
     snr = fit["oscillation_rms"] / max(fit["residual_rms"], 1e-12)
     omega = 2 * math.pi * fit["frequency_hz"]
     alpha = fit["damping_ratio"] * omega
-    # Cramér-Rao bound of frequency / decay rate for a damped sinusoid (approximate form):
-    # var(ω) ≈ var(α) ≈ 2 α³ T³ ... reduces to ~ 1/(SNR² n) × (rate·α)² scale; kept simple:
-    # σ_ω = rate_low / (snr · n^1.5) · (1 + α·T)
     duration = fit["duration_s"]
     sig_w = rate_low / (snr * n**1.5) * (1.0 + alpha * duration) * math.sqrt(12.0)
     sigma_hz = max(0.005 * fit["frequency_hz"], sig_w / (2 * math.pi))

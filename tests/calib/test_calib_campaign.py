@@ -91,6 +91,7 @@ def test_campaign_folder_end_to_end(tmp_path, preset):
     )
     out = tmp_path / "cal"
     args = ["calibrate", str(folder), "--out", str(out), "--free", "damper.main_stiffness"]
+    args += ["--fidelity", "modal"]  # the folder plumbing; synthetic runs are no truck
     assert torsion.cli.main.main([*args, "--executor", "serial", "--quiet"]) == 0
     result = json.loads((out / "calibration.json").read_text())
     measured = {(c["case"], c["quantity"], c["mode"]): c for c in result["cases"]}
@@ -100,9 +101,8 @@ def test_campaign_folder_end_to_end(tmp_path, preset):
     assert measured[("g08_empty_wot", "critical_speed", "clutch")]["target_rpm"] == pytest.approx(
         940.0, abs=5.0
     )
-    assert measured[("g10_full_wot", "frequency", "shuffle")]["target_hz"] == pytest.approx(
-        3.3, abs=0.1
-    )
+    # issue 11: a run-up's start is no shuffle target (the shuffle rings in tip-ins)
+    assert ("g10_full_wot", "frequency", "shuffle") not in measured
     assert any("cannot be predicted at fidelity 'modal'" in w for w in result["warnings"])
     assert result["cost"] < result["cost_before"]
 

@@ -130,7 +130,7 @@ def test_standard_errors_cover_the_truth_in_repeated_draws(tmp_path, preset, tru
             targets,
             tmp_path / f"draw{seed}",
             free,
-            settings=Settings(fits="joint", quiet=True, executor="serial"),
+            settings=Settings(fidelity="modal", fits="joint", quiet=True, executor="serial"),
         )
         p = result["parameters"]
         s_true = S_FACTOR * preset.value("damper.main_stiffness")
@@ -176,7 +176,7 @@ def test_a_tight_prior_pins_its_parameter(tmp_path, preset, truth):
         tmp_path / "prior",
         ["damper.main_stiffness,halfshafts"],
         priors=["halfshafts=1.0±0.001"],
-        settings=Settings(fits="joint", quiet=True),
+        settings=Settings(fidelity="modal", fits="joint", quiet=True),
     )
     assert result["parameters"]["halfshafts"]["value"] == pytest.approx(1.0, abs=0.005)
     # the prior's sd, inflated by the Birge ratio of the (now worse) fit

@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 import pytest
-
 from torsion.ingest.shuffle import fit_damped_oscillation, shuffle_estimate
 
 

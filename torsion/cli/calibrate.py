@@ -93,10 +93,13 @@ def register(subparsers) -> None:
     )
     group.add_argument(
         "--fidelity",
-        default="modal",
-        choices=("modal", "response", "nonlinear"),
-        help="linear-model frequencies (default), steady-state order response, or nonlinear "
-        "run-ups tracked like the measurements",
+        default=None,
+        choices=("corrected", "modal", "response", "nonlinear"),
+        help="corrected (default for CAMPAIGN_DIR): the linear model plus a per-target correction from "
+        "nonlinear runs simulated and tracked like the measurements, iterated until the "
+        "parameters stop moving; modal: linear-model frequencies only; response: steady-state "
+        "order response; nonlinear: nonlinear runs in every evaluation (slow). Default for "
+        "--targets (no measured run to simulate like for like): modal",
     )
     group.add_argument(
         "--fits",
@@ -200,7 +203,7 @@ def cmd_calibrate(args) -> int:
             executor.close()
     settings = Settings(
         method=args.method,
-        fidelity=args.fidelity,
+        fidelity=args.fidelity or ("modal" if args.targets else "corrected"),
         seed=args.seed,
         population=args.population,
         iterations=args.iterations,
@@ -246,13 +249,25 @@ def print_summary(result: dict) -> None:
         )
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
     for c in result["cases"]:
-        unit = c["unit"].lower()
+        unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
         label = c["quantity"] if c["quantity"] != "frequency" else f"{c['mode']} frequency"
+        if c["quantity"] == "damping":
+            label = f"{c['mode']} damping ratio"
         if c.get("location"):
             label += f" at {c['location']}"
         print(
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
+        )
+    quality = result.get("quality") or {}
+    if quality.get("chi2_per_dof") is not None:
+        print(
+            f"fit quality: chi2/dof {quality['chi2_per_dof']:.3g} (limit {quality['limit']:g}); "
+            "worst: "
+            + "; ".join(
+                f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma"
+                for w in quality.get("worst", [])
+            )
         )
     for w in result.get("warnings", []):
         print(f"warning: {w}")
