@@ -19,6 +19,13 @@ and ``min_rise_rpm`` are runs. Decelerations, shifts and open clutch
 are therefore excluded. Throttle: mean pedal ≥ ``wot_pct`` is WOT, else POT. Gear: ETC2 current
 gear, else the engine/output speed ratio matched to the manifest's gear ratios. Load: the CVW gross
 combination vehicle weight (SPN 1760) when present, else the manifest.
+
+Tip-in tests are runs of their own (``kind`` ``tip_in``; run-ups have ``run_up``): the pedal
+rises by at least ``tip_in_step_pct`` within ``tip_in_rise_s`` from a level it held for
+``tip_in_quiet_s`` (within 2 %), and comes back to below half the step within ``tip_in_max_s``.
+The run covers the pedal step's start to the release, named ``<prefix>_t01 …``; ``ramp_s`` is the
+time the pedal takes to reach 90 % of its held value. The shuffle rings in that segment
+(:mod:`ingest.shuffle`). Run-ups overlapping a tip-in are not run-ups.
 """
 
 from __future__ import annotations
@@ -42,6 +49,8 @@ RUNS_COLUMNS = (
     "start_rpm",
     "end_rpm",
     "pedal_mean_pct",
+    "kind",
+    "ramp_s",
 )
 
 
@@ -61,6 +70,10 @@ class RunCriteria:
     ratio_tolerance: float = 0.05
     grid_hz: float = 50.0
     can_rate_hz: float = 100.0  # rate of run channels resampled from CAN
+    tip_in_step_pct: float = 30.0
+    tip_in_rise_s: float = 0.6
+    tip_in_quiet_s: float = 0.3
+    tip_in_max_s: float = 6.0
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,6 +168,46 @@ def _trim(speed: np.ndarray, start: int, end: int, fraction: float) -> tuple[int
     segment = speed[start : end + 1]
     start = start + int(len(segment) - 1 - np.argmax(segment[::-1] <= low + margin))
     return start, end
+
+
+def tip_in_events(grid: np.ndarray, pedal: np.ndarray, criteria: RunCriteria):
+    """(start, ramp end, release) grid indices of the tip-ins in a pedal trace (module doc)."""
+    p = np.nan_to_num(np.asarray(pedal, dtype=float), nan=0.0)
+    step = grid[1] - grid[0] if len(grid) > 1 else 1.0
+    quiet = max(1, round(criteria.tip_in_quiet_s / step))
+    rise = max(1, round(criteria.tip_in_rise_s / step))
+    longest = round(criteria.tip_in_max_s / step)
+    events = []
+    i = quiet
+    n = len(p)
+    while i < n - 1:
+        before = p[i - quiet : i + 1]
+        base = float(before.min())
+        if before.max() - base > 2.0 or p[i + 1] - base <= 2.0:
+            i += 1
+            continue
+        onset = i + 1  # the pedal leaves the level it held
+        window = p[onset : onset + rise + 1]
+        held = float(window.max())
+        if held - base < criteria.tip_in_step_pct:
+            i += 1
+            continue
+        level = base + 0.5 * (held - base)
+        up = onset + int(np.argmax(window >= level))
+        after = np.flatnonzero(p[up : up + longest + 1] < level)
+        if not len(after):
+            i = up  # the pedal stays: a run-up, not a tip-in
+            while i < n and p[i] >= level:
+                i += 1
+            continue
+        release = up + int(after[0])
+        high = p[onset:release]
+        target = base + 0.9 * (float(np.percentile(high, 90)) - base)
+        ramp_end = onset + int(np.argmax(high >= target))
+        if release - ramp_end > quiet:
+            events.append((onset - 1, ramp_end, release))
+        i = release + 1
+    return events
 
 
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -257,6 +310,7 @@ def find_runs(
         stretches = _stretches(candidate)
 
     runs: list[Run] = []
+    tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
     min_samples = round(criteria.min_duration_s / step)
     for a, b in stretches:
         if b - a < min_samples:
@@ -273,6 +327,8 @@ def find_runs(
                 i0, i1 = a + c + s, a + c + e
                 if i1 - i0 < min_samples or speed[i1] - speed[i0] < criteria.min_rise_rpm:
                     continue
+                if any(i0 <= r and s0 <= i1 for s0, _, r in tip_ins):
+                    continue  # the rise of a tip-in: a tip-in run below
                 runs.append(
                     _make_run(
                         len(runs) + 1,
@@ -294,6 +350,30 @@ def find_runs(
                         gear_ratios,
                     )
                 )
+    for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
+        run = _make_run(
+            number,
+            name_prefix,
+            file,
+            grid[s0],
+            grid[release],
+            speeds,
+            reference,
+            (engine_t, engine_rpm),
+            pedal_grid[s0 : release + 1],
+            gear_grid[s0 : release + 1] if gear_grid is not None else None,
+            ratio[s0 : release + 1] if ratio is not None else None,
+            signals,
+            criteria,
+            gear,
+            load,
+            throttle,
+            gear_ratios,
+        )
+        run.name = f"{name_prefix}_t{number:02d}"
+        run.metadata["kind"] = "tip_in"
+        run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
+        runs.append(run)
     return runs
 
 
@@ -395,7 +475,7 @@ def apply_overrides(runs: list[Run], overrides: dict[str, dict]) -> None:
 
 def runs_table(runs: list[Run]) -> pd.DataFrame:
     """The runs table: ``run, file, start_s, end_s, gear, load, throttle, start_rpm, end_rpm,
-    pedal_mean_pct``."""
+    pedal_mean_pct, kind, ramp_s`` (``kind`` run_up or tip_in; ``ramp_s`` of a tip-in)."""
     rows = [
         {
             "run": run.name,
@@ -408,6 +488,8 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
             "start_rpm": run.metadata.get("start_rpm"),
             "end_rpm": run.metadata.get("end_rpm"),
             "pedal_mean_pct": run.metadata.get("pedal_mean_pct"),
+            "kind": run.metadata.get("kind", "run_up"),
+            "ramp_s": run.metadata.get("ramp_s"),
         }
         for run in runs
     ]

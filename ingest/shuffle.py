@@ -8,15 +8,18 @@ clearest in the speed difference across the driveline,
     d(t) = n_engine(t) − i · n_wheel_side(t),
 
 with ``i`` the ratio of the two speeds, taken from the data (their median ratio over the
-segment: ingest does not know the model's gear ratios). ``d`` is low-passed (zero-phase
-Butterworth, ``cutoff_hz``), decimated to ``fit_rate_hz`` and, from ``settle_s`` after the
-throttle step ends, fitted by the matrix pencil method (Hua & Sarkar, IEEE Trans. ASSP 38 (1990)
-814) with ``model_order`` poles: a constant (the new mean twist), slow real poles (the
-turbocharger's torque build-up, the vehicle's acceleration) and the oscillation. The shuffle is
-the complex pole pair inside ``band_hz`` with the largest amplitude.
+segment: ingest does not know the model's gear ratios). The engine side is low-passed (zero-phase
+Butterworth, ``cutoff_hz``), the wheel side to its trend only (``trend_cutoff_hz``: its shaft
+turns slowly, so the once-per-revolution pattern of its pickup wheel's pitch errors lies in the
+shuffle band), each less its straight line (no edge transients). ``d`` is decimated to
+``fit_rate_hz`` and, from ``settle_s`` after the throttle step ends, fitted by the matrix pencil
+method (Hua & Sarkar, IEEE Trans. ASSP 38 (1990) 814) with ``model_order`` poles: the mean,
+slow terms (the turbocharger's torque build-up, the vehicle's trend) and the oscillation. The
+shuffle is the complex pole pair in ``band_hz`` (damping ratio in (0, ``max_zeta``)) with the
+largest amplitude.
 
-Quality: ``r2`` = 1 − residual energy / energy of the oscillation-free-mean signal of the
-reconstruction from all poles, and the number of cycles in the window. An estimate with
+Quality: ``r2`` = 1 − residual energy / energy of the signal's oscillating part (the data less
+the fitted non-oscillating terms), and the number of cycles in the window. An estimate with
 ``r2 < min_r2``, fewer than ``min_cycles`` cycles, no pole pair in the band, or a damping ratio
 outside ``(0, max_zeta)`` is not returned: :func:`shuffle_estimate` gives ``None`` and the reason
 in ``warnings``.
@@ -72,14 +75,15 @@ def damped_poles(x: np.ndarray, rate_hz: float, model_order: int, pencil: float 
     amps, *_ = np.linalg.lstsq(basis, x.astype(complex), rcond=None)
     s = np.log(z) * rate_hz
     fit = (basis @ amps).real
-    return s, amps, fit
+    return s, amps, fit, basis
 
 
 def fit_damped_oscillation(
     t: np.ndarray,
     x: np.ndarray,
-    band_hz: tuple[float, float] = (1.0, 10.0),
-    model_order: int = 6,
+    band_hz: tuple[float, float] = (1.5, 9.0),
+    model_order: int = 8,
+    max_zeta: float = 0.6,
 ) -> dict | None:
     """Frequency, damping ratio, amplitude and fit quality of the dominant damped oscillation
     of ``x(t)`` in ``band_hz`` (matrix pencil; see the module doc). ``None`` if there is none."""
@@ -88,9 +92,16 @@ def fit_damped_oscillation(
     if len(t) < 4 * model_order:
         return None
     rate = (len(t) - 1) / (t[-1] - t[0])
-    s, amps, fit = damped_poles(x, rate, model_order)
+    s, amps, fit, basis = damped_poles(x, rate, model_order)
     freq = np.abs(s.imag) / (2 * math.pi)
-    inside = np.flatnonzero((freq >= band_hz[0]) & (freq <= band_hz[1]) & (s.imag > 0))
+    zeta_all = -s.real / np.maximum(np.abs(s), 1e-300)
+    inside = np.flatnonzero(
+        (freq >= band_hz[0])
+        & (freq <= band_hz[1])
+        & (s.imag > 0)
+        & (zeta_all > 0.0)
+        & (zeta_all < max_zeta)
+    )
     if not len(inside):
         return None
     best = inside[int(np.argmax(np.abs(amps[inside])))]
@@ -98,12 +109,16 @@ def fit_damped_oscillation(
     omega_n = abs(pole)
     zeta = -pole.real / omega_n
     resid = x - fit
-    centred = x - np.mean(x)
-    r2 = 1.0 - float(resid @ resid) / max(float(centred @ centred), 1e-300)
+    # quality against the oscillating part of the signal: the data less the fitted
+    # non-oscillating terms (real poles: the mean, the trend, the turbocharger's build-up)
+    k_all = np.arange(len(x))
+    real = np.abs(s.imag) < 2 * math.pi * 0.2
+    slow = (basis[:, real] @ amps[real]).real if real.any() else np.zeros(len(x))
+    wave = x - slow
+    r2 = 1.0 - float(resid @ resid) / max(float(wave @ wave), 1e-300)
     # the oscillation alone against the residual: its share of the signal's variance
-    k = np.arange(len(x))
     z = np.exp(pole / rate)
-    osc = 2.0 * (amps[best] * z**k).real
+    osc = 2.0 * (amps[best] * z**k_all).real
     return {
         "damped_hz": float(pole.imag / (2 * math.pi)),
         "frequency_hz": float(omega_n / (2 * math.pi)),
@@ -130,10 +145,11 @@ def shuffle_estimate(
     stop_s: float | None = None,
     *,
     settle_s: float = 0.1,
-    window_s: float = 2.0,
+    window_s: float = 1.2,
     cutoff_hz: float = 10.0,
+    trend_cutoff_hz: float = 0.8,
     fit_rate_hz: float = 64.0,
-    band_hz: tuple[float, float] = (1.0, 9.0),
+    band_hz: tuple[float, float] = (1.5, 9.0),
     model_order: int = 8,
     min_r2: float = 0.9,
     min_cycles: float = 2.0,
@@ -152,7 +168,7 @@ def shuffle_estimate(
     (SNR · n^1.5) · (1 + αT) with SNR = oscillation RMS / residual RMS over the n samples of the
     window T (α the decay rate); at least 0.5 % of the frequency and 5 % of the damping ratio.
     """
-    from scipy.signal import butter, resample_poly, sosfiltfilt
+    from scipy.signal import butter, resample_poly
 
     warnings = warnings if warnings is not None else []
     label = f"{where}: " if where else ""
@@ -173,9 +189,13 @@ def shuffle_estimate(
         warnings.append(f"{label}no valid {engine}/{wheel} speeds; no shuffle estimate")
         return None
     ratio = float(np.median(n_eng[ok] / n_whl[ok]))
-    d = np.interp(t, t[ok], n_eng[ok] - ratio * n_whl[ok])
-    sos = butter(6, cutoff_hz, fs=rate, output="sos")
-    d = sosfiltfilt(sos, d - d[0])
+    eng = np.interp(t, t[ok], n_eng[ok])
+    whl = np.interp(t, t[ok], n_whl[ok])
+    low = butter(6, cutoff_hz, fs=rate, output="sos")
+    trend = butter(4, trend_cutoff_hz, fs=rate, output="sos")
+    # the wheel side gives the vehicle's trend only: the once-per-revolution pattern of a slow
+    # shaft's wheel (its pitch errors) lies in the shuffle band
+    d = _zero_phase(low, t, eng) - ratio * _zero_phase(trend, t, whl)
     down = max(1, round(rate / fit_rate_hz))
     d_low = resample_poly(d, 1, down, padtype="line") if down > 1 else d
     rate_low = rate / down
@@ -190,7 +210,7 @@ def shuffle_estimate(
             "estimated"
         )
         return None
-    fit = fit_damped_oscillation(t_low[keep], d_low[keep], band_hz, model_order)
+    fit = fit_damped_oscillation(t_low[keep], d_low[keep], band_hz, model_order, max_zeta)
     if fit is None:
         warnings.append(
             f"{label}no damped oscillation in {band_hz[0]:g}-{band_hz[1]:g} Hz after the "
@@ -231,3 +251,13 @@ def shuffle_estimate(
         channels=(engine, wheel),
         ratio=ratio,
     )
+
+
+def _zero_phase(sos, t, x):
+    """Zero-phase filtering of ``x`` less its straight line (added back): no edge transient from
+    a run's rising speed."""
+    from scipy.signal import sosfiltfilt
+
+    line = np.polyval(np.polyfit(t - t[0], x, 1), t - t[0])
+    pad = min(len(x) - 1, 3 * len(x) // 4)
+    return sosfiltfilt(sos, x - line, padlen=pad) + line

@@ -38,8 +38,19 @@ TRUTH = {
     "damper.main_stiffness": "410 Nm/deg",
     "damper.viscous_damping": "24 Nm s/rad",  # -20 %: the 3rd-order peaks rise
 }
-# What the campaign cannot tell stays at the preset: the shuffle (half-shafts, tyres) rings only
-# during the tip-in, before the acceleration runs the ingest cuts out begin.
+# The half-shafts: all four 10 % softer (the common factor "halfshafts" = 0.9). The tip-in tests
+# (below) ring the shuffle, which tells the half-shaft factor; the tyre relaxation length stays
+# at the preset (the tip-ins bound it: the demo fits it and should find the preset's value).
+HALFSHAFT_FACTOR = 0.9
+HALFSHAFT_KEYS = (
+    "rear_axle.left_halfshaft_stiffness",
+    "rear_axle.right_halfshaft_stiffness",
+    "middle_axle.left_halfshaft_stiffness",
+    "middle_axle.right_halfshaft_stiffness",
+)
+# Tip-in tests: creep in gear at TIP_IN_RPM, the pedal to the floor in 0.1 s at 1 s, held 2 s.
+TIP_IN_RPM = 900.0
+TIP_INS = ((8, "full"), (10, "full"), (12, "full"), (14, "full"), (10, "empty"), (12, "empty"))
 TOOTH_SPACING_RMS_DEG = 0.01  # RMS angular position error of the teeth of every pickup wheel
 EDGE_JITTER_S = 0.3e-6  # timing jitter of the counter card
 NOISE_RMS_V = 0.01  # pickup noise at 1 V reference amplitude
@@ -48,7 +59,7 @@ SOURCE = {"EEC1": 0x00, "EEC2": 0x00, "ETC1": 0x03, "ETC2": 0x03, "CCVS1": 0x17,
 REFERENCE_TORQUE_NM = 2100.0  # engine reference torque for SPN 513 (% of it)
 
 
-def cases() -> list[dict]:
+def cases(tip_ins=TIP_INS) -> list[dict]:
     out = []
     for load in ("full", "empty"):
         for throttle in ("wot", "pot"):
@@ -58,13 +69,40 @@ def cases() -> list[dict]:
             out.append({"gear": gear, "load": "full", "throttle": "wot"})
     for case in out:
         case["name"] = f"g{case['gear']:02d}_{case['load']}_{case['throttle']}"
-    return out
+    return out + tip_in_cases(tip_ins)
 
 
-def truth_parameters():
+def tip_in_cases(tip_ins=TIP_INS) -> list[dict]:
+    return [
+        {
+            "gear": gear,
+            "load": load,
+            "throttle": "wot",
+            "kind": "tip_in",
+            "name": f"t{gear:02d}_{load}_tipin",
+        }
+        for gear, load in tip_ins
+    ]
+
+
+def truth_values(base=None, truth=None, halfshaft_factor=HALFSHAFT_FACTOR) -> dict:
+    """The hidden values as ``{key: "value unit"}`` (the half-shafts as SI values)."""
     from torsion.model.params import ParameterSet
 
-    return ParameterSet.preset().with_values(TRUTH, "sample_data truth")
+    base = base or ParameterSet.preset()
+    values = dict(TRUTH if truth is None else truth)
+    if halfshaft_factor != 1.0:
+        for key in HALFSHAFT_KEYS:
+            p = base.parameter(key)
+            values[key] = f"{halfshaft_factor * float(base.value(key))!r} {p.si_unit}"
+    return values
+
+
+def truth_parameters(truth=None, halfshaft_factor=HALFSHAFT_FACTOR):
+    from torsion.model.params import ParameterSet
+
+    base = ParameterSet.preset()
+    return base.with_values(truth_values(base, truth, halfshaft_factor), "sample_data truth")
 
 
 def _end_rpm(params, gear: int) -> float:
@@ -182,7 +220,19 @@ def _can_frames(result, case, params, rng):
     return pd.DataFrame(rows, columns=["time_s", "arbitration_id", "is_extended", "dlc", "data"])
 
 
-def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
+def generate(
+    out: Path,
+    seed: int = 2026,
+    quiet: bool = False,
+    truth: dict | None = None,
+    halfshaft_factor: float = HALFSHAFT_FACTOR,
+    case_list: list[dict] | None = None,
+    showcase: bool = True,
+    other_formats: bool = True,
+) -> dict:
+    """Write the campaign to ``out``; ``truth`` / ``halfshaft_factor`` / ``case_list`` make
+    another hidden truck's campaign (the acceptance scripts), ``showcase`` the pickup voltages of
+    the first run, ``other_formats`` the BLF and CSV copies."""
     from torsion.ingest.testlog import write_testlog
     from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
     from torsion.model.io import write_atomic
@@ -197,30 +247,41 @@ def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
         p: rng_wheels.normal(0.0, math.radians(TOOTH_SPACING_RMS_DEG), DEFAULT_TEETH[p])
         for p in PLACES
     }
-    base = truth_parameters()
+    base = truth_parameters(truth, halfshaft_factor)
     files, summary = [], []
-    for number, case in enumerate(cases()):
+    for number, case in enumerate(cases() if case_list is None else case_list):
         rng = np.random.default_rng(seed + 1 + number)
         params = base.with_load(case["load"])
         sim = Simulator(params, case["gear"])
         record = [sim.net.inertias[sim.net.places[p]].name for p in PLACES]
-        scenario = Scenario(
-            kind="run_up",
-            throttle=THROTTLES[case["throttle"]],
-            start_rpm=650.0,
-            end_rpm=_end_rpm(params, case["gear"]),
-            end_time_s=14.0,
-            delay_s=1.0,
-        )
+        if case.get("kind") == "tip_in":
+            scenario = Scenario(
+                kind="tip_in_out",
+                throttle=THROTTLES[case["throttle"]],
+                start_rpm=TIP_IN_RPM,
+                end_time_s=4.0,
+                ramp_s=0.1,
+                tip_in_s=1.0,
+                tip_out_s=3.0,
+            )
+        else:
+            scenario = Scenario(
+                kind="run_up",
+                throttle=THROTTLES[case["throttle"]],
+                start_rpm=650.0,
+                end_rpm=_end_rpm(params, case["gear"]),
+                end_time_s=14.0,
+                delay_s=1.0,
+            )
         result = sim.run(scenario, rate_hz=2048.0, record_angles=record)
         step_rate = 1.0 / sim.step_s
         channels, edges = {}, {}
-        showcase = number == 0
+        pickups = showcase and number == 0
         for place, inertia in zip(PLACES, record, strict=True):
             angle = result.angles_rad[inertia]
             teeth = DEFAULT_TEETH[place]
             meta = {"location": place, "teeth": teeth, "sensor": "magnetic pickup"}
-            if showcase:
+            if pickups:
                 dropout = (float(rng.uniform(3.0, 4.0)),) if place == "gearbox_input" else ()
                 volts = pickup_signal(
                     angle,
@@ -279,11 +340,11 @@ def generate(out: Path, seed: int = 2026, quiet: bool = False) -> dict:
                 f"{result.place('flywheel')[-1]:4.0f} rpm, {path.stat().st_size / 1e6:.1f} MB",
                 file=sys.stderr,
             )
-        if case["name"] == "g10_empty_wot":
+        if other_formats and case["name"] == "g10_empty_wot":
             _other_formats(out, case, result, frames)
     _write_manifest(out, files)
     sections: dict[str, list[str]] = {}
-    for key, value in TRUTH.items():
+    for key, value in truth_values(None, truth, halfshaft_factor).items():
         group, name = key.rsplit(".", 1)
         sections.setdefault(group, []).append(f'{name} = "{value}"')
     header = [
@@ -339,7 +400,7 @@ def _write_manifest(out: Path, files) -> None:
     lines = [
         "# The sample campaign (SIMULATED data; see sample_data/README.md and generate.py).",
         "[campaign]",
-        'name = "6x4 truck, 10th gear in four conditions and full-load WOT in gears 6-16"',
+        'name = "6x4 truck, 10th gear in four conditions, full-load WOT in gears 6-16, tip-ins"',
         'vehicle = "6x4 heavy-duty truck (simulated)"',
         'load = "full"',
         "speed_rate_hz = 2048",

@@ -144,11 +144,13 @@ def test_targets_from_a_campaign_folder(tmp_path, preset):
     write_campaign(
         folder,
         [("a", 10, "full", 800.0), ("b", 10, "full", 812.0), ("c", 12, "empty", 760.0)],
+        tip_ins=[("t1", 10, "full", 3.3, 0.12)],
     )
     with open(folder / "runs.csv", "a", encoding="utf-8") as handle:
-        handle.write("d,log.mcap,0,8,,full,wot,650,1500,100\n")  # no gear: skipped
+        handle.write("d,log.mcap,0,8,,full,wot,650,1500,100,run_up,\n")  # no gear: skipped
     targets = targets_from_campaign(tmp_path / "results", preset)
-    assert [c.name for c in targets.cases] == ["g10_full_wot", "g12_empty_wot"]
+    names = [c.name for c in targets.cases]
+    assert names == ["g10_full_wot", "g12_empty_wot", "g10_full_wot_tipin"]
     assert targets.cases[0].runs == ("a", "b")
     assert any("no gear" in w for w in targets.warnings)
     by = {(o.case, o.quantity, o.mode, o.location): o for o in targets.observations}
@@ -161,8 +163,19 @@ def test_targets_from_a_campaign_folder(tmp_path, preset):
     assert critical.value == pytest.approx(760.0, abs=5.0) and critical.sigma == 5.0
     peak = by[("g12_empty_wot", "amplitude", "clutch", "gearbox_input")]
     assert peak.value == pytest.approx(60.0, rel=0.05)
-    shuffle = by[("g10_full_wot", "frequency", "shuffle", "")]
-    assert shuffle.value == pytest.approx(3.3, abs=0.1)
+    # the shuffle comes from the tip-in (the damped oscillation written by write_campaign),
+    # never from a run-up's start (issue 11)
+    assert ("g10_full_wot", "frequency", "shuffle", "") not in by
+    shuffle = by[("g10_full_wot_tipin", "frequency", "shuffle", "")]
+    assert shuffle.value == pytest.approx(3.3, rel=0.01)
+    damping = by[("g10_full_wot_tipin", "damping", "shuffle", "")]
+    assert damping.value == pytest.approx(0.12, rel=0.10)
+    tip = targets.case("g10_full_wot_tipin")
+    assert tip.kind == "tip_in" and tip.ramp_s == pytest.approx(0.2)
+    assert tip.rate_hz == pytest.approx(1024.0)
+    # the run-up cases carry the tracking settings that tracked them (reused for predictions)
+    assert targets.case("g10_full_wot").tracking.method == "map"
+    assert targets.case("g10_full_wot").rate_hz == pytest.approx(1024.0)
     assert ("g10_full_wot", "clutch_rms", "", "") in by
 
 
