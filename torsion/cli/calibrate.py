@@ -97,7 +97,8 @@ def register(subparsers) -> None:
         choices=("corrected", "modal", "response", "nonlinear"),
         help="corrected (default for CAMPAIGN_DIR): the linear model plus a per-target "
         "correction from nonlinear runs simulated and tracked like the measurements, "
-        "iterated until the parameters stop moving; modal: linear-model frequencies only; response: steady-state "
+        "iterated until the parameters stop moving; modal: linear-model frequencies only; "
+        "response: steady-state "
         "order response; nonlinear: nonlinear runs in every evaluation (slow). Default for "
         "--targets (no measured run to simulate like for like): modal",
     )
