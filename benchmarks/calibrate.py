@@ -12,7 +12,14 @@ Baselines, measured in the same run:
 - nonlinear: the same evaluations in one process (serial), timed on a few evaluations and
   multiplied by the swarm's count, against the local process pool.
 
-Run: python benchmarks/calibrate.py [--quick] (quick: a 6 × 3 swarm instead of 30 × 20)
+Issue 11: the default (corrected-surrogate) fit of a four-run campaign (WOT run-ups in 8th, 10th,
+12th gear full and 10th empty of a hidden truck with the damper stiffness +8 % and its viscous
+damping −20 %, made by the sample-data generator and ingested from MCAP) for the damper main
+stiffness and viscous damping in at most 60 s on 2 cores; baseline in the same run: the same fit
+with the nonlinear like-for-like prediction in every evaluation (``--fidelity nonlinear``).
+
+Run: python benchmarks/calibrate.py [--quick] [--only four-runs] (quick: a 6 × 3 swarm instead
+of 30 × 20)
 """
 
 from __future__ import annotations
@@ -57,7 +64,9 @@ def study_case(folder: Path) -> None:
     base = load_parameters()
     t1 = time.perf_counter()
     targets = read_targets_toml(path, base)
-    result = calibrate(base, targets, folder / "study", settings=Settings(quiet=True))
+    result = calibrate(
+        base, targets, folder / "study", settings=Settings(fidelity="modal", quiet=True)
+    )
     t2 = time.perf_counter()
     s = result["parameters"]["damper.main_stiffness"]["display"]
     print(
@@ -96,10 +105,15 @@ def joint_modal(folder: Path) -> None:
         )
     targets = TargetSet(cases, obs, "16 gears x 2 loads")
     t0 = time.perf_counter()
-    result = calibrate(base, targets, folder / "joint", settings=Settings(fits="joint", quiet=True))
+    result = calibrate(
+        base,
+        targets,
+        folder / "joint",
+        settings=Settings(fidelity="modal", fits="joint", quiet=True),
+    )
     elapsed = time.perf_counter() - t0
     t0 = time.perf_counter()
-    calibrate(base, targets, folder / "both", settings=Settings(quiet=True))
+    calibrate(base, targets, folder / "both", settings=Settings(fidelity="modal", quiet=True))
     elapsed_both = time.perf_counter() - t0
     evaluations = result["evaluations"]
 
@@ -192,12 +206,89 @@ def nonlinear_swarm(folder: Path, population: int, iterations: int) -> None:
     )
 
 
+def four_runs(folder: Path, baseline: bool = True) -> None:
+    import json
+
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.model.params import load_parameters
+    from torsion.sample_data.generate import generate
+
+    import torsion.cli.main
+
+    preset = load_parameters()
+    truth = {"damper.main_stiffness": "409.3 Nm/deg", "damper.viscous_damping": "24 N*m*s/rad"}
+    cases = [
+        {"gear": g, "load": load, "throttle": "wot", "name": f"g{g:02d}_{load}_wot"}
+        for g, load in ((8, "full"), (10, "full"), (12, "full"), (10, "empty"))
+    ]
+    campaign = folder / "four"
+    generate(
+        campaign,
+        seed=11,
+        quiet=True,
+        truth=truth,
+        halfshaft_factor=1.0,
+        case_list=cases,
+        showcase=False,
+        other_formats=False,
+    )
+    ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
+    free = "damper.main_stiffness,damper.viscous_damping"
+    workers = os.cpu_count() or 1
+
+    def fit(name, extra):
+        args = [
+            "calibrate",
+            str(campaign / "ingest"),
+            "--free",
+            free,
+            "--out",
+            str(folder / name),
+            "--quiet",
+            *extra,
+        ]
+        t0 = time.perf_counter()
+        assert torsion.cli.main.main(args) == 0
+        return time.perf_counter() - t0, json.loads(
+            (folder / name / "calibration.json").read_text()
+        )
+
+    elapsed, result = fit("four_default", [])
+    p = result["parameters"]
+    k_true = load_parameters(params_file=campaign / "truth.toml").value("damper.main_stiffness")
+    c_true = 24.0
+    k_err = p["damper.main_stiffness"]["value"] / k_true - 1
+    c_err = p["damper.viscous_damping"]["value"] / c_true - 1
+    print(
+        f"four-run two-parameter fit, default (corrected surrogate, "
+        f"{result['outer']['iterations']} re-simulations): {elapsed:.1f} s on {workers} workers "
+        f"(target <= 60 s on 2 cores); damper stiffness {100 * k_err:+.2f} %, viscous damping "
+        f"{100 * c_err:+.2f} %, chi2/dof {result['chi2_per_dof']:.3g}"
+    )
+    if baseline:
+        base_s, base = fit("four_nonlinear", ["--fidelity", "nonlinear", "--fits", "joint"])
+        bp = base["parameters"]
+        print(
+            f"  baseline: nonlinear like-for-like prediction in every evaluation: {base_s:.1f} s "
+            f"({base['evaluations']} evaluations); ratio {base_s / elapsed:.2f}x; its damper "
+            f"stiffness {100 * (bp['damper.main_stiffness']['value'] / k_true - 1):+.2f} %, "
+            f"viscous damping {100 * (bp['damper.viscous_damping']['value'] / c_true - 1):+.2f} %"
+        )
+    del preset
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 6 x 3 swarm instead of 30 x 20")
+    parser.add_argument("--only", choices=("four-runs",), help="only this figure")
+    parser.add_argument("--no-baseline", action="store_true", help="four-runs: no baseline fit")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        four_runs(folder, baseline=not args.no_baseline)
+        if args.only:
+            return
         study_case(folder)
         joint_modal(folder)
         if args.quick:

@@ -253,10 +253,13 @@ def calibrate(
     warnings = list(targets.warnings)
     unused = [o for o in targets.observations if not supports(settings.fidelity, o)]
     for o in unused:
+        if settings.fidelity == "corrected" and o.quantity == "amplitude":
+            why = "behind the gearbox the pickup's pitch compensation is not simulated"
+        else:
+            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
         warnings.append(
             f"{o.source or o.case}: {o.label()} cannot be predicted at fidelity "
-            f"{settings.fidelity!r} (use response or nonlinear for amplitudes, nonlinear for the "
-            "clutch relative RMS); not used"
+            f"{settings.fidelity!r} ({why}); not used"
         )
     targets = targets.select(lambda o: supports(settings.fidelity, o))
     if not targets.observations:
@@ -425,50 +428,86 @@ def _run(
 
 
 def space_mapping(base, free, models, settings: Settings, executor, report) -> dict:
-    """The corrected surrogate's outer loop (output space mapping, zeroth order).
+    """The corrected surrogate's outer loop (output space mapping with a Broyden slope).
 
     At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
     the executor; a process pool keeps its workers, and their compiled kernel, across
-    iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case;
-    ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k``. It stops when no parameter moves by
-    more than ``settings.outer_tolerance`` (relative; then the corrections are refreshed at the
-    final point, so the surrogate equals the nonlinear prediction there) or after
-    ``settings.outer_iterations`` re-simulations. At a fixed point whose residuals vanish the
-    nonlinear model matches the targets: the linear model only has to point the way.
+    iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
+    with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
+    parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
+    a step raises the nonlinear cost). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
+    D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
+    ``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
+    least-squares solution. It stops when no parameter moves by more than
+    ``settings.outer_tolerance`` (relative) or by more than ``OUTER_SIGMA_FRACTION`` of its
+    standard error (smaller steps are the noise of tracked predictions), the corrections being
+    those of the final point, or after ``settings.outer_iterations`` re-simulations.
     """
     from .predict import correction_task
 
     probe = Objective(base, free, models)
+    reference = probe.reference
     x = probe.values(probe.z0)
-    scale = np.where(probe.reference != 0, probe.reference, 1.0)
+    names = [f.name for f in free]
+    sizes = [len(m.observations) for m in models]
+    bounds = np.cumsum([0, *sizes])
     history, failed = [], set()
-    before = None
     started = time.perf_counter()
+    y = probe.y
+    sigma = probe.sigma
 
-    def refresh(values):
+    def simulate(values):
         results = executor.map(correction_task, [(base, free, values, m) for m in models])
-        nls = []
-        for model, (nl, lin) in zip(models, results, strict=True):
-            corr = nl - lin
-            bad = ~np.isfinite(corr)
+        nl = np.concatenate([r[0] for r in results]) if results else np.zeros(0)
+        lin = np.concatenate([r[1] for r in results]) if results else np.zeros(0)
+        return nl, lin
+
+    def install(values, nl, lin, slope):
+        z = values / reference
+        corr = nl - lin
+        for i, model in enumerate(models):
+            part = slice(bounds[i], bounds[i + 1])
+            c = corr[part]
+            bad = ~np.isfinite(c)
             if bad.any():
                 failed.add(model.case.name)
-            model.corrections = np.where(bad, 0.0, corr)
-            nls.append(nl)
-        return np.concatenate(nls) if nls else np.zeros(0)
+            model.corrections = np.where(bad, 0.0, c)
+            model.slope = {n: slope[part, j].copy() for j, n in enumerate(names)}
+            model.anchor = {n: float(z[j]) for j, n in enumerate(names)}
 
-    nl = refresh(x)
-    before = nl
+    def nl_cost(nl):
+        r = (nl - y) / sigma
+        return float(np.sum(np.where(np.isfinite(r), r, 100.0) ** 2))
+
+    nl, lin = simulate(x)
+    before = nl.copy()
+    slope = np.zeros((len(y), len(free)))
+    install(x, nl, lin, slope)
+    cost = nl_cost(nl)
     change = math.inf
+    converged = False
     for k in range(1, max(1, settings.outer_iterations) + 1):
         obj = Objective(base, free, models)
-        obj.z0 = np.clip(x / scale, obj.lower, obj.upper)
+        obj.z0 = np.clip(x / reference, obj.lower, obj.upper)
         outcome = optimise(obj, settings.method, settings.seed, settings.options())
         x_new = obj.values(outcome.z)
-        change = float(np.max(np.abs(x_new - x) / np.maximum(np.abs(x), 1e-12 * scale)))
-        x = x_new
-        nl = refresh(x)
-        cost = float(np.sum(((nl - obj.y) / obj.sigma)[np.isfinite(nl)] ** 2))
+        change = float(np.max(np.abs(x_new - x) / np.maximum(np.abs(x), 1e-12 * reference)))
+        sd = np.asarray(uncertainty(obj, outcome.z)["stderr"], dtype=float)
+        # a step within a fraction of the standard error is noise of the tracked predictions
+        within = np.abs(x_new - x) <= np.where(np.isfinite(sd), OUTER_SIGMA_FRACTION * sd, 0.0)
+        small = bool(np.all(within | (np.abs(x_new - x) <= settings.outer_tolerance * np.abs(x))))
+        nl_new, lin_new = simulate(x_new)
+        cost_new = nl_cost(nl_new)
+        dz = (x_new - x) / reference
+        mismatch = (nl_new - lin_new) - (nl - lin)
+        ok = np.isfinite(mismatch)
+        if cost_new > cost * (1 + 1e-6) and k > 1:
+            slope[:] = 0.0  # the slope misled this step: back to the plain correction
+        elif dz @ dz > 0:
+            update = np.where(ok, mismatch, 0.0) - slope @ dz
+            slope += np.outer(update, dz) / float(dz @ dz)
+        x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
+        install(x, nl, lin, slope)
         history.append(
             {
                 "iteration": k,
@@ -485,11 +524,12 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
             f"[outer {k}] corrected surrogate: {text}; change {change:.2e}; nonlinear cost "
             f"{cost:.4g} ({time.perf_counter() - started:.1f} s)"
         )
-        if change < settings.outer_tolerance:
+        if change < settings.outer_tolerance or small:
+            converged = True
             break
     return {
         "iterations": len(history),
-        "converged": change < settings.outer_tolerance,
+        "converged": converged,
         "history": history,
         "before": before.tolist(),
         "after_nonlinear": nl.tolist(),
@@ -833,6 +873,7 @@ def write_outputs(context, status: str) -> dict:
 
 
 QUALITY_LIMIT = 3.0  # χ²/dof above which a fit is flagged
+OUTER_SIGMA_FRACTION = 0.5  # corrected: a step below this share of σ counts as converged
 
 
 def fit_quality(rows, chi2_per_dof, parameters) -> dict:

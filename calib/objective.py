@@ -194,6 +194,9 @@ class Objective(BaseObjective):
         for x in xs:
             params = apply(self.base, self.free, x)
             parts = [predict(params, m) for m in self.models]
+            if any(m.slope for m in self.models):
+                z_of = {f.name: v / f.reference for f, v in zip(self.free, x, strict=True)}
+                parts = [p + m.slope_term(z_of) for p, m in zip(parts, self.models, strict=True)]
             out.append(np.concatenate(parts) if parts else np.zeros(0))
         return out
 

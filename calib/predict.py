@@ -54,7 +54,19 @@ RUN_UP_LEAD_RPM = 40.0  # the simulated run-up starts this far below the measure
 TIP_IN_AT_S = 0.5  # the simulated tip-in starts here (steady creep before)
 
 
+# Amplitudes the corrected surrogate uses: the crankshaft-speed shafts. Behind the gearbox the
+# engine orders are not whole orders of the slow pickup wheels, whose pitch-error compensation
+# in ingest (not simulated) changes them: a like-for-like prediction there needs the sensor chain.
+CORRECTED_AMPLITUDE_PLACES = ("flywheel", "gearbox_input")
+
+
 def supports(fidelity: str, obs: Observation) -> bool:
+    if (
+        fidelity == "corrected"
+        and obs.quantity == "amplitude"
+        and (obs.location or "gearbox_input") not in CORRECTED_AMPLITUDE_PLACES
+    ):
+        return False
     return obs.quantity in SUPPORTED[fidelity]
 
 
@@ -69,6 +81,20 @@ class CaseModel:
     end_rpm: float = 0.0  # nonlinear: end of the simulated run-up (set by ``prepare``)
     orders: tuple[float, ...] = field(default=(3.0,))
     corrections: np.ndarray | None = None  # corrected: nonlinear − linear, per observation
+    # corrected, first order: d(nonlinear − linear)/dz per free parameter name (a Broyden
+    # estimate, one column per name) about the anchor z (normalised values of the last iterate)
+    slope: dict | None = None
+    anchor: dict | None = None
+
+    def slope_term(self, z_of: dict) -> np.ndarray:
+        """``Σ_j slope_j (z_j − anchor_j)``; ``z_of`` gives each free parameter's normalised
+        value (a parameter not free here sits at its initial value, z = 1)."""
+        out = np.zeros(len(self.observations))
+        if not self.slope:
+            return out
+        for name, column in self.slope.items():
+            out += np.asarray(column) * (z_of.get(name, 1.0) - self.anchor[name])
+        return out
 
     def prepare(self, params) -> None:
         """Fix the simulated run-up's end from the initial model: 40 % past the modal crossing

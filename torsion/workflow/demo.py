@@ -1,11 +1,14 @@
 """``torsion demo``: the whole workbench on the shipped (simulated) sample campaign.
 
-ingest the sample logs -> track every run (3rd order, Vold-Kalman) -> calibrate (joint modal fit
-of the damper main stiffness to the clutch-mode resonances of every gear and load, then a
-nonlinear amplitude fit of its damping to the 10th-gear full-load WOT run) -> simulate every case
-with the calibrated model and track it -> HTML report and rerun recording. Prints where they are
-and a summary table: per gear the measured, preset and calibrated resonance; the recovered
-parameters against the hidden truth the sample data were made with.
+ingest the sample logs (run-ups and tip-in tests) -> track every run-up (3rd order, Vold-Kalman)
+-> calibrate with the default corrected surrogate (linear model + like-for-like nonlinear
+corrections, iterated) the damper main stiffness and viscous damping, the half-shaft factor and
+the tyre relaxation length, to the clutch-mode resonances and gearbox-input peaks of the WOT
+run-ups in gears 8-12 full and 10th empty and the shuffle of every tip-in -> simulate every
+run-up with the calibrated model and track it -> HTML report and rerun recording. Prints where
+they are and a summary: per gear the measured, preset and calibrated resonance; per calibrated
+case the measured and calibrated clutch frequency, shuffle frequency and gearbox-input peak with
+the study's values beside them; the recovered parameters against the hidden truth.
 
 It is a workflow: it composes every package below it (ingest, model, calib, reports).
 """
@@ -26,6 +29,26 @@ def sample_folder() -> Path:
 
 
 DEFAULT_OUT = "torsion-demo"
+DEMO_FREE = "damper.main_stiffness,damper.viscous_damping,halfshafts,tyre.relaxation_length"
+CALIBRATED_GEARS = (8, 9, 10, 11, 12)
+# the study (paper, sections "Numerical simulation" and "Experimental validation"): 10th gear,
+# full load, WOT: simulated 42.5 Hz / 850 rpm, gearbox-input 3rd-order peak 71.9 rpm, shuffle
+# 3.3 Hz; measured 40 Hz / 800 rpm, 69.3 rpm, 3.4 Hz
+STUDY_10TH = {"clutch_hz": 42.5, "critical_rpm": 850.0, "gbi_rpm": 71.9, "shuffle_hz": 3.3}
+TEST_10TH = {"clutch_hz": 40.0, "critical_rpm": 800.0, "gbi_rpm": 69.3, "shuffle_hz": 3.4}
+
+
+def _calibrated_case(case) -> bool:
+    """The demo's calibration cases: every tip-in, WOT run-ups in gears 8-12 at full load and
+    the 10th gear empty (the others add run time, not information on these parameters)."""
+    if case.kind == "tip_in":
+        return True
+    if case.throttle != 1.0:
+        return False
+    full = case.load_kg > 20000.0
+    return (full and case.gear in CALIBRATED_GEARS) or (not full and case.gear == 10)
+
+
 PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 
 
@@ -74,7 +97,7 @@ def cmd_demo(args) -> int:
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
@@ -99,7 +122,8 @@ def cmd_demo(args) -> int:
     t = _step(f"ingest {manifest_path}", quiet)
     summary = ingest_batch(load_manifest(manifest_path), out / "ingest", progress=not quiet)
     with open(out / "ingest" / "runs.csv", newline="", encoding="utf-8") as handle:
-        runs = list(csv.DictReader(handle))
+        every = list(csv.DictReader(handle))
+    runs = [r for r in every if (r.get("kind") or "run_up") != "tip_in"]
     timings = {"ingest": time.perf_counter() - t}
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -112,45 +136,20 @@ def cmd_demo(args) -> int:
         list(pool.map(_track_job, jobs))
         timings["track"] = time.perf_counter() - t
 
-        # 3. calibrate: joint modal fit of the damper stiffness to the clutch-mode resonances
-        t = _step("calibrate: joint modal fit, then the nonlinear amplitude fit", quiet)
+        # 3. calibrate (the default: corrected surrogate) the damper, half-shafts and tyres
+        t = _step("calibrate: corrected surrogate, like-for-like nonlinear corrections", quiet)
         preset = load_parameters()
-        targets = targets_from_campaign(out / "ingest", preset, method="vkf", mapper=pool.map)
-        clutch = targets.select(lambda o: o.quantity == "frequency" and o.mode == "clutch")
-        modal_dir = out / "calibration" / "modal"
+        targets = targets_from_campaign(out / "ingest", preset, mapper=pool.map)
+        chosen = targets.select(lambda o: _calibrated_case(targets.case(o.case)))
+        final = out / "calibration"
         calibrate(
             preset,
-            clutch,
-            modal_dir,
-            free_texts=["damper.main_stiffness"],
-            settings=Settings(fidelity="modal", fits="both", quiet=True, tracking="vkf"),
+            chosen,
+            final,
+            free_texts=[DEMO_FREE],
+            settings=Settings(quiet=quiet, workers=workers),
+            report=None if quiet else Reporter(prefix="  calibrate"),
         )
-        stiff = load_parameters(params_file=modal_dir / "parameters.toml")
-        # ... then the damping from the 3rd-order peak at the gearbox input of the 10th-gear
-        # full-load WOT run, with full nonlinear run-ups tracked like the measurement
-        amplitude = targets.select(
-            lambda o: (
-                o.quantity == "amplitude"
-                and o.location == "gearbox_input"
-                and o.case.startswith("g10_")
-                and "48400" in o.case
-                and o.case.endswith("_wot")
-            )
-        )
-        final = out / "calibration"
-        if amplitude.observations:
-            calibrate(
-                stiff,
-                amplitude,
-                final,
-                free_texts=["damper.viscous_damping"],
-                settings=Settings(
-                    fidelity="nonlinear", fits="joint", quiet=True, tracking="vkf", workers=workers
-                ),
-            )
-        else:
-            for name in ("parameters.toml", "calibration.json"):
-                (final / name).write_bytes((modal_dir / name).read_bytes())
         calibrated_file = final / "parameters.toml"
         timings["calibrate"] = time.perf_counter() - t
 
@@ -198,7 +197,7 @@ def cmd_demo(args) -> int:
         timings,
         time.perf_counter() - started,
         json,
-        {c.name for c in clutch.cases},
+        {c.name for c in chosen.cases},
     )
     return 0
 
@@ -249,6 +248,7 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
             f"{run:<20} {gear:>4} {f_meas:>9.2f} {f_pre:>8.2f} {f_cal:>11.2f} {f_sim:>10.2f}"
             f"  {errors}{note}"
         )
+    _print_case_table(out / "calibration" / "calibration.json", json)
     truth_file = sample / "truth.toml"
     if truth_file.is_file():
         truth = load_parameters_file(truth_file)
@@ -271,6 +271,77 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
         + f"; total {total:.1f} s"
     )
+
+
+def case_table(result: dict) -> list[dict]:
+    """Per calibrated run-up case: measured and calibrated clutch frequency, critical speed,
+    gearbox-input 3rd-order peak, and the shuffle of the tip-in of the same gear and load."""
+    by: dict[str, dict] = {}
+    for c in result.get("cases", []):
+        by.setdefault(c["case"], {})
+        key = None
+        if c["quantity"] == "frequency":
+            key = "shuffle_hz" if c["mode"] == "shuffle" else "clutch_hz"
+        elif c["quantity"] == "critical_speed":
+            key = "critical_rpm"
+        elif c["quantity"] == "amplitude" and c.get("location") == "gearbox_input":
+            key = "gbi_rpm"
+        if key is None:
+            continue
+        suffix = "hz" if key.endswith("_hz") else "rpm"
+        by[c["case"]][key] = (c[f"target_{suffix}"], c[f"after_{suffix}"])
+        by[c["case"]]["gear"], by[c["case"]]["load_kg"] = c["gear"], c["load_kg"]
+    rows = []
+    for name, values in by.items():
+        if name.endswith("_tipin"):
+            continue
+        row = {"case": name, **values}
+        tip = by.get(f"{name}_tipin", {})
+        if "shuffle_hz" in tip:
+            row["shuffle_hz"] = tip["shuffle_hz"]
+        rows.append(row)
+    return rows
+
+
+def _print_case_table(path, json) -> None:
+    if not path.is_file():
+        return
+    result = json.loads(path.read_text())
+    rows = case_table(result)
+    quality = result.get("quality") or {}
+    print(
+        "\ncalibrated cases: measured / calibrated (the like-for-like nonlinear prediction of "
+        "the fitted truck); study = its simulation / its test, 10th gear full load WOT"
+    )
+    print(
+        f"{'case':<18} {'clutch [Hz]':>15} {'critical [rpm]':>15} {'GB-input peak [rpm]':>20} "
+        f"{'shuffle [Hz]':>13}  study"
+    )
+
+    def pair(row, key, digits):
+        if key not in row:
+            return "-"
+        m, c = row[key]
+        return f"{m:.{digits}f} / {c:.{digits}f}"
+
+    for row in rows:
+        study = ""
+        if row.get("gear") == 10 and row.get("load_kg", 0) > 20000 and row["case"].endswith("_wot"):
+            s, e = STUDY_10TH, TEST_10TH
+            study = (
+                f"{s['clutch_hz']:g} / {e['clutch_hz']:g} Hz, {s['critical_rpm']:g} / "
+                f"{e['critical_rpm']:g} rpm, {s['gbi_rpm']:g} / {e['gbi_rpm']:g} rpm, "
+                f"{s['shuffle_hz']:g} / {e['shuffle_hz']:g} Hz"
+            )
+        print(
+            f"{row['case']:<18} {pair(row, 'clutch_hz', 2):>15} {pair(row, 'critical_rpm', 0):>15} "
+            f"{pair(row, 'gbi_rpm', 1):>20} {pair(row, 'shuffle_hz', 2):>13}  {study}"
+        )
+    if quality.get("chi2_per_dof") is not None:
+        print(
+            f"fit quality: chi2/dof {quality['chi2_per_dof']:.3g}"
+            + (f"  WARNING: {quality['warning']}" if quality.get("warning") else "")
+        )
 
 
 def load_parameters_file(path):
