@@ -482,6 +482,17 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     nl, lin = simulate(x)
     before = nl.copy()
     slope = np.zeros((len(y), len(free)))
+    # sparse Broyden: a target's slope may only involve parameters the linear model says it
+    # depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
+    # never read as a sensitivity to a parameter it does not see
+    linear = Objective(base, free, models)
+    saved = [(m.corrections, m.slope) for m in models]
+    for m in models:
+        m.corrections, m.slope = None, None
+    jac = linear.jacobian(linear.z0)[: len(y)]
+    for m, (c, sl) in zip(models, saved, strict=True):
+        m.corrections, m.slope = c, sl
+    mask = np.abs(np.nan_to_num(jac)) >= 0.1
     install(x, nl, lin, slope)
     cost = nl_cost(nl)
     change = math.inf
@@ -505,7 +516,10 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
             slope[:] = 0.0  # the slope misled this step: back to the plain correction
         elif dz @ dz > 0:
             update = np.where(ok, mismatch, 0.0) - slope @ dz
-            slope += np.outer(update, dz) / float(dz @ dz)
+            dzm = mask * dz[None, :]  # each row's own step (its parameters only)
+            norms = np.sum(dzm**2, axis=1)
+            rows = norms > 0
+            slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
         x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
         install(x, nl, lin, slope)
         history.append(

@@ -166,7 +166,9 @@ def shuffle_estimate(
     natural one (|s|/2π, comparable with a modal analysis), ``damped_hz`` the observed ringing.
     σ: a Cramér-Rao-like scaling for a damped tone in white noise, σ_ω ≈ √12 · rate /
     (SNR · n^1.5) · (1 + αT) with SNR = oscillation RMS / residual RMS over the n samples of the
-    window T (α the decay rate); at least 0.5 % of the frequency and 5 % of the damping ratio.
+    window T (α the decay rate); at least 0.5 % of the frequency and 8 % of the damping ratio
+    (the spread of estimates when the pedal timing moves by a CAN period). The fit window starts
+    at the first extremum of ``d`` after ``step_end_s + settle_s`` (signal-defined).
     """
     from scipy.signal import butter, resample_poly
 
@@ -202,6 +204,15 @@ def shuffle_estimate(
     t_low = t[0] + np.arange(len(d_low)) / rate_low
     stop = t[-1] if stop_s is None else min(stop_s, t[-1])
     lo = step_end_s + settle_s
+    # signal-defined start: the first extremum of the ringing after the step, so that a measured
+    # tip-in (pedal timing from CAN, tens of ms) and its simulation are cut alike
+    look = np.flatnonzero((t_low >= lo) & (t_low <= lo + 0.6))
+    if len(look) > 3:
+        seg = d_low[look]
+        slope = np.diff(seg)
+        turn = np.flatnonzero(np.sign(slope[1:]) != np.sign(slope[:-1]))
+        if len(turn):
+            lo = float(t_low[look[turn[0] + 1]])
     hi = min(stop, lo + window_s)
     keep = (t_low >= lo) & (t_low <= hi)
     if keep.sum() < 4 * model_order:
@@ -238,7 +249,7 @@ def shuffle_estimate(
     duration = fit["duration_s"]
     sig_w = rate_low / (snr * n**1.5) * (1.0 + alpha * duration) * math.sqrt(12.0)
     sigma_hz = max(0.005 * fit["frequency_hz"], sig_w / (2 * math.pi))
-    sigma_zeta = max(0.05 * fit["damping_ratio"], sig_w / omega)
+    sigma_zeta = max(0.08 * fit["damping_ratio"], sig_w / omega)
     return ShuffleEstimate(
         frequency_hz=fit["frequency_hz"],
         damped_hz=fit["damped_hz"],

@@ -34,11 +34,22 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
     assert calibrated.value("damper.viscous_damping") == pytest.approx(
         truth.value("damper.viscous_damping"), rel=0.10
     )
-    # every run ingested, tracked and simulated; the report shows each against the model
-    runs = (out / "ingest" / "runs.csv").read_text().splitlines()[1:]
+    # the tip-in tests make the half-shafts identifiable (truth.toml: all four x 0.9); the
+    # issue 11 accuracy for the half-shaft factor is 5 %
+    for key in ("rear_axle.left_halfshaft_stiffness", "middle_axle.right_halfshaft_stiffness"):
+        assert calibrated.value(key) == pytest.approx(truth.value(key), rel=0.05)
+    result = json.loads((out / "calibration" / "calibration.json").read_text())
+    assert result["quality"]["chi2_per_dof"] <= 3.0
+    assert "shuffle [Hz]" in printed and "71.9" in printed  # the per-case table with the study
+    # every run-up ingested, tracked and simulated; the tip-ins are runs of their own
+    lines = (out / "ingest" / "runs.csv").read_text().splitlines()
+    kind = lines[0].split(",").index("kind")
+    rows = [line.split(",") for line in lines[1:]]
+    assert sum(r[kind] == "tip_in" for r in rows) == 6
+    runs = [r for r in rows if r[kind] == "run_up"]
     assert len(runs) == 14
-    for line in runs:
-        name = line.split(",")[0]
+    for row in runs:
+        name = row[0]
         assert (out / "tracking" / f"{name}.json").is_file()
         simulated = json.loads((out / "simulation" / f"{name}.json").read_text())
         assert simulated["channels"]["gearbox_input"]["orders"]["3"]["frequency_hz"] > 25.0
