@@ -21,7 +21,6 @@ from __future__ import annotations
 import base64
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -122,9 +121,9 @@ def write_testlog(path: str | os.PathLike, testlog: TestLog) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle = tempfile.NamedTemporaryFile(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-    )
+    from torsion.fileio import temp_name
+
+    handle = open(temp_name(path), "xb")
     try:
         writer = Writer(handle, compression=CompressionType.ZSTD)
         writer.start(profile=PROFILE, library="torsion-workbench")
@@ -217,6 +216,8 @@ def _write_frames(writer: Any, schema_id: int, frames: pd.DataFrame) -> None:
 
 def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterator[Any]:
     """Records of an MCAP file in file order, chunks broken up here to name a corrupted one."""
+    import struct
+
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader, breakup_chunk
@@ -237,7 +238,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                     ) from exc
                 _truncated(path, offset, warnings, last_time)  # footer magic cut off
                 return
-            except (EndOfFile, McapError, EOFError, ValueError) as exc:
+            except (EndOfFile, McapError, EOFError, ValueError, struct.error) as exc:
                 if isinstance(exc, EndOfFile) or handle.tell() >= path.stat().st_size:
                     _truncated(path, offset, warnings, last_time)
                     return
@@ -249,12 +250,15 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                 chunk_number += 1
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
-                except Exception as exc:  # zstd/lz4 errors, CRC mismatch
-                    raise CorruptFileError(
-                        f"{path}: compressed chunk {chunk_number} at byte {offset} "
-                        f"(messages from {record.message_start_time / 1e9:.6f} s) is "
-                        f"corrupted: {exc}"
-                    ) from exc
+                except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
+                    warnings.append(
+                        f"{path}: compressed chunk {chunk_number} at byte {offset} (messages "
+                        f"{record.message_start_time / 1e9:.6f} s to "
+                        f"{record.message_end_time / 1e9:.6f} s) is corrupted ({exc}); its "
+                        "messages are left out, the other chunks are read"
+                    )
+                    offset = end
+                    continue
                 yield from inner
             else:
                 yield record
