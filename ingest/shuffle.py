@@ -19,9 +19,11 @@ shuffle is the complex pole pair in ``band_hz`` (damping ratio in (0, ``max_zeta
 largest amplitude.
 
 Quality: ``r2`` = 1 − residual energy / energy of the signal's oscillating part (the data less
-the fitted non-oscillating terms), and the number of cycles in the window. An estimate with
-``r2 < min_r2``, fewer than ``min_cycles`` cycles, no pole pair in the band, or a damping ratio
-outside ``(0, max_zeta)`` is not returned: :func:`shuffle_estimate` gives ``None`` and the reason
+the fitted non-oscillating terms), the number of cycles in the window, and the consistency of the
+fit over the first three quarters of the window. An estimate with ``r2 < min_r2``, fewer than
+``min_cycles`` cycles, no pole pair in the band, a damping ratio outside ``(0, max_zeta)``, or a
+frequency (damping) that moves by more than ``max_drift`` (10 × it) on the shorter window is not
+returned: :func:`shuffle_estimate` gives ``None`` and the reason
 in ``warnings``.
 """
 
@@ -154,6 +156,7 @@ def shuffle_estimate(
     min_r2: float = 0.9,
     min_cycles: float = 2.0,
     max_zeta: float = 0.6,
+    max_drift: float = 0.02,
     where: str = "",
     warnings: list | None = None,
 ) -> ShuffleEstimate | None:
@@ -228,7 +231,17 @@ def shuffle_estimate(
             "tip-in; no shuffle target"
         )
         return None
+    # consistency: the same fit over the first three quarters of the window
+    short = keep & (t_low <= lo + 0.75 * (hi - lo))
+    again = fit_damped_oscillation(t_low[short], d_low[short], band_hz, model_order, max_zeta)
+    drift_f = abs(again["frequency_hz"] / fit["frequency_hz"] - 1) if again else math.inf
+    drift_z = abs(again["damping_ratio"] / fit["damping_ratio"] - 1) if again else math.inf
     reasons = []
+    if drift_f > max_drift or drift_z > 10 * max_drift:
+        reasons.append(
+            f"not consistent over the window (frequency {100 * drift_f:.1f} %, damping "
+            f"{100 * drift_z:.0f} % apart on its first three quarters)"
+        )
     if fit["r2"] < min_r2:
         reasons.append(f"fit quality r2 {fit['r2']:.2f} < {min_r2:g}")
     if fit["cycles"] < min_cycles:
