@@ -14,7 +14,8 @@ the acceleration runs of the study's test; the runs pass through the sensors' ph
   (SPN 84, 100 ms), CVW (SPN 1760, 1 s), encoded with cantools and the workbench's J1939 DBC.
 
 Cases: 10th gear in the study's four conditions (full load WOT and POT, unloaded WOT and POT; its
-Figure 16) and full-load WOT run-ups in gears 6-16 (its Table 1). Each run is one file of the
+Figure 16), full-load WOT run-ups in gears 6-16 (its Table 1) and WOT tip-in tests (8th-14th gear
+full, 10th and 12th empty: the shuffle, for the half-shafts and tyres). Each run is one file of the
 workbench's MCAP test-log format; one run is also written as BLF (CAN) + CSV (speeds) to show
 other formats. ``manifest.toml`` lists the campaign. Everything is reproduced from the seed.
 """
