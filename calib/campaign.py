@@ -200,6 +200,7 @@ def fit_case_task(task) -> dict:
                 "value": float(values[j]),
                 "stderr": _finite(unc["stderr"][j]),
                 "unit": pretty_unit(f.si_unit) if f.kind == "value" else "factor",
+                "at_bound": _at_bound(f, float(values[j])),
             }
             for j, f in enumerate(sub_free)
         },
@@ -214,6 +215,10 @@ def fit_case_task(task) -> dict:
         elapsed_s=time.perf_counter() - started,
     )
     return result
+
+
+def _at_bound(f, value: float) -> bool:
+    return math.isclose(value, f.lower, rel_tol=1e-6) or math.isclose(value, f.upper, rel_tol=1e-6)
 
 
 def _finite(value):
@@ -835,6 +840,12 @@ def write_outputs(context, status: str) -> dict:
         for fit in context["case_fits"].values()
     ]
     result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
+    result["quality"]["case_fits_at_bound"] = [
+        f"{fit['case']}: {name}"
+        for fit in context["case_fits"].values()
+        for name, entry in fit.get("free", {}).items()
+        if entry.get("at_bound")
+    ]
     if context.get("outer"):
         outer = context["outer"]
         result["outer"] = {k: v for k, v in outer.items() if k not in ("before",)}
@@ -857,7 +868,13 @@ def write_outputs(context, status: str) -> dict:
                 "executor": context["executor"],
             },
             "stderr_note": "Jacobian-based: (J^T J)^-1 of the sigma-weighted residuals, "
-            "scaled by max(1, chi2/dof)",
+            "scaled by max(1, chi2/dof)"
+            + (
+                "; J of the converged corrected surrogate (linear Jacobian + Broyden slope of "
+                "the nonlinear correction)"
+                if settings.fidelity == "corrected"
+                else ""
+            ),
             "warnings": context["warnings"],
             "elapsed_s": time.perf_counter() - context["started"],
             "fingerprint": context["fingerprint"],
