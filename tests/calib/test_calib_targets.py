@@ -190,6 +190,9 @@ def test_a_maximum_at_the_start_of_a_run_is_no_resonance(tmp_path, preset):
     }
     assert clutch == {"g10_full_wot"}
     assert any("not a resonance inside the run" in w for w in targets.warnings)
+    # issue 11: the channel is there, its maximum merely sits at the start of the run
+    assert not any("no gearbox_input channel" in w for w in targets.warnings)
+    assert any("g14_full_wot: the gearbox_input 3rd-order maximum" in w for w in targets.warnings)
 
 
 def test_not_a_campaign_folder(tmp_path, preset):
