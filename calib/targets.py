@@ -438,6 +438,7 @@ def read_runs_table(folder: str | Path) -> list[dict[str, str]]:
 
 
 EDGE_STEPS = 3  # rpm increments from either end of a run within which a maximum is an edge
+BROAD_STEPS = 20  # a maximum this many increments inside the run needs only its upper -3 dB point
 
 
 def campaign_tracking(order: float = DEFAULT_ORDER, method: str = "map"):
@@ -489,12 +490,16 @@ def track_run_targets(path: str, order: float, method: str, settings=None) -> di
             ) <= (EDGE_STEPS * TRACKING_RPM_STEP)
             margin = EDGE_STEPS * TRACKING_RPM_STEP
             lower, upper = (r.lower_3db_rpm or math.nan), (r.upper_3db_rpm or math.nan)
-            resolved = bool(rpm) and (
-                math.isfinite(lower)
-                and math.isfinite(upper)
-                and min(lower, upper) > min(rpm[0], rpm[-1]) + margin
-                and max(lower, upper) < max(rpm[0], rpm[-1]) - margin
+            lo_rpm, hi_rpm = (min(rpm[0], rpm[-1]), max(rpm[0], rpm[-1])) if rpm else (0, 0)
+            below = math.isfinite(lower) and lower > lo_rpm + margin
+            above = math.isfinite(upper) and upper < hi_rpm - margin
+            # both half-power points inside the run; or, for a heavily damped resonance near
+            # the run's start, the upper one and a maximum well inside (BROAD_STEPS from the
+            # start): a local maximum the prediction, tracked alike, is compared with
+            inside = min(r.critical_rpm - lo_rpm, hi_rpm - r.critical_rpm) >= (
+                BROAD_STEPS * TRACKING_RPM_STEP
             )
+            resolved = bool(rpm) and ((below and above) or (above and inside))
             if at_edge or not resolved:
                 edge_places.append(place)
                 warnings.append(
