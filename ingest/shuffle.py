@@ -154,7 +154,7 @@ def shuffle_estimate(
     band_hz: tuple[float, float] = (1.5, 9.0),
     model_order: int = 8,
     min_r2: float = 0.9,
-    min_cycles: float = 2.0,
+    min_cycles: float = 3.0,
     max_zeta: float = 0.6,
     max_drift: float = 0.02,
     where: str = "",
