@@ -116,7 +116,8 @@ def test_manifest_accepts_the_documented_keys_and_another_vehicles_gears(tmp_pat
     manifest = load_manifest(path)
     assert manifest.files[0].gear == 18
     assert manifest.sensors["flywheel"]["missing"] == 2
-    assert len(load_manifest(SAMPLE / "manifest.toml").files) == 14
+    # 14 run-ups and 6 tip-in tests (sample_data/generate.py)
+    assert len(load_manifest(SAMPLE / "manifest.toml").files) == 20
 
 
 @pytest.mark.parametrize(
