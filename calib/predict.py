@@ -280,8 +280,29 @@ def decimate_to(time_s, speeds: dict, rate_hz: float) -> tuple[np.ndarray, dict]
     return time_s[0] + np.arange(n) * down / (up * rate), out
 
 
+def pickup_speed(time_s, speed_rpm, teeth: int) -> np.ndarray:
+    """What a pulse sensor of ``teeth`` teeth reads from ``speed_rpm(t)``: the mean speed over
+    each tooth interval (pitch / interval), placed at the interval's middle and interpolated
+    linearly, as ingest computes it from edges (ingest.speed, steps 4). Its averaging lowers a
+    3rd-order amplitude by about 1 % on a 60-tooth wheel; a like-for-like prediction has it too."""
+    t = np.asarray(time_s, dtype=float)
+    w = np.asarray(speed_rpm, dtype=float) / 60.0  # rev/s
+    angle = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))))  # rev
+    if not np.all(np.diff(angle) > 0):
+        return np.asarray(speed_rpm, dtype=float)
+    pitch = 1.0 / teeth
+    edges = np.arange(0.0, angle[-1], pitch)
+    times = np.interp(edges, angle, t)
+    if len(times) < 3:
+        return np.asarray(speed_rpm, dtype=float)
+    mids = 0.5 * (times[1:] + times[:-1])
+    rpm = 60.0 * pitch / np.diff(times)
+    return np.interp(t, mids, rpm)
+
+
 def _simulate(params, case: Case, scenario):
-    """Simulate ``scenario``; the output at the case's measured rate (anti-aliased)."""
+    """Simulate ``scenario``; the output at the case's measured rate (anti-aliased), each place
+    read through its pickup (the case's ``teeth``) like the measurement."""
     from torsion.model.nonlinear import Simulator
 
     sim = Simulator(params, case.gear)
@@ -289,7 +310,13 @@ def _simulate(params, case: Case, scenario):
     step_rate = 1.0 / sim.step_s
     keep = max(1, int(step_rate // (MIN_SIMULATION_FACTOR * rate)))
     result = sim.run(scenario, rate_hz=step_rate / keep)
-    t, speeds = decimate_to(result.time_s, result.place_speeds(), rate)
+    speeds = result.place_speeds()
+    teeth = dict(case.teeth or ())
+    speeds = {
+        k: pickup_speed(result.time_s, v, teeth[k]) if teeth.get(k) else v
+        for k, v in speeds.items()
+    }
+    t, speeds = decimate_to(result.time_s, speeds, rate)
     return result, t, speeds
 
 

@@ -109,6 +109,7 @@ class Case:
     duration_s: float = 0.0  # run-up: measured duration; tip-in: pedal hold
     ramp_s: float = 0.0  # tip-in: pedal ramp duration
     tracking: Any = None  # the TrackingSettings that tracked the measured runs
+    teeth: tuple[tuple[str, int], ...] = ()  # (place, teeth) of the runs' pulse sensors
 
     def label(self) -> str:
         thr = {1.0: "WOT", 0.5: "POT"}.get(self.throttle, f"throttle {self.throttle:g}")
@@ -462,7 +463,25 @@ def tip_in_targets(path: str, row: dict) -> dict:
         t, run.speeds_rpm, t[0] + ramp, t[-1], warnings=warnings, where=str(path)
     )
     rate = (len(t) - 1) / (t[-1] - t[0])
-    return {"shuffle": est, "warnings": warnings, "rate_hz": rate, "duration_s": t[-1] - t[0]}
+    return {
+        "shuffle": est,
+        "warnings": warnings,
+        "rate_hz": rate,
+        "duration_s": t[-1] - t[0],
+        "teeth": _teeth(path),
+    }
+
+
+def _teeth(path) -> tuple[tuple[str, int], ...]:
+    """(place, teeth) from the run's sensors sidecar (``<run>.sensors.json``), if any."""
+    import json
+
+    side = Path(path).with_suffix(".sensors.json")
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+        return tuple(sorted((str(k), int(v)) for k, v in (data.get("teeth") or {}).items()))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return ()
 
 
 def track_run_targets(path: str, order: float, method: str, settings=None) -> dict:
@@ -510,6 +529,7 @@ def track_run_targets(path: str, order: float, method: str, settings=None) -> di
                 continue
             peaks[place] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
     return {
+        "teeth": _teeth(path),
         "peaks": peaks,
         "clutch_relative_rms_rpm": result.clutch_relative_rms_rpm,
         "channels": sorted(run.speeds_rpm),
@@ -676,6 +696,7 @@ def targets_from_campaign(
                 rate_hz=float(np.median([r["rate_hz"] for r in results])),
                 duration_s=float(np.median([r["duration_s"] for r in results])),
                 tracking=settings,
+                teeth=results[0].get("teeth", ()),
             )
         )
     for name, members in tip_groups.items():
@@ -722,6 +743,7 @@ def targets_from_campaign(
                 duration_s=float(np.median([r["duration_s"] for r in results])),
                 ramp_s=ramp,
                 tracking=None,
+                teeth=results[0].get("teeth", ()),
             )
         )
     return TargetSet(cases, observations, str(folder), warnings)
