@@ -68,6 +68,7 @@ def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
     separate = tmp_path / "separate"
     args = ["calibrate", str(out / "ingest"), "--free", "damper.main_stiffness"]
     args += ["--tracking", "vkf", "--fits", "joint", "--out", str(separate), "--quiet"]
+    args += ["--fidelity", "modal"]  # the run's [calibration] default (calibrate's is corrected)
     assert main(args) == 0
     chain = tomllib.loads((out / "calibration" / "parameters.toml").read_text())
     alone = tomllib.loads((separate / "parameters.toml").read_text())
