@@ -78,7 +78,7 @@ CASE_COLUMNS = [
 @dataclass
 class Settings:
     method: str = "lsq"
-    fidelity: str = "modal"
+    fidelity: str = "corrected"
     seed: int = 0
     population: int = 30
     iterations: int | None = None
@@ -89,6 +89,8 @@ class Settings:
     workers: int | None = None
     resume: bool = False
     quiet: bool = False
+    outer_iterations: int = 6  # corrected: at most this many re-simulations
+    outer_tolerance: float = 1e-3  # corrected: stop when no parameter moves by more (relative)
 
     def options(self) -> dict:
         return {"population": self.population, "iterations": self.iterations}
@@ -198,6 +200,7 @@ def fit_case_task(task) -> dict:
                 "value": float(values[j]),
                 "stderr": _finite(unc["stderr"][j]),
                 "unit": pretty_unit(f.si_unit) if f.kind == "value" else "factor",
+                "at_bound": _at_bound(f, float(values[j])),
             }
             for j, f in enumerate(sub_free)
         },
@@ -212,6 +215,10 @@ def fit_case_task(task) -> dict:
         elapsed_s=time.perf_counter() - started,
     )
     return result
+
+
+def _at_bound(f, value: float) -> bool:
+    return math.isclose(value, f.lower, rel_tol=1e-6) or math.isclose(value, f.upper, rel_tol=1e-6)
 
 
 def _finite(value):
@@ -251,10 +258,13 @@ def calibrate(
     warnings = list(targets.warnings)
     unused = [o for o in targets.observations if not supports(settings.fidelity, o)]
     for o in unused:
+        if settings.fidelity == "corrected" and o.quantity == "amplitude":
+            why = "behind the gearbox the pickup's pitch compensation is not simulated"
+        else:
+            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
         warnings.append(
             f"{o.source or o.case}: {o.label()} cannot be predicted at fidelity "
-            f"{settings.fidelity!r} (use response or nonlinear for amplitudes, nonlinear for the "
-            "clutch relative RMS); not used"
+            f"{settings.fidelity!r} ({why}); not used"
         )
     targets = targets.select(lambda o: supports(settings.fidelity, o))
     if not targets.observations:
@@ -269,7 +279,7 @@ def calibrate(
     free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
-    parallel = settings.fidelity != "modal" or executor.kind == "dask"
+    parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
     try:
         return _run(
             base,
@@ -333,9 +343,20 @@ def _run(
         f"{len(models)} case(s), {len(targets.observations)} target(s); fidelity "
         f"{settings.fidelity}, method {settings.method}; free: "
         f"{', '.join(f.describe() for f in free)}; evaluations on {executor.describe()}"
-        + ("" if parallel else " (serial in this process: modal)")
+        + ("" if parallel else " (surrogate evaluations serial in this process)")
     )
-    before = joint.predictions(joint.z0)
+    outer = None
+    if settings.fidelity == "corrected":
+        outer = space_mapping(base, free, models, settings, executor, report)
+        joint = Objective(base, free, models, executor, parallel)
+        before = np.asarray(outer["before"], dtype=float)
+        for name in outer["failed"]:
+            warnings.append(
+                f"{name}: the nonlinear like-for-like prediction failed; its targets use the "
+                "linear model without a correction"
+            )
+    else:
+        before = joint.predictions(joint.z0)
     context = {
         "base": base,
         "targets": targets,
@@ -352,6 +373,7 @@ def _run(
         "case_fits": {},
         "joint": None,
         "executor": executor.describe(),
+        "outer": outer,
     }
     # ---- per-case fits ----------------------------------------------------------------------
     if settings.fits in ("both", "cases") and len(models) > 1:
@@ -399,11 +421,141 @@ def _run(
             context["joint"] = _joint_fit(joint, settings, state_dir, fingerprint, report, context)
             state.save(context["joint"])
     result = write_outputs(context, status="done")
+    if result["quality"]["warning"]:
+        warnings.append(f"fit quality: {result['quality']['warning']}")
+        result = write_outputs(context, status="done")
+        report(f"WARNING fit quality: {result['quality']['warning']}")
     report(
         f"done: cost {result.get('cost_before', math.nan):.4g} -> "
         f"{result.get('cost', math.nan):.4g}; wrote {out_dir}"
     )
     return result
+
+
+def space_mapping(base, free, models, settings: Settings, executor, report) -> dict:
+    """The corrected surrogate's outer loop (output space mapping with a Broyden slope).
+
+    At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
+    the executor; a process pool keeps its workers, and their compiled kernel, across
+    iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
+    with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
+    parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
+    a step raises the nonlinear cost). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
+    D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
+    ``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
+    least-squares solution. It stops when no parameter moves by more than
+    ``settings.outer_tolerance`` (relative) or by more than ``OUTER_SIGMA_FRACTION`` of its
+    standard error (smaller steps are the noise of tracked predictions), the corrections being
+    those of the final point, or after ``settings.outer_iterations`` re-simulations.
+    """
+    from .predict import correction_task
+
+    probe = Objective(base, free, models)
+    reference = probe.reference
+    x = probe.values(probe.z0)
+    names = [f.name for f in free]
+    sizes = [len(m.observations) for m in models]
+    bounds = np.cumsum([0, *sizes])
+    history, failed = [], set()
+    started = time.perf_counter()
+    y = probe.y
+    sigma = probe.sigma
+
+    def simulate(values):
+        results = executor.map(correction_task, [(base, free, values, m) for m in models])
+        nl = np.concatenate([r[0] for r in results]) if results else np.zeros(0)
+        lin = np.concatenate([r[1] for r in results]) if results else np.zeros(0)
+        return nl, lin
+
+    def install(values, nl, lin, slope):
+        z = values / reference
+        corr = nl - lin
+        for i, model in enumerate(models):
+            part = slice(bounds[i], bounds[i + 1])
+            c = corr[part]
+            bad = ~np.isfinite(c)
+            if bad.any():
+                failed.add(model.case.name)
+            model.corrections = np.where(bad, 0.0, c)
+            model.slope = {n: slope[part, j].copy() for j, n in enumerate(names)}
+            model.anchor = {n: float(z[j]) for j, n in enumerate(names)}
+
+    def nl_cost(nl):
+        r = (nl - y) / sigma
+        return float(np.sum(np.where(np.isfinite(r), r, 100.0) ** 2))
+
+    nl, lin = simulate(x)
+    before = nl.copy()
+    slope = np.zeros((len(y), len(free)))
+    # sparse Broyden: a target's slope may only involve parameters the linear model says it
+    # depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
+    # never read as a sensitivity to a parameter it does not see
+    linear = Objective(base, free, models)
+    saved = [(m.corrections, m.slope) for m in models]
+    for m in models:
+        m.corrections, m.slope = None, None
+    jac = linear.jacobian(linear.z0)[: len(y)]
+    for m, (c, sl) in zip(models, saved, strict=True):
+        m.corrections, m.slope = c, sl
+    mask = np.abs(np.nan_to_num(jac)) >= 0.1
+    install(x, nl, lin, slope)
+    cost = nl_cost(nl)
+    change = math.inf
+    converged = False
+    for k in range(1, max(1, settings.outer_iterations) + 1):
+        obj = Objective(base, free, models)
+        obj.z0 = np.clip(x / reference, obj.lower, obj.upper)
+        outcome = optimise(obj, settings.method, settings.seed, settings.options())
+        x_new = obj.values(outcome.z)
+        change = float(np.max(np.abs(x_new - x) / np.maximum(np.abs(x), 1e-12 * reference)))
+        sd = np.asarray(uncertainty(obj, outcome.z)["stderr"], dtype=float)
+        # a step within a fraction of the standard error is noise of the tracked predictions
+        within = np.abs(x_new - x) <= np.where(np.isfinite(sd), OUTER_SIGMA_FRACTION * sd, 0.0)
+        small = bool(np.all(within | (np.abs(x_new - x) <= settings.outer_tolerance * np.abs(x))))
+        nl_new, lin_new = simulate(x_new)
+        cost_new = nl_cost(nl_new)
+        dz = (x_new - x) / reference
+        mismatch = (nl_new - lin_new) - (nl - lin)
+        ok = np.isfinite(mismatch)
+        if cost_new > cost * (1 + 1e-6) and k > 1:
+            slope[:] = 0.0  # the slope misled this step: back to the plain correction
+        elif dz @ dz > 0:
+            update = np.where(ok, mismatch, 0.0) - slope @ dz
+            dzm = mask * dz[None, :]  # each row's own step (its parameters only)
+            norms = np.sum(dzm**2, axis=1)
+            rows = norms > 0
+            slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
+        x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
+        install(x, nl, lin, slope)
+        history.append(
+            {
+                "iteration": k,
+                "values": x.tolist(),
+                "relative_change": change,
+                "cost_nonlinear": cost,
+                "elapsed_s": time.perf_counter() - started,
+            }
+        )
+        text = ", ".join(
+            f"{f.name} {_fmt_value(free, f.name, v)}" for f, v in zip(free, x, strict=True)
+        )
+        report(
+            f"[outer {k}] corrected surrogate: {text}; change {change:.2e}; nonlinear cost "
+            f"{cost:.4g} ({time.perf_counter() - started:.1f} s)"
+        )
+        if change < settings.outer_tolerance or small:
+            converged = True
+            break
+    return {
+        "iterations": len(history),
+        "converged": converged,
+        "history": history,
+        "before": before.tolist(),
+        "after_nonlinear": nl.tolist(),
+        "values": x.tolist(),
+        "failed": sorted(failed),
+        "elapsed_s": time.perf_counter() - started,
+    }
 
 
 def _fmt_value(free, name, value) -> str:
@@ -530,7 +682,7 @@ def _json_cases(rows: list[dict]) -> list[dict]:
         }
         if r["location"]:
             entry["location"] = r["location"]
-        suffix = "hz" if r["unit"] == "Hz" else "rpm"
+        suffix = {"Hz": "hz", "1": "ratio"}.get(r["unit"], "rpm")
         entry.update(
             {
                 f"target_{suffix}": r["target"],
@@ -687,6 +839,16 @@ def write_outputs(context, status: str) -> dict:
         {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
         for fit in context["case_fits"].values()
     ]
+    result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
+    result["quality"]["case_fits_at_bound"] = [
+        f"{fit['case']}: {name}"
+        for fit in context["case_fits"].values()
+        for name, entry in fit.get("free", {}).items()
+        if entry.get("at_bound")
+    ]
+    if context.get("outer"):
+        outer = context["outer"]
+        result["outer"] = {k: v for k, v in outer.items() if k not in ("before",)}
     result.update(
         {
             "free": [f.describe() for f in free],
@@ -706,7 +868,13 @@ def write_outputs(context, status: str) -> dict:
                 "executor": context["executor"],
             },
             "stderr_note": "Jacobian-based: (J^T J)^-1 of the sigma-weighted residuals, "
-            "scaled by max(1, chi2/dof)",
+            "scaled by max(1, chi2/dof)"
+            + (
+                "; J of the converged corrected surrogate (linear Jacobian + Broyden slope of "
+                "the nonlinear correction)"
+                if settings.fidelity == "corrected"
+                else ""
+            ),
             "warnings": context["warnings"],
             "elapsed_s": time.perf_counter() - context["started"],
             "fingerprint": context["fingerprint"],
@@ -733,6 +901,62 @@ def write_outputs(context, status: str) -> dict:
         )
     write_json(out_dir / "calibration.json", result)
     return result
+
+
+QUALITY_LIMIT = 3.0  # χ²/dof above which a fit is flagged
+OUTER_SIGMA_FRACTION = 0.5  # corrected: a step below this share of σ counts as converged
+
+
+def fit_quality(rows, chi2_per_dof, parameters) -> dict:
+    """``{"chi2_per_dof", "warning", "worst", "at_bound"}``: the fit's honesty block (the report
+    shows a badge from it). ``worst``: the three targets with the largest |residual| after."""
+    ranked = sorted(
+        (r for r in rows if math.isfinite(r["residual_after"])),
+        key=lambda r: -abs(r["residual_after"]),
+    )
+    worst = [
+        {
+            "case": r["case"],
+            "target": _row_label(r),
+            "measured": r["target"],
+            "predicted": r["after"],
+            "unit": r["unit"],
+            "residual_sigma": r["residual_after"],
+        }
+        for r in ranked[:3]
+    ]
+    at_bound = [n for n, p in parameters.items() if p.get("at_bound")]
+    problems = []
+    if chi2_per_dof is not None and chi2_per_dof > QUALITY_LIMIT:
+        problems.append(
+            f"chi2/dof {chi2_per_dof:.3g} > {QUALITY_LIMIT:g}: the model does not explain the "
+            "targets within their sigmas (worst: "
+            + "; ".join(
+                f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in worst
+            )
+            + ")"
+        )
+    if at_bound:
+        problems.append(f"at a bound: {', '.join(at_bound)} (widen --bounds or check the data)")
+    return {
+        "chi2_per_dof": chi2_per_dof,
+        "limit": QUALITY_LIMIT,
+        "warning": "; ".join(problems) or None,
+        "worst": worst,
+        "at_bound": at_bound,
+    }
+
+
+def _row_label(row) -> str:
+    if row["quantity"] == "frequency":
+        return f"{row['mode']} frequency"
+    if row["quantity"] == "damping":
+        return f"{row['mode']} damping ratio"
+    if row["quantity"] == "amplitude":
+        return f"order {row['order']:g} peak at {row['location']}"
+    if row["quantity"] == "critical_speed":
+        return f"order {row['order']:g} critical speed"
+    return row["quantity"]
 
 
 def _prior_cost(free, values) -> float:

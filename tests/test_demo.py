@@ -34,11 +34,26 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
     assert calibrated.value("damper.viscous_damping") == pytest.approx(
         truth.value("damper.viscous_damping"), rel=0.10
     )
-    # every run ingested, tracked and simulated; the report shows each against the model
-    runs = (out / "ingest" / "runs.csv").read_text().splitlines()[1:]
+    # the tip-in tests make the half-shafts and the tyre relaxation length identifiable
+    # (truth.toml: half-shafts x 0.9, relaxation length the preset's): within 3 sigma of the
+    # truth, the sigma an honest one (below 10 %)
+    result = json.loads((out / "calibration" / "calibration.json").read_text())
+    p = result["parameters"]
+    for name, true in (("halfshafts", 0.9), ("tyre.relaxation_length", 0.4)):
+        assert p[name]["stderr"] < 0.1 * true
+        assert abs(p[name]["value"] - true) < 3 * p[name]["stderr"], name
+        assert not p[name]["at_bound"]
+    assert result["quality"]["chi2_per_dof"] <= 3.0
+    assert "shuffle [Hz]" in printed and "71.9" in printed  # the per-case table with the study
+    # every run-up ingested, tracked and simulated; the tip-ins are runs of their own
+    lines = (out / "ingest" / "runs.csv").read_text().splitlines()
+    kind = lines[0].split(",").index("kind")
+    rows = [line.split(",") for line in lines[1:]]
+    assert sum(r[kind] == "tip_in" for r in rows) == 6
+    runs = [r for r in rows if r[kind] == "run_up"]
     assert len(runs) == 14
-    for line in runs:
-        name = line.split(",")[0]
+    for row in runs:
+        name = row[0]
         assert (out / "tracking" / f"{name}.json").is_file()
         simulated = json.loads((out / "simulation" / f"{name}.json").read_text())
         assert simulated["channels"]["gearbox_input"]["orders"]["3"]["frequency_hz"] > 25.0
