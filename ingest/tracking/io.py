@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ingest.types import Run
+
 from .errors import SpeedFileError
 
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*\[\s*(?P<unit>[^\[\]]+?)\s*\]\s*$")

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ingest.types import Run
+
 from .fluctuation import reference_angle_rev
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ingest.types import Run
+
 from .errors import TrackingError
 from .fluctuation import clutch_relative_speed, reference_angle_rev, rms, speed_trend
 from .maps import (
