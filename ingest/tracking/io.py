@@ -15,8 +15,7 @@ import re
 from pathlib import Path
 
 import numpy as np
-
-from ingest.types import Run
+from torsion.ingest.types import Run
 
 from .errors import SpeedFileError
 
@@ -101,7 +100,7 @@ def read_speed_csv(path: str | Path, reference: str | None = None) -> Run:
             f"{path}, line {_line_of(body, i, first_data_line)}, column 1: time must increase; "
             f"found {time_s[i]!r} s after {time_s[i - 1]!r} s"
         )
-    from ingest.sampled import printed_resolution, uniform_rate
+    from torsion.ingest.sampled import printed_resolution, uniform_rate
 
     rows = [line for line in body[:1000] if line.strip()]
     resolution = printed_resolution(_split(line, delimiter)[0] for line in rows)

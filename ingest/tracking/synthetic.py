@@ -10,8 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from ingest.types import Run
+from torsion.ingest.types import Run
 
 from .fluctuation import reference_angle_rev
 

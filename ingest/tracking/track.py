@@ -28,8 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from ingest.types import Run
+from torsion.ingest.types import Run
 
 from .errors import TrackingError
 from .fluctuation import clutch_relative_speed, reference_angle_rev, rms, speed_trend

@@ -287,8 +287,11 @@ def _calibration_view(results: CampaignResults) -> dict[str, Any] | None:
     other = [
         (str(k), _text(v))
         for k, v in calib.items()
-        if k not in ("parameters", "cases", "method", "cost", "warnings")
+        if k not in ("parameters", "cases", "method", "cost", "warnings", "quality")
     ]
+    quality = calib.get("quality") if isinstance(calib.get("quality"), dict) else {}
+    chi2 = number(quality.get("chi2_per_dof", calib.get("chi2_per_dof")))
+    worst = quality.get("worst") if isinstance(quality.get("worst"), list) else []
     warnings = calib.get("warnings") if isinstance(calib.get("warnings"), list) else []
     return {
         "method": _text(calib.get("method", "")),
@@ -299,6 +302,21 @@ def _calibration_view(results: CampaignResults) -> dict[str, Any] | None:
         "has_sigma_residuals": any(math.isfinite(c["residual_after"]) for c in cases),
         "extra_columns": extra,
         "other": other,
+        # the badge: a fit is trusted when chi2/dof <= 3 and no parameter ends at a bound
+        "chi2_per_dof": chi2,
+        "quality_warning": _text(quality.get("warning")),
+        "trusted": (not math.isfinite(chi2) or chi2 <= 3.0)
+        and not quality.get("warning")
+        and not any(p["at_bound"] for p in params),
+        "worst": [
+            {
+                "case": _text(w.get("case")),
+                "target": _text(w.get("target")),
+                "residual_sigma": number(w.get("residual_sigma")),
+            }
+            for w in worst
+            if isinstance(w, dict)
+        ],
         "warnings": [str(w) for w in warnings],
         "figures": [],
     }

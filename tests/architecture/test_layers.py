@@ -114,6 +114,26 @@ def test_no_module_imports_upward():
     assert not problems, "layer contract broken:\n" + "\n".join(problems)
 
 
+def test_no_module_imports_a_bare_folder_name():
+    # `from ingest.types import …` works from the repository root only; installed it is
+    # `torsion.ingest.types` (a fixer that derives names from folders writes the bare form)
+    bare = ("model", "ingest", "calib", "reports", "sample_data")
+    problems = []
+    for path in source_files():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module]
+            problems += [
+                f"{path.relative_to(ROOT)}:{node.lineno}: {n}"
+                for n in names
+                if n.split(".")[0] in bare
+            ]
+    assert not problems, "bare package names:\n" + "\n".join(problems)
+
+
 @pytest.mark.parametrize(
     ("module", "source"),
     [

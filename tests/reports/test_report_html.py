@@ -428,3 +428,31 @@ def test_the_calibration_layout_of_calib(tmp_path):
     changed = page.tables["changed-parameters"]
     # 18994 N m/rad, shown in the unit of the initial set: 18994 π / 180 = 331.508 Nm/deg
     assert changed[1][:3] == ["damper.main_stiffness", "379 Nm/deg", "331.508 Nm/deg"]
+
+
+@pytest.mark.parametrize(
+    ("chi2", "warning", "trusted"),
+    [(0.8, None, True), (96.0, "chi2/dof 96 > 3: the model does not explain the targets", False)],
+)
+def test_the_calibration_badge_tells_a_bad_fit(tmp_path, chi2, warning, trusted):
+    # issue 11: above chi2/dof 3 the report's calibration section carries a warning badge
+    root = tmp_path / "results"
+    folder = write_calibration(root / "calibration")
+    data = json.loads((folder / "calibration.json").read_text())
+    data["chi2_per_dof"] = chi2
+    for entry in data["parameters"].values():  # the fixture has one parameter at its bound
+        if isinstance(entry, dict) and entry.get("bounds"):
+            entry["bounds"] = [0.5 * entry["value"], 2.0 * entry["value"]]
+    data["quality"] = {
+        "chi2_per_dof": chi2,
+        "warning": warning,
+        "worst": [{"case": "g10_full_wot", "target": "clutch frequency", "residual_sigma": -9.8}],
+    }
+    (folder / "calibration.json").write_text(json.dumps(data))
+    html, context = build_report(root, workers=1)
+    assert context["calibration"]["trusted"] is trusted
+    badge = re.search(r'<span class="badge (ok|bad)" id="calibration-badge"[^>]*>([^<]*)<', html)
+    assert badge is not None
+    assert badge.group(1) == ("ok" if trusted else "bad")
+    assert f"{chi2:g}" in badge.group(2)
+    assert "g10_full_wot clutch frequency (-9.8 σ)" in html

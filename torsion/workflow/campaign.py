@@ -21,7 +21,7 @@ Manifest tables read here (the rest is ingest's)::
     free = ["damper.main_stiffness", "damper.viscous_damping"]
     bounds = ["damper.main_stiffness=250:500 Nm/deg"]   # as torsion calibrate --bounds
     priors = []                                          # as --prior
-    fidelity = "modal"                                   # as --fidelity
+    fidelity = "corrected"                               # as --fidelity (default)
     method = "lsq"
     params = "my_truck.toml"                             # parameter set (default: the preset)
 """
@@ -68,7 +68,7 @@ class CalibrationPlan:
     free: tuple[str, ...] = ()
     bounds: tuple[str, ...] = ()
     priors: tuple[str, ...] = ()
-    fidelity: str = "modal"
+    fidelity: str = "corrected"  # torsion calibrate's default for measured runs
     method: str = "lsq"
     fits: str = "both"
     params: Path | None = None
@@ -136,7 +136,7 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
             free=_as_tuple(table.get("free"), f"{where} free"),
             bounds=_as_tuple(table.get("bounds"), f"{where} bounds"),
             priors=_as_tuple(table.get("priors"), f"{where} priors"),
-            fidelity=str(table.get("fidelity", "modal")),
+            fidelity=str(table.get("fidelity", "corrected")),
             method=str(table.get("method", "lsq")),
             fits=str(table.get("fits", "both")),
             params=(path.parent / params) if params else None,
