@@ -281,10 +281,12 @@ def decimate_to(time_s, speeds: dict, rate_hz: float) -> tuple[np.ndarray, dict]
 
 
 def pickup_speed(time_s, speed_rpm, teeth: int) -> np.ndarray:
-    """What a pulse sensor of ``teeth`` teeth reads from ``speed_rpm(t)``: the mean speed over
-    each tooth interval (pitch / interval), placed at the interval's middle and interpolated
-    linearly, as ingest computes it from edges (ingest.speed, steps 4). Its averaging lowers a
-    3rd-order amplitude by about 1 % on a 60-tooth wheel; a like-for-like prediction has it too."""
+    """What a pulse sensor of ``teeth`` teeth reads from ``speed_rpm(t)``: the edge times of an
+    ideal wheel turned to a speed by ingest's own pulse-to-speed (:func:`ingest.speed.
+    edges_to_speed`, without pitch compensation: the simulated wheel has no pitch error), so a
+    prediction carries exactly the tooth averaging and interpolation the measurement carries."""
+    from torsion.ingest.speed import edges_to_speed
+
     t = np.asarray(time_s, dtype=float)
     w = np.asarray(speed_rpm, dtype=float) / 60.0  # rev/s
     angle = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))))  # rev
@@ -292,12 +294,18 @@ def pickup_speed(time_s, speed_rpm, teeth: int) -> np.ndarray:
         return np.asarray(speed_rpm, dtype=float)
     pitch = 1.0 / teeth
     edges = np.arange(0.0, angle[-1], pitch)
-    times = np.interp(edges, angle, t)
-    if len(times) < 3:
+    times = t[0] + np.interp(edges, angle, t - t[0])
+    if len(times) < 16:
         return np.asarray(speed_rpm, dtype=float)
-    mids = 0.5 * (times[1:] + times[:-1])
-    rpm = 60.0 * pitch / np.diff(times)
-    return np.interp(t, mids, rpm)
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    try:
+        read = edges_to_speed(times, teeth, out_rate_hz=rate, compensate=False)
+    except ValueError:
+        return np.asarray(speed_rpm, dtype=float)
+    good = np.isfinite(read.speed_rpm)
+    if good.sum() < 2:
+        return np.asarray(speed_rpm, dtype=float)
+    return np.interp(t, read.time_s[good], read.speed_rpm[good])
 
 
 def _simulate(params, case: Case, scenario):
@@ -388,7 +396,18 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
                 r = tracked.order(place, order).resonance
             except Exception:
                 continue
-            peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+            if r.is_resonance or not math.isfinite(r.max_at_rpm):
+                peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+            else:
+                # the measured run showed a resonance here (it is a target) but the prediction's
+                # cut does not rise 3 dB inside its settled part: compare its maximum, still a
+                # prediction of the same quantity, rather than none (then the case would lose
+                # its correction and bias the whole fit)
+                peaks[(order, place)] = (
+                    r.max_at_rpm,
+                    order * r.max_at_rpm / 60.0,
+                    r.max_amplitude_rpm,
+                )
     duration = float(t[i1] - t[i0])
     return {
         "peaks": peaks,
