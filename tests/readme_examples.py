@@ -10,8 +10,8 @@ shows must be a line of what it printed, figure for figure. A README block may l
 any text). Figures
 that change from run to run and machine to machine (wall times, sizes, folders) are compared by
 shape only. ``--write`` puts the real figures into the README lines of the same shape.
-``tests/test_readme.py`` runs the check in the test suite (the demo's example is checked there
-against the demo run that ``tests/test_demo.py`` makes anyway).
+``tests/test_readme.py`` runs the check in the test suite; the demo's example (a minute of
+calibration) only with ``--all``.
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def run_example(command: str, workdir: Path) -> str:
 
 
 def cheap(command: str) -> bool:
-    """The examples the check runs (the demo's is checked by tests/test_demo.py)."""
+    """The examples the check runs by default (the demo's only with ``--all``)."""
     return not command.startswith("torsion demo")
 
 
