@@ -41,6 +41,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from torsion.vocabulary import PLACES, THROTTLES
+
 from .errors import TargetError
 
 TRACKING_RPM_STEP = 5.0  # rpm increment of the study's tracking
@@ -49,10 +51,8 @@ SHUFFLE_SIGMA_HZ = 0.1
 RELATIVE_AMPLITUDE_SIGMA = 0.03
 MIN_AMPLITUDE_SIGMA_RPM = 0.5
 DEFAULT_LINEARIZATION_RPM = 1000.0  # as `torsion modes`
-THROTTLES = {"wot": 1.0, "pot": 0.5}
 MODES = ("clutch", "shuffle")
 QUANTITIES = ("frequency", "critical_speed", "amplitude", "clutch_rms", "damping")
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 
 TARGET_FIELDS = {
     "gear",

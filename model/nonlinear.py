@@ -87,9 +87,6 @@ class Scenario:
             raise ParameterError(f"end rpm {self.end_rpm} must exceed start rpm {self.start_rpm}")
 
 
-THROTTLES = {"wot": 1.0, "pot": 0.5}
-
-
 @dataclass
 class SimulationResult:
     """Decimated output of one run. Speeds in rpm, each inertia in its own shaft."""

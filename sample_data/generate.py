@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from torsion.vocabulary import PLACES
+
 HERE = Path(__file__).resolve().parent
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 # The hidden truth: what the "test truck" really has (the preset's values are the starting guess).
 TRUTH = {
     # +8 %; a softer damper would reach its spacer-pin stop at full-load resonance (twist
@@ -237,8 +238,10 @@ def generate(
     from torsion.ingest.testlog import write_testlog
     from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
     from torsion.model.io import write_atomic
-    from torsion.model.nonlinear import THROTTLES, Scenario, Simulator
+    from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
+
+    from torsion.vocabulary import THROTTLES
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)

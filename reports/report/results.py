@@ -14,11 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
+from torsion.vocabulary import PLACES
+from torsion.vocabulary import THROTTLES as THROTTLE_FRACTION
+
 # The place whose 3rd-order resonance decides a case's verdict and the Table-1 view: the gearbox
 # input carries the largest fluctuation of the clutch-damper mode (the study's Figures 9 and 15).
 RESONANCE_PLACE = "gearbox_input"
-THROTTLE_FRACTION = {"wot": 1.0, "pot": 0.5}
 
 
 @dataclass

@@ -188,16 +188,32 @@ def test_the_bare_folders_are_not_importable():
 def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
     # a regular (not editable) install must hold everything under torsion/, the sample
     # campaign as package data included, and no generic top-level package
+    import shutil
     import subprocess
     import sys
     import zipfile
 
-    build = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    leftover = not (ROOT / "build").exists()  # setuptools builds in <root>/build: clean it up
+    try:
+        build = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "wheel",
+                str(ROOT),
+                "--no-deps",
+                "-q",
+                "-w",
+                str(tmp_path),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    finally:
+        if leftover:
+            shutil.rmtree(ROOT / "build", ignore_errors=True)
     if build.returncode != 0:
         pytest.skip(f"cannot build a wheel here: {build.stderr.strip()[-300:]}")
     (wheel,) = tmp_path.glob("*.whl")

@@ -14,8 +14,7 @@ from torsion.model.nonlinear import Scenario, SimulationError, Simulator, simula
 from torsion.model.params import ParameterSet
 
 from torsion.cli.main import main
-
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
+from torsion.vocabulary import PLACES
 
 
 @pytest.fixture(scope="module")

@@ -395,7 +395,7 @@ def cmd_response(args) -> int:
 
 def _throttle(text: str) -> float:
     from torsion.model.errors import ParameterError
-    from torsion.model.nonlinear import THROTTLES
+    from torsion.vocabulary import THROTTLES
 
     if str(text).lower() in THROTTLES:
         return THROTTLES[str(text).lower()]

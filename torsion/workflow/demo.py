@@ -49,9 +49,6 @@ def _calibrated_case(case) -> bool:
     return (full and case.gear in CALIBRATED_GEARS) or (not full and case.gear == 10)
 
 
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
-
-
 def _step(text: str, quiet: bool) -> float:
     if not quiet:
         print(f"== {text}", file=sys.stderr, flush=True)
@@ -73,8 +70,9 @@ def _track_job(job):
 
 def _simulate_job(job):
     """Simulate one case like its measured run and write the speeds CSV (process-pool job)."""
-    from torsion.model.nonlinear import THROTTLES, Scenario, Simulator
+    from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.params import load_parameters
+    from torsion.vocabulary import THROTTLES
     from torsion.workflow.virtual_test import write_simulation_csv
 
     params_file, gear, load, throttle, start_rpm, end_rpm, end_s, out = job
@@ -225,11 +223,11 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         data = json.loads(path.read_text())
         run = path.stem
         row = _run_row(out, run)
-        gbi = data["channels"].get("gearbox_input", {}).get("orders", {}).get("3")
-        if not row or not gbi or gbi.get("frequency_hz") is None:
+        gearbox_input_order3 = data["channels"].get("gearbox_input", {}).get("orders", {}).get("3")
+        if not row or not gearbox_input_order3 or gearbox_input_order3.get("frequency_hz") is None:
             continue
         gear, load = int(float(row["gear"])), row["load"]
-        f_meas = gbi["frequency_hz"]
+        f_meas = gearbox_input_order3["frequency_hz"]
         f_pre, f_cal = (
             Powertrain(p.with_load(load)).modes(gear, None).frequency_of("clutch")
             for p in (preset, calibrated)

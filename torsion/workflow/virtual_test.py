@@ -8,6 +8,8 @@ both.
 
 from __future__ import annotations
 
+from torsion.vocabulary import PLACES
+
 
 def write_simulation_csv(path, result) -> None:
     """``time [s]``, then ``<place> [rpm]`` for the measurement places (the tracking input)."""
@@ -77,9 +79,6 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
         "parameter_set": params.meta.get("name", params.origin),
     }
     write_testlog(path, TestLog(source=str(path), channels=channels, metadata=metadata))
-
-
-PLACES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
 
 
 class _PulseStream:
