@@ -1,12 +1,19 @@
-"""Shared fixtures: the real CAN logs in ../shared/data/external (skipped when absent)."""
+"""Shared fixtures: the real CAN logs in $TORSION_TEST_DATA (default ../shared/data/external
+beside the clone; tests skip when absent)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-EXTERNAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "external"
+EXTERNAL = Path(
+    os.environ.get(
+        "TORSION_TEST_DATA",
+        Path(__file__).resolve().parents[2].parent / "shared" / "data" / "external",
+    )
+)
 
 
 def external_file(relative: str) -> Path:
