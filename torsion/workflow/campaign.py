@@ -299,7 +299,17 @@ def run_campaign(
     result.timings["ingest"] = time.perf_counter() - t
     problems = check_runs(runs, ingest_dir / "runs.csv")
     result.warnings += problems
-    usable = [r for r in runs if all(str(r.get(k) or "").strip() for k in ("gear", "load"))]
+    # run-ups are tracked and simulated; tip-in tests carry the shuffle, which calibration reads
+    # from them itself (ingest/shuffle.py)
+    run_ups = [r for r in runs if (r.get("kind") or "run_up") != "tip_in"]
+    if not run_ups:
+        raise CampaignError(
+            f"{ingest_dir / 'runs.csv'}: only tip-in tests were found; the chain needs "
+            "acceleration run-ups (a held pedal with a rising engine speed)"
+        )
+    usable = [
+        r for r in run_ups if all(str(r.get(k) or "").strip() for k in ("gear", "load", "throttle"))
+    ]
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # 2. track every run once
@@ -311,7 +321,7 @@ def run_campaign(
             runs_dir = ingest_dir / "runs"
             jobs = [
                 (runs_dir / f"{r['run']}.csv", tracking_dir / f"{r['run']}.json", tracking)
-                for r in runs
+                for r in run_ups
             ]
             failed = []
             with Progress("track", len(jobs), quiet) as bar:
