@@ -522,7 +522,9 @@ def track_run_targets(path: str, order: float, method: str, settings=None) -> di
             if at_edge or not resolved:
                 edge_places.append(place)
                 warnings.append(
-                    f"{path}: {place} order {order:g} maximum at {r.critical_rpm:.0f} rpm is not "
+                    f"{path}: {place} order {order:g} maximum at "
+                    f"{r.critical_rpm if math.isfinite(r.critical_rpm) else r.max_at_rpm:.0f} "
+                    "rpm is not "
                     f"a resonance inside the run ({rpm[0]:.0f}-{rpm[-1]:.0f} rpm; "
                     f"{'at its edge' if at_edge else 'no -3 dB point on both sides'}): no target"
                 )

@@ -1,0 +1,49 @@
+"""The virtual test chain from the command line, as a user builds it: ``torsion simulate
+--pulses`` writes a truck whose damper differs from the preset as pickup pulse trains in an MCAP
+test log; ``torsion ingest`` with a manifest that gives only the teeth; the default
+``torsion calibrate DIR --free damper.main_stiffness``. Truth: the stiffness the log was
+simulated with (400 Nm/deg against the preset's 379); limit: issue 11's 1 %, and the reported
+standard error covers the error (3 sigma)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from torsion.cli.main import main
+
+SENSORS = "".join(
+    f'[[sensors]]\nchannel = "{place}"\nteeth = {teeth}\n\n'
+    for place, teeth in (
+        ("flywheel", 132),
+        ("gearbox_input", 60),
+        ("gearbox_output", 128),
+        ("middle_axle", 128),
+        ("rear_axle", 128),
+    )
+)
+
+
+@pytest.mark.slow
+def test_simulate_ingest_calibrate_recovers_the_damper(tmp_path):
+    log = tmp_path / "g10_full_wot.mcap"
+    args = ["simulate", "--gear", "10", "--load", "full", "--throttle", "wot", "--pulses"]
+    args += ["--set", "damper.main_stiffness=400 Nm/deg", "--out", str(log)]
+    assert main(args) == 0
+    manifest = tmp_path / "campaign.toml"
+    manifest.write_text(
+        f'[campaign]\nname = "virtual truck"\n\n{SENSORS}[[files]]\npath = "{log.name}"\n'
+        'gear = 10\nload = "full"\nthrottle = "wot"\n',
+        encoding="utf-8",
+    )
+    assert main(["ingest", str(manifest), "--out", str(tmp_path / "ingest")]) == 0
+    out = tmp_path / "calibration"
+    args = ["calibrate", str(tmp_path / "ingest"), "--free", "damper.main_stiffness"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    result = json.loads((out / "calibration.json").read_text())
+    p = result["parameters"]["damper.main_stiffness"]
+    value, stderr = p["display"]["value"], p["display"]["stderr"]
+    assert value == pytest.approx(400.0, rel=0.01)
+    assert abs(value - 400.0) < 3 * stderr
+    assert result["quality"]["chi2_per_dof"] <= 3.0
