@@ -203,8 +203,11 @@ def track_job(job) -> str | None:
     return None
 
 
-def simulate_job(job) -> str:
-    """Simulate one measured case under its own conditions and write the speeds CSV."""
+def simulate_job(job) -> str | None:
+    """Simulate one measured case under its own conditions and write the speeds CSV.
+
+    Returns ``None`` on success, else why the case could not be simulated (the batch goes on).
+    """
     from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.params import load_parameters
     from torsion.workflow.virtual_test import write_simulation_csv
@@ -220,9 +223,12 @@ def simulate_job(job) -> str:
         end_rpm=max(end_rpm, start_rpm + 200.0),
         end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
     )
-    result = Simulator(params, int(float(row["gear"]))).run(scenario, rate_hz=rate_hz)
+    try:
+        result = Simulator(params, int(float(row["gear"]))).run(scenario, rate_hz=rate_hz)
+    except ValueError as exc:  # SimulationError and refused parameters: one case, not the batch
+        return str(exc)
     write_simulation_csv(out, result)
-    return str(out)
+    return None
 
 
 def _throttle(text: str) -> float:
@@ -372,10 +378,16 @@ def run_campaign(
                 (params_file and str(params_file), r, rate, simulation_dir / f"{r['run']}.csv")
                 for r in usable
             ]
+            simulated = []
             with Progress("simulate", len(jobs), quiet) as bar:
-                for done in pool.map(simulate_job, jobs):
-                    bar.step(Path(done).stem)
-            jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in jobs]
+                for job, error in zip(jobs, pool.map(simulate_job, jobs), strict=True):
+                    name = job[-1].stem
+                    bar.step(name + (" (failed)" if error else ""))
+                    if error:
+                        result.warnings.append(f"run {name}: not simulated: {error}")
+                    else:
+                        simulated.append(job)
+            jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in simulated]
             for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
                 if error:
                     result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
