@@ -41,7 +41,3 @@ def throttle_fraction(word_or_number: str | float) -> float:
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"throttle {word_or_number!r}: expected 'wot', 'pot' or a number 0-1")
     return value
-
-
-def is_load_word(text: str) -> bool:
-    return str(text).strip().lower() in LOADS

@@ -55,24 +55,33 @@ def folder_runs(folder: str | Path) -> list[Path]:
     return ordered
 
 
+def track_one(csv_path: str | Path, out: str | Path, settings: TrackingSettings) -> FolderRun:
+    """Track one run CSV with ``settings`` and save the result as ``out`` (a ``.json`` path);
+    a run that cannot be tracked gives ``error`` instead (a batch goes on)."""
+    from .io import read_speed_csv
+    from .track import track_run
+
+    csv_path = Path(csv_path)
+    entry = FolderRun(csv_path.stem, csv_path)
+    try:
+        run = read_speed_csv(csv_path, settings.reference)
+        result = track_run(run, settings)
+        entry.saved = result.save(out)
+        entry.warnings = tuple(result.warnings)
+    except (TrackingError, SpeedFileError) as exc:
+        entry.error = str(exc)
+    return entry
+
+
 def track_folder(
     folder: str | Path, out: str | Path, settings: TrackingSettings | None = None
 ) -> list[FolderRun]:
     """Track every run of ``folder`` with ``settings`` and save each result into ``out``."""
-    from .io import read_speed_csv
-    from .track import resolve_settings, track_run
+    from .track import resolve_settings
 
     settings = resolve_settings(settings)
     out = Path(out)
-    done: list[FolderRun] = []
-    for csv_path in folder_runs(folder):
-        entry = FolderRun(csv_path.stem, csv_path)
-        try:
-            run = read_speed_csv(csv_path, settings.reference)
-            result = track_run(run, settings)
-            entry.saved = result.save(out / f"{csv_path.stem}.json")
-            entry.warnings = tuple(result.warnings)
-        except (TrackingError, SpeedFileError) as exc:
-            entry.error = str(exc)
-        done.append(entry)
-    return done
+    return [
+        track_one(csv_path, out / f"{csv_path.stem}.json", settings)
+        for csv_path in folder_runs(folder)
+    ]

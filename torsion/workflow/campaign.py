@@ -42,7 +42,7 @@ from typing import Any
 
 from torsion.ingest.tracking.settings import TrackingSettings
 from torsion.progress import Progress
-from torsion.vocabulary import THROTTLES
+from torsion.vocabulary import throttle_fraction
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
 CALIBRATION_KEYS = {"free", "bounds", "priors", "fidelity", "method", "params", "fits"}
@@ -159,12 +159,10 @@ def _stage_done(folder: Path, fingerprint: str) -> bool:
 
 
 def _mark_done(folder: Path, fingerprint: str, elapsed_s: float) -> None:
-    from torsion.model.io import write_json
+    from torsion.fileio import write_text_atomic
 
-    write_json(
-        folder / "stage.json",
-        {"status": "done", "fingerprint": fingerprint, "elapsed_s": round(elapsed_s, 3)},
-    )
+    record = {"status": "done", "fingerprint": fingerprint, "elapsed_s": round(elapsed_s, 3)}
+    write_text_atomic(folder / "stage.json", json.dumps(record) + "\n")
 
 
 def _files_fingerprint(paths) -> list[tuple[str, int, int]]:
@@ -184,23 +182,12 @@ def read_runs(ingest_dir: Path) -> list[dict[str, str]]:
 
 
 def track_job(job) -> str | None:
-    """Track one speeds CSV with the given settings and write its tracking JSON (pool job).
-
-    Returns ``None`` on success, else the reason the run cannot be tracked (the batch goes on).
-    """
-    from torsion.ingest.tracking import track_run
-    from torsion.ingest.tracking.errors import TrackingError
-    from torsion.ingest.tracking.io import read_speed_csv
+    """Track one speeds CSV with the given settings and save the result (pool job): ``None`` on
+    success, else why the run cannot be tracked (the batch goes on)."""
+    from torsion.ingest.tracking.batch import track_one
 
     csv_path, out, settings_dict = job
-    settings = TrackingSettings.from_dict(settings_dict)
-    try:
-        run = read_speed_csv(csv_path)
-        result = track_run(run, settings)
-    except (TrackingError, ValueError) as exc:
-        return str(exc)
-    result.save(out)  # <run>.json with its settings + <run>.npz: loaded, never re-tracked
-    return None
+    return track_one(csv_path, out, TrackingSettings.from_dict(settings_dict)).error
 
 
 def simulate_job(job) -> str | None:
@@ -218,7 +205,7 @@ def simulate_job(job) -> str | None:
     duration = float(row["end_s"]) - float(row["start_s"])
     scenario = Scenario(
         kind="run_up",
-        throttle=_throttle(row["throttle"]),
+        throttle=throttle_fraction(row["throttle"]),
         start_rpm=min(650.0, start_rpm),
         end_rpm=max(end_rpm, start_rpm + 200.0),
         end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
@@ -229,14 +216,6 @@ def simulate_job(job) -> str | None:
         return str(exc)
     write_simulation_csv(out, result)
     return None
-
-
-def _throttle(text: str) -> float:
-    text = str(text).strip().lower()
-    if text in THROTTLES:
-        return THROTTLES[text]
-    value = float(text)
-    return value / 100.0 if value > 1.0 else value
 
 
 def check_runs(runs: list[dict[str, str]], runs_csv: Path) -> list[str]:
