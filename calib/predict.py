@@ -10,12 +10,17 @@
   tracking reads them from a measured run-up. The shuffle frequency stays modal (no engine
   order reaches 3 Hz in the speed range).
 - ``nonlinear``: like for like. Each case is simulated under its measured run's conditions
-  (gear, load, throttle; a run-up from below the measured start speed, cut at the measured start
-  and end speeds; a tip-in with the measured creep speed, pedal ramp and hold), brought to the
+  (gear, load, throttle; a run-up repeats the measured pedal rise — steady at the speed before
+  it, the measured ramp — and is cut the measured lead after its onset, up to the measured end
+  speed, so that the charge and hence the excitation grow along the run as they did; without a
+  pedal history, a run-up from below the measured start speed cut at the measured start and end
+  speeds; a tip-in with the measured creep speed, pedal ramp and hold), brought to the
   measured run's sample rate by anti-alias decimation (:func:`scipy.signal.resample_poly` from a
   simulation rate of at least four times it), and tracked with exactly the
   :class:`~torsion.ingest.tracking.settings.TrackingSettings` that tracked the measurement
-  (stored in the :class:`~calib.targets.Case`); a tip-in goes through the same shuffle estimator
+  (stored in the :class:`~calib.targets.Case`, with the frames the measurement resolved), and
+  every peak estimated by the same resonance-curve fit, also where the predicted cut falls just
+  short of the 3 dB rule that the measured one passed; a tip-in goes through the same shuffle estimator
   (:func:`torsion.ingest.shuffle.shuffle_estimate`) as the measured one.
 - ``corrected`` (the default of ``torsion calibrate``): the linear model (modal frequencies and
   damping, order-response amplitudes) plus a per-target correction, the difference between the
@@ -50,7 +55,8 @@ SUPPORTED = {
     "corrected": {"frequency", "critical_speed", "amplitude", "damping"},
 }
 MIN_SIMULATION_FACTOR = 4.0  # simulate at >= 4x the measured rate, then decimate (anti-alias)
-RUN_UP_LEAD_RPM = 40.0  # the simulated run-up starts this far below the measured start speed
+RUN_UP_LEAD_RPM = 40.0  # without a pedal history: the run-up starts this far below the start
+PRE_ROLL_S = 0.5  # with one: steady at the onset speed this long before the pedal rise
 TIP_IN_AT_S = 0.5  # the simulated tip-in starts here (steady creep before)
 
 
@@ -356,28 +362,48 @@ def simulate_tip_in(params, case: Case) -> dict:
 def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
     """A nonlinear run-up of ``case`` like its measured run (module doc): peaks per place, RMS."""
     from torsion.ingest.tracking import track_speeds
+    from torsion.ingest.tracking.resonance import find_resonance
     from torsion.model.nonlinear import Scenario
 
     settings = tracking_settings(case, orders, tracking)
     measured_end = case.end_rpm > case.start_rpm
     top = end_rpm if end_rpm > case.start_rpm else MAX_SIMULATED_RPM
-    scenario = Scenario(
-        kind="run_up",
-        throttle=case.throttle,
-        start_rpm=max(300.0, case.start_rpm - RUN_UP_LEAD_RPM),
-        end_rpm=top + (5.0 if measured_end else 0.0),
-        end_time_s=max(30.0, 3.0 * case.duration_s + 5.0),
-        delay_s=0.2,
-    )
+    repeat_pedal = case.onset_rpm > 0 and case.onset_lead_s > 0 and case.ramp_s > 0
+    if repeat_pedal:
+        # what the driver did: steady at the speed before the pedal rise, the measured ramp;
+        # the run starts the measured lead after the rise's onset (the charge, hence the
+        # excitation along the run, then grows as it did in the measurement)
+        scenario = Scenario(
+            kind="run_up",
+            throttle=case.throttle,
+            start_rpm=case.onset_rpm,
+            end_rpm=top + (5.0 if measured_end else 0.0),
+            end_time_s=PRE_ROLL_S + case.onset_lead_s + max(30.0, 3.0 * case.duration_s + 5.0),
+            ramp_s=case.ramp_s,
+            delay_s=PRE_ROLL_S,
+        )
+    else:
+        scenario = Scenario(
+            kind="run_up",
+            throttle=case.throttle,
+            start_rpm=max(300.0, case.start_rpm - RUN_UP_LEAD_RPM),
+            end_rpm=top + (5.0 if measured_end else 0.0),
+            end_time_s=max(30.0, 3.0 * case.duration_s + 5.0),
+            delay_s=0.2,
+        )
     _, t, speeds = _simulate(params, case, scenario)
-    # cut like the measurement: from the measured start speed to the measured end speed
+    # cut like the measurement: from the measured start (the lead after the pedal onset, or the
+    # measured start speed) to the measured end speed
     reference = speeds["flywheel"]
     from scipy.ndimage import uniform_filter1d
 
     rate = (len(t) - 1) / (t[-1] - t[0])
     smooth = uniform_filter1d(reference, max(1, round(0.05 * rate)))
-    above = np.flatnonzero(smooth >= case.start_rpm)
-    i0 = int(above[0]) if len(above) else 0
+    if repeat_pedal:
+        i0 = min(int(np.searchsorted(t, t[0] + PRE_ROLL_S + case.onset_lead_s)), len(t) - 2)
+    else:
+        above = np.flatnonzero(smooth >= case.start_rpm)
+        i0 = int(above[0]) if len(above) else 0
     i1 = len(t) - 1
     if measured_end:
         past = np.flatnonzero(smooth[i0:] >= case.end_rpm)
@@ -393,21 +419,22 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
     for place in speeds:
         for order in orders:
             try:
-                r = tracked.order(place, order).resonance
+                track = tracked.order(place, order)
             except Exception:
                 continue
-            if r.is_resonance or not math.isfinite(r.max_at_rpm):
+            # estimated like the measured resonance it is compared with, whether or not this
+            # cut passes the 3 dB rule itself (near the rule's edge the estimate stays smooth)
+            r = find_resonance(
+                track.rpm,
+                track.amplitude_rpm,
+                order,
+                track.amplitude,
+                time_s=track.time_s,
+                settle_s=track.resonance.settle_s,
+                require_rise_fall=False,
+            )
+            if math.isfinite(r.critical_rpm):
                 peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
-            else:
-                # the measured run showed a resonance here (it is a target) but the prediction's
-                # cut does not rise 3 dB inside its settled part: compare its maximum, still a
-                # prediction of the same quantity, rather than none (then the case would lose
-                # its correction and bias the whole fit)
-                peaks[(order, place)] = (
-                    r.max_at_rpm,
-                    order * r.max_at_rpm / 60.0,
-                    r.max_amplitude_rpm,
-                )
     duration = float(t[i1] - t[i0])
     return {
         "peaks": peaks,

@@ -107,7 +107,9 @@ class Case:
     kind: str = "run_up"  # or "tip_in": a tip-in test (shuffle targets)
     rate_hz: float = 0.0  # sample rate of the measured runs (0: the simulation default)
     duration_s: float = 0.0  # run-up: measured duration; tip-in: pedal hold
-    ramp_s: float = 0.0  # tip-in: pedal ramp duration
+    ramp_s: float = 0.0  # tip-in / run-up: the pedal ramp's duration
+    onset_rpm: float = 0.0  # run-up: speed before the pedal rise leading into it (0: unknown)
+    onset_lead_s: float = 0.0  # run-up: from that rise's onset to the run's start
     tracking: Any = None  # the TrackingSettings that tracked the measured runs
     teeth: tuple[tuple[str, int], ...] = ()  # (place, teeth) of the runs' pulse sensors
 
@@ -459,9 +461,13 @@ def tip_in_targets(path: str, row: dict) -> dict:
     ramp = float(row.get("ramp_s") or 0.0)
     warnings: list[str] = []
     t = run.time_s
-    est = shuffle_estimate(
-        t, run.speeds_rpm, t[0] + ramp, t[-1], warnings=warnings, where=str(path)
-    )
+    try:
+        onset = float(row.get("onset_s") or "nan")
+    except ValueError:
+        onset = math.nan
+    # the ringing from the end of the pedal ramp (from its onset, when ingest found it)
+    begin = onset + ramp if math.isfinite(onset) and t[0] - 0.1 <= onset <= t[-1] else t[0] + ramp
+    est = shuffle_estimate(t, run.speeds_rpm, begin, t[-1], warnings=warnings, where=str(path))
     rate = (len(t) - 1) / (t[-1] - t[0])
     return {
         "shuffle": est,
@@ -537,6 +543,11 @@ def track_run_targets(path: str, order: float, method: str, settings=None) -> di
         "channels": sorted(run.speeds_rpm),
         "not_resonant": edge_places,
         "rpm_range": result.settings.get("rpm_range"),
+        "resolved": {
+            k: result.settings[k]
+            for k in ("frame_s", "frame_revolutions")
+            if result.settings.get(k) is not None
+        },
         "rate_hz": rate,
         "duration_s": float(t[-1] - t[0]) if len(t) > 1 else 0.0,
         "warnings": warnings,
@@ -631,6 +642,7 @@ def targets_from_campaign(
         ends = [float(m[0].get("end_rpm") or "nan") for m in members]
         start = float(np.nanmedian(starts)) if np.isfinite(starts).any() else 650.0
         end = float(np.nanmedian(ends)) if np.isfinite(ends).any() else 0.0
+        onset = _onset_of([m[0] for m in members])
         source = f"runs {', '.join(runs)}"
 
         def combine(values, resolution):
@@ -697,8 +709,11 @@ def targets_from_campaign(
                 runs=runs,
                 rate_hz=float(np.median([r["rate_hz"] for r in results])),
                 duration_s=float(np.median([r["duration_s"] for r in results])),
-                tracking=settings,
+                # the measurement's settings with the frames it resolved: a prediction is
+                # tracked with the same frames, not ones re-derived from its own sweep rate
+                tracking=settings.with_(**results[0].get("resolved", {})),
                 teeth=results[0].get("teeth", ()),
+                **onset,
             )
         )
     for name, members in tip_groups.items():
@@ -727,8 +742,15 @@ def targets_from_campaign(
             Observation(name, "damping", float(np.mean(zeta)), sigma_z, "shuffle", source=source)
         )
         rows = [m[0] for m in members]
-        start = float(np.median([float(r.get("start_rpm") or 0.0) for r in rows]))
-        ramp = float(np.median([float(r.get("ramp_s") or 0.0) for r in rows]))
+        onset = _onset_of(rows)
+        # the creep speed: the mean before the pedal rise (the run's first sample carries the
+        # engine-order fluctuation), else the first sample
+        start = onset.get("onset_rpm") or float(
+            np.median([float(r.get("start_rpm") or 0.0) for r in rows])
+        )
+        ramp = onset.get("ramp_s") or float(
+            np.median([float(r.get("ramp_s") or 0.0) for r in rows])
+        )
         cases.append(
             Case(
                 name,
@@ -749,6 +771,28 @@ def targets_from_campaign(
             )
         )
     return TargetSet(cases, observations, str(folder), warnings)
+
+
+def _onset_of(rows: list[dict]) -> dict:
+    """Case fields of the pedal rise leading into a case's run-ups (``ingest.runs``): median
+    onset speed, ramp and lead from the onset to the run's start; none if a run lacks them."""
+    import numpy as np
+
+    values = []
+    for row in rows:
+        try:
+            onset, start = float(row.get("onset_s") or "nan"), float(row.get("start_s") or "nan")
+            rpm, ramp = float(row.get("onset_rpm") or "nan"), float(row.get("ramp_s") or "nan")
+        except ValueError:
+            return {}
+        # a tip-in run starts at the grid step before its onset: up to 0.1 s is the same event
+        if not all(math.isfinite(v) for v in (onset, start, rpm, ramp)) or start < onset - 0.1:
+            return {}
+        values.append((rpm, ramp, max(start - onset, 0.0)))
+    if not values:
+        return {}
+    rpm, ramp, lead = (float(np.median(v)) for v in zip(*values, strict=True))
+    return {"onset_rpm": rpm, "ramp_s": ramp, "onset_lead_s": lead}
 
 
 def _track_job(job):

@@ -26,6 +26,17 @@ rises by at least ``tip_in_step_pct`` within ``tip_in_rise_s`` from a level it h
 The run covers the pedal step's start to the release, named ``<prefix>_t01 …``; ``ramp_s`` is the
 time the pedal takes to reach 90 % of its held value. The shuffle rings in that segment
 (:mod:`ingest.shuffle`). Run-ups overlapping a tip-in are not run-ups.
+
+A run-up's pedal history is kept, so that a prediction can repeat what the driver did before the
+run (the turbocharger's charge at the run's start depends on it): ``onset_s`` is when the pedal
+rise that leads into the run began, ``ramp_s`` how long that rise took, and ``onset_rpm`` the
+reference speed just before it (a 0.3 s mean). The rise is found on the pedal's own CAN samples,
+linearly interpolated: its 10 % and 90 % points between the level before it (the lowest pedal
+within ``onset_look_back_s`` before the run) and the pedal held in the run give
+``ramp_s = (t90 − t10) / 0.8`` and ``onset_s = t10 − 0.1 ramp_s`` — the start and length of the
+linear ramp through those points. A run whose pedal did not rise by ``onset_min_step_pct`` into
+it (held from before, no pedal signal) has no onset (empty columns). Tip-ins get the same
+three columns (their ``ramp_s`` then from the CAN samples, finer than the 50 Hz grid).
 """
 
 from __future__ import annotations
@@ -51,6 +62,8 @@ RUNS_COLUMNS = (
     "pedal_mean_pct",
     "kind",
     "ramp_s",
+    "onset_s",
+    "onset_rpm",
 )
 
 
@@ -74,6 +87,8 @@ class RunCriteria:
     tip_in_rise_s: float = 0.6
     tip_in_quiet_s: float = 0.3
     tip_in_max_s: float = 6.0
+    onset_look_back_s: float = 5.0  # run-up: how far before its start the pedal rise is sought
+    onset_min_step_pct: float = 10.0  # run-up: the least pedal rise that is an onset
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
@@ -208,6 +223,57 @@ def tip_in_events(grid: np.ndarray, pedal: np.ndarray, criteria: RunCriteria):
             events.append((onset - 1, ramp_end, release))
         i = release + 1
     return events
+
+
+def _crossing_time(t: np.ndarray, p: np.ndarray, level: float) -> float:
+    """First time the samples ``p(t)`` reach ``level`` (linear between samples)."""
+    up = np.flatnonzero(p >= level)
+    if not len(up):
+        return float("nan")
+    j = int(up[0])
+    if j == 0 or p[j] == p[j - 1]:
+        return float(t[j])
+    return float(t[j - 1] + (level - p[j - 1]) / (p[j] - p[j - 1]) * (t[j] - t[j - 1]))
+
+
+def pedal_onset(
+    pedal_t: np.ndarray,
+    pedal: np.ndarray,
+    start_s: float,
+    end_s: float,
+    criteria: RunCriteria,
+    earliest_s: float = -np.inf,
+) -> tuple[float, float] | None:
+    """``(onset_s, ramp_s)`` of the pedal rise leading into a run-up (module doc), or None."""
+    t = np.asarray(pedal_t, dtype=float)
+    p = np.asarray(pedal, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(p)
+    t, p = t[ok], p[ok]
+    inside = (t >= start_s) & (t <= end_s)
+    if not inside.any():
+        return None
+    held = float(np.percentile(p[inside], 90))
+    window = (t >= max(start_s - criteria.onset_look_back_s, earliest_s)) & (t <= end_s)
+    if np.count_nonzero(window) < 3:
+        return None
+    tw, pw = t[window], p[window]
+    peak = int(np.argmax(pw >= held - 1e-9))  # first sample at the held level
+    before = pw[: peak + 1]
+    low = int(np.argmin(before))  # the level the rise starts from: the last minimum before it
+    low = int(np.flatnonzero(before == before[low])[-1])
+    base = float(before[low])
+    if held - base < criteria.onset_min_step_pct:
+        return None
+    rise_t, rise_p = tw[low : peak + 1], pw[low : peak + 1]
+    t10 = _crossing_time(rise_t, rise_p, base + 0.1 * (held - base))
+    t90 = _crossing_time(rise_t, rise_p, base + 0.9 * (held - base))
+    if not (np.isfinite(t10) and np.isfinite(t90)) or t90 < t10:
+        return None
+    ramp = (t90 - t10) / 0.8
+    onset = t10 - 0.1 * ramp
+    if onset > end_s:
+        return None
+    return float(onset), float(ramp)
 
 
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -350,6 +416,8 @@ def find_runs(
                         gear_ratios,
                     )
                 )
+                earliest = runs[-2].time_s[-1] if len(runs) > 1 else -np.inf  # the run before
+                _add_onset(runs[-1], pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
         run = _make_run(
             number,
@@ -373,8 +441,28 @@ def find_runs(
         run.name = f"{name_prefix}_t{number:02d}"
         run.metadata["kind"] = "tip_in"
         run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
+        earliest = grid[tip_ins[number - 2][2]] if number > 1 else -np.inf
+        _add_onset(run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)  # finer than the grid
         runs.append(run)
     return runs
+
+
+def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -> None:
+    """The run-up's pedal onset, ramp and the speed before it (module doc), into its metadata."""
+    if not len(pedal_t) or not len(run.time_s):
+        return
+    found = pedal_onset(
+        pedal_t, pedal, float(run.time_s[0]), float(run.time_s[-1]), criteria, earliest_s
+    )
+    if found is None:
+        return
+    onset, ramp = found
+    before = (ref_t >= onset - 0.3) & (ref_t <= onset)
+    if np.count_nonzero(before) < 2:
+        return
+    run.metadata["onset_s"] = onset
+    run.metadata["ramp_s"] = ramp
+    run.metadata["onset_rpm"] = float(np.mean(ref_rpm[before]))
 
 
 def _make_run(
@@ -475,7 +563,9 @@ def apply_overrides(runs: list[Run], overrides: dict[str, dict]) -> None:
 
 def runs_table(runs: list[Run]) -> pd.DataFrame:
     """The runs table: ``run, file, start_s, end_s, gear, load, throttle, start_rpm, end_rpm,
-    pedal_mean_pct, kind, ramp_s`` (``kind`` run_up or tip_in; ``ramp_s`` of a tip-in)."""
+    pedal_mean_pct, kind, ramp_s, onset_s, onset_rpm`` (``kind`` run_up or tip_in; ``ramp_s`` the
+    pedal rise of a tip-in, or the one leading into a run-up with its ``onset_s`` and the speed
+    ``onset_rpm`` before it)."""
     rows = [
         {
             "run": run.name,
@@ -490,6 +580,8 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
             "pedal_mean_pct": run.metadata.get("pedal_mean_pct"),
             "kind": run.metadata.get("kind", "run_up"),
             "ramp_s": run.metadata.get("ramp_s"),
+            "onset_s": run.metadata.get("onset_s"),
+            "onset_rpm": run.metadata.get("onset_rpm"),
         }
         for run in runs
     ]

@@ -187,13 +187,17 @@ def find_resonance(
     *,
     time_s: np.ndarray | None = None,
     settle_s: float = 0.0,
+    require_rise_fall: bool = True,
 ) -> Resonance:
     """The resonance of an order cut given in traversal order (see the module doc).
 
     ``rpm`` and ``amplitude_rpm`` may be a map cut (ascending rpm) or a sample-by-sample
     Vold-Kalman envelope in time order (a run-up or a run-down); non-finite values are skipped.
     ``time_s`` (same length) and ``settle_s`` exclude the samples within the filter's settling
-    time of either end.
+    time of either end. ``require_rise_fall=False`` estimates the peak even where the cut does
+    not rise and fall by 3 dB (``is_resonance`` still tells whether it does): a prediction
+    compared with a measured resonance is estimated the same way, whichever side of the 3 dB
+    rule its own cut falls (calibration).
     """
     rpm = np.asarray(rpm, dtype=float)
     amp = np.asarray(amplitude_rpm, dtype=float)
@@ -213,7 +217,8 @@ def find_resonance(
     top, at = float(amp[i]), float(rpm[i])
     left_min = float(np.min(amp[: i + 1]))
     right_min = float(np.min(amp[i:]))
-    if not (top > 0 and top >= RISE_FALL * left_min and top >= RISE_FALL * right_min):
+    rises_falls = top > 0 and top >= RISE_FALL * left_min and top >= RISE_FALL * right_min
+    if not rises_falls and (require_rise_fall or not top > 0):
         return not_resonance(top, at)
     fit = _fit_lorentzian(rpm, amp, i)
     if fit is not None:
@@ -244,7 +249,7 @@ def find_resonance(
         lower_3db_rpm=float(lower),
         upper_3db_rpm=float(upper),
         damping_ratio=width / (2.0 * critical) if critical > 0 else nan,
-        is_resonance=True,
+        is_resonance=bool(rises_falls),
         max_amplitude_rpm=top,
         max_at_rpm=at,
         settle_s=float(settle_s),

@@ -180,6 +180,8 @@ def test_batch_survives_a_bad_file_and_writes_everything(tmp_path, truck_log, id
         "pedal_mean_pct",
         "kind",
         "ramp_s",
+        "onset_s",
+        "onset_rpm",
     ]
     first = pd.read_csv(out / "runs" / f"{runs.run[0]}.csv")
     assert list(first.columns) == ["time [s]", "engine_speed [rpm]"]
