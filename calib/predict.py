@@ -20,8 +20,8 @@
   :class:`~torsion.ingest.tracking.settings.TrackingSettings` that tracked the measurement
   (stored in the :class:`~calib.targets.Case`, with the frames the measurement resolved), and
   every peak estimated by the same resonance-curve fit, also where the predicted cut falls just
-  short of the 3 dB rule that the measured one passed; a tip-in goes through the same shuffle estimator
-  (:func:`torsion.ingest.shuffle.shuffle_estimate`) as the measured one.
+  short of the 3 dB rule that the measured one passed; a tip-in goes through the same shuffle
+  estimator (:func:`torsion.ingest.shuffle.shuffle_estimate`) as the measured one.
 - ``corrected`` (the default of ``torsion calibrate``): the linear model (modal frequencies and
   damping, order-response amplitudes) plus a per-target correction, the difference between the
   like-for-like nonlinear prediction and the linear one at the last outer iterate
