@@ -1,0 +1,83 @@
+"""Issue 11 pt 1: a like-for-like prediction at the true parameters reproduces the measurement.
+
+Truth: a campaign simulated by the sample-data generator with known parameters (a truck whose
+damper is 6 % softer and its viscous damping 20 % higher than the preset), turned into pickup
+edge times with tooth-pitch errors and jitter plus the J1939 bus, ingested with the manifest and
+tracked — "measured". The nonlinear prediction of the same cases *at those true parameters* is a
+second path to the same numbers (the model, the measured run's pedal history, the pickups'
+tooth averaging, anti-alias decimation, the same tracking settings and resonance estimator).
+If the chain is like for like, the two agree within the measurement's own noise; a bias here is
+a bias of every calibration (before the pedal history was repeated, the clutch frequency came
+out 1.2 % low at full load and 1.4 % low empty: a 3 % error on the damper stiffness).
+Limits: 0.3 % on the clutch frequency and critical speed (the calibration's 1 % on the stiffness
+is 0.5 % on the frequency), 3 % on the 3rd-order peaks at the crankshaft-speed places.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.model.params import load_parameters
+    from torsion.sample_data.generate import generate
+
+    root = tmp_path_factory.mktemp("like_for_like")
+    preset = load_parameters()
+    factors = {"damper.main_stiffness": 0.94, "damper.viscous_damping": 1.2}
+    truth = {
+        k: f"{f * float(preset.value(k))!r} {preset.parameter(k).si_unit}"
+        for k, f in factors.items()
+    }
+    cases = [
+        {"gear": 10, "load": load, "throttle": "wot", "name": f"g10_{load}_wot"}
+        for load in ("full", "empty")
+    ]
+    generate(
+        root / "truck",
+        seed=7,
+        quiet=True,
+        truth=truth,
+        halfshaft_factor=1.0,
+        case_list=cases,
+        showcase=False,
+        other_formats=False,
+    )
+    ingest_batch(load_manifest(root / "truck" / "manifest.toml"), root / "ingest", progress=False)
+    return root / "ingest", preset.with_values(truth, "truth")
+
+
+def test_runs_carry_the_pedal_history(campaign):
+    import pandas as pd
+
+    runs = pd.read_csv(campaign[0] / "runs.csv")
+    # the generator: steady creep at 650 rpm, pedal ramp from t = 1.0 s over 1.5 s
+    assert np.allclose(runs["onset_s"], 1.0, atol=0.02)
+    assert np.allclose(runs["ramp_s"], 1.5, rtol=0.02)
+    assert np.allclose(runs["onset_rpm"], 650.0, atol=3.0)
+
+
+def test_prediction_at_the_truth_matches_the_measurement(campaign):
+    from torsion.calib.predict import CaseModel, predict
+    from torsion.calib.targets import targets_from_campaign
+
+    folder, truth = campaign
+    targets = targets_from_campaign(folder, truth)
+    checked = 0
+    for case in targets.cases:
+        obs = [o for o in targets.observations if o.case == case.name]
+        model = CaseModel(case, obs, "nonlinear")
+        model.prepare(truth)
+        predicted = predict(truth, model)
+        for o, value in zip(obs, predicted, strict=True):
+            if o.quantity in ("frequency", "critical_speed"):
+                assert value == pytest.approx(o.value, rel=0.003), (case.name, o.label())
+                checked += 1
+            elif o.quantity == "amplitude" and o.location in ("flywheel", "gearbox_input"):
+                assert value == pytest.approx(o.value, rel=0.03), (case.name, o.label())
+                checked += 1
+    assert checked >= 5  # both cases gave clutch-mode targets and gearbox-input peaks
