@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from torsion.ingest.runs import RunCriteria, pedal_onset
 
 
