@@ -217,7 +217,7 @@ def _ingest_into(
 
     from . import j1939
     from .readers import read
-    from .runs import apply_overrides, find_runs, gear_shifts, runs_table
+    from .runs import apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
     from .sampled import write_sampled_csv
 
     (out_dir / "runs").mkdir(exist_ok=True)
@@ -268,6 +268,7 @@ def _ingest_into(
                 load=entry.load or log.metadata.get("load"),
                 throttle=entry.throttle or log.metadata.get("throttle"),
                 gear_ratios=manifest.gear_ratios,
+                pedal=sampled_pedal(log.channels),  # when the bus has no pedal
             )
             apply_overrides(runs, manifest.overrides)
             for run in runs:

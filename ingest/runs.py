@@ -30,9 +30,13 @@ time the pedal takes to reach 90 % of its held value. The shuffle rings in that 
 A run-up's pedal history is kept, so that a prediction can repeat what the driver did before the
 run (the turbocharger's charge at the run's start depends on it): ``onset_s`` is when the pedal
 rise that leads into the run began, ``ramp_s`` how long that rise took, and ``onset_rpm`` the
-reference speed just before it (a 0.3 s mean). The rise is found on the pedal's own CAN samples,
-linearly interpolated: its 10 % and 90 % points between the level before it (the lowest pedal
-within ``onset_look_back_s`` before the run) and the pedal held in the run give
+reference speed just before it (the mean over the whole engine cycles of the 0.4 s before it, in
+which every engine order cancels; in a log that starts with the rise, those after it). The pedal
+is SPN 91, or a sampled ``pedal`` / ``throttle`` channel in % when the bus has none
+(:func:`sampled_pedal`; the workbench's own simulated test logs). The rise is found on the
+pedal's own samples, linearly interpolated: its 10 % and 90 % points between the level before
+it (the lowest pedal within ``onset_look_back_s`` before the run) and the pedal held in the run
+give
 ``ramp_s = (t90 − t10) / 0.8`` and ``onset_s = t10 − 0.1 ramp_s`` — the start and length of the
 linear ramp through those points. A run whose pedal did not rise by ``onset_min_step_pct`` into
 it (held from before, no pedal signal) has no onset (empty columns). Tip-ins get the same
@@ -276,6 +280,30 @@ def pedal_onset(
     return float(onset), float(ramp)
 
 
+PEDAL_CHANNELS = ("pedal", "accelerator_pedal", "pedal_position", "throttle")
+
+
+def sampled_pedal(channels: dict, rate_hz: float = 100.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times, percent) of a log's sampled pedal channel — named one of ``PEDAL_CHANNELS`` (any
+    case), in ``%`` — at about ``rate_hz`` (block means), or None."""
+    for name in PEDAL_CHANNELS:
+        channel = next(
+            (c for key, c in channels.items() if key.lower() == name and c.unit.strip() == "%"),
+            None,
+        )
+        if channel is None or len(channel.data) < 2 or not channel.rate_hz > 0:
+            continue
+        data = np.asarray(channel.data, dtype=float)
+        k = max(1, int(channel.rate_hz // rate_hz))
+        n = len(data) // k
+        if n < 2:
+            continue
+        values = data[: n * k].reshape(n, k).mean(axis=1)
+        times = channel.start_s + (np.arange(n) * k + 0.5 * (k - 1)) / channel.rate_hz
+        return times, values
+    return None
+
+
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
@@ -292,6 +320,7 @@ def find_runs(
     load: str | None = None,
     throttle: str | None = None,
     gear_ratios: dict[int, float] | None = None,
+    pedal: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[Run]:
     """Acceleration runs of one log.
 
@@ -303,6 +332,8 @@ def find_runs(
     gear, load, throttle : the manifest's values, used where the log does not tell.
     gear_ratios : gear → overall ratio of engine to gearbox-output speed, to name the gear from
         the speed ratio when ETC2 is absent.
+    pedal : (times, percent) of a pedal or throttle channel of the log
+        (:func:`sampled_pedal`), used when the CAN bus carries no pedal (SPN 91).
 
     Returns runs named ``<name_prefix>_r01 …`` whose ``speeds_rpm`` hold every speed channel over
     the run (the CAN engine speed, resampled, when no flywheel pickup exists).
@@ -333,7 +364,10 @@ def find_runs(
     speed = _smooth(_cell_mean(grid, ref_t, ref_rpm), round(criteria.smoothing_s / step))
     candidate = np.ones(len(grid), dtype=bool)
 
-    pedal_t, pedal = _spn_series(signals, 91)
+    pedal_t, pedal_pct = _spn_series(signals, 91)
+    if not len(pedal_t) and pedal is not None and len(pedal[0]):
+        pedal_t, pedal_pct = (np.asarray(v, dtype=float) for v in pedal)
+    pedal = pedal_pct
     pedal_grid = _hold(grid, pedal_t, pedal) if len(pedal_t) else None
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
@@ -457,12 +491,36 @@ def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -
     if found is None:
         return
     onset, ramp = found
-    before = (ref_t >= onset - 0.3) & (ref_t <= onset)
-    if np.count_nonzero(before) < 2:
+    speed = _cycle_mean(ref_t, ref_rpm, onset, -0.4)  # steady before the rise
+    if speed is None:
+        speed = _cycle_mean(ref_t, ref_rpm, max(onset, float(ref_t[0])), 0.4)  # log starts with it
+    if speed is None:
         return
     run.metadata["onset_s"] = onset
     run.metadata["ramp_s"] = ramp
-    run.metadata["onset_rpm"] = float(np.mean(ref_rpm[before]))
+    run.metadata["onset_rpm"] = speed
+
+
+CYCLE_REVOLUTIONS = 2.0  # a four-stroke engine cycle: a mean over it holds no engine order
+
+
+def _cycle_mean(t: np.ndarray, rpm: np.ndarray, at: float, span_s: float) -> float | None:
+    """Mean speed [rpm] over the whole engine cycles that fit in ``span_s`` from ``at`` (before
+    it when ``span_s`` < 0): angle over time, so the engine orders (half orders included) cancel."""
+    lo, hi = (at + span_s, at) if span_s < 0 else (at, at + span_s)
+    inside = (t >= lo) & (t <= hi)
+    if np.count_nonzero(inside) < 16 or t[inside][-1] - t[inside][0] < 0.8 * abs(span_s):
+        return None
+    tw, w = t[inside], rpm[inside] / 60.0
+    if span_s < 0:
+        tw, w = tw[::-1], w[::-1]
+    revs = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.abs(np.diff(tw)))))
+    cycles = np.floor(revs[-1] / CYCLE_REVOLUTIONS)
+    if cycles < 1:
+        return None
+    target = cycles * CYCLE_REVOLUTIONS
+    elapsed = float(np.interp(target, revs, np.abs(tw - tw[0])))
+    return 60.0 * target / elapsed if elapsed > 0 else None
 
 
 def _make_run(

@@ -4,9 +4,9 @@ The truck (damper main stiffness −8 %, viscous damping +25 %, half-shafts × 1
 preset) is simulated by the sample-data generator — nonlinear model, encoder edges of the pickup
 wheels with pitch errors and jitter, the J1939 CAN bus, MCAP test logs and a manifest — ingested,
 and calibrated with the default ``torsion calibrate DIR --free …``. Truth: the values the campaign
-was simulated with. Limits: |error| < 3 σ and χ²/dof ≤ 3 as issue 11 asks; the relative
-limits are looser than the issue's (see LIMITS). The three-truck run is benchmarks/
-calibrate_hidden_trucks.py.
+was simulated with. Limits: issue 11's — 1 % on the damper stiffness, 5 % on its viscous
+damping and the half-shaft factor, |error| < 3 σ and χ²/dof ≤ 3. The three-truck run is
+benchmarks/calibrate_hidden_trucks.py.
 """
 
 from __future__ import annotations
@@ -18,11 +18,9 @@ import pytest
 import torsion.cli.main
 
 FACTORS = {"damper.main_stiffness": 0.92, "damper.viscous_damping": 1.25, "halfshafts": 1.15}
-# Issue 11 asks for 1 % / 5 % / 5 %. With the pulse-to-speed and resonance estimator of issue
-# 12 merged, this truck comes back +3.4 % / +4.5 % / +0.8 % (each within 3 sigma, chi2/dof 0.13):
-# the like-for-like chain has a bias of about 3 % on the damper stiffness that is not found
-# yet. These limits guard what is reached; the issue's limits are the open target.
-LIMITS = {"damper.main_stiffness": 0.045, "damper.viscous_damping": 0.08, "halfshafts": 0.05}
+# Issue 11's limits. Before the run-ups repeated the measured pedal history (ingest's onset, ramp
+# and speed before the rise), this truck came back +3.4 % / +4.5 % / +0.8 %.
+LIMITS = {"damper.main_stiffness": 0.01, "damper.viscous_damping": 0.05, "halfshafts": 0.05}
 
 
 @pytest.mark.slow
