@@ -24,6 +24,9 @@ from .predict import CaseModel, evaluate_task, predict
 
 PENALTY = 100.0
 MIN_SENSITIVITY = 1.0  # residual norm per 100 % change for a parameter to count as determined
+# a kept parameter's standard error (with the others kept), relative to its value, at most this:
+# the targets pin it to half its size or better, else a fit would roam towards a bound
+MAX_RELATIVE_STDERR = 0.5
 DIFF_STEP = {"modal": 1e-4, "response": 1e-3, "nonlinear": 2e-2, "corrected": 1e-3}
 # least-squares termination (relative step and cost change): a simulated run-up tracked on a
 # 5 rpm grid does not resolve changes below about 1e-3
@@ -249,20 +252,25 @@ def uncertainty(objective: Objective, z, jac: np.ndarray | None = None) -> dict:
 
 
 def identifiable(objective: Objective, order: list[int] | None = None, jac=None) -> list[int]:
-    """Indices of the free parameters the data residuals determine, taken in ``order``.
+    """Indices of the free parameters the data residuals determine, taken in ``order`` (default:
+    by decreasing sensitivity, the norm of their Jacobian column).
 
     A parameter is kept when a 100 % change of it moves the σ-weighted residuals by at least
     ``MIN_SENSITIVITY`` (norm; 1: the targets determine it to better than its own size,
-    so a case does not drive a parameter it hardly sees to a bound), and adding its
+    so a case does not drive a parameter it hardly sees to a bound), adding its
     (normalised) Jacobian column keeps the smallest singular value
-    of the kept columns above 1e-3 of the largest. Used for per-case fits and the default free
-    set (one clutch-mode frequency cannot tell a damper stiffness from a half-shaft factor).
+    of the kept columns above 1e-3 of the largest, and with it every kept parameter's linearised
+    standard error stays within ``MAX_RELATIVE_STDERR`` of its value (a tip-in's shuffle
+    frequency and damping see the damper stiffness a little: beside the half-shafts they would
+    "determine" it to ±220 % and send it to a bound). Used for per-case fits and the default
+    free set (one clutch-mode frequency cannot tell a damper stiffness from a half-shaft factor).
     """
     z = objective.z0
     if jac is None:
         jac = objective.jacobian(z)
     jac = jac[: objective.n_data]
-    order = list(range(jac.shape[1])) if order is None else order
+    if order is None:  # the best-seen parameter first: it is the one these targets are about
+        order = sorted(range(jac.shape[1]), key=lambda j: -float(np.linalg.norm(jac[:, j])))
     kept: list[int] = []
     for j in order:
         norm = float(np.linalg.norm(jac[:, j]))
@@ -271,6 +279,10 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
         cols = [*kept, j]
         a = jac[:, cols] / np.linalg.norm(jac[:, cols], axis=0)
         s = np.linalg.svd(a, compute_uv=False)
-        if len(cols) <= jac.shape[0] and s.min() > 1e-3 * s.max():
+        if len(cols) > jac.shape[0] or not s.min() > 1e-3 * s.max():
+            continue
+        cov = np.linalg.pinv(jac[:, cols].T @ jac[:, cols])
+        relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.maximum(np.abs(z[cols]), 1e-12)
+        if np.all(relative <= MAX_RELATIVE_STDERR):
             kept.append(j)
-    return kept
+    return sorted(kept)  # in the free set's order

@@ -183,3 +183,42 @@ def test_nonlinear_amplitude_fit(tmp_path, preset):
     assert result["cases"][0]["after_rpm"] == pytest.approx(peak, abs=0.5)
     assert math.isfinite(fitted["stderr"])
     assert result["evaluations"] <= 14
+
+
+def test_a_tip_in_case_determines_the_half_shafts_not_the_damper():
+    """Issue 11 pt 5: a per-case fit frees only what the case's targets determine.
+
+    A 12th-gear tip-in's shuffle frequency and damping ratio (sigmas as the shuffle estimator
+    gives them on pickup data: 0.022 Hz, 0.012) see the half-shafts strongly (the shuffle is
+    the half-shafts' and tyres' mode, reconstruction 3.2) and the damper stiffness a little:
+    beside the half-shafts the damper's linearised standard error is about twice its value,
+    so it must be left out (before, both were freed and the damper went to its bound).
+    """
+    from torsion.calib.free import parse_free
+    from torsion.calib.objective import Objective, identifiable
+    from torsion.calib.predict import CaseModel, modal_result
+    from torsion.calib.targets import Case, Observation
+    from torsion.model.params import load_mass_kg, load_parameters
+
+    base = load_parameters()
+    case = Case(
+        "g12_tipin",
+        12,
+        "full",
+        load_mass_kg(base, "full"),
+        1.0,
+        rpm=900.0,
+        start_rpm=900.0,
+        kind="tip_in",
+    )
+    modes = modal_result(base.with_load("full"), case)
+    i = modes.index_of("shuffle")
+    obs = [
+        Observation(case.name, "frequency", float(modes.frequencies_hz[i]), 0.022, "shuffle"),
+        Observation(case.name, "damping", float(modes.damping_ratios[i]), 0.012, "shuffle"),
+    ]
+    free = parse_free(["damper.main_stiffness,halfshafts"], base)
+    model = CaseModel(case, obs, "modal")
+    model.prepare(base)
+    keep = identifiable(Objective(base, free, [model]))
+    assert [free[j].name for j in keep] == ["halfshafts"]
