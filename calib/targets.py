@@ -490,13 +490,30 @@ def _teeth(path) -> tuple[tuple[str, int], ...]:
         return ()
 
 
-def track_run_targets(path: str, order: float, method: str, settings=None) -> dict:
-    """Track one run CSV: the clutch-mode resonance, peaks per place, clutch RMS."""
+def saved_tracking(saved: str | Path | None, settings):
+    """The :class:`TrackingResult` saved at ``saved`` if it was tracked with ``settings``
+    (track once: a result is reused only for the very settings it was made with), else None."""
+    if saved is None or not Path(saved).is_file():
+        return None
+    from torsion.ingest.tracking.result import TrackingResult
+
+    try:
+        result = TrackingResult.load(saved)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return result if result.tracking == settings else None
+
+
+def track_run_targets(
+    path: str, order: float, method: str, settings=None, saved: str | Path | None = None
+) -> dict:
+    """Track one run CSV (or load its result saved at ``saved``, when it was tracked with the
+    same settings): the clutch-mode resonance, peaks per place, clutch RMS."""
     from torsion.ingest.tracking import read_speed_csv, track_run
 
     settings = settings or campaign_tracking(order, method)
     run = read_speed_csv(path)
-    result = track_run(run, **settings.kwargs())
+    result = saved_tracking(saved, settings) or track_run(run, **settings.kwargs())
     peaks = {}
     warnings = list(result.warnings)
     t = run.time_s
@@ -561,13 +578,16 @@ def targets_from_campaign(
     method: str = "map",
     mapper=map,
     progress=None,
+    tracked: str | Path | None = None,
 ) -> TargetSet:
     """Targets from the tracked runs of a campaign folder, grouped per gear, load, throttle.
 
     Every run is tracked with the workbench's tracking (``method`` map or vkf, 5 rpm
     increments); the clutch mode is the order's resonance at the gearbox input. Runs without
     gear, load or throttle are skipped with a warning. ``mapper`` maps the tracking over runs
-    (an executor's map for parallel tracking).
+    (an executor's map for parallel tracking). ``tracked``: a folder of saved tracking results
+    (``<run>.json``, e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there
+    with the campaign's settings (track once).
     """
     import numpy as np
     from torsion.model.errors import ParameterError
@@ -610,10 +630,14 @@ def targets_from_campaign(
     if not usable:
         raise TargetError(f"{runs_csv}: no run with gear, load and throttle to calibrate against")
     settings = campaign_tracking(order, method)
+
+    def saved(row):
+        return str(Path(tracked) / f"{row['run']}.json") if tracked is not None else None
+
     jobs = [
-        (u[5], order, method, settings, dict(u[0]))
+        (u[5], order, method, settings, dict(u[0]), saved(u[0]))
         if (u[0].get("kind") or "run_up") != "tip_in"
-        else (u[5], None, None, None, dict(u[0]))
+        else (u[5], None, None, None, dict(u[0]), None)
         for u in usable
     ]
     tracked = list(mapper(_track_job, jobs))
@@ -796,7 +820,7 @@ def _onset_of(rows: list[dict]) -> dict:
 
 
 def _track_job(job):
-    path, order, method, settings, row = job
+    path, order, method, settings, row, saved = job
     if order is None:
         return tip_in_targets(path, row)
-    return track_run_targets(path, order, method, settings)
+    return track_run_targets(path, order, method, settings, saved)

@@ -81,3 +81,29 @@ def test_prediction_at_the_truth_matches_the_measurement(campaign):
                 assert value == pytest.approx(o.value, rel=0.03), (case.name, o.label())
                 checked += 1
     assert checked >= 5  # both cases gave clutch-mode targets and gearbox-input peaks
+
+
+def test_saved_tracking_results_are_reused_only_for_the_same_settings(
+    campaign, tmp_path, monkeypatch
+):
+    """Issue 13 pt 3, track once: targets from saved results equal those tracked afresh, and
+    a result saved with other settings is tracked again (truth: the fresh tracking)."""
+    import torsion.ingest.tracking as tracking
+    from torsion.calib.targets import campaign_tracking, targets_from_campaign
+    from torsion.ingest.tracking.batch import track_one
+
+    folder, truth = campaign
+    fresh = targets_from_campaign(folder, truth)
+    for csv in sorted((folder / "runs").glob("*.csv")):
+        track_one(csv, tmp_path / "same" / f"{csv.stem}.json", campaign_tracking())
+        other = campaign_tracking().with_(rpm_step=10.0)
+        track_one(csv, tmp_path / "other" / f"{csv.stem}.json", other)
+    calls = []
+    real = tracking.track_run
+    monkeypatch.setattr(tracking, "track_run", lambda *a, **k: calls.append(1) or real(*a, **k))
+    reused = targets_from_campaign(folder, truth, tracked=tmp_path / "same")
+    assert calls == []  # nothing tracked again
+    assert reused.observations == fresh.observations and reused.cases == fresh.cases
+    again = targets_from_campaign(folder, truth, tracked=tmp_path / "other")
+    assert len(calls) == len(fresh.cases)  # other settings: every run tracked again
+    assert again.observations == fresh.observations

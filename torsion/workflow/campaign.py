@@ -336,7 +336,9 @@ def run_campaign(
             fp_cal = _fingerprint(fp_track, plan.calibration, _files_fingerprint([base_file or ""]))
             t = time.perf_counter()
             if stage("calibrate", fp_cal, calibration_dir):
-                result.calibration = _calibrate(plan, ingest_dir, calibration_dir, pool, say)
+                result.calibration = _calibrate(
+                    plan, ingest_dir, calibration_dir, pool, say, tracked=tracking_dir
+                )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
                 result.calibration = json.loads(
@@ -392,7 +394,9 @@ def run_campaign(
     return result
 
 
-def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> dict:
+def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, tracked=None) -> dict:
+    """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
+    where the calibration tracks with the same settings (track once)."""
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
     from torsion.model.params import load_parameters
@@ -400,7 +404,9 @@ def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> di
     cal = plan.calibration
     assert cal is not None
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
-    targets = targets_from_campaign(ingest_dir, base, method=plan.tracking.method, mapper=pool.map)
+    targets = targets_from_campaign(
+        ingest_dir, base, method=plan.tracking.method, mapper=pool.map, tracked=tracked
+    )
     if not targets.observations:
         raise CampaignError(f"{ingest_dir}: no calibration target in these runs. " + _ORDER_HINT)
     settings = Settings(
