@@ -257,15 +257,7 @@ def calibrate(
     out_dir = Path(out_dir)
     warnings = list(targets.warnings)
     unused = [o for o in targets.observations if not supports(settings.fidelity, o)]
-    for o in unused:
-        if settings.fidelity == "corrected" and o.quantity == "amplitude":
-            why = "behind the gearbox the pickup's pitch compensation is not simulated"
-        else:
-            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
-        warnings.append(
-            f"{o.source or o.case}: {o.label()} cannot be predicted at fidelity "
-            f"{settings.fidelity!r} ({why}); not used"
-        )
+    warnings += _unused_warnings(unused, settings.fidelity)
     targets = targets.select(lambda o: supports(settings.fidelity, o))
     if not targets.observations:
         raise CalibrationError(
@@ -298,6 +290,24 @@ def calibrate(
         )
     finally:
         executor.close()
+
+
+def _unused_warnings(unused, fidelity: str) -> list[str]:
+    """One warning per kind of target the fidelity cannot predict, naming the cases."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for o in unused:
+        if fidelity == "corrected" and o.quantity == "amplitude":
+            why = "behind the gearbox the pickup's pitch compensation is not simulated"
+        else:
+            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
+        cases = groups.setdefault((o.label(), why), [])
+        if o.case not in cases:
+            cases.append(o.case)
+    return [
+        f"{label} cannot be predicted at fidelity {fidelity!r} ({why}); not used in "
+        f"{len(cases)} case(s): {', '.join(cases)}"
+        for (label, why), cases in groups.items()
+    ]
 
 
 def _run(
