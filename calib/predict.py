@@ -103,14 +103,20 @@ class CaseModel:
         return out
 
     def prepare(self, params) -> None:
-        """Fix the simulated run-up's end from the initial model: 40 % past the modal crossing
-        (not beyond the measured run's end), or the measured run's end when an RMS over the run
-        is a target."""
+        """Fix the simulated run-up's end: the measured run's end (like for like), or where the
+        measured peaks' resonance fits end (``Case.fit_end_rpm``) when no RMS over the run is a
+        target; without a measured end, 40 % past the modal crossing."""
         self.orders = tuple(sorted({o.order for o in self.observations})) or (3.0,)
         if self.fidelity not in ("nonlinear", "corrected"):
             return
         if self.case.end_rpm > self.case.start_rpm or self.case.kind == "tip_in":
             self.end_rpm = float(self.case.end_rpm)  # like for like: the measured run's end
+            if 0 < self.case.fit_end_rpm < self.end_rpm and not any(
+                o.quantity == "clutch_rms" for o in self.observations
+            ):
+                # its peaks need the run only up to where their resonance fits end (beyond,
+                # the cut takes no part in them): the rest is not simulated
+                self.end_rpm = float(self.case.fit_end_rpm)
             return
         if any(o.quantity == "clutch_rms" for o in self.observations):
             self.end_rpm = self.case.end_rpm or MAX_SIMULATED_RPM

@@ -110,6 +110,7 @@ class Case:
     ramp_s: float = 0.0  # tip-in / run-up: the pedal ramp's duration
     onset_rpm: float = 0.0  # run-up: speed before the pedal rise leading into it (0: unknown)
     onset_lead_s: float = 0.0  # run-up: from that rise's onset to the run's start
+    fit_end_rpm: float = 0.0  # run-up: a prediction of its peaks needs the run to here (0: all)
     tracking: Any = None  # the TrackingSettings that tracked the measured runs
     teeth: tuple[tuple[str, int], ...] = ()  # (place, teeth) of the runs' pulse sensors
 
@@ -504,6 +505,23 @@ def saved_tracking(saved: str | Path | None, settings):
     return result if result.tracking == settings else None
 
 
+FIT_FLOOR = 0.6  # the resonance fit's lowest sample (ingest.tracking.resonance.FIT_FLOOR)
+
+
+def _needed_rpm(rpm, amplitude, r) -> float:
+    """How far a prediction must run for this resonance: where the cut falls below the fit's
+    floor above the peak, plus a margin for a peak that moves with the parameters (15 % of the
+    critical speed, at least 150 rpm); ``inf`` when it never falls that low in the run."""
+    import numpy as np
+
+    x = np.asarray(rpm, dtype=float)
+    a = np.asarray(amplitude, dtype=float)
+    above = np.flatnonzero((x > r.critical_rpm) & (a < FIT_FLOOR * r.peak_amplitude_rpm))
+    if not len(above):
+        return math.inf
+    return float(x[above[0]]) + max(150.0, 0.15 * r.critical_rpm)
+
+
 def track_run_targets(
     path: str, order: float, method: str, settings=None, saved: str | Path | None = None
 ) -> dict:
@@ -519,6 +537,7 @@ def track_run_targets(
     t = run.time_s
     rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
     edge_places = []
+    needed: list[float] = []
     for place in run.speeds_rpm:
         if place in PLACES:
             track = result.order(place, order)
@@ -553,9 +572,11 @@ def track_run_targets(
                 )
                 continue
             peaks[place] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+            needed.append(_needed_rpm(rpm, track.amplitude_rpm, r))
     return {
         "teeth": _teeth(path),
         "peaks": peaks,
+        "needed_rpm": max(needed) if needed and all(math.isfinite(v) for v in needed) else 0.0,
         "clutch_relative_rms_rpm": result.clutch_relative_rms_rpm,
         "channels": sorted(run.speeds_rpm),
         "not_resonant": edge_places,
@@ -667,6 +688,8 @@ def targets_from_campaign(
         start = float(np.nanmedian(starts)) if np.isfinite(starts).any() else 650.0
         end = float(np.nanmedian(ends)) if np.isfinite(ends).any() else 0.0
         onset = _onset_of([m[0] for m in members])
+        needed = [r.get("needed_rpm", 0.0) for r in results]
+        fit_end = max(needed) if needed and all(v > 0 for v in needed) else 0.0
         source = f"runs {', '.join(runs)}"
 
         def combine(values, resolution):
@@ -737,6 +760,7 @@ def targets_from_campaign(
                 # tracked with the same frames, not ones re-derived from its own sweep rate
                 tracking=settings.with_(**results[0].get("resolved", {})),
                 teeth=results[0].get("teeth", ()),
+                fit_end_rpm=fit_end,
                 **onset,
             )
         )

@@ -69,7 +69,11 @@ def test_prediction_at_the_truth_matches_the_measurement(campaign):
     targets = targets_from_campaign(folder, truth)
     checked = 0
     for case in targets.cases:
-        obs = [o for o in targets.observations if o.case == case.name]
+        # without the RMS over the run: the prediction then runs only as far as its peaks
+        # need (Case.fit_end_rpm), as in the default calibration
+        obs = [
+            o for o in targets.observations if o.case == case.name and o.quantity != "clutch_rms"
+        ]
         model = CaseModel(case, obs, "nonlinear")
         model.prepare(truth)
         predicted = predict(truth, model)
