@@ -411,6 +411,20 @@ def find_runs(
 
     runs: list[Run] = []
     tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
+    log = _LogContext(
+        name_prefix,
+        file,
+        speeds,
+        reference,
+        (engine_t, engine_rpm),
+        pedal_grid,
+        gear_grid,
+        ratio,
+        signals,
+        criteria,
+        (gear, load, throttle),
+        gear_ratios,
+    )
     min_samples = round(criteria.min_duration_s / step)
     for a, b in stretches:
         if b - a < min_samples:
@@ -429,49 +443,11 @@ def find_runs(
                     continue
                 if any(i0 <= r and s0 <= i1 for s0, _, r in tip_ins):
                     continue  # the rise of a tip-in: a tip-in run below
-                runs.append(
-                    _make_run(
-                        len(runs) + 1,
-                        name_prefix,
-                        file,
-                        grid[i0],
-                        grid[i1],
-                        speeds,
-                        reference,
-                        (engine_t, engine_rpm),
-                        pedal_grid[i0 : i1 + 1] if pedal_grid is not None else None,
-                        gear_grid[i0 : i1 + 1] if gear_grid is not None else None,
-                        ratio[i0 : i1 + 1] if ratio is not None else None,
-                        signals,
-                        criteria,
-                        gear,
-                        load,
-                        throttle,
-                        gear_ratios,
-                    )
-                )
+                runs.append(log.run(len(runs) + 1, grid, i0, i1))
                 earliest = runs[-2].time_s[-1] if len(runs) > 1 else -np.inf  # the run before
                 _add_onset(runs[-1], pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
-        run = _make_run(
-            number,
-            name_prefix,
-            file,
-            grid[s0],
-            grid[release],
-            speeds,
-            reference,
-            (engine_t, engine_rpm),
-            pedal_grid[s0 : release + 1],
-            gear_grid[s0 : release + 1] if gear_grid is not None else None,
-            ratio[s0 : release + 1] if ratio is not None else None,
-            signals,
-            criteria,
-            gear,
-            load,
-            throttle,
-            gear_ratios,
-        )
+        run = log.run(number, grid, s0, release)
         run.name = f"{name_prefix}_t{number:02d}"
         run.metadata["kind"] = "tip_in"
         run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
@@ -523,25 +499,45 @@ def _cycle_mean(t: np.ndarray, rpm: np.ndarray, at: float, span_s: float) -> flo
     return 60.0 * target / elapsed if elapsed > 0 else None
 
 
-def _make_run(
-    number,
-    prefix,
-    file,
-    start,
-    end,
-    speeds,
-    reference,
-    engine,
-    pedal,
-    gears,
-    ratio,
-    signals,
-    criteria,
-    gear,
-    load,
-    throttle,
-    gear_ratios,
-) -> Run:
+@dataclass
+class _LogContext:
+    """What every run of one log is cut from (``find_runs``): the speeds, the CAN series on the
+    detection grid, the manifest's gear, load and throttle."""
+
+    prefix: str
+    file: str
+    speeds: dict
+    reference: str
+    engine: tuple[np.ndarray, np.ndarray]
+    pedal: np.ndarray | None
+    gears: np.ndarray | None
+    ratio: np.ndarray | None
+    signals: pd.DataFrame | None
+    criteria: RunCriteria
+    given: tuple  # the manifest's (gear, load, throttle)
+    gear_ratios: dict[int, float] | None
+
+    def run(self, number: int, grid: np.ndarray, i0: int, i1: int) -> Run:
+        """The run over grid samples ``i0 … i1``."""
+
+        def part(values):
+            return values[i0 : i1 + 1] if values is not None else None
+
+        return _make_run(
+            self, number, grid[i0], grid[i1], part(self.pedal), part(self.gears), part(self.ratio)
+        )
+
+
+def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
+    prefix, file, speeds, reference, engine = (
+        log.prefix,
+        log.file,
+        log.speeds,
+        log.reference,
+        log.engine,
+    )
+    signals, criteria, gear_ratios = log.signals, log.criteria, log.gear_ratios
+    gear, load, throttle = log.given
     warnings: list[str] = []
     metadata: dict = {}
     channels: dict[str, np.ndarray] = {}

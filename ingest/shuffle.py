@@ -9,9 +9,10 @@ clearest in the speed difference across the driveline,
 
 with ``i`` the ratio of the two speeds, taken from the data (their median ratio over the
 segment: ingest does not know the model's gear ratios). The engine side is low-passed (zero-phase
-Butterworth, ``cutoff_hz``), the wheel side to its trend only (``trend_cutoff_hz``: its shaft
-turns slowly, so the once-per-revolution pattern of its pickup wheel's pitch errors lies in the
-shuffle band), each less its straight line (no edge transients). ``d`` is decimated to
+Butterworth, ``cutoff_hz``; every setting is a field of :class:`ShuffleSettings`), the wheel
+side to its trend only (``trend_cutoff_hz``: its shaft turns slowly, so the once-per-revolution
+pattern of its pickup wheel's pitch errors lies in the shuffle band), each less its straight
+line (no edge transients). ``d`` is decimated to
 ``fit_rate_hz`` and, from ``settle_s`` after the throttle step ends, fitted by the matrix pencil
 method (Hua & Sarkar, IEEE Trans. ASSP 38 (1990) 814) with ``model_order`` poles: the mean,
 slow terms (the turbocharger's torque build-up, the vehicle's trend) and the oscillation. The
@@ -140,23 +141,31 @@ def _pick(speeds: dict, names: tuple[str, ...]) -> str | None:
     return next((n for n in names if n in speeds), None)
 
 
+@dataclass(frozen=True)
+class ShuffleSettings:
+    """How a tip-in's shuffle is estimated (module doc); a measured tip-in and its prediction
+    use the same settings."""
+
+    settle_s: float = 0.1
+    window_s: float = 1.2
+    cutoff_hz: float = 10.0
+    trend_cutoff_hz: float = 0.8
+    fit_rate_hz: float = 64.0
+    band_hz: tuple[float, float] = (1.5, 9.0)
+    model_order: int = 8
+    min_r2: float = 0.9
+    min_cycles: float = 3.0
+    max_zeta: float = 0.6
+    max_drift: float = 0.02
+
+
 def shuffle_estimate(
     time_s,
     speeds_rpm: dict,
     step_end_s: float,
     stop_s: float | None = None,
     *,
-    settle_s: float = 0.1,
-    window_s: float = 1.2,
-    cutoff_hz: float = 10.0,
-    trend_cutoff_hz: float = 0.8,
-    fit_rate_hz: float = 64.0,
-    band_hz: tuple[float, float] = (1.5, 9.0),
-    model_order: int = 8,
-    min_r2: float = 0.9,
-    min_cycles: float = 3.0,
-    max_zeta: float = 0.6,
-    max_drift: float = 0.02,
+    settings: ShuffleSettings | None = None,
     where: str = "",
     warnings: list | None = None,
 ) -> ShuffleEstimate | None:
@@ -175,6 +184,9 @@ def shuffle_estimate(
     """
     from scipy.signal import butter, resample_poly
 
+    c = settings or ShuffleSettings()
+    settle_s, window_s, band_hz, model_order = c.settle_s, c.window_s, c.band_hz, c.model_order
+    min_r2, min_cycles, max_zeta, max_drift = c.min_r2, c.min_cycles, c.max_zeta, c.max_drift
     warnings = warnings if warnings is not None else []
     label = f"{where}: " if where else ""
     t = np.asarray(time_s, dtype=float)
@@ -196,12 +208,12 @@ def shuffle_estimate(
     ratio = float(np.median(n_eng[ok] / n_whl[ok]))
     eng = np.interp(t, t[ok], n_eng[ok])
     whl = np.interp(t, t[ok], n_whl[ok])
-    low = butter(6, cutoff_hz, fs=rate, output="sos")
-    trend = butter(4, trend_cutoff_hz, fs=rate, output="sos")
+    low = butter(6, c.cutoff_hz, fs=rate, output="sos")
+    trend = butter(4, c.trend_cutoff_hz, fs=rate, output="sos")
     # the wheel side gives the vehicle's trend only: the once-per-revolution pattern of a slow
     # shaft's wheel (its pitch errors) lies in the shuffle band
     d = _zero_phase(low, t, eng) - ratio * _zero_phase(trend, t, whl)
-    down = max(1, round(rate / fit_rate_hz))
+    down = max(1, round(rate / c.fit_rate_hz))
     d_low = resample_poly(d, 1, down, padtype="line") if down > 1 else d
     rate_low = rate / down
     t_low = t[0] + np.arange(len(d_low)) / rate_low
