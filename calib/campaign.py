@@ -48,6 +48,7 @@ from .free import (
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
+from .result import CalibrationResult
 from .targets import TargetSet
 
 CALIBRATION_METHODS = ("lsq", "de", "anneal", "pso")
@@ -235,8 +236,9 @@ def calibrate(
     priors=(),
     settings: Settings | None = None,
     report: Reporter | None = None,
-) -> dict:
-    """Fit ``base`` to ``targets``; write the results to ``out_dir``; return calibration.json."""
+) -> CalibrationResult:
+    """Fit ``base`` to ``targets``; write the results to ``out_dir`` (``calibration.json``,
+    ``parameters.toml``, …) and return them as a :class:`~calib.result.CalibrationResult`."""
     from .executor import make_executor
 
     settings = settings or Settings()
@@ -439,7 +441,7 @@ def _run(
         f"done: cost {result.get('cost_before', math.nan):.4g} -> "
         f"{result.get('cost', math.nan):.4g}; wrote {out_dir}"
     )
-    return result
+    return CalibrationResult.from_json_dict(result, out_dir)
 
 
 def space_mapping(base, free, models, settings: Settings, executor, report) -> dict:

@@ -184,6 +184,40 @@ def test_a_tight_prior_pins_its_parameter(tmp_path, preset, truth):
     assert result["parameters"]["halfshafts"]["stderr"] < 0.0011 * result["stderr_scale"]
 
 
+def test_the_result_type_is_the_calibration_file(tmp_path, preset, truth):
+    """Issue 13 pt 4: calibrate returns a CalibrationResult; loading calibration.json gives the
+    same; SI and display values agree through the unit conversion (1 Nm/deg = 180/π Nm/rad)."""
+    from torsion.calib.result import CalibrationResult
+
+    targets = target_set(noisy_rows(truth, [6, 10], seed=3))
+    out = tmp_path / "typed"
+    result = calibrate(
+        preset,
+        targets,
+        out,
+        ["damper.main_stiffness,halfshafts"],
+        settings=Settings(fidelity="modal", fits="joint", quiet=True),
+    )
+    assert isinstance(result, CalibrationResult)
+    loaded = CalibrationResult.load(out)
+    assert loaded.fitted == result.fitted and loaded.quality == result.quality
+    assert set(result.fitted) == {"damper.main_stiffness", "halfshafts"}
+    k = result.fitted["damper.main_stiffness"]
+    assert (k.unit, k.display_unit) == ("Nm/rad", "Nm/deg")
+    assert k.value == pytest.approx(k.display_value * 180 / math.pi, rel=1e-12)
+    assert k.stderr == pytest.approx(k.display_stderr * 180 / math.pi, rel=1e-12)
+    assert (
+        result.value("damper.main_stiffness")
+        == result["parameters"]["damper.main_stiffness"]["value"]
+    )
+    # the half-shaft keys are listed, derived from the factor, and not among the fitted
+    derived = [p for p in result.parameters.values() if p.derived_from == "halfshafts"]
+    assert len(derived) == 4
+    assert all(p.value == pytest.approx(p.initial * result.value("halfshafts")) for p in derived)
+    assert result.parameters_toml.is_file()
+    assert result.quality.acceptable == (result.quality.chi2_per_dof <= 3.0)
+
+
 def test_clutch_mode_pairing_in_the_top_gear(preset):
     """In 16th gear the damper's energy spreads over two modes; a target pairs with the nearer
     of them, and without a target the clutch mode is the largest damper share."""

@@ -7,6 +7,7 @@ command functions, so ``torsion --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 
@@ -236,28 +237,23 @@ def _cmd_calibrate(args) -> int:
     return 0
 
 
-def print_summary(result: dict) -> None:
+def print_summary(result) -> None:
+    """The console summary of a :class:`~torsion.calib.result.CalibrationResult`."""
+    chi2 = result.chi2_per_dof
     print(
-        f"calibration ({result['method']}, {result['fidelity']}): cost "
-        f"{result['cost_before']:.4g} -> {result.get('cost', float('nan')):.4g}"
-        + (
-            f", chi2/dof {result['chi2_per_dof']:.3g}"
-            if result.get("chi2_per_dof") is not None
-            else ""
-        )
+        f"calibration ({result.method}, {result.fidelity}): cost "
+        f"{result.cost_before:.4g} -> {result.cost:.4g}"
+        + (f", chi2/dof {chi2:.3g}" if math.isfinite(chi2) else "")
     )
     print(f"{'parameter':<42} {'initial':>12} {'calibrated':>12} {'stderr':>10}  unit")
-    for name, p in result["parameters"].items():
-        if "derived_from" in p:
-            continue
-        d = p.get("display") or p
-        stderr = "-" if d["stderr"] is None else f"{d['stderr']:.4g}"
+    for name, p in result.fitted.items():
+        stderr = f"{p.display_stderr:.4g}" if math.isfinite(p.display_stderr) else "-"
         print(
-            f"{name:<42} {d['initial']:>12.5g} {d['value']:>12.5g} {stderr:>10}  "
-            f"{d['unit']}" + ("  (at a bound)" if p.get("at_bound") else "")
+            f"{name:<42} {p.display_initial:>12.5g} {p.display_value:>12.5g} {stderr:>10}  "
+            f"{p.display_unit}" + ("  (at a bound)" if p.at_bound else "")
         )
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
-    for c in result["cases"]:
+    for c in result.cases:
         unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
         label = c["quantity"] if c["quantity"] != "frequency" else f"{c['mode']} frequency"
         if c["quantity"] == "damping":
@@ -268,17 +264,16 @@ def print_summary(result: dict) -> None:
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
         )
-    quality = result.get("quality") or {}
-    if quality.get("chi2_per_dof") is not None:
+    quality = result.quality
+    if math.isfinite(quality.chi2_per_dof):
         print(
-            f"fit quality: chi2/dof {quality['chi2_per_dof']:.3g} (limit {quality['limit']:g}); "
+            f"fit quality: chi2/dof {quality.chi2_per_dof:.3g} (limit {quality.limit:g}); "
             "worst: "
             + "; ".join(
-                f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma"
-                for w in quality.get("worst", [])
+                f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in quality.worst
             )
         )
-    for w in result.get("warnings", []):
+    for w in result.warnings:
         print(f"warning: {w}")
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 
@@ -50,10 +51,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"campaign:  {plan.name} ({len(result.runs)} runs)")
     if result.calibration is not None:
         c = result.calibration
-        chi2 = c.get("chi2_per_dof")
         print(
-            f"calibrate: {', '.join(c.get('free', [])) or '-'}; χ²/dof "
-            + (f"{chi2:.3g}" if chi2 is not None else "-")
+            f"calibrate: {', '.join(c.free) or '-'}; χ²/dof "
+            + (f"{c.chi2_per_dof:.3g}" if math.isfinite(c.chi2_per_dof) else "-")
         )
     print(f"report:    {stats.path} ({stats.cases} cases, {stats.figures} figures)")
     if not args.no_rrd:

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.calib.result import CalibrationResult
 from torsion.ingest.tracking.settings import TrackingSettings
 from torsion.progress import Progress
 from torsion.vocabulary import throttle_fraction
@@ -89,7 +90,7 @@ class CampaignResult:
     timings: dict[str, float] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    calibration: dict[str, Any] | None = None
+    calibration: CalibrationResult | None = None
     report: Any = None
 
 
@@ -341,10 +342,8 @@ def run_campaign(
                 )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
-                result.calibration = json.loads(
-                    (calibration_dir / "calibration.json").read_text(encoding="utf-8")
-                )
-            result.warnings += [f"calibration: {w}" for w in result.calibration.get("warnings", [])]
+                result.calibration = CalibrationResult.load(calibration_dir)
+            result.warnings += [f"calibration: {w}" for w in result.calibration.warnings]
             result.timings["calibrate"] = time.perf_counter() - t
         load_parameters(params_file=params_file)  # a bad parameter file fails here, named
 
@@ -394,7 +393,7 @@ def run_campaign(
     return result
 
 
-def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, tracked=None) -> dict:
+def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, tracked=None):
     """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
     where the calibration tracks with the same settings (track once)."""
     from torsion.calib.campaign import Reporter, Settings, calibrate
@@ -420,7 +419,6 @@ def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, track
     result = calibrate(
         base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
     )
-    chi2 = result.get("chi2_per_dof")
-    if chi2 is not None and math.isfinite(chi2):
-        say(f"   calibration: χ²/dof {chi2:.3g}")
+    if math.isfinite(result.chi2_per_dof):
+        say(f"   calibration: χ²/dof {result.chi2_per_dof:.3g}")
     return result
