@@ -41,7 +41,7 @@ HALFSHAFT_KEYS = (
 )
 ALIASES = {"halfshafts": HALFSHAFT_KEYS}
 
-# The default free set, in order of preference, after the study's modal-energy analysis
+# The default free set, after the study's modal-energy analysis
 # (section "Modal energy analysis"; reconstruction 3.2): the clutch mode is the clutch damper's
 # (> 88 % of its strain energy), the shuffle the half-shafts' and tyres' (log-sensitivities 0.23
 # each); amplitudes are set by the damper's damping (the lumped viscous damping is the preset's
@@ -51,6 +51,8 @@ DEFAULT_FOR = {
     "shuffle": ("halfshafts", "tyre.relaxation_length"),
     "amplitude": ("damper.main_stiffness", "damper.viscous_damping"),
 }
+# the order in which the default set is listed (which of them a case's targets determine is
+# decided by calib.objective.identifiable, best-seen first)
 DEFAULT_ORDER = (
     "damper.main_stiffness",
     "halfshafts",

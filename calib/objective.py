@@ -282,7 +282,10 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
         if len(cols) > jac.shape[0] or not s.min() > 1e-3 * s.max():
             continue
         cov = np.linalg.pinv(jac[:, cols].T @ jac[:, cols])
-        relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.maximum(np.abs(z[cols]), 1e-12)
+        # relative to the value, or to half the bounds' span for a value near zero
+        half_span = 0.5 * (objective.upper[cols] - objective.lower[cols])
+        size = np.where(np.abs(z[cols]) > 1e-6, np.abs(z[cols]), half_span)
+        relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.maximum(size, 1e-12)
         if np.all(relative <= MAX_RELATIVE_STDERR):
             kept.append(j)
     return sorted(kept)  # in the free set's order

@@ -12,7 +12,8 @@
 - ``nonlinear``: like for like. Each case is simulated under its measured run's conditions
   (gear, load, throttle; a run-up repeats the measured pedal rise — steady at the speed before
   it, the measured ramp — and is cut the measured lead after its onset, up to the measured end
-  speed, so that the charge and hence the excitation grow along the run as they did; without a
+  speed or where the measured peaks' resonance fits end (``Case.fit_end_rpm``), whichever comes
+  first, so that the charge and hence the excitation grow along the run as they did; without a
   pedal history, a run-up from below the measured start speed cut at the measured start and end
   speeds; a tip-in with the measured creep speed, pedal ramp and hold), brought to the
   measured run's sample rate by anti-alias decimation (:func:`scipy.signal.resample_poly` from a
@@ -374,7 +375,12 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
     settings = tracking_settings(case, orders, tracking)
     measured_end = case.end_rpm > case.start_rpm
     top = end_rpm if end_rpm > case.start_rpm else MAX_SIMULATED_RPM
-    repeat_pedal = case.onset_rpm > 0 and case.onset_lead_s > 0 and case.ramp_s > 0
+    repeat_pedal = (
+        case.onset_rpm > 0
+        and case.onset_lead_s > 0
+        and case.ramp_s > 0
+        and case.onset_rpm + 50.0 < top  # a run-up from there to the end must be possible
+    )
     if repeat_pedal:
         # what the driver did: steady at the speed before the pedal rise, the measured ramp;
         # the run starts the measured lead after the rise's onset (the charge, hence the
@@ -428,17 +434,20 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
                 track = tracked.order(place, order)
             except Exception:
                 continue
-            # estimated like the measured resonance it is compared with, whether or not this
-            # cut passes the 3 dB rule itself (near the rule's edge the estimate stays smooth)
-            r = find_resonance(
-                track.rpm,
-                track.amplitude_rpm,
-                order,
-                track.amplitude,
-                time_s=track.time_s,
-                settle_s=track.resonance.settle_s,
-                require_rise_fall=False,
-            )
+            # estimated like the measured resonance it is compared with: the tracker's own
+            # estimate, or, where this cut falls short of the 3 dB rule that the measured one
+            # passed, the same resonance fit on its cut (near the rule's edge it stays smooth)
+            r = track.resonance
+            if not r.is_resonance:
+                r = find_resonance(
+                    track.rpm,
+                    track.amplitude_rpm,
+                    order,
+                    track.amplitude,
+                    time_s=track.time_s,
+                    settle_s=track.resonance.settle_s,
+                    require_rise_fall=False,
+                )
             if math.isfinite(r.critical_rpm):
                 peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
     duration = float(t[i1] - t[i0])
@@ -477,6 +486,7 @@ def linear_predictions(params, model: CaseModel) -> np.ndarray:
 
 def nonlinear_predictions(params, model: CaseModel) -> np.ndarray:
     """Like-for-like nonlinear values for ``model.observations`` (``params`` carry the load)."""
+    from torsion.model.errors import ParameterError
     from torsion.model.nonlinear import SimulationError
 
     obs = model.observations
@@ -493,7 +503,9 @@ def nonlinear_predictions(params, model: CaseModel) -> np.ndarray:
                     out[i] = est.damping_ratio
             return out
         sim = simulate_case(params, model.case, model.end_rpm, model.orders, model.tracking)
-    except SimulationError:
+    except (SimulationError, ParameterError):
+        # a diverged run, or one the case's conditions cannot make: no prediction (the fit
+        # sees a large residual; the case is listed as failed)
         return out
     peaks = sim["peaks"]
     for i, o in enumerate(obs):

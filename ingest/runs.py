@@ -92,7 +92,7 @@ class RunCriteria:
     tip_in_quiet_s: float = 0.3
     tip_in_max_s: float = 6.0
     onset_look_back_s: float = 5.0  # run-up: how far before its start the pedal rise is sought
-    onset_min_step_pct: float = 10.0  # run-up: the least pedal rise that is an onset
+    onset_min_step_pct: float = 20.0  # run-up: the least pedal rise that is an onset
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
@@ -240,6 +240,22 @@ def _crossing_time(t: np.ndarray, p: np.ndarray, level: float) -> float:
     return float(t[j - 1] + (level - p[j - 1]) / (p[j] - p[j - 1]) * (t[j] - t[j - 1]))
 
 
+@dataclass(frozen=True)
+class PedalRise:
+    """The pedal rise leading into a run (:func:`pedal_onset`): its onset and length [s], its
+    start level and held level [%], and whether it starts at the log's first pedal sample (then
+    nothing shows the pedal was steady before it)."""
+
+    onset_s: float
+    ramp_s: float
+    base_pct: float
+    held_pct: float
+    at_log_start: bool = False
+
+
+PEDAL_NOISE_PCT = 0.5  # a pedal sample this much above the next is still a rise (CAN resolution)
+
+
 def pedal_onset(
     pedal_t: np.ndarray,
     pedal: np.ndarray,
@@ -247,28 +263,40 @@ def pedal_onset(
     end_s: float,
     criteria: RunCriteria,
     earliest_s: float = -np.inf,
-) -> tuple[float, float] | None:
-    """``(onset_s, ramp_s)`` of the pedal rise leading into a run-up (module doc), or None."""
+) -> PedalRise | None:
+    """The pedal rise leading into the run ``start_s``–``end_s`` (module doc), or None.
+
+    From the held stretch the run starts in (or the ramp's end inside the run) it walks back
+    down the rise while the pedal does not increase going back, over at most
+    ``onset_look_back_s`` and not before ``earliest_s`` (the end of the run before): an earlier
+    tip-in or the pedal held before a shift is never taken for this run's rise.
+    """
     t = np.asarray(pedal_t, dtype=float)
     p = np.asarray(pedal, dtype=float)
     ok = np.isfinite(t) & np.isfinite(p)
     t, p = t[ok], p[ok]
-    inside = (t >= start_s) & (t <= end_s)
-    if not inside.any():
+    inside = np.flatnonzero((t >= start_s) & (t <= end_s))
+    if not len(inside):
         return None
     held = float(np.percentile(p[inside], 90))
-    window = (t >= max(start_s - criteria.onset_look_back_s, earliest_s)) & (t <= end_s)
-    if np.count_nonzero(window) < 3:
+    tol = max(1.0, 0.02 * held)
+    lowest = int(np.searchsorted(t, max(start_s - criteria.onset_look_back_s, earliest_s)))
+    j = int(inside[0])
+    if p[j] >= held - tol:  # the pedal is held at the run's start: where did that begin?
+        while j - 1 >= lowest and p[j - 1] >= held - tol:
+            j -= 1
+    else:  # the ramp ends inside the run
+        later = inside[p[inside] >= held - tol]
+        if not len(later):
+            return None
+        j = int(later[0])
+    top = j
+    while j - 1 >= lowest and p[j - 1] <= p[j] + PEDAL_NOISE_PCT:
+        j -= 1
+    base = float(np.min(p[j : top + 1]))
+    if held - base < criteria.onset_min_step_pct or top - j < 1:
         return None
-    tw, pw = t[window], p[window]
-    peak = int(np.argmax(pw >= held - 1e-9))  # first sample at the held level
-    before = pw[: peak + 1]
-    low = int(np.argmin(before))  # the level the rise starts from: the last minimum before it
-    low = int(np.flatnonzero(before == before[low])[-1])
-    base = float(before[low])
-    if held - base < criteria.onset_min_step_pct:
-        return None
-    rise_t, rise_p = tw[low : peak + 1], pw[low : peak + 1]
+    rise_t, rise_p = t[j : top + 1], p[j : top + 1]
     t10 = _crossing_time(rise_t, rise_p, base + 0.1 * (held - base))
     t90 = _crossing_time(rise_t, rise_p, base + 0.9 * (held - base))
     if not (np.isfinite(t10) and np.isfinite(t90)) or t90 < t10:
@@ -277,7 +305,7 @@ def pedal_onset(
     onset = t10 - 0.1 * ramp
     if onset > end_s:
         return None
-    return float(onset), float(ramp)
+    return PedalRise(float(onset), float(ramp), base, held, at_log_start=j == 0)
 
 
 PEDAL_CHANNELS = ("pedal", "accelerator_pedal", "pedal_position", "throttle")
@@ -285,10 +313,15 @@ PEDAL_CHANNELS = ("pedal", "accelerator_pedal", "pedal_position", "throttle")
 
 def sampled_pedal(channels: dict, rate_hz: float = 100.0) -> tuple[np.ndarray, np.ndarray] | None:
     """(times, percent) of a log's sampled pedal channel — named one of ``PEDAL_CHANNELS`` (any
-    case), in ``%`` — at about ``rate_hz`` (block means), or None."""
+    case), in ``%`` (or without a unit) — at about ``rate_hz`` (block means; blocks with no
+    finite sample are left out, never read as 0 %), or None."""
     for name in PEDAL_CHANNELS:
         channel = next(
-            (c for key, c in channels.items() if key.lower() == name and c.unit.strip() == "%"),
+            (
+                c
+                for key, c in channels.items()
+                if key.lower() == name and (c.unit or "").strip() in ("%", "")
+            ),
             None,
         )
         if channel is None or len(channel.data) < 2 or not channel.rate_hz > 0:
@@ -298,10 +331,22 @@ def sampled_pedal(channels: dict, rate_hz: float = 100.0) -> tuple[np.ndarray, n
         n = len(data) // k
         if n < 2:
             continue
-        values = data[: n * k].reshape(n, k).mean(axis=1)
-        times = channel.start_s + (np.arange(n) * k + 0.5 * (k - 1)) / channel.rate_hz
+        blocks = data[: n * k].reshape(n, k)
+        finite = np.isfinite(blocks)
+        count = finite.sum(axis=1)
+        keep = count > 0
+        if np.count_nonzero(keep) < 2:
+            continue
+        values = np.where(finite, blocks, 0.0).sum(axis=1)[keep] / count[keep]
+        times = channel.start_s + (np.arange(n)[keep] * k + 0.5 * (k - 1)) / channel.rate_hz
         return times, values
     return None
+
+
+def _latest_before(ends: list[float], start: float) -> float:
+    """The latest of ``ends`` before ``start`` (the run before this one), or −∞."""
+    before = [e for e in ends if e < start]
+    return max(before) if before else -np.inf
 
 
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -444,21 +489,32 @@ def find_runs(
                 if any(i0 <= r and s0 <= i1 for s0, _, r in tip_ins):
                     continue  # the rise of a tip-in: a tip-in run below
                 runs.append(log.run(len(runs) + 1, grid, i0, i1))
-                earliest = runs[-2].time_s[-1] if len(runs) > 1 else -np.inf  # the run before
+                ends = [float(grid[r]) for _, _, r in tip_ins] + [r.time_s[-1] for r in runs[:-1]]
+                earliest = _latest_before(ends, float(grid[i0]))
                 _add_onset(runs[-1], pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
         run = log.run(number, grid, s0, release)
         run.name = f"{name_prefix}_t{number:02d}"
         run.metadata["kind"] = "tip_in"
         run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
-        earliest = grid[tip_ins[number - 2][2]] if number > 1 else -np.inf
+        ends = [float(grid[r]) for _, _, r in tip_ins] + [
+            r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
+        ]
+        earliest = _latest_before(ends, float(grid[s0]))
         _add_onset(run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)  # finer than the grid
         runs.append(run)
     return runs
 
 
+ONSET_SPEED_TOLERANCE = (20.0, 0.02)  # rpm, fraction: the speed may not fall more into a run
+STEADY_START_RPM = 15.0  # a rise at the log's start: the speed's change over its first 0.8 s
+
+
 def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -> None:
-    """The run-up's pedal onset, ramp and the speed before it (module doc), into its metadata."""
+    """The run's pedal onset, ramp and the speed before it (module doc), into its metadata;
+    nothing when they would mislead: the speed fell between the onset and the run's start (the
+    rise belongs to something else, e.g. a shift), or the log starts inside a rise that is
+    already moving the engine (nothing shows the state before it)."""
     if not len(pedal_t) or not len(run.time_s):
         return
     found = pedal_onset(
@@ -466,14 +522,21 @@ def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -
     )
     if found is None:
         return
-    onset, ramp = found
+    onset = found.onset_s
     speed = _cycle_mean(ref_t, ref_rpm, onset, -0.4)  # steady before the rise
     if speed is None:
-        speed = _cycle_mean(ref_t, ref_rpm, max(onset, float(ref_t[0])), 0.4)  # log starts with it
-    if speed is None:
+        # a log that starts with the rise: the engine cycles after it, if the speed was steady
+        begin = max(onset, float(ref_t[0]))
+        speed = _cycle_mean(ref_t, ref_rpm, begin, 0.4)
+        later = _cycle_mean(ref_t, ref_rpm, begin + 0.4, 0.4)
+        if speed is None or later is None or abs(later - speed) > STEADY_START_RPM:
+            return
+    start_rpm = float(run.metadata.get("start_rpm", np.nan))
+    margin = max(ONSET_SPEED_TOLERANCE[0], ONSET_SPEED_TOLERANCE[1] * start_rpm)
+    if np.isfinite(start_rpm) and speed > start_rpm + margin:
         return
     run.metadata["onset_s"] = onset
-    run.metadata["ramp_s"] = ramp
+    run.metadata["ramp_s"] = found.ramp_s
     run.metadata["onset_rpm"] = speed
 
 

@@ -6,7 +6,8 @@ One rule, used by ``torsion track``, the report and calibration (they read
 * **settled samples only**: samples within ``settle_s`` of either end of the run (the filter's
   settling time: the Vold-Kalman envelope's start-up transient, or half a map frame) are never a
   peak and take no part in the decision below;
-* **a resonance rises and falls**: the largest settled amplitude must stand at least 3 dB
+* **a resonance rises and falls**: the largest settled amplitude must exceed ``MIN_PEAK_RPM``
+  (below it a cut is the numerical noise of a channel without the order) and stand at least 3 dB
   (a factor sqrt 2) above the lowest settled amplitude on *both* sides of it. Otherwise the cut
   is a maximum, not a resonance: ``is_resonance`` is ``False``, ``critical_rpm`` and
   ``frequency_hz`` are ``nan`` and only the maximum (``max_amplitude_rpm``, ``max_at_rpm``) is
@@ -39,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 RISE_FALL = math.sqrt(2.0)  # 3 dB: a resonance rises and falls at least by this factor
+# a maximum below this is numerical noise (a channel without the order), never a resonance
+MIN_PEAK_RPM = 1e-3
 FIT_FLOOR = 0.6  # samples above this fraction of the maximum enter the fit …
 FIT_FULL = 0.9  # … with full weight above this fraction
 
@@ -217,7 +220,9 @@ def find_resonance(
     top, at = float(amp[i]), float(rpm[i])
     left_min = float(np.min(amp[: i + 1]))
     right_min = float(np.min(amp[i:]))
-    rises_falls = top > 0 and top >= RISE_FALL * left_min and top >= RISE_FALL * right_min
+    rises_falls = (
+        top > MIN_PEAK_RPM and top >= RISE_FALL * left_min and top >= RISE_FALL * right_min
+    )
     if not rises_falls and (require_rise_fall or not top > 0):
         return not_resonance(top, at)
     fit = _fit_lorentzian(rpm, amp, i)
