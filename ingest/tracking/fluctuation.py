@@ -35,10 +35,48 @@ def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
     return _butter_sos(int(order), float(cutoff_hz), float(rate_hz)).copy()
 
 
-def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -> np.ndarray:
-    """The slow trend of ``speed_rpm`` (rpm): zero-phase Butterworth low-pass, see module doc."""
+@functools.lru_cache(maxsize=64)
+def _butter_sos_zi(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
     from scipy import signal
 
+    return signal.sosfilt_zi(_butter_sos(order, cutoff_hz, rate_hz))
+
+
+def butter_filtfilt(
+    order: int, cutoff_hz: float, rate_hz: float, x: np.ndarray, pad: bool = True
+) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of ``x``: ``scipy.signal.sosfiltfilt(sos, x)`` with the
+    design and its steady-state initial conditions computed once per (order, cutoff, rate).
+
+    The same steps as scipy's ``sosfiltfilt`` (odd extension over ``3 × (2 sections + 1)``
+    samples when ``pad``, none otherwise; forward, then backward, each started from the
+    steady state of its first value), so the result is scipy's to the last bit.
+    """
+    from scipy import signal
+
+    key = (int(order), float(cutoff_hz), float(rate_hz))
+    sos = _butter_sos(*key)
+    zi = _butter_sos_zi(*key)  # cached: only read below
+    x = np.asarray(x, dtype=float)
+    edge = 0
+    if pad:
+        n_sections = sos.shape[0]
+        ntaps = 2 * n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+        edge = 3 * ntaps
+        if len(x) <= edge:
+            raise TrackingError(
+                f"a zero-phase low-pass of order {order} needs more than {edge} samples, "
+                f"found {len(x)}"
+            )
+        x = np.concatenate((2 * x[0] - x[edge:0:-1], x, 2 * x[-1] - x[-2 : -(edge + 2) : -1]))
+    y, _ = signal.sosfilt(sos, x, zi=zi * x[0])
+    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
+    y = y[::-1]
+    return y[edge:-edge] if edge > 0 else y
+
+
+def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -> np.ndarray:
+    """The slow trend of ``speed_rpm`` (rpm): zero-phase Butterworth low-pass, see module doc."""
     speed_rpm = np.asarray(speed_rpm, dtype=float)
     if not 0 < cutoff_hz < rate_hz / 2:
         raise TrackingError(
@@ -47,7 +85,6 @@ def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -
         )
     if len(speed_rpm) < 8:
         raise TrackingError(f"a speed needs at least 8 samples, found {len(speed_rpm)}")
-    sos = butter_sos(4, cutoff_hz, rate_hz)
     n = len(speed_rpm)
     pad = int(min(n - 1, round(3.0 * rate_hz / cutoff_hz)))
     fit = int(min(n, max(4, round(rate_hz / cutoff_hz))))
@@ -59,7 +96,7 @@ def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -
     padded = np.concatenate(
         (2 * head - speed_rpm[pad:0:-1], speed_rpm, 2 * tail - speed_rpm[-2 : -pad - 2 : -1])
     )
-    return signal.sosfiltfilt(sos, padded, padtype=None)[pad : pad + n]
+    return butter_filtfilt(4, cutoff_hz, rate_hz, padded, pad=False)[pad : pad + n]
 
 
 def _line_value(values: np.ndarray, at_end: bool) -> float:

@@ -344,7 +344,6 @@ def _vkf_clustered(
         )
     n = ctx.n
     env = np.empty((len(orders), n), dtype=complex)
-    wave = np.empty((len(orders), n))
     bands = np.full(len(orders), np.nan)
     decimation = 1
     for members in clusters:
@@ -362,9 +361,9 @@ def _vkf_clustered(
             s.filter_order,
             keep=tuple(range(len(kept))),
         )
-        env[kept], wave[kept], bands[kept] = vk.envelope, vk.waveform_rpm, vk.bandwidth_hz
+        env[kept], bands[kept] = vk.envelope, vk.bandwidth_hz
         decimation = max(decimation, vk.decimation)
-    return VoldKalmanResult(orders, env, wave, bands, s.filter_order, decimation)
+    return VoldKalmanResult(orders, env, ctx.angle_rev, bands, s.filter_order, decimation)
 
 
 def _vkf_filter(ctx: _Context, x: np.ndarray) -> tuple[VoldKalmanResult, np.ndarray]:
@@ -391,6 +390,7 @@ def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, 
     sample = np.arange(n, dtype=float)
     step = max(1, vk.decimation)
     band_at_peak: dict[str, float] = {}
+    waveforms = vk.waveform_rpm if s.keep_waveforms else None
     for i, o in enumerate(s.orders):
         env = vk.envelope[i]
         env_pts = np.interp(at, sample, env.real) + 1j * np.interp(at, sample, env.imag)
@@ -421,7 +421,7 @@ def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, 
             bandwidth_hz=band_at_peak[order_key(o)],
             phase_deg=np.rad2deg(np.angle(env_pts)),
             envelope_rpm=env_fmt if s.keep_waveforms else None,
-            waveform_rpm=vk.waveform_rpm[i] if s.keep_waveforms else None,
+            waveform_rpm=waveforms[i] if waveforms is not None else None,
             joint_orders=ctx.vkf_plan.joint if ctx.vkf_plan is not None else (),
         )
     return band_at_peak

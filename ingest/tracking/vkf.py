@@ -19,8 +19,10 @@ overlap (close orders such as 3 and 3.5, which share the data equation).
 
 The normal equations are a symmetric positive definite banded system: unknowns interleaved per
 sample give a half-bandwidth of ``2 K s`` for ``K`` orders. It is assembled directly in banded
-storage (never a dense matrix) and solved by banded Cholesky (``scipy.linalg.solveh_banded``);
-:func:`vkf_normal_matrix` gives the same system as a ``scipy.sparse`` matrix.
+storage (never a dense matrix) and solved by banded Cholesky, both in one compiled kernel
+(numba; the same arithmetic as ``scipy.linalg.solveh_banded`` on :func:`_banded_system`'s
+storage, to float rounding); :func:`vkf_normal_matrix` gives the same system as a
+``scipy.sparse`` matrix.
 
 **Bandwidth.** For a constant-frequency order the filter acts on the envelope as the low-pass
 ``H(f) = 1 / (1 + 2 r² (2 sin(π f / fs))^(2s))``; ``bandwidth_hz`` is the full −3 dB width
@@ -42,9 +44,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .errors import TrackingError
-from .fluctuation import butter_sos
+from .fluctuation import butter_filtfilt
 
 DEFAULT_FILTER_ORDER = 2
 # Samples kept per period of the highest order frequency plus band when decimating: with the
@@ -65,10 +68,17 @@ class VoldKalmanResult:
 
     orders: tuple[float, ...]
     envelope: np.ndarray  # complex, shape (K, N)
-    waveform_rpm: np.ndarray  # shape (K, N)
+    angle_rev: np.ndarray  # reference angle (rev) of each sample, shape (N,)
     bandwidth_hz: np.ndarray  # full −3 dB width per order (constant) or nan when proportional
     filter_order: int
     decimation: int
+
+    @property
+    def waveform_rpm(self) -> np.ndarray:
+        """Order waveforms ``Re(envelope · exp(j 2π o θ))`` (rpm), shape (K, N); computed on
+        demand (a complex exponential per sample and order)."""
+        phase = 2 * np.pi * np.outer(self.orders, self.angle_rev)
+        return self.envelope.real * np.cos(phase) - self.envelope.imag * np.sin(phase)
 
     @property
     def amplitude_rpm(self) -> np.ndarray:
@@ -129,6 +139,73 @@ def _banded_system(
     return ab, g
 
 
+@njit(cache=True, nogil=True)
+def _solve_banded_kernel(orders, angle_rev, weights, y, coef):  # pragma: no cover - compiled
+    """Assemble the normal equations in banded storage and solve them (banded Cholesky).
+
+    The same system as :func:`_banded_system` (data term ``g gᵀ`` per sample, structural term
+    ``Dᵀ W D`` per unknown; unknowns interleaved per sample), stored by column with the
+    diagonal first, ``ab[j, d] = A[j + d, j]``, factorised in place as ``L Lᵀ`` and solved for
+    ``rhs = g y``. Returns the unknowns, shape ``(n, 2K)``.
+    """
+    k_orders = orders.shape[0]
+    n = angle_rev.shape[0]
+    m = 2 * k_orders
+    s = coef.shape[0] - 1
+    bw = m * s
+    size = n * m
+    ab = np.zeros((size, bw + 1))
+    rhs = np.empty(size)
+    g = np.empty(m)
+    two_pi = 2.0 * np.pi
+    for i in range(n):
+        for k in range(k_orders):
+            ph = two_pi * orders[k] * angle_rev[i]
+            g[2 * k] = np.cos(ph)
+            g[2 * k + 1] = -np.sin(ph)
+        base = i * m
+        for a in range(m):
+            rhs[base + a] = g[a] * y[i]
+            for b in range(a + 1):  # A[base + a, base + b], a ≥ b
+                ab[base + b, a - b] += g[a] * g[b]
+    rows = n - s
+    for v in range(m):
+        k = v // 2
+        for e in range(s + 1):
+            for b in range(s + 1 - e):
+                c = coef[b] * coef[b + e]
+                for r in range(rows):
+                    ab[(b + r) * m + v, e * m] += c * weights[k, r]
+    # Banded Cholesky, column by column (right-looking).
+    for j in range(size):
+        d = np.sqrt(ab[j, 0])
+        ab[j, 0] = d
+        inv = 1.0 / d
+        top = min(bw, size - 1 - j)
+        col = ab[j]
+        for r in range(1, top + 1):
+            col[r] *= inv
+        for c in range(1, top + 1):
+            lc = col[c]
+            target = ab[j + c]
+            for r in range(c, top + 1):
+                target[r - c] -= col[r] * lc
+    # L z = rhs, then Lᵀ u = z (in place).
+    for j in range(size):
+        rhs[j] /= ab[j, 0]
+        zj = rhs[j]
+        top = min(bw, size - 1 - j)
+        for r in range(1, top + 1):
+            rhs[j + r] -= ab[j, r] * zj
+    for j in range(size - 1, -1, -1):
+        acc = rhs[j]
+        top = min(bw, size - 1 - j)
+        for r in range(1, top + 1):
+            acc -= ab[j, r] * rhs[j + r]
+        rhs[j] = acc / ab[j, 0]
+    return rhs.reshape(n, m)
+
+
 def vkf_normal_matrix(
     angle_rev: np.ndarray,
     orders: tuple[float, ...],
@@ -174,8 +251,6 @@ def vold_kalman(
     ``orders``) returns only those orders (the others are tracked jointly and dropped: they
     model neighbours that would otherwise leak into the kept ones).
     """
-    from scipy import linalg, signal
-
     orders = tuple(float(o) for o in orders)
     if not orders:
         raise TrackingError("give at least one order to the Vold-Kalman filter")
@@ -212,8 +287,7 @@ def vold_kalman(
     f_top = float(np.max(order_hz + band))
     q = max(1, int(rate_hz // (SAMPLES_PER_PERIOD * f_top))) if decimate else 1
     if q > 1:
-        sos = butter_sos(ANTI_ALIAS_ORDER, 0.9 * rate_hz / (2 * q), rate_hz)
-        y_d = signal.sosfiltfilt(sos, y)[::q]
+        y_d = butter_filtfilt(ANTI_ALIAS_ORDER, 0.9 * rate_hz / (2 * q), rate_hz, y)[::q]
     else:
         y_d = y
     angle_d = angle_rev[::q]
@@ -224,11 +298,19 @@ def vold_kalman(
             f"Vold-Kalman bandwidth {np.max(band_d):g} Hz is above half the sample rate "
             f"({rate_d / 2:g} Hz)"
         )
-    r2 = weight_for_bandwidth(band_d, rate_d, filter_order)
-    phases = 2 * np.pi * np.outer(orders, angle_d)
-    ab, g = _banded_system(phases, r2, filter_order)
-    rhs = (g * y_d[:, None]).ravel()
-    u = linalg.solveh_banded(ab, rhs, lower=True, check_finite=False).reshape(len(y_d), -1)
+    r2 = np.ascontiguousarray(weight_for_bandwidth(band_d, rate_d, filter_order), dtype=float)
+    u = _solve_banded_kernel(
+        np.array(orders, dtype=float),
+        np.ascontiguousarray(angle_d),
+        r2,
+        np.ascontiguousarray(y_d, dtype=float),
+        _difference_coefficients(filter_order),
+    )
+    if not np.all(np.isfinite(u)):
+        raise TrackingError(
+            "the Vold-Kalman normal equations are not positive definite (band too narrow for "
+            "the float precision, or a non-finite fluctuation)"
+        )
     env_d = (u[:, 0::2] + 1j * u[:, 1::2]).T  # (K, n)
     if keep is not None:
         rows = [int(i) for i in keep]
@@ -243,7 +325,6 @@ def vold_kalman(
             env[i].imag = np.interp(t_full, t_d, env_d[i].imag)
     else:
         env = env_d
-    waveform = np.real(env * np.exp(1j * 2 * np.pi * np.outer(orders, angle_rev)))
     constant = np.all(band == band[:, :1], axis=1)
     bandwidths = np.where(constant, band[:, 0], np.nan)
-    return VoldKalmanResult(orders, env, waveform, bandwidths, filter_order, q)
+    return VoldKalmanResult(orders, env, angle_rev, bandwidths, filter_order, q)
