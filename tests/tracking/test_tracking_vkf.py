@@ -103,3 +103,28 @@ def test_banded_system_equals_the_sparse_normal_matrix_and_dense_least_squares()
     np.testing.assert_allclose(result.envelope[1].imag, x_sparse[3::m], atol=1e-8)
     ab, _ = _banded_system(2 * np.pi * np.outer(orders, angle), np.full((2, n), r**2), 2)
     assert ab.shape == (2 * len(orders) * 2 + 1, n * m)  # half-bandwidth 2 K s, never dense
+
+
+@pytest.mark.parametrize("filter_order", [1, 2, 3])
+def test_compiled_solve_equals_scipy_banded_cholesky(filter_order):
+    """The compiled assembly + Cholesky against a second method: numpy assembly
+    (``_banded_system``, itself checked against the dense normal matrix above) solved by
+    LAPACK's banded Cholesky (``scipy.linalg.solveh_banded``). Three orders, a band that
+    varies along the run; agreement to float rounding: the condition numbers here are about
+    1e4, 1e8 and 1.5e12 for filter orders 1, 2, 3, and a dense LU solve differs from LAPACK's
+    Cholesky by 1e-14, 1e-10 and 1e-6 of the largest unknown; the tolerance is 10 × that."""
+    from scipy import linalg
+    from torsion.ingest.tracking.vkf import _difference_coefficients, _solve_banded_kernel
+
+    rng = np.random.default_rng(3)
+    n, rate = 700, 400.0
+    angle = reference_angle_rev(700 + 900 * np.arange(n) / n, rate)
+    orders = np.array([3.0, 2.5, 3.5])
+    band = np.vstack([np.linspace(6.0, 12.0, n), np.full(n, 3.0), np.full(n, 4.0)])
+    r2 = weight_for_bandwidth(band, rate, filter_order)
+    y = rng.normal(size=n)
+    ab, g = _banded_system(2 * np.pi * np.outer(orders, angle), r2, filter_order)
+    expected = linalg.solveh_banded(ab, (g * y[:, None]).ravel(), lower=True).reshape(n, -1)
+    got = _solve_banded_kernel(orders, angle, r2, y, _difference_coefficients(filter_order))
+    tolerance = {1: 1e-13, 2: 1e-9, 3: 1e-5}[filter_order]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=tolerance * np.max(np.abs(expected)))
