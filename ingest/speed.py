@@ -521,6 +521,62 @@ def engine_harmonics(
     return found
 
 
+# Leak of an engine order into the per-tooth pitch estimate (see :func:`inseparable_orders`):
+# above LOCKED_LEAK the order is angle-locked to the pitch harmonic over the run (keeping the
+# harmonic keeps the order whole), below SEPARATED_LEAK the estimate averages it out.
+LOCKED_LEAK = 0.9
+SEPARATED_LEAK = 0.1
+
+
+def order_leak(delta_orders: float, revolutions: float) -> float:
+    """Share of a vibration ``δ`` shaft orders off a pitch harmonic that the per-tooth average
+    over ``revolutions`` revolutions takes for pitch error: ``|sin(π δ R) / (R sin(π δ))|``
+    (the Dirichlet kernel; 1 when locked, ``δ = 0``)."""
+    r = max(float(revolutions), 1.0)
+    x = np.pi * float(delta_orders)
+    if abs(np.sin(x)) < 1e-12:
+        return 1.0
+    return float(abs(np.sin(x * r) / (r * np.sin(x))))
+
+
+def inseparable_orders(
+    teeth: int,
+    shaft_ratio: float,
+    revolutions: float,
+    max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER,
+) -> list[tuple[int, float, float, float]]:
+    """Engine orders of interest this run cannot separate from a pitch harmonic of this shaft.
+
+    ``[(harmonic m, engine order k, δ = shaft order − m, leak)]`` for the engine half orders
+    ``k`` up to ``max_engine_order`` whose shaft order ``k / shaft_ratio`` lies next to a
+    harmonic ``m ≤ teeth / 2`` with a leak (:func:`order_leak`) between ``SEPARATED_LEAK`` and
+    ``LOCKED_LEAK``. An order locked to the harmonic (engine side, or a gear that maps it onto
+    one exactly; also when ``δ`` is within the uncertainty of a measured ratio,
+    ``RATIO_UNCERTAINTY`` of the shaft order) is kept whole by leaving the harmonic
+    uncompensated; an order far enough off is averaged out of the estimate. In between neither
+    is right: compensating removes the leaked share of the order, keeping the harmonic leaves
+    its pitch error ``δ`` shaft orders from the order, which tracking over the same run cannot
+    tell apart either.
+    """
+    if not shaft_ratio > 0:
+        raise IngestError(f"shaft ratio must be positive, got {shaft_ratio!r}")
+    found: list[tuple[int, float, float, float]] = []
+    steps = int(np.floor(max_engine_order / ENGINE_ORDER_STEP + 1e-9))
+    for j in range(1, steps + 1):
+        k = j * ENGINE_ORDER_STEP
+        shaft_order = k / shaft_ratio
+        m = round(shaft_order)
+        if not 1 <= m <= teeth // 2:
+            continue
+        delta = shaft_order - m
+        if abs(delta) <= RATIO_UNCERTAINTY * shaft_order:
+            continue  # locked to the harmonic within what the ratio is known to
+        leak = order_leak(delta, revolutions)
+        if SEPARATED_LEAK < leak < LOCKED_LEAK:
+            found.append((m, k, delta, leak))
+    return found
+
+
 def estimate_tooth_spacing(
     edge_times_s: np.ndarray,
     teeth: int,
@@ -636,7 +692,8 @@ def edges_to_speed(
     shaft_ratio, engine_speed : this shaft's speed over the engine's, or the engine speed
         ``(time_s, rpm)`` to take it from (the median ratio over the run). With either, the
         estimate leaves alone every engine half order up to ``max_engine_order`` mapped onto
-        this shaft (:func:`engine_harmonics`) and says which harmonics that keeps in a warning.
+        this shaft (:func:`engine_harmonics`); a warning names the engine orders the run
+        cannot separate from a pitch harmonic (:func:`inseparable_orders`).
     max_engine_order : highest engine order of interest (default 12).
     missing : teeth missing from the wheel (a 60−2 wheel: ``teeth=60, missing=2``): the gap,
         once per revolution, is a reference mark, not a dropout; edges are placed in it by the
@@ -918,13 +975,22 @@ def _engine_keep(
         return None
     revolutions = (len(times) - 1) / teeth
     found = engine_harmonics(teeth, shaft_ratio, revolutions, max_engine_order)
-    if found:
-        pairs = ", ".join(f"{m} ({k:g})" for m, k in sorted(found.items()))
+    # each tooth's pitch is averaged over the revolutions whose centred window fits: one less
+    clashes = inseparable_orders(teeth, shaft_ratio, max(revolutions - 1.0, 1.0), max_engine_order)
+    if clashes:
+        # only what cannot be separated: orders locked to a harmonic (kept whole) or far
+        # enough off it (averaged out) are the compensation working as designed
+        pairs = "; ".join(
+            f"engine order {k:g} = shaft order {m + d:.4g}, next to pitch harmonic {m} "
+            f"({leak:.0%} of it would be taken for pitch error)"
+            for m, k, d, leak in clashes
+        )
         warnings.append(
-            f"engine orders fall on tooth-pitch harmonics of this {teeth}-tooth wheel (shaft "
-            f"speed {shaft_ratio:.4g} x engine): harmonics {pairs} are not compensated, since "
-            f"pitch errors there cannot be told from the engine orders; give a measured "
-            f"tooth_spacing or a calibration_s window without such vibration to remove them"
+            f"engine orders this run cannot separate from tooth-pitch harmonics of this shaft "
+            f"(speed {shaft_ratio:.4g} x engine, {teeth}-tooth wheel, {revolutions:.0f} "
+            f"revolutions): {pairs}. Those harmonics are left uncompensated, so their pitch "
+            f"errors stay next to the orders; give a measured tooth_spacing, or a calibration_s "
+            f"window without engine vibration, to separate them"
         )
     return tuple(sorted(found))
 

@@ -352,3 +352,66 @@ def test_manifest_60_minus_2_wheel_with_index_through_ingest(tmp_path):
     run = pd.read_csv(tmp_path / "out" / "runs" / "sim_r01.csv")
     truth = 900.0 + 300.0 * run["time [s]"]
     np.testing.assert_allclose(run["flywheel [rpm]"], truth, rtol=1e-3)
+
+
+def _vibrating_shaft_edges(teeth, shaft_order, rev_per_s=5.0, duration=3.0, amplitude=0.02):
+    """Edges of a perfect wheel on a shaft turning at ``rev_per_s`` (1 + a cos(2π q θ)).
+
+    Speed ``F (1 + a cos(2π q F t))`` rev/s, so the angle (rev) is
+    ``F t + a / (2π q) sin(2π q F t)`` in closed form; edge ``i`` is where it reaches
+    ``i / teeth`` (dense grid, interpolated: 1e-9 s).
+    """
+    t = np.linspace(0.0, duration, 600_001)
+    angle = rev_per_s * t + amplitude / (2 * np.pi * shaft_order) * np.sin(
+        2 * np.pi * shaft_order * rev_per_s * t
+    )
+    edges = np.arange(int(angle[-1] * teeth)) / teeth
+    return np.interp(edges, angle, t)
+
+
+def _pitch_warnings(result):
+    return [w for w in result.warnings if "pitch harmonic" in w]
+
+
+def test_warns_only_when_an_engine_order_cannot_be_separated_from_a_pitch_harmonic():
+    """Engine order 3 on a shaft behind a gear: 3 / ratio shaft orders.
+
+    Locked (ratio exactly 1/3: shaft order 9, a pitch harmonic) the compensation keeps the
+    order whole and says nothing; far off (δ = 0.2 shaft orders over R = 15 revolutions,
+    δR = 3: the per-tooth average cancels it) nothing either. At δ = 0.05 (δR = 0.75) the run
+    is too short: the per-tooth average takes ``|sin(π δ R) / (R sin(π δ))|`` = 30 % of the
+    order for pitch error (Dirichlet kernel), and the warning says so, naming the engine order,
+    the harmonic and the shaft's speed ratio.
+    """
+    from torsion.ingest.speed import estimate_tooth_spacing, inseparable_orders, order_leak
+
+    teeth, a = 64, 0.02
+    # locked: the 9th shaft order is kept (not compensated away), no warning
+    locked = _vibrating_shaft_edges(teeth, 9.0, amplitude=a)
+    res = edges_to_speed(locked, teeth, out_rate_hz=4096.0, shaft_ratio=1 / 3)
+    assert _pitch_warnings(res) == []
+    rpm = res.speed_rpm
+    inner = slice(len(rpm) // 5, -len(rpm) // 5)
+    swing = 0.5 * (np.max(rpm[inner]) - np.min(rpm[inner])) / np.mean(rpm[inner])
+    assert swing == pytest.approx(a, rel=0.02)  # the order survives the compensation whole
+    # far off: averaged out of the estimate, no warning
+    far = _vibrating_shaft_edges(teeth, 9.2, amplitude=a)
+    assert _pitch_warnings(edges_to_speed(far, teeth, shaft_ratio=3 / 9.2)) == []
+    # inseparable in this run: warned once, naming order, harmonic and ratio
+    near = _vibrating_shaft_edges(teeth, 9.05, amplitude=a)
+    res = edges_to_speed(near, teeth, shaft_ratio=3 / 9.05, max_engine_order=3.0)
+    (warning,) = _pitch_warnings(res)
+    assert "engine order 3 " in warning and "pitch harmonic 9 " in warning
+    assert "0.3315 x engine" in warning
+    # each tooth is averaged over the revolutions whose centred window fits: one less
+    revolutions = (len(near) - 1) / teeth - 1.0
+    clash = inseparable_orders(teeth, 3 / 9.05, revolutions, 3.0)
+    # engine order 2 = shaft order 6.03 is as close to harmonic 6 (δR = 0.5): named too
+    assert [(m, k) for m, k, _, _ in clash] == [(6, 2.0), (9, 3.0)]
+    assert "engine order 2 " in warning and "pitch harmonic 6 " in warning
+    # the leak quoted is what the estimate really takes: harmonic 9 of the uncompensated
+    # pitch estimate against the locked case's (an interval is 1 / speed: -a cos per tooth)
+    pattern = np.fft.rfft(estimate_tooth_spacing(near, teeth) - 1.0)
+    measured = abs(pattern[9]) / (a * teeth / 2)
+    assert measured == pytest.approx(order_leak(0.05, revolutions), abs=0.03)
+    assert 0.2 < measured < 0.4
