@@ -84,11 +84,49 @@ def test_pickups_in_10th_gear_keep_the_3rd_order(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gear, output_tolerance", [(6, 0.05), (14, 0.02)])
-def test_pickups_in_other_gears_keep_the_3rd_order(tmp_path, gear, output_tolerance):
-    # 6th gear, gearbox output: the shaft turns at 0.15 x engine speed (100-200 rpm), and the
-    # pulse-derived speed differs from the simulated one by a broadband ~1 rpm at every order
-    # (what orders above teeth/2 = 64 of the shaft alias to, e.g. gear-mesh orders at about
-    # 20 x 6.5); its 3rd order (6.5 rpm peak, no resonance in this range) beats by a few %.
-    # Compensation is not the cause: compensate = false gives the same. Known, not fixed here.
-    _check(_peaks(tmp_path, gear), output_tolerance)
+@pytest.mark.parametrize("gear", [6, 14])
+def test_pickups_in_other_gears_keep_the_3rd_order(tmp_path, gear):
+    # 6th gear, gearbox output (0.15 x engine speed, 3rd-order maximum 6.5 rpm): the speed
+    # output used to be point samples of the simulated speed, whose gear-mesh orders at 1-3 kHz
+    # folded onto the 3rd order at 2048 Hz (+2.6 %); it is now the mean over each output
+    # period (torsion.workflow.virtual_test.period_mean_speed_rpm), like a logger's channel.
+    _check(_peaks(tmp_path, gear))
+
+
+def test_speed_channel_is_the_period_mean_and_streams_like_the_whole_record():
+    """``θ = ω t + (a / 2πf) sin(2πf t)``: the mean speed over ``T`` centred on ``t`` is
+    ``ω + a cos(2πf t) sin(πfT) / (πfT)`` in closed form. A component just below the output
+    rate (what point samples fold onto a low order) is kept by that factor only, ~2 %, and
+    the chunked writer gives the whole record's values."""
+    import numpy as np
+
+    from torsion.workflow.virtual_test import _MeanSpeedStream, period_mean_speed_rpm
+
+    angle_rate, rate = 51_200.0, 2048.0
+    period = 1.0 / rate
+    t_angle = np.arange(int(2.0 * angle_rate)) / angle_rate
+    omega, a = 100.0, 3.0  # rad/s
+    t_out = np.arange(int(2.0 * rate)) / rate
+    for f in (65.0, rate - 40.0):
+        angle = omega * t_angle + a / (2 * np.pi * f) * np.sin(2 * np.pi * f * t_angle)
+        got = period_mean_speed_rpm(t_out, angle, angle_rate, period) * 2 * np.pi / 60
+        x = np.pi * f * period
+        exact = omega + a * np.cos(2 * np.pi * f * t_out) * np.sin(x) / x
+        inner = slice(1, -1)  # the first and last windows are cut to the record
+        # the window ends fall between 51.2 kHz angle samples, interpolated linearly: each end
+        # is off by at most h²/8 max|θ''| = h²/8 a 2πf, the mean by twice that over T
+        h = 1.0 / angle_rate
+        bound = 2 * h**2 / 8 * a * 2 * np.pi * f / period
+        np.testing.assert_allclose(got[inner], exact[inner], rtol=0, atol=bound)
+        stream = _MeanSpeedStream(angle_rate, period)
+        pieces, i, j = [], 0, 0
+        for step_out, step_angle in ((700, 17_000), (1, 30), (900, 25_000), (3000, 40_000)):
+            pieces.append(stream.feed(t_out[i : i + step_out], angle[j : j + step_angle], j))
+            i, j = i + step_out, j + step_angle
+        pieces.append(stream.feed(t_out[i:], angle[j:], j, final=True))
+        np.testing.assert_allclose(
+            np.concatenate(pieces),
+            period_mean_speed_rpm(t_out, angle, angle_rate, period),
+            rtol=0,
+            atol=1e-9,
+        )

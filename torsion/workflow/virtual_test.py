@@ -27,9 +27,87 @@ def write_simulation_csv(path, result) -> None:
     write_atomic(path, buffer.getvalue().encode())
 
 
+def period_mean_speed_rpm(time_s, angle_rad, angle_rate_hz: float, period_s: float, start=0):
+    """Mean speed (rpm) over the output period centred on each of ``time_s``, from the angle.
+
+    ``angle_rad[j]`` is the angle at ``(start + j) / angle_rate_hz``. The speed channel of a
+    test log is what a counter over one output period (or a data logger's anti-alias filter)
+    records, ``(θ(t + T/2) − θ(t − T/2)) / T``, not the instantaneous speed at ``t``: point
+    samples fold every vibration above the output Nyquist frequency back into the band (the
+    gear-mesh orders of the shafts behind the gearbox, 1-3 kHz, land on the engine orders: the
+    3rd order of the gearbox output in 6th gear comes out 2.6 % high at 2048 Hz). The mean over
+    ``T`` has its zeros at the multiples of the output rate, where the aliases come from, and
+    keeps a frequency ``f`` by ``sin(π f T) / (π f T)`` (0.2 % at 65 Hz and 2048 Hz). Windows
+    reaching past the recorded angle are cut to it.
+    """
+    import numpy as np
+
+    angle = np.asarray(angle_rad, dtype=float)
+    t_angle0 = start / angle_rate_hz
+    t_angle1 = (start + len(angle) - 1) / angle_rate_hz
+    t = np.asarray(time_s, dtype=float)
+    lo = np.clip(t - 0.5 * period_s, t_angle0, t_angle1)
+    hi = np.clip(t + 0.5 * period_s, t_angle0, t_angle1)
+    grid = t_angle0 + np.arange(len(angle)) / angle_rate_hz
+    span = hi - lo
+    with np.errstate(invalid="ignore", divide="ignore"):
+        omega = (np.interp(hi, grid, angle) - np.interp(lo, grid, angle)) / span
+    if np.any(span <= 0):  # no angle around: the nearest slope of the record
+        slope = np.gradient(angle, 1.0 / angle_rate_hz) if len(angle) > 1 else np.zeros(1)
+        omega = np.where(span > 0, omega, np.interp(t, grid, slope))
+    return omega * 60.0 / (2.0 * np.pi)
+
+
+class _MeanSpeedStream:
+    """:func:`period_mean_speed_rpm` chunk by chunk: an output sample waits until the angle
+    covers its period; what is left is written at the end with the window cut to the record."""
+
+    def __init__(self, angle_rate_hz: float, period_s: float):
+        import numpy as np
+
+        self.rate, self.period = angle_rate_hz, period_s
+        self.angle, self.start = np.zeros(0), 0  # angle samples kept, index of the first
+        self.pending = np.zeros(0)  # output times not yet written
+        self.last = -np.inf  # the last output time written
+
+    def feed(self, time_s, angle, angle_start: int, final: bool = False):
+        import numpy as np
+
+        if len(angle):
+            if not len(self.angle):
+                self.start = int(angle_start)
+            self.angle = np.concatenate([self.angle, np.asarray(angle, dtype=float)])
+        self.pending = np.concatenate([self.pending, np.asarray(time_s, dtype=float)])
+        if not len(self.angle):
+            return np.zeros(0) if not final else np.full(len(self.pending), np.nan)
+        t_end = (self.start + len(self.angle) - 1) / self.rate
+        ready = (
+            len(self.pending)
+            if final
+            else int(np.searchsorted(self.pending + 0.5 * self.period, t_end, side="right"))
+        )
+        out = period_mean_speed_rpm(
+            self.pending[:ready], self.angle, self.rate, self.period, self.start
+        )
+        if ready:
+            self.last = float(self.pending[ready - 1])
+        self.pending = self.pending[ready:]
+        # keep the angle the next windows need (one sample before the earliest of them; a
+        # later output time's window starts after the last written one's)
+        first_needed = (self.pending[0] if len(self.pending) else self.last) - 0.5 * self.period
+        if not np.isfinite(first_needed):
+            return out
+        drop = max(0, min(len(self.angle) - 2, int(first_needed * self.rate) - self.start - 1))
+        self.angle, self.start = self.angle[drop:], self.start + drop
+        return out
+
+
 def write_simulation_testlog(path, result, params, pulses: bool = False, errors=None) -> None:
     """The run in the workbench's MCAP test-log format: speeds in rpm, damper twist, throttle,
-    engine torque, and with ``pulses`` the pickup voltages at the angles' rate (51.2 kHz)."""
+    engine torque, and with ``pulses`` the pickup voltages at the angles' rate (51.2 kHz).
+
+    A speed channel is the mean over each output period (:func:`period_mean_speed_rpm`) where
+    the run recorded that shaft's angle, the instantaneous speed otherwise."""
     import numpy as np
 
     from torsion.ingest.testlog import write_testlog
@@ -39,6 +117,11 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
     rate = result.rate_hz
     channels = {}
     for place, speed in result.place_speeds().items():
+        inertia = result.places.get(place, place)
+        if inertia in result.angles_rad and len(result.angles_rad[inertia]) > 1:
+            speed = period_mean_speed_rpm(
+                result.time_s, result.angles_rad[inertia], result.angle_rate_hz, 1.0 / rate
+            )
         channels[f"{place}_speed"] = SampledChannel(
             f"{place}_speed", "rpm", 0.0, rate, speed.astype(np.float32), {"location": place}
         )
@@ -130,7 +213,6 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     inertia = {p: sim.net.inertias[sim.net.places[p]].name for p in places}
     rate = run_options.get("rate_hz", 5120.0) or 1.0 / sim.step_s
     angle_rate = run_options.get("angle_rate_hz", 51_200.0)
-    record = [inertia[p] for p in places if p in DEFAULT_TEETH] if pulses else []
     if path.suffix.lower() == ".csv":
         from torsion.fileio import atomic_path
 
@@ -147,14 +229,21 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
         return summary
     from torsion.ingest.testlog import TestLogWriter  # (pandas, mcap: only for a test log)
 
+    # every place's angle: its speed channel is the mean over each output period (see
+    # period_mean_speed_rpm), and with ``pulses`` the pickups' voltages come from it
+    record = [inertia[p] for p in places]
+    means = {inertia[p]: _MeanSpeedStream(angle_rate, 1.0 / rate) for p in places}
+
     channels = {f"{p}_speed": ("rpm", rate, 0.0, {"location": p}) for p in places}
     channels["damper_twist"] = ("deg", rate, 0.0, {})
     channels["throttle"] = ("%", rate, 0.0, {})
     channels["engine_torque"] = ("Nm", rate, 0.0, {})
     streams = {}
     names = {v: k for k, v in inertia.items()}
-    for name in record:
+    for name in record if pulses else ():
         place = names[name]
+        if place not in DEFAULT_TEETH:
+            continue
         teeth = DEFAULT_TEETH.get(place, 60)
         channels[place] = ("V", angle_rate, 0.0, {"location": place, "teeth": teeth})
         streams[name] = (place, _PulseStream(angle_rate, teeth))
@@ -172,15 +261,20 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
 
         def sink(chunk):
             for p in places:
-                writer.append(f"{p}_speed", chunk.speed_rpm(inertia[p]))
+                angle = chunk.angles_rad.get(inertia[p], np.zeros(0))
+                speed = means[inertia[p]].feed(chunk.time_s, angle, chunk.angle_start)
+                writer.append(f"{p}_speed", speed)
             writer.append("damper_twist", np.degrees(chunk.column(3)))
             writer.append("throttle", 100 * chunk.column(0))
             writer.append("engine_torque", chunk.column(1))
             for name, angle in chunk.angles_rad.items():
-                place, stream = streams[name]
-                writer.append(place, stream.feed(angle))
+                if name in streams:
+                    place, stream = streams[name]
+                    writer.append(place, stream.feed(angle))
 
         summary = sim.stream(scenario, sink, record_angles=record, **run_options)
+        for p in places:
+            writer.append(f"{p}_speed", means[inertia[p]].feed((), (), 0, final=True))
         for place, stream in streams.values():
             writer.append(place, stream.feed(np.zeros(0), final=True))
     return summary
