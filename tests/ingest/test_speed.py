@@ -185,7 +185,10 @@ def test_flat_signal_is_refused():
 # Uniformity judged against the file's own precision (issue 12 point 5)
 
 
-@pytest.mark.parametrize("rate, decimals", [(51200.0, 8), (2048.0, 6), (1000.0, 3)])
+@pytest.mark.parametrize(
+    "rate, decimals",
+    [(51200.0, 8), (2048.0, 6), (1000.0, 3), (25600.0, 7), (5120.0, 6), (12800.0, 8)],
+)
 def test_csv_uniform_to_its_printed_decimals_gives_no_warning(tmp_path, rate, decimals):
     # Truth: the times were printed from exact multiples of 1 / rate, so they are uniform to
     # half the last printed decimal; the rate is recovered exactly.
