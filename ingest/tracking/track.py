@@ -587,10 +587,13 @@ def track_run(
 
 ENGINE_ORDER_STEP = 0.5  # a four-stroke engine excites every half order of its crankshaft
 ENGINE_CHANNELS = ("flywheel", "engine", "engine_speed")
-# Cap of the automatic band, in spacings to the nearest engine half order: the band may reach
-# the neighbours' centres when they are tracked jointly (modelled, so not let in), and only half
-# way to them when they are not (attenuated about 8 times at their frequency, s = 2).
-JOINT_CAP_SPACINGS = 2.0
+# Cap of the automatic band, in spacings to the nearest engine half order: when the neighbours
+# are tracked jointly they are modelled, so not let in, and the band may go past them (three
+# spacings, the cap of any other tracked order: a narrow resonance crossed fast needs the width,
+# e.g. 60 rpm wide at 750 rpm and 405 rpm/s: -9 % at 3, -13 % at 2 spacings; the neighbours'
+# leak stays below 0.1 % either way); only half way to them when they are not (attenuated
+# about 8 times at their frequency, s = 2).
+JOINT_CAP_SPACINGS = 3.0
 ALONE_CAP_SPACINGS = 1.0
 
 
@@ -640,7 +643,7 @@ def _vkf_plan(ctx: _Context) -> VkfPlan:
     shaft (on a shaft turning ``i`` times slower it is that shaft's order ``i m / 2``); as an
     order of the reference it is ``m / 2 × engine_ratio``. The automatic band of a requested
     order is capped by the distance ``d`` to the nearest such half order, requested or not, so
-    that a neighbour is not let in: ``2 d`` when the neighbours are tracked jointly, ``d``
+    that a neighbour is not let in: ``3 d`` when the neighbours are tracked jointly, ``d``
     otherwise (``JOINT_CAP_SPACINGS``, ``ALONE_CAP_SPACINGS``). The adjacent half orders
     (``o ± half``) are tracked jointly when the run's sweep leaves them distinguishable: the
     narrowest band that follows an order sweeping at ``α`` Hz/s is ``sqrt(α)`` (it crosses one

@@ -38,8 +38,8 @@ def test_half_orders_do_not_leak_into_the_default_vkf_peak(sweep):
     assert p0 == pytest.approx(PEAK, rel=0.02)  # and the default is still right (issue 5)
     vkf = noisy.settings["vkf"]
     assert vkf["joint_orders"] == [2.5, 3.5]
-    # the band at the peak stays within twice the half-order spacing at 850 rpm (2 x 7.1 Hz)
-    assert vkf["bandwidth_hz_at_peak"]["gearbox_input"]["3"] <= 2 * 0.5 * 850 / 60 * 1.05
+    # the band at the peak stays within three half-order spacings at 850 rpm (3 x 7.1 Hz)
+    assert vkf["bandwidth_hz_at_peak"]["gearbox_input"]["3"] <= 3 * 0.5 * 850 / 60 * 1.05
     d = json.loads(json.dumps(noisy.to_json_dict(), allow_nan=False))
     o3 = d["channels"]["gearbox_input"]["orders"]["3"]
     assert o3["joint_orders"] == [2.5, 3.5] and o3["bandwidth_hz"] > 0
