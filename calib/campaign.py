@@ -48,6 +48,7 @@ from .free import (
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
+from .result import CalibrationResult
 from .targets import TargetSet
 
 CALIBRATION_METHODS = ("lsq", "de", "anneal", "pso")
@@ -235,8 +236,9 @@ def calibrate(
     priors=(),
     settings: Settings | None = None,
     report: Reporter | None = None,
-) -> dict:
-    """Fit ``base`` to ``targets``; write the results to ``out_dir``; return calibration.json."""
+) -> CalibrationResult:
+    """Fit ``base`` to ``targets``; write the results to ``out_dir`` (``calibration.json``,
+    ``parameters.toml``, …) and return them as a :class:`~calib.result.CalibrationResult`."""
     from .executor import make_executor
 
     settings = settings or Settings()
@@ -257,15 +259,7 @@ def calibrate(
     out_dir = Path(out_dir)
     warnings = list(targets.warnings)
     unused = [o for o in targets.observations if not supports(settings.fidelity, o)]
-    for o in unused:
-        if settings.fidelity == "corrected" and o.quantity == "amplitude":
-            why = "behind the gearbox the pickup's pitch compensation is not simulated"
-        else:
-            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
-        warnings.append(
-            f"{o.source or o.case}: {o.label()} cannot be predicted at fidelity "
-            f"{settings.fidelity!r} ({why}); not used"
-        )
+    warnings += _unused_warnings(unused, settings.fidelity)
     targets = targets.select(lambda o: supports(settings.fidelity, o))
     if not targets.observations:
         raise CalibrationError(
@@ -298,6 +292,24 @@ def calibrate(
         )
     finally:
         executor.close()
+
+
+def _unused_warnings(unused, fidelity: str) -> list[str]:
+    """One warning per kind of target the fidelity cannot predict, naming the cases."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for o in unused:
+        if fidelity == "corrected" and o.quantity == "amplitude":
+            why = "behind the gearbox the pickup's pitch compensation is not simulated"
+        else:
+            why = "use response or nonlinear for amplitudes, nonlinear for the clutch relative RMS"
+        cases = groups.setdefault((o.label(), why), [])
+        if o.case not in cases:
+            cases.append(o.case)
+    return [
+        f"{label} cannot be predicted at fidelity {fidelity!r} ({why}); not used in "
+        f"{len(cases)} case(s): {', '.join(cases)}"
+        for (label, why), cases in groups.items()
+    ]
 
 
 def _run(
@@ -429,7 +441,7 @@ def _run(
         f"done: cost {result.get('cost_before', math.nan):.4g} -> "
         f"{result.get('cost', math.nan):.4g}; wrote {out_dir}"
     )
-    return result
+    return CalibrationResult.from_json_dict(result, out_dir)
 
 
 def space_mapping(base, free, models, settings: Settings, executor, report) -> dict:
