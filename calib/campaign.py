@@ -165,7 +165,7 @@ def _free_set(base, targets, free_texts, bounds, priors):
 
 def fit_case_task(task) -> dict:
     """One per-case fit (runs in a worker): the identifiable subset, fitted with ``method``."""
-    base, free, model, method, seed, options = task
+    base, free, model, method, seed, options, start = task
     started = time.perf_counter()
     probe = Objective(base, free, [model])
     before = probe.predictions(probe.z0)
@@ -190,6 +190,9 @@ def fit_case_task(task) -> dict:
         return result
     sub_free = [free[j] for j in keep]
     obj = Objective(base, sub_free, [model])
+    if start:  # warm: from the joint solution of the corrected surrogate
+        z = np.array([start.get(f.name, f.initial) for f in sub_free]) / obj.reference
+        obj.z0 = np.clip(z, obj.lower, obj.upper)
     outcome = optimise(obj, method, seed, options)
     unc = uncertainty(obj, outcome.z)
     after = obj.predictions(outcome.z)
@@ -361,6 +364,10 @@ def _run(
     if settings.fidelity == "corrected":
         outer = space_mapping(base, free, models, settings, executor, report)
         joint = Objective(base, free, models, executor, parallel)
+        # the outer loop's last inner fit is the joint fit of the final surrogate: start there
+        # (and the per-case fits too), so that the fits below only confirm and polish it
+        joint.z0 = np.clip(np.asarray(outer["values"]) / joint.reference, joint.lower, joint.upper)
+        warm = {f.name: float(v) for f, v in zip(free, outer["values"], strict=True)}
         before = np.asarray(outer["before"], dtype=float)
         for name in outer["failed"]:
             warnings.append(
@@ -369,6 +376,7 @@ def _run(
             )
     else:
         before = joint.predictions(joint.z0)
+        warm = None
     context = {
         "base": base,
         "targets": targets,
@@ -399,7 +407,7 @@ def _run(
                 report(f"[case {model.case.name}] finished before; skipped (--resume)")
             else:
                 todo.append(model)
-        tasks = [(base, free, m, method, settings.seed, settings.options()) for m in todo]
+        tasks = [(base, free, m, method, settings.seed, settings.options(), warm) for m in todo]
         runner = executor if parallel else None
         iterator = (
             runner.as_completed(fit_case_task, tasks)
