@@ -29,10 +29,17 @@ def _save(fig, path: str | Path) -> Path:
 
 def plot_campbell(result, path, max_frequency_hz: float | None = None) -> Path:
     """Natural frequencies and order lines against engine speed, with the crossings marked."""
+    return _save(campbell_figure(result, max_frequency_hz), path)
+
+
+def campbell_figure(result, max_frequency_hz: float | None = None):
+    """The Campbell diagram as a matplotlib figure, its labels placed so that none overlaps
+    another or the title (:func:`separate_labels`)."""
     fig, ax = plt.subplots(figsize=(9, 6))
     rpm = result.rpm
     top = max_frequency_hz or max(300.0, 1.2 * 9 * rpm[-1] / 60.0 / 3)
     mid = len(rpm) // 2
+    mode_labels, order_labels = [], []
     for m in range(result.frequencies_hz.shape[1]):
         kind = result.kinds[mid][m]
         if kind == "rigid" or result.frequencies_hz[:, m].min() > top:
@@ -41,15 +48,18 @@ def plot_campbell(result, path, max_frequency_hz: float | None = None) -> Path:
         ax.plot(
             rpm, result.frequencies_hz[:, m], color=colour, lw=1.6 if kind in _KIND_COLOURS else 1.0
         )
-        ax.annotate(
-            f"{m + 1} {kind}",
-            (rpm[-1], result.frequencies_hz[-1, m]),
-            fontsize=7,
-            color=colour,
-            xytext=(3, 0),
-            textcoords="offset points",
-            va="center",
-        )
+        if result.frequencies_hz[-1, m] <= top:
+            mode_labels.append(
+                ax.annotate(
+                    f"{m + 1} {kind}",
+                    (rpm[-1], result.frequencies_hz[-1, m]),
+                    fontsize=7,
+                    color=colour,
+                    xytext=(3, 0),
+                    textcoords="offset points",
+                    va="center",
+                )
+            )
     styles = {"engine": "-", "cardan": ":", "mesh": "--"}
     for line in result.orders:
         ax.plot(
@@ -61,14 +71,18 @@ def plot_campbell(result, path, max_frequency_hz: float | None = None) -> Path:
             alpha=0.8,
         )
         x = rpm[-1] if line.order * rpm[-1] / 60 < top else 60 * top / line.order
-        ax.annotate(
-            line.label,
-            (x, min(line.order * x / 60, top)),
-            fontsize=7,
-            color="tab:blue",
-            xytext=(-4, 4),
-            textcoords="offset points",
-            ha="right",
+        if x < rpm[0]:
+            continue  # the order line is above the diagram over the whole speed range
+        order_labels.append(
+            ax.annotate(
+                line.label,
+                (x, min(line.order * x / 60, top)),
+                fontsize=7,
+                color="tab:blue",
+                xytext=(-4, 4),
+                textcoords="offset points",
+                ha="right",
+            )
         )
     for c in result.crossings:
         if c["frequency_hz"] <= top:
@@ -86,7 +100,113 @@ def plot_campbell(result, path, max_frequency_hz: float | None = None) -> Path:
     ax.set_ylabel("frequency [Hz]")
     ax.set_title(f"Campbell diagram, gear {result.gear}, {result.load_kg / 1000:.1f} t")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    separate_labels(fig, ax, mode_labels, order_labels)
+    return fig
+
+
+def _points_per_pixel(fig) -> float:
+    return 72.0 / fig.dpi
+
+
+def text_box(text, renderer):
+    """The display-pixel box of a label's text alone (an annotation's own extent would include
+    its leader line)."""
+    from matplotlib.text import Text
+
+    return Text.get_window_extent(text, renderer)
+
+
+def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -> None:
+    """Move labels so that no two text boxes intersect (nor the title).
+
+    ``margin_labels`` (the modes' names beside the right axis, one per line end) are stacked in
+    one column: sorted by their line's height, each is pushed up just far enough to clear the one
+    below, then the column is pushed down from the top when it overflows; a moved label gets a
+    thin leader line to its line's end. ``inner_labels`` (the order lines' names) are placed
+    greedily in their order: each takes the first offset of a fixed candidate list (its own place,
+    then steps down/up along the line end and to the left) whose box clears every box placed
+    before; one that finds none is dropped and its name goes into the legend line below the axes.
+    """
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    scale = _points_per_pixel(fig)
+
+    # 1. the margin column: a 1-D stacking in display pixels
+    boxes = {id(t): text_box(t, renderer) for t in margin_labels}
+    column = sorted(margin_labels, key=lambda t: boxes[id(t)].y0)
+    axes_box = ax.get_window_extent(renderer)
+    wanted = [boxes[id(t)].y0 for t in column]
+    heights = [boxes[id(t)].height + gap_px for t in column]
+    placed_y = []
+    for i, y in enumerate(wanted):
+        placed_y.append(max(y, placed_y[-1] + heights[i - 1]) if i else y)
+    limit = axes_box.y1 + 0.5 * (heights[-1] if heights else 0.0)
+    for i in range(len(placed_y) - 1, -1, -1):
+        ceiling = limit - heights[i] if i == len(placed_y) - 1 else placed_y[i + 1] - heights[i]
+        placed_y[i] = min(placed_y[i], ceiling)
+    for i, (text, y, y_wanted) in enumerate(zip(column, placed_y, wanted, strict=True)):
+        shift_px = y - y_wanted
+        if abs(shift_px) <= 0.5:
+            continue
+        dx, dy = text.xyann
+        colour = text.get_color()
+        moved = ax.annotate(
+            text.get_text(),
+            text.xy,
+            xytext=(dx + 8.0, dy + shift_px * scale),
+            textcoords="offset points",
+            fontsize=text.get_fontsize(),
+            color=colour,
+            va="center",
+            arrowprops={
+                "arrowstyle": "-",
+                "lw": 0.5,
+                "color": colour,
+                "shrinkA": 0,
+                "shrinkB": 0,
+                "relpos": (0.0, 0.5),
+            },
+        )
+        text.remove()
+        margin_labels[margin_labels.index(text)] = moved
+        column[i] = moved
+    fig.canvas.draw()
+    taken = [text_box(t, renderer) for t in margin_labels]
+    title = ax.title
+    if title.get_text():
+        taken.append(text_box(title, renderer))
+
+    # 2. the order labels, greedily
+    dropped = []
+    for text in inner_labels:
+        h_pt = text_box(text, renderer).height * scale + gap_px * scale
+        w_pt = text_box(text, renderer).width * scale
+        base = text.xyann
+        candidates = [(0.0, 0.0)]
+        for k in range(1, 9):
+            candidates += [(0.0, -k * h_pt), (0.0, k * h_pt)]
+        for k in range(1, 5):
+            candidates += [(-k * 0.5 * w_pt, 0.0), (-k * 0.5 * w_pt, -h_pt)]
+        for dx, dy in candidates:
+            text.xyann = (base[0] + dx, base[1] + dy)
+            box = text_box(text, renderer)
+            if not any(box.overlaps(other) for other in taken):
+                taken.append(box)
+                break
+        else:
+            text.xyann = base
+            text.set_visible(False)
+            dropped.append(text.get_text())
+    if dropped:
+        ax.text(
+            0.0,
+            -0.12,
+            "not labelled for want of room: " + "; ".join(dropped),
+            transform=ax.transAxes,
+            fontsize=7,
+            color="tab:blue",
+            va="top",
+        )
 
 
 def plot_order_response(result, path, places=None) -> Path:
