@@ -4,6 +4,13 @@ Written with rerun-sdk 0.41 to an ``.rrd`` file, no viewer spawned, no socket op
 (``RecordingStream.save``); the file is written beside its target and renamed into place when
 complete, so a reader never sees half a recording. Open one with ``rerun FILE.rrd``.
 
+Recordings are for display: a campaign's speeds and fluctuations are low-passed and decimated to
+a display rate that keeps the tracked orders over the run's speed range
+(:func:`display_rate_hz`), and every series is stored at float32 precision (the colormaps as
+float32 tensors; rerun's ``Scalar`` component is a float64, so the scalars are rounded to float32
+values, which the RRD's LZ4 chunks compress). The file gets the mode of the HTML report (0666
+less the umask), written through :func:`torsion.fileio.atomic_path`.
+
 Timelines: ``time`` (seconds since the start of the run, a duration), ``engine_rpm`` (the
 reference speed's slow trend, rounded to 1 rpm, a sequence: a run-up is monotonic in it) and
 ``iteration`` (calibration). Series are logged column-wise (``rr.send_columns``). Entity paths are
@@ -18,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,7 +33,13 @@ from typing import Any
 import numpy as np
 
 APPLICATION_ID = "torsion_workbench"
-DEFAULT_MAX_RATE_HZ = 2048.0  # campaign recordings: order 9 at 2500 rpm is 375 Hz, well below 1 kHz
+DEFAULT_MAX_RATE_HZ = None  # campaign recordings: the display rate of each run's tracked orders
+# the display band: the highest tracked order at the run's highest speed, with a margin for the
+# low-pass's transition band; never below the 50 Hz that shows the clutch mode of any truck
+DISPLAY_ORDER_MARGIN = 1.25
+DISPLAY_MIN_BAND_HZ = 50.0
+SPEED_DISPLAY_BAND_HZ = 20.0  # speeds show the run-up: 10 × the tracking's 2 Hz trend cutoff
+DISPLAY_FALLBACK_ORDER = 9.0  # a run with no tracking: the engine orders a 6-cylinder excites
 TREND_CUTOFF_HZ = 2.0  # as ingest.tracking (DEFAULT_TREND_CUTOFF_HZ)
 PLACE_COLOURS = {
     "flywheel": (31, 119, 180),
@@ -46,30 +58,40 @@ def part(name: Any) -> str:
     return rr.escape_entity_path_part(str(name))
 
 
+def display_rate_hz(orders, max_rpm: float) -> float:
+    """The sample rate a recording needs to show ``orders`` up to ``max_rpm``: 2.5 × the display
+    band (the highest order's frequency × :data:`DISPLAY_ORDER_MARGIN`, at least
+    :data:`DISPLAY_MIN_BAND_HZ`), so the anti-alias low-pass at 0.8 × the new Nyquist frequency
+    passes the band (``_decimate``)."""
+    orders = [float(o) for o in orders or () if math.isfinite(float(o)) and float(o) > 0]
+    top = max(orders) if orders else DISPLAY_FALLBACK_ORDER
+    rpm = max_rpm if math.isfinite(max_rpm) and max_rpm > 0 else 2500.0
+    band = max(DISPLAY_MIN_BAND_HZ, DISPLAY_ORDER_MARGIN * top * rpm / 60.0)
+    return band / 0.4
+
+
+def _display(values: np.ndarray) -> np.ndarray:
+    """Values at float32 precision (what a plot can show); see the module doc."""
+    return np.asarray(values, dtype=np.float32)
+
+
 @contextmanager
 def _recording(path: str | Path, name: str) -> Iterator[Any]:
-    """A recording stream saving to a temporary file that replaces ``path`` once complete."""
+    """A recording stream saving to a temporary file that replaces ``path`` once complete
+    (:func:`torsion.fileio.atomic_path`: the umask's mode, journaled in a results stage)."""
     import rerun as rr
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from torsion.fileio import temp_name
+    from torsion.fileio import atomic_path
 
-    tmp = str(temp_name(path))
-    rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
-    try:
-        rec.save(tmp)
-        rec.send_recording_name(name)
-        yield rec
-        rec.flush()
-        rec.disconnect()  # writes the footer and closes the file
-        os.replace(tmp, path)
-    except BaseException:
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(APPLICATION_ID, send_properties=True)
         try:
-            rec.disconnect()
+            rec.save(str(tmp))
+            rec.send_recording_name(name)
+            yield rec
+            rec.flush()
         finally:
-            Path(tmp).unlink(missing_ok=True)
-        raise
+            rec.disconnect()  # writes the footer and closes the file
 
 
 def _text(rec, entity: str, payload: Any, markdown: bool = False) -> None:
@@ -124,9 +146,14 @@ def log_speeds(
     speeds_rpm: Mapping[str, np.ndarray],
     reference: str | None = None,
     max_rate_hz: float | None = None,
+    orders=None,
 ) -> list[str]:
     """Speed and fluctuation of every place: ``{root}/speed/{place}/{kind}`` and
-    ``{root}/fluctuation/{place}/{kind}``, on ``time`` and ``engine_rpm``. Returns the paths."""
+    ``{root}/fluctuation/{place}/{kind}``, on ``time`` and ``engine_rpm``. Returns the paths.
+
+    At most ``max_rate_hz``; with ``orders`` (and no ``max_rate_hz``) the fluctuations at the
+    display rate of those orders over the run's speed range (:func:`display_rate_hz`) and the
+    speeds, which show the run-up, at 2.5 × :data:`SPEED_DISPLAY_BAND_HZ`."""
     import rerun as rr
 
     time_s = np.asarray(time_s, dtype=float)
@@ -136,25 +163,35 @@ def log_speeds(
     speeds = {p: np.asarray(v, dtype=float) for p, v in speeds_rpm.items()}
     trends = {p: _trend(v, rate) for p, v in speeds.items()}
     reference = reference if reference in speeds else next(iter(speeds))
-    series = {f"speed/{p}": v for p, v in speeds.items()}
-    series.update({f"fluctuation/{p}": speeds[p] - trends[p] for p in speeds})
-    series["engine_rpm"] = trends[reference]
-    t, series = _decimate(time_s - time_s[0], series, max_rate_hz)
-    engine_rpm = np.round(series.pop("engine_rpm")).astype(np.int64)
-    indexes = [rr.TimeColumn("time", duration=t), rr.TimeColumn("engine_rpm", sequence=engine_rpm)]
+    speed_rate = fluctuation_rate = max_rate_hz
+    if max_rate_hz is None and orders is not None:
+        # the run-up view needs the speed's slow part only; the orders are in the fluctuation
+        fluctuation_rate = display_rate_hz(orders, float(np.nanmax(trends[reference])))
+        speed_rate = SPEED_DISPLAY_BAND_HZ / 0.4
     paths = []
-    for key, values in series.items():
-        what, place = key.split("/", 1)
-        entity = f"{root}/{what}/{part(place)}/{kind}"
-        _style(
-            rec,
-            entity,
-            f"{place} {what} ({kind}) [rpm]",
-            PLACE_COLOURS.get(place),
-            KIND_WIDTH.get(kind, 1.0),
-        )
-        rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
-        paths.append(entity)
+    for what, rate_hz, series in (
+        ("speed", speed_rate, speeds),
+        ("fluctuation", fluctuation_rate, {p: speeds[p] - trends[p] for p in speeds}),
+    ):
+        t, series = _decimate(time_s - time_s[0], {**series, "": trends[reference]}, rate_hz)
+        engine_rpm = np.round(series.pop("")).astype(np.int64)
+        indexes = [
+            rr.TimeColumn("time", duration=t),
+            rr.TimeColumn("engine_rpm", sequence=engine_rpm),
+        ]
+        for place, values in series.items():
+            entity = f"{root}/{what}/{part(place)}/{kind}"
+            _style(
+                rec,
+                entity,
+                f"{place} {what} ({kind}) [rpm]",
+                PLACE_COLOURS.get(place),
+                KIND_WIDTH.get(kind, 1.0),
+            )
+            rec.send_columns(
+                entity, indexes=indexes, columns=rr.Scalars.columns(scalars=_display(values))
+            )
+            paths.append(entity)
     return paths
 
 
@@ -186,7 +223,7 @@ def log_tracking(rec, root: str, kind: str, tracking: Mapping[str, Any]) -> list
                 indexes=[
                     rr.TimeColumn("engine_rpm", sequence=np.round(rpm[keep]).astype(np.int64))
                 ],
-                columns=rr.Scalars.columns(scalars=amp[keep]),
+                columns=rr.Scalars.columns(scalars=_display(amp[keep])),
             )
             paths.append(entity)
     return paths
@@ -233,6 +270,26 @@ def log_colormaps(rec, root: str, kind: str, result, places=None) -> list[str]:
     return paths
 
 
+def tracked_orders(tracking: Mapping[str, Any] | None) -> list[float]:
+    """The orders of a tracking JSON (its settings, else its channels' order keys)."""
+    if not tracking:
+        return []
+    orders = (tracking.get("settings") or {}).get("orders")
+    if not orders:
+        orders = {
+            o
+            for channel in (tracking.get("channels") or {}).values()
+            for o in ((channel or {}).get("orders") or {})
+        }
+    out = []
+    for o in orders or ():
+        try:
+            out.append(float(o))
+        except (TypeError, ValueError):
+            continue
+    return out
+
+
 def _tracking_dict(tracking) -> dict[str, Any] | None:
     if tracking is None:
         return None
@@ -267,7 +324,9 @@ def record_simulation(result, path: str | Path, tracking=None) -> Path:
                 continue
             entity = f"{root}/signals/{key}"
             _style(rec, entity, label)
-            rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+            rec.send_columns(
+                entity, indexes=indexes, columns=rr.Scalars.columns(scalars=_display(values))
+            )
         s = result.scenario
         _text(
             rec,
@@ -451,7 +510,14 @@ def record_results(
                 try:
                     run = read_speed_csv(csv_path, reference=(tracking or {}).get("reference"))
                     log_speeds(
-                        rec, root, kind, run.time_s, run.speeds_rpm, run.reference, max_rate_hz
+                        rec,
+                        root,
+                        kind,
+                        run.time_s,
+                        run.speeds_rpm,
+                        run.reference,
+                        max_rate_hz,
+                        orders=tracked_orders(tracking),
                     )
                     mapped = _track(str(csv_path), tracking, list(colormap_places))
                     log_colormaps(rec, root, kind, mapped, colormap_places)

@@ -111,15 +111,31 @@ def test_campaign_recording_reads_back(campaign, campaign_rrd):
     assert rpm == [round(r) for r in cut["rpm"]]
     assert amp == pytest.approx(cut["amplitude_rpm"])
 
-    # the speed is the run CSV's (2048 Hz: no decimation), on the time timeline from 0
+    # the speed is the run CSV's, low-passed and decimated for display: the run-up to a 20 Hz
+    # band (rate 50 Hz: every 41st sample of 2048 Hz); the fluctuation to the display rate of
+    # the tracked order 3 up to the run's 2000 rpm: band 1.25 × 3 × 2000 / 60 = 125 Hz, rate
+    # 2.5 × 125 = 312.5 Hz, so every 7th sample (display_rate_hz)
     with open(campaign / "ingest" / "runs" / f"{run}.csv") as handle:
         rows = list(csv.reader(handle))
     column = rows[0].index("gearbox_input [rpm]")
-    speed = [float(r[column]) for r in rows[1:]]
+    speed = np.asarray([float(r[column]) for r in rows[1:]])
     t, values = scalars(entities[f"{base}/speed/gearbox_input/measured"], "time")
-    assert len(values) == len(speed)
-    assert values == pytest.approx(speed)
-    assert t[0] == 0 and t[1] == pytest.approx(1 / 2048, abs=1e-9)
+    assert len(values) == math.ceil(len(speed) / 41)
+    assert t[0] == 0 and t[1] == pytest.approx(41 / 2048, abs=1e-9)
+    # the run-up itself (the 2 Hz trend, computed here independently at both rates) is intact;
+    # the resonance too: its peak fluctuation is that of the full-rate signal within 2 %
+    from torsion.ingest.tracking.fluctuation import speed_trend
+
+    edge = len(values) // 20  # the trend filter's start and end transients
+    recorded_trend = speed_trend(np.asarray(values), 2048.0 / 41, 2.0)
+    full_trend = speed_trend(speed, 2048.0, 2.0)
+    assert np.max(np.abs(recorded_trend - full_trend[::41])[edge:-edge]) < 0.5
+    raw_fluctuation = speed - full_trend
+    t, fluctuation = scalars(entities[f"{base}/fluctuation/gearbox_input/measured"], "time")
+    assert t[1] == pytest.approx(7 / 2048, abs=1e-9)
+    edge = len(fluctuation) // 20
+    peak = np.max(np.abs(fluctuation[edge:-edge]))
+    assert peak == pytest.approx(np.max(np.abs(raw_fluctuation[7 * edge : -7 * edge])), rel=0.02)
 
     # the colormap is a (frequency × rpm) tensor
     tensor = next(
@@ -190,6 +206,66 @@ def test_calibration_recording(campaign, tmp_path, rerun_home):
     with pytest.raises(FileNotFoundError):
         record_calibration(tmp_path / "nowhere", tmp_path / "x.rrd")
     assert not (tmp_path / "x.rrd").exists()
+
+
+def _demo_sized_campaign(root: Path) -> Path:
+    """20 cases (the demo's count) of 7 s measured and 7 s simulated at 2048 Hz on five places:
+    280 s of runs (the demo: 126 s measured, 170 s simulated), each sweeping 650-2000 rpm (the
+    demo's run-ups mostly end lower, which needs a lower display rate: a worst case). One case is
+    synthesised and copied under the others' names (the size depends on the samples, not on
+    which truck made them)."""
+    import shutil
+
+    from tests.reports.campaign import make_campaign, write_index
+
+    make_campaign(root, gears=(10,), duration_s=7.0)
+    with open(root / "ingest" / "runs.csv", newline="") as handle:
+        template = next(csv.DictReader(handle))
+    rows = []
+    for load, gears in (("full", range(6, 17)), ("empty", range(6, 15))):
+        for gear in gears:
+            name = f"run_g{gear:02d}_{load}_wot"
+            for folder, suffix in (
+                ("ingest/runs", ".csv"),
+                ("tracking", ".json"),
+                ("simulation", ".csv"),
+                ("simulation", ".json"),
+            ):
+                source = root / folder / f"{template['run']}{suffix}"
+                target = root / folder / f"{name}{suffix}"
+                if source != target:
+                    shutil.copyfile(source, target)
+            rows.append({**template, "run": name, "gear": gear, "load": load})
+    write_index(root, rows)
+    return root
+
+
+def test_demo_sized_recording_is_small_readable_and_has_the_umask_mode(tmp_path, rerun_home):
+    """Issue 14: the demo's recording was 96 MB (2048 Hz float64) and written 0600. Displayed
+    at the tracked orders' rate it stays within 20 MB, and it gets the HTML report's mode."""
+    root = _demo_sized_campaign(tmp_path / "results")
+    old = os.umask(0o027)
+    try:
+        path = record_results(root, tmp_path / "demo.rrd")
+    finally:
+        os.umask(old)
+    size_mb = path.stat().st_size / 1e6
+    assert size_mb < 20.0, f"{size_mb:.1f} MB"
+    assert path.stat().st_mode & 0o777 == 0o640  # 0666 less the umask 027
+    assert verify(path, rerun_home).returncode == 0
+    entities = read_back(path)
+    cases = {e.split("/")[2] for e in entities if e.startswith("/cases/")}
+    assert len(cases) == 20
+    # display precision: every recorded speed is a float32 value
+    _, values = scalars(entities["/cases/run_g14_empty_wot/speed/flywheel/simulated"], "time")
+    assert np.array_equal(np.asarray(values, np.float32).astype(float), np.asarray(values))
+    assert not list(tmp_path.glob(".demo.rrd*"))  # no temporary file left
+    old = os.umask(0o022)
+    try:
+        path = record_results(root, tmp_path / "demo.rrd")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
 
 
 def test_a_truncated_recording_fails_verification(campaign_rrd, tmp_path, rerun_home):
