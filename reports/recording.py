@@ -488,11 +488,12 @@ def record_results(
     from .report.figures import _track
     from .report.html import _summary_warnings
     from .report.model_view import ModelCache, focus_gear, load_parameter_sets
-    from .report.results import load_results
+    from .report.results import campaign_name, load_results
 
     results = load_results(results_dir)
     warnings = list(results.warnings) + _summary_warnings(results.summary)
-    with _recording(path, f"campaign {Path(results_dir).resolve().name}") as rec:
+    name = campaign_name(results) or Path(results_dir).resolve().name
+    with _recording(path, f"campaign {name}") as rec:
         for case in results.cases:
             root = f"cases/{part(case.run)}"
             for kind, csv_path, tracking in (

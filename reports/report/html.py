@@ -46,8 +46,12 @@ from .results import (
     RESONANCE_PLACE,
     CampaignResults,
     Case,
+    ReportError,
+    campaign_facts,
+    campaign_name,
     deviation_pct,
     load_results,
+    no_case_reason,
     number,
     places_of,
     resonance,
@@ -176,22 +180,121 @@ def _summary_warnings(summary: dict[str, Any] | None) -> list[str]:
     return list(dict.fromkeys(out))  # the summary repeats per-file warnings at the top level
 
 
+# the [campaign] table's keys the report names (the others are shown under their own key)
+CAMPAIGN_LABELS = {
+    "name": "campaign",
+    "vehicle": "vehicle",
+    "load": "load (default of the files)",
+    "speed_rate_hz": "speed channel rate [Hz]",
+}
+CAMPAIGN_DIGITS = {"speed_rate_hz": 0}  # a sample rate, not a measured frequency
+UNIT_SUFFIXES = {"_hz": "Hz", "_rpm": "rpm", "_kg": "kg", "_s": "s", "_nm": "N m", "_pct": "%"}
+
+
+def _fact(key: str, value: Any) -> tuple[str, str]:
+    """One row of the facts table: a label with its unit, a value rounded to what it means."""
+    label = CAMPAIGN_LABELS.get(key)
+    if label is None:
+        label = key.replace("_", " ")
+        for suffix, unit in UNIT_SUFFIXES.items():
+            if key.endswith(suffix):
+                label = f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"
+                break
+    if key in CAMPAIGN_DIGITS and isinstance(value, int | float) and math.isfinite(value):
+        return label, f"{float(value):.{CAMPAIGN_DIGITS[key]}f}"
+    return label, format_value(value, key)
+
+
 def _vehicle(results: CampaignResults, params) -> list[tuple[str, str]]:
-    rows = [
+    """Campaign and vehicle facts as rows of a table: the manifest's [campaign] table, the
+    vehicles and loads the test logs name, what ingest read, and the model's parameter set."""
+    summary = results.summary or {}
+    rows = [_fact(k, v) for k, v in campaign_facts(summary).items()]
+    campaign_vehicle = str(campaign_facts(summary).get("vehicle") or "")
+    vehicles, loads = [], {}
+    for f in summary.get("files") or []:
+        meta = (f or {}).get("metadata") or {}
+        if not isinstance(meta, dict):
+            continue
+        if meta.get("vehicle") and str(meta["vehicle"]) != campaign_vehicle:
+            vehicles.append(str(meta["vehicle"]))
+        if meta.get("load") and number(meta.get("load_kg")) == number(meta.get("load_kg")):
+            loads[str(meta["load"])] = number(meta.get("load_kg"))
+    for v in dict.fromkeys(vehicles):
+        rows.append(("vehicle (test log)", v))
+    if loads:
+        rows.append(
+            ("loads [kg]", ", ".join(f"{k} {_num(v, 0)}" for k, v in sorted(loads.items())))
+        )
+    if summary:
+        files = len(summary.get("files") or [])
+        failed = len(summary.get("failures") or [])
+        read = f"{files} file(s)" + (f", {failed} not readable" if failed else "")
+        rows.append(("test logs read", read))
+        if summary.get("runs") is not None:
+            rows.append(("runs found", format_value(summary.get("runs"))))
+        if summary.get("manifest"):
+            rows.append(("manifest", str(summary["manifest"])))
+    rows += [
         ("parameter set", str(params.meta.get("name", ""))),
         ("description", str(params.meta.get("description", ""))),
     ]
-    summary = results.summary or {}
-    if summary.get("campaign"):
-        rows.append(("campaign", str(summary["campaign"])))
-    vehicles = []
-    for f in summary.get("files") or []:
-        meta = (f or {}).get("metadata") or {}
-        if isinstance(meta, dict) and meta.get("vehicle"):
-            vehicles.append(str(meta["vehicle"]))
-    for v in dict.fromkeys(vehicles):
-        rows.append(("vehicle (test log)", v))
     return [(k, v) for k, v in rows if v]
+
+
+def digits_for(unit: str, quantity: str = "", key: str = "") -> int | None:
+    """Decimals that are meaningful for a value in ``unit``: 0.01 Hz, 1 rpm for a speed, 0.1 rpm
+    for an amplitude (a speed fluctuation), 0.001 for a ratio; ``None``: 4 significant digits."""
+    unit = unit.strip()
+    if unit == "Hz" or key.endswith("_hz"):
+        return 2
+    if unit == "rpm" or key.endswith("_rpm"):
+        amplitude = "amplitude" in quantity or "amplitude" in key or "peak" in key
+        return 1 if amplitude else 0
+    if unit == "1" or quantity in ("damping", "ratio"):
+        return 3
+    if unit == "kg" or key.endswith("_kg"):
+        return 0
+    if unit == "s" or key.endswith("_s"):
+        return 2
+    return None
+
+
+def format_value(value: Any, key: str = "", quantity: str = "", limit: int = 400) -> str:
+    """A value for a table cell: numbers rounded to what they mean (:func:`digits_for`, else 4
+    significant digits), flat lists and tables joined, anything deeper named, not dumped."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        x = float(value)
+        if not math.isfinite(x):
+            return "–"
+        if isinstance(value, int):
+            return str(value)
+        d = digits_for("", quantity, key)
+        return f"{x:.{d}f}" if d is not None else f"{x:.4g}"
+    if isinstance(value, str):
+        text = value
+    elif isinstance(value, list | tuple):
+        if all(not isinstance(v, dict | list | tuple) for v in value):
+            text = ", ".join(format_value(v, key, quantity) for v in value) or "–"
+        else:
+            text = f"{len(value)} entries (in the JSON file)"
+    elif isinstance(value, dict):
+        flat = [
+            not isinstance(v, dict)
+            and (not isinstance(v, list | tuple) or all(not isinstance(x, dict | list) for x in v))
+            for v in value.values()
+        ]
+        if all(flat):
+            text = "; ".join(f"{k}: {format_value(v, str(k))}" for k, v in value.items()) or "–"
+        else:
+            text = f"a table of {len(value)} entries (in the JSON file)"
+    else:
+        text = str(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 CASE_KNOWN = (
@@ -223,10 +326,12 @@ def _calibration_case(c: dict[str, Any]) -> dict[str, Any]:
             values[what] = math.nan
     used = {f"{w}{s}" for w in ("target", "before", "after") for s in ("_hz", "_rpm", "")}
     used |= {"residual_before", "residual_after"}
+    quantity = str(c.get("quantity") or "")
     return {
         **{k: _text(c.get(k)) for k in CASE_KNOWN},
         "load_kg": number(c.get("load_kg")),
         "unit": unit,
+        "digits": digits_for(unit, quantity) if digits_for(unit, quantity) is not None else 3,
         **values,
         "before_pct": deviation_pct(values["before"], values["target"]),
         "after_pct": deviation_pct(values["after"], values["target"]),
@@ -280,12 +385,12 @@ def _calibration_view(results: CampaignResults) -> dict[str, Any] | None:
     for case in cases:
         extra += [k for k in case["rest"] if k not in extra]
     for case in cases:
-        case["extra"] = [_text(case["rest"].get(k)) for k in extra]
+        case["extra"] = [format_value(case["rest"].get(k), k, case["quantity"]) for k in extra]
     shown_columns = [
         k for k in CASE_KNOWN if any(c[k] for c in cases) and k not in ("unit", "load_kg")
     ]
     other = [
-        (str(k), _text(v))
+        (str(k), format_value(v, str(k)))
         for k, v in calib.items()
         if k not in ("parameters", "cases", "method", "cost", "warnings", "quality")
     ]
@@ -344,7 +449,10 @@ def build_report(
     preset: str | None = None,
     title: str | None = None,
 ) -> tuple[str, dict[str, Any]]:
-    """The report of ``results_dir`` as HTML text, and the context it was rendered from."""
+    """The report of ``results_dir`` as HTML text, and the context it was rendered from.
+
+    The title is the campaign's name (``ingest/summary.json``: the manifest's ``[campaign]``
+    name) unless ``title`` is given."""
     results = load_results(results_dir)
     report_warnings: list[str] = list(results.warnings)
     sets = load_parameter_sets(results, preset)
@@ -529,7 +637,7 @@ def build_report(
     )
     sections = ["summary", "cases", "table1", "modal", "calibration", "warnings"]
     context = {
-        "title": title or f"Validation report — {results.root.resolve().name}",
+        "title": title or _title(results),
         "csp": CSP,
         "generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "results_dir": str(results.root),
@@ -556,6 +664,11 @@ def build_report(
         "figure_workers": pending.workers,
     }
     return _render(context), context
+
+
+def _title(results: CampaignResults) -> str:
+    name = campaign_name(results)
+    return f"Validation report — {name}" if name else "Validation report (campaign not named)"
 
 
 def _pairs(figures: list[dict[str, Any]], places) -> list[dict[str, Any]]:
@@ -672,6 +785,9 @@ def write_report(results_dir: str | Path, html_path: str | Path, **options: Any)
     from torsion.model.io import write_atomic
 
     started = time.perf_counter()
+    results = load_results(results_dir)
+    if not results.cases:
+        raise ReportError(no_case_reason(results))
     html, context = build_report(results_dir, **options)
     data = html.encode("utf-8")
     path = write_atomic(html_path, data)

@@ -69,10 +69,16 @@ def load_parameter_sets(results: CampaignResults, preset: str | None = None) -> 
     return ParameterSets(initial, calibrated, origin, calibrated_origin, warnings)
 
 
-def _display(value: Any) -> str:
+def _display(value: Any, unit: str = "") -> str:
+    """A parameter value as given (6 significant digits), frequencies to 0.01 Hz and speeds to
+    1 rpm (what they mean)."""
     if isinstance(value, list):
-        return ", ".join(f"{v:.6g}" for v in value)
+        return ", ".join(_display(v, unit) for v in value)
     if isinstance(value, float):
+        if unit == "Hz":
+            return f"{value:.2f}"
+        if unit == "rpm":
+            return f"{value:.0f}"
         return f"{value:.6g}"
     return str(value)
 
@@ -98,9 +104,9 @@ def parameter_rows(sets: ParameterSets) -> list[dict[str, Any]]:
         rows.append(
             {
                 "key": key,
-                "before": _display(b["value"]) if b else "",
+                "before": _display(b["value"], b["unit"]) if b else "",
                 "before_unit": b["unit"] if b else "",
-                "after": _display(after_value) if a else "",
+                "after": _display(after_value, after_unit) if a else "",
                 "after_unit": after_unit,
                 "changed": key in changed,
                 "change_pct": change,

@@ -14,12 +14,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.errors import InputError
 from torsion.vocabulary import PLACES
 from torsion.vocabulary import THROTTLES as THROTTLE_FRACTION
 
 # The place whose 3rd-order resonance decides a case's verdict and the Table-1 view: the gearbox
 # input carries the largest fluctuation of the clutch-damper mode (the study's Figures 9 and 15).
 RESONANCE_PLACE = "gearbox_input"
+
+
+class ReportError(InputError):
+    """A results folder that cannot make a report; the message says what is missing."""
 
 
 @dataclass
@@ -315,6 +320,54 @@ def _load(root: Path) -> CampaignResults:
     if _inside(root / "parameters" / "preset.toml", w):
         out.initial_parameters = root / "parameters" / "preset.toml"
     return out
+
+
+def campaign_facts(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """The manifest's ``[campaign]`` table as ingest recorded it (``summary.json``), whichever
+    form it has: a table, or a bare name."""
+    campaign = (summary or {}).get("campaign")
+    if isinstance(campaign, dict):
+        return dict(campaign)
+    if isinstance(campaign, str) and campaign.strip():
+        return {"name": campaign.strip()}
+    return {}
+
+
+def campaign_name(results: CampaignResults) -> str | None:
+    """The campaign's name: the manifest's ``[campaign] name`` (via the ingest summary), else the
+    manifest file's name; ``None`` when the folder records neither."""
+    name = campaign_facts(results.summary).get("name")
+    if isinstance(name, str) and name.strip():
+        return name.strip()
+    manifest = (results.summary or {}).get("manifest")
+    if isinstance(manifest, str) and manifest.strip():
+        return Path(manifest).stem
+    return None
+
+
+def no_case_reason(results: CampaignResults) -> str:
+    """Why a results folder holds no case (for the error of a report with none)."""
+    root = results.root
+    runs_csv = root / "ingest" / "runs.csv"
+    if results.summary is not None and runs_csv.is_file():
+        files = len(results.summary.get("files") or [])
+        failed = len(results.summary.get("failures") or [])
+        why = (
+            f"ingest found no run in its {files} file(s)"
+            + (f" ({failed} could not be read)" if failed else "")
+            + f": {root / 'ingest' / 'summary.json'} lists the warnings (a run is a held pedal "
+            "with a rising engine speed)"
+        )
+    else:
+        looked = ["ingest/runs.csv", "ingest/runs/*.csv", "tracking/*.json", "simulation/*.csv"]
+        why = (
+            f"none of {', '.join(looked)} is there; write them with 'torsion run CAMPAIGN.toml "
+            f"--out {root}' or 'torsion ingest … --out {root / 'ingest'}' (docs/results.md)"
+        )
+    skipped = [w for w in results.warnings if "skipped" in w or "not read" in w]
+    if skipped:
+        why += f"; {len(skipped)} entries were skipped, first: {skipped[0]}"
+    return f"{root}: no case to report: {why}"
 
 
 def resonance(tracking: dict[str, Any] | None, place: str, order: str = "3") -> dict[str, float]:

@@ -226,7 +226,7 @@ def test_calibration_section(page, context):
     assert gear10["target"] == "40.00 Hz"
     # (44.7 - 40) / 40 and (40.3 - 40) / 40
     assert (gear10["residual before"], gear10["residual after"]) == ("+11.75 %", "+0.75 %")
-    assert ("iterations", "7") in calib["other"] and ("converged", "true") in calib["other"]
+    assert ("iterations", "7") in calib["other"] and ("converged", "yes") in calib["other"]
 
 
 def test_every_ingest_and_tracking_warning_is_carried(page, report):
@@ -270,15 +270,133 @@ def test_a_folder_with_only_ingest_is_tracked_by_the_report(tmp_path):
 
 
 def test_empty_and_missing_folders(tmp_path):
+    """A report with no case is an error that says why (issue 14: it was an empty report)."""
+    from torsion.reports.report.results import ReportError
+
     (tmp_path / "empty").mkdir()
-    stats = write_report(tmp_path / "empty", tmp_path / "empty.html", workers=1)
-    html = (tmp_path / "empty.html").read_text()
-    assert stats.cases == 0 and "No runs found" in html
+    with pytest.raises(ReportError, match=r"no case to report: none of ingest/runs\.csv"):
+        write_report(tmp_path / "empty", tmp_path / "empty.html", workers=1)
+    assert not (tmp_path / "empty.html").exists()
+    html, context = build_report(tmp_path / "empty", workers=1)  # the renderer still copes
+    assert not context["cases"] and "No runs found" in html
     page = Page(html)
     assert not page.errors
     assert {a.get("id") for t, a in page.tags if t == "section"} >= set(SECTIONS)
     with pytest.raises(FileNotFoundError, match="no such results folder"):
         build_report(tmp_path / "nowhere")
+
+
+def test_a_folder_whose_ingest_found_no_run_is_an_error_naming_the_summary(tmp_path, capsys):
+    from torsion.reports.report.results import ReportError
+
+    from torsion.cli.main import main
+
+    root = make_campaign(tmp_path / "results", calibration=False)
+    for folder in ("tracking", "simulation", "ingest/runs"):
+        for path in (root / folder).iterdir():
+            path.unlink()
+    (root / "ingest" / "runs.csv").write_text("run,file,gear,load,throttle\n")
+    with pytest.raises(ReportError, match=r"ingest found no run in its 1 file\(s\) \(1 could"):
+        write_report(root, tmp_path / "r.html", workers=1)
+    assert main(["report", str(root), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no case to report" in err and "summary.json" in err
+    assert not (root / "report.html").exists()
+
+
+def test_title_and_campaign_facts(tmp_path):
+    """The title is the campaign's name, not the folder's; the facts are a table of rows."""
+    root = make_campaign(tmp_path / "reports", calibration=False)
+    _, context = build_report(root, workers=1)
+    assert context["title"] == "Validation report — synthetic validation campaign"
+    summary = json.loads((root / "ingest" / "summary.json").read_text())
+    # the manifest's [campaign] table, as ingest records it
+    summary["campaign"] = {
+        "name": "6x4 truck, gears 8-12",
+        "vehicle": "6x4 test truck",
+        "load": "full",
+        "speed_rate_hz": 2048,
+        "test_mass_kg": 48412.37,
+    }
+    summary["manifest"] = "/data/campaign_07.toml"
+    (root / "ingest" / "summary.json").write_text(json.dumps(summary))
+    html, context = build_report(root, workers=1)
+    assert context["title"] == "Validation report — 6x4 truck, gears 8-12"
+    page = Page(html)
+    assert "<title>Validation report — 6x4 truck, gears 8-12</title>" in html
+    facts = dict(row for row in page.tables["table-0"] if len(row) == 2)
+    assert facts["campaign"] == "6x4 truck, gears 8-12"
+    assert facts["vehicle"] == "6x4 test truck"  # once: the test logs name the same vehicle
+    assert facts["speed channel rate [Hz]"] == "2048"
+    assert facts["test mass [kg]"] == "48412"
+    assert facts["manifest"] == "/data/campaign_07.toml"
+    assert not [v for v in facts.values() if "{" in v]  # no raw dict anywhere
+    del summary["campaign"]
+    (root / "ingest" / "summary.json").write_text(json.dumps(summary))
+    _, context = build_report(root, workers=1)
+    assert context["title"] == "Validation report — campaign_07"  # the manifest's name
+
+
+def test_numbers_are_rounded_to_what_they_mean(tmp_path):
+    """0.01 Hz, 1 rpm for speeds, 0.1 rpm for amplitudes, in every result table."""
+    root = make_campaign(tmp_path / "results")
+    path = root / "calibration" / "calibration.json"
+    data = json.loads(path.read_text())
+    data["cases"] += [
+        {
+            "gear": 10,
+            "load_kg": 48400.0,
+            "quantity": "critical_speed",
+            "unit": "rpm",
+            "target_rpm": 812.3456,
+            "before_rpm": 790.123,
+            "after_rpm": 809.87654,
+        },
+        {
+            "gear": 10,
+            "load_kg": 48400.0,
+            "quantity": "amplitude",
+            "location": "gearbox_input",
+            "unit": "rpm",
+            "target_rpm": 69.34567,
+            "before_rpm": 60.1234,
+            "after_rpm": 68.98765,
+            "sigma_rpm": 3.4567,
+        },
+        {
+            "gear": 10,
+            "load_kg": 48400.0,
+            "mode": "shuffle",
+            "target_hz": 3.41234,
+            "before_hz": 3.2,
+            "after_hz": 3.3987,
+            "chi2_per_dof": 0.397051681,
+        },
+    ]
+    data["chi2_per_dof"] = 0.397051681
+    path.write_text(json.dumps(data))
+    (root / "calibration" / "cases.csv").unlink()
+    html, _ = build_report(root, workers=1)
+    page = Page(html)
+    rows = page.tables["calibration-cases"]
+    header = rows[0]
+    by_target = {
+        dict(zip(header, r, strict=True))["target"]: dict(zip(header, r, strict=True))
+        for r in rows[1:]
+    }
+    assert by_target["812 rpm"]["after"] == "810 rpm"
+    assert by_target["69.3 rpm"]["after"] == "69.0 rpm"
+    assert by_target["69.3 rpm"]["sigma_rpm"] == "3.5"
+    assert by_target["3.41 Hz"]["after"] == "3.40 Hz"
+    assert "0.397051681" not in html and "0.397" in page.text("calibration")
+    # the resonance and Table-1 tables: speeds to 1 rpm, frequencies to 0.01 Hz, peaks 0.1 rpm
+    resonances = next(t for k, t in page.tables.items() if t and t[0][:1] == ["place"])
+    for row in resonances[2:]:
+        critical, frequency, peak = row[1], row[4], row[7]
+        assert re.fullmatch(r"\d+|–", critical) and re.fullmatch(r"\d+\.\d\d|–", frequency)
+        assert re.fullmatch(r"\d+\.\d|–", peak)
+    for row in page.tables["table1-table"][1:]:
+        assert all(re.fullmatch(r"\d+\.\d\d|–", row[i]) for i in (4, 5, 7))
 
 
 def test_damaged_and_extended_calibration_files_are_tolerated(tmp_path):
@@ -294,7 +412,7 @@ def test_damaged_and_extended_calibration_files_are_tolerated(tmp_path):
     _, context = build_report(root, workers=1)
     calib = context["calibration"]
     assert calib["extra_columns"] == ["weight"] and calib["cases"][0]["extra"] == ["2"]
-    assert ("history", '{"x": [1, 2, 3]}') in calib["other"]
+    assert ("history", "x: 1, 2, 3") in calib["other"]  # a flat table, not a raw dict
     (folder / "calibration.json").write_text("{not json")
     (folder / "convergence.csv").write_text("iteration,objective\n0,1.0\n")
     _html, context = build_report(root, workers=1)
@@ -414,14 +532,14 @@ def test_the_calibration_layout_of_calib(tmp_path):
         "Nm/deg",
         "379",
         "331.5",
-        "5.41",
+        "5.4",  # a standard error to 2 significant digits
     )
     assert (row["lower bound"], row["upper bound"]) == ("174.5", "698.1")
     cases = page.tables["calibration-cases"]
     case = dict(zip(cases[0], cases[1], strict=True))
     assert case["target"] == "40.00 Hz" and case["after"] == "40.30 Hz"
     assert (case["before [σ]"], case["after [σ]"]) == ("9.40", "0.60")
-    assert case["location"] == "gearbox_input" and case["sigma_hz"] == "0.5"
+    assert case["location"] == "gearbox_input" and case["sigma_hz"] == "0.50"  # 0.01 Hz
     assert "shuffle target not found" in page.text("warnings")
     figures = [a["id"] for t, a in page.tags if t == "figure"]
     assert "calibration-convergence" in figures

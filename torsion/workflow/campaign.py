@@ -379,8 +379,8 @@ def run_campaign(
     from torsion.reports.report.html import write_report
 
     result.report = write_report(
-        out, out / "report.html", workers=workers, title=f"Validation report — {plan.name}"
-    )
+        out, out / "report.html", workers=workers
+    )  # titled by the campaign
     result.timings["report"] = time.perf_counter() - t
     if recording:
         t = time.perf_counter()
