@@ -47,6 +47,30 @@ class Progress:
         tail = f": {text}" if text else ""
         print(f"{self.label} [{count}, {elapsed:.1f} s]{tail}", file=self.stream, flush=True)
 
+    def at(self, value: float, text: str = "") -> None:
+        """Progress of a continuous quantity (simulated seconds out of ``total``): the bar follows
+        it in a terminal; elsewhere one line per tenth of ``total`` (never on one line twice)."""
+        if self.quiet:
+            return
+        total = float(self.total or 0.0)
+        value = min(float(value), total) if total else float(value)
+        if self._bar is not None:
+            if text:
+                self._bar.set_postfix_str(text, refresh=False)
+            self._bar.update(value - self._bar.n)
+            return
+        tenth = int(10.0 * value / total + 1e-9) if total else 0
+        if tenth <= getattr(self, "_tenth", 0):
+            return
+        self._tenth = tenth
+        elapsed = time.perf_counter() - self.started
+        tail = f": {text}" if text else ""
+        print(
+            f"{self.label} [{100.0 * value / total:.0f} %, {elapsed:.1f} s]{tail}",
+            file=self.stream,
+            flush=True,
+        )
+
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()

@@ -780,6 +780,16 @@ def _render(context: dict[str, Any]) -> str:
     return _environment().get_template("report.html.j2").render(**context)
 
 
+def warning_texts(context: dict[str, Any]) -> list[str]:
+    """Every warning a report shows (ingest, calibration, tracking, its own), as texts."""
+    groups = context.get("warnings") or {}
+    texts = [str(w) for w in groups.get("ingest", [])]
+    texts += [f"calibration: {w}" for w in groups.get("calibration", [])]
+    texts += [f"{w['source']}: {w['text']}" for w in groups.get("tracking", [])]
+    texts += [str(w) for w in groups.get("report", [])]
+    return texts
+
+
 def write_report(results_dir: str | Path, html_path: str | Path, **options: Any) -> ReportStats:
     """Write the report of ``results_dir`` to ``html_path`` atomically (see ``build_report``)."""
     from torsion.model.io import write_atomic

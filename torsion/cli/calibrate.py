@@ -228,6 +228,11 @@ def _cmd_calibrate(args) -> int:
         base, targets, args.out, args.free, args.bounds, args.prior, settings, report
     )
     print_summary(result)
+    from pathlib import Path
+
+    from torsion.cli.notices import notices_of
+
+    notices_of(args).extend(result.get("warnings", []), where=Path(args.out) / "calibration.json")
     if args.rrd:
         from torsion.reports.recording import record_calibration
 
@@ -278,8 +283,6 @@ def print_summary(result: dict) -> None:
                 for w in quality.get("worst", [])
             )
         )
-    for w in result.get("warnings", []):
-        print(f"warning: {w}")
 
 
 def cmd_optimize_clutch(args) -> int:

@@ -26,15 +26,18 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--strict",
         action="store_true",
-        help="malformed lines and truncated files are errors, not warnings",
+        help="malformed lines and truncated files are errors, and so is any other warning",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
+    )
     parser.set_defaults(func=run_ingest)
 
 
 def run_ingest(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from torsion.cli.notices import notices_of
     from torsion.ingest.errors import IngestError
     from torsion.ingest.manifest import load_manifest, manifest_from_files
     from torsion.ingest.pipeline import ingest_batch
@@ -55,4 +58,5 @@ def run_ingest(args: argparse.Namespace) -> int:
     )
     for failure in summary["failures"]:
         print(f"  failed: {failure['file']}: {failure['error']}")
+    notices_of(args).extend(summary["warnings"], where=Path(args.out) / "summary.json")
     return 1 if summary["failures"] else 0

@@ -115,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         module.register(subparsers)
     from torsion.cli.guards import add_limit_options
+    from torsion.cli.notices import add_options as add_notice_options
 
     for name, sub in subparsers.choices.items():
         dests = {action.dest for action in sub._actions}
@@ -126,6 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
             )
         if "max_points" not in dests:
             add_limit_options(sub)
+        add_notice_options(sub)  # --quiet, --strict: the one warnings rule (torsion.cli.notices)
         sub.set_defaults(command=name)
     return parser
 
@@ -136,14 +138,20 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from torsion.cli.notices import Notices, WarningsAsErrors, emit
     from torsion.errors import TorsionError
 
+    args.notices = Notices()
     try:
         from torsion.cli.guards import check
 
         check(args)
         check_io(args)
         result = args.func(args)
+        emit(args, args.notices)  # after the command's progress and output
+    except WarningsAsErrors as exc:
+        print(f"torsion {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
     except BrokenPipeError:
         # the reader of our output went away (`torsion params | head`): not an error
         sys.stderr.close()

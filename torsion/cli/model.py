@@ -231,10 +231,11 @@ def _op(train, args):
         args.rpm * RPM, args.throttle, args.torque, math.radians(args.damper_amplitude)
     )
     from torsion.cli.guards import clutch_capacity_warning
+    from torsion.cli.notices import notices_of
 
     warning = clutch_capacity_warning(train.params, op.torque)
     if warning:
-        print(f"warning: {warning}", file=sys.stderr)
+        notices_of(args).add(warning)  # printed after the command (torsion.cli.notices)
     return op
 
 
@@ -408,11 +409,23 @@ def _throttle(text: str) -> float:
     return value
 
 
-def _progress_printer(label: str):
-    def show(t: float, t_end: float) -> None:
-        print(f"\r{label}: simulated {t:6.2f} s", end="", file=sys.stderr, flush=True)
+class _SimulationProgress:
+    """Simulated time as a progress bar (torsion.progress: a bar in a terminal, a line per
+    tenth of the run in a log)."""
 
-    return show
+    def __init__(self, label: str, quiet: bool = False):
+        self.label, self.quiet, self.bar = label, quiet, None
+
+    def __call__(self, t: float, t_end: float) -> None:
+        if self.bar is None:
+            from torsion.progress import Progress
+
+            self.bar = Progress(self.label, total=t_end, quiet=self.quiet)
+        self.bar.at(t, f"simulated {t:.2f} of {t_end:.2f} s")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def cmd_simulate(args) -> int:
@@ -445,7 +458,9 @@ def cmd_simulate(args) -> int:
         ramp_s=args.ramp,
     )
     sim = Simulator(params, gear, args.step, args.pressure_table)
-    progress = _progress_printer(f"gear {gear}, {args.load}")
+    progress = _SimulationProgress(
+        f"simulate gear {gear}, {args.load}", getattr(args, "quiet", False)
+    )
     if args.rrd:  # the recording needs the whole run in memory
         places = [p for p in DEFAULT_TEETH if p in sim.net.places]
         record = [sim.net.inertias[sim.net.places[p]].name for p in places] if args.pulses else []
@@ -458,7 +473,7 @@ def cmd_simulate(args) -> int:
         result = stream_simulation(
             out, sim, scenario, params, pulses=args.pulses, rate_hz=args.rate, progress=progress
         )
-    print(file=sys.stderr)
+    progress.close()
     balance = result.energy_balance
     _say(
         f"{sim.net.name}: gear {gear}, load {args.load} ({result.load_kg:.0f} kg), "

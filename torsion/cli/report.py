@@ -61,11 +61,11 @@ def register(subparsers) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    import sys
     from pathlib import Path
 
+    from torsion.cli.notices import notices_of
     from torsion.errors import InputError
-    from torsion.reports.report.html import write_report
+    from torsion.reports.report.html import warning_texts, write_report
     from torsion.reports.report.results import incomplete_stages
 
     places = [p.strip() for p in args.places.split(",") if p.strip()]
@@ -80,8 +80,7 @@ def run_report(args: argparse.Namespace) -> int:
     if not results_dir.is_dir():
         raise FileNotFoundError(f"{results_dir}: no such results folder")
     html = Path(args.html) if args.html else results_dir / "report.html"
-    for message in incomplete_stages(results_dir):
-        print(f"warning: {message}", file=sys.stderr)
+    notices_of(args).extend(incomplete_stages(results_dir))
     stats = write_report(
         results_dir,
         html,
@@ -96,6 +95,7 @@ def run_report(args: argparse.Namespace) -> int:
         f"wrote {stats.path}: {stats.cases} cases, {stats.figures} figures, "
         f"{stats.bytes / 1e6:.1f} MB, {stats.warnings} warnings ({stats.seconds:.1f} s)"
     )
+    notices_of(args).extend(warning_texts(stats.context), where=stats.path)
     if args.rrd:
         from torsion.reports.recording import record_results
 

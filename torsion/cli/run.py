@@ -25,11 +25,14 @@ def register(subparsers) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
+    )
     p.set_defaults(func=cmd_run)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from torsion.cli.notices import notices_of
     from torsion.workflow.campaign import load_plan, run_campaign
 
     def say(text: str) -> None:
@@ -63,14 +66,5 @@ def cmd_run(args: argparse.Namespace) -> int:
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items())
         + (f"; skipped (--resume): {', '.join(result.skipped)}" if result.skipped else "")
     )
-    if result.warnings:
-        print(f"{len(result.warnings)} warning(s):", file=sys.stderr)
-        for w in result.warnings[:10]:
-            print(f"  warning: {w}", file=sys.stderr)
-        if len(result.warnings) > 10:
-            print(
-                f"  … and {len(result.warnings) - 10} more in "
-                f"{result.out / 'ingest' / 'summary.json'} and the report",
-                file=sys.stderr,
-            )
+    notices_of(args).extend(result.warnings, where=result.warnings_file)
     return 0

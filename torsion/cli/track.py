@@ -197,6 +197,7 @@ def settings_from_args(args: argparse.Namespace, channels=None):
 def _track_folder(args: argparse.Namespace, settings) -> int:
     import sys
 
+    from torsion.cli.notices import notices_of
     from torsion.ingest.tracking.batch import track_folder
 
     if not args.out:
@@ -213,16 +214,15 @@ def _track_folder(args: argparse.Namespace, settings) -> int:
             print(f"{d.name}: not tracked: {d.error}", file=sys.stderr)
         else:
             print(f"{d.name}: wrote {d.saved}")
-            for w in d.warnings:
-                print(f"warning: {d.name}: {w}", file=sys.stderr)
+            notices_of(args).extend(f"{d.name}: {w}" for w in d.warnings)
     print(f"tracked {len(done) - len(failed)} of {len(done)} runs into {args.out}")
     return 1 if failed else 0
 
 
 def run_track(args: argparse.Namespace) -> int:
-    import sys
     from pathlib import Path
 
+    from torsion.cli.notices import notices_of
     from torsion.ingest.tracking.batch import is_ingest_folder
     from torsion.ingest.tracking.io import load_run
     from torsion.ingest.tracking.track import track_run
@@ -265,8 +265,7 @@ def run_track(args: argparse.Namespace) -> int:
         joint = ", ".join(f"{o:g}" for o in v.get("joint_orders", [])) or "none"
         print(f"Vold-Kalman: band at the peak {at_peak}; jointly tracked neighbours: {joint}")
     print(result.table())
-    for warning in result.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
+    notices_of(args).extend(result.warnings)  # printed after the command (torsion.cli.notices)
     if args.json:
         from torsion.model.io import write_json
 

@@ -91,6 +91,7 @@ class CampaignResult:
     warnings: list[str] = field(default_factory=list)
     calibration: dict[str, Any] | None = None
     report: Any = None
+    warnings_file: Path | None = None  # every warning of the run, one a line
 
 
 def _as_tuple(value: Any, where: str) -> tuple[str, ...]:
@@ -373,15 +374,17 @@ def run_campaign(
             _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
         result.timings["simulate"] = time.perf_counter() - t
 
-    # 5. report and recording
+    # 5. report and recording; then every warning of the run in one file beside them
     t = time.perf_counter()
     say("== report")
-    from torsion.reports.report.html import write_report
+    from torsion.reports.report.html import warning_texts, write_report
 
     result.report = write_report(
         out, out / "report.html", workers=workers
     )  # titled by the campaign
     result.timings["report"] = time.perf_counter() - t
+    result.warnings = list(dict.fromkeys(result.warnings + warning_texts(result.report.context)))
+    result.warnings_file = _write_warnings(out, result.warnings)
     if recording:
         t = time.perf_counter()
         say("== recording")
@@ -390,6 +393,14 @@ def run_campaign(
         record_results(out, out / "recording.rrd")
         result.timings["recording"] = time.perf_counter() - t
     return result
+
+
+def _write_warnings(out: Path, warnings: list[str]) -> Path:
+    from torsion.fileio import write_text_atomic
+
+    path = out / "warnings.txt"
+    write_text_atomic(path, "".join(f"{w}\n" for w in warnings))
+    return path
 
 
 def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> dict:

@@ -1,0 +1,148 @@
+"""The one warnings rule of every command (torsion.cli.notices): on stderr after the progress,
+the first 10 in full, then a count and the file holding the rest; --quiet hides them; --strict
+makes them an error (one line, exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torsion.cli.main import build_parser, main
+from torsion.cli.notices import SHOWN, Notices, WarningsAsErrors, emit
+
+SAMPLE_LOG = Path(__file__).parents[2] / "sample_data" / "logs" / "g10_full_wot.mcap"
+
+
+def _emit(notices: Notices, **flags) -> str:
+    stream = io.StringIO()
+    emit(argparse.Namespace(quiet=False, strict=False, **flags), notices, stream)
+    return stream.getvalue()
+
+
+def test_the_first_ten_in_full_then_a_count_and_where():
+    notices = Notices()
+    notices.extend([f"run r{i:02d}: a warning" for i in range(13)], where="out/summary.json")
+    notices.add("run r00: a warning")  # the same text again: once
+    lines = _emit(notices).splitlines()
+    assert lines[0] == "13 warning(s):"
+    assert lines[1 : 1 + SHOWN] == [f"  warning: run r{i:02d}: a warning" for i in range(SHOWN)]
+    assert lines[-1] == "  … and 3 more in out/summary.json"
+    assert len(lines) == 1 + SHOWN + 1
+
+
+def test_warnings_in_no_file_are_all_printed_quiet_hides_strict_raises():
+    notices = Notices()
+    notices.extend(f"w{i}" for i in range(12))
+    assert len(_emit(notices).splitlines()) == 13  # nothing is hidden when no file holds them
+    assert _emit(notices, **{}) != ""
+    stream = io.StringIO()
+    emit(argparse.Namespace(quiet=True, strict=False), notices, stream)
+    assert stream.getvalue() == ""
+    notices.kept_in("out/report.html")
+    with pytest.raises(WarningsAsErrors, match=r"^12 warning\(s\).*: w0; all 12 in out/report"):
+        emit(argparse.Namespace(quiet=True, strict=True), notices, io.StringIO())
+    emit(argparse.Namespace(quiet=False, strict=True), Notices(), io.StringIO())  # none: fine
+
+
+def test_every_command_has_quiet_and_strict():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        dests = {a.dest for a in command._actions}
+        assert {"quiet", "strict"} <= dests, name
+
+
+def test_a_model_command_prints_its_warning_after_its_output(capsys):
+    # 5000 N m is beyond the preset clutch's static capacity of 3200 N m (model/presets)
+    assert main(["modes", "--gear", "10", "--torque", "5000"]) == 0
+    out, err = capsys.readouterr()
+    assert "clutch" in out
+    assert err.startswith("1 warning(s):\n  warning: mean torque 5000 N m is beyond")
+    assert main(["modes", "--gear", "10", "--torque", "5000", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["modes", "--gear", "10", "--torque", "5000", "--strict"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("torsion modes: error: 1 warning(s), errors under --strict: mean")
+
+
+@pytest.mark.skipif(not SAMPLE_LOG.is_file(), reason=f"{SAMPLE_LOG} missing")
+def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
+    """A real process, stderr not a TTY: the progress lines, then the warnings, each once."""
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torsion.cli.main",
+            "ingest",
+            str(SAMPLE_LOG),
+            "--out",
+            str(tmp_path / "a"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    err = done.stderr.splitlines()
+    header = next(i for i, line in enumerate(err) if re.fullmatch(r"\d+ warning\(s\):", line))
+    assert any(line.startswith("[1/1]") for line in err[:header])  # progress first
+    n = int(err[header].split()[0])
+    warnings = [line for line in err[header + 1 :] if line.startswith("  warning: ")]
+    assert n == len(warnings) == len(set(warnings)) and 0 < n <= SHOWN
+    assert err[-1] == f"  (also in {tmp_path / 'a' / 'summary.json'})"
+    # the summary line on stdout says the same count
+    assert f"{n} warnings" in done.stdout
+    quiet = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torsion.cli.main",
+            "ingest",
+            str(SAMPLE_LOG),
+            "--out",
+            str(tmp_path / "b"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert quiet.returncode == 0 and quiet.stderr == ""
+    strict = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torsion.cli.main",
+            "ingest",
+            str(SAMPLE_LOG),
+            "--out",
+            str(tmp_path / "c"),
+            "--strict",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert strict.returncode == 2
+    assert strict.stderr.startswith("torsion ingest: error: ") and strict.stderr.count("\n") == 1
+
+
+def test_report_prints_the_reports_warnings_with_the_file(tmp_path, capsys):
+    from tests.reports.campaign import make_campaign
+
+    root = make_campaign(tmp_path / "results", calibration=False)
+    assert main(["report", str(root), "--workers", "1"]) == 0
+    out, err = capsys.readouterr()
+    n = int(re.search(r"(\d+) warnings", out).group(1))
+    lines = err.splitlines()
+    assert lines[0] == f"{n} warning(s):"
+    assert sum(line.startswith("  warning: ") for line in lines) == min(n, SHOWN)
+    assert str(root / "report.html") in lines[-1]
