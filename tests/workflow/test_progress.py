@@ -40,3 +40,22 @@ def test_quiet_prints_nothing():
     with Progress("x", 2, quiet=True, stream=log) as bar:
         bar.step("a")
     assert log.getvalue() == ""
+
+
+def test_simulated_time_in_a_log_is_one_line_per_tenth():
+    """Issue 14: simulate's progress was printed twice on one line ('\\r' in a log). 1000 calls
+    over a 4 s run give one full line per tenth of it: 10 lines, 10 % … 100 %."""
+    log = io.StringIO()
+    with Progress("simulate gear 10, full", total=4.0, stream=log) as bar:
+        for i in range(1, 1001):
+            bar.at(4.0 * i / 1000, "simulated")
+    lines = log.getvalue().splitlines()
+    assert [line.split("[")[1].split(" %")[0] for line in lines] == [
+        str(p) for p in range(10, 101, 10)
+    ]
+    assert "\r" not in log.getvalue()
+    tty = _Terminal()
+    with Progress("simulate", total=4.0, stream=tty) as bar:
+        for i in range(1, 101):
+            bar.at(0.04 * i)
+    assert "\r" in tty.getvalue() and tty.getvalue().count("\n") <= 1
