@@ -399,8 +399,13 @@ class _Serial:
     def __init__(self, jobs):
         self.jobs = jobs
 
-    def results(self) -> list[CaseOutput]:
-        return [render_case(job) for job in self.jobs]
+    def results(self, progress=None) -> list[CaseOutput]:
+        out = []
+        for job in self.jobs:
+            out.append(render_case(job))
+            if progress is not None:
+                progress.step(job.run)
+        return out
 
 
 class _Pooled:
@@ -409,8 +414,16 @@ class _Pooled:
         self.futures = futures
         self.workers = workers
 
-    def results(self) -> list[CaseOutput]:
+    def results(self, progress=None) -> list[CaseOutput]:
+        """The outputs in job order; ``progress`` (a torsion.progress.Progress) steps as each
+        case is drawn, in the order they finish."""
+        from concurrent.futures import as_completed
+
         try:
+            if progress is not None:
+                for future in as_completed(self.futures):
+                    future.result()
+                    progress.step()
             return [f.result() for f in self.futures]
         finally:
             self.pool.shutdown(wait=True, cancel_futures=True)

@@ -448,6 +448,7 @@ def build_report(
     amplitude_tolerance_pct: float = DEFAULT_AMPLITUDE_TOLERANCE_PCT,
     preset: str | None = None,
     title: str | None = None,
+    progress: bool = False,
 ) -> tuple[str, dict[str, Any]]:
     """The report of ``results_dir`` as HTML text, and the context it was rendered from.
 
@@ -537,7 +538,10 @@ def build_report(
             )
 
     # 3. Collect the cases, then everything that needs their tracking.
-    outputs = pending.results()
+    from torsion.progress import Progress
+
+    with Progress("report figures", len(jobs), quiet=not progress) as bar:
+        outputs = pending.results(bar)
     case_views = []
     table1 = []
     verdicts = []

@@ -143,6 +143,8 @@ def test_report_prints_the_reports_warnings_with_the_file(tmp_path, capsys):
     out, err = capsys.readouterr()
     n = int(re.search(r"(\d+) warnings", out).group(1))
     lines = err.splitlines()
-    assert lines[0] == f"{n} warning(s):"
+    header = lines.index(f"{n} warning(s):")
+    assert lines[header - 1].startswith("report figures [1/1")  # after the progress
+    lines = lines[header:]
     assert sum(line.startswith("  warning: ") for line in lines) == min(n, SHOWN)
     assert str(root / "report.html") in lines[-1]

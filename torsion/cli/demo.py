@@ -21,5 +21,19 @@ def register(subparsers) -> None:
         help="sample campaign folder with its manifest.toml (default: the shipped one)",
     )
     p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=demo.cmd_demo)
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
+    )
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args) -> int:
+    from torsion.cli.notices import notices_of
+    from torsion.workflow.demo import run_demo
+
+    result = run_demo(
+        args.out, args.sample, quiet=args.quiet, recording=not args.no_rrd, workers=args.workers
+    )
+    notices_of(args).extend(result.warnings, where=result.warnings_file)
+    return 0

@@ -90,6 +90,7 @@ def run_report(args: argparse.Namespace) -> int:
         amplitude_tolerance_pct=args.amplitude_tolerance,
         preset=args.preset,
         title=args.title,
+        progress=not getattr(args, "quiet", False),
     )
     print(
         f"wrote {stats.path}: {stats.cases} cases, {stats.figures} figures, "

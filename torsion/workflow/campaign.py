@@ -24,6 +24,9 @@ Manifest tables read here (the rest is ingest's)::
     fidelity = "corrected"                               # as --fidelity (default)
     method = "lsq"
     params = "my_truck.toml"                             # parameter set (default: the preset)
+    runs = ["g1[012]_full_wot_*", "t*_tipin_*"]          # calibrate on these runs only
+    tracking = "map"                                     # how targets are read (default: the
+                                                         # [tracking] method)
 """
 
 from __future__ import annotations
@@ -45,7 +48,17 @@ from torsion.progress import Progress
 from torsion.vocabulary import throttle_fraction
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
-CALIBRATION_KEYS = {"free", "bounds", "priors", "fidelity", "method", "params", "fits"}
+CALIBRATION_KEYS = {
+    "free",
+    "bounds",
+    "priors",
+    "fidelity",
+    "method",
+    "params",
+    "fits",
+    "runs",
+    "tracking",
+}
 DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
 
 
@@ -72,6 +85,8 @@ class CalibrationPlan:
     method: str = "lsq"
     fits: str = "both"
     params: Path | None = None
+    runs: tuple[str, ...] = ()  # shell patterns of run names: calibrate on those cases only
+    tracking: str | None = None  # how calibration reads its targets (None: [tracking] method)
 
 
 @dataclass(frozen=True)
@@ -141,6 +156,8 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
             method=str(table.get("method", "lsq")),
             fits=str(table.get("fits", "both")),
             params=(path.parent / params) if params else None,
+            runs=_as_tuple(table.get("runs"), f"{where} runs"),
+            tracking=str(table["tracking"]) if table.get("tracking") else None,
         )
     name = str((data.get("campaign") or {}).get("name") or path.stem)
     return CampaignPlan(path, name, tracking, calibration)
@@ -337,7 +354,9 @@ def run_campaign(
             fp_cal = _fingerprint(fp_track, plan.calibration, _files_fingerprint([base_file or ""]))
             t = time.perf_counter()
             if stage("calibrate", fp_cal, calibration_dir):
-                result.calibration = _calibrate(plan, ingest_dir, calibration_dir, pool, say)
+                result.calibration = _calibrate(
+                    plan, ingest_dir, calibration_dir, pool, say, quiet, workers
+                )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
                 result.calibration = json.loads(
@@ -403,7 +422,11 @@ def _write_warnings(out: Path, warnings: list[str]) -> Path:
     return path
 
 
-def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> dict:
+def _calibrate(
+    plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, quiet: bool, workers: int
+) -> dict:
+    from fnmatch import fnmatchcase
+
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
     from torsion.model.params import load_parameters
@@ -411,17 +434,33 @@ def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say) -> di
     cal = plan.calibration
     assert cal is not None
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
-    targets = targets_from_campaign(ingest_dir, base, method=plan.tracking.method, mapper=pool.map)
+    method = cal.tracking or plan.tracking.method
+    targets = targets_from_campaign(ingest_dir, base, method=method, mapper=pool.map)
+    if cal.runs:
+        every = targets
+
+        def chosen(observation) -> bool:
+            runs = every.case(observation.case).runs
+            return any(fnmatchcase(r, p) for r in runs for p in cal.runs)
+
+        targets = every.select(chosen)
+        if not targets.observations:
+            names = sorted({r for c in every.cases for r in c.runs})
+            raise CampaignError(
+                f"{plan.manifest}: [calibration] runs {list(cal.runs)} match no run with targets "
+                f"(runs with targets: {', '.join(names) or 'none'})"
+            )
     if not targets.observations:
         raise CampaignError(f"{ingest_dir}: no calibration target in these runs. " + _ORDER_HINT)
     settings = Settings(
         method=cal.method,
         fidelity=cal.fidelity,
         fits=cal.fits,
-        tracking=plan.tracking.method,
-        quiet=False,
+        tracking=method,
+        quiet=quiet,
+        workers=workers,
     )
-    report = Reporter(False, prefix="   calibrate")
+    report = Reporter(quiet, prefix="   calibrate")
     result = calibrate(
         base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
     )

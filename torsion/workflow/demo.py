@@ -5,17 +5,19 @@ ingest the sample logs (run-ups and tip-in tests) -> track every run-up (3rd ord
 corrections, iterated) the damper main stiffness and viscous damping, the half-shaft factor and
 the tyre relaxation length, to the clutch-mode resonances and gearbox-input peaks of the WOT
 run-ups in gears 8-12 full and 10th empty and the shuffle of every tip-in -> simulate every
-run-up with the calibrated model and track it -> HTML report and rerun recording. Prints where
-they are and a summary: per gear the measured, preset and calibrated resonance; per calibrated
-case the measured and calibrated clutch frequency, shuffle frequency and gearbox-input peak with
-the study's values beside them; the recovered parameters against the hidden truth.
+run-up with the calibrated model and track it -> HTML report and rerun recording: that is
+``torsion run`` on the sample manifest (:func:`demo_plan` adds the demo's [calibration]).
+Prints where they are and a summary: per gear the measured, preset and calibrated resonance;
+per calibrated case the measured and calibrated clutch frequency, shuffle frequency and
+gearbox-input peak with the study's values beside them; the recovered parameters against the
+hidden truth.
 
-It is a workflow: it composes every package below it (ingest, model, calib, reports).
+It is a workflow: it composes every package below it (ingest, model, calib, reports) through
+:mod:`torsion.workflow.campaign`.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -38,166 +40,78 @@ STUDY_10TH = {"clutch_hz": 42.5, "critical_rpm": 850.0, "gbi_rpm": 71.9, "shuffl
 TEST_10TH = {"clutch_hz": 40.0, "critical_rpm": 800.0, "gbi_rpm": 69.3, "shuffle_hz": 3.4}
 
 
-def _calibrated_case(case) -> bool:
-    """The demo's calibration cases: every tip-in, WOT run-ups in gears 8-12 at full load and
-    the 10th gear empty (the others add run time, not information on these parameters)."""
-    if case.kind == "tip_in":
-        return True
-    if case.throttle != 1.0:
-        return False
-    full = case.load_kg > 20000.0
-    return (full and case.gear in CALIBRATED_GEARS) or (not full and case.gear == 10)
+# the demo's calibration cases (the manifest's [calibration] runs): every tip-in, the WOT run-ups
+# in gears 8-12 at full load and the 10th gear empty (the others add run time, not information
+# on these parameters); run names are ingest's (file stem and run number)
+DEMO_RUNS = (
+    "t*_tipin_*",
+    "g0[89]_full_wot_*",
+    "g1[012]_full_wot_*",
+    "g10_empty_wot_*",
+)
 
 
-def _step(text: str, quiet: bool) -> float:
-    if not quiet:
-        print(f"== {text}", file=sys.stderr, flush=True)
-    return time.perf_counter()
+def demo_plan(sample: Path):
+    """The plan of ``torsion run`` on the sample manifest, with the demo's [calibration]: the
+    damper, the half-shafts and the tyres, on :data:`DEMO_RUNS`, targets read by the tracking
+    map (calibrate's default)."""
+    from dataclasses import replace
 
+    from torsion.workflow.campaign import CalibrationPlan, load_plan
 
-def _track_job(job):
-    """Track one run CSV and write its tracking JSON (process-pool job)."""
-    from torsion.ingest.tracking import track_run
-    from torsion.ingest.tracking.io import read_speed_csv
-    from torsion.model.io import write_json
-
-    csv, out = job
-    run = read_speed_csv(csv)
-    result = track_run(run, orders=(3.0,), method="vkf", rpm_step=5.0)
-    write_json(out, result.to_json_dict())
-    return str(out)
-
-
-def _simulate_job(job):
-    """Simulate one case like its measured run and write the speeds CSV (process-pool job)."""
-    from torsion.model.nonlinear import Scenario, Simulator
-    from torsion.model.params import load_parameters
-    from torsion.vocabulary import THROTTLES
-    from torsion.workflow.virtual_test import write_simulation_csv
-
-    params_file, gear, load, throttle, start_rpm, end_rpm, end_s, out = job
-    params = load_parameters(params_file=params_file, load=load)
-    scenario = Scenario(
-        kind="run_up",
-        throttle=THROTTLES.get(throttle, 1.0),
-        start_rpm=650.0,
-        end_rpm=max(end_rpm, start_rpm + 200.0),
-        end_time_s=end_s,
+    plan = load_plan(sample / "manifest.toml")
+    calibration = CalibrationPlan(
+        free=tuple(DEMO_FREE.split(",")), runs=DEMO_RUNS, tracking="map", fidelity="corrected"
     )
-    result = Simulator(params, gear).run(scenario, rate_hz=2048.0)
-    write_simulation_csv(out, result)
-    return str(out)
+    return replace(plan, calibration=calibration)
 
 
-def cmd_demo(args) -> int:
-    import csv
+def run_demo(
+    out: str | Path,
+    sample: str | Path | None = None,
+    quiet: bool = False,
+    recording: bool = True,
+    workers: int | None = None,
+):
+    """``torsion run`` on the sample manifest into ``out``, then the demo's summary on stdout.
+    Returns the :class:`~torsion.workflow.campaign.CampaignResult`."""
     import json
-    import os
-    from concurrent.futures import ProcessPoolExecutor
 
-    from torsion.calib.campaign import Reporter, Settings, calibrate
-    from torsion.calib.targets import targets_from_campaign
-    from torsion.ingest.manifest import load_manifest
-    from torsion.ingest.pipeline import ingest_batch
     from torsion.model.errors import ParameterError
     from torsion.model.params import load_parameters
+    from torsion.workflow.campaign import run_campaign
 
     started = time.perf_counter()
-    sample = Path(args.sample) if args.sample else sample_folder()
-    manifest_path = sample / "manifest.toml"
-    if not manifest_path.is_file():
+    sample = Path(sample) if sample else sample_folder()
+    if not (sample / "manifest.toml").is_file():
         raise ParameterError(
-            f"{manifest_path}: the sample campaign is missing (regenerate it with "
+            f"{sample / 'manifest.toml'}: the sample campaign is missing (regenerate it with "
             "'python -m torsion.sample_data.generate')"
         )
-    out = Path(args.out)
-    for part in ("ingest", "tracking", "simulation", "calibration"):
-        (out / part).mkdir(parents=True, exist_ok=True)
-    quiet = args.quiet
-    workers = os.cpu_count() or 1
+    out = Path(out)
 
-    # 1. ingest
-    t = _step(f"ingest {manifest_path}", quiet)
-    summary = ingest_batch(load_manifest(manifest_path), out / "ingest", progress=not quiet)
-    with open(out / "ingest" / "runs.csv", newline="", encoding="utf-8") as handle:
-        every = list(csv.DictReader(handle))
-    runs = [r for r in every if (r.get("kind") or "run_up") != "tip_in"]
-    timings = {"ingest": time.perf_counter() - t}
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr, flush=True)
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        # 2. track the measured runs
-        t = _step(f"track {len(runs)} runs (3rd order, Vold-Kalman)", quiet)
-        jobs = [
-            (out / "ingest" / "runs" / f"{r['run']}.csv", out / "tracking" / f"{r['run']}.json")
-            for r in runs
-        ]
-        list(pool.map(_track_job, jobs))
-        timings["track"] = time.perf_counter() - t
-
-        # 3. calibrate (the default: corrected surrogate) the damper, half-shafts and tyres
-        t = _step("calibrate: corrected surrogate, like-for-like nonlinear corrections", quiet)
-        preset = load_parameters()
-        targets = targets_from_campaign(out / "ingest", preset, mapper=pool.map)
-        chosen = targets.select(lambda o: _calibrated_case(targets.case(o.case)))
-        final = out / "calibration"
-        calibrate(
-            preset,
-            chosen,
-            final,
-            free_texts=[DEMO_FREE],
-            settings=Settings(quiet=quiet, workers=workers),
-            report=None if quiet else Reporter(prefix="  calibrate"),
-        )
-        calibrated_file = final / "parameters.toml"
-        timings["calibrate"] = time.perf_counter() - t
-
-        # 4. simulate every case with the calibrated model, then track it
-        t = _step(f"simulate {len(runs)} cases with the calibrated model", quiet)
-        jobs = []
-        for r in runs:
-            end_s = float(r["end_s"]) - float(r["start_s"]) + 4.0
-            jobs.append(
-                (
-                    str(calibrated_file),
-                    int(float(r["gear"])),
-                    r["load"],
-                    r["throttle"],
-                    float(r["start_rpm"]),
-                    float(r["end_rpm"]),
-                    end_s,
-                    out / "simulation" / f"{r['run']}.csv",
-                )
-            )
-        list(pool.map(_simulate_job, jobs))
-        list(pool.map(_track_job, [(j[-1], Path(j[-1]).with_suffix(".json")) for j in jobs]))
-        timings["simulate"] = time.perf_counter() - t
-
-    # 5. report and recording
-    t = _step("report", quiet)
-    from torsion.reports.report.html import write_report
-
-    stats = write_report(out, out / "report.html", workers=workers)
-    timings["report"] = time.perf_counter() - t
-    if not args.no_rrd:
-        t = _step("recording", quiet)
-        from torsion.reports.recording import record_results
-
-        record_results(out, out / "recording.rrd")
-        timings["recording"] = time.perf_counter() - t
-
+    result = run_campaign(
+        demo_plan(sample), out, workers=workers, recording=recording, quiet=quiet, say=say
+    )
+    summary = json.loads((out / "ingest" / "summary.json").read_text(encoding="utf-8"))
+    targeted = {c.get("case") for c in (result.calibration or {}).get("cases", [])}
     _print_summary(
         out,
         sample,
-        preset,
-        load_parameters(params_file=calibrated_file),
+        load_parameters(),
+        load_parameters(params_file=out / "calibration" / "parameters.toml"),
         summary,
-        stats,
-        timings,
+        result.report,
+        result.timings,
         time.perf_counter() - started,
         json,
-        {c.name for c in chosen.cases},
+        targeted,
     )
-    return 0
+    return result
 
 
 def _print_summary(out, sample, preset, calibrated, summary, stats, timings, total, json, targeted):
@@ -364,4 +278,4 @@ def _run_row(out, run):
 
 
 if __name__ == "__main__":  # pragma: no cover
-    argparse.ArgumentParser().exit(message="use: torsion demo\n")
+    sys.exit("use: torsion demo")
