@@ -83,6 +83,47 @@ class Progress:
         self.close()
 
 
+class Heartbeat:
+    """A line every ``every_s`` seconds while a long step with no progress of its own runs
+    (``with Heartbeat("calibrate"): …``): the elapsed time, so a log is never silent for long.
+    A daemon thread; ``quiet`` starts none."""
+
+    def __init__(
+        self, label: str, every_s: float = 10.0, quiet: bool = False, stream: IO | None = None
+    ):
+        self.label = label
+        self.every_s = every_s
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+        self.beats = 0
+        self._stop = None
+        self._thread = None
+
+    def __enter__(self) -> Heartbeat:
+        if self.quiet:
+            return self
+        import threading
+
+        self._stop = threading.Event()
+        self.started = time.perf_counter()
+
+        def beat() -> None:
+            while not self._stop.wait(self.every_s):
+                self.beats += 1
+                elapsed = time.perf_counter() - self.started
+                print(f"{self.label}: working, {elapsed:.0f} s", file=self.stream, flush=True)
+
+        self._thread = threading.Thread(target=beat, name=f"heartbeat {self.label}", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None
+
+
 def _is_tty(stream) -> bool:
     try:
         return bool(stream.isatty())

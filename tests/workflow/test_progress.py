@@ -59,3 +59,23 @@ def test_simulated_time_in_a_log_is_one_line_per_tenth():
         for i in range(1, 101):
             bar.at(0.04 * i)
     assert "\r" in tty.getvalue() and tty.getvalue().count("\n") <= 1
+
+
+def test_a_heartbeat_speaks_while_a_silent_step_runs():
+    import time
+
+    from torsion.progress import Heartbeat
+
+    log = io.StringIO()
+    with Heartbeat("calibrate", every_s=0.05, stream=log) as beat:
+        deadline = time.monotonic() + 30.0  # a loaded machine may delay the thread
+        while beat.beats < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    lines = log.getvalue().splitlines()
+    assert beat.beats == len(lines) >= 2 and lines[0].startswith("calibrate: working, ")
+    time.sleep(0.15)
+    assert len(log.getvalue().splitlines()) == len(lines)  # stopped with the step
+    quiet = io.StringIO()
+    with Heartbeat("x", every_s=0.01, quiet=True, stream=quiet):
+        time.sleep(0.05)
+    assert quiet.getvalue() == ""

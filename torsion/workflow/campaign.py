@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from torsion.ingest.tracking.settings import TrackingSettings
-from torsion.progress import Progress
+from torsion.progress import Heartbeat, Progress
 from torsion.vocabulary import throttle_fraction
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
@@ -461,9 +461,11 @@ def _calibrate(
         workers=workers,
     )
     report = Reporter(quiet, prefix="   calibrate")
-    result = calibrate(
-        base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
-    )
+    # the calibration reports per outer iteration (tens of seconds apart): a line every 10 s
+    with Heartbeat("   calibrate", 10.0, quiet):
+        result = calibrate(
+            base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
+        )
     chi2 = result.get("chi2_per_dof")
     if chi2 is not None and math.isfinite(chi2):
         say(f"   calibration: χ²/dof {chi2:.3g}")
