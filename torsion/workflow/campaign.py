@@ -387,9 +387,11 @@ def run_campaign(
                     else:
                         simulated.append(job)
             jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in simulated]
-            for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
-                if error:
-                    result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
+            with Progress("track simulated", len(jobs), quiet) as bar:
+                for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
+                    bar.step(job[0].stem + (" (not tracked)" if error else ""))
+                    if error:
+                        result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
             _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
         result.timings["simulate"] = time.perf_counter() - t
 
