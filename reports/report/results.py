@@ -21,6 +21,9 @@ from torsion.vocabulary import THROTTLES as THROTTLE_FRACTION
 # The place whose 3rd-order resonance decides a case's verdict and the Table-1 view: the gearbox
 # input carries the largest fluctuation of the clutch-damper mode (the study's Figures 9 and 15).
 RESONANCE_PLACE = "gearbox_input"
+# files of a stage folder that are not runs: torsion run's record of a finished stage
+# (torsion.workflow.campaign)
+STAGE_RECORDS = ("stage.json",)
 
 
 class ReportError(InputError):
@@ -292,6 +295,8 @@ def _load(root: Path) -> CampaignResults:
     # Runs tracked or simulated but not in runs.csv are cases too (gear / load unknown).
     for folder in ("tracking", "simulation"):
         for path in sorted((root / folder).glob("*.json")):
+            if path.name in STAGE_RECORDS:
+                continue
             if safe_run_name(path.stem) and _inside(path, w):
                 cases.setdefault(path.stem, Case(run=path.stem))
     for folder in ("ingest/runs", "simulation"):

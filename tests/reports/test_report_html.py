@@ -304,6 +304,15 @@ def test_a_folder_whose_ingest_found_no_run_is_an_error_naming_the_summary(tmp_p
     assert not (root / "report.html").exists()
 
 
+def test_stage_records_are_not_cases(tmp_path):
+    """torsion run leaves tracking/stage.json and simulation/stage.json: not a run 'stage'."""
+    root = make_campaign(tmp_path / "results", calibration=False)
+    for folder in ("tracking", "simulation"):
+        (root / folder / "stage.json").write_text('{"status": "done", "fingerprint": "x"}')
+    _, context = build_report(root, workers=1)
+    assert [c["run"] for c in context["cases"]] == ["run_g10_full_wot"]
+
+
 def test_title_and_campaign_facts(tmp_path):
     """The title is the campaign's name, not the folder's; the facts are a table of rows."""
     root = make_campaign(tmp_path / "reports", calibration=False)

@@ -21,6 +21,9 @@ def register(subparsers) -> None:
         help="sample campaign folder with its manifest.toml (default: the shipped one)",
     )
     p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
+    p.add_argument(
+        "--resume", action="store_true", help="skip stages finished before with the same inputs"
+    )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument(
         "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
@@ -33,7 +36,12 @@ def cmd_demo(args) -> int:
     from torsion.workflow.demo import run_demo
 
     result = run_demo(
-        args.out, args.sample, quiet=args.quiet, recording=not args.no_rrd, workers=args.workers
+        args.out,
+        args.sample,
+        quiet=args.quiet,
+        recording=not args.no_rrd,
+        workers=args.workers,
+        resume=args.resume,
     )
     notices_of(args).extend(result.warnings, where=result.warnings_file)
     return 0

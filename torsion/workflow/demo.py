@@ -72,6 +72,7 @@ def run_demo(
     quiet: bool = False,
     recording: bool = True,
     workers: int | None = None,
+    resume: bool = False,
 ):
     """``torsion run`` on the sample manifest into ``out``, then the demo's summary on stdout.
     Returns the :class:`~torsion.workflow.campaign.CampaignResult`."""
@@ -95,7 +96,13 @@ def run_demo(
             print(text, file=sys.stderr, flush=True)
 
     result = run_campaign(
-        demo_plan(sample), out, workers=workers, recording=recording, quiet=quiet, say=say
+        demo_plan(sample),
+        out,
+        resume=resume,
+        workers=workers,
+        recording=recording,
+        quiet=quiet,
+        say=say,
     )
     summary = json.loads((out / "ingest" / "summary.json").read_text(encoding="utf-8"))
     targeted = {c.get("case") for c in (result.calibration or {}).get("cases", [])}
@@ -137,7 +144,10 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         data = json.loads(path.read_text())
         run = path.stem
         row = _run_row(out, run)
-        gearbox_input_order3 = data["channels"].get("gearbox_input", {}).get("orders", {}).get("3")
+        channels = data.get("channels") if isinstance(data, dict) else None
+        if not isinstance(channels, dict):
+            continue  # not a tracking result (the stage record)
+        gearbox_input_order3 = channels.get("gearbox_input", {}).get("orders", {}).get("3")
         if not row or not gearbox_input_order3 or gearbox_input_order3.get("frequency_hz") is None:
             continue
         gear, load = int(float(row["gear"])), row["load"]
@@ -149,7 +159,7 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         simulated = out / "simulation" / f"{run}.json"
         f_sim = float("nan")
         if simulated.is_file():
-            sim = json.loads(simulated.read_text())["channels"].get("gearbox_input", {})
+            sim = (json.loads(simulated.read_text()).get("channels") or {}).get("gearbox_input", {})
             f_sim = (sim.get("orders", {}).get("3", {}).get("frequency_hz")) or float("nan")
         name = case_name(
             gear, load, load_mass_kg(preset, load), parse_throttle(row["throttle"], run)
