@@ -26,6 +26,21 @@ rises by at least ``tip_in_step_pct`` within ``tip_in_rise_s`` from a level it h
 The run covers the pedal step's start to the release, named ``<prefix>_t01 …``; ``ramp_s`` is the
 time the pedal takes to reach 90 % of its held value. The shuffle rings in that segment
 (:mod:`ingest.shuffle`). Run-ups overlapping a tip-in are not run-ups.
+
+A run-up's pedal history is kept, so that a prediction can repeat what the driver did before the
+run (the turbocharger's charge at the run's start depends on it): ``onset_s`` is when the pedal
+rise that leads into the run began, ``ramp_s`` how long that rise took, and ``onset_rpm`` the
+reference speed just before it (the mean over the whole engine cycles of the 0.4 s before it, in
+which every engine order cancels; in a log that starts with the rise, those after it). The pedal
+is SPN 91, or a sampled ``pedal`` / ``throttle`` channel in % when the bus has none
+(:func:`sampled_pedal`; the workbench's own simulated test logs). The rise is found on the
+pedal's own samples, linearly interpolated: its 10 % and 90 % points between the level before
+it (the lowest pedal within ``onset_look_back_s`` before the run) and the pedal held in the run
+give
+``ramp_s = (t90 − t10) / 0.8`` and ``onset_s = t10 − 0.1 ramp_s`` — the start and length of the
+linear ramp through those points. A run whose pedal did not rise by ``onset_min_step_pct`` into
+it (held from before, no pedal signal) has no onset (empty columns). Tip-ins get the same
+three columns (their ``ramp_s`` then from the CAN samples, finer than the 50 Hz grid).
 """
 
 from __future__ import annotations
@@ -51,6 +66,8 @@ RUNS_COLUMNS = (
     "pedal_mean_pct",
     "kind",
     "ramp_s",
+    "onset_s",
+    "onset_rpm",
 )
 
 
@@ -74,6 +91,8 @@ class RunCriteria:
     tip_in_rise_s: float = 0.6
     tip_in_quiet_s: float = 0.3
     tip_in_max_s: float = 6.0
+    onset_look_back_s: float = 5.0  # run-up: how far before its start the pedal rise is sought
+    onset_min_step_pct: float = 10.0  # run-up: the least pedal rise that is an onset
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
@@ -210,6 +229,81 @@ def tip_in_events(grid: np.ndarray, pedal: np.ndarray, criteria: RunCriteria):
     return events
 
 
+def _crossing_time(t: np.ndarray, p: np.ndarray, level: float) -> float:
+    """First time the samples ``p(t)`` reach ``level`` (linear between samples)."""
+    up = np.flatnonzero(p >= level)
+    if not len(up):
+        return float("nan")
+    j = int(up[0])
+    if j == 0 or p[j] == p[j - 1]:
+        return float(t[j])
+    return float(t[j - 1] + (level - p[j - 1]) / (p[j] - p[j - 1]) * (t[j] - t[j - 1]))
+
+
+def pedal_onset(
+    pedal_t: np.ndarray,
+    pedal: np.ndarray,
+    start_s: float,
+    end_s: float,
+    criteria: RunCriteria,
+    earliest_s: float = -np.inf,
+) -> tuple[float, float] | None:
+    """``(onset_s, ramp_s)`` of the pedal rise leading into a run-up (module doc), or None."""
+    t = np.asarray(pedal_t, dtype=float)
+    p = np.asarray(pedal, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(p)
+    t, p = t[ok], p[ok]
+    inside = (t >= start_s) & (t <= end_s)
+    if not inside.any():
+        return None
+    held = float(np.percentile(p[inside], 90))
+    window = (t >= max(start_s - criteria.onset_look_back_s, earliest_s)) & (t <= end_s)
+    if np.count_nonzero(window) < 3:
+        return None
+    tw, pw = t[window], p[window]
+    peak = int(np.argmax(pw >= held - 1e-9))  # first sample at the held level
+    before = pw[: peak + 1]
+    low = int(np.argmin(before))  # the level the rise starts from: the last minimum before it
+    low = int(np.flatnonzero(before == before[low])[-1])
+    base = float(before[low])
+    if held - base < criteria.onset_min_step_pct:
+        return None
+    rise_t, rise_p = tw[low : peak + 1], pw[low : peak + 1]
+    t10 = _crossing_time(rise_t, rise_p, base + 0.1 * (held - base))
+    t90 = _crossing_time(rise_t, rise_p, base + 0.9 * (held - base))
+    if not (np.isfinite(t10) and np.isfinite(t90)) or t90 < t10:
+        return None
+    ramp = (t90 - t10) / 0.8
+    onset = t10 - 0.1 * ramp
+    if onset > end_s:
+        return None
+    return float(onset), float(ramp)
+
+
+PEDAL_CHANNELS = ("pedal", "accelerator_pedal", "pedal_position", "throttle")
+
+
+def sampled_pedal(channels: dict, rate_hz: float = 100.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times, percent) of a log's sampled pedal channel — named one of ``PEDAL_CHANNELS`` (any
+    case), in ``%`` — at about ``rate_hz`` (block means), or None."""
+    for name in PEDAL_CHANNELS:
+        channel = next(
+            (c for key, c in channels.items() if key.lower() == name and c.unit.strip() == "%"),
+            None,
+        )
+        if channel is None or len(channel.data) < 2 or not channel.rate_hz > 0:
+            continue
+        data = np.asarray(channel.data, dtype=float)
+        k = max(1, int(channel.rate_hz // rate_hz))
+        n = len(data) // k
+        if n < 2:
+            continue
+        values = data[: n * k].reshape(n, k).mean(axis=1)
+        times = channel.start_s + (np.arange(n) * k + 0.5 * (k - 1)) / channel.rate_hz
+        return times, values
+    return None
+
+
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
@@ -226,6 +320,7 @@ def find_runs(
     load: str | None = None,
     throttle: str | None = None,
     gear_ratios: dict[int, float] | None = None,
+    pedal: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[Run]:
     """Acceleration runs of one log.
 
@@ -237,6 +332,8 @@ def find_runs(
     gear, load, throttle : the manifest's values, used where the log does not tell.
     gear_ratios : gear → overall ratio of engine to gearbox-output speed, to name the gear from
         the speed ratio when ETC2 is absent.
+    pedal : (times, percent) of a pedal or throttle channel of the log
+        (:func:`sampled_pedal`), used when the CAN bus carries no pedal (SPN 91).
 
     Returns runs named ``<name_prefix>_r01 …`` whose ``speeds_rpm`` hold every speed channel over
     the run (the CAN engine speed, resampled, when no flywheel pickup exists).
@@ -267,7 +364,10 @@ def find_runs(
     speed = _smooth(_cell_mean(grid, ref_t, ref_rpm), round(criteria.smoothing_s / step))
     candidate = np.ones(len(grid), dtype=bool)
 
-    pedal_t, pedal = _spn_series(signals, 91)
+    pedal_t, pedal_pct = _spn_series(signals, 91)
+    if not len(pedal_t) and pedal is not None and len(pedal[0]):
+        pedal_t, pedal_pct = (np.asarray(v, dtype=float) for v in pedal)
+    pedal = pedal_pct
     pedal_grid = _hold(grid, pedal_t, pedal) if len(pedal_t) else None
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
@@ -350,6 +450,8 @@ def find_runs(
                         gear_ratios,
                     )
                 )
+                earliest = runs[-2].time_s[-1] if len(runs) > 1 else -np.inf  # the run before
+                _add_onset(runs[-1], pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
         run = _make_run(
             number,
@@ -373,8 +475,52 @@ def find_runs(
         run.name = f"{name_prefix}_t{number:02d}"
         run.metadata["kind"] = "tip_in"
         run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
+        earliest = grid[tip_ins[number - 2][2]] if number > 1 else -np.inf
+        _add_onset(run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)  # finer than the grid
         runs.append(run)
     return runs
+
+
+def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -> None:
+    """The run-up's pedal onset, ramp and the speed before it (module doc), into its metadata."""
+    if not len(pedal_t) or not len(run.time_s):
+        return
+    found = pedal_onset(
+        pedal_t, pedal, float(run.time_s[0]), float(run.time_s[-1]), criteria, earliest_s
+    )
+    if found is None:
+        return
+    onset, ramp = found
+    speed = _cycle_mean(ref_t, ref_rpm, onset, -0.4)  # steady before the rise
+    if speed is None:
+        speed = _cycle_mean(ref_t, ref_rpm, max(onset, float(ref_t[0])), 0.4)  # log starts with it
+    if speed is None:
+        return
+    run.metadata["onset_s"] = onset
+    run.metadata["ramp_s"] = ramp
+    run.metadata["onset_rpm"] = speed
+
+
+CYCLE_REVOLUTIONS = 2.0  # a four-stroke engine cycle: a mean over it holds no engine order
+
+
+def _cycle_mean(t: np.ndarray, rpm: np.ndarray, at: float, span_s: float) -> float | None:
+    """Mean speed [rpm] over the whole engine cycles that fit in ``span_s`` from ``at`` (before
+    it when ``span_s`` < 0): angle over time, so the engine orders (half orders included) cancel."""
+    lo, hi = (at + span_s, at) if span_s < 0 else (at, at + span_s)
+    inside = (t >= lo) & (t <= hi)
+    if np.count_nonzero(inside) < 16 or t[inside][-1] - t[inside][0] < 0.8 * abs(span_s):
+        return None
+    tw, w = t[inside], rpm[inside] / 60.0
+    if span_s < 0:
+        tw, w = tw[::-1], w[::-1]
+    revs = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.abs(np.diff(tw)))))
+    cycles = np.floor(revs[-1] / CYCLE_REVOLUTIONS)
+    if cycles < 1:
+        return None
+    target = cycles * CYCLE_REVOLUTIONS
+    elapsed = float(np.interp(target, revs, np.abs(tw - tw[0])))
+    return 60.0 * target / elapsed if elapsed > 0 else None
 
 
 def _make_run(
@@ -475,7 +621,9 @@ def apply_overrides(runs: list[Run], overrides: dict[str, dict]) -> None:
 
 def runs_table(runs: list[Run]) -> pd.DataFrame:
     """The runs table: ``run, file, start_s, end_s, gear, load, throttle, start_rpm, end_rpm,
-    pedal_mean_pct, kind, ramp_s`` (``kind`` run_up or tip_in; ``ramp_s`` of a tip-in)."""
+    pedal_mean_pct, kind, ramp_s, onset_s, onset_rpm`` (``kind`` run_up or tip_in; ``ramp_s`` the
+    pedal rise of a tip-in, or the one leading into a run-up with its ``onset_s`` and the speed
+    ``onset_rpm`` before it)."""
     rows = [
         {
             "run": run.name,
@@ -490,6 +638,8 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
             "pedal_mean_pct": run.metadata.get("pedal_mean_pct"),
             "kind": run.metadata.get("kind", "run_up"),
             "ramp_s": run.metadata.get("ramp_s"),
+            "onset_s": run.metadata.get("onset_s"),
+            "onset_rpm": run.metadata.get("onset_rpm"),
         }
         for run in runs
     ]

@@ -355,7 +355,7 @@ def run_campaign(
             t = time.perf_counter()
             if stage("calibrate", fp_cal, calibration_dir):
                 result.calibration = _calibrate(
-                    plan, ingest_dir, calibration_dir, pool, say, quiet, workers
+                    plan, ingest_dir, calibration_dir, pool, say, quiet, workers, tracking_dir
                 )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
@@ -400,9 +400,8 @@ def run_campaign(
     say("== report")
     from torsion.reports.report.html import warning_texts, write_report
 
-    result.report = write_report(
-        out, out / "report.html", workers=workers
-    )  # titled by the campaign
+    # titled by the campaign's name (ingest's summary of the manifest)
+    result.report = write_report(out, out / "report.html", workers=workers, progress=not quiet)
     result.timings["report"] = time.perf_counter() - t
     result.warnings = list(dict.fromkeys(result.warnings + warning_texts(result.report.context)))
     result.warnings_file = _write_warnings(out, result.warnings)
@@ -425,8 +424,17 @@ def _write_warnings(out: Path, warnings: list[str]) -> Path:
 
 
 def _calibrate(
-    plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, quiet: bool, workers: int
+    plan: CampaignPlan,
+    ingest_dir: Path,
+    out: Path,
+    pool,
+    say,
+    quiet: bool,
+    workers: int,
+    tracked: Path | None = None,
 ) -> dict:
+    """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
+    where the calibration tracks with the same settings (track once)."""
     from fnmatch import fnmatchcase
 
     from torsion.calib.campaign import Reporter, Settings, calibrate
@@ -437,7 +445,9 @@ def _calibrate(
     assert cal is not None
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
     method = cal.tracking or plan.tracking.method
-    targets = targets_from_campaign(ingest_dir, base, method=method, mapper=pool.map)
+    targets = targets_from_campaign(
+        ingest_dir, base, method=method, mapper=pool.map, tracked=tracked
+    )
     if cal.runs:
         every = targets
 
