@@ -62,3 +62,34 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
         assert section in html
     assert html.count("<img") >= 14
     assert (out / "recording.rrd").stat().st_size > 0
+
+
+def test_the_demo_is_torsion_run_on_the_sample_manifest():
+    """demo_plan: the sample manifest's plan (its name, its tracking) with the demo's
+    calibration, whose run patterns pick the cases the demo always calibrated: every tip-in, the
+    full-load WOT run-ups in gears 8-12 and the empty 10th-gear WOT one (run names are ingest's:
+    the file's stem and the run's number)."""
+    import tomllib
+    from fnmatch import fnmatchcase
+
+    from torsion.workflow.campaign import DEFAULT_TRACKING, load_plan
+    from torsion.workflow.demo import demo_plan
+
+    if not (SAMPLE / "manifest.toml").is_file():
+        pytest.skip("sample campaign not present")
+    plan = demo_plan(SAMPLE)
+    assert plan.name == load_plan(SAMPLE / "manifest.toml").name
+    assert plan.tracking == DEFAULT_TRACKING
+    assert plan.calibration.free == (
+        "damper.main_stiffness",
+        "damper.viscous_damping",
+        "halfshafts",
+        "tyre.relaxation_length",
+    )
+    manifest = tomllib.loads((SAMPLE / "manifest.toml").read_text())
+    stems = [Path(f["path"]).stem for f in manifest["files"]]
+    runs = [s + ("_t01" if "tipin" in s else "_r01") for s in stems]
+    chosen = {r for r in runs if any(fnmatchcase(r, p) for p in plan.calibration.runs)}
+    expected = {r for r in runs if "tipin" in r}
+    expected |= {f"g{g:02d}_full_wot_r01" for g in range(8, 13)} | {"g10_empty_wot_r01"}
+    assert chosen == expected
