@@ -289,7 +289,9 @@ def format_value(value: Any, key: str = "", quantity: str = "", limit: int = 400
             for v in value.values()
         ]
         if all(flat):
-            text = "; ".join(f"{k}: {format_value(v, str(k))}" for k, v in value.items()) or "–"
+            text = (
+                "; ".join(f"{k}: {format_value(v, str(k)) or '–'}" for k, v in value.items()) or "–"
+            )
         else:
             text = f"a table of {len(value)} entries (in the JSON file)"
     else:
