@@ -7,7 +7,8 @@ reading, the colormaps (tracking the run CSVs again for the maps), every figure,
 
 Prints the wall time of the report with figures drawn in a process pool on every core, the same
 with ``workers=1`` (the serial baseline, measured in the same run on the same machine), their
-ratio, the size of the file, and the acceptance bound (30 s).
+ratio, the size of the file, and the acceptance bound (30 s). With ``--rrd``: the recording's
+size and time at the display rate against the same campaign recorded at up to 2048 Hz.
 
 Run: ``python benchmarks/report.py [--gears 16] [--duration 10] [--rate 4096] [--workers N]
 [--rrd]``.
@@ -84,10 +85,18 @@ def main(argv: list[str] | None = None) -> int:
 
             t0 = time.perf_counter()
             path = record_results(root, Path(tmp) / "campaign.rrd")
+            seconds = time.perf_counter() - t0
+            # the baseline, same run: every sample up to 2048 Hz (the recording before issue 14)
+            t0 = time.perf_counter()
+            full = record_results(root, Path(tmp) / "full-rate.rrd", max_rate_hz=2048.0)
+            full_seconds = time.perf_counter() - t0
+            size, full_size = path.stat().st_size / 1e6, full.stat().st_size / 1e6
             print(
-                f"recording: {time.perf_counter() - t0:6.2f} s  "
-                f"({path.stat().st_size / 1e6:.0f} MB, speeds decimated to <= 2048 Hz)"
+                f"recording, display rate: {seconds:6.2f} s, {size:.1f} MB  (fluctuations at the "
+                "tracked orders' display rate, speeds at a 20 Hz band, float32 values)"
             )
+            print(f"recording, up to 2048 Hz: {full_seconds:6.2f} s, {full_size:.1f} MB (baseline)")
+            print(f"size ratio display / baseline: {size / full_size:.3f}")
     return 0
 
 
