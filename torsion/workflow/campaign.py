@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.calib.result import CalibrationResult
 from torsion.ingest.tracking.settings import TrackingSettings
 from torsion.progress import Heartbeat, Progress
 from torsion.vocabulary import throttle_fraction
@@ -104,7 +105,7 @@ class CampaignResult:
     timings: dict[str, float] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    calibration: dict[str, Any] | None = None
+    calibration: CalibrationResult | None = None
     report: Any = None
     warnings_file: Path | None = None  # every warning of the run, one a line
 
@@ -359,10 +360,8 @@ def run_campaign(
                 )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
-                result.calibration = json.loads(
-                    (calibration_dir / "calibration.json").read_text(encoding="utf-8")
-                )
-            result.warnings += [f"calibration: {w}" for w in result.calibration.get("warnings", [])]
+                result.calibration = CalibrationResult.load(calibration_dir)
+            result.warnings += [f"calibration: {w}" for w in result.calibration.warnings]
             result.timings["calibrate"] = time.perf_counter() - t
         load_parameters(params_file=params_file)  # a bad parameter file fails here, named
 
@@ -432,7 +431,7 @@ def _calibrate(
     quiet: bool,
     workers: int,
     tracked: Path | None = None,
-) -> dict:
+) -> CalibrationResult:
     """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
     where the calibration tracks with the same settings (track once)."""
     from fnmatch import fnmatchcase
@@ -478,7 +477,6 @@ def _calibrate(
         result = calibrate(
             base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
         )
-    chi2 = result.get("chi2_per_dof")
-    if chi2 is not None and math.isfinite(chi2):
-        say(f"   calibration: χ²/dof {chi2:.3g}")
+    if math.isfinite(result.chi2_per_dof):
+        say(f"   calibration: χ²/dof {result.chi2_per_dof:.3g}")
     return result
