@@ -233,7 +233,7 @@ def _cmd_calibrate(args) -> int:
 
     from torsion.cli.notices import notices_of
 
-    notices_of(args).extend(result.get("warnings", []), where=Path(args.out) / "calibration.json")
+    notices_of(args).extend(result.warnings, where=Path(args.out) / "calibration.json")
     if args.rrd:
         from torsion.reports.recording import record_calibration
 
