@@ -600,6 +600,7 @@ def targets_from_campaign(
     mapper=map,
     progress=None,
     tracked: str | Path | None = None,
+    only=None,
 ) -> TargetSet:
     """Targets from the tracked runs of a campaign folder, grouped per gear, load, throttle.
 
@@ -608,7 +609,8 @@ def targets_from_campaign(
     gear, load or throttle are skipped with a warning. ``mapper`` maps the tracking over runs
     (an executor's map for parallel tracking). ``tracked``: a folder of saved tracking results
     (``<run>.json``, e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there
-    with the campaign's settings (track once).
+    with the campaign's settings (track once). ``only``: a predicate on run names; other runs
+    are neither tracked nor used.
     """
     import numpy as np
     from torsion.model.errors import ParameterError
@@ -642,6 +644,8 @@ def targets_from_campaign(
             throttle = parse_throttle((row.get("throttle") or "wot").strip(), where)
         except TargetError as exc:
             warnings.append(f"{exc}; run skipped")
+            continue
+        if only is not None and not only(str(row.get("run"))):
             continue
         csv_path = runs_dir / f"{row['run']}.csv"
         if not csv_path.is_file():

@@ -444,8 +444,12 @@ def _calibrate(
     assert cal is not None
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
     method = cal.tracking or plan.tracking.method
+
+    def wanted(run: str) -> bool:  # the [calibration] runs only: the others are not tracked
+        return not cal.runs or any(fnmatchcase(run, p) for p in cal.runs)
+
     targets = targets_from_campaign(
-        ingest_dir, base, method=method, mapper=pool.map, tracked=tracked
+        ingest_dir, base, method=method, mapper=pool.map, tracked=tracked, only=wanted
     )
     if cal.runs:
         every = targets
