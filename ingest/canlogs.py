@@ -55,10 +55,85 @@ def frames_table(
     )
 
 
-def _first(values: Iterable[Any], fmt: str = "{}") -> str:
+def _first(values: Iterable[Any], fmt: str = "{}", count: int | None = None) -> str:
     values = list(values)
+    count = len(values) if count is None else count
     shown = ", ".join(fmt.format(v) for v in values[:MAX_LISTED])
-    return shown + (", …" if len(values) > MAX_LISTED else "")
+    return shown + (", …" if count > MAX_LISTED else "")
+
+
+class FrameChecker:
+    """:func:`check_frames` over a log read in chunks: the same warnings as for the whole file.
+
+    Each chunk is checked against the chunk before (a timestamp earlier than the previous chunk's
+    last is non-monotonic too); frames are sorted within their chunk. Chunks end where the
+    timestamp changes, so identical frames (a duplicate needs the same time) share a chunk.
+    """
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.count = 0
+        self.last_time: float | None = None
+        self.backwards = [0, [], []]  # count, first frame numbers, their times
+        self.mismatch = [0, [], None]  # count, first times, (DLC, bytes) of the first
+        self.duplicates = [0, []]
+
+    def check(self, frames: pd.DataFrame) -> pd.DataFrame:
+        n = len(frames)
+        if n == 0:
+            return frames
+        t = frames["time_s"].to_numpy()
+        previous = t[0] if self.last_time is None else self.last_time
+        backwards = np.flatnonzero(np.diff(t, prepend=previous) < 0)
+        if len(backwards):
+            self.backwards[0] += len(backwards)
+            room = MAX_LISTED + 1 - len(self.backwards[1])
+            self.backwards[1] += (backwards[:room] + self.count + 1).tolist()
+            self.backwards[2] += t[backwards[:room]].tolist()
+        lengths = frames["data"].map(len).to_numpy()
+        dlc = frames["dlc"].to_numpy()
+        mismatch = np.flatnonzero(lengths != dlc)
+        if len(mismatch):
+            if self.mismatch[2] is None:
+                self.mismatch[2] = (int(dlc[mismatch[0]]), int(lengths[mismatch[0]]))
+            self.mismatch[0] += len(mismatch)
+            self.mismatch[1] += t[mismatch[: MAX_LISTED + 1]].tolist()
+            del self.mismatch[1][MAX_LISTED + 1 :]
+        duplicated = frames.duplicated(subset=["time_s", "arbitration_id", "data", "channel"])
+        if duplicated.any():
+            where = np.flatnonzero(duplicated.to_numpy())
+            self.duplicates[0] += len(where)
+            self.duplicates[1] += t[where[: MAX_LISTED + 1]].tolist()
+            del self.duplicates[1][MAX_LISTED + 1 :]
+        self.count += n
+        self.last_time = float(t.max()) if self.last_time is None else max(self.last_time, t.max())
+        if np.any(np.diff(t) < 0):
+            frames = frames.sort_values("time_s", kind="stable", ignore_index=True)
+        return frames
+
+    def warnings(self) -> list[str]:
+        warnings: list[str] = []
+        count, numbers, times = self.backwards
+        if count:
+            warnings.append(
+                f"{self.source}: {count} frames with a timestamp earlier than the frame before "
+                f"(non-monotonic), first at frame {_first(numbers, count=count)} "
+                f"(t = {_first(times, '{:.6f} s', count)}); frames sorted by time"
+            )
+        count, times, first = self.mismatch
+        if count:
+            warnings.append(
+                f"{self.source}: {count} frames whose DLC disagrees with the number of data "
+                f"bytes, first at t = {_first(times, '{:.6f} s', count)} "
+                f"(DLC {first[0]}, {first[1]} bytes)"
+            )
+        count, times = self.duplicates
+        if count:
+            warnings.append(
+                f"{self.source}: {count} duplicate frames (same time, identifier, channel and "
+                f"data), first at t = {_first(times, '{:.6f} s', count)}"
+            )
+        return warnings
 
 
 def check_frames(frames: pd.DataFrame, source: str) -> tuple[pd.DataFrame, list[str]]:
@@ -67,36 +142,9 @@ def check_frames(frames: pd.DataFrame, source: str) -> tuple[pd.DataFrame, list[
     Returns the frames sorted by time (stable) and the warnings. Nothing is dropped: a duplicate
     may be a real retransmission, so it is reported, not removed.
     """
-    warnings: list[str] = []
-    if len(frames) == 0:
-        return frames, warnings
-    t = frames["time_s"].to_numpy()
-    backwards = np.flatnonzero(np.diff(t) < 0) + 1
-    if len(backwards):
-        warnings.append(
-            f"{source}: {len(backwards)} frames with a timestamp earlier than the frame before "
-            f"(non-monotonic), first at frame {_first(backwards + 1)} "
-            f"(t = {_first(t[backwards], '{:.6f} s')}); frames sorted by time"
-        )
-    lengths = frames["data"].map(len).to_numpy()
-    dlc = frames["dlc"].to_numpy()
-    mismatch = np.flatnonzero(lengths != dlc)
-    if len(mismatch):
-        warnings.append(
-            f"{source}: {len(mismatch)} frames whose DLC disagrees with the number of data bytes, "
-            f"first at t = {_first(t[mismatch], '{:.6f} s')} "
-            f"(DLC {dlc[mismatch[0]]}, {lengths[mismatch[0]]} bytes)"
-        )
-    duplicated = frames.duplicated(subset=["time_s", "arbitration_id", "data", "channel"])
-    if duplicated.any():
-        where = np.flatnonzero(duplicated.to_numpy())
-        warnings.append(
-            f"{source}: {len(where)} duplicate frames (same time, identifier, channel and data), "
-            f"first at t = {_first(t[where], '{:.6f} s')}"
-        )
-    if len(backwards):
-        frames = frames.sort_values("time_s", kind="stable", ignore_index=True)
-    return frames, warnings
+    checker = FrameChecker(source)
+    frames = checker.check(frames)
+    return frames, checker.warnings()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -309,38 +357,148 @@ def _trc_kind(line: str) -> str | None:
 
 
 # ----------------------------------------------------------------------------------------------
-# Readers
+# Readers: every CAN log format yields its frames in chunks (a stream); the whole-file readers
+# join the chunks, so both give the same frames and the same warnings.
+
+DEFAULT_CHUNK_FRAMES = 250_000  # frames per chunk when streaming (about 40 MB of frames table)
 
 
-def _messages_to_log(
-    messages: Iterable[Any], source: str, warnings: list[str], metadata: dict | None = None
-) -> TestLog:
-    times, ids, extended, dlcs, datas, channels = [], [], [], [], [], []
-    error_times: list[float] = []
-    remote = 0
-    for msg in messages:
-        if msg.is_error_frame:
-            error_times.append(float(msg.timestamp))
-            continue
-        if msg.is_remote_frame:
-            remote += 1
-            continue
-        times.append(float(msg.timestamp))
-        ids.append(msg.arbitration_id)
-        extended.append(msg.is_extended_id)
-        dlcs.append(msg.dlc)
-        datas.append(bytes(msg.data))
-        channels.append("" if msg.channel is None else msg.channel)
-    frames = frames_table(times, ids, extended, dlcs, datas, channels)
-    if error_times and not any("error frames" in w for w in warnings):
-        warnings.append(
-            f"{source}: {len(error_times)} error frames, at {_first(error_times, '{:.6f} s')}"
+class _Batch:
+    """Frames collected for one chunk (lists, as the parsers append them)."""
+
+    def __init__(self, limit: int | None) -> None:
+        self.limit = limit or 0
+        self.clear()
+
+    def clear(self) -> None:
+        self.times: list[float] = []
+        self.ids: list[int] = []
+        self.extended: list[bool] = []
+        self.dlcs: list[int] = []
+        self.datas: list[bytes] = []
+        self.channels: list[Any] = []
+
+    def due(self, t: float) -> bool:
+        """Full, and ``t`` starts a new timestamp (frames of one time stay in one chunk)."""
+        return bool(self.limit) and len(self.times) >= self.limit and t != self.times[-1]
+
+    def table(self) -> pd.DataFrame:
+        frames = frames_table(
+            self.times, self.ids, self.extended, self.dlcs, self.datas, self.channels
         )
-    if remote:
-        warnings.append(f"{source}: {remote} remote frames (no data) left out")
-    frames, frame_warnings = check_frames(frames, source)
-    warnings.extend(frame_warnings)
-    return TestLog(source=source, can_frames=frames, metadata=metadata or {}, warnings=warnings)
+        self.clear()
+        return frames
+
+
+class CanFrameStream:
+    """A CAN log's frames in chunks of about ``chunk_frames`` frames (None: one chunk).
+
+    Iterate it once for the checked, time-sorted frame tables; afterwards ``warnings`` holds
+    everything met while reading (as for the whole-file reader), ``frames`` the number of frames,
+    ``metadata`` what the format carries, ``largest_chunk_bytes`` the in-memory size of the
+    largest chunk's frames table.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike, strict: bool = False, chunk_frames: int | None = None
+    ) -> None:
+        self.path = Path(path)
+        self.source = str(path)
+        self.strict = strict
+        self.chunk_frames = chunk_frames
+        self.warnings: list[str] = []
+        self.metadata: dict[str, Any] = {}
+        self.frames = 0
+        self.chunks = 0
+        self.largest_chunk_bytes = 0
+        self.last_time: float | None = None  # of the last record read, for damage messages
+        self.error_times: list[float] = []
+        self.remote = 0
+        self._checker = FrameChecker(self.source)
+
+    def _chunks(self) -> Iterator[pd.DataFrame]:
+        return _format_chunks(self)
+
+    def __iter__(self) -> Iterator[pd.DataFrame]:
+        read_warnings: list[str] = []
+        self._read_warnings = read_warnings
+        for frames in self._chunks():
+            if len(frames) == 0:
+                continue
+            frames = self._checker.check(frames)
+            self.frames += len(frames)
+            self.chunks += 1
+            size = int(frames.memory_usage(deep=True).sum())
+            self.largest_chunk_bytes = max(self.largest_chunk_bytes, size)
+            yield frames
+        self.warnings = read_warnings + self._checker.warnings()
+
+    # --- used by the format generators
+    def add_message(self, msg: Any, batch: _Batch) -> pd.DataFrame | None:
+        """One python-can message into ``batch``; a full batch's table is returned."""
+        t = float(msg.timestamp)
+        self.last_time = t
+        if msg.is_error_frame:
+            self.error_times.append(t)
+            return None
+        if msg.is_remote_frame:
+            self.remote += 1
+            return None
+        chunk = batch.table() if batch.due(t) else None
+        batch.times.append(t)
+        batch.ids.append(msg.arbitration_id)
+        batch.extended.append(msg.is_extended_id)
+        batch.dlcs.append(msg.dlc)
+        batch.datas.append(bytes(msg.data))
+        batch.channels.append("" if msg.channel is None else msg.channel)
+        return chunk
+
+    def error_remote_warnings(self, warnings: list[str]) -> list[str]:
+        out = []
+        if self.error_times and not any("error frames" in w for w in warnings):
+            out.append(
+                f"{self.source}: {len(self.error_times)} error frames, at "
+                f"{_first(self.error_times, '{:.6f} s')}"
+            )
+        if self.remote:
+            out.append(f"{self.source}: {self.remote} remote frames (no data) left out")
+        return out
+
+
+def _format_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    suffix = stream.path.suffix.lower()
+    if suffix == ".log":
+        return _candump_chunks(stream)
+    if suffix == ".blf":
+        return _blf_chunks(stream)
+    if suffix == ".asc":
+        return _asc_chunks(stream)
+    if suffix == ".trc":
+        import can
+
+        return _text_chunks(stream, can.TRCReader, _trc_kind)
+    if suffix == ".csv":
+        import can
+
+        return _text_chunks(stream, can.CSVReader, _csv_kind_factory())
+    raise ValueError(f"{stream.path}: not a CAN frame log (.log, .blf, .asc, .trc, .csv)")
+
+
+def _log_of(stream: CanFrameStream) -> TestLog:
+    """The whole-file :class:`TestLog` of a stream (its chunks joined)."""
+    tables = list(stream)
+    if len(tables) == 1:
+        frames = tables[0]
+    elif tables:
+        frames = pd.concat(tables, ignore_index=True)
+    else:
+        frames = frames_table([], [], [], [], [], [])
+    return TestLog(
+        source=stream.source,
+        can_frames=frames,
+        metadata=dict(stream.metadata),
+        warnings=list(stream.warnings),
+    )
 
 
 def truncated_message(path: Path | str, where: str, last_time: float | None) -> str:
@@ -352,73 +510,78 @@ def truncated_message(path: Path | str, where: str, last_time: float | None) -> 
     )
 
 
-def _read_text_with(reader_class, path: Path, kind, strict: bool, **kwargs) -> tuple[list, list]:
+def _text_chunks(
+    stream: CanFrameStream, reader_class, kind, front: Callable[[], list[str]] | None = None
+) -> Iterator[pd.DataFrame]:
+    path, strict = stream.path, stream.strict
     audit = LineAudit(path, kind, strict)
-    messages: list = []
+    batch = _Batch(stream.chunk_frames)
     damage: list[str] = []
     try:
-        reader = reader_class(audit, **kwargs)
+        reader = reader_class(audit)
         try:
             for message in reader:
-                messages.append(message)
+                chunk = stream.add_message(message, batch)
+                if chunk is not None:
+                    yield chunk
         except MalformedLineError:
             raise
         except (ValueError, IndexError, KeyError) as exc:
             # python-can stops at a line it cannot parse: keep the records before it
-            last = float(messages[-1].timestamp) if messages else None
             text = truncated_message(
-                path, f"line {audit.line_number}, byte {audit.offset} ({exc})", last
+                path, f"line {audit.line_number}, byte {audit.offset} ({exc})", stream.last_time
             ).replace("truncated or damaged", "stopped reading: unreadable line")
             if strict:
                 raise MalformedLineError(text) from exc
             damage.append(text)
     finally:
         audit.close()
-    last = float(messages[-1].timestamp) if messages else None
-    return messages, audit.report() + damage + audit.truncation(last)
+    if batch.times:
+        yield batch.table()
+    warnings = (front() if front else []) + audit.report() + damage
+    warnings += audit.truncation(stream.last_time)
+    stream._read_warnings += warnings + stream.error_remote_warnings(warnings)
+
+
+def _asc_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    import can
+
+    classify = AscAudit()
+    return _text_chunks(
+        stream, can.ASCReader, classify, front=lambda: classify.report(stream.source)
+    )
 
 
 def read_asc(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A Vector ASC log; timestamps relative to the start of the measurement."""
-    import can
-
-    path = Path(path)
-    classify = AscAudit()
-    messages, warnings = _read_text_with(can.ASCReader, path, classify, strict)
-    warnings = classify.report(str(path)) + warnings
-    return _messages_to_log(messages, str(path), warnings)
+    return _log_of(CanFrameStream(path, strict))
 
 
 def read_trc(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A PEAK TRC trace (versions 1.0 … 2.1, as python-can reads them)."""
-    import can
-
-    path = Path(path)
-    messages, warnings = _read_text_with(can.TRCReader, path, _trc_kind, strict)
-    return _messages_to_log(messages, str(path), warnings)
+    return _log_of(CanFrameStream(path, strict))
 
 
 def read_can_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """python-can's CSV frame log (``timestamp,arbitration_id,extended,remote,error,dlc,data``)."""
-    import can
-
-    path = Path(path)
-    messages, warnings = _read_text_with(can.CSVReader, path, _csv_kind_factory(), strict)
-    return _messages_to_log(messages, str(path), warnings)
+    return _log_of(CanFrameStream(path, strict))
 
 
 def read_candump(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A candump log: ``-L`` format (``(t) can0 ID#DATA``) or plain ``(t) can0 ID [n] bytes``."""
-    path = Path(path)
-    with open(path, encoding="utf-8", errors="replace") as handle:
+    return _log_of(CanFrameStream(path, strict))
+
+
+def _candump_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    with open(stream.path, encoding="utf-8", errors="replace") as handle:
         for line in handle:
             if line.strip():
                 break
         else:
             line = ""
     if "#" in line:
-        return _read_candump_l(path, strict)
-    return _read_candump_plain(path, strict)
+        return _candump_l_chunks(stream)
+    return _candump_plain_chunks(stream)
 
 
 _CANDUMP_L_FRAME = re.compile(
@@ -428,21 +591,20 @@ _CANDUMP_L_FRAME = re.compile(
 _CAN_ERR_FLAG = 0x20000000
 
 
-def _read_candump_l(path: Path, strict: bool) -> TestLog:
+def _candump_l_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     """candump ``-L`` (``(t) can0 ID#DATA``), parsed line by line into arrays (no per-frame
     python-can objects: about a tenth of the time and memory of python-can's reader). Error
     frames (``CAN_ERR_FLAG`` in the ID) and remote frames (``ID#R``) are counted and left out."""
-    times: list[float] = []
-    ids: list[int] = []
-    extended: list[bool] = []
-    datas: list[bytes] = []
-    channels: list[str] = []
+    path, strict = stream.path, stream.strict
+    batch = _Batch(stream.chunk_frames)
     malformed: list[tuple[int, str]] = []
-    error_times: list[float] = []
+    error_times = stream.error_times
     remote = 0
     cut = None
     match = _CANDUMP_L_FRAME.match
     position = 0
+    last = None
+    channel_names: dict[bytes, str] = {}
     with open(path, "rb") as handle:
         for number, line in enumerate(handle, start=1):
             offset, position = position, position + len(line)
@@ -473,11 +635,21 @@ def _read_candump_l(path: Path, strict: bool) -> TestLog:
                     raise MalformedLineError(f"{path}, line {number}: odd number of data digits")
                 malformed.append((number, "odd number of data digits"))
                 continue
-            times.append(t)
-            ids.append(can_id & 0x1FFFFFFF)
-            extended.append(len(ident) > 3)
-            datas.append(bytes.fromhex(data.decode("ascii")))
-            channels.append(channel.decode("utf-8", "replace"))
+            if batch.due(t):
+                yield batch.table()
+            last = t
+            payload = bytes.fromhex(data.decode("ascii"))
+            batch.times.append(t)
+            batch.ids.append(can_id & 0x1FFFFFFF)
+            batch.extended.append(len(ident) > 3)
+            batch.dlcs.append(len(payload))
+            batch.datas.append(payload)
+            name = channel_names.get(channel)
+            if name is None:
+                name = channel_names[channel] = channel.decode("utf-8", "replace")
+            batch.channels.append(name)
+    if batch.times:
+        yield batch.table()
     warnings: list[str] = []
     if malformed:
         numbers = [n for n, _ in malformed]
@@ -492,19 +664,18 @@ def _read_candump_l(path: Path, strict: bool) -> TestLog:
     if remote:
         warnings.append(f"{path}: {remote} remote frames (no data) left out")
     if cut is not None:
-        warnings.append(truncated_message(path, cut, times[-1] if times else None))
-    dlcs = [len(d) for d in datas]
-    frames = frames_table(times, ids, extended, dlcs, datas, channels)
-    frames, frame_warnings = check_frames(frames, str(path))
-    return TestLog(source=str(path), can_frames=frames, warnings=warnings + frame_warnings)
+        warnings.append(truncated_message(path, cut, last))
+    stream._read_warnings += warnings
 
 
-def _read_candump_plain(path: Path, strict: bool) -> TestLog:
-    times, ids, extended, dlcs, datas, channels = [], [], [], [], [], []
+def _candump_plain_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    path, strict = stream.path, stream.strict
+    batch = _Batch(stream.chunk_frames)
     malformed: list[int] = []
     match = _CANDUMP_PLAIN.match
     cut = None
     position = 0
+    last = None
     with open(path, encoding="utf-8", errors="replace", newline="") as handle:
         for number, line in enumerate(handle, start=1):
             offset, position = position, position + len(line.encode("utf-8", "replace"))
@@ -522,23 +693,27 @@ def _read_candump_plain(path: Path, strict: bool) -> TestLog:
                     )
                 malformed.append(number)
                 continue
-            t, channel, ident, dlc, data = found.groups()
-            times.append(float(t))
-            ids.append(int(ident, 16))
-            extended.append(len(ident) > 3)
-            dlcs.append(int(dlc))
-            datas.append(bytes.fromhex(data))
-            channels.append(channel)
+            stamp, channel, ident, dlc, data = found.groups()
+            t = float(stamp)
+            if batch.due(t):
+                yield batch.table()
+            last = t
+            batch.times.append(t)
+            batch.ids.append(int(ident, 16))
+            batch.extended.append(len(ident) > 3)
+            batch.dlcs.append(int(dlc))
+            batch.datas.append(bytes.fromhex(data))
+            batch.channels.append(channel)
+    if batch.times:
+        yield batch.table()
     warnings = []
     if malformed:
         warnings.append(
             f"{path}: {len(malformed)} malformed lines skipped, first at line {_first(malformed)}"
         )
     if cut is not None:
-        warnings.append(truncated_message(path, cut, times[-1] if times else None))
-    frames = frames_table(times, ids, extended, dlcs, datas, channels)
-    frames, frame_warnings = check_frames(frames, str(path))
-    return TestLog(source=str(path), can_frames=frames, warnings=warnings + frame_warnings)
+        warnings.append(truncated_message(path, cut, last))
+    stream._read_warnings += warnings
 
 
 # ----------------------------------------------------------------------------------------------
@@ -587,46 +762,55 @@ def _blf_structure(path: Path) -> dict[str, Any]:
 
 def read_blf(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A Vector BLF log, with truncation and corruption reported (python-can is silent)."""
+    return _log_of(CanFrameStream(path, strict))
+
+
+def _blf_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     import zlib
 
     import can
 
-    path = Path(path)
+    path = stream.path
     info = _blf_structure(path)
-    warnings: list[str] = []
-    messages: list[Any] = []
+    batch = _Batch(stream.chunk_frames)
+    messages = 0
     reader = can.BLFReader(str(path))
     try:
         for msg in reader:
-            messages.append(msg)
+            messages += 1
+            chunk = stream.add_message(msg, batch)
+            if chunk is not None:
+                yield chunk
     except (zlib.error, can.io.blf.BLFParseError, struct.error) as exc:
         position = reader.file.tell() if not reader.file.closed else info["file_size"]
         index, offset = _container_at(info["containers"], position)
         cut = info["truncated_at"]
         if cut is None or offset < cut:  # a cut-off last container is a truncation, not damage
-            last = f"; last good timestamp {messages[-1].timestamp:.6f} s" if messages else ""
+            last = f"; last good timestamp {stream.last_time:.6f} s" if messages else ""
             raise CorruptFileError(
                 f"{path}: compressed block {index} (log container at byte {offset}) is "
                 f"corrupted: {exc}{last}"
             ) from exc
     finally:
         reader.stop()
+    if batch.times:
+        yield batch.table()
+    warnings: list[str] = []
     declared = info["header_file_size"]
     if info["truncated_at"] is not None or (declared and declared > info["file_size"]):
         cut = info["truncated_at"] if info["truncated_at"] is not None else info["file_size"]
-        last = f"{messages[-1].timestamp:.6f} s" if messages else "none"
+        last = f"{stream.last_time:.6f} s" if messages else "none"
         text = (
             f"{path}: truncated at byte {cut} of {info['file_size']} (header says "
-            f"{declared} bytes, {info['object_count']} objects); read {len(messages)} frames up "
+            f"{declared} bytes, {info['object_count']} objects); read {messages} frames up "
             f"to the cut, last good timestamp {last}"
         )
-        if strict:
+        if stream.strict:
             raise CorruptFileError(text)
         warnings.append(text)
-    log = _messages_to_log(messages, str(path), warnings)
-    if len(log.can_frames):
-        log.metadata["start_time_unix_s"] = float(reader.start_timestamp)
-    return log
+    stream._read_warnings += warnings + stream.error_remote_warnings(warnings)
+    if messages - len(stream.error_times) - stream.remote > 0:
+        stream.metadata["start_time_unix_s"] = float(reader.start_timestamp)
 
 
 def _container_at(containers: list[tuple[int, int, int]], position: int) -> tuple[int, int]:
