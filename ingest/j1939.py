@@ -317,103 +317,135 @@ class TransportMessage:
     data: bytes
 
 
-def reassemble_transport(
-    frames: pd.DataFrame, source: str = ""
-) -> tuple[list[TransportMessage], list[str]]:
-    """Reassemble TP.CM (BAM or RTS/CTS) + TP.DT sessions (J1939-21 §5.10).
+class TransportReassembler:
+    """TP.CM (BAM or RTS/CTS) + TP.DT reassembly (J1939-21 §5.10) over frames fed in chunks.
 
     A session is keyed by (sender, destination). It completes when all announced packets arrived;
     it is reported and dropped when a packet is missing, a new announcement interrupts it or more
     than T1 = 750 ms pass between packets. TP.DT packets without an announcement are counted.
+    Open sessions carry over from one chunk to the next; :meth:`finish` reports what is left.
     """
-    messages: list[TransportMessage] = []
-    warnings: list[str] = []
-    if frames is None or len(frames) == 0:
-        return messages, warnings
-    ident = frames["arbitration_id"].to_numpy(dtype=np.int64)
-    extended = frames["is_extended"].to_numpy(dtype=bool)
-    pgn = pgn_from_id(ident)
-    is_tp = extended & ((pgn == PGN_TP_CM) | (pgn == PGN_TP_DT))
-    if not is_tp.any():
-        return messages, warnings
-    sessions: dict[tuple[int, int], dict[str, Any]] = {}
-    orphan_packets: list[float] = []
-    broken: list[str] = []
-    times = frames["time_s"].to_numpy(dtype=np.float64)
-    datas = frames["data"].to_numpy()
-    for i in np.flatnonzero(is_tp):
-        t, data = float(times[i]), bytes(datas[i])
-        sender, destination = int(ident[i] & 0xFF), int((ident[i] >> 8) & 0xFF)
-        key = (sender, destination)
-        if pgn[i] == PGN_TP_CM:
-            if len(data) < 8:
-                broken.append(f"TP.CM at {t:.6f} s with only {len(data)} data bytes")
+
+    def __init__(self, source: str = "") -> None:
+        self.source = source
+        self.sessions: dict[tuple[int, int], dict[str, Any]] = {}
+        self.orphan_packets = 0
+        self.first_orphan: float | None = None
+        self.broken: list[str] = []
+        self.broken_count = 0
+
+    def _broke(self, text: str) -> None:
+        self.broken_count += 1
+        if len(self.broken) < 10:
+            self.broken.append(text)
+
+    def feed(self, frames: pd.DataFrame) -> list[TransportMessage]:
+        messages: list[TransportMessage] = []
+        if frames is None or len(frames) == 0:
+            return messages
+        ident = frames["arbitration_id"].to_numpy(dtype=np.int64)
+        extended = frames["is_extended"].to_numpy(dtype=bool)
+        pgn = pgn_from_id(ident)
+        is_tp = extended & ((pgn == PGN_TP_CM) | (pgn == PGN_TP_DT))
+        if not is_tp.any():
+            return messages
+        sessions = self.sessions
+        times = frames["time_s"].to_numpy(dtype=np.float64)
+        datas = frames["data"].to_numpy()
+        for i in np.flatnonzero(is_tp):
+            t, data = float(times[i]), bytes(datas[i])
+            sender, destination = int(ident[i] & 0xFF), int((ident[i] >> 8) & 0xFF)
+            key = (sender, destination)
+            if pgn[i] == PGN_TP_CM:
+                if len(data) < 8:
+                    self._broke(f"TP.CM at {t:.6f} s with only {len(data)} data bytes")
+                    continue
+                control = data[0]
+                if control in (32, 16):  # BAM, RTS
+                    if key in sessions:
+                        old = sessions[key]
+                        self._broke(
+                            f"PGN {old['pgn']} from 0x{sender:02X} started at "
+                            f"{old['start']:.6f} s interrupted by a new announcement at "
+                            f"{t:.6f} s ({len(old['packets'])} of {old['count']} packets)"
+                        )
+                    size = data[1] | (data[2] << 8)
+                    sessions[key] = {
+                        "pgn": data[5] | (data[6] << 8) | (data[7] << 16),
+                        "size": size,
+                        "count": data[3],
+                        "packets": {},
+                        "start": t,
+                        "last": t,
+                    }
+                elif control == 255:  # connection abort
+                    sessions.pop((destination, sender), None)
+                    sessions.pop(key, None)
                 continue
-            control = data[0]
-            if control in (32, 16):  # BAM, RTS
-                if key in sessions:
-                    old = sessions[key]
-                    broken.append(
-                        f"PGN {old['pgn']} from 0x{sender:02X} started at {old['start']:.6f} s "
-                        f"interrupted by a new announcement at {t:.6f} s "
-                        f"({len(old['packets'])} of {old['count']} packets)"
+            # TP.DT: sequence number then 7 data bytes
+            session = sessions.get(key)
+            if session is None or t - session["last"] > TP_TIMEOUT_S:
+                if session is not None:
+                    self._broke(
+                        f"PGN {session['pgn']} from 0x{sender:02X} started at "
+                        f"{session['start']:.6f} s timed out (> {TP_TIMEOUT_S} s between "
+                        f"packets) at {t:.6f} s"
                     )
-                size = data[1] | (data[2] << 8)
-                sessions[key] = {
-                    "pgn": data[5] | (data[6] << 8) | (data[7] << 16),
-                    "size": size,
-                    "count": data[3],
-                    "packets": {},
-                    "start": t,
-                    "last": t,
-                }
-            elif control == 255:  # connection abort
-                sessions.pop((destination, sender), None)
-                sessions.pop(key, None)
-            continue
-        # TP.DT: sequence number then 7 data bytes
-        session = sessions.get(key)
-        if session is None or t - session["last"] > TP_TIMEOUT_S:
-            if session is not None:
-                broken.append(
-                    f"PGN {session['pgn']} from 0x{sender:02X} started at {session['start']:.6f} s "
-                    f"timed out (> {TP_TIMEOUT_S} s between packets) at {t:.6f} s"
-                )
-                del sessions[key]
-            orphan_packets.append(t)
-            continue
-        if len(data) < 2:
-            continue
-        session["packets"][data[0]] = data[1:8]
-        session["last"] = t
-        if len(session["packets"]) >= session["count"]:
-            sequence = [session["packets"].get(n) for n in range(1, session["count"] + 1)]
-            del sessions[key]
-            if any(p is None for p in sequence):
-                broken.append(
-                    f"PGN {session['pgn']} from 0x{sender:02X} at {t:.6f} s: packet sequence "
-                    f"numbers {sorted(session['packets'])} do not run 1..{session['count']}"
-                )
+                    del sessions[key]
+                self.orphan_packets += 1
+                if self.first_orphan is None:
+                    self.first_orphan = t
                 continue
-            payload = b"".join(sequence)[: session["size"]]
-            messages.append(TransportMessage(t, session["pgn"], sender, destination, payload))
-    for key, session in sessions.items():
-        broken.append(
-            f"PGN {session['pgn']} from 0x{key[0]:02X} started at {session['start']:.6f} s "
-            f"incomplete at the end of the log ({len(session['packets'])} of "
-            f"{session['count']} packets)"
-        )
-    where = f"{source}: " if source else ""
-    if orphan_packets:
-        warnings.append(
-            f"{where}{len(orphan_packets)} TP.DT packets without a TP.CM announcement ignored, "
-            f"first at {orphan_packets[0]:.6f} s"
-        )
-    for text in broken[:10]:
-        warnings.append(f"{where}transport protocol: {text}")
-    if len(broken) > 10:
-        warnings.append(f"{where}transport protocol: {len(broken) - 10} more broken sessions")
-    return messages, warnings
+            if len(data) < 2:
+                continue
+            session["packets"][data[0]] = data[1:8]
+            session["last"] = t
+            if len(session["packets"]) >= session["count"]:
+                sequence = [session["packets"].get(n) for n in range(1, session["count"] + 1)]
+                del sessions[key]
+                if any(p is None for p in sequence):
+                    self._broke(
+                        f"PGN {session['pgn']} from 0x{sender:02X} at {t:.6f} s: packet "
+                        f"sequence numbers {sorted(session['packets'])} do not run "
+                        f"1..{session['count']}"
+                    )
+                    continue
+                payload = b"".join(sequence)[: session["size"]]
+                messages.append(TransportMessage(t, session["pgn"], sender, destination, payload))
+        return messages
+
+    def finish(self) -> list[str]:
+        """The warnings: orphan packets, broken sessions and those open at the end of the log."""
+        for key, session in self.sessions.items():
+            self._broke(
+                f"PGN {session['pgn']} from 0x{key[0]:02X} started at {session['start']:.6f} s "
+                f"incomplete at the end of the log ({len(session['packets'])} of "
+                f"{session['count']} packets)"
+            )
+        self.sessions = {}
+        where = f"{self.source}: " if self.source else ""
+        warnings = []
+        if self.orphan_packets:
+            warnings.append(
+                f"{where}{self.orphan_packets} TP.DT packets without a TP.CM announcement "
+                f"ignored, first at {self.first_orphan:.6f} s"
+            )
+        for text in self.broken:
+            warnings.append(f"{where}transport protocol: {text}")
+        if self.broken_count > 10:
+            warnings.append(
+                f"{where}transport protocol: {self.broken_count - 10} more broken sessions"
+            )
+        return warnings
+
+
+def reassemble_transport(
+    frames: pd.DataFrame, source: str = ""
+) -> tuple[list[TransportMessage], list[str]]:
+    """Reassemble the TP.CM + TP.DT sessions of a frames table (:class:`TransportReassembler`)."""
+    reassembler = TransportReassembler(source)
+    messages = reassembler.feed(frames)
+    return messages, reassembler.finish()
 
 
 def empty_signals() -> pd.DataFrame:
@@ -429,6 +461,82 @@ def empty_signals() -> pd.DataFrame:
             "source_address": pd.Series(dtype="int64"),
         }
     )
+
+
+class StreamDecoder:
+    """Decodes a log's frames chunk by chunk; transport sessions carry across chunks.
+
+    ``decode(chunk)`` returns the chunk's signals table (as :func:`decode`); :meth:`finish`
+    returns the transport-protocol warnings of the whole log. Chunks that end where the
+    timestamp changes give, joined, exactly the table :func:`decode` gives for the whole file.
+    """
+
+    def __init__(self, dbc: Any = None, source: str = "") -> None:
+        self.db = load_dbc(dbc)
+        self.by_pgn, self.by_standard_id = _message_plans(self.db)
+        self.transport = TransportReassembler(source)
+
+    def decode(self, frames_df: pd.DataFrame) -> pd.DataFrame:
+        if frames_df is None or len(frames_df) == 0:
+            return empty_signals()
+        by_pgn, by_standard_id = self.by_pgn, self.by_standard_id
+        ident = frames_df["arbitration_id"].to_numpy(dtype=np.int64)
+        extended = frames_df["is_extended"].to_numpy(dtype=bool)
+        times = frames_df["time_s"].to_numpy(dtype=np.float64)
+        datas = frames_df["data"].to_numpy()
+        pgn = np.where(extended, pgn_from_id(ident), -1)
+        source_address = np.where(extended, ident & 0xFF, -1)
+
+        pieces: list[_Piece] = []
+        for group_pgn, (message, plans) in by_pgn.items():
+            selected = np.flatnonzero(pgn == group_pgn)
+            if len(selected) == 0:
+                continue
+            pieces += _decode_group(
+                message,
+                plans,
+                times[selected],
+                [bytes(datas[i]) for i in selected],
+                source_address[selected],
+                group_pgn,
+                j1939_codes=True,
+            )
+        for frame_id, (message, plans) in by_standard_id.items():
+            selected = np.flatnonzero(~extended & (ident == frame_id))
+            if len(selected):
+                pieces += _decode_group(
+                    message,
+                    plans,
+                    times[selected],
+                    [bytes(datas[i]) for i in selected],
+                    np.full(len(selected), -1),
+                    -1,
+                    j1939_codes=False,
+                )
+
+        transported = self.transport.feed(frames_df)
+        groups: dict[int, list[TransportMessage]] = {}
+        for item in transported:
+            groups.setdefault(item.pgn, []).append(item)
+        for group_pgn, items in groups.items():
+            if group_pgn not in by_pgn:
+                continue
+            message, plans = by_pgn[group_pgn]
+            pieces += _decode_group(
+                message,
+                plans,
+                np.array([m.time_s for m in items]),
+                [m.data for m in items],
+                np.array([m.source_address for m in items]),
+                group_pgn,
+                j1939_codes=True,
+            )
+        if not pieces:
+            return empty_signals()
+        return _assemble(pieces).loc[:, list(SIGNAL_COLUMNS)]
+
+    def finish(self) -> list[str]:
+        return self.transport.finish()
 
 
 def decode(
@@ -452,66 +560,14 @@ def decode(
     DataFrame ``time_s, pgn, spn, signal, role, value, unit, source_address`` sorted by time;
     ``value`` is NaN where J1939-71 marks a value as not available or in error.
     """
-    db = load_dbc(dbc)
+    decoder = StreamDecoder(dbc, source)
     if frames_df is None or len(frames_df) == 0:
         return empty_signals()
-    by_pgn, by_standard_id = _message_plans(db)
-    ident = frames_df["arbitration_id"].to_numpy(dtype=np.int64)
-    extended = frames_df["is_extended"].to_numpy(dtype=bool)
-    times = frames_df["time_s"].to_numpy(dtype=np.float64)
-    datas = frames_df["data"].to_numpy()
-    pgn = np.where(extended, pgn_from_id(ident), -1)
-    source_address = np.where(extended, ident & 0xFF, -1)
-
-    pieces: list[_Piece] = []
-    for group_pgn, (message, plans) in by_pgn.items():
-        selected = np.flatnonzero(pgn == group_pgn)
-        if len(selected) == 0:
-            continue
-        pieces += _decode_group(
-            message,
-            plans,
-            times[selected],
-            [bytes(datas[i]) for i in selected],
-            source_address[selected],
-            group_pgn,
-            j1939_codes=True,
-        )
-    for frame_id, (message, plans) in by_standard_id.items():
-        selected = np.flatnonzero(~extended & (ident == frame_id))
-        if len(selected):
-            pieces += _decode_group(
-                message,
-                plans,
-                times[selected],
-                [bytes(datas[i]) for i in selected],
-                np.full(len(selected), -1),
-                -1,
-                j1939_codes=False,
-            )
-
-    transported, tp_warnings = reassemble_transport(frames_df, source)
+    signals = decoder.decode(frames_df)
+    tp_warnings = decoder.finish()
     if warnings is not None:
         warnings.extend(tp_warnings)
-    groups: dict[int, list[TransportMessage]] = {}
-    for item in transported:
-        groups.setdefault(item.pgn, []).append(item)
-    for group_pgn, items in groups.items():
-        if group_pgn not in by_pgn:
-            continue
-        message, plans = by_pgn[group_pgn]
-        pieces += _decode_group(
-            message,
-            plans,
-            np.array([m.time_s for m in items]),
-            [m.data for m in items],
-            np.array([m.source_address for m in items]),
-            group_pgn,
-            j1939_codes=True,
-        )
-    if not pieces:
-        return empty_signals()
-    return _assemble(pieces).loc[:, list(SIGNAL_COLUMNS)]
+    return signals
 
 
 def signal_series(

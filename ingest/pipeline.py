@@ -179,13 +179,148 @@ def _resampled(channel, rate: float) -> _Resampled:
     return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
 
 
-def _ranges(signals) -> dict[str, list[float]]:
-    ranges = {}
-    for role, unit in (("engine_speed", "rpm"), ("vehicle_speed", "km/h"), ("pedal", "%")):
-        values = signals.loc[signals["role"] == role, "value"].dropna()
-        if len(values):
-            ranges[f"{role} [{unit}]"] = [float(values.min()), float(values.max())]
-    return ranges
+# SPNs that run detection reads (ingest.runs: engine speed 190, pedal 91, gear 523, shift in
+# process 574, clutch switch 598, clutch slip 522, driveline engaged 560, output shaft speed 191,
+# combination weight 1760); only these rows of a log's signals stay in memory.
+RUN_SPNS = (190, 91, 523, 574, 598, 522, 560, 191, 1760)
+RANGE_ROLES = (("engine_speed", "rpm"), ("vehicle_speed", "km/h"), ("pedal", "%"))
+
+
+def _signals_schema():
+    import pandas as pd
+    import pyarrow as pa
+
+    text = pa.dictionary(pa.int32(), pa.string())
+    template = pd.DataFrame(
+        {
+            "time_s": pd.Series([0.0]),
+            "pgn": pd.Series([0], dtype="int64"),
+            "spn": pd.array([1], dtype="Int64"),
+            "signal": pd.Categorical(["a"]),
+            "role": pd.Categorical(["a"]),
+            "value": pd.Series([0.0]),
+            "unit": pd.Categorical(["a"]),
+            "source_address": pd.Series([0], dtype="int64"),
+            "file": pd.Categorical(["a"]),
+        }
+    )
+    fields = [
+        ("time_s", pa.float64()),
+        ("pgn", pa.int64()),
+        ("spn", pa.int64()),
+        ("signal", text),
+        ("role", text),
+        ("value", pa.float64()),
+        ("unit", text),
+        ("source_address", pa.int64()),
+        ("file", text),
+    ]
+    metadata = pa.Schema.from_pandas(template, preserve_index=False).metadata
+    return pa.schema(fields).with_metadata(metadata)
+
+
+class _SignalSink:
+    """One file's decoded signals, chunk by chunk: appended to a Parquet part file (a hidden
+    temporary next to ``signals.parquet``, joined into it at the end), the rows run detection
+    needs kept in memory, and the value ranges of the summary."""
+
+    def __init__(self, out_dir: Path, file: str, schema) -> None:
+        self.out_dir, self.file, self.schema = out_dir, file, schema
+        self.part: Path | None = None
+        self.writer = None
+        self.rows = 0
+        self.largest_chunk_bytes = 0  # frames + signals of the largest chunk, in memory
+        self.chunks = 1
+        self._run_rows: list[dict[str, np.ndarray]] = []
+        self._ranges: dict[str, list[float]] = {}
+
+    def add(self, signals) -> None:
+        import pandas as pd
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if len(signals) == 0:
+            return
+        self.rows += len(signals)
+        self.largest_chunk_bytes = max(
+            self.largest_chunk_bytes, int(signals.memory_usage(deep=True).sum())
+        )
+        for role, unit in RANGE_ROLES:
+            values = signals["value"].to_numpy()[(signals["role"] == role).to_numpy()]
+            values = values[~np.isnan(values)]
+            if len(values):
+                key = f"{role} [{unit}]"
+                low, high = float(values.min()), float(values.max())
+                old = self._ranges.get(key)
+                self._ranges[key] = (
+                    [low, high]
+                    if old is None
+                    else [
+                        min(old[0], low),
+                        max(old[1], high),
+                    ]
+                )
+        spn = signals["spn"].to_numpy(dtype=np.int64, na_value=-1)
+        value = signals["value"].to_numpy()
+        keep = np.isin(spn, RUN_SPNS) & ~np.isnan(value)
+        self._run_rows.append(
+            {
+                "time_s": signals["time_s"].to_numpy()[keep],
+                "spn": spn[keep],
+                "value": value[keep],
+                "source_address": signals["source_address"].to_numpy()[keep],
+            }
+        )
+        for column in ("signal", "role", "unit"):
+            if not isinstance(signals[column].dtype, pd.CategoricalDtype):
+                signals[column] = signals[column].astype(str).astype("category")
+        file_column = pd.Categorical.from_codes(
+            np.zeros(len(signals), dtype=np.int32), categories=[self.file]
+        )
+        table = pa.Table.from_pandas(
+            signals.assign(file=file_column), schema=self.schema, preserve_index=False
+        )
+        if self.writer is None:
+            from torsion.fileio import temp_name
+
+            # a temporary of signals.parquet: a crashed ingest's part is removed by the next
+            self.part = temp_name(self.out_dir / "signals.parquet")
+            self.writer = pq.ParquetWriter(str(self.part), self.schema)
+        self.writer.write_table(table)
+
+    def run_signals(self):
+        """The rows of :data:`RUN_SPNS` with a value, in time order (what ingest.runs reads)."""
+        import pandas as pd
+
+        columns = {
+            name: np.concatenate([piece[name] for piece in self._run_rows])
+            if self._run_rows
+            else np.empty(0, dtype=np.float64 if name in ("time_s", "value") else np.int64)
+            for name in ("time_s", "spn", "value", "source_address")
+        }
+        t = columns["time_s"]
+        if len(t) > 1 and np.any(np.diff(t) < 0):  # chunks that overlap in time
+            order = np.argsort(t, kind="stable")
+            columns = {name: values[order] for name, values in columns.items()}
+        return pd.DataFrame(columns)
+
+    def ranges(self) -> dict[str, list[float]]:
+        return dict(self._ranges)
+
+    def close(self) -> Path | None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+        return self.part
+
+    def discard(self) -> None:
+        import contextlib
+
+        self.close()
+        if self.part is not None:
+            with contextlib.suppress(OSError):
+                self.part.unlink()
+            self.part = None
 
 
 def ingest_batch(
@@ -195,30 +330,81 @@ def ingest_batch(
     dbc: str | Path | None = None,
     strict: bool = False,
     progress: bool = True,
+    chunk_frames: int | None = None,
 ) -> dict[str, Any]:
     """Ingest every file of ``manifest`` into ``out_dir``; returns the summary (also written).
 
     The folder is a unit of work (:func:`torsion.fileio.results_stage`): a second ingest into it
     is refused while one runs, and a crash leaves it marked incomplete until a re-run.
+
+    CAN frame logs (candump, BLF, ASC, TRC, CAN CSV) are streamed: read, decoded and written to
+    ``signals.parquet`` ``chunk_frames`` frames at a time (default
+    :data:`ingest.canlogs.DEFAULT_CHUNK_FRAMES`), so memory stays bounded by a chunk plus the
+    few signals run detection reads (:data:`RUN_SPNS`).
     """
     from torsion.fileio import results_stage
 
+    from .canlogs import DEFAULT_CHUNK_FRAMES
+
     out_dir = Path(out_dir)
     _check_outputs(manifest, out_dir)
+    chunk = DEFAULT_CHUNK_FRAMES if chunk_frames is None else int(chunk_frames)
+    if chunk < 1:
+        raise IngestError(f"chunk_frames = {chunk_frames}: expected a positive number of frames")
     # a unit of work: locked, journaled, stale runs of an earlier ingest removed, index last
     with results_stage(out_dir, "ingest"):
-        return _ingest_into(manifest, out_dir, dbc, strict, progress)
+        return _ingest_into(manifest, out_dir, dbc, strict, progress, chunk)
+
+
+def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
+    """Read and decode one file into ``sink``: its log (frames not kept), frame count, warnings."""
+    from . import j1939
+    from .readers import is_can_frame_log, read, read_chunks
+    from .types import TestLog
+
+    streamed = (
+        entry.path.suffix.lower() == ".mcap"
+        and entry.path.stat().st_size > manifest.stream_above_mb * 1e6
+    )
+    if not streamed and is_can_frame_log(entry.path):
+        chunks = read_chunks(entry.path, strict=strict, chunk_frames=chunk_frames)
+        decoder = j1939.StreamDecoder(entry.dbc or dbc, source=str(entry.path))
+        for frames in chunks:
+            sink.add(decoder.decode(frames))
+            del frames
+        warnings = list(chunks.warnings) + decoder.finish()
+        sink.largest_chunk_bytes += chunks.largest_chunk_bytes
+        sink.chunks = chunks.chunks
+        log = TestLog(source=str(entry.path), metadata=dict(chunks.metadata), warnings=warnings)
+        return log, chunks.frames, warnings
+    if streamed:
+        from .testlog import read_testlog
+
+        log = read_testlog(entry.path, samples=False)
+    else:
+        log = read(entry.path, strict=strict, channel_names=entry.channels)
+    warnings = list(log.warnings)
+    frames = 0 if log.can_frames is None else len(log.can_frames)
+    if frames:
+        sink.add(
+            j1939.decode(
+                log.can_frames, entry.dbc or dbc, warnings=warnings, source=str(entry.path)
+            )
+        )
+    log.can_frames = None  # decoded: the frames are not needed any more
+    return log, frames, warnings
 
 
 def _ingest_into(
-    manifest: Manifest, out_dir: Path, dbc: str | Path | None, strict: bool, progress: bool
+    manifest: Manifest,
+    out_dir: Path,
+    dbc: str | Path | None,
+    strict: bool,
+    progress: bool,
+    chunk_frames: int,
 ) -> dict[str, Any]:
-    import pandas as pd
-
     from . import j1939
-    from .readers import read
     from .runs import apply_overrides, find_runs, gear_shifts, runs_table
-    from .sampled import write_sampled_csv
 
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
@@ -230,113 +416,86 @@ def _ingest_into(
         "failures": [],
         "warnings": [],
     }
-    signal_tables, all_runs = [], []
+    schema = _signals_schema()
+    parts: list[Path] = []
+    all_runs = []
     used_prefixes: set[str] = set()
     started = time.monotonic()
     total = len(manifest.files)
-    for number, entry in enumerate(manifest.files, start=1):
-        if progress:
-            print(f"[{number}/{total}] {entry.path.name} …", file=sys.stderr, flush=True)
-        try:
-            streamed = (
-                entry.path.suffix.lower() == ".mcap"
-                and entry.path.stat().st_size > manifest.stream_above_mb * 1e6
-            )
-            if streamed:
-                from .testlog import read_testlog
-
-                log = read_testlog(entry.path, samples=False)
-            else:
-                log = read(entry.path, strict=strict, channel_names=entry.channels)
-            warnings = list(log.warnings)
-            signals = j1939.empty_signals()
-            if log.can_frames is not None and len(log.can_frames):
-                signals = j1939.decode(
-                    log.can_frames, entry.dbc or dbc, warnings=warnings, source=str(entry.path)
+    try:
+        for number, entry in enumerate(manifest.files, start=1):
+            if progress:
+                print(f"[{number}/{total}] {entry.path.name} …", file=sys.stderr, flush=True)
+            sink = _SignalSink(out_dir, str(entry.path), schema)
+            try:
+                log, frame_count, warnings = _read_file(
+                    entry, manifest, dbc, strict, chunk_frames, sink
                 )
-            speeds = _speeds(log, manifest, warnings)
-            prefix = _safe_name(entry.path.stem)
-            while prefix in used_prefixes:
-                prefix += f"_{number}"
-            used_prefixes.add(prefix)
-            runs = find_runs(
-                signals,
-                speeds,
-                file=str(entry.path),
-                name_prefix=prefix,
-                gear=entry.gear,
-                load=entry.load or log.metadata.get("load"),
-                throttle=entry.throttle or log.metadata.get("throttle"),
-                gear_ratios=manifest.gear_ratios,
-            )
-            apply_overrides(runs, manifest.overrides)
-            for run in runs:
-                columns = {f"{name} [rpm]": values for name, values in run.speeds_rpm.items()}
-                n = len(next(iter(run.speeds_rpm.values())))
-                # integer sample indices over the rate: exact multiples of the period
-                grid = (round(run.start_s * run.rate_hz) + np.arange(n)) / run.rate_hz
-                write_sampled_csv(out_dir / "runs" / f"{run.name}.csv", grid, columns)
-                # the pulse sensors' teeth travel with the run: tracking refuses orders above
-                # teeth/2 of a channel's own shaft
-                teeth = {
-                    name: int(meta["teeth"])
-                    for name in run.speeds_rpm
-                    if (meta := {**manifest.sensors.get(name, {}), **_sensor_meta(log, name)})
-                    and meta.get("teeth")
-                }
-                if teeth:
-                    sidecar = out_dir / "runs" / f"{run.name}.sensors.json"
-                    _atomic_write(
-                        sidecar,
-                        lambda name, t=teeth: Path(name).write_text(
-                            json.dumps({"teeth": t}, indent=1) + "\n", encoding="utf-8"
-                        ),
+                speeds = _speeds(log, manifest, warnings)
+                prefix = _safe_name(entry.path.stem)
+                while prefix in used_prefixes:
+                    prefix += f"_{number}"
+                used_prefixes.add(prefix)
+                run_signals = sink.run_signals()
+                runs = find_runs(
+                    run_signals,
+                    speeds,
+                    file=str(entry.path),
+                    name_prefix=prefix,
+                    gear=entry.gear,
+                    load=entry.load or log.metadata.get("load"),
+                    throttle=entry.throttle or log.metadata.get("throttle"),
+                    gear_ratios=manifest.gear_ratios,
+                )
+                apply_overrides(runs, manifest.overrides)
+                _write_runs(out_dir, runs, manifest, log)
+                all_runs += runs
+                shifts = gear_shifts(run_signals)
+                del run_signals
+                part = sink.close()
+                if part is not None:
+                    parts.append(part)
+                summary["files"].append(
+                    {
+                        "file": str(entry.path),
+                        "frames": frame_count,
+                        "channels": sorted(log.channels),
+                        "edge_channels": sorted(log.edges),
+                        "speed_channels": sorted(speeds),
+                        "signal_rows": sink.rows,
+                        "runs": [run.name for run in runs],
+                        "gear_shifts": shifts.to_dict(orient="records"),
+                        "ranges": sink.ranges(),
+                        "metadata": log.metadata,
+                        "chunks": {"count": sink.chunks, "largest_bytes": sink.largest_chunk_bytes},
+                        "warnings": warnings,
+                    }
+                )
+                summary["warnings"] += warnings
+                if progress:
+                    print(
+                        f"[{number}/{total}] {entry.path.name}: {len(runs)} runs, "
+                        f"{len(warnings)} warnings ({time.monotonic() - started:.1f} s)",
+                        file=sys.stderr,
+                        flush=True,
                     )
-            all_runs += runs
-            if len(signals):
-                file_column = pd.Categorical.from_codes(
-                    np.zeros(len(signals), dtype=np.int8), categories=[str(entry.path)]
-                )
-                signal_tables.append(signals.assign(file=file_column))
-            shifts = gear_shifts(signals)
-            summary["files"].append(
-                {
-                    "file": str(entry.path),
-                    "frames": 0 if log.can_frames is None else len(log.can_frames),
-                    "channels": sorted(log.channels),
-                    "edge_channels": sorted(log.edges),
-                    "speed_channels": sorted(speeds),
-                    "signal_rows": len(signals),
-                    "runs": [run.name for run in runs],
-                    "gear_shifts": shifts.to_dict(orient="records"),
-                    "ranges": _ranges(signals),
-                    "metadata": log.metadata,
-                    "warnings": warnings,
-                }
-            )
-            summary["warnings"] += warnings
-            if progress:
-                print(
-                    f"[{number}/{total}] {entry.path.name}: {len(runs)} runs, "
-                    f"{len(warnings)} warnings ({time.monotonic() - started:.1f} s)",
-                    file=sys.stderr,
-                    flush=True,
-                )
-        except Exception as exc:  # one bad file never stops the batch
-            if strict and not isinstance(exc, (ValueError, OSError)):
-                raise
-            failure = {"file": str(entry.path), "error": f"{type(exc).__name__}: {exc}"}
-            summary["failures"].append(failure)
-            summary["warnings"].append(f"{entry.path}: not ingested: {exc}")
-            if progress:
-                print(f"[{number}/{total}] {entry.path.name}: FAILED: {exc}", file=sys.stderr)
+            except Exception as exc:  # one bad file never stops the batch
+                sink.discard()
+                if strict and not isinstance(exc, (ValueError, OSError)):
+                    raise
+                failure = {"file": str(entry.path), "error": f"{type(exc).__name__}: {exc}"}
+                summary["failures"].append(failure)
+                summary["warnings"].append(f"{entry.path}: not ingested: {exc}")
+                if progress:
+                    print(f"[{number}/{total}] {entry.path.name}: FAILED: {exc}", file=sys.stderr)
 
-    signals_all = (
-        _concat_signals(signal_tables)
-        if signal_tables
-        else j1939.empty_signals().assign(file=pd.Series(dtype="object"))
-    )
-    _atomic_write(out_dir / "signals.parquet", lambda p: signals_all.to_parquet(p, index=False))
+        _atomic_write(out_dir / "signals.parquet", lambda p: _join_parts(p, parts, schema))
+    finally:
+        import contextlib
+
+        for part in parts:
+            with contextlib.suppress(OSError):
+                part.unlink()
     table = runs_table(all_runs)
     _atomic_write(out_dir / "runs.csv", lambda p: table.to_csv(p, index=False))
     summary["runs"] = len(all_runs)
@@ -354,17 +513,45 @@ def _ingest_into(
     return summary
 
 
-def _concat_signals(tables: list) -> Any:
-    """One signals table of every file's, the text columns kept categorical (a few bytes a row:
-    pandas would turn categoricals of different categories into one string per row)."""
-    import pandas as pd
+def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
+    from .sampled import write_sampled_csv
 
-    for column in ("signal", "role", "unit", "file"):
-        if all(isinstance(t[column].dtype, pd.CategoricalDtype) for t in tables):
-            union = pd.api.types.union_categoricals([t[column] for t in tables]).categories
-            for t in tables:
-                t[column] = t[column].cat.set_categories(union)
-    return pd.concat(tables, ignore_index=True)
+    for run in runs:
+        columns = {f"{name} [rpm]": values for name, values in run.speeds_rpm.items()}
+        n = len(next(iter(run.speeds_rpm.values())))
+        # integer sample indices over the rate: exact multiples of the period
+        grid = (round(run.start_s * run.rate_hz) + np.arange(n)) / run.rate_hz
+        write_sampled_csv(out_dir / "runs" / f"{run.name}.csv", grid, columns)
+        # the pulse sensors' teeth travel with the run: tracking refuses orders above
+        # teeth/2 of a channel's own shaft
+        teeth = {
+            name: int(meta["teeth"])
+            for name in run.speeds_rpm
+            if (meta := {**manifest.sensors.get(name, {}), **_sensor_meta(log, name)})
+            and meta.get("teeth")
+        }
+        if teeth:
+            sidecar = out_dir / "runs" / f"{run.name}.sensors.json"
+            _atomic_write(
+                sidecar,
+                lambda name, t=teeth: Path(name).write_text(
+                    json.dumps({"teeth": t}, indent=1) + "\n", encoding="utf-8"
+                ),
+            )
+
+
+def _join_parts(path: str, parts: list[Path], schema) -> None:
+    """``signals.parquet`` from the files' part files, one row group at a time."""
+    import pyarrow.parquet as pq
+
+    with pq.ParquetWriter(path, schema) as writer:
+        if not parts:
+            writer.write_table(schema.empty_table())
+        for part in parts:
+            source = pq.ParquetFile(str(part))
+            for group in range(source.num_row_groups):
+                writer.write_table(source.read_row_group(group))
+            source.close()
 
 
 def _json_default(value: Any) -> Any:

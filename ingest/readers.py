@@ -6,8 +6,11 @@ problems met while reading are in ``TestLog.warnings``, each naming the file and
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from .errors import CorruptFileError, IngestError, is_damage
 from .types import TestLog
@@ -42,13 +45,23 @@ def read(
     malformed text lines. A file with no readable record is a :class:`CorruptFileError`.
     ``channel_names``: names of the columns of a 2-D ``.npy`` (or of a 1-D edge array).
     """
+    path = Path(path)
+    with _read_errors(path):
+        log = _read(path, strict, channel_names)
+    frames = 0 if log.can_frames is None else len(log.can_frames)
+    _final_checks(path, log.warnings, frames or len(log.channels) or len(log.edges), strict)
+    return log
+
+
+@contextlib.contextmanager
+def _read_errors(path: Path) -> Iterator[None]:
+    """A reader's own exceptions as :class:`CorruptFileError` naming the file."""
     import struct
     import zipfile
     import zlib
 
-    path = Path(path)
     try:
-        log = _read(path, strict, channel_names)
+        yield
     except IngestError:
         raise
     except (zipfile.BadZipFile, zlib.error, struct.error, EOFError, UnicodeDecodeError) as exc:
@@ -57,14 +70,62 @@ def read(
         ) from exc
     except (ValueError, KeyError, IndexError) as exc:
         raise CorruptFileError(f"{path}: not a readable {_kind(path)}: {exc}") from exc
-    damage = [w for w in log.warnings if is_damage(w)]
+
+
+def _final_checks(path: Path, warnings: list[str], records: int, strict: bool) -> None:
+    damage = [w for w in warnings if is_damage(w)]
     if strict and damage:
         raise CorruptFileError(f"{damage[0]} (--strict)")
-    frames = 0 if log.can_frames is None else len(log.can_frames)
-    if not frames and not log.channels and not log.edges:
-        why = f": {log.warnings[0]}" if log.warnings else ""
+    if not records:
+        why = f": {warnings[0]}" if warnings else ""
         raise CorruptFileError(f"{path}: no readable record ({_kind(path)}){why}")
-    return log
+
+
+CAN_FRAME_SUFFIXES = (".log", ".blf", ".asc", ".trc")
+
+
+def is_can_frame_log(path: str | os.PathLike) -> bool:
+    """A CAN frame log that :func:`read_chunks` can stream (candump, BLF, ASC, TRC, CAN CSV)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in CAN_FRAME_SUFFIXES:
+        return True
+    return suffix == ".csv" and path.is_file() and _is_can_csv(path)
+
+
+class FrameChunks:
+    """A CAN frame log read in chunks (:class:`ingest.canlogs.CanFrameStream`), under the rules
+    of :func:`read`: reader exceptions become :class:`CorruptFileError`, and after the last chunk
+    a damaged file under ``strict``, or one without a readable frame, is an error.
+
+    Iterate once; then ``warnings``, ``frames``, ``metadata`` and ``largest_chunk_bytes``.
+    """
+
+    def __init__(self, path: str | os.PathLike, strict: bool, chunk_frames: int | None) -> None:
+        from .canlogs import CanFrameStream
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise IngestError(f"{self.path}: file not found")
+        self.strict = strict
+        self.stream = CanFrameStream(path, strict, chunk_frames)
+
+    def __iter__(self) -> Iterator[Any]:
+        with _read_errors(self.path):
+            yield from self.stream
+        _final_checks(self.path, self.stream.warnings, self.stream.frames, self.strict)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "stream":
+            raise AttributeError(name)
+        return getattr(self.stream, name)
+
+
+def read_chunks(
+    path: str | os.PathLike, *, strict: bool = False, chunk_frames: int | None = None
+) -> FrameChunks:
+    """The frames of a CAN frame log in chunks of about ``chunk_frames`` (see FrameChunks)."""
+    return FrameChunks(path, strict, chunk_frames)
 
 
 def _kind(path: Path) -> str:
