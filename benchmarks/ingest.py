@@ -7,10 +7,12 @@ per-edge Python speed loop, timed on a 0.5 s slice and scaled to the full length
 Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5]``. The issue asks for at most
 0.5 s for the whole run (2.56 M samples).
 
-``--candump-mb N`` (default 40; 0 skips it) also prints the peak memory (maximum resident set
-size, from ``wait4``) of ``torsion ingest`` on a generated candump log of about N MB, with its
-ratio to the file size, against the floor of a process that only imports what ingest imports,
-measured in the same run (issue 15: CAN ingest held about 14x the file size).
+``--candump-mb N`` (default 200; 0 skips it) also prints the peak memory (maximum resident set
+size, from ``wait4``) of a CAN ingest (``ingest_batch``, streamed in ``--chunk-frames`` chunks)
+of a generated candump log of about N MB, with its ratio to the file size and to the largest
+chunk (its frames and signals tables in memory), above the floor of the same ingest of a 3 MB log; the baseline, measured in the same run on a ``--baseline-mb`` log, is the
+same ingest as one whole-file chunk (issue 15: CAN ingest held 14-28x the file size). Issue 15's
+target: under 3x the largest chunk, and a 1 GB candump (``--candump-mb 1000``) within 2 GB.
 """
 
 from __future__ import annotations
@@ -58,10 +60,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--channels", type=int, default=5)
     parser.add_argument("--rate", type=float, default=51200.0)
-    parser.add_argument("--candump-mb", type=float, default=40.0)
+    parser.add_argument("--candump-mb", type=float, default=200.0)
+    parser.add_argument("--chunk-frames", type=int, default=0, help="0: the default chunk")
+    parser.add_argument("--baseline-mb", type=float, default=20.0)
     args = parser.parse_args()
     if args.candump_mb > 0:
-        candump_memory(args.candump_mb)
+        candump_memory(args.candump_mb, args.chunk_frames, args.baseline_mb)
     plan = [(120, 800, 2200), (60, 800, 2200), (60, 200, 700), (40, 70, 250), (40, 70, 250)]
     plan = (plan * (args.channels // len(plan) + 1))[: args.channels]
     signals = [pulse_train(args.rate, args.seconds, *p, seed=i) for i, p in enumerate(plan)]
@@ -102,67 +106,113 @@ def _peak_rss(cmd: list[str]) -> float:
     import os
     import subprocess
 
-    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(child.pid, 0)
     if status:
-        raise SystemExit(f"{' '.join(cmd)} failed ({status})")
+        raise SystemExit(f"{' '.join(cmd)} failed ({status}): {child.stderr.read().decode()}")
     return usage.ru_maxrss * 1024.0
 
 
-def candump_memory(megabytes: float) -> None:
+def write_candump(path: Path, megabytes: float) -> int:
+    """A candump ``-L`` log of about ``megabytes`` MB as a truck's J1939 bus carries it: 1000
+    frames/s, EEC1 (engine speed ramping 700 to 2100 rpm and back every 60 s), EEC2 (pedal),
+    ETC1, CCVS1 at 100 Hz, ETC2 (10th gear) at 10 Hz, the rest proprietary frames the DBC does
+    not know. Returns the number of frames."""
+    lines = int(megabytes * 1e6 / 44)
+    etc2 = bytes([135, 0xFF, 0xFF, 135, 0xFF, 0xFF, 0xFF, 0xFF]).hex().upper()
+    fixed = {
+        1: f"0CF00300#FF{80:02X}FFFFFFFFFFFF",  # EEC2, pedal 32 %
+        2: "0CF00203#FFFFFFFFFFFFFFFF",  # ETC1
+        3: "18FEF100#FF0032FFFFFFFFFF",  # CCVS1, 50 km/h
+    }
+    with open(path, "w") as handle:
+        t0 = 1_600_000_000.0
+        block = 100_000
+        for first in range(0, lines, block):
+            index = first + np.arange(min(block, lines - first))
+            t = t0 + index * 1e-3
+            phase = (index * 1e-3) % 60.0
+            rpm = 700 + 1400 * np.minimum(phase, 60 - phase) / 30
+            raw = (rpm / 0.125).astype(np.int64)
+            out = []
+            for ti, i, r in zip(t.tolist(), index.tolist(), raw.tolist(), strict=True):
+                slot = i % 10
+                if slot == 0:
+                    body = f"0CF00400#FF7D7D{r & 0xFF:02X}{r >> 8:02X}FFFFFF"
+                elif slot in fixed:
+                    body = fixed[slot]
+                elif slot == 9 and i % 100 == 9:
+                    body = f"18F00503#{etc2}"
+                else:
+                    body = f"18FF{slot:02X}21#{(i * 2654435761) & 0xFFFFFFFFFFFFFFFF:016X}"
+                out.append(f"({ti:.6f}) can0 {body}\n")
+            handle.writelines(out)
+    return lines
+
+
+_INGEST = (
+    "import sys, json; from torsion.ingest.manifest import manifest_from_files; "
+    "from torsion.ingest.pipeline import ingest_batch; "
+    "s = ingest_batch(manifest_from_files([sys.argv[1]]), sys.argv[2], progress=False, "
+    "chunk_frames=int(sys.argv[3])); "
+    "open(sys.argv[4], 'w').write(json.dumps(s['files'][0]['chunks']))"
+)
+
+
+def _ingest_peak(log: Path, out: Path, chunk_frames: int) -> tuple[float, float, dict]:
+    import json
+
+    note = out.with_suffix(".json")
+    start = time.perf_counter()
+    peak = _peak_rss(
+        [sys.executable, "-c", _INGEST, str(log), str(out), str(chunk_frames), str(note)]
+    )
+    chunks = json.loads(note.read_text())
+    return peak, time.perf_counter() - start, chunks
+
+
+def candump_memory(megabytes: float, chunk_frames: int, baseline_mb: float) -> None:
     import tempfile
 
+    from torsion.ingest.canlogs import DEFAULT_CHUNK_FRAMES
+
+    chunk_frames = chunk_frames or DEFAULT_CHUNK_FRAMES
     with tempfile.TemporaryDirectory() as folder:
-        log = Path(folder) / "large.log"
-        # candump -L lines at 1 ms, about 44 bytes a line: EEC1 (engine speed ramping 700 to
-        # 2100 rpm and back every 60 s) and ETC2 (10th gear), as a truck's bus carries them
-        lines = int(megabytes * 1e6 / 44)
-        etc2 = bytes([135, 0xFF, 0xFF, 135, 0xFF, 0xFF, 0xFF, 0xFF]).hex().upper()
-        with open(log, "w") as handle:
-            t0 = 1_600_000_000.0
-            block = 100_000
-            for first in range(0, lines, block):
-                index = first + np.arange(min(block, lines - first))
-                t = t0 + index * 1e-3
-                phase = (index * 1e-3) % 60.0
-                rpm = 700 + 1400 * np.minimum(phase, 60 - phase) / 30
-                raw = (rpm / 0.125).astype(np.int64)
-                handle.writelines(
-                    f"({ti:.6f}) can0 0CF00400#FF7D7D{r & 0xFF:02X}{r >> 8:02X}FFFFFF\n"
-                    if i % 2
-                    else f"({ti:.6f}) can0 18F00503#{etc2}\n"
-                    for ti, i, r in zip(t, index, raw, strict=True)
-                )
+        folder = Path(folder)
+        # the floor: the same ingest of a 72 s log holding one run (imports, DBC, the run
+        # detection's and CSV writer's fixed costs)
+        tiny = folder / "tiny.log"
+        write_candump(tiny, 3.2)
+        floor, _, _ = _ingest_peak(tiny, folder / "tiny", chunk_frames)
+        small = folder / "small.log"
+        small_frames = write_candump(small, baseline_mb)
+        small_size = small.stat().st_size
+        whole, whole_s, _ = _ingest_peak(small, folder / "whole", 10**12)
+        chunked_small, _, _ = _ingest_peak(small, folder / "chunked_small", chunk_frames)
+
+        log = folder / "large.log"
+        frames = write_candump(log, megabytes)
         size = log.stat().st_size
-        python = sys.executable
-        floor = _peak_rss(
-            [
-                python,
-                "-c",
-                "import pandas, can, cantools, torsion.ingest.pipeline, "
-                "torsion.ingest.j1939, torsion.ingest.canlogs",
-            ]
-        )
-        start = time.perf_counter()
-        peak = _peak_rss(
-            [
-                python,
-                "-m",
-                "torsion.cli.main",
-                "ingest",
-                str(log),
-                "--out",
-                str(Path(folder) / "out"),
-                "--quiet",
-            ]
-        )
-        seconds = time.perf_counter() - start
-    print(f"candump ingest: {size / 1e6:.1f} MB file, {lines:,} frames, {seconds:.1f} s")
+        peak, seconds, chunks = _ingest_peak(log, folder / "out", chunk_frames)
+    largest = chunks["largest_bytes"]
     print(
-        f"  peak memory {peak / 1e6:.0f} MB = {peak / size:.1f}x the file size; above the "
-        f"import floor ({floor / 1e6:.0f} MB): {(peak - floor) / 1e6:.0f} MB = "
-        f"{(peak - floor) / size:.1f}x the file size"
+        f"candump ingest, streamed in chunks of {chunk_frames:,} frames: {size / 1e6:.0f} MB "
+        f"file, {frames:,} frames, {chunks['count']} chunks, {seconds:.1f} s"
     )
+    print(
+        f"  peak memory {peak / 1e6:.0f} MB = {peak / size:.2f}x the file size; above the floor "
+        f"(the same ingest of a 3 MB log: {floor / 1e6:.0f} MB): {(peak - floor) / 1e6:.0f} MB = "
+        f"{(peak - floor) / size:.2f}x the file size, {(peak - floor) / largest:.2f}x the largest "
+        f"chunk ({largest / 1e6:.0f} MB of frames + signals in memory; target < 3x)"
+    )
+    print(
+        f"  baseline, the same ingest as one whole-file chunk on a {small_size / 1e6:.0f} MB log "
+        f"({small_frames:,} frames, {whole_s:.1f} s): peak {whole / 1e6:.0f} MB, above the floor "
+        f"{(whole - floor) / small_size:.1f}x the file size (streamed: "
+        f"{(chunked_small - floor) / small_size:.1f}x)"
+    )
+    if megabytes >= 1000:
+        print(f"  1 GB candump within 2 GB: {'met' if peak <= 2e9 else 'NOT met'}")
 
 
 if __name__ == "__main__":

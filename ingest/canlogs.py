@@ -55,6 +55,18 @@ def frames_table(
     )
 
 
+def frames_bytes(frames: pd.DataFrame) -> int:
+    """Memory held by a frames table: its arrays, each frame's ``bytes`` object, and each
+    distinct channel name once (pandas' deep count would count a shared name per row)."""
+    import sys
+
+    size = int(frames.memory_usage(index=False, deep=False).sum())
+    data = frames["data"].to_numpy()
+    size += sum(map(sys.getsizeof, data))
+    channels = {id(c): c for c in frames["channel"].to_numpy()}
+    return size + sum(map(sys.getsizeof, channels.values()))
+
+
 def _first(values: Iterable[Any], fmt: str = "{}", count: int | None = None) -> str:
     values = list(values)
     count = len(values) if count is None else count
@@ -422,36 +434,36 @@ class CanFrameStream:
     def __iter__(self) -> Iterator[pd.DataFrame]:
         read_warnings: list[str] = []
         self._read_warnings = read_warnings
-        for frames in self._chunks():
-            if len(frames) == 0:
+        for raw in self._chunks():
+            if len(raw) == 0:
                 continue
-            frames = self._checker.check(frames)
+            frames = self._checker.check(raw)
+            del raw
             self.frames += len(frames)
             self.chunks += 1
-            size = int(frames.memory_usage(deep=True).sum())
-            self.largest_chunk_bytes = max(self.largest_chunk_bytes, size)
-            yield frames
+            self.largest_chunk_bytes = max(self.largest_chunk_bytes, frames_bytes(frames))
+            handed = [frames]
+            del frames
+            yield handed.pop()  # no reference kept here: the consumer may free the chunk
         self.warnings = read_warnings + self._checker.warnings()
 
     # --- used by the format generators
-    def add_message(self, msg: Any, batch: _Batch) -> pd.DataFrame | None:
-        """One python-can message into ``batch``; a full batch's table is returned."""
+    def add_message(self, msg: Any, batch: _Batch) -> None:
+        """One python-can message into ``batch`` (take a due batch's table before)."""
         t = float(msg.timestamp)
         self.last_time = t
         if msg.is_error_frame:
             self.error_times.append(t)
-            return None
+            return
         if msg.is_remote_frame:
             self.remote += 1
-            return None
-        chunk = batch.table() if batch.due(t) else None
+            return
         batch.times.append(t)
         batch.ids.append(msg.arbitration_id)
         batch.extended.append(msg.is_extended_id)
         batch.dlcs.append(msg.dlc)
         batch.datas.append(bytes(msg.data))
         batch.channels.append("" if msg.channel is None else msg.channel)
-        return chunk
 
     def error_remote_warnings(self, warnings: list[str]) -> list[str]:
         out = []
@@ -521,9 +533,9 @@ def _text_chunks(
         reader = reader_class(audit)
         try:
             for message in reader:
-                chunk = stream.add_message(message, batch)
-                if chunk is not None:
-                    yield chunk
+                if batch.due(float(message.timestamp)):
+                    yield batch.table()
+                stream.add_message(message, batch)
         except MalformedLineError:
             raise
         except (ValueError, IndexError, KeyError) as exc:
@@ -778,9 +790,9 @@ def _blf_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     try:
         for msg in reader:
             messages += 1
-            chunk = stream.add_message(msg, batch)
-            if chunk is not None:
-                yield chunk
+            if batch.due(float(msg.timestamp)):
+                yield batch.table()
+            stream.add_message(msg, batch)
     except (zlib.error, can.io.blf.BLFParseError, struct.error) as exc:
         position = reader.file.tell() if not reader.file.closed else info["file_size"]
         index, offset = _container_at(info["containers"], position)

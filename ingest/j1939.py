@@ -255,9 +255,10 @@ def _assemble(pieces: list[_Piece]) -> pd.DataFrame:
     order = np.argsort(np.concatenate([p.time_s for p in pieces]), kind="stable")
 
     def numbers(name: str, dtype) -> np.ndarray:
-        return np.concatenate(
+        joined = np.concatenate(
             [np.broadcast_to(getattr(p, name), n) for p, n in zip(pieces, sizes, strict=True)]
-        ).astype(dtype)[order]
+        )
+        return joined.astype(dtype, copy=False)[order]
 
     def text(name: str) -> pd.Categorical:
         words = [getattr(p, name) for p in pieces]
@@ -279,7 +280,8 @@ def _assemble(pieces: list[_Piece]) -> pd.DataFrame:
             "value": numbers("value", np.float64),
             "unit": text("unit"),
             "source_address": numbers("source_address", np.int64),
-        }
+        },
+        copy=False,
     )
 
 
@@ -533,7 +535,7 @@ class StreamDecoder:
             )
         if not pieces:
             return empty_signals()
-        return _assemble(pieces).loc[:, list(SIGNAL_COLUMNS)]
+        return _assemble(pieces)  # columns in SIGNAL_COLUMNS order, built without a copy
 
     def finish(self) -> list[str]:
         return self.transport.finish()

@@ -183,6 +183,7 @@ def _resampled(channel, rate: float) -> _Resampled:
 # process 574, clutch switch 598, clutch slip 522, driveline engaged 560, output shaft speed 191,
 # combination weight 1760); only these rows of a log's signals stay in memory.
 RUN_SPNS = (190, 91, 523, 574, 598, 522, 560, 191, 1760)
+SLICE_ROWS = 65_536  # smallest Parquet row group written
 RANGE_ROLES = (("engine_speed", "rpm"), ("vehicle_speed", "km/h"), ("pedal", "%"))
 
 
@@ -277,16 +278,20 @@ class _SignalSink:
         file_column = pd.Categorical.from_codes(
             np.zeros(len(signals), dtype=np.int32), categories=[self.file]
         )
-        table = pa.Table.from_pandas(
-            signals.assign(file=file_column), schema=self.schema, preserve_index=False
-        )
+        signals = signals.assign(file=file_column)
         if self.writer is None:
             from torsion.fileio import temp_name
 
             # a temporary of signals.parquet: a crashed ingest's part is removed by the next
             self.part = temp_name(self.out_dir / "signals.parquet")
             self.writer = pq.ParquetWriter(str(self.part), self.schema)
-        self.writer.write_table(table)
+        # converted and written a quarter at a time: Arrow's copy stays a fraction of a chunk
+        step = max(SLICE_ROWS, -(-len(signals) // 4))
+        for first in range(0, len(signals), step):
+            piece = signals.iloc[first : first + step]
+            table = pa.Table.from_pandas(piece, schema=self.schema, preserve_index=False)
+            self.writer.write_table(table)
+            del table, piece
 
     def run_signals(self):
         """The rows of :data:`RUN_SPNS` with a value, in time order (what ingest.runs reads)."""
@@ -370,8 +375,10 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
         chunks = read_chunks(entry.path, strict=strict, chunk_frames=chunk_frames)
         decoder = j1939.StreamDecoder(entry.dbc or dbc, source=str(entry.path))
         for frames in chunks:
-            sink.add(decoder.decode(frames))
-            del frames
+            signals = decoder.decode(frames)
+            del frames  # freed before the signals are converted and written
+            sink.add(signals)
+            del signals
         warnings = list(chunks.warnings) + decoder.finish()
         sink.largest_chunk_bytes += chunks.largest_chunk_bytes
         sink.chunks = chunks.chunks
