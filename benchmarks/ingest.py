@@ -10,9 +10,10 @@ Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5]``. The issue as
 ``--candump-mb N`` (default 200; 0 skips it) also prints the peak memory (maximum resident set
 size, from ``wait4``) of a CAN ingest (``ingest_batch``, streamed in ``--chunk-frames`` chunks)
 of a generated candump log of about N MB, with its ratio to the file size and to the largest
-chunk (its frames and signals tables in memory), above the floor of the same ingest of a 3 MB log; the baseline, measured in the same run on a ``--baseline-mb`` log, is the
-same ingest as one whole-file chunk (issue 15: CAN ingest held 14-28x the file size). Issue 15's
-target: under 3x the largest chunk, and a 1 GB candump (``--candump-mb 1000``) within 2 GB.
+chunk (its frames and signals tables in memory), above the floor of the same ingest of a 3 MB
+log; the baseline, measured in the same run on a ``--baseline-mb`` log, is the same ingest as
+one whole-file chunk (issue 15: CAN ingest held 14-28x the file size). Issue 15's target: under
+3x the largest chunk, and a 1 GB candump (``--candump-mb 1000``) within 2 GB.
 """
 
 from __future__ import annotations
