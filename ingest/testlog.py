@@ -413,11 +413,13 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
                 except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
+                    last = f"{last_time[0]:.6f} s" if np.isfinite(last_time[0]) else "none"
                     warnings.append(
                         f"{path}: compressed chunk {chunk_number} at byte {offset} (messages "
                         f"{record.message_start_time / 1e9:.6f} s to "
                         f"{record.message_end_time / 1e9:.6f} s) is corrupted ({exc}); its "
-                        "messages are left out, the other chunks are read"
+                        "messages are left out, the other chunks are read; last good timestamp "
+                        f"before it {last}"
                     )
                     offset = end
                     continue

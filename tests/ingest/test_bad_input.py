@@ -240,13 +240,17 @@ def test_mcap_corrupted_chunk_names_chunk(tmp_path):
     broken.write_bytes(bytes(data))
     # issue 15 pt 4: one bad chunk loses that chunk, not the file
     back = ingest.read(broken)
-    assert any(re.search(r"chunk \d+ at byte \d+ .* corrupted", w) for w in back.warnings)
+    warning = next(w for w in back.warnings if re.search(r"chunk \d+ at byte \d+ .* corrupted", w))
     original = log.can_frames.data.tolist()
     got = back.can_frames.data.tolist()
     assert 0 < len(got) < len(original)
     # what was read is the original with one contiguous block (the chunk) left out
     k = next((i for i, (a, b) in enumerate(zip(got, original, strict=False)) if a != b), len(got))
     assert got[k:] == original[k + len(original) - len(got) :]
+    # the last good timestamp is the last frame before the lost chunk (MCAP log times in ns)
+    before = back.can_frames.time_s.iloc[k - 1]
+    last = float(warning.split("last good timestamp before it ")[1].split(" s")[0])
+    assert last == pytest.approx(before, abs=1e-6)
     with pytest.raises(CorruptFileError, match=r"chunk \d+ at byte \d+"):
         ingest.read(broken, strict=True)
 
