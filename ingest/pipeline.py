@@ -103,7 +103,7 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
-                        iter_channel_chunks(source, name),
+                        _whole_start(iter_channel_chunks(source, name)),
                         int(meta["teeth"]),
                         out_rate_hz=rate,
                         **options,
@@ -120,6 +120,47 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+def _whole_start(pieces):
+    """Pieces of a pulse channel with the first one at least ``INIT_SAMPLES`` long.
+
+    The envelope-following edge detector takes its centre, amplitude and tooth period from the
+    first ``INIT_SAMPLES`` samples; fed a shorter first piece (an MCAP written in small messages)
+    it starts elsewhere than on the whole channel, and the streamed speed then differed from the
+    in-memory one by up to 8 rpm (issue 15). Later pieces pass unchanged: the detector carries
+    its state across them exactly.
+    """
+    from .speed import INIT_SAMPLES
+    from .types import SampledChannel
+
+    head: list = []
+    count = 0
+    for piece in pieces:
+        if count >= INIT_SAMPLES:
+            yield piece
+            continue
+        head.append(piece)
+        count += len(piece.data)
+        if count >= INIT_SAMPLES:
+            yield _joined(head, SampledChannel)
+    if head and count < INIT_SAMPLES:
+        yield _joined(head, SampledChannel)
+
+
+def _joined(pieces: list, kind):
+    first = pieces[0]
+    if len(pieces) == 1:
+        return first
+    data = np.concatenate([p.data for p in pieces])
+    return kind(
+        name=first.name,
+        unit=first.unit,
+        start_s=first.start_s,
+        rate_hz=first.rate_hz,
+        data=data,
+        meta=first.meta,
+    )
 
 
 ENGINE_PLACES = ("flywheel", "engine", "engine_speed")

@@ -54,3 +54,36 @@ def test_streamed_ingest_equals_the_in_memory_ingest(tmp_path):
     for column in range(1, whole.shape[1]):
         difference = np.sqrt(np.nanmean((streamed[:, column] - whole[:, column]) ** 2))
         assert difference < 1e-3 * np.nanmean(whole[:, column])
+
+
+def _runs(folder: Path) -> list[np.ndarray]:
+    return [np.loadtxt(p, delimiter=",", skiprows=1) for p in sorted(folder.glob("runs/*.csv"))]
+
+
+@pytest.mark.parametrize("message_samples", [3000, 65536])
+def test_streamed_and_in_memory_mcap_agree_within_0_01_rpm(tmp_path, monkeypatch, message_samples):
+    """Issue 15: the same MCAP ingested streamed and in memory gave speeds up to several rpm
+    apart. The cause: the envelope-following edge detector takes its start values (centre,
+    amplitude, tooth period) from the first 8192 samples it is fed; an MCAP written in messages
+    shorter than that (3000 samples here) started the streamed detector on one message only.
+    The second method is the in-memory ingest of the same file."""
+    if not SAMPLE.is_file():
+        pytest.skip(f"sample log {SAMPLE} not present")
+    import torsion.ingest.testlog as testlog
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+
+    log = read_testlog(SAMPLE)
+    monkeypatch.setattr(testlog, "CHUNK_SAMPLES", message_samples)
+    small = testlog.write_testlog(tmp_path / "small_messages.mcap", log)
+    manifest = tmp_path / "m.toml"
+    results = {}
+    for limit in (0.0, 1e6):
+        text = _manifest(tmp_path, limit).read_text().replace(str(SAMPLE), str(small))
+        manifest.write_text(text)
+        ingest_batch(load_manifest(manifest), tmp_path / f"out_{limit:g}", progress=False)
+        results[limit] = _runs(tmp_path / f"out_{limit:g}")
+    assert len(results[0.0]) == len(results[1e6]) == 1
+    streamed, whole = results[0.0][0], results[1e6][0]
+    assert streamed.shape == whole.shape
+    assert np.nanmax(np.abs(streamed - whole)) <= 0.01
