@@ -124,6 +124,7 @@ class SimulationResult:
         return {p: self.place(p) for p in wanted if p in self.places}
 
 
+ENERGY_TOLERANCE = 0.05  # relative energy residual beyond which a run is unstable
 _STATUS = {1: "end speed reached", 2: "end time reached"}
 
 
@@ -558,11 +559,12 @@ class Simulator:
         angle_dt = 1.0 / angle_rate_hz
         rows = np.zeros((max(16, math.ceil(chunk_s / out_dt)), n + k.ROW_EXTRA))
         angles = np.zeros((len(angle_idx), max(16, math.ceil(chunk_s / angle_dt))))
+        ratios = self._speed_ratios()
         limit = (
             10.0
             * max(scenario.end_rpm, scenario.start_rpm)
             * RPM
-            * max(1.0, np.max(np.abs(self._speed_ratios())))
+            * max(1.0, np.max(np.abs(ratios)))
         )
         y, carry, ints, scratch = k.new_state(y0)
         net = c.kernel_net()
@@ -621,6 +623,11 @@ class Simulator:
                     )
                     if n_rows:
                         last = chunk.rows[-1:]
+                if ints[k.STATUS] != k.DIVERGED:
+                    # an unstable run can reach the end speed before the kernel's speed limit
+                    # (issue 15): the energy balance tells, and nothing unphysical is handed on
+                    self._check_physical(y0, y, float(carry[3 * len(y) + k.T_RIGHT]), ratios)
+                if n_rows or n_angles:
                     sink(chunk)
                 if ints[k.STATUS] != k.RUNNING:
                     break
@@ -645,6 +652,48 @@ class Simulator:
             creep,
             torque0,
             angle_rate_hz,
+        )
+
+    def _check_physical(self, y0: np.ndarray, y: np.ndarray, t: float, ratios) -> None:
+        """Stop a run whose energy balance fails: the integration is unstable.
+
+        Engine work must equal the change of kinetic and potential energy plus what the
+        elements dissipated (a stable run: a relative residual of 1e-5 or less). Beyond
+        :data:`ENERGY_TOLERANCE` of the largest of these terms the run is unstable; the error
+        names the time and the inertia moving most against the rigid-body motion (kinetic
+        energy of its deviation), with the elements attached to it.
+        """
+        c = self.compiled
+        n, nt = len(c.inertia), len(c.tyre_idx)
+        energy = dict(zip(ENERGY_NAMES, (float(e) for e in y[2 * n + nt + 2 :]), strict=True))
+        balance = self.energy_balance(y0, y, energy)
+        terms = [
+            float(balance[key])
+            for key in ("engine_work_j", "kinetic_change_j", "potential_change_j", "dissipated_j")
+        ]
+        scale = max(abs(v) for v in terms)
+        residual = float(balance["residual_j"])
+        speeds = y[n : 2 * n]
+        if math.isfinite(residual) and np.all(np.isfinite(speeds)):
+            if abs(residual) <= ENERGY_TOLERANCE * scale or scale == 0.0:
+                return
+        inertia = np.asarray(c.inertia, dtype=np.float64)
+        r = np.asarray(ratios, dtype=np.float64)
+        finite = np.where(np.isfinite(speeds), speeds, 0.0)
+        rigid = float(np.sum(inertia * r * finite) / np.sum(inertia * r * r))
+        deviation = 0.5 * inertia * (finite - r * rigid) ** 2
+        deviation[~np.isfinite(speeds)] = np.inf
+        where = int(np.argmax(deviation))
+        elements = ", ".join(c.element_of_state.get(where, [])) or "?"
+        body = self.net.inertias[where]
+        share = abs(residual) / scale if scale else math.inf
+        raise SimulationError(
+            f"the simulation became unstable at t = {t:.6f} s: the energy balance fails by "
+            f"{100 * share:.3g} % (engine work {terms[0]:.4g} J against kinetic + potential + "
+            f"dissipated {terms[1] + terms[2] + terms[3]:.4g} J); {body.name} ({body.label}) "
+            f"moves most against the rest of the driveline, at {speeds[where] / RPM:.0f} rpm; "
+            f"elements attached: {elements}. Reduce the step (now {self.step_s:.3g} s) or "
+            "check their parameters."
         )
 
     def _diverged(self, y_last: np.ndarray, t_last: float, limit: float) -> None:

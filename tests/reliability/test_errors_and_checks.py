@@ -71,6 +71,49 @@ def test_a_diverged_simulation_is_one_line_naming_time_and_element(tmp_path):
     assert not out.exists()
 
 
+def test_an_unstable_run_is_not_end_speed_reached(tmp_path):
+    """Issue 15 pt 7: a crank stiffness of 1e9 N m/rad with a 40 us step puts the J1-J2 mode
+    (omega = sqrt(k (1/J1 + 1/J2)) = 7.7e4 rad/s, h omega = 3.1 > RK4's 2.83) beyond the RK4
+    stability limit; the oscillation carried the engine past the end speed within 1 ms, and
+    the run was reported as "end speed reached". The energy balance (engine work = kinetic +
+    potential + dissipated) fails, so it stops with the time and the element."""
+    out = tmp_path / "x.csv"
+    argv = [
+        "simulate",
+        "--set",
+        "engine.crank_stiffness_front=1e9 N*m/rad",
+        "--step",
+        "4e-5",
+        "--rate",
+        "1000",
+        "--end-time",
+        "1",
+        "--out",
+        out,
+    ]
+    code, _, err = run_cli(argv)
+    line = assert_clean_failure(code, err)
+    assert "became unstable at t = " in line
+    t = float(line.split("at t = ")[1].split(" s")[0])
+    assert t < 0.01  # within the first milliseconds, not at the end of a run-up
+    assert "J1" in line and "k2" in line  # the crank section and its spring
+    assert not out.exists()
+
+
+def test_a_stable_run_passes_the_energy_check():
+    """The same stiffness with a 35 us step (h omega = 2.7, inside RK4's limit) is stable: its
+    energy residual stays below 1e-6 of the engine work and the run ends normally."""
+    from torsion.model.nonlinear import Scenario, Simulator
+    from torsion.model.params import ParameterSet
+
+    stiff = ParameterSet.preset().with_values(
+        {"engine.crank_stiffness_front": "1e9 N*m/rad"}, "test"
+    )
+    result = Simulator(stiff, 10, step_s=3.5e-5).run(Scenario(end_time_s=0.3))
+    assert result.status == "end time reached"
+    assert abs(result.energy_balance["relative_residual"]) < 1e-6
+
+
 @pytest.mark.parametrize(
     ("body", "expected"),
     [
