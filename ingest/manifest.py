@@ -325,11 +325,11 @@ def load_manifest(path: str | Path) -> Manifest:
         load = check_load(entry.get("load", campaign.get("load")), where)
         files.append(
             FileEntry(
-                path=(base / entry["path"]).resolve(),
+                path=base / entry["path"],  # as given (symlinks kept): issue 14 item 8
                 gear=gear,
                 load=load,
                 throttle=_check_throttle(entry.get("throttle", campaign.get("throttle")), where),
-                dbc=(base / entry["dbc"]).resolve() if "dbc" in entry else None,
+                dbc=base / entry["dbc"] if "dbc" in entry else None,
                 channels=channels,
             )
         )
@@ -371,7 +371,7 @@ def load_manifest(path: str | Path) -> Manifest:
         sensors=sensors,
         overrides=overrides,
         campaign={k: v for k, v in campaign.items() if k != "gear_ratios"},
-        dbc=(base / campaign["dbc"]).resolve() if "dbc" in campaign else None,
+        dbc=base / campaign["dbc"] if "dbc" in campaign else None,
         speed_rate_hz=float(rate),
         gear_ratios=gear_ratios,
     )
@@ -379,4 +379,4 @@ def load_manifest(path: str | Path) -> Manifest:
 
 def manifest_from_files(paths: list[str | Path]) -> Manifest:
     """A manifest for plain files given on the command line (no sensors, no overrides)."""
-    return Manifest(source=None, files=[FileEntry(path=Path(p).resolve()) for p in paths])
+    return Manifest(source=None, files=[FileEntry(path=Path(p)) for p in paths])
