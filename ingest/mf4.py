@@ -8,8 +8,12 @@ are checked here:
   while recording) is walked record by record: a record cut by the end of the file is a truncation
   (reported with the byte offset and the last good timestamp), an unknown record ID in the middle
   is corruption (an error naming the byte offset);
-- compressed (DZ) blocks are inflated once: a corrupted one is an error naming the block and its
-  offset; a block that runs past the end of the file is a truncation.
+- compressed (DZ) blocks are inflated once; a block that runs past the end of the file is a
+  truncation. A corrupted one (zlib error, wrong inflated size) in a sorted data group loses that
+  block only: asammdf reads a copy of the file in which the block holds zeros, and its records
+  are left out, with a warning naming the block, its byte offset and the last good timestamp
+  before it (an error under ``strict``). In an unsorted group the record boundaries after a
+  corrupted block are unknown: an error naming the block.
 """
 
 from __future__ import annotations
@@ -64,8 +68,22 @@ def _data_block_addresses(handle, address: int, size: int) -> list[int]:
     return blocks
 
 
-def check_mf4(path: Path, mdf: Any) -> tuple[list[str], int | None]:
-    """Check an MF4 file's data blocks; returns warnings and the byte offset of a truncation."""
+class DamagedBlock:
+    """A corrupted compressed data block of a sorted data group: which records it held."""
+
+    def __init__(self, number, address, group_address, first_record, records, original_size,
+                 zip_size, reason):  # fmt: skip
+        self.number, self.address, self.group_address = number, address, group_address
+        self.first_record, self.records = first_record, records
+        self.original_size, self.zip_size, self.reason = original_size, zip_size, reason
+
+
+def check_mf4(path: Path, mdf: Any, damaged: list[DamagedBlock] | None = None):
+    """Check an MF4 file's data blocks; returns warnings and the byte offset of a truncation.
+
+    Corrupted compressed blocks of sorted data groups are appended to ``damaged`` (when given)
+    rather than raised.
+    """
     size = path.stat().st_size
     warnings: list[str] = []
     truncated_at = None
@@ -78,6 +96,12 @@ def check_mf4(path: Path, mdf: Any) -> tuple[list[str], int | None]:
     with open(path, "rb") as handle:
         for address, (id_length, channel_groups) in groups.items():
             blocks = _data_block_addresses(handle, address, size)
+            record_size = None
+            if id_length == 0 and len(channel_groups) == 1:  # sorted: fixed-size records
+                cg = next(iter(channel_groups.values()))
+                if not cg.flags & 1:
+                    record_size = cg.samples_byte_nr + cg.invalidation_bytes_nr
+            data_offset = 0  # bytes of the group's records before this block
             for number, block in enumerate(blocks, start=1):
                 kind, length, _ = _block_header(handle, block)
                 if not kind:
@@ -91,19 +115,45 @@ def check_mf4(path: Path, mdf: Any) -> tuple[list[str], int | None]:
                         truncated_at = block if truncated_at is None else min(truncated_at, block)
                         continue
                     compressed = handle.read(zip_size)
+                    reason = None
                     try:
                         inflated = zlib.decompress(compressed)
+                        if len(inflated) != original_size:
+                            reason = (
+                                f"inflates to {len(inflated)} bytes, its header says "
+                                f"{original_size}"
+                            )
                     except zlib.error as exc:
-                        raise CorruptFileError(
+                        reason = f"is corrupted: {exc}"
+                    if reason is not None:
+                        text = (
                             f"{path}: compressed data block {number} (DZ block at byte {block}) "
-                            f"is corrupted: {exc}"
-                        ) from exc
-                    if len(inflated) != original_size:
-                        raise CorruptFileError(
-                            f"{path}: compressed data block {number} (DZ block at byte {block}) "
-                            f"inflates to {len(inflated)} bytes, its header says {original_size}"
+                            f"{reason}"
                         )
+                        usable = (
+                            damaged is not None
+                            and record_size
+                            and data_offset % record_size == 0
+                            and original_size % record_size == 0
+                        )
+                        if not usable:
+                            raise CorruptFileError(text)
+                        damaged.append(
+                            DamagedBlock(
+                                number,
+                                block,
+                                address,
+                                data_offset // record_size,
+                                original_size // record_size,
+                                original_size,
+                                zip_size,
+                                text,
+                            )
+                        )
+                    data_offset += original_size
                     continue
+                if kind == b"##DT":
+                    data_offset += max(0, length - 24)
                 if kind != b"##DT":
                     continue
                 # Unfinalised files leave the last DT block's length at its header size: the
@@ -163,7 +213,70 @@ def read_mf4(path: str | os.PathLike, strict: bool = False) -> TestLog:
         raise
     except Exception as exc:
         raise CorruptFileError(f"{path}: asammdf cannot open the file: {exc}") from exc
-    warnings, truncated_at = check_mf4(path, mdf)
+    damaged: list[DamagedBlock] = []
+    warnings, truncated_at = check_mf4(path, mdf, damaged)
+    if not damaged:
+        return _read_mdf(path, mdf, warnings, truncated_at, strict, {})
+    if strict:
+        raise CorruptFileError(f"{damaged[0].reason} (--strict)")
+    mdf.close()
+    import tempfile
+
+    # asammdf reads a copy in which each corrupted block holds zeros; their records are dropped
+    with tempfile.TemporaryDirectory(prefix="torsion-mf4-") as folder:
+        patched = Path(folder) / path.name
+        _patched_copy(path, patched, damaged)
+        mdf = MDF(str(patched))
+        try:
+            lost: dict[int, list[tuple[int, int]]] = {}
+            for block in damaged:
+                lost.setdefault(block.group_address, []).append(
+                    (block.first_record, block.first_record + block.records)
+                )
+            log = _read_mdf(path, mdf, warnings, truncated_at, strict, lost)
+            for block in damaged:
+                index = next(
+                    i
+                    for i, g in enumerate(mdf.groups)
+                    if g.data_group.data_block_addr == block.group_address
+                )
+                times = np.asarray(mdf.get_master(index), dtype=np.float64)
+                before = times[: block.first_record]
+                last = f"{before[-1]:.6f} s" if len(before) else "none"
+                log.warnings.append(
+                    f"{block.reason}; its {block.records} records are left out, the other "
+                    f"blocks are read; last good timestamp before it {last}"
+                )
+        finally:
+            mdf.close()
+    return log
+
+
+def _patched_copy(path: Path, target: Path, damaged: list[DamagedBlock]) -> None:
+    """A copy of ``path`` whose corrupted DZ blocks hold zlib-compressed zeros instead."""
+    import shutil
+
+    shutil.copyfile(path, target)
+    with open(target, "r+b") as handle:
+        for block in damaged:
+            zeros = zlib.compress(bytes(block.original_size))
+            if len(zeros) > block.zip_size:
+                raise CorruptFileError(block.reason)
+            handle.seek(block.address + 24 + 16)  # the DZ's compressed size field
+            handle.write(struct.pack("<Q", len(zeros)))
+            handle.write(zeros)
+
+
+def _keep(count: int, ranges: list[tuple[int, int]]) -> np.ndarray | None:
+    if not ranges:
+        return None
+    keep = np.ones(count, dtype=bool)
+    for first, stop in ranges:
+        keep[first:stop] = False
+    return keep
+
+
+def _read_mdf(path, mdf, warnings, truncated_at, strict, lost) -> TestLog:
     log = TestLog(source=str(path), warnings=warnings)
     start = getattr(mdf, "start_time", None)
     if start is not None:
@@ -173,8 +286,17 @@ def read_mf4(path: str | os.PathLike, strict: bool = False) -> TestLog:
     error_times: list[float] = []
     for index, group in enumerate(mdf.groups):
         names = [channel.name for channel in group.channels]
+        ranges = lost.get(group.data_group.data_block_addr, [])
         if "CAN_DataFrame.ID" in names:
             part = _bus_frames(mdf, index)
+            keep = _keep(len(part["time_s"]), ranges)
+            if keep is not None:
+                part = {
+                    key: np.asarray(values)[keep[: len(values)]]
+                    if key not in ("data", "channel")
+                    else [v for v, k in zip(values, keep, strict=False) if k]
+                    for key, values in part.items()
+                }
             frame_parts.append(part)
             if len(part["time_s"]):
                 last_time = max(last_time, float(part["time_s"].max()))
@@ -184,7 +306,7 @@ def read_mf4(path: str | os.PathLike, strict: bool = False) -> TestLog:
             for channel_index, name in enumerate(names):
                 if channel_index == _master_index(group):
                     continue
-                channel = _sampled(mdf, index, channel_index, name, log.warnings, path)
+                channel = _sampled(mdf, index, channel_index, name, log.warnings, path, ranges)
                 if channel is not None:
                     log.channels[channel.name] = channel
                     last_time = max(last_time, channel.start_s + channel.duration_s)
@@ -264,9 +386,13 @@ def _bus_frames(mdf: Any, index: int) -> dict[str, Any]:
     }
 
 
-def _sampled(mdf, group, channel_index, name, warnings, path) -> SampledChannel | None:
+def _sampled(mdf, group, channel_index, name, warnings, path, lost=()) -> SampledChannel | None:
     signal = mdf.get(name, group=group, index=channel_index)
     samples = np.asarray(signal.samples)
+    keep = _keep(len(samples), list(lost))
+    if keep is not None:  # records of a corrupted block: left out (the gap is interpolated)
+        signal.samples, signal.timestamps = samples[keep], np.asarray(signal.timestamps)[keep]
+        samples = signal.samples
     if samples.ndim != 1 or samples.dtype.kind not in "fiu" or len(samples) < 2:
         return None
     times = np.asarray(signal.timestamps, dtype=np.float64)

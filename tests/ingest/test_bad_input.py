@@ -207,6 +207,51 @@ def test_mf4_corrupted_compressed_block_names_the_block(tmp_path, idle_mf4):
         ingest.read(broken)
 
 
+def test_mf4_one_corrupted_block_loses_that_block_not_the_file(tmp_path, idle_mf4):
+    """Issue 15: a corrupted compressed data block loses its own records only. The truth: the
+    same file intact, whose records are those of the damaged file plus the block's, which
+    holds a whole number of fixed-size records (the DZ header's inflated size / record size)."""
+    from asammdf import MDF
+    from torsion.ingest.mf4 import _DZ_INFO, _block_header, _data_block_addresses
+
+    long = tmp_path / "long.mf4"  # eight copies: four compressed 4 MB data blocks
+    MDF.concatenate([str(idle_mf4)] * 8).save(str(long), compression=2, overwrite=True)
+    with open(long, "rb") as handle:
+        mdf = MDF(str(long))
+        group = mdf.groups[0]
+        address = group.data_group.data_block_addr
+        record = group.channel_group.samples_byte_nr + group.channel_group.invalidation_bytes_nr
+        mdf.close()
+        blocks = _data_block_addresses(handle, address, long.stat().st_size)
+        sizes = []
+        for block in blocks:
+            assert _block_header(handle, block)[0] == b"##DZ"
+            handle.seek(block + 24)
+            sizes.append(_DZ_INFO.unpack(handle.read(_DZ_INFO.size))[4])
+    assert len(blocks) >= 3
+    first = sizes[0] // record  # records before block 2
+    count = sizes[1] // record
+    data = bytearray(long.read_bytes())
+    data[blocks[1] + 500 : blocks[1] + 600] = bytes(range(100))
+    broken = tmp_path / "broken.mf4"
+    broken.write_bytes(bytes(data))
+
+    whole = ingest.read(long).can_frames
+    back = ingest.read(broken)
+    frames = back.can_frames
+    assert len(frames) == len(whole) - count
+    expected = whole.drop(index=range(first, first + count)).reset_index(drop=True)
+    assert frames.data.tolist() == expected.data.tolist()
+    assert frames.time_s.to_numpy() == pytest.approx(expected.time_s.to_numpy())
+    warning = next(w for w in back.warnings if "compressed data block 2" in w)
+    assert f"DZ block at byte {blocks[1]}" in warning and f"its {count} records" in warning
+    last = float(warning.split("last good timestamp before it ")[1].split(" s")[0])
+    assert last == pytest.approx(whole.time_s.iloc[first - 1], abs=1e-6)
+    assert long.read_bytes() != data and broken.read_bytes() == bytes(data)  # inputs untouched
+    with pytest.raises(CorruptFileError, match=r"compressed data block 2 \(DZ block at byte"):
+        ingest.read(broken, strict=True)
+
+
 # --- MCAP ---------------------------------------------------------------------------------------
 
 
