@@ -305,12 +305,14 @@ class _SignalSink:
         spn = signals["spn"].to_numpy(dtype=np.int64, na_value=-1)
         value = signals["value"].to_numpy()
         keep = np.isin(spn, RUN_SPNS) & ~np.isnan(value)
+        address = signals["source_address"].to_numpy()[keep]
+        # 22 bytes a row: SPN and source address (-1 .. 255) in small integers
         self._run_rows.append(
             {
                 "time_s": signals["time_s"].to_numpy()[keep],
-                "spn": spn[keep],
+                "spn": spn[keep].astype(np.int32),
                 "value": value[keep],
-                "source_address": signals["source_address"].to_numpy()[keep],
+                "source_address": address.astype(np.int16),
             }
         )
         for column in ("signal", "role", "unit"):
@@ -338,12 +340,15 @@ class _SignalSink:
         """The rows of :data:`RUN_SPNS` with a value, in time order (what ingest.runs reads)."""
         import pandas as pd
 
-        columns = {
-            name: np.concatenate([piece[name] for piece in self._run_rows])
-            if self._run_rows
-            else np.empty(0, dtype=np.float64 if name in ("time_s", "value") else np.int64)
-            for name in ("time_s", "spn", "value", "source_address")
-        }
+        dtypes = {"time_s": np.float64, "spn": np.int32, "value": np.float64}
+        columns = {}
+        for name in ("time_s", "spn", "value", "source_address"):
+            pieces = [piece.pop(name) for piece in self._run_rows]  # freed as they are joined
+            columns[name] = (
+                np.concatenate(pieces) if pieces else np.empty(0, dtype=dtypes.get(name, np.int16))
+            )
+            del pieces
+        self._run_rows = []
         t = columns["time_s"]
         if len(t) > 1 and np.any(np.diff(t) < 0):  # chunks that overlap in time
             order = np.argsort(t, kind="stable")
