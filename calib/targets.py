@@ -107,7 +107,10 @@ class Case:
     kind: str = "run_up"  # or "tip_in": a tip-in test (shuffle targets)
     rate_hz: float = 0.0  # sample rate of the measured runs (0: the simulation default)
     duration_s: float = 0.0  # run-up: measured duration; tip-in: pedal hold
-    ramp_s: float = 0.0  # tip-in: pedal ramp duration
+    ramp_s: float = 0.0  # tip-in / run-up: the pedal ramp's duration
+    onset_rpm: float = 0.0  # run-up: speed before the pedal rise leading into it (0: unknown)
+    onset_lead_s: float = 0.0  # run-up: from that rise's onset to the run's start
+    fit_end_rpm: float = 0.0  # run-up: a prediction of its peaks needs the run to here (0: all)
     tracking: Any = None  # the TrackingSettings that tracked the measured runs
     teeth: tuple[tuple[str, int], ...] = ()  # (place, teeth) of the runs' pulse sensors
 
@@ -459,9 +462,13 @@ def tip_in_targets(path: str, row: dict) -> dict:
     ramp = float(row.get("ramp_s") or 0.0)
     warnings: list[str] = []
     t = run.time_s
-    est = shuffle_estimate(
-        t, run.speeds_rpm, t[0] + ramp, t[-1], warnings=warnings, where=str(path)
-    )
+    try:
+        onset = float(row.get("onset_s") or "nan")
+    except ValueError:
+        onset = math.nan
+    # the ringing from the end of the pedal ramp (from its onset, when ingest found it)
+    begin = onset + ramp if math.isfinite(onset) and t[0] - 0.1 <= onset <= t[-1] else t[0] + ramp
+    est = shuffle_estimate(t, run.speeds_rpm, begin, t[-1], warnings=warnings, where=str(path))
     rate = (len(t) - 1) / (t[-1] - t[0])
     return {
         "shuffle": est,
@@ -484,18 +491,53 @@ def _teeth(path) -> tuple[tuple[str, int], ...]:
         return ()
 
 
-def track_run_targets(path: str, order: float, method: str, settings=None) -> dict:
-    """Track one run CSV: the clutch-mode resonance, peaks per place, clutch RMS."""
+def saved_tracking(saved: str | Path | None, settings):
+    """The :class:`TrackingResult` saved at ``saved`` if it was tracked with ``settings``
+    (track once: a result is reused only for the very settings it was made with), else None."""
+    if saved is None or not Path(saved).is_file():
+        return None
+    from torsion.ingest.tracking.result import TrackingResult
+
+    try:
+        result = TrackingResult.load(saved)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return result if result.tracking == settings else None
+
+
+FIT_FLOOR = 0.6  # the resonance fit's lowest sample (ingest.tracking.resonance.FIT_FLOOR)
+
+
+def _needed_rpm(rpm, amplitude, r) -> float:
+    """How far a prediction must run for this resonance: where the cut falls below the fit's
+    floor above the peak, plus a margin for a peak that moves with the parameters (15 % of the
+    critical speed, at least 150 rpm); ``inf`` when it never falls that low in the run."""
+    import numpy as np
+
+    x = np.asarray(rpm, dtype=float)
+    a = np.asarray(amplitude, dtype=float)
+    above = np.flatnonzero((x > r.critical_rpm) & (a < FIT_FLOOR * r.peak_amplitude_rpm))
+    if not len(above):
+        return math.inf
+    return float(x[above[0]]) + max(150.0, 0.15 * r.critical_rpm)
+
+
+def track_run_targets(
+    path: str, order: float, method: str, settings=None, saved: str | Path | None = None
+) -> dict:
+    """Track one run CSV (or load its result saved at ``saved``, when it was tracked with the
+    same settings): the clutch-mode resonance, peaks per place, clutch RMS."""
     from torsion.ingest.tracking import read_speed_csv, track_run
 
     settings = settings or campaign_tracking(order, method)
     run = read_speed_csv(path)
-    result = track_run(run, **settings.kwargs())
+    result = saved_tracking(saved, settings) or track_run(run, **settings.kwargs())
     peaks = {}
     warnings = list(result.warnings)
     t = run.time_s
     rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
     edge_places = []
+    needed: list[float] = []
     for place in run.speeds_rpm:
         if place in PLACES:
             track = result.order(place, order)
@@ -530,13 +572,20 @@ def track_run_targets(path: str, order: float, method: str, settings=None) -> di
                 )
                 continue
             peaks[place] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+            needed.append(_needed_rpm(rpm, track.amplitude_rpm, r))
     return {
         "teeth": _teeth(path),
         "peaks": peaks,
+        "needed_rpm": max(needed) if needed and all(math.isfinite(v) for v in needed) else 0.0,
         "clutch_relative_rms_rpm": result.clutch_relative_rms_rpm,
         "channels": sorted(run.speeds_rpm),
         "not_resonant": edge_places,
         "rpm_range": result.settings.get("rpm_range"),
+        "resolved": {
+            k: result.settings[k]
+            for k in ("frame_s", "frame_revolutions")
+            if result.settings.get(k) is not None
+        },
         "rate_hz": rate,
         "duration_s": float(t[-1] - t[0]) if len(t) > 1 else 0.0,
         "warnings": warnings,
@@ -550,13 +599,16 @@ def targets_from_campaign(
     method: str = "map",
     mapper=map,
     progress=None,
+    tracked: str | Path | None = None,
 ) -> TargetSet:
     """Targets from the tracked runs of a campaign folder, grouped per gear, load, throttle.
 
     Every run is tracked with the workbench's tracking (``method`` map or vkf, 5 rpm
     increments); the clutch mode is the order's resonance at the gearbox input. Runs without
     gear, load or throttle are skipped with a warning. ``mapper`` maps the tracking over runs
-    (an executor's map for parallel tracking).
+    (an executor's map for parallel tracking). ``tracked``: a folder of saved tracking results
+    (``<run>.json``, e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there
+    with the campaign's settings (track once).
     """
     import numpy as np
     from torsion.model.errors import ParameterError
@@ -599,10 +651,14 @@ def targets_from_campaign(
     if not usable:
         raise TargetError(f"{runs_csv}: no run with gear, load and throttle to calibrate against")
     settings = campaign_tracking(order, method)
+
+    def saved(row):
+        return str(Path(tracked) / f"{row['run']}.json") if tracked is not None else None
+
     jobs = [
-        (u[5], order, method, settings, dict(u[0]))
+        (u[5], order, method, settings, dict(u[0]), saved(u[0]))
         if (u[0].get("kind") or "run_up") != "tip_in"
-        else (u[5], None, None, None, dict(u[0]))
+        else (u[5], None, None, None, dict(u[0]), None)
         for u in usable
     ]
     tracked = list(mapper(_track_job, jobs))
@@ -631,6 +687,9 @@ def targets_from_campaign(
         ends = [float(m[0].get("end_rpm") or "nan") for m in members]
         start = float(np.nanmedian(starts)) if np.isfinite(starts).any() else 650.0
         end = float(np.nanmedian(ends)) if np.isfinite(ends).any() else 0.0
+        onset = _onset_of([m[0] for m in members])
+        needed = [r.get("needed_rpm", 0.0) for r in results]
+        fit_end = max(needed) if needed and all(v > 0 for v in needed) else 0.0
         source = f"runs {', '.join(runs)}"
 
         def combine(values, resolution):
@@ -697,8 +756,12 @@ def targets_from_campaign(
                 runs=runs,
                 rate_hz=float(np.median([r["rate_hz"] for r in results])),
                 duration_s=float(np.median([r["duration_s"] for r in results])),
-                tracking=settings,
+                # the measurement's settings with the frames it resolved: a prediction is
+                # tracked with the same frames, not ones re-derived from its own sweep rate
+                tracking=settings.with_(**results[0].get("resolved", {})),
                 teeth=results[0].get("teeth", ()),
+                fit_end_rpm=fit_end,
+                **onset,
             )
         )
     for name, members in tip_groups.items():
@@ -727,8 +790,15 @@ def targets_from_campaign(
             Observation(name, "damping", float(np.mean(zeta)), sigma_z, "shuffle", source=source)
         )
         rows = [m[0] for m in members]
-        start = float(np.median([float(r.get("start_rpm") or 0.0) for r in rows]))
-        ramp = float(np.median([float(r.get("ramp_s") or 0.0) for r in rows]))
+        onset = _onset_of(rows)
+        # the creep speed: the mean before the pedal rise (the run's first sample carries the
+        # engine-order fluctuation), else the first sample
+        start = onset.get("onset_rpm") or float(
+            np.median([float(r.get("start_rpm") or 0.0) for r in rows])
+        )
+        ramp = onset.get("ramp_s") or float(
+            np.median([float(r.get("ramp_s") or 0.0) for r in rows])
+        )
         cases.append(
             Case(
                 name,
@@ -751,8 +821,30 @@ def targets_from_campaign(
     return TargetSet(cases, observations, str(folder), warnings)
 
 
+def _onset_of(rows: list[dict]) -> dict:
+    """Case fields of the pedal rise leading into a case's run-ups (``ingest.runs``): median
+    onset speed, ramp and lead from the onset to the run's start; none if a run lacks them."""
+    import numpy as np
+
+    values = []
+    for row in rows:
+        try:
+            onset, start = float(row.get("onset_s") or "nan"), float(row.get("start_s") or "nan")
+            rpm, ramp = float(row.get("onset_rpm") or "nan"), float(row.get("ramp_s") or "nan")
+        except ValueError:
+            return {}
+        # a tip-in run starts at the grid step before its onset: up to 0.1 s is the same event
+        if not all(math.isfinite(v) for v in (onset, start, rpm, ramp)) or start < onset - 0.1:
+            return {}
+        values.append((rpm, ramp, max(start - onset, 0.0)))
+    if not values:
+        return {}
+    rpm, ramp, lead = (float(np.median(v)) for v in zip(*values, strict=True))
+    return {"onset_rpm": rpm, "ramp_s": ramp, "onset_lead_s": lead}
+
+
 def _track_job(job):
-    path, order, method, settings, row = job
+    path, order, method, settings, row, saved = job
     if order is None:
         return tip_in_targets(path, row)
-    return track_run_targets(path, order, method, settings)
+    return track_run_targets(path, order, method, settings, saved)

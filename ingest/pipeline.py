@@ -457,7 +457,7 @@ def _ingest_into(
     chunk_frames: int,
 ) -> dict[str, Any]:
     from . import j1939
-    from .runs import apply_overrides, find_runs, gear_shifts, runs_table
+    from .runs import apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
 
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
@@ -499,6 +499,7 @@ def _ingest_into(
                     load=entry.load or log.metadata.get("load"),
                     throttle=entry.throttle or log.metadata.get("throttle"),
                     gear_ratios=manifest.gear_ratios,
+                    pedal=sampled_pedal(log.channels),  # when the bus has no pedal
                 )
                 apply_overrides(runs, manifest.overrides)
                 _write_runs(out_dir, runs, manifest, log)
