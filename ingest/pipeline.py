@@ -323,9 +323,10 @@ class _SignalSink:
         )
         signals = signals.assign(file=file_column)
         if self.writer is None:
-            from torsion.fileio import temp_name
+            from torsion.fileio import temp_name, will_write
 
             # a temporary of signals.parquet: a crashed ingest's part is removed by the next
+            will_write(self.out_dir / "signals.parquet")
             self.part = temp_name(self.out_dir / "signals.parquet")
             self.writer = pq.ParquetWriter(str(self.part), self.schema)
         # converted and written a quarter at a time: Arrow's copy stays a fraction of a chunk

@@ -257,6 +257,12 @@ def _journal(path: Path) -> None:
         stage.record(path)
 
 
+def will_write(path: str | os.PathLike) -> None:
+    """Record in the running stage's journal that ``path`` will be written (before writing its
+    temporaries by hand), so that a crash's leftovers are removed by the next run."""
+    _journal(Path(path))
+
+
 class Stage:
     """One run of a stage in its results folder (use :func:`results_stage`)."""
 

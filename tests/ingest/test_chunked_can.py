@@ -178,3 +178,40 @@ def test_streamed_ingest_memory_is_bounded_by_the_chunk(tmp_path):
     whole = _peak(warm, log, tmp_path / "whole", 10**9)
     assert whole["count"] == 1
     assert whole["python"] > 4 * (streamed["python"] + streamed["arrow"]), (whole, streamed)
+
+
+_DIE = """
+import os, sys
+from torsion.ingest import pipeline
+from torsion.ingest.manifest import manifest_from_files
+calls = []
+original = pipeline._SignalSink.add
+def add(self, signals):
+    original(self, signals)
+    calls.append(1)
+    if len(calls) == 3:
+        os._exit(9)  # as a kill -9 would: no clean-up runs
+pipeline._SignalSink.add = add
+pipeline.ingest_batch(manifest_from_files([sys.argv[1]]), sys.argv[2], progress=False,
+                      chunk_frames=5000)
+"""
+
+
+def test_a_killed_first_ingest_leaves_no_part_file_after_the_rerun(tmp_path):
+    """A process killed while streaming (the very first ingest into a folder) leaves its
+    Parquet part file; the folder is marked incomplete and the next ingest removes it."""
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+
+    from torsion import fileio
+
+    log = write_truck_log(tmp_path / "truck.log", seconds=30.0, extras=False)
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-c", _DIE, str(log), str(out)], capture_output=True)
+    assert done.returncode == 9, done.stderr
+    assert list(out.glob(".signals.parquet.*.tmp"))  # the part of the killed run
+    assert fileio.incomplete_stage(out) == "ingest"
+    ingest_batch(manifest_from_files([log]), out, progress=False, chunk_frames=5000)
+    assert not list(out.rglob("*.tmp"))
+    assert fileio.incomplete_stage(out) is None
+    assert len(pd.read_parquet(out / "signals.parquet")) > 0
