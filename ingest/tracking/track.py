@@ -344,7 +344,6 @@ def _vkf_clustered(
         )
     n = ctx.n
     env = np.empty((len(orders), n), dtype=complex)
-    wave = np.empty((len(orders), n))
     bands = np.full(len(orders), np.nan)
     decimation = 1
     for members in clusters:
@@ -362,9 +361,9 @@ def _vkf_clustered(
             s.filter_order,
             keep=tuple(range(len(kept))),
         )
-        env[kept], wave[kept], bands[kept] = vk.envelope, vk.waveform_rpm, vk.bandwidth_hz
+        env[kept], bands[kept] = vk.envelope, vk.bandwidth_hz
         decimation = max(decimation, vk.decimation)
-    return VoldKalmanResult(orders, env, wave, bands, s.filter_order, decimation)
+    return VoldKalmanResult(orders, env, ctx.angle_rev, bands, s.filter_order, decimation)
 
 
 def _vkf_filter(ctx: _Context, x: np.ndarray) -> tuple[VoldKalmanResult, np.ndarray]:
@@ -391,6 +390,7 @@ def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, 
     sample = np.arange(n, dtype=float)
     step = max(1, vk.decimation)
     band_at_peak: dict[str, float] = {}
+    waveforms = vk.waveform_rpm if s.keep_waveforms else None
     for i, o in enumerate(s.orders):
         env = vk.envelope[i]
         env_pts = np.interp(at, sample, env.real) + 1j * np.interp(at, sample, env.imag)
@@ -421,7 +421,7 @@ def _vkf_orders(ctx: _Context, ch: ChannelTracking, x: np.ndarray) -> dict[str, 
             bandwidth_hz=band_at_peak[order_key(o)],
             phase_deg=np.rad2deg(np.angle(env_pts)),
             envelope_rpm=env_fmt if s.keep_waveforms else None,
-            waveform_rpm=vk.waveform_rpm[i] if s.keep_waveforms else None,
+            waveform_rpm=waveforms[i] if waveforms is not None else None,
             joint_orders=ctx.vkf_plan.joint if ctx.vkf_plan is not None else (),
         )
     return band_at_peak
@@ -587,10 +587,13 @@ def track_run(
 
 ENGINE_ORDER_STEP = 0.5  # a four-stroke engine excites every half order of its crankshaft
 ENGINE_CHANNELS = ("flywheel", "engine", "engine_speed")
-# Cap of the automatic band, in spacings to the nearest engine half order: the band may reach
-# the neighbours' centres when they are tracked jointly (modelled, so not let in), and only half
-# way to them when they are not (attenuated about 8 times at their frequency, s = 2).
-JOINT_CAP_SPACINGS = 2.0
+# Cap of the automatic band, in spacings to the nearest engine half order: when the neighbours
+# are tracked jointly they are modelled, so not let in, and the band may go past them (three
+# spacings, the cap of any other tracked order: a narrow resonance crossed fast needs the width,
+# e.g. 60 rpm wide at 750 rpm and 405 rpm/s: -9 % at 3, -13 % at 2 spacings; the neighbours'
+# leak stays below 0.1 % either way); only half way to them when they are not (attenuated
+# about 8 times at their frequency, s = 2).
+JOINT_CAP_SPACINGS = 3.0
 ALONE_CAP_SPACINGS = 1.0
 
 
@@ -640,7 +643,7 @@ def _vkf_plan(ctx: _Context) -> VkfPlan:
     shaft (on a shaft turning ``i`` times slower it is that shaft's order ``i m / 2``); as an
     order of the reference it is ``m / 2 × engine_ratio``. The automatic band of a requested
     order is capped by the distance ``d`` to the nearest such half order, requested or not, so
-    that a neighbour is not let in: ``2 d`` when the neighbours are tracked jointly, ``d``
+    that a neighbour is not let in: ``3 d`` when the neighbours are tracked jointly, ``d``
     otherwise (``JOINT_CAP_SPACINGS``, ``ALONE_CAP_SPACINGS``). The adjacent half orders
     (``o ± half``) are tracked jointly when the run's sweep leaves them distinguishable: the
     narrowest band that follows an order sweeping at ``α`` Hz/s is ``sqrt(α)`` (it crosses one
