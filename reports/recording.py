@@ -486,9 +486,9 @@ def record_results(
     from torsion.ingest.tracking.io import read_speed_csv
 
     from .report.figures import _track
-    from .report.html import _summary_warnings
     from .report.model_view import ModelCache, focus_gear, load_parameter_sets
     from .report.results import campaign_name, load_results
+    from .report.views import summary_warnings as _summary_warnings
 
     results = load_results(results_dir)
     warnings = list(results.warnings) + _summary_warnings(results.summary)
