@@ -31,6 +31,7 @@ class Section:
     view: dict[str, Any] = field(default_factory=dict)  # what the partial renders
     figures: int = 0  # figures the section draws (the header's count)
     warnings: int = 0  # warnings the section lists (the header's count)
+    cases: int = 0  # cases the section shows (the header's count)
 
 
 @dataclass
@@ -62,6 +63,10 @@ class Report:
         return sum(s.warnings for s in self.sections)
 
     @property
+    def n_cases(self) -> int:
+        return sum(s.cases for s in self.sections)
+
+    @property
     def page(self) -> dict[str, Any]:
         """What every template may use besides its own view."""
         return {
@@ -71,6 +76,7 @@ class Report:
             "results_dir": self.results_dir,
             "n_figures": self.n_figures,
             "n_warnings": self.n_warnings,
+            "n_cases": self.n_cases,
             **self.extra,
         }
 

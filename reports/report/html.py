@@ -104,7 +104,6 @@ def build_report(
         results_dir=str(results.root),
         generated=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         extra={
-            "n_cases": len(cases.cases),
             "model_origin": inputs.model_origin,
             "figure_workers": pending.workers,
         },

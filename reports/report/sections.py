@@ -217,7 +217,8 @@ def cases_section(inputs: ReportInputs, views: CaseViews) -> Section:
         len(c["cuts"]) + sum(len(p["figures"]) for p in c["colormaps"]) for c in views.cases
     )
     view = {"cases": views.cases, "colormap_places": list(inputs.colormap_places)}
-    return Section("cases", "Cases", "section_cases.html.j2", view, figures=figures)
+    n = len(views.cases)
+    return Section("cases", "Cases", "section_cases.html.j2", view, figures=figures, cases=n)
 
 
 def table1_section(views: CaseViews) -> Section:
