@@ -680,15 +680,21 @@ def _vkf_plan(ctx: _Context) -> VkfPlan:
 def _vkf_auto_bandwidth(
     ctx: _Context, fluctuation: np.ndarray
 ) -> tuple[VoldKalmanResult, np.ndarray]:
-    """Vold-Kalman with a bandwidth set from the run: ``4 / τ`` for the resonance passage.
+    """Vold-Kalman with a bandwidth set from the run, per sample: wide only where a peak is.
 
-    ``τ`` is half the time the envelope spends above −3 dB of its peak (first pass with
-    ``4 sqrt(order sweep rate in Hz/s)``, at least 2 Hz); the band is widened and the filter
-    run again (at most twice) until it covers it. Caps (along the run): half the order
-    frequency, three times the spacing to the nearest other tracked order, and the distance to
-    the nearest engine half order (:func:`_vkf_plan`). The jointly tracked neighbours keep
-    their own capped first-pass band. Returns the result of the requested orders and their
-    band (Hz, shape ``(K, N)``).
+    1. **Along the run**: ``4 / τ`` for the resonance passage, ``τ`` half the time the envelope
+       spends above −3 dB of its peak (first pass with ``4 sqrt(order sweep rate in Hz/s)``, at
+       least 2 Hz); the band is widened and the filter run again (at most twice) until it covers
+       it. Caps: half the order frequency, three times the spacing to the nearest other tracked
+       order, and the spacings to the nearest engine half order (:func:`_vkf_plan`).
+    2. **At the peak** (:func:`_widen_at_peaks`): a narrow resonance crossed fast needs more
+       than those caps allow; the band is widened to ``PEAK_BAND_TAU / τ`` inside a window of a
+       few ``τ`` around each peak (up to ``PEAK_CAP_ORDERS`` order frequencies), and the jointly
+       tracked neighbours are held stiff in the same window, so that they neither take the
+       passage's spectrum (it spreads over ``1 / (2π τ)`` Hz) nor leak into the wider band.
+
+    The jointly tracked neighbours keep their own capped first-pass band elsewhere. Returns the
+    result of the requested orders and their band (Hz, shape ``(K, N)``).
     """
     s, plan = ctx.settings, ctx.vkf_plan
     assert plan is not None
@@ -710,10 +716,10 @@ def _vkf_auto_bandwidth(
     else:
         j_band = np.zeros((0, len(rev_hz)))
 
-    def solve(b: np.ndarray) -> VoldKalmanResult:
-        return _vkf_clustered(ctx, fluctuation, joint, np.vstack([b, j_band]), None)
+    def solve(b: np.ndarray, jb: np.ndarray) -> VoldKalmanResult:
+        return _vkf_clustered(ctx, fluctuation, joint, np.vstack([b, jb]), None)
 
-    result = solve(band)
+    result = solve(band, j_band)
     for _ in range(2):
         wider = False
         new_band = band.copy()
@@ -731,12 +737,99 @@ def _vkf_auto_bandwidth(
         if not wider:
             break
         band = new_band
-        result = solve(band)
+        result = solve(band, j_band)
+    if not joint:
+        return result, band  # unmodelled neighbours: the caps hold at the peak too
+    peak_cap = _peak_caps(ctx) * rev_hz[None, :]
+    for _ in range(PEAK_PASSES):
+        widened = _widen_at_peaks(result.amplitude_rpm, band, j_band, peak_cap, ctx.fs)
+        if widened is None:
+            break
+        band, j_band = widened
+        result = solve(band, j_band)
     return result, band
 
 
-def _band_for_envelope(amp: np.ndarray, rate_hz: float) -> float | None:
-    """``4 / τ`` (Hz) for the main peak of an envelope, ``τ`` = half its −3 dB duration."""
+# A resonance crossed at a steady sweep has the complex envelope P / (1 + j t / τ) (one degree
+# of freedom; t from the peak, τ half the −3 dB passage time), whose spectrum is the one-sided
+# exponential 2π τ P exp(−2π τ |f|). The filter's envelope low-pass 1 / (1 + (2 f / B)⁴) (s = 2,
+# module doc of .vkf) keeps P (1 − L(π τ B)) of the peak, L(λ) = ∫ e^(−x) x⁴ / (λ⁴ + x⁴) dx:
+# L(4) = 3.9 %, L(5) = 2.1 %, L(6) = 1.2 %, L(8) = 0.5 %.
+# The passage seen through the band is broadened (τ is measured on the filtered envelope), so
+# the fixed point of B = c / τ_measured sits below c / τ: c = 8 / π (L = 0.5 % nominal) lands
+# within about 1 % of the true peak.
+PEAK_BAND_TAU = 8.0 / math.pi
+# The band at a peak may reach one order frequency: the envelope then low-passes at half of it,
+# so what sits at zero frequency (trend residue) or at twice the order frequency is still
+# divided by 17 (H at twice the cutoff), and only inside the peak's window.
+PEAK_CAP_ORDERS = 1.0
+PEAK_WINDOW_TAU = 3.0  # the band is wide within this many τ of the peak (then tapers as long)
+PEAK_PASSES = 3  # re-estimates of τ from the sharper envelope (the first is filter-broadened)
+# A peak whose τ is under this many periods of the band is the filter's own noise (the
+# envelope cannot change faster than about 1 / (π B)): a resonance resolves (τ B above 1.5 in
+# the first pass of every analytic run-up, noise about 0.3).
+RESOLVED_TAU_BAND = 0.8
+# Around a peak the jointly tracked neighbours are held stiff (full band STIFF_BAND_HZ): a
+# neighbour that may bend takes the part of the passage's one-sided spectrum that falls in its
+# band (e^(−2π τ f) at the half-order spacing f: 12 % of a 60 rpm wide peak crossed at 405 rpm/s
+# with a 4 Hz neighbour band, 1 % at 0.1 Hz). The window is long (the passage's 1 / t tails
+# pull a free neighbour at the window's ends too: 4 % lost at 5 τ, 1 % at 20 τ); a neighbour
+# that is constant or changes slowly there (the engine half orders) is modelled as before.
+STIFF_WINDOW_TAU = 20.0
+STIFF_BAND_HZ = 0.1
+
+
+def _peak_caps(ctx: _Context) -> np.ndarray:
+    """Largest full band at a peak, in orders of the reference, per requested order: one order
+    frequency, and three times the spacing to another requested order (neighbours are held
+    stiff there, so the half-order spacing no longer caps it)."""
+    s = ctx.settings
+    caps = []
+    for o in s.orders:
+        others = min((abs(o - p) for p in s.orders if p != o), default=math.inf)
+        caps.append(min(PEAK_CAP_ORDERS * o, 3.0 * others))
+    return np.array(caps)[:, None]
+
+
+def _widen_at_peaks(
+    amp: np.ndarray, band: np.ndarray, j_band: np.ndarray, peak_cap: np.ndarray, rate_hz: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Bands widened around each requested order's peak and neighbours stiffened there, or
+    ``None`` when every peak is already covered (within 5 %)."""
+    n = band.shape[1]
+    t = np.arange(n) / rate_hz
+    new_band, new_j = band.copy(), j_band.copy()
+    changed = False
+    for i in range(band.shape[0]):
+        passage = _peak_passage(amp[i], rate_hz)
+        if passage is None:
+            continue
+        at, tau = passage
+        if tau * float(band[i, at]) < RESOLVED_TAU_BAND:
+            continue  # narrower than the filter resolves: its noise, not a resonance
+        need = PEAK_BAND_TAU / tau
+        centre = at / rate_hz
+        weight = _window(t, centre, PEAK_WINDOW_TAU * tau + 1.0 / float(band[i, at]))
+        wide = np.minimum(need, peak_cap[i])
+        proposed = np.maximum(band[i], band[i] + (wide - band[i]) * weight)
+        j_weight = _window(t, centre, STIFF_WINDOW_TAU * tau + 1.0 / float(band[i, at]))
+        stiffer = np.minimum(new_j, new_j + (STIFF_BAND_HZ - new_j) * j_weight[None, :])
+        if float(proposed[at]) > 1.05 * float(band[i, at]) or np.any(stiffer < 0.95 * new_j):
+            new_band[i], new_j = proposed, stiffer
+            changed = True
+    return (new_band, new_j) if changed else None
+
+
+def _window(t: np.ndarray, centre: float, inner: float) -> np.ndarray:
+    """1 within ``inner`` of ``centre``, a raised-cosine taper to 0 over as long again."""
+    dist = np.abs(t - centre)
+    taper = np.clip((2.0 * inner - dist) / inner, 0.0, 1.0)
+    return np.where(dist <= inner, 1.0, 0.5 - 0.5 * np.cos(np.pi * taper))
+
+
+def _peak_passage(amp: np.ndarray, rate_hz: float) -> tuple[int, float] | None:
+    """Sample of the main peak of an envelope and ``τ`` (s), half its −3 dB duration; ``None``
+    when no peak stands out (at least twice the median) or it has no −3 dB side."""
     n = len(amp)
     edge = max(1, n // 50)  # the ends of a Vold-Kalman envelope are less certain
     core = amp[edge : n - edge]
@@ -752,7 +845,13 @@ def _band_for_envelope(amp: np.ndarray, rate_hz: float) -> float | None:
     if not sides:
         return None
     duration_s = (sum(sides) if len(sides) == 2 else 2 * sides[0]) / rate_hz
-    return 8.0 / max(duration_s, 1e-9)
+    return i + edge, max(0.5 * duration_s, 1e-9)
+
+
+def _band_for_envelope(amp: np.ndarray, rate_hz: float) -> float | None:
+    """``4 / τ`` (Hz) for the main peak of an envelope, ``τ`` = half its −3 dB duration."""
+    passage = _peak_passage(amp, rate_hz)
+    return None if passage is None else 4.0 / passage[1]
 
 
 def _check_order_limits(run: Run, names, reference: str, orders, ref_rpm) -> None:
