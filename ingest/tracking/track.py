@@ -741,8 +741,9 @@ def _vkf_auto_bandwidth(
     if not joint:
         return result, band  # unmodelled neighbours: the caps hold at the peak too
     peak_cap = _peak_caps(ctx) * rev_hz[None, :]
+    spacing = np.array([min(abs(o - j) for j in joint) for o in orders])[:, None] * rev_hz
     for _ in range(PEAK_PASSES):
-        widened = _widen_at_peaks(result.amplitude_rpm, band, j_band, peak_cap, ctx.fs)
+        widened = _widen_at_peaks(result.amplitude_rpm, band, j_band, (peak_cap, spacing), ctx.fs)
         if widened is None:
             break
         band, j_band = widened
@@ -776,6 +777,7 @@ RESOLVED_TAU_BAND = 0.8
 # pull a free neighbour at the window's ends too: 4 % lost at 5 τ, 1 % at 20 τ); a neighbour
 # that is constant or changes slowly there (the engine half orders) is modelled as before.
 STIFF_WINDOW_TAU = 20.0
+NEIGHBOUR_REACH = -math.log(0.005)
 STIFF_BAND_HZ = 0.1
 
 
@@ -792,12 +794,18 @@ def _peak_caps(ctx: _Context) -> np.ndarray:
 
 
 def _widen_at_peaks(
-    amp: np.ndarray, band: np.ndarray, j_band: np.ndarray, peak_cap: np.ndarray, rate_hz: float
+    amp: np.ndarray,
+    band: np.ndarray,
+    j_band: np.ndarray,
+    limits: tuple[np.ndarray, np.ndarray],
+    rate_hz: float,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Bands widened around each requested order's peak and neighbours stiffened there, or
-    ``None`` when every peak is already covered (within 5 %)."""
-    n = band.shape[1]
-    t = np.arange(n) / rate_hz
+    ``None`` when every peak is already covered (within 5 %) and far enough from the
+    neighbours. ``limits`` = (largest band at a peak, distance to the nearest jointly tracked
+    neighbour), both Hz of shape ``(K, N)``."""
+    peak_cap, spacing_hz = limits
+    t = None
     new_band, new_j = band.copy(), j_band.copy()
     changed = False
     for i in range(band.shape[0]):
@@ -805,18 +813,25 @@ def _widen_at_peaks(
         if passage is None:
             continue
         at, tau = passage
-        if tau * float(band[i, at]) < RESOLVED_TAU_BAND:
+        here = float(band[i, at])
+        if tau * here < RESOLVED_TAU_BAND:
             continue  # narrower than the filter resolves: its noise, not a resonance
-        need = PEAK_BAND_TAU / tau
+        wider = min(PEAK_BAND_TAU / tau, float(peak_cap[i, at])) > 1.05 * here
+        # the passage's spectrum at the neighbours' lines, e^(−2π τ d): below 0.5 % they
+        # take nothing worth a solve (a broad or slow passage)
+        near = 2.0 * math.pi * tau * float(spacing_hz[i, at]) < NEIGHBOUR_REACH
+        loose = bool(np.any(new_j[:, at] > STIFF_BAND_HZ / 0.95))
+        if not (wider or (near and loose)):
+            continue
+        if t is None:
+            t = np.arange(band.shape[1]) / rate_hz
         centre = at / rate_hz
-        weight = _window(t, centre, PEAK_WINDOW_TAU * tau + 1.0 / float(band[i, at]))
-        wide = np.minimum(need, peak_cap[i])
-        proposed = np.maximum(band[i], band[i] + (wide - band[i]) * weight)
-        j_weight = _window(t, centre, STIFF_WINDOW_TAU * tau + 1.0 / float(band[i, at]))
-        stiffer = np.minimum(new_j, new_j + (STIFF_BAND_HZ - new_j) * j_weight[None, :])
-        if float(proposed[at]) > 1.05 * float(band[i, at]) or np.any(stiffer < 0.95 * new_j):
-            new_band[i], new_j = proposed, stiffer
-            changed = True
+        weight = _window(t, centre, PEAK_WINDOW_TAU * tau + 1.0 / here)
+        wide = np.minimum(PEAK_BAND_TAU / tau, peak_cap[i])
+        new_band[i] = np.maximum(band[i], band[i] + (wide - band[i]) * weight)
+        j_weight = _window(t, centre, STIFF_WINDOW_TAU * tau + 1.0 / here)
+        new_j = np.minimum(new_j, new_j + (STIFF_BAND_HZ - new_j) * j_weight[None, :])
+        changed = True
     return (new_band, new_j) if changed else None
 
 
