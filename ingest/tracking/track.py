@@ -452,7 +452,8 @@ def _describe(
                 if s.bandwidth_hz is not None
                 else f"{s.bandwidth_fraction:g} × order frequency"
                 if s.bandwidth_fraction is not None
-                else "auto: 4 / (half the -3 dB passage time), capped by the engine half orders"
+                else "auto: 4 / (half the -3 dB passage time), capped by the engine half orders; "
+                "8 / (pi x that time) at a peak, neighbours held stiff there"
             ),
             "bandwidth_hz_at_peak": bands,
         }
@@ -540,7 +541,8 @@ def track_run(
         plus the order's smear over the frame.
     bandwidth_hz, bandwidth_fraction : float, optional
         Vold-Kalman full −3 dB band in Hz, or as a fraction of the order frequency. Default:
-        set from the run (``4 / τ`` of the resonance passage, see ``_vkf_auto_bandwidth``).
+        set from the run per sample (``4 / τ`` of the resonance passage along the run, wider at
+        a fast peak with the neighbours held stiff there, see ``_vkf_auto_bandwidth``).
     filter_order : int
         Vold-Kalman structural order ``s`` (1–3; 2 by default).
     joint_neighbours : bool
