@@ -37,7 +37,7 @@ order above N/2 can be tracked from such a channel (:func:`check_order_limit`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from numba import njit
@@ -652,33 +652,12 @@ def estimate_tooth_spacing(
     return spacing
 
 
-def edges_to_speed(
-    edge_times_s: np.ndarray,
-    teeth: int,
-    *,
-    out_rate_hz: float | None = None,
-    compensate: bool = True,
-    tooth_spacing: np.ndarray | None = None,
-    calibration_s: tuple[float, float] | None = None,
-    keep_orders: tuple[float, ...] | None = None,
-    shaft_ratio: float | None = None,
-    engine_speed: tuple[np.ndarray, np.ndarray] | None = None,
-    max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER,
-    missing: int = 0,
-    index_times_s: np.ndarray | None = None,
-    tolerance: float | None = None,
-    max_fill: int = 4,
-    median_window: int = 9,
-    lowpass_hz: float | None = None,
-    start_s: float | None = None,
-    end_s: float | None = None,
-) -> SpeedResult:
-    """Instantaneous speed [rpm] on a uniform time base from edge times [s] of a ``teeth`` wheel.
+@dataclass(frozen=True, eq=False)
+class SpeedSettings:
+    """How edge times become a speed: the options of :func:`edges_to_speed` (one frozen object).
 
-    Parameters
-    ----------
-    edge_times_s : one timestamp per tooth edge (same edge polarity), in seconds.
-    teeth : teeth (pulses) per revolution.
+    Fields (all optional):
+
     out_rate_hz : output sample rate [Hz]; default the next power of two above the highest edge
         rate, which keeps every order up to teeth/2. Output instants are integer multiples of
         1/out_rate_hz, so channels resampled at one rate share their time base.
@@ -703,15 +682,96 @@ def edges_to_speed(
     tolerance : how far an interval's ratio to the running median of intervals may be from 1
         before it is irregular (default from the spread of the ratios, within 0.1 … 0.4).
     max_fill : up to this many consecutive missing pulses are bridged; more is a signal loss (NaN).
+    median_window : intervals in the running median the intervals are compared with.
     lowpass_hz : optional zero-phase low-pass (4th-order Butterworth) of the output [Hz], to
         average edge-timing jitter; it also attenuates real vibration above that frequency.
     start_s, end_s : limit the output time span [s].
     """
+
+    out_rate_hz: float | None = None
+    compensate: bool = True
+    tooth_spacing: np.ndarray | None = None
+    calibration_s: tuple[float, float] | None = None
+    keep_orders: tuple[float, ...] | None = None
+    shaft_ratio: float | None = None
+    engine_speed: tuple[np.ndarray, np.ndarray] | None = None
+    max_engine_order: float = DEFAULT_MAX_ENGINE_ORDER
+    missing: int = 0
+    index_times_s: np.ndarray | None = None
+    tolerance: float | None = None
+    max_fill: int = 4
+    median_window: int = 9
+    lowpass_hz: float | None = None
+    start_s: float | None = None
+    end_s: float | None = None
+
+    def with_(self, **changes) -> SpeedSettings:
+        """A copy with ``changes`` (unknown names are an error naming them)."""
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise IngestError(
+                f"unknown speed option(s): {', '.join(unknown)} (known: "
+                f"{', '.join(f.name for f in fields(self))})"
+            )
+        return replace(self, **changes)
+
+
+def edges_to_speed(
+    edge_times_s: np.ndarray, teeth: int, settings: SpeedSettings | None = None, **options
+) -> SpeedResult:
+    """Instantaneous speed [rpm] on a uniform time base from edge times [s] of a ``teeth`` wheel.
+
+    ``edge_times_s``: one timestamp per tooth edge (same edge polarity), in seconds; ``teeth``:
+    teeth (pulses) per revolution. How: ``settings`` (:class:`SpeedSettings`), with ``options``
+    (its field names as keywords, e.g. ``out_rate_hz=4096, compensate=False``) overriding it.
+    """
+    s = (settings or SpeedSettings()).with_(**options) if options else settings or SpeedSettings()
     if teeth is None or int(teeth) != teeth or teeth < 1:
         raise IngestError(f"teeth per revolution must be a positive integer, got {teeth!r}")
     teeth = int(teeth)
-    times = np.asarray(edge_times_s, dtype=np.float64)
     warnings: list[str] = []
+    times = _sorted_edges(edge_times_s, warnings)
+    if not 0 <= int(s.missing) < teeth - 1:
+        raise IngestError(f"missing teeth must be 0 … {teeth - 2}, got {s.missing!r}")
+    missing = int(s.missing)
+    index_s = None
+    if s.index_times_s is not None:  # checked on the edges as measured, before any repair
+        index_s = _check_index(times, teeth - missing, np.asarray(s.index_times_s, float), warnings)
+    repair, tolerance = _repair_edges(
+        times, s.tolerance, s.max_fill, max(s.median_window, 2 * missing + 3)
+    )
+    reference_s = _reference_gaps(repair, teeth, missing, warnings) if missing else None
+    times, gaps = repair.times, repair.gaps
+    if repair.spans:
+        _respace(times, repair.spans, np.ones(teeth))  # follow the speed's trend
+    _repair_warnings(repair, tolerance, warnings)
+    spacing, dropouts = _pitch(times, teeth, repair, s, warnings)
+    out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, gaps, s)
+    reference_tooth = None
+    if index_s is not None:
+        reference_s = index_s
+    if reference_s is not None and len(reference_s):
+        first = int(np.searchsorted(times, reference_s[0] - 1e-9))
+        reference_tooth = first % teeth
+    return SpeedResult(
+        time_s=out_time,
+        speed_rpm=speed_rpm,
+        rate_hz=rate,
+        teeth=teeth,
+        edge_times_s=times,
+        dropouts_s=dropouts,
+        extra_pulses_s=np.asarray(repair.extras),
+        gaps_s=gaps,
+        tooth_spacing=spacing,
+        warnings=warnings,
+        reference_s=reference_s,
+        reference_tooth=reference_tooth,
+    )
+
+
+def _sorted_edges(edge_times_s: np.ndarray, warnings: list[str]) -> np.ndarray:
+    """The edge times as floats, sorted and without duplicates (a warning when they were not)."""
+    times = np.asarray(edge_times_s, dtype=np.float64)
     if len(times) < 4:
         raise IngestError(f"too few edges to compute a speed: {len(times)} (need at least 4)")
     steps = np.diff(times)
@@ -722,28 +782,18 @@ def edges_to_speed(
             "and duplicates dropped"
         )
         times = np.unique(times)
-    if not 0 <= int(missing) < teeth - 1:
-        raise IngestError(f"missing teeth must be 0 … {teeth - 2}, got {missing!r}")
-    missing = int(missing)
-    index_s = None
-    if index_times_s is not None:  # checked on the edges as measured, before any repair
-        index_s = _check_index(times, teeth - missing, np.asarray(index_times_s, float), warnings)
-    repair, tolerance = _repair_edges(
-        times, tolerance, max_fill, max(median_window, 2 * missing + 3)
-    )
-    reference_s = _reference_gaps(repair, teeth, missing, warnings) if missing else None
-    times, synthetic, gaps = repair.times, repair.synthetic, repair.gaps
-    if repair.spans:
-        _respace(times, repair.spans, np.ones(teeth))  # follow the speed's trend
-    dropouts, extra_times = np.asarray(repair.dropouts), np.asarray(repair.extras)
+    return times
+
+
+def _repair_warnings(repair, tolerance: float, warnings: list[str]) -> None:
+    """One warning per kind of repair made to the edges (first time named)."""
+    dropouts, extras = repair.dropouts, repair.extras
     if len(dropouts):
         warnings.append(
             f"{len(dropouts)} missing pulses (dropouts) bridged, first at {dropouts[0]:.6f} s"
         )
-    if len(extra_times):
-        warnings.append(
-            f"{len(extra_times)} extra pulses (noise) removed, first at {extra_times[0]:.6f} s"
-        )
+    if len(extras):
+        warnings.append(f"{len(extras)} extra pulses (noise) removed, first at {extras[0]:.6f} s")
     if repair.retimed:
         warnings.append(
             f"{len(repair.retimed)} distorted pulses re-timed, first at {repair.retimed[0]:.6f} s"
@@ -753,58 +803,70 @@ def edges_to_speed(
             f"{len(repair.unresolved)} irregular tooth intervals (more than {tolerance:.0%} off "
             f"the running median) left as measured, first at {repair.unresolved[0]:.6f} s"
         )
-    for gap in gaps:
+    for gap in repair.gaps:
         warnings.append(f"signal loss from {gap[0]:.6f} s to {gap[1]:.6f} s: speed is NaN there")
 
-    spacing = None
-    if tooth_spacing is not None:
-        spacing = np.asarray(tooth_spacing, dtype=np.float64)
+
+def _pitch(
+    times: np.ndarray, teeth: int, repair, s: SpeedSettings, warnings: list[str]
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Relative pitch per tooth (given, estimated or ``None``) and the dropout times; the edges
+    bridged into dropouts are re-spaced by the estimated pitch (in place)."""
+    dropouts = np.asarray(repair.dropouts)
+    synthetic = repair.synthetic
+    if s.tooth_spacing is not None:
+        spacing = np.asarray(s.tooth_spacing, dtype=np.float64)
         if spacing.shape != (teeth,):
             raise IngestError(f"tooth_spacing must hold {teeth} values, got {spacing.shape}")
-        spacing = spacing / spacing.mean()
-    elif compensate and teeth > 1:
-        # intervals touching an inserted edge carry no pitch information
-        weights = ~(synthetic[:-1] | synthetic[1:])
-        if calibration_s is not None:
-            middle = 0.5 * (times[:-1] + times[1:])
-            weights &= (middle >= calibration_s[0]) & (middle <= calibration_s[1])
-        keep_harmonics = _engine_keep(
-            times, teeth, keep_orders, shaft_ratio, engine_speed, max_engine_order, warnings
-        )
-        spacing = estimate_tooth_spacing(
-            times, teeth, weights, keep_orders, keep_harmonics, allow_unmeasured=missing > 0
-        )
-        if spacing is not None and repair.spans:
-            _respace(times, repair.spans, spacing)
-            dropouts = times[synthetic][: len(dropouts)] if len(dropouts) else dropouts
-        if spacing is None:
-            warnings.append(
-                "fewer than four revolutions of edges: tooth-spacing errors not compensated"
-            )
-    pitch = (
-        2.0
-        * np.pi
-        / teeth
-        * (
-            spacing[np.arange(len(times) - 1) % teeth]
-            if spacing is not None
-            else np.ones(len(times) - 1)
-        )
+        return spacing / spacing.mean(), dropouts
+    if not (s.compensate and teeth > 1):
+        return None, dropouts
+    # intervals touching an inserted edge carry no pitch information
+    weights = ~(synthetic[:-1] | synthetic[1:])
+    if s.calibration_s is not None:
+        middle = 0.5 * (times[:-1] + times[1:])
+        weights &= (middle >= s.calibration_s[0]) & (middle <= s.calibration_s[1])
+    keep_harmonics = _engine_keep(
+        times, teeth, s.keep_orders, s.shaft_ratio, s.engine_speed, s.max_engine_order, warnings
     )
+    spacing = estimate_tooth_spacing(
+        times, teeth, weights, s.keep_orders, keep_harmonics, allow_unmeasured=s.missing > 0
+    )
+    if spacing is not None and repair.spans:
+        _respace(times, repair.spans, spacing)
+        dropouts = times[synthetic][: len(dropouts)] if len(dropouts) else dropouts
+    if spacing is None:
+        warnings.append(
+            "fewer than four revolutions of edges: tooth-spacing errors not compensated"
+        )
+    return spacing, dropouts
+
+
+def _resampled_speed(
+    times: np.ndarray,
+    teeth: int,
+    spacing: np.ndarray | None,
+    gaps: list[tuple[float, float]],
+    s: SpeedSettings,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges."""
+    per_tooth = spacing[np.arange(len(times) - 1) % teeth] if spacing is not None else 1.0
+    pitch = 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
     angle = np.concatenate(([0.0], np.cumsum(pitch)))
 
     intervals = np.diff(times)
     interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
     middle = 0.5 * (times[:-1] + times[1:])
 
+    out_rate_hz = s.out_rate_hz
     if out_rate_hz is None:
         highest = 1.0 / np.min(intervals)
         out_rate_hz = float(2.0 ** np.ceil(np.log2(highest)))
     out_rate_hz = float(out_rate_hz)
     if not out_rate_hz > 0:
         raise IngestError(f"output rate must be positive, got {out_rate_hz!r} Hz")
-    first = times[0] if start_s is None else max(times[0], start_s)
-    last = times[-1] if end_s is None else min(times[-1], end_s)
+    first = times[0] if s.start_s is None else max(times[0], s.start_s)
+    last = times[-1] if s.end_s is None else min(times[-1], s.end_s)
     i0, i1 = int(np.ceil(first * out_rate_hz - 1e-9)), int(np.floor(last * out_rate_hz + 1e-9))
     out_time = np.arange(i0, i1 + 1) / out_rate_hz
     period = 1.0 / out_rate_hz
@@ -823,6 +885,7 @@ def edges_to_speed(
             hi - lo, 1e-300
         )
     speed_rpm = speed * 60.0 / (2.0 * np.pi)
+    lowpass_hz = s.lowpass_hz
     if lowpass_hz is not None and len(speed_rpm) > 30:
         from scipy.signal import butter, sosfiltfilt
 
@@ -837,26 +900,7 @@ def edges_to_speed(
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
-    reference_tooth = None
-    if index_s is not None:
-        reference_s = index_s
-    if reference_s is not None and len(reference_s):
-        first = int(np.searchsorted(times, reference_s[0] - 1e-9))
-        reference_tooth = first % teeth
-    return SpeedResult(
-        time_s=out_time,
-        speed_rpm=speed_rpm,
-        rate_hz=out_rate_hz,
-        teeth=teeth,
-        edge_times_s=times,
-        dropouts_s=dropouts,
-        extra_pulses_s=extra_times,
-        gaps_s=gaps,
-        tooth_spacing=spacing,
-        warnings=warnings,
-        reference_s=reference_s,
-        reference_tooth=reference_tooth,
-    )
+    return out_time, speed_rpm, out_rate_hz
 
 
 def _reference_gaps(repair: _Repair, teeth: int, missing: int, warnings: list[str]) -> np.ndarray:

@@ -6,8 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from torsion.ingest.errors import OrderLimitError
+from torsion.ingest.errors import IngestError, OrderLimitError
 from torsion.ingest.speed import (
+    SpeedSettings,
     check_order_limit,
     detect_edges,
     edges_to_speed,
@@ -103,6 +104,20 @@ def test_jittered_edges_within_0p1_percent():
     # 0.05 µs RMS timing jitter on a 1 % pitch-error wheel: ~1.3e-4 RMS per tooth at 2000 rpm
     result = edges_to_speed(_edge_times(_pitch(), jitter_s=5e-8), TEETH, out_rate_hz=4096)
     assert np.max(_relative_error(result)) < 1e-3
+
+
+def test_settings_object_and_keywords_agree():
+    # the options as one frozen SpeedSettings, with keywords overriding it: the same speed as the
+    # keywords alone, within 0.1 % of the analytic profile (jittered 1 % pitch-error wheel)
+    times = _edge_times(_pitch(), jitter_s=1e-6)
+    settings = SpeedSettings(out_rate_hz=2048, lowpass_hz=80.0)
+    by_settings = edges_to_speed(times, TEETH, settings, lowpass_hz=50.0)
+    by_keywords = edges_to_speed(times, TEETH, out_rate_hz=2048, lowpass_hz=50.0)
+    np.testing.assert_array_equal(by_settings.speed_rpm, by_keywords.speed_rpm)
+    assert np.max(_relative_error(by_settings)) < 1e-3
+    assert settings.lowpass_hz == 80.0  # frozen: the override made a copy
+    with pytest.raises(IngestError, match=r"unknown speed option.*lowpas_hz"):
+        edges_to_speed(times, TEETH, lowpas_hz=50.0)
 
 
 def test_lowpass_averages_large_jitter():
