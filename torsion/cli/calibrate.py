@@ -229,6 +229,11 @@ def _cmd_calibrate(args) -> int:
         base, targets, args.out, args.free, args.bounds, args.prior, settings, report
     )
     print_summary(result)
+    from pathlib import Path
+
+    from torsion.cli.notices import notices_of
+
+    notices_of(args).extend(result.warnings, where=Path(args.out) / "calibration.json")
     if args.rrd:
         from torsion.reports.recording import record_calibration
 
@@ -273,8 +278,6 @@ def print_summary(result) -> None:
                 f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in quality.worst
             )
         )
-    for w in result.warnings:
-        print(f"warning: {w}")
 
 
 def cmd_optimize_clutch(args) -> int:

@@ -24,6 +24,9 @@ Manifest tables read here (the rest is ingest's)::
     fidelity = "corrected"                               # as --fidelity (default)
     method = "lsq"
     params = "my_truck.toml"                             # parameter set (default: the preset)
+    runs = ["g1[012]_full_wot_*", "t*_tipin_*"]          # calibrate on these runs only
+    tracking = "map"                                     # how targets are read (default: the
+                                                         # [tracking] method)
 """
 
 from __future__ import annotations
@@ -42,11 +45,21 @@ from typing import Any
 
 from torsion.calib.result import CalibrationResult
 from torsion.ingest.tracking.settings import TrackingSettings
-from torsion.progress import Progress
+from torsion.progress import Heartbeat, Progress
 from torsion.vocabulary import throttle_fraction
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
-CALIBRATION_KEYS = {"free", "bounds", "priors", "fidelity", "method", "params", "fits"}
+CALIBRATION_KEYS = {
+    "free",
+    "bounds",
+    "priors",
+    "fidelity",
+    "method",
+    "params",
+    "fits",
+    "runs",
+    "tracking",
+}
 DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
 
 
@@ -73,6 +86,8 @@ class CalibrationPlan:
     method: str = "lsq"
     fits: str = "both"
     params: Path | None = None
+    runs: tuple[str, ...] = ()  # shell patterns of run names: calibrate on those cases only
+    tracking: str | None = None  # how calibration reads its targets (None: [tracking] method)
 
 
 @dataclass(frozen=True)
@@ -92,6 +107,7 @@ class CampaignResult:
     warnings: list[str] = field(default_factory=list)
     calibration: CalibrationResult | None = None
     report: Any = None
+    warnings_file: Path | None = None  # every warning of the run, one a line
 
 
 def _as_tuple(value: Any, where: str) -> tuple[str, ...]:
@@ -141,6 +157,8 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
             method=str(table.get("method", "lsq")),
             fits=str(table.get("fits", "both")),
             params=(path.parent / params) if params else None,
+            runs=_as_tuple(table.get("runs"), f"{where} runs"),
+            tracking=str(table["tracking"]) if table.get("tracking") else None,
         )
     name = str((data.get("campaign") or {}).get("name") or path.stem)
     return CampaignPlan(path, name, tracking, calibration)
@@ -338,7 +356,7 @@ def run_campaign(
             t = time.perf_counter()
             if stage("calibrate", fp_cal, calibration_dir):
                 result.calibration = _calibrate(
-                    plan, ingest_dir, calibration_dir, pool, say, tracked=tracking_dir
+                    plan, ingest_dir, calibration_dir, pool, say, quiet, workers, tracking_dir
                 )
                 _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
             else:
@@ -368,21 +386,24 @@ def run_campaign(
                     else:
                         simulated.append(job)
             jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in simulated]
-            for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
-                if error:
-                    result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
+            with Progress("track simulated", len(jobs), quiet) as bar:
+                for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
+                    bar.step(job[0].stem + (" (not tracked)" if error else ""))
+                    if error:
+                        result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
             _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
         result.timings["simulate"] = time.perf_counter() - t
 
-    # 5. report and recording
+    # 5. report and recording; then every warning of the run in one file beside them
     t = time.perf_counter()
     say("== report")
-    from torsion.reports.report.html import write_report
+    from torsion.reports.report.html import warning_texts, write_report
 
-    result.report = write_report(
-        out, out / "report.html", workers=workers, title=f"Validation report — {plan.name}"
-    )
+    # titled by the campaign's name (ingest's summary of the manifest)
+    result.report = write_report(out, out / "report.html", workers=workers, progress=not quiet)
     result.timings["report"] = time.perf_counter() - t
+    result.warnings = list(dict.fromkeys(result.warnings + warning_texts(result.report.context)))
+    result.warnings_file = _write_warnings(out, result.warnings)
     if recording:
         t = time.perf_counter()
         say("== recording")
@@ -393,9 +414,28 @@ def run_campaign(
     return result
 
 
-def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, tracked=None):
+def _write_warnings(out: Path, warnings: list[str]) -> Path:
+    from torsion.fileio import write_text_atomic
+
+    path = out / "warnings.txt"
+    write_text_atomic(path, "".join(f"{w}\n" for w in warnings))
+    return path
+
+
+def _calibrate(
+    plan: CampaignPlan,
+    ingest_dir: Path,
+    out: Path,
+    pool,
+    say,
+    quiet: bool,
+    workers: int,
+    tracked: Path | None = None,
+) -> CalibrationResult:
     """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
     where the calibration tracks with the same settings (track once)."""
+    from fnmatch import fnmatchcase
+
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
     from torsion.model.params import load_parameters
@@ -403,22 +443,44 @@ def _calibrate(plan: CampaignPlan, ingest_dir: Path, out: Path, pool, say, track
     cal = plan.calibration
     assert cal is not None
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
+    method = cal.tracking or plan.tracking.method
+
+    def wanted(run: str) -> bool:  # the [calibration] runs only: the others are not tracked
+        return not cal.runs or any(fnmatchcase(run, p) for p in cal.runs)
+
     targets = targets_from_campaign(
-        ingest_dir, base, method=plan.tracking.method, mapper=pool.map, tracked=tracked
+        ingest_dir, base, method=method, mapper=pool.map, tracked=tracked, only=wanted
     )
+    if cal.runs:
+        every = targets
+
+        def chosen(observation) -> bool:
+            runs = every.case(observation.case).runs
+            return any(fnmatchcase(r, p) for r in runs for p in cal.runs)
+
+        targets = every.select(chosen)
+        if not targets.observations:
+            names = sorted({r for c in every.cases for r in c.runs})
+            raise CampaignError(
+                f"{plan.manifest}: [calibration] runs {list(cal.runs)} match no run with targets "
+                f"(runs with targets: {', '.join(names) or 'none'})"
+            )
     if not targets.observations:
         raise CampaignError(f"{ingest_dir}: no calibration target in these runs. " + _ORDER_HINT)
     settings = Settings(
         method=cal.method,
         fidelity=cal.fidelity,
         fits=cal.fits,
-        tracking=plan.tracking.method,
-        quiet=False,
+        tracking=method,
+        quiet=quiet,
+        workers=workers,
     )
-    report = Reporter(False, prefix="   calibrate")
-    result = calibrate(
-        base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
-    )
+    report = Reporter(quiet, prefix="   calibrate")
+    # the calibration reports per outer iteration (tens of seconds apart): a line every 10 s
+    with Heartbeat("   calibrate", 10.0, quiet):
+        result = calibrate(
+            base, targets, out, list(cal.free), list(cal.bounds), list(cal.priors), settings, report
+        )
     if math.isfinite(result.chi2_per_dof):
         say(f"   calibration: χ²/dof {result.chi2_per_dof:.3g}")
     return result
