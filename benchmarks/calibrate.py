@@ -18,8 +18,15 @@ damping −20 %, made by the sample-data generator and ingested from MCAP) for t
 stiffness and viscous damping in at most 60 s on 2 cores; baseline in the same run: the same fit
 with the nonlinear like-for-like prediction in every evaluation (``--fidelity nonlinear``).
 
-Run: python benchmarks/calibrate.py [--quick] [--only four-runs] (quick: a 6 × 3 swarm instead
-of 30 × 20)
+Issue 16: a nonlinear least-squares calibration with one free parameter (the damper main
+stiffness; one WOT run-up in 10th gear of a hidden truck with it +8 %, made by the sample-data
+generator, ingested and tracked once) on 1 and 2 local workers and on a dask ``LocalCluster``
+with 2 worker processes (started before the fit and stopped after it by this script): the
+speed-up of 2 workers over 1 (target >= 1.7x) and whether the three fits agree. The machine's
+load average is printed beside it: on a shared machine the workers compete with other work.
+
+Run: python benchmarks/calibrate.py [--quick] [--only four-runs|parallel] (quick: a 6 × 3
+swarm instead of 30 × 20)
 """
 
 from __future__ import annotations
@@ -278,14 +285,93 @@ def four_runs(folder: Path, baseline: bool = True) -> None:
     del preset
 
 
+def parallel_lsq(folder: Path) -> None:
+    """Issue 16: one-parameter nonlinear lsq on 1 and 2 local workers and on dask (2 workers)."""
+    from torsion.calib.campaign import Settings, calibrate
+    from torsion.calib.targets import targets_from_campaign
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.model.params import load_parameters
+    from torsion.sample_data.generate import generate
+
+    campaign = folder / "one_run"
+    generate(
+        campaign,
+        seed=5,
+        quiet=True,
+        truth={"damper.main_stiffness": "409.3 Nm/deg"},
+        halfshaft_factor=1.0,
+        case_list=[{"gear": 10, "load": "full", "throttle": "wot", "name": "g10_full_wot"}],
+        showcase=False,
+        other_formats=False,
+    )
+    ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
+    base = load_parameters()
+    targets = targets_from_campaign(campaign / "ingest", base)
+    free = ["damper.main_stiffness"]
+
+    def fit(name, executor, workers):
+        settings = Settings(
+            method="lsq",
+            fidelity="nonlinear",
+            fits="joint",
+            executor=executor,
+            workers=workers,
+            quiet=True,
+        )
+        t0 = time.perf_counter()
+        result = calibrate(base, targets, folder / name, free, settings=settings)
+        return time.perf_counter() - t0, result
+
+    def value(result):
+        return result["parameters"]["damper.main_stiffness"]["value"]
+
+    load0 = os.getloadavg()[0]
+    one_s, one = fit("lsq_1", "local", 1)
+    two_s, two = fit("lsq_2", "local", 2)
+    os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(folder / "dask"))
+    from distributed import LocalCluster
+
+    t0 = time.perf_counter()
+    cluster = LocalCluster(
+        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+    )
+    cluster_s = time.perf_counter() - t0
+    try:
+        address = cluster.scheduler_address.removeprefix("tcp://")
+        dask_s, on_dask = fit("lsq_dask", f"dask://{address}", None)
+    finally:
+        cluster.close()
+    load1 = os.getloadavg()[0]
+    k_true = 409.3
+    k_fit = one["parameters"]["damper.main_stiffness"]["display"]["value"]
+    same = max(abs(value(r) / value(one) - 1) for r in (two, on_dask))
+    print(
+        f"nonlinear lsq calibration, one free parameter (damper main stiffness; one 10th-gear "
+        f"WOT run-up, {one['evaluations']} evaluations): 1 worker {one_s:.1f} s, 2 local workers "
+        f"{two_s:.1f} s (speed-up {one_s / two_s:.2f}x, target >= 1.7x), dask LocalCluster "
+        f"with 2 workers {dask_s:.1f} s (speed-up {one_s / dask_s:.2f}x; cluster start "
+        f"{cluster_s:.1f} s, not counted)"
+    )
+    print(
+        f"  result {k_fit:.1f} Nm/deg (truth {k_true}, {100 * (k_fit / k_true - 1):+.2f} %); "
+        f"largest relative difference between the three fits {same:.1e}; evaluations "
+        f"{one['evaluations']}/{two['evaluations']}/{on_dask['evaluations']}; load average "
+        f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 6 x 3 swarm instead of 30 x 20")
-    parser.add_argument("--only", choices=("four-runs",), help="only this figure")
+    parser.add_argument("--only", choices=("four-runs", "parallel"), help="only this figure")
     parser.add_argument("--no-baseline", action="store_true", help="four-runs: no baseline fit")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        if args.only == "parallel":
+            parallel_lsq(folder)
+            return
         four_runs(folder, baseline=not args.no_baseline)
         if args.only:
             return
@@ -295,6 +381,7 @@ def main() -> None:
             nonlinear_swarm(folder, 6, 3)
         else:
             nonlinear_swarm(folder, 30, 20)
+        parallel_lsq(folder)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,15 @@
 kernel is cached on disk, so a worker pays its cache load once); ``"dask://HOST:PORT"`` connects
 a :class:`distributed.Client` to a running scheduler, for campaigns that outgrow one machine;
 ``"serial"`` (or one worker) runs everything here. Every executor has ``map(fn, items)`` (results
-in order) and ``as_completed(fn, items)`` (``(index, result)`` pairs as they finish).
+in order) and ``as_completed(fn, items)`` (``(index, result)`` pairs as they finish), and for
+work that goes on while the caller does something else, ``share(data)`` and
+``submit(fn, calls)``: ``share`` hands data every task of a fit needs (the base parameters and
+the case models) to the workers once — on dask it is scattered to every worker and the tasks
+get its future; locally it is the object itself — and ``submit`` starts one task per argument
+tuple and returns handles whose ``result()`` waits for it (futures on the pool and on dask;
+computed when asked on the serial executor). Workers are started once per executor (one per
+fit) and reused: a local pool forks them on its first task, with the evaluation modules
+imported (:func:`warm_worker`), and they keep the loaded numba kernel until ``close``.
 Functions and items must be picklable (module-level functions of :mod:`calib`).
 """
 
@@ -14,6 +22,31 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 
 from .errors import CalibrationError
+
+
+def warm_worker() -> None:
+    """Worker start-up: the process dies with the command (even after kill -9) and imports the
+    evaluation modules once (a forked worker inherits what the parent imported already)."""
+    from torsion.deploy import die_with_parent
+
+    die_with_parent()
+    import torsion.calib.predict
+    import torsion.model.nonlinear  # noqa: F401
+
+
+class _Deferred:
+    """A serial executor's handle: the call runs when its result is asked for (once)."""
+
+    __slots__ = ("_args", "_done", "_fn", "_value")
+
+    def __init__(self, fn: Callable, args: tuple):
+        self._fn, self._args, self._done, self._value = fn, args, False, None
+
+    def result(self):
+        if not self._done:
+            self._value = self._fn(*self._args)
+            self._done, self._fn, self._args = True, None, ()
+        return self._value
 
 
 class SerialExecutor:
@@ -26,6 +59,12 @@ class SerialExecutor:
     def as_completed(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
         for i, item in enumerate(items):
             yield i, fn(item)
+
+    def share(self, data):
+        return data
+
+    def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
+        return [_Deferred(fn, tuple(args)) for args in calls]
 
     def close(self) -> None:
         pass
@@ -45,11 +84,16 @@ class ProcessExecutor:
         if self._pool is None:
             from concurrent.futures import ProcessPoolExecutor
 
-            from torsion.deploy import die_with_parent
-
             # workers end with the command, even when it is killed (kill -9)
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=die_with_parent)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=warm_worker)
         return self._pool
+
+    def share(self, data):
+        return data  # pickled with each task: a few tens of kB, well under a millisecond
+
+    def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
+        pool = self._get()
+        return [pool.submit(fn, *args) for args in calls]
 
     def map(self, fn: Callable, items: Iterable) -> list:
         items = list(items)
@@ -96,6 +140,13 @@ class DaskExecutor:
     def map(self, fn: Callable, items: Iterable) -> list:
         futures = self.client.map(fn, list(items), pure=False)
         return self.client.gather(futures)
+
+    def share(self, data):
+        """``data`` scattered to every worker once; tasks given the future receive the data."""
+        return self.client.scatter([data], broadcast=True, hash=False)[0]
+
+    def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
+        return [self.client.submit(fn, *args, pure=False) for args in calls]
 
     def as_completed(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
         from distributed import as_completed

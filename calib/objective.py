@@ -7,8 +7,25 @@ mode, a diverged simulation) gives a residual of ``PENALTY`` (100 σ).
 The optimisers see normalised coordinates ``z = value / reference`` (the initial value, or 1 for
 a common factor), so that every coordinate is of order one. Evaluations of several points (a
 swarm, a population, the columns of a finite-difference Jacobian) go to the executor as one
-task per point and case when the objective is ``parallel``; modal evaluations stay in this
-process (a modal solve costs about a millisecond, less than shipping it to a worker).
+task per point and case when the objective is ``parallel``, all submitted before the first is
+awaited; modal evaluations stay in this process (a modal solve costs about a millisecond, less
+than shipping it to a worker). The base parameters, free set and case models are shared with
+the executor once per objective (scattered to every dask worker; the tasks carry only the
+values and a case index).
+
+Predictions are remembered per point (the simulations are deterministic), so the uncertainty
+and the final predictions at a point the optimiser has evaluated, with its Jacobian, cost no
+new simulation. An objective assumes its case models do not change: make a new one after
+changing them (the corrected surrogate's outer loop does).
+
+Speculation (``speculate``, on by default for a parallel objective): a single point asked for
+(a least-squares trial step, the initial predictions) is submitted together with as many of its
+forward-difference neighbours as there are otherwise idle workers (``workers // cases − 1``),
+the Jacobian columns the optimiser asks for next when the step is accepted. With one free
+parameter on two workers an iteration then costs one simulation's time instead of two. A
+speculative result is only a remembered prediction: it is counted as an evaluation, and can be
+the best point, only when the optimiser asks for it, in the same order as without speculation,
+so a parallel fit takes the same steps, evaluations and result as a serial one.
 """
 
 from __future__ import annotations
@@ -20,9 +37,10 @@ from collections.abc import Callable
 import numpy as np
 
 from .free import FreeParameter, apply, start_vector
-from .predict import CaseModel, evaluate_task, predict
+from .predict import CaseModel, predict
 
 PENALTY = 100.0
+CACHE_POINTS = 4096  # predictions remembered per objective (oldest forgotten first)
 MIN_SENSITIVITY = 1.0  # residual norm per 100 % change for a parameter to count as determined
 DIFF_STEP = {"modal": 1e-4, "response": 1e-3, "nonlinear": 2e-2, "corrected": 1e-3}
 # least-squares termination (relative step and cost change): a simulated run-up tracked on a
@@ -89,10 +107,23 @@ class BaseObjective:
             self._last = (zs[-1].tobytes(), out[-1])
         return out
 
+    def prefetch(self, zs) -> None:
+        """Start evaluating ``zs`` where spare workers exist (a no-op in this process)."""
+
+    def spare_points(self) -> int:
+        """How many points beyond one can be evaluated at no extra wall time (idle workers)."""
+        return 0
+
+    def _speculate(self, z) -> None:
+        spare = min(len(z), self.spare_points())
+        if spare > 0:
+            self.prefetch([z, *self.difference_points(z)[0][:spare]])
+
     def residuals(self, z) -> np.ndarray:
         z = np.asarray(z, dtype=float)
         if self._last is not None and self._last[0] == z.tobytes():
             return self._last[1]
+        self._speculate(z)
         return self.residuals_many([z])[0]
 
     def cost(self, z) -> float:
@@ -103,15 +134,15 @@ class BaseObjective:
         return [float(r @ r) for r in self.residuals_many(list(zs))]
 
     def predictions(self, z) -> np.ndarray:
-        return self.predictions_many([np.asarray(z, dtype=float)])[0]
+        z = np.asarray(z, dtype=float)
+        self._speculate(z)
+        return self.predictions_many([z])[0]
 
     # ---- derivatives -----------------------------------------------------------------------
-    def jacobian(self, z, r0: np.ndarray | None = None) -> np.ndarray:
-        """Forward differences in z (steps towards the inside of the bounds), the columns
-        evaluated together (in parallel when the objective is parallel)."""
+    def difference_points(self, z) -> tuple[list[np.ndarray], list[float]]:
+        """The forward-difference points of the Jacobian at ``z`` and their steps (towards the
+        inside of the bounds)."""
         z = np.asarray(z, dtype=float)
-        if r0 is None:
-            r0 = self.residuals(z)
         steps, points = [], []
         for j in range(len(z)):
             h = self.diff_step * max(1.0, abs(z[j]))
@@ -121,6 +152,15 @@ class BaseObjective:
             point[j] += h
             steps.append(h)
             points.append(point)
+        return points, steps
+
+    def jacobian(self, z, r0: np.ndarray | None = None) -> np.ndarray:
+        """Forward differences in z (steps towards the inside of the bounds), the columns
+        evaluated together (in parallel when the objective is parallel)."""
+        z = np.asarray(z, dtype=float)
+        if r0 is None:
+            r0 = self.residuals(z)
+        points, steps = self.difference_points(z)
         rs = self.residuals_many(points)
         return np.column_stack([(r - r0) / h for r, h in zip(rs, steps, strict=True)])
 
@@ -175,30 +215,80 @@ class Objective(BaseObjective):
             DIFF_STEP[self.fidelity],
         )
         self.tolerance = TOLERANCE[self.fidelity]
+        self.speculate = True
+        self._shared = None
+        self._cache: dict[bytes, tuple[bool, list]] = {}
 
     def parameters(self, z, origin: str = "calibration"):
         return apply(self.base, self.free, self.values(z), origin)
 
     # ---- evaluation ------------------------------------------------------------------------
-    def predictions_many(self, zs) -> list[np.ndarray]:
-        xs = [self.values(z) for z in zs]
-        if self.parallel and (len(xs) > 1 or len(self.models) > 1):
-            tasks = [(self.base, self.free, x, m) for x in xs for m in self.models]
-            results = self.executor.map(evaluate_task, tasks)
-            k = len(self.models)
-            return [
-                np.concatenate(results[i * k : (i + 1) * k]) if k else np.zeros(0)
-                for i in range(len(xs))
-            ]
-        out = []
-        for x in xs:
+    def spare_points(self) -> int:
+        if not (self.parallel and self.speculate):
+            return 0
+        return max(0, self.executor.workers // max(1, len(self.models)) - 1)
+
+    def _task_data(self):
+        if self._shared is None:
+            self._shared = self.executor.share((self.base, self.free, self.models))
+        return self._shared
+
+    def _remember(self, key: bytes, entry) -> None:
+        self._cache[key] = entry
+        while len(self._cache) > CACHE_POINTS:
+            self._cache.pop(next(iter(self._cache)))
+
+    def prefetch(self, zs) -> None:
+        """Submit the points of ``zs`` not evaluated or under way yet (one task per point and
+        case) without waiting for them."""
+        if not self.parallel:
+            return
+        new = []
+        for z in zs:
+            x = self.values(z)
+            key = x.tobytes()
+            if key not in self._cache and all(key != k for k, _ in new):
+                new.append((key, x))
+        if not new:
+            return
+        shared = self._task_data()
+        k = len(self.models)
+        calls = [(shared, x, i) for _, x in new for i in range(k)]
+        handles = self.executor.submit(predict_shared, calls)
+        for n, (key, _) in enumerate(new):
+            self._remember(key, (False, handles[n * k : (n + 1) * k]))
+
+    def _parts(self, x: np.ndarray) -> list[np.ndarray]:
+        """Each case's predictions at ``x``: remembered, awaited or computed here."""
+        key = x.tobytes()
+        done, parts = self._cache.get(key, (False, None))
+        if parts is None:
             params = apply(self.base, self.free, x)
             parts = [predict(params, m) for m in self.models]
+        elif not done:
+            parts = [np.asarray(h.result(), dtype=float) for h in parts]
+        self._remember(key, (True, parts))
+        return parts
+
+    def predictions_many(self, zs) -> list[np.ndarray]:
+        xs = [self.values(z) for z in zs]
+        if self.parallel:
+            self.prefetch(zs)  # every task under way before the first is awaited
+        out = []
+        for x in xs:
+            parts = self._parts(x)
             if any(m.slope for m in self.models):
                 z_of = {f.name: v / f.reference for f, v in zip(self.free, x, strict=True)}
                 parts = [p + m.slope_term(z_of) for p, m in zip(parts, self.models, strict=True)]
             out.append(np.concatenate(parts) if parts else np.zeros(0))
         return out
+
+
+def predict_shared(shared, values, index: int) -> np.ndarray:
+    """Worker entry: the predictions of case ``index`` at ``values``; ``shared`` is the
+    objective's ``(base parameters, free parameters, case models)``, sent once per objective."""
+    base, free, models = shared
+    return predict(apply(base, free, values), models[index])
 
 
 def uncertainty(objective: Objective, z, jac: np.ndarray | None = None) -> dict:

@@ -5,7 +5,8 @@ method     what runs
 =========  ================================================================================
 lsq        :func:`scipy.optimize.least_squares`, trust-region reflective (``trf``) within the
            bounds, on the residual vector; forward-difference Jacobian evaluated as one batch
-           (parallel when the objective is). One iteration = one Jacobian.
+           (parallel when the objective is), its columns started with the trial point on idle
+           workers (:mod:`calib.objective`, speculation). One iteration = one Jacobian.
 de         :func:`scipy.optimize.differential_evolution` on χ², the population evaluated as
            one batch per generation (``updating="deferred"``), no polishing.
 anneal     :func:`scipy.optimize.dual_annealing` (generalised simulated annealing with local
@@ -83,13 +84,20 @@ def optimise(
         return Outcome(objective.z0, cost, objective.evaluations, 0, "no free parameters")
     if method == "lsq":
         return _lsq(objective, options, progress, history)
-    if method == "de":
-        return _de(objective, seed, options, progress, history)
-    if method in ("anneal", "sa"):
-        return _anneal(objective, seed, options, progress, history, local=method == "anneal")
-    if method == "pso":
-        return particle_swarm(objective, seed, options, progress, checkpoint, history)
-    return genetic(objective, seed, options, progress, checkpoint, history)
+    # the populations are batches already, and annealing's points are not followed by our
+    # finite differences: no speculative evaluation of Jacobian points
+    speculate = getattr(objective, "speculate", False)
+    objective.speculate = False
+    try:
+        if method == "de":
+            return _de(objective, seed, options, progress, history)
+        if method in ("anneal", "sa"):
+            return _anneal(objective, seed, options, progress, history, local=method == "anneal")
+        if method == "pso":
+            return particle_swarm(objective, seed, options, progress, checkpoint, history)
+        return genetic(objective, seed, options, progress, checkpoint, history)
+    finally:
+        objective.speculate = speculate
 
 
 def _lsq(objective, options, progress, history) -> Outcome:
