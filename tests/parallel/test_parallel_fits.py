@@ -11,6 +11,7 @@ bit-identical, the same compiled kernel running on the same inputs).
 from __future__ import annotations
 
 import csv
+
 import numpy as np
 import pytest
 from torsion.calib.campaign import Settings, calibrate
