@@ -25,7 +25,7 @@ DEFAULT_TREND_CUTOFF_HZ = 2.0
 
 @functools.lru_cache(maxsize=64)
 def _butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
-    from scipy import signal
+    from torsion.dsp import signal
 
     return signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")
 
@@ -37,7 +37,7 @@ def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
 
 def speed_trend(speed_rpm: np.ndarray, rate_hz: float, cutoff_hz: float = 2.0) -> np.ndarray:
     """The slow trend of ``speed_rpm`` (rpm): zero-phase Butterworth low-pass, see module doc."""
-    from scipy import signal
+    from torsion.dsp import signal
 
     speed_rpm = np.asarray(speed_rpm, dtype=float)
     if not 0 < cutoff_hz < rate_hz / 2:

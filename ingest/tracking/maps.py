@@ -332,7 +332,7 @@ def to_angle_domain(
     Nyquist at ``rpm_min`` (skipped when that lies above 90 % of the time-domain Nyquist).
     Interpolation: cubic spline through the time samples at the instants of constant angle.
     """
-    from scipy import interpolate, signal
+    from torsion.dsp import interpolate, signal
 
     x = np.asarray(fluctuation, dtype=float)
     cutoff = 0.8 * (samples_per_rev / 2.0) * rpm_min / 60.0
