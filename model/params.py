@@ -233,8 +233,7 @@ class ParameterSet:
             raise ParameterError(
                 f"unknown preset {name!r}; available: {', '.join(available_presets())}"
             )
-        with resources.as_file(candidate) as path:
-            return cls.from_toml(path)
+        return _cached_preset(name, candidate)
 
     @classmethod
     def _from_tree(cls, data: Mapping[str, Any], origin: str) -> ParameterSet:
@@ -454,6 +453,59 @@ class ParameterSet:
             if q is None or not np.allclose(p.value, q.value, rtol=1e-12, atol=0):
                 out.append(p.key)
         return out
+
+
+# ---- the preset cached resolved to SI ---------------------------------------------------------
+# Reading a preset converts every value with pint (whose registry alone costs 0.3-0.4 s to
+# build). The resolved set is cached: in the process (pickled bytes, a fresh copy per call) and
+# on disk (TORSION_CACHE_DIR, else $XDG_CACHE_HOME/torsion or ~/.cache/torsion), keyed by the
+# SHA-256 of the preset file, its path and the code that converts it (this module and
+# units.py), so an edited preset or converter is read again. The cache holds only what the
+# TOML gives (numbers, unit texts, notes); a cache that cannot be read or written is ignored.
+_PRESETS: dict[str, bytes] = {}
+
+
+def _cache_dir() -> Path:
+    import os
+
+    env = os.environ.get("TORSION_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "torsion"
+
+
+def _cached_preset(name: str, candidate) -> ParameterSet:
+    import hashlib
+    import pickle
+
+    text = candidate.read_bytes()
+    digest = hashlib.sha256(text)
+    digest.update(str(candidate).encode())
+    for module in (__file__, str(Path(__file__).with_name("units.py"))):
+        digest.update(Path(module).read_bytes())
+    key = f"{name}-{digest.hexdigest()[:24]}"
+    blob = _PRESETS.get(key)
+    if blob is None:
+        cache = _cache_dir() / f"preset-{key}.pickle"
+        try:
+            blob = cache.read_bytes()
+            params = pickle.loads(blob)  # our own file, written below
+            if not isinstance(params, ParameterSet):
+                raise TypeError
+        except (OSError, EOFError, pickle.UnpicklingError, TypeError, AttributeError):
+            with resources.as_file(candidate) as path:
+                params = ParameterSet.from_toml(path)
+            blob = pickle.dumps(params, protocol=pickle.HIGHEST_PROTOCOL)
+            try:
+                from torsion.fileio import write_atomic
+
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                write_atomic(cache, blob)
+            except OSError:
+                pass
+        _PRESETS[key] = blob
+    return pickle.loads(blob)
 
 
 def _with_base(base: ParameterSet, params: dict[str, Parameter]) -> ParameterSet:

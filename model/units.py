@@ -94,6 +94,8 @@ def dimension_text(unit_text: str) -> str:
 
 
 def same_dimension(unit_a: str, unit_b: str) -> bool:
+    if unit_a == unit_b:  # the same text (an SI unit of a resolved set): no unit registry
+        return True
     return _unit(unit_a)[1] == _unit(unit_b)[1]
 
 
@@ -139,6 +141,11 @@ def quantity_to_si(text: str, si_unit: str) -> tuple[float, str]:
     A quantity of a dimensioned key must carry its unit: ``379`` for a stiffness is refused rather
     than guessed.
     """
+    match = _NUMBER.match(str(text))
+    if match and si_unit and match.group("unit") == si_unit:  # already SI: no unit registry
+        value = float(match.group("number"))
+        if math.isfinite(value):
+            return value, si_unit
     q = parse_quantity(text)
     if not q.unit and not _unit(si_unit)[1] == _unit("")[1]:
         raise UnitError(f"{text!r} has no unit; expected a unit of {si_unit}")
