@@ -65,3 +65,44 @@ def test_tracking_a_speed_csv_imports_no_pint_scipy_signal_or_optimize(tmp_path)
         """
     )
     assert not any(loaded.values()), loaded
+
+
+def test_preset_is_cached_resolved_to_si(tmp_path):
+    """A second process reads the preset from the cache without pint, and the cached set is the
+    one the TOML gives (every key, value, unit and note equal to a fresh parse)."""
+    import os
+
+    env = {**os.environ, "TORSION_CACHE_DIR": str(tmp_path / "cache")}
+    probe = textwrap.dedent(
+        """
+        import json, sys
+        import numpy as np
+        from torsion.model.params import load_parameters
+        p = load_parameters()
+        rows = [[r["key"], r["si_value"], r["si_unit"], r["unit"], r["source"]] for r in
+                [dict(key=q.key, si_value=np.asarray(q.value).tolist(), si_unit=q.si_unit,
+                      unit=q.unit, source=q.source) for q in p]]
+        print(json.dumps({"pint": "pint" in sys.modules, "rows": rows}))
+        """
+    )
+
+    def run():
+        out = subprocess.run(
+            [sys.executable, "-c", probe],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+            timeout=120,
+        )
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    first, second = run(), run()
+    assert list((tmp_path / "cache").glob("preset-*.pickle"))
+    assert not second["pint"]  # read from the cache
+    assert second["rows"] == first["rows"]
+    from torsion.model.params import ParameterSet
+
+    fresh = ParameterSet.from_toml(ParameterSet.preset().origin)
+    expected = [[q.key, np.asarray(q.value).tolist(), q.si_unit, q.unit, q.source] for q in fresh]
+    assert second["rows"] == expected
