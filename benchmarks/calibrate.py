@@ -21,8 +21,9 @@ with the nonlinear like-for-like prediction in every evaluation (``--fidelity no
 Issue 16: a nonlinear least-squares calibration with one free parameter (the damper main
 stiffness; one WOT run-up in 10th gear of a hidden truck with it +8 %, made by the sample-data
 generator, ingested and tracked once) on 1 and 2 local workers and on a dask ``LocalCluster``
-with 2 worker processes (started before the fit and stopped after it by this script): the
-speed-up of 2 workers over 1 (target >= 1.7x) and whether the three fits agree. The machine's
+with 2 worker processes (started before the fits and stopped after them by this script; the
+fit is timed on the warm cluster, after a first fit that loads the workers): the speed-up of
+2 workers over 1 (target >= 1.7x) and whether the three fits agree. The machine's
 load average is printed beside it: on a shared machine the workers compete with other work.
 
 Run: python benchmarks/calibrate.py [--quick] [--only four-runs|parallel] (quick: a 6 × 3
@@ -339,10 +340,35 @@ def parallel_lsq(folder: Path) -> None:
     cluster_s = time.perf_counter() - t0
     try:
         address = cluster.scheduler_address.removeprefix("tcp://")
+        cold_s, _ = fit("lsq_dask_cold", f"dask://{address}", None)
         dask_s, on_dask = fit("lsq_dask", f"dask://{address}", None)
     finally:
         cluster.close()
     load1 = os.getloadavg()[0]
+    # the same fit's critical path, independent of what else the machine runs: simulations one
+    # after the other in this process, against rounds of side-by-side tasks on two workers
+    from torsion.calib.executor import SerialExecutor
+    from torsion.calib.free import parse_free
+    from torsion.calib.objective import Objective
+    from torsion.calib.optimizers import optimise
+    from torsion.calib.predict import CaseModel, case_parameters
+
+    class TwoSlots(SerialExecutor):  # two workers' worth of slots, run here when asked
+        workers = 2
+
+    free_set = parse_free(free, base)
+    paths = {}
+    for label, executor in (("serial", None), ("two", TwoSlots())):
+        models = []
+        for case in targets.cases:
+            m = CaseModel(case, targets.of_case(case.name), "nonlinear")
+            m.prepare(case_parameters(base, case))
+            models.append(m)
+        obj = Objective(base, free_set, models, executor, parallel=executor is not None)
+        obj.predictions(obj.z0)  # as the calibration does (its initial predictions)
+        outcome = optimise(obj, "lsq")
+        obj.predictions(outcome.z)
+        paths[label] = (obj.simulations, obj.rounds, outcome.z[0])
     k_true = 409.3
     k_fit = one["parameters"]["damper.main_stiffness"]["display"]["value"]
     same = max(abs(value(r) / value(one) - 1) for r in (two, on_dask))
@@ -350,14 +376,25 @@ def parallel_lsq(folder: Path) -> None:
         f"nonlinear lsq calibration, one free parameter (damper main stiffness; one 10th-gear "
         f"WOT run-up, {one['evaluations']} evaluations): 1 worker {one_s:.1f} s, 2 local workers "
         f"{two_s:.1f} s (speed-up {one_s / two_s:.2f}x, target >= 1.7x), dask LocalCluster "
-        f"with 2 workers {dask_s:.1f} s (speed-up {one_s / dask_s:.2f}x; cluster start "
-        f"{cluster_s:.1f} s, not counted)"
+        f"with 2 workers {dask_s:.1f} s (speed-up {one_s / dask_s:.2f}x)"
+    )
+    print(
+        f"  dask: cluster start {cluster_s:.1f} s (not counted); the first fit on the new "
+        f"cluster {cold_s:.1f} s (its workers import the workbench and load the kernel), the "
+        f"figure above is the second (a running cluster's workers stay warm)"
     )
     print(
         f"  result {k_fit:.1f} Nm/deg (truth {k_true}, {100 * (k_fit / k_true - 1):+.2f} %); "
         f"largest relative difference between the three fits {same:.1e}; evaluations "
         f"{one['evaluations']}/{two['evaluations']}/{on_dask['evaluations']}; load average "
         f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores"
+    )
+    (sims, rounds, z1), (sims2, rounds2, z2) = paths["serial"], paths["two"]
+    print(
+        f"  critical path: {sims} simulations one after the other in this process; on two "
+        f"workers {sims2} simulations in {rounds2} rounds (the trial point and its Jacobian "
+        f"column side by side): {rounds / rounds2:.2f}x fewer sequential simulations, the "
+        f"speed-up on an otherwise idle 2-core machine; same result: {z1 == z2}"
     )
 
 

@@ -216,6 +216,10 @@ class Objective(BaseObjective):
         )
         self.tolerance = TOLERANCE[self.fidelity]
         self.speculate = True
+        # simulations run (tasks, or cases computed here) and rounds: how many of them follow
+        # one another (a batch of tasks on the executor's workers costs ceil(tasks / workers))
+        self.simulations = 0
+        self.rounds = 0
         self._shared = None
         self._cache: dict[bytes, tuple[bool, list]] = {}
 
@@ -255,6 +259,8 @@ class Objective(BaseObjective):
         k = len(self.models)
         calls = [(shared, x, i) for _, x in new for i in range(k)]
         handles = self.executor.submit(predict_shared, calls)
+        self.simulations += len(calls)
+        self.rounds += -(-len(calls) // max(1, self.executor.workers))
         for n, (key, _) in enumerate(new):
             self._remember(key, (False, handles[n * k : (n + 1) * k]))
 
@@ -265,6 +271,8 @@ class Objective(BaseObjective):
         if parts is None:
             params = apply(self.base, self.free, x)
             parts = [predict(params, m) for m in self.models]
+            self.simulations += len(self.models)
+            self.rounds += len(self.models)
         elif not done:
             parts = [np.asarray(h.result(), dtype=float) for h in parts]
         self._remember(key, (True, parts))

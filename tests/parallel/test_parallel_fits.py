@@ -144,6 +144,8 @@ def test_trial_point_and_its_jacobian_column_are_one_round(preset, short_run_up)
     assert np.array_equal(r, r_serial)
     assert np.array_equal(jac, serial.jacobian(z, r_serial))
     assert serial.evaluations == 2
+    assert (serial.simulations, serial.rounds) == (2, 2)  # one after the other
+    assert (parallel.simulations, parallel.rounds) == (2, 1)  # side by side
     # the predictions at an evaluated point are remembered: no new task
     parallel.predictions(z)
     assert len(counting.submitted) == 2
