@@ -170,7 +170,7 @@ def _constraint_transform(n: int, constraints: list[tuple[int, int, float, str]]
 
 def damper_operating_twist(e: Element, torque: float) -> float:
     """Twist [rad] of the staged damper spring that carries ``torque`` [N m] (static curve)."""
-    from scipy.optimize import brentq
+    from torsion.numerics import brentq
 
     args = _damper_args(e)
 

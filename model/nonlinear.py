@@ -481,7 +481,7 @@ class Simulator:
         return theta - theta[c.engine_idx[0]]
 
     def throttle_for_torque(self, engine_speed: float, torque: float) -> float:
-        from scipy.optimize import brentq
+        from torsion.numerics import brentq
 
         from .engine import mean_brake_torque
 

@@ -106,3 +106,17 @@ def test_preset_is_cached_resolved_to_si(tmp_path):
     fresh = ParameterSet.from_toml(ParameterSet.preset().origin)
     expected = [[q.key, np.asarray(q.value).tolist(), q.si_unit, q.unit, q.source] for q in fresh]
     assert second["rows"] == expected
+
+
+def test_modal_command_imports_no_scipy_optimize_or_pint():
+    """`torsion modes`: the damper's operating twist is found by torsion.numerics.brentq (scipy's
+    algorithm) and the preset comes from the cache: no scipy.optimize, no pint."""
+    loaded = _loaded_after(
+        """
+        import contextlib, io
+        import torsion.cli.main as m
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert m.main(["modes", "--gear", "10"]) == 0
+        """
+    )
+    assert not loaded["scipy.optimize"] and not loaded["pint"], loaded
