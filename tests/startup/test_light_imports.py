@@ -111,6 +111,9 @@ def test_preset_is_cached_resolved_to_si(tmp_path):
 def test_modal_command_imports_no_scipy_optimize_or_pint():
     """`torsion modes`: the damper's operating twist is found by torsion.numerics.brentq (scipy's
     algorithm) and the preset comes from the cache: no scipy.optimize, no pint."""
+    from torsion.model.params import load_parameters
+
+    load_parameters()  # the first reading of the preset (here) writes the cache
     loaded = _loaded_after(
         """
         import contextlib, io
