@@ -335,7 +335,7 @@ def parallel_lsq(folder: Path) -> None:
 
     t0 = time.perf_counter()
     cluster = LocalCluster(
-        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0"
     )
     cluster_s = time.perf_counter() - t0
     try:

@@ -108,7 +108,7 @@ def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up)
 
     serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
     cluster = LocalCluster(
-        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0"
     )
     try:
         address = cluster.scheduler_address.removeprefix("tcp://")
