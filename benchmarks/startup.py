@@ -100,6 +100,14 @@ def main() -> None:
         numpy_s = wall([py, "-c", "import numpy"], args.repeat)
         help_s = wall([*torsion, "--help"], args.repeat)
         track_s = wall([*torsion, "track", str(run_csv)], args.repeat)
+        # as before issue 16: the tracking's filters and spline from scipy.signal/interpolate
+        scipy_track = (
+            "import contextlib, io, scipy.signal, scipy.interpolate\n"
+            "import torsion.cli.main as m\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    m.main(['track', {str(run_csv)!r}])"
+        )
+        track_scipy_s = wall([py, "-c", scipy_track], args.repeat)
         sim_s = wall([*torsion, *simulate, "--out", str(folder / "cli.csv")], args.repeat)
         cli_us = import_time_us("torsion.cli.main")
         track_mods = loaded_modules(
@@ -124,8 +132,9 @@ def main() -> None:
     )
     print(
         f"torsion track RUN.csv (10 s run-up, 5 channels): {track_s:.3f} s wall (target <= 0.4 s; "
-        f"{track_s / numpy_s:.1f}x import numpy); modules loaded: "
-        + ", ".join(f"{m} {'yes' if v else 'no'}" for m, v in track_mods.items())
+        f"{track_s / numpy_s:.1f}x import numpy; with scipy.signal and scipy.interpolate "
+        f"imported as before {track_scipy_s:.3f} s, {track_scipy_s / track_s:.2f}x); "
+        "modules loaded: " + ", ".join(f"{m} {'yes' if v else 'no'}" for m, v in track_mods.items())
     )
     print(
         f"torsion simulate (10 s WOT run-up, 10th gear, CSV): {sim_s:.3f} s wall; the same "
