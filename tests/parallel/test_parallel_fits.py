@@ -72,18 +72,19 @@ def _fit(preset, targets, folder, executor, workers=None):
         preset, targets, folder, ["damper.viscous_damping"], bounds=bounds, settings=settings
     )
     with open(folder / "convergence.csv", encoding="utf-8") as f:
-        result["convergence"] = list(csv.DictReader(f))
-    return result
+        convergence = list(csv.DictReader(f))
+    return result, convergence
 
 
-def _same_fit(a: dict, b: dict) -> None:
+def _same_fit(fit_a, fit_b) -> None:
+    (a, ha), (b, hb) = fit_a, fit_b
     va = a["parameters"]["damper.viscous_damping"]
     vb = b["parameters"]["damper.viscous_damping"]
     assert vb["value"] == pytest.approx(va["value"], rel=1e-12)
     assert vb["stderr"] == pytest.approx(va["stderr"], rel=1e-12)
     assert b["cost"] == pytest.approx(a["cost"], rel=1e-12)
     assert b["evaluations"] == a["evaluations"]
-    ha, hb = a["convergence"], b["convergence"]  # every iteration of the fit
+    # every iteration of the fit (convergence.csv)
     assert len(ha) == len(hb) > 2
     assert [h["evaluations"] for h in hb] == [h["evaluations"] for h in ha]
     costs_a = [float(h["cost"]) for h in ha]
@@ -94,9 +95,9 @@ def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(tmp_path, preset, 
     serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
     pooled = _fit(preset, short_run_up, tmp_path / "pool", "local", 2)
     _same_fit(serial, pooled)
-    assert "2 workers" in pooled["options"]["executor"]
+    assert "2 workers" in pooled[0]["options"]["executor"]
     # and the fit did its job: the damping of the truth within 5 %
-    value = serial["parameters"]["damper.viscous_damping"]["value"]
+    value = serial[0]["parameters"]["damper.viscous_damping"]["value"]
     assert value == pytest.approx(60.0, rel=0.05)
 
 
@@ -116,7 +117,7 @@ def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up)
     finally:
         cluster.close()
     _same_fit(serial, on_dask)
-    assert "dask cluster" in on_dask["options"]["executor"]
+    assert "dask cluster" in on_dask[0]["options"]["executor"]
 
 
 def test_trial_point_and_its_jacobian_column_are_one_round(preset, short_run_up):
