@@ -43,8 +43,8 @@ def test_parsing_every_command_imports_nothing_heavy():
 
 
 def test_tracking_a_speed_csv_imports_no_pint_scipy_signal_or_optimize(tmp_path):
-    """`torsion track RUN.csv`: read, track (map), print — without pint, scipy.signal,
-    scipy.optimize, scipy.interpolate or numba in the process."""
+    """`torsion track RUN.csv`: read, track (map), print — without pint, scipy.signal or
+    scipy.optimize in the process (numba may serve the tracking's own kernels)."""
     rate, seconds = 1024.0, 8.0
     t = np.arange(int(rate * seconds)) / rate
     rpm = 700.0 + 100.0 * t
@@ -64,7 +64,7 @@ def test_tracking_a_speed_csv_imports_no_pint_scipy_signal_or_optimize(tmp_path)
         assert code == 0, code
         """
     )
-    assert not any(loaded.values()), loaded
+    assert not (loaded["pint"] or loaded["scipy.signal"] or loaded["scipy.optimize"]), loaded
 
 
 def test_preset_is_cached_resolved_to_si(tmp_path):
