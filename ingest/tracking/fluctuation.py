@@ -25,7 +25,7 @@ DEFAULT_TREND_CUTOFF_HZ = 2.0
 
 @functools.lru_cache(maxsize=64)
 def _butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
-    from scipy import signal
+    from torsion.dsp import signal
 
     return signal.butter(order, cutoff_hz, fs=rate_hz, output="sos")
 
@@ -35,28 +35,21 @@ def butter_sos(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
     return _butter_sos(int(order), float(cutoff_hz), float(rate_hz)).copy()
 
 
-@functools.lru_cache(maxsize=64)
-def _butter_sos_zi(order: int, cutoff_hz: float, rate_hz: float) -> np.ndarray:
-    from scipy import signal
-
-    return signal.sosfilt_zi(_butter_sos(order, cutoff_hz, rate_hz))
-
-
 def butter_filtfilt(
     order: int, cutoff_hz: float, rate_hz: float, x: np.ndarray, pad: bool = True
 ) -> np.ndarray:
     """Zero-phase Butterworth low-pass of ``x``: ``scipy.signal.sosfiltfilt(sos, x)`` with the
-    design and its steady-state initial conditions computed once per (order, cutoff, rate).
+    design computed once per (order, cutoff, rate).
 
     The same steps as scipy's ``sosfiltfilt`` (odd extension over ``3 × (2 sections + 1)``
     samples when ``pad``, none otherwise; forward, then backward, each started from the
-    steady state of its first value), so the result is scipy's to the last bit.
+    steady state of its first value), run by :func:`torsion.dsp.sosfiltfilt` (numpy only: no
+    scipy.signal import on the tracking path), so the result is scipy's to rounding.
     """
-    from scipy import signal
+    from torsion.dsp import signal
 
     key = (int(order), float(cutoff_hz), float(rate_hz))
     sos = _butter_sos(*key)
-    zi = _butter_sos_zi(*key)  # cached: only read below
     x = np.asarray(x, dtype=float)
     edge = 0
     if pad:
@@ -69,9 +62,7 @@ def butter_filtfilt(
                 f"found {len(x)}"
             )
         x = np.concatenate((2 * x[0] - x[edge:0:-1], x, 2 * x[-1] - x[-2 : -(edge + 2) : -1]))
-    y, _ = signal.sosfilt(sos, x, zi=zi * x[0])
-    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
-    y = y[::-1]
+    y = signal.sosfiltfilt(sos, x, padtype=None)
     return y[edge:-edge] if edge > 0 else y
 
 
