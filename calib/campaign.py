@@ -460,7 +460,8 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
     with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
     parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
-    a step raises the nonlinear cost). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
+    a step raises the nonlinear cost; none for a tip-in's shuffle targets, whose correction is
+    all but constant). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
     D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
     ``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
     least-squares solution. It stops when no parameter moves by more than
@@ -518,6 +519,14 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     for m, (c, sl) in zip(models, saved, strict=True):
         m.corrections, m.slope = c, sl
     mask = np.abs(np.nan_to_num(jac)) >= 0.1
+    # a tip-in's shuffle keeps the plain correction: its nonlinear − linear difference hardly
+    # changes with the parameters, and rank-one slopes read from the matrix-pencil estimates'
+    # scatter misled the fit (the sample campaign drifted for six re-simulations, then the
+    # joint fit moved on; with plain corrections it converges in three)
+    plain = np.zeros(len(y), dtype=bool)
+    for i, m in enumerate(models):
+        if m.case.kind == "tip_in":
+            plain[bounds[i] : bounds[i + 1]] = True
     install(x, nl, lin, slope)
     cost = nl_cost(nl)
     change = math.inf
@@ -543,7 +552,7 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
             update = np.where(ok, mismatch, 0.0) - slope @ dz
             dzm = mask * dz[None, :]  # each row's own step (its parameters only)
             norms = np.sum(dzm**2, axis=1)
-            rows = norms > 0
+            rows = (norms > 0) & ~plain
             slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
         x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
         install(x, nl, lin, slope)
