@@ -412,9 +412,17 @@ class Simulator:
             return net[free] * 1e-3
 
         guess = self._static_guess(engine_speed, torque0, vehicle)[free]
-        solution = least_squares(
-            residual, guess, method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15
-        )
+        # trust-region reflective with Jacobian scaling first; where it stalls (it can, between
+        # a damper stage and a loaded mesh's backlash: 6th gear, full load, softer half-shafts)
+        # Levenberg-Marquardt, then dogbox, from the same start
+        for options in (
+            {"method": "trf", "x_scale": "jac"},
+            {"method": "lm"},
+            {"method": "dogbox"},
+        ):
+            solution = least_squares(residual, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, **options)
+            if np.max(np.abs(solution.fun)) <= 1e-6:
+                break
         if np.max(np.abs(solution.fun)) > 1e-6:
             raise SimulationError(
                 f"no static equilibrium found for the initial state at "
