@@ -48,21 +48,12 @@ from .free import (
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
-from .result import CalibrationResult
+from .result import CASE_KEYS, CalibrationResult
 from .targets import TargetSet
 
 CALIBRATION_METHODS = ("lsq", "de", "anneal", "pso")
 CASE_COLUMNS = [
-    "case",
-    "gear",
-    "load",
-    "load_kg",
-    "throttle",
-    "quantity",
-    "mode",
-    "location",
-    "order",
-    "unit",
+    *CASE_KEYS,
     "target",
     "sigma",
     "before",

@@ -16,6 +16,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+# the columns that say which target a row of calibration.json's "cases" (and cases.csv) is
+CASE_KEYS = (
+    "case",
+    "gear",
+    "load",
+    "load_kg",
+    "throttle",
+    "quantity",
+    "mode",
+    "location",
+    "order",
+    "unit",
+)
+
 
 def _number(value: Any) -> float:
     return math.nan if value is None else float(value)

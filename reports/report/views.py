@@ -15,6 +15,8 @@ import re
 import struct
 from typing import Any
 
+from torsion.calib.result import CASE_KEYS
+
 from .figures import FigurePNG
 from .results import (
     RESONANCE_PLACE,
@@ -245,18 +247,7 @@ def format_value(value: Any, key: str = "", quantity: str = "", limit: int = 400
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-CASE_KNOWN = (
-    "case",
-    "gear",
-    "load",
-    "load_kg",
-    "throttle",
-    "quantity",
-    "mode",
-    "location",
-    "order",
-    "unit",
-)
+CASE_KNOWN = CASE_KEYS  # the columns that name a calibration target (calib.result)
 
 
 def calibration_case(c: dict[str, Any]) -> dict[str, Any]:
