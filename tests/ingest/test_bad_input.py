@@ -135,7 +135,11 @@ def test_blf_real_file_truncated(tmp_path):
     cut = tmp_path / "cut.blf"
     cut.write_bytes(real.read_bytes()[:300])
     log = ingest.read(cut)
-    assert any("truncated at byte" in w for w in log.warnings)
+    (warning,) = [w for w in log.warnings if "truncated at byte" in w]
+    # issue 14: the time once, in the log's own time base (was printed twice)
+    import re
+
+    assert len(re.findall(r"\d+\.\d+ s\b", warning)) == 1, warning
 
 
 def test_blf_corrupted_compressed_block_names_the_block(tmp_path):
