@@ -112,13 +112,14 @@ def evaluate(y, n, idx, par, torque):
 
 
 def energy(y, idx, par) -> float:
-    """Stored energy of every damper [J]: quadrature of its spring curve from zero twist."""
+    """Stored energy of every damper [J]: quadrature of its spring curve from zero twist (the
+    compiled curve: a call from Python costs well under a microsecond, its py_func ~10)."""
     from scipy.integrate import quad
 
     total = 0.0
     for row, (a, b) in enumerate(idx):
         phi = y[a] - y[b]
         total += quad(
-            lambda x, row=row: spring.py_func(x, par, row)[0], 0.0, phi, epsabs=1e-9, limit=200
+            lambda x, row=row: spring(x, par, row)[0], 0.0, phi, epsabs=1e-9, limit=200
         )[0]
     return total
