@@ -119,7 +119,8 @@ def energy(y, idx, par) -> float:
     total = 0.0
     for row, (a, b) in enumerate(idx):
         phi = y[a] - y[b]
-        total += quad(lambda x, row=row: spring(x, par, row)[0], 0.0, phi, epsabs=1e-9, limit=200)[
-            0
-        ]
+        def curve(x, row=row):
+            return spring(x, par, row)[0]
+
+        total += quad(curve, 0.0, phi, epsabs=1e-9, limit=200)[0]
     return total
