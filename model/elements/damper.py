@@ -119,6 +119,7 @@ def energy(y, idx, par) -> float:
     total = 0.0
     for row, (a, b) in enumerate(idx):
         phi = y[a] - y[b]
+
         def curve(x, row=row):
             return spring(x, par, row)[0]
 
