@@ -494,8 +494,12 @@ class Simulator:
 
         from .engine import mean_brake_torque
 
+        known: dict[float, float] = {}  # an engine cycle costs ~5 ms: the ends are not redone
+
         def f(thr):
-            return float(mean_brake_torque(engine_speed, thr, self.engine)) - torque
+            if thr not in known:
+                known[thr] = float(mean_brake_torque(engine_speed, thr, self.engine)) - torque
+            return known[thr]
 
         if f(0.0) >= 0:
             return 0.0
