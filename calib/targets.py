@@ -542,6 +542,21 @@ def track_run_targets(
         if place in PLACES:
             track = result.order(place, order)
             r = track.resonance
+            if place == "gearbox_input" and not r.is_resonance and len(track.rpm):
+                # the clutch mode, heavily damped, near the run's start: its cut need not fall
+                # 3 dB towards the start. Estimated by the same resonance fit the predictions
+                # use; the rule below (upper -3 dB point and a maximum well inside) decides.
+                from torsion.ingest.tracking.resonance import find_resonance
+
+                r = find_resonance(
+                    track.rpm,
+                    track.amplitude_rpm,
+                    order,
+                    track.amplitude,
+                    time_s=track.time_s,
+                    settle_s=r.settle_s,
+                    require_rise_fall=False,
+                )
             rpm = [float(x) for x in track.rpm] if len(track.rpm) else []
             # a maximum at either end of the swept range, or one that does not fall by 3 dB on
             # both sides inside the run, is where the run starts or stops, not a resonance the

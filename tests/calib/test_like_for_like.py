@@ -111,3 +111,28 @@ def test_saved_tracking_results_are_reused_only_for_the_same_settings(
     again = targets_from_campaign(folder, truth, tracked=tmp_path / "other")
     assert len(calls) == len(fresh.cases)  # other settings: every run tracked again
     assert again.observations == fresh.observations
+
+
+def test_a_heavily_damped_clutch_mode_near_the_runs_start_is_a_target(tmp_path):
+    """The clutch mode of a softer, more damped damper sits close to the run's start: its cut
+    rises less than 3 dB from the start (1.28x here) though the resonance is plain. Truth: an
+    analytic 3rd order at the gearbox input with a resonance-curve envelope, centre 820 rpm,
+    -3 dB width 300 rpm, on a run from 700 to 1400 rpm; the target is its centre (the tracking's
+    smear and the fit allow 1 %), which the 3 dB rule alone would have refused."""
+    from torsion.calib.targets import track_run_targets
+    from torsion.ingest.sampled import write_sampled_csv
+
+    rate, duration = 2048.0, 6.0
+    t = np.arange(0.0, duration, 1.0 / rate)
+    rpm = 700.0 + 700.0 * t / duration
+    angle = 2 * np.pi * np.cumsum(rpm / 60.0) / rate
+    envelope = 40.0 / np.sqrt(1.0 + (2.0 * (rpm - 820.0) / 300.0) ** 2)
+    path = tmp_path / "run.csv"
+    write_sampled_csv(
+        path,
+        t,
+        {"flywheel [rpm]": rpm, "gearbox_input [rpm]": rpm + envelope * np.sin(3.0 * angle)},
+    )
+    found = track_run_targets(str(path), 3.0, "map")
+    critical = found["peaks"]["gearbox_input"][0]
+    assert critical == pytest.approx(820.0, rel=0.01)
