@@ -57,6 +57,7 @@ def _safe_name(text: str) -> str:
 
 def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
     """Speed channels of a log at the campaign's rate: pulses and edges converted, rpm resampled."""
+    from .runs import PEDAL_CHANNELS
     from .speed import channel_to_speed, stream_speed
     from .testlog import iter_channel_chunks
 
@@ -112,7 +113,8 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
                 speeds[name] = result
-            else:
+            elif not (name.lower() in PEDAL_CHANNELS and unit.strip() == "%"):
+                # (a pedal/throttle channel in % is read as the pedal: ingest.runs.sampled_pedal)
                 warnings.append(
                     f"{log.source}: channel {name!r} is in {unit!r}, not a speed (rpm) or pulse "
                     "(V, mV, edges) channel; not used for runs"
