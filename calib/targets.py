@@ -684,6 +684,9 @@ def targets_from_campaign(
     groups: dict[str, list] = {}
     tip_groups: dict[str, list] = {}
     for (row, gear, load, load_kg, throttle, _), result in zip(usable, tracked, strict=True):
+        if "error" in result:
+            warnings.append(f"run {row['run']}: not tracked, no target: {result['error']}")
+            continue
         name = case_name(gear, load, load_kg, throttle)
         if (row.get("kind") or "run_up") == "tip_in":
             name = f"{name}_tipin"
@@ -837,6 +840,15 @@ def targets_from_campaign(
                 teeth=results[0].get("teeth", ()),
             )
         )
+    failed = [w for w in warnings if ": not tracked, no target: " in w]
+    if not cases and failed:
+        raise TargetError(
+            f"{runs_csv}: no run could be tracked for order {order:g} targets: "
+            + "; ".join(failed[:5])
+            + (f"; … {len(failed) - 5} more" if len(failed) > 5 else "")
+            + ". Order tracking needs speeds sampled well above the order's frequency: pickup or "
+            "encoder channels (a CAN engine speed at 100 Hz carries order 3 only below 900 rpm)"
+        )
     return TargetSet(cases, observations, str(folder), warnings)
 
 
@@ -863,7 +875,12 @@ def _onset_of(rows: list[dict]) -> dict:
 
 
 def _track_job(job):
+    from torsion.ingest.tracking.errors import TrackingError
+
     path, order, method, settings, row, saved = job
-    if order is None:
-        return tip_in_targets(path, row)
-    return track_run_targets(path, order, method, settings, saved)
+    try:
+        if order is None:
+            return tip_in_targets(path, row)
+        return track_run_targets(path, order, method, settings, saved)
+    except TrackingError as exc:  # this run cannot be tracked: the others still can
+        return {"error": str(exc)}

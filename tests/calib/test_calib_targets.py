@@ -198,3 +198,28 @@ def test_a_maximum_at_the_start_of_a_run_is_no_resonance(tmp_path, preset):
 def test_not_a_campaign_folder(tmp_path, preset):
     with pytest.raises(TargetError, match=r"runs\.csv"):
         targets_from_campaign(tmp_path, preset)
+
+
+def test_a_can_only_campaign_names_the_runs_and_what_is_missing(tmp_path):
+    """Issue 14 pt 4: order 3 at 1000-1700 rpm is 50-85 Hz, above 45 % of a 100 Hz CAN engine
+    speed (the tracking's limit): every run is named with the reason, and the error says which
+    channels order tracking needs."""
+    import numpy as np
+    from torsion.calib.targets import TargetError, targets_from_campaign
+    from torsion.ingest.sampled import write_sampled_csv
+    from torsion.model.params import load_parameters
+
+    (tmp_path / "runs").mkdir()
+    t = np.arange(0.0, 8.0, 0.01)
+    write_sampled_csv(
+        tmp_path / "runs" / "can_r01.csv", t, {"engine_speed [rpm]": 1000.0 + 87.5 * t}
+    )
+    (tmp_path / "runs.csv").write_text(
+        "run,file,start_s,end_s,gear,load,throttle,start_rpm,end_rpm\n"
+        "can_r01,drive.log,0,7.99,10,full,wot,1000,1699\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(TargetError) as caught:
+        targets_from_campaign(tmp_path, load_parameters())
+    text = str(caught.value)
+    assert "run can_r01" in text and "100 Hz" in text and "pickup or encoder" in text
