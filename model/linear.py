@@ -285,3 +285,157 @@ def linearize(net: ResolvedNetwork, op: OperatingPoint) -> LinearModel:
         vehicle_speed=float(vehicle_speed),
         states=states,
     )
+
+
+@dataclass
+class LinearSweep:
+    """The linear models of one network at many operating points with the same constraints
+    (clutch state), as arrays: what :func:`linearize` gives point by point, for a forced-response
+    sweep without a Python loop. ``points`` index the sweep's operating points; per spring and
+    point: ``stiffness``, parallel viscous ``damping``, hysteretic ``loss_factor`` and Maxwell
+    ``series_damping`` (inf where none), shape (n_points, n_springs)."""
+
+    network: ResolvedNetwork
+    points: np.ndarray
+    transform: np.ndarray  # (n_inertias, n_coordinates)
+    mass: np.ndarray  # reduced
+    coupling: np.ndarray  # (n_springs, n_coordinates): deformation = coupling · q
+    stiffness: np.ndarray
+    damping: np.ndarray
+    loss_factor: np.ndarray
+    series_damping: np.ndarray
+
+    def complex_stiffness(self, omega: np.ndarray) -> np.ndarray:
+        """k_j*(ω) per point and spring (:meth:`Spring.complex_stiffness`, vectorised)."""
+        w = np.asarray(omega, dtype=float)[:, None]
+        k, cs = self.stiffness, self.series_damping
+        finite = np.isfinite(cs)
+        z = 1j * w * np.where(finite, cs, 1.0)
+        maxwell = np.where(finite, k * z / (k + z), k + 0j)
+        return maxwell * (1.0 + 1j * self.loss_factor) + 1j * w * self.damping
+
+    def dynamic_stiffness(self, omega: np.ndarray) -> np.ndarray:
+        """Z(ω_p) = −ω_p² M + Bᵀ diag(k*(ω_p)) B per point, (n_points, m, m) complex."""
+        w = np.asarray(omega, dtype=float)
+        b = self.coupling
+        z = (b.T * self.complex_stiffness(w)[:, None, :]) @ b
+        return z - (w**2)[:, None, None] * self.mass
+
+
+def damper_operating_twists(e: Element, torques: np.ndarray) -> np.ndarray:
+    """:func:`damper_operating_twist` for many torques at once: the spring curve is monotone, so
+    a bracket doubled outwards and bisected to 1e-13 rad (brentq's ``xtol`` 1e-12 in the scalar
+    version; the two agree to ~1e-12 rad)."""
+    args = _damper_args(e)
+    torques = np.asarray(torques, dtype=float)
+
+    def residual(phi):
+        return el.damper_spring_torque(phi, *args) - torques
+
+    lo = np.full(torques.shape, -0.2)
+    hi = np.full(torques.shape, 0.2)
+    for _ in range(60):
+        low = residual(lo) > 0
+        if not low.any():
+            break
+        lo = np.where(low, 2 * lo, lo)
+    for _ in range(60):
+        high = residual(hi) < 0
+        if not high.any():
+            break
+        hi = np.where(high, 2 * hi, hi)
+    # safeguarded Newton (the tangent stiffness is positive): a step leaving the bracket is
+    # replaced by bisection; converged when every bracket or step is below 1e-13 rad
+    phi = 0.5 * (lo + hi)
+    for _ in range(200):
+        r = residual(phi)
+        hi = np.where(r > 0, phi, hi)
+        lo = np.where(r > 0, lo, phi)
+        step = r / el.damper_stiffness(phi, *args)
+        new = phi - step
+        inside = (new >= lo) & (new <= hi)
+        new = np.where(inside, new, 0.5 * (lo + hi))
+        done = (np.abs(new - phi) < 1e-13) | (hi - lo < 1e-13)
+        phi = new
+        if done.all():
+            break
+    return phi
+
+
+def linearize_sweep(
+    net: ResolvedNetwork,
+    engine_speeds: np.ndarray,
+    torques: np.ndarray,
+    damper_twist_amplitude: float = math.radians(1.9),
+) -> list[LinearSweep]:
+    """The linear models of ``net`` at the operating points (``engine_speeds`` [rad/s],
+    ``torques`` [N m]), grouped by clutch state (stuck points share one constraint transform):
+    the same laws as :func:`linearize`, which gives each group's structure; the damper's tangent
+    stiffness and hysteresis and the tyres' series damping are evaluated per point."""
+    speeds = np.asarray(engine_speeds, dtype=float)
+    torques = np.broadcast_to(np.asarray(torques, dtype=float), speeds.shape)
+    # a clutch is stuck while the mean torque is below its static capacity (as in linearize)
+    states = np.array(
+        [np.abs(torques) < e["static_capacity"] for e in net.elements_of("clutch")]
+    ).reshape(-1, len(speeds))
+    keys = np.packbits(states, axis=0).T if len(states) else np.zeros((len(speeds), 1))
+    groups = []
+    for key in np.unique(keys, axis=0):
+        points = np.flatnonzero(np.all(keys == key, axis=1))
+        first = points[0]
+        op = OperatingPoint(float(speeds[first]), float(torques[first]), damper_twist_amplitude)
+        model = linearize(net, op)
+        p = len(points)
+        k = np.tile([sp.stiffness for sp in model.springs], (p, 1))
+        c = np.tile([sp.damping for sp in model.springs], (p, 1))
+        eta = np.tile([sp.loss_factor for sp in model.springs], (p, 1))
+        cs = np.tile([sp.series_damping for sp in model.springs], (p, 1))
+        vehicle_speed = np.zeros(p)
+        for e in net.elements_of("tyre"):
+            vehicle_speed = (
+                speeds[points]
+                * model.speed_ratios[e.nodes[1]]
+                * e["radius"]
+                / e["coordinate_ratio"]
+            )
+        by_name = {e.name: e for e in net.elements}
+        for j, spring in enumerate(model.springs):
+            e = by_name[spring.name]
+            if e.type == "damper":
+                twist = damper_operating_twists(e, torques[points])
+                args = _damper_args(e)
+                k[:, j] = el.damper_stiffness(twist, *args)
+                if damper_twist_amplitude > 0:
+                    hysteresis = el.damper_hysteresis(
+                        twist,
+                        e["pre_hysteresis"],
+                        e["main_hysteresis"],
+                        e["stop_hysteresis"],
+                        *args[3:],
+                    )
+                    eta[:, j] = el.hysteresis_loss_factor(
+                        hysteresis, k[:, j], damper_twist_amplitude
+                    )
+            elif e.type == "tyre":
+                moving = vehicle_speed > 0.0
+                cs[:, j] = np.where(
+                    moving,
+                    e["slip_stiffness"]
+                    * e["radius"] ** 2
+                    / (np.where(moving, vehicle_speed, 1.0) * e["coordinate_ratio"] ** 2),
+                    math.inf,
+                )
+        groups.append(
+            LinearSweep(
+                net,
+                points,
+                model.transform,
+                model.mass,
+                model.coupling_matrix() @ model.transform,
+                k,
+                c,
+                eta,
+                cs,
+            )
+        )
+    return groups

@@ -10,15 +10,13 @@ more than 15 cycles in the half-power band at 42 Hz).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .linear import RPM
-from .modal import receptance
+from .linear import RPM, linearize_sweep
 from .powertrain import Powertrain
 
 # (engine speed rad/s, order) -> {place or inertia name: complex torque amplitude N m (peak)}
@@ -102,14 +100,25 @@ def order_response(
     damper = next((e for e in net.elements if e.type == "damper"), None)
     speeds = {o: np.zeros((len(rpm), len(net.inertias))) for o in orders}
     twist = {o: np.full(len(rpm), np.nan) for o in orders}
-    for n, r in enumerate(rpm):
-        model = train.linear_model(gear, train.operating_point(r * RPM, throttle))
+    # the linear models of every speed at once (grouped by clutch state), solved in batches:
+    # the same as linearize + receptance point by point (tests/model/test_response_sweep.py)
+    engine_speeds = rpm * RPM
+    torques = throttle * np.asarray(train.full_load_torque(engine_speeds), dtype=float)
+    for group in linearize_sweep(net, engine_speeds, torques):
+        pts = group.points
         for o in orders:
-            omega = o * r * RPM
-            x = receptance(model, np.array([omega / (2 * math.pi)]), excitation(r * RPM, o))[0]
-            speeds[o][n] = np.abs(x) * omega / RPM
+            omega = o * engine_speeds[pts]
+            forcing = np.zeros((len(pts), len(net.inertias)), dtype=complex)
+            for row, n in enumerate(pts):
+                for name, amplitude in excitation(engine_speeds[n], o).items():
+                    forcing[row, net.index(name)] += amplitude
+            z = group.dynamic_stiffness(omega)
+            q = np.linalg.solve(z, (forcing @ group.transform)[..., None])[..., 0]
+            x = q @ group.transform.T
+            speeds[o][pts] = np.abs(x) * (omega / RPM)[:, None]
             if damper is not None:
-                twist[o][n] = math.degrees(abs(x[damper.nodes[0]] - x[damper.nodes[1]]))
+                a, b = damper.nodes[0], damper.nodes[1]
+                twist[o][pts] = np.degrees(np.abs(x[:, a] - x[:, b]))
     places = {p: net.inertias[i].name for p, i in net.places.items()}
     result = OrderResponse(
         gear,
