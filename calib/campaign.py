@@ -937,7 +937,7 @@ def fit_quality(rows, chi2_per_dof, parameters) -> dict:
     worst = [
         {
             "case": r["case"],
-            "target": _row_label(r),
+            "target": target_label(r),
             "measured": r["target"],
             "predicted": r["after"],
             "unit": r["unit"],
@@ -967,8 +967,14 @@ def fit_quality(rows, chi2_per_dof, parameters) -> dict:
     }
 
 
-def _row_label(row) -> str:
+def target_label(row) -> str:
+    """What a target row (:data:`CASE_KEYS`) measures, e.g. ``clutch frequency``, ``order 3
+    critical speed``; a clutch frequency read from another order than the firing order says
+    which (``clutch frequency (order 1.5)``)."""
     if row["quantity"] == "frequency":
+        order = row.get("order")
+        if row["mode"] == "clutch" and order and float(order) != 3.0:
+            return f"clutch frequency (order {float(order):g})"
         return f"{row['mode']} frequency"
     if row["quantity"] == "damping":
         return f"{row['mode']} damping ratio"

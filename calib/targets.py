@@ -445,12 +445,30 @@ EDGE_STEPS = 3  # rpm increments from either end of a run within which a maximum
 BROAD_STEPS = 20  # a maximum this many increments inside the run needs only its upper -3 dB point
 
 
-def campaign_tracking(order: float = DEFAULT_ORDER, method: str = "map"):
+def as_orders(order) -> tuple[float, ...]:
+    """One engine order or several (a number, a sequence, or a text like ``"1.5,3"``), as a
+    tuple of distinct positive floats in the given order."""
+    if isinstance(order, str):
+        parts = [p for p in order.replace(" ", "").split(",") if p]
+    elif isinstance(order, int | float):
+        parts = [order]
+    else:
+        parts = list(order)
+    try:
+        orders = [float(o) for o in parts]
+    except (TypeError, ValueError):
+        raise TargetError(f"orders {order!r}: expected numbers such as 3 or 1.5,3") from None
+    if not orders or any(not (math.isfinite(o) and 0 < o <= 100) for o in orders):
+        raise TargetError(f"orders {order!r}: expected engine orders between 0 and 100")
+    return tuple(dict.fromkeys(orders))
+
+
+def campaign_tracking(order=DEFAULT_ORDER, method: str = "map"):
     """The one :class:`TrackingSettings` of a campaign's runs (stored with every case, reused
-    for its predictions)."""
+    for its predictions); ``order``: one engine order or several."""
     from torsion.ingest.tracking.settings import TrackingSettings
 
-    return TrackingSettings(orders=(float(order),), method=method, rpm_step=TRACKING_RPM_STEP)
+    return TrackingSettings(orders=as_orders(order), method=method, rpm_step=TRACKING_RPM_STEP)
 
 
 def tip_in_targets(path: str, row: dict) -> dict:
@@ -523,78 +541,43 @@ def _needed_rpm(rpm, amplitude, r) -> float:
 
 
 def track_run_targets(
-    path: str, order: float, method: str, settings=None, saved: str | Path | None = None
+    path: str, order, method: str, settings=None, saved: str | Path | None = None
 ) -> dict:
     """Track one run CSV (or load its result saved at ``saved``, when it was tracked with the
-    same settings): the clutch-mode resonance, peaks per place, clutch RMS."""
+    same settings): per engine order (``order``: one or several), the clutch-mode resonance
+    and the peaks per place; the clutch RMS. ``peaks``/``not_resonant`` are the first order's,
+    ``by_order`` holds every order's."""
     from torsion.ingest.tracking import read_speed_csv, track_run
 
-    settings = settings or campaign_tracking(order, method)
+    orders = as_orders(order)
+    settings = settings or campaign_tracking(orders, method)
     run = read_speed_csv(path)
     result = saved_tracking(saved, settings) or track_run(run, **settings.kwargs())
-    peaks = {}
     warnings = list(result.warnings)
     t = run.time_s
     rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
-    edge_places = []
-    needed: list[float] = []
-    for place in run.speeds_rpm:
-        if place in PLACES:
-            track = result.order(place, order)
-            r = track.resonance
-            if place == "gearbox_input" and not r.is_resonance and len(track.rpm):
-                # the clutch mode, heavily damped, near the run's start: its cut need not fall
-                # 3 dB towards the start. Estimated by the same resonance fit the predictions
-                # use; the rule below (upper -3 dB point and a maximum well inside) decides.
-                from torsion.ingest.tracking.resonance import find_resonance
-
-                r = find_resonance(
-                    track.rpm,
-                    track.amplitude_rpm,
-                    order,
-                    track.amplitude,
-                    time_s=track.time_s,
-                    settle_s=r.settle_s,
-                    require_rise_fall=False,
-                )
-            rpm = [float(x) for x in track.rpm] if len(track.rpm) else []
-            # a maximum at either end of the swept range, or one that does not fall by 3 dB on
-            # both sides inside the run, is where the run starts or stops, not a resonance the
-            # order crossed: no target from it
-            at_edge = bool(rpm) and min(
-                abs(r.critical_rpm - rpm[0]), abs(r.critical_rpm - rpm[-1])
-            ) <= (EDGE_STEPS * TRACKING_RPM_STEP)
-            margin = EDGE_STEPS * TRACKING_RPM_STEP
-            lower, upper = (r.lower_3db_rpm or math.nan), (r.upper_3db_rpm or math.nan)
-            lo_rpm, hi_rpm = (min(rpm[0], rpm[-1]), max(rpm[0], rpm[-1])) if rpm else (0, 0)
-            below = math.isfinite(lower) and lower > lo_rpm + margin
-            above = math.isfinite(upper) and upper < hi_rpm - margin
-            # both half-power points inside the run; or, for a heavily damped resonance near
-            # the run's start, the upper one and a maximum well inside (BROAD_STEPS from the
-            # start): a local maximum the prediction, tracked alike, is compared with
-            inside = min(r.critical_rpm - lo_rpm, hi_rpm - r.critical_rpm) >= (
-                BROAD_STEPS * TRACKING_RPM_STEP
-            )
-            resolved = bool(rpm) and ((below and above) or (above and inside))
-            if at_edge or not resolved:
-                edge_places.append(place)
-                warnings.append(
-                    f"{path}: {place} order {order:g} maximum at "
-                    f"{r.critical_rpm if math.isfinite(r.critical_rpm) else r.max_at_rpm:.0f} "
-                    "rpm is not "
-                    f"a resonance inside the run ({rpm[0]:.0f}-{rpm[-1]:.0f} rpm; "
-                    f"{'at its edge' if at_edge else 'no -3 dB point on both sides'}): no target"
-                )
+    by_order, needed = {}, []
+    for o in orders:
+        peaks, edge_places = {}, []
+        for place in run.speeds_rpm:
+            if place not in PLACES:
                 continue
-            peaks[place] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
-            needed.append(_needed_rpm(rpm, track.amplitude_rpm, r))
+            found = _order_peak(result.order(place, o), place, o, path, warnings)
+            if found is None:
+                edge_places.append(place)
+                continue
+            peaks[place], need = found
+            needed.append(need)
+        by_order[o] = {"peaks": peaks, "not_resonant": edge_places}
+    first = by_order[orders[0]]
     return {
         "teeth": _teeth(path),
-        "peaks": peaks,
+        "peaks": first["peaks"],
+        "not_resonant": first["not_resonant"],
+        "by_order": by_order,
         "needed_rpm": max(needed) if needed and all(math.isfinite(v) for v in needed) else 0.0,
         "clutch_relative_rms_rpm": result.clutch_relative_rms_rpm,
         "channels": sorted(run.speeds_rpm),
-        "not_resonant": edge_places,
         "rpm_range": result.settings.get("rpm_range"),
         "resolved": {
             k: result.settings[k]
@@ -607,10 +590,62 @@ def track_run_targets(
     }
 
 
+def _order_peak(track, place: str, order: float, path, warnings: list[str]):
+    """((critical rpm, frequency Hz, peak rpm), rpm the prediction must reach) of one order's
+    cut at ``place``, or None (with a warning) when its maximum is not a resonance the order
+    crossed inside the run."""
+    r = track.resonance
+    if place == "gearbox_input" and not r.is_resonance and len(track.rpm):
+        # the clutch mode, heavily damped, near the run's start: its cut need not fall
+        # 3 dB towards the start. Estimated by the same resonance fit the predictions
+        # use; the rule below (upper -3 dB point and a maximum well inside) decides.
+        from torsion.ingest.tracking.resonance import find_resonance
+
+        r = find_resonance(
+            track.rpm,
+            track.amplitude_rpm,
+            order,
+            track.amplitude,
+            time_s=track.time_s,
+            settle_s=r.settle_s,
+            require_rise_fall=False,
+        )
+    rpm = [float(x) for x in track.rpm] if len(track.rpm) else []
+    # a maximum at either end of the swept range, or one that does not fall by 3 dB on
+    # both sides inside the run, is where the run starts or stops, not a resonance the
+    # order crossed: no target from it
+    at_edge = bool(rpm) and min(abs(r.critical_rpm - rpm[0]), abs(r.critical_rpm - rpm[-1])) <= (
+        EDGE_STEPS * TRACKING_RPM_STEP
+    )
+    margin = EDGE_STEPS * TRACKING_RPM_STEP
+    lower, upper = (r.lower_3db_rpm or math.nan), (r.upper_3db_rpm or math.nan)
+    lo_rpm, hi_rpm = (min(rpm[0], rpm[-1]), max(rpm[0], rpm[-1])) if rpm else (0, 0)
+    below = math.isfinite(lower) and lower > lo_rpm + margin
+    above = math.isfinite(upper) and upper < hi_rpm - margin
+    # both half-power points inside the run; or, for a heavily damped resonance near
+    # the run's start, the upper one and a maximum well inside (BROAD_STEPS from the
+    # start): a local maximum the prediction, tracked alike, is compared with
+    inside = min(r.critical_rpm - lo_rpm, hi_rpm - r.critical_rpm) >= (
+        BROAD_STEPS * TRACKING_RPM_STEP
+    )
+    resolved = bool(rpm) and ((below and above) or (above and inside))
+    if at_edge or not resolved:
+        at = r.critical_rpm if math.isfinite(r.critical_rpm) else r.max_at_rpm
+        span = f"{rpm[0]:.0f}-{rpm[-1]:.0f} rpm" if rpm else "no speeds tracked"
+        warnings.append(
+            f"{path}: {place} order {order:g} maximum at {at:.0f} rpm is not a resonance inside "
+            f"the run ({span}; {'at its edge' if at_edge else 'no -3 dB point on both sides'})"
+            ": no target"
+        )
+        return None
+    peak = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+    return peak, _needed_rpm(rpm, track.amplitude_rpm, r)
+
+
 def targets_from_campaign(
     folder: str | Path,
     params,
-    order: float = DEFAULT_ORDER,
+    order=DEFAULT_ORDER,
     method: str = "map",
     mapper=map,
     progress=None,
@@ -620,7 +655,8 @@ def targets_from_campaign(
     """Targets from the tracked runs of a campaign folder, grouped per gear, load, throttle.
 
     Every run is tracked with the workbench's tracking (``method`` map or vkf, 5 rpm
-    increments); the clutch mode is the order's resonance at the gearbox input. Runs without
+    increments); the clutch mode is the order's resonance at the gearbox input (``order``: one
+    engine order or several, e.g. ``(1.5, 3)``: targets from each). Runs without
     gear, load or throttle are skipped with a warning. ``mapper`` maps the tracking over runs
     (an executor's map for parallel tracking). ``tracked``: a folder of saved tracking results
     (``<run>.json``, e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there
@@ -669,13 +705,14 @@ def targets_from_campaign(
         usable.append((row, gear, load, load_kg, throttle, str(csv_path)))
     if not usable:
         raise TargetError(f"{runs_csv}: no run with gear, load and throttle to calibrate against")
-    settings = campaign_tracking(order, method)
+    orders = as_orders(order)
+    settings = campaign_tracking(orders, method)
 
     def saved(row):
         return str(Path(tracked) / f"{row['run']}.json") if tracked is not None else None
 
     jobs = [
-        (u[5], order, method, settings, dict(u[0]), saved(u[0]))
+        (u[5], orders, method, settings, dict(u[0]), saved(u[0]))
         if (u[0].get("kind") or "run_up") != "tip_in"
         else (u[5], None, None, None, dict(u[0]), None)
         for u in usable
@@ -700,7 +737,6 @@ def targets_from_campaign(
         if progress:
             progress(f"tracked run {row['run']} -> case {name}")
     cases, observations = [], []
-    res_hz = frequency_resolution_hz(order)
     for name, members in groups.items():
         _, gear, load, load_kg, throttle, _ = members[0]
         results = [m[5] for m in members]
@@ -723,37 +759,8 @@ def targets_from_campaign(
             )
             return float(np.mean(values)), math.hypot(resolution, spread)
 
-        gbi = [r["peaks"].get("gearbox_input") for r in results]
-        gbi = [p for p in gbi if p is not None]
-        if not gbi:
-            present = any("gearbox_input" in r.get("channels", ()) for r in results)
-            if present:
-                warnings.append(
-                    f"case {name}: the gearbox_input 3rd-order maximum is not a resonance "
-                    "inside the run (at its edge, or no -3 dB point on both sides); no "
-                    "clutch-mode target"
-                )
-            else:
-                warnings.append(f"case {name}: no gearbox_input channel; no clutch-mode target")
-        else:
-            freq = combine([p[1] for p in gbi], res_hz)
-            crit = combine([p[0] for p in gbi], TRACKING_RPM_STEP)
-            if freq:
-                observations.append(
-                    Observation(name, "frequency", *freq, "clutch", order=order, source=source)
-                )
-            if crit:
-                observations.append(
-                    Observation(name, "critical_speed", *crit, "clutch", order=order, source=source)
-                )
-        for place in PLACES:
-            values = [r["peaks"][place][2] for r in results if place in r["peaks"]]
-            mean = combine(values, 0.0)
-            if mean:
-                sigma = math.hypot(amplitude_sigma(mean[0]), mean[1])
-                observations.append(
-                    Observation(name, "amplitude", mean[0], sigma, "clutch", place, order, source)
-                )
+        for o in orders:
+            observations += _order_observations(name, o, results, source, combine, warnings)
         rms = combine([r["clutch_relative_rms_rpm"] for r in results], 0.0)
         if rms:
             observations.append(
@@ -843,13 +850,53 @@ def targets_from_campaign(
     failed = [w for w in warnings if ": not tracked, no target: " in w]
     if not cases and failed:
         raise TargetError(
-            f"{runs_csv}: no run could be tracked for order {order:g} targets: "
+            f"{runs_csv}: no run could be tracked for order "
+            f"{', '.join(f'{o:g}' for o in orders)} targets: "
             + "; ".join(failed[:5])
             + (f"; … {len(failed) - 5} more" if len(failed) > 5 else "")
             + ". Order tracking needs speeds sampled well above the order's frequency: pickup or "
             "encoder channels (a CAN engine speed at 100 Hz carries order 3 only below 900 rpm)"
         )
     return TargetSet(cases, observations, str(folder), warnings)
+
+
+def _order_observations(name, order, results, source, combine, warnings) -> list:
+    """One case's observations of one engine order: the clutch mode's frequency and critical
+    speed from the gearbox-input resonance, the peak amplitude per place."""
+    observations = []
+    tracked = [r["by_order"][order] for r in results]
+    gbi = [t["peaks"].get("gearbox_input") for t in tracked]
+    gbi = [p for p in gbi if p is not None]
+    if not gbi:
+        present = any("gearbox_input" in r.get("channels", ()) for r in results)
+        if present:
+            warnings.append(
+                f"case {name}: the gearbox_input order {order:g} maximum is not a resonance "
+                "inside the run (at its edge, or no -3 dB point on both sides); no order "
+                f"{order:g} clutch-mode target"
+            )
+        else:
+            warnings.append(f"case {name}: no gearbox_input channel; no clutch-mode target")
+    else:
+        freq = combine([p[1] for p in gbi], frequency_resolution_hz(order))
+        crit = combine([p[0] for p in gbi], TRACKING_RPM_STEP)
+        if freq:
+            observations.append(
+                Observation(name, "frequency", *freq, "clutch", order=order, source=source)
+            )
+        if crit:
+            observations.append(
+                Observation(name, "critical_speed", *crit, "clutch", order=order, source=source)
+            )
+    for place in PLACES:
+        values = [t["peaks"][place][2] for t in tracked if place in t["peaks"]]
+        mean = combine(values, 0.0)
+        if mean:
+            sigma = math.hypot(amplitude_sigma(mean[0]), mean[1])
+            observations.append(
+                Observation(name, "amplitude", mean[0], sigma, "clutch", place, order, source)
+            )
+    return observations
 
 
 def _onset_of(rows: list[dict]) -> dict:

@@ -8,7 +8,7 @@ from torsion.ingest.sampled import write_sampled_csv
 from torsion.ingest.tracking.synthetic import OrderComponent, SyntheticChannel, swept_run
 
 
-def write_campaign(folder, runs, shuffle_hz: float = 3.3, tip_ins=()):
+def write_campaign(folder, runs, shuffle_hz: float = 3.3, tip_ins=(), extra=None):
     """A campaign folder as `torsion ingest --out` writes it: runs.csv and runs/<run>.csv.
 
     ``runs``: (name, gear, load, critical rpm); the gearbox input carries a 3rd-order resonance
@@ -16,6 +16,8 @@ def write_campaign(folder, runs, shuffle_hz: float = 3.3, tip_ins=()):
     plus a decaying shuffle oscillation at ``shuffle_hz``. ``tip_ins``: (name, gear, load,
     natural frequency Hz, damping ratio): a tip-in run (kind ``tip_in``, pedal ramp 0.2 s) at
     900 rpm whose engine-minus-output speed difference rings as that damped oscillation.
+    ``extra``: (order, critical rpm) of a second resonant order at the gearbox input (40 rpm
+    peak, −3 dB width 120 rpm).
     """
     lines = [
         "run,file,start_s,end_s,gear,load,throttle,start_rpm,end_rpm,pedal_mean_pct,kind,ramp_s"
@@ -23,7 +25,11 @@ def write_campaign(folder, runs, shuffle_hz: float = 3.3, tip_ins=()):
     for name, gear, load, critical in runs:
         channels = {
             "flywheel": SyntheticChannel([OrderComponent(3.0, 5.0)], 0.05),
-            "gearbox_input": SyntheticChannel([OrderComponent(3.0, 60.0, critical, 120.0)], 0.1),
+            "gearbox_input": SyntheticChannel(
+                [OrderComponent(3.0, 60.0, critical, 120.0)]
+                + ([OrderComponent(extra[0], 40.0, extra[1], 120.0)] if extra else []),
+                0.1,
+            ),
             "gearbox_output": SyntheticChannel(
                 [OrderComponent(3.0, 20.0, critical, 120.0)], 0.05, 1.0 / 3.0
             ),

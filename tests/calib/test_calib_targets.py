@@ -192,7 +192,7 @@ def test_a_maximum_at_the_start_of_a_run_is_no_resonance(tmp_path, preset):
     assert any("not a resonance inside the run" in w for w in targets.warnings)
     # issue 11: the channel is there, its maximum merely sits at the start of the run
     assert not any("no gearbox_input channel" in w for w in targets.warnings)
-    assert any("g14_full_wot: the gearbox_input 3rd-order maximum" in w for w in targets.warnings)
+    assert any("g14_full_wot: the gearbox_input order 3 maximum" in w for w in targets.warnings)
 
 
 def test_not_a_campaign_folder(tmp_path, preset):
@@ -223,3 +223,32 @@ def test_a_can_only_campaign_names_the_runs_and_what_is_missing(tmp_path):
         targets_from_campaign(tmp_path, load_parameters())
     text = str(caught.value)
     assert "run can_r01" in text and "100 Hz" in text and "pickup or encoder" in text
+
+
+def test_targets_of_several_orders(tmp_path, preset):
+    # order 3 resonant at 900 rpm (45.0 Hz), order 1.5 at 1300 rpm (32.5 Hz): each order's
+    # clutch-mode frequency and critical speed is the synthetic resonance put into the run
+    folder = tmp_path / "ingest"
+    write_campaign(folder, [("a", 10, "full", 900.0)], extra=(1.5, 1300.0))
+    targets = targets_from_campaign(folder, preset, order=(1.5, 3.0))
+    found = {
+        (o.order, o.quantity): o.value
+        for o in targets.observations
+        if o.mode == "clutch" and o.quantity in ("frequency", "critical_speed")
+    }
+    assert found[(3.0, "critical_speed")] == pytest.approx(900.0, abs=5.0)
+    assert found[(3.0, "frequency")] == pytest.approx(45.0, abs=0.25)
+    assert found[(1.5, "critical_speed")] == pytest.approx(1300.0, abs=5.0)
+    assert found[(1.5, "frequency")] == pytest.approx(32.5, abs=0.125)
+    # the case is tracked once, with both orders, and its predictions are tracked alike
+    assert targets.case("g10_full_wot").tracking.orders == (1.5, 3.0)
+    only3 = targets_from_campaign(folder, preset)
+    assert {o.order for o in only3.observations if o.mode == "clutch"} == {3.0}
+
+
+@pytest.mark.parametrize("bad", ["abc", "0", "-3", "3,x", ""])
+def test_bad_orders_are_an_error_naming_them(tmp_path, preset, bad):
+    folder = tmp_path / "ingest"
+    write_campaign(folder, [("a", 10, "full", 900.0)])
+    with pytest.raises(TargetError, match="orders"):
+        targets_from_campaign(folder, preset, order=bad)

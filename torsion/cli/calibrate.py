@@ -115,6 +115,15 @@ def register(subparsers) -> None:
         choices=("map", "vkf"),
         help="tracking method for campaign runs and simulated run-ups (default map)",
     )
+    group.add_argument(
+        "--orders",
+        default="3",
+        metavar="ORDER[,ORDER…]",
+        help="engine orders whose resonances in CAMPAIGN_DIR's runs are the targets (default 3, "
+        "the firing order of a six-cylinder four-stroke engine), e.g. '1.5,3'. An order o "
+        "needs speeds sampled above about 2.2 o n/60 Hz at engine speed n: a CAN engine speed "
+        "at 100 Hz carries order 3 up to ~900 rpm only, pickup or encoder channels carry all",
+    )
     group.add_argument("--resume", action="store_true", help="skip cases finished in --out")
     group.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
     group.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the fit")
@@ -188,7 +197,7 @@ def cmd_calibrate(args) -> int:
 def _cmd_calibrate(args) -> int:
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.errors import CalibrationError
-    from torsion.calib.targets import read_targets_toml, targets_from_campaign
+    from torsion.calib.targets import as_orders, read_targets_toml, targets_from_campaign
     from torsion.model.params import load_parameters
 
     if (args.campaign is None) == (args.targets is None):
@@ -199,7 +208,13 @@ def _cmd_calibrate(args) -> int:
             raise CalibrationError(f"--{name} {value}: expected a positive number")
     base = load_parameters(args.preset, args.params, args.overrides)
     report = Reporter(args.quiet)
+    orders = as_orders(args.orders)
     if args.targets:
+        if orders != (3.0,):
+            raise CalibrationError(
+                f"--orders {args.orders}: only for CAMPAIGN_DIR (typed targets give each "
+                "target's order in the TOML: order = ...)"
+            )
         targets = read_targets_toml(args.targets, base)
     else:
         from torsion.calib.executor import make_executor
@@ -207,7 +222,12 @@ def _cmd_calibrate(args) -> int:
         executor = make_executor(args.executor, args.workers)
         try:
             targets = targets_from_campaign(
-                args.campaign, base, method=args.tracking, mapper=executor.map, progress=report
+                args.campaign,
+                base,
+                order=orders,
+                method=args.tracking,
+                mapper=executor.map,
+                progress=report,
             )
         finally:
             executor.close()
@@ -244,6 +264,8 @@ def _cmd_calibrate(args) -> int:
 
 def print_summary(result) -> None:
     """The console summary of a :class:`~torsion.calib.result.CalibrationResult`."""
+    from torsion.calib.campaign import target_label
+
     chi2 = result.chi2_per_dof
     print(
         f"calibration ({result.method}, {result.fidelity}): cost "
@@ -260,11 +282,7 @@ def print_summary(result) -> None:
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
     for c in result.cases:
         unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
-        label = c["quantity"] if c["quantity"] != "frequency" else f"{c['mode']} frequency"
-        if c["quantity"] == "damping":
-            label = f"{c['mode']} damping ratio"
-        if c.get("location"):
-            label += f" at {c['location']}"
+        label = target_label(c)
         print(
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"

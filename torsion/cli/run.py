@@ -27,6 +27,14 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--no-rrd", action="store_true", help="skip the rerun recording")
     p.add_argument(
+        "--orders",
+        metavar="ORDER[,ORDER…]",
+        default=None,
+        help="engine orders whose resonances are the calibration targets (overrides the "
+        "manifest's [calibration] orders; default 3). A CAN engine speed at 100 Hz carries "
+        "order 3 up to ~900 rpm only; pickup or encoder channels carry all",
+    )
+    p.add_argument(
         "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
     )
     p.set_defaults(func=cmd_run)
@@ -41,6 +49,19 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(text, file=sys.stderr, flush=True)
 
     plan = load_plan(args.manifest)
+    if args.orders is not None:
+        from dataclasses import replace
+
+        from torsion.calib.targets import as_orders
+        from torsion.workflow.campaign import CampaignError
+
+        if plan.calibration is None:
+            raise CampaignError(
+                f"--orders {args.orders}: {args.manifest} has no [calibration] table (add one "
+                "naming the free parameters, or leave --orders out)"
+            )
+        calibration = replace(plan.calibration, orders=as_orders(args.orders))
+        plan = replace(plan, calibration=calibration)
     result = run_campaign(
         plan,
         args.out,

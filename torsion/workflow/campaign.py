@@ -59,6 +59,7 @@ CALIBRATION_KEYS = {
     "fits",
     "runs",
     "tracking",
+    "orders",
 }
 DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
 
@@ -66,8 +67,8 @@ DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
 _ORDER_HINT = (
     "Engine-order resonances (the 3rd order's clutch mode near 40-50 Hz) need pickup or encoder "
     "speed channels (declare them in the manifest's [[sensors]]): a CAN engine speed, sent about "
-    "every 10-20 ms, cannot carry them. Check the ingest warnings, or track lower orders with the "
-    "manifest's [tracking] orders = [...]."
+    "every 10-20 ms, cannot carry them. Check the ingest warnings, or calibrate on lower "
+    "orders: [calibration] orders = [...] (torsion calibrate --orders)."
 )
 
 
@@ -88,6 +89,7 @@ class CalibrationPlan:
     params: Path | None = None
     runs: tuple[str, ...] = ()  # shell patterns of run names: calibrate on those cases only
     tracking: str | None = None  # how calibration reads its targets (None: [tracking] method)
+    orders: tuple[float, ...] = (3.0,)  # engine orders whose resonances are the targets
 
 
 @dataclass(frozen=True)
@@ -118,6 +120,17 @@ def _as_tuple(value: Any, where: str) -> tuple[str, ...]:
     if isinstance(value, list) and all(isinstance(v, str) for v in value):
         return tuple(value)
     raise CampaignError(f"{where}: expected a text or a list of texts, found {value!r}")
+
+
+def _orders(value: Any, where: str) -> tuple[float, ...]:
+    from torsion.calib.targets import as_orders
+
+    if isinstance(value, bool) or not isinstance(value, int | float | list):
+        raise CampaignError(f"{where}: expected a number or a list of numbers, found {value!r}")
+    try:
+        return as_orders(value)
+    except ValueError as exc:
+        raise CampaignError(f"{where}: {exc}") from None
 
 
 def load_plan(manifest_path: str | Path) -> CampaignPlan:
@@ -159,6 +172,7 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
             params=(path.parent / params) if params else None,
             runs=_as_tuple(table.get("runs"), f"{where} runs"),
             tracking=str(table["tracking"]) if table.get("tracking") else None,
+            orders=_orders(table.get("orders", 3.0), f"{where} orders"),
         )
     name = str((data.get("campaign") or {}).get("name") or path.stem)
     return CampaignPlan(path, name, tracking, calibration)
@@ -449,7 +463,13 @@ def _calibrate(
         return not cal.runs or any(fnmatchcase(run, p) for p in cal.runs)
 
     targets = targets_from_campaign(
-        ingest_dir, base, method=method, mapper=pool.map, tracked=tracked, only=wanted
+        ingest_dir,
+        base,
+        order=cal.orders,
+        method=method,
+        mapper=pool.map,
+        tracked=tracked,
+        only=wanted,
     )
     if cal.runs:
         every = targets
