@@ -630,6 +630,10 @@ def _order_peak(track, place: str, order: float, path, warnings: list[str]):
     )
     resolved = bool(rpm) and ((below and above) or (above and inside))
     if at_edge or not resolved:
+        if place != "gearbox_input":
+            # no peak target there (listed in ``not_resonant``): the clutch mode's own place
+            # is the gearbox input, elsewhere a cut without a resonance is common physics
+            return None
         at = r.critical_rpm if math.isfinite(r.critical_rpm) else r.max_at_rpm
         span = f"{rpm[0]:.0f}-{rpm[-1]:.0f} rpm" if rpm else "no speeds tracked"
         warnings.append(

@@ -22,7 +22,7 @@ SAMPLE = ROOT / "sample_data"
 EXTERNAL = Path(os.environ.get("TORSION_TEST_DATA", ROOT.parent / "shared" / "data" / "external"))
 
 
-def _manifest(tmp_path: Path, runs: list[str]) -> Path:
+def _manifest(tmp_path: Path, runs: list[str], tip_ins: tuple[str, ...] = ()) -> Path:
     sensors = (SAMPLE / "manifest.toml").read_text(encoding="utf-8")
     head = sensors[: sensors.index("[[files]]")]
     text = head.replace('name = "6x4 truck', 'name = "two runs of the 6x4 truck')
@@ -32,6 +32,11 @@ def _manifest(tmp_path: Path, runs: list[str]) -> Path:
         text += (
             f'\n[[files]]\npath = "{(SAMPLE / "logs" / stem).as_posix()}.mcap"\n'
             f'gear = {gear}\nload = "{load}"\nthrottle = "{throttle}"\n'
+        )
+    for stem in tip_ins:
+        text += (
+            f'\n[[files]]\npath = "{(SAMPLE / "logs" / stem).as_posix()}.mcap"\n'
+            f'gear = {int(stem[1:3])}\nload = "{stem.split("_")[1]}"\nthrottle = "wot"\n'
         )
     text += (
         '\n[tracking]\norders = [3]\nmethod = "vkf"\n'
@@ -46,7 +51,7 @@ def _manifest(tmp_path: Path, runs: list[str]) -> Path:
 def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
     if not (SAMPLE / "logs" / "g10_full_wot.mcap").is_file():
         pytest.skip("sample campaign not present")
-    manifest = _manifest(tmp_path, ["g10_full_wot", "g10_empty_wot"])
+    manifest = _manifest(tmp_path, ["g10_full_wot", "g10_empty_wot"], ("t10_full_tipin",))
     out = tmp_path / "results"
     assert main(["run", str(manifest), "--out", str(out), "--no-rrd", "--workers", "2"]) == 0
     printed = capsys.readouterr()
@@ -54,8 +59,12 @@ def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
     for part in ("ingest/runs.csv", "calibration/parameters.toml", "report.html"):
         assert (out / part).is_file(), part
     runs = (out / "ingest" / "runs.csv").read_text().splitlines()[1:]
-    assert len(runs) == 2
-    for run in (r.split(",")[0] for r in runs):
+    assert len(runs) == 3
+    # every run is tracked once, the tip-in too: the report re-tracks none of them
+    tip_in = [r.split(",")[0] for r in runs if ",tip_in," in r]
+    assert len(tip_in) == 1 and (out / "tracking" / f"{tip_in[0]}.json").is_file()
+    assert "had no tracking JSON" not in (out / "warnings.txt").read_text(encoding="utf-8")
+    for run in (r.split(",")[0] for r in runs if ",tip_in," not in r):
         measured = json.loads((out / "tracking" / f"{run}.json").read_text())
         simulated = json.loads((out / "simulation" / f"{run}.json").read_text())
         # the simulation is tracked with the measurement's settings, stored with both

@@ -317,8 +317,9 @@ def run_campaign(
     result.timings["ingest"] = time.perf_counter() - t
     problems = check_runs(runs, ingest_dir / "runs.csv")
     result.warnings += problems
-    # run-ups are tracked and simulated; tip-in tests carry the shuffle, which calibration reads
-    # from them itself (ingest/shuffle.py)
+    # every run is tracked once (the report draws each from its saved result); run-ups are
+    # simulated; tip-in tests carry the shuffle, which calibration reads from them itself
+    # (ingest/shuffle.py)
     run_ups = [r for r in runs if (r.get("kind") or "run_up") != "tip_in"]
     if not run_ups:
         raise CampaignError(
@@ -339,17 +340,18 @@ def run_campaign(
             runs_dir = ingest_dir / "runs"
             jobs = [
                 (runs_dir / f"{r['run']}.csv", tracking_dir / f"{r['run']}.json", tracking)
-                for r in run_ups
+                for r in runs
             ]
-            failed = []
+            failed, untracked = [], set()
             with Progress("track", len(jobs), quiet) as bar:
                 for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
                     name = job[1].stem
                     bar.step(name + (" (not tracked)" if error else ""))
                     if error:
                         failed.append(f"run {name}: not tracked: {error}")
+                        untracked.add(name)
             result.warnings += failed
-            if len(failed) == len(jobs):
+            if all(r["run"] in untracked for r in run_ups):
                 raise CampaignError(
                     f"{ingest_dir}: no run could be tracked with orders "
                     f"{', '.join(f'{o:g}' for o in plan.tracking.orders)}. "
