@@ -6,7 +6,7 @@ Example (paths relative to the manifest)::
     name = "6x4 truck, acceleration runs"
     vehicle = "6x4 heavy-duty truck"
     load = "full"            # default load case
-    throttle = "wot"         # default when the log has no pedal
+    throttle = "wot"         # default when the log has no pedal (wot, pot, 0.7 or "70 %")
     speed_rate_hz = 4096     # rate of the speed channels [Hz]
     dbc = "truck.dbc"        # optional, else the workbench's J1939 DBC
 
@@ -165,11 +165,28 @@ def check_load(value: Any, where: str) -> str | None:
 
 
 def _check_throttle(value: Any, where: str) -> str | None:
+    """``wot``/``pot``, or the pedal as a fraction (0, 1] or a percentage (``"70 %"``): the
+    word, or the fraction written plainly (``"0.7"``), as runs.csv stores it."""
     if value is None:
         return None
-    if not isinstance(value, str) or value.lower() not in THROTTLES:
-        raise ManifestError(f"{where}: throttle must be one of {THROTTLES}, found {value!r}")
-    return value.lower()
+    if isinstance(value, str) and value.strip().lower() in THROTTLES:
+        return value.strip().lower()
+    fraction = None
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        fraction = float(value)
+    elif isinstance(value, str):
+        from torsion.vocabulary import throttle_fraction
+
+        try:
+            fraction = throttle_fraction(value.replace(" ", ""))
+        except ValueError:
+            fraction = None
+    if fraction is None or not 0.0 < fraction <= 1.0:
+        raise ManifestError(
+            f"{where}: throttle must be one of {THROTTLES}, a fraction in (0, 1] or a "
+            f'percentage such as "70 %", found {value!r}'
+        )
+    return f"{fraction:g}"
 
 
 def _number(value: Any, where: str, key: str) -> float:

@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from torsion.errors import InputError
-from torsion.vocabulary import PLACES
-from torsion.vocabulary import THROTTLES as THROTTLE_FRACTION
+from torsion.vocabulary import PLACES, THROTTLES, throttle_fraction
 
 # The place whose 3rd-order resonance decides a case's verdict and the Table-1 view: the gearbox
 # input carries the largest fluctuation of the clutch-damper mode (the study's Figures 9 and 15).
@@ -50,12 +49,21 @@ class Case:
     def label(self) -> str:
         parts = [f"gear {self.gear}" if self.gear is not None else "gear ?"]
         parts.append(f"{self.load} load" if self.load else "load ?")
-        parts.append(self.throttle.upper() if self.throttle else "throttle ?")
+        if not self.throttle:
+            parts.append("throttle ?")
+        elif self.throttle.lower() in THROTTLES:
+            parts.append(self.throttle.upper())
+        else:
+            parts.append(f"throttle {self.throttle_fraction:.0%}")
         return ", ".join(parts)
 
     @property
     def throttle_fraction(self) -> float:
-        return THROTTLE_FRACTION.get((self.throttle or "").lower(), 1.0)
+        """The throttle as a fraction (wot 1, pot 0.5, a number as written; 1 if unknown)."""
+        try:
+            return throttle_fraction(self.throttle or "wot")
+        except ValueError:
+            return 1.0
 
     @property
     def sort_key(self) -> tuple:

@@ -134,7 +134,9 @@ def test_a_stable_run_passes_the_energy_check():
             '[[sensors]]\nchannel = "x"\nteeth = 60\nmissing = 60\n[[files]]\npath = "a"\n',
             "missing",
         ),
-        ('[[files]]\npath = "a.mcap"\nthrottle = 1\n', "throttle must be one of"),
+        ('[[files]]\npath = "a.mcap"\nthrottle = 1.5\n', "throttle must be one of"),
+        ('[[files]]\npath = "a.mcap"\nthrottle = "fast"\n', "throttle must be one of"),
+        ('[[files]]\npath = "a.mcap"\nthrottle = true\n', "throttle must be one of"),
         ('[campaign]\nload = -5\n[[files]]\npath = "a.mcap"\n', "positive"),
         ('[[runs]]\nrun = "r"\ngear = 17\n[[files]]\npath = "a.mcap"\n', "gear 17 does not exist"),
     ],
@@ -158,6 +160,10 @@ def test_manifest_accepts_the_documented_keys_and_another_vehicles_gears(tmp_pat
     )
     manifest = load_manifest(path)
     assert manifest.files[0].gear == 18
+    # a part-throttle pedal as a fraction or a percentage (stored as the fraction)
+    for written, stored in (("0.7", "0.7"), ('"70 %"', "0.7"), ('"POT"', "pot"), ("1", "1")):
+        path.write_text(f'[[files]]\npath = "a.mcap"\nthrottle = {written}\n')
+        assert load_manifest(path).files[0].throttle == stored
     assert manifest.sensors["flywheel"]["missing"] == 2
     # 14 run-ups and 6 tip-in tests (sample_data/generate.py)
     assert len(load_manifest(SAMPLE / "manifest.toml").files) == 20
