@@ -205,6 +205,27 @@ def parse_throttle(raw: Any, where: str) -> float:
     return value
 
 
+PEDAL_STEP = 0.05  # a part-throttle run's pedal, as the throttle of its case, to 5 %
+
+
+def run_throttle(row: dict, where: str) -> float:
+    """The throttle of one runs.csv row: WOT 1; a number as written; a part-throttle run
+    (``pot``) at the pedal its driver held (``pedal_held_pct``, to 5 %), which the simulations
+    of its case repeat; ``pot`` without a pedal record: 0.5."""
+    raw = (row.get("throttle") or "wot").strip()
+    value = parse_throttle(raw, where)
+    if raw.lower() == "pot":
+        try:  # folders ingested before the held pedal was recorded: the run's mean pedal
+            pedal = row.get("pedal_held_pct") or row.get("pedal_mean_pct") or "nan"
+            held = float(pedal) / 100.0
+        except ValueError:
+            held = math.nan
+        if math.isfinite(held) and 0.0 < held <= 1.0:
+            value = max(PEDAL_STEP, round(held / PEDAL_STEP) * PEDAL_STEP)
+            value = round(value, 6)
+    return value
+
+
 def _number(entry: dict, key: str, where: str, positive: bool = True) -> float | None:
     if key not in entry:
         return None
@@ -696,7 +717,7 @@ def targets_from_campaign(
             warnings.append(f"{where}: {exc}; run skipped")
             continue
         try:
-            throttle = parse_throttle((row.get("throttle") or "wot").strip(), where)
+            throttle = run_throttle(row, where)
         except TargetError as exc:
             warnings.append(f"{exc}; run skipped")
             continue

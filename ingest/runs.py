@@ -68,6 +68,7 @@ RUNS_COLUMNS = (
     "ramp_s",
     "onset_s",
     "onset_rpm",
+    "pedal_held_pct",
 )
 
 
@@ -680,7 +681,9 @@ def apply_overrides(runs: list[Run], overrides: dict[str, dict]) -> None:
 
 def runs_table(runs: list[Run]) -> pd.DataFrame:
     """The runs table: ``run, file, start_s, end_s, gear, load, throttle, start_rpm, end_rpm,
-    pedal_mean_pct, kind, ramp_s, onset_s, onset_rpm`` (``kind`` run_up or tip_in; ``ramp_s`` the
+    pedal_mean_pct, kind, ramp_s, onset_s, onset_rpm, pedal_held_pct`` (``pedal_held_pct``: the
+    pedal the driver holds, its 90th percentile, which decides WOT/POT and gives a part-throttle
+    run's throttle; ``kind`` run_up or tip_in; ``ramp_s`` the
     pedal rise of a tip-in, or the one leading into a run-up with its ``onset_s`` and the speed
     ``onset_rpm`` before it)."""
     rows = [
@@ -699,6 +702,7 @@ def runs_table(runs: list[Run]) -> pd.DataFrame:
             "ramp_s": run.metadata.get("ramp_s"),
             "onset_s": run.metadata.get("onset_s"),
             "onset_rpm": run.metadata.get("onset_rpm"),
+            "pedal_held_pct": run.metadata.get("pedal_held_pct"),
         }
         for run in runs
     ]

@@ -252,3 +252,20 @@ def test_bad_orders_are_an_error_naming_them(tmp_path, preset, bad):
     write_campaign(folder, [("a", 10, "full", 900.0)])
     with pytest.raises(TargetError, match="orders"):
         targets_from_campaign(folder, preset, order=bad)
+
+
+@pytest.mark.parametrize(
+    ("row", "expected"),
+    [
+        ({"throttle": "wot", "pedal_held_pct": "99.2"}, 1.0),
+        ({"throttle": "pot", "pedal_held_pct": "70.0"}, 0.7),  # the held pedal, to 5 %
+        ({"throttle": "pot", "pedal_held_pct": "68.4", "pedal_mean_pct": "60"}, 0.7),
+        ({"throttle": "pot", "pedal_mean_pct": "41.0"}, 0.4),  # older folders: the mean
+        ({"throttle": "pot"}, 0.5),  # no pedal recorded: the word's value
+        ({"throttle": "0.65", "pedal_held_pct": "30"}, 0.65),  # a number as written
+    ],
+)
+def test_run_throttle_is_the_pedal_the_driver_held(row, expected):
+    from torsion.calib.targets import run_throttle
+
+    assert run_throttle(row, "runs.csv") == pytest.approx(expected)

@@ -182,6 +182,7 @@ def test_batch_survives_a_bad_file_and_writes_everything(tmp_path, truck_log, id
         "ramp_s",
         "onset_s",
         "onset_rpm",
+        "pedal_held_pct",
     ]
     first = pd.read_csv(out / "runs" / f"{runs.run[0]}.csv")
     assert list(first.columns) == ["time [s]", "engine_speed [rpm]"]

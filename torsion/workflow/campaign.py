@@ -46,7 +46,6 @@ from typing import Any
 from torsion.calib.result import CalibrationResult
 from torsion.ingest.tracking.settings import TrackingSettings
 from torsion.progress import Heartbeat, Progress
-from torsion.vocabulary import throttle_fraction
 
 STAGES = ("ingest", "track", "calibrate", "simulate", "report")
 CALIBRATION_KEYS = {
@@ -228,6 +227,7 @@ def simulate_job(job) -> str | None:
 
     Returns ``None`` on success, else why the case could not be simulated (the batch goes on).
     """
+    from torsion.calib.targets import run_throttle
     from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.params import load_parameters
     from torsion.workflow.virtual_test import write_simulation_csv
@@ -238,7 +238,7 @@ def simulate_job(job) -> str | None:
     duration = float(row["end_s"]) - float(row["start_s"])
     scenario = Scenario(
         kind="run_up",
-        throttle=throttle_fraction(row["throttle"]),
+        throttle=run_throttle(row, f"run {row.get('run')}"),
         start_rpm=min(650.0, start_rpm),
         end_rpm=max(end_rpm, start_rpm + 200.0),
         end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
