@@ -349,41 +349,66 @@ def uncertainty(objective: Objective, z, jac: np.ndarray | None = None) -> dict:
     }
 
 
-def identifiable(objective: Objective, order: list[int] | None = None, jac=None) -> list[int]:
-    """Indices of the free parameters the data residuals determine, taken in ``order`` (default:
-    by decreasing sensitivity, the norm of their Jacobian column).
+SUBSET_SEARCH_MAX = 12  # free parameters up to which every subset is tried (2^12 small SVDs)
 
-    A parameter is kept when a 100 % change of it moves the σ-weighted residuals by at least
-    ``MIN_SENSITIVITY`` (norm; 1: the targets determine it to better than its own size,
-    so a case does not drive a parameter it hardly sees to a bound), adding its
-    (normalised) Jacobian column keeps the smallest singular value
-    of the kept columns above 1e-3 of the largest, and with it every kept parameter's linearised
-    standard error stays within ``MAX_RELATIVE_STDERR`` of its value (a tip-in's shuffle
-    frequency and damping see the damper stiffness a little: beside the half-shafts they would
-    "determine" it to ±220 % and send it to a bound). Used for per-case fits and the default
-    free set (one clutch-mode frequency cannot tell a damper stiffness from a half-shaft factor).
+
+def identifiable(objective: Objective, order: list[int] | None = None, jac=None) -> list[int]:
+    """Indices of the free parameters the data residuals determine.
+
+    A set of parameters is determined when a 100 % change of each moves the σ-weighted
+    residuals by at least ``MIN_SENSITIVITY`` (norm; 1: the targets determine it to better than
+    its own size, so a case does not drive a parameter it hardly sees to a bound), their
+    (normalised) Jacobian columns keep the smallest singular value above 1e-3 of the largest,
+    and every one's linearised standard error stays within ``MAX_RELATIVE_STDERR`` of its value
+    (a tip-in's shuffle frequency and damping see the damper stiffness a little: beside the
+    half-shafts they would "determine" it to ±220 % and send it to a bound).
+
+    The largest such set is taken, and of equally large ones the best determined (smallest
+    worst relative standard error): every subset is tried up to ``SUBSET_SEARCH_MAX``
+    parameters. A greedy choice, best-seen parameter first, could keep two parameters one pair
+    of targets barely separates (half-shafts and tyre relaxation length from one shuffle) and
+    drop the one another target pins (the viscous damping from a peak amplitude). With
+    ``order`` (or more parameters) the greedy choice in that order. Used for per-case fits and
+    the default free set (one clutch-mode frequency cannot tell a damper stiffness from a
+    half-shaft factor).
     """
+    from itertools import combinations
+
     z = objective.z0
     if jac is None:
         jac = objective.jacobian(z)
     jac = jac[: objective.n_data]
+    n = jac.shape[1]
+    norms = np.linalg.norm(jac, axis=0)
+    # relative to the value, or to half the bounds' span for a value near zero
+    half_span = 0.5 * (objective.upper - objective.lower)
+    size = np.maximum(np.where(np.abs(z) > 1e-6, np.abs(z), half_span), 1e-12)
+
+    def worst_stderr(cols: list[int]) -> float:
+        """The largest relative standard error of ``cols``, inf when they are not determined."""
+        if len(cols) > jac.shape[0] or any(norms[j] < MIN_SENSITIVITY for j in cols):
+            return math.inf
+        a = jac[:, cols] / norms[cols]
+        s = np.linalg.svd(a, compute_uv=False)
+        if not s.min() > 1e-3 * s.max():
+            return math.inf
+        cov = np.linalg.pinv(jac[:, cols].T @ jac[:, cols])
+        relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / size[cols]
+        worst = float(np.max(relative))
+        return worst if worst <= MAX_RELATIVE_STDERR else math.inf
+
+    if order is None and n <= SUBSET_SEARCH_MAX:
+        candidates = [j for j in range(n) if norms[j] >= MIN_SENSITIVITY]
+        for k in range(min(len(candidates), jac.shape[0]), 0, -1):
+            scored = [(worst_stderr(list(cols)), cols) for cols in combinations(candidates, k)]
+            scored = [(w, cols) for w, cols in scored if math.isfinite(w)]
+            if scored:
+                return sorted(min(scored)[1])
+        return []
     if order is None:  # the best-seen parameter first: it is the one these targets are about
-        order = sorted(range(jac.shape[1]), key=lambda j: -float(np.linalg.norm(jac[:, j])))
+        order = sorted(range(n), key=lambda j: -float(norms[j]))
     kept: list[int] = []
     for j in order:
-        norm = float(np.linalg.norm(jac[:, j]))
-        if norm < MIN_SENSITIVITY:
-            continue
-        cols = [*kept, j]
-        a = jac[:, cols] / np.linalg.norm(jac[:, cols], axis=0)
-        s = np.linalg.svd(a, compute_uv=False)
-        if len(cols) > jac.shape[0] or not s.min() > 1e-3 * s.max():
-            continue
-        cov = np.linalg.pinv(jac[:, cols].T @ jac[:, cols])
-        # relative to the value, or to half the bounds' span for a value near zero
-        half_span = 0.5 * (objective.upper[cols] - objective.lower[cols])
-        size = np.where(np.abs(z[cols]) > 1e-6, np.abs(z[cols]), half_span)
-        relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / np.maximum(size, 1e-12)
-        if np.all(relative <= MAX_RELATIVE_STDERR):
+        if math.isfinite(worst_stderr([*kept, j])):
             kept.append(j)
     return sorted(kept)  # in the free set's order

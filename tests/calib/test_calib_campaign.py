@@ -222,3 +222,40 @@ def test_a_tip_in_case_determines_the_half_shafts_not_the_damper():
     model.prepare(base)
     keep = identifiable(Objective(base, free, [model]))
     assert [free[j].name for j in keep] == ["halfshafts"]
+
+
+class _Linear:
+    """An objective reduced to what :func:`identifiable` reads: a fixed σ-weighted Jacobian
+    (per 100 % change of each parameter) at z = 1 with bounds 0..2."""
+
+    def __init__(self, jac):
+        self.jac = np.asarray(jac, dtype=float)
+        self.n_data = self.jac.shape[0]
+        self.z0 = np.ones(self.jac.shape[1])
+        self.lower, self.upper = np.zeros(self.jac.shape[1]), 2.0 * np.ones(self.jac.shape[1])
+
+    def jacobian(self, z):
+        return self.jac
+
+
+def test_identifiable_takes_the_best_determined_set_not_the_greedy_one():
+    from torsion.calib.objective import identifiable
+
+    # columns: damper stiffness, half-shafts, tyre relaxation length, viscous damping; rows:
+    # clutch frequency, gearbox-input peak, shuffle frequency, shuffle damping. The shuffle pair
+    # sees half-shafts and tyre nearly alike; the peak pins the viscous damping.
+    jac = [[20, 0.5, 0, 0], [6, 0, 0, 2.5], [0.3, 3, 2.5, 0], [0, 1.2, 2.0, 0]]
+    objective = _Linear(jac)
+    norms = np.linalg.norm(objective.jac, axis=0)
+    greedy = identifiable(objective, order=sorted(range(4), key=lambda j: -norms[j]))
+    best = identifiable(objective)
+
+    def worst(cols):  # largest linearised relative standard error (values are 1)
+        a = objective.jac[:, cols]
+        return float(np.max(np.sqrt(np.diag(np.linalg.inv(a.T @ a)))))
+
+    assert greedy == [0, 1, 3]  # best-seen first keeps the half-shafts, then cannot add tyres
+    assert best == [0, 2, 3]
+    assert worst(best) < worst(greedy) <= 0.5
+    # every larger set leaves some parameter undetermined (relative standard error > 0.5)
+    assert worst([0, 1, 2, 3]) > 0.5
