@@ -47,3 +47,30 @@ def test_simulate_ingest_calibrate_recovers_the_damper(tmp_path):
     assert value == pytest.approx(400.0, rel=0.01)
     assert abs(value - 400.0) < 3 * stderr
     assert result["quality"]["chi2_per_dof"] <= 3.0
+
+
+def test_simulated_tip_in_rings_at_the_shuffle_frequency(tmp_path):
+    # `torsion simulate --scenario tip_in_out` with its default ramp is a tip-in test: the
+    # pedal stab rings the shuffle, whose frequency the linear model gives (second method)
+    import numpy as np
+    from torsion.calib.predict import modal_frequencies
+    from torsion.calib.targets import Case
+    from torsion.ingest.shuffle import shuffle_estimate
+    from torsion.ingest.tracking import read_speed_csv
+    from torsion.model.nonlinear import Scenario
+    from torsion.model.params import load_mass_kg, load_parameters
+
+    out = tmp_path / "tip.csv"
+    args = ["simulate", "--gear", "12", "--load", "full", "--scenario", "tip_in_out"]
+    assert main([*args, "--rate", "512", "--end-time", "4", "--out", str(out), "--quiet"]) == 0
+    run = read_speed_csv(out)
+    defaults = Scenario(kind="tip_in_out")
+    ramp_end = defaults.tip_in_s + 0.1
+    stop = min(float(run.time_s[-1]), defaults.tip_out_s)
+    found = shuffle_estimate(run.time_s, run.speeds_rpm, ramp_end, stop)
+    assert found is not None
+    base = load_parameters()
+    case = Case("tip", 12, "full", load_mass_kg(base, "full"), 1.0, rpm=900.0, kind="tip_in")
+    shuffle_hz = modal_frequencies(base.with_load("full"), case)[1]
+    assert np.isfinite(shuffle_hz)
+    assert found.frequency_hz == pytest.approx(shuffle_hz, rel=0.1)

@@ -112,7 +112,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("--end-rpm", type=float, default=2000.0, help="run-up end speed [rpm]")
     p.add_argument("--end-time", type=float, default=20.0, help="longest simulated time [s]")
-    p.add_argument("--ramp", type=float, default=1.5, help="throttle ramp time [s] (default 1.5)")
+    p.add_argument(
+        "--ramp",
+        type=float,
+        default=None,
+        help="throttle ramp time [s] (default 1.5 for a run-up, 0.1 for a tip-in: a pedal "
+        "stab that rings the shuffle, as in a tip-in test)",
+    )
     p.add_argument("--rate", type=float, default=5120.0, help="output sample rate [Hz]")
     p.add_argument(
         "--step",
@@ -428,6 +434,9 @@ class _SimulationProgress:
             self.bar.close()
 
 
+TIP_IN_RAMP_S = 0.1  # a tip-in test's pedal stab (the sample campaign's tip-ins)
+
+
 def cmd_simulate(args) -> int:
     from pathlib import Path
 
@@ -449,13 +458,14 @@ def cmd_simulate(args) -> int:
     start = args.start_rpm or float(params.value("engine.creep_speed")) * 60 / (
         2 * 3.141592653589793
     )
+    tip_in = args.scenario == "tip_in_out"
     scenario = Scenario(
         kind=args.scenario,
         throttle=_throttle(args.throttle),
         start_rpm=start,
         end_rpm=args.end_rpm,
         end_time_s=args.end_time,
-        ramp_s=args.ramp,
+        ramp_s=args.ramp if args.ramp is not None else TIP_IN_RAMP_S if tip_in else 1.5,
     )
     sim = Simulator(params, gear, args.step, args.pressure_table)
     progress = _SimulationProgress(
