@@ -1,0 +1,127 @@
+"""Which speed channels of a log can carry which engine orders (issue 14: clear dead ends).
+
+An engine order o at engine speed n is a fluctuation at o·n/60 Hz on every shaft. A speed
+channel sampled at f_s carries it while o·n/60 stays below the tracker's limit, 45 % of f_s
+(``ingest.tracking.track`` refuses orders above it): a CAN engine speed sent every 10 ms
+(100 Hz) carries order 3 up to 900 rpm only. A pickup's speed is computed at the campaign's
+rate, but its wheel of N teeth resolves shaft orders up to N/2 (the Nyquist limit of the tooth
+sampling, ``ingest.speed``), i.e. engine orders up to (N/2)·r on a shaft turning r times the
+engine speed, at any speed.
+
+:func:`order_reach` gives that per channel; :func:`reach_summary` one line per file for the
+console and ``summary.json``; :func:`reach_warning` says when no channel of a file carries an
+order over the speed range it reaches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+TRACKING_LIMIT = 0.45  # highest order frequency the tracker takes, as a fraction of the rate
+DEFAULT_ORDER = 3.0  # the six-cylinder four-stroke engine's firing order
+
+
+@dataclass(frozen=True)
+class OrderReach:
+    """What one speed channel carries: up to ``max_order`` at ``top_rpm`` (engine speed)."""
+
+    channel: str
+    rate_hz: float  # the channel's own information rate (logger or CAN message rate) [Hz]
+    top_rpm: float  # the highest engine speed of the file [rpm]
+    teeth: int | None = None  # pickup wheel teeth (None: a sampled speed)
+    shaft_ratio: float | None = None  # shaft speed / engine speed
+
+    @property
+    def rate_order_limit(self) -> float:
+        """Highest engine order the sample rate carries at ``top_rpm``."""
+        return TRACKING_LIMIT * self.rate_hz * 60.0 / max(self.top_rpm, 1e-9)
+
+    @property
+    def teeth_order_limit(self) -> float:
+        """Highest engine order the tooth wheel resolves (inf for a sampled speed)."""
+        if not self.teeth or not self.shaft_ratio:
+            return math.inf
+        return 0.5 * self.teeth * abs(self.shaft_ratio)
+
+    @property
+    def max_order(self) -> float:
+        return min(self.rate_order_limit, self.teeth_order_limit)
+
+    def max_rpm(self, order: float) -> float:
+        """Engine speed up to which ``order`` is carried (0 when the wheel cannot resolve it)."""
+        if order > self.teeth_order_limit:
+            return 0.0
+        return TRACKING_LIMIT * self.rate_hz * 60.0 / order
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["max_order"] = round(self.max_order, 3) if math.isfinite(self.max_order) else None
+        out["order_3_up_to_rpm"] = round(min(self.max_rpm(DEFAULT_ORDER), 1e9), 1)
+        return out
+
+
+def sample_rate(times_s) -> float:
+    """A channel's own rate from its time stamps: 1 / the median interval (CAN messages are
+    sent periodically with jitter; the median ignores gaps)."""
+    t = np.asarray(times_s, dtype=float)
+    t = t[np.isfinite(t)]
+    if len(t) < 2:
+        return 0.0
+    dt = np.diff(np.sort(t))
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else 0.0
+
+
+def order_reach(
+    channel: str,
+    rate_hz: float,
+    top_rpm: float,
+    teeth: int | None = None,
+    shaft_ratio: float | None = None,
+) -> OrderReach:
+    return OrderReach(channel, float(rate_hz), float(top_rpm), teeth, shaft_ratio)
+
+
+def reach_summary(path: str, reaches: list[OrderReach], order: float = DEFAULT_ORDER) -> str:
+    """One line: each channel's rate, the highest engine order it carries at the file's top
+    speed, and how far it carries ``order``."""
+    if not reaches:
+        return f"{path}: no speed channel (no engine order can be tracked)"
+    top = max(r.top_rpm for r in reaches)
+    parts = []
+    for r in sorted(reaches, key=lambda r: -r.max_order):
+        limit = r.max_rpm(order)
+        carries = (
+            f"order {order:g} throughout"
+            if limit >= top
+            else f"order {order:g} only below {limit:.0f} rpm"
+            if limit > 0
+            else f"not order {order:g}"
+        )
+        source = f"{r.teeth}-tooth wheel" if r.teeth else "sampled"
+        parts.append(
+            f"{r.channel} ({source}, {r.rate_hz:.4g} Hz): up to order {r.max_order:.3g}, {carries}"
+        )
+    return f"{path}: engine orders carried at {top:.0f} rpm: " + "; ".join(parts)
+
+
+def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_ORDER) -> str | None:
+    """A warning when no channel carries ``order`` over the file's speed range, else None."""
+    if not reaches:
+        return None
+    top = max(r.top_rpm for r in reaches)
+    best = max(reaches, key=lambda r: r.max_rpm(order))
+    if best.max_rpm(order) >= top:
+        return None
+    reach = (
+        f"only below {best.max_rpm(order):.0f} rpm" if best.max_rpm(order) > 0 else "at no speed"
+    )
+    return (
+        f"{path}: no speed channel carries engine order {order:g} up to the {top:.0f} rpm this "
+        f"log reaches (best: {best.channel} at {best.rate_hz:.4g} Hz, {reach}): order "
+        f"{order:g} resonances need pickup or encoder channels (declare them in the manifest's "
+        "[[sensors]]), or calibrate on lower orders (--orders)"
+    )
