@@ -125,3 +125,43 @@ def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
         f"{order:g} resonances need pickup or encoder channels (declare them in the manifest's "
         "[[sensors]]), or calibrate on lower orders (--orders)"
     )
+
+
+ENGINE_SPEED_SPN = 190  # J1939 EEC1 engine speed
+
+
+def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -> list[OrderReach]:
+    """Every speed channel of one ingested log with what it carries: ``speeds`` the speeds
+    ingest computed (name → object with ``time_s`` and ``speed_rpm``), ``log`` the log they came
+    from (a sampled rpm channel keeps its own rate), ``signals`` its run-detection rows (CAN
+    engine speed, SPN 190, at its message rate), ``sensors`` the manifest's ``[[sensors]]``."""
+    from .runs import _spn_series
+
+    engine_t, engine_rpm = _spn_series(signals, ENGINE_SPEED_SPN)
+    means = {name: float(np.nanmean(s.speed_rpm)) for name, s in speeds.items() if len(s.speed_rpm)}
+    engine = next((n for n in ("flywheel", "engine", "crank", "engine_speed") if n in means), None)
+    tops = [float(np.nanmax(speeds[engine].speed_rpm))] if engine else []
+    if len(engine_rpm):
+        tops.append(float(np.nanmax(engine_rpm)))
+    top = max(tops) if tops else 2200.0
+    engine_mean = (
+        means.get(engine)
+        if engine
+        else (float(np.nanmean(engine_rpm)) if len(engine_rpm) else None)
+    )
+    out = []
+    for name, speed in speeds.items():
+        channel = log.channels.get(name) or log.edges.get(name)
+        meta = {**sensors.get(name, {}), **(getattr(channel, "meta", None) or {})}
+        teeth = meta.get("teeth")
+        if teeth is None and getattr(channel, "unit", "") == "rpm":
+            rate = float(getattr(channel, "rate_hz", 0.0) or sample_rate(speed.time_s))
+        else:
+            rate = float(speed_rate_hz)
+        ratio = (
+            means[name] / engine_mean if engine_mean and name in means and engine_mean > 0 else None
+        )
+        out.append(order_reach(name, rate, top, int(teeth) if teeth else None, ratio))
+    if len(engine_t) and "engine_speed" not in speeds:
+        out.append(order_reach("engine_speed (CAN)", sample_rate(engine_t), top))
+    return out
