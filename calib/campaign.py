@@ -154,6 +154,9 @@ def _free_set(base, targets, free_texts, bounds, priors):
     return free, user, warnings
 
 
+JOINT_MAX_RELATIVE_STDERR = 1.0  # the joint default set: determined to within its own size
+
+
 def fit_case_task(task) -> dict:
     """One per-case fit (runs in a worker): the identifiable subset, fitted with ``method``."""
     base, free, model, method, seed, options, start = task
@@ -326,7 +329,11 @@ def _run(
     dropped: list[str] = []
     if not user_free:
         jac0 = joint.jacobian(joint.z0)
-        keep = identifiable(joint, jac=jac0)
+        # the joint fit keeps what all the targets see, to within its own size: a set the
+        # campaign determines only together (half-shafts and tyres beside the damper from a
+        # run-up and a tip-in) is fitted together, its standard errors reported; a per-case
+        # fit stays within MAX_RELATIVE_STDERR
+        keep = identifiable(joint, jac=jac0, max_relative=JOINT_MAX_RELATIVE_STDERR)
         if len(keep) < len(free):
             dropped = [f.name for j, f in enumerate(free) if j not in keep]
             for name in dropped:

@@ -350,27 +350,33 @@ def uncertainty(objective: Objective, z, jac: np.ndarray | None = None) -> dict:
 
 
 SUBSET_SEARCH_MAX = 12  # free parameters up to which every subset is tried (2^12 small SVDs)
+SUBSET_TOLERANCE = 1.5  # sets within this factor of the best worst stderr count as equally good
 
 
-def identifiable(objective: Objective, order: list[int] | None = None, jac=None) -> list[int]:
+def identifiable(
+    objective: Objective,
+    order: list[int] | None = None,
+    jac=None,
+    max_relative: float = MAX_RELATIVE_STDERR,
+) -> list[int]:
     """Indices of the free parameters the data residuals determine.
 
     A set of parameters is determined when a 100 % change of each moves the σ-weighted
     residuals by at least ``MIN_SENSITIVITY`` (norm; 1: the targets determine it to better than
     its own size, so a case does not drive a parameter it hardly sees to a bound), their
     (normalised) Jacobian columns keep the smallest singular value above 1e-3 of the largest,
-    and every one's linearised standard error stays within ``MAX_RELATIVE_STDERR`` of its value
+    and every one's linearised standard error stays within ``max_relative`` of its value
     (a tip-in's shuffle frequency and damping see the damper stiffness a little: beside the
     half-shafts they would "determine" it to ±220 % and send it to a bound).
 
     The largest such set is taken, and of equally large ones the best determined (smallest
-    worst relative standard error): every subset is tried up to ``SUBSET_SEARCH_MAX``
-    parameters. A greedy choice, best-seen parameter first, could keep two parameters one pair
-    of targets barely separates (half-shafts and tyre relaxation length from one shuffle) and
-    drop the one another target pins (the viscous damping from a peak amplitude). With
-    ``order`` (or more parameters) the greedy choice in that order. Used for per-case fits and
-    the default free set (one clutch-mode frequency cannot tell a damper stiffness from a
-    half-shaft factor).
+    worst relative standard error; within ``SUBSET_TOLERANCE`` of the best, the first in the
+    free set's order): every subset is tried up to ``SUBSET_SEARCH_MAX`` parameters. A greedy
+    choice, best-seen parameter first, could keep two parameters one pair of targets barely
+    separates (half-shafts and tyre relaxation length from one shuffle) and drop the one
+    another target pins (the viscous damping from a peak amplitude). With ``order`` (or more
+    parameters) the greedy choice in that order. Used for per-case fits and the default free
+    set (one clutch-mode frequency cannot tell a damper stiffness from a half-shaft factor).
     """
     from itertools import combinations
 
@@ -395,7 +401,7 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
         cov = np.linalg.pinv(jac[:, cols].T @ jac[:, cols])
         relative = np.sqrt(np.clip(np.diag(cov), 0.0, None)) / size[cols]
         worst = float(np.max(relative))
-        return worst if worst <= MAX_RELATIVE_STDERR else math.inf
+        return worst if worst <= max_relative else math.inf
 
     if order is None and n <= SUBSET_SEARCH_MAX:
         candidates = [j for j in range(n) if norms[j] >= MIN_SENSITIVITY]
@@ -403,7 +409,10 @@ def identifiable(objective: Objective, order: list[int] | None = None, jac=None)
             scored = [(worst_stderr(list(cols)), cols) for cols in combinations(candidates, k)]
             scored = [(w, cols) for w, cols in scored if math.isfinite(w)]
             if scored:
-                return sorted(min(scored)[1])
+                # of sets determined about as well as the best, the first in the free set's
+                # order (the default set lists half-shafts before the tyre: README)
+                best = min(w for w, _ in scored)
+                return sorted(min(c for w, c in scored if w <= SUBSET_TOLERANCE * best))
         return []
     if order is None:  # the best-seen parameter first: it is the one these targets are about
         order = sorted(range(n), key=lambda j: -float(norms[j]))

@@ -242,9 +242,9 @@ def test_identifiable_takes_the_best_determined_set_not_the_greedy_one():
     from torsion.calib.objective import identifiable
 
     # columns: damper stiffness, half-shafts, tyre relaxation length, viscous damping; rows:
-    # clutch frequency, gearbox-input peak, shuffle frequency, shuffle damping. The shuffle pair
-    # sees half-shafts and tyre nearly alike; the peak pins the viscous damping.
-    jac = [[20, 0.5, 0, 0], [6, 0, 0, 2.5], [0.3, 3, 2.5, 0], [0, 1.2, 2.0, 0]]
+    # clutch frequency, gearbox-input peak, shuffle frequency, shuffle damping (σ-weighted, per
+    # 100 % change). The tyre is seen more than the half-shafts, the viscous damping least.
+    jac = [[10.8, 4.8, 0, 0], [8.8, 0, 0, 11.3], [9.7, 8.2, 7.3, 0], [0, 9.1, 11.6, 5.3]]
     objective = _Linear(jac)
     norms = np.linalg.norm(objective.jac, axis=0)
     greedy = identifiable(objective, order=sorted(range(4), key=lambda j: -norms[j]))
@@ -254,8 +254,8 @@ def test_identifiable_takes_the_best_determined_set_not_the_greedy_one():
         a = objective.jac[:, cols]
         return float(np.max(np.sqrt(np.diag(np.linalg.inv(a.T @ a)))))
 
-    assert greedy == [0, 1, 3]  # best-seen first keeps the half-shafts, then cannot add tyres
-    assert best == [0, 2, 3]
-    assert worst(best) < worst(greedy) <= 0.5
-    # every larger set leaves some parameter undetermined (relative standard error > 0.5)
+    assert greedy == [0, 1, 2]  # best-seen first: damper, tyre, half-shafts; no room for c
+    assert best == [0, 1, 3]  # the viscous damping the peak pins, beside damper and shafts
+    assert worst(best) < 0.1 < 0.3 < worst(greedy) <= 0.5
+    # all four: some parameter undetermined (relative standard error > 0.5)
     assert worst([0, 1, 2, 3]) > 0.5
