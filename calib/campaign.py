@@ -406,7 +406,10 @@ def _run(
             else:
                 todo.append(model)
         tasks = [(base, free, m, method, settings.seed, settings.options(), warm) for m in todo]
-        runner = executor if parallel else None
+        # the case fits are independent: spread over the workers whenever there are several
+        # (with the corrected surrogate each is cheap, but ten of them are seconds)
+        spread = parallel or getattr(executor, "workers", 1) > 1
+        runner = executor if spread and len(tasks) > 1 else None
         iterator = (
             runner.as_completed(fit_case_task, tasks)
             if runner is not None
@@ -428,6 +431,11 @@ def _run(
                 + (f"; {fitted}" if fitted else f"; {result['message']}")
             )
             write_outputs(context, status="running")
+        # in the cases' order, however the workers finished
+        order = [m.case.name for m in models]
+        context["case_fits"] = {
+            n: context["case_fits"][n] for n in order if n in context["case_fits"]
+        }
     # ---- joint fit --------------------------------------------------------------------------
     if settings.fits in ("both", "joint") or len(models) == 1:
         state = StateFile(state_dir / "joint.json", fingerprint)
