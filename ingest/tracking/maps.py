@@ -22,7 +22,9 @@ but widens each line. The overlap of consecutive frames follows from the increme
 ``1 − rpm_step / span`` (reported; 0 when frames do not touch). By default the frame is set from
 the run's sweep rate so that the span is ``frame_span_rpm`` (40 rpm), within
 [``4 / lowest order frequency``, 1 s] for the frequency map and [2, 32] revolutions for the
-order map.
+order map; the automatic frequency-map frame is then moved to the nearest even sample count
+``2^a 3^b 5^c`` when one lies within 3 % (a fast FFT: :func:`fast_frame_s`). A frame or
+resolution that is set is used as given.
 
 Values are stored as energy-corrected RMS lines (``rms_lines``, in the channel's unit, rpm) and
 displayed in any format with :meth:`TrackedMap.values`. **Order cuts** (``ordertrack`` on a map)
@@ -42,6 +44,7 @@ from .fluctuation import butter_sos
 from .spectrum import correction_factors, format_amplitude, rms_lines, window_array
 
 DEFAULT_FRAME_SPAN_RPM = 40.0
+FAST_FRAME_TOLERANCE = 0.03  # the automatic frame may move this much to a fast FFT length
 
 
 @dataclass
@@ -231,6 +234,46 @@ def auto_frame_s(
     sweep = sweep_rate_for_frames(points)
     frame = span_rpm / sweep if sweep > 0 else 1.0
     return float(min(max(frame, shortest), max(1.0, shortest)))
+
+
+def fast_frame_s(frame_s: float, rate_hz: float, n_samples: int) -> float:
+    """``frame_s`` moved to the nearest even frame of ``2^a 3^b 5^c`` samples (a fast FFT).
+
+    For the automatic frame only (a frame the user sets is kept): the sweep-rate rule gives
+    any sample count, and one with a large prime factor makes the map's FFTs an order of
+    magnitude slower (1018 = 2 × 509 samples: 14 ms for a 10 s run's 265 frames, 1024: 0.6 ms).
+    The nearest such length within ``FAST_FRAME_TOLERANCE`` (3 %) of the rule's is taken (a
+    resolution and span at most 3 % finer or coarser, well inside the rule's own spread: the
+    span target is a round 40 rpm); when none lies that close, or it would not fit the run, the
+    frame keeps its own length.
+    """
+    n = round(frame_s * rate_hz)
+    n += n % 2
+    if n < 8 or _is_fast(n):
+        return frame_s
+    lengths = []
+    p2 = 2
+    while p2 <= 2 * n:
+        p3 = p2
+        while p3 <= 2 * n:
+            p5 = p3
+            while p5 <= 2 * n:
+                lengths.append(p5)
+                p5 *= 5
+            p3 *= 3
+        p2 *= 2
+    fitting = [m for m in lengths if m <= n_samples and abs(m - n) <= FAST_FRAME_TOLERANCE * n]
+    if not fitting:
+        return frame_s
+    best = min(fitting, key=lambda m: (abs(m - n), -m))
+    return best / rate_hz
+
+
+def _is_fast(n: int) -> bool:
+    for f in (2, 3, 5):
+        while n % f == 0:
+            n //= f
+    return n == 1
 
 
 def auto_frame_revolutions(

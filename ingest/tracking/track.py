@@ -37,6 +37,7 @@ from .maps import (
     TrackingPoints,
     auto_frame_revolutions,
     auto_frame_s,
+    fast_frame_s,
     frequency_map,
     order_map,
     samples_per_rev_for,
@@ -246,6 +247,7 @@ def _setup_maps(ctx: _Context, lowest_hz: float) -> None:
     frame_s = 1.0 / s.resolution_hz if s.resolution_hz is not None else s.frame_s
     if frame_s is None:
         frame_s = auto_frame_s(ctx.points, lowest_hz, s.frame_span_rpm)
+        frame_s = fast_frame_s(frame_s, fs, ctx.n)
     revolutions = s.frame_revolutions
     if revolutions is None:
         revolutions = auto_frame_revolutions(ctx.points, s.frame_span_rpm)
@@ -431,7 +433,9 @@ def _track_channel(ctx: _Context, name: str) -> tuple[ChannelTracking, dict[str,
     """Maps, order cuts and resonances of one channel."""
     s = ctx.settings
     speed = np.asarray(ctx.run.speeds_rpm[name], dtype=float)
-    x = speed - speed_trend(speed, ctx.fs, s.trend_cutoff_hz)
+    # the reference's trend is the one _prepare computed (the same call on the same samples)
+    trend = ctx.ref_rpm if name == ctx.reference else speed_trend(speed, ctx.fs, s.trend_cutoff_hz)
+    x = speed - trend
     ch = _channel_maps(ctx, name, x)
     if s.method == "map":
         _map_orders(ctx, ch)

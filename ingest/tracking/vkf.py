@@ -21,8 +21,8 @@ The normal equations are a symmetric positive definite banded system: unknowns i
 sample give a half-bandwidth of ``2 K s`` for ``K`` orders. It is assembled directly in banded
 storage (never a dense matrix) and solved by banded Cholesky, both in one compiled kernel
 (numba; the same arithmetic as ``scipy.linalg.solveh_banded`` on :func:`_banded_system`'s
-storage, to float rounding); :func:`vkf_normal_matrix` gives the same system as a
-``scipy.sparse`` matrix.
+storage, to float rounding; numba is imported on the first solve, not with this module);
+:func:`vkf_normal_matrix` gives the same system as a ``scipy.sparse`` matrix.
 
 **Bandwidth.** For a constant-frequency order the filter acts on the envelope as the low-pass
 ``H(f) = 1 / (1 + 2 r² (2 sin(π f / fs))^(2s))``; ``bandwidth_hz`` is the full −3 dB width
@@ -44,7 +44,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from .errors import TrackingError
 from .fluctuation import butter_filtfilt
@@ -139,8 +138,23 @@ def _banded_system(
     return ab, g
 
 
-@njit(cache=True, nogil=True)
-def _solve_banded_kernel(orders, angle_rev, weights, y, coef):  # pragma: no cover - compiled
+_COMPILED: list = []  # the compiled kernel, made on first use (numba is imported only then)
+
+
+def _solve_banded_kernel(orders, angle_rev, weights, y, coef):
+    """The compiled :func:`_solve_banded_python` (numba, cached on disk).
+
+    numba is imported on the first Vold-Kalman solve, not with the module: the map method of
+    ``torsion track`` never loads it (0.16 s of start-up, issue 16).
+    """
+    if not _COMPILED:
+        from numba import njit
+
+        _COMPILED.append(njit(cache=True, nogil=True)(_solve_banded_python))
+    return _COMPILED[0](orders, angle_rev, weights, y, coef)
+
+
+def _solve_banded_python(orders, angle_rev, weights, y, coef):  # pragma: no cover - compiled
     """Assemble the normal equations in banded storage and solve them (banded Cholesky).
 
     The same system as :func:`_banded_system` (data term ``g gᵀ`` per sample, structural term
