@@ -43,8 +43,9 @@ def test_parsing_every_command_imports_nothing_heavy():
 
 
 def test_tracking_a_speed_csv_imports_no_pint_scipy_signal_or_optimize(tmp_path):
-    """`torsion track RUN.csv`: read, track (map), print — without pint, scipy.signal or
-    scipy.optimize in the process (numba may serve the tracking's own kernels)."""
+    """`torsion track RUN.csv`: read, track (map), print — without pint, scipy.signal,
+    scipy.optimize or numba in the process (numba is imported by the first Vold-Kalman solve;
+    the map method has no compiled kernel)."""
     rate, seconds = 1024.0, 8.0
     t = np.arange(int(rate * seconds)) / rate
     rpm = 700.0 + 100.0 * t
@@ -65,6 +66,29 @@ def test_tracking_a_speed_csv_imports_no_pint_scipy_signal_or_optimize(tmp_path)
         """
     )
     assert not (loaded["pint"] or loaded["scipy.signal"] or loaded["scipy.optimize"]), loaded
+    assert not loaded["numba"], loaded
+
+
+def test_vkf_module_loads_numba_only_when_it_solves():
+    """Importing the tracking (and its Vold-Kalman module) loads no numba; the first solve does,
+    and gives the envelope of a constant-amplitude order (2 rpm peak, the synthetic truth)."""
+    loaded = _loaded_after(
+        """
+        import sys
+        import numpy as np
+        import torsion.ingest.tracking.track
+        from torsion.ingest.tracking.vkf import vold_kalman
+        assert "numba" not in sys.modules
+        rate = 512.0
+        t = np.arange(4096) / rate
+        angle = 20.0 * t
+        y = 2.0 * np.cos(2 * np.pi * 3.0 * angle)
+        env = vold_kalman(y, rate, angle, [3.0], bandwidth_hz=4.0).envelope[0]
+        mid = np.abs(env[1000:3000])
+        assert np.all(np.abs(mid - 2.0) < 1e-3), (mid.min(), mid.max())
+        """
+    )
+    assert loaded["numba"], loaded
 
 
 def test_preset_is_cached_resolved_to_si(tmp_path):

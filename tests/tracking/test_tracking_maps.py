@@ -101,3 +101,51 @@ def test_run_down_gives_the_run_up_resonance(truth, make_run):
     assert r_down.resonance.peak_amplitude_rpm == pytest.approx(
         r_up.resonance.peak_amplitude_rpm, rel=0.01
     )
+
+
+def _largest_prime_factor(n: int) -> int:
+    """Trial division (an independent check of the fast-length search)."""
+    factor, largest = 2, 1
+    while factor * factor <= n:
+        while n % factor == 0:
+            largest, n = factor, n // factor
+        factor += 1
+    return max(largest, n) if n > 1 else largest
+
+
+@pytest.mark.parametrize("samples", [1018, 1000, 998, 2038, 5122, 77, 3574])
+def test_fast_frame_is_the_nearest_fast_even_length(samples):
+    """The automatic frame moves to the nearest even sample count with no prime factor above 5
+    (truth: every even count within 3 % factored by trial division), or stays when none is."""
+    from torsion.ingest.tracking.maps import FAST_FRAME_TOLERANCE, fast_frame_s
+
+    rate = 5120.0
+    even = samples + samples % 2  # the map's own rounding to an even frame
+    got = round(fast_frame_s(samples / rate, rate, 10**6) * rate)
+    near = [
+        m
+        for m in range(2, 2 * even, 2)
+        if abs(m - even) <= FAST_FRAME_TOLERANCE * even and _largest_prime_factor(m) <= 5
+    ]
+    if _largest_prime_factor(even) <= 5 or not near:
+        assert round(got) in (samples, even)
+    else:
+        best = min(abs(m - even) for m in near)
+        assert _largest_prime_factor(got) <= 5 and got % 2 == 0
+        assert abs(got - even) == best
+    # a frame that would not fit the run is not lengthened past it
+    assert round(fast_frame_s(samples / rate, rate, even) * rate) <= even
+
+
+def test_automatic_frame_is_fast_and_a_given_frame_is_kept(slow_run):
+    """The frequency map's FFT length: automatic -> only factors 2, 3, 5; set -> as given
+    (0.4 s at 2048 Hz = 819.2 -> 820 samples = 2^2 5 41, the map's own even rounding)."""
+    run, _ = slow_run
+
+    def fft_length(result):
+        return 2 * (len(result.channels["gearbox_input"].frequency_map.axis) - 1)
+
+    auto = track_run(run, orders=(3,), channels=["gearbox_input"])
+    assert _largest_prime_factor(fft_length(auto)) <= 5
+    given = track_run(run, orders=(3,), channels=["gearbox_input"], frame_s=0.4)
+    assert fft_length(given) == 820
