@@ -21,13 +21,18 @@ with the nonlinear like-for-like prediction in every evaluation (``--fidelity no
 Issue 16: a nonlinear least-squares calibration with one free parameter (the damper main
 stiffness; one WOT run-up in 10th gear of a hidden truck with it +8 %, made by the sample-data
 generator, ingested and tracked once) on 1 and 2 local workers and on a dask ``LocalCluster``
-with 2 worker processes (started before the fits and stopped after them by this script; the
-fit is timed on the warm cluster, after a first fit that loads the workers): the speed-up of
-2 workers over 1 (target >= 1.7x) and whether the three fits agree. The machine's
-load average is printed beside it: on a shared machine the workers compete with other work.
+with 2 worker processes, one thread each: the speed-up of 2 workers over 1 (target >= 1.7x)
+and whether the fits agree. Each dask fit is the first on a cluster this script starts for it
+and stops after it (the start is not counted, the workers' warm-up is: the executor warms
+every worker at once as it connects). Its workers are forked from this process, as the local
+pool's are; the same fit on spawned workers (fresh interpreters, what a new remote worker
+pays) is printed beside it. ``--repeat N`` runs the 1-worker, 2-worker and dask fits N times,
+one after the other, with the load average before and after each run: on a shared machine
+the workers compete with other work, so the ratios of one run are compared, and the summary
+is the run at the lowest load.
 
-Run: python benchmarks/calibrate.py [--quick] [--only four-runs|parallel] (quick: a 6 × 3
-swarm instead of 30 × 20)
+Run: python benchmarks/calibrate.py [--quick] [--only four-runs|parallel] [--repeat N] (quick:
+a 6 × 3 swarm instead of 30 × 20)
 """
 
 from __future__ import annotations
@@ -286,7 +291,7 @@ def four_runs(folder: Path, baseline: bool = True) -> None:
     del preset
 
 
-def parallel_lsq(folder: Path) -> None:
+def parallel_lsq(folder: Path, repeat: int = 1) -> None:
     """Issue 16: one-parameter nonlinear lsq on 1 and 2 local workers and on dask (2 workers)."""
     from torsion.calib.campaign import Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
@@ -327,23 +332,44 @@ def parallel_lsq(folder: Path) -> None:
     def value(result):
         return result["parameters"]["damper.main_stiffness"]["value"]
 
-    load0 = os.getloadavg()[0]
-    one_s, one = fit("lsq_1", "local", 1)
-    two_s, two = fit("lsq_2", "local", 2)
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(folder / "dask"))
+    import dask
     from distributed import LocalCluster
 
-    t0 = time.perf_counter()
-    cluster = LocalCluster(
-        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0"
-    )
-    cluster_s = time.perf_counter() - t0
-    try:
-        address = cluster.scheduler_address.removeprefix("tcp://")
-        cold_s, _ = fit("lsq_dask_cold", f"dask://{address}", None)
-        dask_s, on_dask = fit("lsq_dask", f"dask://{address}", None)
-    finally:
-        cluster.close()
+    def dask_fit(name, start_method):
+        """The first fit on a freshly started 2-worker cluster (its warm-up is in the fit)."""
+        with dask.config.set({"distributed.worker.multiprocessing-method": start_method}):
+            t0 = time.perf_counter()
+            cluster = LocalCluster(
+                n_workers=2,
+                processes=True,
+                threads_per_worker=1,
+                host="127.0.0.1",
+                dashboard_address=":0",
+            )
+            start_s = time.perf_counter() - t0
+        try:
+            address = cluster.scheduler_address.removeprefix("tcp://")
+            fit_s, result = fit(name, f"dask://{address}", None)
+        finally:
+            cluster.close()
+        return start_s, fit_s, result
+
+    load0 = os.getloadavg()[0]
+    rows = []
+    for k in range(repeat):
+        loads = [os.getloadavg()[0]]
+        one_s, one = fit(f"lsq_1_{k}", "local", 1)
+        two_s, two = fit(f"lsq_2_{k}", "local", 2)
+        cluster_s, dask_s, on_dask = dask_fit(f"lsq_dask_{k}", "fork")
+        loads.append(os.getloadavg()[0])
+        rows.append((one_s, two_s, dask_s, cluster_s, loads))
+        print(
+            f"  run {k + 1}/{repeat}: 1 worker {one_s:.1f} s, 2 local workers {two_s:.1f} s "
+            f"({one_s / two_s:.2f}x), dask 2 workers {dask_s:.1f} s ({one_s / dask_s:.2f}x); "
+            f"load average {loads[0]:.1f} -> {loads[1]:.1f} on {os.cpu_count()} cores"
+        )
+    spawn_start_s, spawn_s, on_spawned = dask_fit("lsq_dask_spawn", "spawn")
     load1 = os.getloadavg()[0]
     # the same fit's critical path, independent of what else the machine runs: simulations one
     # after the other in this process, against rounds of side-by-side tasks on two workers
@@ -371,21 +397,27 @@ def parallel_lsq(folder: Path) -> None:
         paths[label] = (obj.simulations, obj.rounds, outcome.z[0])
     k_true = 409.3
     k_fit = one["parameters"]["damper.main_stiffness"]["display"]["value"]
-    same = max(abs(value(r) / value(one) - 1) for r in (two, on_dask))
+    same = max(abs(value(r) / value(one) - 1) for r in (two, on_dask, on_spawned))
+    one_s, two_s, dask_s, cluster_s, _ = min(rows, key=lambda r: r[4][0] + r[4][1])
     print(
         f"nonlinear lsq calibration, one free parameter (damper main stiffness; one 10th-gear "
-        f"WOT run-up, {one['evaluations']} evaluations): 1 worker {one_s:.1f} s, 2 local workers "
-        f"{two_s:.1f} s (speed-up {one_s / two_s:.2f}x, target >= 1.7x), dask LocalCluster "
-        f"with 2 workers {dask_s:.1f} s (speed-up {one_s / dask_s:.2f}x)"
+        f"WOT run-up, {one['evaluations']} evaluations), the run at the lowest load: 1 worker "
+        f"{one_s:.1f} s, 2 local workers {two_s:.1f} s (speed-up {one_s / two_s:.2f}x, target "
+        f">= 1.7x), dask LocalCluster with 2 workers {dask_s:.1f} s (speed-up "
+        f"{one_s / dask_s:.2f}x, target >= 1.7x)"
     )
     print(
-        f"  dask: cluster start {cluster_s:.1f} s (not counted); the first fit on the new "
-        f"cluster {cold_s:.1f} s (its workers import the workbench and load the kernel), the "
-        f"figure above is the second (a running cluster's workers stay warm)"
+        f"  dask: each fit is the first on a cluster started for it ({cluster_s:.1f} s, not "
+        f"counted), its workers forked from this process like the local pool's and warmed up "
+        f"by the executor in the fit, both at once; with spawned workers (fresh interpreters, "
+        f"as a remote cluster's new workers: cluster start {spawn_start_s:.1f} s) the first "
+        f"fit takes {spawn_s:.1f} s ({one_s / spawn_s:.2f}x the 1-worker figure above; the "
+        f"difference is each worker's imports - scipy.signal, scipy.optimize, numba - and "
+        f"kernel load)"
     )
     print(
         f"  result {k_fit:.1f} Nm/deg (truth {k_true}, {100 * (k_fit / k_true - 1):+.2f} %); "
-        f"largest relative difference between the three fits {same:.1e}; evaluations "
+        f"largest relative difference between the fits {same:.1e}; evaluations "
         f"{one['evaluations']}/{two['evaluations']}/{on_dask['evaluations']}; load average "
         f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores"
     )
@@ -403,11 +435,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a 6 x 3 swarm instead of 30 x 20")
     parser.add_argument("--only", choices=("four-runs", "parallel"), help="only this figure")
     parser.add_argument("--no-baseline", action="store_true", help="four-runs: no baseline fit")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="parallel: repeat the 1/2/dask fits this many times"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if args.only == "parallel":
-            parallel_lsq(folder)
+            parallel_lsq(folder, args.repeat)
             return
         four_runs(folder, baseline=not args.no_baseline)
         if args.only:
@@ -418,7 +453,7 @@ def main() -> None:
             nonlinear_swarm(folder, 6, 3)
         else:
             nonlinear_swarm(folder, 30, 20)
-        parallel_lsq(folder)
+        parallel_lsq(folder, args.repeat)
 
 
 if __name__ == "__main__":

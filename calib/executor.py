@@ -11,8 +11,13 @@ the case models) to the workers once — on dask it is scattered to every worker
 get its future; locally it is the object itself — and ``submit`` starts one task per argument
 tuple and returns handles whose ``result()`` waits for it (futures on the pool and on dask;
 computed when asked on the serial executor). Workers are started once per executor (one per
-fit) and reused: a local pool forks them on its first task, with the evaluation modules
-imported (:func:`warm_worker`), and they keep the loaded numba kernel until ``close``.
+fit) and reused: a local pool forks them on its first task, and they keep the loaded numba
+kernel until ``close``. Every worker is warmed up once, all at the same time
+(:func:`warm_evaluation`: the imports of an evaluation and the kernels from numba's cache):
+a pool's workers when they start (:func:`warm_worker`; forked from a warm process this costs
+milliseconds), a dask cluster's workers as soon as the executor connects, by one task pinned
+to each, while the caller still prepares the fit (a worker that is warm already returns at
+once).
 Functions and items must be picklable (module-level functions of :mod:`calib`).
 """
 
@@ -25,13 +30,48 @@ from .errors import CalibrationError
 
 
 def warm_worker() -> None:
-    """Worker start-up: the process dies with the command (even after kill -9) and imports the
-    evaluation modules once (a forked worker inherits what the parent imported already)."""
+    """Local pool worker start-up: the process dies with the command (even after kill -9) and
+    is warmed for evaluations (:func:`warm_evaluation`; a forked worker inherits what the
+    parent had loaded already, and then this costs a few milliseconds)."""
     from torsion.deploy import die_with_parent
 
     die_with_parent()
-    import torsion.calib.predict
-    import torsion.model.nonlinear  # noqa: F401
+    warm_evaluation()
+
+
+_WARM: list[float] = []  # this process's warm-up time once it is warm
+
+
+def warm_evaluation() -> float:
+    """Make this process ready for evaluations, once: import what a prediction imports on first
+    use (the evaluation modules, scipy.signal for the anti-aliased decimation, scipy.optimize
+    for the initial state) and load the compiled kernels from numba's disk cache by a 50 ms
+    simulation of the preset. Returns the seconds it took (0 when this process (or the one it
+    was forked from) has warmed up before).
+
+    A worker's first evaluation would do the same; done at start-up it runs on every worker
+    at once and while the caller is still preparing its tasks (about 1.5 s in a fresh
+    interpreter on an idle machine, a few ms in a process forked from a warm one).
+    """
+    if _WARM:
+        return 0.0
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    import scipy.optimize
+    import scipy.signal  # noqa: F401
+    import torsion.calib.objective
+    import torsion.calib.predict  # noqa: F401
+    from torsion.model.nonlinear import Scenario, simulate
+    from torsion.model.params import load_parameters
+
+    kernel = sys.modules.get("torsion.model.nonlinear_kernel")
+    if not getattr(getattr(kernel, "integrate", None), "signatures", None):  # not loaded yet
+        scenario = Scenario("run_up", 1.0, 800.0, 900.0, end_time_s=0.05, ramp_s=0.0)
+        simulate(load_parameters(), 10, scenario, rate_hz=1024.0)
+    _WARM.append(time.perf_counter() - t0)
+    return _WARM[0]
 
 
 class _Deferred:
@@ -121,7 +161,7 @@ class ProcessExecutor:
 class DaskExecutor:
     kind = "dask"
 
-    def __init__(self, address: str, timeout_s: float = 20.0):
+    def __init__(self, address: str, timeout_s: float = 20.0, warm: bool = True):
         try:
             from distributed import Client
         except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
@@ -135,7 +175,24 @@ class DaskExecutor:
             raise CalibrationError(
                 f"--executor dask://{address}: cannot connect to a dask scheduler there ({exc})"
             ) from None
-        self.workers = max(1, sum(self.client.nthreads().values()))
+        threads = self.client.nthreads()
+        self.workers = max(1, sum(threads.values()))
+        # Every worker warms up at once, now, while the caller still prepares the fit: one
+        # task pinned to each (not awaited; the fit's tasks follow it on that worker).
+        self._warm = (
+            [
+                self.client.submit(
+                    warm_evaluation, workers=[w], allow_other_workers=False, pure=False
+                )
+                for w in threads
+            ]
+            if warm
+            else []
+        )
+
+    def warm_up_s(self) -> list[float]:
+        """Each worker's warm-up time (waits for them; 0 for a worker that was warm)."""
+        return [float(f.result()) for f in self._warm]
 
     def map(self, fn: Callable, items: Iterable) -> list:
         futures = self.client.map(fn, list(items), pure=False)
@@ -157,6 +214,7 @@ class DaskExecutor:
             yield index[future.key], future.result()
 
     def close(self) -> None:
+        self._warm = []
         self.client.close()
 
     def describe(self) -> str:
