@@ -187,3 +187,74 @@ def test_pool_executor_shares_and_submits(preset):
         assert [h.result() for h in handles] == [30.0, 10.0]  # 0+1+4+9+16, 0+1+2+3+4
     finally:
         pool.close()
+
+
+def _worker_state() -> dict:
+    """What a worker has loaded: the imports of an evaluation and the compiled kernel."""
+    import sys
+
+    kernel = sys.modules.get("torsion.model.nonlinear_kernel")
+    return {
+        "scipy.signal": "scipy.signal" in sys.modules,
+        "scipy.optimize": "scipy.optimize" in sys.modules,
+        "kernel": bool(getattr(getattr(kernel, "integrate", None), "signatures", None)),
+    }
+
+
+def test_dask_workers_are_warmed_up_each_once_when_the_executor_connects(tmp_path):
+    """Spawned workers (fresh interpreters) are cold; the executor's pinned warm-up task runs
+    once on each of them, after which each has the evaluation's imports and the kernel loaded,
+    and a second warm-up does nothing (returns 0 s)."""
+    import os
+
+    os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
+    import dask
+    from distributed import LocalCluster
+    from torsion.calib.executor import DaskExecutor, warm_evaluation
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        cluster = LocalCluster(
+            n_workers=2,
+            processes=True,
+            threads_per_worker=1,
+            host="127.0.0.1",
+            dashboard_address=":0",
+        )
+    try:
+        executor = DaskExecutor(cluster.scheduler_address)
+        try:
+            seconds = executor.warm_up_s()
+            assert len(seconds) == 2 and all(s > 0 for s in seconds), seconds
+            import sys
+
+            import cloudpickle
+
+            # the probe is sent by value: the workers cannot import this test module
+            cloudpickle.register_pickle_by_value(sys.modules[__name__])
+            try:
+                states = executor.client.run(_worker_state)
+            finally:
+                cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+            assert len(states) == 2
+            assert all(all(state.values()) for state in states.values()), states
+            again = executor.client.run(warm_evaluation)
+            assert list(again.values()) == [0.0, 0.0]
+        finally:
+            executor.close()
+    finally:
+        cluster.close()
+
+
+def test_pool_workers_are_warm_when_they_start():
+    """A pool worker's start-up (warm_worker) leaves it warm: a warm-up task finds nothing to
+    do, and the evaluation's imports and the kernel are loaded there."""
+    from torsion.calib.executor import warm_evaluation
+
+    pool = ProcessExecutor(2)
+    try:
+        handles = pool.submit(warm_evaluation, [(), ()])
+        assert [h.result() for h in handles] == [0.0, 0.0]
+        state = pool.submit(_worker_state, [()])[0].result()
+        assert all(state.values()), state
+    finally:
+        pool.close()
