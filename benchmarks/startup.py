@@ -108,6 +108,9 @@ def main() -> None:
             f"    m.main(['track', {str(run_csv)!r}])"
         )
         track_scipy_s = wall([py, "-c", scipy_track], args.repeat)
+        # as before this session: numba imported with the Vold-Kalman module
+        numba_track = scipy_track.replace("scipy.signal, scipy.interpolate", "numba")
+        track_numba_s = wall([py, "-c", numba_track], args.repeat)
         sim_s = wall([*torsion, *simulate, "--out", str(folder / "cli.csv")], args.repeat)
         cli_us = import_time_us("torsion.cli.main")
         track_mods = loaded_modules(
@@ -133,7 +136,8 @@ def main() -> None:
     print(
         f"torsion track RUN.csv (10 s run-up, 5 channels): {track_s:.3f} s wall (target <= 0.4 s; "
         f"{track_s / numpy_s:.1f}x import numpy; with scipy.signal and scipy.interpolate "
-        f"imported as before {track_scipy_s:.3f} s, {track_scipy_s / track_s:.2f}x); "
+        f"imported as before {track_scipy_s:.3f} s, {track_scipy_s / track_s:.2f}x; with numba "
+        f"imported as before {track_numba_s:.3f} s, {track_numba_s / track_s:.2f}x); "
         "modules loaded: " + ", ".join(f"{m} {'yes' if v else 'no'}" for m, v in track_mods.items())
     )
     print(
