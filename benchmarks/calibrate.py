@@ -28,8 +28,10 @@ every worker at once as it connects). Its workers are forked from this process, 
 pool's are; the same fit on spawned workers (fresh interpreters, what a new remote worker
 pays) is printed beside it. ``--repeat N`` runs the 1-worker, 2-worker and dask fits N times,
 one after the other, with the load average before and after each run: on a shared machine
-the workers compete with other work, so the ratios of one run are compared, and the summary
-is the run at the lowest load.
+the workers compete with other work, so the ratios of one run are compared. Beside each run,
+the parallel room the machine had then: twice the time of one simulation on a warm pool over
+the time of two side by side (2 on an idle 2-core machine, 1 when other work fills it), the
+mean of before and after the run; the summary is the run with the most room.
 
 Run: python benchmarks/calibrate.py [--quick] [--only four-runs|parallel] [--repeat N] (quick:
 a 6 × 3 swarm instead of 30 × 20)
@@ -355,34 +357,64 @@ def parallel_lsq(folder: Path, repeat: int = 1) -> None:
             cluster.close()
         return start_s, fit_s, result
 
+    from torsion.calib.executor import ProcessExecutor
+    from torsion.calib.free import parse_free
+    from torsion.calib.objective import predict_shared
+    from torsion.calib.predict import CaseModel, case_parameters
+
+    free_set = parse_free(free, base)
+
+    def capacity() -> float:
+        """How many simulations the machine runs side by side now (2 on an idle 2-core one):
+        twice one task's time over the time of two at once, on a warm 2-worker pool."""
+        models = []
+        for case in targets.cases:
+            m = CaseModel(case, targets.of_case(case.name), "nonlinear")
+            m.prepare(case_parameters(base, case))
+            models.append(m)
+        shared = (base, free_set, models)
+        x = np.array([f.reference for f in free_set])
+        pool = ProcessExecutor(2)
+        try:
+            [h.result() for h in pool.submit(predict_shared, [(shared, x, 0)] * 2)]
+            t0 = time.perf_counter()
+            pool.submit(predict_shared, [(shared, x, 0)])[0].result()
+            single = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            [h.result() for h in pool.submit(predict_shared, [(shared, x, 0)] * 2)]
+            return 2.0 * single / (time.perf_counter() - t0)
+        finally:
+            pool.close()
+
     load0 = os.getloadavg()[0]
     rows = []
     for k in range(repeat):
         loads = [os.getloadavg()[0]]
+        side_by_side = capacity()
         one_s, one = fit(f"lsq_1_{k}", "local", 1)
         two_s, two = fit(f"lsq_2_{k}", "local", 2)
         cluster_s, dask_s, on_dask = dask_fit(f"lsq_dask_{k}", "fork")
+        side_by_side = 0.5 * (side_by_side + capacity())
         loads.append(os.getloadavg()[0])
-        rows.append((one_s, two_s, dask_s, cluster_s, loads))
+        rows.append((one_s, two_s, dask_s, cluster_s, side_by_side))
         print(
             f"  run {k + 1}/{repeat}: 1 worker {one_s:.1f} s, 2 local workers {two_s:.1f} s "
             f"({one_s / two_s:.2f}x), dask 2 workers {dask_s:.1f} s ({one_s / dask_s:.2f}x); "
-            f"load average {loads[0]:.1f} -> {loads[1]:.1f} on {os.cpu_count()} cores"
+            f"the machine ran {side_by_side:.2f} simulations side by side (2 when idle; mean "
+            f"before and after); load average {loads[0]:.1f} -> {loads[1]:.1f} on "
+            f"{os.cpu_count()} cores"
         )
     spawn_start_s, spawn_s, on_spawned = dask_fit("lsq_dask_spawn", "spawn")
     load1 = os.getloadavg()[0]
     # the same fit's critical path, independent of what else the machine runs: simulations one
     # after the other in this process, against rounds of side-by-side tasks on two workers
     from torsion.calib.executor import SerialExecutor
-    from torsion.calib.free import parse_free
     from torsion.calib.objective import Objective
     from torsion.calib.optimizers import optimise
-    from torsion.calib.predict import CaseModel, case_parameters
 
     class TwoSlots(SerialExecutor):  # two workers' worth of slots, run here when asked
         workers = 2
 
-    free_set = parse_free(free, base)
     paths = {}
     for label, executor in (("serial", None), ("two", TwoSlots())):
         models = []
@@ -398,10 +430,11 @@ def parallel_lsq(folder: Path, repeat: int = 1) -> None:
     k_true = 409.3
     k_fit = one["parameters"]["damper.main_stiffness"]["display"]["value"]
     same = max(abs(value(r) / value(one) - 1) for r in (two, on_dask, on_spawned))
-    one_s, two_s, dask_s, cluster_s, _ = min(rows, key=lambda r: r[4][0] + r[4][1])
+    one_s, two_s, dask_s, cluster_s, side_by_side = max(rows, key=lambda r: r[4])
     print(
         f"nonlinear lsq calibration, one free parameter (damper main stiffness; one 10th-gear "
-        f"WOT run-up, {one['evaluations']} evaluations), the run at the lowest load: 1 worker "
+        f"WOT run-up, {one['evaluations']} evaluations), the run with the most room "
+        f"({side_by_side:.2f} simulations side by side): 1 worker "
         f"{one_s:.1f} s, 2 local workers {two_s:.1f} s (speed-up {one_s / two_s:.2f}x, target "
         f">= 1.7x), dask LocalCluster with 2 workers {dask_s:.1f} s (speed-up "
         f"{one_s / dask_s:.2f}x, target >= 1.7x)"
