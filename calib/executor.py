@@ -13,11 +13,11 @@ tuple and returns handles whose ``result()`` waits for it (futures on the pool a
 computed when asked on the serial executor). Workers are started once per executor (one per
 fit) and reused: a local pool forks them on its first task, and they keep the loaded numba
 kernel until ``close``. Every worker is warmed up once, all at the same time
-(:func:`warm_evaluation`: the imports of an evaluation and the kernels from numba's cache):
-a pool's workers when they start (:func:`warm_worker`; forked from a warm process this costs
-milliseconds), a dask cluster's workers as soon as the executor connects, by one task pinned
-to each, while the caller still prepares the fit (a worker that is warm already returns at
-once).
+(:func:`warm_evaluation`): a pool's workers import the evaluation modules as they start
+(:func:`warm_worker`; forked, they inherit the kernels the calling process has loaded), a dask
+cluster's workers by one task pinned to each: the evaluation modules as soon as the executor
+connects, and scipy.signal, scipy.optimize and the kernels from numba's cache when a fit that
+simulates shares its data, before its scatter (a worker that is warm already returns at once).
 Functions and items must be picklable (module-level functions of :mod:`calib`).
 """
 
@@ -31,47 +31,60 @@ from .errors import CalibrationError
 
 def warm_worker() -> None:
     """Local pool worker start-up: the process dies with the command (even after kill -9) and
-    is warmed for evaluations (:func:`warm_evaluation`; a forked worker inherits what the
-    parent had loaded already, and then this costs a few milliseconds)."""
+    imports the evaluation modules once (a forked worker inherits what the parent imported
+    and the kernels it loaded already)."""
     from torsion.deploy import die_with_parent
 
     die_with_parent()
-    warm_evaluation()
+    warm_evaluation(nonlinear=False)
 
 
-_WARM: list[float] = []  # this process's warm-up time once it is warm
+_WARM: dict[str, float] = {}  # the parts of the warm-up this process has done, and their time
 
 
-def warm_evaluation() -> float:
-    """Make this process ready for evaluations, once: import what a prediction imports on first
-    use (the evaluation modules, scipy.signal for the anti-aliased decimation, scipy.optimize
-    for the initial state) and load the compiled kernels from numba's disk cache by a 50 ms
-    simulation of the preset. Returns the seconds it took (0 when this process (or the one it
-    was forked from) has warmed up before).
+def warm_evaluation(nonlinear: bool = True) -> float:
+    """Make this process ready for evaluations, each part once: import the evaluation modules,
+    and with ``nonlinear`` what a nonlinear prediction loads on first use (scipy.signal for the
+    anti-aliased decimation, scipy.optimize for the initial state, the compiled kernels from
+    numba's disk cache by a 50 ms simulation of the preset). Returns the seconds it took now
+    (0 when this process, or the one it was forked from, had done it before).
 
     A worker's first evaluation would do the same; done at start-up it runs on every worker
-    at once and while the caller is still preparing its tasks (about 1.5 s in a fresh
-    interpreter on an idle machine, a few ms in a process forked from a warm one).
+    at once and while the caller is still preparing its tasks (the nonlinear part about 1.5 s
+    in a fresh interpreter on an idle machine, a few ms in a process forked from a warm one).
     """
-    if _WARM:
+    todo = [p for p in (("imports", "nonlinear") if nonlinear else ("imports",)) if p not in _WARM]
+    if not todo:
         return 0.0
     import sys
     import time
 
     t0 = time.perf_counter()
-    import scipy.optimize
-    import scipy.signal  # noqa: F401
     import torsion.calib.objective
     import torsion.calib.predict  # noqa: F401
-    from torsion.model.nonlinear import Scenario, simulate
-    from torsion.model.params import load_parameters
 
-    kernel = sys.modules.get("torsion.model.nonlinear_kernel")
-    if not getattr(getattr(kernel, "integrate", None), "signatures", None):  # not loaded yet
-        scenario = Scenario("run_up", 1.0, 800.0, 900.0, end_time_s=0.05, ramp_s=0.0)
-        simulate(load_parameters(), 10, scenario, rate_hz=1024.0)
-    _WARM.append(time.perf_counter() - t0)
-    return _WARM[0]
+    _WARM.setdefault("imports", time.perf_counter() - t0)
+    if "nonlinear" in todo:
+        import scipy.optimize
+        import scipy.signal  # noqa: F401
+        from torsion.model.nonlinear import Scenario, simulate
+        from torsion.model.params import load_parameters
+
+        kernel = sys.modules.get("torsion.model.nonlinear_kernel")
+        if not getattr(getattr(kernel, "integrate", None), "signatures", None):  # not loaded
+            scenario = Scenario("run_up", 1.0, 800.0, 900.0, end_time_s=0.05, ramp_s=0.0)
+            simulate(load_parameters(), 10, scenario, rate_hz=1024.0)
+        _WARM["nonlinear"] = time.perf_counter() - t0
+    return time.perf_counter() - t0
+
+
+def _needs_kernel(data) -> bool:
+    """Whether shared fit data ``(base, free, models)`` has a model that simulates."""
+    models = data[2] if isinstance(data, tuple) and len(data) == 3 else ()
+    try:
+        return any(getattr(m, "fidelity", None) == "nonlinear" for m in models)
+    except TypeError:
+        return False
 
 
 class _Deferred:
@@ -177,21 +190,28 @@ class DaskExecutor:
             ) from None
         threads = self.client.nthreads()
         self.workers = max(1, sum(threads.values()))
-        # Every worker warms up at once, now, while the caller still prepares the fit: one
-        # task pinned to each (not awaited; the fit's tasks follow it on that worker).
-        self._warm = (
-            [
-                self.client.submit(
-                    warm_evaluation, workers=[w], allow_other_workers=False, pure=False
-                )
-                for w in threads
-            ]
-            if warm
-            else []
-        )
+        self._warm: list = []
+        self._warming = warm
+        if warm:
+            self._warm_up(nonlinear=False)
+
+    def _warm_up(self, nonlinear: bool) -> None:
+        """One warm-up task pinned to each worker, all at once; not awaited (a worker's next
+        tasks follow it)."""
+        self._warm += [
+            self.client.submit(
+                warm_evaluation,
+                nonlinear,
+                workers=[w],
+                allow_other_workers=False,
+                pure=False,
+            )
+            for w in self.client.nthreads()
+        ]
 
     def warm_up_s(self) -> list[float]:
-        """Each worker's warm-up time (waits for them; 0 for a worker that was warm)."""
+        """The warm-up tasks' times, in the order submitted (waits for them; 0 for a worker
+        that had done that part already)."""
         return [float(f.result()) for f in self._warm]
 
     def map(self, fn: Callable, items: Iterable) -> list:
@@ -199,7 +219,10 @@ class DaskExecutor:
         return self.client.gather(futures)
 
     def share(self, data):
-        """``data`` scattered to every worker once; tasks given the future receive the data."""
+        """``data`` scattered to every worker once; tasks given the future receive the data.
+        When its models simulate, every worker loads the nonlinear kernel meanwhile."""
+        if self._warming and _needs_kernel(data):
+            self._warm_up(nonlinear=True)
         return self.client.scatter([data], broadcast=True, hash=False)[0]
 
     def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:

@@ -201,10 +201,11 @@ def _worker_state() -> dict:
     }
 
 
-def test_dask_workers_are_warmed_up_each_once_when_the_executor_connects(tmp_path):
-    """Spawned workers (fresh interpreters) are cold; the executor's pinned warm-up task runs
-    once on each of them, after which each has the evaluation's imports and the kernel loaded,
-    and a second warm-up does nothing (returns 0 s)."""
+def test_dask_workers_are_warmed_up_each_once_by_the_executor(tmp_path, preset, short_run_up):
+    """Spawned workers (fresh interpreters) are cold. Connecting warms each worker's evaluation
+    imports, sharing a fit that simulates loads the nonlinear part (one pinned task per worker
+    each); after that every worker has the imports and the kernel, and warming again does
+    nothing (0 s). A modal fit's data loads no kernel."""
     import os
 
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
@@ -220,21 +221,27 @@ def test_dask_workers_are_warmed_up_each_once_when_the_executor_connects(tmp_pat
             host="127.0.0.1",
             dashboard_address=":0",
         )
+    import sys
+
+    import cloudpickle
+
+    # the probe is sent by value: the workers cannot import this test module
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         executor = DaskExecutor(cluster.scheduler_address)
         try:
+            case = short_run_up.cases[0]
+            observations = short_run_up.of_case(case.name)
+            modal = CaseModel(case, observations, "modal")
+            executor.share((preset, [], [modal]))
+            assert len(executor.warm_up_s()) == 2  # the imports only
+            states = executor.client.run(_worker_state)
+            assert not any(state["kernel"] for state in states.values()), states
+            nonlinear = CaseModel(case, observations, "nonlinear")
+            executor.share((preset, [], [nonlinear]))
             seconds = executor.warm_up_s()
-            assert len(seconds) == 2 and all(s > 0 for s in seconds), seconds
-            import sys
-
-            import cloudpickle
-
-            # the probe is sent by value: the workers cannot import this test module
-            cloudpickle.register_pickle_by_value(sys.modules[__name__])
-            try:
-                states = executor.client.run(_worker_state)
-            finally:
-                cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+            assert len(seconds) == 4 and all(s > 0 for s in seconds), seconds
+            states = executor.client.run(_worker_state)
             assert len(states) == 2
             assert all(all(state.values()) for state in states.values()), states
             again = executor.client.run(warm_evaluation)
@@ -242,19 +249,18 @@ def test_dask_workers_are_warmed_up_each_once_when_the_executor_connects(tmp_pat
         finally:
             executor.close()
     finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
         cluster.close()
 
 
-def test_pool_workers_are_warm_when_they_start():
-    """A pool worker's start-up (warm_worker) leaves it warm: a warm-up task finds nothing to
-    do, and the evaluation's imports and the kernel are loaded there."""
+def test_pool_workers_import_the_evaluation_modules_when_they_start():
+    """A pool worker's start-up (warm_worker) imports the evaluation modules: warming them
+    again there finds nothing to do."""
     from torsion.calib.executor import warm_evaluation
 
     pool = ProcessExecutor(2)
     try:
-        handles = pool.submit(warm_evaluation, [(), ()])
+        handles = pool.submit(warm_evaluation, [(False,), (False,)])
         assert [h.result() for h in handles] == [0.0, 0.0]
-        state = pool.submit(_worker_state, [()])[0].result()
-        assert all(state.values()), state
     finally:
         pool.close()
