@@ -187,3 +187,80 @@ def test_pool_executor_shares_and_submits(preset):
         assert [h.result() for h in handles] == [30.0, 10.0]  # 0+1+4+9+16, 0+1+2+3+4
     finally:
         pool.close()
+
+
+def _worker_state() -> dict:
+    """What a worker has loaded: the imports of an evaluation and the compiled kernel."""
+    import sys
+
+    kernel = sys.modules.get("torsion.model.nonlinear_kernel")
+    return {
+        "scipy.signal": "scipy.signal" in sys.modules,
+        "scipy.optimize": "scipy.optimize" in sys.modules,
+        "kernel": bool(getattr(getattr(kernel, "integrate", None), "signatures", None)),
+    }
+
+
+def test_dask_workers_are_warmed_up_each_once_by_the_executor(tmp_path, preset, short_run_up):
+    """Spawned workers (fresh interpreters) are cold. Connecting warms each worker's evaluation
+    imports, sharing a fit that simulates loads the nonlinear part (one pinned task per worker
+    each); after that every worker has the imports and the kernel, and warming again does
+    nothing (0 s). A modal fit's data loads no kernel."""
+    import os
+
+    os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
+    import dask
+    from distributed import LocalCluster
+    from torsion.calib.executor import DaskExecutor, warm_evaluation
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        cluster = LocalCluster(
+            n_workers=2,
+            processes=True,
+            threads_per_worker=1,
+            host="127.0.0.1",
+            dashboard_address=":0",
+        )
+    import sys
+
+    import cloudpickle
+
+    # the probe is sent by value: the workers cannot import this test module
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        executor = DaskExecutor(cluster.scheduler_address)
+        try:
+            case = short_run_up.cases[0]
+            observations = short_run_up.of_case(case.name)
+            modal = CaseModel(case, observations, "modal")
+            executor.share((preset, [], [modal]))
+            assert len(executor.warm_up_s()) == 2  # the imports only
+            states = executor.client.run(_worker_state)
+            assert not any(state["kernel"] for state in states.values()), states
+            nonlinear = CaseModel(case, observations, "nonlinear")
+            executor.share((preset, [], [nonlinear]))
+            seconds = executor.warm_up_s()
+            assert len(seconds) == 4 and all(s > 0 for s in seconds), seconds
+            states = executor.client.run(_worker_state)
+            assert len(states) == 2
+            assert all(all(state.values()) for state in states.values()), states
+            again = executor.client.run(warm_evaluation)
+            assert list(again.values()) == [0.0, 0.0]
+        finally:
+            executor.close()
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+        cluster.close()
+
+
+def test_pool_workers_import_the_evaluation_modules_when_they_start():
+    """A pool worker's start-up (warm_worker) imports the evaluation modules: warming them
+    again there finds nothing to do."""
+    from torsion.calib.executor import warm_evaluation
+
+    pool = ProcessExecutor(2)
+    try:
+        handles = pool.submit(warm_evaluation, [(False,), (False,)])
+        assert [h.result() for h in handles] == [0.0, 0.0]
+    finally:
+        pool.close()
