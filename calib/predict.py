@@ -369,8 +369,9 @@ def simulate_tip_in(params, case: Case) -> dict:
 def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
     """A nonlinear run-up of ``case`` like its measured run (module doc): peaks per place, RMS."""
     from torsion.ingest.tracking import track_speeds
-    from torsion.ingest.tracking.resonance import find_resonance
     from torsion.model.nonlinear import Scenario
+
+    from .targets import fitted_resonance
 
     settings = tracking_settings(case, orders, tracking)
     measured_end = case.end_rpm > case.start_rpm
@@ -439,15 +440,7 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
             # passed, the same resonance fit on its cut (near the rule's edge it stays smooth)
             r = track.resonance
             if not r.is_resonance:
-                r = find_resonance(
-                    track.rpm,
-                    track.amplitude_rpm,
-                    order,
-                    track.amplitude,
-                    time_s=track.time_s,
-                    settle_s=track.resonance.settle_s,
-                    require_rise_fall=False,
-                )
+                r = fitted_resonance(track, order)
             if math.isfinite(r.critical_rpm):
                 peaks[(order, place)] = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
     duration = float(t[i1] - t[i0])

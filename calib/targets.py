@@ -611,6 +611,23 @@ def track_run_targets(
     }
 
 
+def fitted_resonance(track, order: float):
+    """The resonance fit of one order cut without the 3 dB rise-and-fall rule (the tracker's
+    estimator, :func:`torsion.ingest.tracking.resonance.find_resonance`): how a cut just short
+    of the rule is estimated, alike in the measurement and in its predictions."""
+    from torsion.ingest.tracking.resonance import find_resonance
+
+    return find_resonance(
+        track.rpm,
+        track.amplitude_rpm,
+        order,
+        track.amplitude,
+        time_s=track.time_s,
+        settle_s=track.resonance.settle_s,
+        require_rise_fall=False,
+    )
+
+
 def _order_peak(track, place: str, order: float, path, warnings: list[str]):
     """((critical rpm, frequency Hz, peak rpm), rpm the prediction must reach) of one order's
     cut at ``place``, or None (with a warning) when its maximum is not a resonance the order
@@ -620,17 +637,7 @@ def _order_peak(track, place: str, order: float, path, warnings: list[str]):
         # the clutch mode, heavily damped, near the run's start: its cut need not fall
         # 3 dB towards the start. Estimated by the same resonance fit the predictions
         # use; the rule below (upper -3 dB point and a maximum well inside) decides.
-        from torsion.ingest.tracking.resonance import find_resonance
-
-        r = find_resonance(
-            track.rpm,
-            track.amplitude_rpm,
-            order,
-            track.amplitude,
-            time_s=track.time_s,
-            settle_s=r.settle_s,
-            require_rise_fall=False,
-        )
+        r = fitted_resonance(track, order)
     rpm = [float(x) for x in track.rpm] if len(track.rpm) else []
     # a maximum at either end of the swept range, or one that does not fall by 3 dB on
     # both sides inside the run, is where the run starts or stops, not a resonance the
