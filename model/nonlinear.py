@@ -313,6 +313,94 @@ def default_step(train: Powertrain, gear: int | None) -> float:
     return grid_step(stability_step(train, gear) / STEP_MARGIN)
 
 
+STATICS_TOLERANCE = 1e-6  # largest residual of the statics [kN m] (1 N m)
+
+
+def levenberg_marquardt(
+    fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, max_iter: int = 60
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares root of ``fun`` near ``x0`` (numpy only): Levenberg-Marquardt with
+    Marquardt's scaling (the damping term scaled by the Jacobian's column norms) and a
+    forward-difference Jacobian (step sqrt(eps) max(1, |x|), as scipy's ``2-point``).
+
+    Each step solves the damped system as the least-squares problem [J; sqrt(λ) D] dx = [-r; 0]
+    (no squared condition number); a step that lowers the sum of squares is taken and λ falls
+    tenfold, otherwise λ rises tenfold. Ends when the residual is zero, the step is below
+    1e-15 relative (machine precision: the statics are then exact to rounding), or λ reaches
+    1e12 (stalled). Returns (x, fun(x)) of the best point.
+    """
+    x = np.array(x0, dtype=float)
+    r = np.asarray(fun(x), dtype=float)
+    cost = float(r @ r)
+    lam = 1e-3
+    m = x.size
+    eps = np.sqrt(np.finfo(float).eps)
+    for _ in range(max_iter):
+        if cost == 0.0 or not np.isfinite(cost):
+            break
+        jac = np.empty((r.size, m))
+        for j in range(m):
+            step = eps * max(1.0, abs(x[j]))
+            xj = x.copy()
+            xj[j] += step
+            jac[:, j] = (np.asarray(fun(xj), dtype=float) - r) / step
+        scale = np.sqrt(np.sum(jac * jac, axis=0))
+        scale[scale == 0.0] = 1.0
+        rhs = np.concatenate([-r, np.zeros(m)])
+        while True:
+            system = np.vstack([jac, np.diag(np.sqrt(lam) * scale)])
+            dx = np.linalg.lstsq(system, rhs, rcond=None)[0]
+            x_new = x + dx
+            r_new = np.asarray(fun(x_new), dtype=float)
+            cost_new = float(r_new @ r_new)
+            if np.isfinite(cost_new) and cost_new < cost:
+                x, r, cost = x_new, r_new, cost_new
+                lam = max(lam / 10.0, 1e-12)
+                break
+            lam *= 10.0
+            if lam > 1e12 or np.max(np.abs(dx)) <= 1e-15 * (1.0 + np.max(np.abs(x))):
+                return x, r
+        if np.max(np.abs(dx)) <= 1e-15 * (1.0 + np.max(np.abs(x))):
+            break
+    return x, r
+
+
+def solve_statics(
+    residual: Callable[[np.ndarray], np.ndarray],
+) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The statics solver of :meth:`Simulator.initial_state`: :func:`levenberg_marquardt`
+    (numpy, no scipy import: a light start of every simulation), and where it does not reach
+    :data:`STATICS_TOLERANCE`, scipy's ``least_squares`` from the same start: trust-region
+    reflective with Jacobian scaling, then Levenberg-Marquardt, then dogbox (trf can stall
+    between a damper stage and a loaded mesh's backlash: 6th gear, full load, softer
+    half-shafts). Returns a function of the start giving (x, residual(x))."""
+
+    def solve(guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, fun = levenberg_marquardt(residual, guess)
+        if np.all(np.isfinite(fun)) and np.max(np.abs(fun)) <= STATICS_TOLERANCE:
+            return x, fun
+        return scipy_statics(residual, guess)
+
+    return solve
+
+
+def scipy_statics(
+    residual: Callable[[np.ndarray], np.ndarray], guess: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The fallback of :func:`solve_statics`: scipy's trf, lm, dogbox in turn."""
+    from scipy.optimize import least_squares
+
+    for options in (
+        {"method": "trf", "x_scale": "jac"},
+        {"method": "lm"},
+        {"method": "dogbox"},
+    ):
+        solution = least_squares(residual, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, **options)
+        if np.max(np.abs(solution.fun)) <= STATICS_TOLERANCE:
+            break
+    return solution.x, solution.fun
+
+
 class Simulator:
     """Builds the compiled arrays and the engine tables once; runs scenarios."""
 
@@ -357,8 +445,6 @@ class Simulator:
     def initial_state(self, engine_speed: float) -> tuple[np.ndarray, float]:
         """Steady rotation at ``engine_speed`` [rad/s] with the springs preloaded by the torque
         that balances the driving resistance; returns (y0, engine torque)."""
-        from scipy.optimize import least_squares
-
         from . import nonlinear_kernel as k
 
         c = self.compiled
@@ -392,44 +478,33 @@ class Simulator:
         external = np.zeros(n)
         external[c.engine_idx[0]] += 0.5 * torque0
         external[c.engine_idx[1]] += 0.5 * torque0
-        dy = np.zeros_like(y)
-        out = np.zeros(3)
         statics = y.copy()
         statics[n : 2 * n] = 0.0  # no damping torques at rest relative to the steady rotation
         statics_net = c.kernel_net(without=("clutch", "road_load"))
         engine_args = self.tables.kernel_args
-        zeros, work = np.zeros(n), np.zeros(n)
+        zeros = np.zeros(n)
+        derivative = k.Derivative(len(y), n)
 
         def residual(theta_free):
             state = statics.copy()
             state[free] = theta_free
             for b, a in linked.items():
                 state[b] = state[a]
-            k.rhs(0.0, state, dy, statics_net, engine_args, 0.0, 0.0, False, zeros, 0.0, out, work)
+            dy = derivative(state, statics_net, engine_args, False, zeros, 0.0)
             net = dy[n : 2 * n] * c.inertia + external
             for b, a in linked.items():
                 net[a] += net[b]
             return net[free] * 1e-3
 
         guess = self._static_guess(engine_speed, torque0, vehicle)[free]
-        # trust-region reflective with Jacobian scaling first; where it stalls (it can, between
-        # a damper stage and a loaded mesh's backlash: 6th gear, full load, softer half-shafts)
-        # Levenberg-Marquardt, then dogbox, from the same start
-        for options in (
-            {"method": "trf", "x_scale": "jac"},
-            {"method": "lm"},
-            {"method": "dogbox"},
-        ):
-            solution = least_squares(residual, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, **options)
-            if np.max(np.abs(solution.fun)) <= 1e-6:
-                break
-        if np.max(np.abs(solution.fun)) > 1e-6:
+        x, fun = solve_statics(residual)(guess)
+        if np.max(np.abs(fun)) > STATICS_TOLERANCE:
             raise SimulationError(
                 f"no static equilibrium found for the initial state at "
                 f"{engine_speed / RPM:.0f} rpm (largest torque residual "
-                f"{1e3 * np.max(np.abs(solution.fun)):.3g} N m)"
+                f"{1e3 * np.max(np.abs(fun)):.3g} N m)"
             )
-        y[free] = solution.x
+        y[free] = x
         for b, a in linked.items():
             y[b] = y[a]
         return y, torque0

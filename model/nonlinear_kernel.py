@@ -60,7 +60,7 @@ ROW_EXTRA = 6  # columns of an output row besides the speeds: time, throttle, en
 # clutch torque, damper twist, clutch stuck
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work):
     """dy/dt of the network; ``out`` receives [engine total, clutch torque, damper twist].
     ``work`` is a preallocated torque buffer of n values (no allocation per call)."""
@@ -138,7 +138,7 @@ def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_l
     out[2] = twist
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _throttle_at(t, sched_t, sched_v):
     m = sched_t.shape[0]
     if t <= sched_t[0]:
@@ -150,7 +150,7 @@ def _throttle_at(t, sched_t, sched_v):
     return sched_v[m - 1]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _hermite(s, span, y0, f0, y1, f1):
     """Cubic Hermite interpolant at fraction s of a step of length span."""
     s2 = s * s
@@ -443,6 +443,62 @@ def integrate(
     ints[N_ROWS] = n_rows
     ints[N_ANGLES] = n_angles
     progress[0] = t
+
+
+class Derivative:
+    """dy/dt of the network at rest in time, from Python, through :func:`integrate` (its
+    first job is the derivative at the current state; an end time of zero stops it there).
+
+    The statics of the initial state call it a few hundred times. Going through the integrator
+    rather than a separately compiled :func:`rhs` means one compiled entry point: :func:`rhs`
+    is inlined into :func:`integrate` and is not compiled on its own (about a third of the cold
+    compile time, issue 16). The result is the same right-hand side call, bit for bit:
+    ``rhs(0, y, dy, net, eng, STUCK, 0, engine_on, external, charge_lag, ...)``, with the
+    clutch stuck (``clutch_stuck0``) and a closed throttle.
+    """
+
+    def __init__(self, ny: int, n_inertias: int):
+        self.ny = ny
+        self.carry = np.zeros(3 * ny + N_SCALARS)
+        self.ints = np.zeros(N_INTS, np.int64)
+        self.scratch = np.zeros((6, ny))
+        self.rows = np.zeros((1, n_inertias + ROW_EXTRA))
+        self.closed = (np.array([0.0]), np.array([0.0]))
+        self.governor = np.zeros(5)
+        self.no_angles = (np.zeros(0, np.int64), np.zeros((0, 1)))
+        self.progress = np.zeros(1)
+
+    def __call__(self, y, net, eng, engine_on, external, charge_lag) -> np.ndarray:
+        """The derivative at ``y`` (a view valid until the next call)."""
+        self.carry[:] = 0.0
+        self.ints[:] = 0
+        integrate(
+            y,
+            self.carry,
+            self.ints,
+            self.scratch,
+            1.0,
+            net,
+            eng,
+            True,
+            self.closed[0],
+            self.closed[1],
+            self.governor,
+            engine_on,
+            external,
+            charge_lag,
+            1.0,
+            self.rows,
+            1.0,
+            self.no_angles[0],
+            self.no_angles[1],
+            math.inf,
+            0.0,
+            math.inf,
+            self.progress,
+        )
+        # the right end's derivative block (the blocks have not swapped: no step was taken)
+        return self.carry[2 * self.ny : 3 * self.ny]
 
 
 def integrate_all(

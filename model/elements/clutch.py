@@ -37,7 +37,7 @@ def slip_mode(torque_or_speed: float) -> float:
     return SLIP_FORWARD if torque_or_speed >= 0.0 else SLIP_BACKWARD
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, n, inertia, idx, par, torque, mode):
     """Add the clutch torque (every other torque already in ``torque``); returns (torque,
     friction power)."""

@@ -60,7 +60,7 @@ def pack(values: dict) -> list[float]:
     return row
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def spring(phi, par, i):
     """(spring torque, tangent stiffness, hysteresis height) of damper row ``i`` at twist phi."""
     kp = par[i, PRE_STIFFNESS]
@@ -87,7 +87,7 @@ def spring(phi, par, i):
     return torque, stiffness, height
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every damper's torques to ``torque``; returns (viscous power, hysteresis power,
     twist of the last damper)."""
@@ -112,16 +112,79 @@ def evaluate(y, n, idx, par, torque):
 
 
 def energy(y, idx, par) -> float:
-    """Stored energy of every damper [J]: quadrature of its spring curve from zero twist (the
-    compiled curve: a call from Python costs well under a microsecond, its py_func ~10)."""
-    from scipy.integrate import quad
-
+    """Stored energy of every damper [J]: adaptive Gauss-Kronrod quadrature
+    (:func:`integrate_curve`) of its spring curve from zero twist (the compiled curve: a call
+    from Python costs well under a microsecond, its py_func ~10)."""
     total = 0.0
     for row, (a, b) in enumerate(idx):
-        phi = y[a] - y[b]
-
-        def curve(x, row=row):
-            return spring(x, par, row)[0]
-
-        total += quad(curve, 0.0, phi, epsabs=1e-9, limit=200)[0]
+        phi = float(y[a] - y[b])
+        total += integrate_curve(lambda x, row=row: spring(x, par, row)[0], 0.0, phi)
     return total
+
+
+# Gauss-Kronrod 7-15 rule on [-1, 1] (nodes and weights from QUADPACK's qk15)
+_XGK = (
+    0.991455371120812639206854697526329,
+    0.949107912342758524526189684047851,
+    0.864864423359769072789712788640926,
+    0.741531185599394439863864773280788,
+    0.586087235467691130294144845693013,
+    0.405845151377397166906606412076961,
+    0.207784955007898467600689403773245,
+    0.0,
+)
+_WGK = (
+    0.022935322010529224963732008058970,
+    0.063092092629978553290700663189204,
+    0.104790010322250183839876322541518,
+    0.140653259715525918745189590510238,
+    0.169004726639267902826583426598550,
+    0.190350578064785409913256402421014,
+    0.204432940075298892414161999234649,
+    0.209482141084727828012999174891714,
+)
+_WG = (
+    0.129484966168869693270611432679082,
+    0.279705391489276667901467771423780,
+    0.381830050505118944950369775488975,
+    0.417959183673469387755102040816327,
+)
+
+
+def _kronrod(f, a: float, b: float) -> tuple[float, float]:
+    """(15-point Kronrod estimate, its difference to the embedded 7-point Gauss rule)."""
+    centre = 0.5 * (a + b)
+    half = 0.5 * (b - a)
+    fc = f(centre)
+    kronrod = _WGK[7] * fc
+    gauss = _WG[3] * fc
+    for j in range(7):
+        pair = f(centre - half * _XGK[j]) + f(centre + half * _XGK[j])
+        kronrod += _WGK[j] * pair
+        if j % 2 == 1:
+            gauss += _WG[j // 2] * pair
+    return kronrod * half, abs((kronrod - gauss) * half)
+
+
+def integrate_curve(
+    f, a: float, b: float, epsabs: float = 1e-9, epsrel: float = 1.49e-8, limit: int = 200
+) -> float:
+    """∫_a^b f by globally adaptive Gauss-Kronrod 7-15 (QUADPACK's qag strategy: bisect the
+    interval with the largest error estimate until the summed estimate is below
+    max(epsabs, epsrel |I|)). The tolerances and the interval limit are those scipy's ``quad``
+    was called with before (its import alone costs a quarter of a second at every start)."""
+    if a == b:
+        return 0.0
+    value, error = _kronrod(f, a, b)
+    parts = [(error, a, b, value)]
+    total, total_error = value, error
+    while total_error > max(epsabs, epsrel * abs(total)) and len(parts) < limit:
+        worst = max(range(len(parts)), key=lambda i: parts[i][0])
+        err, lo, hi, val = parts.pop(worst)
+        mid = 0.5 * (lo + hi)
+        left, left_err = _kronrod(f, lo, mid)
+        right, right_err = _kronrod(f, mid, hi)
+        parts += [(left_err, lo, mid, left), (right_err, mid, hi, right)]
+        total += left + right - val
+        total_error += left_err + right_err - err
+    return math.fsum(p[3] for p in parts)

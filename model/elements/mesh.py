@@ -80,7 +80,7 @@ def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: flo
     return row
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def stiffness(theta_a, teeth, eps, k_mean, sharp):
     """Time-varying mesh stiffness and its derivative d k / d θ_a."""
     if teeth <= 0.0 or eps <= 0.0:
@@ -99,7 +99,7 @@ def stiffness(theta_a, teeth, eps, k_mean, sharp):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift):
     if extra <= 0.0:
         return k_mean, 0.0
@@ -125,7 +125,7 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift):
     return k, dk
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every mesh's torques to ``torque``; returns the viscous and squeeze power."""
     p_visc = 0.0
@@ -178,8 +178,17 @@ def energy(y, idx, par) -> float:
     for (a, b), p in zip(idx, par, strict=True):
         delta = p[RADIUS_FROM] * y[a] - p[RADIUS_TO] * y[b]
         half = p[HALF_BACKLASH]
-        kmesh, _ = stiffness.py_func(
-            y[a], p[TEETH], p[CONTACT_RATIO], p[STIFFNESS], p[WAVE_SHARPNESS]
+        # the kernel's own call, from Python (the compiled _wave is inlined into the kernel and
+        # is not compiled on its own: no extra compile for an energy check)
+        kmesh, _ = _wave.py_func(
+            y[a],
+            p[WHOLE_PAIRS],
+            p[EXTRA_PAIR],
+            p[PER_PAIR],
+            p[PHASE_PER_RAD],
+            p[STIFFNESS],
+            p[WAVE_SHARPNESS],
+            p[WAVE_SHIFT],
         )
         if half > 0:
             sb = p[BACKLASH_SHARPNESS]

@@ -55,7 +55,7 @@ def force(par, i: int, speed: float) -> float:
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, n, idx, par, torque):
     """Resistance torques on ``torque``; returns the power dissipated."""
     power = 0.0

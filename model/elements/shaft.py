@@ -34,7 +34,7 @@ def pack(values: dict) -> list[float]:
     return row
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def cardan_offset(theta, beta):
     """Output-angle lead Δ(θ) of a cardan joint and dθ'/dθ (ω_out/ω_in)."""
     if beta == 0.0:
@@ -42,7 +42,7 @@ def cardan_offset(theta, beta):
     return _cardan(theta, math.cos(beta), math.sin(beta) ** 2)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _cardan(theta, c, sb2):
     s = math.sin(theta)
     co = math.cos(theta)
@@ -74,7 +74,7 @@ def _cardan(theta, c, sb2):
     return delta, ratio
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every shaft's torques to ``torque``; returns the viscous power."""
     p_visc = 0.0
@@ -104,6 +104,9 @@ def energy(y, idx, par) -> float:
     """Stored energy ½ k (θ'_a − θ_b)² of every shaft [J]."""
     total = 0.0
     for (a, b), p in zip(idx, par, strict=True):
-        delta, _ = cardan_offset.py_func(y[a], p[CARDAN_ANGLE])
+        # the kernel's own call, from Python (no compile of the inlined _cardan on its own)
+        delta = 0.0
+        if p[CARDAN_ANGLE] != 0.0:
+            delta, _ = _cardan.py_func(y[a], p[COS_CARDAN], p[SIN2_CARDAN])
         total += 0.5 * p[STIFFNESS] * (y[a] + delta - y[b]) ** 2
     return total

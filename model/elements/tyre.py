@@ -35,7 +35,7 @@ def pack(values: dict) -> list[float]:
     return row
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def evaluate(y, dy, n, idx, par, torque):
     """Tyre forces on ``torque`` and the slip states' rates in ``dy``; returns the power lost."""
     power = 0.0

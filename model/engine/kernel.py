@@ -181,7 +181,7 @@ def build_engine_tables(
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _bracket(grid, x):
     """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
     n = grid.shape[0]
@@ -189,11 +189,20 @@ def _bracket(grid, x):
         return 0, min(1, n - 1), 0.0
     if x >= grid[n - 1]:
         return n - 2, n - 1, 1.0
-    i = np.searchsorted(grid, x, side="right") - 1
+    # np.searchsorted(grid, x, side="right") - 1 by bisection: the same index, without
+    # compiling numpy's searchsorted (half a second of every cold start, issue 16)
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if grid[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = lo - 1
     return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
     """Trilinear interpolation of table[section, load, speed, angle] (no allocation)."""
     a00 = table[section, l0, s0, i0] + fa * (
@@ -213,7 +222,7 @@ def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
     return low + fl * (high - low)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def engine_torque(
     theta_rad,
     omega_rad_s,
