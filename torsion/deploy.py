@@ -5,6 +5,10 @@ site-packages, a container image) without a writable home that fails; :func:`pre
 then points ``NUMBA_CACHE_DIR`` at the first writable folder of ``$XDG_CACHE_HOME/torsion/numba``,
 ``~/.cache/torsion/numba`` and the temporary folder, before numba is imported. When none is
 writable the kernels run uncached (compiled again in each process) and a warning says so.
+
+:func:`warm_kernels` compiles (first run after an install) or loads every numba kernel the demo
+uses, so that a background process can fill the cache while the foreground ingests
+(:func:`start_warm_kernels`).
 """
 
 from __future__ import annotations
@@ -73,13 +77,105 @@ def prepare_environment() -> str | None:
     return None
 
 
+_CACHE_DISABLED = False
+
+
 def disable_numba_cache() -> None:
     """Make ``@njit(cache=True)`` compile without caching (nothing written)."""
+    global _CACHE_DISABLED
     try:
         import numba.core.dispatcher as dispatcher
     except ImportError:  # pragma: no cover - numba absent
         return
     dispatcher.Dispatcher.enable_caching = lambda self: None
+    _CACHE_DISABLED = True
+
+
+def numba_cache_enabled() -> bool:
+    """False when :func:`prepare_environment` found no writable folder for numba's cache."""
+    return not _CACHE_DISABLED
+
+
+KERNELS = ("tracking", "edges", "simulate")  # the order :func:`warm_kernels` takes them in
+
+
+def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
+    """Compile, or load from numba's cache, every compiled kernel the demo uses; returns the
+    seconds each group took (about 9 s of CPU on the first run after an install, 0.4 s for
+    numba's start when cached).
+
+    - ``"tracking"``: the Vold-Kalman banded solver (``ingest.tracking.vkf``);
+    - ``"edges"``: the pulse edge detectors (``ingest.speed``), fixed and adaptive thresholds,
+      for float32 and float64 samples (both occur: test logs store float32);
+    - ``"simulate"``: the nonlinear integrator (``model.nonlinear_kernel.integrate``, with the
+      element and engine functions it calls), through a 10 ms run of the preset in 10th gear.
+
+    Safe in a background process while another uses the same cache: numba writes its cache
+    files whole (write, then rename), and a process that finds no entry compiles for itself.
+    When the cache is disabled (:func:`prepare_environment` found no writable folder) a warm-up
+    serves no other process: nothing is compiled and an empty dict is returned.
+    """
+    import time
+
+    unknown = set(kernels) - set(KERNELS)
+    if unknown:
+        raise ValueError(f"unknown kernel group(s) {sorted(unknown)}; known: {list(KERNELS)}")
+    prepare_environment()
+    if not numba_cache_enabled():
+        return {}
+    import numpy as np
+
+    seconds: dict[str, float] = {}
+    for name in kernels:
+        t0 = time.perf_counter()
+        if name == "tracking":
+            from torsion.ingest.tracking.vkf import vold_kalman
+
+            rate = 1000.0
+            t = np.arange(2000) / rate
+            angle = 10.0 * t + 2.0 * t * t
+            vold_kalman(np.cos(2 * np.pi * 3 * angle), rate, angle, (3.0, 6.0), bandwidth_hz=2.0)
+        elif name == "edges":
+            from torsion.ingest.speed import EdgeDetector
+
+            wave = np.sin(np.linspace(0.0, 60.0, 3000))
+            for dtype in (np.float32, np.float64):
+                for limits in ({}, {"lower": -0.5, "upper": 0.5}):
+                    EdgeDetector(1000.0, **limits).feed(wave.astype(dtype))
+        else:
+            from torsion.model.nonlinear import Scenario, Simulator
+            from torsion.model.params import ParameterSet
+
+            Simulator(ParameterSet.preset().with_load("full"), 10).run(
+                Scenario(kind="run_up", end_time_s=0.01)
+            )
+        seconds[name] = time.perf_counter() - t0
+    return seconds
+
+
+def start_warm_kernels(kernels: tuple[str, ...] = KERNELS):
+    """Start :func:`warm_kernels` in a background process (``subprocess.Popen``, output
+    discarded, lower priority); ``.wait()`` on it before the first command that needs the
+    kernels, or leave it: a process that needs a kernel before it is cached compiles it itself.
+    Returns None when the cache is disabled (a warm-up would help no one)."""
+    import subprocess
+    import sys
+
+    prepare_environment()
+    if not numba_cache_enabled():
+        return None
+    code = (
+        "import os\n"
+        "os.nice(5) if hasattr(os, 'nice') else None\n"
+        "from torsion.deploy import warm_kernels\n"
+        f"warm_kernels({tuple(kernels)!r})\n"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 def die_with_parent() -> None:
