@@ -77,6 +77,40 @@ def import_time_us(module: str) -> int:
     return -1
 
 
+SIM_PARTS = """
+import json, time
+T = time.perf_counter
+t0 = T(); import numpy; t1 = T(); import numba; t2 = T()
+from numba.core.registry import cpu_target
+t3 = T(); cpu_target.target_context.refresh(); t4 = T()
+from torsion.model.nonlinear import RPM, Simulator
+from torsion.model.params import ParameterSet
+sim = Simulator(ParameterSet.preset().with_load("full"), 10)
+t5 = T(); sim.initial_state(900 * RPM); t6 = T()
+sim.initial_state(900 * RPM); t7 = T()
+print(json.dumps({"numpy": t1 - t0, "numba": t2 - t1, "target": t4 - t3,
+                  "load": (t6 - t5) - (t7 - t6)}))
+"""
+
+
+def simulate_parts(repeat: int) -> dict:
+    """Median, over fresh processes, of what a simulation's start costs before its first step:
+    import numpy, import numba beyond it, numba's target initialisation (its lowering
+    registries, ``import scipy.linalg`` among them, done once per process before a cached
+    kernel can load), and loading the cached integrator itself."""
+    runs = []
+    for _ in range(repeat):
+        out = subprocess.run(
+            [sys.executable, "-c", SIM_PARTS],
+            env=_env(),
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
@@ -92,9 +126,12 @@ def main() -> None:
 
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             assert cli.main([*simulate, "--out", str(run_csv)]) == 0
-            t0 = time.perf_counter()
-            assert cli.main([*simulate, "--out", str(folder / "warm.csv")]) == 0
-            in_process = time.perf_counter() - t0
+            again = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                assert cli.main([*simulate, "--out", str(folder / "warm.csv")]) == 0
+                again.append(time.perf_counter() - t0)
+            in_process = statistics.median(again)
 
         bare = wall([py, "-c", "pass"], args.repeat)
         numpy_s = wall([py, "-c", "import numpy"], args.repeat)
@@ -122,6 +159,7 @@ def main() -> None:
             f"    m.main({[*simulate, '--out', str(folder / 'probe.csv')]!r})"
         )
     overhead = sim_s - in_process
+    parts = simulate_parts(args.repeat)
     print(
         f"baselines: python -c pass {bare:.3f} s, import numpy {numpy_s:.3f} s; "
         f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
@@ -141,6 +179,14 @@ def main() -> None:
         f"command run again in one process {in_process:.3f} s; CLI overhead {overhead:.3f} s "
         f"(target <= 0.3 s); modules loaded: "
         + ", ".join(f"{m} {'yes' if v else 'no'}" for m, v in sim_mods.items())
+    )
+    numba_start = parts["numba"] + parts["target"] + parts["load"]
+    print(
+        f"  of which numba's own start {numba_start:.3f} s (the floor while the kernel is "
+        f"numba's): import numba {parts['numba']:.3f} s beyond import numpy "
+        f"{parts['numpy']:.3f} s, its target initialisation {parts['target']:.3f} s, the cached "
+        f"integrator's load {parts['load']:.3f} s; the CLI overhead without it "
+        f"{overhead - numba_start:.3f} s"
     )
 
 
