@@ -527,32 +527,34 @@ def integrate_all(
     out_dt = out_dt or h
     rows = np.zeros((4096, n + ROW_EXTRA))
     chunks = []
+
+    def floats(values):
+        return np.ascontiguousarray(values, dtype=np.float64)
+
+    # the scalars as the simulator passes them: one compiled signature whatever the caller's types
+    args = (
+        float(h),
+        net,
+        eng,
+        bool(clutch_stuck0),
+        floats(throttle[0]),
+        floats(throttle[1]),
+        np.zeros(5) if governor is None else floats(governor),
+        bool(engine_on),
+        np.zeros(n) if external is None else floats(external),
+        float(charge_lag),
+        float(out_dt),
+        rows,
+        1.0,
+        np.zeros(0, np.int64),
+        np.zeros((0, 1)),
+        float(end_speed),
+        float(t_end),
+        float(speed_limit),
+        np.zeros(1),
+    )
     while True:
-        integrate(
-            y,
-            carry,
-            ints,
-            scratch,
-            h,
-            net,
-            eng,
-            clutch_stuck0,
-            throttle[0],
-            throttle[1],
-            np.zeros(5) if governor is None else governor,
-            engine_on,
-            np.zeros(n) if external is None else np.asarray(external, dtype=float),
-            charge_lag,
-            out_dt,
-            rows,
-            1.0,
-            np.zeros(0, np.int64),
-            np.zeros((0, 1)),
-            end_speed,
-            t_end,
-            speed_limit,
-            np.zeros(1),
-        )
+        integrate(y, carry, ints, scratch, *args)
         chunks.append(rows[: ints[N_ROWS]].copy())
         if ints[STATUS] != RUNNING:
             break
