@@ -915,6 +915,15 @@ class Simulator:
         }
 
 
+def warm_kernel() -> None:
+    """Compile, or load from numba's cache, the integrator and the element and engine functions
+    it calls, through a 10 ms run-up of the preset in 10th gear (the statics evaluate the
+    right-hand side through the same integrator: one compiled signature)."""
+    Simulator(ParameterSet.preset().with_load("full"), 10).run(
+        Scenario(kind="run_up", end_time_s=0.01)
+    )
+
+
 def simulate(
     params: ParameterSet, gear: int | None, scenario: Scenario, **kwargs
 ) -> SimulationResult:
