@@ -303,6 +303,12 @@ def run_campaign(
         say(f"== {name}")
         return True
 
+    # the compiled kernels of tracking and simulation, loaded (or, on the first run after an
+    # install, compiled: ~9 s of CPU) in the background while ingest reads the logs
+    from torsion.deploy import start_warm_kernels
+
+    warming = start_warm_kernels(("tracking", "simulate"))
+
     # 1. ingest
     ingest_dir = out / "ingest"
     fp_ingest = _fingerprint(_files_fingerprint([plan.manifest, *[f.path for f in manifest.files]]))
@@ -371,6 +377,7 @@ def run_campaign(
             fp_cal = _fingerprint(fp_track, plan.calibration, _files_fingerprint([base_file or ""]))
             t = time.perf_counter()
             if stage("calibrate", fp_cal, calibration_dir):
+                _await_kernels(warming, say)
                 result.calibration = _calibrate(
                     plan, ingest_dir, calibration_dir, pool, say, quiet, workers, tracking_dir
                 )
@@ -428,6 +435,17 @@ def run_campaign(
         record_results(out, out / "recording.rrd")
         result.timings["recording"] = time.perf_counter() - t
     return result
+
+
+def _await_kernels(warming, say) -> None:
+    """Wait for the background kernel warm-up (:func:`torsion.deploy.start_warm_kernels`)
+    before the calibration's workers start: else each would compile the integrator itself."""
+    if warming is None or warming.poll() is not None:
+        return
+    started = time.perf_counter()
+    say("   loading the compiled kernels (the first run after an install compiles them once)")
+    warming.wait()
+    say(f"   kernels ready ({time.perf_counter() - started:.1f} s)")
 
 
 def _write_warnings(out: Path, warnings: list[str]) -> Path:
