@@ -86,26 +86,24 @@ def order_reach(
 
 
 def reach_summary(path: str, reaches: list[OrderReach], order: float = DEFAULT_ORDER) -> str:
-    """One line: each channel's rate, the highest engine order it carries at the file's top
-    speed, and how far it carries ``order``."""
+    """One line: the highest engine order each channel carries at the file's top speed (its
+    rate and wheel), and which carry ``order`` over the whole range."""
     if not reaches:
         return f"{path}: no speed channel (no engine order can be tracked)"
     top = max(r.top_rpm for r in reaches)
-    parts = []
-    for r in sorted(reaches, key=lambda r: -r.max_order):
-        limit = r.max_rpm(order)
-        carries = (
-            f"order {order:g} throughout"
-            if limit >= top
-            else f"order {order:g} only below {limit:.0f} rpm"
-            if limit > 0
-            else f"not order {order:g}"
-        )
-        source = f"{r.teeth}-tooth wheel" if r.teeth else "sampled"
-        parts.append(
-            f"{r.channel} ({source}, {r.rate_hz:.4g} Hz): up to order {r.max_order:.3g}, {carries}"
-        )
-    return f"{path}: engine orders carried at {top:.0f} rpm: " + "; ".join(parts)
+    ranked = sorted(reaches, key=lambda r: -r.max_order)
+    parts = ", ".join(
+        f"{r.channel} {r.max_order:.3g}"
+        + (f" ({r.teeth} teeth)" if r.teeth else f" ({r.rate_hz:.4g} Hz)")
+        for r in ranked
+    )
+    full = [r.channel for r in ranked if r.max_rpm(order) >= top]
+    partial = [r for r in ranked if 0 < r.max_rpm(order) < top]
+    carried = [", ".join(full) if len(full) < len(ranked) else "every channel"] if full else []
+    carried += [f"{r.channel} only below {r.max_rpm(order):.0f} rpm" for r in partial]
+    return f"{path}: highest engine order carried at {top:.0f} rpm: {parts}; order {order:g}: " + (
+        "; ".join(carried) if carried else "no channel"
+    )
 
 
 def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_ORDER) -> str | None:

@@ -460,6 +460,7 @@ def _ingest_into(
     chunk_frames: int,
 ) -> dict[str, Any]:
     from . import j1939
+    from .orders import log_reach, reach_summary, reach_warning
     from .runs import apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
 
     (out_dir / "runs").mkdir(exist_ok=True)
@@ -508,6 +509,13 @@ def _ingest_into(
                 _write_runs(out_dir, runs, manifest, log)
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
+                # which channels carry which engine orders (issue 14: say it per file)
+                reach = log_reach(
+                    log, speeds, run_signals, manifest.sensors, manifest.speed_rate_hz
+                )
+                note = reach_warning(str(entry.path), reach)
+                if note:
+                    warnings.append(note)
                 del run_signals
                 part = sink.close()
                 if part is not None:
@@ -523,6 +531,7 @@ def _ingest_into(
                         "runs": [run.name for run in runs],
                         "gear_shifts": shifts.to_dict(orient="records"),
                         "ranges": sink.ranges(),
+                        "order_reach": [r.to_dict() for r in reach],
                         "metadata": log.metadata,
                         "chunks": {"count": sink.chunks, "largest_bytes": sink.largest_chunk_bytes},
                         "warnings": warnings,
@@ -536,6 +545,7 @@ def _ingest_into(
                         file=sys.stderr,
                         flush=True,
                     )
+                    print("      " + reach_summary(entry.path.name, reach), file=sys.stderr)
             except Exception as exc:  # one bad file never stops the batch
                 sink.discard()
                 if strict and not isinstance(exc, (ValueError, OSError)):

@@ -28,7 +28,10 @@ def test_pickups_carry_what_their_wheels_resolve():
     assert output.max_rpm(6.0) == 0.0  # beyond the wheel's resolution at any speed
     assert reach_warning("g10.mcap", [gbi, output]) is None
     line = reach_summary("g10.mcap", [gbi, output])
-    assert "gearbox_input (60-tooth wheel, 4096 Hz): up to order 30, order 3 throughout" in line
+    assert "gearbox_input 30 (60 teeth), gearbox_output 4.92 (128 teeth)" in line
+    assert line.endswith("order 3: every channel")
+    can = order_reach("engine_speed (CAN)", 100.0, 2000.0)
+    assert reach_summary("d.log", [can]).endswith("order 3: engine_speed (CAN) only below 900 rpm")
 
 
 def test_sample_rate_of_jittered_messages():
@@ -37,3 +40,30 @@ def test_sample_rate_of_jittered_messages():
     t = np.delete(t, np.arange(100, 200))  # a gap in the log
     assert sample_rate(t) == pytest.approx(100.0, rel=0.02)
     assert sample_rate([1.0]) == 0.0
+
+
+def test_a_real_can_log_says_its_engine_speed_cannot_carry_order_3(truck_log, tmp_path):
+    # second method: EEC1 (PGN 0xF004, engine speed) message interval read straight from the
+    # candump text ("(time)  can0  ID  [n]  bytes") by a regular expression, against what
+    # ingest reports for the file
+    import json
+    import re
+
+    from torsion.cli.main import main
+
+    line = re.compile(r"^\s*\(\s*([0-9.]+)\)\s+\S+\s+([0-9A-Fa-f]{8})\s")
+    times = []
+    for text in truck_log.read_text(encoding="ascii", errors="replace").splitlines():
+        m = line.match(text)
+        if m and (int(m.group(2), 16) >> 8) & 0x3FFFF == 0xF004:
+            times.append(float(m.group(1)))
+    rate = 1.0 / float(np.median(np.diff(times)))
+    assert main(["ingest", str(truck_log), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    (reach,) = summary["files"][0]["order_reach"]
+    assert reach["channel"] == "engine_speed (CAN)"
+    assert reach["rate_hz"] == pytest.approx(rate, rel=1e-6)
+    assert reach["order_3_up_to_rpm"] == pytest.approx(0.45 * rate * 60 / 3, abs=0.06)
+    top = summary["files"][0]["ranges"]["engine_speed [rpm]"][1]
+    assert reach["top_rpm"] == pytest.approx(top)
+    assert any("no speed channel carries engine order 3" in w for w in summary["warnings"])
