@@ -100,7 +100,9 @@ def test_chunked_ingest_equals_the_whole_file(tmp_path):
     assert entry["chunks"]["count"] > 100
     assert entry["frames"] == len(log.can_frames)
     # identical warnings, text for text (frame checks and transport sessions across chunks)
-    assert entry["warnings"] == warnings
+    # (beside the order-reach note of the whole file, ingest.orders)
+    decoding = [w for w in entry["warnings"] if "carries engine order" not in w]
+    assert decoding == warnings
     assert any("non-monotonic" in w for w in warnings)
     assert any("duplicate frames" in w for w in warnings)
     assert any("interrupted by a new announcement" in w for w in warnings)
