@@ -236,19 +236,48 @@ def simulate_job(job) -> str | None:
     params = load_parameters(params_file=params_file, load=row["load"])
     start_rpm, end_rpm = float(row["start_rpm"]), float(row["end_rpm"])
     duration = float(row["end_s"]) - float(row["start_s"])
-    scenario = Scenario(
-        kind="run_up",
-        throttle=run_throttle(row, f"run {row.get('run')}"),
-        start_rpm=min(650.0, start_rpm),
-        end_rpm=max(end_rpm, start_rpm + 200.0),
-        end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
-    )
+    throttle = run_throttle(row, f"run {row.get('run')}")
+    onset = _pedal_history(row)
+    if onset is not None and onset[0] + 50.0 < end_rpm:
+        # what the driver did (ingest.runs): steady at the speed before the pedal rise, the
+        # measured ramp, then the run (as calibration's like-for-like predictions do)
+        onset_rpm, ramp_s, lead_s = onset
+        scenario = Scenario(
+            kind="run_up",
+            throttle=throttle,
+            start_rpm=onset_rpm,
+            end_rpm=max(end_rpm, start_rpm + 200.0),
+            end_time_s=lead_s + duration + 4.0,
+            ramp_s=ramp_s,
+        )
+    else:
+        scenario = Scenario(
+            kind="run_up",
+            throttle=throttle,
+            start_rpm=min(650.0, start_rpm),
+            end_rpm=max(end_rpm, start_rpm + 200.0),
+            end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
+        )
     try:
         result = Simulator(params, int(float(row["gear"]))).run(scenario, rate_hz=rate_hz)
     except ValueError as exc:  # SimulationError and refused parameters: one case, not the batch
         return str(exc)
     write_simulation_csv(out, result)
     return None
+
+
+def _pedal_history(row: dict[str, str]) -> tuple[float, float, float] | None:
+    """(speed before the pedal rise [rpm], its ramp [s], lead from its onset to the run's
+    start [s]) of a runs.csv row, or None when ingest recorded none."""
+    try:
+        values = [float(row.get(k) or "nan") for k in ("onset_rpm", "ramp_s", "onset_s")]
+        start_s = float(row.get("start_s") or "nan")
+    except ValueError:
+        return None
+    onset_rpm, ramp_s, onset_s = values
+    if not all(math.isfinite(v) for v in (*values, start_s)) or ramp_s <= 0 or onset_rpm <= 0:
+        return None
+    return onset_rpm, ramp_s, max(start_s - onset_s, 0.0)
 
 
 def check_runs(runs: list[dict[str, str]], runs_csv: Path) -> list[str]:
