@@ -222,10 +222,158 @@ def _resampled(channel, rate: float) -> _Resampled:
     return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
 
 
-# SPNs that run detection reads (ingest.runs: engine speed 190, pedal 91, gear 523, shift in
-# process 574, clutch switch 598, clutch slip 522, driveline engaged 560, output shaft speed 191,
-# combination weight 1760); only these rows of a log's signals stay in memory.
-RUN_SPNS = (190, 91, 523, 574, 598, 522, 560, 191, 1760)
+# How run detection (ingest.runs) reads each SPN decides what of it is kept, so that what stays in
+# memory grows far slower than the log (issue 15) and detection reads exactly what it would read
+# from every decoded row:
+# - STATE_SPNS are only held on the detection grid (runs._hold: the last value at or before each
+#   grid time) and, the gear, read for its changes (runs.gear_shifts: the first frame reporting a
+#   new gear). The first sample of each stretch of equal values gives both exactly.
+# - The pedal (PEDAL_SPN) is held on the grid too, and its own samples are read around each run
+#   (runs.pedal_onset: from onset_look_back_s before the run to its end). Its value changes are
+#   kept; after a first detection, its samples around the runs are re-read from the file's
+#   Parquet part for the second, final one (the runs are the same: they depend on the held pedal).
+# - SAMPLED_SPNS are read sample by sample (cell means, engine-cycle means, the run channels, the
+#   weight's mean): every sample is kept, its value as float32 where that is exact.
+# Each SPN is kept from the one source address runs._spn_series would choose: the one sending the
+# most values (the first to send, of equal counts).
+STATE_SPNS = (523, 574, 598, 522, 560)
+PEDAL_SPN = 91
+SAMPLED_SPNS = (190, 191, 1760)
+RUN_SPNS = (*SAMPLED_SPNS, PEDAL_SPN, *STATE_SPNS)
+PEDAL_MARGIN_S = 1.0  # re-read this much more of the pedal on either side of a run's search span
+
+
+def _compact(values: np.ndarray) -> np.ndarray:
+    """``values`` as float32 where that holds every one exactly (J1939 scales such as 0.125
+    rpm/bit), else as they are."""
+    narrow = values.astype(np.float32)
+    return narrow if np.array_equal(narrow, values) else values
+
+
+class _Series:
+    """One SPN from one source address, reduced as it arrives (see :data:`STATE_SPNS`).
+
+    Chunks come time-sorted but may overlap in time where frames are out of order across a chunk
+    boundary, so the rows from the newest chunk's first time on stay raw (``tail``): a later chunk
+    can still sort among them. Rows before it are final: reduced and kept as pieces.
+    """
+
+    def __init__(self, spn: int) -> None:
+        self.spn = spn
+        self.changes_only = spn in STATE_SPNS or spn == PEDAL_SPN
+        self.count = 0  # values received (what runs._spn_series counts)
+        self.first: tuple = (np.inf,)  # (time, chunk, row) of the first value: breaks equal counts
+        self.times: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+        self.tail_t = np.empty(0)
+        self.tail_v = np.empty(0)
+        self.final_until = -np.inf  # the latest time among the final rows
+        self.last_value = np.nan  # of the final rows: where the next change is
+        self.late = 0  # rows that sort before final rows (out of order by more than a chunk)
+        self.late_at = np.nan
+        self.result: tuple[np.ndarray, np.ndarray] | None = None
+
+    def add(self, t: np.ndarray, v: np.ndarray, first: tuple) -> None:
+        self.count += len(t)
+        self.first = min(self.first, first)
+        if t[0] < self.final_until:
+            self.late += int(np.count_nonzero(t < self.final_until))
+            self.late_at = float(t[0]) if np.isnan(self.late_at) else self.late_at
+        newest = float(t[0])
+        if len(self.tail_t):
+            t, v = np.concatenate([self.tail_t, t]), np.concatenate([self.tail_v, v])
+            if np.any(np.diff(t) < 0):
+                order = np.argsort(t, kind="stable")
+                t, v = t[order], v[order]
+        split = int(np.searchsorted(t, newest, side="left"))
+        self._final(t[:split], v[:split])
+        self.tail_t, self.tail_v = t[split:], v[split:]
+
+    def _final(self, t: np.ndarray, v: np.ndarray) -> None:
+        if not len(t):
+            return
+        self.final_until = max(self.final_until, float(t[-1]))
+        if self.changes_only:
+            keep = v != np.concatenate(([self.last_value], v[:-1]))
+            self.last_value = float(v[-1])
+            t, v = t[keep], v[keep]
+        if len(t):
+            self.times.append(np.array(t, dtype=np.float64))
+            self.values.append(_compact(np.asarray(v, dtype=np.float64)))
+
+    def finish_once(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the whole series, reduced, in time order (kept: asked again)."""
+        if self.result is None:
+            self.result = self._finish()
+        return self.result
+
+    def _finish(self) -> tuple[np.ndarray, np.ndarray]:
+        tail_t, tail_v = self.tail_t, self.tail_v
+        self.tail_t, self.tail_v = np.empty(0), np.empty(0)
+        self._final(tail_t, tail_v)
+        if self.changes_only and len(tail_t) and self.times and self.times[-1][-1] != tail_t[-1]:
+            self.times.append(tail_t[-1:].astype(np.float64))  # the last sample: the end
+            self.values.append(_compact(tail_v[-1:].astype(np.float64)))
+        t = np.concatenate(self.times) if self.times else np.empty(0)
+        v = _values_joined(self.values)
+        self.times, self.values = [], []
+        if self.late:  # pieces out of time order: sorted as the whole file's rows would be
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        return t, v
+
+
+def _values_joined(pieces: list[np.ndarray]) -> np.ndarray:
+    if not pieces:
+        return np.empty(0, dtype=np.float32)
+    return np.concatenate(pieces)  # float32 unless a piece needs float64
+
+
+class _RunRows:
+    """What run detection reads of one file (:data:`RUN_SPNS`), kept as it arrives: one
+    :class:`_Series` per SPN and source address."""
+
+    def __init__(self) -> None:
+        self.series: dict[tuple[int, int], _Series] = {}
+        self.chunks = 0
+
+    def add(self, time_s: np.ndarray, spn: np.ndarray, value: np.ndarray, address: np.ndarray):
+        self.chunks += 1
+        if not len(time_s):
+            return
+        # one pass over the chunk's rows: grouped by (SPN, source), each group in time order
+        key = spn.astype(np.int64) * 4096 + (address.astype(np.int64) + 1)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        bounds = np.flatnonzero(np.diff(key)) + 1
+        for start, end in zip(np.r_[0, bounds], np.r_[bounds, len(key)], strict=True):
+            rows = order[start:end]
+            spn_, address_ = divmod(int(key[start]), 4096)
+            series = self.series.get((spn_, address_ - 1))
+            if series is None:
+                series = self.series[(spn_, address_ - 1)] = _Series(spn_)
+            series.add(
+                time_s[rows], value[rows], (float(time_s[rows[0]]), self.chunks, int(rows[0]))
+            )
+
+    def source(self, spn: int) -> int | None:
+        """The source address runs._spn_series reads ``spn`` from: most values, then first."""
+        found = [(-s.count, s.first, a) for (n, a), s in self.series.items() if n == spn]
+        return min(found)[2] if found else None
+
+    def warnings(self, source: str) -> list[str]:
+        late = [s for s in self.series.values() if s.late and s.changes_only]
+        if not late:
+            return []
+        first = min(s.late_at for s in late)
+        return [
+            f"{source}: {sum(s.late for s in late)} values of SPNs "
+            f"{', '.join(str(n) for n in sorted({s.spn for s in late}))} came more than a chunk "
+            f"out of time order (first at t = {first:.6f} s): run detection reads those states "
+            "(gear, clutch, shift, pedal) around them from their changes only"
+        ]
+
+
 SLICE_ROWS = 65_536  # smallest Parquet row group written
 RANGE_ROLES = (("engine_speed", "rpm"), ("vehicle_speed", "km/h"), ("pedal", "%"))
 
@@ -275,7 +423,7 @@ class _SignalSink:
         self.rows = 0
         self.largest_chunk_bytes = 0  # frames + signals of the largest chunk, in memory
         self.chunks = 1
-        self._run_rows: list[dict[str, np.ndarray]] = []
+        self._run_rows = _RunRows()
         self._ranges: dict[str, list[float]] = {}
 
     def add(self, signals) -> None:
@@ -307,15 +455,11 @@ class _SignalSink:
         spn = signals["spn"].to_numpy(dtype=np.int64, na_value=-1)
         value = signals["value"].to_numpy()
         keep = np.isin(spn, RUN_SPNS) & ~np.isnan(value)
-        address = signals["source_address"].to_numpy()[keep]
-        # 22 bytes a row: SPN and source address (-1 .. 255) in small integers
-        self._run_rows.append(
-            {
-                "time_s": signals["time_s"].to_numpy()[keep],
-                "spn": spn[keep].astype(np.int32),
-                "value": value[keep],
-                "source_address": address.astype(np.int16),
-            }
+        self._run_rows.add(
+            signals["time_s"].to_numpy()[keep],
+            spn[keep],
+            value[keep],
+            signals["source_address"].to_numpy()[keep],
         )
         for column in ("signal", "role", "unit"):
             if not isinstance(signals[column].dtype, pd.CategoricalDtype):
@@ -339,24 +483,78 @@ class _SignalSink:
             self.writer.write_table(table)
             del table, piece
 
-    def run_signals(self):
-        """The rows of :data:`RUN_SPNS` with a value, in time order (what ingest.runs reads)."""
+    def run_signals(self, runs: list | None = None):
+        """What ingest.runs reads of :data:`RUN_SPNS`, reduced (see there): a table ``time_s,
+        spn, value, source_address`` of the source address each SPN is read from.
+
+        ``runs`` (found on this table before): the pedal's samples around each of them are
+        re-read from the Parquet part (closed before), so that the pedal onsets are exact.
+        """
         import pandas as pd
 
-        dtypes = {"time_s": np.float64, "spn": np.int32, "value": np.float64}
-        columns = {}
-        for name in ("time_s", "spn", "value", "source_address"):
-            pieces = [piece.pop(name) for piece in self._run_rows]  # freed as they are joined
-            columns[name] = (
-                np.concatenate(pieces) if pieces else np.empty(0, dtype=dtypes.get(name, np.int16))
+        columns: dict[str, list[np.ndarray]] = {n: [] for n in ("time_s", "spn", "value")}
+        for spn in RUN_SPNS:
+            address = self._run_rows.source(spn)
+            if address is None:
+                continue
+            t, v = self._run_rows.series[(spn, address)].finish_once()
+            if spn == PEDAL_SPN and runs:
+                t, v = self._pedal_around(runs, address, t, v)
+            columns["time_s"].append(t)
+            columns["spn"].append(np.full(len(t), spn, dtype=np.int32))
+            columns["value"].append(v)
+            columns.setdefault("source_address", []).append(
+                np.full(len(t), address, dtype=np.int16)
             )
-            del pieces
-        self._run_rows = []
-        t = columns["time_s"]
-        if len(t) > 1 and np.any(np.diff(t) < 0):  # chunks that overlap in time
-            order = np.argsort(t, kind="stable")
-            columns = {name: values[order] for name, values in columns.items()}
-        return pd.DataFrame(columns)
+        if not columns["time_s"]:
+            return pd.DataFrame(
+                {
+                    "time_s": np.empty(0),
+                    "spn": np.empty(0, dtype=np.int32),
+                    "value": np.empty(0),
+                    "source_address": np.empty(0, dtype=np.int16),
+                }
+            )
+        table = {name: np.concatenate(pieces) for name, pieces in columns.items()}
+        del columns
+        return pd.DataFrame(table, copy=False)
+
+    def _pedal_around(self, runs, address: int, t: np.ndarray, v: np.ndarray):
+        """The pedal's changes ``t, v`` with every sample in the spans that runs.pedal_onset
+        searches for ``runs`` (onset_look_back_s before each run to its end), read from the
+        Parquet part: the same samples the whole log's rows give there."""
+        from .runs import RunCriteria
+
+        look_back = RunCriteria().onset_look_back_s + PEDAL_MARGIN_S
+        spans = sorted(
+            (
+                float(run.start_s) - look_back,
+                float(run.metadata.get("end_s", run.start_s)) + PEDAL_MARGIN_S,
+            )
+            for run in runs
+        )
+        merged: list[list[float]] = []
+        for lo, hi in spans:
+            if merged and lo <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], hi)
+            else:
+                merged.append([lo, hi])
+        if self.part is None:
+            return t, v
+        raw_t, raw_v = _samples_within(self.part, PEDAL_SPN, address, merged)
+        outside = np.ones(len(t), dtype=bool)
+        for lo, hi in merged:
+            outside &= (t < lo) | (t > hi)
+        t = np.concatenate([t[outside], raw_t])
+        v = np.concatenate([v[outside].astype(np.float64), raw_v])
+        order = np.argsort(t, kind="stable")  # the part's rows are in the log's order
+        return t[order], v[order]
+
+    def has(self, spn: int) -> bool:
+        return self._run_rows.source(spn) is not None
+
+    def run_row_warnings(self) -> list[str]:
+        return self._run_rows.warnings(self.file)
 
     def ranges(self) -> dict[str, list[float]]:
         return dict(self._ranges)
@@ -375,6 +573,45 @@ class _SignalSink:
             with contextlib.suppress(OSError):
                 self.part.unlink()
             self.part = None
+
+
+def _samples_within(part: Path, spn: int, address: int, spans: list) -> tuple:
+    """(times, values) of ``spn`` from ``address`` with a value, within the time ``spans``, from
+    a Parquet part, in its row order: one row group at a time, those outside every span (by their
+    time statistics) not read."""
+    import pyarrow.parquet as pq
+
+    times, values = [], []
+    source = pq.ParquetFile(str(part))
+    try:
+        column = source.schema_arrow.get_field_index("time_s")
+        for group in range(source.num_row_groups):
+            stats = source.metadata.row_group(group).column(column).statistics
+            if stats is not None and stats.has_min_max:
+                if not any(lo <= stats.max and stats.min <= hi for lo, hi in spans):
+                    continue
+            table = source.read_row_group(
+                group, columns=["time_s", "spn", "value", "source_address"], use_threads=False
+            )
+            t = table.column("time_s").to_numpy()
+            v = table.column("value").to_numpy()
+            keep = (
+                (table.column("spn").to_numpy(zero_copy_only=False) == spn)
+                & (table.column("source_address").to_numpy() == address)
+                & ~np.isnan(v)
+            )
+            del table
+            inside = np.zeros(len(t), dtype=bool)
+            for lo, hi in spans:
+                inside |= (t >= lo) & (t <= hi)
+            keep &= inside
+            times.append(t[keep])
+            values.append(v[keep])
+    finally:
+        source.close()
+    if not times:
+        return np.empty(0), np.empty(0)
+    return np.concatenate(times), np.concatenate(values)
 
 
 def ingest_batch(
@@ -428,7 +665,7 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
             del frames  # freed before the signals are converted and written
             sink.add(signals)
             del signals
-        warnings = list(chunks.warnings) + decoder.finish()
+        warnings = list(chunks.warnings) + decoder.finish() + sink.run_row_warnings()
         sink.largest_chunk_bytes += chunks.largest_chunk_bytes
         sink.chunks = chunks.chunks
         log = TestLog(source=str(entry.path), metadata=dict(chunks.metadata), warnings=warnings)
@@ -492,24 +729,29 @@ def _ingest_into(
                 while prefix in used_prefixes:
                     prefix += f"_{number}"
                 used_prefixes.add(prefix)
+                part = sink.close()  # the pedal around the runs is re-read from it
+                given = {
+                    "file": str(entry.path),
+                    "name_prefix": prefix,
+                    "gear": entry.gear,
+                    "load": entry.load or log.metadata.get("load"),
+                    "throttle": entry.throttle or log.metadata.get("throttle"),
+                    "gear_ratios": manifest.gear_ratios,
+                    "pedal": sampled_pedal(log.channels),  # when the bus has no pedal
+                }
                 run_signals = sink.run_signals()
-                runs = find_runs(
-                    run_signals,
-                    speeds,
-                    file=str(entry.path),
-                    name_prefix=prefix,
-                    gear=entry.gear,
-                    load=entry.load or log.metadata.get("load"),
-                    throttle=entry.throttle or log.metadata.get("throttle"),
-                    gear_ratios=manifest.gear_ratios,
-                    pedal=sampled_pedal(log.channels),  # when the bus has no pedal
-                )
+                runs = find_runs(run_signals, speeds, **given)
+                if runs and sink.has(PEDAL_SPN):
+                    # the same runs (they depend on the pedal's changes only), now with every
+                    # pedal sample around them: the onsets of the whole log's rows
+                    del run_signals
+                    run_signals = sink.run_signals(runs)
+                    runs = find_runs(run_signals, speeds, **given)
                 apply_overrides(runs, manifest.overrides)
                 _write_runs(out_dir, runs, manifest, log)
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
                 del run_signals
-                part = sink.close()
                 if part is not None:
                     parts.append(part)
                 summary["files"].append(
