@@ -1,0 +1,165 @@
+"""CAN ingest keeps a reduced form of what run detection reads (issue 15: memory bounded by the
+chunk): gear, clutch and shift states as their changes, the pedal as its changes plus its
+samples around the runs, one source address per SPN. The runs must not change.
+
+The truth is the second, whole-file method: ``read`` (every frame), ``j1939.decode`` of all of
+them, ``find_runs`` and ``gear_shifts`` on every decoded row, as the workbench ingested before
+the reduction. It is compared exactly: every column of ``runs.csv`` (boundaries, gear, load,
+throttle, pedal mean, the pedal onsets ``onset_s / ramp_s / onset_rpm``), the gear shifts, and
+the run channels.
+"""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import numpy as np
+import pandas as pd
+import pytest
+
+RATIOS = {6: 4.0, 7: 3.2}  # overall engine / gearbox-output ratios of the two gears
+
+
+def _profile(t: np.ndarray):
+    """Engine speed [rpm], pedal [%], gear, clutch pressed, shift in process, driveline engaged,
+    clutch slip [%] of a drive: a WOT run-up in 6th, a shift to 7th with the clutch pressed, a
+    partial-throttle run-up, a tip-in, and a WOT run-up in 7th from steady speed."""
+    rpm = np.full_like(t, 700.0)
+    pedal = np.zeros_like(t)
+    gear = np.where(t < 21.2, 6, 7)
+    shifting = (t >= 20.5) & (t < 22.0)
+    rise = (t >= 8.3) & (t < 20.0)
+    rpm[rise] = 700.0 + 1200.0 * (t[rise] - 8.3) / 11.7
+    fall = (t >= 20.0) & (t < 22.5)
+    rpm[fall] = 1900.0 - 500.0 * (t[fall] - 20.0) / 2.5
+    rpm[(t >= 22.5) & (t < 23.0)] = 1400.0
+    pot = (t >= 23.0) & (t < 31.0)
+    rpm[pot] = 1400.0 + 400.0 * (t[pot] - 23.0) / 8.0
+    settle = (t >= 31.0) & (t < 33.0)
+    rpm[settle] = 1800.0 - 800.0 * (t[settle] - 31.0) / 2.0
+    rpm[(t >= 33.0) & (t < 36.0)] = 1000.0
+    tip = (t >= 36.0) & (t < 40.0)
+    rpm[tip] = 1000.0 + 60.0 * np.sin(np.pi * (t[tip] - 36.0) / 4.0)
+    rpm[(t >= 40.0) & (t < 44.0)] = 1000.0
+    wot = (t >= 44.0) & (t < 58.0)
+    rpm[wot] = 1000.0 + 1000.0 * (t[wot] - 44.0) / 14.0
+    rpm[t >= 58.0] = 2000.0 - 600.0 * np.clip(t[t >= 58.0] - 58.0, 0, 2) / 2
+    rpm += 8.0 * np.sin(2 * np.pi * 3 * rpm / 60.0 * t)  # a 3rd-order ripple
+    pedal = np.interp(
+        t,
+        [0, 8.0, 8.4, 20.0, 20.2, 22.5, 23.1, 31.0, 31.2, 36.0, 36.2, 38.2, 38.4, 43.5, 44.2,
+         58.0, 58.2, 70.0],
+        [0, 0, 100, 100, 0, 0, 50, 50, 0, 0, 60, 60, 0, 0, 100, 100, 0, 0],
+    )  # fmt: skip
+    clutch = shifting.astype(int)
+    return rpm, pedal, gear, clutch, shifting.astype(int), 1 - clutch, np.where(shifting, 40.0, 0.0)
+
+
+def write_drive_log(path, seconds: float = 66.0):
+    """A candump ``-L`` log of the drive of :func:`_profile`: EEC1 (engine speed) and EEC2
+    (pedal) at 100 Hz from the engine (0x00), EEC1 also at 20 Hz from a second source (0x01,
+    with other values: run detection reads the source sending the most), ETC1 (engaged, shift in
+    process, output shaft speed, clutch slip) and CCVS1 (clutch switch) at 100 Hz, ETC2 (current
+    gear) at 10 Hz, the rest proprietary frames."""
+    n = int(seconds * 1000)
+    i = np.arange(n)
+    t = i * 1e-3
+    rpm, pedal, gear, clutch, shift, engaged, slip = _profile(t)
+    lines = []
+    for k in range(n):
+        slot = k % 10
+        time = 1_700_000_000.0 + t[k]
+        if slot == 0:
+            raw = round(rpm[k] / 0.125)
+            body = f"0CF00400#FF7D7D{raw & 0xFF:02X}{raw >> 8:02X}FFFFFF"
+        elif slot == 1:
+            body = f"0CF00300#FF{round(pedal[k] / 0.4):02X}FFFFFFFFFFFF"
+        elif slot == 2:
+            out = round(rpm[k] / RATIOS[int(gear[k])] / 0.125)
+            byte0 = int(engaged[k]) | 0b1100 | (int(shift[k]) << 4) | 0b11000000
+            slip_raw = round(slip[k] / 0.4)
+            body = f"0CF00203#{byte0:02X}{out & 0xFF:02X}{out >> 8:02X}{slip_raw:02X}FFFFFFFF"
+        elif slot == 3:
+            body = f"18FEF100#FF0032{0x0C | (int(clutch[k]) << 6):02X}FFFFFFFF"
+        elif slot == 4 and k % 100 == 4:
+            g = int(gear[k]) + 125
+            body = f"18F00503#{g:02X}FFFF{g:02X}FFFFFFFF"
+        elif slot == 5 and k % 50 == 5:
+            raw = round((rpm[k] + 50.0) / 0.125)  # another sender, fewer frames
+            body = f"0CF00401#FF7D7D{raw & 0xFF:02X}{raw >> 8:02X}FFFFFF"
+        else:
+            body = f"18FF{slot:02X}21#{(k * 2654435761) & 0xFFFFFFFFFFFFFFFF:016X}"
+        lines.append(f"({time:.6f}) can0 {body}\n")
+    path.write_text("".join(lines))
+    return path
+
+
+@pytest.mark.parametrize("chunk", [997, 20_000])
+def test_reduced_run_rows_give_the_whole_files_runs(tmp_path, chunk):
+    from torsion.ingest import j1939
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.readers import read
+    from torsion.ingest.runs import find_runs, gear_shifts, runs_table
+
+    log_path = write_drive_log(tmp_path / "drive.log")
+    log = read(log_path)
+    whole = j1939.decode(log.can_frames, source=str(log_path))
+    runs = find_runs(whole, {}, file=str(log_path), name_prefix="drive")
+    expected = runs_table(runs)
+    # the drive holds what the reduction must keep: run-ups with pedal onsets, a tip-in, a
+    # partial-throttle run, a gear change
+    assert {"run_up", "tip_in"} <= set(expected["kind"])
+    assert expected["onset_s"].notna().sum() >= 3
+    assert set(expected["throttle"]) == {"wot", "pot"}
+    assert set(expected["gear"]) == {6, 7}
+    shifts = gear_shifts(whole)
+    assert len(shifts) == 1
+
+    summary = ingest_batch(
+        manifest_from_files([log_path]), tmp_path / "out", progress=False, chunk_frames=chunk
+    )
+    entry = summary["files"][0]
+    assert entry["chunks"]["count"] >= len(log.can_frames) // chunk
+    got = pd.read_csv(tmp_path / "out" / "runs.csv")
+    want = pd.read_csv(pd.io.common.StringIO(expected.to_csv(index=False)))
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    assert entry["gear_shifts"] == shifts.to_dict(orient="records")
+    for run in runs:
+        saved = pd.read_csv(tmp_path / "out" / "runs" / f"{run.name}.csv")
+        assert saved.iloc[:, 1].to_numpy() == pytest.approx(run.speeds_rpm["engine_speed"])
+
+
+def test_a_state_held_from_its_changes_equals_every_sample():
+    """A state series reduced chunk by chunk (with chunks that overlap in time, as frames out of
+    order across a boundary make them) holds on any grid exactly what every sample holds, and
+    gives the same changes (runs._hold and runs.gear_shifts are the readers)."""
+    from torsion.ingest.pipeline import _Series
+    from torsion.ingest.runs import _hold, gear_shifts
+
+    rng = np.random.default_rng(7)
+    t = np.sort(rng.uniform(0.0, 100.0, 5000))
+    t[100:103] = t[100]  # equal times
+    gear = np.repeat(rng.integers(1, 13, 60), 5000 // 60 + 1)[:5000].astype(float)
+    series = _Series(523)
+    bounds = [0, 700, 1500, 2500, 4100, 5000]
+    for number, (a, b) in enumerate(pairwise(bounds)):
+        ta = t[a:b].copy()
+        if number == 2:
+            ta[0] = t[a - 3]  # a frame out of order: earlier than the previous chunk's last
+        series.add(ta, gear[a:b], (ta[0], number, 0))
+    kept_t, kept_v = series.finish_once()
+    assert len(kept_t) < len(t) / 20  # the changes only
+    truth_t = t.copy()
+    truth_t[1500] = t[1497]
+    order = np.argsort(truth_t, kind="stable")
+    truth_t, truth_v = truth_t[order], gear[order]
+    grid = np.arange(-1.0, 101.0, 0.02)
+    np.testing.assert_array_equal(_hold(grid, kept_t, kept_v), _hold(grid, truth_t, truth_v))
+
+    def table(times, values):
+        return pd.DataFrame({"time_s": times, "spn": 523, "value": values, "source_address": 3})
+
+    pd.testing.assert_frame_equal(
+        gear_shifts(table(kept_t, kept_v.astype(float))), gear_shifts(table(truth_t, truth_v))
+    )
