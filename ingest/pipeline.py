@@ -271,7 +271,6 @@ class _Series:
         self.last_value = np.nan  # of the final rows: where the next change is
         self.late = 0  # rows that sort before final rows (out of order by more than a chunk)
         self.late_at = np.nan
-        self.result: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, t: np.ndarray, v: np.ndarray, first: tuple) -> None:
         self.count += len(t)
@@ -301,13 +300,9 @@ class _Series:
             self.times.append(np.array(t, dtype=np.float64))
             self.values.append(_compact(np.asarray(v, dtype=np.float64)))
 
-    def finish_once(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times, values) of the whole series, reduced, in time order (kept: asked again)."""
-        if self.result is None:
-            self.result = self._finish()
-        return self.result
-
-    def _finish(self) -> tuple[np.ndarray, np.ndarray]:
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the whole series, reduced, in time order (asked once: the pieces
+        are released)."""
         tail_t, tail_v = self.tail_t, self.tail_v
         self.tail_t, self.tail_v = np.empty(0), np.empty(0)
         self._final(tail_t, tail_v)
@@ -483,41 +478,34 @@ class _SignalSink:
             self.writer.write_table(table)
             del table, piece
 
-    def run_signals(self, runs: list | None = None):
+    def run_signals(self):
         """What ingest.runs reads of :data:`RUN_SPNS`, reduced (see there): a table ``time_s,
-        spn, value, source_address`` of the source address each SPN is read from.
-
-        ``runs`` (found on this table before): the pedal's samples around each of them are
-        re-read from the Parquet part (closed before), so that the pedal onsets are exact.
-        """
-        import pandas as pd
-
-        columns: dict[str, list[np.ndarray]] = {n: [] for n in ("time_s", "spn", "value")}
+        spn, value, source_address`` of the source address each SPN is read from. Asked once."""
+        columns: dict[str, list[np.ndarray]] = {n: [] for n in RUN_COLUMNS}
         for spn in RUN_SPNS:
             address = self._run_rows.source(spn)
-            if address is None:
-                continue
-            t, v = self._run_rows.series[(spn, address)].finish_once()
-            if spn == PEDAL_SPN and runs:
-                t, v = self._pedal_around(runs, address, t, v)
-            columns["time_s"].append(t)
-            columns["spn"].append(np.full(len(t), spn, dtype=np.int32))
-            columns["value"].append(v)
-            columns.setdefault("source_address", []).append(
-                np.full(len(t), address, dtype=np.int16)
-            )
-        if not columns["time_s"]:
-            return pd.DataFrame(
-                {
-                    "time_s": np.empty(0),
-                    "spn": np.empty(0, dtype=np.int32),
-                    "value": np.empty(0),
-                    "source_address": np.empty(0, dtype=np.int16),
-                }
-            )
-        table = {name: np.concatenate(pieces) for name, pieces in columns.items()}
-        del columns
-        return pd.DataFrame(table, copy=False)
+            if address is not None:
+                _append_rows(columns, spn, address, *self._run_rows.series[(spn, address)].finish())
+        self._run_rows = _RunRows()
+        return _run_table(columns)
+
+    def with_pedal_around(self, table, runs: list):
+        """``table`` (:meth:`run_signals`) with every pedal sample in the spans that
+        runs.pedal_onset searches for ``runs`` (onset_look_back_s before each run to its end),
+        re-read from the Parquet part (closed before): there the whole log's rows."""
+        pedal = (table["spn"] == PEDAL_SPN).to_numpy()
+        if not pedal.any() or self.part is None:
+            return table
+        address = int(table["source_address"].to_numpy()[pedal][0])
+        t, v = self._pedal_around(
+            runs, address, table["time_s"].to_numpy()[pedal], table["value"].to_numpy()[pedal]
+        )
+        columns: dict[str, list[np.ndarray]] = {
+            name: [table[name].to_numpy()[~pedal]] for name in RUN_COLUMNS
+        }
+        del table
+        _append_rows(columns, PEDAL_SPN, address, t, v)
+        return _run_table(columns)
 
     def _pedal_around(self, runs, address: int, t: np.ndarray, v: np.ndarray):
         """The pedal's changes ``t, v`` with every sample in the spans that runs.pedal_onset
@@ -539,8 +527,6 @@ class _SignalSink:
                 merged[-1][1] = max(merged[-1][1], hi)
             else:
                 merged.append([lo, hi])
-        if self.part is None:
-            return t, v
         raw_t, raw_v = _samples_within(self.part, PEDAL_SPN, address, merged)
         outside = np.ones(len(t), dtype=bool)
         for lo, hi in merged:
@@ -549,9 +535,6 @@ class _SignalSink:
         v = np.concatenate([v[outside].astype(np.float64), raw_v])
         order = np.argsort(t, kind="stable")  # the part's rows are in the log's order
         return t[order], v[order]
-
-    def has(self, spn: int) -> bool:
-        return self._run_rows.source(spn) is not None
 
     def run_row_warnings(self) -> list[str]:
         return self._run_rows.warnings(self.file)
@@ -573,6 +556,34 @@ class _SignalSink:
             with contextlib.suppress(OSError):
                 self.part.unlink()
             self.part = None
+
+
+RUN_COLUMNS = ("time_s", "spn", "value", "source_address")
+
+
+def _append_rows(columns: dict, spn: int, address: int, t: np.ndarray, v: np.ndarray) -> None:
+    columns["time_s"].append(t)
+    columns["spn"].append(np.full(len(t), spn, dtype=np.int32))
+    columns["value"].append(v)
+    columns["source_address"].append(np.full(len(t), address, dtype=np.int16))
+
+
+def _run_table(columns: dict):
+    """The run-detection table from its column pieces (float32 values where all are exact)."""
+    import pandas as pd
+
+    dtypes = {
+        "time_s": np.float64,
+        "spn": np.int32,
+        "value": np.float32,
+        "source_address": np.int16,
+    }
+    table = {
+        name: np.concatenate(pieces) if pieces else np.empty(0, dtype=dtypes[name])
+        for name, pieces in columns.items()
+    }
+    columns.clear()
+    return pd.DataFrame(table, copy=False)
 
 
 def _samples_within(part: Path, spn: int, address: int, spans: list) -> tuple:
@@ -741,12 +752,13 @@ def _ingest_into(
                 }
                 run_signals = sink.run_signals()
                 runs = find_runs(run_signals, speeds, **given)
-                if runs and sink.has(PEDAL_SPN):
+                around = sink.with_pedal_around(run_signals, runs) if runs else run_signals
+                if around is not run_signals:
                     # the same runs (they depend on the pedal's changes only), now with every
                     # pedal sample around them: the onsets of the whole log's rows
-                    del run_signals
-                    run_signals = sink.run_signals(runs)
+                    run_signals = around
                     runs = find_runs(run_signals, speeds, **given)
+                del around
                 apply_overrides(runs, manifest.overrides)
                 _write_runs(out_dir, runs, manifest, log)
                 all_runs += runs

@@ -148,7 +148,7 @@ def test_a_state_held_from_its_changes_equals_every_sample():
         if number == 2:
             ta[0] = t[a - 3]  # a frame out of order: earlier than the previous chunk's last
         series.add(ta, gear[a:b], (ta[0], number, 0))
-    kept_t, kept_v = series.finish_once()
+    kept_t, kept_v = series.finish()
     assert len(kept_t) < len(t) / 20  # the changes only
     truth_t = t.copy()
     truth_t[1500] = t[1497]
