@@ -163,3 +163,33 @@ def test_a_state_held_from_its_changes_equals_every_sample():
     pd.testing.assert_frame_equal(
         gear_shifts(table(kept_t, kept_v.astype(float))), gear_shifts(table(truth_t, truth_v))
     )
+
+
+def test_rows_out_of_order_by_more_than_a_chunk():
+    """A sampled SPN keeps every sample: rows that arrive more than a chunk late still end in the
+    whole log's stable time order, exactly. A state reduced to its changes cannot take them back
+    exactly: a warning names the SPN and the first such time."""
+    from torsion.ingest.pipeline import _RunRows
+
+    t = np.arange(0.0, 30.0, 0.01)
+    speed = 1000.0 + 0.125 * np.round(np.arange(len(t)) % 97)
+    gear = np.where(t < 15.0, 6.0, 7.0)
+    arrival = [np.arange(0, 1000), np.arange(1000, 2000), np.arange(2000, len(t))]
+    late = 500  # a frame logged in the first chunk's span that arrives with the third chunk
+    arrival[0] = arrival[0][arrival[0] != late]
+    arrival[2] = np.concatenate(([late], arrival[2]))
+    rows = _RunRows()
+    for rows_in in arrival:
+        # a chunk is sorted by time; the late row sorts first in its chunk
+        order = np.argsort(t[rows_in], kind="stable")
+        rows_in = rows_in[order]
+        both = np.concatenate([rows_in, rows_in])
+        spn = np.repeat([190, 523], len(rows_in))
+        value = np.concatenate([speed[rows_in], gear[rows_in]])
+        rows.add(t[both], spn, value, np.zeros(len(both), dtype=np.int64))
+    kept_t, kept_v = rows.series[(190, 0)].finish()
+    np.testing.assert_array_equal(kept_t, t)  # every sample, in the log's time order
+    np.testing.assert_array_equal(kept_v, speed)
+    assert kept_v.dtype == np.float32  # 0.125 rpm steps: float32 holds them exactly
+    (warning,) = rows.warnings("drive.log")
+    assert "SPNs 523" in warning and "t = 5.000000 s" in warning
