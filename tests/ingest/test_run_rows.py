@@ -193,3 +193,31 @@ def test_rows_out_of_order_by_more_than_a_chunk():
     assert kept_v.dtype == np.float32  # 0.125 rpm steps: float32 holds them exactly
     (warning,) = rows.warnings("drive.log")
     assert "SPNs 523" in warning and "t = 5.000000 s" in warning
+
+
+def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
+    """Of the drive's run-detection rows (every decoded row of the SPNs runs.py reads) the
+    reduced table keeps the speeds' samples from their main sender, and of each state only its
+    changes: the recipe changes gear once, and the clutch, shift, engagement and slip twice each
+    (one press)."""
+    from torsion.ingest import j1939
+    from torsion.ingest.pipeline import RUN_SPNS, _signals_schema, _SignalSink
+    from torsion.ingest.readers import read
+
+    log_path = write_drive_log(tmp_path / "drive.log")
+    whole = j1939.decode(read(log_path).can_frames, source=str(log_path))
+    sink = _SignalSink(tmp_path, str(log_path), _signals_schema())
+    for first in range(0, len(whole), 5000):
+        sink.add(whole.iloc[first : first + 5000].reset_index(drop=True))
+    sink.close()
+    table = sink.run_signals()
+    sink.discard()
+    counts = table["spn"].value_counts()
+    seconds = 66.0
+    assert counts[190] == pytest.approx(100 * seconds, abs=2)  # 0x00 only, not 0x01's 20 Hz
+    assert counts[191] == pytest.approx(100 * seconds, abs=2)
+    assert counts[523] == 1 + 1 + 1  # the first value, the change, the last sample
+    for spn in (574, 598, 560, 522):
+        assert counts[spn] == 3 + 1, spn  # first, press, release, last
+    every = whole[whole["spn"].isin(RUN_SPNS) & whole["value"].notna()]
+    assert len(table) < 0.4 * len(every)
