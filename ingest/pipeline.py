@@ -223,24 +223,20 @@ def _resampled(channel, rate: float) -> _Resampled:
 
 
 # How run detection (ingest.runs) reads each SPN decides what of it is kept, so that what stays in
-# memory grows far slower than the log (issue 15) and detection reads exactly what it would read
+# memory grows slower than the log (issue 15) while detection reads exactly what it would read
 # from every decoded row:
 # - STATE_SPNS are only held on the detection grid (runs._hold: the last value at or before each
 #   grid time) and, the gear, read for its changes (runs.gear_shifts: the first frame reporting a
-#   new gear). The first sample of each stretch of equal values gives both exactly.
-# - The pedal (PEDAL_SPN) is held on the grid too, and its own samples are read around each run
-#   (runs.pedal_onset: from onset_look_back_s before the run to its end). Its value changes are
-#   kept; after a first detection, its samples around the runs are re-read from the file's
-#   Parquet part for the second, final one (the runs are the same: they depend on the held pedal).
-# - SAMPLED_SPNS are read sample by sample (cell means, engine-cycle means, the run channels, the
-#   weight's mean): every sample is kept, its value as float32 where that is exact.
-# Each SPN is kept from the one source address runs._spn_series would choose: the one sending the
-# most values (the first to send, of equal counts).
+#   new gear). The first sample of each stretch of equal values (and the last sample) give both
+#   exactly.
+# - SAMPLED_SPNS are read sample by sample (the speeds' cell and engine-cycle means and run
+#   channels, the pedal's percentiles and 10 %/90 % crossings in runs.pedal_onset, the weight's
+#   mean): every sample is kept, its value as float32 where that is exact.
+# Each SPN is kept from the one source address runs._spn_series reads it from (the one sending
+# the most values; the first to send, of equal counts); the others' rows are dropped.
 STATE_SPNS = (523, 574, 598, 522, 560)
-PEDAL_SPN = 91
-SAMPLED_SPNS = (190, 191, 1760)
-RUN_SPNS = (*SAMPLED_SPNS, PEDAL_SPN, *STATE_SPNS)
-PEDAL_MARGIN_S = 1.0  # re-read this much more of the pedal on either side of a run's search span
+SAMPLED_SPNS = (190, 91, 191, 1760)
+RUN_SPNS = (*SAMPLED_SPNS, *STATE_SPNS)
 
 
 def _compact(values: np.ndarray) -> np.ndarray:
@@ -260,7 +256,7 @@ class _Series:
 
     def __init__(self, spn: int) -> None:
         self.spn = spn
-        self.changes_only = spn in STATE_SPNS or spn == PEDAL_SPN
+        self.changes_only = spn in STATE_SPNS
         self.count = 0  # values received (what runs._spn_series counts)
         self.first: tuple = (np.inf,)  # (time, chunk, row) of the first value: breaks equal counts
         self.times: list[np.ndarray] = []
@@ -365,7 +361,7 @@ class _RunRows:
             f"{source}: {sum(s.late for s in late)} values of SPNs "
             f"{', '.join(str(n) for n in sorted({s.spn for s in late}))} came more than a chunk "
             f"out of time order (first at t = {first:.6f} s): run detection reads those states "
-            "(gear, clutch, shift, pedal) around them from their changes only"
+            "(gear, clutch, shift) around them from their changes only"
         ]
 
 
@@ -489,53 +485,6 @@ class _SignalSink:
         self._run_rows = _RunRows()
         return _run_table(columns)
 
-    def with_pedal_around(self, table, runs: list):
-        """``table`` (:meth:`run_signals`) with every pedal sample in the spans that
-        runs.pedal_onset searches for ``runs`` (onset_look_back_s before each run to its end),
-        re-read from the Parquet part (closed before): there the whole log's rows."""
-        pedal = (table["spn"] == PEDAL_SPN).to_numpy()
-        if not pedal.any() or self.part is None:
-            return table
-        address = int(table["source_address"].to_numpy()[pedal][0])
-        t, v = self._pedal_around(
-            runs, address, table["time_s"].to_numpy()[pedal], table["value"].to_numpy()[pedal]
-        )
-        columns: dict[str, list[np.ndarray]] = {
-            name: [table[name].to_numpy()[~pedal]] for name in RUN_COLUMNS
-        }
-        del table
-        _append_rows(columns, PEDAL_SPN, address, t, v)
-        return _run_table(columns)
-
-    def _pedal_around(self, runs, address: int, t: np.ndarray, v: np.ndarray):
-        """The pedal's changes ``t, v`` with every sample in the spans that runs.pedal_onset
-        searches for ``runs`` (onset_look_back_s before each run to its end), read from the
-        Parquet part: the same samples the whole log's rows give there."""
-        from .runs import RunCriteria
-
-        look_back = RunCriteria().onset_look_back_s + PEDAL_MARGIN_S
-        spans = sorted(
-            (
-                float(run.start_s) - look_back,
-                float(run.metadata.get("end_s", run.start_s)) + PEDAL_MARGIN_S,
-            )
-            for run in runs
-        )
-        merged: list[list[float]] = []
-        for lo, hi in spans:
-            if merged and lo <= merged[-1][1]:
-                merged[-1][1] = max(merged[-1][1], hi)
-            else:
-                merged.append([lo, hi])
-        raw_t, raw_v = _samples_within(self.part, PEDAL_SPN, address, merged)
-        outside = np.ones(len(t), dtype=bool)
-        for lo, hi in merged:
-            outside &= (t < lo) | (t > hi)
-        t = np.concatenate([t[outside], raw_t])
-        v = np.concatenate([v[outside].astype(np.float64), raw_v])
-        order = np.argsort(t, kind="stable")  # the part's rows are in the log's order
-        return t[order], v[order]
-
     def run_row_warnings(self) -> list[str]:
         return self._run_rows.warnings(self.file)
 
@@ -584,45 +533,6 @@ def _run_table(columns: dict):
     }
     columns.clear()
     return pd.DataFrame(table, copy=False)
-
-
-def _samples_within(part: Path, spn: int, address: int, spans: list) -> tuple:
-    """(times, values) of ``spn`` from ``address`` with a value, within the time ``spans``, from
-    a Parquet part, in its row order: one row group at a time, those outside every span (by their
-    time statistics) not read."""
-    import pyarrow.parquet as pq
-
-    times, values = [], []
-    source = pq.ParquetFile(str(part))
-    try:
-        column = source.schema_arrow.get_field_index("time_s")
-        for group in range(source.num_row_groups):
-            stats = source.metadata.row_group(group).column(column).statistics
-            if stats is not None and stats.has_min_max:
-                if not any(lo <= stats.max and stats.min <= hi for lo, hi in spans):
-                    continue
-            table = source.read_row_group(
-                group, columns=["time_s", "spn", "value", "source_address"], use_threads=False
-            )
-            t = table.column("time_s").to_numpy()
-            v = table.column("value").to_numpy()
-            keep = (
-                (table.column("spn").to_numpy(zero_copy_only=False) == spn)
-                & (table.column("source_address").to_numpy() == address)
-                & ~np.isnan(v)
-            )
-            del table
-            inside = np.zeros(len(t), dtype=bool)
-            for lo, hi in spans:
-                inside |= (t >= lo) & (t <= hi)
-            keep &= inside
-            times.append(t[keep])
-            values.append(v[keep])
-    finally:
-        source.close()
-    if not times:
-        return np.empty(0), np.empty(0)
-    return np.concatenate(times), np.concatenate(values)
 
 
 def ingest_batch(
@@ -740,30 +650,24 @@ def _ingest_into(
                 while prefix in used_prefixes:
                     prefix += f"_{number}"
                 used_prefixes.add(prefix)
-                part = sink.close()  # the pedal around the runs is re-read from it
-                given = {
-                    "file": str(entry.path),
-                    "name_prefix": prefix,
-                    "gear": entry.gear,
-                    "load": entry.load or log.metadata.get("load"),
-                    "throttle": entry.throttle or log.metadata.get("throttle"),
-                    "gear_ratios": manifest.gear_ratios,
-                    "pedal": sampled_pedal(log.channels),  # when the bus has no pedal
-                }
                 run_signals = sink.run_signals()
-                runs = find_runs(run_signals, speeds, **given)
-                around = sink.with_pedal_around(run_signals, runs) if runs else run_signals
-                if around is not run_signals:
-                    # the same runs (they depend on the pedal's changes only), now with every
-                    # pedal sample around them: the onsets of the whole log's rows
-                    run_signals = around
-                    runs = find_runs(run_signals, speeds, **given)
-                del around
+                runs = find_runs(
+                    run_signals,
+                    speeds,
+                    file=str(entry.path),
+                    name_prefix=prefix,
+                    gear=entry.gear,
+                    load=entry.load or log.metadata.get("load"),
+                    throttle=entry.throttle or log.metadata.get("throttle"),
+                    gear_ratios=manifest.gear_ratios,
+                    pedal=sampled_pedal(log.channels),  # when the bus has no pedal
+                )
                 apply_overrides(runs, manifest.overrides)
                 _write_runs(out_dir, runs, manifest, log)
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
                 del run_signals
+                part = sink.close()
                 if part is not None:
                     parts.append(part)
                 summary["files"].append(

@@ -1,6 +1,6 @@
 """CAN ingest keeps a reduced form of what run detection reads (issue 15: memory bounded by the
-chunk): gear, clutch and shift states as their changes, the pedal as its changes plus its
-samples around the runs, one source address per SPN. The runs must not change.
+chunk): gear, clutch and shift states as their changes, the speeds and the pedal sample by
+sample (float32 where exact), one source address per SPN. The runs must not change.
 
 The truth is the second, whole-file method: ``read`` (every frame), ``j1939.decode`` of all of
 them, ``find_runs`` and ``gear_shifts`` on every decoded row, as the workbench ingested before
@@ -216,8 +216,11 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
     seconds = 66.0
     assert counts[190] == pytest.approx(100 * seconds, abs=2)  # 0x00 only, not 0x01's 20 Hz
     assert counts[191] == pytest.approx(100 * seconds, abs=2)
+    assert counts[91] == pytest.approx(100 * seconds, abs=2)
     assert counts[523] == 1 + 1 + 1  # the first value, the change, the last sample
     for spn in (574, 598, 560, 522):
         assert counts[spn] == 3 + 1, spn  # first, press, release, last
     every = whole[whole["spn"].isin(RUN_SPNS) & whole["value"].notna()]
-    assert len(table) < 0.4 * len(every)
+    # every row: 190, 91, 191 and four states at 100 Hz, 190 again at 20 Hz, the gear at 10 Hz
+    assert len(every) == pytest.approx((7 * 100 + 20 + 10) * seconds, rel=0.01)
+    assert len(table) == pytest.approx(3 * 100 * seconds, abs=30)
