@@ -756,16 +756,23 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
 
 
 def _join_parts(path: str, parts: list[Path], schema) -> None:
-    """``signals.parquet`` from the files' part files, one row group at a time."""
+    """``signals.parquet`` from the files' part files: one part becomes it by a rename; several
+    are copied a batch of :data:`SLICE_ROWS` rows at a time (Arrow holds one batch, not a row
+    group of a whole chunk)."""
+    import os
+
     import pyarrow.parquet as pq
 
+    if len(parts) == 1:
+        os.replace(parts[0], path)  # the same folder: one rename, no copy
+        return
     with pq.ParquetWriter(path, schema) as writer:
         if not parts:
             writer.write_table(schema.empty_table())
         for part in parts:
             source = pq.ParquetFile(str(part))
-            for group in range(source.num_row_groups):
-                writer.write_table(source.read_row_group(group))
+            for batch in source.iter_batches(batch_size=SLICE_ROWS, use_threads=False):
+                writer.write_batch(batch)
             source.close()
 
 
