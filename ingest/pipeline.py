@@ -296,28 +296,42 @@ class _Series:
             self.times.append(np.array(t, dtype=np.float64))
             self.values.append(_compact(np.asarray(v, dtype=np.float64)))
 
-    def finish(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times, values) of the whole series, reduced, in time order (asked once: the pieces
-        are released)."""
+    def close(self) -> None:
+        """No more rows: the tail made final (with a state's last sample: where it ends)."""
         tail_t, tail_v = self.tail_t, self.tail_v
         self.tail_t, self.tail_v = np.empty(0), np.empty(0)
         self._final(tail_t, tail_v)
         if self.changes_only and len(tail_t) and self.times and self.times[-1][-1] != tail_t[-1]:
-            self.times.append(tail_t[-1:].astype(np.float64))  # the last sample: the end
+            self.times.append(tail_t[-1:].astype(np.float64))
             self.values.append(_compact(tail_v[-1:].astype(np.float64)))
-        t = np.concatenate(self.times) if self.times else np.empty(0)
-        v = _values_joined(self.values)
+
+    @property
+    def size(self) -> int:
+        return sum(len(piece) for piece in self.times)
+
+    @property
+    def exact_in_float32(self) -> bool:
+        return all(piece.dtype == np.float32 for piece in self.values)
+
+    def fill(self, times: np.ndarray, values: np.ndarray) -> None:
+        """Write the closed series into ``times``, ``values`` (of :attr:`size`), in time order;
+        its pieces are released."""
+        if self.times:
+            np.concatenate(self.times, out=times)
+            np.concatenate(self.values, out=values)
         self.times, self.values = [], []
         if self.late:  # pieces out of time order: sorted as the whole file's rows would be
-            order = np.argsort(t, kind="stable")
-            t, v = t[order], v[order]
-        return t, v
+            order = np.argsort(times, kind="stable")
+            times[:] = times[order]
+            values[:] = values[order]
 
-
-def _values_joined(pieces: list[np.ndarray]) -> np.ndarray:
-    if not pieces:
-        return np.empty(0, dtype=np.float32)
-    return np.concatenate(pieces)  # float32 unless a piece needs float64
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the whole series, reduced, in time order (once)."""
+        self.close()
+        times = np.empty(self.size)
+        values = np.empty(self.size, dtype=np.float32 if self.exact_in_float32 else np.float64)
+        self.fill(times, values)
+        return times, values
 
 
 class _RunRows:
@@ -476,14 +490,34 @@ class _SignalSink:
 
     def run_signals(self):
         """What ingest.runs reads of :data:`RUN_SPNS`, reduced (see there): a table ``time_s,
-        spn, value, source_address`` of the source address each SPN is read from. Asked once."""
-        columns: dict[str, list[np.ndarray]] = {n: [] for n in RUN_COLUMNS}
+        spn, value, source_address`` of the source address each SPN is read from. Asked once:
+        each series is written into the table's columns and released (one copy in memory)."""
+        import pandas as pd
+
+        chosen = []
         for spn in RUN_SPNS:
             address = self._run_rows.source(spn)
             if address is not None:
-                _append_rows(columns, spn, address, *self._run_rows.series[(spn, address)].finish())
-        self._run_rows = _RunRows()
-        return _run_table(columns)
+                chosen.append((spn, address, self._run_rows.series[(spn, address)]))
+        self._run_rows = _RunRows()  # the other sources' rows go
+        for _, _, series in chosen:
+            series.close()
+        n = sum(series.size for _, _, series in chosen)
+        narrow = all(series.exact_in_float32 for _, _, series in chosen)
+        table = {
+            "time_s": np.empty(n),
+            "spn": np.empty(n, dtype=np.int32),
+            "value": np.empty(n, dtype=np.float32 if narrow else np.float64),
+            "source_address": np.empty(n, dtype=np.int16),
+        }
+        first = 0
+        for spn, address, series in chosen:
+            last = first + series.size
+            series.fill(table["time_s"][first:last], table["value"][first:last])
+            table["spn"][first:last] = spn
+            table["source_address"][first:last] = address
+            first = last
+        return pd.DataFrame(table, copy=False)
 
     def run_row_warnings(self) -> list[str]:
         return self._run_rows.warnings(self.file)
@@ -505,34 +539,6 @@ class _SignalSink:
             with contextlib.suppress(OSError):
                 self.part.unlink()
             self.part = None
-
-
-RUN_COLUMNS = ("time_s", "spn", "value", "source_address")
-
-
-def _append_rows(columns: dict, spn: int, address: int, t: np.ndarray, v: np.ndarray) -> None:
-    columns["time_s"].append(t)
-    columns["spn"].append(np.full(len(t), spn, dtype=np.int32))
-    columns["value"].append(v)
-    columns["source_address"].append(np.full(len(t), address, dtype=np.int16))
-
-
-def _run_table(columns: dict):
-    """The run-detection table from its column pieces (float32 values where all are exact)."""
-    import pandas as pd
-
-    dtypes = {
-        "time_s": np.float64,
-        "spn": np.int32,
-        "value": np.float32,
-        "source_address": np.int16,
-    }
-    table = {
-        name: np.concatenate(pieces) if pieces else np.empty(0, dtype=dtypes[name])
-        for name, pieces in columns.items()
-    }
-    columns.clear()
-    return pd.DataFrame(table, copy=False)
 
 
 def ingest_batch(
