@@ -222,10 +222,163 @@ def _resampled(channel, rate: float) -> _Resampled:
     return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
 
 
-# SPNs that run detection reads (ingest.runs: engine speed 190, pedal 91, gear 523, shift in
-# process 574, clutch switch 598, clutch slip 522, driveline engaged 560, output shaft speed 191,
-# combination weight 1760); only these rows of a log's signals stay in memory.
-RUN_SPNS = (190, 91, 523, 574, 598, 522, 560, 191, 1760)
+# How run detection (ingest.runs) reads each SPN decides what of it is kept, so that what stays in
+# memory grows slower than the log (issue 15) while detection reads exactly what it would read
+# from every decoded row:
+# - STATE_SPNS are only held on the detection grid (runs._hold: the last value at or before each
+#   grid time) and, the gear, read for its changes (runs.gear_shifts: the first frame reporting a
+#   new gear). The first sample of each stretch of equal values (and the last sample) give both
+#   exactly.
+# - SAMPLED_SPNS are read sample by sample (the speeds' cell and engine-cycle means and run
+#   channels, the pedal's percentiles and 10 %/90 % crossings in runs.pedal_onset, the weight's
+#   mean): every sample is kept, its value as float32 where that is exact.
+# Each SPN is kept from the one source address runs._spn_series reads it from (the one sending
+# the most values; the first to send, of equal counts); the others' rows are dropped.
+STATE_SPNS = (523, 574, 598, 522, 560)
+SAMPLED_SPNS = (190, 91, 191, 1760)
+RUN_SPNS = (*SAMPLED_SPNS, *STATE_SPNS)
+
+
+def _compact(values: np.ndarray) -> np.ndarray:
+    """``values`` as float32 where that holds every one exactly (J1939 scales such as 0.125
+    rpm/bit), else as they are."""
+    narrow = values.astype(np.float32)
+    return narrow if np.array_equal(narrow, values) else values
+
+
+class _Series:
+    """One SPN from one source address, reduced as it arrives (see :data:`STATE_SPNS`).
+
+    Chunks come time-sorted but may overlap in time where frames are out of order across a chunk
+    boundary, so the rows from the newest chunk's first time on stay raw (``tail``): a later chunk
+    can still sort among them. Rows before it are final: reduced and kept as pieces.
+    """
+
+    def __init__(self, spn: int) -> None:
+        self.spn = spn
+        self.changes_only = spn in STATE_SPNS
+        self.count = 0  # values received (what runs._spn_series counts)
+        self.first: tuple = (np.inf,)  # (time, chunk, row) of the first value: breaks equal counts
+        self.times: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+        self.tail_t = np.empty(0)
+        self.tail_v = np.empty(0)
+        self.final_until = -np.inf  # the latest time among the final rows
+        self.last_value = np.nan  # of the final rows: where the next change is
+        self.late = 0  # rows that sort before final rows (out of order by more than a chunk)
+        self.late_at = np.nan
+
+    def add(self, t: np.ndarray, v: np.ndarray, first: tuple) -> None:
+        self.count += len(t)
+        self.first = min(self.first, first)
+        if t[0] < self.final_until:
+            self.late += int(np.count_nonzero(t < self.final_until))
+            self.late_at = float(t[0]) if np.isnan(self.late_at) else self.late_at
+        newest = float(t[0])
+        if len(self.tail_t):
+            t, v = np.concatenate([self.tail_t, t]), np.concatenate([self.tail_v, v])
+            if np.any(np.diff(t) < 0):
+                order = np.argsort(t, kind="stable")
+                t, v = t[order], v[order]
+        split = int(np.searchsorted(t, newest, side="left"))
+        self._final(t[:split], v[:split])
+        self.tail_t, self.tail_v = t[split:], v[split:]
+
+    def _final(self, t: np.ndarray, v: np.ndarray) -> None:
+        if not len(t):
+            return
+        self.final_until = max(self.final_until, float(t[-1]))
+        if self.changes_only:
+            keep = v != np.concatenate(([self.last_value], v[:-1]))
+            self.last_value = float(v[-1])
+            t, v = t[keep], v[keep]
+        if len(t):
+            self.times.append(np.array(t, dtype=np.float64))
+            self.values.append(_compact(np.asarray(v, dtype=np.float64)))
+
+    def close(self) -> None:
+        """No more rows: the tail made final (with a state's last sample: where it ends)."""
+        tail_t, tail_v = self.tail_t, self.tail_v
+        self.tail_t, self.tail_v = np.empty(0), np.empty(0)
+        self._final(tail_t, tail_v)
+        if self.changes_only and len(tail_t) and self.times and self.times[-1][-1] != tail_t[-1]:
+            self.times.append(tail_t[-1:].astype(np.float64))
+            self.values.append(_compact(tail_v[-1:].astype(np.float64)))
+
+    @property
+    def size(self) -> int:
+        return sum(len(piece) for piece in self.times)
+
+    @property
+    def exact_in_float32(self) -> bool:
+        return all(piece.dtype == np.float32 for piece in self.values)
+
+    def fill(self, times: np.ndarray, values: np.ndarray) -> None:
+        """Write the closed series into ``times``, ``values`` (of :attr:`size`), in time order;
+        its pieces are released."""
+        if self.times:
+            np.concatenate(self.times, out=times)
+            np.concatenate(self.values, out=values)
+        self.times, self.values = [], []
+        if self.late:  # pieces out of time order: sorted as the whole file's rows would be
+            order = np.argsort(times, kind="stable")
+            times[:] = times[order]
+            values[:] = values[order]
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the whole series, reduced, in time order (once)."""
+        self.close()
+        times = np.empty(self.size)
+        values = np.empty(self.size, dtype=np.float32 if self.exact_in_float32 else np.float64)
+        self.fill(times, values)
+        return times, values
+
+
+class _RunRows:
+    """What run detection reads of one file (:data:`RUN_SPNS`), kept as it arrives: one
+    :class:`_Series` per SPN and source address."""
+
+    def __init__(self) -> None:
+        self.series: dict[tuple[int, int], _Series] = {}
+        self.chunks = 0
+
+    def add(self, time_s: np.ndarray, spn: np.ndarray, value: np.ndarray, address: np.ndarray):
+        self.chunks += 1
+        if not len(time_s):
+            return
+        # one pass over the chunk's rows: grouped by (SPN, source), each group in time order
+        key = spn.astype(np.int64) * 4096 + (address.astype(np.int64) + 1)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        bounds = np.flatnonzero(np.diff(key)) + 1
+        for start, end in zip(np.r_[0, bounds], np.r_[bounds, len(key)], strict=True):
+            rows = order[start:end]
+            spn_, address_ = divmod(int(key[start]), 4096)
+            series = self.series.get((spn_, address_ - 1))
+            if series is None:
+                series = self.series[(spn_, address_ - 1)] = _Series(spn_)
+            series.add(
+                time_s[rows], value[rows], (float(time_s[rows[0]]), self.chunks, int(rows[0]))
+            )
+
+    def source(self, spn: int) -> int | None:
+        """The source address runs._spn_series reads ``spn`` from: most values, then first."""
+        found = [(-s.count, s.first, a) for (n, a), s in self.series.items() if n == spn]
+        return min(found)[2] if found else None
+
+    def warnings(self, source: str) -> list[str]:
+        late = [s for s in self.series.values() if s.late and s.changes_only]
+        if not late:
+            return []
+        first = min(s.late_at for s in late)
+        return [
+            f"{source}: {sum(s.late for s in late)} values of SPNs "
+            f"{', '.join(str(n) for n in sorted({s.spn for s in late}))} came more than a chunk "
+            f"out of time order (first at t = {first:.6f} s): run detection reads those states "
+            "(gear, clutch, shift) around them from their changes only"
+        ]
+
+
 SLICE_ROWS = 65_536  # smallest Parquet row group written
 RANGE_ROLES = (("engine_speed", "rpm"), ("vehicle_speed", "km/h"), ("pedal", "%"))
 
@@ -275,7 +428,7 @@ class _SignalSink:
         self.rows = 0
         self.largest_chunk_bytes = 0  # frames + signals of the largest chunk, in memory
         self.chunks = 1
-        self._run_rows: list[dict[str, np.ndarray]] = []
+        self._run_rows = _RunRows()
         self._ranges: dict[str, list[float]] = {}
 
     def add(self, signals) -> None:
@@ -307,15 +460,11 @@ class _SignalSink:
         spn = signals["spn"].to_numpy(dtype=np.int64, na_value=-1)
         value = signals["value"].to_numpy()
         keep = np.isin(spn, RUN_SPNS) & ~np.isnan(value)
-        address = signals["source_address"].to_numpy()[keep]
-        # 22 bytes a row: SPN and source address (-1 .. 255) in small integers
-        self._run_rows.append(
-            {
-                "time_s": signals["time_s"].to_numpy()[keep],
-                "spn": spn[keep].astype(np.int32),
-                "value": value[keep],
-                "source_address": address.astype(np.int16),
-            }
+        self._run_rows.add(
+            signals["time_s"].to_numpy()[keep],
+            spn[keep],
+            value[keep],
+            signals["source_address"].to_numpy()[keep],
         )
         for column in ("signal", "role", "unit"):
             if not isinstance(signals[column].dtype, pd.CategoricalDtype):
@@ -340,23 +489,38 @@ class _SignalSink:
             del table, piece
 
     def run_signals(self):
-        """The rows of :data:`RUN_SPNS` with a value, in time order (what ingest.runs reads)."""
+        """What ingest.runs reads of :data:`RUN_SPNS`, reduced (see there): a table ``time_s,
+        spn, value, source_address`` of the source address each SPN is read from. Asked once:
+        each series is written into the table's columns and released (one copy in memory)."""
         import pandas as pd
 
-        dtypes = {"time_s": np.float64, "spn": np.int32, "value": np.float64}
-        columns = {}
-        for name in ("time_s", "spn", "value", "source_address"):
-            pieces = [piece.pop(name) for piece in self._run_rows]  # freed as they are joined
-            columns[name] = (
-                np.concatenate(pieces) if pieces else np.empty(0, dtype=dtypes.get(name, np.int16))
-            )
-            del pieces
-        self._run_rows = []
-        t = columns["time_s"]
-        if len(t) > 1 and np.any(np.diff(t) < 0):  # chunks that overlap in time
-            order = np.argsort(t, kind="stable")
-            columns = {name: values[order] for name, values in columns.items()}
-        return pd.DataFrame(columns)
+        chosen = []
+        for spn in RUN_SPNS:
+            address = self._run_rows.source(spn)
+            if address is not None:
+                chosen.append((spn, address, self._run_rows.series[(spn, address)]))
+        self._run_rows = _RunRows()  # the other sources' rows go
+        for _, _, series in chosen:
+            series.close()
+        n = sum(series.size for _, _, series in chosen)
+        narrow = all(series.exact_in_float32 for _, _, series in chosen)
+        table = {
+            "time_s": np.empty(n),
+            "spn": np.empty(n, dtype=np.int32),
+            "value": np.empty(n, dtype=np.float32 if narrow else np.float64),
+            "source_address": np.empty(n, dtype=np.int16),
+        }
+        first = 0
+        for spn, address, series in chosen:
+            last = first + series.size
+            series.fill(table["time_s"][first:last], table["value"][first:last])
+            table["spn"][first:last] = spn
+            table["source_address"][first:last] = address
+            first = last
+        return pd.DataFrame(table, copy=False)
+
+    def run_row_warnings(self) -> list[str]:
+        return self._run_rows.warnings(self.file)
 
     def ranges(self) -> dict[str, list[float]]:
         return dict(self._ranges)
@@ -428,7 +592,7 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
             del frames  # freed before the signals are converted and written
             sink.add(signals)
             del signals
-        warnings = list(chunks.warnings) + decoder.finish()
+        warnings = list(chunks.warnings) + decoder.finish() + sink.run_row_warnings()
         sink.largest_chunk_bytes += chunks.largest_chunk_bytes
         sink.chunks = chunks.chunks
         log = TestLog(source=str(entry.path), metadata=dict(chunks.metadata), warnings=warnings)
@@ -608,16 +772,23 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
 
 
 def _join_parts(path: str, parts: list[Path], schema) -> None:
-    """``signals.parquet`` from the files' part files, one row group at a time."""
+    """``signals.parquet`` from the files' part files: one part becomes it by a rename; several
+    are copied a batch of :data:`SLICE_ROWS` rows at a time (Arrow holds one batch, not a row
+    group of a whole chunk)."""
+    import os
+
     import pyarrow.parquet as pq
 
+    if len(parts) == 1:
+        os.replace(parts[0], path)  # the same folder: one rename, no copy
+        return
     with pq.ParquetWriter(path, schema) as writer:
         if not parts:
             writer.write_table(schema.empty_table())
         for part in parts:
             source = pq.ParquetFile(str(part))
-            for group in range(source.num_row_groups):
-                writer.write_table(source.read_row_group(group))
+            for batch in source.iter_batches(batch_size=SLICE_ROWS, use_threads=False):
+                writer.write_batch(batch)
             source.close()
 
 
