@@ -97,15 +97,24 @@ class RunCriteria:
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
-    """Times and values of one SPN from the source address sending the most valid values."""
+    """Times and values of one SPN from the source address sending the most valid values (on
+    a tie the first to send). Selected with masks on the columns: no copies of the table."""
     if signals is None or len(signals) == 0:
         return np.empty(0), np.empty(0)
-    rows = signals[signals["spn"] == spn].dropna(subset=["value"])
-    if len(rows) == 0:
+    keep = signals["spn"].to_numpy() == spn
+    values = signals["value"].to_numpy()
+    keep &= ~np.isnan(values)
+    if not keep.any():
         return np.empty(0), np.empty(0)
-    source = rows["source_address"].value_counts().idxmax()
-    rows = rows[rows["source_address"] == source]
-    return rows["time_s"].to_numpy(dtype=float), rows["value"].to_numpy(dtype=float)
+    sources = signals["source_address"].to_numpy()[keep]
+    found, first, counts = np.unique(sources, return_index=True, return_counts=True)
+    best = np.flatnonzero(counts == counts.max())
+    source = found[best[np.argmin(first[best])]]
+    index = np.flatnonzero(keep)
+    if len(found) > 1:
+        index = index[sources == source]
+    times = signals["time_s"].to_numpy()[index].astype(float, copy=False)
+    return times, values[index].astype(float, copy=False)
 
 
 def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
@@ -139,9 +148,18 @@ def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     alias to slow errors (the 3rd order at 1000 rpm is exactly 50 Hz)."""
     if len(t) < 2 or len(grid) < 2:
         return np.interp(grid, t, x)
-    order = np.argsort(t)
-    t, x = t[order], x[order]
-    area = np.concatenate(([0.0], np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t))))
+    if np.any(t[1:] < t[:-1]):
+        order = np.argsort(t)
+        t, x = t[order], x[order]
+    # the trapezoid areas, summed in place (the same operations in the same order as
+    # cumsum(0.5 * (x[1:] + x[:-1]) * diff(t)), without its temporaries)
+    area = np.empty(len(t))
+    area[0] = 0.0
+    tail = area[1:]
+    np.add(x[1:], x[:-1], out=tail)
+    tail *= 0.5
+    tail *= np.diff(t)
+    np.cumsum(tail, out=tail)
     half = 0.5 * (grid[1] - grid[0])
     lo = np.clip(grid - half, t[0], t[-1])
     hi = np.clip(grid + half, t[0], t[-1])
