@@ -185,8 +185,7 @@ def shuffle_estimate(
     from scipy.signal import butter, resample_poly
 
     c = settings or ShuffleSettings()
-    settle_s, window_s, band_hz, model_order = c.settle_s, c.window_s, c.band_hz, c.model_order
-    min_r2, min_cycles, max_zeta, max_drift = c.min_r2, c.min_cycles, c.max_zeta, c.max_drift
+    settle_s, window_s = c.settle_s, c.window_s
     warnings = warnings if warnings is not None else []
     label = f"{where}: " if where else ""
     t = np.asarray(time_s, dtype=float)
@@ -228,45 +227,25 @@ def shuffle_estimate(
         turn = np.flatnonzero(np.sign(slope[1:]) != np.sign(slope[:-1]))
         if len(turn):
             lo = float(t_low[look[turn[0] + 1]])
-    hi = min(stop, lo + window_s)
-    keep = (t_low >= lo) & (t_low <= hi)
-    if keep.sum() < 4 * model_order:
+    estimate, reasons = _fit_window(t_low, d_low, lo, min(stop, lo + window_s), c, label)
+    if reasons and stop > lo + window_s and estimate is not None:
+        # a slow shuffle holds few cycles in the default window, too few for its consistency
+        # check on three quarters of it: once more over five cycles of the first estimate (or
+        # half as long again), as far as the held pedal allows
+        longer = min(stop, lo + max(1.5 * window_s, 5.0 / estimate["damped_hz"]))
+        again, again_reasons = _fit_window(t_low, d_low, lo, longer, c, label)
+        if again is not None and not again_reasons:
+            estimate, reasons = again, []
+    if estimate is None or reasons:
         warnings.append(
-            f"{label}tip-in window {lo:.2f}-{hi:.2f} s is too short for a shuffle fit; none "
-            "estimated"
-        )
-        return None
-    fit = fit_damped_oscillation(t_low[keep], d_low[keep], band_hz, model_order, max_zeta)
-    if fit is None:
-        warnings.append(
-            f"{label}no damped oscillation in {band_hz[0]:g}-{band_hz[1]:g} Hz after the "
-            "tip-in; no shuffle target"
-        )
-        return None
-    # consistency: the same fit over the first three quarters of the window
-    short = keep & (t_low <= lo + 0.75 * (hi - lo))
-    again = fit_damped_oscillation(t_low[short], d_low[short], band_hz, model_order, max_zeta)
-    drift_f = abs(again["frequency_hz"] / fit["frequency_hz"] - 1) if again else math.inf
-    drift_z = abs(again["damping_ratio"] / fit["damping_ratio"] - 1) if again else math.inf
-    reasons = []
-    if drift_f > max_drift or drift_z > 10 * max_drift:
-        reasons.append(
-            f"not consistent over the window (frequency {100 * drift_f:.1f} %, damping "
-            f"{100 * drift_z:.0f} % apart on its first three quarters)"
-        )
-    if fit["r2"] < min_r2:
-        reasons.append(f"fit quality r2 {fit['r2']:.2f} < {min_r2:g}")
-    if fit["cycles"] < min_cycles:
-        reasons.append(f"{fit['cycles']:.1f} cycles < {min_cycles:g}")
-    if not 0.0 < fit["damping_ratio"] < max_zeta:
-        reasons.append(f"damping ratio {fit['damping_ratio']:.2f} outside (0, {max_zeta:g})")
-    if reasons:
-        warnings.append(
-            f"{label}shuffle estimate {fit['frequency_hz']:.2f} Hz rejected ("
+            reasons[0]
+            if estimate is None
+            else f"{label}shuffle estimate {estimate['frequency_hz']:.2f} Hz rejected ("
             + "; ".join(reasons)
             + "): no shuffle target"
         )
         return None
+    fit, keep = estimate, estimate["keep"]
     n = int(keep.sum())
     snr = fit["oscillation_rms"] / max(fit["residual_rms"], 1e-12)
     omega = 2 * math.pi * fit["frequency_hz"]
@@ -287,6 +266,44 @@ def shuffle_estimate(
         channels=(engine, wheel),
         ratio=ratio,
     )
+
+
+def _fit_window(t_low, d_low, lo, hi, c, label):
+    """The matrix-pencil fit of ``d`` over [lo, hi] and the reasons it fails the quality
+    rules: (fit with its sample mask ``keep``, reasons), or (None, [why there is no fit])."""
+    band_hz, model_order = c.band_hz, c.model_order
+    min_r2, min_cycles, max_zeta, max_drift = c.min_r2, c.min_cycles, c.max_zeta, c.max_drift
+    keep = (t_low >= lo) & (t_low <= hi)
+    if keep.sum() < 4 * model_order:
+        return None, [
+            f"{label}tip-in window {lo:.2f}-{hi:.2f} s is too short for a shuffle fit; none "
+            "estimated"
+        ]
+    fit = fit_damped_oscillation(t_low[keep], d_low[keep], band_hz, model_order, max_zeta)
+    if fit is None:
+        return None, [
+            f"{label}no damped oscillation in {band_hz[0]:g}-{band_hz[1]:g} Hz after the "
+            "tip-in; no shuffle target"
+        ]
+    fit["keep"] = keep
+    # consistency: the same fit over the first three quarters of the window
+    short = keep & (t_low <= lo + 0.75 * (hi - lo))
+    again = fit_damped_oscillation(t_low[short], d_low[short], band_hz, model_order, max_zeta)
+    drift_f = abs(again["frequency_hz"] / fit["frequency_hz"] - 1) if again else math.inf
+    drift_z = abs(again["damping_ratio"] / fit["damping_ratio"] - 1) if again else math.inf
+    reasons = []
+    if drift_f > max_drift or drift_z > 10 * max_drift:
+        reasons.append(
+            f"not consistent over the window (frequency {100 * drift_f:.1f} %, damping "
+            f"{100 * drift_z:.0f} % apart on its first three quarters)"
+        )
+    if fit["r2"] < min_r2:
+        reasons.append(f"fit quality r2 {fit['r2']:.2f} < {min_r2:g}")
+    if fit["cycles"] < min_cycles:
+        reasons.append(f"{fit['cycles']:.1f} cycles < {min_cycles:g}")
+    if not 0.0 < fit["damping_ratio"] < max_zeta:
+        reasons.append(f"damping ratio {fit['damping_ratio']:.2f} outside (0, {max_zeta:g})")
+    return fit, reasons
 
 
 def _zero_phase(sos, t, x):

@@ -85,3 +85,25 @@ def test_simulated_tip_in_in_10th_gear_matches_the_linear_shuffle_mode():
     assert est is not None, warnings
     # issue 11 acceptance: within 2 % of the linear model's shuffle mode
     assert est.frequency_hz == pytest.approx(f_model, rel=0.02)
+
+
+def test_a_slow_shuffle_is_fitted_over_enough_cycles():
+    # 2.2 Hz, ζ 0.08: the default 1.2 s window holds 2.6 cycles (below the 3-cycle rule); the
+    # estimator fits again over five cycles of its first estimate, as far as the pedal is held.
+    # Truth: the analytic oscillation's frequency and damping.
+    rate = 2048.0
+    t = np.arange(0, 4.0, 1 / rate)
+    rng = np.random.default_rng(8)
+    osc = np.where(t > 0.5, _damped(t - 0.5, 2.2, 0.08, 4.0, 0.0), 0.0)
+    wheel = 300.0 + 10 * t
+    speeds = {"flywheel": 3.0 * wheel + osc + rng.normal(0, 0.2, len(t)), "gearbox_output": wheel}
+    warnings: list[str] = []
+    est = shuffle_estimate(t, speeds, 0.5, 4.0, warnings=warnings)
+    assert est is not None, warnings
+    assert est.frequency_hz == pytest.approx(2.2, rel=0.01)
+    assert est.damping_ratio == pytest.approx(0.08, rel=0.10)
+    assert est.cycles >= 3.0
+    # released after 1.6 s: no room for a longer window, the rule stands
+    warnings = []
+    assert shuffle_estimate(t, speeds, 0.5, 1.6, warnings=warnings) is None
+    assert "cycles" in warnings[0]
