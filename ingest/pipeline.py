@@ -674,9 +674,14 @@ def _ingest_into(
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
                 # which channels carry which engine orders (issue 14: say it per file)
-                reach = log_reach(
-                    log, speeds, run_signals, manifest.sensors, manifest.speed_rate_hz
-                )
+                try:
+                    reach = log_reach(
+                        log, speeds, run_signals, manifest.sensors, manifest.speed_rate_hz
+                    )
+                except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                    # a note about the channels, never a reason to lose the file
+                    reach = []
+                    warnings.append(f"{entry.path}: order reach of its channels unknown: {exc}")
                 note = reach_warning(str(entry.path), reach)
                 if note:
                     warnings.append(note)
