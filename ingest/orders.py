@@ -136,16 +136,20 @@ def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -
     from .runs import _spn_series
 
     engine_t, engine_rpm = _spn_series(signals, ENGINE_SPEED_SPN)
-    means = {name: float(np.nanmean(s.speed_rpm)) for name, s in speeds.items() if len(s.speed_rpm)}
+    means = {
+        name: float(np.nanmean(s.speed_rpm))
+        for name, s in speeds.items()
+        if np.isfinite(np.asarray(s.speed_rpm, dtype=float)).any()
+    }
     engine = next((n for n in ("flywheel", "engine", "crank", "engine_speed") if n in means), None)
     tops = [float(np.nanmax(speeds[engine].speed_rpm))] if engine else []
-    if len(engine_rpm):
+    if np.isfinite(engine_rpm).any():
         tops.append(float(np.nanmax(engine_rpm)))
     top = max(tops) if tops else 2200.0
     engine_mean = (
         means.get(engine)
         if engine
-        else (float(np.nanmean(engine_rpm)) if len(engine_rpm) else None)
+        else (float(np.nanmean(engine_rpm)) if np.isfinite(engine_rpm).any() else None)
     )
     out = []
     for name, speed in speeds.items():
