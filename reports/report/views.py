@@ -84,6 +84,13 @@ def resonance_rows(case: Case) -> list[dict[str, Any]]:
 
 def case_verdict(case: Case, freq_tol: float, amp_tol: float) -> dict[str, Any]:
     place = resonance_place(case)
+    if (case.row.get("kind") or "") == "tip_in":
+        # a tip-in test is not a run-up: it carries the shuffle (calibration reads it)
+        return {
+            "status": "incomplete",
+            "text": "tip-in test: its shuffle is a calibration target; no run-up to compare",
+            "place": place,
+        }
     if case.measured is None:
         return {"status": "incomplete", "text": "no measured tracking", "place": place}
     if place is None:

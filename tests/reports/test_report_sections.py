@@ -149,3 +149,15 @@ def test_a_section_id_is_an_anchor_so_it_is_unique():
     assert "&lt;b&gt;t&lt;/b&gt;" in html and "&lt;i&gt;x&lt;/i&gt;" in html and "<i>" not in html
     assert "No cases." in html and "default-src &#39;none&#39;; img-src data:" in html
     assert Outline(html).nav == [("#cases", "Cases")]
+
+
+def test_a_tip_in_case_says_what_it_is():
+    # a tip-in run (runs.csv kind tip_in) is not a run-up: its verdict says so, whatever it holds
+    from torsion.reports.report.results import Case
+    from torsion.reports.report.views import case_verdict
+
+    tip = Case(run="t10_full_tipin_t01", gear=10, load="full", row={"kind": "tip_in"})
+    verdict = case_verdict(tip, 8.0, 20.0)
+    assert verdict["status"] == "incomplete" and verdict["text"].startswith("tip-in test")
+    run_up = Case(run="g10_full_wot_r01", gear=10, load="full", row={"kind": "run_up"})
+    assert case_verdict(run_up, 8.0, 20.0)["text"] == "no measured tracking"
