@@ -25,7 +25,8 @@ fit over the first three quarters of the window. An estimate with ``r2 < min_r2`
 ``min_cycles`` cycles, no pole pair in the band, a damping ratio outside ``(0, max_zeta)``, or a
 frequency (damping) that moves by more than ``max_drift`` (10 × it) on the shorter window is not
 returned: :func:`shuffle_estimate` gives ``None`` and the reason
-in ``warnings``.
+in ``warnings``. A slow shuffle that fails these rules in the default window (few cycles in it)
+is fitted once more over five cycles of its first estimate, as far as the held pedal allows.
 """
 
 from __future__ import annotations
