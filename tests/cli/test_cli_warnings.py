@@ -73,22 +73,15 @@ def test_a_model_command_prints_its_warning_after_its_output(capsys):
 
 
 @pytest.mark.skipif(not SAMPLE_LOG.is_file(), reason=f"{SAMPLE_LOG} missing")
+def _ingest_process(out, *options):
+    """``torsion ingest`` of the sample log in a real process (stderr not a TTY)."""
+    argv = [sys.executable, "-m", "torsion.cli.main", "ingest", str(SAMPLE_LOG), "--out", str(out)]
+    return subprocess.run([*argv, *options], capture_output=True, text=True, check=False)
+
+
 def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
     """A real process, stderr not a TTY: the progress lines, then the warnings, each once."""
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torsion.cli.main",
-            "ingest",
-            str(SAMPLE_LOG),
-            "--out",
-            str(tmp_path / "a"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    done = _ingest_process(tmp_path / "a")
     assert done.returncode == 0, done.stderr
     err = done.stderr.splitlines()
     header = next(i for i, line in enumerate(err) if re.fullmatch(r"\d+ warning\(s\):", line))
@@ -99,38 +92,9 @@ def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
     assert err[-1] == f"  (also in {tmp_path / 'a' / 'summary.json'})"
     # the summary line on stdout says the same count
     assert f"{n} warnings" in done.stdout
-    quiet = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torsion.cli.main",
-            "ingest",
-            str(SAMPLE_LOG),
-            "--out",
-            str(tmp_path / "b"),
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    quiet = _ingest_process(tmp_path / "b", "--quiet")
     assert quiet.returncode == 0 and quiet.stderr == ""
-    strict = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torsion.cli.main",
-            "ingest",
-            str(SAMPLE_LOG),
-            "--out",
-            str(tmp_path / "c"),
-            "--strict",
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    strict = _ingest_process(tmp_path / "c", "--strict", "--quiet")
     assert strict.returncode == 2
     assert strict.stderr.startswith("torsion ingest: error: ") and strict.stderr.count("\n") == 1
 
