@@ -154,6 +154,16 @@ def _free_set(base, targets, free_texts, bounds, priors):
     return free, user, warnings
 
 
+def _no_target_reason(targets: TargetSet) -> str:
+    """Why a campaign gave no target at all: the first reasons its runs gave, and the way out."""
+    reasons = "; ".join(targets.warnings[:2]) or "no run gave one"
+    return (
+        f": no target in these runs ({reasons}). Order resonances need speeds sampled well "
+        "above the order's frequency (pickup or encoder channels; ingest says per file which "
+        "channel carries which order), or lower orders (--orders)"
+    )
+
+
 JOINT_MAX_RELATIVE_STDERR = 1.0  # the joint default set: determined to within its own size
 
 
@@ -256,11 +266,14 @@ def calibrate(
     out_dir = Path(out_dir)
     warnings = list(targets.warnings)
     unused = [o for o in targets.observations if not supports(settings.fidelity, o)]
-    warnings += _unused_warnings(unused, settings.fidelity)
+    why = _unused_warnings(unused, settings.fidelity)
+    warnings += why
     targets = targets.select(lambda o: supports(settings.fidelity, o))
     if not targets.observations:
+        # say which targets there were and why none is usable (a CAN-only log: clutch RMS only)
         raise CalibrationError(
             f"{targets.source}: no target can be predicted at fidelity {settings.fidelity!r}"
+            + (f" (the targets found: {'; '.join(why)})" if why else _no_target_reason(targets))
         )
     models = []
     for case in targets.cases:

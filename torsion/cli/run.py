@@ -30,9 +30,10 @@ def register(subparsers) -> None:
         "--orders",
         metavar="ORDER[,ORDER…]",
         default=None,
-        help="engine orders whose resonances are the calibration targets (overrides the "
-        "manifest's [calibration] orders; default 3). A CAN engine speed at 100 Hz carries "
-        "order 3 up to ~900 rpm only; pickup or encoder channels carry all",
+        help="engine orders to track and whose resonances are the calibration targets "
+        "(overrides the manifest's [tracking] and [calibration] orders; default 3). A CAN "
+        "engine speed at 100 Hz carries order 3 up to ~900 rpm only; pickup or encoder "
+        "channels carry all",
     )
     p.add_argument(
         "--quiet", action="store_true", help="no progress lines and no warnings on stderr"
@@ -60,8 +61,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 f"--orders {args.orders}: {args.manifest} has no [calibration] table (add one "
                 "naming the free parameters, or leave --orders out)"
             )
-        calibration = replace(plan.calibration, orders=as_orders(args.orders))
-        plan = replace(plan, calibration=calibration)
+        orders = as_orders(args.orders)
+        calibration = replace(plan.calibration, orders=orders)
+        # the campaign's orders: tracked (a CAN engine speed cannot carry order 3) and calibrated
+        plan = replace(plan, calibration=calibration, tracking=plan.tracking.with_(orders=orders))
     result = run_campaign(
         plan,
         args.out,

@@ -66,8 +66,9 @@ DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
 _ORDER_HINT = (
     "Engine-order resonances (the 3rd order's clutch mode near 40-50 Hz) need pickup or encoder "
     "speed channels (declare them in the manifest's [[sensors]]): a CAN engine speed, sent about "
-    "every 10-20 ms, cannot carry them. Check the ingest warnings, or calibrate on lower "
-    "orders: [calibration] orders = [...] (torsion calibrate --orders)."
+    "every 10-20 ms, cannot carry them. Check the ingest warnings (which channels carry which "
+    "orders), or track and calibrate lower orders: torsion run --orders, or [tracking] orders "
+    "and [calibration] orders in the manifest."
 )
 
 
