@@ -99,6 +99,8 @@ class RunCriteria:
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
     """Times and values of one SPN from the source address sending the most valid values (on
     a tie the first to send). Selected with masks on the columns: no copies of the table."""
+    if hasattr(signals, "series"):  # streamed rows (ingest.pipeline): the series read back
+        return signals.series(spn).arrays()
     if signals is None or len(signals) == 0:
         return np.empty(0), np.empty(0)
     keep = signals["spn"].to_numpy() == spn
@@ -166,6 +168,65 @@ def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     width = hi - lo
     mean = (np.interp(hi, t, area) - np.interp(lo, t, area)) / np.where(width > 0, width, 1.0)
     return np.where(width > 0, mean, np.interp(grid, t, x))
+
+
+class Samples:
+    """One signal's samples in memory, times ``t`` (ascending) and values ``v``, with the few
+    operations run detection reads them by (:func:`find_runs`). The streamed CAN ingest gives an
+    object with the same operations that reads its series from disk window by window
+    (``ingest.pipeline``); each must return what these return."""
+
+    def __init__(self, t: np.ndarray, v: np.ndarray) -> None:
+        self.t, self.v = t, v
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def first_t(self):
+        return self.t[0]
+
+    @property
+    def last_t(self):
+        return self.t[-1]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every sample (times, values)."""
+        return self.t, self.v
+
+    def finite(self) -> Samples:
+        """The samples with a finite value."""
+        valid = np.isfinite(self.v)
+        return Samples(self.t[valid], self.v[valid])
+
+    def cell_mean(self, grid: np.ndarray) -> np.ndarray:
+        """:func:`_cell_mean` of the samples on ``grid``."""
+        return _cell_mean(grid, self.t, self.v)
+
+    def hold(self, grid: np.ndarray) -> np.ndarray:
+        """:func:`_hold` of the samples on ``grid``."""
+        return _hold(grid, self.t, self.v)
+
+    def within(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """The samples with ``lo <= t <= hi``."""
+        inside = (self.t >= lo) & (self.t <= hi)
+        return self.t[inside], self.v[inside]
+
+    def around(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """At least the samples within ``lo … hi`` and the nearest one outside on each side:
+        what a reader of that span (interpolation, :func:`pedal_onset`) needs. Here: all."""
+        return self.t, self.v
+
+    def interp(self, x: np.ndarray) -> np.ndarray:
+        """``np.interp(x, t, v)``."""
+        return np.interp(x, self.t, self.v)
+
+
+def _series(signals, spn: int):
+    """One SPN's :class:`Samples` (see :func:`_spn_series`), or the streamed ingest's series."""
+    if hasattr(signals, "series"):
+        return signals.series(spn)
+    return Samples(*_spn_series(signals, spn))
 
 
 def _smooth(values: np.ndarray, samples: int) -> np.ndarray:
@@ -404,35 +465,32 @@ def find_runs(
     """
     criteria = criteria or RunCriteria()
     speeds = dict(speeds or {})
-    engine_t, engine_rpm = _spn_series(signals, 190)
+    engine = _series(signals, 190)
     if "flywheel" in speeds:
         reference = "flywheel"
-    elif len(engine_t) >= 2:
+    elif len(engine) >= 2:
         reference = "engine_speed"
     elif speeds:
         reference = next(iter(speeds))
     else:
         return []
     if reference == "engine_speed":
-        ref_t, ref_rpm = engine_t, engine_rpm
+        ref = engine.finite()
     else:
-        ref_t, ref_rpm = speeds[reference].time_s, speeds[reference].speed_rpm
-    valid = np.isfinite(ref_rpm)
-    ref_t, ref_rpm = ref_t[valid], ref_rpm[valid]
-    if len(ref_t) < 2:
+        ref = Samples(speeds[reference].time_s, speeds[reference].speed_rpm).finite()
+    if len(ref) < 2:
         return []
     step = 1.0 / criteria.grid_hz
-    grid = np.arange(np.ceil(ref_t[0] / step), np.floor(ref_t[-1] / step) + 1) * step
+    grid = np.arange(np.ceil(ref.first_t / step), np.floor(ref.last_t / step) + 1) * step
     if len(grid) < 3:
         return []
-    speed = _smooth(_cell_mean(grid, ref_t, ref_rpm), round(criteria.smoothing_s / step))
+    speed = _smooth(ref.cell_mean(grid), round(criteria.smoothing_s / step))
     candidate = np.ones(len(grid), dtype=bool)
 
-    pedal_t, pedal_pct = _spn_series(signals, 91)
-    if not len(pedal_t) and pedal is not None and len(pedal[0]):
-        pedal_t, pedal_pct = (np.asarray(v, dtype=float) for v in pedal)
-    pedal = pedal_pct
-    pedal_grid = _hold(grid, pedal_t, pedal) if len(pedal_t) else None
+    pedal_samples = _series(signals, 91)
+    if not len(pedal_samples) and pedal is not None and len(pedal[0]):
+        pedal_samples = Samples(*(np.asarray(v, dtype=float) for v in pedal))
+    pedal_grid = pedal_samples.hold(grid) if len(pedal_samples) else None
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
 
@@ -451,15 +509,13 @@ def find_runs(
     if len(t):
         candidate &= np.nan_to_num(_hold(grid, t, engaged), nan=1.0) != 0
 
-    output_t, output_rpm = _spn_series(signals, 191)
+    output = _series(signals, 191)
     if "gearbox_output" in speeds:
-        output_t, output_rpm = speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm
+        output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
     ratio = None
-    if len(output_t) >= 2:
-        output_grid = _smooth(
-            _cell_mean(grid, output_t, output_rpm), round(criteria.smoothing_s / step)
-        )
-        output_grid[(grid < output_t[0]) | (grid > output_t[-1])] = np.nan
+    if len(output) >= 2:
+        output_grid = _smooth(output.cell_mean(grid), round(criteria.smoothing_s / step))
+        output_grid[(grid < output.first_t) | (grid > output.last_t)] = np.nan
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(output_grid > 50.0, speed / output_grid, np.nan)
 
@@ -480,7 +536,7 @@ def find_runs(
         file,
         speeds,
         reference,
-        (engine_t, engine_rpm),
+        engine,
         pedal_grid,
         gear_grid,
         ratio,
@@ -510,7 +566,7 @@ def find_runs(
                 runs.append(log.run(len(runs) + 1, grid, i0, i1))
                 ends = [float(grid[r]) for _, _, r in tip_ins] + [r.time_s[-1] for r in runs[:-1]]
                 earliest = _latest_before(ends, float(grid[i0]))
-                _add_onset(runs[-1], pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)
+                _add_onset(runs[-1], pedal_samples, ref, criteria, earliest)
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
         run = log.run(number, grid, s0, release)
         run.name = f"{name_prefix}_t{number:02d}"
@@ -520,7 +576,7 @@ def find_runs(
             r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
         ]
         earliest = _latest_before(ends, float(grid[s0]))
-        _add_onset(run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest)  # finer than the grid
+        _add_onset(run, pedal_samples, ref, criteria, earliest)  # finer than the grid
         runs.append(run)
     return runs
 
@@ -529,25 +585,26 @@ ONSET_SPEED_TOLERANCE = (20.0, 0.02)  # rpm, fraction: the speed may not fall mo
 STEADY_START_RPM = 15.0  # a rise at the log's start: the speed's change over its first 0.8 s
 
 
-def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -> None:
+def _add_onset(run: Run, pedal: Samples, ref: Samples, criteria, earliest_s) -> None:
     """The run's pedal onset, ramp and the speed before it (module doc), into its metadata;
     nothing when they would mislead: the speed fell between the onset and the run's start (the
     rise belongs to something else, e.g. a shift), or the log starts inside a rise that is
     already moving the engine (nothing shows the state before it)."""
-    if not len(pedal_t) or not len(run.time_s):
+    if not len(pedal) or not len(run.time_s):
         return
-    found = pedal_onset(
-        pedal_t, pedal, float(run.time_s[0]), float(run.time_s[-1]), criteria, earliest_s
-    )
+    start, end = float(run.time_s[0]), float(run.time_s[-1])
+    # the pedal samples the rise is sought in: from onset_look_back_s before the run to its end
+    pedal_t, pedal_pct = pedal.around(start - criteria.onset_look_back_s, end)
+    found = pedal_onset(pedal_t, pedal_pct, start, end, criteria, earliest_s)
     if found is None:
         return
     onset = found.onset_s
-    speed = _cycle_mean(ref_t, ref_rpm, onset, -0.4)  # steady before the rise
+    speed = _cycle_mean(ref, onset, -0.4)  # steady before the rise
     if speed is None:
         # a log that starts with the rise: the engine cycles after it, if the speed was steady
-        begin = max(onset, float(ref_t[0]))
-        speed = _cycle_mean(ref_t, ref_rpm, begin, 0.4)
-        later = _cycle_mean(ref_t, ref_rpm, begin + 0.4, 0.4)
+        begin = max(onset, float(ref.first_t))
+        speed = _cycle_mean(ref, begin, 0.4)
+        later = _cycle_mean(ref, begin + 0.4, 0.4)
         if speed is None or later is None or abs(later - speed) > STEADY_START_RPM:
             return
     start_rpm = float(run.metadata.get("start_rpm", np.nan))
@@ -562,14 +619,14 @@ def _add_onset(run: Run, pedal_t, pedal, ref_t, ref_rpm, criteria, earliest_s) -
 CYCLE_REVOLUTIONS = 2.0  # a four-stroke engine cycle: a mean over it holds no engine order
 
 
-def _cycle_mean(t: np.ndarray, rpm: np.ndarray, at: float, span_s: float) -> float | None:
+def _cycle_mean(speed: Samples, at: float, span_s: float) -> float | None:
     """Mean speed [rpm] over the whole engine cycles that fit in ``span_s`` from ``at`` (before
     it when ``span_s`` < 0): angle over time, so the engine orders (half orders included) cancel."""
     lo, hi = (at + span_s, at) if span_s < 0 else (at, at + span_s)
-    inside = (t >= lo) & (t <= hi)
-    if np.count_nonzero(inside) < 16 or t[inside][-1] - t[inside][0] < 0.8 * abs(span_s):
+    tw, rpm = speed.within(lo, hi)
+    if len(tw) < 16 or tw[-1] - tw[0] < 0.8 * abs(span_s):
         return None
-    tw, w = t[inside], rpm[inside] / 60.0
+    w = rpm / 60.0
     if span_s < 0:
         tw, w = tw[::-1], w[::-1]
     revs = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.abs(np.diff(tw)))))
@@ -590,7 +647,7 @@ class _LogContext:
     file: str
     speeds: dict
     reference: str
-    engine: tuple[np.ndarray, np.ndarray]
+    engine: Samples  # the CAN engine speed (SPN 190)
     pedal: np.ndarray | None
     gears: np.ndarray | None
     ratio: np.ndarray | None
@@ -631,8 +688,8 @@ def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
     t = np.arange(i0, i1 + 1) / rate
     for name, result in speeds.items():
         channels[name] = np.interp(t, result.time_s, result.speed_rpm, left=np.nan, right=np.nan)
-    if reference == "engine_speed" and len(engine[0]):
-        channels["engine_speed"] = np.interp(t, engine[0], engine[1])
+    if reference == "engine_speed" and len(engine):
+        channels["engine_speed"] = engine.interp(t)
     reference_speed = channels[reference]
 
     run_gear = gear
