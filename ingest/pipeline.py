@@ -237,6 +237,230 @@ def _resampled(channel, rate: float) -> _Resampled:
 STATE_SPNS = (523, 574, 598, 522, 560)
 SAMPLED_SPNS = (190, 91, 191, 1760)
 RUN_SPNS = (*SAMPLED_SPNS, *STATE_SPNS)
+# Of the sampled SPNs, the speeds and the pedal grow with the log (100 Hz each on a truck's bus):
+# when an output folder is given they are spilled, sample by sample, to temporary files in it and
+# read back the way run detection reads them (ingest.runs.Samples): block by block onto the
+# detection grid, and in windows around the runs. The weight (SPN 1760, sent once a second or
+# less, its whole-series mean read) stays in memory.
+SPILLED_SPNS = (190, 91, 191)
+SPILL_BLOCK = 65_536  # samples per block of a spilled series: its index entry, its read
+GRID_SLICE = 16_384  # detection-grid cells computed at a time from a spilled series
+
+
+class _Spill:
+    """One spilled series: times and values (float64) appended to two temporary files of the
+    output folder (``torsion.fileio`` temporaries of ``signals.parquet``: a crashed ingest's are
+    removed by the next), in time order, indexed by blocks of :data:`SPILL_BLOCK` samples."""
+
+    def __init__(self, folder: Path) -> None:
+        from torsion.fileio import temp_name, will_write
+
+        target = folder / "signals.parquet"
+        will_write(target)
+        self.paths = (temp_name(target), temp_name(target))
+        self.handles: list | None = []
+        try:
+            for path in self.paths:
+                self.handles.append(open(path, "xb"))  # closed in finish() / remove()
+        except BaseException:
+            self.remove()
+            raise
+        self.size = 0
+        self.block_start: list[int] = []  # index of each block's first sample
+        self.block_last: list[float] = []  # time of each block's last sample
+        self.first_t = self.last_t = None
+        self.finite = True
+
+    def append(self, t: np.ndarray, v: np.ndarray) -> None:
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        self.handles[0].write(memoryview(t).cast("B"))
+        self.handles[1].write(memoryview(v).cast("B"))
+        for a in range(0, len(t), SPILL_BLOCK):
+            self.block_start.append(self.size + a)
+            self.block_last.append(float(t[min(a + SPILL_BLOCK, len(t)) - 1]))
+        if self.first_t is None:
+            self.first_t = t[0]
+        self.last_t = t[-1]
+        self.finite = self.finite and bool(np.isfinite(v).all())
+        self.size += len(t)
+
+    def finish(self) -> None:
+        """No more samples: the files closed (flushed) for reading."""
+        for handle in self.handles or []:
+            handle.close()
+        self.handles = None
+
+    def read(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples ``a`` to ``b`` (exclusive): (times, values)."""
+        count = max(0, b - a)
+        return tuple(
+            np.fromfile(path, dtype=np.float64, count=count, offset=8 * a) if count else np.empty(0)
+            for path in self.paths
+        )
+
+    def read_times(self, a: int, b: int) -> np.ndarray:
+        return np.fromfile(self.paths[0], dtype=np.float64, count=b - a, offset=8 * a)
+
+    def remove(self) -> None:
+        import contextlib
+
+        for handle in self.handles or []:
+            with contextlib.suppress(OSError):
+                handle.close()
+        self.handles = None
+        for path in self.paths:
+            with contextlib.suppress(OSError):
+                path.unlink()
+
+
+class _Cursor:
+    """A spilled series read forward, a block at a time, with the cumulative trapezoid area of
+    ``runs._cell_mean`` carried across blocks (the same operations in the same order as the whole
+    series' ``cumsum``: bit for bit the same sums)."""
+
+    def __init__(self, spill: _Spill, area: bool) -> None:
+        self.spill, self.area = spill, area
+        self.read_to = 0  # samples read
+        self.base = 0  # index of the buffer's first sample
+        self.t = self.x = self.a = np.empty(0)
+
+    def _extend(self) -> None:
+        a = self.read_to
+        b = min(a + SPILL_BLOCK, self.spill.size)
+        t, x = self.spill.read(a, b)
+        if self.area:
+            if a == 0:
+                area = np.empty(len(t))
+                area[0] = 0.0
+                tail = area[1:]
+                np.add(x[1:], x[:-1], out=tail)
+                tail *= 0.5
+                tail *= np.diff(t)
+                np.cumsum(tail, out=tail)
+            else:  # continued from the buffer's last sample (always kept)
+                te = np.concatenate((self.t[-1:], t))
+                xe = np.concatenate((self.x[-1:], x))
+                sums = np.empty(len(te))
+                sums[0] = self.a[-1]
+                tail = sums[1:]
+                np.add(xe[1:], xe[:-1], out=tail)
+                tail *= 0.5
+                tail *= np.diff(te)
+                np.cumsum(sums, out=sums)
+                area = sums[1:]
+            self.a = np.concatenate((self.a, area))
+        self.t = np.concatenate((self.t, t))
+        self.x = np.concatenate((self.x, x))
+        self.read_to = b
+
+    def window(self, lo: float, hi: float):
+        """(times, values, areas) of the samples from the last at or before ``lo`` (the first
+        when ``lo`` is at or before it) to the first after ``hi`` (the last when none is): an
+        interpolation at any point of ``lo … hi`` on them equals one on the whole series. ``lo``
+        must not decrease from one call to the next."""
+        n = self.spill.size
+        while self.read_to < n and (not len(self.t) or self.t[-1] <= hi):
+            self._extend()
+        if lo <= self.spill.first_t:
+            i = 0
+        else:
+            i = int(np.searchsorted(self.t, lo, side="right")) - 1
+        k = int(np.searchsorted(self.t, hi, side="right"))
+        j = min(k, len(self.t) - 1) + 1
+        out = (self.t[i:j], self.x[i:j], self.a[i:j] if self.area else None)
+        self.t, self.x = self.t[i:], self.x[i:]
+        if self.area:
+            self.a = self.a[i:]
+        self.base += i
+        return out
+
+
+class _SpilledSamples:
+    """A spilled series with the operations of ``ingest.runs.Samples`` (the same results, bit for
+    bit), reading only what each needs: the grid quantities block by block, the windows by their
+    blocks."""
+
+    def __init__(self, spill: _Spill) -> None:
+        self.spill = spill
+
+    def __len__(self) -> int:
+        return self.spill.size
+
+    @property
+    def first_t(self):
+        return self.spill.first_t
+
+    @property
+    def last_t(self):
+        return self.spill.last_t
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.spill.read(0, self.spill.size)
+
+    def finite(self):
+        from .runs import Samples
+
+        return self if self.spill.finite else Samples(*self.arrays()).finite()
+
+    def _locate(self, x: float, side: str) -> int:
+        """``np.searchsorted`` of ``x`` in the whole series' times (one block read)."""
+        spill = self.spill
+        block = int(np.searchsorted(spill.block_last, x, side=side))
+        if block == len(spill.block_last):
+            return spill.size
+        a = spill.block_start[block]
+        b = spill.block_start[block + 1] if block + 1 < len(spill.block_start) else spill.size
+        return a + int(np.searchsorted(spill.read_times(a, b), x, side=side))
+
+    def within(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.spill.read(self._locate(lo, "left"), self._locate(hi, "right"))
+
+    def around(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+        a = max(0, self._locate(lo, "left") - 1)
+        b = min(self.spill.size, self._locate(hi, "right") + 1)
+        return self.spill.read(a, b)
+
+    def interp(self, x: np.ndarray) -> np.ndarray:
+        if not len(x):
+            return np.empty(0)
+        return np.interp(x, *self.around(float(np.min(x)), float(np.max(x))))
+
+    def cell_mean(self, grid: np.ndarray) -> np.ndarray:
+        """``runs._cell_mean`` (see there), a :data:`GRID_SLICE` of cells at a time."""
+        if self.spill.size < 2 or len(grid) < 2:
+            return np.interp(grid, *self.arrays())
+        t0, tn = self.spill.first_t, self.spill.last_t
+        half = 0.5 * (grid[1] - grid[0])
+        out = np.empty(len(grid))
+        cursor = _Cursor(self.spill, area=True)
+        for first in range(0, len(grid), GRID_SLICE):
+            cells = grid[first : first + GRID_SLICE]
+            lo = np.clip(cells - half, t0, tn)
+            hi = np.clip(cells + half, t0, tn)
+            t, x, area = cursor.window(lo[0], hi[-1])
+            width = hi - lo
+            mean = (np.interp(hi, t, area) - np.interp(lo, t, area)) / np.where(
+                width > 0, width, 1.0
+            )
+            out[first : first + len(cells)] = np.where(width > 0, mean, np.interp(cells, t, x))
+        return out
+
+    def hold(self, grid: np.ndarray) -> np.ndarray:
+        """``runs._hold`` (see there), a :data:`GRID_SLICE` of cells at a time."""
+        out = np.empty(len(grid))
+        if not self.spill.size:
+            out[:] = np.nan
+            return out
+        cursor = _Cursor(self.spill, area=False)
+        for first in range(0, len(grid), GRID_SLICE):
+            cells = grid[first : first + GRID_SLICE]
+            t, values, _ = cursor.window(cells[0], cells[-1])
+            index = np.searchsorted(t, cells, side="right") - 1
+            out[first : first + len(cells)] = np.where(
+                index >= 0, values[np.clip(index, 0, None)], np.nan
+            )
+        return out
 
 
 def _compact(values: np.ndarray) -> np.ndarray:
@@ -254,8 +478,10 @@ class _Series:
     can still sort among them. Rows before it are final: reduced and kept as pieces.
     """
 
-    def __init__(self, spn: int) -> None:
+    def __init__(self, spn: int, spill: _Spill | None = None) -> None:
         self.spn = spn
+        self.spill = spill  # the final rows go to disk (SPILLED_SPNS with an output folder)
+        self._samples = None
         self.changes_only = spn in STATE_SPNS
         self.count = 0  # values received (what runs._spn_series counts)
         self.first: tuple = (np.inf,)  # (time, chunk, row) of the first value: breaks equal counts
@@ -292,6 +518,9 @@ class _Series:
             keep = v != np.concatenate(([self.last_value], v[:-1]))
             self.last_value = float(v[-1])
             t, v = t[keep], v[keep]
+        if self.spill is not None:
+            self.spill.append(t, v)
+            return
         if len(t):
             self.times.append(np.array(t, dtype=np.float64))
             self.values.append(_compact(np.asarray(v, dtype=np.float64)))
@@ -307,6 +536,8 @@ class _Series:
 
     @property
     def size(self) -> int:
+        if self.spill is not None:
+            return self.spill.size
         return sum(len(piece) for piece in self.times)
 
     @property
@@ -325,8 +556,32 @@ class _Series:
             times[:] = times[order]
             values[:] = values[order]
 
+    def samples(self):
+        """The whole series, reduced, in time order: a ``runs.Samples`` (in memory), or for a
+        spilled one its reader (:class:`_SpilledSamples`). Rows of a spilled series that came
+        more than a chunk late (its file is not in time order) are read back and sorted as the
+        whole file's rows would be: that rare log's series is held in memory."""
+        from .runs import Samples
+
+        if self._samples is None:
+            if self.spill is None:
+                self._samples = Samples(*self.finish())
+            else:
+                self.close()
+                self.spill.finish()
+                if self.late:
+                    times, values = self.spill.read(0, self.spill.size)
+                    order = np.argsort(times, kind="stable")
+                    self._samples = Samples(times[order], values[order])
+                else:
+                    self._samples = _SpilledSamples(self.spill)
+        return self._samples
+
     def finish(self) -> tuple[np.ndarray, np.ndarray]:
         """(times, values) of the whole series, reduced, in time order (once)."""
+        if self.spill is not None:
+            times, values = self.samples().arrays()
+            return times, values
         self.close()
         times = np.empty(self.size)
         values = np.empty(self.size, dtype=np.float32 if self.exact_in_float32 else np.float64)
@@ -338,9 +593,10 @@ class _RunRows:
     """What run detection reads of one file (:data:`RUN_SPNS`), kept as it arrives: one
     :class:`_Series` per SPN and source address."""
 
-    def __init__(self) -> None:
+    def __init__(self, spill_to: Path | None = None) -> None:
         self.series: dict[tuple[int, int], _Series] = {}
         self.chunks = 0
+        self.spill_to = spill_to  # the folder of SPILLED_SPNS' temporary files, or None
 
     def add(self, time_s: np.ndarray, spn: np.ndarray, value: np.ndarray, address: np.ndarray):
         self.chunks += 1
@@ -356,10 +612,21 @@ class _RunRows:
             spn_, address_ = divmod(int(key[start]), 4096)
             series = self.series.get((spn_, address_ - 1))
             if series is None:
-                series = self.series[(spn_, address_ - 1)] = _Series(spn_)
+                spill = (
+                    _Spill(self.spill_to)
+                    if self.spill_to is not None and spn_ in SPILLED_SPNS
+                    else None
+                )
+                series = self.series[(spn_, address_ - 1)] = _Series(spn_, spill)
             series.add(
                 time_s[rows], value[rows], (float(time_s[rows[0]]), self.chunks, int(rows[0]))
             )
+
+    def remove(self) -> None:
+        """The spilled series' temporary files removed."""
+        for series in self.series.values():
+            if series.spill is not None:
+                series.spill.remove()
 
     def source(self, spn: int) -> int | None:
         """The source address runs._spn_series reads ``spn`` from: most values, then first."""
@@ -416,6 +683,42 @@ def _signals_schema():
     return pa.schema(fields).with_metadata(metadata)
 
 
+class _RunSignals:
+    """The run-detection rows of one streamed file, as ``ingest.runs`` reads them
+    (``runs._series`` / ``runs._spn_series``): ``series(spn)`` gives the ``runs.Samples`` (or the
+    spilled reader) of the source address the SPN is read from."""
+
+    def __init__(self, chosen: dict[int, tuple[int, _Series]]) -> None:
+        self._chosen = chosen
+
+    def series(self, spn: int):
+        from .runs import Samples
+
+        found = self._chosen.get(spn)
+        if found is None:
+            return Samples(np.empty(0), np.empty(0))
+        return found[1].samples()
+
+    def to_frame(self):
+        """Every kept row as a table ``time_s, spn, value, source_address`` (for inspection and
+        tests: it reads the spilled series back into memory)."""
+        import pandas as pd
+
+        pieces = []
+        for spn, (address, _) in self._chosen.items():
+            t, v = self.series(spn).arrays()
+            pieces.append(
+                pd.DataFrame({"time_s": t, "spn": spn, "value": v, "source_address": address})
+            )
+        return pd.concat(pieces, ignore_index=True) if pieces else pd.DataFrame()
+
+    def remove(self) -> None:
+        for _, series in self._chosen.values():
+            if series.spill is not None:
+                series.spill.remove()
+        self._chosen = {}
+
+
 class _SignalSink:
     """One file's decoded signals, chunk by chunk: appended to a Parquet part file (a hidden
     temporary next to ``signals.parquet``, joined into it at the end), the rows run detection
@@ -428,7 +731,9 @@ class _SignalSink:
         self.rows = 0
         self.largest_chunk_bytes = 0  # frames + signals of the largest chunk, in memory
         self.chunks = 1
-        self._run_rows = _RunRows()
+        # the speeds and the pedal spilled to temporaries of out_dir (see SPILLED_SPNS)
+        self._run_rows = _RunRows(spill_to=out_dir)
+        self._signals: _RunSignals | None = None
         self._ranges: dict[str, list[float]] = {}
 
     def add(self, signals) -> None:
@@ -488,36 +793,27 @@ class _SignalSink:
             self.writer.write_table(table)
             del table, piece
 
-    def run_signals(self):
-        """What ingest.runs reads of :data:`RUN_SPNS`, reduced (see there): a table ``time_s,
-        spn, value, source_address`` of the source address each SPN is read from. Asked once:
-        each series is written into the table's columns and released (one copy in memory)."""
-        import pandas as pd
-
-        chosen = []
+    def run_signals(self) -> _RunSignals:
+        """What ingest.runs reads of :data:`RUN_SPNS` (see there): per SPN the series of the
+        source address it is read from, reduced, the speeds and the pedal spilled to disk. Asked
+        once; the other sources' series are released (their files removed)."""
+        chosen = {}
         for spn in RUN_SPNS:
             address = self._run_rows.source(spn)
             if address is not None:
-                chosen.append((spn, address, self._run_rows.series[(spn, address)]))
-        self._run_rows = _RunRows()  # the other sources' rows go
-        for _, _, series in chosen:
-            series.close()
-        n = sum(series.size for _, _, series in chosen)
-        narrow = all(series.exact_in_float32 for _, _, series in chosen)
-        table = {
-            "time_s": np.empty(n),
-            "spn": np.empty(n, dtype=np.int32),
-            "value": np.empty(n, dtype=np.float32 if narrow else np.float64),
-            "source_address": np.empty(n, dtype=np.int16),
-        }
-        first = 0
-        for spn, address, series in chosen:
-            last = first + series.size
-            series.fill(table["time_s"][first:last], table["value"][first:last])
-            table["spn"][first:last] = spn
-            table["source_address"][first:last] = address
-            first = last
-        return pd.DataFrame(table, copy=False)
+                chosen[spn] = (address, self._run_rows.series.pop((spn, address)))
+        self._run_rows.remove()  # the other sources' rows go
+        self._run_rows = _RunRows()
+        self._signals = _RunSignals(chosen)
+        return self._signals
+
+    def drop_run_rows(self) -> None:
+        """The run-detection rows released, their temporary files removed."""
+        self._run_rows.remove()
+        self._run_rows = _RunRows()
+        if self._signals is not None:
+            self._signals.remove()
+            self._signals = None
 
     def run_row_warnings(self) -> list[str]:
         return self._run_rows.warnings(self.file)
@@ -534,6 +830,7 @@ class _SignalSink:
     def discard(self) -> None:
         import contextlib
 
+        self.drop_run_rows()
         self.close()
         if self.part is not None:
             with contextlib.suppress(OSError):
@@ -686,6 +983,7 @@ def _ingest_into(
                 if note:
                     warnings.append(note)
                 del run_signals
+                sink.drop_run_rows()
                 part = sink.close()
                 if part is not None:
                     parts.append(part)
@@ -715,8 +1013,10 @@ def _ingest_into(
                         flush=True,
                     )
                     print("      " + reach_summary(entry.path.name, reach), file=sys.stderr)
-            except Exception as exc:  # one bad file never stops the batch
+            except BaseException as exc:  # one bad file never stops the batch
                 sink.discard()
+                if not isinstance(exc, Exception):
+                    raise
                 if strict and not isinstance(exc, (ValueError, OSError)):
                     raise
                 failure = {"file": str(entry.path), "error": f"{type(exc).__name__}: {exc}"}

@@ -210,7 +210,7 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
     for first in range(0, len(whole), 5000):
         sink.add(whole.iloc[first : first + 5000].reset_index(drop=True))
     sink.close()
-    table = sink.run_signals()
+    table = sink.run_signals().to_frame()
     sink.discard()
     counts = table["spn"].value_counts()
     seconds = 66.0
