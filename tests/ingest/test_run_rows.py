@@ -224,3 +224,83 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
     # every row: 190, 91, 191 and four states at 100 Hz, 190 again at 20 Hz, the gear at 10 Hz
     assert len(every) == pytest.approx((7 * 100 + 20 + 10) * seconds, rel=0.01)
     assert len(table) == pytest.approx(3 * 100 * seconds, abs=30)
+
+
+# --- the spilled series (issue 15: speeds and pedal on disk, read back block by block) ---------
+
+
+def _spilled(tmp_path, t, v, pieces):
+    """A series appended to a spill in the given pieces, as the sink's final rows arrive."""
+    from torsion.ingest.pipeline import _Spill, _SpilledSamples
+
+    spill = _Spill(tmp_path)
+    for a, b in pairwise(pieces):
+        spill.append(t[a:b], v[a:b])
+    spill.finish()
+    return spill, _SpilledSamples(spill)
+
+
+@pytest.mark.parametrize("block, cells", [(7, 5), (64, 1000), (65_536, 16_384)])
+def test_spilled_samples_read_as_the_whole_series_bit_for_bit(tmp_path, monkeypatch, block, cells):
+    """The spilled reader's grid mean, hold, windows and interpolation equal those of the whole
+    series in memory (runs.Samples) exactly: the trapezoid sums carried across blocks are the
+    whole series' cumsum, and every interpolation sees its bracketing samples. The series has
+    jittered and repeated times, a gap, and a grid reaching beyond both of its ends."""
+    from torsion.ingest import pipeline
+    from torsion.ingest.runs import Samples
+
+    monkeypatch.setattr(pipeline, "SPILL_BLOCK", block)
+    monkeypatch.setattr(pipeline, "GRID_SLICE", cells)
+    rng = np.random.default_rng(3)
+    t = np.sort(100.0 + np.cumsum(rng.uniform(0.002, 0.018, 4000)))
+    t[200:204] = t[200]  # equal times
+    t[3000:] += 7.0  # a gap
+    t[1999] = t[2000]  # equal times across a piece boundary below
+    v = 1200.0 + 0.125 * np.round(rng.normal(0.0, 400.0, len(t)))
+    spill, spilled = _spilled(tmp_path, t, v, [0, 1, 700, 2000, 2001, 3999, 4000])
+    whole = Samples(t, v)
+    try:
+        for grid in (
+            np.arange(np.ceil(t[0] / 0.02), np.floor(t[-1] / 0.02) + 1) * 0.02,
+            np.arange(4000.0, 6500.0) * 0.02,  # from before the first to after the last sample
+        ):
+            np.testing.assert_array_equal(spilled.cell_mean(grid), whole.cell_mean(grid))
+            np.testing.assert_array_equal(spilled.hold(grid), whole.hold(grid))
+        for lo, hi in ((t[0], t[10]), (t[200], t[203]), (t[1990], t[2010]), (120.3, 140.7),
+                       (t[-5], t[-1]), (0.0, 99.0), (t[2999] + 1.0, t[3000] - 1.0)):  # fmt: skip
+            for got, want in zip(spilled.within(lo, hi), whole.within(lo, hi), strict=True):
+                np.testing.assert_array_equal(got, want)
+            x = np.linspace(lo, hi, 37)
+            np.testing.assert_array_equal(spilled.interp(x), whole.interp(x))
+            np.testing.assert_array_equal(spilled.interp(t[200:204]), whole.interp(t[200:204]))
+        assert spilled.first_t == t[0] and spilled.last_t == t[-1] and len(spilled) == len(t)
+    finally:
+        spill.remove()
+    assert not list(tmp_path.iterdir())  # the temporaries are gone
+
+
+@pytest.mark.parametrize("chunk", [997, 7_919])
+def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(tmp_path, monkeypatch, chunk):
+    """The chunked == whole-file equality of runs.csv and the run channels with blocks and grid
+    slices far smaller than the drive (every carried sum and window boundary exercised), and no
+    temporary left in the output folder."""
+    from torsion.ingest import j1939, pipeline
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.readers import read
+    from torsion.ingest.runs import find_runs, runs_table
+
+    monkeypatch.setattr(pipeline, "SPILL_BLOCK", 37)
+    monkeypatch.setattr(pipeline, "GRID_SLICE", 29)
+    log_path = write_drive_log(tmp_path / "drive.log")
+    whole = j1939.decode(read(log_path).can_frames, source=str(log_path))
+    runs = find_runs(whole, {}, file=str(log_path), name_prefix="drive")
+    out = tmp_path / "out"
+    ingest_batch(manifest_from_files([log_path]), out, progress=False, chunk_frames=chunk)
+    got = pd.read_csv(out / "runs.csv")
+    want = pd.read_csv(pd.io.common.StringIO(runs_table(runs).to_csv(index=False)))
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    for run in runs:
+        saved = np.loadtxt(out / "runs" / f"{run.name}.csv", delimiter=",", skiprows=1)
+        np.testing.assert_array_equal(saved[:, 1], run.speeds_rpm["engine_speed"])  # %.17g: exact
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
