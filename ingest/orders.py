@@ -133,9 +133,10 @@ def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -
     ingest computed (name → object with ``time_s`` and ``speed_rpm``), ``log`` the log they came
     from (a sampled rpm channel keeps its own rate), ``signals`` its run-detection rows (CAN
     engine speed, SPN 190, at its message rate), ``sensors`` the manifest's ``[[sensors]]``."""
-    from .runs import _spn_series
+    from .runs import _series
 
-    engine_t, engine_rpm = _spn_series(signals, ENGINE_SPEED_SPN)
+    # the CAN engine speed (runs.Samples, or the streamed ingest's series read from disk)
+    can_engine = _series(signals, ENGINE_SPEED_SPN)
     means = {
         name: float(np.nanmean(s.speed_rpm))
         for name, s in speeds.items()
@@ -143,13 +144,11 @@ def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -
     }
     engine = next((n for n in ("flywheel", "engine", "crank", "engine_speed") if n in means), None)
     tops = [float(np.nanmax(speeds[engine].speed_rpm))] if engine else []
-    if np.isfinite(engine_rpm).any():
-        tops.append(float(np.nanmax(engine_rpm)))
+    if can_engine.any_finite():
+        tops.append(can_engine.nanmax())
     top = max(tops) if tops else 2200.0
     engine_mean = (
-        means.get(engine)
-        if engine
-        else (float(np.nanmean(engine_rpm)) if np.isfinite(engine_rpm).any() else None)
+        means.get(engine) if engine else (can_engine.nanmean() if can_engine.any_finite() else None)
     )
     out = []
     for name, speed in speeds.items():
@@ -164,6 +163,6 @@ def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -
             means[name] / engine_mean if engine_mean and name in means and engine_mean > 0 else None
         )
         out.append(order_reach(name, rate, top, int(teeth) if teeth else None, ratio))
-    if len(engine_t) and "engine_speed" not in speeds:
-        out.append(order_reach("engine_speed (CAN)", sample_rate(engine_t), top))
+    if len(can_engine) and "engine_speed" not in speeds:
+        out.append(order_reach("engine_speed (CAN)", can_engine.rate(), top))
     return out

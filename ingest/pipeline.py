@@ -426,6 +426,55 @@ class _SpilledSamples:
             return np.empty(0)
         return np.interp(x, *self.around(float(np.min(x)), float(np.max(x))))
 
+    def _blocks(self):
+        for a in range(0, self.spill.size, SPILL_BLOCK):
+            yield self.spill.read(a, min(a + SPILL_BLOCK, self.spill.size))
+
+    def any_finite(self) -> bool:
+        return self.spill.size > 0 and (self.spill.finite or self.finite().any_finite())
+
+    def nanmax(self) -> float:
+        if not self.spill.finite:
+            return self.finite().nanmax()
+        return float(max(np.max(v) for _, v in self._blocks()))
+
+    def nanmean(self) -> float:
+        """``np.nanmean`` of the values: their sum in numpy's pairwise order (the halves it
+        splits an array into, down to blocks it sums itself), so the same to the last bit."""
+        if not self.spill.finite:
+            return self.finite().nanmean()
+        spill = self.spill
+
+        def pairwise_sum(a: int, b: int) -> float:
+            if b - a <= max(SPILL_BLOCK, 128):  # numpy sums up to 128 values unsplit
+                return np.add.reduce(spill.read(a, b)[1])
+            half = (b - a) // 2
+            half -= half % 8  # numpy's pairwise_sum splits at a multiple of 8
+            return pairwise_sum(a, a + half) + pairwise_sum(a + half, b)
+
+        return float(pairwise_sum(0, spill.size) / spill.size)
+
+    def rate(self) -> float:
+        """``ingest.orders.sample_rate`` of the times (1 / the median positive interval), from
+        the distinct intervals and their counts."""
+        values, counts = np.empty(0), np.empty(0, dtype=np.int64)
+        previous = np.empty(0)
+        for a in range(0, self.spill.size, SPILL_BLOCK):
+            t = self.spill.read_times(a, min(a + SPILL_BLOCK, self.spill.size))
+            dt = np.diff(np.concatenate((previous, t)))
+            previous = t[-1:]
+            found, number = np.unique(dt[dt > 0], return_counts=True)
+            merged, where = np.unique(np.concatenate((values, found)), return_inverse=True)
+            counts = np.bincount(where, weights=np.concatenate((counts, number))).astype(np.int64)
+            values = merged
+        total = int(counts.sum())
+        if not total:
+            return 0.0
+        ends = np.cumsum(counts)
+        middle = [total // 2] if total % 2 else [total // 2 - 1, total // 2]
+        median = np.mean(values[np.searchsorted(ends, middle, side="right")])
+        return float(1.0 / median)
+
     def cell_mean(self, grid: np.ndarray) -> np.ndarray:
         """``runs._cell_mean`` (see there), a :data:`GRID_SLICE` of cells at a time."""
         if self.spill.size < 2 or len(grid) < 2:

@@ -221,6 +221,21 @@ class Samples:
         """``np.interp(x, t, v)``."""
         return np.interp(x, self.t, self.v)
 
+    def any_finite(self) -> bool:
+        return bool(np.isfinite(self.v).any())
+
+    def nanmax(self) -> float:
+        return float(np.nanmax(self.v))
+
+    def nanmean(self) -> float:
+        return float(np.nanmean(self.v))
+
+    def rate(self) -> float:
+        """:func:`ingest.orders.sample_rate` of the times."""
+        from .orders import sample_rate
+
+        return sample_rate(self.t)
+
 
 def _series(signals, spn: int):
     """One SPN's :class:`Samples` (see :func:`_spn_series`), or the streamed ingest's series."""

@@ -274,6 +274,11 @@ def test_spilled_samples_read_as_the_whole_series_bit_for_bit(tmp_path, monkeypa
             np.testing.assert_array_equal(spilled.interp(x), whole.interp(x))
             np.testing.assert_array_equal(spilled.interp(t[200:204]), whole.interp(t[200:204]))
         assert spilled.first_t == t[0] and spilled.last_t == t[-1] and len(spilled) == len(t)
+        # what the order-reach note reads (ingest.orders.log_reach), to the last bit
+        assert spilled.any_finite() and whole.any_finite()
+        assert spilled.nanmax() == whole.nanmax()
+        assert spilled.nanmean() == whole.nanmean()
+        assert spilled.rate() == whole.rate()
     finally:
         spill.remove()
     assert not list(tmp_path.iterdir())  # the temporaries are gone
