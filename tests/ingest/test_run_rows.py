@@ -309,3 +309,45 @@ def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(tmp_path, m
         saved = np.loadtxt(out / "runs" / f"{run.name}.csv", delimiter=",", skiprows=1)
         np.testing.assert_array_equal(saved[:, 1], run.speeds_rpm["engine_speed"])  # %.17g: exact
     assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_spilled_rows_out_of_order_by_more_than_a_chunk_are_sorted_back(tmp_path):
+    """A spilled speed whose rows arrive more than a chunk late (its file then not in time order)
+    is read back and stably sorted: every sample in the whole log's time order, as in memory."""
+    from torsion.ingest.pipeline import _RunRows
+
+    t = np.arange(0.0, 30.0, 0.01)
+    speed = 1000.0 + 0.125 * np.round(np.arange(len(t)) % 97)
+    arrival = [np.arange(0, 1000), np.arange(1000, 2000), np.arange(2000, len(t))]
+    arrival[0] = arrival[0][arrival[0] != 500]
+    arrival[2] = np.concatenate(([500], arrival[2]))  # logged in the first chunk's span
+    rows = _RunRows(spill_to=tmp_path)
+    for rows_in in arrival:
+        rows_in = rows_in[np.argsort(t[rows_in], kind="stable")]
+        n = len(rows_in)
+        rows.add(t[rows_in], np.full(n, 190), speed[rows_in], np.zeros(n, dtype=np.int64))
+    series = rows.series[(190, 0)]
+    assert series.spill is not None and series.late == 1
+    kept_t, kept_v = series.samples().arrays()
+    np.testing.assert_array_equal(kept_t, t)
+    np.testing.assert_array_equal(kept_v, speed)
+    rows.remove()
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_failing_file_leaves_no_spilled_temporaries(tmp_path, monkeypatch):
+    """Run detection failing after the speeds were spilled: the file is reported as failed and
+    the output folder holds no temporary of it (removed on failure as on success)."""
+    from torsion.ingest import runs
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+
+    def broken(*args, **kwargs):
+        raise ValueError("run detection broke")
+
+    monkeypatch.setattr(runs, "find_runs", broken)
+    log_path = write_drive_log(tmp_path / "drive.log", seconds=12.0)
+    out = tmp_path / "out"
+    summary = ingest_batch(manifest_from_files([log_path]), out, progress=False, chunk_frames=3000)
+    assert "run detection broke" in summary["failures"][0]["error"]
+    assert not [p.name for p in out.rglob("*") if p.name.endswith(".tmp")]
