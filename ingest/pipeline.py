@@ -771,7 +771,8 @@ class _RunSignals:
 class _SignalSink:
     """One file's decoded signals, chunk by chunk: appended to a Parquet part file (a hidden
     temporary next to ``signals.parquet``, joined into it at the end), the rows run detection
-    needs kept in memory, and the value ranges of the summary."""
+    needs kept (:class:`_RunRows`: in memory, the speeds and the pedal spilled to temporaries of
+    the folder), and the value ranges of the summary."""
 
     def __init__(self, out_dir: Path, file: str, schema) -> None:
         self.out_dir, self.file, self.schema = out_dir, file, schema
@@ -903,8 +904,9 @@ def ingest_batch(
 
     CAN frame logs (candump, BLF, ASC, TRC, CAN CSV) are streamed: read, decoded and written to
     ``signals.parquet`` ``chunk_frames`` frames at a time (default
-    :data:`ingest.canlogs.DEFAULT_CHUNK_FRAMES`), so memory stays bounded by a chunk plus the
-    few signals run detection reads (:data:`RUN_SPNS`).
+    :data:`ingest.canlogs.DEFAULT_CHUNK_FRAMES`), so memory stays bounded by a chunk plus run
+    detection's 50 Hz grid: of the signals it reads (:data:`RUN_SPNS`) the states are kept as
+    their changes, the speeds and the pedal spilled to temporary files (:data:`SPILLED_SPNS`).
     """
     from torsion.fileio import results_stage
 
