@@ -207,11 +207,11 @@ def write_sampled_csv(path: str | os.PathLike, time_s: np.ndarray, columns: dict
         [np.asarray(time_s, dtype=np.float64)]
         + [np.asarray(v, dtype=np.float64) for v in columns.values()]
     )
-    from torsion.fileio import atomic_path
+    from torsion.fileio import atomic_path, write_csv_rows
 
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:
         handle.write(",".join(names) + "\n")
-        np.savetxt(handle, matrix, delimiter=",", fmt="%.17g")
+        write_csv_rows(handle, matrix, "%.17g")
     return path
 
 

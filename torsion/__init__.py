@@ -7,14 +7,22 @@ everything; :mod:`torsion.workflow` composes a whole campaign and :mod:`torsion.
 command line. :mod:`torsion.vocabulary` and :mod:`torsion.fileio` are shared by every layer.
 """
 
-from importlib import metadata as _metadata
-
-try:
-    __version__ = _metadata.version("torsion-workbench")
-except _metadata.PackageNotFoundError:  # running from a source tree that was not installed
-    __version__ = "0+unknown"
-
 # numba's cache next to the package, or a writable folder in a read-only install (before numba)
 from torsion.deploy import prepare_environment as _prepare
 
 _prepare()
+
+
+def __getattr__(name: str):
+    """``__version__``, read from the installed metadata when first asked (importlib.metadata
+    costs ~30 ms, which every command would pay at start)."""
+    if name != "__version__":
+        raise AttributeError(f"module 'torsion' has no attribute {name!r}")
+    from importlib import metadata
+
+    try:
+        version = metadata.version("torsion-workbench")
+    except metadata.PackageNotFoundError:  # running from a source tree that was not installed
+        version = "0+unknown"
+    globals()["__version__"] = version
+    return version

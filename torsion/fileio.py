@@ -127,6 +127,30 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 # --- names from data ------------------------------------------------------------------------
 
 
+CSV_BLOCK_ROWS = 4096
+
+
+def write_csv_rows(handle, matrix, fmt: str = "%.17g") -> None:
+    """Write the rows of a 2-D float array to the text ``handle`` as comma-separated values, each
+    formatted with ``fmt``: the same text as ``numpy.savetxt(handle, matrix, delimiter=",",
+    fmt=fmt)`` (``nan``, ``inf`` included), a block of rows per string operation instead of one
+    per row (about twice as fast)."""
+    import numpy as np
+
+    matrix = np.asarray(matrix, dtype=np.float64)
+    if matrix.ndim == 1:
+        matrix = matrix[:, None]
+    if matrix.ndim != 2:
+        raise ValueError(f"write_csv_rows: expected a 2-D array, got {matrix.ndim} dimensions")
+    if not matrix.shape[1]:
+        handle.write("\n" * len(matrix))
+        return
+    row = ",".join([fmt] * matrix.shape[1]) + "\n"
+    for first in range(0, len(matrix), CSV_BLOCK_ROWS):
+        block = matrix[first : first + CSV_BLOCK_ROWS]
+        handle.write((row * len(block)) % tuple(block.ravel().tolist()))
+
+
 def safe_file_name(name: str, limit: int = 120) -> str:
     """A name from data (channel, run) as one file name: no folder parts, no dots in front.
 

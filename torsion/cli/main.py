@@ -96,12 +96,24 @@ def _version() -> str:
     return __version__
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the installed version, looked up only when asked."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs):
+        kwargs.setdefault("help", "show the version and exit")
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"torsion {_version()}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="torsion",
         description="Torsional-vibration workbench: test logs to calibrated powertrain models.",
     )
-    parser.add_argument("--version", action="version", version=f"torsion {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     parser.add_argument(
         "--debug", action="store_true", help="show the full traceback when a command fails"
     )
@@ -193,5 +205,31 @@ def main(argv: list[str] | None = None) -> int:
     return int(result or 0)
 
 
+def console() -> None:
+    """The ``torsion`` command: :func:`main`, then a quick exit.
+
+    A process that loaded numba's compiler spends ~0.15 s tearing down its objects at exit, after
+    every output is written and closed. Once the exit handlers have run (``atexit``: logging,
+    multiprocessing, dask) and the standard streams are flushed, nothing is left to do, so the
+    process ends there; while another thread still runs, it exits the normal way.
+    """
+    import atexit
+    import os
+    import threading
+
+    code = main()
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive()]
+    if run_exit_handlers is None or any(not t.daemon for t in others):
+        sys.exit(code)
+    run_exit_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed (a reader went away): nothing to flush
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -17,13 +17,15 @@ def write_simulation_csv(path, result) -> None:
 
     import numpy as np
 
+    from torsion.fileio import write_csv_rows
     from torsion.model.io import write_atomic
 
     speeds = result.place_speeds()
     header = ",".join(["time [s]", *[f"{p} [rpm]" for p in speeds]])
     data = np.column_stack([result.time_s, *speeds.values()])
     buffer = io.StringIO()
-    np.savetxt(buffer, data, delimiter=",", header=header, comments="", fmt="%.9g")
+    buffer.write(header + "\n")
+    write_csv_rows(buffer, data, "%.9g")
     write_atomic(path, buffer.getvalue().encode())
 
 
@@ -214,16 +216,14 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     rate = run_options.get("rate_hz", 5120.0) or 1.0 / sim.step_s
     angle_rate = run_options.get("angle_rate_hz", 51_200.0)
     if path.suffix.lower() == ".csv":
-        from torsion.fileio import atomic_path
+        from torsion.fileio import atomic_path, write_csv_rows
 
         with atomic_path(path) as tmp, open(tmp, "w") as handle:
             handle.write(",".join(["time [s]", *[f"{p} [rpm]" for p in places]]) + "\n")
 
             def sink(chunk):
                 columns = [chunk.speed_rpm(inertia[p]) for p in places]
-                np.savetxt(
-                    handle, np.column_stack([chunk.time_s, *columns]), delimiter=",", fmt="%.9g"
-                )
+                write_csv_rows(handle, np.column_stack([chunk.time_s, *columns]), "%.9g")
 
             summary = sim.stream(scenario, sink, record_angles=(), **run_options)
         return summary
