@@ -104,7 +104,8 @@ def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
     seconds each group took (about 9 s of CPU on the first run after an install, 0.4 s for
     numba's start when cached).
 
-    - ``"tracking"``: the Vold-Kalman banded solver (``ingest.tracking.vkf``);
+    - ``"tracking"``: the Vold-Kalman banded solver (``ingest.tracking.vkf``) and the compiled
+      low-pass recursion of its path (``torsion.dsp``);
     - ``"edges"``: the pulse edge detectors (``ingest.speed``), fixed and adaptive thresholds,
       for float32 and float64 samples (whichever the logs hold);
     - ``"simulate"``: the nonlinear integrator (``model.nonlinear_kernel.integrate``, with the
@@ -144,6 +145,10 @@ def _warm_tracking() -> None:
     t = np.arange(2000) / rate
     angle = 10.0 * t + 2.0 * t * t
     vkf.vold_kalman(np.cos(2 * np.pi * 3 * angle), rate, angle, (3.0, 6.0), bandwidth_hz=2.0)
+    from torsion import dsp
+
+    with dsp.compiled_filters():  # the low-passes of the Vold-Kalman path
+        dsp.sosfiltfilt(dsp.butter(4, 2.0, fs=rate, output="sos"), angle)
 
 
 def _warm_edges() -> None:

@@ -564,16 +564,20 @@ def track_run(
     keep_waveforms : bool
         Keep the Vold-Kalman envelopes and waveforms on the full time base.
     """
+    from torsion.dsp import compiled_filters
+
     s = resolve_settings(settings, **overrides)
-    ctx = _prepare(run, s)
-    results: dict[str, ChannelTracking] = {}
-    bands: dict[str, dict[str, float]] = {}
-    for name in ctx.names:
-        results[name], band = _track_channel(ctx, name)
-        if band is not None:
-            bands[name] = band
-    _describe(ctx, results, bands)
-    relative_rms, relative = _clutch(ctx)
+    # the Vold-Kalman solver loads numba: the low-passes use its compiled recursion too
+    with compiled_filters(s.method == "vkf"):
+        ctx = _prepare(run, s)
+        results: dict[str, ChannelTracking] = {}
+        bands: dict[str, dict[str, float]] = {}
+        for name in ctx.names:
+            results[name], band = _track_channel(ctx, name)
+            if band is not None:
+                bands[name] = band
+        _describe(ctx, results, bands)
+        relative_rms, relative = _clutch(ctx)
     return TrackingResult(
         reference=ctx.reference,
         run_name=run.name,

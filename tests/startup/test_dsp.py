@@ -46,6 +46,27 @@ def test_zero_phase_filter_is_scipys(padtype, order, cutoff, rate):
     assert np.max(np.abs(ours - theirs)) < 1e-10 * np.max(np.abs(theirs))
 
 
+@pytest.mark.parametrize(("order", "cutoff", "rate"), [(4, 2.0, 5120.0), (8, 30.0, 1024.0)])
+def test_compiled_recursion_is_scipys(order, cutoff, rate):
+    """Inside compiled_filters the zero-state responses come from the compiled recursion: scipy's
+    sosfiltfilt to rounding, and its one-way recursion sosfilt exactly (the same operations)."""
+    rng = np.random.default_rng(1)
+    n = 30000
+    t = np.arange(n) / rate
+    x = 900.0 + 80.0 * t + np.cumsum(rng.normal(size=n)) + 2.0 * np.sin(2 * np.pi * 45.0 * t)
+    sos = sp_signal.butter(order, cutoff, fs=rate, output="sos")
+    with dsp.compiled_filters():
+        ours = dsp.sosfiltfilt(sos, x)
+    theirs = sp_signal.sosfiltfilt(sos, x)
+    assert np.max(np.abs(ours - theirs)) < 1e-10 * np.max(np.abs(theirs))
+    fft = dsp.sosfiltfilt(sos, x)  # outside the block: the FFT product, the second method
+    assert np.max(np.abs(ours - fft)) < 1e-10 * np.max(np.abs(theirs))
+    assert not np.array_equal(ours, fft)  # (so the block did switch the method)
+    np.testing.assert_array_equal(
+        dsp._zero_state_recursive(sos, x - x[0], 0), sp_signal.sosfilt(sos, x - x[0])
+    )
+
+
 def test_zero_phase_filter_short_input_is_an_error_like_scipys():
     sos = sp_signal.butter(4, 10.0, fs=100.0, output="sos")
     with pytest.raises(ValueError, match="padlen"):
