@@ -34,6 +34,16 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run_ingest)
 
 
+def _failure_text(failure: dict) -> str:
+    """What went wrong with one file, without its name twice: a message that names the file
+    (the workbench's errors do) is shown without the exception's class."""
+    text, file = str(failure["error"]), str(failure["file"])
+    kind, sep, message = text.partition(": ")
+    if sep and kind.isidentifier() and message.startswith(file):
+        return message[len(file) :].lstrip(": ") or message
+    return text
+
+
 def run_ingest(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -57,6 +67,6 @@ def run_ingest(args: argparse.Namespace) -> int:
         f"{len(summary['warnings'])} warnings -> {args.out}"
     )
     for failure in summary["failures"]:
-        print(f"  failed: {failure['file']}: {failure['error']}")
+        print(f"  failed: {failure['file']}: {_failure_text(failure)}")
     notices_of(args).extend(summary["warnings"], where=Path(args.out) / "summary.json")
     return 1 if summary["failures"] else 0
