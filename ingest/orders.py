@@ -114,12 +114,17 @@ def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
     best = max(reaches, key=lambda r: r.max_rpm(order))
     if best.max_rpm(order) >= top:
         return None
-    reach = (
-        f"only below {best.max_rpm(order):.0f} rpm" if best.max_rpm(order) > 0 else "at no speed"
-    )
+    if best.max_rpm(order) > 0:
+        best_text = (
+            f"{best.channel} at {best.rate_hz:.4g} Hz, only below {best.max_rpm(order):.0f} rpm"
+        )
+    elif not best.teeth and best.rate_hz <= 0:
+        best_text = f"{best.channel}, a single sample: no sample rate"
+    else:
+        best_text = f"{best.channel} at {best.rate_hz:.4g} Hz, at no speed"
     return (
         f"{path}: no speed channel carries engine order {order:g} up to the {top:.0f} rpm this "
-        f"log reaches (best: {best.channel} at {best.rate_hz:.4g} Hz, {reach}): order "
+        f"log reaches (best: {best_text}): order "
         f"{order:g} resonances need pickup or encoder channels (declare them in the manifest's "
         "[[sensors]]), or calibrate on lower orders (--orders)"
     )

@@ -67,3 +67,12 @@ def test_a_real_can_log_says_its_engine_speed_cannot_carry_order_3(truck_log, tm
     top = summary["files"][0]["ranges"]["engine_speed [rpm]"][1]
     assert reach["top_rpm"] == pytest.approx(top)
     assert any("no speed channel carries engine order 3" in w for w in summary["warnings"])
+
+
+def test_a_single_sample_has_no_rate_and_says_so():
+    # a log holding one engine-speed value (the real pretty_j1939 candump holds one EEC1 frame)
+    one = order_reach("engine_speed (CAN)", sample_rate([12.5]), 649.0)
+    warning = reach_warning("candump.log", [one])
+    assert warning is not None
+    assert "best: engine_speed (CAN), a single sample: no sample rate" in warning
+    assert "0 Hz" not in warning
