@@ -1,6 +1,6 @@
 """The README's console examples, run for real: check them, or write them anew.
 
-    python tests/readme_examples.py --check     # exit 1 and a diff when a figure went stale
+    python tests/readme_examples.py [--all]     # check: exit 1 and a diff when a figure went stale
     python tests/readme_examples.py --write     # rewrite the README's examples from real runs
 
 Every ```console block of README.md whose first line is ``$ torsion …`` is an example: its

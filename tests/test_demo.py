@@ -45,6 +45,12 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
         assert not p[name]["at_bound"]
     assert result["quality"]["chi2_per_dof"] <= 3.0
     assert "shuffle [Hz]" in printed and "71.9" in printed  # the per-case table with the study
+    # the clutch-mode table holds run-ups only, each uncalibrated one with its reason: a gear the
+    # demo's [calibration] leaves out (6th) says so; tip-ins are listed as shuffle tests
+    assert "nan%" not in printed
+    g06 = next(line for line in printed.splitlines() if line.startswith("g06_full_wot_r01 "))
+    assert "not among the demo's calibration runs" in g06
+    assert "tip-ins (shuffle tests" in printed
     # every run-up ingested, tracked and simulated; the tip-ins are runs of their own
     lines = (out / "ingest" / "runs.csv").read_text().splitlines()
     kind = lines[0].split(",").index("kind")

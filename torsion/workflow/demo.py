@@ -140,6 +140,9 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         f"{'run':<20} {'gear':>4} {'measured':>9} {'preset':>8} {'calibrated':>11} "
         f"{'simulated':>10}  {'error preset / calibrated / simulated'}"
     )
+    from fnmatch import fnmatchcase
+
+    tip_ins = []
     for path in sorted((out / "tracking").glob("*.json")):
         data = json.loads(path.read_text())
         run = path.stem
@@ -147,6 +150,9 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         channels = data.get("channels") if isinstance(data, dict) else None
         if not isinstance(channels, dict):
             continue  # not a tracking result (the stage record)
+        if row and row.get("kind") == "tip_in":
+            tip_ins.append(run)  # a shuffle test: its clutch-mode 'peak' is no resonance
+            continue
         gearbox_input_order3 = channels.get("gearbox_input", {}).get("orders", {}).get("3")
         if not row or not gearbox_input_order3 or gearbox_input_order3.get("frequency_hz") is None:
             continue
@@ -164,23 +170,35 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         name = case_name(
             gear, load, load_mass_kg(preset, load), parse_throttle(row["throttle"], run)
         )
-        note = "" if name in targeted else "  (no resonance inside the run: not a target)"
+        if not any(fnmatchcase(run, pattern) for pattern in DEMO_RUNS):
+            note = "  (not among the demo's calibration runs)"
+        else:
+            note = "" if name in targeted else "  (no resonance inside the run: not a target)"
         errors = " / ".join(f"{100 * (f / f_meas - 1):+.1f}%" for f in (f_pre, f_cal, f_sim))
         print(
             f"{run:<20} {gear:>4} {f_meas:>9.2f} {f_pre:>8.2f} {f_cal:>11.2f} {f_sim:>10.2f}"
             f"  {errors}{note}"
         )
+    if tip_ins:
+        print(
+            "tip-ins (shuffle tests: their shuffle is in the case table below): "
+            + ", ".join(tip_ins)
+        )
     _print_case_table(out / "calibration" / "calibration.json", json)
     truth_file = sample / "truth.toml"
     if truth_file.is_file():
         truth = load_parameters_file(truth_file)
+        keys = calibrated.differences(preset) or ["damper.main_stiffness"]
+        width = max(26, *(len(k) for k in keys))
         print("\nrecovered parameters against the hidden truth (sample_data/truth.toml)")
-        print(f"{'parameter':<26} {'preset':>16} {'calibrated':>16} {'truth':>16} {'error':>8}")
-        for key in calibrated.differences(preset) or ["damper.main_stiffness"]:
+        print(
+            f"{'parameter':<{width}} {'preset':>16} {'calibrated':>16} {'truth':>16} {'error':>8}"
+        )
+        for key in keys:
             unit = preset.parameter(key).unit
             shown = [_display(x, key, unit) for x in (preset, calibrated, truth)]
             error = 100 * (calibrated.value(key) / truth.value(key) - 1)
-            print(f"{key:<26} {shown[0]:>16} {shown[1]:>16} {shown[2]:>16} {error:>+7.1f}%")
+            print(f"{key:<{width}} {shown[0]:>16} {shown[1]:>16} {shown[2]:>16} {error:>+7.1f}%")
     print(
         f"\nreport:    {stats.path} ({stats.cases} cases, {stats.figures} figures, "
         f"{stats.bytes / 1e6:.1f} MB)"
