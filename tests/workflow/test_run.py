@@ -126,3 +126,20 @@ def test_can_only_logs_end_with_a_clear_message(tmp_path, capsys):
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "no target in these runs (run truck_drive_normal_r01: " in err
+
+
+def test_run_without_calibration_says_so(tmp_path, capsys):
+    if not (SAMPLE / "logs" / "g10_full_wot.mcap").is_file():
+        pytest.skip("sample campaign not present")
+    manifest = _manifest(tmp_path, ["g10_full_wot"])
+    text = manifest.read_text(encoding="utf-8")
+    manifest.write_text(text[: text.index("[calibration]")], encoding="utf-8")
+    out = tmp_path / "results"
+    assert main(["run", str(manifest), "--out", str(out), "--no-rrd", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "calibrate: none: " in printed and "no [calibration] table" in printed
+    assert not (out / "calibration").exists()
+    # simulated with the preset: the simulation is there, tracked like the measurement
+    run = (out / "ingest" / "runs.csv").read_text().splitlines()[1].split(",")[0]
+    assert (out / "simulation" / f"{run}.json").is_file()
+    assert (out / "report.html").is_file()

@@ -82,6 +82,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"calibrate: {', '.join(c.free) or '-'}; χ²/dof "
             + (f"{c.chi2_per_dof:.3g}" if math.isfinite(c.chi2_per_dof) else "-")
         )
+    elif plan.calibration is None:
+        print(
+            f"calibrate: none: {args.manifest} has no [calibration] table (add one naming the "
+            "free parameters, see the README's 'torsion run'); simulated with the preset"
+        )
     print(f"report:    {stats.path} ({stats.cases} cases, {stats.figures} figures)")
     if not args.no_rrd:
         print(f"recording: {result.out / 'recording.rrd'}")
