@@ -94,7 +94,13 @@ def reach_summary(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
     ranked = sorted(reaches, key=lambda r: -r.max_order)
     parts = ", ".join(
         f"{r.channel} {r.max_order:.3g}"
-        + (f" ({r.teeth} teeth)" if r.teeth else f" ({r.rate_hz:.4g} Hz)")
+        + (
+            f" ({r.teeth} teeth)"
+            if r.teeth
+            else f" ({r.rate_hz:.4g} Hz)"
+            if r.rate_hz > 0
+            else " (no sample rate)"
+        )
         for r in ranked
     )
     full = [r.channel for r in ranked if r.max_rpm(order) >= top]
@@ -119,7 +125,7 @@ def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
             f"{best.channel} at {best.rate_hz:.4g} Hz, only below {best.max_rpm(order):.0f} rpm"
         )
     elif not best.teeth and best.rate_hz <= 0:
-        best_text = f"{best.channel}, a single sample: no sample rate"
+        best_text = f"{best.channel}, fewer than two distinct time stamps: no sample rate"
     else:
         best_text = f"{best.channel} at {best.rate_hz:.4g} Hz, at no speed"
     return (

@@ -124,31 +124,39 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return write_atomic(path, text.encode("utf-8"))
 
 
-# --- names from data ------------------------------------------------------------------------
+# --- text tables ------------------------------------------------------------------------------
 
-
-CSV_BLOCK_ROWS = 4096
+CSV_BLOCK_VALUES = 1 << 16  # values formatted per string operation (bounds its memory)
 
 
 def write_csv_rows(handle, matrix, fmt: str = "%.17g") -> None:
-    """Write the rows of a 2-D float array to the text ``handle`` as comma-separated values, each
-    formatted with ``fmt``: the same text as ``numpy.savetxt(handle, matrix, delimiter=",",
-    fmt=fmt)`` (``nan``, ``inf`` included), a block of rows per string operation instead of one
-    per row (about twice as fast)."""
+    """Write the rows of a 1-D or 2-D real array to the text ``handle`` as comma-separated
+    values, each formatted with ``fmt``: the same text as ``numpy.savetxt(handle, matrix,
+    delimiter=",", fmt=fmt)`` (``nan``, ``inf`` included), a block of rows per string operation
+    instead of one per row (about twice as fast; a block holds about :data:`CSV_BLOCK_VALUES`
+    values, whatever the width)."""
     import numpy as np
 
-    matrix = np.asarray(matrix, dtype=np.float64)
+    matrix = np.asarray(matrix)
+    if np.iscomplexobj(matrix):
+        raise ValueError("write_csv_rows: complex values (write the real and imaginary parts)")
+    matrix = matrix.astype(np.float64, copy=False) if matrix.dtype.kind == "f" else matrix
     if matrix.ndim == 1:
         matrix = matrix[:, None]
     if matrix.ndim != 2:
-        raise ValueError(f"write_csv_rows: expected a 2-D array, got {matrix.ndim} dimensions")
-    if not matrix.shape[1]:
+        raise ValueError(f"write_csv_rows: expected a 1-D or 2-D array, got {matrix.ndim}-D")
+    columns = matrix.shape[1]
+    if not columns:
         handle.write("\n" * len(matrix))
         return
-    row = ",".join([fmt] * matrix.shape[1]) + "\n"
-    for first in range(0, len(matrix), CSV_BLOCK_ROWS):
-        block = matrix[first : first + CSV_BLOCK_ROWS]
+    row = ",".join([fmt] * columns) + "\n"
+    step = max(1, CSV_BLOCK_VALUES // columns)
+    for first in range(0, len(matrix), step):
+        block = matrix[first : first + step]
         handle.write((row * len(block)) % tuple(block.ravel().tolist()))
+
+
+# --- names from data ------------------------------------------------------------------------
 
 
 def safe_file_name(name: str, limit: int = 120) -> str:

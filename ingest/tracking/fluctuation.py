@@ -43,8 +43,9 @@ def butter_filtfilt(
 
     The same steps as scipy's ``sosfiltfilt`` (odd extension over ``3 × (2 sections + 1)``
     samples when ``pad``, none otherwise; forward, then backward, each started from the
-    steady state of its first value), run by :func:`torsion.dsp.sosfiltfilt` (numpy only: no
-    scipy.signal import on the tracking path), so the result is scipy's to rounding.
+    steady state of its first value), run by :func:`torsion.dsp.sosfiltfilt` (no scipy.signal
+    import on the tracking path: an FFT product in numpy, or numba's compiled recursion on the
+    Vold-Kalman path), so the result is scipy's to rounding.
     """
     from torsion.dsp import signal
 

@@ -74,5 +74,7 @@ def test_a_single_sample_has_no_rate_and_says_so():
     one = order_reach("engine_speed (CAN)", sample_rate([12.5]), 649.0)
     warning = reach_warning("candump.log", [one])
     assert warning is not None
-    assert "best: engine_speed (CAN), a single sample: no sample rate" in warning
+    best = "best: engine_speed (CAN), fewer than two distinct time stamps: no sample rate"
+    assert best in warning
     assert "0 Hz" not in warning
+    assert "engine_speed (CAN) 0 (no sample rate)" in reach_summary("candump.log", [one])

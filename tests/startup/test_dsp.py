@@ -62,8 +62,11 @@ def test_compiled_recursion_is_scipys(order, cutoff, rate):
     fft = dsp.sosfiltfilt(sos, x)  # outside the block: the FFT product, the second method
     assert np.max(np.abs(ours - fft)) < 1e-10 * np.max(np.abs(theirs))
     assert not np.array_equal(ours, fft)  # (so the block did switch the method)
-    np.testing.assert_array_equal(
-        dsp._zero_state_recursive(sos, x - x[0], 0), sp_signal.sosfilt(sos, x - x[0])
+    # the one-way recursion is scipy's sosfilt (the same operations: equal here, to rounding where
+    # a build fuses multiply-adds)
+    one_way = sp_signal.sosfilt(sos, x - x[0])
+    np.testing.assert_allclose(
+        dsp._zero_state_recursive(sos, x - x[0], 0), one_way, rtol=0, atol=1e-12 * np.abs(x).max()
     )
 
 

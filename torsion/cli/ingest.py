@@ -39,8 +39,8 @@ def _failure_text(failure: dict) -> str:
     (the workbench's errors do) is shown without the exception's class."""
     text, file = str(failure["error"]), str(failure["file"])
     kind, sep, message = text.partition(": ")
-    if sep and kind.isidentifier() and message.startswith(file):
-        return message[len(file) :].lstrip(": ") or message
+    if sep and kind.isidentifier() and message.startswith(file + ": "):
+        return message[len(file) + 2 :]
     return text
 
 

@@ -8,6 +8,7 @@ python-can, matplotlib …) is imported inside the command functions, so ``torsi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 
@@ -104,7 +105,7 @@ class _VersionAction(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        print(f"torsion {_version()}")
+        parser._print_message(f"torsion {_version()}\n", sys.stdout)  # as argparse's own
         parser.exit()
 
 
@@ -210,8 +211,10 @@ def console() -> None:
 
     A process that loaded numba's compiler spends ~0.15 s tearing down its objects at exit, after
     every output is written and closed. Once the exit handlers have run (``atexit``: logging,
-    multiprocessing, dask) and the standard streams are flushed, nothing is left to do, so the
-    process ends there; while another thread still runs, it exits the normal way.
+    multiprocessing, dask, rerun) and the standard streams are flushed, nothing is left to do, so
+    the process ends there. It exits the normal way while another thread still runs, or under a
+    profiler or tracer (which write their results at teardown). A flush that fails (a full disk)
+    is an error, exit 120, as Python's own; a reader that went away is not.
     """
     import atexit
     import os
@@ -220,14 +223,21 @@ def console() -> None:
     code = main()
     run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
     others = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive()]
-    if run_exit_handlers is None or any(not t.daemon for t in others):
+    watched = sys.getprofile() is not None or sys.gettrace() is not None
+    if run_exit_handlers is None or watched or any(not t.daemon for t in others):
         sys.exit(code)
     run_exit_handlers()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError):  # closed (a reader went away): nothing to flush
+        except BrokenPipeError:  # the reader went away (`torsion params | head`): not an error
             pass
+        except ValueError:  # closed: nothing to flush
+            pass
+        except OSError as exc:
+            with contextlib.suppress(OSError, ValueError):
+                print(f"torsion: error: could not write the output: {exc}", file=sys.stderr)
+            code = code or 120
     os._exit(code)
 
 

@@ -91,6 +91,12 @@ class CalibrationPlan:
     tracking: str | None = None  # how calibration reads its targets (None: [tracking] method)
     orders: tuple[float, ...] = (3.0,)  # engine orders whose resonances are the targets
 
+    def selects(self, run: str) -> bool:
+        """Whether run ``run`` is one the calibration uses (``runs`` patterns; none: every)."""
+        from fnmatch import fnmatchcase
+
+        return not self.runs or any(fnmatchcase(run, p) for p in self.runs)
+
 
 @dataclass(frozen=True)
 class CampaignPlan:
@@ -498,8 +504,6 @@ def _calibrate(
 ) -> CalibrationResult:
     """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
     where the calibration tracks with the same settings (track once)."""
-    from fnmatch import fnmatchcase
-
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.targets import targets_from_campaign
     from torsion.model.params import load_parameters
@@ -509,8 +513,7 @@ def _calibrate(
     base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
     method = cal.tracking or plan.tracking.method
 
-    def wanted(run: str) -> bool:  # the [calibration] runs only: the others are not tracked
-        return not cal.runs or any(fnmatchcase(run, p) for p in cal.runs)
+    wanted = cal.selects  # the [calibration] runs only: the others are not tracked
 
     targets = targets_from_campaign(
         ingest_dir,
@@ -526,7 +529,7 @@ def _calibrate(
 
         def chosen(observation) -> bool:
             runs = every.case(observation.case).runs
-            return any(fnmatchcase(r, p) for r in runs for p in cal.runs)
+            return any(cal.selects(r) for r in runs)
 
         targets = every.select(chosen)
         if not targets.observations:

@@ -140,8 +140,9 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         f"{'run':<20} {'gear':>4} {'measured':>9} {'preset':>8} {'calibrated':>11} "
         f"{'simulated':>10}  {'error preset / calibrated / simulated'}"
     )
-    from fnmatch import fnmatchcase
+    from torsion.workflow.campaign import CalibrationPlan
 
+    demo_runs = CalibrationPlan(runs=DEMO_RUNS)
     tip_ins = []
     for path in sorted((out / "tracking").glob("*.json")):
         data = json.loads(path.read_text())
@@ -170,7 +171,7 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         name = case_name(
             gear, load, load_mass_kg(preset, load), parse_throttle(row["throttle"], run)
         )
-        if not any(fnmatchcase(run, pattern) for pattern in DEMO_RUNS):
+        if not demo_runs.selects(run):
             note = "  (not among the demo's calibration runs)"
         else:
             note = "" if name in targeted else "  (no resonance inside the run: not a target)"
