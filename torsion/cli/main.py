@@ -8,6 +8,7 @@ python-can, matplotlib …) is imported inside the command functions, so ``torsi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 
@@ -96,12 +97,24 @@ def _version() -> str:
     return __version__
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the installed version, looked up only when asked."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs):
+        kwargs.setdefault("help", "show the version and exit")
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser._print_message(f"torsion {_version()}\n", sys.stdout)  # as argparse's own
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="torsion",
         description="Torsional-vibration workbench: test logs to calibrated powertrain models.",
     )
-    parser.add_argument("--version", action="version", version=f"torsion {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     parser.add_argument(
         "--debug", action="store_true", help="show the full traceback when a command fails"
     )
@@ -193,5 +206,40 @@ def main(argv: list[str] | None = None) -> int:
     return int(result or 0)
 
 
+def console() -> None:
+    """The ``torsion`` command: :func:`main`, then a quick exit.
+
+    A process that loaded numba's compiler spends ~0.15 s tearing down its objects at exit, after
+    every output is written and closed. Once the exit handlers have run (``atexit``: logging,
+    multiprocessing, dask, rerun) and the standard streams are flushed, nothing is left to do, so
+    the process ends there. It exits the normal way while another thread still runs, or under a
+    profiler or tracer (which write their results at teardown). A flush that fails (a full disk)
+    is an error, exit 120, as Python's own; a reader that went away is not.
+    """
+    import atexit
+    import os
+    import threading
+
+    code = main()
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive()]
+    watched = sys.getprofile() is not None or sys.gettrace() is not None
+    if run_exit_handlers is None or watched or any(not t.daemon for t in others):
+        sys.exit(code)
+    run_exit_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except BrokenPipeError:  # the reader went away (`torsion params | head`): not an error
+            pass
+        except ValueError:  # closed: nothing to flush
+            pass
+        except OSError as exc:
+            with contextlib.suppress(OSError, ValueError):
+                print(f"torsion: error: could not write the output: {exc}", file=sys.stderr)
+            code = code or 120
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
