@@ -748,6 +748,13 @@ class _RunSignals:
             return Samples(np.empty(0), np.empty(0))
         return found[1].samples()
 
+    def __len__(self) -> int:
+        return sum(self.series(spn).__len__() for spn in self._chosen)
+
+    def __getitem__(self, column: str):
+        """A column of :meth:`to_frame` (the table ``run_signals`` returned before the spill)."""
+        return self.to_frame()[column]
+
     def to_frame(self):
         """Every kept row as a table ``time_s, spn, value, source_address`` (for inspection and
         tests: it reads the spilled series back into memory)."""

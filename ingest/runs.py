@@ -99,7 +99,7 @@ class RunCriteria:
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
     """Times and values of one SPN from the source address sending the most valid values (on
     a tie the first to send). Selected with masks on the columns: no copies of the table."""
-    if hasattr(signals, "series"):  # streamed rows (ingest.pipeline): the series read back
+    if _streamed(signals):  # streamed rows (ingest.pipeline): the series read back
         return signals.series(spn).arrays()
     if signals is None or len(signals) == 0:
         return np.empty(0), np.empty(0)
@@ -237,9 +237,15 @@ class Samples:
         return sample_rate(self.t)
 
 
+def _streamed(signals) -> bool:
+    """The streamed CAN ingest's run-detection rows (``ingest.pipeline._RunSignals``), not a
+    decoded table."""
+    return not isinstance(signals, pd.DataFrame) and callable(getattr(signals, "series", None))
+
+
 def _series(signals, spn: int):
     """One SPN's :class:`Samples` (see :func:`_spn_series`), or the streamed ingest's series."""
-    if hasattr(signals, "series"):
+    if _streamed(signals):
         return signals.series(spn)
     return Samples(*_spn_series(signals, spn))
 

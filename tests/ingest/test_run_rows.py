@@ -210,7 +210,10 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
     for first in range(0, len(whole), 5000):
         sink.add(whole.iloc[first : first + 5000].reset_index(drop=True))
     sink.close()
-    table = sink.run_signals().to_frame()
+    kept = sink.run_signals()
+    table = kept.to_frame()
+    assert len(kept) == len(table)
+    pd.testing.assert_series_equal(kept["spn"], table["spn"])  # as the table it was before
     sink.discard()
     counts = table["spn"].value_counts()
     seconds = 66.0
