@@ -354,3 +354,35 @@ def test_a_failing_file_leaves_no_spilled_temporaries(tmp_path, monkeypatch):
     summary = ingest_batch(manifest_from_files([log_path]), out, progress=False, chunk_frames=3000)
     assert "run detection broke" in summary["failures"][0]["error"]
     assert not [p.name for p in out.rglob("*") if p.name.endswith(".tmp")]
+
+
+def test_the_real_truck_log_spilled_in_small_blocks_gives_the_whole_files_runs(
+    tmp_path, monkeypatch, truck_log
+):
+    """The real drive (systemscyber, 30 s, gear shifts, a second sender of "not available"
+    values) ingested in 997-frame chunks with spill blocks and grid slices of a few samples
+    equals the whole-file method: runs.csv exactly, the gear shifts and the order-reach note."""
+    import json
+
+    from torsion.ingest import j1939, pipeline
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.orders import log_reach
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.readers import read
+    from torsion.ingest.runs import find_runs, gear_shifts, runs_table
+
+    monkeypatch.setattr(pipeline, "SPILL_BLOCK", 11)
+    monkeypatch.setattr(pipeline, "GRID_SLICE", 13)
+    log = read(truck_log)
+    whole = j1939.decode(log.can_frames, source=str(truck_log))
+    runs = find_runs(whole, {}, file=str(truck_log), name_prefix="truck_drive_normal")
+    assert len(runs) >= 2  # the drive's run-ups (test_testlog_and_batch names r02 in 7th)
+    out = tmp_path / "out"
+    summary = ingest_batch(manifest_from_files([truck_log]), out, progress=False, chunk_frames=997)
+    entry = summary["files"][0]
+    got = pd.read_csv(out / "runs.csv")
+    want = pd.read_csv(pd.io.common.StringIO(runs_table(runs).to_csv(index=False)))
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    assert entry["gear_shifts"] == gear_shifts(whole).to_dict(orient="records")
+    reach = [r.to_dict() for r in log_reach(log, {}, whole, {}, 2048.0)]
+    assert entry["order_reach"] == json.loads(json.dumps(reach))
