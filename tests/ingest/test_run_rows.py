@@ -287,11 +287,13 @@ def test_spilled_samples_read_as_the_whole_series_bit_for_bit(tmp_path, monkeypa
     assert not list(tmp_path.iterdir())  # the temporaries are gone
 
 
-@pytest.mark.parametrize("chunk", [997, 7_919])
-def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(tmp_path, monkeypatch, chunk):
+@pytest.mark.parametrize("chunk, pedal", [(997, True), (7_919, True), (997, False)])
+def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(
+    tmp_path, monkeypatch, chunk, pedal
+):
     """The chunked == whole-file equality of runs.csv and the run channels with blocks and grid
-    slices far smaller than the drive (every carried sum and window boundary exercised), and no
-    temporary left in the output folder."""
+    slices far smaller than the drive (every carried sum and window boundary exercised), also of
+    the drive without its pedal (EEC2) frames, and no temporary left in the output folder."""
     from torsion.ingest import j1939, pipeline
     from torsion.ingest.manifest import manifest_from_files
     from torsion.ingest.pipeline import ingest_batch
@@ -301,8 +303,13 @@ def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(tmp_path, m
     monkeypatch.setattr(pipeline, "SPILL_BLOCK", 37)
     monkeypatch.setattr(pipeline, "GRID_SLICE", 29)
     log_path = write_drive_log(tmp_path / "drive.log")
+    if not pedal:
+        lines = log_path.read_text().splitlines(keepends=True)
+        log_path.write_text("".join(line for line in lines if "0CF00300#" not in line))
     whole = j1939.decode(read(log_path).can_frames, source=str(log_path))
+    assert ((whole["spn"] == 91).sum() > 0) == pedal
     runs = find_runs(whole, {}, file=str(log_path), name_prefix="drive")
+    assert len(runs) >= 3
     out = tmp_path / "out"
     ingest_batch(manifest_from_files([log_path]), out, progress=False, chunk_frames=chunk)
     got = pd.read_csv(out / "runs.csv")
