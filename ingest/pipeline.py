@@ -55,9 +55,17 @@ def _safe_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "log"
 
 
-def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
-    """Speed channels of a log at the campaign's rate: pulses and edges converted, rpm resampled."""
+def _speeds(
+    log, manifest: Manifest, warnings: list[str], others: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """Speed channels of a log at the campaign's rate: pulses and edges converted, rpm resampled.
+
+    A channel of another quantity the workbench knows (a damper twist in deg, a torque in Nm, a
+    pressure…: :data:`ingest.sampled.KNOWN_UNITS`) goes into ``others`` (name -> unit): kept in
+    the log, not used for runs, and said once per file; a channel in a unit the workbench does not
+    know is a warning."""
     from .runs import PEDAL_CHANNELS
+    from .sampled import KNOWN_UNITS
     from .speed import channel_to_speed, stream_speed
     from .testlog import iter_channel_chunks
 
@@ -113,8 +121,11 @@ def _speeds(log, manifest: Manifest, warnings: list[str]) -> dict[str, Any]:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
                 speeds[name] = result
-            elif not (name.lower() in PEDAL_CHANNELS and unit.strip() == "%"):
-                # (a pedal/throttle channel in % is read as the pedal: ingest.runs.sampled_pedal)
+            elif name.lower() in PEDAL_CHANNELS and unit.strip() == "%":
+                pass  # read as the pedal: ingest.runs.sampled_pedal
+            elif unit.strip() in KNOWN_UNITS and others is not None:
+                others[name] = unit.strip()
+            else:
                 warnings.append(
                     f"{log.source}: channel {name!r} is in {unit!r}, not a speed (rpm) or pulse "
                     "(V, mV, edges) channel; not used for runs"
@@ -1007,7 +1018,8 @@ def _ingest_into(
                 log, frame_count, warnings = _read_file(
                     entry, manifest, dbc, strict, chunk_frames, sink
                 )
-                speeds = _speeds(log, manifest, warnings)
+                others: dict[str, str] = {}
+                speeds = _speeds(log, manifest, warnings, others)
                 prefix = _safe_name(entry.path.stem)
                 while prefix in used_prefixes:
                     prefix += f"_{number}"
@@ -1052,6 +1064,7 @@ def _ingest_into(
                         "channels": sorted(log.channels),
                         "edge_channels": sorted(log.edges),
                         "speed_channels": sorted(speeds),
+                        "other_channels": others,
                         "signal_rows": sink.rows,
                         "runs": [run.name for run in runs],
                         "gear_shifts": shifts.to_dict(orient="records"),
@@ -1071,6 +1084,13 @@ def _ingest_into(
                         flush=True,
                     )
                     print("      " + reach_summary(entry.path.name, reach), file=sys.stderr)
+                    if others:
+                        listed = ", ".join(f"{k} [{v}]" for k, v in sorted(others.items()))
+                        print(
+                            f"      {entry.path.name}: other channels (in the log, not used "
+                            f"for runs): {listed}",
+                            file=sys.stderr,
+                        )
             except BaseException as exc:  # one bad file never stops the batch
                 sink.discard()
                 if not isinstance(exc, Exception):
