@@ -1099,7 +1099,9 @@ def _ingest_into(
                     raise
                 failure = {"file": str(entry.path), "error": f"{type(exc).__name__}: {exc}"}
                 summary["failures"].append(failure)
-                summary["warnings"].append(f"{entry.path}: not ingested: {exc}")
+                reason = str(exc)
+                reason = reason.removeprefix(f"{entry.path}: ")  # (the error names the file)
+                summary["warnings"].append(f"{entry.path}: not ingested: {reason}")
                 if progress:
                     print(f"[{number}/{total}] {entry.path.name}: FAILED: {exc}", file=sys.stderr)
 

@@ -2,6 +2,7 @@
 
 import contextlib
 import io
+import json
 
 from torsion.cli.main import main
 
@@ -18,3 +19,7 @@ def test_failed_file_named_once(tmp_path):
     assert lines[0].count(str(bad)) == 1
     assert "unknown log format '.txt'" in lines[0]
     assert "IngestError" not in lines[0]
+
+    summary = json.loads((tmp_path / "ingest" / "summary.json").read_text())
+    (warning,) = summary["warnings"]
+    assert warning.count(str(bad)) == 1 and "not ingested: unknown log format" in warning
