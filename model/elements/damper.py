@@ -32,7 +32,8 @@ VISCOUS_DAMPING = 11  # [N m s/rad]
 HYSTERESIS_SPEED_SCALE = 12  # v_s of the friction's tanh [rad/s]
 # derived (set by :func:`pack`)
 INV_SPEED_SCALE = 13  # 1 / v_s
-WIDTH = 14
+INV_SMOOTHING = 14  # 1 / SMOOTHING [rad]
+WIDTH = 15
 
 _KEYS = {
     PRE_STIFFNESS: "pre_stiffness",
@@ -57,12 +58,19 @@ def pack(values: dict) -> list[float]:
     for slot, key in _KEYS.items():
         row[slot] = values[key]
     row[INV_SPEED_SCALE] = 1.0 / row[HYSTERESIS_SPEED_SCALE]
+    row[INV_SMOOTHING] = 1.0 / row[SMOOTHING]
     return row
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def spring(phi, par, i):
     """(spring torque, tangent stiffness, hysteresis height) of damper row ``i`` at twist phi."""
+    return _spring(phi, par, i)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _spring(phi, par, i):
+    """:func:`spring`, inlined into the kernel (``spring`` is the entry called from Python)."""
     kp = par[i, PRE_STIFFNESS]
     km = par[i, MAIN_STIFFNESS]
     ks = par[i, STOP_STIFFNESS]
@@ -71,12 +79,13 @@ def spring(phi, par, i):
     cp = par[i, COAST_PRE_ANGLE]
     cs = par[i, COAST_STOP_ANGLE]
     sig = par[i, SMOOTHING]
+    inv = par[i, INV_SMOOTHING]
     d1 = km - kp
     d2 = ks - km
-    r_dp, s_dp = smooth_ramp_step(phi - dp, sig)
-    r_cp, s_cp = smooth_ramp_step(-phi - cp, sig)
-    r_ds, s_ds = smooth_ramp_step(phi - ds, sig)
-    r_cs, s_cs = smooth_ramp_step(-phi - cs, sig)
+    r_dp, s_dp = smooth_ramp_step(phi - dp, sig, inv)
+    r_cp, s_cp = smooth_ramp_step(-phi - cp, sig, inv)
+    r_ds, s_ds = smooth_ramp_step(phi - ds, sig, inv)
+    r_cs, s_cs = smooth_ramp_step(-phi - cs, sig, inv)
     torque = kp * phi + d1 * (r_dp - r_cp) + d2 * (r_ds - r_cs)
     s1 = s_dp + s_cp
     s2 = s_ds + s_cs
@@ -99,7 +108,7 @@ def evaluate(y, n, idx, par, torque):
         b = idx[i, 1]
         phi = y[a] - y[b]
         rate = y[n + a] - y[n + b]
-        tq_spring, _, height = spring(phi, par, i)
+        tq_spring, _, height = _spring(phi, par, i)
         friction = 0.5 * height * math.tanh(rate * par[i, INV_SPEED_SCALE])
         c = par[i, VISCOUS_DAMPING]
         tq = tq_spring + friction + c * rate

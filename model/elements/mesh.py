@@ -35,7 +35,10 @@ EXTRA_PAIR = 12  # ε − ⌊ε⌋, the share of the mesh period with one more p
 PER_PAIR = 13  # stiffness of one tooth pair, k / ε [N/m]
 PHASE_PER_RAD = 14  # z / 2π, mesh periods per radian of θ_a
 WAVE_SHIFT = 15  # exp(−sharpness (ε − ⌊ε⌋)), the shift between the wave's two edges
-WIDTH = 16
+INV_WAVE_SHIFT = 16  # exp(+sharpness (ε − ⌊ε⌋)) = 1 / WAVE_SHIFT
+INV_BACKLASH_SHARPNESS = 17  # 1 / BACKLASH_SHARPNESS [m] (0 without backlash)
+SQUEEZE_AT_FLOOR = 18  # μ B H³ / FILM_FLOOR³, the squeeze damping at the floored film [N s/m]
+WIDTH = 19
 
 WAVE_SHARPNESS_DEFAULT = 50.0
 
@@ -77,6 +80,10 @@ def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: flo
     row[PER_PAIR] = row[STIFFNESS] / eps if eps > 0 else 0.0
     row[PHASE_PER_RAD] = row[TEETH] / (2.0 * math.pi)
     row[WAVE_SHIFT] = math.exp(-row[WAVE_SHARPNESS] * row[EXTRA_PAIR])
+    row[INV_WAVE_SHIFT] = math.exp(row[WAVE_SHARPNESS] * row[EXTRA_PAIR])
+    row[INV_BACKLASH_SHARPNESS] = 1.0 / row[BACKLASH_SHARPNESS] if half > 0 else 0.0
+    floor = row[FILM_FLOOR]
+    row[SQUEEZE_AT_FLOOR] = row[SQUEEZE] / (floor * floor * floor) if floor > 0 else 0.0
     return row
 
 
@@ -96,11 +103,12 @@ def stiffness(theta_a, teeth, eps, k_mean, sharp):
         k_mean,
         sharp,
         math.exp(-sharp * extra),
+        math.exp(sharp * extra),
     )
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift):
+def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift, inv_shift):
     if extra <= 0.0:
         return k_mean, 0.0
     phase = per_rad * theta_a
@@ -114,7 +122,7 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift):
         # exponential: e^{-2z} = e^{-2 sharp d} e^{∓ sharp extra} (no overflow below e^600)
         common = math.exp(-2.0 * sharp * d)
         a = 2.0 / (1.0 + common * shift) - 1.0
-        b = 2.0 / (1.0 + common / shift) - 1.0
+        b = 2.0 / (1.0 + common * inv_shift) - 1.0
     else:
         a = 2.0 * smooth_step(d + 0.5 * extra, sharp) - 1.0
         b = 2.0 * smooth_step(d - 0.5 * extra, sharp) - 1.0
@@ -147,11 +155,13 @@ def evaluate(y, n, idx, par, torque):
             par[i, STIFFNESS],
             par[i, WAVE_SHARPNESS],
             par[i, WAVE_SHIFT],
+            par[i, INV_WAVE_SHIFT],
         )
         if half > 0.0:
             sb = par[i, BACKLASH_SHARPNESS]
-            r1, s1 = smooth_ramp_step(delta - half, sb)
-            r2, s2 = smooth_ramp_step(-delta - half, sb)
+            inv_sb = par[i, INV_BACKLASH_SHARPNESS]
+            r1, s1 = smooth_ramp_step(delta - half, sb, inv_sb)
+            r2, s2 = smooth_ramp_step(-delta - half, sb, inv_sb)
             fb = r1 - r2
             contact = s1 + s2
         else:
@@ -160,11 +170,13 @@ def evaluate(y, n, idx, par, torque):
         force = kmesh * fb * contact + c * contact * rate
         p_visc += c * contact * rate * rate
         squeeze = par[i, SQUEEZE]
-        if squeeze > 0.0 and half > 0.0:
+        if squeeze > 0.0 and half > 0.0 and contact != 1.0:
+            # (in full contact the squeeze term is c_sq (1 − contact) = 0: skipped)
             film = half - abs(delta)
             if film < par[i, FILM_FLOOR]:
-                film = par[i, FILM_FLOOR]
-            c_sq = squeeze / (film * film * film) * (1.0 - contact)
+                c_sq = par[i, SQUEEZE_AT_FLOOR] * (1.0 - contact)
+            else:
+                c_sq = squeeze / (film * film * film) * (1.0 - contact)
             force += c_sq * rate
             p_visc += c_sq * rate * rate
         torque[a] -= force * ra + 0.5 * dk * fb * fb
@@ -189,6 +201,7 @@ def energy(y, idx, par) -> float:
             p[STIFFNESS],
             p[WAVE_SHARPNESS],
             p[WAVE_SHIFT],
+            p[INV_WAVE_SHIFT],
         )
         if half > 0:
             sb = p[BACKLASH_SHARPNESS]

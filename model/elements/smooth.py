@@ -23,19 +23,20 @@ def smooth_step(x, s):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def smooth_ramp_step(x, s):
+def smooth_ramp_step(x, s, inv_s):
     """(:func:`smooth_ramp`, :func:`smooth_step`) of the same argument from one exponential:
     with e = exp(−2|s x|), tanh|s x| = (1 − e)/(1 + e) and
-    ln cosh(s x) = |s x| + ln(1 + e) − ln 2."""
+    ln cosh(s x) = |s x| + ln(1 + e) − ln 2. ``inv_s`` = 1/s (precomputed: no division)."""
     z = s * x
     if z > 20.0:
-        return 0.5 * (x + (z - LOG2) / s), 1.0
+        return 0.5 * (x + (z - LOG2) * inv_s), 1.0
     if z < -20.0:
-        return 0.5 * (x + (-z - LOG2) / s), 0.0
+        return 0.5 * (x + (-z - LOG2) * inv_s), 0.0
     az = abs(z)
     e = math.exp(-2.0 * az)
-    step = 1.0 / (1.0 + e) if z >= 0.0 else e / (1.0 + e)  # ½(1 + tanh z)
-    return 0.5 * (x + (az + math.log1p(e) - LOG2) / s), step
+    inv = 1.0 / (1.0 + e)
+    step = inv if z >= 0.0 else e * inv  # ½(1 + tanh z)
+    return 0.5 * (x + (az + math.log1p(e) - LOG2) * inv_s), step
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
