@@ -64,6 +64,33 @@ ROW_EXTRA = 6  # columns of an output row besides the speeds: time, throttle, en
 def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work):
     """dy/dt of the network; ``out`` receives [engine total, clutch torque, damper twist].
     ``work`` is a preallocated torque buffer of n values (no allocation per call)."""
+    _rhs(
+        t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work,
+        y, work, 0,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _rhs(
+    t,
+    y,
+    dy,
+    net,
+    eng,
+    clutch_mode,
+    throttle,
+    engine_on,
+    external,
+    charge_lag,
+    out,
+    work,
+    base,
+    trig,
+    trig_mode,
+):
+    """:func:`rhs`, with the cardan joints' sin and cos of the state ``base`` kept in ``trig``
+    (``trig_mode`` 1) or taken from it for an RK4 stage near it (2), see
+    :func:`torsion.model.elements.shaft.evaluate`; 0: neither."""
     (
         inertia,
         shaft_idx,
@@ -90,7 +117,7 @@ def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_l
     load_state = lag_state + 1  # the load (charge) fraction, following the throttle
     dy[lag_state] = 0.0
     dy[load_state] = 0.0
-    p_visc = shaft.evaluate(y, n, shaft_idx, shaft_par, torque)
+    p_visc = shaft.evaluate(y, n, shaft_idx, shaft_par, torque, base, trig, trig_mode)
     p_visc += mesh.evaluate(y, n, mesh_idx, mesh_par, torque)
     v_damper, p_hyst, twist = damper.evaluate(y, n, damper_idx, damper_par, torque)
     p_visc += v_damper
@@ -170,7 +197,7 @@ def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
         y0.astype(np.float64).copy(),
         np.zeros(3 * ny + N_SCALARS),
         np.zeros(N_INTS, np.int64),
-        np.zeros((6, ny)),
+        np.zeros((7, ny)),
     )
 
 
@@ -249,6 +276,9 @@ def integrate(
     tmp = scratch[3]
     out = scratch[4, :3]
     work = scratch[5, :n]
+    # sin and cos of the cardan joints' input angles at the step's start (sin θ_j at j, cos θ_j
+    # at n + j): computed at the step's derivative, reused by its three stages
+    trig = scratch[6, : 2 * n]
     n_rows = 0
     n_angles = 0
     n_out_rows = rows.shape[0]
@@ -346,6 +376,7 @@ def integrate(
         dst = fr
         te = t
         m = mode
+        trig_mode = 1  # at the state y: the cardans' sin and cos kept for the stages
         if job == J_DERIVATIVE:
             if governor[0] > 0.0:
                 error = governor[1] - y[n + engine]
@@ -360,22 +391,28 @@ def integrate(
             src = tmp
             dst = k2
             te = t + 0.5 * h
+            trig_mode = 2
         elif job == J_K3:
             for j in range(ny):
                 tmp[j] = y[j] + 0.5 * h * k2[j]
             src = tmp
             dst = k3
             te = t + 0.5 * h
+            trig_mode = 2
         elif job == J_K4:
             for j in range(ny):
                 tmp[j] = y[j] + h * k3[j]
             src = tmp
             dst = k4
             te = t + h
+            trig_mode = 2
         elif job == J_CAPTURE:
             dst = k2
             m = STUCK
-        rhs(te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work)
+        _rhs(
+            te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work,
+            y, trig, trig_mode,
+        )  # fmt: skip
         # ---- what follows it
         if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:
             # the stuck clutch breaks loose: the step's derivative again, slipping
@@ -407,14 +444,15 @@ def integrate(
             if governor[0] > 0.0:
                 carry[sc + INTEGRAL] += h * (governor[1] - y[n + engine])
             # ---- divergence
-            # 0 * y is NaN for a NaN or infinite y: one branch-free pass finds either
-            poison = 0.0
-            fastest = 0.0
+            # y − y is NaN (not 0) for a NaN or infinite y: one branch-free pass finds either,
+            # an OR of flags rather than a chain of additions (it vectorises)
+            poison = False
+            too_fast = False
             for j in range(ny):
-                poison += 0.0 * y[j]
+                poison |= y[j] - y[j] != 0.0
             for j in range(n):
-                fastest = max(fastest, abs(y[n + j]))
-            if poison != 0.0 or fastest > speed_limit:
+                too_fast |= abs(y[n + j]) > speed_limit
+            if poison or too_fast:
                 status = DIVERGED
                 ints[PHASE] = PH_DERIVATIVE
                 break
@@ -461,7 +499,7 @@ class Derivative:
         self.ny = ny
         self.carry = np.zeros(3 * ny + N_SCALARS)
         self.ints = np.zeros(N_INTS, np.int64)
-        self.scratch = np.zeros((6, ny))
+        self.scratch = np.zeros((7, ny))
         self.rows = np.zeros((1, n_inertias + ROW_EXTRA))
         self.closed = (np.array([0.0]), np.array([0.0]))
         self.governor = np.zeros(5)

@@ -44,8 +44,25 @@ def cardan_offset(theta, beta):
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _cardan(theta, c, sb2):
-    s = math.sin(theta)
-    co = math.cos(theta)
+    return _cardan_sc(math.sin(theta), math.cos(theta), c, sb2)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def sin_cos_near(s0, c0, d):
+    """(sin, cos) of θ0 + d from s0 = sin θ0, c0 = cos θ0 by angle addition, for |d| < 0.03:
+    sin d and cos d by their Taylor series, the omitted terms (d⁹/9!, d¹⁰/10!) below 6e-20, so
+    within an ulp or two of sin and cos themselves at a fraction of their cost."""
+    d2 = d * d
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
+    cd = 1.0 - d2 * 0.5 * (
+        1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0)))
+    )
+    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _cardan_sc(s, co, c, sb2):
+    """Lead δ and speed ratio of a cardan joint from s = sin θ, co = cos θ of its input angle."""
     # δ = atan2(s co (1 − cos β), cos β co² + s²); the denominator is positive for β < 90°,
     # and the lead is small (|u| <= (1 − cos β)/(2 cos β)): atan by its series, exact to double
     # precision for |u| < 0.05 (the omitted term u^17/17 < 5e-24)
@@ -82,8 +99,15 @@ def _cardan(theta, c, sb2):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def evaluate(y, n, idx, par, torque):
-    """Add every shaft's torques to ``torque``; returns the viscous power."""
+def evaluate(y, n, idx, par, torque, base, trig, trig_mode):
+    """Add every shaft's torques to ``torque``; returns the viscous power.
+
+    The cardan joints need sin and cos of their input angle, the costliest part of a shaft:
+    ``trig_mode`` 0 computes them; 1 computes them and keeps them in ``trig`` (sin θ_j at j,
+    cos θ_j at n + j) for the state ``base``; 2 takes them from ``trig`` by angle addition
+    (:func:`sin_cos_near`) when y is an RK4 stage near ``base`` (the step's start), which
+    spares three of the four sin/cos pairs of a step. Far from ``base`` (|Δθ| >= 0.03 rad) they
+    are computed."""
     p_visc = 0.0
     for i in range(idx.shape[0]):
         a = idx[i, 0]
@@ -97,7 +121,16 @@ def evaluate(y, n, idx, par, torque):
             tq = k * twist + c * rate
             torque[a] -= tq
         else:
-            delta, ratio = _cardan(y[a], par[i, COS_CARDAN], par[i, SIN2_CARDAN])
+            d = y[a] - base[a]  # exact: y[a] is base[a] plus a stage increment, rounded
+            if trig_mode == 2 and abs(d) < 0.03:
+                s, co = sin_cos_near(trig[a], trig[n + a], d)
+            else:
+                s = math.sin(y[a])
+                co = math.cos(y[a])
+                if trig_mode == 1:
+                    trig[a] = s
+                    trig[n + a] = co
+            delta, ratio = _cardan_sc(s, co, par[i, COS_CARDAN], par[i, SIN2_CARDAN])
             twist = y[a] + delta - y[b]
             rate = y[n + a] * ratio - y[n + b]
             tq = k * twist + c * rate
@@ -111,9 +144,12 @@ def energy(y, idx, par) -> float:
     """Stored energy ½ k (θ'_a − θ_b)² of every shaft [J]."""
     total = 0.0
     for (a, b), p in zip(idx, par, strict=True):
-        # the kernel's own call, from Python (no compile of the inlined _cardan on its own)
+        # the kernel's own law, from Python (no compile of the inlined _cardan_sc on its own)
         delta = 0.0
         if p[CARDAN_ANGLE] != 0.0:
-            delta, _ = _cardan.py_func(y[a], p[COS_CARDAN], p[SIN2_CARDAN])
+            theta = float(y[a])
+            delta, _ = _cardan_sc.py_func(
+                math.sin(theta), math.cos(theta), p[COS_CARDAN], p[SIN2_CARDAN]
+            )
         total += 0.5 * p[STIFFNESS] * (y[a] + delta - y[b]) ** 2
     return total

@@ -189,16 +189,17 @@ def _bracket(grid, x):
         return 0, min(1, n - 1), 0.0
     if x >= grid[n - 1]:
         return n - 2, n - 1, 1.0
-    # np.searchsorted(grid, x, side="right") - 1 by bisection: the same index, without
-    # compiling numpy's searchsorted (half a second of every cold start, issue 16)
-    lo, hi = 0, n
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if grid[mid] <= x:
-            lo = mid + 1
-        else:
-            hi = mid
-    i = lo - 1
+    # np.searchsorted(grid, x, side="right") - 1 (the last grid[i] <= x) without compiling
+    # numpy's searchsorted (half a second of every cold start, issue 16): guessed as if the grid
+    # were uniform (the Wiebe speed grid is, every 25 rpm), then corrected by walking, so the
+    # index is the same for any increasing grid and found in one step for a uniform one
+    i = int((x - grid[0]) / (grid[n - 1] - grid[0]) * (n - 1))
+    if i > n - 2:
+        i = n - 2
+    while i > 0 and grid[i] > x:
+        i -= 1
+    while grid[i + 1] <= x:
+        i += 1
     return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
@@ -286,7 +287,15 @@ def engine_torque(
     m_rec = coefficients[0]
     c_rv = coefficients[1]
     c_ps = coefficients[2]
-    sign = math.tanh(omega_rad_s / coefficients[5])
+    # tanh of the speed over its scale (1 rad/s): saturated beyond 20, where tanh is ±1 exactly
+    # (1 − 8.5e-18 at 20 rounds to 1): the call skipped whenever the engine turns
+    ratio = omega_rad_s / coefficients[5]
+    if ratio > 20.0:
+        sign = 1.0
+    elif ratio < -20.0:
+        sign = -1.0
+    else:
+        sign = math.tanh(ratio)
     speed = abs(omega_rad_s)
     crank = sign * (coefficients[3] * speed + coefficients[4])
     share = coefficients[6]
