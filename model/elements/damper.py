@@ -62,15 +62,11 @@ def pack(values: dict) -> list[float]:
     return row
 
 
+# Not inlined into the kernel: it is compiled once anyway (the damper's energy calls it from
+# Python), and its four smoothed stages inlined would cost 2 s of the kernel's cold compile.
 @njit(cache=True, error_model="numpy", _nrt=False)
 def spring(phi, par, i):
     """(spring torque, tangent stiffness, hysteresis height) of damper row ``i`` at twist phi."""
-    return _spring(phi, par, i)
-
-
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def _spring(phi, par, i):
-    """:func:`spring`, inlined into the kernel (``spring`` is the entry called from Python)."""
     kp = par[i, PRE_STIFFNESS]
     km = par[i, MAIN_STIFFNESS]
     ks = par[i, STOP_STIFFNESS]
@@ -108,7 +104,7 @@ def evaluate(y, n, idx, par, torque):
         b = idx[i, 1]
         phi = y[a] - y[b]
         rate = y[n + a] - y[n + b]
-        tq_spring, _, height = _spring(phi, par, i)
+        tq_spring, _, height = spring(phi, par, i)
         friction = 0.5 * height * math.tanh(rate * par[i, INV_SPEED_SCALE])
         c = par[i, VISCOUS_DAMPING]
         tq = tq_spring + friction + c * rate

@@ -117,12 +117,16 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift, inv_sh
         d -= 1.0
     elif d < -0.5:
         d += 1.0
-    if sharp * (1.0 + extra) < 600.0:
+    if sharp * (1.0 + extra) < 300.0:
         # both steps ½(1 + tanh z) = 1/(1 + e^{-2z}) of z = sharp (d ± extra/2) from one
-        # exponential: e^{-2z} = e^{-2 sharp d} e^{∓ sharp extra} (no overflow below e^600)
+        # exponential, e^{-2z} = e^{-2 sharp d} e^{∓ sharp extra}, and one division: 2/p_a and
+        # 2/p_b as p_b (2/(p_a p_b)) and p_a (2/(p_a p_b)) (the product stays below e^600)
         common = math.exp(-2.0 * sharp * d)
-        a = 2.0 / (1.0 + common * shift) - 1.0
-        b = 2.0 / (1.0 + common * inv_shift) - 1.0
+        pa = 1.0 + common * shift
+        pb = 1.0 + common * inv_shift
+        two_over = 2.0 / (pa * pb)
+        a = pb * two_over - 1.0
+        b = pa * two_over - 1.0
     else:
         a = 2.0 * smooth_step(d + 0.5 * extra, sharp) - 1.0
         b = 2.0 * smooth_step(d - 0.5 * extra, sharp) - 1.0

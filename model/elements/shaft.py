@@ -64,34 +64,14 @@ def sin_cos_near(s0, c0, d):
 def _cardan_sc(s, co, c, sb2):
     """Lead δ and speed ratio of a cardan joint from s = sin θ, co = cos θ of its input angle."""
     # δ = atan2(s co (1 − cos β), cos β co² + s²); the denominator is positive for β < 90°,
-    # and the lead is small (|u| <= (1 − cos β)/(2 cos β)): atan by its series, exact to double
-    # precision for |u| < 0.05 (the omitted term u^17/17 < 5e-24)
+    # and the lead is small (|u| <= (1 − cos β)/(2 cos β)): atan by its series where that is
+    # exact to double precision, else atan itself
     u = s * co * (1.0 - c) / (c * co * co + s * s)
     u2 = u * u
     if u2 < 4e-6:
         # |u| < 2e-3 (always for joints up to 5 deg: |u| <= (1 − cos β)/(2 cos β) = 1.9e-3):
         # the omitted term u^7/7 is below 1e-17 |u|, a tenth of half an ulp
         delta = u * (1.0 - u2 * (1.0 / 3.0 - u2 * 0.2))
-    elif u2 < 2.5e-3:
-        # |u| < 0.05: atan by its series, exact to double precision (the omitted term u^17/17 <
-        # 5e-24); the 1/15 as a product (its rounding enters at u^15, below 1e-20 |u|)
-        delta = u * (
-            1.0
-            - u2
-            * (
-                1.0 / 3.0
-                - u2
-                * (
-                    0.2
-                    - u2
-                    * (
-                        1.0 / 7.0
-                        - u2
-                        * (1.0 / 9.0 - u2 * (1.0 / 11.0 - u2 * (1.0 / 13.0 - u2 * (1.0 / 15.0))))
-                    )
-                )
-            )
-        )
     else:
         delta = math.atan(u)
     ratio = c / (1.0 - sb2 * co * co)

@@ -8,10 +8,52 @@ import numpy as np
 
 from .parameters import _CYCLE, EngineParameters
 
-
 # ---------------------------------------------------------------------------------------------
 # Crank-slider kinematics (Heywood 1988, section 2.2, eq. 2.3)
 # ---------------------------------------------------------------------------------------------
+# The reference torque evaluates the same kinematic factors of the same angle grid again and
+# again (a cycle of 2880 angles x 6 cylinders, four times per mean brake torque, a few mean
+# brake torques per run's initial state): the last few large grids are remembered, keyed by
+# their exact bytes, and a copy handed out (bit for bit what the formula gives).
+_MEMO: dict = {}
+_MEMO_SIZE = 12
+_MEMO_MIN = 512  # smaller arrays are computed (hashing would cost more than it saves)
+_MEMO_MAX = 65536  # and larger ones too (bounded memory: at most ~12 MB remembered)
+
+
+def _memo(kind, phi, r, l_rod, compute):
+    if not _MEMO_MIN <= phi.size <= _MEMO_MAX:
+        return compute(phi, r, l_rod)
+    key = (kind, float(r), float(l_rod), phi.shape, phi.tobytes())
+    found = _MEMO.get(key)
+    if found is None:
+        found = compute(phi, r, l_rod)
+        if len(_MEMO) >= _MEMO_SIZE:
+            _MEMO.pop(next(iter(_MEMO)), None)
+        _MEMO[key] = found
+    return found.copy()
+
+
+def _displacement(phi, crank_radius_m, conrod_length_m):
+    lam = crank_radius_m / conrod_length_m
+    root = np.sqrt(1.0 - (lam * np.sin(phi)) ** 2)
+    return crank_radius_m * (1.0 - np.cos(phi)) + conrod_length_m * (1.0 - root)
+
+
+def _velocity_factor(phi, crank_radius_m, conrod_length_m):
+    lam = crank_radius_m / conrod_length_m
+    s, c = np.sin(phi), np.cos(phi)
+    root = np.sqrt(1.0 - (lam * s) ** 2)
+    return crank_radius_m * (s + lam * s * c / root)
+
+
+def _acceleration_factor(phi, crank_radius_m, conrod_length_m):
+    lam = crank_radius_m / conrod_length_m
+    s, c = np.sin(phi), np.cos(phi)
+    root = np.sqrt(1.0 - (lam * s) ** 2)
+    return crank_radius_m * (c + lam * np.cos(2.0 * phi) / root + lam**3 * (s * c) ** 2 / root**3)
+
+
 def piston_displacement(crank_angle, crank_radius_m, conrod_length_m):
     """Piston displacement from TDC, x(phi) = r(1 - cos phi) + l(1 - sqrt(1 - lambda^2 sin^2 phi)).
 
@@ -35,9 +77,7 @@ def piston_displacement(crank_angle, crank_radius_m, conrod_length_m):
     reconstruction section 5.
     """
     phi = np.asarray(crank_angle, dtype=float)
-    lam = crank_radius_m / conrod_length_m
-    root = np.sqrt(1.0 - (lam * np.sin(phi)) ** 2)
-    return crank_radius_m * (1.0 - np.cos(phi)) + conrod_length_m * (1.0 - root)
+    return _memo("x", phi, crank_radius_m, conrod_length_m, _displacement)
 
 
 def piston_velocity_factor(crank_angle, crank_radius_m, conrod_length_m):
@@ -63,10 +103,7 @@ def piston_velocity_factor(crank_angle, crank_radius_m, conrod_length_m):
     Heywood (1988), eq. 2.6 (derivative of eq. 2.3); reconstruction section 5.
     """  # noqa: E501
     phi = np.asarray(crank_angle, dtype=float)
-    lam = crank_radius_m / conrod_length_m
-    s, c = np.sin(phi), np.cos(phi)
-    root = np.sqrt(1.0 - (lam * s) ** 2)
-    return crank_radius_m * (s + lam * s * c / root)
+    return _memo("x1", phi, crank_radius_m, conrod_length_m, _velocity_factor)
 
 
 def piston_acceleration_factor(crank_angle, crank_radius_m, conrod_length_m):
@@ -92,10 +129,7 @@ def piston_acceleration_factor(crank_angle, crank_radius_m, conrod_length_m):
     Derivative of Heywood (1988) eq. 2.6; reconstruction section 5.
     """
     phi = np.asarray(crank_angle, dtype=float)
-    lam = crank_radius_m / conrod_length_m
-    s, c = np.sin(phi), np.cos(phi)
-    root = np.sqrt(1.0 - (lam * s) ** 2)
-    return crank_radius_m * (c + lam * np.cos(2.0 * phi) / root + lam**3 * (s * c) ** 2 / root**3)
+    return _memo("x2", phi, crank_radius_m, conrod_length_m, _acceleration_factor)
 
 
 def cylinder_volume(crank_angle, engine: EngineParameters):
