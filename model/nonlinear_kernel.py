@@ -137,8 +137,9 @@ def _rhs(
         if charge_lag > 0.0:
             omega_charge = y[lag_state]
             load = y[load_state]
-            dy[lag_state] = (y[n + a] - omega_charge) / charge_lag
-            dy[load_state] = (throttle - load) / charge_lag
+            inv_lag = 1.0 / charge_lag  # a loop invariant: hoisted out of the integrator
+            dy[lag_state] = (y[n + a] - omega_charge) * inv_lag
+            dy[load_state] = (throttle - load) * inv_lag
         front, rear = engine_torque(
             y[a], omega_charge, 0.0, load, eng[0], eng[1], eng[2], eng[3], eng[4], eng[5], eng[6]
         )

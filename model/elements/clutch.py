@@ -50,7 +50,8 @@ def evaluate(y, n, inertia, idx, par, torque, mode):
             # the torque that gives both sides the same acceleration
             ja = inertia[a]
             jb = inertia[b]
-            clutch_torque = (jb * torque[a] - ja * torque[b]) / (ja + jb)
+            # (the reciprocal depends on the inertias only: off the torques' critical path)
+            clutch_torque = (jb * torque[a] - ja * torque[b]) * (1.0 / (ja + jb))
         else:
             # kinetic friction in the direction fixed for the whole step (a sign taken from the
             # RK4 stages would cancel itself when the relative speed crosses zero)

@@ -273,8 +273,12 @@ def engine_torque(
     """
     n_angle = gas.shape[3]
     cycle = angle_step * n_angle
-    wrapped = theta_rad - cycle * math.floor(theta_rad / cycle)
-    u = wrapped / angle_step
+    # reciprocals of loop invariants (hoisted out of the integrator's loop): no division on the
+    # way from the crank angle to the torque; a wrap landing a rounding off the cycle's ends is
+    # harmless (the tables are periodic, the fraction then a rounding outside [0, 1])
+    inv_step = 1.0 / angle_step
+    wrapped = theta_rad - cycle * math.floor(theta_rad * (inv_step / n_angle))
+    u = wrapped * inv_step
     i0 = int(u)
     if i0 >= n_angle:
         i0 = n_angle - 1
@@ -289,7 +293,7 @@ def engine_torque(
     c_ps = coefficients[2]
     # tanh of the speed over its scale (1 rad/s): saturated beyond 20, where tanh is ±1 exactly
     # (1 − 8.5e-18 at 20 rounds to 1): the call skipped whenever the engine turns
-    ratio = omega_rad_s / coefficients[5]
+    ratio = omega_rad_s * (1.0 / coefficients[5])
     if ratio > 20.0:
         sign = 1.0
     elif ratio < -20.0:
