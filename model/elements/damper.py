@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .smooth import smooth_ramp_step
@@ -116,6 +117,12 @@ def evaluate(y, n, idx, par, torque):
     return p_visc, p_hyst, twist
 
 
+# The energy balance of a streamed run evaluates the initial state's energy once per chunk:
+# the last few quadratures are remembered, keyed by the twist and the damper's parameters.
+_ENERGY_MEMO: dict = {}
+_ENERGY_MEMO_SIZE = 32
+
+
 def energy(y, idx, par) -> float:
     """Stored energy of every damper [J]: adaptive Gauss-Kronrod quadrature
     (:func:`integrate_curve`) of its spring curve from zero twist (the compiled curve: a call
@@ -123,7 +130,14 @@ def energy(y, idx, par) -> float:
     total = 0.0
     for row, (a, b) in enumerate(idx):
         phi = float(y[a] - y[b])
-        total += integrate_curve(lambda x, row=row: spring(x, par, row)[0], 0.0, phi)
+        key = (phi, np.asarray(par[row], dtype=np.float64).tobytes())
+        value = _ENERGY_MEMO.get(key)
+        if value is None:
+            value = integrate_curve(lambda x, row=row: spring(x, par, row)[0], 0.0, phi)
+            if len(_ENERGY_MEMO) >= _ENERGY_MEMO_SIZE:
+                _ENERGY_MEMO.pop(next(iter(_ENERGY_MEMO)), None)
+            _ENERGY_MEMO[key] = value
+        total += value
     return total
 
 
