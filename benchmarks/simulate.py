@@ -8,6 +8,10 @@ RK4 steps per second, the batch throughput on all cores, and the ratio against
 (the kernel's ``.py_func``), measured in the same run over a short span and scaled. CPU times are
 printed beside wall times because the machine is shared: the ratio of CPU times is the steadier.
 
+Measured (2 shared cores, 3 runs of this script): before issue 16's last kernel pass, the whole
+run 0.489-0.491 s, the kernel 0.453 s, 4.51-4.57x the floor; after it, 0.407-0.424 s, the kernel
+0.383-0.399 s, 3.76-3.96x (see the README's Performance table).
+
 Run: python benchmarks/simulate.py
 """
 

@@ -15,7 +15,11 @@ this module evaluates them grouped by type, each group a structure of arrays (``
   ``SLIP_BACKWARD``; mode changes happen between steps, with sign-change capture (momentum
   conserved) so sticking does not rely on landing in the band;
 - the engine torque comes from the compiled engine tables, the turbocharger's charge lag from two
-  states.
+  states;
+- the cardan joints' sin and cos of their input angle (the costliest part of a right-hand side)
+  are computed at the step's derivative and carried to the three RK4 stages by angle addition
+  (:func:`torsion.model.elements.shaft.sin_cos_near`), and no division of loop invariants sits
+  on the torques' critical path (reciprocals instead): issue 16, the run-up within 4x the floor.
 
 State y = [θ (n), ω (n), u (tyres), ω_charge, load, energies (6)]; the energies are integrated with
 the motion so that the energy balance can be checked: engine work, clutch friction, viscous, mesh
