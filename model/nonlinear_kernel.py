@@ -236,7 +236,8 @@ def integrate(
     progress,
 ):
     """Fixed-step RK4 from the state (y, carry, ints) until the engine reaches ``end_speed`` or
-    ``t_end``, or until an output buffer is full (then call again with the same state).
+    ``t_end``, or until an output buffer is full (then call again with the same state: y, carry,
+    ints and scratch, which keeps the step's cardan sin and cos).
 
     Outputs: every ``out_dt`` a row of ``rows`` (time, ω of every inertia, throttle, engine
     torque, clutch torque, damper twist, clutch stuck flag); every ``angle_dt`` the angles of the
