@@ -151,6 +151,8 @@ def main() -> None:
     from scipy.integrate import solve_ivp
 
     span = 0.02
+    f(0.0, y0)  # compile (or load) the stand-alone right-hand side outside the timing
+    calls[0] = 0
     t0 = time.perf_counter()
     solve_ivp(f, (0.0, span), y0, method="RK45", rtol=1e-6, atol=1e-8)
     python = (time.perf_counter() - t0) * 10.0 / span
