@@ -9,8 +9,8 @@ RK4 steps per second, the batch throughput on all cores, and the ratio against
 printed beside wall times because the machine is shared: the ratio of CPU times is the steadier.
 
 Measured (2 shared cores, 3 runs of this script): before issue 16's last kernel pass, the whole
-run 0.489-0.491 s, the kernel 0.453 s, 4.51-4.57x the floor; after it, 0.407-0.424 s, the kernel
-0.383-0.399 s, 3.76-3.96x (see the README's Performance table).
+run 0.489-0.491 s, the kernel 0.453 s, 4.51-4.57x the floor; after it, 0.409-0.411 s, the kernel
+0.384-0.385 s, 3.71-3.75x (see the README's Performance table).
 
 Run: python benchmarks/simulate.py
 """
