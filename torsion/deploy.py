@@ -5,6 +5,8 @@ site-packages, a container image) without a writable home that fails; :func:`pre
 then points ``NUMBA_CACHE_DIR`` at the first writable folder of ``$XDG_CACHE_HOME/torsion/numba``,
 ``~/.cache/torsion/numba`` and the temporary folder, before numba is imported. When none is
 writable the kernels run uncached (compiled again in each process) and a warning says so.
+Cached kernels older than any of their sources are removed first (:func:`drop_stale_kernels`:
+numba itself checks only the file of the function it caches).
 
 :func:`warm_kernels` compiles (first run after an install) or loads every numba kernel the demo
 uses, so that a background process can fill the cache while the foreground ingests
@@ -55,17 +57,21 @@ def numba_cache_candidates() -> list[Path]:
 
 
 def prepare_environment() -> str | None:
-    """Set ``NUMBA_CACHE_DIR`` when the package folder is read-only; returns the folder chosen."""
+    """Set ``NUMBA_CACHE_DIR`` when the package folder is read-only; returns the folder chosen.
+    Compiled kernels older than their sources are removed (:func:`drop_stale_kernels`)."""
     if os.environ.get("NUMBA_CACHE_DIR"):
+        drop_stale_kernels()
         return os.environ["NUMBA_CACHE_DIR"]
     try:
         if _package_cache_writable():
+            drop_stale_kernels()
             return None
     except Exception:
         pass
     for folder in numba_cache_candidates():
         if _writable(folder):
             os.environ["NUMBA_CACHE_DIR"] = str(folder)
+            drop_stale_kernels()
             return str(folder)
     disable_numba_cache()
     warnings.warn(
@@ -75,6 +81,83 @@ def prepare_environment() -> str | None:
         stacklevel=2,
     )
     return None
+
+
+# The sources of every cached kernel: numba checks only the file of the function it caches, but
+# a kernel inlines the element and engine functions (and freezes the constants) of these files.
+KERNEL_SOURCES = (
+    ("torsion.model", "**/*.py"),
+    ("torsion.ingest", "speed.py"),
+    ("torsion.ingest", "tracking/*.py"),
+    ("torsion", "dsp.py"),
+)
+STAMP_NAME = "torsion-kernel-sources.sha256"
+
+
+def _package_folders(package: str) -> list[Path]:
+    import importlib.util
+
+    if package == "torsion":
+        return [Path(__file__).resolve().parent]
+    spec = importlib.util.find_spec(package)
+    return [Path(p) for p in (spec.submodule_search_locations or [])] if spec else []
+
+
+def kernel_sources() -> list[Path]:
+    """The source files of the cached kernels (:data:`KERNEL_SOURCES`), sorted."""
+    found: set[Path] = set()
+    for package, pattern in KERNEL_SOURCES:
+        for folder in _package_folders(package):
+            found.update(p for p in folder.glob(pattern) if "__pycache__" not in p.parts)
+    return sorted(found)
+
+
+def kernel_fingerprint(sources: list[Path] | None = None) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    for path in kernel_sources() if sources is None else sources:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def drop_stale_kernels() -> int:
+    """Remove numba's cached kernels when any of their sources changed since they were made
+    (an upgrade or an edit of an element file, which numba itself does not see); returns how
+    many cache files went. The fingerprint of the sources is kept beside the cache
+    (:data:`STAMP_NAME`); only numba's index and data files of the kernel sources' modules are
+    removed. A cache that cannot be written is left alone."""
+    try:
+        sources = kernel_sources()
+        stamp_text = kernel_fingerprint(sources)
+        root = os.environ.get("NUMBA_CACHE_DIR")
+        if root:
+            stamp = Path(root) / STAMP_NAME
+            folders = [Path(root)]
+            pattern = "**/{stem}.*.nb[ic]"
+        else:
+            stamp = Path(__file__).resolve().parent / "__pycache__" / STAMP_NAME
+            folders = sorted({p.parent / "__pycache__" for p in sources})
+            pattern = "{stem}.*.nb[ic]"
+        if stamp.is_file() and stamp.read_text(encoding="ascii").strip() == stamp_text:
+            return 0
+        stems = {p.stem for p in sources}
+        removed = 0
+        for folder in folders:
+            if not folder.is_dir():
+                continue
+            for stem in stems:
+                for cached in folder.glob(pattern.format(stem=stem)):
+                    cached.unlink(missing_ok=True)
+                    removed += 1
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        partial = stamp.with_name(f".{STAMP_NAME}.{os.getpid()}.tmp")
+        partial.write_text(stamp_text + "\n", encoding="ascii")
+        os.replace(partial, stamp)
+        return removed
+    except OSError:  # a read-only cache: numba's own checks still apply
+        return 0
 
 
 _CACHE_DISABLED = False
