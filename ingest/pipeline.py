@@ -342,13 +342,9 @@ class _Cursor:
         t, x = self.spill.read(a, b)
         if self.area:
             if a == 0:
-                area = np.empty(len(t))
-                area[0] = 0.0
-                tail = area[1:]
-                np.add(x[1:], x[:-1], out=tail)
-                tail *= 0.5
-                tail *= np.diff(t)
-                np.cumsum(tail, out=tail)
+                from .runs import trapezoid_areas
+
+                area = trapezoid_areas(t, x)
             else:  # continued from the buffer's last sample (always kept)
                 te = np.concatenate((self.t[-1:], t))
                 xe = np.concatenate((self.x[-1:], x))

@@ -144,6 +144,20 @@ def _hold(t_grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
     return out
 
 
+def trapezoid_areas(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The running trapezoid integral of ``x(t)`` from ``t[0]`` (0 there), summed in place: the
+    same operations in the same order as ``cumsum(0.5 * (x[1:] + x[:-1]) * diff(t))``, without
+    its temporaries."""
+    area = np.empty(len(t))
+    area[0] = 0.0
+    tail = area[1:]
+    np.add(x[1:], x[:-1], out=tail)
+    tail *= 0.5
+    tail *= np.diff(t)
+    np.cumsum(tail, out=tail)
+    return area
+
+
 def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Mean of ``x(t)`` over each grid cell (width = grid step), not a point sample: the grid
     (50 Hz) is far below the engine orders in a fast-sampled speed, which a point sample would
@@ -153,15 +167,7 @@ def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     if np.any(t[1:] < t[:-1]):
         order = np.argsort(t)
         t, x = t[order], x[order]
-    # the trapezoid areas, summed in place (the same operations in the same order as
-    # cumsum(0.5 * (x[1:] + x[:-1]) * diff(t)), without its temporaries)
-    area = np.empty(len(t))
-    area[0] = 0.0
-    tail = area[1:]
-    np.add(x[1:], x[:-1], out=tail)
-    tail *= 0.5
-    tail *= np.diff(t)
-    np.cumsum(tail, out=tail)
+    area = trapezoid_areas(t, x)
     half = 0.5 * (grid[1] - grid[0])
     lo = np.clip(grid - half, t[0], t[-1])
     hi = np.clip(grid + half, t[0], t[-1])
