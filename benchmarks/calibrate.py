@@ -335,21 +335,13 @@ def parallel_lsq(folder: Path, repeat: int = 1) -> None:
         return result["parameters"]["damper.main_stiffness"]["value"]
 
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(folder / "dask"))
-    import dask
-    from distributed import LocalCluster
+    from torsion.calib.executor import local_cluster
 
     def dask_fit(name, start_method):
         """The first fit on a freshly started 2-worker cluster (its warm-up is in the fit)."""
-        with dask.config.set({"distributed.worker.multiprocessing-method": start_method}):
-            t0 = time.perf_counter()
-            cluster = LocalCluster(
-                n_workers=2,
-                processes=True,
-                threads_per_worker=1,
-                host="127.0.0.1",
-                dashboard_address=":0",
-            )
-            start_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cluster = local_cluster(2, start_method)
+        start_s = time.perf_counter() - t0
         try:
             address = cluster.scheduler_address.removeprefix("tcp://")
             fit_s, result = fit(name, f"dask://{address}", None)

@@ -244,6 +244,25 @@ class DaskExecutor:
         return f"dask cluster at {self.address} ({self.workers} threads)"
 
 
+def local_cluster(workers: int = 2, start_method: str | None = None, dashboard: bool = True):
+    """A dask ``LocalCluster`` on this machine, the way the benchmarks and tests start one:
+    ``workers`` processes of one thread each on 127.0.0.1 (the dashboard, when wanted, on a free
+    port), forked or spawned by ``start_method`` (dask's default when None). ``close()`` it after
+    use; ``make_executor(f"dask://{address}")`` connects to its scheduler."""
+    import dask
+    from distributed import LocalCluster
+
+    config = {"distributed.worker.multiprocessing-method": start_method} if start_method else {}
+    with dask.config.set(config):
+        return LocalCluster(
+            n_workers=workers,
+            processes=True,
+            threads_per_worker=1,
+            host="127.0.0.1",
+            dashboard_address=":0" if dashboard else None,
+        )
+
+
 def make_executor(spec: str | None, workers: int | None = None):
     """``local`` (default), ``serial`` or ``dask://HOST:PORT``."""
     spec = (spec or "local").strip()

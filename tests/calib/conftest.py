@@ -65,15 +65,9 @@ def dask_address(tmp_path_factory):
     import os
 
     os.environ["DASK_TEMPORARY_DIRECTORY"] = str(tmp_path_factory.mktemp("dask"))
-    from distributed import LocalCluster
+    from torsion.calib.executor import local_cluster
 
-    cluster = LocalCluster(
-        n_workers=2,
-        processes=True,
-        threads_per_worker=1,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
+    cluster = local_cluster(2, dashboard=False)
     try:
         yield cluster.scheduler_address
     finally:

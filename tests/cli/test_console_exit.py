@@ -20,6 +20,12 @@ CONSOLE = [sys.executable, "-c", "from torsion.cli.main import console; console(
 ENV = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
 
 
+def _console_after(prelude: str) -> list[str]:
+    """``torsion params`` through the console entry, after the lines of ``prelude``."""
+    code = prelude + "sys.argv = ['torsion', 'params']\nfrom torsion.cli.main import console\n"
+    return [sys.executable, "-c", "import sys\n" + code + "console()\n"]
+
+
 def _run(argv, **kwargs):
     return subprocess.run(argv, capture_output=True, text=True, check=False, env=ENV, **kwargs)
 
@@ -49,14 +55,11 @@ def test_error_exit_code_and_message(tmp_path):
 def test_quick_exit_runs_exit_handlers(tmp_path):
     # an atexit handler registered before the command runs before the process ends
     marker = tmp_path / "handler.txt"
-    code = (
-        "import atexit, pathlib, sys\n"
+    prelude = (
+        "import atexit, pathlib\n"
         f"atexit.register(pathlib.Path({str(marker)!r}).write_text, 'ran')\n"
-        "sys.argv = ['torsion', 'params']\n"
-        "from torsion.cli.main import console\n"
-        "console()\n"
     )
-    done = _run([sys.executable, "-c", code])
+    done = _run(_console_after(prelude))
     assert done.returncode == 0, done.stderr
     assert marker.read_text() == "ran"
 
@@ -89,16 +92,13 @@ def test_profiler_still_writes_its_results(tmp_path):
 def test_a_running_thread_is_waited_for(tmp_path):
     # a worker thread still running at the end: the normal exit, which waits for it
     marker = tmp_path / "thread.txt"
-    code = (
-        "import pathlib, sys, threading, time\n"
+    prelude = (
+        "import pathlib, threading, time\n"
         "def late():\n"
         "    time.sleep(0.5)\n"
         f"    pathlib.Path({str(marker)!r}).write_text('done')\n"
         "threading.Thread(target=late).start()\n"
-        "sys.argv = ['torsion', 'params']\n"
-        "from torsion.cli.main import console\n"
-        "console()\n"
     )
-    done = _run([sys.executable, "-c", code])
+    done = _run(_console_after(prelude))
     assert done.returncode == 0, done.stderr
     assert marker.read_text() == "done"

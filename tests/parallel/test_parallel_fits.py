@@ -105,12 +105,10 @@ def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up)
     import os
 
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
-    from distributed import LocalCluster
+    from torsion.calib.executor import local_cluster
 
     serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
-    cluster = LocalCluster(
-        n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0"
-    )
+    cluster = local_cluster(2)
     try:
         address = cluster.scheduler_address.removeprefix("tcp://")
         on_dask = _fit(preset, short_run_up, tmp_path / "dask_fit", f"dask://{address}")
@@ -209,18 +207,9 @@ def test_dask_workers_are_warmed_up_each_once_by_the_executor(tmp_path, preset, 
     import os
 
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
-    import dask
-    from distributed import LocalCluster
-    from torsion.calib.executor import DaskExecutor, warm_evaluation
+    from torsion.calib.executor import DaskExecutor, local_cluster, warm_evaluation
 
-    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
-        cluster = LocalCluster(
-            n_workers=2,
-            processes=True,
-            threads_per_worker=1,
-            host="127.0.0.1",
-            dashboard_address=":0",
-        )
+    cluster = local_cluster(2, "spawn")
     import sys
 
     import cloudpickle
