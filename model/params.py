@@ -41,7 +41,23 @@ from .units import UnitError, _unit, quantity_to_si, to_si
 
 PRESET_PACKAGE = "torsion.model.presets"
 DEFAULT_PRESET = "heavy_truck_6x4"
-ENTRY_FIELDS = {"value", "unit", "si_unit", "meaning", "source", "assumption", "per", "positive"}
+ENTRY_FIELDS = {
+    "value",
+    "unit",
+    "si_unit",
+    "meaning",
+    "source",
+    "assumption",
+    "per",
+    "positive",
+    "sd",
+    "sd_basis",
+}
+# Why a prior standard deviation is what it is: measured on this truck, a catalogue or drawing
+# tolerance of the part, assumed (no data: the spread of trucks of one type), or exact (a count,
+# a ratio of tooth numbers, a design or numerical setting of the model, not a property that
+# varies from truck to truck).
+SD_BASES = ("measured", "catalogue", "assumed", "exact")
 
 # Dimensions that are physically positive: inertia, torsional and linear stiffness, mass.
 _POSITIVE_DIMENSIONS = ("kg*m^2", "N*m/rad", "N/m", "kg")
@@ -61,6 +77,10 @@ class Parameter:
     per: str = ""  # "gear": value[i] belongs to gear i + 1
     positive: bool = False
     origin: str = ""  # file or option that set the value last
+    # the prior: relative standard deviation of the value among trucks of this type (0: exact,
+    # nan: not stated) and its basis (SD_BASES); ``sd_note`` says where the number comes from
+    sd: float = math.nan
+    sd_basis: str = ""
 
     @property
     def note(self) -> str:
@@ -266,6 +286,7 @@ class ParameterSet:
             if per and not isinstance(value, np.ndarray):
                 raise ParameterError(f"{where}: per = 'gear' needs a list of values, one per gear")
             positive = bool(fields.get("positive", False)) or _is_positive_dimension(si)
+            sd, basis = _prior_fields(fields, value, si, where)
             param = Parameter(
                 key=key,
                 value=value,
@@ -277,6 +298,8 @@ class ParameterSet:
                 per=per,
                 positive=positive,
                 origin=origin,
+                sd=sd,
+                sd_basis=basis,
             )
             _check_value(param, where)
             parameters[key] = param
@@ -350,7 +373,9 @@ class ParameterSet:
             fields, raw = raw, raw["value"]
         else:
             fields = {}
-        value, _, written = _convert(raw, base.si_unit, fields.get("unit"), where)
+        # a list of plain numbers is in the unit the base set writes that list in
+        unit = fields.get("unit", base.unit if isinstance(raw, list) else None)
+        value, _, written = _convert(raw, base.si_unit, unit, where)
         if index is not None:
             if base.per != "gear":
                 raise ParameterError(f"{where}: [{index}] given but {key} is not a per-gear value")
@@ -364,11 +389,18 @@ class ParameterSet:
                 f"{where}: a per-gear value needs a list of {len(base.value)} values "
                 f"(or set one gear as {key}[N]=…)"
             )
-        elif base.per != "gear" and isinstance(value, np.ndarray):
-            raise ParameterError(f"{where}: expected one value, found a list")
-        if base.per == "gear" and len(value) != len(base.value):
+        elif isinstance(value, np.ndarray) != isinstance(base.value, np.ndarray):
+            what = "a list" if isinstance(value, np.ndarray) else "one value"
+            need = (
+                f"a list of {len(base.value)} values"
+                if base.per or isinstance(base.value, np.ndarray)
+                else "one value"
+            )
+            raise ParameterError(f"{where}: expected {need}, found {what}")
+        if isinstance(base.value, np.ndarray) and len(value) != len(base.value):
+            each = " (one per gear)" if base.per == "gear" else ""
             raise ParameterError(
-                f"{where}: expected {len(base.value)} values (one per gear), found {len(value)}"
+                f"{where}: expected {len(base.value)} values{each}, found {len(value)}"
             )
         new = replace(
             base,
@@ -379,6 +411,11 @@ class ParameterSet:
             source=str(fields.get("source", base.source if not fields else "")),
             assumption=str(fields.get("assumption", base.assumption)),
         )
+        if "sd" in fields or "sd_basis" in fields:
+            sd, basis = _prior_fields(
+                {"sd_basis": base.sd_basis, **fields}, value, base.si_unit, where
+            )
+            new = replace(new, sd=sd, sd_basis=basis)
         if index is None and not fields:
             new = replace(new, source=f"set by {origin}", assumption="")
         _check_value(new, where)
@@ -407,8 +444,36 @@ class ParameterSet:
             values[key] = _parse_cli_value(raw)
         out = self
         for key, raw in values.items():
+            if isinstance(raw, str) and raw.startswith("*"):
+                raw = out._scaled(key, raw, f"{option} {key}")
             out = out.with_values({key: raw}, f"option {option} {key}")
         return out
+
+    def _scaled(self, raw_key: str, text: str, where: str) -> Any:
+        """``KEY=*FACTOR``: the current value (every element of a list) times ``FACTOR``, as a
+        raw SI value the override path converts back."""
+        key, index = _split_index(raw_key, where)
+        try:
+            factor = float(text[1:])
+        except ValueError:
+            raise ParameterError(
+                f"{where}={text!r}: expected *FACTOR with a number, e.g. {key}=*0.95"
+            ) from None
+        if not math.isfinite(factor):
+            raise ParameterError(f"{where}={text!r}: the factor must be finite")
+        if key not in self._parameters:
+            raise ParameterError(self._unknown_key_message(key, where))
+        p = self._parameters[key]
+        shown = p.display_value()  # in the unit the set writes it in, so it prints back so
+
+        def scaled(x: float) -> Any:
+            return f"{x * factor!r} {p.unit}" if p.unit else x * factor
+
+        if index is not None:
+            return scaled(float(shown[self.gear_index(index, p)]))
+        if isinstance(shown, list):
+            return [x * factor for x in shown] if p.unit else [scaled(x) for x in shown]
+        return scaled(float(shown))
 
     def layered(self, path: str | Path) -> ParameterSet:
         """Apply an override TOML file over this set."""
@@ -441,6 +506,8 @@ class ParameterSet:
                     "source": p.source,
                     "assumption": p.assumption,
                     "origin": p.origin,
+                    "sd": p.sd,
+                    "sd_basis": p.sd_basis,
                 }
             )
         return rows
@@ -506,6 +573,45 @@ def _cached_preset(name: str, candidate) -> ParameterSet:
                 pass
         _PRESETS[key] = blob
     return pickle.loads(blob)
+
+
+def _prior_fields(fields: Mapping[str, Any], value: Any, si_unit: str, where: str):
+    """``(relative sd, basis)`` from an entry's ``sd`` and ``sd_basis``: ``sd = "5 %"``
+    (relative), a quantity in the value's dimension (``"0.3 deg"``, scalar values only) or 0
+    (exact); nan and "" when the entry states none."""
+    basis = str(fields.get("sd_basis", "") or "")
+    if basis and basis not in SD_BASES:
+        raise ParameterError(f"{where}: sd_basis {basis!r}; expected one of {', '.join(SD_BASES)}")
+    if "sd" not in fields:
+        return math.nan, basis
+    raw = fields["sd"]
+    text = raw.strip() if isinstance(raw, str) else None
+    if isinstance(raw, bool):
+        raise ParameterError(f"{where}: sd: expected '5 %', a quantity or 0, found a boolean")
+    if isinstance(raw, int | float):
+        sd = float(raw)
+        if sd != 0:
+            raise ParameterError(
+                f"{where}: sd = {raw!r}: give a percentage ('5 %'), a quantity with its unit, "
+                "or 0 (exact)"
+            )
+    elif text and text.endswith("%"):
+        try:
+            sd = float(text[:-1]) / 100.0
+        except ValueError:
+            raise ParameterError(f"{where}: sd {raw!r}: expected a percentage like '5 %'") from None
+    elif text:
+        if isinstance(value, np.ndarray):
+            raise ParameterError(f"{where}: sd {raw!r}: a list's sd is a percentage ('5 %')")
+        absolute, _, _ = _convert(text, si_unit, None, f"{where}: sd")
+        sd = abs(float(absolute)) / abs(float(value)) if float(value) != 0 else math.inf
+    else:
+        raise ParameterError(f"{where}: sd: expected '5 %', a quantity or 0, found {raw!r}")
+    if not (math.isfinite(sd) and sd >= 0):
+        raise ParameterError(f"{where}: sd {raw!r}: expected a finite, non-negative spread")
+    if sd == 0 and basis not in ("", "exact", "measured"):
+        raise ParameterError(f"{where}: sd 0 with sd_basis {basis!r}: a zero spread is exact")
+    return sd, basis or ("exact" if sd == 0 else "assumed")
 
 
 def _with_base(base: ParameterSet, params: dict[str, Parameter]) -> ParameterSet:

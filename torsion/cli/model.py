@@ -264,11 +264,26 @@ def cmd_params(args) -> int:
             text = f"[{text}]"
         unit = r["unit"]
         note = f"assumed: {r['assumption']}" if r["assumption"] else r["source"]
-        _say(f"{r['key']:<{width}}  {text} {unit}".rstrip() + f"   # {r['meaning']} ({note})")
+        _say(
+            f"{r['key']:<{width}}  {text} {unit}".rstrip()
+            + f"  [{_prior_text(r)}]   # {r['meaning']} ({note})"
+        )
     if args.json:
         write_json(args.json, {"parameter_set": params.meta.get("name"), "parameters": rows})
         _say(f"wrote {args.json}")
     return 0
+
+
+def _prior_text(row) -> str:
+    """The prior of a row: ``sd 5 % catalogue``, ``exact``, or ``sd not stated``."""
+    import math
+
+    sd, basis = row["sd"], row["sd_basis"]
+    if not math.isfinite(sd):
+        return "sd not stated"
+    if sd == 0:
+        return "exact" if basis in ("", "exact") else f"sd 0 {basis}"
+    return f"sd {100 * sd:.3g} % {basis}".rstrip()
 
 
 def cmd_modes(args) -> int:
