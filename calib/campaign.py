@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .diagnostics import assess
 from .errors import CalibrationError
 from .free import (
     FreeParameter,
@@ -45,6 +46,8 @@ from .free import (
     parse_free,
     pretty_unit,
 )
+from .nuisance import install as install_nuisance
+from .nuisance import split_stderr
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
@@ -83,6 +86,7 @@ class Settings:
     quiet: bool = False
     outer_iterations: int = 6  # corrected: at most this many re-simulations
     outer_tolerance: float = 1e-3  # corrected: stop when no parameter moves by more (relative)
+    nuisance: bool = True  # propagate the unfreed parameters' priors (calib.nuisance)
 
     def options(self) -> dict:
         return {"population": self.population, "iterations": self.iterations}
@@ -361,6 +365,12 @@ def _run(
                     "with --free (and regularise with --prior)"
                 )
             joint = Objective(base, free, models, executor, parallel)
+    nuisance = None
+    if settings.nuisance:
+        nuisance = install_nuisance(base, free, models, settings.fidelity, executor, report)
+        for key in nuisance["unstated"]:
+            warnings.append(f"{key}: no prior sd in the parameter set; taken as exact")
+        joint = Objective(base, free, models, executor, parallel)
     fingerprint = _fingerprint(base, targets, free, settings, models)
     if not settings.resume and state_dir.is_dir():
         for stale in state_dir.glob("*.json"):
@@ -405,6 +415,7 @@ def _run(
         "joint": None,
         "executor": executor.describe(),
         "outer": outer,
+        "nuisance": nuisance,
     }
     # ---- per-case fits ----------------------------------------------------------------------
     if settings.fits in ("both", "cases") and len(models) > 1:
@@ -498,7 +509,7 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     bounds = np.cumsum([0, *sizes])
     history, failed = [], set()
     started = time.perf_counter()
-    y = probe.y
+    n_obs = len(probe.y)
     sigma = probe.sigma
 
     def simulate(values):
@@ -521,12 +532,12 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
             model.anchor = {n: float(z[j]) for j, n in enumerate(names)}
 
     def nl_cost(nl):
-        r = (nl - y) / sigma
-        return float(np.sum(np.where(np.isfinite(r), r, 100.0) ** 2))
+        r = probe.data_residuals(nl)
+        return float(r @ r)
 
     nl, lin = simulate(x)
     before = nl.copy()
-    slope = np.zeros((len(y), len(free)))
+    slope = np.zeros((n_obs, len(free)))
     # sparse Broyden: a target's slope may only involve parameters the linear model says it
     # depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
     # never read as a sensitivity to a parameter it does not see
@@ -534,7 +545,7 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     saved = [(m.corrections, m.slope) for m in models]
     for m in models:
         m.corrections, m.slope = None, None
-    jac = linear.jacobian(linear.z0)[: len(y)]
+    jac = linear.prediction_jacobian(linear.z0) / sigma[:, None]
     for m, (c, sl) in zip(models, saved, strict=True):
         m.corrections, m.slope = c, sl
     mask = np.abs(np.nan_to_num(jac)) >= 0.1
@@ -542,7 +553,7 @@ def space_mapping(base, free, models, settings: Settings, executor, report) -> d
     # changes with the parameters, and rank-one slopes read from the matrix-pencil estimates'
     # scatter misled the fit (the sample campaign drifted for six re-simulations, then the
     # joint fit moved on; with plain corrections it converges in three)
-    plain = np.zeros(len(y), dtype=bool)
+    plain = np.zeros(n_obs, dtype=bool)
     for i, m in enumerate(models):
         if m.case.kind == "tip_in":
             plain[bounds[i] : bounds[i + 1]] = True
@@ -652,7 +663,14 @@ def _joint_fit(joint: Objective, settings, state_dir, fingerprint, report, conte
     )
     unc = uncertainty(joint, outcome.z)
     after = joint.predictions(outcome.z)
+    parts = split_stderr(joint, unc)
+    jac_raw = joint.prediction_jacobian(outcome.z) / joint.reference[None, :]
     return {
+        **parts,
+        "jacobian": np.where(np.isfinite(jac_raw), jac_raw, 0.0).tolist(),
+        "covariance": np.where(np.isfinite(unc["cov"]), unc["cov"], 0.0).tolist()
+        if "cov" in unc
+        else [],
         "z": outcome.z.tolist(),
         "values": joint.values(outcome.z).tolist(),
         "cost": float(outcome.cost),
@@ -692,8 +710,14 @@ def _observation_rows(context) -> list[dict]:
     for model in models:
         fit = context["case_fits"].get(model.case.name)
         case_after = fit["after"] if fit else [math.nan] * len(model.observations)
+        spread = (
+            np.sqrt(np.sum(model.noise**2, axis=1))
+            if model.noise is not None
+            else np.zeros(len(model.observations))
+        )
         for i, o in enumerate(model.observations):
             c = model.case
+            sigma_total = math.hypot(o.sigma, float(spread[i]))
             row = {
                 "case": c.name,
                 "gear": c.gear,
@@ -715,6 +739,18 @@ def _observation_rows(context) -> list[dict]:
                 "residual_case_fit": (float(case_after[i]) - o.value) / o.sigma,
                 "case_free": ";".join(fit["free"]) if fit else "",
                 "source": o.source,
+                "sigma_parts": o.sigma_parts,
+                "derived": o.derived,
+                "label": target_label(
+                    {
+                        "quantity": o.quantity,
+                        "mode": o.mode,
+                        "order": o.order,
+                        "location": o.location,
+                    }
+                ),
+                "sigma_total": sigma_total,
+                "residual_total": (float(after[k]) - o.value) / sigma_total,
             }
             rows.append(row)
             k += 1
@@ -743,6 +779,8 @@ def _json_cases(rows: list[dict]) -> list[dict]:
                 "residual_case_fit": r["residual_case_fit"],
                 "unit": r["unit"],
                 "source": r["source"],
+                "sigma_parts": dict(r["sigma_parts"]),
+                "derived": r["derived"],
             }
         )
         out.append(entry)
@@ -765,6 +803,8 @@ def _parameter_entries(context) -> dict:
             "initial": f.initial,
             "value": v,
             "stderr": s,
+            "stderr_measurement": _part(joint, "stderr_measurement", j),
+            "stderr_model": _part(joint, "stderr_model", j),
             "unit": pretty_unit(f.si_unit) if f.kind == "value" else "factor",
             "bounds": [f.lower, f.upper],
             "prior": {"mean": f.prior[0], "sd": f.prior[1]} if f.prior else None,
@@ -799,6 +839,11 @@ def _parameter_entries(context) -> dict:
             "derived_from": f.name,
         }
     return out
+
+
+def _part(joint, key: str, j: int):
+    values = (joint or {}).get(key)
+    return None if not values else values[j]
 
 
 def write_convergence(context) -> None:
@@ -887,7 +932,15 @@ def write_outputs(context, status: str) -> dict:
         {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
         for fit in context["case_fits"].values()
     ]
+    nuisance = context.get("nuisance")
+    if nuisance:
+        result["nuisance"] = {
+            k: v for k, v in nuisance.items() if k not in ("columns", "used")
+        }
+    if joint:
+        result.update(assess(context, rows, result["parameters"]))
     result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
+    result["quality"]["misfit"] = result.get("misfit", [])
     result["quality"]["case_fits_at_bound"] = [
         f"{fit['case']}: {name}"
         for fit in context["case_fits"].values()

@@ -55,7 +55,9 @@ class BaseObjective:
     """Residual bookkeeping shared by every objective: normalised coordinates, bounds, priors,
     the evaluation counter and the best point so far. Subclasses give ``predictions_many``."""
 
-    def _setup(self, names, initial, lower, upper, reference, y, sigma, priors, diff_step):
+    def _setup(
+        self, names, initial, lower, upper, reference, y, sigma, priors, diff_step, noise=None
+    ):
         self.names = list(names)
         self.reference = np.asarray(reference, dtype=float)
         self.lower = np.asarray(lower, dtype=float) / self.reference
@@ -72,10 +74,39 @@ class BaseObjective:
         self.started = time.perf_counter()
         self.on_evaluation: Callable[[int, float], None] | None = None
         self._last: tuple[bytes, np.ndarray] | None = None
+        self.counted = np.ones(len(self.y), dtype=bool)
+        self.set_noise(noise)
+
+    def set_noise(self, noise, counted=None) -> None:
+        """The data's covariance beyond the independent sigmas: ``noise`` (observations ×
+        nuisance parameters) holds each unfreed parameter's one-sd effect on every prediction,
+        so that ``C = diag(sigma²) + noise noiseᵀ`` (:mod:`calib.nuisance`). The residuals are
+        then whitened, ``r = L⁻¹ (prediction − y)`` with ``C = L Lᵀ``: a generalised
+        least-squares fit, with the nuisance parameters marginalised in the linearised Gaussian
+        sense. ``counted``: the observations that count (a derived one, the critical speed of
+        a resonance whose frequency is a target, is predicted and shown but not counted)."""
+        if counted is not None:
+            self.counted = np.asarray(counted, dtype=bool)
+        self.noise = None if noise is None else np.asarray(noise, dtype=float)
+        self._whiten = None
+        if self.noise is not None and self.noise.size:
+            c = self.counted
+            d = self.noise[c]
+            cov = np.diag(self.sigma[c] ** 2) + d @ d.T
+            self._whiten = np.linalg.inv(np.linalg.cholesky(cov))
+
+    def data_covariance(self) -> np.ndarray:
+        """``C`` of the counted observations (see :meth:`set_noise`)."""
+        c = self.counted
+        cov = np.diag(self.sigma[c] ** 2)
+        if self.noise is not None and self.noise.size:
+            cov = cov + self.noise[c] @ self.noise[c].T
+        return cov
 
     @property
     def n_data(self) -> int:
-        return len(self.y)
+        """Residuals of observations (the counted ones), before the prior residuals."""
+        return int(np.count_nonzero(self.counted))
 
     def values(self, z) -> np.ndarray:
         """Parameter values (SI, or factors) at the normalised coordinates ``z``."""
@@ -84,9 +115,17 @@ class BaseObjective:
     def predictions_many(self, zs) -> list[np.ndarray]:
         raise NotImplementedError
 
+    def data_residuals(self, prediction: np.ndarray) -> np.ndarray:
+        """The counted observations' residuals, ``(prediction − y) / sigma`` or whitened by the
+        data covariance; a prediction that could not be made counts ``PENALTY`` sigmas."""
+        raw = np.asarray(prediction, dtype=float) - self.y
+        raw = np.where(np.isfinite(raw), raw, PENALTY * self.sigma)[self.counted]
+        if self._whiten is None:
+            return raw / self.sigma[self.counted]
+        return self._whiten @ raw
+
     def residuals_from(self, prediction: np.ndarray, z) -> np.ndarray:
-        r = (prediction - self.y) / self.sigma
-        r = np.where(np.isfinite(r), r, PENALTY)
+        r = self.data_residuals(prediction)
         if self.priors:
             x = self.values(z)
             extra = [(x[j] - mean) / sd for j, (mean, sd) in self.priors]
@@ -157,6 +196,15 @@ class BaseObjective:
             points.append(point)
         return points, steps
 
+    def prediction_jacobian(self, z) -> np.ndarray:
+        """d prediction / dz of every observation (counted or derived), by the forward
+        differences of :meth:`jacobian` (remembered predictions cost nothing again)."""
+        z = np.asarray(z, dtype=float)
+        p0 = self.predictions_many([z])[0]
+        points, steps = self.difference_points(z)
+        ps = self.predictions_many(points)
+        return np.column_stack([(p - p0) / h for p, h in zip(ps, steps, strict=True)])
+
     def jacobian(self, z, r0: np.ndarray | None = None) -> np.ndarray:
         """Forward differences in z (steps towards the inside of the bounds), the columns
         evaluated together (in parallel when the objective is parallel)."""
@@ -175,13 +223,23 @@ class FunctionObjective(BaseObjective):
     """
 
     def __init__(
-        self, predict, y, sigma, initial, lower, upper, names=None, priors=(), diff_step=1e-6
+        self,
+        predict,
+        y,
+        sigma,
+        initial,
+        lower,
+        upper,
+        names=None,
+        priors=(),
+        diff_step=1e-6,
+        noise=None,
     ):
         initial = np.asarray(initial, dtype=float)
         reference = np.where(initial != 0, np.abs(initial), 1.0)
         names = names or [f"x{j}" for j in range(len(initial))]
         self._predict = predict
-        self._setup(names, initial, lower, upper, reference, y, sigma, priors, diff_step)
+        self._setup(names, initial, lower, upper, reference, y, sigma, priors, diff_step, noise)
 
     def predictions_many(self, zs) -> list[np.ndarray]:
         return [np.asarray(self._predict(self.values(z)), dtype=float) for z in zs]
@@ -217,6 +275,17 @@ class Objective(BaseObjective):
             [(j, f.prior) for j, f in enumerate(self.free) if f.prior is not None],
             DIFF_STEP[self.fidelity],
         )
+        self.counted = np.array([not o.derived for o in self.observations], dtype=bool)
+        blocks = [m.noise for m in self.models]
+        if any(b is not None for b in blocks):
+            q = max(b.shape[1] for b in blocks if b is not None)
+            blocks = [
+                np.zeros((len(m.observations), q)) if b is None else b
+                for m, b in zip(self.models, blocks, strict=True)
+            ]
+            self.set_noise(np.vstack(blocks))
+        else:
+            self.set_noise(None)
         self.tolerance = TOLERANCE[self.fidelity]
         self.speculate = True
         # simulations run (tasks, or cases computed here) and rounds: how many of them follow

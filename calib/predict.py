@@ -92,6 +92,9 @@ class CaseModel:
     # estimate, one column per name) about the anchor z (normalised values of the last iterate)
     slope: dict | None = None
     anchor: dict | None = None
+    # one-sd effects of the unfreed (nuisance) parameters on each observation (observations ×
+    # nuisance parameters, the same columns in every case; calib.nuisance), or None
+    noise: np.ndarray | None = None
 
     def slope_term(self, z_of: dict) -> np.ndarray:
         """``Σ_j slope_j (z_j − anchor_j)``; ``z_of`` gives each free parameter's normalised

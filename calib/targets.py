@@ -136,6 +136,11 @@ class Observation:
     location: str = ""
     order: float = DEFAULT_ORDER
     source: str = ""
+    # the same measurement as another observation of its case (a resonance's critical speed is
+    # 60 × its frequency / order): predicted and shown, not counted in chi2 or its dof
+    derived: bool = False
+    # what sigma is made of: ((part, value), ...) in the observation's unit, added in quadrature
+    sigma_parts: tuple = ()
 
     @property
     def unit(self) -> str:
@@ -345,9 +350,19 @@ def read_targets_toml(path: str | Path, params) -> TargetSet:
         critical = _number(entry, "critical_rpm", where)
         if critical is not None:
             sigma = _number(entry, "sigma_rpm", where) or TRACKING_RPM_STEP
+            # with the clutch frequency of the same resonance it is the same measurement
+            # (60 f / order): shown after the fit, not counted a second time
+            derived = frequency is not None and mode == "clutch"
             observations.append(
                 Observation(
-                    name, "critical_speed", critical, sigma, "clutch", order=order, source=source
+                    name,
+                    "critical_speed",
+                    critical,
+                    sigma,
+                    "clutch",
+                    order=order,
+                    source=source,
+                    derived=derived,
                 )
             )
             found += 1
@@ -379,7 +394,18 @@ def read_targets_toml(path: str | Path, params) -> TargetSet:
                 f"{where}: no target value; give frequency_hz (with mode), critical_rpm, "
                 "peak_amplitude_rpm (with location) or clutch_relative_rms_rpm"
             )
-    return TargetSet(list(cases.values()), observations, str(path))
+    return TargetSet(list(cases.values()), [_with_floor(o) for o in observations], str(path))
+
+
+def _with_floor(o: Observation) -> Observation:
+    """A typed target's sigma (the measurement's, as given or by default) with the model floor
+    added in quadrature (calib.measurement)."""
+    from .measurement import combine, model_floor
+
+    sigma, parts = combine(
+        {"measurement": o.sigma, "model floor": model_floor(o.quantity, o.mode, o.value)}
+    )
+    return replace(o, sigma=sigma, sigma_parts=parts)
 
 
 # ---- targets from tracked runs ----------------------------------------------------------------
@@ -606,6 +632,7 @@ def track_run_targets(
             if result.settings.get(k) is not None
         },
         "rate_hz": rate,
+        "rpm_step": float(settings.rpm_step),
         "duration_s": float(t[-1] - t[0]) if len(t) > 1 else 0.0,
         "warnings": warnings,
     }
@@ -670,8 +697,34 @@ def _order_peak(track, place: str, order: float, path, warnings: list[str]):
             ": no target"
         )
         return None
-    peak = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm)
+    peak = (r.critical_rpm, r.frequency_hz, r.peak_amplitude_rpm, *_scatter(track, order))
     return peak, _needed_rpm(rpm, track.amplitude_rpm, r)
+
+
+def _scatter(track, order: float) -> tuple[float, float]:
+    """The resonance fit's own scatter on this cut (jackknife, calib.measurement)."""
+    import numpy as np
+    from torsion.ingest.tracking.resonance import find_resonance
+
+    from .measurement import jackknife_resonance
+
+    time_s = None if track.time_s is None else np.asarray(track.time_s, dtype=float)
+    rpm = np.asarray(track.rpm, dtype=float)
+    amp = np.asarray(track.amplitude_rpm, dtype=float)
+
+    def estimate(keep):
+        r = find_resonance(
+            rpm[keep],
+            amp[keep],
+            order,
+            track.amplitude,
+            time_s=None if time_s is None else time_s[keep],
+            settle_s=track.resonance.settle_s,
+            require_rise_fall=False,
+        )
+        return r.critical_rpm, r.peak_amplitude_rpm
+
+    return jackknife_resonance(track, estimate)
 
 
 def targets_from_campaign(
@@ -698,6 +751,9 @@ def targets_from_campaign(
     import numpy as np
     from torsion.model.errors import ParameterError
     from torsion.model.params import load_mass_kg
+
+    from .measurement import combine as add_sigma
+    from .measurement import model_floor
 
     folder = Path(folder)
     runs_csv, runs_dir = _campaign_paths(folder)
@@ -795,15 +851,15 @@ def targets_from_campaign(
             observations += _order_observations(name, o, results, source, combine, warnings)
         rms = combine([r["clutch_relative_rms_rpm"] for r in results], 0.0)
         if rms:
+            sigma, parts = add_sigma(
+                {
+                    "resolution": amplitude_sigma(rms[0]),
+                    "repeats": rms[1],
+                    "model floor": model_floor("clutch_rms", "", rms[0]),
+                }
+            )
             observations.append(
-                Observation(
-                    name,
-                    "clutch_rms",
-                    rms[0],
-                    math.hypot(amplitude_sigma(rms[0]), rms[1]),
-                    "",
-                    source=source,
-                )
+                Observation(name, "clutch_rms", rms[0], sigma, "", source=source, sigma_parts=parts)
             )
         cases.append(
             Case(
@@ -838,18 +894,23 @@ def targets_from_campaign(
         zeta = [e.damping_ratio for e in good]
         spread_f = float(np.std(freq, ddof=1)) / math.sqrt(len(freq)) if len(freq) > 1 else 0.0
         spread_z = float(np.std(zeta, ddof=1)) / math.sqrt(len(zeta)) if len(zeta) > 1 else 0.0
-        sigma_f = math.hypot(
-            float(np.mean([e.sigma_hz for e in good])) / math.sqrt(len(good)), spread_f
-        )
-        sigma_z = math.hypot(
-            float(np.mean([e.sigma_zeta for e in good])) / math.sqrt(len(good)), spread_z
-        )
-        observations.append(
-            Observation(name, "frequency", float(np.mean(freq)), sigma_f, "shuffle", source=source)
-        )
-        observations.append(
-            Observation(name, "damping", float(np.mean(zeta)), sigma_z, "shuffle", source=source)
-        )
+        for quantity, values, own, spread in (
+            ("frequency", freq, [e.sigma_hz for e in good], spread_f),
+            ("damping", zeta, [e.sigma_zeta for e in good], spread_z),
+        ):
+            mean = float(np.mean(values))
+            sigma, parts = add_sigma(
+                {
+                    "estimator": float(np.mean(own)) / math.sqrt(len(good)),
+                    "repeats": spread,
+                    "model floor": model_floor(quantity, "shuffle", mean),
+                }
+            )
+            observations.append(
+                Observation(
+                    name, quantity, mean, sigma, "shuffle", source=source, sigma_parts=parts
+                )
+            )
         rows = [m[0] for m in members]
         onset = _onset_of(rows)
         # the creep speed: the mean before the pedal rise (the run's first sample carries the
@@ -893,10 +954,13 @@ def targets_from_campaign(
 
 
 def _order_observations(name, order, results, source, combine, warnings) -> list:
-    """One case's observations of one engine order: the clutch mode's frequency and critical
-    speed from the gearbox-input resonance, the peak amplitude per place."""
+    """One case's observations of one engine order: the clutch mode's frequency (its critical
+    speed as a derived target: one measurement) from the gearbox-input resonance, the peak
+    amplitude per place; each sigma from the measurement plus the model floor
+    (:mod:`calib.measurement`)."""
     observations = []
     tracked = [r["by_order"][order] for r in results]
+    step = results[0].get("rpm_step", TRACKING_RPM_STEP) if results else TRACKING_RPM_STEP
     gbi = [t["peaks"].get("gearbox_input") for t in tracked]
     gbi = [p for p in gbi if p is not None]
     if not gbi:
@@ -910,25 +974,67 @@ def _order_observations(name, order, results, source, combine, warnings) -> list
         else:
             warnings.append(f"case {name}: no gearbox_input channel; no clutch-mode target")
     else:
-        freq = combine([p[1] for p in gbi], frequency_resolution_hz(order))
-        crit = combine([p[0] for p in gbi], TRACKING_RPM_STEP)
-        if freq:
+        for quantity, k in (("frequency", 1), ("critical_speed", 0)):
+            mean = combine([p[k] for p in gbi], 0.0)
+            if not mean:
+                continue
+            sigma, parts = _measured_sigma(quantity, "clutch", mean, gbi, order, step)
             observations.append(
-                Observation(name, "frequency", *freq, "clutch", order=order, source=source)
-            )
-        if crit:
-            observations.append(
-                Observation(name, "critical_speed", *crit, "clutch", order=order, source=source)
+                Observation(
+                    name,
+                    quantity,
+                    mean[0],
+                    sigma,
+                    "clutch",
+                    order=order,
+                    source=source,
+                    derived=quantity == "critical_speed",
+                    sigma_parts=parts,
+                )
             )
     for place in PLACES:
-        values = [t["peaks"][place][2] for t in tracked if place in t["peaks"]]
-        mean = combine(values, 0.0)
+        found = [t["peaks"][place] for t in tracked if place in t["peaks"]]
+        mean = combine([p[2] for p in found], 0.0)
         if mean:
-            sigma = math.hypot(amplitude_sigma(mean[0]), mean[1])
+            sigma, parts = _measured_sigma("amplitude", "clutch", mean, found, order, step)
             observations.append(
-                Observation(name, "amplitude", mean[0], sigma, "clutch", place, order, source)
+                Observation(
+                    name,
+                    "amplitude",
+                    mean[0],
+                    sigma,
+                    "clutch",
+                    place,
+                    order,
+                    source,
+                    sigma_parts=parts,
+                )
             )
     return observations
+
+
+def _measured_sigma(quantity, mode, mean, peaks, order, step) -> tuple[float, tuple]:
+    """sigma and its parts of a resonance target: tracking resolution, the fit's jackknife
+    scatter (the runs' mean over sqrt(n)), the repeats' scatter, the model floor."""
+    from .measurement import combine as add
+    from .measurement import model_floor, resonance_sigmas
+
+    n = len(peaks)
+    estimator = []
+    for p in peaks:
+        parts = resonance_sigmas(p[1], p[2], order, step, (p[3], p[4]) if len(p) > 4 else (0, 0))
+        estimator.append(parts[quantity]["estimator"])
+        resolution = parts[quantity]["resolution"]
+    finite = [e for e in estimator if math.isfinite(e)]
+    est = (sum(finite) / len(finite)) / math.sqrt(n) if finite else math.nan
+    return add(
+        {
+            "resolution": resolution / math.sqrt(n),
+            "estimator": est,
+            "repeats": mean[1],
+            "model floor": model_floor(quantity, mode, mean[0]),
+        }
+    )
 
 
 def _onset_of(rows: list[dict]) -> dict:

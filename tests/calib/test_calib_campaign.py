@@ -97,7 +97,13 @@ def test_campaign_folder_end_to_end(tmp_path, preset):
     measured = {(c["case"], c["quantity"], c["mode"]): c for c in result["cases"]}
     clutch = measured[("g10_full_wot", "frequency", "clutch")]
     assert clutch["target_hz"] == pytest.approx(40.0, abs=0.1)
-    assert clutch["sigma_hz"] == pytest.approx(0.25)
+    # sigma from the measurement (quantisation 0.072 Hz, the fit's jackknife scatter) and the
+    # 0.3 % model floor: sharper than one tracking increment (0.25 Hz), never below the floor
+    parts = clutch["sigma_parts"]
+    assert parts["model floor"] == pytest.approx(0.003 * clutch["target_hz"])
+    assert parts["resolution"] == pytest.approx(3 * 5 / 12**0.5 / 60)
+    assert clutch["sigma_hz"] == pytest.approx(sum(v * v for v in parts.values()) ** 0.5)
+    assert clutch["sigma_hz"] < 0.25
     assert measured[("g08_empty_wot", "critical_speed", "clutch")]["target_rpm"] == pytest.approx(
         940.0, abs=5.0
     )

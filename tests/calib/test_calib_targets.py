@@ -66,11 +66,17 @@ critical_rpm = 900
         ("frequency", "clutch"),
         ("critical_speed", "clutch"),
     ]
-    # default sigmas: one 5 rpm tracking increment of the 3rd order = 0.25 Hz; 3 % of a peak
-    assert obs[0].sigma == pytest.approx(3 * 5 / 60)
-    assert obs[1].sigma == pytest.approx(0.03 * 69.3) and obs[1].location == "gearbox_input"
-    assert obs[2].sigma == 0.2
-    assert obs[4].value == 900.0 and obs[4].sigma == 5.0
+    # default measurement sigmas: one 5 rpm tracking increment of the 3rd order = 0.25 Hz; 3 % of
+    # a peak; each with the model floor added in quadrature (0.3 % of a clutch frequency, 3 % of
+    # a peak, 1 % of a shuffle frequency)
+    assert obs[0].sigma == pytest.approx(math.hypot(3 * 5 / 60, 0.003 * obs[0].value))
+    assert dict(obs[0].sigma_parts)["measurement"] == pytest.approx(0.25)
+    assert obs[1].sigma == pytest.approx(math.sqrt(2) * 0.03 * 69.3)
+    assert obs[1].location == "gearbox_input"
+    assert obs[2].sigma == pytest.approx(math.hypot(0.2, 0.01 * 3.4))
+    assert obs[4].value == 900.0 and obs[4].sigma == pytest.approx(math.hypot(5.0, 2.7))
+    # one measurement: the 8th-gear critical speed is that resonance's frequency again
+    assert obs[4].derived and not obs[3].derived and not obs[0].derived
 
 
 @pytest.mark.parametrize(
@@ -156,11 +162,23 @@ def test_targets_from_a_campaign_folder(tmp_path, preset):
     by = {(o.case, o.quantity, o.mode, o.location): o for o in targets.observations}
     clutch = by[("g10_full_wot", "frequency", "clutch", "")]
     assert clutch.value == pytest.approx(3 * 806.0 / 60, abs=0.1)
-    # two repeats 12 rpm apart: the spread (0.3 Hz / sqrt 2 of the mean) adds to the resolution
+    # two repeats 12 rpm apart: the spread (0.3 Hz / sqrt 2 of the mean) adds in quadrature to
+    # the quantisation of two 5 rpm grids (5 / sqrt 12 rpm each, over sqrt 2), the fit's own
+    # scatter and the 0.3 % model floor (calib.measurement)
+    parts = dict(clutch.sigma_parts)
     spread = np.std([3 * 800 / 60, 3 * 812 / 60], ddof=1) / math.sqrt(2)
-    assert clutch.sigma == pytest.approx(math.hypot(0.25, spread), rel=0.15)
+    assert parts["repeats"] == pytest.approx(spread, rel=0.15)
+    assert parts["resolution"] == pytest.approx(3 * 5 / math.sqrt(12) / 60 / math.sqrt(2))
+    assert parts["model floor"] == pytest.approx(0.003 * clutch.value)
+    assert clutch.sigma == pytest.approx(math.sqrt(sum(v * v for v in parts.values())))
+    assert clutch.sigma < math.hypot(0.25, spread)  # sharper than the old fixed increment
     critical = by[("g12_empty_wot", "critical_speed", "clutch", "")]
-    assert critical.value == pytest.approx(760.0, abs=5.0) and critical.sigma == 5.0
+    assert critical.value == pytest.approx(760.0, abs=5.0)
+    # one measurement: the critical speed is 20 x the frequency, derived, not counted
+    assert critical.derived and not by[("g12_empty_wot", "frequency", "clutch", "")].derived
+    assert critical.sigma == pytest.approx(
+        20 * by[("g12_empty_wot", "frequency", "clutch", "")].sigma, rel=0.02
+    )
     peak = by[("g12_empty_wot", "amplitude", "clutch", "gearbox_input")]
     assert peak.value == pytest.approx(60.0, rel=0.05)
     # the shuffle comes from the tip-in (the damped oscillation written by write_campaign),
