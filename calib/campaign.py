@@ -471,10 +471,14 @@ def _run(
             context["joint"] = _joint_fit(joint, settings, state_dir, fingerprint, report, context)
             state.save(context["joint"])
     result = write_outputs(context, status="done")
+    added = [f"misfit: {text}" for text in result.get("misfit", [])]
     if result["quality"]["warning"]:
-        warnings.append(f"fit quality: {result['quality']['warning']}")
+        added.append(f"fit quality: {result['quality']['warning']}")
+    if added:
+        warnings.extend(added)
         result = write_outputs(context, status="done")
-        report(f"WARNING fit quality: {result['quality']['warning']}")
+        for text in added:
+            report(f"WARNING {text}")
     report(
         f"done: cost {result.get('cost_before', math.nan):.4g} -> "
         f"{result.get('cost', math.nan):.4g}; wrote {out_dir}"
@@ -805,6 +809,7 @@ def _parameter_entries(context) -> dict:
             "stderr": s,
             "stderr_measurement": _part(joint, "stderr_measurement", j),
             "stderr_model": _part(joint, "stderr_model", j),
+            "model_sources": _model_sources(context, j),
             "unit": pretty_unit(f.si_unit) if f.kind == "value" else "factor",
             "bounds": [f.lower, f.upper],
             "prior": {"mean": f.prior[0], "sd": f.prior[1]} if f.prior else None,
@@ -819,7 +824,18 @@ def _parameter_entries(context) -> dict:
                 "initial": f.to_display(f.initial),
                 "value": f.to_display(v),
                 "stderr": None if s is None else f.to_display(s),
+                "stderr_measurement": _display_or_none(f, entry["stderr_measurement"]),
+                "stderr_model": _display_or_none(f, entry["stderr_model"]),
                 "bounds": [f.to_display(f.lower), f.to_display(f.upper)],
+            }
+        else:
+            entry["display"] = {
+                "unit": entry["unit"],
+                "initial": f.initial,
+                "value": v,
+                "stderr": s,
+                "stderr_measurement": entry["stderr_measurement"],
+                "stderr_model": entry["stderr_model"],
             }
         out[f.name] = entry
     for key, item in key_values(base, free, values).items():
@@ -839,6 +855,22 @@ def _parameter_entries(context) -> dict:
             "derived_from": f.name,
         }
     return out
+
+
+def _model_sources(context, j: int, top: int = 5) -> list[dict]:
+    """The unfreed parameters that make most of free parameter ``j``'s model uncertainty:
+    each one's one-sd shift of the estimate (values units), largest first."""
+    shifts = (context["joint"] or {}).get("nuisance_shifts")
+    used = (context.get("nuisance") or {}).get("used") or []
+    if not shifts or not used:
+        return []
+    row = np.asarray(shifts[j], dtype=float)
+    order = np.argsort(-np.abs(row))[:top]
+    return [{"parameter": used[k].key, "shift": float(row[k])} for k in order if row[k] != 0]
+
+
+def _display_or_none(f, value):
+    return None if value is None else f.to_display(value)
 
 
 def _part(joint, key: str, j: int):
@@ -934,9 +966,7 @@ def write_outputs(context, status: str) -> dict:
     ]
     nuisance = context.get("nuisance")
     if nuisance:
-        result["nuisance"] = {
-            k: v for k, v in nuisance.items() if k not in ("columns", "used")
-        }
+        result["nuisance"] = {k: v for k, v in nuisance.items() if k not in ("columns", "used")}
     if joint:
         result.update(assess(context, rows, result["parameters"]))
     result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])

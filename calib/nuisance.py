@@ -127,16 +127,19 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     parameter the fidelity's own predictions do not see is simulated when ``nonlinear``).
 
     ``values``: the free parameters' values at which the effects are read."""
-    from .predict import correction_task, evaluate_task
+    from .predict import evaluate_task
 
     values = [float(v) for v in values]
-    tasks = [(base, free, values, m) for m in models]
-    reference = executor.map(evaluate_task, tasks)
+    # the fidelity's own predictions (the linear model's for the corrected surrogate: about a
+    # millisecond a case, cheaper here than shipped to a worker; the nonlinear fidelity's on
+    # the executor)
+    run = executor.map if any(m.fidelity == "nonlinear" for m in models) else _serial_map
+    reference = run(evaluate_task, [(base, free, values, m) for m in models])
     shifted = []
     for nu in nuisances:
         f, factor = _shift(nu)
         shifted.append(
-            executor.map(evaluate_task, [(base, [*free, f], [*values, factor], m) for m in models])
+            run(evaluate_task, [(base, [*free, f], [*values, factor], m) for m in models])
         )
     columns = [
         np.column_stack([np.asarray(s[i]) - np.asarray(reference[i]) for s in shifted])
@@ -146,42 +149,111 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     ]
     used = list(nuisances)
     if nonlinear and nuisances:
-        scale = [np.maximum(np.abs(np.asarray(r, dtype=float)), 1e-300) for r in reference]
-        unseen = [
-            j
-            for j in range(len(nuisances))
-            if all(
-                np.all(~np.isfinite(c[:, j]) | (np.abs(c[:, j]) <= LINEAR_ZERO * s))
-                for c, s in zip(columns, scale, strict=True)
-            )
-        ]
+        unseen = _unseen(columns, reference, len(nuisances))
         if unseen:
-            if report:
-                report(
-                    f"nuisance: {len(unseen)} parameter(s) the linear model does not see, "
-                    f"simulated like the measurement ({len(unseen) * len(models)} run(s) "
-                    f"on {executor.describe()})"
-                )
-            calls = [(base, free, values, m) for m in models]
-            for j in unseen:
-                f, factor = _shift(nuisances[j])
-                calls += [(base, [*free, f], [*values, factor], m) for m in models]
-            results = executor.map(correction_task, calls)
-            unseen_keys = [nuisances[j].key for j in unseen]
-            if report:
-                report(f"nuisance: simulated {', '.join(unseen_keys)}")
-            k = len(models)
-            base_nl = [np.asarray(r[0], dtype=float) for r in results[:k]]
-            for n, j in enumerate(unseen):
-                for i in range(k):
-                    nl = np.asarray(results[k * (n + 1) + i][0], dtype=float)
-                    columns[i][:, j] = nl - base_nl[i]
-                used[j] = Nuisance(
-                    nuisances[j].key, nuisances[j].sd, nuisances[j].basis, "nonlinear"
-                )
+            for j, column in simulated_columns(
+                base, free, values, models, [nuisances[j] for j in unseen], executor, report
+            ).items():
+                for i in range(len(models)):
+                    columns[i][:, unseen[j]] = column[i]
+                nu = nuisances[unseen[j]]
+                used[unseen[j]] = Nuisance(nu.key, nu.sd, nu.basis, "nonlinear")
     for c in columns:
         c[~np.isfinite(c)] = 0.0
     return columns, used
+
+
+def _serial_map(fn, items) -> list:
+    return [fn(item) for item in items]
+
+
+def _unseen(columns, reference, count: int) -> list[int]:
+    """The nuisance columns the fidelity's own predictions leave at zero everywhere."""
+    scale = [np.maximum(np.abs(np.asarray(r, dtype=float)), 1e-300) for r in reference]
+    return [
+        j
+        for j in range(count)
+        if all(
+            np.all(~np.isfinite(c[:, j]) | (np.abs(c[:, j]) <= LINEAR_ZERO * s))
+            for c, s in zip(columns, scale, strict=True)
+        )
+    ]
+
+
+def representatives(models) -> list[int]:
+    """The cases a screen of simulated nuisance effects runs on: the run-up with the most
+    targets and the first tip-in (a parameter that moves neither is not simulated further)."""
+    run_ups = [i for i, m in enumerate(models) if m.case.kind != "tip_in"]
+    tip_ins = [i for i, m in enumerate(models) if m.case.kind == "tip_in"]
+    out = []
+    if run_ups:
+        out.append(max(run_ups, key=lambda i: len(models[i].observations)))
+    if tip_ins:
+        out.append(tip_ins[0])
+    return out
+
+
+def simulated_columns(base, free, values, models, nuisances, executor, report=None) -> dict:
+    """One-sd effects of ``nuisances`` by like-for-like nonlinear predictions: ``{index in
+    nuisances: [column per model]}``. Screened first on :func:`representatives` (half the
+    ``MIN_EFFECT`` there, else the effect is taken as nil everywhere), then run on the other
+    cases for those that pass; every batch of runs goes to the executor at once."""
+    from .predict import correction_task
+
+    def runs(pairs):
+        calls = []
+        for j, i in pairs:
+            if j is None:
+                calls.append((base, free, values, models[i]))
+            else:
+                f, factor = _shift(nuisances[j])
+                calls.append((base, [*free, f], [*values, factor], models[i]))
+        results = executor.map(correction_task, calls)
+        return {pair: np.asarray(r[0], dtype=float) for pair, r in zip(pairs, results, strict=True)}
+
+    screen = representatives(models) if len(models) > 2 else list(range(len(models)))
+    rest = [i for i in range(len(models)) if i not in screen]
+    if report:
+        names = ", ".join(n.key for n in nuisances)
+        report(
+            f"nuisance: {len(nuisances)} parameter(s) the linear model does not see ({names}): "
+            f"screened on {len(screen)} case(s) by {len(nuisances) * len(screen)} simulation(s) "
+            f"on {executor.describe()}"
+        )
+    first = runs(
+        [(None, i) for i in screen] + [(j, i) for j in range(len(nuisances)) for i in screen]
+    )
+    sigma = {i: np.array([o.sigma for o in models[i].observations]) for i in range(len(models))}
+    effect = {
+        (j, i): first[(j, i)] - first[(None, i)] for j in range(len(nuisances)) for i in screen
+    }
+    passed = [
+        j
+        for j in range(len(nuisances))
+        if any(
+            np.nanmax(np.abs(effect[(j, i)]) / sigma[i], initial=0.0) >= 0.5 * MIN_EFFECT
+            for i in screen
+        )
+    ]
+    if passed and rest:
+        if report:
+            report(
+                f"nuisance: {', '.join(nuisances[j].key for j in passed)} move these targets; "
+                f"{len(passed) * len(rest)} more simulation(s) for the other cases"
+            )
+        second = runs([(None, i) for i in rest] + [(j, i) for j in passed for i in rest])
+        for j in passed:
+            for i in rest:
+                effect[(j, i)] = second[(j, i)] - second[(None, i)]
+    out = {}
+    for j in range(len(nuisances)):
+        out[j] = [
+            effect.get((j, i), np.zeros(len(models[i].observations)))
+            if j in passed
+            else np.zeros(len(models[i].observations))
+            for i in range(len(models))
+        ]
+    return out
 
 
 def keep_effective(columns, models, nuisances) -> tuple[list[np.ndarray], list[Nuisance], list]:
@@ -215,9 +287,12 @@ def split_covariance(objective, jac: np.ndarray) -> dict[str, np.ndarray]:
     gain = inverse @ jw.T @ w
     measurement = gain @ np.diag(sigma**2) @ gain.T
     model = np.zeros_like(measurement)
+    by_nuisance = np.zeros((len(objective.reference), 0))
     if objective.noise is not None and objective.noise.size:
         d = objective.noise[objective.counted]
         model = gain @ d @ d.T @ gain.T
+        # each nuisance parameter's one-sd shift of the estimate (free × nuisance), z units
+        by_nuisance = gain @ d
     prior_rows = jac[n_data:]
     prior = inverse @ prior_rows.T @ prior_rows @ inverse
     ref = np.outer(objective.reference, objective.reference)
@@ -226,6 +301,7 @@ def split_covariance(objective, jac: np.ndarray) -> dict[str, np.ndarray]:
         "measurement": measurement * ref,
         "model": model * ref,
         "prior": prior * ref,
+        "by_nuisance": by_nuisance * objective.reference[:, None],
     }
 
 
@@ -293,7 +369,9 @@ def split_stderr(objective, unc: dict) -> dict:
             for name, v in zip(objective.names, out, strict=True)
         ]
 
+    shifts = split["by_nuisance"] * math.sqrt(scale)
     return {
         "stderr_measurement": sd(split["measurement"] + split["prior"]),
         "stderr_model": sd(split["model"]),
+        "nuisance_shifts": shifts.tolist(),  # free × nuisance: one sd of each, values units
     }

@@ -52,6 +52,11 @@ class ParameterEstimate:
     display_unit: str
     at_bound: bool = False
     derived_from: str | None = None
+    # the standard error's parts (display unit): the targets' sigmas (and the free parameters'
+    # priors), and the unfreed parameters' priors (calib.nuisance); total² = their squares' sum
+    display_stderr_measurement: float = math.nan
+    display_stderr_model: float = math.nan
+    model_sources: tuple = ()  # ({"parameter", "shift"}, ...): the largest model parts, SI
 
     @property
     def relative_change(self) -> float:
@@ -73,6 +78,9 @@ class ParameterEstimate:
             display_unit=str(shown.get("unit", d.get("unit", ""))),
             at_bound=bool(d.get("at_bound", False)),
             derived_from=d.get("derived_from"),
+            display_stderr_measurement=_number(shown.get("stderr_measurement")),
+            display_stderr_model=_number(shown.get("stderr_model")),
+            model_sources=tuple(d.get("model_sources") or ()),
         )
 
 

@@ -486,9 +486,10 @@ class ParameterSet:
         """Set ``vehicle.mass`` from a load case: ``empty``, ``full`` or a mass (kg or "30 t")."""
         if load is None:
             return self
-        return self.with_values(
-            {"vehicle.mass": f"{load_mass_kg(self, load)!r} kg"}, f"--load {load}"
-        )
+        mass = load_mass_kg(self, load)
+        if "vehicle.mass_scale" in self:  # the truck's spread about its nominal load
+            mass *= float(self.value("vehicle.mass_scale"))
+        return self.with_values({"vehicle.mass": f"{mass!r} kg"}, f"--load {load}")
 
     # ---- output ----------------------------------------------------------------------------
     def rows(self) -> list[dict[str, Any]]:

@@ -267,18 +267,24 @@ def print_summary(result) -> None:
     from torsion.calib.campaign import target_label
 
     chi2 = result.chi2_per_dof
+    measured = result.get("chi2_per_dof_measurement")
     print(
         f"calibration ({result.method}, {result.fidelity}): cost "
         f"{result.cost_before:.4g} -> {result.cost:.4g}"
         + (f", chi2/dof {chi2:.3g}" if math.isfinite(chi2) else "")
-    )
-    print(f"{'parameter':<42} {'initial':>12} {'calibrated':>12} {'stderr':>10}  unit")
-    for name, p in result.fitted.items():
-        stderr = f"{p.display_stderr:.4g}" if math.isfinite(p.display_stderr) else "-"
-        print(
-            f"{name:<42} {p.display_initial:>12.5g} {p.display_value:>12.5g} {stderr:>10}  "
-            f"{p.display_unit}" + ("  (at a bound)" if p.at_bound else "")
+        + (
+            f" (with the unfreed parameters' spread; {measured:.3g} with the targets' sigmas alone)"
+            if measured is not None and result.get("nuisance")
+            else ""
         )
+    )
+    print(
+        f"{'parameter':<32} {'initial':>10} {'calibrated':>11} {'stderr':>9} "
+        f"{'(meas.':>8} {'model)':>8} {'95 % interval':>21}  unit"
+    )
+    for name, p in result.fitted.items():
+        print(_parameter_line(name, p))
+    _print_identifiability(result)
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
     for c in result.cases:
         unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
@@ -287,6 +293,9 @@ def print_summary(result) -> None:
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
         )
+    misfit = result.get("misfit") or []
+    for text in misfit:
+        print(f"MISFIT: {text}")
     quality = result.quality
     if math.isfinite(quality.chi2_per_dof):
         print(
@@ -295,6 +304,54 @@ def print_summary(result) -> None:
             + "; ".join(
                 f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in quality.worst
             )
+        )
+
+
+def _parameter_line(name, p) -> str:
+    def num(v, width, digits=4):
+        return f"{v:>{width}.{digits}g}" if math.isfinite(v) else f"{'-':>{width}}"
+
+    sd = p.display_stderr
+    interval = (
+        f"{p.display_value - 1.96 * sd:.4g} - {p.display_value + 1.96 * sd:.4g}"
+        if math.isfinite(sd)
+        else "undetermined"
+    )
+    line = (
+        f"{name:<32} {num(p.display_initial, 10, 5)} {num(p.display_value, 11, 5)} "
+        f"{num(sd, 9)} {num(p.display_stderr_measurement, 8, 3)} "
+        f"{num(p.display_stderr_model, 8, 3)} {interval:>21}  {p.display_unit}"
+        + ("  (at a bound)" if p.at_bound else "")
+    )
+    if p.model_sources and math.isfinite(p.display_stderr_model):
+        scale = p.display_value / p.value if p.value else 1.0
+        parts = ", ".join(
+            f"{s['parameter']} {abs(s['shift']) * scale:.3g}" for s in p.model_sources[:3]
+        )
+        line += f"\n{'':<32}   model part mostly from (one sd each): {parts}"
+    return line
+
+
+def _print_identifiability(result) -> None:
+    """Per free parameter: which cases pin it, its correlations, whether it is determined."""
+    ident = result.get("identifiability") or {}
+    if not ident:
+        return
+    print("identifiability (share of each parameter's information; correlations):")
+    for name, item in ident.items():
+        cases = ", ".join(f"{c} {100 * v:.0f} %" for c, v in item["cases"].items() if v >= 0.05)
+        corr = ", ".join(
+            f"{other} {c:+.2f}" for other, c in item["correlations"].items() if abs(c) >= 0.3
+        )
+        rel = item.get("relative_stderr")
+        state = (
+            f"determined to {100 * rel:.2g} %"
+            if item["determined"] and rel is not None
+            else "NOT determined by these targets"
+        )
+        print(
+            f"  {name}: {state}; pinned by {cases or 'no case'}"
+            + (f"; correlated with {corr}" if corr else "")
         )
 
 
