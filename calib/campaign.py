@@ -87,6 +87,9 @@ class Settings:
     outer_iterations: int = 6  # corrected: at most this many re-simulations
     outer_tolerance: float = 1e-3  # corrected: stop when no parameter moves by more (relative)
     nuisance: bool = True  # propagate the unfreed parameters' priors (calib.nuisance)
+    posterior: bool = False  # sample the posterior after the joint fit (calib.posterior)
+    posterior_steps: int = 3000
+    posterior_walkers: int | None = None
 
     def options(self) -> dict:
         return {"population": self.population, "iterations": self.iterations}
@@ -470,6 +473,13 @@ def _run(
         else:
             context["joint"] = _joint_fit(joint, settings, state_dir, fingerprint, report, context)
             state.save(context["joint"])
+        if settings.posterior:
+            from .posterior import run_posterior
+
+            context["posterior"] = run_posterior(
+                joint, context["joint"], settings, executor, out_dir, report
+            )
+            warnings.extend(context["posterior"]["warnings"])
     result = write_outputs(context, status="done")
     added = [f"misfit: {text}" for text in result.get("misfit", [])]
     if result["quality"]["warning"]:
@@ -687,6 +697,9 @@ def _joint_fit(joint: Objective, settings, state_dir, fingerprint, report, conte
         "chi2": unc["chi2"],
         "dof": unc["dof"],
         "stderr_scale": math.sqrt(unc["scale"]),
+        "cov_z": np.where(np.isfinite(unc["cov"]), unc["cov"], 0.0).tolist()
+        if "cov" in unc
+        else [],
         "undetermined": unc["undetermined"],
         "history": history_rows(joint, outcome.history),
         "elapsed_s": time.perf_counter() - started,
@@ -964,6 +977,8 @@ def write_outputs(context, status: str) -> dict:
         {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
         for fit in context["case_fits"].values()
     ]
+    if context.get("posterior"):
+        result["posterior"] = context["posterior"]
     nuisance = context.get("nuisance")
     if nuisance:
         result["nuisance"] = {k: v for k, v in nuisance.items() if k not in ("columns", "used")}

@@ -133,14 +133,23 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     # the fidelity's own predictions (the linear model's for the corrected surrogate: about a
     # millisecond a case, cheaper here than shipped to a worker; the nonlinear fidelity's on
     # the executor)
-    run = executor.map if any(m.fidelity == "nonlinear" for m in models) else _serial_map
-    reference = run(evaluate_task, [(base, free, values, m) for m in models])
-    shifted = []
-    for nu in nuisances:
-        f, factor = _shift(nu)
-        shifted.append(
-            run(evaluate_task, [(base, [*free, f], [*values, factor], m) for m in models])
+    if any(m.fidelity == "nonlinear" for m in models):
+        reference = executor.map(evaluate_task, [(base, free, values, m) for m in models])
+        shifted = []
+        for nu in nuisances:
+            f, factor = _shift(nu)
+            calls = [(base, [*free, f], [*values, factor], m) for m in models]
+            shifted.append(executor.map(evaluate_task, calls))
+    else:
+        # one task per parameter (all its cases: a few tens of milliseconds each, most of it
+        # the engine's order torques when an engine parameter moves), spread over the workers
+        run = executor.map if getattr(executor, "workers", 1) > 1 else _serial_map
+        results = run(
+            linear_columns_task,
+            [(base, free, values, models, None)]
+            + [(base, free, values, models, nu) for nu in nuisances],
         )
+        reference, shifted = results[0], results[1:]
     columns = [
         np.column_stack([np.asarray(s[i]) - np.asarray(reference[i]) for s in shifted])
         if nuisances
@@ -161,6 +170,18 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     for c in columns:
         c[~np.isfinite(c)] = 0.0
     return columns, used
+
+
+def linear_columns_task(task) -> list[np.ndarray]:
+    """Worker entry: every case's predictions with nuisance ``nu`` moved by one sd (``None``:
+    at its value), ``(base, free, values, models, nu)``."""
+    from .predict import evaluate_task
+
+    base, free, values, models, nu = task
+    if nu is None:
+        return [evaluate_task((base, free, values, m)) for m in models]
+    f, factor = _shift(nu)
+    return [evaluate_task((base, [*free, f], [*values, factor], m)) for m in models]
 
 
 def _serial_map(fn, items) -> list:

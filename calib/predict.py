@@ -200,6 +200,20 @@ def modal_frequencies(params, case: Case) -> tuple[float, float]:
     return clutch_frequency(result), result.frequency_of("shuffle")
 
 
+# engine keys the order torques do not depend on: the crank's own inertias and stiffnesses (the
+# driveline's part), the creep speed and the charge lag (operating point, nonlinear only)
+NOT_EXCITATION = frozenset(
+    {
+        "engine.front_inertia",
+        "engine.rear_inertia",
+        "engine.crank_stiffness_front",
+        "engine.crank_stiffness_rear",
+        "engine.creep_speed",
+        "engine.charge_time_constant",
+    }
+)
+
+
 def _cached_excitation(train, params, throttle: float):
     """The engine's order torques, memoized per engine parameter set, throttle, speed and order:
     the engine cycle costs ~3 ms per speed and does not change with driveline parameters."""
@@ -208,7 +222,7 @@ def _cached_excitation(train, params, throttle: float):
     engine_values = tuple(
         (k, tuple(np.atleast_1d(params.value(k)).tolist()))
         for k in params.keys()
-        if k.startswith("engine.")
+        if k.startswith("engine.") and k not in NOT_EXCITATION
     )
     key = (hash(engine_values), throttle)
     memo = _EXCITATION.get(key)

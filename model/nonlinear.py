@@ -423,9 +423,12 @@ class Simulator:
         gear: int | None,
         step_s: float | None = None,
         pressure_table=None,
+        cylinder_gas_scale=None,
     ):
         """``pressure_table``: a measured cylinder-pressure table (``model.engine.
-        load_pressure_table``, or a CSV path) instead of the Wiebe heat-release model."""
+        load_pressure_table``, or a CSV path) instead of the Wiebe heat-release model;
+        ``cylinder_gas_scale``: one factor per cylinder on its gas torque (cylinder-to-cylinder
+        variation, :func:`model.engine.build_engine_tables`)."""
         from .engine import EngineParameters, build_engine_tables, load_pressure_table
 
         self.params = params
@@ -442,7 +445,9 @@ class Simulator:
         self.engine = EngineParameters.from_params(params)
         if isinstance(pressure_table, str | os.PathLike):
             pressure_table = load_pressure_table(pressure_table)
-        self.tables = build_engine_tables(self.engine, pressure_table)
+        self.tables = build_engine_tables(
+            self.engine, pressure_table, cylinder_gas_scale=cylinder_gas_scale
+        )
         self.charge_lag_s = float(params.get("engine.charge_time_constant", 0.0))
 
     # ---- initial state --------------------------------------------------------------------

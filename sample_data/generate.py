@@ -231,10 +231,15 @@ def generate(
     case_list: list[dict] | None = None,
     showcase: bool = True,
     other_formats: bool = True,
+    step_factor: float = 1.0,
+    cylinder_gas_scale=None,
 ) -> dict:
     """Write the campaign to ``out``; ``truth`` / ``halfshaft_factor`` / ``case_list`` make
     another hidden truck's campaign (the acceptance scripts), ``showcase`` the pickup voltages of
-    the first run, ``other_formats`` the BLF and CSV copies."""
+    the first run, ``other_formats`` the BLF and CSV copies. ``step_factor`` > 1 simulates with
+    a step that many times finer than the model's default and ``cylinder_gas_scale`` gives the
+    engine cylinder-to-cylinder variation (one factor per cylinder): a truck "measured" with
+    what the calibration's model does not have (issue 22: no inverse crime)."""
     from torsion.ingest.testlog import write_testlog
     from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
     from torsion.model.io import write_atomic
@@ -256,7 +261,14 @@ def generate(
     for number, case in enumerate(cases() if case_list is None else case_list):
         rng = np.random.default_rng(seed + 1 + number)
         params = base.with_load(case["load"])
-        sim = Simulator(params, case["gear"])
+        sim = Simulator(params, case["gear"], cylinder_gas_scale=cylinder_gas_scale)
+        if step_factor != 1.0:
+            sim = Simulator(
+                params,
+                case["gear"],
+                step_s=sim.step_s / step_factor,
+                cylinder_gas_scale=cylinder_gas_scale,
+            )
         record = [sim.net.inertias[sim.net.places[p]].name for p in PLACES]
         if case.get("kind") == "tip_in":
             scenario = Scenario(
@@ -350,7 +362,8 @@ def generate(
     sections: dict[str, list[str]] = {}
     for key, value in truth_values(None, truth, halfshaft_factor).items():
         group, name = key.rsplit(".", 1)
-        sections.setdefault(group, []).append(f'{name} = "{value}"')
+        text = json.dumps(value) if isinstance(value, list) else f'"{value}"'
+        sections.setdefault(group, []).append(f"{name} = {text}")
     header = [
         "# The hidden 'true' parameters the sample campaign was simulated with.",
         "# The demo's calibration does not read this file; it compares against it.",

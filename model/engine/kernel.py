@@ -94,6 +94,7 @@ def build_engine_tables(
     pressure_table: PressureTable | None = None,
     angle_step_deg=0.5,
     speed_step_rpm=25.0,
+    cylinder_gas_scale=None,
 ) -> EngineTables:
     """Precompute the tables of the compiled engine model.
 
@@ -115,6 +116,11 @@ def build_engine_tables(
         Crank-angle step [deg]; 720 must be a multiple of it.
     speed_step_rpm : float
         Speed step of the Wiebe grid [rpm].
+    cylinder_gas_scale : sequence of float, optional
+        One factor per cylinder (in cylinder-number order) on its gas torque, normalised to a
+        mean of 1: cylinder-to-cylinder variation of the combustion (injector and charge
+        spread), which a real engine has and the calibration's model does not. Used by the
+        virtual test chain to "measure" trucks with an effect the model lacks (issue 22).
 
     Returns
     -------
@@ -143,6 +149,14 @@ def build_engine_tables(
         phi[None, None], speed_mesh[..., None], load_mesh[..., None], engine, pressure_table
     )  # (load, speed, angle, cylinder)
     gas_cyl = (pressure - engine.crankcase_pressure_pa) * engine.piston_area_m2 * x1
+    if cylinder_gas_scale is not None:
+        scale = np.asarray(cylinder_gas_scale, dtype=float)
+        if scale.shape != (gas_cyl.shape[-1],) or not np.all(np.isfinite(scale) & (scale > 0)):
+            raise ValueError(
+                f"cylinder_gas_scale: expected {gas_cyl.shape[-1]} positive factors, "
+                f"found {scale.tolist()}"
+            )
+        gas_cyl = gas_cyl * (scale / scale.mean())
     ring_load = np.maximum(
         pressure - engine.crankcase_pressure_pa + engine.friction_ring_elastic_pressure, 0.0
     )

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from torsion.calib.diagnostics import beyond_sigma, case_disagreement, explain, one_sided
 from torsion.calib.nuisance import split_covariance
 from torsion.calib.objective import FunctionObjective, uncertainty

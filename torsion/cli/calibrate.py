@@ -124,6 +124,26 @@ def register(subparsers) -> None:
         "needs speeds sampled above about 2.2 o n/60 Hz at engine speed n: a CAN engine speed "
         "at 100 Hz carries order 3 up to ~900 rpm only, pickup or encoder channels carry all",
     )
+    group.add_argument(
+        "--posterior",
+        action="store_true",
+        help="also sample the free parameters' posterior (emcee over an emulator of the "
+        "corrected surrogate, the unfreed parameters marginalised): posterior.json, "
+        "posterior_samples.npz, a corner plot in the report and the recording",
+    )
+    group.add_argument(
+        "--posterior-steps",
+        type=int,
+        default=3000,
+        metavar="N",
+        help="steps of every walker (default 3000; the first 30 %% are discarded)",
+    )
+    group.add_argument(
+        "--no-nuisance",
+        action="store_true",
+        help="do not propagate the unfreed parameters' priors (the uncertainties then leave "
+        "out everything not freed: for comparison only)",
+    )
     group.add_argument("--resume", action="store_true", help="skip cases finished in --out")
     group.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
     group.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the fit")
@@ -244,7 +264,12 @@ def _cmd_calibrate(args) -> int:
         workers=args.workers,
         resume=args.resume,
         quiet=args.quiet,
+        nuisance=not args.no_nuisance,
+        posterior=args.posterior,
+        posterior_steps=args.posterior_steps,
     )
+    if args.posterior_steps < 100:
+        raise CalibrationError(f"--posterior-steps {args.posterior_steps}: expected >= 100")
     result = calibrate(
         base, targets, args.out, args.free, args.bounds, args.prior, settings, report
     )
@@ -293,6 +318,21 @@ def print_summary(result) -> None:
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
         )
+    posterior = result.get("posterior")
+    if posterior:
+        print(
+            f"posterior ({posterior['walkers']} walkers x {posterior['steps']} steps, "
+            f"{posterior['effective_samples']:.0f} effective samples):"
+        )
+        for name, item in posterior["parameters"].items():
+            p = result.parameters.get(name)
+            scale = p.display_value / p.value if p is not None and p.value else 1.0
+            lo, hi = (v * scale for v in item["interval_95"])
+            print(
+                f"  {name}: mean {item['mean'] * scale:.5g}, sd {item['sd'] * scale:.3g}, "
+                f"95 % credible {lo:.5g} - {hi:.5g} {p.display_unit if p else ''}".rstrip()
+                + f" (autocorrelation {item['autocorrelation_steps']:.0f} steps)"
+            )
     misfit = result.get("misfit") or []
     for text in misfit:
         print(f"MISFIT: {text}")
