@@ -50,7 +50,7 @@ from .nuisance import install as install_nuisance
 from .nuisance import split_stderr
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
-from .predict import FIDELITIES, CaseModel, case_parameters, supports
+from .predict import FIDELITIES, CaseModel, case_conditions, case_parameters, supports
 from .result import CASE_KEYS, CalibrationResult
 from .targets import TargetSet
 
@@ -977,6 +977,7 @@ def write_outputs(context, status: str) -> dict:
         {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
         for fit in context["case_fits"].values()
     ]
+    result["conditions"] = {m.case.name: case_conditions(m) for m in context["models"]}
     if context.get("posterior"):
         result["posterior"] = context["posterior"]
     nuisance = context.get("nuisance")

@@ -215,7 +215,7 @@ def sample(
     if report:
         report(f"posterior: the emulator's {count} design points on the surrogate")
     emulator = fit_emulator(zs, design_predictions(objective, zs, executor), seed)
-    walkers = walkers or max(4 * n, 16)
+    walkers = walkers or max(8 * n, 32)
     walkers += walkers % 2
     rng = np.random.default_rng(seed)
     start = rng.multivariate_normal(z_hat, 0.01 * np.diag(sd_z**2), size=walkers)

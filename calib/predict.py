@@ -383,14 +383,15 @@ def simulate_tip_in(params, case: Case) -> dict:
     return {"shuffle": est, "warnings": warnings}
 
 
-def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
-    """A nonlinear run-up of ``case`` like its measured run (module doc): peaks per place, RMS."""
-    from torsion.ingest.tracking import track_speeds
+TYPED_DELAY_S = 0.2  # a typed target's run-up: steady creep this long before the pedal
+TYPED_RAMP_S = 1.5  # … and this pedal ramp (``ramp_s`` in the targets TOML), as torsion simulate
+
+
+def run_up_scenario(case: Case, end_rpm: float):
+    """The run-up a nonlinear prediction of ``case`` simulates, and whether it repeats the
+    measured pedal history (module doc)."""
     from torsion.model.nonlinear import Scenario
 
-    from .targets import fitted_resonance
-
-    settings = tracking_settings(case, orders, tracking)
     measured_end = case.end_rpm > case.start_rpm
     top = end_rpm if end_rpm > case.start_rpm else MAX_SIMULATED_RPM
     repeat_pedal = (
@@ -403,7 +404,7 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
         # what the driver did: steady at the speed before the pedal rise, the measured ramp;
         # the run starts the measured lead after the rise's onset (the charge, hence the
         # excitation along the run, then grows as it did in the measurement)
-        scenario = Scenario(
+        return Scenario(
             kind="run_up",
             throttle=case.throttle,
             start_rpm=case.onset_rpm,
@@ -411,16 +412,66 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
             end_time_s=PRE_ROLL_S + case.onset_lead_s + max(30.0, 3.0 * case.duration_s + 5.0),
             ramp_s=case.ramp_s,
             delay_s=PRE_ROLL_S,
-        )
-    else:
-        scenario = Scenario(
-            kind="run_up",
-            throttle=case.throttle,
-            start_rpm=max(300.0, case.start_rpm - RUN_UP_LEAD_RPM),
-            end_rpm=top + (5.0 if measured_end else 0.0),
-            end_time_s=max(30.0, 3.0 * case.duration_s + 5.0),
-            delay_s=0.2,
-        )
+        ), True
+    return Scenario(
+        kind="run_up",
+        throttle=case.throttle,
+        start_rpm=max(300.0, case.start_rpm - RUN_UP_LEAD_RPM),
+        end_rpm=top + (5.0 if measured_end else 0.0),
+        end_time_s=max(30.0, 3.0 * case.duration_s + 5.0),
+        ramp_s=case.ramp_s if case.ramp_s > 0 else TYPED_RAMP_S,
+        delay_s=TYPED_DELAY_S,
+    ), False
+
+
+def case_conditions(model: CaseModel) -> dict:
+    """What the case's after-fit values refer to: the simulated run-up (or tip-in) of a
+    nonlinear prediction, or the linearisation of a modal one, with the ``torsion simulate`` /
+    ``torsion modes`` command that repeats it."""
+    case = model.case
+    load = case.load if case.load.lower() in ("empty", "full") else f"{case.load_kg:.0f}"
+    common = f"--gear {case.gear} --load {load} --throttle {case.throttle:g}"
+    if model.fidelity in ("modal",) or (model.fidelity == "response" and case.kind != "tip_in"):
+        what = "modal frequencies" if model.fidelity == "modal" else "steady order response"
+        return {
+            "kind": "linear",
+            "text": f"{what} linearised at {case.rpm:.0f} rpm, mean torque {case.throttle:g} x "
+            "full load",
+            "repeat": f"torsion modes {common} --rpm {case.rpm:.0f}",
+        }
+    if case.kind == "tip_in":
+        return {
+            "kind": "tip_in",
+            "text": f"tip-in from {case.start_rpm:.0f} rpm, pedal ramp {case.ramp_s:g} s",
+            "repeat": f"torsion simulate {common} --scenario tip_in_out "
+            f"--start-rpm {case.start_rpm:.0f} --ramp {case.ramp_s:g}",
+        }
+    scenario, measured = run_up_scenario(case, model.end_rpm)
+    pedal = "the measured pedal history" if measured else "a typed target's default pedal"
+    return {
+        "kind": "run_up",
+        "start_rpm": scenario.start_rpm,
+        "end_rpm": scenario.end_rpm,
+        "ramp_s": scenario.ramp_s,
+        "delay_s": scenario.delay_s,
+        "text": f"run-up from {scenario.start_rpm:.0f} rpm ({pedal}: steady "
+        f"{scenario.delay_s:g} s, ramp {scenario.ramp_s:g} s), tracked from "
+        f"{case.start_rpm:.0f} rpm to {scenario.end_rpm:.0f} rpm",
+        "repeat": f"torsion simulate {common} --start-rpm {scenario.start_rpm:.0f} "
+        f"--end-rpm {scenario.end_rpm:.0f} --ramp {scenario.ramp_s:g} "
+        f"--delay {scenario.delay_s:g}",
+    }
+
+
+def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "map") -> dict:
+    """A nonlinear run-up of ``case`` like its measured run (module doc): peaks per place, RMS."""
+    from torsion.ingest.tracking import track_speeds
+
+    from .targets import fitted_resonance
+
+    settings = tracking_settings(case, orders, tracking)
+    measured_end = case.end_rpm > case.start_rpm
+    scenario, repeat_pedal = run_up_scenario(case, end_rpm)
     _, t, speeds = _simulate(params, case, scenario)
     # cut like the measurement: from the measured start (the lead after the pedal onset, or the
     # measured start speed) to the measured end speed

@@ -73,6 +73,7 @@ TARGET_FIELDS = {
     "rpm",
     "start_rpm",
     "end_rpm",
+    "ramp_s",
     "name",
 }
 
@@ -318,12 +319,13 @@ def read_targets_toml(path: str | Path, params) -> TargetSet:
         rpm = _number(entry, "rpm", where) or DEFAULT_LINEARIZATION_RPM
         start_rpm = _number(entry, "start_rpm", where) or 650.0
         end_rpm = _number(entry, "end_rpm", where) or 0.0
+        ramp_s = _number(entry, "ramp_s", where) or 0.0  # 0: the default pedal ramp
         name = case_name(gear, load, load_kg, throttle)
         if "name" in entry:
             name = str(entry["name"])
             if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
                 raise TargetError(f"{where}: field 'name' {name!r}: use letters, digits, _ . -")
-        case = Case(name, gear, load, load_kg, throttle, rpm, start_rpm, end_rpm)
+        case = Case(name, gear, load, load_kg, throttle, rpm, start_rpm, end_rpm, ramp_s=ramp_s)
         if name in cases and cases[name] != case:
             old = cases[name]
             if (old.gear, round(old.load_kg), old.throttle) != (gear, round(load_kg), throttle):

@@ -333,6 +333,11 @@ def print_summary(result) -> None:
                 f"95 % credible {lo:.5g} - {hi:.5g} {p.display_unit if p else ''}".rstrip()
                 + f" (autocorrelation {item['autocorrelation_steps']:.0f} steps)"
             )
+    conditions = result.get("conditions") or {}
+    if conditions:
+        print("the after-fit values refer to:")
+        for name, c in conditions.items():
+            print(f"  {name}: {c['text']}; repeat: {c['repeat']} --params PARAMETERS.toml")
     misfit = result.get("misfit") or []
     for text in misfit:
         print(f"MISFIT: {text}")

@@ -119,6 +119,13 @@ def register(subparsers) -> None:
         help="throttle ramp time [s] (default 1.5 for a run-up, 0.1 for a tip-in: a pedal "
         "stab that rings the shuffle, as in a tip-in test)",
     )
+    p.add_argument(
+        "--delay",
+        type=float,
+        default=0.0,
+        help="run-up: steady creep before the throttle ramp starts [s] (default 0; "
+        "torsion calibrate names the delay its predictions used)",
+    )
     p.add_argument("--rate", type=float, default=5120.0, help="output sample rate [Hz]")
     p.add_argument(
         "--step",
@@ -474,6 +481,8 @@ def cmd_simulate(args) -> int:
         2 * 3.141592653589793
     )
     tip_in = args.scenario == "tip_in_out"
+    if args.delay < 0:
+        raise ParameterError(f"--delay {args.delay}: expected a time >= 0 s")
     scenario = Scenario(
         kind=args.scenario,
         throttle=_throttle(args.throttle),
@@ -481,6 +490,7 @@ def cmd_simulate(args) -> int:
         end_rpm=args.end_rpm,
         end_time_s=args.end_time,
         ramp_s=args.ramp if args.ramp is not None else TIP_IN_RAMP_S if tip_in else 1.5,
+        delay_s=args.delay,
     )
     sim = Simulator(params, gear, args.step, args.pressure_table)
     progress = _SimulationProgress(
