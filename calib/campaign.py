@@ -47,7 +47,7 @@ from .free import (
     pretty_unit,
 )
 from .nuisance import install as install_nuisance
-from .nuisance import split_stderr
+from .nuisance import split_stderr, with_prior_overrides
 from .objective import Objective, identifiable, uncertainty
 from .optimizers import METHODS, optimise
 from .predict import FIDELITIES, CaseModel, case_conditions, case_parameters, supports
@@ -151,14 +151,25 @@ def _fingerprint(base, targets: TargetSet, free, settings: Settings, models) -> 
 
 
 def _free_set(base, targets, free_texts, bounds, priors):
+    """``(base, free, user's set?, warnings)``: a ``--prior`` naming a free parameter is its
+    Gaussian prior; one naming another parameter key sets that nuisance parameter's value and
+    sd (:func:`calib.nuisance.with_prior_overrides`)."""
     user = bool(free_texts)
     names = free_texts if user else [",".join(default_free_names(targets.observations, base))]
     if not user and not names[0]:
         raise CalibrationError("no default free parameter for these targets; name them with --free")
     free = parse_free(names, base)
-    free = apply_priors(apply_bounds(free, bounds), priors)
+    named = {f.name for f in free}
+    own = [t for t in priors or () if str(t).split("=", 1)[0].strip() in named]
+    base, rest = with_prior_overrides(base, [t for t in priors or () if t not in own])
+    if rest:
+        raise CalibrationError(
+            f"--prior {rest[0]!r}: names neither a free parameter ({', '.join(sorted(named))}) "
+            "nor a parameter key (`torsion params` lists them)"
+        )
+    free = apply_priors(apply_bounds(free, bounds), own)
     free, warnings = check_start(free)
-    return free, user, warnings
+    return base, free, user, warnings
 
 
 def _no_target_reason(targets: TargetSet) -> str:
@@ -287,7 +298,7 @@ def calibrate(
         model = CaseModel(case, targets.of_case(case.name), settings.fidelity, settings.tracking)
         model.prepare(case_parameters(base, case))
         models.append(model)
-    free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
+    base, free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
     parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"

@@ -5,8 +5,8 @@ A free parameter is named on the command line (``--free``) as
 - a parameter key, ``damper.main_stiffness`` — fitted as a value in its SI unit;
 - one gear of a per-gear key, ``gearbox.input_inertia[10]``;
 - a common scale of several keys, ``KEY+KEY+…`` — one factor multiplies them all (their ratios
-  stay as in the parameter set); a per-gear key alone is fitted that way too (one factor on
-  every gear's value);
+  stay as in the parameter set); a list alone is fitted that way too: a per-gear key (one factor
+  on every gear's value) or a curve, ``engine.full_load_torque`` (the engine's torque scale);
 - the alias ``halfshafts``: the common scale of the four half-shaft stiffnesses (k10, k11, k14,
   k15). The shuffle and the clutch mode see the rear and middle half-shafts alike (reconstruction
   3.2: log-sensitivities 0.111 / 0.120 on the shuffle, 0.025 / 0.022 on the clutch mode), so
@@ -176,7 +176,9 @@ def parse_free(texts, params) -> list[FreeParameter]:
                     )
                 key, index = match.group(1), match.group(2)
                 p = params.parameter(key)
-                if p.per == "gear" and index is None:
+                if isinstance(p.value, np.ndarray) and index is None:
+                    # a list (per gear, or a curve such as engine.full_load_torque): one factor
+                    # on every value, its shape kept
                     out.append(_scale_parameter(params, name, (key,)))
                 else:
                     out.append(_value_parameter(params, name, key, int(index) if index else None))
