@@ -1,17 +1,17 @@
-"""The README's console examples, run for real: check them, or write them anew.
+"""The console examples of the README and the manual (docs/*.md), run for real: check them, or
+write them anew.
 
     python tests/readme_examples.py [--all]     # check: exit 1 and a diff when a figure went stale
-    python tests/readme_examples.py --write     # rewrite the README's examples from real runs
+    python tests/readme_examples.py --write     # rewrite the examples from real runs
 
-Every ```console block of README.md whose first line is ``$ torsion …`` is an example: its
-command (``&&``-joined commands run in order) runs in a scratch folder, and every line the README
-shows must be a line of what it printed, figure for figure. A README block may leave lines out
-(a ``…`` line stands for them) and leave out part of a line (``…`` inside a line stands for
-any text). Figures
-that change from run to run and machine to machine (wall times, sizes, folders) are compared by
-shape only. ``--write`` puts the real figures into the README lines of the same shape.
-``tests/test_readme.py`` runs the check in the test suite; the demo's example (a minute of
-calibration) only with ``--all``.
+Every ```console block of README.md and of each docs/*.md whose first line is ``$ torsion …`` is
+an example: its command (``&&``-joined commands run in order) runs in a scratch folder, and every
+line the document shows must be a line of what it printed, figure for figure. A block may leave
+lines out (a ``…`` line stands for them) and leave out part of a line (``…`` inside a line stands
+for any text). Figures that change from run to run and machine to machine (wall times, sizes,
+folders) are compared by shape only. ``--write`` puts the real figures into the document lines of
+the same shape. ``tests/test_readme.py`` runs the check in the test suite; the demo's example (a
+minute of calibration) only with ``--all``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?", re.IGNORECASE)
 # lines whose figures depend on the machine or the moment: compared by shape only
 VOLATILE = ("wall time", "time:", "report:", "recording:", "results:", " s)", "MB")
@@ -51,6 +52,20 @@ def examples(text: str) -> list[tuple[int, int, str, list[str]]]:
     return out
 
 
+def documents() -> list[Path]:
+    """The files whose console examples are checked: the README, then every docs/*.md."""
+    return [README, *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def all_examples() -> list[tuple[Path, int, int, str, list[str]]]:
+    """(document, first line index, end index, command, shown lines) of every example."""
+    return [
+        (doc, *example)
+        for doc in documents()
+        for example in examples(doc.read_text(encoding="utf-8"))
+    ]
+
+
 def shape(line: str) -> str:
     return NUMBER.sub("#", " ".join(line.split()))
 
@@ -65,7 +80,7 @@ def _matches(shown: str, actual: str) -> bool:
 
 
 def compare(shown: list[str], printed: str) -> list[str]:
-    """README lines of an example that the command did not print (in order)."""
+    """Lines an example shows that the command did not print (in order)."""
     actual = printed.split("\n")
     problems, k = [], 0
     for line in shown:
@@ -78,7 +93,7 @@ def compare(shown: list[str], printed: str) -> list[str]:
         else:
             same_shape = [a for a in actual if shape(a) == shape(line)]
             hint = f"\n      now: {same_shape[0]}" if same_shape else " (no line of that shape)"
-            problems.append(f"    README: {line}{hint}")
+            problems.append(f"    shown: {line}{hint}")
     return problems
 
 
@@ -127,28 +142,30 @@ def cheap(command: str) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--write", action="store_true", help="rewrite README.md's figures")
+    parser.add_argument("--write", action="store_true", help="rewrite the documents' figures")
     parser.add_argument("--all", action="store_true", help="also the demo's example (slow)")
     args = parser.parse_args(argv)
-    text = README.read_text(encoding="utf-8")
-    lines = text.split("\n")
-    failed = []
+    failed, written = [], []
     with tempfile.TemporaryDirectory() as scratch:
-        for start, end, command, shown in reversed(examples(text)):
-            if not (args.all or cheap(command)):
-                continue
-            printed = run_example(command, Path(scratch))
-            if args.write:
-                lines[start + 1 : end] = rewrite(shown, printed)
-            else:
-                problems = compare(shown, printed)
-                if problems:
-                    failed.append(
-                        f"README.md line {start + 1}: $ {command}\n" + "\n".join(problems)
-                    )
+        for doc in documents():
+            text = doc.read_text(encoding="utf-8")
+            lines = text.split("\n")
+            name = doc.relative_to(ROOT).as_posix()
+            for start, end, command, shown in reversed(examples(text)):
+                if not (args.all or cheap(command)):
+                    continue
+                printed = run_example(command, Path(scratch))
+                if args.write:
+                    lines[start + 1 : end] = rewrite(shown, printed)
+                else:
+                    problems = compare(shown, printed)
+                    if problems:
+                        failed.append(f"{name} line {start + 1}: $ {command}\n" + "\n".join(problems))
+            if args.write and "\n".join(lines) != text:
+                doc.write_text("\n".join(lines), encoding="utf-8")
+                written.append(name)
     if args.write:
-        README.write_text("\n".join(lines), encoding="utf-8")
-        print(f"wrote {README}")
+        print("wrote " + (", ".join(written) if written else "nothing (every example current)"))
         return 0
     for f in failed:
         print(f, file=sys.stderr)
