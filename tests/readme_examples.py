@@ -160,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     problems = compare(shown, printed)
                     if problems:
-                        failed.append(f"{name} line {start + 1}: $ {command}\n" + "\n".join(problems))
+                        head = f"{name} line {start + 1}: $ {command}"
+                        failed.append(head + "\n" + "\n".join(problems))
             if args.write and "\n".join(lines) != text:
                 doc.write_text("\n".join(lines), encoding="utf-8")
                 written.append(name)

@@ -8,6 +8,7 @@ A changed figure fails here until the documents are regenerated with
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 
 import pytest
@@ -48,18 +49,53 @@ def test_every_example_is_still_checked():
         for doc, _start, _end, command, _shown in ex.all_examples()
     }
     missing = {c: d for c, d in CHECKED_EXAMPLES.items() if found.get(c) != d}
-    assert not missing, "examples no longer checked where expected (command: file): " + str(
-        {c: f"expected in {d}, found in {found.get(c, 'no checked file')}" for c, d in missing.items()}
-    )
+    where = {c: f"expected in {d}, found in {found.get(c, 'no file')}" for c, d in missing.items()}
+    assert not missing, f"examples no longer checked where expected: {where}"
 
 
-def test_the_checker_reads_the_docs_folder(tmp_path):
+def test_the_checker_reads_the_docs_folder():
     ex = _examples_module()
-    text = "intro\n\n```console\n$ torsion modes --gear 3\nmode …\n```\n\n```bash\n$ torsion x\n```\n"
+    text = "intro\n\n```console\n$ torsion modes --gear 3\nmode …\n```\n"
+    text += "\n```bash\n$ torsion x\n```\n"  # not a console block: not an example
     assert ex.examples(text) == [(3, 5, "torsion modes --gear 3", ["mode …"])]
     names = [d.relative_to(ex.ROOT).as_posix() for d in ex.documents()]
     assert names[0] == "README.md"
     assert "docs/commands.md" in names
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = heading.strip().lower()
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def test_slug_is_githubs():
+    assert _slug("`torsion demo` — the whole workbench") == "torsion-demo--the-whole-workbench"
+    assert _slug("`torsion optimize clutch` — the study's") == "torsion-optimize-clutch--the-studys"
+
+
+def test_links_between_the_documents_resolve():
+    """Every relative link of the README, docs/*.md and benchmarks/README.md names an existing
+    file and, with ``#anchor``, one of its headings."""
+    root = HERE.parent
+    docs = [root / "README.md", root / "benchmarks" / "README.md", *(root / "docs").glob("*.md")]
+    broken = []
+    for doc in docs:
+        for number, line in enumerate(doc.read_text(encoding="utf-8").split("\n"), start=1):
+            for target in re.findall(r"\]\(([^)\s]+)\)", line):
+                if re.match(r"[a-z]+:", target):
+                    continue  # an absolute URL
+                path, _, anchor = target.partition("#")
+                file = (doc.parent / path).resolve() if path else doc
+                where = f"{doc.relative_to(root)} line {number}: ({target})"
+                if not file.exists():
+                    broken.append(f"{where}: no file {path}")
+                elif anchor:
+                    headings = re.findall(r"^#+ (.+)$", file.read_text(encoding="utf-8"), re.M)
+                    if anchor not in {_slug(h) for h in headings}:
+                        broken.append(f"{where}: no heading with the anchor #{anchor}")
+    assert not broken, "\n".join(broken)
 
 
 @pytest.mark.slow
