@@ -3,14 +3,16 @@
 The likelihood is the calibration's own: the targets' residuals whitened by the data covariance
 ``C = diag(sigma²) + D Dᵀ`` (the nuisance parameters marginalised under their priors in the
 linearised Gaussian sense, :mod:`calib.nuisance`), the free parameters' Gaussian priors, and
-their bounds as a uniform prior.
+their bounds as a uniform prior. A fit worse than its sigmas (χ²/dof > 1) widens ``C`` by the
+Birge ratio squared, as it widens the least-squares stderr (never narrowed).
 
 It is sampled over an **emulator** of the calibration's predictions, not the predictions
 themselves: a full quadratic in the free parameters per prediction, fitted by least squares to
 the corrected surrogate (the linear model plus the like-for-like nonlinear corrections of the
 last outer iteration, with their Broyden slopes) at design points spread over ±``SPAN_SD``
 standard errors about the fit (``DESIGN_PER_COEFFICIENT`` points per coefficient, evaluated
-concurrently on the calibration's executor). Its own error stays in the likelihood: a quarter of
+concurrently on the calibration's executor), then refitted where the posterior lives (design
+points drawn from a pilot chain's samples). Its own error stays in the likelihood: a quarter of
 the design points are held out, and the emulator's RMS error on them is added to each target's
 variance. After sampling, the nonlinear model is run once per case at the posterior mean
 (``refresh``): where it differs from the emulator by more than the target's sigma a warning
@@ -32,13 +34,14 @@ from itertools import combinations_with_replacement
 
 import numpy as np
 
-SPAN_SD = 5.0  # design points within this many standard errors of the fit
+SPAN_SD = 4.0  # first design points within this many standard errors of the fit
 DESIGN_PER_COEFFICIENT = 3
 HOLDOUT = 0.25
 MIN_TAU_MULTIPLE = 50.0
 MIN_EFFECTIVE = 1000.0
 DEFAULT_STEPS = 3000
 BURN_FRACTION = 0.3
+PILOT_STEPS = 400
 
 
 @dataclass
@@ -138,10 +141,11 @@ def fit_emulator(zs, predictions, seed: int = 0) -> Emulator:
     return Emulator(centre, scale, coef, error)
 
 
-def log_probability_factory(objective, emulator: Emulator):
-    """A vectorised log-posterior over ``z`` (walkers × parameters) for emcee."""
+def log_probability_factory(objective, emulator: Emulator, inflation: float = 1.0):
+    """A vectorised log-posterior over ``z`` (walkers × parameters) for emcee; ``inflation``
+    multiplies the data covariance (the Birge ratio squared of a fit worse than its sigmas)."""
     counted = objective.counted
-    cov = objective.data_covariance() + np.diag(emulator.error[counted] ** 2)
+    cov = inflation * objective.data_covariance() + np.diag(emulator.error[counted] ** 2)
     whiten = np.linalg.inv(np.linalg.cholesky(cov))
     y = objective.y[counted]
     priors = list(objective.priors)
@@ -197,6 +201,7 @@ def sample(
     walkers: int | None = None,
     seed: int = 0,
     report=None,
+    inflation: float = 1.0,
 ) -> Posterior:
     """Sample the posterior of ``objective``'s free parameters about its fit ``z_hat`` with
     covariance ``cov_z`` (normalised coordinates; module doc)."""
@@ -218,16 +223,31 @@ def sample(
     walkers = walkers or max(8 * n, 32)
     walkers += walkers % 2
     rng = np.random.default_rng(seed)
+
+    def run_chain(emulator, start, length):
+        sampler = emcee.EnsembleSampler(
+            walkers,
+            n,
+            log_probability_factory(objective, emulator, inflation),
+            vectorize=True,
+        )
+        sampler.random_state = np.random.RandomState(seed).get_state()  # reproducible chains
+        sampler.run_mcmc(start, length, progress=False)
+        return sampler
+
     start = rng.multivariate_normal(z_hat, 0.01 * np.diag(sd_z**2), size=walkers)
     start = np.clip(start, objective.lower + 1e-9, objective.upper - 1e-9)
-    sampler = emcee.EnsembleSampler(
-        walkers,
-        n,
-        log_probability_factory(objective, emulator),
-        vectorize=True,
-    )
-    sampler.random_state = np.random.RandomState(seed).get_state()  # reproducible chains
-    sampler.run_mcmc(start, steps, progress=False)
+    # a pilot chain on the first emulator, then the emulator refitted where the posterior
+    # lives (design points drawn from the pilot's samples, the fit among them), and the chain
+    pilot = run_chain(emulator, start, PILOT_STEPS)
+    bulk = pilot.get_chain(discard=PILOT_STEPS // 2, flat=True)
+    pick = rng.choice(len(bulk), size=min(count - 1, len(bulk)), replace=False)
+    zs = np.vstack([z_hat[None, :], bulk[pick]])
+    if report:
+        report(f"posterior: the emulator refitted on {len(zs)} points of the pilot chain")
+    emulator = fit_emulator(zs, design_predictions(objective, zs, executor), seed)
+    sampler = run_chain(emulator, pilot.get_last_sample().coords, steps)
+    count += len(zs)
     burn = int(BURN_FRACTION * steps)
     chain = sampler.get_chain(discard=burn)
     tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0), dtype=float)
@@ -277,6 +297,9 @@ def run_posterior(objective, joint: dict, settings, executor, out_dir, report=No
     z_hat = np.asarray(joint["z"], dtype=float)
     ref = objective.reference
     cov_values = np.asarray(joint.get("cov_z") or np.diag((0.1 * z_hat) ** 2), dtype=float)
+    # a fit worse than its sigmas (chi2/dof > 1) widens the likelihood as it widens the
+    # stderr: the data covariance times the Birge ratio squared (never narrowed)
+    birge = float(joint.get("stderr_scale") or 1.0)
     cov_z = cov_values / np.outer(ref, ref)
     post = sample(
         objective,
@@ -287,6 +310,7 @@ def run_posterior(objective, joint: dict, settings, executor, out_dir, report=No
         walkers=settings.posterior_walkers,
         seed=settings.seed,
         report=report,
+        inflation=birge**2,
     )
     post.refresh = refresh(objective, post, executor)
     if post.refresh.get("beyond_sigma"):
