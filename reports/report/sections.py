@@ -320,6 +320,22 @@ def calibration_section(inputs: ReportInputs) -> Section:
         residuals = residual_figure(calibration["cases"])
         if residuals is not None:
             calibration["figures"].append(residuals)
+        from torsion.reports.posterior_plots import corner_png
+
+        corner = corner_png(results.calibration_dir)
+        if corner is not None:
+            calibration["figures"].append(
+                figure_view(
+                    FigurePNG(
+                        "calibration-posterior",
+                        "posterior",
+                        "Corner plot of the posterior (torsion calibrate --posterior): each "
+                        "free parameter's marginal with its 2.5 / 50 / 97.5 % quantiles, each "
+                        "pair's joint density; x marks the least-squares fit.",
+                        corner,
+                    )
+                )
+            )
     figures = len(calibration["figures"]) if calibration else 0
     view = {"calibration": calibration}
     return Section(

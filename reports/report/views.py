@@ -305,6 +305,8 @@ def calibration_parameter(key: Any, entry: Any) -> dict[str, Any]:
     return {
         "key": str(key),
         "unit": str(shown.get("unit") or entry.get("unit") or ""),
+        "stderr_measurement": number(shown.get("stderr_measurement")),
+        "stderr_model": number(shown.get("stderr_model")),
         "meaning": short_text(entry.get("meaning")),
         "lower": lower,
         "upper": upper,
@@ -352,6 +354,7 @@ def calibration_view(results: CampaignResults) -> dict[str, Any] | None:
         (str(k), format_value(v, str(k)))
         for k, v in calib.items()
         if k not in ("parameters", "cases", "method", "cost", "warnings", "quality")
+        and k not in HONESTY_KEYS
     ]
     quality = calib.get("quality") if isinstance(calib.get("quality"), dict) else {}
     chi2 = number(quality.get("chi2_per_dof", calib.get("chi2_per_dof")))
@@ -380,6 +383,87 @@ def calibration_view(results: CampaignResults) -> dict[str, Any] | None:
         ],
         "warnings": [str(w) for w in warnings],
         "figures": [],
+        **honesty_view(calib),
+    }
+
+
+# calibration.json keys the section shows as tables of their own (issue 22)
+HONESTY_KEYS = (
+    "misfit",
+    "explanations",
+    "identifiability",
+    "nuisance",
+    "conditions",
+    "posterior",
+    "chi2_per_dof_measurement",
+)
+
+
+def honesty_view(calib: dict[str, Any]) -> dict[str, Any]:
+    """Misfit warnings, identifiability, the unfreed parameters propagated, what the after-fit
+    values refer to, and the posterior summary of a calibration.json."""
+    ident = calib.get("identifiability") if isinstance(calib.get("identifiability"), dict) else {}
+    rows = []
+    for name, item in ident.items():
+        if not isinstance(item, dict):
+            continue
+        cases = item.get("cases") if isinstance(item.get("cases"), dict) else {}
+        corr = item.get("correlations") if isinstance(item.get("correlations"), dict) else {}
+        rows.append(
+            {
+                "name": str(name),
+                "determined": bool(item.get("determined")),
+                "relative_pct": 100.0 * number(item.get("relative_stderr")),
+                "cases": ", ".join(
+                    f"{c} {100 * number(v):.0f} %" for c, v in cases.items() if number(v) >= 0.05
+                ),
+                "correlations": ", ".join(
+                    f"{o} {number(c):+.2f}" for o, c in corr.items() if abs(number(c)) >= 0.3
+                ),
+            }
+        )
+    nuisance = calib.get("nuisance") if isinstance(calib.get("nuisance"), dict) else {}
+    propagated = [p for p in nuisance.get("parameters", []) if isinstance(p, dict)]
+    conditions = calib.get("conditions") if isinstance(calib.get("conditions"), dict) else {}
+    posterior = calib.get("posterior") if isinstance(calib.get("posterior"), dict) else {}
+    parameters = calib.get("parameters") if isinstance(calib.get("parameters"), dict) else {}
+    post_rows = []
+    for name, item in (posterior.get("parameters") or {}).items():
+        if not isinstance(item, dict):
+            continue
+        entry = parameters.get(name) if isinstance(parameters.get(name), dict) else {}
+        shown = entry.get("display") if isinstance(entry.get("display"), dict) else {}
+        value, display = number(entry.get("value")), number(shown.get("value"))
+        scale = display / value if math.isfinite(display) and value else 1.0  # display unit
+        interval = item.get("interval_95") or [math.nan, math.nan]
+        post_rows.append(
+            {
+                "name": str(name),
+                "unit": str(shown.get("unit") or entry.get("unit") or ""),
+                "mean": scale * number(item.get("mean")),
+                "sd": scale * number(item.get("sd")),
+                "lo": scale * number(interval[0]),
+                "hi": scale * number(interval[-1]),
+                "tau": number(item.get("autocorrelation_steps")),
+            }
+        )
+    return {
+        "misfit": [short_text(m, 1000) for m in calib.get("misfit") or []],
+        "identifiability": rows,
+        "chi2_measurement": number(calib.get("chi2_per_dof_measurement")),
+        "nuisance_count": len(propagated),
+        "nuisance_text": short_text(
+            ", ".join(f"{p.get('key')} ({100 * number(p.get('sd')):.3g} %)" for p in propagated),
+            2000,
+        ),
+        "conditions": [
+            (str(k), short_text(v.get("text")), short_text(v.get("repeat")))
+            for k, v in conditions.items()
+            if isinstance(v, dict)
+        ],
+        "posterior": post_rows,
+        "posterior_effective": number(posterior.get("effective_samples")),
+        "posterior_warnings": [short_text(w) for w in posterior.get("warnings") or []],
     }
 
 

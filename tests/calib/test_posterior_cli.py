@@ -44,6 +44,22 @@ def test_posterior_from_a_campaign_folder(tmp_path, capsys):
     # the parameter table gives the measurement and model parts and the 95 % interval
     assert "95 % interval" in printed and "(meas." in printed
     assert "the after-fit values refer to:" in printed and "torsion modes --gear 10" in printed
+    # the report shows the posterior (table and corner plot) and the identifiability table
+    import shutil
+
+    results = tmp_path / "results"
+    shutil.copytree(out, results / "calibration")
+    shutil.copytree(folder, results / "ingest")
+    html = results / "report.html"
+    assert torsion.cli.main.main(["report", str(results), "--html", str(html), "--quiet"]) == 0
+    text = html.read_text()
+    for anchor in (
+        'id="calibration-posterior"',
+        'id="calibration-identifiability"',
+        'id="calibration-conditions"',
+        "Corner plot of the posterior",
+    ):
+        assert anchor in text, anchor
 
 
 def test_corner_plot_of_two_parameters(tmp_path):
