@@ -414,6 +414,40 @@ def log_calibration(rec, calibration_dir: str | Path, root: str = "calibration")
             paths.append(entity)
         _text(rec, f"{root}/cases", rows)
         paths.append(f"{root}/cases")
+    paths += log_posterior(rec, folder, calib, root)
+    return paths
+
+
+def log_posterior(rec, folder: Path, calib: dict, root: str) -> list[str]:
+    """The posterior of ``torsion calibrate --posterior``: the corner plot (``{root}/posterior/
+    corner``), the samples of each free parameter (``{root}/posterior/{name}`` on ``sample``)
+    and the misfit warnings (``{root}/misfit``)."""
+    import rerun as rr
+
+    from .posterior_plots import corner_png, load_posterior
+
+    paths = []
+    misfit = calib.get("misfit") or []
+    if misfit:
+        _text(rec, f"{root}/misfit", "\n".join(f"- {m}" for m in misfit), markdown=True)
+        paths.append(f"{root}/misfit")
+    post = load_posterior(folder)
+    if post is None:
+        return paths
+    png = corner_png(folder)
+    if png is not None:
+        rec.log(
+            f"{root}/posterior/corner",
+            rr.EncodedImage(contents=png, media_type="image/png"),
+            static=True,
+        )
+        paths.append(f"{root}/posterior/corner")
+    samples = post["samples"]
+    index = [rr.TimeColumn("sample", sequence=np.arange(len(samples), dtype=np.int64))]
+    for j, name in enumerate(post["names"]):
+        entity = f"{root}/posterior/{part(name)}"
+        rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=samples[:, j]))
+        paths.append(entity)
     return paths
 
 

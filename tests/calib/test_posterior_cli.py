@@ -53,6 +53,25 @@ def test_posterior_from_a_campaign_folder(tmp_path, capsys):
     html = results / "report.html"
     assert torsion.cli.main.main(["report", str(results), "--html", str(html), "--quiet"]) == 0
     text = html.read_text()
+    # the recording: the corner plot as an image, every sample of the free parameter
+    import rerun.chunk as rc
+    from torsion.reports.recording import record_calibration
+
+    rrd = record_calibration(out, tmp_path / "cal.rrd")
+    entities = {}
+    for chunk in rc.RrdReader(rrd).stream():
+        entities.setdefault(chunk.entity_path, []).append(chunk.to_record_batch().to_pydict())
+    assert "/calibration/posterior/corner" in entities
+    logged = [
+        v[0]
+        for batch in entities["/calibration/posterior/damper.main_stiffness"]
+        for v in batch.get("Scalars:scalars", [])
+        if v is not None
+    ]
+    with np.load(out / "posterior_samples.npz") as data:
+        assert len(logged) == len(data["samples"])
+        shown = result["parameters"]["damper.main_stiffness"]["display"]["value"] / p["value"]
+        assert np.mean(logged) == pytest.approx(shown * data["samples"][:, 0].mean(), rel=1e-9)
     for anchor in (
         'id="calibration-posterior"',
         'id="calibration-identifiability"',
