@@ -23,9 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import elements as el
+from .elements import damper as el_damper
+from .elements import registry
+from .elements.base import LinearContext
+from .elements.laws import maxwell_complex_stiffness
 from .errors import NetworkError
-from .network import SPRING_TYPES, Element, ResolvedNetwork
+from .network import Element, ResolvedNetwork
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 
@@ -60,7 +63,7 @@ class Spring:
     series_damping: float = math.inf  # Maxwell damper in series (tyres)
 
     def complex_stiffness(self, omega: float) -> complex:
-        k = el.maxwell_complex_stiffness(self.stiffness, self.series_damping, omega)
+        k = maxwell_complex_stiffness(self.stiffness, self.series_damping, omega)
         return k * (1.0 + 1j * self.loss_factor) + 1j * omega * self.damping
 
     def loss_factor_at(self, omega: float) -> float:
@@ -116,10 +119,9 @@ def _speed_ratios(net: ResolvedNetwork, engine: int) -> np.ndarray:
     for e in net.elements:
         if len(e.nodes) != 2:
             continue
-        if e.type in ("mesh", "rigid_gear"):
-            factor = 1.0 / e["ratio"]
-        else:
-            factor = 1.0  # shafts, damper, tyres and a clutch at steady speed: no relative rotation
+        # shafts, damper, tyres and a clutch at steady speed: no relative rotation
+        speed_ratio = registry.element_type(e.type).speed_ratio
+        factor = 1.0 if speed_ratio is None else speed_ratio(e)
         links.append((e.nodes[0], e.nodes[1], factor))
     changed = True
     while changed:
@@ -169,103 +171,58 @@ def _constraint_transform(n: int, constraints: list[tuple[int, int, float, str]]
 
 
 def damper_operating_twist(e: Element, torque: float) -> float:
-    """Twist [rad] of the staged damper spring that carries ``torque`` [N m] (static curve)."""
-    from torsion.numerics import brentq
-
-    args = _damper_args(e)
-
-    def residual(phi: float) -> float:
-        return float(el.damper_spring_torque(phi, *args)) - torque
-
-    lo, hi = -0.2, 0.2
-    while residual(lo) > 0:
-        lo *= 2
-    while residual(hi) < 0:
-        hi *= 2
-    return brentq(residual, lo, hi, xtol=1e-12)
-
-
-def _damper_args(e: Element) -> tuple[float, ...]:
-    return (
-        e["pre_stiffness"],
-        e["main_stiffness"],
-        e["stop_stiffness"],
-        e["drive_pre_angle"],
-        e["drive_stop_angle"],
-        e["coast_pre_angle"],
-        e["coast_stop_angle"],
-        e["smoothing"],
-    )
+    """Twist [rad] of the staged damper spring that carries ``torque`` [N m] (static curve):
+    :func:`torsion.model.elements.damper.operating_twist`."""
+    return el_damper.operating_twist(e, torque)
 
 
 def damper_stage(e: Element, twist: float) -> str:
-    if twist > e["drive_stop_angle"] or twist < -e["coast_stop_angle"]:
-        return "stop"
-    if twist > e["drive_pre_angle"] or twist < -e["coast_pre_angle"]:
-        return "main"
-    return "pre"
+    return el_damper.stage(e, twist)
 
 
 def linearize(net: ResolvedNetwork, op: OperatingPoint) -> LinearModel:
-    """The linear model of ``net`` at operating point ``op``."""
+    """The linear model of ``net`` at operating point ``op``: every element linearised by its
+    type's hooks (:class:`torsion.model.elements.base.ElementType`): kinematic constraints
+    first, then one spring per compliant element."""
     n = len(net.inertias)
     engine = net.places.get("engine_front", 0)
     constraints: list[tuple[int, int, float, str]] = []
     springs: list[Spring] = []
     states: dict[str, str] = {}
     for e in net.elements:
-        if e.type == "clutch":
-            stuck = abs(op.torque) < e["static_capacity"]
-            states[e.name] = "stuck" if stuck else "slipping"
-            if stuck:
-                constraints.append((e.nodes[0], e.nodes[1], 1.0, e.name))
-        elif e.type == "rigid_gear":
-            constraints.append((e.nodes[0], e.nodes[1], 1.0 / e["ratio"], e.name))
+        constraint = registry.element_type(e.type).constraint
+        if constraint is not None:
+            factor, state = constraint(e, op.torque)
+            if state is not None:
+                states[e.name] = state
+            if factor is not None:
+                constraints.append((e.nodes[0], e.nodes[1], factor, e.name))
     ratios = _speed_ratios(net, engine)
-    vehicle_speed = 0.0
-    for e in net.elements_of("tyre"):
-        vehicle_speed = op.engine_speed * ratios[e.nodes[1]] * e["radius"] / e["coordinate_ratio"]
+    vehicle_speed = _vehicle_speed(net, op.engine_speed, ratios, 0.0)
+    context = LinearContext(op.torque, op.damper_twist_amplitude, vehicle_speed, ratios)
     for e in net.elements:
-        if e.type not in SPRING_TYPES:
+        kind = registry.element_type(e.type)
+        if kind.linearize is None:
             continue
-        b = np.zeros(n)
-        if e.type == "ground_spring":
-            b[e.nodes[0]] = 1.0
-        elif e.type == "mesh":
-            # deformation along the line of action: r_from θ_from − r_to θ_to (both in drive sense)
-            b[e.nodes[0]], b[e.nodes[1]] = e["base_radius_from"], -e["base_radius_to"]
-        else:
-            b[e.nodes[0]], b[e.nodes[1]] = 1.0, -1.0
-        spring = Spring(e.name, e.label, e.group, e.type, b, 0.0)
-        if e.type in ("shaft", "mesh", "ground_spring"):
-            spring.stiffness, spring.damping = e["stiffness"], e["damping"]
-        elif e.type == "damper":
-            twist = damper_operating_twist(e, op.torque)
-            args = _damper_args(e)
-            k = float(el.damper_stiffness(twist, *args))
-            hysteresis = float(
-                el.damper_hysteresis(
-                    twist,
-                    e["pre_hysteresis"],
-                    e["main_hysteresis"],
-                    e["stop_hysteresis"],
-                    *args[3:],
-                )
+        linear = kind.linearize(e, context)
+        coupling = np.zeros(n)
+        for node, coefficient in linear.coupling.items():
+            coupling[node] = coefficient
+        springs.append(
+            Spring(
+                e.name,
+                e.label,
+                e.group,
+                e.type,
+                coupling,
+                linear.stiffness,
+                linear.damping,
+                linear.loss_factor,
+                linear.series_damping,
             )
-            spring.stiffness, spring.damping = k, e["viscous_damping"]
-            if op.damper_twist_amplitude > 0:
-                spring.loss_factor = el.hysteresis_loss_factor(
-                    hysteresis, k, op.damper_twist_amplitude
-                )
-            states[e.name] = f"{damper_stage(e, twist)} stage, twist {math.degrees(twist):.2f} deg"
-        elif e.type == "tyre":
-            spring.stiffness = el.tyre_torsional_stiffness(
-                e["slip_stiffness"], e["relaxation_length"], e["radius"], e["coordinate_ratio"]
-            )
-            spring.series_damping = el.tyre_series_damping(
-                e["slip_stiffness"], e["radius"], e["coordinate_ratio"], vehicle_speed
-            )
-        springs.append(spring)
+        )
+        if linear.state is not None:
+            states[e.name] = linear.state
     t, masters = _constraint_transform(n, constraints)
     inertia = np.array([i.inertia for i in net.inertias])
     b = np.array([s.coupling for s in springs]) @ t
@@ -285,6 +242,17 @@ def linearize(net: ResolvedNetwork, op: OperatingPoint) -> LinearModel:
         vehicle_speed=float(vehicle_speed),
         states=states,
     )
+
+
+def _vehicle_speed(net: ResolvedNetwork, engine_speed, ratios: np.ndarray, default):
+    """The vehicle speed [m/s] the elements set at ``engine_speed`` (the last tyre's), or
+    ``default`` if none does."""
+    speed = default
+    for e in net.elements:
+        hook = registry.element_type(e.type).vehicle_speed
+        if hook is not None:
+            speed = hook(e, engine_speed, ratios)
+    return speed
 
 
 @dataclass
@@ -323,43 +291,9 @@ class LinearSweep:
 
 
 def damper_operating_twists(e: Element, torques: np.ndarray) -> np.ndarray:
-    """:func:`damper_operating_twist` for many torques at once: the spring curve is monotone, so
-    a bracket doubled outwards and bisected to 1e-13 rad (brentq's ``xtol`` 1e-12 in the scalar
-    version; the two agree to ~1e-12 rad)."""
-    args = _damper_args(e)
-    torques = np.asarray(torques, dtype=float)
-
-    def residual(phi):
-        return el.damper_spring_torque(phi, *args) - torques
-
-    lo = np.full(torques.shape, -0.2)
-    hi = np.full(torques.shape, 0.2)
-    for _ in range(60):
-        low = residual(lo) > 0
-        if not low.any():
-            break
-        lo = np.where(low, 2 * lo, lo)
-    for _ in range(60):
-        high = residual(hi) < 0
-        if not high.any():
-            break
-        hi = np.where(high, 2 * hi, hi)
-    # safeguarded Newton (the tangent stiffness is positive): a step leaving the bracket is
-    # replaced by bisection; converged when every bracket or step is below 1e-13 rad
-    phi = 0.5 * (lo + hi)
-    for _ in range(200):
-        r = residual(phi)
-        hi = np.where(r > 0, phi, hi)
-        lo = np.where(r > 0, lo, phi)
-        step = r / el.damper_stiffness(phi, *args)
-        new = phi - step
-        inside = (new >= lo) & (new <= hi)
-        new = np.where(inside, new, 0.5 * (lo + hi))
-        done = (np.abs(new - phi) < 1e-13) | (hi - lo < 1e-13)
-        phi = new
-        if done.all():
-            break
-    return phi
+    """:func:`damper_operating_twist` for many torques at once:
+    :func:`torsion.model.elements.damper.operating_twists`."""
+    return el_damper.operating_twists(e, torques)
 
 
 def linearize_sweep(
@@ -390,41 +324,17 @@ def linearize_sweep(
         c = np.tile([sp.damping for sp in model.springs], (p, 1))
         eta = np.tile([sp.loss_factor for sp in model.springs], (p, 1))
         cs = np.tile([sp.series_damping for sp in model.springs], (p, 1))
-        vehicle_speed = np.zeros(p)
-        for e in net.elements_of("tyre"):
-            vehicle_speed = (
-                speeds[points]
-                * model.speed_ratios[e.nodes[1]]
-                * e["radius"]
-                / e["coordinate_ratio"]
-            )
+        vehicle_speed = _vehicle_speed(net, speeds[points], model.speed_ratios, np.zeros(p))
         by_name = {e.name: e for e in net.elements}
+        columns = {"stiffness": k, "loss_factor": eta, "series_damping": cs}
         for j, spring in enumerate(model.springs):
             e = by_name[spring.name]
-            if e.type == "damper":
-                twist = damper_operating_twists(e, torques[points])
-                args = _damper_args(e)
-                k[:, j] = el.damper_stiffness(twist, *args)
-                if damper_twist_amplitude > 0:
-                    hysteresis = el.damper_hysteresis(
-                        twist,
-                        e["pre_hysteresis"],
-                        e["main_hysteresis"],
-                        e["stop_hysteresis"],
-                        *args[3:],
-                    )
-                    eta[:, j] = el.hysteresis_loss_factor(
-                        hysteresis, k[:, j], damper_twist_amplitude
-                    )
-            elif e.type == "tyre":
-                moving = vehicle_speed > 0.0
-                cs[:, j] = np.where(
-                    moving,
-                    e["slip_stiffness"]
-                    * e["radius"] ** 2
-                    / (np.where(moving, vehicle_speed, 1.0) * e["coordinate_ratio"] ** 2),
-                    math.inf,
-                )
+            sweep = registry.element_type(e.type).sweep
+            if sweep is None:
+                continue
+            varying = sweep(e, torques[points], vehicle_speed, damper_twist_amplitude)
+            for name, values in varying.items():
+                columns[name][:, j] = values
         groups.append(
             LinearSweep(
                 net,

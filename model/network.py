@@ -28,7 +28,6 @@ inertias the workbench's measurement places and excitations refer to.
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
 from collections.abc import Mapping
@@ -39,117 +38,24 @@ from typing import Any
 
 import numpy as np
 
-from . import elements as el
+from .elements import registry
+from .elements.laws import vehicle_equivalent_inertia
 from .errors import NetworkError, ParameterError
 from .params import ParameterSet
 from .units import UnitError, quantity_to_si
 
-# property -> (SI unit, required)
-_PROPS: dict[str, dict[str, tuple[str, bool]]] = {
-    "shaft": {
-        "stiffness": ("N*m/rad", True),
-        "damping": ("N*m*s/rad", False),
-        "damping_ratio": ("", False),
-        "cardan_angle": ("rad", False),
-    },
-    "mesh": {
-        "stiffness": ("N/m", True),
-        "base_radius_from": ("m", True),
-        "base_radius_to": ("m", False),
-        "ratio": ("", False),
-        "backlash": ("m", False),
-        "damping": ("N*s/m", False),
-        "damping_ratio": ("", False),
-        "teeth_from": ("", False),
-        "total_contact_ratio": ("", False),
-        "transverse_contact_ratio": ("", False),
-        "oil_viscosity": ("Pa*s", False),
-        "squeeze_width": ("m", False),
-        "squeeze_length": ("m", False),
-        "min_film_thickness": ("m", False),
-    },
-    "rigid_gear": {
-        "base_radius_from": ("m", False),
-        "base_radius_to": ("m", False),
-        "ratio": ("", False),
-        "teeth_from": ("", False),
-    },
-    "clutch": {
-        "static_capacity": ("N*m", True),
-        "kinetic_ratio": ("", False),
-        "stick_speed_band": ("rad/s", False),
-    },
-    "damper": {
-        "pre_stiffness": ("N*m/rad", True),
-        "main_stiffness": ("N*m/rad", True),
-        "stop_stiffness": ("N*m/rad", True),
-        "drive_pre_angle": ("rad", True),
-        "drive_stop_angle": ("rad", True),
-        "coast_pre_angle": ("rad", True),
-        "coast_stop_angle": ("rad", True),
-        "pre_hysteresis": ("N*m", False),
-        "main_hysteresis": ("N*m", False),
-        "stop_hysteresis": ("N*m", False),
-        "smoothing": ("1/rad", False),
-        "viscous_damping": ("N*m*s/rad", False),
-        "hysteresis_speed_scale": ("rad/s", False),
-    },
-    "tyre": {
-        "slip_stiffness": ("N", True),
-        "relaxation_length": ("m", True),
-        "radius": ("m", True),
-        "coordinate_ratio": ("", False),
-    },
-    "ground_spring": {
-        "stiffness": ("N*m/rad", True),
-        "damping": ("N*m*s/rad", False),
-    },
-    "road_load": {
-        "mass": ("kg", True),
-        "radius": ("m", True),
-        "coordinate_ratio": ("", False),
-        "rolling_resistance": ("", False),
-        "drag_coefficient": ("", False),
-        "frontal_area": ("m^2", False),
-        "air_density": ("kg/m^3", False),
-        "grade": ("", False),
-    },
-}
+# Every element type's schema (units, required, defaults), checks and derived values come from its
+# module, through the registry (torsion.model.elements.registry).
 # Element types attached to one inertia (``at``) rather than joining two.
-SINGLE_NODE_TYPES = ("ground_spring", "road_load")
+SINGLE_NODE_TYPES = registry.single_node_types()
 _INERTIA_PROPS = {
     "inertia": "kg*m^2",
     "vehicle_mass": "kg",
     "radius": "m",
     "coordinate_ratio": "",
 }
-_DEFAULTS = {
-    "kinetic_ratio": 1.0,
-    "stick_speed_band": 0.01,
-    "smoothing": 1000.0,
-    "coordinate_ratio": 1.0,
-    "pre_hysteresis": 0.0,
-    "main_hysteresis": 0.0,
-    "stop_hysteresis": 0.0,
-    "viscous_damping": 0.0,
-    "hysteresis_speed_scale": 0.1,
-    "backlash": 0.0,
-    "cardan_angle": 0.0,
-    "teeth_from": 0.0,
-    "total_contact_ratio": 0.0,
-    "transverse_contact_ratio": 0.0,
-    "oil_viscosity": 0.0,
-    "squeeze_width": 0.0,
-    "squeeze_length": 0.0,
-    "min_film_thickness": 1e-6,
-    "rolling_resistance": 0.0,
-    "drag_coefficient": 0.0,
-    "frontal_area": 0.0,
-    "air_density": 0.0,
-    "grade": 0.0,
-}
 # Compliant element types: each is one labelled spring in the linear model.
-SPRING_TYPES = ("shaft", "mesh", "damper", "tyre", "ground_spring")
+SPRING_TYPES = registry.spring_types()
 
 
 @dataclass(frozen=True)
@@ -303,56 +209,10 @@ class Network:
                     f"{where} ({raw['name']}): give either 'inertia' or 'vehicle_mass' + 'radius'"
                 )
             inertias.append(InertiaSpec(str(raw["name"]), str(raw.get("label", "")), props))
-        elements = []
-        for n, raw in enumerate(data.get("element", []), start=1):
-            where = f"{origin}: element #{n}"
-            kind = raw.get("type")
-            if kind not in _PROPS:
-                raise NetworkError(
-                    f"{where}: unknown type {kind!r}; expected one of {', '.join(_PROPS)}"
-                )
-            ename = str(raw.get("name", f"{kind}{n}"))
-            if kind in SINGLE_NODE_TYPES:
-                if "at" not in raw:
-                    raise NetworkError(f"{where} ({ename}): a {kind} needs 'at'")
-                nodes = (str(raw["at"]),)
-            else:
-                if "from" not in raw or "to" not in raw:
-                    raise NetworkError(f"{where} ({ename}): needs 'from' and 'to' inertias")
-                nodes = (str(raw["from"]), str(raw["to"]))
-            props = {
-                k: v
-                for k, v in raw.items()
-                if k not in ("type", "name", "label", "group", "from", "to", "at")
-            }
-            unknown = set(props) - set(_PROPS[kind])
-            if unknown:
-                raise NetworkError(
-                    f"{where} ({ename}): unknown propert(ies) {sorted(unknown)} for a {kind}; "
-                    f"allowed: {', '.join(_PROPS[kind])}"
-                )
-            missing = [p for p, (_, req) in _PROPS[kind].items() if req and p not in props]
-            if missing:
-                raise NetworkError(f"{where} ({ename}): missing propert(ies) {missing}")
-            if kind in ("mesh", "rigid_gear"):
-                if ("ratio" in props) == ("base_radius_to" in props):
-                    raise NetworkError(
-                        f"{where} ({ename}): give exactly one of 'ratio' and 'base_radius_to'"
-                    )
-                if "base_radius_to" in props and "base_radius_from" not in props:
-                    raise NetworkError(
-                        f"{where} ({ename}): 'base_radius_to' needs 'base_radius_from'"
-                    )
-            elements.append(
-                ElementSpec(
-                    kind,
-                    ename,
-                    str(raw.get("label", "")),
-                    str(raw.get("group", kind)),
-                    nodes,
-                    props,
-                )
-            )
+        elements = [
+            _element_spec(raw, f"{origin}: element #{n}", n)
+            for n, raw in enumerate(data.get("element", []), start=1)
+        ]
         places = {str(k): str(v) for k, v in data.get("places", {}).items()}
         return cls(name, inertias, elements, places, meta, origin)
 
@@ -471,7 +331,7 @@ class Network:
             else:
                 if "radius" not in v:
                     raise NetworkError(f"{where}: vehicle_mass needs 'radius'")
-                value = el.vehicle_equivalent_inertia(
+                value = vehicle_equivalent_inertia(
                     v["vehicle_mass"], v["radius"], v.get("coordinate_ratio", 1.0)
                 )
             if not value > 0:
@@ -480,16 +340,16 @@ class Network:
         resolved = []
         for spec in self.elements:
             where = f"{self.origin}: element {spec.name}"
-            units = _PROPS[spec.type]
+            kind = registry.element_type(spec.type, where)
             values = {
-                k: _resolve(val, units[k][0], params, gear, where, k)
+                k: _resolve(val, kind.properties[k].unit, params, gear, where, k)
                 for k, val in spec.props.items()
             }
-            for k, default in _DEFAULTS.items():
-                if k in units and k not in values:
-                    values[k] = default
+            for k, default in kind.defaults.items():
+                values.setdefault(k, default)
             nodes = tuple(index[n] for n in spec.nodes)
-            _derive(spec, values, nodes, inertias, where)
+            if kind.derive is not None:
+                kind.derive(values, [inertias[n].inertia for n in nodes], where)
             resolved.append(Element(spec.type, spec.name, spec.label, spec.group, nodes, values))
         places = {p: index[n] for p, n in self.places.items()}
         return ResolvedNetwork(self.name, inertias, resolved, places, gear)
@@ -527,40 +387,34 @@ def _resolve(
     return float(value)
 
 
-def _derive(
-    spec: ElementSpec,
-    values: dict[str, float],
-    nodes: tuple[int, ...],
-    inertias: list[Inertia],
-    where: str,
-) -> None:
-    """Fill derived values: the second base radius, damping from a damping ratio."""
-    if spec.type in ("mesh", "rigid_gear"):
-        if "ratio" in values:
-            if not values["ratio"] > 0:
-                raise ParameterError(f"{where}: ratio must be positive, found {values['ratio']}")
-            if "base_radius_from" not in values:
-                values["base_radius_from"] = 1.0
-            values["base_radius_to"] = values["base_radius_from"] * values["ratio"]
-        for key in ("base_radius_from", "base_radius_to"):
-            if not values[key] > 0:
-                raise ParameterError(f"{where}: {key} must be positive, found {values[key]} m")
-        values["ratio"] = values["base_radius_to"] / values["base_radius_from"]
-    if "stiffness" in values and not values["stiffness"] > 0:
-        raise ParameterError(f"{where}: stiffness must be positive, found {values['stiffness']}")
-    if "damping_ratio" in values:
-        zeta = values.pop("damping_ratio")
-        if "damping" in values:
-            raise NetworkError(f"{where}: give 'damping' or 'damping_ratio', not both")
-        j = [inertias[n].inertia for n in nodes]
-        if spec.type == "shaft":
-            j_red = j[0] * j[1] / (j[0] + j[1])
-            values["damping"] = 2.0 * zeta * math.sqrt(values["stiffness"] * j_red)
-        elif spec.type == "mesh":
-            # equivalent mass on the line of action: 1/m = r1²/J1 + r2²/J2
-            m_eq = 1.0 / (
-                values["base_radius_from"] ** 2 / j[0] + values["base_radius_to"] ** 2 / j[1]
-            )
-            values["damping"] = 2.0 * zeta * math.sqrt(values["stiffness"] * m_eq)
-    if spec.type in ("shaft", "mesh", "ground_spring"):
-        values.setdefault("damping", 0.0)
+def _element_spec(raw: Any, where: str, n: int) -> ElementSpec:
+    """One ``[[element]]`` table checked against its type's schema (the registry)."""
+    kind = registry.element_type(raw.get("type") if isinstance(raw, Mapping) else None, where)
+    ename = str(raw.get("name", f"{kind.name}{n}"))
+    if kind.single_node:
+        if "at" not in raw:
+            raise NetworkError(f"{where} ({ename}): a {kind.name} needs 'at'")
+        nodes = (str(raw["at"]),)
+    else:
+        if "from" not in raw or "to" not in raw:
+            raise NetworkError(f"{where} ({ename}): needs 'from' and 'to' inertias")
+        nodes = (str(raw["from"]), str(raw["to"]))
+    props = {
+        k: v
+        for k, v in raw.items()
+        if k not in ("type", "name", "label", "group", "from", "to", "at")
+    }
+    unknown = set(props) - set(kind.properties)
+    if unknown:
+        raise NetworkError(
+            f"{where} ({ename}): unknown propert(ies) {sorted(unknown)} for a {kind.name}; "
+            f"allowed: {', '.join(kind.properties)}"
+        )
+    missing = [p for p in kind.required if p not in props]
+    if missing:
+        raise NetworkError(f"{where} ({ename}): missing propert(ies) {missing}")
+    if kind.check is not None:
+        kind.check(props, f"{where} ({ename})")
+    return ElementSpec(
+        kind.name, ename, str(raw.get("label", "")), str(raw.get("group", kind.name)), nodes, props
+    )

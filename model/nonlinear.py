@@ -22,18 +22,22 @@ import numpy as np
 
 from torsion.errors import TorsionError
 
-from .elements import clutch as el_clutch
-from .elements import damper as el_damper
-from .elements import mesh as el_mesh
+# CompiledNetwork, compile_network and the statics' solvers lived here: importable from here still
+from .compiled_network import CompiledNetwork, KernelNetwork, compile_network  # noqa: F401
+from .elements import registry
 from .elements import road as el_road
-from .elements import shaft as el_shaft
 from .elements import tyre as el_tyre
 from .errors import ParameterError
 from .linear import RPM, OperatingPoint, linearize
 from .modal import modal_analysis
-from .network import ResolvedNetwork
 from .params import ParameterSet
 from .powertrain import Powertrain
+from .statics import (  # noqa: F401
+    STATICS_TOLERANCE,
+    damped_gauss_newton,
+    scipy_statics,
+    solve_statics,
+)
 
 SAMPLE_RATE_HZ = 51_200.0  # the test system's rate (LMS SCADAS, study "Experimental validation")
 RK4_STABILITY = 2.785  # |h λ| limit of classical RK4 on the imaginary axis
@@ -153,130 +157,6 @@ class SimulationChunk:
         return self.rows[:, 1 + len(self.names) + offset]
 
 
-@dataclass
-class CompiledNetwork:
-    """The network packed into the kernel's plain arrays: one (idx, par) pair per element type,
-    ``par`` rows in the named slots of that type's module (:mod:`torsion.model.elements`)."""
-
-    net: ResolvedNetwork
-    inertia: np.ndarray
-    shaft_idx: np.ndarray
-    shaft_par: np.ndarray
-    mesh_idx: np.ndarray
-    mesh_par: np.ndarray
-    damper_idx: np.ndarray
-    damper_par: np.ndarray
-    clutch_idx: np.ndarray
-    clutch_par: np.ndarray
-    tyre_idx: np.ndarray
-    tyre_par: np.ndarray
-    road_idx: np.ndarray
-    road_par: np.ndarray
-    engine_idx: np.ndarray
-    element_of_state: dict[int, list[str]]
-
-    def kernel_net(self, without: tuple[str, ...] = ()) -> tuple:
-        """The kernel's ``net`` tuple (see :mod:`torsion.model.nonlinear_kernel`); ``without``
-        leaves element types out (the statics have no ``"clutch"`` and no ``"road_load"``)."""
-
-        def group(kind, idx, par):
-            if kind in without:
-                return np.zeros((0, *idx.shape[1:]), np.int64), np.zeros((0, par.shape[1]))
-            return idx, par
-
-        return (
-            self.inertia,
-            *group("shaft", self.shaft_idx, self.shaft_par),
-            *group("mesh", self.mesh_idx, self.mesh_par),
-            *group("damper", self.damper_idx, self.damper_par),
-            *group("tyre", self.tyre_idx, self.tyre_par),
-            *group("road_load", self.road_idx, self.road_par),
-            *group("clutch", self.clutch_idx, self.clutch_par),
-            self.engine_idx,
-            1.0 / self.inertia,
-        )
-
-
-def _idx(rows: list, width: int = 2) -> np.ndarray:
-    return (
-        np.array(rows, dtype=np.int64).reshape(-1, width)
-        if width > 1
-        else np.array(rows, dtype=np.int64)
-    )
-
-
-def _par(rows: list, width: int) -> np.ndarray:
-    return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, width))
-
-
-def compile_network(net: ResolvedNetwork, step_s: float) -> CompiledNetwork:
-    """Pack ``net`` for the kernel; ``step_s`` sets the meshes' squeeze-film floor (the largest
-    step the floor keeps stable, see :func:`torsion.model.elements.mesh.film_floor`)."""
-    inertia = np.array([i.inertia for i in net.inertias])
-    attached: dict[int, list[str]] = {}
-    groups: dict[str, tuple[list, list]] = {
-        kind: ([], []) for kind in ("shaft", "mesh", "damper", "clutch", "tyre", "road_load")
-    }
-    for e in net.elements:
-        for node in e.nodes:
-            attached.setdefault(node, []).append(e.name)
-        v = e.values
-        if e.type == "shaft":
-            row = el_shaft.pack(v)
-        elif e.type == "mesh":
-            a, b = e.nodes
-            row = el_mesh.pack(v, inertia[a], inertia[b], step_s)
-        elif e.type == "damper":
-            row = el_damper.pack(v)
-        elif e.type == "clutch":
-            row = el_clutch.pack(v)
-        elif e.type == "tyre":
-            row = el_tyre.pack(v)
-        elif e.type == "road_load":
-            row = el_road.pack(v)
-        elif e.type in ("rigid_gear", "ground_spring"):
-            raise ParameterError(
-                f"element {e.name!r}: the nonlinear simulation does not support {e.type} yet"
-            )
-        else:
-            continue
-        nodes, rows = groups[e.type]
-        nodes.append(e.nodes[0] if e.type == "road_load" else e.nodes)
-        rows.append(row)
-    if len(groups["clutch"][0]) > 1:
-        raise ParameterError("the nonlinear simulation supports at most one clutch")
-    if "engine_front" not in net.places:
-        raise ParameterError(f"network {net.name!r}: [places] names no engine_front inertia")
-    engine_idx = np.array(
-        [net.places["engine_front"], net.places.get("engine_rear", net.places["engine_front"])],
-        dtype=np.int64,
-    )
-    widths = {
-        "shaft": el_shaft.WIDTH,
-        "mesh": el_mesh.WIDTH,
-        "damper": el_damper.WIDTH,
-        "clutch": el_clutch.WIDTH,
-        "tyre": el_tyre.WIDTH,
-        "road_load": el_road.WIDTH,
-    }
-    packed = {}
-    for kind, (nodes, rows) in groups.items():
-        idx = _idx(nodes, 1) if kind == "road_load" else _idx(nodes)
-        packed[kind] = (idx, _par(rows, widths[kind]))
-    return CompiledNetwork(
-        net,
-        inertia,
-        *packed["shaft"],
-        *packed["mesh"],
-        *packed["damper"],
-        *packed["clutch"],
-        *packed["tyre"],
-        *packed["road_load"],
-        engine_idx,
-        attached,
-    )
-
-
 def highest_natural_frequency(train: Powertrain, gear: int | None) -> float:
     """Highest natural frequency [Hz] of the linearized network (peak mesh stiffness included)."""
     model = linearize(train.resolved(gear), OperatingPoint(1000 * RPM, 1000.0, 0.0))
@@ -311,107 +191,6 @@ def default_step(train: Powertrain, gear: int | None) -> float:
     tracked orders 3, 6 and 9 and the gear-mesh order at the gearbox input agree with a
     half-step run within 0.5 %. Outputs do not need the step: they come from the dense output."""
     return grid_step(stability_step(train, gear) / STEP_MARGIN)
-
-
-STATICS_TOLERANCE = 1e-6  # largest residual of the statics [kN m] (1 N m)
-
-
-def damped_gauss_newton(
-    fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, max_iter: int = 60
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares root of ``fun`` near ``x0`` (numpy only): damped Gauss-Newton, with
-    Levenberg-Marquardt steps where the Gauss-Newton direction does not descend.
-
-    Each iteration takes a forward-difference Jacobian (step sqrt(eps) max(1, |x|), as scipy's
-    ``2-point``) and the Gauss-Newton step (least squares, so also for a singular Jacobian: a
-    mesh inside its backlash), halved until the sum of squares falls. Where 20 halvings do not,
-    it takes Levenberg-Marquardt steps with Marquardt's scaling (the damping scaled by the
-    Jacobian's column norms), solved as the least-squares problem [J; sqrt(λ) D] dx = [-r; 0]
-    (no squared condition number), λ rising tenfold until the sum of squares falls. (Pure LM
-    creeps on the statics of a soft damper: 7700 evaluations where this needs 140.) Ends when
-    the residual is zero, the step is below 1e-15 relative (machine precision), or nothing
-    lowers the sum of squares (λ past 1e12: stalled). Returns (x, fun(x)) of the best point.
-    """
-    x = np.array(x0, dtype=float)
-    r = np.asarray(fun(x), dtype=float)
-    cost = float(r @ r)
-    lam = 1e-3
-    m = x.size
-    eps = np.sqrt(np.finfo(float).eps)
-
-    def trial(dx):
-        r_new = np.asarray(fun(x + dx), dtype=float)
-        cost_new = float(r_new @ r_new)
-        return (r_new, cost_new) if np.isfinite(cost_new) and cost_new < cost else None
-
-    for _ in range(max_iter):
-        if cost == 0.0 or not np.isfinite(cost):
-            break
-        jac = np.empty((r.size, m))
-        for j in range(m):
-            h = eps * max(1.0, abs(x[j]))
-            xj = x.copy()
-            xj[j] += h
-            jac[:, j] = (np.asarray(fun(xj), dtype=float) - r) / h
-        newton = np.linalg.lstsq(jac, -r, rcond=None)[0]
-        step, better = newton, None
-        for _halving in range(20):
-            better = trial(step)
-            if better is not None:
-                break
-            step = 0.5 * step
-        if better is None:
-            scale = np.sqrt(np.sum(jac * jac, axis=0))
-            scale[scale == 0.0] = 1.0
-            rhs = np.concatenate([-r, np.zeros(m)])
-            while better is None and lam <= 1e12:
-                system = np.vstack([jac, np.diag(np.sqrt(lam) * scale)])
-                step = np.linalg.lstsq(system, rhs, rcond=None)[0]
-                better = trial(step)
-                lam = max(lam / 10.0, 1e-12) if better is not None else 10.0 * lam
-            if better is None:
-                break
-        x = x + step
-        r, cost = better
-        if np.max(np.abs(step)) <= 1e-15 * (1.0 + np.max(np.abs(x))):
-            break
-    return x, r
-
-
-def solve_statics(
-    residual: Callable[[np.ndarray], np.ndarray],
-) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """The statics solver of :meth:`Simulator.initial_state`: :func:`damped_gauss_newton`
-    (numpy, no scipy import: a light start of every simulation), and where it does not reach
-    :data:`STATICS_TOLERANCE`, scipy's ``least_squares`` from the same start: trust-region
-    reflective with Jacobian scaling, then Levenberg-Marquardt, then dogbox (trf can stall
-    between a damper stage and a loaded mesh's backlash: 6th gear, full load, softer
-    half-shafts). Returns a function of the start giving (x, residual(x))."""
-
-    def solve(guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x, fun = damped_gauss_newton(residual, guess)
-        if np.all(np.isfinite(fun)) and np.max(np.abs(fun)) <= STATICS_TOLERANCE:
-            return x, fun
-        return scipy_statics(residual, guess)
-
-    return solve
-
-
-def scipy_statics(
-    residual: Callable[[np.ndarray], np.ndarray], guess: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The fallback of :func:`solve_statics`: scipy's trf, lm, dogbox in turn."""
-    from scipy.optimize import least_squares
-
-    for options in (
-        {"method": "trf", "x_scale": "jac"},
-        {"method": "lm"},
-        {"method": "dogbox"},
-    ):
-        solution = least_squares(residual, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, **options)
-        if np.max(np.abs(solution.fun)) <= STATICS_TOLERANCE:
-            break
-    return solution.x, solution.fun
 
 
 class Simulator:
@@ -886,14 +665,16 @@ class Simulator:
 
     # ---- energy ---------------------------------------------------------------------------
     def potential_energy(self, y: np.ndarray) -> float:
-        """Stored energy of every spring, from closed forms (damper: quadrature of its curve)."""
+        """Stored energy of every spring, from closed forms (damper: quadrature of its curve): each
+        element type's ``energy`` (:class:`torsion.model.elements.base.ElementType`)."""
         c = self.compiled
-        return (
-            el_shaft.energy(y, c.shaft_idx, c.shaft_par)
-            + el_mesh.energy(y, c.mesh_idx, c.mesh_par)
-            + el_damper.energy(y, c.damper_idx, c.damper_par)
-            + el_tyre.energy(y, len(c.inertia), c.tyre_par)
-        )
+        n = len(c.inertia)
+        total = 0.0
+        for kind, rows in c.rows.items():
+            energy = registry.element_type(kind).energy
+            if energy is not None:
+                total += energy(y, rows, n)
+        return total
 
     def kinetic_energy(self, y: np.ndarray) -> float:
         n = len(self.compiled.inertia)

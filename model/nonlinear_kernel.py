@@ -5,11 +5,13 @@ type (:mod:`torsion.model.elements.shaft`, ``mesh``, ``damper``, ``clutch``, ``t
 this module evaluates them grouped by type, each group a structure of arrays (``idx`` rows
 [a, b], ``par`` rows of named slots), and integrates the network:
 
-- the network is one tuple ``net`` = (inertia, shaft_idx, shaft_par, mesh_idx, mesh_par,
-  damper_idx, damper_par, tyre_idx, tyre_par, road_idx, road_par, clutch_idx, clutch_par,
-  engine_idx, 1/inertia) (:meth:`torsion.model.nonlinear.CompiledNetwork.kernel_net`), the
-  engine tables a second tuple (``EngineTables.kernel_args``): few arguments, no per-row
-  views, no dispatch;
+- the network is one named tuple ``net``, a
+  :class:`~torsion.model.compiled_network.KernelNetwork` (``net.inertia``, one
+  ``ElementRows(idx, par)`` per simulated element type: ``net.shaft``, ``net.mesh``, ...,
+  ``net.engine_idx``, ``net.inv_inertia``; :meth:`~torsion.model.compiled_network.
+  CompiledNetwork.kernel_net`), the engine tables a second, ``eng``
+  (:class:`~torsion.model.engine.kernel.EngineKernelArgs`, ``EngineTables.kernel_args``): few
+  arguments, no per-row views, no dispatch, no positions;
 - the clutch comes last, because its stuck torque needs every other torque on its two inertias;
   its modes are :data:`~torsion.model.elements.clutch.STUCK`, ``SLIP_FORWARD``,
   ``SLIP_BACKWARD``; mode changes happen between steps, with sign-change capture (momentum
@@ -40,7 +42,12 @@ from numba import njit
 
 from .elements import clutch, damper, mesh, road, shaft, tyre
 from .elements.clutch import SLIP_BACKWARD, SLIP_FORWARD, STUCK
+from .elements.jit import compile_laws
 from .engine import engine_torque
+from .engine.kernel import EngineKernelArgs
+
+# the element modules' compiled laws become numba dispatchers before the kernel is typed
+compile_laws()
 
 N_ENERGY = 6  # engine work, clutch, viscous, hysteresis, resistance, tyre
 
@@ -68,8 +75,9 @@ ROW_EXTRA = 6  # columns of an output row besides the speeds: time, throttle, en
 def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work):
     """dy/dt of the network; ``out`` receives [engine total, clutch torque, damper twist].
     ``work`` is a preallocated torque buffer of n values (no allocation per call)."""
+    engine = EngineKernelArgs(*eng)  # a plain tuple of the engine tables too (tests)
     _rhs(
-        t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work,
+        t, y, dy, net, engine, clutch_mode, throttle, engine_on, external, charge_lag, out, work,
         y, work, 0,
     )  # fmt: skip
 
@@ -95,25 +103,9 @@ def _rhs(
     """:func:`rhs`, with the cardan joints' sin and cos of the state ``base`` kept in ``trig``
     (``trig_mode`` 1) or taken from it for an RK4 stage near it (2), see
     :func:`torsion.model.elements.shaft.evaluate`; 0: neither."""
-    (
-        inertia,
-        shaft_idx,
-        shaft_par,
-        mesh_idx,
-        mesh_par,
-        damper_idx,
-        damper_par,
-        tyre_idx,
-        tyre_par,
-        road_idx,
-        road_par,
-        clutch_idx,
-        clutch_par,
-        engine_idx,
-        inv_inertia,
-    ) = net
+    inertia = net.inertia
     n = inertia.shape[0]
-    nt = tyre_idx.shape[0]
+    nt = net.tyre.idx.shape[0]
     torque = work
     for j in range(n):
         torque[j] = external[j]
@@ -121,12 +113,12 @@ def _rhs(
     load_state = lag_state + 1  # the load (charge) fraction, following the throttle
     dy[lag_state] = 0.0
     dy[load_state] = 0.0
-    p_visc = shaft.evaluate(y, n, shaft_idx, shaft_par, torque, base, trig, trig_mode)
-    p_visc += mesh.evaluate(y, n, mesh_idx, mesh_par, torque)
-    v_damper, p_hyst, twist = damper.evaluate(y, n, damper_idx, damper_par, torque)
+    p_visc = shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, torque, base, trig, trig_mode)
+    p_visc += mesh.evaluate(y, n, net.mesh.idx, net.mesh.par, torque)
+    v_damper, p_hyst, twist = damper.evaluate(y, n, net.damper.idx, net.damper.par, torque)
     p_visc += v_damper
-    p_tyre = tyre.evaluate(y, dy, n, tyre_idx, tyre_par, torque)
-    p_road = road.evaluate(y, n, road_idx, road_par, torque)
+    p_tyre = tyre.evaluate(y, dy, n, net.tyre.idx, net.tyre.par, torque)
+    p_road = road.evaluate(y, n, net.road_load.idx, net.road_load.par, torque)
     p_engine = 0.0
     total_engine = 0.0
     if engine_on:
@@ -134,8 +126,8 @@ def _rhs(
         # fraction lags the throttle (boost builds up after a tip-in), and the speed the charge is
         # calibrated at lags the engine speed, so the full-load curve's slope does not act as
         # negative damping on the shuffle mode.
-        a = engine_idx[0]
-        b = engine_idx[1]
+        a = net.engine_idx[0]
+        b = net.engine_idx[1]
         omega_charge = y[n + a]
         load = throttle
         if charge_lag > 0.0:
@@ -145,19 +137,29 @@ def _rhs(
             dy[lag_state] = (y[n + a] - omega_charge) * inv_lag
             dy[load_state] = (throttle - load) * inv_lag
         front, rear = engine_torque(
-            y[a], omega_charge, 0.0, load, eng[0], eng[1], eng[2], eng[3], eng[4], eng[5], eng[6]
+            y[a],
+            omega_charge,
+            0.0,
+            load,
+            eng.angle_step,
+            eng.speed_grid,
+            eng.load_grid,
+            eng.gas,
+            eng.ring,
+            eng.kinematics,
+            eng.coefficients,
         )
         torque[a] += front
         torque[b] += rear
         p_engine += front * y[n + a] + rear * y[n + b]
         total_engine = front + rear
     clutch_torque, p_clutch = clutch.evaluate(
-        y, n, inertia, clutch_idx, clutch_par, torque, clutch_mode
+        y, n, inertia, net.clutch.idx, net.clutch.par, torque, clutch_mode
     )
     for j in range(n):
         p_engine += external[j] * y[n + j]
         dy[j] = y[n + j]
-        dy[n + j] = torque[j] * inv_inertia[j]
+        dy[n + j] = torque[j] * net.inv_inertia[j]
     base = 2 * n + nt + 2
     dy[base + 0] = p_engine
     dy[base + 1] = p_clutch
@@ -253,14 +255,14 @@ def integrate(
     when its relative speed changes sign during a step (or closes inside the Karnopp band), with
     momentum conserved, and stays stuck if it can carry the torque.
     """
-    inertia = net[0]
-    engine = net[13][0]
-    clutch_idx = net[11]
-    clutch_par = net[12]
-    damper_idx = net[5]
+    inertia = net.inertia
+    engine = net.engine_idx[0]
+    clutch_idx = net.clutch.idx
+    clutch_par = net.clutch.par
+    damper_idx = net.damper.idx
     n = inertia.shape[0]
     ny = y.shape[0]
-    nt = net[7].shape[0]
+    nt = net.tyre.idx.shape[0]
     has_clutch = clutch_idx.shape[0] > 0
     has_damper = damper_idx.shape[0] > 0
     ca = clutch_idx[0, 0] if has_clutch else 0
@@ -514,6 +516,7 @@ class Derivative:
 
     def __call__(self, y, net, eng, engine_on, external, charge_lag) -> np.ndarray:
         """The derivative at ``y`` (a view valid until the next call)."""
+        eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
         self.carry[:] = 0.0
         self.ints[:] = 0
         integrate(
@@ -565,7 +568,8 @@ def integrate_all(
     """Plain-Python driver of :func:`integrate` for tests and small studies: runs to the end and
     returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step);
     ``throttle`` = (schedule times, values), default closed."""
-    n = net[0].shape[0]
+    n = net.inertia.shape[0]
+    eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
     throttle = throttle or (np.array([0.0]), np.array([0.0]))
     y, carry, ints, scratch = new_state(np.asarray(y0, dtype=float))
     out_dt = out_dt or h

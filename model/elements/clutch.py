@@ -6,12 +6,15 @@ the input side faster / slower). Mode changes happen between steps (``model.nonl
 with sign-change capture (momentum conserved). No stored energy; the friction power is tracked.
 Linearised (``model.linear``): a rigid link when stuck, nothing when slipping.
 
+Properties: static_capacity [N m]; kinetic_ratio [-]; stick_speed_band [rad/s].
+
 Kernel slots of a clutch row (``par[i, SLOT]``):
 """
 
 from __future__ import annotations
 
-from numba import njit
+from .base import ElementType, Property
+from .jit import compiled_law
 
 CAPACITY = 0  # static torque capacity [N m]
 KINETIC_RATIO = 1  # kinetic over static friction [-]
@@ -37,7 +40,7 @@ def slip_mode(torque_or_speed: float) -> float:
     return SLIP_FORWARD if torque_or_speed >= 0.0 else SLIP_BACKWARD
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def evaluate(y, n, inertia, idx, par, torque, mode):
     """Add the clutch torque (every other torque already in ``torque``); returns (torque,
     friction power)."""
@@ -60,3 +63,24 @@ def evaluate(y, n, inertia, idx, par, torque, mode):
         torque[a] -= clutch_torque
         torque[b] += clutch_torque
     return clutch_torque, power
+
+
+def constraint(e, torque: float) -> tuple[float | None, str]:
+    """Stuck (a rigid link, factor 1) while the mean transmitted ``torque`` is below the static
+    capacity; slipping (no coupling) otherwise."""
+    stuck = abs(torque) < e["static_capacity"]
+    return (1.0 if stuck else None), ("stuck" if stuck else "slipping")
+
+
+ELEMENT = ElementType(
+    name="clutch",
+    summary="static_capacity [N m]; kinetic_ratio; stick_speed_band [rad/s]",
+    properties={
+        "static_capacity": Property("N*m", required=True),
+        "kinetic_ratio": Property("", default=1.0),
+        "stick_speed_band": Property("rad/s", default=0.01),
+    },
+    constraint=constraint,
+    kernel_row=lambda values, inertias, step_s: pack(values),
+    width=WIDTH,
+)

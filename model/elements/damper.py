@@ -1,10 +1,15 @@
 """Staged clutch torsional damper: spring curve, hysteresis and viscous damping.
 
-Law (study, "Clutch model", Figure 4): the spring torque of :func:`torsion.model.elements.
-damper_spring_torque` (pre-stage, main stage, spacer-pin stage, tanh-smoothed), a friction torque
+Law (study, "Clutch model", Figure 4): the spring torque of :func:`damper_spring_torque`
+(pre-stage, main stage, spacer-pin stage, tanh-smoothed), a friction torque
 (H(φ)/2) tanh(Δω/v_s) of the stage's hysteresis height H, and viscous damping c Δω.
 Energy: the integral of the spring curve (quadrature). Linearised (``model.linear``): the tangent
 stiffness at the operating twist, hysteresis as an equivalent loss factor.
+
+Properties: pre_stiffness, main_stiffness, stop_stiffness [N m/rad]; drive_pre_angle,
+drive_stop_angle, coast_pre_angle, coast_stop_angle [rad] (magnitudes); pre_hysteresis,
+main_hysteresis, stop_hysteresis [N m] (loop heights); smoothing [1/rad]; viscous_damping
+[N m s/rad]; hysteresis_speed_scale [rad/s].
 
 Kernel slots of a damper row (``par[i, SLOT]``):
 """
@@ -14,8 +19,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .base import ElementType, LinearSpring, Property, two_node_coupling
+from .jit import compiled_law
+from .laws import smooth_ramp, smooth_step
 from .smooth import smooth_ramp_step
 
 PRE_STIFFNESS = 0  # [N m/rad]
@@ -65,7 +72,7 @@ def pack(values: dict) -> list[float]:
 
 # Not inlined into the kernel: it is compiled once anyway (the damper's energy calls it from
 # Python), and its four smoothed stages inlined would cost 2 s of the kernel's cold compile.
-@njit(cache=True, error_model="numpy", _nrt=False)
+@compiled_law()
 def spring(phi, par, i):
     """(spring torque, tangent stiffness, hysteresis height) of damper row ``i`` at twist phi."""
     kp = par[i, PRE_STIFFNESS]
@@ -93,7 +100,7 @@ def spring(phi, par, i):
     return torque, stiffness, height
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every damper's torques to ``torque``; returns (viscous power, hysteresis power,
     twist of the last damper)."""
@@ -207,3 +214,209 @@ def integrate_curve(
         total += left + right - val
         total_error += left_err + right_err - err
     return math.fsum(p[3] for p in parts)
+
+
+# ---- NumPy law (the linear model) -----------------------------------------------------------
+def damper_spring_torque(
+    twist, k_pre, k_main, k_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
+):
+    """Spring torque [N m] of the staged clutch damper at ``twist`` [rad] (disc minus hub).
+
+    Study, section "Clutch model" (Figure 4): pre-stage stiffness ``k_pre`` between
+    −``coast_pre`` and +``drive_pre``, main stage up to +``drive_stop`` / −``coast_stop``, then the
+    spacer-pin stage ``k_stop`` (the gearbox input shaft). Angles are magnitudes [rad]; stiffness
+    N m/rad. Transitions are tanh-smoothed with ``sharpness`` [1/rad], so the torque is the
+    integral of a smoothed piecewise-constant stiffness (:func:`damper_stiffness`).
+    """
+    d1 = k_main - k_pre
+    d2 = k_stop - k_main
+    return (
+        k_pre * twist
+        + d1
+        * (smooth_ramp(twist - drive_pre, sharpness) - smooth_ramp(-twist - coast_pre, sharpness))
+        + d2
+        * (smooth_ramp(twist - drive_stop, sharpness) - smooth_ramp(-twist - coast_stop, sharpness))
+    )
+
+
+def damper_stiffness(
+    twist, k_pre, k_main, k_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
+):
+    """Tangent stiffness d(torque)/d(twist) [N m/rad] of :func:`damper_spring_torque`."""
+    d1 = k_main - k_pre
+    d2 = k_stop - k_main
+    return (
+        k_pre
+        + d1
+        * (smooth_step(twist - drive_pre, sharpness) + smooth_step(-twist - coast_pre, sharpness))
+        + d2
+        * (smooth_step(twist - drive_stop, sharpness) + smooth_step(-twist - coast_stop, sharpness))
+    )
+
+
+def damper_hysteresis(
+    twist, h_pre, h_main, h_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
+):
+    """Hysteresis torque [N m] (loop height: twice the friction torque) at ``twist``."""
+    return (
+        h_pre
+        + (h_main - h_pre)
+        * (smooth_step(twist - drive_pre, sharpness) + smooth_step(-twist - coast_pre, sharpness))
+        + (h_stop - h_main)
+        * (smooth_step(twist - drive_stop, sharpness) + smooth_step(-twist - coast_stop, sharpness))
+    )
+
+
+def hysteresis_loss_factor(hysteresis, stiffness, amplitude):
+    """Equivalent loss factor of Coulomb friction ``hysteresis``/2 beside a spring.
+
+    Harmonic balance of a friction torque T_f = H/2 over a cycle of twist amplitude A dissipates
+    4 T_f A; a hysteretic spring with loss factor η dissipates π η k A²; so η = 4 T_f/(π k A)
+    (e.g. Den Hartog, "Forced vibrations with combined Coulomb and viscous friction", 1931).
+    """
+    return 4.0 * (0.5 * hysteresis) / (math.pi * stiffness * amplitude)
+
+
+# ---- linearisation ----------------------------------------------------------------------------
+def curve_args(e) -> tuple[float, ...]:
+    """The spring curve's arguments of :func:`damper_spring_torque` after the twist."""
+    return (
+        e["pre_stiffness"],
+        e["main_stiffness"],
+        e["stop_stiffness"],
+        e["drive_pre_angle"],
+        e["drive_stop_angle"],
+        e["coast_pre_angle"],
+        e["coast_stop_angle"],
+        e["smoothing"],
+    )
+
+
+def operating_twist(e, torque: float) -> float:
+    """Twist [rad] of the staged damper spring that carries ``torque`` [N m] (static curve)."""
+    from torsion.numerics import brentq
+
+    args = curve_args(e)
+
+    def residual(phi: float) -> float:
+        return float(damper_spring_torque(phi, *args)) - torque
+
+    lo, hi = -0.2, 0.2
+    while residual(lo) > 0:
+        lo *= 2
+    while residual(hi) < 0:
+        hi *= 2
+    return brentq(residual, lo, hi, xtol=1e-12)
+
+
+def operating_twists(e, torques: np.ndarray) -> np.ndarray:
+    """:func:`operating_twist` for many torques at once: the spring curve is monotone, so
+    a bracket doubled outwards and bisected to 1e-13 rad (brentq's ``xtol`` 1e-12 in the scalar
+    version; the two agree to ~1e-12 rad)."""
+    args = curve_args(e)
+    torques = np.asarray(torques, dtype=float)
+
+    def residual(phi):
+        return damper_spring_torque(phi, *args) - torques
+
+    lo = np.full(torques.shape, -0.2)
+    hi = np.full(torques.shape, 0.2)
+    for _ in range(60):
+        low = residual(lo) > 0
+        if not low.any():
+            break
+        lo = np.where(low, 2 * lo, lo)
+    for _ in range(60):
+        high = residual(hi) < 0
+        if not high.any():
+            break
+        hi = np.where(high, 2 * hi, hi)
+    # safeguarded Newton (the tangent stiffness is positive): a step leaving the bracket is
+    # replaced by bisection; converged when every bracket or step is below 1e-13 rad
+    phi = 0.5 * (lo + hi)
+    for _ in range(200):
+        r = residual(phi)
+        hi = np.where(r > 0, phi, hi)
+        lo = np.where(r > 0, lo, phi)
+        step = r / damper_stiffness(phi, *args)
+        new = phi - step
+        inside = (new >= lo) & (new <= hi)
+        new = np.where(inside, new, 0.5 * (lo + hi))
+        done = (np.abs(new - phi) < 1e-13) | (hi - lo < 1e-13)
+        phi = new
+        if done.all():
+            break
+    return phi
+
+
+def stage(e, twist: float) -> str:
+    """The stage (pre, main, stop) the damper is in at ``twist`` [rad]."""
+    if twist > e["drive_stop_angle"] or twist < -e["coast_stop_angle"]:
+        return "stop"
+    if twist > e["drive_pre_angle"] or twist < -e["coast_pre_angle"]:
+        return "main"
+    return "pre"
+
+
+def linearize(e, context) -> LinearSpring:
+    """The tangent stiffness at the twist that carries the mean torque, the viscous damping, and
+    the hysteresis as an equivalent loss factor at the context's twist amplitude."""
+    twist = operating_twist(e, context.torque)
+    args = curve_args(e)
+    k = float(damper_stiffness(twist, *args))
+    hysteresis = float(
+        damper_hysteresis(
+            twist, e["pre_hysteresis"], e["main_hysteresis"], e["stop_hysteresis"], *args[3:]
+        )
+    )
+    loss = 0.0
+    if context.damper_twist_amplitude > 0:
+        loss = hysteresis_loss_factor(hysteresis, k, context.damper_twist_amplitude)
+    return LinearSpring(
+        two_node_coupling(e.nodes),
+        k,
+        e["viscous_damping"],
+        loss_factor=loss,
+        state=f"{stage(e, twist)} stage, twist {math.degrees(twist):.2f} deg",
+    )
+
+
+def sweep(e, torques, vehicle_speeds, amplitude) -> dict:
+    """The tangent stiffness (and loss factor, for a positive ``amplitude``) at each torque."""
+    twist = operating_twists(e, torques)
+    args = curve_args(e)
+    k = damper_stiffness(twist, *args)
+    columns = {"stiffness": k}
+    if amplitude > 0:
+        hysteresis = damper_hysteresis(
+            twist, e["pre_hysteresis"], e["main_hysteresis"], e["stop_hysteresis"], *args[3:]
+        )
+        columns["loss_factor"] = hysteresis_loss_factor(hysteresis, k, amplitude)
+    return columns
+
+
+ELEMENT = ElementType(
+    name="damper",
+    summary="the staged clutch damper: pre/main/stop stiffness, drive/coast angles, "
+    "hysteresis per stage, smoothing, viscous_damping",
+    properties={
+        "pre_stiffness": Property("N*m/rad", required=True),
+        "main_stiffness": Property("N*m/rad", required=True),
+        "stop_stiffness": Property("N*m/rad", required=True),
+        "drive_pre_angle": Property("rad", required=True),
+        "drive_stop_angle": Property("rad", required=True),
+        "coast_pre_angle": Property("rad", required=True),
+        "coast_stop_angle": Property("rad", required=True),
+        "pre_hysteresis": Property("N*m", default=0.0),
+        "main_hysteresis": Property("N*m", default=0.0),
+        "stop_hysteresis": Property("N*m", default=0.0),
+        "smoothing": Property("1/rad", default=1000.0),
+        "viscous_damping": Property("N*m*s/rad", default=0.0),
+        "hysteresis_speed_scale": Property("rad/s", default=0.1),
+    },
+    linearize=linearize,
+    sweep=sweep,
+    kernel_row=lambda values, inertias, step_s: pack(values),
+    width=WIDTH,
+    energy=lambda y, rows, n: energy(y, rows.idx, rows.par),
+)

@@ -7,6 +7,11 @@ value) of the mesh phase φ = z θ_a/2π; mesh damping c δ̇ in contact, oil sq
 inside the backlash (film h = b/2 − |δ|, floored). Linearised (``model.linear``): k r² at the mean
 stiffness, past the backlash.
 
+Properties: stiffness [N/m] on the line of action; base_radius_from and base_radius_to [m] (or
+ratio = the to/from speed ratio's inverse, r_to/r_from); backlash [m]; damping [N s/m] or
+damping_ratio (of the equivalent mass on the line of action); teeth_from; contact ratios; the oil
+squeeze: oil_viscosity [Pa s], squeeze_width and squeeze_length [m], min_film_thickness [m].
+
 Kernel slots of a mesh row (``par[i, SLOT]``):
 """
 
@@ -14,8 +19,17 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from .base import (
+    ElementType,
+    LinearSpring,
+    Property,
+    check_one_radius_or_ratio,
+    check_positive_stiffness,
+    damping_from_ratio,
+    derive_gear_radii,
+    gear_speed_ratio,
+)
+from .jit import compiled_law
 from .smooth import smooth_ramp, smooth_ramp_step, smooth_step
 
 RADIUS_FROM = 0  # base radius r_a [m]
@@ -87,7 +101,7 @@ def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: flo
     return row
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def stiffness(theta_a, teeth, eps, k_mean, sharp):
     """Time-varying mesh stiffness and its derivative d k / d θ_a."""
     if teeth <= 0.0 or eps <= 0.0:
@@ -107,7 +121,7 @@ def stiffness(theta_a, teeth, eps, k_mean, sharp):
     )
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift, inv_shift):
     if extra <= 0.0:
         return k_mean, 0.0
@@ -137,7 +151,7 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift, inv_sh
     return k, dk
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every mesh's torques to ``torque``; returns the viscous and squeeze power."""
     p_visc = 0.0
@@ -214,3 +228,58 @@ def energy(y, idx, par) -> float:
             fb = delta
         total += 0.5 * kmesh * fb * fb
     return total
+
+
+def derive(values: dict, inertias: list[float], where: str) -> None:
+    """Both base radii and the ratio; stiffness positive; damping from a damping ratio of the
+    equivalent mass on the line of action, 1/m = r_from²/J_from + r_to²/J_to."""
+    derive_gear_radii(values, where)
+    check_positive_stiffness(values, where)
+    damping_from_ratio(
+        values,
+        lambda: (
+            1.0
+            / (
+                values["base_radius_from"] ** 2 / inertias[0]
+                + values["base_radius_to"] ** 2 / inertias[1]
+            )
+        ),
+        where,
+    )
+
+
+def linearize(e, context) -> LinearSpring:
+    """The mean mesh stiffness along the line of action, teeth in contact (backlash closed):
+    deformation r_from θ_from − r_to θ_to (both in the drive sense)."""
+    coupling = {e.nodes[0]: e["base_radius_from"], e.nodes[1]: -e["base_radius_to"]}
+    return LinearSpring(coupling, e["stiffness"], e["damping"])
+
+
+ELEMENT = ElementType(
+    name="mesh",
+    summary="stiffness [N/m] on the line of action; base_radius_from and base_radius_to [m] (or "
+    "ratio = to/from speed ratio); backlash; damping or damping_ratio; teeth_from; contact ratios",
+    properties={
+        "stiffness": Property("N/m", required=True),
+        "base_radius_from": Property("m", required=True),
+        "base_radius_to": Property("m"),
+        "ratio": Property(""),
+        "backlash": Property("m", default=0.0),
+        "damping": Property("N*s/m"),
+        "damping_ratio": Property(""),
+        "teeth_from": Property("", default=0.0),
+        "total_contact_ratio": Property("", default=0.0),
+        "transverse_contact_ratio": Property("", default=0.0),
+        "oil_viscosity": Property("Pa*s", default=0.0),
+        "squeeze_width": Property("m", default=0.0),
+        "squeeze_length": Property("m", default=0.0),
+        "min_film_thickness": Property("m", default=1e-6),
+    },
+    check=check_one_radius_or_ratio,
+    derive=derive,
+    speed_ratio=gear_speed_ratio,
+    linearize=linearize,
+    kernel_row=lambda values, inertias, step_s: pack(values, inertias[0], inertias[1], step_s),
+    width=WIDTH,
+    energy=lambda y, rows, n: energy(y, rows.idx, rows.par),
+)

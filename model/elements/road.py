@@ -3,6 +3,9 @@
 Law: F = f m g cos α sgn(v) + m g sin α + ½ ρ c_d A v|v| at v = r ω / n (the sign smoothed by
 tanh); all of it dissipated (F v). No stored energy; not linearised (a load, not a spring).
 
+Properties (``at`` the vehicle inertia): mass [kg], radius [m], coordinate_ratio,
+rolling_resistance, drag_coefficient, frontal_area [m²], air_density [kg/m³], grade (rise over run).
+
 Kernel slots of a road-load row (``par[i, SLOT]``):
 """
 
@@ -10,8 +13,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from .base import ElementType, Property
+from .jit import compiled_law
 from .smooth import smooth_step
 
 GRAVITY = 9.80665
@@ -55,7 +58,7 @@ def force(par, i: int, speed: float) -> float:
     )
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def evaluate(y, n, idx, par, torque):
     """Resistance torques on ``torque``; returns the power dissipated."""
     power = 0.0
@@ -68,3 +71,23 @@ def evaluate(y, n, idx, par, torque):
         torque[a] -= f * lever
         power += f * v
     return power
+
+
+ELEMENT = ElementType(
+    name="road_load",
+    summary="``at`` the vehicle inertia: mass, radius, coordinate_ratio, rolling resistance, "
+    "drag coefficient, frontal area, air density, grade (driving resistance)",
+    properties={
+        "mass": Property("kg", required=True),
+        "radius": Property("m", required=True),
+        "coordinate_ratio": Property("", default=1.0),
+        "rolling_resistance": Property("", default=0.0),
+        "drag_coefficient": Property("", default=0.0),
+        "frontal_area": Property("m^2", default=0.0),
+        "air_density": Property("kg/m^3", default=0.0),
+        "grade": Property("", default=0.0),
+    },
+    single_node=True,
+    kernel_row=lambda values, inertias, step_s: pack(values),
+    width=WIDTH,
+)

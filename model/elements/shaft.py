@@ -5,6 +5,9 @@ Law (study, "Cardan joint model"; reconstruction 6): T = k (θ_b − θ'_a) + c 
 The torque on the input is T dθ'_a/dθ_a (virtual work), so the joint is conservative.
 Energy: ½ k (θ'_a − θ_b)². Linearised (``model.linear``): the spring k and damper c.
 
+Properties: stiffness [N m/rad]; damping [N m s/rad] or damping_ratio (of the two inertias'
+reduced inertia); cardan_angle [rad].
+
 Kernel slots of a shaft row (``par[i, SLOT]``):
 """
 
@@ -12,7 +15,17 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+import numpy as np
+
+from .base import (
+    ElementType,
+    LinearSpring,
+    Property,
+    check_positive_stiffness,
+    damping_from_ratio,
+    two_node_coupling,
+)
+from .jit import compiled_law
 
 STIFFNESS = 0  # k [N m/rad]
 DAMPING = 1  # c [N m s/rad]
@@ -34,7 +47,7 @@ def pack(values: dict) -> list[float]:
     return row
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def cardan_offset(theta, beta):
     """Output-angle lead Δ(θ) of a cardan joint and dθ'/dθ (ω_out/ω_in)."""
     if beta == 0.0:
@@ -42,12 +55,12 @@ def cardan_offset(theta, beta):
     return _cardan(theta, math.cos(beta), math.sin(beta) ** 2)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def _cardan(theta, c, sb2):
     return _cardan_sc(math.sin(theta), math.cos(theta), c, sb2)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def sin_cos_near(s0, c0, d):
     """(sin, cos) of θ0 + d from s0 = sin θ0, c0 = cos θ0 by angle addition, for |d| < 0.03:
     sin d and cos d by their Taylor series, the omitted terms (d⁹/9!, d¹⁰/10!) below 6e-20, so
@@ -60,7 +73,7 @@ def sin_cos_near(s0, c0, d):
     return s0 * cd + c0 * sd, c0 * cd - s0 * sd
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def _cardan_sc(s, co, c, sb2):
     """Lead δ and speed ratio of a cardan joint from s = sin θ, co = cos θ of its input angle."""
     # δ = atan2(s co (1 − cos β), cos β co² + s²); the denominator is positive for β < 90°,
@@ -78,7 +91,7 @@ def _cardan_sc(s, co, c, sb2):
     return delta, ratio
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def evaluate(y, n, idx, par, torque, base, trig, trig_mode):
     """Add every shaft's torques to ``torque``; returns the viscous power.
 
@@ -133,3 +146,45 @@ def energy(y, idx, par) -> float:
             )
         total += 0.5 * p[STIFFNESS] * (y[a] + delta - y[b]) ** 2
     return total
+
+
+def cardan_speed_ratio(angle_in, joint_angle):
+    """ω_out/ω_in of a single cardan joint with bending angle β at input angle φ.
+
+    ω_out/ω_in = cos β / (1 − sin²β cos²φ): a second-order ripple of amplitude ≈ β²/2 (study,
+    "Cardan joint model"; reconstruction 6).
+    """
+    s = math.sin(joint_angle)
+    return math.cos(joint_angle) / (1.0 - s * s * np.cos(angle_in) ** 2)
+
+
+def derive(values: dict, inertias: list[float], where: str) -> None:
+    """Stiffness positive; damping from a damping ratio of the reduced inertia
+    J_a J_b/(J_a + J_b)."""
+    check_positive_stiffness(values, where)
+    damping_from_ratio(
+        values, lambda: inertias[0] * inertias[1] / (inertias[0] + inertias[1]), where
+    )
+
+
+def linearize(e, context) -> LinearSpring:
+    """The spring k and damper c (the cardan joint's ripple is a second-order excitation, not a
+    stiffness)."""
+    return LinearSpring(two_node_coupling(e.nodes), e["stiffness"], e["damping"])
+
+
+ELEMENT = ElementType(
+    name="shaft",
+    summary="stiffness [N m/rad]; damping [N m s/rad] or damping_ratio; cardan_angle [rad]",
+    properties={
+        "stiffness": Property("N*m/rad", required=True),
+        "damping": Property("N*m*s/rad"),
+        "damping_ratio": Property(""),
+        "cardan_angle": Property("rad", default=0.0),
+    },
+    derive=derive,
+    linearize=linearize,
+    kernel_row=lambda values, inertias, step_s: pack(values),
+    width=WIDTH,
+    energy=lambda y, rows, n: energy(y, rows.idx, rows.par),
+)

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .jit import compiled_law
 
 LOG2 = math.log(2.0)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def smooth_step(x, s):
     """½(1 + tanh(s x)), with the exact saturated value beyond |s x| > 20 (tanh(20) = 1 − 8e-18)."""
     z = s * x
@@ -22,7 +22,7 @@ def smooth_step(x, s):
     return 1.0 / (1.0 + math.exp(-2.0 * z))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def smooth_ramp_step(x, s, inv_s):
     """(:func:`smooth_ramp`, :func:`smooth_step`) of the same argument from one exponential:
     with e = exp(−2|s x|), tanh|s x| = (1 − e)/(1 + e) and
@@ -39,7 +39,7 @@ def smooth_ramp_step(x, s, inv_s):
     return 0.5 * (x + (az + math.log1p(e) - LOG2) * inv_s), step
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@compiled_law(inline="always")
 def smooth_ramp(x, s):
     """½(x + ln cosh(s x)/s): a smoothed max(x, 0), the integral of :func:`smooth_step`."""
     z = abs(s * x)

@@ -66,9 +66,9 @@ class EngineTables(NamedTuple):
     full_load_peak_pressure: np.ndarray
 
     @property
-    def kernel_args(self):
+    def kernel_args(self) -> EngineKernelArgs:
         """Arguments of :func:`engine_torque` after (theta, omega, alpha, throttle)."""
-        return (
+        return EngineKernelArgs(
             self.angle_step,
             self.speed_grid,
             self.load_grid,
@@ -77,6 +77,19 @@ class EngineTables(NamedTuple):
             self.kinematics,
             self.coefficients,
         )
+
+
+class EngineKernelArgs(NamedTuple):
+    """The table arguments of :func:`engine_torque` after (theta, omega, alpha, throttle),
+    named as its parameters and in their order (the kernel passes them as ``*eng``)."""
+
+    angle_step: float
+    speed_grid: np.ndarray
+    load_grid: np.ndarray
+    gas: np.ndarray
+    ring: np.ndarray
+    kinematics: np.ndarray
+    coefficients: np.ndarray
 
 
 def _speed_grid(engine, step_rpm):
