@@ -45,7 +45,7 @@ class CompiledNetwork:
     """The network packed into the kernel's plain arrays: one :class:`ElementRows` per
     simulated element type in ``rows``, ``par`` rows in the named slots of that type's module
     (:mod:`torsion.model.elements`). ``<type>_idx`` and ``<type>_par`` name a type's arrays
-    (``tyre_idx``, ``damper_par``, ...)."""
+    (``tyre_idx``, ``damper_par``, ...; ``road_idx``, ``road_par`` for ``road_load``)."""
 
     net: ResolvedNetwork
     inertia: np.ndarray
@@ -55,6 +55,7 @@ class CompiledNetwork:
 
     def __getattr__(self, name: str):
         kind, _, part = name.rpartition("_")
+        kind = {"road": "road_load"}.get(kind, kind)  # road_idx, road_par as before
         rows = self.__dict__.get("rows", {})
         if part in ("idx", "par") and kind in rows:
             return getattr(rows[kind], part)

@@ -231,7 +231,7 @@ class Simulator:
 
     def resistance_force(self, vehicle_speed: float) -> float:
         """Driving resistance [N] at ``vehicle_speed`` [m/s] (rolling, grade, air drag)."""
-        par = self.compiled.road_par
+        par = self.compiled.rows["road_load"].par
         return sum(el_road.force(par, i, vehicle_speed) for i in range(len(par)))
 
     def initial_state(self, engine_speed: float) -> tuple[np.ndarray, float]:
