@@ -193,6 +193,31 @@ def default_step(train: Powertrain, gear: int | None) -> float:
     return grid_step(stability_step(train, gear) / STEP_MARGIN)
 
 
+@dataclass
+class _Run:
+    """One run's state between :meth:`Simulator.stream`'s steps: the initial state y0, its
+    engine torque and creep throttle, the integrator's state (y, carry, ints, scratch) and its
+    other arguments (``settings``), the output buffers, the recorded angles' names and rate,
+    the speed ratios, the speed limit, the end time and the progress box."""
+
+    y0: np.ndarray
+    torque0: float
+    creep: float
+    y: np.ndarray
+    carry: np.ndarray
+    ints: np.ndarray
+    scratch: np.ndarray
+    settings: tuple
+    rows: np.ndarray
+    angles: np.ndarray
+    record: list[str]
+    angle_rate_hz: float
+    ratios: np.ndarray
+    limit: float
+    t_end: float
+    progress: np.ndarray
+
+
 class Simulator:
     """Builds the compiled arrays and the engine tables once; runs scenarios."""
 
@@ -422,8 +447,45 @@ class Simulator:
         the integrator's dense output (cubic Hermite), so neither is tied to the step. Returns
         the result with the last row only in its arrays (the sink has the rest)."""
         import threading
-        import time
 
+        from . import nonlinear_kernel as k
+
+        run = self._prepare(scenario, rate_hz, record_angles, angle_rate_hz, chunk_s)
+        done = threading.Event()
+
+        def report():
+            while not done.wait(0.25):
+                progress(float(run.progress[0]), run.t_end)
+
+        if progress is not None:
+            threading.Thread(target=report, daemon=True).start()
+        try:
+            wall, last = self._integrate_chunks(run, sink)
+        finally:
+            done.set()
+        status = int(run.ints[k.STATUS])
+        y = run.y
+        t_last = float(run.carry[3 * len(y) + k.T_RIGHT])
+        if progress is not None:
+            progress(t_last, run.t_end)
+        if status == k.DIVERGED:
+            self._diverged(y, t_last, run.limit)
+        n, nt = len(self.compiled.inertia), len(self.compiled.tyre_idx)
+        energy = dict(zip(ENERGY_NAMES, (float(e) for e in y[2 * n + nt + 2 :]), strict=True))
+        return self._result(
+            last if last is not None else np.zeros((0, n + k.ROW_EXTRA)),
+            {name: np.zeros(0) for name in record_angles},
+            energy,
+            self.energy_balance(run.y0, y, energy),
+            status,
+            scenario,
+            wall,
+            (run.creep, run.torque0, angle_rate_hz),
+        )
+
+    def _prepare(self, scenario, rate_hz, record_angles, angle_rate_hz, chunk_s) -> _Run:
+        """The initial state, the throttle schedule, the output buffers and the integrator's
+        state of a run (:meth:`stream`)."""
         from . import nonlinear_kernel as k
 
         c = self.compiled
@@ -446,92 +508,68 @@ class Simulator:
             * max(1.0, np.max(np.abs(ratios)))
         )
         y, carry, ints, scratch = k.new_state(y0)
-        net = c.kernel_net()
-        status_box = np.zeros(1)
-        done = threading.Event()
+        progress = np.zeros(1)
+        # integrate's arguments after its state (y, carry, ints, scratch)
+        settings = (
+            self.step_s,
+            c.kernel_net(),
+            self.tables.kernel_args,
+            True,
+            sched_t,
+            sched_v,
+            governor,
+            True,
+            np.zeros(n),
+            self.charge_lag_s,
+            out_dt,
+            rows,
+            angle_dt,
+            angle_idx,
+            angles,
+            end_speed,
+            t_end,
+            limit,
+            progress,
+        )
+        return _Run(
+            y0, torque0, creep, y, carry, ints, scratch, settings, rows, angles,
+            list(record_angles), angle_rate_hz, ratios, limit, t_end, progress,
+        )  # fmt: skip
 
-        def report():
-            while not done.wait(0.25):
-                progress(float(status_box[0]), t_end)
+    def _integrate_chunks(self, run: _Run, sink) -> tuple[float, np.ndarray | None]:
+        """Call the integrator until the run ends, each filled buffer a chunk to ``sink``;
+        returns (the integrator's wall time [s], the last output row)."""
+        import time
 
-        reporter = None
-        if progress is not None:
-            reporter = threading.Thread(target=report, daemon=True)
-            reporter.start()
+        from . import nonlinear_kernel as k
+
         wall = 0.0
         names = self.net.inertia_names
-        record = list(record_angles)
         last = None
-        try:
-            while True:
-                t0 = time.perf_counter()
-                k.integrate(
-                    y,
-                    carry,
-                    ints,
-                    scratch,
-                    self.step_s,
-                    net,
-                    self.tables.kernel_args,
-                    True,
-                    sched_t,
-                    sched_v,
-                    governor,
-                    True,
-                    np.zeros(n),
-                    self.charge_lag_s,
-                    out_dt,
-                    rows,
-                    angle_dt,
-                    angle_idx,
-                    angles,
-                    end_speed,
-                    t_end,
-                    limit,
-                    status_box,
+        y, carry, ints = run.y, run.carry, run.ints
+        while True:
+            t0 = time.perf_counter()
+            k.integrate(y, carry, ints, run.scratch, *run.settings)
+            wall += time.perf_counter() - t0
+            n_rows, n_angles = int(ints[k.N_ROWS]), int(ints[k.N_ANGLES])
+            if n_rows or n_angles:
+                chunk = SimulationChunk(
+                    run.rows[:n_rows].copy(),
+                    names,
+                    int(ints[k.I_ANGLE]) - n_angles,
+                    run.angle_rate_hz,
+                    {name: run.angles[j, :n_angles].copy() for j, name in enumerate(run.record)},
                 )
-                wall += time.perf_counter() - t0
-                n_rows, n_angles = int(ints[k.N_ROWS]), int(ints[k.N_ANGLES])
-                if n_rows or n_angles:
-                    chunk = SimulationChunk(
-                        rows[:n_rows].copy(),
-                        names,
-                        int(ints[k.I_ANGLE]) - n_angles,
-                        angle_rate_hz,
-                        {name: angles[j, :n_angles].copy() for j, name in enumerate(record)},
-                    )
-                    if n_rows:
-                        last = chunk.rows[-1:]
-                if ints[k.STATUS] != k.DIVERGED:
-                    # an unstable run can reach the end speed before the kernel's speed limit
-                    # (issue 15): the energy balance tells, and nothing unphysical is handed on
-                    self._check_physical(y0, y, float(carry[3 * len(y) + k.T_RIGHT]), ratios)
-                if n_rows or n_angles:
-                    sink(chunk)
-                if ints[k.STATUS] != k.RUNNING:
-                    break
-        finally:
-            done.set()
-        status = int(ints[k.STATUS])
-        t_last = float(carry[3 * len(y) + k.T_RIGHT])
-        if progress is not None:
-            progress(t_last, t_end)
-        if status == k.DIVERGED:
-            self._diverged(y, t_last, limit)
-        energies = y[2 * n + nt + 2 :]
-        energy = dict(zip(ENERGY_NAMES, (float(e) for e in energies), strict=True))
-        return self._result(
-            last if last is not None else np.zeros((0, n + k.ROW_EXTRA)),
-            {name: np.zeros(0) for name in record},
-            energy,
-            self.energy_balance(y0, y, energy),
-            status,
-            scenario,
-            wall,
-            creep,
-            torque0,
-            angle_rate_hz,
-        )
+                if n_rows:
+                    last = chunk.rows[-1:]
+            if ints[k.STATUS] != k.DIVERGED:
+                # an unstable run can reach the end speed before the kernel's speed limit
+                # (issue 15): the energy balance tells, and nothing unphysical is handed on
+                self._check_physical(run.y0, y, float(carry[3 * len(y) + k.T_RIGHT]), run.ratios)
+            if n_rows or n_angles:
+                sink(chunk)
+            if ints[k.STATUS] != k.RUNNING:
+                return wall, last
 
     def _check_physical(self, y0: np.ndarray, y: np.ndarray, t: float, ratios) -> None:
         """Stop a run whose energy balance fails: the integration is unstable.
@@ -594,9 +632,13 @@ class Simulator:
         )
 
     def _result(
-        self, rows, angles, energy, balance, status, scenario, wall, creep, torque0, angle_rate
+        self, rows, angles, energy, balance, status, scenario, wall, start
     ) -> SimulationResult:
+        """The result of a run; ``start`` = (creep throttle, initial torque [N m], angle rate
+        [Hz])."""
         from . import nonlinear_kernel as k
+
+        creep, torque0, angle_rate = start
 
         n = len(self.compiled.inertia)
         names = self.net.inertia_names
@@ -657,9 +699,11 @@ class Simulator:
             {v: k for k, v in _STATUS.items()}.get(summary.status, -1),
             scenario,
             summary.wall_time_s,
-            summary.metadata["creep_throttle"],
-            summary.metadata["initial_torque_nm"],
-            angle_rate_hz,
+            (
+                summary.metadata["creep_throttle"],
+                summary.metadata["initial_torque_nm"],
+                angle_rate_hz,
+            ),
         )
         return result
 
