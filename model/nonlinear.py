@@ -32,12 +32,7 @@ from .linear import RPM, OperatingPoint, linearize
 from .modal import modal_analysis
 from .params import ParameterSet
 from .powertrain import Powertrain
-from .statics import (  # noqa: F401
-    STATICS_TOLERANCE,
-    damped_gauss_newton,
-    scipy_statics,
-    solve_statics,
-)
+from .statics import STATICS_TOLERANCE, damped_gauss_newton, scipy_statics
 
 SAMPLE_RATE_HZ = 51_200.0  # the test system's rate (LMS SCADAS, study "Experimental validation")
 RK4_STABILITY = 2.785  # |h λ| limit of classical RK4 on the imaginary axis
@@ -191,6 +186,25 @@ def default_step(train: Powertrain, gear: int | None) -> float:
     tracked orders 3, 6 and 9 and the gear-mesh order at the gearbox input agree with a
     half-step run within 0.5 %. Outputs do not need the step: they come from the dense output."""
     return grid_step(stability_step(train, gear) / STEP_MARGIN)
+
+
+def solve_statics(
+    residual: Callable[[np.ndarray], np.ndarray],
+) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The statics solver of :meth:`Simulator.initial_state`: :func:`damped_gauss_newton`
+    (numpy, no scipy import: a light start of every simulation), and where it does not reach
+    :data:`STATICS_TOLERANCE`, scipy's ``least_squares`` from the same start: trust-region
+    reflective with Jacobian scaling, then Levenberg-Marquardt, then dogbox (trf can stall
+    between a damper stage and a loaded mesh's backlash: 6th gear, full load, softer
+    half-shafts). Returns a function of the start giving (x, residual(x))."""
+
+    def solve(guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, fun = damped_gauss_newton(residual, guess)
+        if np.all(np.isfinite(fun)) and np.max(np.abs(fun)) <= STATICS_TOLERANCE:
+            return x, fun
+        return scipy_statics(residual, guess)
+
+    return solve
 
 
 @dataclass

@@ -1,5 +1,6 @@
-"""The statics of the simulation's initial state: a damped Gauss-Newton solver (numpy only) and
-scipy's least squares as its fallback (:meth:`torsion.model.nonlinear.Simulator.initial_state`)."""
+"""The solvers of the simulation's initial statics: a damped Gauss-Newton solver (numpy only) and
+scipy's least squares as its fallback; :func:`torsion.model.nonlinear.solve_statics` chains
+them for :meth:`torsion.model.nonlinear.Simulator.initial_state`."""
 
 from __future__ import annotations
 
@@ -70,25 +71,6 @@ def damped_gauss_newton(
         if np.max(np.abs(step)) <= 1e-15 * (1.0 + np.max(np.abs(x))):
             break
     return x, r
-
-
-def solve_statics(
-    residual: Callable[[np.ndarray], np.ndarray],
-) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """The statics solver of :meth:`Simulator.initial_state`: :func:`damped_gauss_newton`
-    (numpy, no scipy import: a light start of every simulation), and where it does not reach
-    :data:`STATICS_TOLERANCE`, scipy's ``least_squares`` from the same start: trust-region
-    reflective with Jacobian scaling, then Levenberg-Marquardt, then dogbox (trf can stall
-    between a damper stage and a loaded mesh's backlash: 6th gear, full load, softer
-    half-shafts). Returns a function of the start giving (x, residual(x))."""
-
-    def solve(guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x, fun = damped_gauss_newton(residual, guess)
-        if np.all(np.isfinite(fun)) and np.max(np.abs(fun)) <= STATICS_TOLERANCE:
-            return x, fun
-        return scipy_statics(residual, guess)
-
-    return solve
 
 
 def scipy_statics(
