@@ -20,6 +20,10 @@ road_load      ``at`` the vehicle inertia: mass, radius, coordinate_ratio, rolli
                drag coefficient, frontal area, air density, grade (driving resistance)
 =============  ===========================================================================
 
+Each type's schema (properties, SI units, required ones, defaults), checks and derived values are
+its module's :class:`~torsion.model.elements.base.ElementType`, read from the registry
+(:mod:`torsion.model.elements.registry`; the recipe of a new type: ``docs/model.md``).
+
 Inertias give ``inertia`` [kg m²], or ``vehicle_mass`` + ``radius`` (+ ``coordinate_ratio``)
 for a vehicle's translational mass seen at a shaft. Branches are the normal case; a user models
 another driveline (a 4×2 tractor, a bus) by writing another network file. ``[places]`` names the
