@@ -102,6 +102,31 @@ def _speed_grid(engine, step_rpm):
     return grid[keep]
 
 
+def _angle_grid(angle_step_deg: float) -> tuple[float, np.ndarray]:
+    """(step [rad], crank angles 0, step, ... < 4π of cylinder 1) of the tables."""
+    n_angle = round(720.0 / angle_step_deg)
+    if abs(n_angle * angle_step_deg - 720.0) > 1e-9:
+        raise ValueError(f"720 deg must be a multiple of angle_step_deg, got {angle_step_deg}")
+    step = _CYCLE / n_angle
+    return step, step * np.arange(n_angle)
+
+
+def _coefficients(engine: EngineParameters) -> np.ndarray:
+    """``EngineTables.coefficients``: [m_rec kg, c_rv, c_ps, crank viscous N m s/rad, crank
+    constant N m, omega_s rad/s, front share of the crank friction]."""
+    return np.array(
+        [
+            engine.reciprocating_mass_kg,
+            engine.friction_ring_viscous,
+            engine.friction_skirt_viscous,
+            engine.friction_bearing_viscous + engine.friction_auxiliary_viscous,
+            engine.friction_valve_train + engine.friction_auxiliary,
+            engine.friction_speed_scale,
+            engine.cylinders_front / engine.cylinders,
+        ]
+    )
+
+
 def build_engine_tables(
     engine: EngineParameters,
     pressure_table: PressureTable | None = None,
@@ -134,11 +159,7 @@ def build_engine_tables(
     EngineTables
         Plain float64 arrays for :func:`engine_torque` (``tables.kernel_args``).
     """
-    n_angle = round(720.0 / angle_step_deg)
-    if abs(n_angle * angle_step_deg - 720.0) > 1e-9:
-        raise ValueError(f"720 deg must be a multiple of angle_step_deg, got {angle_step_deg}")
-    step = _CYCLE / n_angle
-    theta = step * np.arange(n_angle)
+    step, theta = _angle_grid(angle_step_deg)
     phi = wrap_cycle_angle(theta[:, None] - cylinder_phases(engine))  # (angle, cylinder)
     front = front_cylinder_mask(engine)
     r, l_rod = engine.crank_radius_m, engine.conrod_length_m
@@ -164,17 +185,7 @@ def build_engine_tables(
     ring = np.stack((ring_cyl[..., front].sum(-1), ring_cyl[..., ~front].sum(-1)))
     shapes = np.stack((x2 * x1, x1**2, np.abs(x1) ** 1.5))  # (3, angle, cylinder)
     kinematics = np.stack((shapes[..., front].sum(-1), shapes[..., ~front].sum(-1)))
-    coefficients = np.array(
-        [
-            engine.reciprocating_mass_kg,
-            engine.friction_ring_viscous,
-            engine.friction_skirt_viscous,
-            engine.friction_bearing_viscous + engine.friction_auxiliary_viscous,
-            engine.friction_valve_train + engine.friction_auxiliary,
-            engine.friction_speed_scale,
-            engine.cylinders_front / engine.cylinders,
-        ]
-    )
+    coefficients = _coefficients(engine)
     if pressure_table is None:
         p_int, heat = full_load_charge(speeds, engine)
     else:
