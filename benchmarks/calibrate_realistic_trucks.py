@@ -36,6 +36,7 @@ the default fit, <= 10 min with --posterior) and, with ``--speedup``, the added 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import statistics
@@ -49,7 +50,7 @@ RUN_UPS = ((8, "full"), (10, "full"), (12, "full"), (10, "empty"))
 TIP_INS = ((10, "full"), (12, "full"))
 FITS = {"default": [], "damper": ["--free", "damper.main_stiffness,damper.viscous_damping"]}
 STEP_FACTOR = 2.0
-CYLINDER_SPREAD = 0.03
+CYLINDER_SPREAD = 0.02
 TRUNCATE_SD = 2.0
 HALFSHAFT_KEYS = (
     "rear_axle.left_halfshaft_stiffness",
@@ -152,7 +153,9 @@ def measure(folder: Path, values: dict, seed: int, cylinders) -> float:
         step_factor=STEP_FACTOR,
         cylinder_gas_scale=cylinders,
     )
-    ingest_batch(load_manifest(folder / "truck" / "manifest.toml"), folder / "ingest", progress=False)
+    ingest_batch(
+        load_manifest(folder / "truck" / "manifest.toml"), folder / "ingest", progress=False
+    )
     return time.perf_counter() - started
 
 
@@ -163,7 +166,10 @@ def calibrate(folder: Path, name: str, extra: list[str], workers: int) -> tuple[
     args = ["calibrate", str(folder / "ingest"), "--out", str(out), "--quiet"]
     args += ["--workers", str(workers), *extra]
     started = time.perf_counter()
-    code = torsion.cli.main.main(args)
+    out.mkdir(parents=True, exist_ok=True)
+    # the command's console summary goes beside its results (console_<fit>.txt), not here
+    with (folder / f"console_{name}.txt").open("w") as handle, contextlib.redirect_stdout(handle):
+        code = torsion.cli.main.main(args)
     elapsed = time.perf_counter() - started
     if code != 0:
         return {"error": f"torsion calibrate exited {code}"}, elapsed
