@@ -223,12 +223,12 @@ def identifiability(names, jac_raw, sigma, cases, labels, cov, values) -> dict:
     return out
 
 
-def assess(context, rows, parameters) -> dict:
+def assess(run, rows, parameters) -> dict:
     """The misfit warnings (each with the likeliest unfreed causes) and the identifiability
-    of the free parameters, for ``calibration.json``; ``context`` is the campaign's."""
-    joint = context["joint"]
-    models = context["models"]
-    free = context["free"]
+    of the free parameters, for ``calibration.json``; ``run`` is the :class:`calib.campaign.CalibrationRun`."""
+    joint = run.joint
+    models = run.models
+    free = run.free
     counted = np.array([not r["derived"] for r in rows], dtype=bool)
     sigma = np.array([r["sigma"] for r in rows])[counted]
     residual = (np.array([r["after"] for r in rows]) - np.array([r["target"] for r in rows]))[
@@ -236,7 +236,7 @@ def assess(context, rows, parameters) -> dict:
     ] / sigma
     residual = np.where(np.isfinite(residual), residual, 0.0)
     jac = np.asarray(joint.get("jacobian") or np.zeros((len(rows), 0)), dtype=float)[counted]
-    nuisance = context.get("nuisance") or {}
+    nuisance = run.nuisance or {}
     used = nuisance.get("used") or []
     effects = None
     if used:
@@ -256,8 +256,8 @@ def assess(context, rows, parameters) -> dict:
     for text in (
         beyond_sigma(rows)
         + one_sided(rows)
-        + case_disagreement(context["case_fits"])
-        + at_bounds(parameters, context["case_fits"])
+        + case_disagreement(run.case_fits)
+        + at_bounds(parameters, run.case_fits)
     ):
         misfit.append(text + (f"; {cause}" if cause and "bound" not in text else ""))
     values = [float(v) for v in joint["values"]]

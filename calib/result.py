@@ -182,6 +182,18 @@ class CalibrationResult:
             _json=d,
         )
 
+    @property
+    def misfit(self) -> list[str]:
+        """The misfit warnings (calib.diagnostics): targets beyond 3 sigma, one-sided residuals,
+        per-case fits that disagree, fits at a bound; each with the likeliest unfreed causes."""
+        return list(self._json.get("misfit") or [])
+
+    def write(self, folder: str | Path) -> Path:
+        """Write ``calibration.json`` into ``folder`` (atomically)."""
+        from torsion.model.io import write_json
+
+        return write_json(Path(folder) / "calibration.json", self.to_json_dict())
+
     @classmethod
     def load(cls, folder: str | Path) -> CalibrationResult:
         """Read ``calibration.json`` from a calibration folder (or the file itself)."""

@@ -289,7 +289,7 @@ def _cmd_calibrate(args) -> int:
 
 def print_summary(result) -> None:
     """The console summary of a :class:`~torsion.calib.result.CalibrationResult`."""
-    from torsion.calib.campaign import target_label
+    from torsion.calib.writing import target_label
 
     chi2 = result.chi2_per_dof
     measured = result.get("chi2_per_dof_measurement")
