@@ -225,7 +225,8 @@ def identifiability(names, jac_raw, sigma, cases, labels, cov, values) -> dict:
 
 def assess(run, rows, parameters) -> dict:
     """The misfit warnings (each with the likeliest unfreed causes) and the identifiability
-    of the free parameters, for ``calibration.json``; ``run`` is the :class:`calib.campaign.CalibrationRun`."""
+    of the free parameters, for ``calibration.json``, of a
+    :class:`calib.campaign.CalibrationRun`."""
     joint = run.joint
     models = run.models
     free = run.free
