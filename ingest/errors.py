@@ -29,6 +29,15 @@ class ManifestError(IngestError):
     """A campaign manifest that is not valid."""
 
 
+class SpeedFileError(IngestError):
+    """A speed file (CSV, MCAP, ingested run) that cannot be read as a run of speeds in rpm."""
+
+
+class IngestFolderError(SpeedFileError):
+    """An ingest folder (``runs.csv``, ``runs/``) that is not one, or a ``runs.csv`` cell that is
+    not what its column holds."""
+
+
 # Damaged logs, one rule for every format: a reader keeps every complete record before the
 # damage and says where it is (byte or line, last good timestamp) in a warning holding one of
 # these words; ``read(..., strict=True)`` turns such a warning into a CorruptFileError.

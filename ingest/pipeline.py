@@ -1126,14 +1126,15 @@ def _ingest_into(
 
 
 def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
-    from .sampled import write_sampled_csv
+    from .folder import IngestFolder, write_sensors, write_speed_csv
 
+    folder = IngestFolder(out_dir)
     for run in runs:
         columns = {f"{name} [rpm]": values for name, values in run.speeds_rpm.items()}
         n = len(next(iter(run.speeds_rpm.values())))
         # integer sample indices over the rate: exact multiples of the period
         grid = (round(run.start_s * run.rate_hz) + np.arange(n)) / run.rate_hz
-        write_sampled_csv(out_dir / "runs" / f"{run.name}.csv", grid, columns)
+        write_speed_csv(folder.run_csv(run.name), grid, columns)
         # the pulse sensors' teeth travel with the run: tracking refuses orders above
         # teeth/2 of a channel's own shaft
         teeth = {
@@ -1143,13 +1144,7 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
             and meta.get("teeth")
         }
         if teeth:
-            sidecar = out_dir / "runs" / f"{run.name}.sensors.json"
-            _atomic_write(
-                sidecar,
-                lambda name, t=teeth: Path(name).write_text(
-                    json.dumps({"teeth": t}, indent=1) + "\n", encoding="utf-8"
-                ),
-            )
+            write_sensors(folder.sensors_json(run.name), teeth)
 
 
 def _join_parts(path: str, parts: list[Path], schema) -> None:

@@ -15,7 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import IngestError, MalformedLineError
+from .folder import write_speed_csv as write_sampled_csv  # the one speed-CSV writer
 from .types import EdgeChannel, SampledChannel, TestLog
+
+__all__ = ["read_numpy", "read_sampled_csv", "write_sampled_csv"]
 
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]+?)\s*\[(?P<unit>[^\]]*)\]\s*$")
 
@@ -194,25 +197,6 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
             data=data.astype(np.float32),
         )
     return log
-
-
-def write_sampled_csv(path: str | os.PathLike, time_s: np.ndarray, columns: dict) -> Path:
-    """Write ``time [s]`` and ``name [unit]`` columns; ``columns`` maps "name [unit]" to arrays.
-
-    Atomic (temporary file, then rename), full float64 precision.
-    """
-    path = Path(path)
-    names = ["time [s]", *columns]
-    matrix = np.column_stack(
-        [np.asarray(time_s, dtype=np.float64)]
-        + [np.asarray(v, dtype=np.float64) for v in columns.values()]
-    )
-    from torsion.fileio import atomic_path, write_csv_rows
-
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:
-        handle.write(",".join(names) + "\n")
-        write_csv_rows(handle, matrix, "%.17g")
-    return path
 
 
 def read_numpy(path: str | os.PathLike, channel_names: list[str] | None = None) -> TestLog:

@@ -13,9 +13,6 @@ from typing import Any
 
 import numpy as np
 
-# Measurement places of the test truck; the names used everywhere (files, reports, calibration).
-CHANNEL_NAMES = ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
-
 
 @dataclass
 class SampledChannel:
@@ -98,3 +95,23 @@ class Run:
     def time_s(self) -> np.ndarray:
         n = len(next(iter(self.speeds_rpm.values()))) if self.speeds_rpm else 0
         return self.start_s + np.arange(n) / self.rate_hz
+
+    def require_finite(self, channels=None) -> Run:
+        """The run itself when ``channels`` (default: every channel; unknown names are left to
+        the caller) hold no gap (NaN); else a :class:`~torsion.ingest.errors.SpeedFileError`
+        naming the file, line and column of the first gap (``metadata["gaps"]``, recorded by
+        the speed-CSV reader)."""
+        from .errors import SpeedFileError
+
+        names = list(self.speeds_rpm) if channels is None else list(channels)
+        gaps = self.metadata.get("gaps") or {}
+        for name in names:
+            values = self.speeds_rpm.get(name)
+            if values is None or not np.isnan(values).any():
+                continue
+            where = gaps.get(name) or f"sample {int(np.flatnonzero(np.isnan(values))[0])}"
+            raise SpeedFileError(
+                f"{self.source or self.name}, {where}: expected a finite number in {name!r}, "
+                f"found nan (a gap in the speeds)"
+            )
+        return self

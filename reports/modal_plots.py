@@ -13,7 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from torsion.model.io import write_atomic
+from torsion.fileio import write_atomic
+from torsion.vocabulary import PLACES
 
 _KIND_COLOURS = {"shuffle": "tab:green", "clutch": "tab:red"}
 
@@ -211,11 +212,7 @@ def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -
 
 def plot_order_response(result, path, places=None) -> Path:
     """Peak speed fluctuation per order against engine speed, one panel per order."""
-    places = places or [
-        p
-        for p in ("flywheel", "gearbox_input", "gearbox_output", "middle_axle", "rear_axle")
-        if p in result.places
-    ]
+    places = places or [p for p in PLACES if p in result.places]
     fig, axes = plt.subplots(
         len(result.orders), 1, figsize=(9, 2.8 * len(result.orders)), sharex=True, squeeze=False
     )

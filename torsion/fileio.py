@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import secrets
 import time
@@ -122,6 +123,26 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return write_atomic(path, text.encode("utf-8"))
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with NaN and infinity as None (JSON has neither), tuples as lists, arrays as
+    lists, keys as text."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if hasattr(value, "tolist"):
+        return json_ready(value.tolist())
+    return value
+
+
+def write_json(path: str | os.PathLike, payload: Any) -> Path:
+    """``payload`` as indented JSON (NaN as null, :func:`json_ready`), written atomically."""
+    text = json.dumps(json_ready(payload), indent=2, allow_nan=False)
+    return write_atomic(path, (text + "\n").encode("utf-8"))
 
 
 # --- text tables ------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ here, below every package.
 
 from __future__ import annotations
 
+import math
+
 # Measurement places along the driveline, engine to wheels (each speed in its own shaft's rpm).
 PLACES: tuple[str, ...] = (
     "flywheel",
@@ -15,6 +17,21 @@ PLACES: tuple[str, ...] = (
     "middle_axle",
     "rear_axle",
 )
+
+# Shaft speed units: rpm at the edges (files, command line, reports), rad/s inside.
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+
+
+def rpm_from_rad_s(speed_rad_s):
+    """A shaft speed (float or array) in rad/s as rpm."""
+    return speed_rad_s * 60.0 / (2.0 * math.pi)
+
+
+def rad_s_from_rpm(speed_rpm):
+    """A shaft speed (float or array) in rpm as rad/s."""
+    return speed_rpm * (2.0 * math.pi) / 60.0
+
 
 # Throttle words of a run: wide-open throttle and part-open throttle (the study's 50 %).
 THROTTLES: dict[str, float] = {"wot": 1.0, "pot": 0.5}

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from torsion.ingest.folder import IngestFolder
+
 from .errors import SpeedFileError, TrackingError
 from .settings import TrackingSettings
 
@@ -28,43 +30,28 @@ class FolderRun:
 
 def is_ingest_folder(path: str | Path) -> bool:
     """A folder written by ``torsion ingest --out DIR``: ``runs.csv`` and ``runs/*.csv``."""
-    path = Path(path)
-    return path.is_dir() and (path / "runs.csv").is_file() and (path / "runs").is_dir()
+    return IngestFolder.is_one(path)
 
 
 def folder_runs(folder: str | Path) -> list[Path]:
     """The run CSVs of an ingest folder, in ``runs.csv`` order (then any others by name)."""
-    import csv
-
-    folder = Path(folder)
-    if not is_ingest_folder(folder):
-        raise SpeedFileError(
-            f"{folder}: not an ingest folder; expected runs.csv and runs/<name>.csv as written "
-            f"by 'torsion ingest --out DIR'"
-        )
-    present = {p.stem: p for p in sorted((folder / "runs").glob("*.csv"))}
-    ordered: list[Path] = []
-    with (folder / "runs.csv").open(encoding="utf-8-sig", newline="") as handle:
-        for row in csv.DictReader(handle):
-            name = (row.get("run") or row.get("name") or "").strip()
-            if name in present and present[name] not in ordered:
-                ordered.append(present[name])
-    ordered += [p for p in present.values() if p not in ordered]
-    if not ordered:
-        raise SpeedFileError(f"{folder}: runs.csv lists no run with a CSV in {folder / 'runs'}")
-    return ordered
+    return IngestFolder.open(folder).speed_files()
 
 
 def track_one(csv_path: str | Path, out: str | Path, settings: TrackingSettings) -> FolderRun:
     """Track one run CSV with ``settings`` and save the result as ``out`` (a ``.json`` path);
-    a run that cannot be tracked gives ``error`` instead (a batch goes on)."""
-    from .io import read_speed_csv
+    a run that cannot be tracked gives ``error`` instead (a batch goes on). The channels the
+    settings track (and their reference) must hold no gap (NaN)."""
+    from torsion.ingest.folder import read_speed_table
+
     from .track import track_run
 
     csv_path = Path(csv_path)
     entry = FolderRun(csv_path.stem, csv_path)
     try:
-        run = read_speed_csv(csv_path, settings.reference)
+        run = read_speed_table(csv_path, settings.reference)
+        needed = None if settings.channels is None else {*settings.channels, run.reference}
+        run.require_finite(needed)
         result = track_run(run, settings)
         entry.saved = result.save(out)
         entry.warnings = tuple(result.warnings)

@@ -7,11 +7,10 @@ option concerned, what was expected and what was found.
 from __future__ import annotations
 
 from torsion.errors import TorsionError
+from torsion.ingest.errors import SpeedFileError
+
+__all__ = ["SpeedFileError", "TrackingError"]
 
 
 class TrackingError(TorsionError, ValueError):
     """A tracking request that cannot be carried out (unknown channel, order above Nyquist …)."""
-
-
-class SpeedFileError(TorsionError, ValueError):
-    """A speed file (CSV, MCAP, ingested run) that cannot be read as a run of speeds in rpm."""

@@ -129,7 +129,7 @@ def warning_texts(context: dict[str, Any]) -> list[str]:
 
 def write_report(results_dir: str | Path, html_path: str | Path, **options: Any) -> ReportStats:
     """Write the report of ``results_dir`` to ``html_path`` atomically (see ``build_report``)."""
-    from torsion.model.io import write_atomic
+    from torsion.fileio import write_atomic
 
     started = time.perf_counter()
     results = load_results(results_dir)

@@ -267,7 +267,7 @@ def run_track(args: argparse.Namespace) -> int:
     print(result.table())
     notices_of(args).extend(result.warnings)  # printed after the command (torsion.cli.notices)
     if args.json:
-        from torsion.model.io import write_json
+        from torsion.fileio import write_json
 
         target = write_json(args.json, result.to_json_dict())
         print(f"wrote {target}")

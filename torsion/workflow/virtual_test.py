@@ -8,25 +8,19 @@ both.
 
 from __future__ import annotations
 
-from torsion.vocabulary import PLACES
+from torsion.vocabulary import PLACES, rpm_from_rad_s
+
+
+SIMULATION_DIGITS = 9  # a simulated speed's significant digits in a CSV (its solver tolerance)
 
 
 def write_simulation_csv(path, result) -> None:
     """``time [s]``, then ``<place> [rpm]`` for the measurement places (the tracking input)."""
-    import io
-
-    import numpy as np
-
-    from torsion.fileio import write_csv_rows
-    from torsion.model.io import write_atomic
+    from torsion.ingest.folder import write_speed_csv
 
     speeds = result.place_speeds()
-    header = ",".join(["time [s]", *[f"{p} [rpm]" for p in speeds]])
-    data = np.column_stack([result.time_s, *speeds.values()])
-    buffer = io.StringIO()
-    buffer.write(header + "\n")
-    write_csv_rows(buffer, data, "%.9g")
-    write_atomic(path, buffer.getvalue().encode())
+    columns = {f"{p} [rpm]": v for p, v in speeds.items()}
+    write_speed_csv(path, result.time_s, columns, digits=SIMULATION_DIGITS)
 
 
 def period_mean_speed_rpm(time_s, angle_rad, angle_rate_hz: float, period_s: float, start=0):
@@ -57,7 +51,7 @@ def period_mean_speed_rpm(time_s, angle_rad, angle_rate_hz: float, period_s: flo
     if np.any(span <= 0):  # no angle around: the nearest slope of the record
         slope = np.gradient(angle, 1.0 / angle_rate_hz) if len(angle) > 1 else np.zeros(1)
         omega = np.where(span > 0, omega, np.interp(t, grid, slope))
-    return omega * 60.0 / (2.0 * np.pi)
+    return rpm_from_rad_s(omega)
 
 
 class _MeanSpeedStream:
@@ -216,14 +210,13 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     rate = run_options.get("rate_hz", 5120.0) or 1.0 / sim.step_s
     angle_rate = run_options.get("angle_rate_hz", 51_200.0)
     if path.suffix.lower() == ".csv":
-        from torsion.fileio import atomic_path, write_csv_rows
+        from torsion.ingest.folder import open_speed_csv
 
-        with atomic_path(path) as tmp, open(tmp, "w") as handle:
-            handle.write(",".join(["time [s]", *[f"{p} [rpm]" for p in places]]) + "\n")
+        names = [f"{p} [rpm]" for p in places]
+        with open_speed_csv(path, names, digits=SIMULATION_DIGITS) as write:
 
             def sink(chunk):
-                columns = [chunk.speed_rpm(inertia[p]) for p in places]
-                write_csv_rows(handle, np.column_stack([chunk.time_s, *columns]), "%.9g")
+                write(chunk.time_s, [chunk.speed_rpm(inertia[p]) for p in places])
 
             summary = sim.stream(scenario, sink, record_angles=(), **run_options)
         return summary
