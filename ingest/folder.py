@@ -382,7 +382,9 @@ class _Header:
 def _read_header(path: Path, lines: list[str]) -> _Header:
     index = 0
     comments: list[str] = []
-    while index < len(lines) and (lines[index].lstrip().startswith("#") or not lines[index].strip()):
+    while index < len(lines) and (
+        lines[index].lstrip().startswith("#") or not lines[index].strip()
+    ):
         comments.append(lines[index].lstrip("# ").rstrip())
         index += 1
     if index >= len(lines):

@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
 from torsion.fileio import write_atomic
 from torsion.vocabulary import PLACES
 

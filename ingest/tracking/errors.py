@@ -6,8 +6,9 @@ option concerned, what was expected and what was found.
 
 from __future__ import annotations
 
-from torsion.errors import TorsionError
 from torsion.ingest.errors import SpeedFileError
+
+from torsion.errors import TorsionError
 
 __all__ = ["SpeedFileError", "TrackingError"]
 

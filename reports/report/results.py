@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.ingest.folder import IngestFolder
+
 from torsion.errors import InputError
 from torsion.vocabulary import PLACES, THROTTLES, throttle_fraction
 
@@ -205,11 +207,6 @@ def number(value: Any) -> float:
         return math.nan
 
 
-def _gear(text: str | None) -> int | None:
-    value = number(text)
-    return int(value) if math.isfinite(value) else None
-
-
 def read_convergence(path: Path, warnings: list[str]) -> dict[str, dict[str, list[float]]]:
     """``convergence.csv`` as numeric columns per fit: ``{fit: {"iteration": […], "cost": […],
     "<parameter> [unit]": […]}}``.
@@ -282,23 +279,21 @@ def _load(root: Path) -> CampaignResults:
     out.summary = _read_json(root / "ingest" / "summary.json", w)
 
     cases: dict[str, Case] = {}
-    for row in _read_csv_rows(root / "ingest" / "runs.csv", w):
-        name = row.get("run", "")
+    ingested = IngestFolder(root / "ingest")
+    rows = ingested.read_runs(w) if _inside(ingested.runs_csv, w) else []
+    for row in rows:
+        name = row.run
         if not name:
-            w.append(f"{root / 'ingest' / 'runs.csv'}: a row without a run name was skipped")
+            w.append(f"{ingested.runs_csv}: a row without a run name was skipped")
             continue
         if not safe_run_name(name):
             w.append(
-                f"{root / 'ingest' / 'runs.csv'}: run name {name!r} is not a file name (folder "
+                f"{ingested.runs_csv}: run name {name!r} is not a file name (folder "
                 "separators, '..' or control characters); skipped"
             )
             continue
         cases[name] = Case(
-            run=name,
-            gear=_gear(row.get("gear")),
-            load=row.get("load") or None,
-            throttle=row.get("throttle") or None,
-            row=row,
+            run=name, gear=row.gear, load=row.load, throttle=row.throttle, row=dict(row.text)
         )
     # Runs tracked or simulated but not in runs.csv are cases too (gear / load unknown).
     for folder in ("tracking", "simulation"):

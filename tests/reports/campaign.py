@@ -17,6 +17,7 @@ from pathlib import Path
 from torsion.ingest.sampled import write_sampled_csv
 from torsion.ingest.tracking import synthetic as sy
 from torsion.ingest.tracking.track import track_run
+
 from torsion.fileio import write_json
 
 HOSTILE = "<script>alert(1)</script>"

@@ -31,7 +31,6 @@ Manifest tables read here (the rest is ingest's)::
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -44,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from torsion.calib.result import CalibrationResult
+from torsion.ingest.folder import IngestFolder, RunRow
 from torsion.ingest.tracking.settings import TrackingSettings
 from torsion.progress import Heartbeat, Progress
 
@@ -109,7 +109,7 @@ class CampaignPlan:
 @dataclass
 class CampaignResult:
     out: Path
-    runs: list[dict[str, str]]
+    runs: list[RunRow]
     timings: dict[str, float] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -215,11 +215,6 @@ def _files_fingerprint(paths) -> list[tuple[str, int, int]]:
     return out
 
 
-def read_runs(ingest_dir: Path) -> list[dict[str, str]]:
-    with open(ingest_dir / "runs.csv", newline="", encoding="utf-8") as handle:
-        return list(csv.DictReader(handle))
-
-
 def track_job(job) -> str | None:
     """Track one speeds CSV with the given settings and save the result (pool job): ``None`` on
     success, else why the run cannot be tracked (the batch goes on)."""
@@ -240,22 +235,21 @@ def simulate_job(job) -> str | None:
     from torsion.workflow.virtual_test import write_simulation_csv
 
     params_file, row, rate_hz, out = job
-    params = load_parameters(params_file=params_file, load=row["load"])
-    start_rpm, end_rpm = float(row["start_rpm"]), float(row["end_rpm"])
-    duration = float(row["end_s"]) - float(row["start_s"])
-    throttle = run_throttle(row, f"run {row.get('run')}")
-    onset = _pedal_history(row)
-    if onset is not None and onset[0] + 50.0 < end_rpm:
+    params = load_parameters(params_file=params_file, load=row.load)
+    start_rpm, end_rpm = row.start_rpm, row.end_rpm
+    duration = row.duration_s
+    throttle = run_throttle(row.text, f"run {row.run}")
+    onset = row.onset()
+    if onset is not None and onset.onset_rpm + 50.0 < end_rpm:
         # what the driver did (ingest.runs): steady at the speed before the pedal rise, the
         # measured ramp, then the run (as calibration's like-for-like predictions do)
-        onset_rpm, ramp_s, lead_s = onset
         scenario = Scenario(
             kind="run_up",
             throttle=throttle,
-            start_rpm=onset_rpm,
+            start_rpm=onset.onset_rpm,
             end_rpm=max(end_rpm, start_rpm + 200.0),
-            end_time_s=lead_s + duration + 4.0,
-            ramp_s=ramp_s,
+            end_time_s=onset.lead_s + duration + 4.0,
+            ramp_s=onset.ramp_s,
         )
     else:
         scenario = Scenario(
@@ -266,35 +260,21 @@ def simulate_job(job) -> str | None:
             end_time_s=duration + 4.0,  # the tip-in before the run, then the run itself
         )
     try:
-        result = Simulator(params, int(float(row["gear"]))).run(scenario, rate_hz=rate_hz)
+        result = Simulator(params, row.gear).run(scenario, rate_hz=rate_hz)
     except ValueError as exc:  # SimulationError and refused parameters: one case, not the batch
         return str(exc)
     write_simulation_csv(out, result)
     return None
 
 
-def _pedal_history(row: dict[str, str]) -> tuple[float, float, float] | None:
-    """(speed before the pedal rise [rpm], its ramp [s], lead from its onset to the run's
-    start [s]) of a runs.csv row, or None when ingest recorded none."""
-    try:
-        values = [float(row.get(k) or "nan") for k in ("onset_rpm", "ramp_s", "onset_s")]
-        start_s = float(row.get("start_s") or "nan")
-    except ValueError:
-        return None
-    onset_rpm, ramp_s, onset_s = values
-    if not all(math.isfinite(v) for v in (*values, start_s)) or ramp_s <= 0 or onset_rpm <= 0:
-        return None
-    return onset_rpm, ramp_s, max(start_s - onset_s, 0.0)
-
-
-def check_runs(runs: list[dict[str, str]], runs_csv: Path) -> list[str]:
+def check_runs(runs: list[RunRow], runs_csv: Path) -> list[str]:
     """Which runs can be simulated and calibrated; raises when none can, naming each gap."""
     problems = []
     for r in runs:
-        missing = [k for k in ("gear", "load", "throttle") if not str(r.get(k) or "").strip()]
+        missing = r.missing_conditions()
         if missing:
             problems.append(
-                f"run {r.get('run')}: no {', no '.join(missing)}: set "
+                f"run {r.run}: no {', no '.join(missing)}: set "
                 + " and ".join(f"`{k}`" for k in missing)
                 + " in the manifest's [[files]] (or [[runs]] by run name)"
             )
@@ -355,22 +335,21 @@ def run_campaign(
     else:
         summary = json.loads((ingest_dir / "summary.json").read_text(encoding="utf-8"))
     result.warnings += list(summary.get("warnings", []))  # each names its file already
-    result.runs = runs = read_runs(ingest_dir)
+    folder = IngestFolder(ingest_dir)
+    result.runs = runs = folder.runs
     result.timings["ingest"] = time.perf_counter() - t
-    problems = check_runs(runs, ingest_dir / "runs.csv")
+    problems = check_runs(runs, folder.runs_csv)
     result.warnings += problems
     # every run is tracked once (the report draws each from its saved result); run-ups are
     # simulated; tip-in tests carry the shuffle, which calibration reads from them itself
     # (ingest/shuffle.py)
-    run_ups = [r for r in runs if (r.get("kind") or "run_up") != "tip_in"]
+    run_ups = [r for r in runs if not r.is_tip_in]
     if not run_ups:
         raise CampaignError(
-            f"{ingest_dir / 'runs.csv'}: only tip-in tests were found; the chain needs "
+            f"{folder.runs_csv}: only tip-in tests were found; the chain needs "
             "acceleration run-ups (a held pedal with a rising engine speed)"
         )
-    usable = [
-        r for r in run_ups if all(str(r.get(k) or "").strip() for k in ("gear", "load", "throttle"))
-    ]
+    usable = [r for r in run_ups if not r.missing_conditions()]
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # 2. track every run once
@@ -379,11 +358,7 @@ def run_campaign(
         t = time.perf_counter()
         if stage("track", fp_track, tracking_dir):
             tracking_dir.mkdir(parents=True, exist_ok=True)
-            runs_dir = ingest_dir / "runs"
-            jobs = [
-                (runs_dir / f"{r['run']}.csv", tracking_dir / f"{r['run']}.json", tracking)
-                for r in runs
-            ]
+            jobs = [(folder.run_csv(r.run), tracking_dir / f"{r.run}.json", tracking) for r in runs]
             failed, untracked = [], set()
             with Progress("track", len(jobs), quiet) as bar:
                 for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
@@ -393,7 +368,7 @@ def run_campaign(
                         failed.append(f"run {name}: not tracked: {error}")
                         untracked.add(name)
             result.warnings += failed
-            if all(r["run"] in untracked for r in run_ups):
+            if all(r.run in untracked for r in run_ups):
                 raise CampaignError(
                     f"{ingest_dir}: no run could be tracked with orders "
                     f"{', '.join(f'{o:g}' for o in plan.tracking.orders)}. "
@@ -432,7 +407,7 @@ def run_campaign(
             simulation_dir.mkdir(parents=True, exist_ok=True)
             rate = float(manifest.speed_rate_hz)
             jobs = [
-                (params_file and str(params_file), r, rate, simulation_dir / f"{r['run']}.csv")
+                (params_file and str(params_file), r, rate, simulation_dir / f"{r.run}.csv")
                 for r in usable
             ]
             simulated = []

@@ -140,24 +140,26 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         f"{'run':<20} {'gear':>4} {'measured':>9} {'preset':>8} {'calibrated':>11} "
         f"{'simulated':>10}  {'error preset / calibrated / simulated'}"
     )
+    from torsion.ingest.folder import IngestFolder
     from torsion.workflow.campaign import CalibrationPlan
 
     demo_runs = CalibrationPlan(runs=DEMO_RUNS)
+    ingested = IngestFolder(out / "ingest")
     tip_ins = []
     for path in sorted((out / "tracking").glob("*.json")):
         data = json.loads(path.read_text())
         run = path.stem
-        row = _run_row(out, run)
+        row = ingested.row(run)
         channels = data.get("channels") if isinstance(data, dict) else None
         if not isinstance(channels, dict):
             continue  # not a tracking result (the stage record)
-        if row and row.get("kind") == "tip_in":
+        if row and row.is_tip_in:
             tip_ins.append(run)  # a shuffle test: its clutch-mode 'peak' is no resonance
             continue
         gearbox_input_order3 = channels.get("gearbox_input", {}).get("orders", {}).get("3")
         if not row or not gearbox_input_order3 or gearbox_input_order3.get("frequency_hz") is None:
             continue
-        gear, load = int(float(row["gear"])), row["load"]
+        gear, load = row.gear, row.load
         f_meas = gearbox_input_order3["frequency_hz"]
         f_pre, f_cal = (
             Powertrain(p.with_load(load)).modes(gear, None).frequency_of("clutch")
@@ -168,9 +170,7 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         if simulated.is_file():
             sim = (json.loads(simulated.read_text()).get("channels") or {}).get("gearbox_input", {})
             f_sim = (sim.get("orders", {}).get("3", {}).get("frequency_hz")) or float("nan")
-        name = case_name(
-            gear, load, load_mass_kg(preset, load), parse_throttle(row["throttle"], run)
-        )
+        name = case_name(gear, load, load_mass_kg(preset, load), parse_throttle(row.throttle, run))
         if not demo_runs.selects(run):
             note = "  (not among the demo's calibration runs)"
         else:
@@ -297,13 +297,6 @@ def _display(params, key, unit):
     p = params.parameter(key)
     value = from_si(float(params.value(key)), p.si_unit, unit) if unit else float(p.value)
     return f"{value:.4g} {unit}".strip()
-
-
-def _run_row(out, run):
-    import csv
-
-    with open(out / "ingest" / "runs.csv", newline="", encoding="utf-8") as handle:
-        return next((r for r in csv.DictReader(handle) if r["run"] == run), None)
 
 
 if __name__ == "__main__":  # pragma: no cover

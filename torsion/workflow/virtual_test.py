@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from torsion.vocabulary import PLACES, rpm_from_rad_s
 
-
 SIMULATION_DIGITS = 9  # a simulated speed's significant digits in a CSV (its solver tolerance)
 
 
