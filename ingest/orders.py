@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .samples import sample_rate, series
+
 TRACKING_LIMIT = 0.45  # highest order frequency the tracker takes, as a fraction of the rate
 DEFAULT_ORDER = 3.0  # the six-cylinder four-stroke engine's firing order
 
@@ -61,18 +63,6 @@ class OrderReach:
         out["max_order"] = round(self.max_order, 3) if math.isfinite(self.max_order) else None
         out["order_3_up_to_rpm"] = round(min(self.max_rpm(DEFAULT_ORDER), 1e9), 1)
         return out
-
-
-def sample_rate(times_s) -> float:
-    """A channel's own rate from its time stamps: 1 / the median interval (CAN messages are
-    sent periodically with jitter; the median ignores gaps)."""
-    t = np.asarray(times_s, dtype=float)
-    t = t[np.isfinite(t)]
-    if len(t) < 2:
-        return 0.0
-    dt = np.diff(np.sort(t))
-    dt = dt[dt > 0]
-    return float(1.0 / np.median(dt)) if len(dt) else 0.0
 
 
 def order_reach(
@@ -144,10 +134,8 @@ def log_reach(log, speeds: dict, signals, sensors: dict, speed_rate_hz: float) -
     ingest computed (name → object with ``time_s`` and ``speed_rpm``), ``log`` the log they came
     from (a sampled rpm channel keeps its own rate), ``signals`` its run-detection rows (CAN
     engine speed, SPN 190, at its message rate), ``sensors`` the manifest's ``[[sensors]]``."""
-    from .runs import _series
-
-    # the CAN engine speed (runs.Samples, or the streamed ingest's series read from disk)
-    can_engine = _series(signals, ENGINE_SPEED_SPN)
+    # the CAN engine speed (samples.Samples, or the streamed ingest's series read from disk)
+    can_engine = series(signals, ENGINE_SPEED_SPN)
     means = {
         name: float(np.nanmean(s.speed_rpm))
         for name, s in speeds.items()

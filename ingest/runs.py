@@ -51,6 +51,7 @@ from itertools import pairwise
 import numpy as np
 import pandas as pd
 
+from .samples import Samples, hold, series, spn_series
 from .types import Run
 
 RUNS_COLUMNS = (
@@ -96,35 +97,12 @@ class RunCriteria:
     onset_min_step_pct: float = 20.0  # run-up: the least pedal rise that is an onset
 
 
-def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
-    """Times and values of one SPN from the source address sending the most valid values (on
-    a tie the first to send). Selected with masks on the columns: no copies of the table."""
-    if _streamed(signals):  # streamed rows (ingest.pipeline): the series read back
-        return signals.series(spn).arrays()
-    if signals is None or len(signals) == 0:
-        return np.empty(0), np.empty(0)
-    keep = signals["spn"].to_numpy() == spn
-    values = signals["value"].to_numpy()
-    keep &= ~np.isnan(values)
-    if not keep.any():
-        return np.empty(0), np.empty(0)
-    sources = signals["source_address"].to_numpy()[keep]
-    found, first, counts = np.unique(sources, return_index=True, return_counts=True)
-    best = np.flatnonzero(counts == counts.max())
-    source = found[best[np.argmin(first[best])]]
-    index = np.flatnonzero(keep)
-    if len(found) > 1:
-        index = index[sources == source]
-    times = signals["time_s"].to_numpy()[index].astype(float, copy=False)
-    return times, values[index].astype(float, copy=False)
-
-
 def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
     """Changes of the current gear (ETC2, SPN 523): ``time_s, from_gear, to_gear``.
 
     The shift time is the first frame reporting the new gear.
     """
-    t, gear = _spn_series(signals, 523)
+    t, gear = spn_series(signals, 523)
     if len(t) < 2:
         return pd.DataFrame({"time_s": [], "from_gear": [], "to_gear": []})
     change = np.flatnonzero(np.diff(gear) != 0) + 1
@@ -135,125 +113,6 @@ def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
             "to_gear": gear[change].astype(int),
         }
     )
-
-
-def _hold(t_grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Sample-and-hold of a CAN signal on the grid (NaN before its first value)."""
-    index = np.searchsorted(t, t_grid, side="right") - 1
-    out = np.where(index >= 0, values[np.clip(index, 0, None)], np.nan)
-    return out
-
-
-def trapezoid_areas(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The running trapezoid integral of ``x(t)`` from ``t[0]`` (0 there), summed in place: the
-    same operations in the same order as ``cumsum(0.5 * (x[1:] + x[:-1]) * diff(t))``, without
-    its temporaries."""
-    area = np.empty(len(t))
-    area[0] = 0.0
-    tail = area[1:]
-    np.add(x[1:], x[:-1], out=tail)
-    tail *= 0.5
-    tail *= np.diff(t)
-    np.cumsum(tail, out=tail)
-    return area
-
-
-def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Mean of ``x(t)`` over each grid cell (width = grid step), not a point sample: the grid
-    (50 Hz) is far below the engine orders in a fast-sampled speed, which a point sample would
-    alias to slow errors (the 3rd order at 1000 rpm is exactly 50 Hz)."""
-    if len(t) < 2 or len(grid) < 2:
-        return np.interp(grid, t, x)
-    if np.any(t[1:] < t[:-1]):
-        order = np.argsort(t)
-        t, x = t[order], x[order]
-    area = trapezoid_areas(t, x)
-    half = 0.5 * (grid[1] - grid[0])
-    lo = np.clip(grid - half, t[0], t[-1])
-    hi = np.clip(grid + half, t[0], t[-1])
-    width = hi - lo
-    mean = (np.interp(hi, t, area) - np.interp(lo, t, area)) / np.where(width > 0, width, 1.0)
-    return np.where(width > 0, mean, np.interp(grid, t, x))
-
-
-class Samples:
-    """One signal's samples in memory, times ``t`` (ascending) and values ``v``, with the few
-    operations run detection reads them by (:func:`find_runs`). The streamed CAN ingest gives an
-    object with the same operations that reads its series from disk window by window
-    (``ingest.pipeline``); each must return what these return."""
-
-    def __init__(self, t: np.ndarray, v: np.ndarray) -> None:
-        self.t, self.v = t, v
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    @property
-    def first_t(self):
-        return self.t[0]
-
-    @property
-    def last_t(self):
-        return self.t[-1]
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every sample (times, values)."""
-        return self.t, self.v
-
-    def finite(self) -> Samples:
-        """The samples with a finite value."""
-        valid = np.isfinite(self.v)
-        return Samples(self.t[valid], self.v[valid])
-
-    def cell_mean(self, grid: np.ndarray) -> np.ndarray:
-        """:func:`_cell_mean` of the samples on ``grid``."""
-        return _cell_mean(grid, self.t, self.v)
-
-    def hold(self, grid: np.ndarray) -> np.ndarray:
-        """:func:`_hold` of the samples on ``grid``."""
-        return _hold(grid, self.t, self.v)
-
-    def within(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-        """The samples with ``lo <= t <= hi``."""
-        inside = (self.t >= lo) & (self.t <= hi)
-        return self.t[inside], self.v[inside]
-
-    def around(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-        """At least the samples within ``lo … hi`` and the nearest one outside on each side:
-        what a reader of that span (interpolation, :func:`pedal_onset`) needs. Here: all."""
-        return self.t, self.v
-
-    def interp(self, x: np.ndarray) -> np.ndarray:
-        """``np.interp(x, t, v)``."""
-        return np.interp(x, self.t, self.v)
-
-    def any_finite(self) -> bool:
-        return bool(np.isfinite(self.v).any())
-
-    def nanmax(self) -> float:
-        return float(np.nanmax(self.v))
-
-    def nanmean(self) -> float:
-        return float(np.nanmean(self.v))
-
-    def rate(self) -> float:
-        """:func:`ingest.orders.sample_rate` of the times."""
-        from .orders import sample_rate
-
-        return sample_rate(self.t)
-
-
-def _streamed(signals) -> bool:
-    """The streamed CAN ingest's run-detection rows (``ingest.pipeline._RunSignals``), not a
-    decoded table."""
-    return not isinstance(signals, pd.DataFrame) and callable(getattr(signals, "series", None))
-
-
-def _series(signals, spn: int):
-    """One SPN's :class:`Samples` (see :func:`_spn_series`), or the streamed ingest's series."""
-    if _streamed(signals):
-        return signals.series(spn)
-    return Samples(*_spn_series(signals, spn))
 
 
 def _smooth(values: np.ndarray, samples: int) -> np.ndarray:
@@ -492,7 +351,7 @@ def find_runs(
     """
     criteria = criteria or RunCriteria()
     speeds = dict(speeds or {})
-    engine = _series(signals, 190)
+    engine = series(signals, 190)
     if "flywheel" in speeds:
         reference = "flywheel"
     elif len(engine) >= 2:
@@ -514,29 +373,29 @@ def find_runs(
     speed = _smooth(ref.cell_mean(grid), round(criteria.smoothing_s / step))
     candidate = np.ones(len(grid), dtype=bool)
 
-    pedal_samples = _series(signals, 91)
+    pedal_samples = series(signals, 91)
     if not len(pedal_samples) and pedal is not None and len(pedal[0]):
         pedal_samples = Samples(*(np.asarray(v, dtype=float) for v in pedal))
     pedal_grid = pedal_samples.hold(grid) if len(pedal_samples) else None
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
 
-    gear_t, gear_values = _spn_series(signals, 523)
-    gear_grid = _hold(grid, gear_t, gear_values) if len(gear_t) else None
+    gear_t, gear_values = spn_series(signals, 523)
+    gear_grid = hold(grid, gear_t, gear_values) if len(gear_t) else None
     shifts = gear_shifts(signals)
     for t_shift in shifts["time_s"]:
         candidate &= np.abs(grid - t_shift) > criteria.shift_guard_s
     for spn, limit in ((574, 0.5), (598, 0.5), (522, criteria.clutch_slip_max_pct)):
-        t, values = _spn_series(signals, spn)
+        t, values = spn_series(signals, spn)
         if len(t):
-            held = _hold(grid, t, values)
+            held = hold(grid, t, values)
             # SPN 574 / 598 are 2-bit states: 1 = shifting / clutch pressed
             candidate &= ~(np.nan_to_num(held, nan=0.0) > limit)
-    t, engaged = _spn_series(signals, 560)  # ETC1 driveline engaged: 0 = disengaged
+    t, engaged = spn_series(signals, 560)  # ETC1 driveline engaged: 0 = disengaged
     if len(t):
-        candidate &= np.nan_to_num(_hold(grid, t, engaged), nan=1.0) != 0
+        candidate &= np.nan_to_num(hold(grid, t, engaged), nan=1.0) != 0
 
-    output = _series(signals, 191)
+    output = series(signals, 191)
     if "gearbox_output" in speeds:
         output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
     ratio = None
@@ -739,7 +598,7 @@ def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
         metadata["pedal_held_pct"] = held
         run_throttle = "wot" if held >= criteria.wot_pct else "pot"
     load_kg = None
-    weight_t, weight = _spn_series(signals, 1760)
+    weight_t, weight = spn_series(signals, 1760)
     if len(weight_t):
         inside = (weight_t >= start) & (weight_t <= end)
         load_kg = float(np.mean(weight[inside] if inside.any() else weight))

@@ -131,7 +131,7 @@ def test_chunked_ingest_equals_the_whole_file(tmp_path):
 
 def test_run_detection_reads_every_spn_it_uses():
     """The SPNs kept in memory for run detection cover every SPN ``ingest/runs.py`` reads."""
-    from torsion.ingest.pipeline import RUN_SPNS
+    from torsion.ingest.spill import RUN_SPNS
 
     source = (ROOT / "ingest" / "runs.py").read_text(encoding="utf-8")
     used = {int(n) for n in re.findall(r"_spn_series\(\s*signals\s*,\s*(\d+)\s*\)", source)}
@@ -184,16 +184,16 @@ def test_streamed_ingest_memory_is_bounded_by_the_chunk(tmp_path):
 
 _DIE = """
 import os, sys
-from torsion.ingest import pipeline
+from torsion.ingest import pipeline, signal_sink
 from torsion.ingest.manifest import manifest_from_files
 calls = []
-original = pipeline._SignalSink.add
+original = signal_sink.SignalSink.add
 def add(self, signals):
     original(self, signals)
     calls.append(1)
     if len(calls) == 3:
         os._exit(9)  # as a kill -9 would: no clean-up runs
-pipeline._SignalSink.add = add
+signal_sink.SignalSink.add = add
 pipeline.ingest_batch(manifest_from_files([sys.argv[1]]), sys.argv[2], progress=False,
                       chunk_frames=5000)
 """

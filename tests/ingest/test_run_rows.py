@@ -133,9 +133,10 @@ def test_reduced_run_rows_give_the_whole_files_runs(tmp_path, chunk):
 def test_a_state_held_from_its_changes_equals_every_sample():
     """A state series reduced chunk by chunk (with chunks that overlap in time, as frames out of
     order across a boundary make them) holds on any grid exactly what every sample holds, and
-    gives the same changes (runs._hold and runs.gear_shifts are the readers)."""
-    from torsion.ingest.pipeline import _Series
-    from torsion.ingest.runs import _hold, gear_shifts
+    gives the same changes (samples.hold and runs.gear_shifts are the readers)."""
+    from torsion.ingest.runs import gear_shifts
+    from torsion.ingest.samples import hold as _hold
+    from torsion.ingest.spill import Series as _Series
 
     rng = np.random.default_rng(7)
     t = np.sort(rng.uniform(0.0, 100.0, 5000))
@@ -169,7 +170,7 @@ def test_rows_out_of_order_by_more_than_a_chunk():
     """A sampled SPN keeps every sample: rows that arrive more than a chunk late still end in the
     whole log's stable time order, exactly. A state reduced to its changes cannot take them back
     exactly: a warning names the SPN and the first such time."""
-    from torsion.ingest.pipeline import _RunRows
+    from torsion.ingest.spill import RunRows as _RunRows
 
     t = np.arange(0.0, 30.0, 0.01)
     speed = 1000.0 + 0.125 * np.round(np.arange(len(t)) % 97)
@@ -201,8 +202,10 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
     changes: the recipe changes gear once, and the clutch, shift, engagement and slip twice each
     (one press)."""
     from torsion.ingest import j1939
-    from torsion.ingest.pipeline import RUN_SPNS, _signals_schema, _SignalSink
     from torsion.ingest.readers import read
+    from torsion.ingest.signal_sink import SignalSink as _SignalSink
+    from torsion.ingest.signal_sink import signals_schema as _signals_schema
+    from torsion.ingest.spill import RUN_SPNS
 
     log_path = write_drive_log(tmp_path / "drive.log")
     whole = j1939.decode(read(log_path).can_frames, source=str(log_path))
@@ -234,7 +237,8 @@ def test_what_is_kept_for_run_detection_grows_far_slower_than_the_log(tmp_path):
 
 def _spilled(tmp_path, t, v, pieces):
     """A series appended to a spill in the given pieces, as the sink's final rows arrive."""
-    from torsion.ingest.pipeline import _Spill, _SpilledSamples
+    from torsion.ingest.spill import Spill as _Spill
+    from torsion.ingest.spill import SpilledSamples as _SpilledSamples
 
     spill = _Spill(tmp_path)
     for a, b in pairwise(pieces):
@@ -249,11 +253,11 @@ def test_spilled_samples_read_as_the_whole_series_bit_for_bit(tmp_path, monkeypa
     series in memory (runs.Samples) exactly: the trapezoid sums carried across blocks are the
     whole series' cumsum, and every interpolation sees its bracketing samples. The series has
     jittered and repeated times, a gap, and a grid reaching beyond both of its ends."""
-    from torsion.ingest import pipeline
-    from torsion.ingest.runs import Samples
+    from torsion.ingest import spill
+    from torsion.ingest.samples import Samples
 
-    monkeypatch.setattr(pipeline, "SPILL_BLOCK", block)
-    monkeypatch.setattr(pipeline, "GRID_SLICE", cells)
+    monkeypatch.setattr(spill, "SPILL_BLOCK", block)
+    monkeypatch.setattr(spill, "GRID_SLICE", cells)
     rng = np.random.default_rng(3)
     t = np.sort(100.0 + np.cumsum(rng.uniform(0.002, 0.018, 4000)))
     t[200:204] = t[200]  # equal times
@@ -294,14 +298,14 @@ def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(
     """The chunked == whole-file equality of runs.csv and the run channels with blocks and grid
     slices far smaller than the drive (every carried sum and window boundary exercised), also of
     the drive without its pedal (EEC2) frames, and no temporary left in the output folder."""
-    from torsion.ingest import j1939, pipeline
+    from torsion.ingest import j1939, spill
     from torsion.ingest.manifest import manifest_from_files
     from torsion.ingest.pipeline import ingest_batch
     from torsion.ingest.readers import read
     from torsion.ingest.runs import find_runs, runs_table
 
-    monkeypatch.setattr(pipeline, "SPILL_BLOCK", 37)
-    monkeypatch.setattr(pipeline, "GRID_SLICE", 29)
+    monkeypatch.setattr(spill, "SPILL_BLOCK", 37)
+    monkeypatch.setattr(spill, "GRID_SLICE", 29)
     log_path = write_drive_log(tmp_path / "drive.log")
     if not pedal:
         lines = log_path.read_text().splitlines(keepends=True)
@@ -324,7 +328,7 @@ def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(
 def test_spilled_rows_out_of_order_by_more_than_a_chunk_are_sorted_back(tmp_path):
     """A spilled speed whose rows arrive more than a chunk late (its file then not in time order)
     is read back and stably sorted: every sample in the whole log's time order, as in memory."""
-    from torsion.ingest.pipeline import _RunRows
+    from torsion.ingest.spill import RunRows as _RunRows
 
     t = np.arange(0.0, 30.0, 0.01)
     speed = 1000.0 + 0.125 * np.round(np.arange(len(t)) % 97)
@@ -371,15 +375,15 @@ def test_the_real_truck_log_spilled_in_small_blocks_gives_the_whole_files_runs(
     equals the whole-file method: runs.csv exactly, the gear shifts and the order-reach note."""
     import json
 
-    from torsion.ingest import j1939, pipeline
+    from torsion.ingest import j1939, spill
     from torsion.ingest.manifest import manifest_from_files
     from torsion.ingest.orders import log_reach
     from torsion.ingest.pipeline import ingest_batch
     from torsion.ingest.readers import read
     from torsion.ingest.runs import find_runs, gear_shifts, runs_table
 
-    monkeypatch.setattr(pipeline, "SPILL_BLOCK", 11)
-    monkeypatch.setattr(pipeline, "GRID_SLICE", 13)
+    monkeypatch.setattr(spill, "SPILL_BLOCK", 11)
+    monkeypatch.setattr(spill, "GRID_SLICE", 13)
     log = read(truck_log)
     whole = j1939.decode(log.can_frames, source=str(truck_log))
     runs = find_runs(whole, {}, file=str(truck_log), name_prefix="truck_drive_normal")
