@@ -4,7 +4,7 @@ For each entry point -- the simulation run-up (``model.nonlinear_kernel.integrat
 element/engine functions it calls), the pulse edge detectors (``ingest.speed``, fixed and
 adaptive thresholds, float32 and float64 samples: the pulse emulation's consumer) and the
 Vold-Kalman solver (``ingest.tracking.vkf``) -- a fresh process with an empty
-``NUMBA_CACHE_DIR`` runs :func:`torsion.deploy.warm_kernels` for that group alone (cold:
+``NUMBA_CACHE_DIR`` runs :func:`torsion.workflow.warm.warm_kernels` for that group alone (cold:
 compile and write the cache), then a second fresh process with the now filled cache does the
 same (warm: load it). Both are timed inside the child (wall and CPU of the group's first call,
 after the imports), so the interpreter's start is not in either figure. Printed per entry
@@ -57,7 +57,7 @@ class Listener(event.Listener):
 
 
 event.register("numba:compile", Listener())
-from torsion.deploy import warm_kernels
+from torsion.workflow.warm import warm_kernels
 
 group = sys.argv[1]
 t0, c0 = time.perf_counter(), time.process_time()

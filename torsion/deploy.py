@@ -8,9 +8,8 @@ writable the kernels run uncached (compiled again in each process) and a warning
 Cached kernels older than any of their sources are removed first (:func:`drop_stale_kernels`:
 numba itself checks only the file of the function it caches).
 
-:func:`warm_kernels` compiles (first run after an install) or loads every numba kernel the demo
-uses, so that a background process can fill the cache while the foreground ingests
-(:func:`start_warm_kernels`).
+This module is of the shared bottom layer and imports none above it: the warm-ups that compile
+the kernels live with the chains that use them (:mod:`torsion.workflow.warm`).
 """
 
 from __future__ import annotations
@@ -177,107 +176,6 @@ def disable_numba_cache() -> None:
 def numba_cache_enabled() -> bool:
     """False when :func:`prepare_environment` found no writable folder for numba's cache."""
     return not _CACHE_DISABLED
-
-
-KERNELS = ("tracking", "edges", "simulate")  # the order :func:`warm_kernels` takes them in
-
-
-def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
-    """Compile, or load from numba's cache, every compiled kernel the demo uses; returns the
-    seconds each group took (about 9 s of CPU on the first run after an install, 0.4 s for
-    numba's start when cached).
-
-    - ``"tracking"``: the Vold-Kalman banded solver (``ingest.tracking.vkf``) and the compiled
-      low-pass recursion of its path (``torsion.dsp``);
-    - ``"edges"``: the pulse edge detectors (``ingest.speed``), fixed and adaptive thresholds,
-      for float32 and float64 samples (whichever the logs hold);
-    - ``"simulate"``: the nonlinear integrator (``model.nonlinear_kernel.integrate``, with the
-      element and engine functions it calls), through a 10 ms run of the preset in 10th gear.
-
-    Safe in a background process while another uses the same cache: numba writes its cache
-    files whole (write, then rename), and a process that finds no entry compiles for itself.
-    When the cache is disabled (:func:`prepare_environment` found no writable folder) a warm-up
-    serves no other process: nothing is compiled and an empty dict is returned.
-    """
-    import time
-
-    unknown = set(kernels) - set(KERNELS)
-    if unknown:
-        raise ValueError(f"unknown kernel group(s) {sorted(unknown)}; known: {list(KERNELS)}")
-    prepare_environment()
-    if not numba_cache_enabled():
-        return {}
-    seconds: dict[str, float] = {}
-    for name in kernels:
-        t0 = time.perf_counter()
-        _WARM_UPS[name]()
-        seconds[name] = time.perf_counter() - t0
-    return seconds
-
-
-# The warm-ups run the kernels of the layers above this shared module (tests/architecture: a
-# shared module imports no layer). Like a command-line entry point, the table names what it runs
-# and imports it only when called.
-def _warm_tracking() -> None:
-    import importlib
-
-    import numpy as np
-
-    vkf = importlib.import_module("torsion.ingest.tracking.vkf")
-    rate = 1000.0
-    t = np.arange(2000) / rate
-    angle = 10.0 * t + 2.0 * t * t
-    vkf.vold_kalman(np.cos(2 * np.pi * 3 * angle), rate, angle, (3.0, 6.0), bandwidth_hz=2.0)
-    from torsion import dsp
-
-    with dsp.compiled_filters():  # the low-passes of the Vold-Kalman path
-        dsp.sosfiltfilt(dsp.butter(4, 2.0, fs=rate, output="sos"), angle)
-
-
-def _warm_edges() -> None:
-    import importlib
-
-    import numpy as np
-
-    speed = importlib.import_module("torsion.ingest.speed")
-    wave = np.sin(np.linspace(0.0, 60.0, 3000))
-    for dtype in (np.float32, np.float64):
-        for limits in ({}, {"lower": -0.5, "upper": 0.5}):
-            speed.EdgeDetector(1000.0, **limits).feed(wave.astype(dtype))
-
-
-def _warm_simulate() -> None:
-    import importlib
-
-    importlib.import_module("torsion.model.nonlinear").warm_kernel()
-
-
-_WARM_UPS = {"tracking": _warm_tracking, "edges": _warm_edges, "simulate": _warm_simulate}
-
-
-def start_warm_kernels(kernels: tuple[str, ...] = KERNELS):
-    """Start :func:`warm_kernels` in a background process (``subprocess.Popen``, output
-    discarded, lower priority); ``.wait()`` on it before the first command that needs the
-    kernels, or leave it: a process that needs a kernel before it is cached compiles it itself.
-    Returns None when the cache is disabled (a warm-up would help no one)."""
-    import subprocess
-    import sys
-
-    prepare_environment()
-    if not numba_cache_enabled():
-        return None
-    code = (
-        "import os\n"
-        "os.nice(5) if hasattr(os, 'nice') else None\n"
-        "from torsion.deploy import warm_kernels\n"
-        f"warm_kernels({tuple(kernels)!r})\n"
-    )
-    return subprocess.Popen(
-        [sys.executable, "-c", code],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
 
 
 def die_with_parent() -> None:

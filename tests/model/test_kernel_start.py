@@ -171,16 +171,3 @@ print(json.dumps({
     # compiled with the integrator (0 when it was loaded from the cache, which holds them)
     assert counts.pop("bracket") <= 1 and counts.pop("trilinear") <= 1
     assert counts == {"rhs": 0, "wave": 0, "cardan": 0, "smooth": 0}
-
-
-def test_warm_kernels(monkeypatch):
-    from torsion import deploy
-
-    with pytest.raises(ValueError, match="unknown kernel"):
-        deploy.warm_kernels(("simulation",))
-    seconds = deploy.warm_kernels(("edges",))
-    assert set(seconds) == {"edges"} and seconds["edges"] >= 0.0
-    # no cache: a warm-up would serve no other process, nothing is compiled or started
-    monkeypatch.setattr(deploy, "_CACHE_DISABLED", True)
-    assert deploy.warm_kernels() == {}
-    assert deploy.start_warm_kernels() is None

@@ -321,7 +321,7 @@ def run_campaign(
 
     # the compiled kernels of tracking and simulation, loaded (or, on the first run after an
     # install, compiled: ~9 s of CPU) in the background while ingest reads the logs
-    from torsion.deploy import start_warm_kernels
+    from torsion.workflow.warm import start_warm_kernels
 
     warming = start_warm_kernels(("tracking", "simulate"))
 
@@ -449,7 +449,7 @@ def run_campaign(
 
 
 def _await_kernels(warming, say) -> None:
-    """Wait for the background kernel warm-up (:func:`torsion.deploy.start_warm_kernels`)
+    """Wait for the background kernel warm-up (:func:`torsion.workflow.warm.start_warm_kernels`)
     before the calibration's workers start: else each would compile the integrator itself."""
     if warming is None or warming.poll() is not None:
         return
