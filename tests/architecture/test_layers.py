@@ -4,8 +4,13 @@ Layers, top to bottom: ``torsion.cli`` > ``torsion.workflow`` > ``torsion.sample
 ``torsion.reports`` > ``torsion.calib`` > (``torsion.ingest`` | ``torsion.model``) > the shared
 modules (``torsion.vocabulary``, ``torsion.fileio``, ``torsion.errors``). A module may import its
 own layer and any layer below it; ``ingest`` and ``model`` never import each other. Every import
-counts, also the lazy ones inside functions. (import-linter cannot be used: its graph builder
-only takes top-level packages, and ours are mapped into one namespace by package-dir.)
+counts, also the lazy ones inside functions and the ones named in a string:
+``importlib.import_module("torsion.…")`` and ``__import__("torsion.…")`` are read like import
+statements (a relative name against its ``package`` argument); an f-string that begins with the
+module's own ``__name__`` or ``__package__`` stays in its package; any other computed name makes
+every ``torsion.…`` string of that module count as imported (the checker over-approximates rather
+than miss one). import-linter checks the same contract on a regular install
+(``test_import_linter_contract``, ``.importlinter``).
 """
 
 from __future__ import annotations
@@ -64,11 +69,66 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def _is_import_call(node: ast.AST) -> bool:
+    """``importlib.import_module(…)``, ``import_module(…)`` or ``__import__(…)``."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return False
+    func = node.func
+    if isinstance(func, ast.Name):
+        return func.id in ("import_module", "__import__")
+    return isinstance(func, ast.Attribute) and func.attr == "import_module"
+
+
+def _resolve(name: str, package: str) -> str:
+    """A name as ``importlib.import_module(name, package)`` resolves it."""
+    level = len(name) - len(name.lstrip("."))
+    if not level:
+        return name
+    base = package.split(".")
+    base = base[: len(base) - (level - 1)]
+    rest = name[level:]
+    return ".".join([*base, rest] if rest else base)
+
+
+def _string_imports(tree: ast.AST, package: str) -> list[tuple[int, str]]:
+    """The modules named by the import calls of ``tree`` (see the module notes)."""
+    out: list[tuple[int, str]] = []
+    computed: list[int] = []
+    for node in ast.walk(tree):
+        if not _is_import_call(node):
+            continue
+        arg = node.args[0]
+        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+            out.append((node.lineno, _resolve(arg.value, package)))
+        elif (
+            isinstance(arg, ast.JoinedStr)
+            and arg.values
+            and isinstance(arg.values[0], ast.FormattedValue)
+            and isinstance(arg.values[0].value, ast.Name)
+            and arg.values[0].value.id in ("__name__", "__package__")
+        ):
+            continue  # f"{__name__}.{sub}": a module of its own package
+        else:
+            computed.append(node.lineno)
+    if computed:  # a computed name: every torsion.… string of the module may be it
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                text = node.value
+                if (text == "torsion" or text.startswith("torsion.")) and text.replace(
+                    ".", ""
+                ).replace("_", "").isalnum():
+                    out.append((node.lineno, text))
+    return out
+
+
 def imported_modules(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
-    """Every ``torsion.…`` module ``source`` imports (absolute or relative), with its line."""
+    """Every ``torsion.…`` module ``source`` imports (absolute or relative, in a statement or in
+    an import call's string), with its line."""
     out = []
     package = module if is_package else module.rpartition(".")[0]
-    for node in ast.walk(ast.parse(source)):
+    tree = ast.parse(source)
+    out += _string_imports(tree, package)
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -144,6 +204,18 @@ def test_no_module_imports_a_bare_folder_name():
         ("torsion.workflow.demo", "from torsion.cli.model import add_model_options\n"),
         ("torsion.ingest.tracking.track", "from ...cli import main\n"),
         ("torsion.vocabulary", "from torsion.model.params import load_parameters\n"),
+        # imports named in strings (deploy.py once warmed the kernels so)
+        ("torsion.deploy", 'import importlib\nimportlib.import_module("torsion.ingest.speed")\n'),
+        ("torsion.ingest.runs", 'def f():\n    return __import__("torsion.model.params")\n'),
+        (
+            "torsion.model.linear",
+            'from importlib import import_module\nimport_module("torsion.ingest.tracking.vkf")\n',
+        ),
+        ("torsion.calib.targets", 'importlib.import_module("..reports.figures", __package__)\n'),
+        (
+            "torsion.model.x",
+            'NAMES = ("torsion.calib.targets",)\nfor n in NAMES:\n    importlib.import_module(n)\n',
+        ),
     ],
 )
 def test_the_contract_fails_on_an_upward_import(module, source):
@@ -156,6 +228,22 @@ def test_allowed_imports_pass():
     assert not violations("from torsion.vocabulary import PLACES\n", "torsion.ingest.runs")
     assert not violations("from .tracking import track_run\n", "torsion.ingest.runs")
     assert not violations("from torsion.workflow.demo import cmd_demo\n", "torsion.cli.demo")
+    # the lazy exports of a package: a module of its own package, named from __name__
+    lazy = 'importlib.import_module(f"{__name__}.{module}")\n'
+    assert not violations(lazy, "torsion.ingest.tracking", is_package=True)
+    assert not violations('importlib.import_module("torsion.ingest.speed")\n', "torsion.calib.x")
+
+
+def test_the_string_imports_are_read():
+    # the reader itself, on the forms it resolves (a number-free truth: the names written)
+    source = (
+        "import importlib\n"
+        'importlib.import_module("torsion.model.params")\n'
+        '__import__("torsion.ingest.runs")\n'
+        'importlib.import_module(".vkf", __package__)\n'
+    )
+    found = [name for _, name in imported_modules(source, "torsion.ingest.tracking.x", False)]
+    assert found == ["torsion.model.params", "torsion.ingest.runs", "torsion.ingest.tracking.vkf"]
 
 
 def test_every_package_folder_is_installed():
