@@ -319,3 +319,66 @@ def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
         "torsion/cli/main.py",
     ):
         assert needed in names, needed
+
+
+@pytest.mark.slow
+def test_import_linter_contract(tmp_path):
+    # the same contract for a standard checker (importlinter.ini beside this file), on a regular
+    # install: import-linter walks an installed package's folders, and only an install puts
+    # ingest/, model/, calib/ … under torsion/ (package-dir). It reads import statements only;
+    # the strings of import calls are this file's checker's (above). Then an upward import
+    # written into the install must break it.
+    import importlib.util
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("importlinter") is None:
+        pytest.skip("import-linter is not installed (pip install import-linter; test-only)")
+    site = tmp_path / "site"
+    leftover = not (ROOT / "build").exists()  # setuptools builds in <root>/build: clean it up
+    try:
+        install = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "install",
+                "-q",
+                "--no-deps",
+                "--target",
+                str(site),
+                ROOT,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    finally:
+        if leftover:
+            shutil.rmtree(ROOT / "build", ignore_errors=True)
+    if install.returncode != 0:
+        pytest.skip(f"cannot install the package here: {install.stderr.strip()[-300:]}")
+    config = ROOT / "tests" / "architecture" / "importlinter.ini"
+    lint = [sys.executable, "-c", "from importlinter.cli import lint_imports_command as c; c()"]
+
+    def run():
+        env = {**os.environ, "PYTHONPATH": str(site)}
+        return subprocess.run(
+            [*lint, str(config)], capture_output=True, text=True, cwd=tmp_path, env=env
+        )
+
+    kept = run()
+    assert kept.returncode == 0, kept.stdout[-2000:] + kept.stderr[-2000:]
+    assert "1 kept, 0 broken" in kept.stdout
+    # the checker saw the installed tree, every package of it
+    assert f"Analyzed {len(list((site / 'torsion').rglob('*.py')))} files" in kept.stdout
+    vocabulary = site / "torsion" / "vocabulary.py"
+    vocabulary.write_text(
+        vocabulary.read_text(encoding="utf-8") + "\nfrom torsion.model import params\n",
+        encoding="utf-8",
+    )
+    broken = run()
+    assert broken.returncode != 0 and "BROKEN" in broken.stdout, broken.stdout[-2000:]
+    assert "torsion.vocabulary -> torsion.model.params" in broken.stdout
