@@ -359,7 +359,7 @@ def log_calibration(rec, calibration_dir: str | Path, root: str = "calibration")
     and the per-case residuals of a calibration folder. Returns the paths logged."""
     import rerun as rr
 
-    from .report.results import _read_csv_rows, _read_json, number, read_convergence
+    from .report.results import number, read_convergence, read_csv_rows, read_json
 
     folder = Path(calibration_dir)
     warnings: list[str] = []
@@ -380,7 +380,7 @@ def log_calibration(rec, calibration_dir: str | Path, root: str = "calibration")
             _style(rec, entity, f"{column} ({fit})" if fit else column)
             rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
             paths.append(entity)
-    calib = _read_json(folder / "calibration.json", warnings) or {}
+    calib = read_json(folder / "calibration.json", warnings) or {}
     lines = [f"# Calibration\n\nmethod: {calib.get('method', '–')}, cost: {calib.get('cost', '–')}"]
     params = calib.get("parameters") or {}
     if params:
@@ -401,7 +401,7 @@ def log_calibration(rec, calibration_dir: str | Path, root: str = "calibration")
     paths.append(f"{root}/summary")
     cases = calib.get("cases")
     if not isinstance(cases, list) or not cases:
-        cases = _read_csv_rows(folder / "cases.csv", warnings)
+        cases = read_csv_rows(folder / "cases.csv", warnings)
     rows = [c for c in cases if isinstance(c, dict)]
     if rows:
         for when in ("before", "after"):
@@ -485,7 +485,7 @@ def record_results(
     import rerun as rr
     from torsion.ingest.tracking.io import read_speed_csv
 
-    from .report.figures import _track
+    from .report.figures import tracked_for_figures
     from .report.model_view import ModelCache, focus_gear, load_parameter_sets
     from .report.results import campaign_name, load_results
     from .report.views import summary_warnings as _summary_warnings
@@ -520,7 +520,7 @@ def record_results(
                         max_rate_hz,
                         orders=tracked_orders(tracking),
                     )
-                    mapped = _track(str(csv_path), tracking, list(colormap_places))
+                    mapped = tracked_for_figures(str(csv_path), tracking, list(colormap_places))
                     log_colormaps(rec, root, kind, mapped, colormap_places)
                 except (ValueError, OSError) as exc:
                     warnings.append(f"{csv_path}: not recorded: {exc}")

@@ -509,60 +509,8 @@ def track_run(
 
     ``settings`` is a :class:`~.settings.TrackingSettings` (default: its defaults);
     ``overrides`` are field names of it (``track_run(run, orders=(3,), method="vkf")``). The
-    result carries the settings as ``result.tracking``. The fields:
-
-    orders : float or sequence of float
-        Orders of the reference shaft to cut (3 = the firing order of a six-cylinder
-        four-stroke engine).
-    method : {"map", "vkf"}
-        Order cuts from the maps (RMS band sum) or by the Vold-Kalman filter (all orders
-        jointly; also phase and waveform).
-    rpm_step : float
-        rpm increment of the tracked spectra and of the cuts (default 5 rpm, as the study).
-    amplitude : {"peak", "rms", "pp"}
-        Amplitude format of cuts, resonances and the displayed maps (peak = sqrt 2 RMS).
-    channels : sequence of str, optional
-        Channels to track (default: all speed channels of the run, the reference included).
-    reference : str, optional
-        Reference channel (default ``run.reference``).
-    window, correction : str
-        Window (``hann`` default, ``flattop``, ``uniform``) and the correction the maps are
-        displayed with (``amplitude`` default, or ``energy``). Cuts always sum energy-corrected
-        lines.
-    db, db_reference_rpm : bool, float
-        Display maps in dB re ``db_reference_rpm`` (cuts stay linear).
-    frame_s, resolution_hz : float, optional
-        Frequency-map frame (seconds) or its resolution Δf = 1 / frame. Default: the frame over
-        which the reference moves by ``frame_span_rpm`` at the run's sweep rate.
-    frame_revolutions : float, optional
-        Order-map block (revolutions; Δorder = 1 / revolutions). Default from
-        ``frame_span_rpm`` at the lowest rpm, 2–32 revolutions.
-    cut_from : {"order", "frequency"}
-        Map the ``map`` cuts come from (order map by default: constant order resolution and no
-        smear of the order across the frame).
-    band_orders, band_hz : float, optional
-        Full width of the cut band, as an order width or in Hz; default two lines either side
-        plus the order's smear over the frame.
-    bandwidth_hz, bandwidth_fraction : float, optional
-        Vold-Kalman full −3 dB band in Hz, or as a fraction of the order frequency. Default:
-        set from the run per sample (``4 / τ`` of the resonance passage along the run, wider at
-        a fast peak with the neighbours held stiff there, see ``_vkf_auto_bandwidth``).
-    filter_order : int
-        Vold-Kalman structural order ``s`` (1–3; 2 by default).
-    joint_neighbours : bool
-        Track the engine half orders next to each requested order (``o ± 0.5`` engine orders)
-        jointly with it when the sweep leaves them distinguishable (default ``True``); they are
-        named in ``settings["vkf"]["joint_orders"]`` and not returned.
-    direction : {"auto", "up", "down"}
-        Run-up or run-down (auto: from the first and last reference speed).
-    trend_cutoff_hz : float
-        Cutoff of the slow trend removed from every speed (2 Hz).
-    max_map_order : float, optional
-        Top of the order map (default ``max(12, 1.5 × highest order)``).
-    maps : bool
-        Compute the colormaps (needed for ``method="map"``).
-    keep_waveforms : bool
-        Keep the Vold-Kalman envelopes and waveforms on the full time base.
+    result carries the settings as ``result.tracking``. Each field's meaning and default is
+    documented on :class:`~.settings.TrackingSettings`.
     """
     from torsion.dsp import compiled_filters
 

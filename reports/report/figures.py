@@ -99,21 +99,7 @@ def via_file(draw: Callable[[Path], Any]) -> bytes:
 # ---- per-case figures ------------------------------------------------------------------------
 
 
-_TRACK_OPTIONS = (
-    "rpm_step",
-    "amplitude",
-    "window",
-    "correction",
-    "db",
-    "frame_s",
-    "frame_revolutions",
-    "cut_from",
-    "trend_cutoff_hz",
-    "direction",
-)
-
-
-def _track(
+def tracked_for_figures(
     csv_path: str,
     tracking: dict[str, Any] | None,
     channels: Sequence[str] | None,
@@ -121,37 +107,21 @@ def _track(
 ):
     """The tracked run behind a figure: the saved result when its arrays hold the maps (a run is
     tracked once), else the run CSV tracked with the settings of its tracking JSON (defaults
-    without one)."""
-    from torsion.ingest.tracking.io import read_speed_csv
-    from torsion.ingest.tracking.track import track_run
+    without one), maps on (:func:`torsion.ingest.tracking.saved.load_or_track`)."""
+    from torsion.ingest.tracking.saved import load_or_track, saved_settings
 
-    if saved and tracking and tracking.get("arrays"):
-        from torsion.ingest.tracking.result import TrackingResult
-
-        try:
-            result = TrackingResult.load(saved)
-        except ValueError:
-            result = None
-        if result is not None:
-            wanted = [c for c in (channels or result.channels) if c in result.channels]
-            if all(result.channels[c].frequency_map is not None for c in wanted):
-                return result
-    settings = (tracking or {}).get("settings") or {}
-    reference = (tracking or {}).get("reference") or settings.get("reference")
-    run = read_speed_csv(csv_path, reference=reference)
-    if channels is not None:
-        channels = [c for c in channels if c in run.speeds_rpm]
-    if settings.get("tracking"):
-        # the very settings that tracked the run, maps on (the figures need them)
-        from torsion.ingest.tracking.settings import TrackingSettings
-
-        chosen = TrackingSettings.from_dict(settings["tracking"]).with_(
-            maps=True, channels=channels, keep_waveforms=False
-        )
-        return track_run(run, chosen)
-    options = {k: settings[k] for k in _TRACK_OPTIONS if settings.get(k) is not None}
-    orders = settings.get("orders") or [3.0]
-    return track_run(run, orders=orders, method="map", channels=channels, **options)
+    settings = saved_settings(tracking)
+    if ((tracking or {}).get("settings") or {}).get("tracking"):
+        settings = settings.with_(keep_waveforms=False)  # the figures draw the maps only
+    keep = saved if saved and tracking and tracking.get("arrays") else None
+    return load_or_track(
+        csv_path,
+        settings,
+        keep,
+        maps_for=channels or (),
+        same_settings=False,
+        reference=(tracking or {}).get("reference"),
+    )
 
 
 def render_case(job: CaseJob) -> CaseOutput:
@@ -174,7 +144,7 @@ def render_case(job: CaseJob) -> CaseOutput:
             # Without a tracking JSON every channel is tracked (cuts and resonances are needed);
             # with one, only the colormap places.
             places = None if tracking is None else job.colormap_places
-            result = _track(csv_path, tracking, places, saved[kind])
+            result = tracked_for_figures(csv_path, tracking, places, saved[kind])
         except (ValueError, OSError) as exc:
             warnings.append(f"{csv_path}: no colormap for {kind} run {job.run!r}: {exc}")
             continue

@@ -166,7 +166,7 @@ def _valid_tracking(data: dict[str, Any] | None, path: Path, warnings: list[str]
     return data
 
 
-def _read_json(path: Path, warnings: list[str]) -> dict[str, Any] | None:
+def read_json(path: Path, warnings: list[str]) -> dict[str, Any] | None:
     if not _inside(path, warnings):
         return None
     try:
@@ -183,7 +183,7 @@ def _read_json(path: Path, warnings: list[str]) -> dict[str, Any] | None:
     return data
 
 
-def _read_csv_rows(path: Path, warnings: list[str]) -> list[dict[str, str]]:
+def read_csv_rows(path: Path, warnings: list[str]) -> list[dict[str, str]]:
     if not _inside(path, warnings):
         return []
     try:
@@ -215,7 +215,7 @@ def read_convergence(path: Path, warnings: list[str]) -> dict[str, dict[str, lis
     one every row belongs to the fit ``""``. Text columns (``method``) are left out; a missing
     ``iteration`` column is the row number.
     """
-    rows = _read_csv_rows(path, warnings)
+    rows = read_csv_rows(path, warnings)
     if not rows:
         return {}
     names = list(rows[0])
@@ -276,7 +276,7 @@ def _load(root: Path) -> CampaignResults:
     w = out.warnings
     out.incomplete = incomplete_stages(root)
     w += out.incomplete
-    out.summary = _read_json(root / "ingest" / "summary.json", w)
+    out.summary = read_json(root / "ingest" / "summary.json", w)
 
     cases: dict[str, Case] = {}
     ingested = IngestFolder(root / "ingest")
@@ -313,15 +313,15 @@ def _load(root: Path) -> CampaignResults:
         case.simulated_csv = simulated_csv if _inside(simulated_csv, []) else None
         measured_json = root / "tracking" / f"{case.run}.json"
         simulated_json = root / "simulation" / f"{case.run}.json"
-        case.measured = _valid_tracking(_read_json(measured_json, w), measured_json, w)
-        case.simulated = _valid_tracking(_read_json(simulated_json, w), simulated_json, w)
+        case.measured = _valid_tracking(read_json(measured_json, w), measured_json, w)
+        case.simulated = _valid_tracking(read_json(simulated_json, w), simulated_json, w)
         case.measured_json = measured_json if case.measured is not None else None
         case.simulated_json = simulated_json if case.simulated is not None else None
     out.cases = sorted(cases.values(), key=lambda c: c.sort_key)
 
     calib = root / "calibration"
-    out.calibration = _read_json(calib / "calibration.json", w)
-    out.calibration_cases = _read_csv_rows(calib / "cases.csv", w)
+    out.calibration = read_json(calib / "calibration.json", w)
+    out.calibration_cases = read_csv_rows(calib / "cases.csv", w)
     out.convergence = read_convergence(calib / "convergence.csv", w)
     if _inside(calib / "parameters.toml", w):
         out.calibrated_parameters = calib / "parameters.toml"

@@ -29,6 +29,9 @@ class CommandLineError(TorsionError, ValueError):
 
 
 def register(subparsers) -> None:
+    # every default is TrackingSettings' own (settings.py documents each field): none restated
+    from torsion.ingest.tracking.settings import DEFAULTS as d
+
     parser = subparsers.add_parser(
         "track",
         help="order tracking: colormaps, order cuts, resonances",
@@ -45,21 +48,28 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--reference", help="reference speed channel (default: flywheel, or the run's reference)"
     )
-    parser.add_argument("--orders", default="3", help="orders to cut, e.g. 3,6,9 (default 3)")
+    orders = ",".join(f"{o:g}" for o in d.orders)
     parser.add_argument(
-        "--rpm-step", type=float, default=5.0, help="rpm increment of the tracking (default 5)"
+        "--orders", default=orders, help=f"orders to cut, e.g. 3,6,9 (default {orders})"
+    )
+    parser.add_argument(
+        "--rpm-step",
+        type=float,
+        default=d.rpm_step,
+        help=f"rpm increment of the tracking (default {d.rpm_step:g})",
     )
     parser.add_argument(
         "--amplitude",
         choices=("peak", "rms", "pp"),
-        default="peak",
-        help="amplitude format (default peak; rms = peak / sqrt 2, pp = 2 peak)",
+        default=d.amplitude,
+        help=f"amplitude format (default {d.amplitude}; rms = peak / sqrt 2, pp = 2 peak)",
     )
     parser.add_argument(
         "--method",
         choices=("map", "vkf"),
-        default="map",
-        help="order cuts from the maps (RMS band sum) or by Vold-Kalman filter (default map)",
+        default=d.method,
+        help="order cuts from the maps (RMS band sum) or by Vold-Kalman filter "
+        f"(default {d.method})",
     )
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON (atomically)")
     parser.add_argument(
@@ -78,15 +88,23 @@ def register(subparsers) -> None:
         "--revolutions", type=float, metavar="N", help="order-map block length [revolutions]"
     )
     group.add_argument(
-        "--window", choices=("hann", "flattop", "uniform"), default="hann", help="(default hann)"
+        "--window",
+        choices=("hann", "flattop", "uniform"),
+        default=d.window,
+        help=f"(default {d.window})",
     )
     group.add_argument(
         "--correction",
         choices=("amplitude", "energy"),
-        default="amplitude",
+        default=d.correction,
         help="window correction of the colormaps (cuts always sum energy-corrected lines)",
     )
-    group.add_argument("--db", action="store_true", help="colormaps in dB re 1 rpm")
+    group.add_argument(
+        "--db",
+        action="store_true",
+        default=d.db,
+        help=f"colormaps in dB re {d.db_reference_rpm:g} rpm",
+    )
     group.add_argument(
         "--band",
         metavar="WIDTH",
@@ -95,7 +113,7 @@ def register(subparsers) -> None:
     group.add_argument(
         "--cut-from",
         choices=("order", "frequency"),
-        default="order",
+        default=d.cut_from,
         help="map the 'map' cuts come from (default the order map)",
     )
     group.add_argument(
@@ -108,11 +126,15 @@ def register(subparsers) -> None:
         "--no-joint",
         dest="joint_neighbours",
         action="store_false",
+        default=d.joint_neighbours,
         help="Vold-Kalman: do not track the adjacent engine half orders jointly (default: "
         "tracked jointly when the sweep leaves them distinguishable)",
     )
     group.add_argument(
-        "--direction", choices=("auto", "up", "down"), default="auto", help="run-up or run-down"
+        "--direction",
+        choices=("auto", "up", "down"),
+        default=d.direction,
+        help="run-up or run-down",
     )
     group.add_argument(
         "--natural-frequencies",

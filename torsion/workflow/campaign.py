@@ -60,7 +60,8 @@ CALIBRATION_KEYS = {
     "tracking",
     "orders",
 }
-DEFAULT_TRACKING = TrackingSettings(orders=(3.0,), method="vkf", rpm_step=5.0)
+# [tracking] over the tracking defaults: the one default method, "map" (TrackingSettings' notes)
+DEFAULT_TRACKING = TrackingSettings()
 
 
 _ORDER_HINT = (
@@ -152,9 +153,9 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
     if not isinstance(table, dict):
         raise CampaignError(f"{path}: [tracking] must be a table")
     try:
-        tracking = DEFAULT_TRACKING.with_(**table)
-    except (TypeError, ValueError) as exc:
-        raise CampaignError(f"{path}: [tracking]: {exc}") from None
+        tracking = TrackingSettings.from_table(table, f"{path}: [tracking]", DEFAULT_TRACKING)
+    except ValueError as exc:
+        raise CampaignError(str(exc)) from None
     calibration = None
     table = data.get("calibration")
     if table is not None:
