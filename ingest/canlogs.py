@@ -20,144 +20,35 @@ from __future__ import annotations
 import os
 import re
 import struct
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-import numpy as np
 import pandas as pd
 
 from .errors import CorruptFileError, MalformedLineError
+from .frames import (
+    FrameBatch,
+    FrameChecker,
+    check_frames,
+    first_values,
+    frames_bytes,
+    frames_table,
+    truncated_message,
+)
 from .types import TestLog
 
-FRAME_COLUMNS = ("time_s", "arbitration_id", "is_extended", "dlc", "data", "channel")
-MAX_LISTED = 5  # line numbers / times listed in a warning
-
-
-def frames_table(
-    time_s: Iterable[float],
-    arbitration_id: Iterable[int],
-    is_extended: Iterable[bool],
-    dlc: Iterable[int],
-    data: Iterable[bytes],
-    channel: Iterable[Any],
-) -> pd.DataFrame:
-    """The frames table of :class:`TestLog` (``data`` as ``bytes``, ``channel`` as text)."""
-    return pd.DataFrame(
-        {
-            "time_s": np.asarray(list(time_s), dtype=np.float64),
-            "arbitration_id": np.asarray(list(arbitration_id), dtype=np.int64),
-            "is_extended": np.asarray(list(is_extended), dtype=bool),
-            "dlc": np.asarray(list(dlc), dtype=np.int64),
-            "data": pd.Series(list(data), dtype=object),
-            "channel": pd.Series([str(c) for c in channel], dtype=object),
-        }
-    )
-
-
-def frames_bytes(frames: pd.DataFrame) -> int:
-    """Memory held by a frames table: its arrays, each frame's ``bytes`` object, and each
-    distinct channel name once (pandas' deep count would count a shared name per row)."""
-    import sys
-
-    size = int(frames.memory_usage(index=False, deep=False).sum())
-    data = frames["data"].to_numpy()
-    size += sum(map(sys.getsizeof, data))
-    channels = {id(c): c for c in frames["channel"].to_numpy()}
-    return size + sum(map(sys.getsizeof, channels.values()))
-
-
-def _first(values: Iterable[Any], fmt: str = "{}", count: int | None = None) -> str:
-    values = list(values)
-    count = len(values) if count is None else count
-    shown = ", ".join(fmt.format(v) for v in values[:MAX_LISTED])
-    return shown + (", …" if count > MAX_LISTED else "")
-
-
-class FrameChecker:
-    """:func:`check_frames` over a log read in chunks: the same warnings as for the whole file.
-
-    Each chunk is checked against the chunk before (a timestamp earlier than the previous chunk's
-    last is non-monotonic too); frames are sorted within their chunk. Chunks end where the
-    timestamp changes, so identical frames (a duplicate needs the same time) share a chunk.
-    """
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-        self.count = 0
-        self.last_time: float | None = None
-        self.backwards = [0, [], []]  # count, first frame numbers, their times
-        self.mismatch = [0, [], None]  # count, first times, (DLC, bytes) of the first
-        self.duplicates = [0, []]
-
-    def check(self, frames: pd.DataFrame) -> pd.DataFrame:
-        n = len(frames)
-        if n == 0:
-            return frames
-        t = frames["time_s"].to_numpy()
-        previous = t[0] if self.last_time is None else self.last_time
-        backwards = np.flatnonzero(np.diff(t, prepend=previous) < 0)
-        if len(backwards):
-            self.backwards[0] += len(backwards)
-            room = MAX_LISTED + 1 - len(self.backwards[1])
-            self.backwards[1] += (backwards[:room] + self.count + 1).tolist()
-            self.backwards[2] += t[backwards[:room]].tolist()
-        lengths = frames["data"].map(len).to_numpy()
-        dlc = frames["dlc"].to_numpy()
-        mismatch = np.flatnonzero(lengths != dlc)
-        if len(mismatch):
-            if self.mismatch[2] is None:
-                self.mismatch[2] = (int(dlc[mismatch[0]]), int(lengths[mismatch[0]]))
-            self.mismatch[0] += len(mismatch)
-            self.mismatch[1] += t[mismatch[: MAX_LISTED + 1]].tolist()
-            del self.mismatch[1][MAX_LISTED + 1 :]
-        duplicated = frames.duplicated(subset=["time_s", "arbitration_id", "data", "channel"])
-        if duplicated.any():
-            where = np.flatnonzero(duplicated.to_numpy())
-            self.duplicates[0] += len(where)
-            self.duplicates[1] += t[where[: MAX_LISTED + 1]].tolist()
-            del self.duplicates[1][MAX_LISTED + 1 :]
-        self.count += n
-        self.last_time = float(t.max()) if self.last_time is None else max(self.last_time, t.max())
-        if np.any(np.diff(t) < 0):
-            frames = frames.sort_values("time_s", kind="stable", ignore_index=True)
-        return frames
-
-    def warnings(self) -> list[str]:
-        warnings: list[str] = []
-        count, numbers, times = self.backwards
-        if count:
-            warnings.append(
-                f"{self.source}: {count} frames with a timestamp earlier than the frame before "
-                f"(non-monotonic), first at frame {_first(numbers, count=count)} "
-                f"(t = {_first(times, '{:.6f} s', count)}); frames sorted by time"
-            )
-        count, times, first = self.mismatch
-        if count:
-            warnings.append(
-                f"{self.source}: {count} frames whose DLC disagrees with the number of data "
-                f"bytes, first at t = {_first(times, '{:.6f} s', count)} "
-                f"(DLC {first[0]}, {first[1]} bytes)"
-            )
-        count, times = self.duplicates
-        if count:
-            warnings.append(
-                f"{self.source}: {count} duplicate frames (same time, identifier, channel and "
-                f"data), first at t = {_first(times, '{:.6f} s', count)}"
-            )
-        return warnings
-
-
-def check_frames(frames: pd.DataFrame, source: str) -> tuple[pd.DataFrame, list[str]]:
-    """Report non-monotonic timestamps, duplicate frames and DLC/data disagreements.
-
-    Returns the frames sorted by time (stable) and the warnings. Nothing is dropped: a duplicate
-    may be a real retransmission, so it is reported, not removed.
-    """
-    checker = FrameChecker(source)
-    frames = checker.check(frames)
-    return frames, checker.warnings()
-
+__all__ = [
+    "CanFrameStream",
+    "check_frames",
+    "frames_table",
+    "read_asc",
+    "read_blf",
+    "read_can_csv",
+    "read_candump",
+    "read_trc",
+    "truncated_message",
+]
 
 # ----------------------------------------------------------------------------------------------
 # Line audit for python-can's text readers
@@ -227,7 +118,7 @@ class LineAudit:
         numbers = [n for n, _ in self.malformed]
         return [
             f"{self.path}: {len(numbers)} malformed lines skipped, first at line "
-            f"{_first(numbers)} ({self.malformed[0][1]})"
+            f"{first_values(numbers)} ({self.malformed[0][1]})"
         ]
 
 
@@ -309,7 +200,7 @@ class AscAudit:
         if self.error_frames:
             warnings.append(
                 f"{source}: {len(self.error_frames)} error frames, at "
-                f"{_first(self.error_frames, '{:.6f} s')}"
+                f"{first_values(self.error_frames, '{:.6f} s')}"
             )
         if self.status_lines:
             t, text = self.status_lines[0]
@@ -375,33 +266,6 @@ def _trc_kind(line: str) -> str | None:
 DEFAULT_CHUNK_FRAMES = 250_000  # frames per chunk when streaming (about 40 MB of frames table)
 
 
-class _Batch:
-    """Frames collected for one chunk (lists, as the parsers append them)."""
-
-    def __init__(self, limit: int | None) -> None:
-        self.limit = limit or 0
-        self.clear()
-
-    def clear(self) -> None:
-        self.times: list[float] = []
-        self.ids: list[int] = []
-        self.extended: list[bool] = []
-        self.dlcs: list[int] = []
-        self.datas: list[bytes] = []
-        self.channels: list[Any] = []
-
-    def due(self, t: float) -> bool:
-        """Full, and ``t`` starts a new timestamp (frames of one time stay in one chunk)."""
-        return bool(self.limit) and len(self.times) >= self.limit and t != self.times[-1]
-
-    def table(self) -> pd.DataFrame:
-        frames = frames_table(
-            self.times, self.ids, self.extended, self.dlcs, self.datas, self.channels
-        )
-        self.clear()
-        return frames
-
-
 class CanFrameStream:
     """A CAN log's frames in chunks of about ``chunk_frames`` frames (None: one chunk).
 
@@ -448,7 +312,7 @@ class CanFrameStream:
         self.warnings = read_warnings + self._checker.warnings()
 
     # --- used by the format generators
-    def add_message(self, msg: Any, batch: _Batch) -> None:
+    def add_message(self, msg: Any, batch: FrameBatch) -> None:
         """One python-can message into ``batch`` (take a due batch's table before)."""
         t = float(msg.timestamp)
         self.last_time = t
@@ -470,7 +334,7 @@ class CanFrameStream:
         if self.error_times and not any("error frames" in w for w in warnings):
             out.append(
                 f"{self.source}: {len(self.error_times)} error frames, at "
-                f"{_first(self.error_times, '{:.6f} s')}"
+                f"{first_values(self.error_times, '{:.6f} s')}"
             )
         if self.remote:
             out.append(f"{self.source}: {self.remote} remote frames (no data) left out")
@@ -513,21 +377,12 @@ def _log_of(stream: CanFrameStream) -> TestLog:
     )
 
 
-def truncated_message(path: Path | str, where: str, last_time: float | None) -> str:
-    """The one wording of a damaged log (``ingest.errors.is_damage`` recognises it)."""
-    last = "none" if last_time is None else f"{last_time:.6f} s"
-    return (
-        f"{path}: truncated or damaged at {where}; read up to the last complete record, last "
-        f"good timestamp {last}"
-    )
-
-
 def _text_chunks(
     stream: CanFrameStream, reader_class, kind, front: Callable[[], list[str]] | None = None
 ) -> Iterator[pd.DataFrame]:
     path, strict = stream.path, stream.strict
     audit = LineAudit(path, kind, strict)
-    batch = _Batch(stream.chunk_frames)
+    batch = FrameBatch(stream.chunk_frames)
     damage: list[str] = []
     try:
         reader = reader_class(audit)
@@ -591,9 +446,8 @@ def _candump_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
                 break
         else:
             line = ""
-    if "#" in line:
-        return _candump_l_chunks(stream)
-    return _candump_plain_chunks(stream)
+    form = _CandumpL(stream) if "#" in line else _CandumpPlain(stream)
+    return _candump_frames(stream, form)
 
 
 _CANDUMP_L_FRAME = re.compile(
@@ -603,126 +457,134 @@ _CANDUMP_L_FRAME = re.compile(
 _CAN_ERR_FLAG = 0x20000000
 
 
-def _candump_l_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
-    """candump ``-L`` (``(t) can0 ID#DATA``), parsed line by line into arrays (no per-frame
-    python-can objects: about a tenth of the time and memory of python-can's reader). Error
-    frames (``CAN_ERR_FLAG`` in the ID) and remote frames (``ID#R``) are counted and left out."""
-    path, strict = stream.path, stream.strict
-    batch = _Batch(stream.chunk_frames)
-    malformed: list[tuple[int, str]] = []
-    error_times = stream.error_times
-    remote = 0
-    cut = None
-    match = _CANDUMP_L_FRAME.match
-    position = 0
-    last = None
-    channel_names: dict[bytes, str] = {}
-    with open(path, "rb") as handle:
-        for number, line in enumerate(handle, start=1):
-            offset, position = position, position + len(line)
-            if not line.endswith((b"\n", b"\r")) and line.strip():
-                cut = f"line {number}, byte {offset}"  # the last record, cut short
-                break
-            found = match(line)
-            if found is None:
-                if not line.strip():
-                    continue
-                reason = "expected '(time) interface ID#data'"
-                if strict:
-                    text = line.decode("utf-8", "replace").strip()[:80]
-                    raise MalformedLineError(f"{path}, line {number}: {reason}: {text!r}")
-                malformed.append((number, reason))
-                continue
-            stamp, channel, ident, _fd, data, rtr = found.groups()
-            can_id = int(ident, 16)
-            t = float(stamp)
-            if len(ident) == 8 and can_id & _CAN_ERR_FLAG:
-                error_times.append(t)
-                continue
-            if rtr is not None:
-                remote += 1
-                continue
-            if len(data) % 2:
-                if strict:
-                    raise MalformedLineError(f"{path}, line {number}: odd number of data digits")
-                malformed.append((number, "odd number of data digits"))
-                continue
-            if batch.due(t):
-                yield batch.table()
-            last = t
-            payload = bytes.fromhex(data.decode("ascii"))
-            batch.times.append(t)
-            batch.ids.append(can_id & 0x1FFFFFFF)
-            batch.extended.append(len(ident) > 3)
-            batch.dlcs.append(len(payload))
-            batch.datas.append(payload)
-            name = channel_names.get(channel)
-            if name is None:
-                name = channel_names[channel] = channel.decode("utf-8", "replace")
-            batch.channels.append(name)
-    if batch.times:
-        yield batch.table()
-    warnings: list[str] = []
-    if malformed:
+class _Malformed(NamedTuple):
+    """A line that is no frame: why, and whether a strict error quotes the line."""
+
+    reason: str
+    quote: bool
+
+
+class _CandumpL:
+    """candump ``-L`` (``(t) can0 ID#DATA``), parsed from bytes (no per-frame python-can objects:
+    about a tenth of the time and memory of python-can's reader). Error frames
+    (``CAN_ERR_FLAG`` in the ID) and remote frames (``ID#R``) are counted and left out."""
+
+    binary = True
+
+    def __init__(self, stream: CanFrameStream) -> None:
+        self.error_times = stream.error_times
+        self.remote = 0
+        self.names: dict[bytes, str] = {}
+        self.match = _CANDUMP_L_FRAME.match
+
+    def parse(self, line: bytes):
+        found = self.match(line)
+        if found is None:
+            return _Malformed("expected '(time) interface ID#data'", True)
+        stamp, channel, ident, _fd, data, rtr = found.groups()
+        can_id = int(ident, 16)
+        t = float(stamp)
+        if len(ident) == 8 and can_id & _CAN_ERR_FLAG:
+            self.error_times.append(t)
+            return None
+        if rtr is not None:
+            self.remote += 1
+            return None
+        if len(data) % 2:
+            return _Malformed("odd number of data digits", False)
+        payload = bytes.fromhex(data.decode("ascii"))
+        name = self.names.get(channel)
+        if name is None:
+            name = self.names[channel] = channel.decode("utf-8", "replace")
+        return t, can_id & 0x1FFFFFFF, len(ident) > 3, len(payload), payload, name
+
+    def warnings(self, path: Path, malformed: list[tuple[int, str]]) -> list[str]:
+        out: list[str] = []
+        if malformed:
+            numbers = [n for n, _ in malformed]
+            out.append(
+                f"{path}: {len(numbers)} malformed lines skipped, first at line "
+                f"{first_values(numbers)} ({malformed[0][1]})"
+            )
+        if self.error_times:
+            out.append(
+                f"{path}: {len(self.error_times)} error frames, at "
+                f"{first_values(self.error_times, '{:.6f} s')}"
+            )
+        if self.remote:
+            out.append(f"{path}: {self.remote} remote frames (no data) left out")
+        return out
+
+
+class _CandumpPlain:
+    """Plain candump (``(t) can0 ID [DLC] bytes``)."""
+
+    binary = False
+
+    def __init__(self, stream: CanFrameStream) -> None:
+        self.match = _CANDUMP_PLAIN.match
+
+    def parse(self, line: str):
+        found = self.match(line)
+        if found is None:
+            return _Malformed("expected '(time) interface ID [DLC] bytes'", True)
+        stamp, channel, ident, dlc, data = found.groups()
+        return float(stamp), int(ident, 16), len(ident) > 3, int(dlc), bytes.fromhex(data), channel
+
+    def warnings(self, path: Path, malformed: list[tuple[int, str]]) -> list[str]:
+        if not malformed:
+            return []
         numbers = [n for n, _ in malformed]
-        warnings.append(
-            f"{path}: {len(numbers)} malformed lines skipped, first at line "
-            f"{_first(numbers)} ({malformed[0][1]})"
-        )
-    if error_times:
-        warnings.append(
-            f"{path}: {len(error_times)} error frames, at {_first(error_times, '{:.6f} s')}"
-        )
-    if remote:
-        warnings.append(f"{path}: {remote} remote frames (no data) left out")
-    if cut is not None:
-        warnings.append(truncated_message(path, cut, last))
-    stream._read_warnings += warnings
+        first = first_values(numbers)
+        return [f"{path}: {len(numbers)} malformed lines skipped, first at line {first}"]
 
 
-def _candump_plain_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+def _candump_frames(stream: CanFrameStream, form) -> Iterator[pd.DataFrame]:
+    """The one candump chunk loop, for either form (:class:`_CandumpL`, :class:`_CandumpPlain`):
+    line by line, the last record cut short noted (file, line, byte), malformed lines counted
+    (or, under ``strict``, the error), frames batched into chunks."""
     path, strict = stream.path, stream.strict
-    batch = _Batch(stream.chunk_frames)
-    malformed: list[int] = []
-    match = _CANDUMP_PLAIN.match
+    batch = FrameBatch(stream.chunk_frames)
+    malformed: list[tuple[int, str]] = []
     cut = None
     position = 0
     last = None
-    with open(path, encoding="utf-8", errors="replace", newline="") as handle:
+    binary = form.binary
+    ends = (b"\n", b"\r") if binary else ("\n", "\r")
+    parse = form.parse
+    text_mode = {} if binary else {"encoding": "utf-8", "errors": "replace", "newline": ""}
+    with open(path, "rb" if binary else "r", **text_mode) as handle:
         for number, line in enumerate(handle, start=1):
-            offset, position = position, position + len(line.encode("utf-8", "replace"))
-            if not line.endswith(("\n", "\r")) and line.strip():
+            size = len(line) if binary else len(line.encode("utf-8", "replace"))
+            offset, position = position, position + size
+            if not line.endswith(ends) and line.strip():
                 cut = f"line {number}, byte {offset}"  # the last record, cut short
                 break
-            found = match(line)
-            if found is None:
-                if not line.strip():
-                    continue
-                if strict:
-                    raise MalformedLineError(
-                        f"{path}, line {number}: expected '(time) interface ID [DLC] bytes': "
-                        f"{line.strip()[:80]!r}"
-                    )
-                malformed.append(number)
+            if not line.strip():
                 continue
-            stamp, channel, ident, dlc, data = found.groups()
-            t = float(stamp)
+            frame = parse(line)
+            if frame is None:
+                continue
+            if type(frame) is _Malformed:
+                if strict:
+                    text = line.decode("utf-8", "replace") if binary else line
+                    quoted = f": {text.strip()[:80]!r}" if frame.quote else ""
+                    raise MalformedLineError(f"{path}, line {number}: {frame.reason}{quoted}")
+                malformed.append((number, frame.reason))
+                continue
+            t, can_id, extended, dlc, payload, channel = frame
             if batch.due(t):
                 yield batch.table()
             last = t
             batch.times.append(t)
-            batch.ids.append(int(ident, 16))
-            batch.extended.append(len(ident) > 3)
-            batch.dlcs.append(int(dlc))
-            batch.datas.append(bytes.fromhex(data))
+            batch.ids.append(can_id)
+            batch.extended.append(extended)
+            batch.dlcs.append(dlc)
+            batch.datas.append(payload)
             batch.channels.append(channel)
     if batch.times:
         yield batch.table()
-    warnings = []
-    if malformed:
-        warnings.append(
-            f"{path}: {len(malformed)} malformed lines skipped, first at line {_first(malformed)}"
-        )
+    warnings = form.warnings(path, malformed)
     if cut is not None:
         warnings.append(truncated_message(path, cut, last))
     stream._read_warnings += warnings
@@ -784,7 +646,7 @@ def _blf_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
 
     path = stream.path
     info = _blf_structure(path)
-    batch = _Batch(stream.chunk_frames)
+    batch = FrameBatch(stream.chunk_frames)
     messages = 0
     reader = can.BLFReader(str(path))
     try:

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .canlogs import check_frames, frames_table
 from .errors import CorruptFileError
+from .frames import check_frames, frames_table
 from .types import SampledChannel, TestLog
 
 _ID_FORMATS = {1: "<B", 2: "<H", 4: "<I", 8: "<Q"}

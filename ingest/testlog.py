@@ -541,7 +541,7 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
             name=name, edge_times_s=np.concatenate(times).astype(np.float64), meta=meta
         )
     if frames:
-        from .canlogs import check_frames, frames_table
+        from .frames import check_frames, frames_table
 
         table = frames_table(*zip(*frames, strict=True))
         table, frame_warnings = check_frames(table, str(path))
