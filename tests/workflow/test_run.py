@@ -71,10 +71,12 @@ def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
         assert measured["settings"]["tracking"] == simulated["settings"]["tracking"]
         assert measured["settings"]["tracking"]["method"] == "vkf"
         # saved with its arrays: the report draws from it without tracking the run again
-        from torsion.reports.report.figures import _track
+        from torsion.reports.report.figures import tracked_for_figures
 
         saved = out / "tracking" / f"{run}.json"
-        loaded = _track(str(tmp_path / "no-such.csv"), measured, ["gearbox_input"], str(saved))
+        loaded = tracked_for_figures(
+            str(tmp_path / "no-such.csv"), measured, ["gearbox_input"], str(saved)
+        )
         assert loaded.channels["gearbox_input"].frequency_map is not None
     html = (out / "report.html").read_text(encoding="utf-8")
     assert "two runs of the 6x4 truck" in html  # the title is the campaign's name
