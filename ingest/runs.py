@@ -51,26 +51,9 @@ from itertools import pairwise
 import numpy as np
 import pandas as pd
 
+from .folder import RUNS_COLUMNS
 from .samples import Samples, hold, series, spn_series
 from .types import Run
-
-RUNS_COLUMNS = (
-    "run",
-    "file",
-    "start_s",
-    "end_s",
-    "gear",
-    "load",
-    "throttle",
-    "start_rpm",
-    "end_rpm",
-    "pedal_mean_pct",
-    "kind",
-    "ramp_s",
-    "onset_s",
-    "onset_rpm",
-    "pedal_held_pct",
-)
 
 
 @dataclass

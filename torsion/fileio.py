@@ -145,6 +145,27 @@ def write_json(path: str | os.PathLike, payload: Any) -> Path:
     return write_atomic(path, (text + "\n").encode("utf-8"))
 
 
+def read_toml(path: str | os.PathLike, error: type[Exception], what: str = "file") -> dict:
+    """The table of a TOML file; a problem is an ``error`` naming the file: ``"{what} {path}
+    does not exist"``, not UTF-8 text, or malformed TOML (tomllib's message: line and column).
+    The one TOML reader with errors (parameter sets, targets, manifests, campaigns)."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text ({exc})") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: malformed TOML: {exc}") from None
+
+
 # --- text tables ------------------------------------------------------------------------------
 
 CSV_BLOCK_VALUES = 1 << 16  # values formatted per string operation (bounds its memory)

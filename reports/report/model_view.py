@@ -158,20 +158,19 @@ class ModelCache:
 
 
 def mode_rows(modal) -> list[dict[str, Any]]:
-    rows = []
-    for r in range(len(modal.frequencies_hz)):
-        spring, share = modal.dominant_spring(r)
-        rows.append(
-            {
-                "index": r + 1,
-                "frequency_hz": float(modal.frequencies_hz[r]),
-                "kind": modal.kinds[r],
-                "damping_pct": 100.0 * float(modal.damping_ratios[r]),
-                "dominant": spring,
-                "share_pct": 100.0 * share,
-            }
-        )
-    return rows
+    """The modal table's rows, from the modes as :meth:`ModalResult.to_dict` gives them (damping
+    and the dominant spring's share in %)."""
+    return [
+        {
+            "index": m["index"],
+            "frequency_hz": m["frequency_hz"],
+            "kind": m["kind"],
+            "damping_pct": 100.0 * m["damping_ratio"],
+            "dominant": m["dominant_spring"],
+            "share_pct": 100.0 * m["dominant_share"],
+        }
+        for m in modal.to_dict()["modes"]
+    ]
 
 
 def crossing_rows(result, max_frequency_hz: float = 400.0) -> list[dict[str, Any]]:

@@ -32,3 +32,21 @@ def test_importing_torsion_loads_no_layer():
     loaded = eval(out.stdout)
     assert not [m for m in loaded if m.split(".")[1] in ("ingest", "model", "calib", "workflow")]
     assert "torsion.deploy" in loaded
+
+
+def test_a_campaign_manifest_problem_names_the_file(tmp_path):
+    # the one TOML reader with errors (torsion.fileio.read_toml), as the campaign chain reads
+    from torsion.workflow.campaign import CampaignError, load_plan
+
+    with pytest.raises(CampaignError, match=r"manifest .*nope\.toml does not exist"):
+        load_plan(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[campaign]\nname = "x"\n[tracking\n', encoding="utf-8")
+    with pytest.raises(CampaignError, match=r"bad\.toml: malformed TOML: .*line 3"):
+        load_plan(bad)
+    bad.write_text('[campaign]\nname = "x"\n[tracking]\noders = [3]\n', encoding="utf-8")
+    with pytest.raises(CampaignError, match=r"bad\.toml: \[tracking\]: unknown tracking setting"):
+        load_plan(bad)
+    bad.write_bytes(b'[campaign]\nname = "\xff"\n')
+    with pytest.raises(CampaignError, match=r"bad\.toml: not UTF-8 text"):
+        load_plan(bad)

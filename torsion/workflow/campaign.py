@@ -36,7 +36,6 @@ import json
 import math
 import os
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,13 +141,10 @@ def _orders(value: Any, where: str) -> tuple[float, ...]:
 
 def load_plan(manifest_path: str | Path) -> CampaignPlan:
     """The campaign's plan from its manifest (the ``[tracking]`` and ``[calibration]`` tables)."""
+    from torsion.fileio import read_toml
+
     path = Path(manifest_path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CampaignError(f"{path}: cannot read the manifest ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, CampaignError, "manifest")
     table = data.get("tracking") or {}
     if not isinstance(table, dict):
         raise CampaignError(f"{path}: [tracking] must be a table")
