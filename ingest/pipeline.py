@@ -320,7 +320,7 @@ def _ingest_into(
 ) -> dict[str, Any]:
     from . import j1939
     from .orders import log_reach, reach_summary, reach_warning
-    from .runs import apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
+    from .runs import LogFacts, apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
 
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
@@ -354,15 +354,18 @@ def _ingest_into(
                     prefix += f"_{number}"
                 used_prefixes.add(prefix)
                 run_signals = sink.run_signals()
-                runs = find_runs(
-                    run_signals,
-                    speeds,
+                facts = LogFacts(
                     file=str(entry.path),
                     name_prefix=prefix,
                     gear=entry.gear,
                     load=entry.load or log.metadata.get("load"),
                     throttle=entry.throttle or log.metadata.get("throttle"),
                     gear_ratios=manifest.gear_ratios,
+                )
+                runs = find_runs(
+                    run_signals,
+                    speeds,
+                    facts,
                     pedal=sampled_pedal(log.channels),  # when the bus has no pedal
                 )
                 apply_overrides(runs, manifest.overrides)

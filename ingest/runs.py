@@ -303,18 +303,29 @@ def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+@dataclass(frozen=True)
+class LogFacts:
+    """What the manifest says of one log, used where the log does not tell: the file's name, the
+    prefix of its runs' names, gear, load and throttle, and the gear ratios (gear → overall ratio
+    of engine to gearbox-output speed) that name the gear from the speed ratio when ETC2 is
+    absent."""
+
+    file: str = ""
+    name_prefix: str = "run"
+    gear: int | None = None
+    load: str | None = None
+    throttle: str | None = None
+    gear_ratios: dict[int, float] | None = None
+
+
 def find_runs(
     signals: pd.DataFrame | None = None,
     speeds: dict | None = None,
+    facts: LogFacts | None = None,
     *,
-    file: str = "",
-    name_prefix: str = "run",
     criteria: RunCriteria | None = None,
-    gear: int | None = None,
-    load: str | None = None,
-    throttle: str | None = None,
-    gear_ratios: dict[int, float] | None = None,
     pedal: tuple[np.ndarray, np.ndarray] | None = None,
+    **fact_fields,
 ) -> list[Run]:
     """Acceleration runs of one log.
 
@@ -323,50 +334,78 @@ def find_runs(
     signals : decoded CAN signals (:func:`ingest.j1939.decode`), or None.
     speeds : shaft speeds by channel name, each with ``time_s``, ``speed_rpm`` and ``rate_hz``
         (e.g. :class:`ingest.speed.SpeedResult`), all on one rate; or None.
-    gear, load, throttle : the manifest's values, used where the log does not tell.
-    gear_ratios : gear → overall ratio of engine to gearbox-output speed, to name the gear from
-        the speed ratio when ETC2 is absent.
+    facts : the manifest's :class:`LogFacts` of the log; or its fields as keywords
+        (``file=…, name_prefix=…, gear=…``).
+    criteria : the detection thresholds (:class:`RunCriteria`, default its defaults).
     pedal : (times, percent) of a pedal or throttle channel of the log
         (:func:`sampled_pedal`), used when the CAN bus carries no pedal (SPN 91).
 
-    Returns runs named ``<name_prefix>_r01 …`` whose ``speeds_rpm`` hold every speed channel over
-    the run (the CAN engine speed, resampled, when no flywheel pickup exists).
+    Returns runs named ``<name_prefix>_r01 …`` (tip-ins ``<name_prefix>_t01 …``) whose
+    ``speeds_rpm`` hold every speed channel over the run (the CAN engine speed, resampled, when
+    no flywheel pickup exists).
     """
+    facts = facts or LogFacts(**fact_fields)
     criteria = criteria or RunCriteria()
     speeds = dict(speeds or {})
     engine = series(signals, 190)
-    if "flywheel" in speeds:
-        reference = "flywheel"
-    elif len(engine) >= 2:
-        reference = "engine_speed"
-    elif speeds:
-        reference = next(iter(speeds))
-    else:
-        return []
-    if reference == "engine_speed":
-        ref = engine.finite()
-    else:
-        ref = Samples(speeds[reference].time_s, speeds[reference].speed_rpm).finite()
-    if len(ref) < 2:
+    reference, ref = _reference(speeds, engine)
+    if ref is None or len(ref) < 2:
         return []
     step = 1.0 / criteria.grid_hz
     grid = np.arange(np.ceil(ref.first_t / step), np.floor(ref.last_t / step) + 1) * step
     if len(grid) < 3:
         return []
     speed = _smooth(ref.cell_mean(grid), round(criteria.smoothing_s / step))
-    candidate = np.ones(len(grid), dtype=bool)
-
     pedal_samples = series(signals, 91)
     if not len(pedal_samples) and pedal is not None and len(pedal[0]):
         pedal_samples = Samples(*(np.asarray(v, dtype=float) for v in pedal))
     pedal_grid = pedal_samples.hold(grid) if len(pedal_samples) else None
+    candidate, gear_grid = _candidates(grid, signals, pedal_grid, criteria)
+    ratio = _drive_ratio(grid, speed, signals, speeds, criteria)
+    log = _LogContext(
+        facts, speeds, reference, engine, pedal_grid, gear_grid, ratio, signals, criteria
+    )
+    tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
+    runs = _run_ups(log, grid, speed, _gear_stretches(candidate, gear_grid), tip_ins)
+    for run in runs:
+        _add_onset(run, pedal_samples, ref, criteria, run.metadata.pop("_earliest_s"))
+    for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
+        run = log.run(number, grid, s0, release)
+        run.name = f"{facts.name_prefix}_t{number:02d}"
+        run.metadata["kind"] = "tip_in"
+        run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
+        ends = [float(grid[r]) for _, _, r in tip_ins] + [
+            r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
+        ]
+        earliest = _latest_before(ends, float(grid[s0]))
+        _add_onset(run, pedal_samples, ref, criteria, earliest)  # finer than the grid
+        runs.append(run)
+    return runs
+
+
+def _reference(speeds: dict, engine: Samples) -> tuple[str | None, Samples | None]:
+    """The channel runs are found on: the flywheel pickup, else the CAN engine speed, else the
+    first speed; with its finite samples."""
+    if "flywheel" in speeds:
+        reference = "flywheel"
+    elif len(engine) >= 2:
+        return "engine_speed", engine.finite()
+    elif speeds:
+        reference = next(iter(speeds))
+    else:
+        return None, None
+    return reference, Samples(speeds[reference].time_s, speeds[reference].speed_rpm).finite()
+
+
+def _candidates(grid, signals, pedal_grid, criteria: RunCriteria):
+    """The grid samples that may belong to a run (pedal applied, no shift, clutch closed; module
+    notes), and the current gear on the grid (None without ETC2)."""
+    candidate = np.ones(len(grid), dtype=bool)
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
-
     gear_t, gear_values = spn_series(signals, 523)
     gear_grid = hold(grid, gear_t, gear_values) if len(gear_t) else None
-    shifts = gear_shifts(signals)
-    for t_shift in shifts["time_s"]:
+    for t_shift in gear_shifts(signals)["time_s"]:
         candidate &= np.abs(grid - t_shift) > criteria.shift_guard_s
     for spn, limit in ((574, 0.5), (598, 0.5), (522, criteria.clutch_slip_max_pct)):
         t, values = spn_series(signals, spn)
@@ -377,50 +416,47 @@ def find_runs(
     t, engaged = spn_series(signals, 560)  # ETC1 driveline engaged: 0 = disengaged
     if len(t):
         candidate &= np.nan_to_num(hold(grid, t, engaged), nan=1.0) != 0
+    return candidate, gear_grid
 
+
+def _drive_ratio(grid, speed, signals, speeds: dict, criteria: RunCriteria):
+    """Engine to gearbox-output speed on the grid (the output pickup, else CAN SPN 191), NaN
+    where the output turns slower than 50 rpm or is not recorded; None without an output."""
     output = series(signals, 191)
     if "gearbox_output" in speeds:
         output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
-    ratio = None
-    if len(output) >= 2:
-        output_grid = _smooth(output.cell_mean(grid), round(criteria.smoothing_s / step))
-        output_grid[(grid < output.first_t) | (grid > output.last_t)] = np.nan
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(output_grid > 50.0, speed / output_grid, np.nan)
+    if len(output) < 2:
+        return None
+    step = 1.0 / criteria.grid_hz
+    output_grid = _smooth(output.cell_mean(grid), round(criteria.smoothing_s / step))
+    output_grid[(grid < output.first_t) | (grid > output.last_t)] = np.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(output_grid > 50.0, speed / output_grid, np.nan)
 
+
+def _gear_stretches(candidate: np.ndarray, gear_grid) -> list[tuple[int, int]]:
+    """The candidate stretches, split at gear changes as well."""
+    if gear_grid is None:
+        return _stretches(candidate)
     stretches = []
-    if gear_grid is not None:
-        # split at gear changes as well
-        for a, b in _stretches(candidate):
-            change = np.flatnonzero(np.diff(gear_grid[a:b]) != 0) + a + 1
-            bounds = [a, *change.tolist(), b]
-            stretches += list(pairwise(bounds))
-    else:
-        stretches = _stretches(candidate)
+    for a, b in _stretches(candidate):
+        change = np.flatnonzero(np.diff(gear_grid[a:b]) != 0) + a + 1
+        stretches += list(pairwise([a, *change.tolist(), b]))
+    return stretches
 
+
+def _run_ups(log: _LogContext, grid, speed, stretches, tip_ins) -> list[Run]:
+    """The rises in the stretches that are run-ups (module notes), each with the time after
+    which its pedal onset may lie (``metadata["_earliest_s"]``)."""
+    criteria = log.criteria
+    min_samples = round(criteria.min_duration_s / (1.0 / criteria.grid_hz))
     runs: list[Run] = []
-    tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
-    log = _LogContext(
-        name_prefix,
-        file,
-        speeds,
-        reference,
-        engine,
-        pedal_grid,
-        gear_grid,
-        ratio,
-        signals,
-        criteria,
-        (gear, load, throttle),
-        gear_ratios,
-    )
-    min_samples = round(criteria.min_duration_s / step)
     for a, b in stretches:
         if b - a < min_samples:
             continue
         keep = np.ones(b - a, dtype=bool)
-        if ratio is not None:
-            r = ratio[a:b]
+        if log.ratio is not None:
+            r = log.ratio[a:b]
             if np.isfinite(r).sum() > 3:
                 keep = np.abs(r / np.nanmedian(r) - 1.0) <= criteria.ratio_tolerance
         for c, d in _stretches(keep):
@@ -434,19 +470,7 @@ def find_runs(
                     continue  # the rise of a tip-in: a tip-in run below
                 runs.append(log.run(len(runs) + 1, grid, i0, i1))
                 ends = [float(grid[r]) for _, _, r in tip_ins] + [r.time_s[-1] for r in runs[:-1]]
-                earliest = _latest_before(ends, float(grid[i0]))
-                _add_onset(runs[-1], pedal_samples, ref, criteria, earliest)
-    for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
-        run = log.run(number, grid, s0, release)
-        run.name = f"{name_prefix}_t{number:02d}"
-        run.metadata["kind"] = "tip_in"
-        run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
-        ends = [float(grid[r]) for _, _, r in tip_ins] + [
-            r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
-        ]
-        earliest = _latest_before(ends, float(grid[s0]))
-        _add_onset(run, pedal_samples, ref, criteria, earliest)  # finer than the grid
-        runs.append(run)
+                runs[-1].metadata["_earliest_s"] = _latest_before(ends, float(grid[i0]))
     return runs
 
 
@@ -512,8 +536,7 @@ class _LogContext:
     """What every run of one log is cut from (``find_runs``): the speeds, the CAN series on the
     detection grid, the manifest's gear, load and throttle."""
 
-    prefix: str
-    file: str
+    facts: LogFacts
     speeds: dict
     reference: str
     engine: Samples  # the CAN engine speed (SPN 190)
@@ -522,8 +545,6 @@ class _LogContext:
     ratio: np.ndarray | None
     signals: pd.DataFrame | None
     criteria: RunCriteria
-    given: tuple  # the manifest's (gear, load, throttle)
-    gear_ratios: dict[int, float] | None
 
     def run(self, number: int, grid: np.ndarray, i0: int, i1: int) -> Run:
         """The run over grid samples ``i0 … i1``."""
@@ -537,15 +558,16 @@ class _LogContext:
 
 
 def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
+    facts = log.facts
     prefix, file, speeds, reference, engine = (
-        log.prefix,
-        log.file,
+        facts.name_prefix,
+        facts.file,
         log.speeds,
         log.reference,
         log.engine,
     )
-    signals, criteria, gear_ratios = log.signals, log.criteria, log.gear_ratios
-    gear, load, throttle = log.given
+    signals, criteria, gear_ratios = log.signals, log.criteria, facts.gear_ratios
+    gear, load, throttle = facts.gear, facts.load, facts.throttle
     warnings: list[str] = []
     metadata: dict = {}
     channels: dict[str, np.ndarray] = {}
