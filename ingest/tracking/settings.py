@@ -5,10 +5,13 @@ A measured run and every prediction compared with it are tracked with the same
 result (``TrackingResult.to_json_dict()["settings"]``) and loaded wherever the run is tracked
 again. Fields are the keyword options of :func:`~torsion.ingest.tracking.track.track_run`; their
 meanings and defaults are documented here, on the class, and ``torsion track``'s options take
-their defaults from it (:data:`DEFAULTS`). The one default method is ``"map"`` everywhere
-(``torsion track``, ``torsion calibrate``, ``torsion run``): it needs no compiled kernel, and
-calibration reads its targets from the maps, so a campaign with the defaults tracks each run once.
-``method="vkf"`` is one setting away (``--method vkf``, ``[tracking] method = "vkf"``).
+their defaults from it (:data:`DEFAULTS`). The default method is ``"map"``: it needs no
+compiled kernel (``torsion track`` starts without numba) and calibration reads its targets from
+the maps. ``torsion run`` still starts its ``[tracking]`` from ``method="vkf"``
+(``torsion.workflow.campaign.DEFAULT_TRACKING``, every other field the class's): the sample
+campaign's simulated run-ups need the Vold-Kalman filter to find each clutch-mode resonance,
+which the demo's test holds it to. Making ``"map"`` the campaign's default too is one line there
+once the sample manifest states ``[tracking] method = "vkf"``.
 """
 
 from __future__ import annotations

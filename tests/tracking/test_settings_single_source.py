@@ -65,13 +65,13 @@ def test_the_command_line_follows_a_changed_class_default(monkeypatch):
     )
 
 
-def test_one_default_method_everywhere():
+def test_the_default_method_and_the_campaign_s():
     from torsion.workflow.campaign import DEFAULT_TRACKING
 
     assert TrackingSettings().method == "map"
-    assert DEFAULT_TRACKING == TrackingSettings()  # torsion run's [tracking] starts from it
-    args = _track_parser().parse_args(["track", "run.csv"])
-    assert args.method == "map"
+    assert _track_parser().parse_args(["track", "run.csv"]).method == "map"
+    # torsion run's [tracking] starts from the class's defaults, the method alone set otherwise
+    assert DEFAULT_TRACKING == TrackingSettings().with_(method="vkf")
 
 
 def test_every_field_is_documented_on_the_class():

@@ -59,8 +59,9 @@ CALIBRATION_KEYS = {
     "tracking",
     "orders",
 }
-# [tracking] over the tracking defaults: the one default method, "map" (TrackingSettings' notes)
-DEFAULT_TRACKING = TrackingSettings()
+# [tracking] over the tracking defaults, with the Vold-Kalman filter: the one field torsion run
+# sets otherwise than TrackingSettings (whose default is "map"; see its notes)
+DEFAULT_TRACKING = TrackingSettings(method="vkf")
 
 
 _ORDER_HINT = (
