@@ -79,7 +79,12 @@ def register(subparsers) -> None:
         "required for an ingest folder",
     )
     parser.add_argument("--plot", metavar="DIR", help="write PNG colormaps and order-cut plots")
-    group = parser.add_argument_group("processing settings")
+    _add_processing_options(parser.add_argument_group("processing settings"), d)
+    parser.set_defaults(func=run_track)
+
+
+def _add_processing_options(group, d) -> None:
+    """The map and Vold-Kalman settings (defaults: ``d``, the TrackingSettings defaults)."""
     group.add_argument("--frame", type=float, metavar="S", help="frequency-map frame length [s]")
     group.add_argument(
         "--resolution", type=float, metavar="HZ", help="frequency-map resolution [Hz] (1/frame)"
@@ -141,7 +146,6 @@ def register(subparsers) -> None:
         metavar="HZ",
         help="natural frequencies to draw on the colormaps, e.g. 3.3,42.1",
     )
-    parser.set_defaults(func=run_track)
 
 
 def _numbers(text: str, option: str) -> list[float]:

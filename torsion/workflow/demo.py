@@ -106,31 +106,29 @@ def run_demo(
     )
     summary = json.loads((out / "ingest" / "summary.json").read_text(encoding="utf-8"))
     targeted = {c.get("case") for c in (result.calibration or {}).get("cases", [])}
-    _print_summary(
-        out,
-        sample,
-        load_parameters(),
-        load_parameters(params_file=out / "calibration" / "parameters.toml"),
-        summary,
-        result.report,
-        result.timings,
-        time.perf_counter() - started,
-        json,
-        targeted,
-    )
-    return result
-
-
-def _print_summary(out, sample, preset, calibrated, summary, stats, timings, total, json, targeted):
-    from torsion.calib.targets import case_name, parse_throttle
-    from torsion.model.params import load_mass_kg
-    from torsion.model.powertrain import Powertrain
-
+    preset = load_parameters()
+    calibrated = load_parameters(params_file=out / "calibration" / "parameters.toml")
     print(
         f"\nsample campaign (SIMULATED data, see {sample / 'README.md'}): "
         f"{summary['runs']} runs from {len(summary['files'])} files, "
         f"{len(summary['warnings'])} ingest warnings"
     )
+    _print_resonances(out, preset, calibrated, targeted)
+    _print_case_table(out / "calibration" / "calibration.json", json)
+    _print_recovered(sample, preset, calibrated)
+    _print_outputs(out, result.report, result.timings, time.perf_counter() - started)
+    return result
+
+
+def _print_resonances(out: Path, preset, calibrated, targeted: set) -> None:
+    """Per tracked run-up: the measured clutch-mode resonance against the preset's, the
+    calibrated model's and the simulated run's."""
+    import json
+
+    from torsion.calib.targets import case_name, parse_throttle
+    from torsion.model.params import load_mass_kg
+    from torsion.model.powertrain import Powertrain
+
     print(
         "\nclutch-mode resonance [Hz]: measured = 3rd order at the gearbox input of the tracked "
         "run; preset and calibrated = the linear model's clutch mode; simulated = the tracked "
@@ -185,7 +183,10 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
             "tip-ins (shuffle tests: their shuffle is in the case table below): "
             + ", ".join(tip_ins)
         )
-    _print_case_table(out / "calibration" / "calibration.json", json)
+
+
+def _print_recovered(sample: Path, preset, calibrated) -> None:
+    """The calibrated parameters against the sample campaign's hidden truth."""
     truth_file = sample / "truth.toml"
     if truth_file.is_file():
         truth = load_parameters_file(truth_file)
@@ -200,6 +201,9 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
             shown = [_display(x, key, unit) for x in (preset, calibrated, truth)]
             error = 100 * (calibrated.value(key) / truth.value(key) - 1)
             print(f"{key:<{width}} {shown[0]:>16} {shown[1]:>16} {shown[2]:>16} {error:>+7.1f}%")
+
+
+def _print_outputs(out: Path, stats, timings: dict, total: float) -> None:
     print(
         f"\nreport:    {stats.path} ({stats.cases} cases, {stats.figures} figures, "
         f"{stats.bytes / 1e6:.1f} MB)"
