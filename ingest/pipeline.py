@@ -17,6 +17,7 @@ import json
 import re
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -310,6 +311,84 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
     return log, frames, warnings
 
 
+@dataclass(frozen=True)
+class _Job:
+    """What every file of one batch is ingested with."""
+
+    manifest: Manifest
+    out_dir: Path
+    dbc: str | Path | None
+    strict: bool
+    chunk_frames: int
+
+
+def _ingest_file(job: _Job, entry, number: int, used_prefixes: set[str], sink: SignalSink):
+    """One file of the batch: read and decode it into ``sink``, find its runs and write their
+    speeds; returns its ``summary.json`` record, its runs, its channels' order reach and its
+    signals' part file (None without signals)."""
+    from .orders import log_reach, reach_warning
+    from .runs import LogFacts, apply_overrides, find_runs, gear_shifts, sampled_pedal
+
+    manifest, out_dir = job.manifest, job.out_dir
+    log, frame_count, warnings = _read_file(
+        entry, manifest, job.dbc, job.strict, job.chunk_frames, sink
+    )
+    others: dict[str, str] = {}
+    speeds = _speeds(log, manifest, warnings, others)
+    prefix = _safe_name(entry.path.stem)
+    while prefix in used_prefixes:
+        prefix += f"_{number}"
+    used_prefixes.add(prefix)
+    run_signals = sink.run_signals()
+    facts = LogFacts(
+        file=str(entry.path),
+        name_prefix=prefix,
+        gear=entry.gear,
+        load=entry.load or log.metadata.get("load"),
+        throttle=entry.throttle or log.metadata.get("throttle"),
+        gear_ratios=manifest.gear_ratios,
+    )
+    runs = find_runs(
+        run_signals,
+        speeds,
+        facts,
+        pedal=sampled_pedal(log.channels),  # when the bus has no pedal
+    )
+    apply_overrides(runs, manifest.overrides)
+    _write_runs(out_dir, runs, manifest, log)
+    shifts = gear_shifts(run_signals)
+    # which channels carry which engine orders (issue 14: say it per file)
+    try:
+        reach = log_reach(log, speeds, run_signals, manifest.sensors, manifest.speed_rate_hz)
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        # a note about the channels, never a reason to lose the file
+        reach = []
+        warnings.append(f"{entry.path}: order reach of its channels unknown: {exc}")
+    note = reach_warning(str(entry.path), reach)
+    if note:
+        warnings.append(note)
+    del run_signals
+    sink.drop_run_rows()
+    part = sink.close()
+    record = {
+        "file": str(entry.path),
+        "frames": frame_count,
+        "channels": sorted(log.channels),
+        "edge_channels": sorted(log.edges),
+        "speed_channels": sorted(speeds),
+        "other_channels": others,
+        "signal_rows": sink.rows,
+        "runs": [run.name for run in runs],
+        "gear_shifts": shifts.to_dict(orient="records"),
+        "ranges": sink.ranges(),
+        "order_reach": [r.to_dict() for r in reach],
+        "metadata": log.metadata,
+        "chunks": {"count": sink.chunks, "largest_bytes": sink.largest_chunk_bytes},
+        "warnings": warnings,
+    }
+    return record, runs, reach, part
+
+
 def _ingest_into(
     manifest: Manifest,
     out_dir: Path,
@@ -319,11 +398,12 @@ def _ingest_into(
     chunk_frames: int,
 ) -> dict[str, Any]:
     from . import j1939
-    from .orders import log_reach, reach_summary, reach_warning
-    from .runs import LogFacts, apply_overrides, find_runs, gear_shifts, runs_table, sampled_pedal
+    from .orders import reach_summary
+    from .runs import runs_table
 
     (out_dir / "runs").mkdir(exist_ok=True)
     dbc = dbc or manifest.dbc
+    job = _Job(manifest, out_dir, dbc, strict, chunk_frames)
     summary: dict[str, Any] = {
         "manifest": str(manifest.source) if manifest.source else None,
         "campaign": manifest.campaign,
@@ -344,69 +424,12 @@ def _ingest_into(
                 print(f"[{number}/{total}] {entry.path.name} …", file=sys.stderr, flush=True)
             sink = SignalSink(out_dir, str(entry.path), schema)
             try:
-                log, frame_count, warnings = _read_file(
-                    entry, manifest, dbc, strict, chunk_frames, sink
-                )
-                others: dict[str, str] = {}
-                speeds = _speeds(log, manifest, warnings, others)
-                prefix = _safe_name(entry.path.stem)
-                while prefix in used_prefixes:
-                    prefix += f"_{number}"
-                used_prefixes.add(prefix)
-                run_signals = sink.run_signals()
-                facts = LogFacts(
-                    file=str(entry.path),
-                    name_prefix=prefix,
-                    gear=entry.gear,
-                    load=entry.load or log.metadata.get("load"),
-                    throttle=entry.throttle or log.metadata.get("throttle"),
-                    gear_ratios=manifest.gear_ratios,
-                )
-                runs = find_runs(
-                    run_signals,
-                    speeds,
-                    facts,
-                    pedal=sampled_pedal(log.channels),  # when the bus has no pedal
-                )
-                apply_overrides(runs, manifest.overrides)
-                _write_runs(out_dir, runs, manifest, log)
-                all_runs += runs
-                shifts = gear_shifts(run_signals)
-                # which channels carry which engine orders (issue 14: say it per file)
-                try:
-                    reach = log_reach(
-                        log, speeds, run_signals, manifest.sensors, manifest.speed_rate_hz
-                    )
-                except (ValueError, TypeError, KeyError, AttributeError) as exc:
-                    # a note about the channels, never a reason to lose the file
-                    reach = []
-                    warnings.append(f"{entry.path}: order reach of its channels unknown: {exc}")
-                note = reach_warning(str(entry.path), reach)
-                if note:
-                    warnings.append(note)
-                del run_signals
-                sink.drop_run_rows()
-                part = sink.close()
+                record, runs, reach, part = _ingest_file(job, entry, number, used_prefixes, sink)
                 if part is not None:
                     parts.append(part)
-                summary["files"].append(
-                    {
-                        "file": str(entry.path),
-                        "frames": frame_count,
-                        "channels": sorted(log.channels),
-                        "edge_channels": sorted(log.edges),
-                        "speed_channels": sorted(speeds),
-                        "other_channels": others,
-                        "signal_rows": sink.rows,
-                        "runs": [run.name for run in runs],
-                        "gear_shifts": shifts.to_dict(orient="records"),
-                        "ranges": sink.ranges(),
-                        "order_reach": [r.to_dict() for r in reach],
-                        "metadata": log.metadata,
-                        "chunks": {"count": sink.chunks, "largest_bytes": sink.largest_chunk_bytes},
-                        "warnings": warnings,
-                    }
-                )
+                all_runs += runs
+                warnings, others = record["warnings"], record["other_channels"]
+                summary["files"].append(record)
                 summary["warnings"] += warnings
                 if progress:
                     print(
