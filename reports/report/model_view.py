@@ -133,12 +133,12 @@ class ModelCache:
         return self._trains[load]
 
     def modes(self, gear: int, load: str | None, rpm: float = 1000.0, throttle: float = 1.0):
-        from torsion.model.linear import RPM
+        from torsion.vocabulary import RAD_S_PER_RPM
 
         key = (gear, load, round(rpm, 1), throttle)
         if key not in self._modes:
             train = self.train(load)
-            self._modes[key] = train.modes(gear, train.operating_point(rpm * RPM, throttle))
+            self._modes[key] = train.modes(gear, train.operating_point(rpm * RAD_S_PER_RPM, throttle))
         return self._modes[key]
 
     def natural_frequencies(
