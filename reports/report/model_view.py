@@ -138,7 +138,9 @@ class ModelCache:
         key = (gear, load, round(rpm, 1), throttle)
         if key not in self._modes:
             train = self.train(load)
-            self._modes[key] = train.modes(gear, train.operating_point(rpm * RAD_S_PER_RPM, throttle))
+            self._modes[key] = train.modes(
+                gear, train.operating_point(rpm * RAD_S_PER_RPM, throttle)
+            )
         return self._modes[key]
 
     def natural_frequencies(
