@@ -272,36 +272,30 @@ def test_the_bare_folders_are_not_importable():
         assert importlib.util.find_spec(name) is None, name
 
 
-@pytest.mark.slow
-def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
-    # a regular (not editable) install must hold everything under torsion/, the sample
-    # campaign as package data included, and no generic top-level package
+def _pip(args: list[str]):
+    """``pip ARGS`` of this interpreter; the ``build/`` folder setuptools leaves in the tree is
+    removed again when the run made it."""
     import shutil
     import subprocess
     import sys
-    import zipfile
 
-    leftover = not (ROOT / "build").exists()  # setuptools builds in <root>/build: clean it up
+    leftover = not (ROOT / "build").exists()
     try:
-        build = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pip",
-                "wheel",
-                str(ROOT),
-                "--no-deps",
-                "-q",
-                "-w",
-                str(tmp_path),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
+        return subprocess.run(
+            [sys.executable, "-m", "pip", *args], capture_output=True, text=True, timeout=600
         )
     finally:
         if leftover:
             shutil.rmtree(ROOT / "build", ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
+    # a regular (not editable) install must hold everything under torsion/, the sample
+    # campaign as package data included, and no generic top-level package
+    import zipfile
+
+    build = _pip(["wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)])
     if build.returncode != 0:
         pytest.skip(f"cannot build a wheel here: {build.stderr.strip()[-300:]}")
     (wheel,) = tmp_path.glob("*.whl")
@@ -330,34 +324,13 @@ def test_import_linter_contract(tmp_path):
     # written into the install must break it.
     import importlib.util
     import os
-    import shutil
     import subprocess
     import sys
 
     if importlib.util.find_spec("importlinter") is None:
         pytest.skip("import-linter is not installed (pip install import-linter; test-only)")
     site = tmp_path / "site"
-    leftover = not (ROOT / "build").exists()  # setuptools builds in <root>/build: clean it up
-    try:
-        install = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pip",
-                "install",
-                "-q",
-                "--no-deps",
-                "--target",
-                str(site),
-                ROOT,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-    finally:
-        if leftover:
-            shutil.rmtree(ROOT / "build", ignore_errors=True)
+    install = _pip(["install", "-q", "--no-deps", "--target", str(site), str(ROOT)])
     if install.returncode != 0:
         pytest.skip(f"cannot install the package here: {install.stderr.strip()[-300:]}")
     config = ROOT / "tests" / "architecture" / "importlinter.ini"
