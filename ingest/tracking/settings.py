@@ -63,7 +63,7 @@ class TrackingSettings:
     bandwidth_hz, bandwidth_fraction : float, optional
         Vold-Kalman full −3 dB band in Hz, or as a fraction of the order frequency. Default:
         set from the run per sample (``4 / τ`` of the resonance passage along the run, wider at
-        a fast peak with the neighbours held stiff there, see ``track._vkf_auto_bandwidth``).
+        a fast peak with the neighbours held stiff there, see ``vkf_plan.vkf_auto_bandwidth``).
     filter_order : int
         Vold-Kalman structural order ``s`` (1–3; 2 by default).
     joint_neighbours : bool
