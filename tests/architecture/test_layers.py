@@ -4,8 +4,13 @@ Layers, top to bottom: ``torsion.cli`` > ``torsion.workflow`` > ``torsion.sample
 ``torsion.reports`` > ``torsion.calib`` > (``torsion.ingest`` | ``torsion.model``) > the shared
 modules (``torsion.vocabulary``, ``torsion.fileio``, ``torsion.errors``). A module may import its
 own layer and any layer below it; ``ingest`` and ``model`` never import each other. Every import
-counts, also the lazy ones inside functions. (import-linter cannot be used: its graph builder
-only takes top-level packages, and ours are mapped into one namespace by package-dir.)
+counts, also the lazy ones inside functions and the ones named in a string:
+``importlib.import_module("torsion.…")`` and ``__import__("torsion.…")`` are read like import
+statements (a relative name against its ``package`` argument); an f-string that begins with the
+module's own ``__name__`` or ``__package__`` stays in its package; any other computed name makes
+every ``torsion.…`` string of that module count as imported (the checker over-approximates rather
+than miss one). import-linter checks the same contract on a regular install
+(``test_import_linter_contract``, ``.importlinter``).
 """
 
 from __future__ import annotations
@@ -64,11 +69,66 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def _is_import_call(node: ast.AST) -> bool:
+    """``importlib.import_module(…)``, ``import_module(…)`` or ``__import__(…)``."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return False
+    func = node.func
+    if isinstance(func, ast.Name):
+        return func.id in ("import_module", "__import__")
+    return isinstance(func, ast.Attribute) and func.attr == "import_module"
+
+
+def _resolve(name: str, package: str) -> str:
+    """A name as ``importlib.import_module(name, package)`` resolves it."""
+    level = len(name) - len(name.lstrip("."))
+    if not level:
+        return name
+    base = package.split(".")
+    base = base[: len(base) - (level - 1)]
+    rest = name[level:]
+    return ".".join([*base, rest] if rest else base)
+
+
+def _string_imports(tree: ast.AST, package: str) -> list[tuple[int, str]]:
+    """The modules named by the import calls of ``tree`` (see the module notes)."""
+    out: list[tuple[int, str]] = []
+    computed: list[int] = []
+    for node in ast.walk(tree):
+        if not _is_import_call(node):
+            continue
+        arg = node.args[0]
+        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+            out.append((node.lineno, _resolve(arg.value, package)))
+        elif (
+            isinstance(arg, ast.JoinedStr)
+            and arg.values
+            and isinstance(arg.values[0], ast.FormattedValue)
+            and isinstance(arg.values[0].value, ast.Name)
+            and arg.values[0].value.id in ("__name__", "__package__")
+        ):
+            continue  # f"{__name__}.{sub}": a module of its own package
+        else:
+            computed.append(node.lineno)
+    if computed:  # a computed name: every torsion.… string of the module may be it
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                text = node.value
+                if (text == "torsion" or text.startswith("torsion.")) and text.replace(
+                    ".", ""
+                ).replace("_", "").isalnum():
+                    out.append((node.lineno, text))
+    return out
+
+
 def imported_modules(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
-    """Every ``torsion.…`` module ``source`` imports (absolute or relative), with its line."""
+    """Every ``torsion.…`` module ``source`` imports (absolute or relative, in a statement or in
+    an import call's string), with its line."""
     out = []
     package = module if is_package else module.rpartition(".")[0]
-    for node in ast.walk(ast.parse(source)):
+    tree = ast.parse(source)
+    out += _string_imports(tree, package)
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -144,6 +204,18 @@ def test_no_module_imports_a_bare_folder_name():
         ("torsion.workflow.demo", "from torsion.cli.model import add_model_options\n"),
         ("torsion.ingest.tracking.track", "from ...cli import main\n"),
         ("torsion.vocabulary", "from torsion.model.params import load_parameters\n"),
+        # imports named in strings (deploy.py once warmed the kernels so)
+        ("torsion.deploy", 'import importlib\nimportlib.import_module("torsion.ingest.speed")\n'),
+        ("torsion.ingest.runs", 'def f():\n    return __import__("torsion.model.params")\n'),
+        (
+            "torsion.model.linear",
+            'from importlib import import_module\nimport_module("torsion.ingest.tracking.vkf")\n',
+        ),
+        ("torsion.calib.targets", 'importlib.import_module("..reports.figures", __package__)\n'),
+        (
+            "torsion.model.x",
+            'NAMES = ("torsion.calib.targets",)\nfor n in NAMES:\n    importlib.import_module(n)\n',
+        ),
     ],
 )
 def test_the_contract_fails_on_an_upward_import(module, source):
@@ -156,6 +228,22 @@ def test_allowed_imports_pass():
     assert not violations("from torsion.vocabulary import PLACES\n", "torsion.ingest.runs")
     assert not violations("from .tracking import track_run\n", "torsion.ingest.runs")
     assert not violations("from torsion.workflow.demo import cmd_demo\n", "torsion.cli.demo")
+    # the lazy exports of a package: a module of its own package, named from __name__
+    lazy = 'importlib.import_module(f"{__name__}.{module}")\n'
+    assert not violations(lazy, "torsion.ingest.tracking", is_package=True)
+    assert not violations('importlib.import_module("torsion.ingest.speed")\n', "torsion.calib.x")
+
+
+def test_the_string_imports_are_read():
+    # the reader itself, on the forms it resolves (a number-free truth: the names written)
+    source = (
+        "import importlib\n"
+        'importlib.import_module("torsion.model.params")\n'
+        '__import__("torsion.ingest.runs")\n'
+        'importlib.import_module(".vkf", __package__)\n'
+    )
+    found = [name for _, name in imported_modules(source, "torsion.ingest.tracking.x", False)]
+    assert found == ["torsion.model.params", "torsion.ingest.runs", "torsion.ingest.tracking.vkf"]
 
 
 def test_every_package_folder_is_installed():
@@ -184,36 +272,30 @@ def test_the_bare_folders_are_not_importable():
         assert importlib.util.find_spec(name) is None, name
 
 
-@pytest.mark.slow
-def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
-    # a regular (not editable) install must hold everything under torsion/, the sample
-    # campaign as package data included, and no generic top-level package
+def _pip(args: list[str]):
+    """``pip ARGS`` of this interpreter; the ``build/`` folder setuptools leaves in the tree is
+    removed again when the run made it."""
     import shutil
     import subprocess
     import sys
-    import zipfile
 
-    leftover = not (ROOT / "build").exists()  # setuptools builds in <root>/build: clean it up
+    leftover = not (ROOT / "build").exists()
     try:
-        build = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pip",
-                "wheel",
-                str(ROOT),
-                "--no-deps",
-                "-q",
-                "-w",
-                str(tmp_path),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
+        return subprocess.run(
+            [sys.executable, "-m", "pip", *args], capture_output=True, text=True, timeout=600
         )
     finally:
         if leftover:
             shutil.rmtree(ROOT / "build", ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
+    # a regular (not editable) install must hold everything under torsion/, the sample
+    # campaign as package data included, and no generic top-level package
+    import zipfile
+
+    build = _pip(["wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)])
     if build.returncode != 0:
         pytest.skip(f"cannot build a wheel here: {build.stderr.strip()[-300:]}")
     (wheel,) = tmp_path.glob("*.whl")
@@ -231,3 +313,45 @@ def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
         "torsion/cli/main.py",
     ):
         assert needed in names, needed
+
+
+@pytest.mark.slow
+def test_import_linter_contract(tmp_path):
+    # the same contract for a standard checker (importlinter.ini beside this file), on a regular
+    # install: import-linter walks an installed package's folders, and only an install puts
+    # ingest/, model/, calib/ … under torsion/ (package-dir). It reads import statements only;
+    # the strings of import calls are this file's checker's (above). Then an upward import
+    # written into the install must break it.
+    import importlib.util
+    import os
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("importlinter") is None:
+        pytest.skip("import-linter is not installed (pip install import-linter; test-only)")
+    site = tmp_path / "site"
+    install = _pip(["install", "-q", "--no-deps", "--target", str(site), str(ROOT)])
+    if install.returncode != 0:
+        pytest.skip(f"cannot install the package here: {install.stderr.strip()[-300:]}")
+    config = ROOT / "tests" / "architecture" / "importlinter.ini"
+    lint = [sys.executable, "-c", "from importlinter.cli import lint_imports_command as c; c()"]
+
+    def run():
+        env = {**os.environ, "PYTHONPATH": str(site)}
+        return subprocess.run(
+            [*lint, str(config)], capture_output=True, text=True, cwd=tmp_path, env=env
+        )
+
+    kept = run()
+    assert kept.returncode == 0, kept.stdout[-2000:] + kept.stderr[-2000:]
+    assert "1 kept, 0 broken" in kept.stdout
+    # the checker saw the installed tree, every package of it
+    assert f"Analyzed {len(list((site / 'torsion').rglob('*.py')))} files" in kept.stdout
+    vocabulary = site / "torsion" / "vocabulary.py"
+    vocabulary.write_text(
+        vocabulary.read_text(encoding="utf-8") + "\nfrom torsion.model import params\n",
+        encoding="utf-8",
+    )
+    broken = run()
+    assert broken.returncode != 0 and "BROKEN" in broken.stdout, broken.stdout[-2000:]
+    assert "torsion.vocabulary -> torsion.model.params" in broken.stdout

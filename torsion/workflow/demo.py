@@ -106,31 +106,29 @@ def run_demo(
     )
     summary = json.loads((out / "ingest" / "summary.json").read_text(encoding="utf-8"))
     targeted = {c.get("case") for c in (result.calibration or {}).get("cases", [])}
-    _print_summary(
-        out,
-        sample,
-        load_parameters(),
-        load_parameters(params_file=out / "calibration" / "parameters.toml"),
-        summary,
-        result.report,
-        result.timings,
-        time.perf_counter() - started,
-        json,
-        targeted,
-    )
-    return result
-
-
-def _print_summary(out, sample, preset, calibrated, summary, stats, timings, total, json, targeted):
-    from torsion.calib.targets import case_name, parse_throttle
-    from torsion.model.params import load_mass_kg
-    from torsion.model.powertrain import Powertrain
-
+    preset = load_parameters()
+    calibrated = load_parameters(params_file=out / "calibration" / "parameters.toml")
     print(
         f"\nsample campaign (SIMULATED data, see {sample / 'README.md'}): "
         f"{summary['runs']} runs from {len(summary['files'])} files, "
         f"{len(summary['warnings'])} ingest warnings"
     )
+    _print_resonances(out, preset, calibrated, targeted)
+    _print_case_table(out / "calibration" / "calibration.json", json)
+    _print_recovered(sample, preset, calibrated)
+    _print_outputs(out, result.report, result.timings, time.perf_counter() - started)
+    return result
+
+
+def _print_resonances(out: Path, preset, calibrated, targeted: set) -> None:
+    """Per tracked run-up: the measured clutch-mode resonance against the preset's, the
+    calibrated model's and the simulated run's."""
+    import json
+
+    from torsion.calib.targets import case_name, parse_throttle
+    from torsion.model.params import load_mass_kg
+    from torsion.model.powertrain import Powertrain
+
     print(
         "\nclutch-mode resonance [Hz]: measured = 3rd order at the gearbox input of the tracked "
         "run; preset and calibrated = the linear model's clutch mode; simulated = the tracked "
@@ -140,24 +138,26 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         f"{'run':<20} {'gear':>4} {'measured':>9} {'preset':>8} {'calibrated':>11} "
         f"{'simulated':>10}  {'error preset / calibrated / simulated'}"
     )
+    from torsion.ingest.folder import IngestFolder
     from torsion.workflow.campaign import CalibrationPlan
 
     demo_runs = CalibrationPlan(runs=DEMO_RUNS)
+    ingested = IngestFolder(out / "ingest")
     tip_ins = []
     for path in sorted((out / "tracking").glob("*.json")):
         data = json.loads(path.read_text())
         run = path.stem
-        row = _run_row(out, run)
+        row = ingested.row(run)
         channels = data.get("channels") if isinstance(data, dict) else None
         if not isinstance(channels, dict):
             continue  # not a tracking result (the stage record)
-        if row and row.get("kind") == "tip_in":
+        if row and row.is_tip_in:
             tip_ins.append(run)  # a shuffle test: its clutch-mode 'peak' is no resonance
             continue
         gearbox_input_order3 = channels.get("gearbox_input", {}).get("orders", {}).get("3")
         if not row or not gearbox_input_order3 or gearbox_input_order3.get("frequency_hz") is None:
             continue
-        gear, load = int(float(row["gear"])), row["load"]
+        gear, load = row.gear, row.load
         f_meas = gearbox_input_order3["frequency_hz"]
         f_pre, f_cal = (
             Powertrain(p.with_load(load)).modes(gear, None).frequency_of("clutch")
@@ -168,9 +168,7 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
         if simulated.is_file():
             sim = (json.loads(simulated.read_text()).get("channels") or {}).get("gearbox_input", {})
             f_sim = (sim.get("orders", {}).get("3", {}).get("frequency_hz")) or float("nan")
-        name = case_name(
-            gear, load, load_mass_kg(preset, load), parse_throttle(row["throttle"], run)
-        )
+        name = case_name(gear, load, load_mass_kg(preset, load), parse_throttle(row.throttle, run))
         if not demo_runs.selects(run):
             note = "  (not among the demo's calibration runs)"
         else:
@@ -185,7 +183,10 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
             "tip-ins (shuffle tests: their shuffle is in the case table below): "
             + ", ".join(tip_ins)
         )
-    _print_case_table(out / "calibration" / "calibration.json", json)
+
+
+def _print_recovered(sample: Path, preset, calibrated) -> None:
+    """The calibrated parameters against the sample campaign's hidden truth."""
     truth_file = sample / "truth.toml"
     if truth_file.is_file():
         truth = load_parameters_file(truth_file)
@@ -200,6 +201,9 @@ def _print_summary(out, sample, preset, calibrated, summary, stats, timings, tot
             shown = [_display(x, key, unit) for x in (preset, calibrated, truth)]
             error = 100 * (calibrated.value(key) / truth.value(key) - 1)
             print(f"{key:<{width}} {shown[0]:>16} {shown[1]:>16} {shown[2]:>16} {error:>+7.1f}%")
+
+
+def _print_outputs(out: Path, stats, timings: dict, total: float) -> None:
     print(
         f"\nreport:    {stats.path} ({stats.cases} cases, {stats.figures} figures, "
         f"{stats.bytes / 1e6:.1f} MB)"
@@ -297,13 +301,6 @@ def _display(params, key, unit):
     p = params.parameter(key)
     value = from_si(float(params.value(key)), p.si_unit, unit) if unit else float(p.value)
     return f"{value:.4g} {unit}".strip()
-
-
-def _run_row(out, run):
-    import csv
-
-    with open(out / "ingest" / "runs.csv", newline="", encoding="utf-8") as handle:
-        return next((r for r in csv.DictReader(handle) if r["run"] == run), None)
 
 
 if __name__ == "__main__":  # pragma: no cover
