@@ -119,7 +119,8 @@ def test_a_heavily_damped_clutch_mode_near_the_runs_start_is_a_target(tmp_path):
     analytic 3rd order at the gearbox input with a resonance-curve envelope, centre 820 rpm,
     -3 dB width 300 rpm, on a run from 700 to 1400 rpm; the target is its centre (the tracking's
     smear and the fit allow 1 %), which the 3 dB rule alone would have refused."""
-    from torsion.calib.targets import track_run_targets
+    from torsion.calib.run_targets import track_csv_targets
+    from torsion.calib.targets import campaign_tracking
     from torsion.ingest.sampled import write_sampled_csv
 
     rate, duration = 2048.0, 6.0
@@ -133,6 +134,6 @@ def test_a_heavily_damped_clutch_mode_near_the_runs_start_is_a_target(tmp_path):
         t,
         {"flywheel [rpm]": rpm, "gearbox_input [rpm]": rpm + envelope * np.sin(3.0 * angle)},
     )
-    found = track_run_targets(str(path), 3.0, "map")
-    critical = found["peaks"]["gearbox_input"][0]
+    found = track_csv_targets(path, campaign_tracking(3.0, "map"))
+    critical = found.order_peaks(3.0)["gearbox_input"].critical_rpm
     assert critical == pytest.approx(820.0, rel=0.01)

@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 import pytest
-from torsion.calib.targets import campaign_tracking, track_run_targets
+from torsion.calib.run_targets import track_csv_targets
+from torsion.calib.targets import campaign_tracking
 from torsion.ingest.tracking import synthetic as sy
 from torsion.ingest.tracking import track_run
 
@@ -46,8 +47,9 @@ def test_track_report_and_calibration_agree_on_what_is_a_resonance(tmp_path, met
     # the report's marker and label need the 3 dB width (reports.tracking_plots.order_cut_plot)
     assert math.isfinite(resonant.width_3db_rpm) and math.isnan(plateau.width_3db_rpm)
     # calibration: a target from the resonance, at tracking's critical speed; none from the rest
-    targets = track_run_targets(str(path), 3.0, method, settings)
+    targets = track_csv_targets(path, settings)
     # (the bare reference, flywheel, carries no 3rd order: not asserted here)
-    assert set(targets["peaks"]) & {"gearbox_input", "gearbox_output"} == {"gearbox_input"}
-    assert targets["peaks"]["gearbox_input"][0] == pytest.approx(resonant.critical_rpm)
-    assert "gearbox_output" in targets["not_resonant"]
+    peaks = targets.order_peaks(3.0)
+    assert set(peaks) & {"gearbox_input", "gearbox_output"} == {"gearbox_input"}
+    assert peaks["gearbox_input"].critical_rpm == pytest.approx(resonant.critical_rpm)
+    assert "gearbox_output" in targets.not_resonant[3.0]

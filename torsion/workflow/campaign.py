@@ -478,7 +478,7 @@ def _calibrate(
     """Calibrate from the ingest folder; ``tracked``: the track stage's saved results, reused
     where the calibration tracks with the same settings (track once)."""
     from torsion.calib.campaign import Reporter, Settings, calibrate
-    from torsion.calib.targets import targets_from_campaign
+    from torsion.calib.targets import as_orders, targets_from_campaign
     from torsion.model.params import load_parameters
 
     cal = plan.calibration
@@ -488,6 +488,9 @@ def _calibrate(
 
     wanted = cal.selects  # the [calibration] runs only: the others are not tracked
 
+    # the campaign's one [tracking], with the calibration's orders and method: every other
+    # field as the track stage had it, so its saved results are reused (track once)
+    tracking = plan.tracking.with_(orders=as_orders(cal.orders), method=method)
     targets = targets_from_campaign(
         ingest_dir,
         base,
@@ -496,6 +499,7 @@ def _calibrate(
         mapper=pool.map,
         tracked=tracked,
         only=wanted,
+        settings=tracking,
     )
     if cal.runs:
         every = targets
