@@ -121,7 +121,7 @@ class StateFile:
         return data.get("state")
 
     def save(self, state) -> None:
-        from torsion.model.io import write_json
+        from torsion.fileio import write_json
 
         write_json(self.path, {"fingerprint": self.fingerprint, "state": state})
 

@@ -206,8 +206,9 @@ def optimize_clutch(
 
 
 def optimize_clutch_command(args) -> int:
-    from torsion.model.io import write_json
     from torsion.model.params import load_parameters
+
+    from torsion.fileio import write_json
 
     from .campaign import Reporter
     from .executor import make_executor

@@ -121,14 +121,14 @@ def parameters_toml(calibrated, header: list[str], base=None) -> str:
 
 
 def write_parameters(path, calibrated, header: list[str], base=None) -> Path:
-    from torsion.model.io import write_atomic
+    from torsion.fileio import write_atomic
 
     return write_atomic(path, parameters_toml(calibrated, header, base).encode("utf-8"))
 
 
 def write_table(folder, stem: str, rows: list[dict], columns: list[str], parquet: bool = True):
     """``stem.csv`` (and ``stem.parquet``) from ``rows`` with ``columns`` in that order."""
-    from torsion.model.io import write_atomic
+    from torsion.fileio import write_atomic
 
     folder = Path(folder)
     buffer = io.StringIO()

@@ -292,7 +292,7 @@ def run_posterior(objective, joint: dict, settings, executor, out_dir, report=No
     import io
     from pathlib import Path
 
-    from torsion.model.io import write_atomic, write_json
+    from torsion.fileio import write_atomic, write_json
 
     z_hat = np.asarray(joint["z"], dtype=float)
     ref = objective.reference

@@ -190,7 +190,7 @@ class CalibrationResult:
 
     def write(self, folder: str | Path) -> Path:
         """Write ``calibration.json`` into ``folder`` (atomically)."""
-        from torsion.model.io import write_json
+        from torsion.fileio import write_json
 
         return write_json(Path(folder) / "calibration.json", self.to_json_dict())
 

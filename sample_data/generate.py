@@ -242,10 +242,10 @@ def generate(
     what the calibration's model does not have (issue 22: no inverse crime)."""
     from torsion.ingest.testlog import write_testlog
     from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
-    from torsion.model.io import write_atomic
     from torsion.model.nonlinear import Scenario, Simulator
     from torsion.model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
 
+    from torsion.fileio import write_atomic
     from torsion.vocabulary import THROTTLES
 
     out.mkdir(parents=True, exist_ok=True)
@@ -381,7 +381,8 @@ def generate(
 def _other_formats(out: Path, case: dict, result, frames) -> None:
     """The same run as a Vector BLF (CAN) and a CSV of the speed channels."""
     import can
-    from torsion.model.io import write_atomic
+
+    from torsion.fileio import write_atomic
 
     folder = out / "other_formats"
     folder.mkdir(exist_ok=True)
@@ -411,8 +412,9 @@ def _other_formats(out: Path, case: dict, result, frames) -> None:
 
 
 def _write_manifest(out: Path, files) -> None:
-    from torsion.model.io import write_atomic
     from torsion.model.sensors import DEFAULT_TEETH
+
+    from torsion.fileio import write_atomic
 
     lines = [
         "# The sample campaign (SIMULATED data; see sample_data/README.md and generate.py).",

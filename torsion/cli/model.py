@@ -258,7 +258,7 @@ def _say(text: str = "") -> None:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_params(args) -> int:
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
 
     params = _parameters(args, args.load)
     rows = params.rows()
@@ -294,7 +294,7 @@ def _prior_text(row) -> str:
 
 
 def cmd_modes(args) -> int:
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
     from torsion.model.powertrain import Powertrain
 
     base = _parameters(args)
@@ -383,7 +383,7 @@ def cmd_campbell(args) -> int:
 
 def _write_outputs(args, result, plot: str) -> int:
     """``--json`` (the result's dict) and ``--plot`` (a figure of ``reports.modal_plots``)."""
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
 
     if args.json:
         write_json(args.json, result.to_dict())
