@@ -220,23 +220,26 @@ def _to_si(f: FreeParameter, value: float, unit: str, option: str, text: str) ->
         raise CalibrationError(f"{option} {text!r}: {exc}") from None
 
 
-def apply_bounds(free: list[FreeParameter], texts) -> list[FreeParameter]:
-    out = list(free)
+def _option_entries(free: list[FreeParameter], texts, option: str, pattern, example: str):
+    """For every ``NAME=SPEC`` text of ``option``: (index of NAME in ``free``, the regex match of
+    SPEC, the text); a text without ``=`` or whose SPEC does not match is an error naming the
+    option, the text and an example."""
     for text in texts or ():
         if "=" not in text:
-            raise CalibrationError(
-                f"--bounds {text!r}: expected NAME=LO:HI [UNIT], e.g. "
-                "damper.main_stiffness=250:450 Nm/deg"
-            )
+            raise CalibrationError(f"{option} {text!r}: expected NAME={example}")
         name, spec = (s.strip() for s in text.split("=", 1))
-        i = _find(out, name, "--bounds", text)
-        f = out[i]
-        match = _BOUNDS.match(spec)
+        i = _find(free, name, option, text)
+        match = pattern.match(spec)
         if not match:
-            raise CalibrationError(
-                f"--bounds {text!r}: expected LO:HI [UNIT] (e.g. 250:450 Nm/deg) or "
-                "relative -20%:+20%"
-            )
+            raise CalibrationError(f"{option} {text!r}: expected {example}")
+        yield i, match, text
+
+
+def apply_bounds(free: list[FreeParameter], texts) -> list[FreeParameter]:
+    out = list(free)
+    example = "LO:HI [UNIT] (e.g. damper.main_stiffness=250:450 Nm/deg) or relative -20%:+20%"
+    for i, match, text in _option_entries(out, texts, "--bounds", _BOUNDS, example):
+        f = out[i]
         lo, hi = float(match.group("lo")), float(match.group("hi"))
         unit = match.group("unit")
         if match.group("lopct") or match.group("hipct"):
@@ -265,20 +268,9 @@ def _is_positive(f: FreeParameter) -> bool:
 
 def apply_priors(free: list[FreeParameter], texts) -> list[FreeParameter]:
     out = list(free)
-    for text in texts or ():
-        if "=" not in text:
-            raise CalibrationError(
-                f"--prior {text!r}: expected NAME=MEAN±SD [UNIT], e.g. "
-                "damper.main_stiffness=379±20 Nm/deg"
-            )
-        name, spec = (s.strip() for s in text.split("=", 1))
-        i = _find(out, name, "--prior", text)
+    example = "MEAN±SD [UNIT] (or MEAN+-SD), e.g. damper.main_stiffness=379±20 Nm/deg"
+    for i, match, text in _option_entries(out, texts, "--prior", _PRIOR, example):
         f = out[i]
-        match = _PRIOR.match(spec)
-        if not match:
-            raise CalibrationError(
-                f"--prior {text!r}: expected MEAN±SD [UNIT] (or MEAN+-SD), e.g. 379±20 Nm/deg"
-            )
         unit = match.group("unit")
         mean = _to_si(f, float(match.group("mean")), unit, "--prior", text)
         sd = float(match.group("sd"))

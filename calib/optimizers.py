@@ -227,14 +227,11 @@ def particle_swarm(
     lo, hi = objective.lower, objective.upper
     span = hi - lo
     rng = np.random.default_rng(seed)
-    state = checkpoint.load() if checkpoint is not None else None
-    if state is not None and state.get("method") == "pso":
-        rng.bit_generator.state = state["rng"]
+    state = _resume(checkpoint, "pso", rng, objective, history)
+    if state is not None:
         pos, vel = np.array(state["pos"]), np.array(state["vel"])
         best_pos, best_f = np.array(state["best_pos"]), np.array(state["best_f"])
         start = int(state["iteration"]) + 1
-        history[:] = state["history"]
-        objective.evaluations = int(state["evaluations"])
         g = int(np.argmin(best_f))
         objective.best_cost, objective.best_z = float(best_f[g]), best_pos[g].copy()
     else:
@@ -304,13 +301,10 @@ def genetic(objective, seed=0, options=None, progress=None, checkpoint=None, his
     span = hi - lo
     n = len(lo)
     rng = np.random.default_rng(seed)
-    state = checkpoint.load() if checkpoint is not None else None
-    if state is not None and state.get("method") == "ga":
-        rng.bit_generator.state = state["rng"]
+    state = _resume(checkpoint, "ga", rng, objective, history)
+    if state is not None:
         pop, f = np.array(state["pop"]), np.array(state["f"])
         start = int(state["iteration"]) + 1
-        history[:] = state["history"]
-        objective.evaluations = int(state["evaluations"])
         g = int(np.argmin(f))
         objective.best_cost, objective.best_z = float(f[g]), pop[g].copy()
     else:
@@ -353,6 +347,18 @@ def genetic(objective, seed=0, options=None, progress=None, checkpoint=None, his
         f"{iterations} generations of {size}",
         history,
     )
+
+
+def _resume(checkpoint, method: str, rng, objective, history) -> dict | None:
+    """The saved state of a swarm or population of ``method`` (its random stream, history and
+    evaluation count restored), or None to start afresh."""
+    state = checkpoint.load() if checkpoint is not None else None
+    if state is None or state.get("method") != method:
+        return None
+    rng.bit_generator.state = state["rng"]
+    history[:] = state["history"]
+    objective.evaluations = int(state["evaluations"])
+    return state
 
 
 def _save(checkpoint, method, rng, iteration, objective, history, **arrays):

@@ -252,7 +252,6 @@ def run_up_case(name, members, settings, warnings) -> tuple[Case, list[Observati
     from .measurement import combine as add_sigma
     from .measurement import model_floor
 
-    first = members[0][0]
     rows = [u.row for u, _ in members]
     results = [r for _, r in members]
     runs = tuple(r.run for r in rows)
@@ -274,25 +273,39 @@ def run_up_case(name, members, settings, warnings) -> tuple[Case, list[Observati
             Observation(name, "clutch_rms", rms[0], sigma, "", source=source, sigma_parts=parts)
         )
     needed = [r.needed_rpm for r in results]
-    case = Case(
+    case = _case(
+        name,
+        members,
+        start_rpm=float(np.nanmedian(starts)) if np.isfinite(starts).any() else 650.0,
+        end_rpm=float(np.nanmedian(ends)) if np.isfinite(ends).any() else 0.0,
+        # the measurement's settings with the frames it resolved: a prediction is tracked with
+        # the same frames, not ones re-derived from its own sweep rate
+        tracking=settings.with_(**results[0].resolved),
+        fit_end_rpm=max(needed) if needed and all(v > 0 for v in needed) else 0.0,
+        **_onset_of(rows),
+    )
+    return case, observations
+
+
+def _case(name, members, **fields) -> Case:
+    """The :class:`Case` of a group's runs: its gear, load and throttle, runs, median rate
+    and duration, the first run's teeth, and ``fields``."""
+    import numpy as np
+
+    first = members[0][0]
+    results = [r for _, r in members]
+    return Case(
         name,
         first.gear,
         first.load,
         first.load_kg,
         first.throttle,
-        start_rpm=float(np.nanmedian(starts)) if np.isfinite(starts).any() else 650.0,
-        end_rpm=float(np.nanmedian(ends)) if np.isfinite(ends).any() else 0.0,
-        runs=runs,
+        runs=tuple(u.row.run for u, _ in members),
         rate_hz=float(np.median([r.rate_hz for r in results])),
         duration_s=float(np.median([r.duration_s for r in results])),
-        # the measurement's settings with the frames it resolved: a prediction is tracked with
-        # the same frames, not ones re-derived from its own sweep rate
-        tracking=settings.with_(**results[0].resolved),
         teeth=results[0].teeth,
-        fit_end_rpm=max(needed) if needed and all(v > 0 for v in needed) else 0.0,
-        **_onset_of(rows),
+        **fields,
     )
-    return case, observations
 
 
 def tip_in_case(name, members, settings, warnings) -> tuple[Case, list[Observation]] | None:
@@ -304,7 +317,6 @@ def tip_in_case(name, members, settings, warnings) -> tuple[Case, list[Observati
     from .measurement import model_floor
 
     del settings  # a tip-in is not order-tracked
-    first = members[0][0]
     rows = [u.row for u, _ in members]
     results = [r for _, r in members]
     source = f"tip-ins {', '.join(r.run for r in rows)}"
@@ -335,22 +347,15 @@ def tip_in_case(name, members, settings, warnings) -> tuple[Case, list[Observati
     starts = [r.start_rpm if math.isfinite(r.start_rpm) else 0.0 for r in rows]
     ramps = [r.ramp_s if math.isfinite(r.ramp_s) else 0.0 for r in rows]
     start = onset.get("onset_rpm") or float(np.median(starts))
-    case = Case(
+    case = _case(
         name,
-        first.gear,
-        first.load,
-        first.load_kg,
-        first.throttle,
+        members,
         rpm=start,
         start_rpm=start,
         end_rpm=0.0,
-        runs=tuple(r.run for r in rows),
         kind="tip_in",
-        rate_hz=float(np.median([r.rate_hz for r in results])),
-        duration_s=float(np.median([r.duration_s for r in results])),
         ramp_s=onset.get("ramp_s") or float(np.median(ramps)),
         tracking=None,
-        teeth=results[0].teeth,
     )
     return case, observations
 

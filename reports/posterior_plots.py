@@ -88,23 +88,13 @@ def corner_figure(samples, names, units=(), fit=(), bins: int = 40):
 
 def write_corner(folder, path) -> Path | None:
     """The corner plot of ``folder``'s posterior as a PNG at ``path`` (None: no posterior)."""
-    post = load_posterior(folder)
-    if post is None:
-        return None
-    import io
-
-    import matplotlib.pyplot as plt
-
     from torsion.fileio import write_atomic
 
-    fig = corner_figure(post["samples"], post["names"], post["units"], post["fit"])
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
-    return write_atomic(path, buffer.getvalue())
+    png = corner_png(folder, dpi=110)
+    return None if png is None else write_atomic(path, png)
 
 
-def corner_png(folder) -> bytes | None:
+def corner_png(folder, dpi: int = 100) -> bytes | None:
     """The corner plot as PNG bytes (for the report and the recording), None without one."""
     post = load_posterior(folder)
     if post is None:
@@ -115,6 +105,6 @@ def corner_png(folder) -> bytes | None:
 
     fig = corner_figure(post["samples"], post["names"], post["units"], post["fit"])
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
+    fig.savefig(buffer, format="png", dpi=dpi)
     plt.close(fig)
     return buffer.getvalue()
