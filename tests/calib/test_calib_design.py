@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from torsion.calib.design import optimize_clutch
+from torsion.calib.design import DesignSettings, optimize_clutch
 from torsion.calib.executor import SerialExecutor
 from torsion.model.params import load_parameters
 from torsion.model.powertrain import Powertrain
@@ -29,14 +29,8 @@ def gbi_peak(params) -> float:
 
 
 def test_optimisation_lowers_the_peak_within_bounds(preset):
-    result = optimize_clutch(
-        preset,
-        methods=("sa", "ga", "pso"),
-        population=6,
-        iterations=3,
-        executor=SerialExecutor(),
-        check=False,
-    )
+    settings = DesignSettings(methods=("sa", "ga", "pso"), population=6, iterations=3, check=False)
+    result = optimize_clutch(preset, settings, executor=SerialExecutor())
     best = result["best_method"]
     peaks = {m: r["peak_rpm"] for m, r in result["methods"].items()}
     assert peaks[best] == min(peaks.values())

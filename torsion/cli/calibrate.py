@@ -401,7 +401,7 @@ def _print_identifiability(result) -> None:
 
 
 def cmd_optimize_clutch(args) -> int:
-    from torsion.calib.design import optimize_clutch_command
+    from torsion.cli.design import optimize_clutch_command
 
     return optimize_clutch_command(args)
 
