@@ -98,21 +98,20 @@ __all__ = [
 def targets_from_campaign(
     folder: str | Path,
     params,
-    order=DEFAULT_ORDER,
-    method: str = "map",
+    settings=None,
+    *,
     mapper=map,
     progress=None,
     tracked: str | Path | None = None,
     only=None,
-    settings=None,
 ) -> TargetSet:
     """Targets from the tracked runs of a campaign folder, grouped per gear, load, throttle.
 
     Every run is tracked once with the campaign's tracking ``settings`` (a
     :class:`~torsion.ingest.tracking.settings.TrackingSettings`, e.g. a manifest's
-    ``[tracking]``; default: ``method`` map or vkf, 5 rpm increments, the orders ``order``);
-    the clutch mode is each order's resonance at the gearbox input. Runs without gear, load or
-    throttle are skipped with a warning. ``mapper`` maps the tracking over runs (an executor's
+    ``[tracking]`` or :func:`campaign_tracking`'s orders and method; default: the 3rd order,
+    map, 5 rpm increments); the clutch mode is each order's resonance at the gearbox input.
+    Runs without gear, load or throttle are skipped with a warning. ``mapper`` maps the tracking over runs (an executor's
     map for parallel tracking). ``tracked``: a folder of saved tracking results (``<run>.json``,
     e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there with the same
     settings (track once). ``only``: a predicate on run names; other runs are neither tracked
@@ -121,7 +120,7 @@ def targets_from_campaign(
     ingest = _ingest_folder(Path(folder))
     warnings: list[str] = []
     usable = usable_runs(ingest, params, only, warnings)
-    settings = settings if settings is not None else campaign_tracking(order, method)
+    settings = settings if settings is not None else campaign_tracking()
 
     def saved(row):
         return str(Path(tracked) / f"{row.run}.json") if tracked is not None else None

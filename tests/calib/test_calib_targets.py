@@ -7,7 +7,12 @@ import math
 import numpy as np
 import pytest
 from torsion.calib.errors import TargetError
-from torsion.calib.targets import read_targets_toml, shuffle_frequency, targets_from_campaign
+from torsion.calib.targets import (
+    campaign_tracking,
+    read_targets_toml,
+    shuffle_frequency,
+    targets_from_campaign,
+)
 from torsion.model.params import load_parameters
 
 from .conftest import write_campaign
@@ -248,7 +253,7 @@ def test_targets_of_several_orders(tmp_path, preset):
     # clutch-mode frequency and critical speed is the synthetic resonance put into the run
     folder = tmp_path / "ingest"
     write_campaign(folder, [("a", 10, "full", 900.0)], extra=(1.5, 1300.0))
-    targets = targets_from_campaign(folder, preset, order=(1.5, 3.0))
+    targets = targets_from_campaign(folder, preset, campaign_tracking((1.5, 3.0)))
     found = {
         (o.order, o.quantity): o.value
         for o in targets.observations
@@ -269,7 +274,7 @@ def test_bad_orders_are_an_error_naming_them(tmp_path, preset, bad):
     folder = tmp_path / "ingest"
     write_campaign(folder, [("a", 10, "full", 900.0)])
     with pytest.raises(TargetError, match="orders"):
-        targets_from_campaign(folder, preset, order=bad)
+        targets_from_campaign(folder, preset, campaign_tracking(bad))
 
 
 @pytest.mark.parametrize(

@@ -217,7 +217,12 @@ def cmd_calibrate(args) -> int:
 def _cmd_calibrate(args) -> int:
     from torsion.calib.campaign import Reporter, Settings, calibrate
     from torsion.calib.errors import CalibrationError
-    from torsion.calib.targets import as_orders, read_targets_toml, targets_from_campaign
+    from torsion.calib.targets import (
+        as_orders,
+        campaign_tracking,
+        read_targets_toml,
+        targets_from_campaign,
+    )
     from torsion.model.params import load_parameters
 
     if (args.campaign is None) == (args.targets is None):
@@ -244,8 +249,7 @@ def _cmd_calibrate(args) -> int:
             targets = targets_from_campaign(
                 args.campaign,
                 base,
-                order=orders,
-                method=args.tracking,
+                campaign_tracking(orders, args.tracking),
                 mapper=executor.map,
                 progress=report,
             )

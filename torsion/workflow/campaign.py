@@ -492,14 +492,7 @@ def _calibrate(
     # field as the track stage had it, so its saved results are reused (track once)
     tracking = plan.tracking.with_(orders=as_orders(cal.orders), method=method)
     targets = targets_from_campaign(
-        ingest_dir,
-        base,
-        order=cal.orders,
-        method=method,
-        mapper=pool.map,
-        tracked=tracked,
-        only=wanted,
-        settings=tracking,
+        ingest_dir, base, tracking, mapper=pool.map, tracked=tracked, only=wanted
     )
     if cal.runs:
         every = targets
