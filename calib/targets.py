@@ -112,10 +112,10 @@ def targets_from_campaign(
     ``[tracking]`` or :func:`campaign_tracking`'s orders and method; default: the 3rd order,
     map, 5 rpm increments); the clutch mode is each order's resonance at the gearbox input.
     Runs without gear, load or throttle are skipped with a warning. ``mapper`` maps the
-    tracking over runs (an executor's map for parallel tracking). ``tracked``: a folder of saved tracking results (``<run>.json``,
-    e.g. ``torsion run``'s ``tracking/``), reused for every run tracked there with the same
-    settings (track once). ``only``: a predicate on run names; other runs are neither tracked
-    nor used.
+    tracking over runs (an executor's map for parallel tracking). ``tracked``: a folder of
+    saved tracking results (``<run>.json``, e.g. ``torsion run``'s ``tracking/``), reused for
+    every run tracked there with the same settings (track once). ``only``: a predicate on run
+    names; other runs are neither tracked nor used.
     """
     ingest = _ingest_folder(Path(folder))
     warnings: list[str] = []
