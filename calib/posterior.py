@@ -192,19 +192,23 @@ def chunk_task(task) -> list[np.ndarray]:
     return [np.concatenate([predict(apply(base, free, x), m) for m in models]) for x in xs]
 
 
-def sample(
-    objective,
-    z_hat,
-    cov_z,
-    executor=None,
-    steps: int = DEFAULT_STEPS,
-    walkers: int | None = None,
-    seed: int = 0,
-    report=None,
-    inflation: float = 1.0,
-) -> Posterior:
+@dataclass(frozen=True)
+class Chain:
+    """How the posterior is sampled: steps of every walker (the first ``BURN_FRACTION``
+    discarded), walkers (default 8 per parameter, at least 32), the seed, and the data
+    covariance's inflation (the Birge ratio squared of a fit worse than its sigmas)."""
+
+    steps: int = DEFAULT_STEPS
+    walkers: int | None = None
+    seed: int = 0
+    inflation: float = 1.0
+
+
+def sample(objective, z_hat, cov_z, executor=None, chain: Chain | None = None, report=None):
     """Sample the posterior of ``objective``'s free parameters about its fit ``z_hat`` with
-    covariance ``cov_z`` (normalised coordinates; module doc)."""
+    covariance ``cov_z`` (normalised coordinates; module doc): a :class:`Posterior`."""
+    chain = chain or Chain()
+    steps, walkers, seed, inflation = chain.steps, chain.walkers, chain.seed, chain.inflation
     import emcee
 
     started = time.perf_counter()
@@ -301,17 +305,13 @@ def run_posterior(objective, joint: dict, settings, executor, out_dir, report=No
     # stderr: the data covariance times the Birge ratio squared (never narrowed)
     birge = float(joint.get("stderr_scale") or 1.0)
     cov_z = cov_values / np.outer(ref, ref)
-    post = sample(
-        objective,
-        z_hat,
-        cov_z,
-        executor,
+    chain = Chain(
         steps=settings.posterior_steps,
         walkers=settings.posterior_walkers,
         seed=settings.seed,
-        report=report,
         inflation=birge**2,
     )
+    post = sample(objective, z_hat, cov_z, executor, chain, report)
     post.refresh = refresh(objective, post, executor)
     if post.refresh.get("beyond_sigma"):
         post.warnings.append(

@@ -39,10 +39,12 @@ TRUTH = {
     # 3.5 deg + 2080 Nm / k plus about 2 deg of oscillation against the 11.3 deg end stop)
     "damper.main_stiffness": "410 Nm/deg",
     "damper.viscous_damping": "24 Nm s/rad",  # -20 %: the 3rd-order peaks rise
+    # +15 %: every parameter the demo frees differs from its start, so a fit that never moves
+    # one cannot pass (issue 22)
+    "tyre.relaxation_length": "0.46 m",
 }
 # The half-shafts: all four 10 % softer (the common factor "halfshafts" = 0.9). The tip-in tests
-# (below) ring the shuffle, which tells the half-shaft factor; the tyre relaxation length stays
-# at the preset (the tip-ins bound it: the demo fits it and should find the preset's value).
+# (below) ring the shuffle, which tells the half-shaft factor and the tyre relaxation length.
 HALFSHAFT_FACTOR = 0.9
 HALFSHAFT_KEYS = (
     "rear_axle.left_halfshaft_stiffness",

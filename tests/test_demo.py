@@ -35,11 +35,11 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
         truth.value("damper.viscous_damping"), rel=0.10
     )
     # the tip-in tests make the half-shafts and the tyre relaxation length identifiable
-    # (truth.toml: half-shafts x 0.9, relaxation length the preset's): within 3 sigma of the
-    # truth, the sigma an honest one (below 10 %)
+    # (truth.toml: half-shafts x 0.9, relaxation length 0.46 m, +15 % from the start): within
+    # 3 sigma of the truth, the sigma an honest one (below 10 %)
     result = json.loads((out / "calibration" / "calibration.json").read_text())
     p = result["parameters"]
-    for name, true in (("halfshafts", 0.9), ("tyre.relaxation_length", 0.4)):
+    for name, true in (("halfshafts", 0.9), ("tyre.relaxation_length", 0.46)):
         assert p[name]["stderr"] < 0.1 * true
         assert abs(p[name]["value"] - true) < 3 * p[name]["stderr"], name
         assert not p[name]["at_bound"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from torsion.calib.objective import FunctionObjective
-from torsion.calib.posterior import fit_emulator, sample
+from torsion.calib.posterior import Chain, fit_emulator, sample
 
 RNG = np.random.default_rng(5)
 A = RNG.normal(size=(10, 2)) * [2.0, 1.0]
@@ -52,7 +52,7 @@ def test_emulator_of_a_quadratic_is_exact():
 
 def test_sampler_matches_the_analytic_posterior():
     mean, cov = analytic()
-    post = sample(toy(), mean, cov, steps=4000, walkers=24, seed=3)
+    post = sample(toy(), mean, cov, chain=Chain(steps=4000, walkers=24, seed=3))
     s = post.samples
     sd = np.sqrt(np.diag(cov))
     # Monte Carlo error of a mean from ~ effective samples: sd / sqrt(n_eff)
@@ -70,5 +70,5 @@ def test_sampler_matches_the_analytic_posterior():
 
 def test_short_chain_is_warned_about():
     mean, cov = analytic()
-    post = sample(toy(), mean, cov, steps=60, walkers=8, seed=1)
+    post = sample(toy(), mean, cov, chain=Chain(steps=60, walkers=8, seed=1))
     assert any("autocorrelation" in w or "effective samples" in w for w in post.warnings)
