@@ -36,11 +36,13 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
     )
     # the tip-in tests make the half-shafts and the tyre relaxation length identifiable
     # (truth.toml: half-shafts x 0.9, relaxation length 0.46 m, +15 % from the start): within
-    # 3 sigma of the truth, the sigma an honest one (below 10 %)
+    # 3 sigma of the truth, the sigma an honest one (below 20 %)
     result = json.loads((out / "calibration" / "calibration.json").read_text())
     p = result["parameters"]
     for name, true in (("halfshafts", 0.9), ("tyre.relaxation_length", 0.46)):
-        assert p[name]["stderr"] < 0.1 * true
+        # the sigma now carries the unfreed parameters' priors (tyre slip stiffness, inertias):
+        # about 12 % for the half-shafts from the demo's tip-ins, honest and still useful
+        assert p[name]["stderr"] < 0.2 * true
         assert abs(p[name]["value"] - true) < 3 * p[name]["stderr"], name
         assert not p[name]["at_bound"]
     assert result["quality"]["chi2_per_dof"] <= 3.0
