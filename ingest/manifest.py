@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from torsion.sensors import Sensor, parse_sensors
 from torsion.vocabulary import LOADS as LOAD_WORDS
 from torsion.vocabulary import THROTTLES as _THROTTLE_FRACTIONS
 
@@ -57,17 +58,7 @@ CAMPAIGN_KEYS = {
     "gear_ratios",
     "stream_above_mb",
 }
-SENSOR_KEYS = {
-    "channel",
-    "location",
-    "teeth",
-    "keep_orders",
-    "compensate",
-    "calibration_s",
-    "missing",
-    "index",
-}
-FILE_KEYS = {"path", "gear", "load", "throttle", "dbc", "channels"}
+FILE_KEYS = {"path", "gear", "load", "throttle", "dbc", "channels", "drop", "rename"}
 RUN_KEYS = {"run", "gear", "load", "throttle"}
 
 
@@ -204,14 +195,17 @@ class FileEntry:
     load: str | None = None
     throttle: str | None = None
     dbc: Path | None = None
-    channels: list[str] | None = None
+    channels: list[str] | None = None  # keep only these channels (by their name in the log)
+    drop: list[str] = field(default_factory=list)  # leave these out
+    rename: dict[str, str] = field(default_factory=dict)  # log name -> name in the workbench
 
 
 @dataclass
 class Manifest:
     source: Path | None
     files: list[FileEntry]
-    sensors: dict[str, dict[str, Any]] = field(default_factory=dict)
+    sensors: dict[str, dict[str, Any]] = field(default_factory=dict)  # channel -> sensor meta
+    sensor_specs: dict[str, Sensor] = field(default_factory=dict)  # the same, typed
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     campaign: dict[str, Any] = field(default_factory=dict)
     dbc: Path | None = None
@@ -219,6 +213,83 @@ class Manifest:
     gear_ratios: dict[int, float] | None = None
     # MCAP test logs larger than this are read one channel chunk at a time (memory: one chunk)
     stream_above_mb: float = 512.0
+
+
+def _names(value: Any, where: str, key: str) -> list[str] | None:
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(isinstance(c, str) and c for c in value):
+        raise ManifestError(f"{where}: {key} must be a list of channel names, found {value!r}")
+    return list(value)
+
+
+def _renames(value: Any, where: str) -> dict[str, str]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(
+        isinstance(v, str) and v.strip() for v in value.values()
+    ):
+        raise ManifestError(
+            f"{where}: rename must be a table of log name = new name, found {value!r}"
+        )
+    targets = list(value.values())
+    twice = sorted({t for t in targets if targets.count(t) > 1})
+    if twice:
+        raise ManifestError(f"{where}: rename gives the name {twice[0]!r} to two channels")
+    return {str(k): str(v) for k, v in value.items()}
+
+
+def _file_entry(entry: dict, where: str, base: Path, campaign: dict, gears) -> FileEntry:
+    """One ``[[files]]`` table checked; campaign defaults filled in."""
+    _unknown_keys(entry, FILE_KEYS, where)
+    if "path" not in entry:
+        raise ManifestError(f"{where}: missing key 'path'")
+    _string(entry["path"], where, "path")
+    if "dbc" in entry:
+        _string(entry["dbc"], where, "dbc")
+    return FileEntry(
+        path=base / entry["path"],  # as given (symlinks kept): issue 14 item 8
+        gear=_check_gear(entry.get("gear", campaign.get("gear")), where, gears),
+        load=check_load(entry.get("load", campaign.get("load")), where),
+        throttle=_check_throttle(entry.get("throttle", campaign.get("throttle")), where),
+        dbc=base / entry["dbc"] if "dbc" in entry else None,
+        channels=_names(entry.get("channels"), where, "channels"),
+        drop=_names(entry.get("drop"), where, "drop") or [],
+        rename=_renames(entry.get("rename"), where),
+    )
+
+
+def select_channels(log, entry: FileEntry) -> list[str]:
+    """Keep, drop and rename ``log``'s sampled and edge channels as ``entry`` says (in place),
+    whatever the format the log came from; returns what was done, as notes for the summary.
+
+    A renamed channel keeps its name in the log as ``meta["log_channel"]`` (a streamed MCAP
+    channel is read from the file by that name). A name the log does not hold is a note, not an
+    error: one manifest serves logs of several recorders."""
+    notes: list[str] = []
+    groups = (log.channels, log.edges)
+    present = {name for group in groups for name in group}
+    for key, names in (
+        ("channels", entry.channels or []),
+        ("drop", entry.drop),
+        ("rename", entry.rename),
+    ):
+        absent = sorted(set(names) - present)
+        if absent:
+            notes.append(f"{entry.path}: [[files]] {key} names {', '.join(absent)}: not in the log")
+    for group in groups:
+        for name in list(group):
+            if (entry.channels is not None and name not in entry.channels) or name in entry.drop:
+                del group[name]
+                notes.append(f"{entry.path}: channel {name!r} left out (manifest)")
+        for old, new in entry.rename.items():
+            if old in group:
+                channel = group.pop(old)
+                channel.name = new
+                channel.meta = {**channel.meta, "log_channel": channel.meta.get("log_channel", old)}
+                group[new] = channel
+                notes.append(f"{entry.path}: channel {old!r} read as {new!r} (manifest)")
+    return notes
 
 
 def load_manifest(path: str | Path) -> Manifest:
@@ -243,113 +314,15 @@ def load_manifest(path: str | Path) -> Manifest:
     for key in ("name", "vehicle", "description", "dbc"):
         if key in campaign:
             _string(campaign[key], f"{path}: [campaign]", key)
-    sensors: dict[str, dict[str, Any]] = {}
-    for number, sensor in enumerate(_tables(data, "sensors", str(path)), start=1):
-        where = f"{path}: sensors[{number}]"
-        _unknown_keys(sensor, SENSOR_KEYS, where)
-        if "channel" not in sensor:
-            raise ManifestError(f"{where}: missing key 'channel'")
-        _string(sensor["channel"], where, "channel")
-        if "location" in sensor:
-            _string(sensor["location"], where, "location")
-        if "index" in sensor:
-            _string(sensor["index"], where, "index")
-        teeth = sensor.get("teeth")
-        if teeth is not None and (
-            isinstance(teeth, bool) or not isinstance(teeth, int) or teeth < 1
-        ):
-            raise ManifestError(f"{where}: teeth must be a positive integer, found {teeth!r}")
-        missing = sensor.get("missing")
-        if missing is not None and (
-            isinstance(missing, bool)
-            or not isinstance(missing, int)
-            or missing < 0
-            or (isinstance(teeth, int) and missing >= teeth)
-        ):
-            raise ManifestError(
-                f"{where}: missing (teeth left out of the wheel) must be a whole number from 0 "
-                f"to teeth - 1, found {missing!r}"
-            )
-        if "compensate" in sensor and not isinstance(sensor["compensate"], bool):
-            raise ManifestError(
-                f"{where}: compensate must be true or false, found {sensor['compensate']!r}"
-            )
-        keep = sensor.get("keep_orders")
-        if keep is not None and (
-            not isinstance(keep, list)
-            or not all(
-                isinstance(o, int | float) and not isinstance(o, bool) and o > 0 for o in keep
-            )
-        ):
-            raise ManifestError(
-                f"{where}: keep_orders must be a list of positive shaft orders, found {keep!r}"
-            )
-        missing = sensor.get("missing")
-        if missing is not None and (
-            not isinstance(missing, int)
-            or isinstance(missing, bool)
-            or missing < 0
-            or (teeth is not None and missing >= teeth - 1)
-        ):
-            raise ManifestError(
-                f"{where}: missing must be the number of missing teeth (0 … teeth - 2; "
-                f"2 for a 60-2 wheel), found {missing!r}"
-            )
-        index = sensor.get("index")
-        if index is not None and not (isinstance(index, str) and index.strip()):
-            raise ManifestError(
-                f"{where}: index must name the once-per-revolution channel, found {index!r}"
-            )
-        ratio = sensor.get("shaft_ratio")
-        if ratio is not None and (
-            not isinstance(ratio, int | float) or isinstance(ratio, bool) or not ratio > 0
-        ):
-            raise ManifestError(
-                f"{where}: shaft_ratio must be a positive number (shaft speed / engine speed), "
-                f"found {ratio!r}"
-            )
-        window = sensor.get("calibration_s")
-        if window is not None and (
-            not isinstance(window, list)
-            or len(window) != 2
-            or not all(isinstance(w, int | float) and not isinstance(w, bool) for w in window)
-            or not window[0] < window[1]
-        ):
-            raise ManifestError(
-                f"{where}: calibration_s must be [start, end] in s, found {window!r}"
-            )
-        meta = {k: v for k, v in sensor.items() if k != "channel"}
-        meta.setdefault("location", sensor["channel"])
-        sensors[str(sensor["channel"])] = meta
-    files = []
+    specs = parse_sensors(_tables(data, "sensors", str(path)), str(path), ManifestError)
+    sensors = {name: spec.meta() for name, spec in specs.items()}
     entries = _tables(data, "files", str(path))
     if not entries:
         raise ManifestError(f"{path}: no [[files]] entries")
-    for number, entry in enumerate(entries, start=1):
-        where = f"{path}: files[{number}]"
-        _unknown_keys(entry, FILE_KEYS, where)
-        if "path" not in entry:
-            raise ManifestError(f"{where}: missing key 'path'")
-        _string(entry["path"], where, "path")
-        if "dbc" in entry:
-            _string(entry["dbc"], where, "dbc")
-        channels = entry.get("channels")
-        if channels is not None and (
-            not isinstance(channels, list) or not all(isinstance(c, str) for c in channels)
-        ):
-            raise ManifestError(f"{where}: channels must be a list of names, found {channels!r}")
-        gear = _check_gear(entry.get("gear", campaign.get("gear")), where, gears)
-        load = check_load(entry.get("load", campaign.get("load")), where)
-        files.append(
-            FileEntry(
-                path=base / entry["path"],  # as given (symlinks kept): issue 14 item 8
-                gear=gear,
-                load=load,
-                throttle=_check_throttle(entry.get("throttle", campaign.get("throttle")), where),
-                dbc=base / entry["dbc"] if "dbc" in entry else None,
-                channels=channels,
-            )
-        )
+    files = [
+        _file_entry(entry, f"{path}: files[{number}]", base, campaign, gears)
+        for number, entry in enumerate(entries, start=1)
+    ]
     overrides = {}
     for number, run in enumerate(_tables(data, "runs", str(path)), start=1):
         where = f"{path}: runs[{number}]"
@@ -386,6 +359,7 @@ def load_manifest(path: str | Path) -> Manifest:
         source=path,
         files=files,
         sensors=sensors,
+        sensor_specs=specs,
         overrides=overrides,
         campaign={k: v for k, v in campaign.items() if k != "gear_ratios"},
         dbc=base / campaign["dbc"] if "dbc" in campaign else None,
