@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from .diagnostics import ChannelDiagnostics, Span, timing_snr_db
 from .edge_repair import _check_index, _repair_edges, _repair_warnings, _respace, _sorted_edges
 from .edges import (  # noqa: F401  (the edge detectors: their home is ingest.edges)
     ADAPTIVE_HYSTERESIS,
@@ -60,6 +61,7 @@ from .tooth_spacing import (  # noqa: F401  (re-exported: their home is ingest.t
     order_leak,
     shaft_ratio_from_engine,
 )
+from .wheel_gaps import find_wheel_gaps
 
 
 def check_order_limit(order: float, teeth: int) -> float:
@@ -108,6 +110,7 @@ class SpeedResult:
     warnings: list[str] = field(default_factory=list)
     reference_s: np.ndarray | None = None  # once-per-revolution marks: gap ends or index pulses
     reference_tooth: int | None = None  # tooth (index into tooth_spacing) after the mark
+    diagnostics: ChannelDiagnostics | None = None  # spans, counts, trust (ingest.diagnostics)
 
     @property
     def start_s(self) -> float:
@@ -204,16 +207,22 @@ def edges_to_speed(
     index_s = None
     if s.index_times_s is not None:  # checked on the edges as measured, before any repair
         index_s = _check_index(times, teeth - missing, np.asarray(s.index_times_s, float), warnings)
-    repair, tolerance = _repair_edges(
-        times, s.tolerance, s.max_fill, max(s.median_window, 2 * missing + 3)
-    )
-    reference_s = _reference_gaps(repair, teeth, missing, warnings) if missing else None
-    times, gaps = repair.times, repair.gaps
-    if repair.spans:
-        _respace(times, repair.spans, np.ones(teeth))  # follow the speed's trend
+    wheel = _WheelFill(times, teeth, missing, warnings) if missing else None
+    if wheel is not None:
+        times = wheel.times
+    repair, tolerance = _repair_edges(times, s.tolerance, s.max_fill, s.median_window)
+    times = repair.times
+    spans, synthetic = list(repair.spans), repair.synthetic.copy()
+    if wheel is not None:
+        wheel.mark(times, spans, synthetic, repair)
+    dropout_index = np.searchsorted(times, repair.dropouts)  # they move when re-spaced
+    if spans:
+        _respace(times, spans, np.ones(teeth))  # follow the speed's trend
     _repair_warnings(repair, tolerance, warnings)
-    spacing, dropouts = _pitch(times, teeth, repair, s, warnings)
-    out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, gaps, s)
+    spacing = _pitch(times, teeth, spans, synthetic, s, warnings)
+    lost = sorted(repair.gaps + (wheel.missed_s if wheel is not None else []))
+    out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s)
+    reference_s = wheel.reference_s if wheel is not None else None
     reference_tooth = None
     if index_s is not None:
         reference_s = index_s
@@ -226,30 +235,84 @@ def edges_to_speed(
         rate_hz=rate,
         teeth=teeth,
         edge_times_s=times,
-        dropouts_s=dropouts,
+        dropouts_s=times[dropout_index] if len(dropout_index) else np.empty(0),
         extra_pulses_s=np.asarray(repair.extras),
-        gaps_s=gaps,
+        gaps_s=lost,
         tooth_spacing=spacing,
         warnings=warnings,
         reference_s=reference_s,
         reference_tooth=reference_tooth,
+        diagnostics=channel_diagnostics(times, teeth, missing, spacing, repair, wheel),
     )
 
 
+class _WheelFill:
+    """A missing-tooth wheel's gaps found (:func:`ingest.wheel_gaps.find_wheel_gaps`) and
+    filled with ``missing`` edges each, so that every revolution holds ``teeth`` edges; the
+    revolutions whose gap was not found are spans without speed (``missed_s``)."""
+
+    def __init__(self, times: np.ndarray, teeth: int, missing: int, warnings: list[str]):
+        found = find_wheel_gaps(times, teeth, missing)
+        self.found, self.missing = found, missing
+        starts = np.asarray(found.found, dtype=np.int64)
+        self.reference_s = times[starts + 1] if len(starts) else np.empty(0)
+        self.gap_start_s = times[starts] if len(starts) else np.empty(0)
+        last = len(times) - 1
+        self.missed_s = [(float(times[a]), float(times[min(b, last)])) for a, b in found.missed]
+        inner = np.arange(1, missing + 1) / (missing + 1)
+        if len(starts):
+            width = times[starts + 1] - times[starts]
+            fill = (times[starts][:, None] + width[:, None] * inner[None, :]).ravel()
+            self.times = np.sort(np.concatenate((times, fill)))
+        else:
+            self.times = times
+        wheel = f"{teeth}-{missing}"
+        if not len(starts):
+            warnings.append(f"no gap found on this {wheel} wheel: no reference mark, no speed")
+        elif found.missed:
+            warnings.append(
+                f"the {wheel} wheel's gap was found on {len(starts)} of {found.expected} "
+                f"revolutions ({found.found_fraction:.1%}); the {len(found.missed)} without it "
+                f"have no speed, first from {self.missed_s[0][0]:.6f} s"
+            )
+        if found.shifted:
+            warnings.append(
+                f"{len(found.shifted)} revolutions of the {wheel} wheel did not hold "
+                f"{teeth - missing} edges (dropouts or extra pulses), first gap after it at "
+                f"{times[found.shifted[0]]:.6f} s"
+            )
+
+    def mark(self, times: np.ndarray, spans: list, synthetic: np.ndarray, repair) -> None:
+        """The filled gaps as repaired spans of ``times`` (the edges after repair) and their
+        inserted edges as synthetic; dropouts bridged inside a revolution without its gap are
+        that revolution's, not dropouts."""
+        first = np.searchsorted(times, self.gap_start_s)
+        for i in first:
+            spans.append((int(i), self.missing + 1))
+            synthetic[i + 1 : i + 1 + self.missing] = True
+        spans.sort()
+        if self.missed_s:
+            inside = [any(a <= t <= b for a, b in self.missed_s) for t in repair.dropouts]
+            repair.dropouts = [t for t, x in zip(repair.dropouts, inside, strict=True) if not x]
+
+
 def _pitch(
-    times: np.ndarray, teeth: int, repair, s: SpeedSettings, warnings: list[str]
-) -> tuple[np.ndarray | None, np.ndarray]:
-    """Relative pitch per tooth (given, estimated or ``None``) and the dropout times; the edges
-    bridged into dropouts are re-spaced by the estimated pitch (in place)."""
-    dropouts = np.asarray(repair.dropouts)
-    synthetic = repair.synthetic
+    times: np.ndarray,
+    teeth: int,
+    spans: list[tuple[int, int]],
+    synthetic: np.ndarray,
+    s: SpeedSettings,
+    warnings: list[str],
+) -> np.ndarray | None:
+    """Relative pitch per tooth (given, estimated or ``None``); the edges inserted in ``spans``
+    (dropouts, a wheel's gaps) are re-spaced by the estimated pitch (in place)."""
     if s.tooth_spacing is not None:
         spacing = np.asarray(s.tooth_spacing, dtype=np.float64)
         if spacing.shape != (teeth,):
             raise IngestError(f"tooth_spacing must hold {teeth} values, got {spacing.shape}")
-        return spacing / spacing.mean(), dropouts
+        return spacing / spacing.mean()
     if not (s.compensate and teeth > 1):
-        return None, dropouts
+        return None
     # intervals touching an inserted edge carry no pitch information
     weights = ~(synthetic[:-1] | synthetic[1:])
     if s.calibration_s is not None:
@@ -261,14 +324,13 @@ def _pitch(
     spacing = estimate_tooth_spacing(
         times, teeth, weights, s.keep_orders, keep_harmonics, allow_unmeasured=s.missing > 0
     )
-    if spacing is not None and repair.spans:
-        _respace(times, repair.spans, spacing)
-        dropouts = times[synthetic][: len(dropouts)] if len(dropouts) else dropouts
+    if spacing is not None and spans:
+        _respace(times, spans, spacing)
     if spacing is None:
         warnings.append(
             "fewer than four revolutions of edges: tooth-spacing errors not compensated"
         )
-    return spacing, dropouts
+    return spacing
 
 
 def _resampled_speed(
@@ -332,36 +394,30 @@ def _resampled_speed(
     return out_time, speed_rpm, out_rate_hz
 
 
-def _reference_gaps(repair: _Repair, teeth: int, missing: int, warnings: list[str]) -> np.ndarray:
-    """Take the missing-tooth gaps out of the repaired spans' dropouts: they are the reference.
-
-    A gap is a repaired span of ``missing + 1`` pitches with no edge inside; the gaps of a wheel
-    come once per revolution, so they share one position modulo ``teeth`` in the repaired edge
-    list (the most common one; spans elsewhere stay dropouts). Returns the times of the first
-    edge after each gap.
-    """
-    candidates = [
-        i
-        for i, (first, pitches) in enumerate(repair.spans)
-        if pitches == missing + 1 and len(repair.span_dropouts[i]) == missing
-    ]
-    if not candidates:
-        warnings.append(
-            f"no {missing}-tooth gap found on this {teeth}-{missing} wheel: no reference mark"
-        )
-        return np.empty(0)
-    residues = np.array([repair.spans[i][0] % teeth for i in candidates])
-    mode = int(np.bincount(residues, minlength=teeth).argmax())
-    gaps = [i for i, r in zip(candidates, residues, strict=True) if r == mode]
-    inserted = {t for i in gaps for t in repair.span_dropouts[i]}
-    repair.dropouts = [t for t in repair.dropouts if t not in inserted]
-    revolutions = (len(repair.times) - 1) / teeth
-    if len(gaps) < revolutions - 1.5:
-        warnings.append(
-            f"the {teeth}-{missing} wheel's gap was found {len(gaps)} times in "
-            f"{revolutions:.1f} revolutions"
-        )
-    return np.array([repair.times[repair.spans[i][0] + repair.spans[i][1]] for i in gaps])
+def channel_diagnostics(times, teeth, missing, spacing, repair, wheel) -> ChannelDiagnostics:
+    """The spans and counts of :class:`ingest.diagnostics.ChannelDiagnostics` from the repair
+    of the edges and, for a missing-tooth wheel, its gaps (the channel name is set by the
+    caller that knows it)."""
+    spans = [Span("signal_lost", a, b) for a, b in repair.gaps]
+    spans += [Span("dropout", t, t) for t in repair.dropouts]
+    spans += [Span("extra_pulse", t, t) for t in repair.extras]
+    spans += [Span("retimed", t, t) for t in repair.retimed]
+    spans += [Span("irregular", t, t) for t in repair.unresolved]
+    if wheel is not None:
+        spans += [Span("gap_not_found", a, b) for a, b in wheel.missed_s]
+    spans.sort(key=lambda x: (x.start_s, x.kind))
+    return ChannelDiagnostics(
+        channel="",
+        wheel=f"{teeth}-{missing}" if missing else f"{teeth}",
+        start_s=float(times[0]),
+        end_s=float(times[-1]),
+        revolutions=(len(times) - 1) / teeth,
+        gaps_expected=wheel.found.expected if wheel is not None else None,
+        gaps_found=len(wheel.found.found) if wheel is not None else None,
+        timing_snr_db=timing_snr_db(times, teeth, spacing),
+        spans=spans,
+        gap_times_s=wheel.gap_start_s if wheel is not None else None,
+    )
 
 
 def _point_values(means: np.ndarray) -> np.ndarray:
