@@ -105,14 +105,20 @@ class ChannelDiagnostics:
         return f"{self.channel}: " + "; ".join(parts) + f" (trust {self.trust:.1%})"
 
     def within(self, start_s: float, end_s: float) -> ChannelDiagnostics:
-        """The diagnostics of the stretch ``start_s`` … ``end_s`` (a run), spans clipped."""
-        start_s, end_s = max(start_s, self.start_s), min(end_s, self.end_s)
+        """The diagnostics of the stretch ``start_s`` … ``end_s`` (a run), spans clipped; the
+        parts of it before the channel's first edge or after its last are ``signal_lost``
+        spans (the run's speed is NaN there)."""
         spans = [
             Span(s.kind, max(s.start_s, start_s), min(s.end_s, end_s))
             for s in self.spans
             if s.end_s >= start_s and s.start_s <= end_s
         ]
-        share = (end_s - start_s) / (self.end_s - self.start_s) if self.end_s > self.start_s else 0
+        if start_s < self.start_s:
+            spans.insert(0, Span("signal_lost", start_s, min(self.start_s, end_s)))
+        if end_s > self.end_s:
+            spans.append(Span("signal_lost", max(self.end_s, start_s), end_s))
+        inside = max(0.0, min(end_s, self.end_s) - max(start_s, self.start_s))
+        share = inside / (self.end_s - self.start_s) if self.end_s > self.start_s else 0.0
         expected = found = None
         if self.gaps_expected:
             marks = self.gap_times_s if self.gap_times_s is not None else np.empty(0)
@@ -178,3 +184,61 @@ def timing_snr_db(times: np.ndarray, teeth: int, spacing: np.ndarray | None) -> 
     if not noise > 0:
         return None
     return float(20.0 * np.log10(mean / noise))
+
+
+SIDECAR_FORMAT = "torsion run sensors 2"
+
+
+def run_sensors(run, teeth: dict[str, int], diagnostics: dict, places: dict) -> dict[str, Any]:
+    """The content of ``runs/<run>.sensors.json`` (docs/formats.md): the teeth of the run's pulse
+    channels, each one's diagnostics over the run (:meth:`ChannelDiagnostics.within`), its trust,
+    and the places measured twice (channel chosen, alternates, rule: :mod:`ingest.places`)."""
+    end_s = float(run.metadata.get("end_s", run.time_s[-1] if len(run.time_s) else run.start_s))
+    own = {
+        name: diagnostics[name].within(run.start_s, end_s)
+        for name in run.speeds_rpm
+        if name in diagnostics
+    }
+    return {
+        "format": SIDECAR_FORMAT,
+        "teeth": teeth,
+        "trust": {name: d.trust for name, d in own.items()},
+        "diagnostics": {name: d.to_dict() for name, d in own.items()},
+        "places": {p: c.to_dict() for p, c in places.items() if c.alternates},
+    }
+
+
+@dataclass
+class RunSensors:
+    """A run's sensors sidecar read back (``runs/<run>.sensors.json``)."""
+
+    teeth: dict[str, int]
+    diagnostics: dict[str, ChannelDiagnostics]
+    places: dict[str, dict[str, Any]]
+
+    @classmethod
+    def load(cls, path) -> RunSensors:
+        """Read a sidecar; one written before the diagnostics (teeth only) reads as no
+        diagnostics. Errors name the file."""
+        import json
+        from pathlib import Path
+
+        from .errors import IngestError
+
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            return cls(
+                teeth={str(k): int(v) for k, v in data.get("teeth", {}).items()},
+                diagnostics={
+                    str(k): ChannelDiagnostics.from_dict(v)
+                    for k, v in data.get("diagnostics", {}).items()
+                },
+                places=dict(data.get("places", {})),
+            )
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise IngestError(f"{path}: not a run sensors file ({exc})") from None
+
+    def weak(self, threshold: float = WEAK_TRUST) -> dict[str, str]:
+        """Channels whose trust is below ``threshold``: channel -> the sentence saying why."""
+        return {n: d.sentence() for n, d in self.diagnostics.items() if d.trust < threshold}

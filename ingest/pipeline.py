@@ -79,7 +79,8 @@ def _speeds(
         str(m["index"]) for m in manifest.sensors.values() if m.get("index") is not None
     }
     for name, channel in ordered:
-        meta = {**manifest.sensors.get(name, {}), **channel.meta}
+        # the manifest's sensor over the log's own metadata (issue 24: a manifest corrects it)
+        meta = {**channel.meta, **manifest.sensors.get(name, {})}
         channel.meta = meta
         unit = getattr(channel, "unit", "edges")
         if name in index_channels and meta.get("teeth") is None:
@@ -88,7 +89,7 @@ def _speeds(
         try:
             if source and unit == "rpm":
                 # a speed channel is small: join its chunks
-                pieces = [c.data for c in iter_channel_chunks(source, name)]
+                pieces = [c.data for c in iter_channel_chunks(source, _in_log(name, meta))]
                 channel.data = np.concatenate(pieces) if pieces else channel.data
                 speeds[name] = _resampled(channel, rate)
                 continue
@@ -112,7 +113,7 @@ def _speeds(
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
-                        _whole_start(iter_channel_chunks(source, name)),
+                        _whole_start(iter_channel_chunks(source, _in_log(name, meta))),
                         int(meta["teeth"]),
                         out_rate_hz=rate,
                         **options,
@@ -120,6 +121,8 @@ def _speeds(
                 else:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
+                if result.diagnostics is not None:
+                    result.diagnostics.channel = name
                 speeds[name] = result
             elif name.lower() in PEDAL_CHANNELS and unit.strip() == "%":
                 pass  # read as the pedal: ingest.runs.sampled_pedal
@@ -133,6 +136,11 @@ def _speeds(
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+def _in_log(name: str, meta: dict) -> str:
+    """A channel's name in its file (a manifest may have renamed it: ``meta["log_channel"]``)."""
+    return str(meta.get("log_channel", name))
 
 
 def _whole_start(pieces):
@@ -183,7 +191,7 @@ def _engine_channel(channels: dict[str, Any], manifest: Manifest) -> str | None:
     """The channel that turns at engine speed (the flywheel, or an engine-speed signal)."""
     for place in ENGINE_PLACES:
         for name, channel in channels.items():
-            meta = {**manifest.sensors.get(name, {}), **getattr(channel, "meta", {})}
+            meta = {**getattr(channel, "meta", {}), **manifest.sensors.get(name, {})}
             if name == place or meta.get("location") == place:
                 return name
     return None
@@ -1014,8 +1022,17 @@ def _ingest_into(
                 log, frame_count, warnings = _read_file(
                     entry, manifest, dbc, strict, chunk_frames, sink
                 )
+                from .manifest import select_channels
+                from .places import choose_places
+
+                warnings += select_channels(log, entry)
                 others: dict[str, str] = {}
                 speeds = _speeds(log, manifest, warnings, others)
+                metas = {n: {**_sensor_meta(log, n), **manifest.sensors.get(n, {})} for n in speeds}
+                diagnostics = {
+                    n: s.diagnostics for n, s in speeds.items() if getattr(s, "diagnostics", None)
+                }
+                speeds, places = choose_places(speeds, metas)
                 prefix = _safe_name(entry.path.stem)
                 while prefix in used_prefixes:
                     prefix += f"_{number}"
@@ -1033,7 +1050,7 @@ def _ingest_into(
                     pedal=sampled_pedal(log.channels),  # when the bus has no pedal
                 )
                 apply_overrides(runs, manifest.overrides)
-                _write_runs(out_dir, runs, manifest, log)
+                _write_runs(out_dir, runs, manifest, log, (diagnostics, places))
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
                 # which channels carry which engine orders (issue 14: say it per file)
@@ -1060,6 +1077,8 @@ def _ingest_into(
                         "channels": sorted(log.channels),
                         "edge_channels": sorted(log.edges),
                         "speed_channels": sorted(speeds),
+                        "places": {p: c.to_dict() for p, c in places.items()},
+                        "sensor_diagnostics": {n: d.to_dict() for n, d in diagnostics.items()},
                         "other_channels": others,
                         "signal_rows": sink.rows,
                         "runs": [run.name for run in runs],
@@ -1125,7 +1144,7 @@ def _ingest_into(
     return summary
 
 
-def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
+def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({}, {})) -> None:
     from .sampled import write_sampled_csv
 
     for run in runs:
@@ -1139,15 +1158,18 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
         teeth = {
             name: int(meta["teeth"])
             for name in run.speeds_rpm
-            if (meta := {**manifest.sensors.get(name, {}), **_sensor_meta(log, name)})
+            if (meta := {**_sensor_meta(log, name), **manifest.sensors.get(name, {})})
             and meta.get("teeth")
         }
         if teeth:
+            from .diagnostics import run_sensors
+
             sidecar = out_dir / "runs" / f"{run.name}.sensors.json"
+            content = run_sensors(run, teeth, *sensors)
             _atomic_write(
                 sidecar,
-                lambda name, t=teeth: Path(name).write_text(
-                    json.dumps({"teeth": t}, indent=1) + "\n", encoding="utf-8"
+                lambda name, c=content: Path(name).write_text(
+                    json.dumps(c, indent=1) + "\n", encoding="utf-8"
                 ),
             )
 

@@ -4,6 +4,9 @@
   rate of change of flux, so to the shaft speed, and has one period per tooth:
   V(t) = V_ref (ω/ω_ref) sin(z θ(t)). The study's test used five such sensors sampled at
   51.2 kHz (flywheel, gearbox input, gearbox output, middle- and rear-axle input shafts).
+- A wheel as a manifest's ``[[sensors]]`` table gives it (:class:`torsion.sensors.Sensor`:
+  teeth, missing teeth, pitch error, noise, dropouts, amplitude, run-out):
+  :class:`SensorPickup` writes its signal, whole or chunk by chunk.
 - Optional tooth-spacing error (each tooth's angular position off by a small random amount, the
   same every revolution), additive noise and dropped pulses, for sample data with known answers.
 """
@@ -15,18 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Teeth per revolution of the pickup wheels (assumed: the flywheel ring gear, and trigger wheels
-# on the shafts). The highest valid order is teeth / 2, and every vibration above it aliases: the
-# shafts behind the gearbox carry the gear-mesh orders (about 60 of their own speed: 20 teeth x
-# ratio 3, 59-tooth transfer unit), so their wheels have 128 teeth; the gearbox input sees mesh
-# order 20, below 60/2.
-DEFAULT_TEETH = {
-    "flywheel": 132,
-    "gearbox_input": 60,
-    "gearbox_output": 128,
-    "middle_axle": 128,
-    "rear_axle": 128,
-}
+from torsion.sensors import TRUCK_SENSORS, TRUCK_TEETH, Sensor
+
+# The test truck's wheels (torsion.sensors: the one sensor schema, shared with ingest)
+DEFAULT_TEETH = dict(TRUCK_TEETH)
 REFERENCE_SPEED = 1000.0 * 2 * math.pi / 60  # rad/s at which the pickup gives V_ref
 
 
@@ -50,6 +45,8 @@ def pickup_signal(
     missing: int = 0,
     runout: float = 0.0,
     runout_phase_rad: float = 0.0,
+    start_s: float = 0.0,
+    noise_rng: np.random.Generator | None = None,
 ) -> np.ndarray:
     """Voltage of a magnetic pickup [V] sampled at ``rate_hz`` from the shaft angle [rad].
 
@@ -59,6 +56,8 @@ def pickup_signal(
     positive half-wave (no tooth passes; the negative ones stay, so the edge after the gap has
     the shape of every other). ``runout`` is the air gap's relative amplitude change,
     ``1 + runout cos(angle + runout_phase_rad)``. ``amplitude_v`` may vary per sample (an array).
+    ``start_s`` is the time of the first sample (dropout times are absolute); ``noise_rng``
+    draws the noise (default: the errors' seed), so that chunks of one record continue it.
     """
     errors = errors or PickupErrors()
     rng = np.random.default_rng(errors.seed)
@@ -82,7 +81,7 @@ def pickup_signal(
         signal[gap] = np.minimum(signal[gap], 0.0)  # no tooth passes: no positive half-wave
     for t_drop in errors.dropouts_s:
         # a missing pulse: one tooth period blanked from the first upward zero crossing after t
-        i = round(t_drop * rate_hz)
+        i = round((t_drop - start_s) * rate_hz)
         if not 0 <= i < len(signal) - 1:
             continue
         up = np.flatnonzero((signal[i:-1] <= 0) & (signal[i + 1 :] > 0))
@@ -92,7 +91,8 @@ def pickup_signal(
         period = max(2, round(2 * math.pi / max(abs(speed[j]) * teeth, 1e-9) * rate_hz))
         signal[j : j + period] = 0.0
     if errors.noise_rms > 0:
-        signal = signal + rng.normal(0.0, errors.noise_rms, len(signal))
+        noise = noise_rng if noise_rng is not None else rng
+        signal = signal + noise.normal(0.0, errors.noise_rms, len(signal))
     return signal
 
 
@@ -104,3 +104,43 @@ def index_signal(
     del rate_hz  # the pulse is placed by angle; the rate is the caller's sampling
     phase = np.mod(np.asarray(angle, dtype=float) / (2 * math.pi), 1.0)
     return np.where(phase < width_rev, amplitude_v, 0.0)
+
+
+class SensorPickup:
+    """The pickup signal [V] of one :class:`torsion.sensors.Sensor` (its wheel: teeth, missing
+    teeth, RMS pitch error ``pitch_error_deg``; its pickup: ``amplitude_v`` at 1000 rpm,
+    ``runout``, RMS noise ``noise_v``, pulses missing at ``dropouts_s``; ``seed``), from the
+    shaft angle. :meth:`signal` may be fed a record whole or in consecutive chunks: the tooth
+    errors are the wheel's (the same in every chunk) and the noise continues from chunk to chunk.
+    """
+
+    def __init__(self, sensor: Sensor):
+        if sensor.teeth is None:
+            raise ValueError(f"sensor {sensor.channel!r}: teeth per revolution not given")
+        self.sensor = sensor
+        self.errors = PickupErrors(
+            tooth_spacing_rms=math.radians(sensor.pitch_error_deg),
+            noise_rms=sensor.noise_v,
+            dropouts_s=tuple(sensor.dropouts_s),
+            seed=sensor.seed,
+        )
+        self._noise = np.random.default_rng([sensor.seed, 1])
+
+    def signal(self, angle: np.ndarray, rate_hz: float, start_s: float = 0.0) -> np.ndarray:
+        """Voltage at ``rate_hz`` [Hz] for the shaft angle ``angle`` [rad] from ``start_s``."""
+        return pickup_signal(
+            angle,
+            rate_hz,
+            self.sensor.teeth,
+            self.sensor.amplitude_v,
+            self.errors,
+            missing=self.sensor.missing,
+            runout=self.sensor.runout,
+            start_s=start_s,
+            noise_rng=self._noise,
+        )
+
+
+def truck_sensors() -> dict[str, Sensor]:
+    """The test truck's sensors by place: its five wheels, no errors (``simulate``'s default)."""
+    return {s.location: s for s in TRUCK_SENSORS}

@@ -138,6 +138,13 @@ def register(subparsers) -> None:
         help="also write magnetic-pickup pulse trains at the step rate (51.2 kHz)",
     )
     p.add_argument(
+        "--sensors",
+        metavar="TOML",
+        help="with --pulses: the wheels and pickups, as a manifest's [[sensors]] tables (teeth, "
+        "missing, pitch_error_deg, noise_v, dropouts_s …; docs/formats.md); default the "
+        "truck's wheels (132/60/128/128/128 teeth, no errors)",
+    )
+    p.add_argument(
         "--out",
         required=True,
         metavar="FILE",
@@ -437,12 +444,41 @@ class _SimulationProgress:
 TIP_IN_RAMP_S = 0.1  # a tip-in test's pedal stab (the sample campaign's tip-ins)
 
 
+def _simulated_sensors(args) -> dict:
+    """The sensors of ``--sensors`` by place (each location a simulated place, once), or the
+    truck's wheels."""
+    from torsion.model.errors import ParameterError
+    from torsion.model.sensors import truck_sensors
+    from torsion.sensors import load_sensors
+    from torsion.vocabulary import PLACES
+
+    if not getattr(args, "sensors", None):
+        return truck_sensors()
+    if not args.pulses:
+        raise ParameterError("--sensors describes pulse wheels: give it with --pulses")
+    by_place = {}
+    for sensor in load_sensors(args.sensors).values():
+        if sensor.location not in PLACES:
+            raise ParameterError(
+                f"{args.sensors}: sensor {sensor.channel!r}: location {sensor.location!r} is not "
+                f"a simulated place ({', '.join(PLACES)})"
+            )
+        if sensor.teeth is None:
+            raise ParameterError(f"{args.sensors}: sensor {sensor.channel!r}: teeth not given")
+        if sensor.location in by_place:
+            raise ParameterError(
+                f"{args.sensors}: two sensors at {sensor.location!r} "
+                f"({by_place[sensor.location].channel!r}, {sensor.channel!r})"
+            )
+        by_place[sensor.location] = sensor
+    return by_place
+
+
 def cmd_simulate(args) -> int:
     from pathlib import Path
 
     from torsion.model.errors import ParameterError
     from torsion.model.nonlinear import Scenario, Simulator
-    from torsion.model.sensors import DEFAULT_TEETH
     from torsion.workflow.virtual_test import (
         stream_simulation,
         write_simulation_csv,
@@ -454,6 +490,7 @@ def cmd_simulate(args) -> int:
         raise ParameterError(f"--out {out}: expected a .csv or .mcap file")
     if args.pulses and out.suffix.lower() != ".mcap":
         raise ParameterError("--pulses needs an .mcap output (pulse trains are 51.2 kHz channels)")
+    sensors = _simulated_sensors(args)
     params, gear = _one_case(args, "simulate")
     start = args.start_rpm or float(params.value("engine.creep_speed")) * 60 / (
         2 * 3.141592653589793
@@ -472,16 +509,23 @@ def cmd_simulate(args) -> int:
         f"simulate gear {gear}, {args.load}", getattr(args, "quiet", False)
     )
     if args.rrd:  # the recording needs the whole run in memory
-        places = [p for p in DEFAULT_TEETH if p in sim.net.places]
+        places = [p for p in sensors if p in sim.net.places]
         record = [sim.net.inertias[sim.net.places[p]].name for p in places] if args.pulses else []
         result = sim.run(scenario, rate_hz=args.rate, record_angles=record, progress=progress)
         if out.suffix.lower() == ".csv":
             write_simulation_csv(out, result)
         else:
-            write_simulation_testlog(out, result, params, pulses=args.pulses)
+            write_simulation_testlog(out, result, params, pulses=args.pulses, sensors=sensors)
     else:  # streamed to disk in chunks: bounded memory for any duration
         result = stream_simulation(
-            out, sim, scenario, params, pulses=args.pulses, rate_hz=args.rate, progress=progress
+            out,
+            sim,
+            scenario,
+            params,
+            pulses=args.pulses,
+            sensors=sensors,
+            rate_hz=args.rate,
+            progress=progress,
         )
     progress.close()
     balance = result.energy_balance

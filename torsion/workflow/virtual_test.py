@@ -104,9 +104,16 @@ class _MeanSpeedStream:
         return out
 
 
-def write_simulation_testlog(path, result, params, pulses: bool = False, errors=None) -> None:
+def write_simulation_testlog(
+    path, result, params, pulses: bool = False, errors=None, sensors=None
+) -> None:
     """The run in the workbench's MCAP test-log format: speeds in rpm, damper twist, throttle,
     engine torque, and with ``pulses`` the pickup voltages at the angles' rate (51.2 kHz).
+
+    ``sensors`` (place -> :class:`torsion.sensors.Sensor`, default the truck's wheels,
+    :func:`~torsion.model.sensors.truck_sensors`) say which wheel each place carries and what
+    its pickup adds (pitch error, noise, dropouts); ``errors`` (place -> ``PickupErrors``)
+    overrides a sensor's errors.
 
     A speed channel is the mean over each output period (:func:`period_mean_speed_rpm`) where
     the run recorded that shaft's angle, the instantaneous speed otherwise."""
@@ -114,8 +121,9 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
 
     from torsion.ingest.testlog import write_testlog
     from torsion.ingest.types import SampledChannel, TestLog
-    from torsion.model.sensors import DEFAULT_TEETH, pickup_signal
+    from torsion.model.sensors import SensorPickup, pickup_signal, truck_sensors
 
+    sensors = truck_sensors() if sensors is None else sensors
     rate = result.rate_hz
     channels = {}
     for place, speed in result.place_speeds().items():
@@ -141,17 +149,17 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
         names = {v: k for k, v in result.places.items()}
         for inertia, angle in result.angles_rad.items():
             place = names.get(inertia, inertia)
-            teeth = DEFAULT_TEETH.get(place, 60)
-            volts = pickup_signal(
-                angle, step_rate, teeth, errors=(errors or {}).get(place) if errors else None
-            )
-            channels[place] = SampledChannel(
-                place,
-                "V",
-                0.0,
-                step_rate,
-                volts.astype(np.float32),
-                {"location": place, "teeth": teeth},
+            sensor = sensors.get(place)
+            if sensor is None:
+                continue
+            if errors and place in errors:
+                volts = pickup_signal(
+                    angle, step_rate, sensor.teeth, errors=errors[place], missing=sensor.missing
+                )
+            else:
+                volts = SensorPickup(sensor).signal(angle, step_rate)
+            channels[sensor.channel] = SampledChannel(
+                sensor.channel, "V", 0.0, step_rate, volts.astype(np.float32), _pulse_meta(sensor)
             )
     metadata = {
         "source": "simulation",
@@ -166,50 +174,69 @@ def write_simulation_testlog(path, result, params, pulses: bool = False, errors=
     write_testlog(path, TestLog(source=str(path), channels=channels, metadata=metadata))
 
 
+def _pulse_meta(sensor) -> dict:
+    """A simulated pulse channel's sensor metadata: the schema's ingest keys and the errors
+    that were simulated (``simulated_*``: the truth a test of the ingest compares with)."""
+    meta = {**sensor.meta(), "sensor": "magnetic pickup (simulated)"}
+    for key in ("pitch_error_deg", "noise_v", "dropouts_s", "amplitude_v", "runout", "seed"):
+        value = getattr(sensor, key)
+        meta[f"simulated_{key}"] = list(value) if isinstance(value, tuple) else value
+    return meta
+
+
 class _PulseStream:
     """Pickup voltages of one shaft from its angle, chunk by chunk, equal to
-    :func:`~torsion.model.sensors.pickup_signal` of the whole angle record (no errors): the
-    speed is its central difference, so each chunk's last sample waits for the next one."""
+    :class:`~torsion.model.sensors.SensorPickup` of the whole angle record (the same wheel
+    errors; the noise continued): the speed is its central difference, so each chunk's last
+    sample waits for the next one."""
 
-    def __init__(self, rate_hz: float, teeth: int):
+    def __init__(self, rate_hz: float, sensor):
         import numpy as np
 
-        self.rate_hz, self.teeth = rate_hz, teeth
+        from torsion.model.sensors import SensorPickup
+
+        self.rate_hz, self.pickup = rate_hz, SensorPickup(sensor)
+        self.samples = 0  # samples written: the next chunk's start time
         self.buffer = np.zeros(0)  # [the last written sample, if any] + samples not yet written
         self.written = 0  # 1 when the buffer starts with a written sample
 
     def feed(self, angle, final: bool = False):
         import numpy as np
 
-        from torsion.model.sensors import pickup_signal
-
         a = np.concatenate([self.buffer, np.asarray(angle, dtype=float)])
         skip = self.written
+        start_s = (self.samples - skip) / self.rate_hz
         if final:
-            volts = pickup_signal(a, self.rate_hz, self.teeth) if len(a) > 1 else 0.0 * a
+            volts = self.pickup.signal(a, self.rate_hz, start_s) if len(a) > 1 else 0.0 * a
             self.buffer, self.written = np.zeros(0), 0
+            self.samples += len(volts) - skip
             return volts[skip:]
         if len(a) < 3:
             self.buffer = a
             return a[:0]
-        volts = pickup_signal(a, self.rate_hz, self.teeth)
+        volts = self.pickup.signal(a, self.rate_hz, start_s)
         self.buffer, self.written = a[-2:], 1
+        self.samples += len(volts) - 1 - skip
         return volts[skip:-1]
 
 
-def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_options):
+def stream_simulation(
+    path, sim, scenario, params, pulses: bool = False, sensors=None, **run_options
+):
     """Run ``scenario`` on the :class:`~torsion.model.nonlinear.Simulator` ``sim`` and write
     ``path`` as the run goes: a speeds CSV (``.csv``, like :func:`write_simulation_csv`) or a
     test log (``.mcap``, like :func:`write_simulation_testlog`, with ``pulses`` the pickup
-    voltages at 51.2 kHz). Memory stays bounded for any duration (chunks of about a second).
+    voltages at 51.2 kHz of ``sensors``, place -> :class:`torsion.sensors.Sensor`, default the
+    truck's wheels). Memory stays bounded for any duration (chunks of about a second).
     Returns the run's summary (:meth:`Simulator.stream`). ``run_options``: ``rate_hz``,
     ``progress``, ``angle_rate_hz``."""
     from pathlib import Path
 
     import numpy as np
 
-    from torsion.model.sensors import DEFAULT_TEETH
+    from torsion.model.sensors import truck_sensors
 
+    sensors = truck_sensors() if sensors is None else sensors
     path = Path(path)
     places = [p for p in PLACES if p in sim.net.places]
     inertia = {p: sim.net.inertias[sim.net.places[p]].name for p in places}
@@ -241,12 +268,11 @@ def stream_simulation(path, sim, scenario, params, pulses: bool = False, **run_o
     streams = {}
     names = {v: k for k, v in inertia.items()}
     for name in record if pulses else ():
-        place = names[name]
-        if place not in DEFAULT_TEETH:
+        sensor = sensors.get(names[name])
+        if sensor is None:
             continue
-        teeth = DEFAULT_TEETH.get(place, 60)
-        channels[place] = ("V", angle_rate, 0.0, {"location": place, "teeth": teeth})
-        streams[name] = (place, _PulseStream(angle_rate, teeth))
+        channels[sensor.channel] = ("V", angle_rate, 0.0, _pulse_meta(sensor))
+        streams[name] = (sensor.channel, _PulseStream(angle_rate, sensor))
     metadata = {
         "source": "simulation",
         "vehicle": sim.net.name,
