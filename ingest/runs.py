@@ -94,6 +94,11 @@ class RunCriteria:
     tip_in_max_s: float = 6.0
     onset_look_back_s: float = 5.0  # run-up: how far before its start the pedal rise is sought
     onset_min_step_pct: float = 20.0  # run-up: the least pedal rise that is an onset
+    # a speed sampled slower than this (J1939's 100 Hz engine speed, 10 Hz output speed) holds
+    # the torsional vibration aliased: through a resonance its swing looks like a dip, so a run
+    # is split by such a speed's dip only when it lasts longer than dip_max_s (issue 24 item 6)
+    low_rate_hz: float = 250.0
+    dip_max_s: float = 3.0
 
 
 def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
@@ -282,6 +287,31 @@ def _rises(speed: np.ndarray, drop: float) -> list[tuple[int, int]]:
     if peak > start:
         rises.append((start, peak))
     return rises
+
+
+def _bridge_dips(keep: np.ndarray, samples: int) -> np.ndarray:
+    """``keep`` with its runs of False of at most ``samples`` between two True ones set True."""
+    out = keep.copy()
+    for a, b in _stretches(~keep):
+        if 0 < a and b < len(keep) and b - a <= samples:
+            out[a:b] = True
+    return out
+
+
+def _rises_through_dips(speed: np.ndarray, drop: float, samples: int) -> list[tuple[int, int]]:
+    """:func:`_rises`, with two rises joined when the speed between them fell for at most
+    ``samples`` and the second starts no lower than ``drop`` below the first's end (the aliased
+    swing of a low-rate speed through a resonance, not a new run)."""
+    rises = _rises(speed, drop)
+    joined: list[tuple[int, int]] = []
+    for start, end in rises:
+        if joined:
+            s0, e0 = joined[-1]
+            if start - e0 <= samples and speed[start] >= speed[e0] - 4 * drop:
+                joined[-1] = (s0, end)
+                continue
+        joined.append((start, end))
+    return joined
 
 
 def _trim(speed: np.ndarray, start: int, end: int, fraction: float) -> tuple[int, int]:
@@ -546,6 +576,9 @@ def find_runs(
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(output_grid > 50.0, speed / output_grid, np.nan)
 
+    dip = round(criteria.dip_max_s / step)
+    low_rate_ratio = ratio is not None and output.rate() < criteria.low_rate_hz
+    low_rate_reference = ref.rate() < criteria.low_rate_hz
     stretches = []
     if gear_grid is not None:
         # split at gear changes as well
@@ -581,9 +614,15 @@ def find_runs(
             r = ratio[a:b]
             if np.isfinite(r).sum() > 3:
                 keep = np.abs(r / np.nanmedian(r) - 1.0) <= criteria.ratio_tolerance
+                if low_rate_ratio:
+                    keep = _bridge_dips(keep, dip)
         for c, d in _stretches(keep):
             piece = speed[a + c : a + d]
-            for s, e in _rises(piece, criteria.drop_tolerance_rpm):
+            if low_rate_reference:
+                found = _rises_through_dips(piece, criteria.drop_tolerance_rpm, dip)
+            else:
+                found = _rises(piece, criteria.drop_tolerance_rpm)
+            for s, e in found:
                 s, e = _trim(piece, s, e, criteria.plateau_fraction)
                 i0, i1 = a + c + s, a + c + e
                 if i1 - i0 < min_samples or speed[i1] - speed[i0] < criteria.min_rise_rpm:

@@ -217,6 +217,12 @@ def run_from_testlog(path: str | Path, reference: str | None = None) -> Run:
             f"{path}: no speed channels in rpm (channels found: {found}); compute the speeds "
             f"with 'torsion ingest' and track the run it writes"
         )
+    from torsion.ingest.places import place_of
+
+    # each place once, by its place name (a simulated log's `flywheel_speed` is the flywheel)
+    by_place = {place_of(n, getattr(c, "meta", {}) or {}): c for n, c in speeds.items()}
+    if len(by_place) == len(speeds):
+        speeds = by_place
     warnings = list(log.warnings)
     rates = {round(float(c.rate_hz), 9) for c in speeds.values()}
     starts = {round(float(c.start_s), 9) for c in speeds.values()}
