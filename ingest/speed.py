@@ -398,13 +398,15 @@ def channel_diagnostics(times, teeth, missing, spacing, repair, wheel) -> Channe
     """The spans and counts of :class:`ingest.diagnostics.ChannelDiagnostics` from the repair
     of the edges and, for a missing-tooth wheel, its gaps (the channel name is set by the
     caller that knows it)."""
-    spans = [Span("signal_lost", a, b) for a, b in repair.gaps]
+    # a span without speed reaches half an interval past its edges (see _resampled_speed)
+    half = 0.5 * float(np.median(np.diff(times)))
+    spans = [Span("signal_lost", a - half, b + half) for a, b in repair.gaps]
     spans += [Span("dropout", t, t) for t in repair.dropouts]
     spans += [Span("extra_pulse", t, t) for t in repair.extras]
     spans += [Span("retimed", t, t) for t in repair.retimed]
     spans += [Span("irregular", t, t) for t in repair.unresolved]
     if wheel is not None:
-        spans += [Span("gap_not_found", a, b) for a, b in wheel.missed_s]
+        spans += [Span("gap_not_found", a - half, b + half) for a, b in wheel.missed_s]
     spans.sort(key=lambda x: (x.start_s, x.kind))
     return ChannelDiagnostics(
         channel="",

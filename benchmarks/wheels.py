@@ -1,0 +1,266 @@
+"""Acceptance figures of issue 24: pickups and trigger wheels as they are fitted on trucks.
+
+Prints, each against an independent truth:
+
+* **Wheels**: a 60−2 flywheel wheel and a 36−1 gearbox-input wheel with 5× the sample data's
+  tooth-spacing error and noise (``sample_data.generate``: 0.01° RMS, 0.01 V), in 8th, 10th and
+  12th gear, full load, WOT, simulated by the nonlinear model (the pickups by
+  ``model.sensors.SensorPickup``, the speeds by ingest's own ``pulses_to_speed`` with the options
+  the ingest pipeline gives): the share of revolutions whose gap was found (truth: the
+  revolutions of the simulated shaft angle), and the 3rd-order resonance (Vold-Kalman) of the
+  pulse speeds against that of the same simulation's speed output (targets: gaps >= 99.9 %,
+  peak within 2 %, frequency within 0.5 %). ``--seeds N`` repeats the wheels (their pitch
+  errors and noise) with N seeds.
+* **Duplicates**: a ``torsion simulate --pulses`` log (pickup and ``*_speed`` channel of every
+  place) ingested and tracked: the places tracked (target 5).
+* **CAN-only run-up**: a run-up through a 3rd-order resonance seen by J1939's engine speed
+  (100 Hz) and output-shaft speed (10 Hz, the resonance's vibration aliased): the runs found
+  (target one, covering the resonance).
+
+Run: ``python benchmarks/wheels.py [--gears 8 10 12] [--seeds 1]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from torsion.ingest.speed import pulses_to_speed
+from torsion.ingest.tracking import track_run
+from torsion.ingest.types import Run
+from torsion.model.nonlinear import Scenario, Simulator
+from torsion.model.params import ParameterSet
+from torsion.model.sensors import SensorPickup
+from torsion.sample_data.generate import NOISE_RMS_V, TOOTH_SPACING_RMS_DEG
+
+from torsion.sensors import Sensor
+
+RATE_HZ = 2048.0  # speed output rate of the simulation and of the pulse speeds
+FACTOR = 5.0  # the sample data's tooth-spacing error and noise, times this
+WHEELS = {"flywheel": (60, 2), "gearbox_input": (36, 1)}
+
+
+def wheel_sensors(seed: int, factor: float = FACTOR) -> dict[str, Sensor]:
+    return {
+        place: Sensor(
+            channel=place,
+            location=place,
+            teeth=teeth,
+            missing=missing,
+            pitch_error_deg=factor * TOOTH_SPACING_RMS_DEG,
+            noise_v=factor * NOISE_RMS_V,
+            seed=seed + number,
+        )
+        for number, (place, (teeth, missing)) in enumerate(WHEELS.items())
+    }
+
+
+def simulate(gear: int):
+    """Full-load WOT run-up 650 -> 2000 rpm (or 14 s) with the wheels' shaft angles."""
+    params = ParameterSet.preset().with_load("full")
+    sim = Simulator(params, gear)
+    record = [sim.net.inertias[sim.net.places[p]].name for p in WHEELS]
+    scenario = Scenario(
+        kind="run_up", throttle=1.0, start_rpm=650.0, end_rpm=2000.0, end_time_s=14.0, delay_s=1.0
+    )
+    result = sim.run(scenario, rate_hz=RATE_HZ, record_angles=record)
+    return result, dict(zip(WHEELS, record, strict=True))
+
+
+def pulse_speeds(result, inertias: dict[str, str], sensors: dict[str, Sensor]) -> dict:
+    """Each wheel's speed from its simulated pickup, with the pipeline's options (the flywheel
+    turns at engine speed; the gearbox input's ratio to it is measured)."""
+    out = {}
+    for place, sensor in sensors.items():
+        angle = result.angles_rad[inertias[place]]
+        volts = SensorPickup(sensor).signal(angle, result.angle_rate_hz).astype(np.float32)
+        options = {"shaft_ratio": 1.0} if place == "flywheel" else {}
+        if place != "flywheel":
+            engine = out["flywheel"]
+            options["engine_speed"] = (engine.time_s, engine.speed_rpm)
+        out[place] = pulses_to_speed(
+            volts,
+            result.angle_rate_hz,
+            sensor.teeth,
+            out_rate_hz=RATE_HZ,
+            missing=sensor.missing,
+            **options,
+        )
+        out[place].diagnostics.channel = place
+    return out
+
+
+def third_order(speeds: dict[str, np.ndarray], start_s: float) -> dict:
+    run = Run("wheels", start_s, RATE_HZ, speeds, reference="flywheel")
+    tracked = track_run(run, orders=(3,), method="vkf", maps=False)
+    return {p: tracked.channels[p].orders[3.0].resonance for p in speeds}
+
+
+def wheel_figures(gear: int, seeds: list[int]) -> list[dict]:
+    result, inertias = simulate(gear)
+    rows = []
+    for seed in seeds:
+        speeds = pulse_speeds(result, inertias, wheel_sensors(seed))
+        lo = max(s.time_s[0] for s in speeds.values())
+        hi = min(s.time_s[-1] for s in speeds.values())
+        grid = np.arange(math.ceil(lo * RATE_HZ), math.floor(hi * RATE_HZ) + 1) / RATE_HZ
+        measured = {p: np.interp(grid, s.time_s, s.speed_rpm) for p, s in speeds.items()}
+        truth = {p: np.interp(grid, result.time_s, result.place(p)) for p in speeds}
+        got, want = third_order(measured, grid[0]), third_order(truth, grid[0])
+        for place, speed in speeds.items():
+            angle = result.angles_rad[inertias[place]]
+            d = speed.diagnostics
+            rows.append(
+                {
+                    "gear": gear,
+                    "seed": seed,
+                    "place": place,
+                    "wheel": d.wheel,
+                    "revolutions": (angle[-1] - angle[0]) / (2 * math.pi),
+                    "found": d.gaps_found,
+                    "expected": d.gaps_expected,
+                    "dropouts": len(speed.dropouts_s),
+                    "peak": got[place].peak_amplitude_rpm / want[place].peak_amplitude_rpm - 1,
+                    "frequency": got[place].frequency_hz / want[place].frequency_hz - 1,
+                    "peak_rpm": (got[place].peak_amplitude_rpm, want[place].peak_amplitude_rpm),
+                    "snr_db": d.timing_snr_db,
+                }
+            )
+    return rows
+
+
+def print_wheels(rows: list[dict]) -> bool:
+    print(
+        f"Wheels ({FACTOR:g}x the sample data's tooth-spacing error "
+        f"{TOOTH_SPACING_RMS_DEG:g} deg and noise {NOISE_RMS_V:g} V), full load, WOT:"
+    )
+    print(
+        f"{'gear':>4} {'seed':>4} {'place':<14} {'wheel':<5} {'gaps found':>16} {'of revs':>8} "
+        f"{'dropouts':>8} {'3rd peak [rpm]':>16} {'peak':>7} {'frequency':>9} {'SNR':>6}"
+    )
+    ok = True
+    for r in rows:
+        share = r["found"] / r["expected"]
+        good = share >= 0.999 and abs(r["peak"]) <= 0.02 and abs(r["frequency"]) <= 0.005
+        ok &= good
+        print(
+            f"{r['gear']:>4} {r['seed']:>4} {r['place']:<14} {r['wheel']:<5} "
+            f"{r['found']:>4}/{r['expected']:<4} {share:6.1%} {r['revolutions']:>8.1f} "
+            f"{r['dropouts']:>8} {r['peak_rpm'][0]:>7.2f}/{r['peak_rpm'][1]:<7.2f} "
+            f"{r['peak']:>+7.2%} {r['frequency']:>+9.3%} {r['snr_db']:>5.1f}"
+            f"{'' if good else '  <- outside the target'}"
+        )
+    worst = max(rows, key=lambda r: abs(r["frequency"]))
+    print(
+        f"  gaps found on {min(r['found'] / r['expected'] for r in rows):.2%} of revolutions or "
+        f"more (target >= 99.9 %); worst peak {max(abs(r['peak']) for r in rows):.2%} "
+        f"(target 2 %), worst frequency {abs(worst['frequency']):.3%} (target 0.5 %)"
+    )
+    return ok
+
+
+def duplicates() -> int:
+    """Places tracked from an ingested `simulate --pulses` log (pickups and *_speed channels)."""
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.tracking.io import load_run
+
+    from torsion.workflow.virtual_test import write_simulation_testlog
+
+    params = ParameterSet.preset().with_load("full")
+    sim = Simulator(params, 10)
+    names = [sim.net.inertias[sim.net.places[p]].name for p in sim.net.places]
+    scenario = Scenario(kind="run_up", throttle=1.0, start_rpm=650.0, end_time_s=3.0, delay_s=0.5)
+    result = sim.run(scenario, rate_hz=5120.0, record_angles=names)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "sim.mcap"
+        write_simulation_testlog(log, result, params, pulses=True)
+        summary = ingest_batch(manifest_from_files([log]), Path(tmp) / "out", progress=False)
+        run = load_run(Path(tmp) / "out" / "runs" / f"{summary['files'][0]['runs'][0]}.csv")
+        tracked = track_run(run, orders=(3,), maps=False, method="vkf")
+        places = summary["files"][0]["places"]
+    count = sum(1 + len(c["alternates"]) for c in places.values())
+    print(
+        f"Duplicates: a simulate --pulses log has {count} "
+        f"speed channels; tracked: {len(tracked.channels)} places ({', '.join(tracked.channels)}); "
+        "alternates: "
+        + ", ".join(
+            f"{p}: {', '.join(c['alternates'])}" for p, c in places.items() if c["alternates"]
+        )
+    )
+    return len(tracked.channels)
+
+
+def can_only_run_up(output_swing: float = 0.15, seed: int = 0):
+    """J1939 signals of a CAN-only run-up 650 -> 1950 rpm (12 s) through a 3rd-order resonance
+    at 820 rpm (89 rpm peak): engine speed (SPN 190, 100 Hz), output-shaft speed (SPN 191,
+    10 Hz, ``output_swing`` relative fluctuation at the peak), pedal (SPN 91, 20 Hz)."""
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    fs = 3200.0
+    t = np.arange(0.0, 14.0, 1.0 / fs)
+    rpm = np.interp(t, [0.0, 1.0, 13.0, 14.0], [650.0, 650.0, 1950.0, 1950.0])
+    angle = 2 * np.pi * np.cumsum(rpm / 60.0) / fs
+    amplitude = 89.0 / np.sqrt(1.0 + ((rpm - 820.0) / 25.0) ** 2)
+    phase = np.arctan2(1.0, (820.0 - rpm) / 25.0)
+    engine = rpm + amplitude * np.sin(3 * angle - phase)
+    output = rpm / 1.3 * (1.0 + output_swing * amplitude / 89.0 * np.sin(3 * angle - phase - 1))
+    rows = []
+    for spn, period, values in (
+        (190, 0.01, np.round(engine / 0.125) * 0.125),
+        (191, 0.1, np.round(output / 0.125) * 0.125),
+        (91, 0.05, np.where(t > 0.8, 100.0, 0.0)),
+    ):
+        times = np.arange(rng.uniform(0.0, period), t[-1], period)
+        rows.append(
+            pd.DataFrame(
+                {
+                    "time_s": times,
+                    "spn": spn,
+                    "value": np.interp(times, t, values),
+                    "source_address": 0,
+                }
+            )
+        )
+    table = pd.concat(rows, ignore_index=True)
+    return table.sort_values("time_s", kind="stable").reset_index(drop=True)
+
+
+def can_runs() -> int:
+    from torsion.ingest.runs import find_runs
+
+    runs = find_runs(can_only_run_up(), {})
+    listed = "; ".join(
+        f"{r.name} {r.metadata['start_rpm']:.0f}-{r.metadata['end_rpm']:.0f} rpm" for r in runs
+    )
+    print(f"CAN-only run-up through the 820 rpm resonance: {len(runs)} run(s): {listed}")
+    return len(runs)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--gears", type=int, nargs="+", default=[8, 10, 12])
+    parser.add_argument("--seeds", type=int, default=1, help="wheel realisations per gear")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    rows = []
+    for gear in args.gears:
+        rows += wheel_figures(gear, list(range(3, 3 + args.seeds)))
+    wheels_ok = print_wheels(rows)
+    places = duplicates()
+    runs = can_runs()
+    print(f"({time.perf_counter() - started:.0f} s)")
+    return 0 if wheels_ok and places == 5 and runs == 1 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
