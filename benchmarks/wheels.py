@@ -48,14 +48,17 @@ FACTOR = 5.0  # the sample data's tooth-spacing error and noise, times this
 WHEELS = {"flywheel": (60, 2), "gearbox_input": (36, 1)}
 
 
-def wheel_sensors(seed: int, factor: float = FACTOR) -> dict[str, Sensor]:
+def wheel_sensors(seed: int, factor: float = FACTOR, pitch: float | None = None) -> dict:
+    """The two wheels with ``factor`` x the sample data's noise and ``pitch`` x (default
+    ``factor`` x) its tooth-spacing error."""
+    pitch = factor if pitch is None else pitch
     return {
         place: Sensor(
             channel=place,
             location=place,
             teeth=teeth,
             missing=missing,
-            pitch_error_deg=factor * TOOTH_SPACING_RMS_DEG,
+            pitch_error_deg=pitch * TOOTH_SPACING_RMS_DEG,
             noise_v=factor * NOISE_RMS_V,
             seed=seed + number,
         )
@@ -104,11 +107,11 @@ def third_order(speeds: dict[str, np.ndarray], start_s: float) -> dict:
     return {p: tracked.channels[p].orders[3.0].resonance for p in speeds}
 
 
-def wheel_figures(gear: int, seeds: list[int]) -> list[dict]:
+def wheel_figures(gear: int, seeds: list[int], pitch: float | None = None) -> list[dict]:
     result, inertias = simulate(gear)
     rows = []
     for seed in seeds:
-        speeds = pulse_speeds(result, inertias, wheel_sensors(seed))
+        speeds = pulse_speeds(result, inertias, wheel_sensors(seed, pitch=pitch))
         lo = max(s.time_s[0] for s in speeds.values())
         hi = min(s.time_s[-1] for s in speeds.values())
         grid = np.arange(math.ceil(lo * RATE_HZ), math.floor(hi * RATE_HZ) + 1) / RATE_HZ
@@ -137,10 +140,10 @@ def wheel_figures(gear: int, seeds: list[int]) -> list[dict]:
     return rows
 
 
-def print_wheels(rows: list[dict]) -> bool:
+def print_wheels(rows: list[dict], pitch: float = FACTOR) -> bool:
     print(
-        f"Wheels ({FACTOR:g}x the sample data's tooth-spacing error "
-        f"{TOOTH_SPACING_RMS_DEG:g} deg and noise {NOISE_RMS_V:g} V), full load, WOT:"
+        f"Wheels ({pitch:g}x the sample data's tooth-spacing error "
+        f"{TOOTH_SPACING_RMS_DEG:g} deg, {FACTOR:g}x its noise {NOISE_RMS_V:g} V), full load, WOT:"
     )
     print(
         f"{'gear':>4} {'seed':>4} {'place':<14} {'wheel':<5} {'gaps found':>16} {'of revs':>8} "
@@ -252,10 +255,17 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=1, help="wheel realisations per gear")
     args = parser.parse_args()
     started = time.perf_counter()
-    rows = []
+    seeds = list(range(3, 3 + args.seeds))
+    rows, plain = [], []
     for gear in args.gears:
-        rows += wheel_figures(gear, list(range(3, 3 + args.seeds)))
+        rows += wheel_figures(gear, seeds)
+        plain += wheel_figures(gear, seeds, pitch=1.0)
     wheels_ok = print_wheels(rows)
+    print(
+        "  (the wheels' pitch error at the engine orders' harmonics stays in the speed: a run "
+        "cannot tell it from vibration locked to the angle; below, the sample data's pitch error)"
+    )
+    print_wheels(plain, pitch=1.0)
     places = duplicates()
     runs = can_runs()
     print(f"({time.perf_counter() - started:.0f} s)")
