@@ -277,11 +277,15 @@ def select_channels(log, entry: FileEntry) -> list[str]:
         absent = sorted(set(names) - present)
         if absent:
             notes.append(f"{entry.path}: [[files]] {key} names {', '.join(absent)}: not in the log")
+    left_out = []
     for group in groups:
         for name in list(group):
             if (entry.channels is not None and name not in entry.channels) or name in entry.drop:
                 del group[name]
-                notes.append(f"{entry.path}: channel {name!r} left out (manifest)")
+                left_out.append(name)
+    if left_out:
+        notes.append(f"{entry.path}: channels left out (manifest): {', '.join(sorted(left_out))}")
+    for group in groups:
         for old, new in entry.rename.items():
             if old in group:
                 channel = group.pop(old)

@@ -46,7 +46,6 @@ def pickup_signal(
     runout: float = 0.0,
     runout_phase_rad: float = 0.0,
     start_s: float = 0.0,
-    noise_rng: np.random.Generator | None = None,
 ) -> np.ndarray:
     """Voltage of a magnetic pickup [V] sampled at ``rate_hz`` from the shaft angle [rad].
 
@@ -56,8 +55,7 @@ def pickup_signal(
     positive half-wave (no tooth passes; the negative ones stay, so the edge after the gap has
     the shape of every other). ``runout`` is the air gap's relative amplitude change,
     ``1 + runout cos(angle + runout_phase_rad)``. ``amplitude_v`` may vary per sample (an array).
-    ``start_s`` is the time of the first sample (dropout times are absolute); ``noise_rng``
-    draws the noise (default: the errors' seed), so that chunks of one record continue it.
+    ``start_s`` is the time of the first sample (dropout times are absolute).
     """
     errors = errors or PickupErrors()
     rng = np.random.default_rng(errors.seed)
@@ -91,8 +89,7 @@ def pickup_signal(
         period = max(2, round(2 * math.pi / max(abs(speed[j]) * teeth, 1e-9) * rate_hz))
         signal[j : j + period] = 0.0
     if errors.noise_rms > 0:
-        noise = noise_rng if noise_rng is not None else rng
-        signal = signal + noise.normal(0.0, errors.noise_rms, len(signal))
+        signal = signal + rng.normal(0.0, errors.noise_rms, len(signal))
     return signal
 
 
@@ -106,12 +103,17 @@ def index_signal(
     return np.where(phase < width_rev, amplitude_v, 0.0)
 
 
+NOISE_BLOCK = 65_536  # samples of pickup noise drawn per seed: the same whatever the chunking
+
+
 class SensorPickup:
     """The pickup signal [V] of one :class:`torsion.sensors.Sensor` (its wheel: teeth, missing
     teeth, RMS pitch error ``pitch_error_deg``; its pickup: ``amplitude_v`` at 1000 rpm,
     ``runout``, RMS noise ``noise_v``, pulses missing at ``dropouts_s``; ``seed``), from the
-    shaft angle. :meth:`signal` may be fed a record whole or in consecutive chunks: the tooth
-    errors are the wheel's (the same in every chunk) and the noise continues from chunk to chunk.
+    shaft angle. :meth:`signal` may be fed a record whole or in consecutive chunks with the
+    same result: the tooth errors are the wheel's, and the noise of each sample depends only
+    on its index (blocks of :data:`NOISE_BLOCK` samples, each drawn from the seed and its
+    number).
     """
 
     def __init__(self, sensor: Sensor):
@@ -120,15 +122,27 @@ class SensorPickup:
         self.sensor = sensor
         self.errors = PickupErrors(
             tooth_spacing_rms=math.radians(sensor.pitch_error_deg),
-            noise_rms=sensor.noise_v,
             dropouts_s=tuple(sensor.dropouts_s),
             seed=sensor.seed,
         )
-        self._noise = np.random.default_rng([sensor.seed, 1])
+
+    def noise(self, first: int, count: int) -> np.ndarray:
+        """The noise [V] of samples ``first`` … ``first + count - 1``."""
+        out = np.empty(count)
+        done = 0
+        while done < count:
+            block, offset = divmod(first + done, NOISE_BLOCK)
+            rng = np.random.default_rng([self.sensor.seed, 1, block])
+            take = min(NOISE_BLOCK - offset, count - done)
+            out[done : done + take] = rng.normal(0.0, self.sensor.noise_v, NOISE_BLOCK)[
+                offset : offset + take
+            ]
+            done += take
+        return out
 
     def signal(self, angle: np.ndarray, rate_hz: float, start_s: float = 0.0) -> np.ndarray:
         """Voltage at ``rate_hz`` [Hz] for the shaft angle ``angle`` [rad] from ``start_s``."""
-        return pickup_signal(
+        volts = pickup_signal(
             angle,
             rate_hz,
             self.sensor.teeth,
@@ -137,8 +151,10 @@ class SensorPickup:
             missing=self.sensor.missing,
             runout=self.sensor.runout,
             start_s=start_s,
-            noise_rng=self._noise,
         )
+        if self.sensor.noise_v > 0:
+            volts = volts + self.noise(round(start_s * rate_hz), len(volts))
+        return volts
 
 
 def truck_sensors() -> dict[str, Sensor]:

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import json
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
 import pytest
 from torsion.ingest.diagnostics import ChannelDiagnostics, RunSensors
+from torsion.ingest.edges import detect_edges
 from torsion.ingest.manifest import load_manifest
 from torsion.ingest.speed import edges_to_speed
 from torsion.ingest.wheel_gaps import find_wheel_gaps
@@ -353,3 +355,35 @@ def test_a_real_dip_of_the_can_speed_still_splits_runs():
     ).sort_values("time_s", kind="stable")
     assert len(find_runs(table, {})) == 2
     assert math.isfinite(find_runs(table, {})[1].metadata["start_rpm"])
+
+
+def test_a_streamed_pickup_with_errors_equals_the_whole_record():
+    """`simulate --pulses` streams: the sensors' pitch error, noise and dropouts must not
+    depend on the chunking (the noise of a sample depends on its index only)."""
+    from torsion.model.sensors import SensorPickup
+
+    from torsion.sensors import Sensor
+    from torsion.workflow.virtual_test import _PulseStream
+
+    sensor = Sensor(
+        channel="crank", location="flywheel", teeth=60, missing=2, pitch_error_deg=0.05,
+        noise_v=0.05, dropouts_s=(1.0,), seed=3,
+    )  # fmt: skip
+    rate = 51200.0
+    t = np.arange(int(2.5 * rate)) / rate
+    angle = 2 * np.pi * (10.0 * t + 2.0 * t * t)
+    whole = SensorPickup(sensor).signal(angle, rate)
+    stream = _PulseStream(rate, sensor)
+    cuts = (0, 1, 2, 1000, 70_000, 100_000, len(angle) - 1)
+    pieces = [stream.feed(angle[a:b]) for a, b in pairwise(cuts)]
+    pieces.append(stream.feed(angle[cuts[-1] :], final=True))
+    assert np.array_equal(np.concatenate(pieces), whole)
+    # the dropout: one pulse fewer than the same pickup without it (same noise), near 1.0 s
+    from dataclasses import replace
+
+    clean = SensorPickup(replace(sensor, dropouts_s=())).signal(angle, rate)
+    edges = detect_edges(whole.astype(np.float32), rate)
+    all_edges = detect_edges(clean.astype(np.float32), rate)
+    assert len(all_edges) - len(edges) == 1
+    lost = np.setdiff1d(np.round(all_edges, 7), np.round(edges, 7))  # (and the next re-timed)
+    assert 1.0 < lost[0] < 1.0 + 1.0 / (60 * 14.0) and (lost < 1.01).all()

@@ -93,6 +93,25 @@ def register(subparsers) -> None:
     p.add_argument("--plot", metavar="FILE.png", help="draw the Campbell diagram")
     p.set_defaults(func=cmd_campbell)
 
+    _register_simulate(subparsers)
+
+    p = subparsers.add_parser(
+        "response", help="steady-state forced response to engine orders vs engine speed"
+    )
+    add_model_options(p)
+    p.add_argument("--throttle", type=float, default=1.0, help="throttle 0-1 (default 1)")
+    p.add_argument("--rpm-range", default="600:2200", help="LO:HI engine speed [rpm]")
+    p.add_argument("--rpm-step", type=float, default=5.0, help="engine speed step [rpm]")
+    p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
+    p.add_argument("--json", metavar="FILE", help="write the response curves and peaks as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the order responses")
+    p.set_defaults(func=cmd_response)
+
+
+# ---- helpers ----------------------------------------------------------------------------------
+
+
+def _register_simulate(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate", help="nonlinear run-up (or steady / tip-in) simulation of the 16-DOF model"
     )
@@ -153,20 +172,7 @@ def register(subparsers) -> None:
     p.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the run")
     p.set_defaults(func=cmd_simulate)
 
-    p = subparsers.add_parser(
-        "response", help="steady-state forced response to engine orders vs engine speed"
-    )
-    add_model_options(p)
-    p.add_argument("--throttle", type=float, default=1.0, help="throttle 0-1 (default 1)")
-    p.add_argument("--rpm-range", default="600:2200", help="LO:HI engine speed [rpm]")
-    p.add_argument("--rpm-step", type=float, default=5.0, help="engine speed step [rpm]")
-    p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
-    p.add_argument("--json", metavar="FILE", help="write the response curves and peaks as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="draw the order responses")
-    p.set_defaults(func=cmd_response)
 
-
-# ---- helpers ----------------------------------------------------------------------------------
 def _parameters(args, load=None):
     from torsion.model.params import load_parameters
 

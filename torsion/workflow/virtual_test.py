@@ -194,7 +194,10 @@ class _PulseStream:
         import numpy as np
 
         from torsion.model.sensors import SensorPickup
+        from torsion.sensors import Sensor
 
+        if isinstance(sensor, int):  # a bare wheel of that many teeth, no errors
+            sensor = Sensor(channel="", location="", teeth=sensor)
         self.rate_hz, self.pickup = rate_hz, SensorPickup(sensor)
         self.samples = 0  # samples written: the next chunk's start time
         self.buffer = np.zeros(0)  # [the last written sample, if any] + samples not yet written
@@ -218,6 +221,24 @@ class _PulseStream:
         self.buffer, self.written = a[-2:], 1
         self.samples += len(volts) - 1 - skip
         return volts[skip:-1]
+
+
+def _stream_channels(inertia: dict, rate: float, angle_rate: float, sensors: dict):
+    """The streamed test log's channels (name -> unit, rate, start, meta) and the pulse streams
+    (inertia -> (channel, :class:`_PulseStream`)) of the places ``inertia`` (place -> inertia)
+    that carry a sensor."""
+    channels = {f"{p}_speed": ("rpm", rate, 0.0, {"location": p}) for p in inertia}
+    channels["damper_twist"] = ("deg", rate, 0.0, {})
+    channels["throttle"] = ("%", rate, 0.0, {})
+    channels["engine_torque"] = ("Nm", rate, 0.0, {})
+    streams = {}
+    for place, name in inertia.items():
+        sensor = sensors.get(place)
+        if sensor is None:
+            continue
+        channels[sensor.channel] = ("V", angle_rate, 0.0, _pulse_meta(sensor))
+        streams[name] = (sensor.channel, _PulseStream(angle_rate, sensor))
+    return channels, streams
 
 
 def stream_simulation(
@@ -261,18 +282,7 @@ def stream_simulation(
     record = [inertia[p] for p in places]
     means = {inertia[p]: _MeanSpeedStream(angle_rate, 1.0 / rate) for p in places}
 
-    channels = {f"{p}_speed": ("rpm", rate, 0.0, {"location": p}) for p in places}
-    channels["damper_twist"] = ("deg", rate, 0.0, {})
-    channels["throttle"] = ("%", rate, 0.0, {})
-    channels["engine_torque"] = ("Nm", rate, 0.0, {})
-    streams = {}
-    names = {v: k for k, v in inertia.items()}
-    for name in record if pulses else ():
-        sensor = sensors.get(names[name])
-        if sensor is None:
-            continue
-        channels[sensor.channel] = ("V", angle_rate, 0.0, _pulse_meta(sensor))
-        streams[name] = (sensor.channel, _PulseStream(angle_rate, sensor))
+    channels, streams = _stream_channels(inertia, rate, angle_rate, sensors if pulses else {})
     metadata = {
         "source": "simulation",
         "vehicle": sim.net.name,
