@@ -1027,12 +1027,15 @@ def _ingest_into(
 
                 warnings += select_channels(log, entry)
                 others: dict[str, str] = {}
-                speeds = _speeds(log, manifest, warnings, others)
-                metas = {n: {**_sensor_meta(log, n), **manifest.sensors.get(n, {})} for n in speeds}
-                diagnostics = {
-                    n: s.diagnostics for n, s in speeds.items() if getattr(s, "diagnostics", None)
+                measured = _speeds(log, manifest, warnings, others)
+                metas = {
+                    n: {**_sensor_meta(log, n), **manifest.sensors.get(n, {})} for n in measured
                 }
-                speeds, places = choose_places(speeds, metas)
+                diagnostics = {
+                    n: s.diagnostics for n, s in measured.items() if getattr(s, "diagnostics", None)
+                }
+                speeds, places = choose_places(measured, metas)
+                alternates = {n: s for n, s in measured.items() if n not in speeds}
                 prefix = _safe_name(entry.path.stem)
                 while prefix in used_prefixes:
                     prefix += f"_{number}"
@@ -1050,7 +1053,7 @@ def _ingest_into(
                     pedal=sampled_pedal(log.channels),  # when the bus has no pedal
                 )
                 apply_overrides(runs, manifest.overrides)
-                _write_runs(out_dir, runs, manifest, log, (diagnostics, places))
+                _write_runs(out_dir, runs, manifest, log, (diagnostics, places, alternates))
                 all_runs += runs
                 shifts = gear_shifts(run_signals)
                 # which channels carry which engine orders (issue 14: say it per file)
@@ -1144,7 +1147,7 @@ def _ingest_into(
     return summary
 
 
-def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({}, {})) -> None:
+def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({}, {}, {})) -> None:
     from .sampled import write_sampled_csv
 
     for run in runs:
@@ -1153,6 +1156,10 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({},
         # integer sample indices over the rate: exact multiples of the period
         grid = (round(run.start_s * run.rate_hz) + np.arange(n)) / run.rate_hz
         write_sampled_csv(out_dir / "runs" / f"{run.name}.csv", grid, columns)
+        if sensors[2]:  # a place's other channels (ingest.places): on the run's grid, apart
+            from .places import write_alternates
+
+            write_alternates(out_dir / "runs" / "alternates" / f"{run.name}.csv", grid, sensors[2])
         # the pulse sensors' teeth travel with the run: tracking refuses orders above
         # teeth/2 of a channel's own shaft
         teeth = {
@@ -1165,7 +1172,7 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({},
             from .diagnostics import run_sensors
 
             sidecar = out_dir / "runs" / f"{run.name}.sensors.json"
-            content = run_sensors(run, teeth, *sensors)
+            content = run_sensors(run, teeth, *sensors[:2])
             _atomic_write(
                 sidecar,
                 lambda name, c=content: Path(name).write_text(

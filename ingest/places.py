@@ -4,7 +4,8 @@ A log may measure one place twice, e.g. a pickup on the flywheel (``flywheel``, 
 logger's own speed of it (``flywheel_speed``, rpm): a ``torsion simulate --pulses`` log carries
 both for all five places. Runs, tracking, the report and the recording list each place once, so
 one channel is chosen per place and the others are kept as its alternates (named in the summary
-and the run's sensors sidecar; their data stays in the log and in ``signals.parquet``).
+and the run's sensors sidecar, their speeds over each run in ``runs/alternates/<run>.csv``, the
+run's grid and layout: :func:`write_alternates`).
 
 The place of a channel is its sensor's ``location`` (manifest or log metadata), else its name
 without a ``_speed`` suffix. The rule, first that decides:
@@ -86,3 +87,18 @@ def _choose(place: str, names: list[str], speeds: dict, metas: dict) -> PlaceCho
     if place in pool:
         return pick([place], "the channel named as the place")
     return pick(pool, "the first by name")
+
+
+def write_alternates(path, grid, speeds: dict[str, Any]) -> None:
+    """The alternate channels' speeds [rpm] on a run's ``grid`` (NaN outside each channel), as
+    a sampled CSV like the run's own (``time [s]`` then ``<channel> [rpm]``)."""
+    import numpy as np
+
+    from .sampled import write_sampled_csv
+
+    columns = {
+        f"{name} [rpm]": np.interp(grid, s.time_s, s.speed_rpm, left=np.nan, right=np.nan)
+        for name, s in sorted(speeds.items())
+    }
+    path.parent.mkdir(exist_ok=True)
+    write_sampled_csv(path, grid, columns)

@@ -10,9 +10,9 @@ clutch resonance, and the bridged "dropouts" read +32 % on the resonance peak).
 
 Here the gap is predicted instead:
 
-1. **Lock**: the first three gap candidates ``E`` edges apart, a candidate being an interval
-   longer than ``sqrt(missing + 1)`` times the median of its six neighbours (the geometric
-   middle between one pitch and the gap's ``missing + 1``).
+1. **Lock**: the first three gap candidates ``E`` edges apart (fewer in a record too short),
+   a candidate being an interval longer than ``sqrt(missing + 1)`` times the median of its six
+   neighbours (the geometric middle between one pitch and the gap's ``missing + 1``).
 2. **Track**: the next gap is expected ``E`` edges after the last one. Its interval is predicted
    from the last gap's interval times the speed trend (the last revolution's duration over the
    one before): the vibration of every engine order locked to the shaft's angle repeats at the
@@ -69,9 +69,11 @@ def _lock(intervals: np.ndarray, per_rev: int, missing: int) -> int | None:
     """Index of the first gap followed by gap candidates every ``per_rev`` edges."""
     found = _candidates(intervals, missing)
     marks = set(found.tolist())
-    for i in found:
-        if all(int(i) + k * per_rev in marks for k in range(1, LOCK_REVOLUTIONS)):
-            return int(i)
+    # three revolutions in a row; a record too short for that locks on fewer
+    for revolutions in range(LOCK_REVOLUTIONS, 0, -1):
+        for i in found:
+            if all(int(i) + k * per_rev in marks for k in range(1, revolutions)):
+                return int(i)
     return None
 
 

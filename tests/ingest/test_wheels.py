@@ -103,6 +103,14 @@ def test_the_gap_is_found_on_every_revolution_through_a_resonance(teeth, missing
     assert result.diagnostics.gaps_expected == pytest.approx(revolutions, abs=1.5)
 
 
+def test_a_record_of_two_revolutions_still_locks_on_its_gaps():
+    times, k, _ = _wheel_edges(36, 1, swing=0.05, seconds=0.25)  # 2.9 revolutions
+    truth = np.flatnonzero(k % 36 == 34)
+    truth = truth[truth < len(times) - 1]
+    assert len(truth) == 2
+    assert find_wheel_gaps(times, 36, 1).found == truth.tolist()
+
+
 def test_a_missed_gap_flags_its_revolution_and_is_not_a_dropout():
     teeth, missing = 36, 1
     times, k, _ = _wheel_edges(teeth, missing, swing=0.1)

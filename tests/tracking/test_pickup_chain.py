@@ -3,7 +3,7 @@
 The virtual test chain (``torsion simulate --pulses`` → MCAP → ``torsion ingest`` with a
 manifest that gives only ``teeth`` per sensor) must give the same 3rd-order peaks on the gearbox
 input and output as the simulation's own speed output in the same file (``<place>_speed``
-channels, the truth): within 2 %.
+channels, the truth, which ingest keeps as the places' alternates): within 2 %.
 """
 
 from __future__ import annotations
@@ -64,7 +64,13 @@ def _peaks(tmp_path, gear: int) -> dict[str, tuple[float, float]]:
     manifest = str(tmp_path / "manifest.toml")
     assert torsion.cli.main.main(["ingest", manifest, "--out", str(out)]) == 0
     (csv,) = sorted((out / "runs").glob("*.csv"))
-    result = track_run(read_speed_csv(csv), orders=(3,), method="vkf", maps=False)
+    # each place once in the run (issue 24): the simulation's own speeds, the truth, are the
+    # places' alternates, written on the run's grid apart; tracked with the run as before
+    run = read_speed_csv(csv)
+    truth = read_speed_csv(out / "runs" / "alternates" / csv.name)
+    assert truth.start_s == run.start_s and truth.rate_hz == run.rate_hz
+    run.speeds_rpm.update(truth.speeds_rpm)
+    result = track_run(run, orders=(3,), method="vkf", maps=False)
     peaks = {}
     for place in ("gearbox_input", "gearbox_output"):
         pulses = result.order(place, 3).resonance.peak_amplitude_rpm
