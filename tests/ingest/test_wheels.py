@@ -395,3 +395,28 @@ def test_a_streamed_pickup_with_errors_equals_the_whole_record():
     assert len(all_edges) - len(edges) == 1
     lost = np.setdiff1d(np.round(all_edges, 7), np.round(edges, 7))  # (and the next re-timed)
     assert 1.0 < lost[0] < 1.0 + 1.0 / (60 * 14.0) and (lost < 1.01).all()
+
+
+def test_a_streamed_mcap_channel_is_read_by_its_name_in_the_log_when_renamed(pulses_log, tmp_path):
+    """An MCAP above ``stream_above_mb`` is read a chunk at a time by channel name: a renamed
+    pickup is still read (by its name in the file) and gives the same diagnostics."""
+    text = """
+[campaign]
+stream_above_mb = 0
+
+[[sensors]]
+channel = "crank"
+location = "flywheel"
+teeth = 60
+missing = 2
+
+[[files]]
+path = "LOG"
+rename = { flywheel = "crank" }
+"""
+    streamed = _ingest(pulses_log, tmp_path / "streamed", text)["files"][0]
+    whole = _ingest(pulses_log, tmp_path / "whole")["files"][0]
+    assert streamed["places"]["flywheel"]["channel"] == "crank"
+    got = streamed["sensor_diagnostics"]["crank"]
+    want = whole["sensor_diagnostics"]["flywheel"]
+    assert (got["gaps_found"], got["gaps_expected"]) == (want["gaps_found"], want["gaps_expected"])
