@@ -52,6 +52,11 @@ class ParameterEstimate:
     display_unit: str
     at_bound: bool = False
     derived_from: str | None = None
+    # the standard error's parts (display unit): the targets' sigmas (and the free parameters'
+    # priors), and the unfreed parameters' priors (calib.nuisance); total² = their squares' sum
+    display_stderr_measurement: float = math.nan
+    display_stderr_model: float = math.nan
+    model_sources: tuple = ()  # ({"parameter", "shift"}, ...): the largest model parts, SI
 
     @property
     def relative_change(self) -> float:
@@ -73,6 +78,9 @@ class ParameterEstimate:
             display_unit=str(shown.get("unit", d.get("unit", ""))),
             at_bound=bool(d.get("at_bound", False)),
             derived_from=d.get("derived_from"),
+            display_stderr_measurement=_number(shown.get("stderr_measurement")),
+            display_stderr_model=_number(shown.get("stderr_model")),
+            model_sources=tuple(d.get("model_sources") or ()),
         )
 
 
@@ -173,6 +181,18 @@ class CalibrationResult:
             folder=Path(folder) if folder is not None else None,
             _json=d,
         )
+
+    @property
+    def misfit(self) -> list[str]:
+        """The misfit warnings (calib.diagnostics): targets beyond 3 sigma, one-sided residuals,
+        per-case fits that disagree, fits at a bound; each with the likeliest unfreed causes."""
+        return list(self._json.get("misfit") or [])
+
+    def write(self, folder: str | Path) -> Path:
+        """Write ``calibration.json`` into ``folder`` (atomically)."""
+        from torsion.fileio import write_json
+
+        return write_json(Path(folder) / "calibration.json", self.to_json_dict())
 
     @classmethod
     def load(cls, folder: str | Path) -> CalibrationResult:

@@ -94,11 +94,11 @@ def write_alternates(path, grid, speeds: dict[str, Any]) -> None:
     a sampled CSV like the run's own (``time [s]`` then ``<channel> [rpm]``)."""
     import numpy as np
 
-    from .sampled import write_sampled_csv
+    from .folder import write_speed_csv
 
     columns = {
         f"{name} [rpm]": np.interp(grid, s.time_s, s.speed_rpm, left=np.nan, right=np.nan)
         for name, s in sorted(speeds.items())
     }
     path.parent.mkdir(exist_ok=True)
-    write_sampled_csv(path, grid, columns)
+    write_speed_csv(path, grid, columns)

@@ -51,25 +51,9 @@ from itertools import pairwise
 import numpy as np
 import pandas as pd
 
+from .folder import RUNS_COLUMNS
+from .samples import Samples, hold, series, spn_series
 from .types import Run
-
-RUNS_COLUMNS = (
-    "run",
-    "file",
-    "start_s",
-    "end_s",
-    "gear",
-    "load",
-    "throttle",
-    "start_rpm",
-    "end_rpm",
-    "pedal_mean_pct",
-    "kind",
-    "ramp_s",
-    "onset_s",
-    "onset_rpm",
-    "pedal_held_pct",
-)
 
 
 @dataclass
@@ -101,35 +85,12 @@ class RunCriteria:
     dip_max_s: float = 3.0
 
 
-def _spn_series(signals: pd.DataFrame | None, spn: int) -> tuple[np.ndarray, np.ndarray]:
-    """Times and values of one SPN from the source address sending the most valid values (on
-    a tie the first to send). Selected with masks on the columns: no copies of the table."""
-    if _streamed(signals):  # streamed rows (ingest.pipeline): the series read back
-        return signals.series(spn).arrays()
-    if signals is None or len(signals) == 0:
-        return np.empty(0), np.empty(0)
-    keep = signals["spn"].to_numpy() == spn
-    values = signals["value"].to_numpy()
-    keep &= ~np.isnan(values)
-    if not keep.any():
-        return np.empty(0), np.empty(0)
-    sources = signals["source_address"].to_numpy()[keep]
-    found, first, counts = np.unique(sources, return_index=True, return_counts=True)
-    best = np.flatnonzero(counts == counts.max())
-    source = found[best[np.argmin(first[best])]]
-    index = np.flatnonzero(keep)
-    if len(found) > 1:
-        index = index[sources == source]
-    times = signals["time_s"].to_numpy()[index].astype(float, copy=False)
-    return times, values[index].astype(float, copy=False)
-
-
 def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
     """Changes of the current gear (ETC2, SPN 523): ``time_s, from_gear, to_gear``.
 
     The shift time is the first frame reporting the new gear.
     """
-    t, gear = _spn_series(signals, 523)
+    t, gear = spn_series(signals, 523)
     if len(t) < 2:
         return pd.DataFrame({"time_s": [], "from_gear": [], "to_gear": []})
     change = np.flatnonzero(np.diff(gear) != 0) + 1
@@ -140,125 +101,6 @@ def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
             "to_gear": gear[change].astype(int),
         }
     )
-
-
-def _hold(t_grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Sample-and-hold of a CAN signal on the grid (NaN before its first value)."""
-    index = np.searchsorted(t, t_grid, side="right") - 1
-    out = np.where(index >= 0, values[np.clip(index, 0, None)], np.nan)
-    return out
-
-
-def trapezoid_areas(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The running trapezoid integral of ``x(t)`` from ``t[0]`` (0 there), summed in place: the
-    same operations in the same order as ``cumsum(0.5 * (x[1:] + x[:-1]) * diff(t))``, without
-    its temporaries."""
-    area = np.empty(len(t))
-    area[0] = 0.0
-    tail = area[1:]
-    np.add(x[1:], x[:-1], out=tail)
-    tail *= 0.5
-    tail *= np.diff(t)
-    np.cumsum(tail, out=tail)
-    return area
-
-
-def _cell_mean(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Mean of ``x(t)`` over each grid cell (width = grid step), not a point sample: the grid
-    (50 Hz) is far below the engine orders in a fast-sampled speed, which a point sample would
-    alias to slow errors (the 3rd order at 1000 rpm is exactly 50 Hz)."""
-    if len(t) < 2 or len(grid) < 2:
-        return np.interp(grid, t, x)
-    if np.any(t[1:] < t[:-1]):
-        order = np.argsort(t)
-        t, x = t[order], x[order]
-    area = trapezoid_areas(t, x)
-    half = 0.5 * (grid[1] - grid[0])
-    lo = np.clip(grid - half, t[0], t[-1])
-    hi = np.clip(grid + half, t[0], t[-1])
-    width = hi - lo
-    mean = (np.interp(hi, t, area) - np.interp(lo, t, area)) / np.where(width > 0, width, 1.0)
-    return np.where(width > 0, mean, np.interp(grid, t, x))
-
-
-class Samples:
-    """One signal's samples in memory, times ``t`` (ascending) and values ``v``, with the few
-    operations run detection reads them by (:func:`find_runs`). The streamed CAN ingest gives an
-    object with the same operations that reads its series from disk window by window
-    (``ingest.pipeline``); each must return what these return."""
-
-    def __init__(self, t: np.ndarray, v: np.ndarray) -> None:
-        self.t, self.v = t, v
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    @property
-    def first_t(self):
-        return self.t[0]
-
-    @property
-    def last_t(self):
-        return self.t[-1]
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every sample (times, values)."""
-        return self.t, self.v
-
-    def finite(self) -> Samples:
-        """The samples with a finite value."""
-        valid = np.isfinite(self.v)
-        return Samples(self.t[valid], self.v[valid])
-
-    def cell_mean(self, grid: np.ndarray) -> np.ndarray:
-        """:func:`_cell_mean` of the samples on ``grid``."""
-        return _cell_mean(grid, self.t, self.v)
-
-    def hold(self, grid: np.ndarray) -> np.ndarray:
-        """:func:`_hold` of the samples on ``grid``."""
-        return _hold(grid, self.t, self.v)
-
-    def within(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-        """The samples with ``lo <= t <= hi``."""
-        inside = (self.t >= lo) & (self.t <= hi)
-        return self.t[inside], self.v[inside]
-
-    def around(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-        """At least the samples within ``lo … hi`` and the nearest one outside on each side:
-        what a reader of that span (interpolation, :func:`pedal_onset`) needs. Here: all."""
-        return self.t, self.v
-
-    def interp(self, x: np.ndarray) -> np.ndarray:
-        """``np.interp(x, t, v)``."""
-        return np.interp(x, self.t, self.v)
-
-    def any_finite(self) -> bool:
-        return bool(np.isfinite(self.v).any())
-
-    def nanmax(self) -> float:
-        return float(np.nanmax(self.v))
-
-    def nanmean(self) -> float:
-        return float(np.nanmean(self.v))
-
-    def rate(self) -> float:
-        """:func:`ingest.orders.sample_rate` of the times."""
-        from .orders import sample_rate
-
-        return sample_rate(self.t)
-
-
-def _streamed(signals) -> bool:
-    """The streamed CAN ingest's run-detection rows (``ingest.pipeline._RunSignals``), not a
-    decoded table."""
-    return not isinstance(signals, pd.DataFrame) and callable(getattr(signals, "series", None))
-
-
-def _series(signals, spn: int):
-    """One SPN's :class:`Samples` (see :func:`_spn_series`), or the streamed ingest's series."""
-    if _streamed(signals):
-        return signals.series(spn)
-    return Samples(*_spn_series(signals, spn))
 
 
 def _smooth(values: np.ndarray, samples: int) -> np.ndarray:
@@ -491,18 +333,29 @@ def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+@dataclass(frozen=True)
+class LogFacts:
+    """What the manifest says of one log, used where the log does not tell: the file's name, the
+    prefix of its runs' names, gear, load and throttle, and the gear ratios (gear → overall ratio
+    of engine to gearbox-output speed) that name the gear from the speed ratio when ETC2 is
+    absent."""
+
+    file: str = ""
+    name_prefix: str = "run"
+    gear: int | None = None
+    load: str | None = None
+    throttle: str | None = None
+    gear_ratios: dict[int, float] | None = None
+
+
 def find_runs(
     signals: pd.DataFrame | None = None,
     speeds: dict | None = None,
+    facts: LogFacts | None = None,
     *,
-    file: str = "",
-    name_prefix: str = "run",
     criteria: RunCriteria | None = None,
-    gear: int | None = None,
-    load: str | None = None,
-    throttle: str | None = None,
-    gear_ratios: dict[int, float] | None = None,
     pedal: tuple[np.ndarray, np.ndarray] | None = None,
+    **fact_fields,
 ) -> list[Run]:
     """Acceleration runs of one log.
 
@@ -511,107 +364,143 @@ def find_runs(
     signals : decoded CAN signals (:func:`ingest.j1939.decode`), or None.
     speeds : shaft speeds by channel name, each with ``time_s``, ``speed_rpm`` and ``rate_hz``
         (e.g. :class:`ingest.speed.SpeedResult`), all on one rate; or None.
-    gear, load, throttle : the manifest's values, used where the log does not tell.
-    gear_ratios : gear → overall ratio of engine to gearbox-output speed, to name the gear from
-        the speed ratio when ETC2 is absent.
+    facts : the manifest's :class:`LogFacts` of the log; or its fields as keywords
+        (``file=…, name_prefix=…, gear=…``).
+    criteria : the detection thresholds (:class:`RunCriteria`, default its defaults).
     pedal : (times, percent) of a pedal or throttle channel of the log
         (:func:`sampled_pedal`), used when the CAN bus carries no pedal (SPN 91).
 
-    Returns runs named ``<name_prefix>_r01 …`` whose ``speeds_rpm`` hold every speed channel over
-    the run (the CAN engine speed, resampled, when no flywheel pickup exists).
+    Returns runs named ``<name_prefix>_r01 …`` (tip-ins ``<name_prefix>_t01 …``) whose
+    ``speeds_rpm`` hold every speed channel over the run (the CAN engine speed, resampled, when
+    no flywheel pickup exists).
     """
+    facts = facts or LogFacts(**fact_fields)
     criteria = criteria or RunCriteria()
     speeds = dict(speeds or {})
-    engine = _series(signals, 190)
-    if "flywheel" in speeds:
-        reference = "flywheel"
-    elif len(engine) >= 2:
-        reference = "engine_speed"
-    elif speeds:
-        reference = next(iter(speeds))
-    else:
-        return []
-    if reference == "engine_speed":
-        ref = engine.finite()
-    else:
-        ref = Samples(speeds[reference].time_s, speeds[reference].speed_rpm).finite()
-    if len(ref) < 2:
+    engine = series(signals, 190)
+    reference, ref = _reference(speeds, engine)
+    if ref is None or len(ref) < 2:
         return []
     step = 1.0 / criteria.grid_hz
     grid = np.arange(np.ceil(ref.first_t / step), np.floor(ref.last_t / step) + 1) * step
     if len(grid) < 3:
         return []
     speed = _smooth(ref.cell_mean(grid), round(criteria.smoothing_s / step))
-    candidate = np.ones(len(grid), dtype=bool)
-
-    pedal_samples = _series(signals, 91)
+    pedal_samples = series(signals, 91)
     if not len(pedal_samples) and pedal is not None and len(pedal[0]):
         pedal_samples = Samples(*(np.asarray(v, dtype=float) for v in pedal))
     pedal_grid = pedal_samples.hold(grid) if len(pedal_samples) else None
+    candidate, gear_grid = _candidates(grid, signals, pedal_grid, criteria)
+    ratio = _drive_ratio(grid, speed, signals, speeds, criteria)
+    log = _LogContext(
+        facts, speeds, reference, engine, pedal_grid, gear_grid, ratio, signals, criteria
+    )
+    tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
+    low_rate = _low_rate(ref, signals, speeds, criteria)
+    runs = _run_ups(log, grid, speed, _gear_stretches(candidate, gear_grid), tip_ins, low_rate)
+    for run in runs:
+        _add_onset(run, pedal_samples, ref, criteria, run.metadata.pop("_earliest_s"))
+    for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
+        run = log.run(number, grid, s0, release)
+        run.name = f"{facts.name_prefix}_t{number:02d}"
+        run.metadata["kind"] = "tip_in"
+        run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
+        ends = [float(grid[r]) for _, _, r in tip_ins] + [
+            r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
+        ]
+        earliest = _latest_before(ends, float(grid[s0]))
+        _add_onset(run, pedal_samples, ref, criteria, earliest)  # finer than the grid
+        runs.append(run)
+    return runs
+
+
+def _reference(speeds: dict, engine: Samples) -> tuple[str | None, Samples | None]:
+    """The channel runs are found on: the flywheel pickup, else the CAN engine speed, else the
+    first speed; with its finite samples."""
+    if "flywheel" in speeds:
+        reference = "flywheel"
+    elif len(engine) >= 2:
+        return "engine_speed", engine.finite()
+    elif speeds:
+        reference = next(iter(speeds))
+    else:
+        return None, None
+    return reference, Samples(speeds[reference].time_s, speeds[reference].speed_rpm).finite()
+
+
+def _candidates(grid, signals, pedal_grid, criteria: RunCriteria):
+    """The grid samples that may belong to a run (pedal applied, no shift, clutch closed; module
+    notes), and the current gear on the grid (None without ETC2)."""
+    candidate = np.ones(len(grid), dtype=bool)
     if pedal_grid is not None:
         candidate &= np.nan_to_num(pedal_grid, nan=0.0) >= criteria.pedal_min_pct
-
-    gear_t, gear_values = _spn_series(signals, 523)
-    gear_grid = _hold(grid, gear_t, gear_values) if len(gear_t) else None
-    shifts = gear_shifts(signals)
-    for t_shift in shifts["time_s"]:
+    gear_t, gear_values = spn_series(signals, 523)
+    gear_grid = hold(grid, gear_t, gear_values) if len(gear_t) else None
+    for t_shift in gear_shifts(signals)["time_s"]:
         candidate &= np.abs(grid - t_shift) > criteria.shift_guard_s
     for spn, limit in ((574, 0.5), (598, 0.5), (522, criteria.clutch_slip_max_pct)):
-        t, values = _spn_series(signals, spn)
+        t, values = spn_series(signals, spn)
         if len(t):
-            held = _hold(grid, t, values)
+            held = hold(grid, t, values)
             # SPN 574 / 598 are 2-bit states: 1 = shifting / clutch pressed
             candidate &= ~(np.nan_to_num(held, nan=0.0) > limit)
-    t, engaged = _spn_series(signals, 560)  # ETC1 driveline engaged: 0 = disengaged
+    t, engaged = spn_series(signals, 560)  # ETC1 driveline engaged: 0 = disengaged
     if len(t):
-        candidate &= np.nan_to_num(_hold(grid, t, engaged), nan=1.0) != 0
+        candidate &= np.nan_to_num(hold(grid, t, engaged), nan=1.0) != 0
+    return candidate, gear_grid
 
-    output = _series(signals, 191)
+
+def _drive_ratio(grid, speed, signals, speeds: dict, criteria: RunCriteria):
+    """Engine to gearbox-output speed on the grid (the output pickup, else CAN SPN 191), NaN
+    where the output turns slower than 50 rpm or is not recorded; None without an output."""
+    output = series(signals, 191)
     if "gearbox_output" in speeds:
         output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
-    ratio = None
-    if len(output) >= 2:
-        output_grid = _smooth(output.cell_mean(grid), round(criteria.smoothing_s / step))
-        output_grid[(grid < output.first_t) | (grid > output.last_t)] = np.nan
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(output_grid > 50.0, speed / output_grid, np.nan)
+    if len(output) < 2:
+        return None
+    step = 1.0 / criteria.grid_hz
+    output_grid = _smooth(output.cell_mean(grid), round(criteria.smoothing_s / step))
+    output_grid[(grid < output.first_t) | (grid > output.last_t)] = np.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(output_grid > 50.0, speed / output_grid, np.nan)
 
-    dip = round(criteria.dip_max_s / step)
-    low_rate_ratio = ratio is not None and output.rate() < criteria.low_rate_hz
-    low_rate_reference = ref.rate() < criteria.low_rate_hz
+
+def _gear_stretches(candidate: np.ndarray, gear_grid) -> list[tuple[int, int]]:
+    """The candidate stretches, split at gear changes as well."""
+    if gear_grid is None:
+        return _stretches(candidate)
     stretches = []
-    if gear_grid is not None:
-        # split at gear changes as well
-        for a, b in _stretches(candidate):
-            change = np.flatnonzero(np.diff(gear_grid[a:b]) != 0) + a + 1
-            bounds = [a, *change.tolist(), b]
-            stretches += list(pairwise(bounds))
-    else:
-        stretches = _stretches(candidate)
+    for a, b in _stretches(candidate):
+        change = np.flatnonzero(np.diff(gear_grid[a:b]) != 0) + a + 1
+        stretches += list(pairwise([a, *change.tolist(), b]))
+    return stretches
 
+
+def _low_rate(ref, signals, speeds: dict, criteria: RunCriteria) -> tuple[bool, bool]:
+    """Whether the drive ratio's output speed and the reference speed are sampled below
+    ``criteria.low_rate_hz`` (their dips may be aliased vibration: ``RunCriteria.dip_max_s``)."""
+    output = series(signals, 191)
+    if "gearbox_output" in speeds:
+        output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
+    slow_output = len(output) >= 2 and output.rate() < criteria.low_rate_hz
+    return slow_output, ref.rate() < criteria.low_rate_hz
+
+
+def _run_ups(log: _LogContext, grid, speed, stretches, tip_ins, low_rate) -> list[Run]:
+    """The rises in the stretches that are run-ups (module notes), each with the time after
+    which its pedal onset may lie (``metadata["_earliest_s"]``); ``low_rate`` (output,
+    reference) from :func:`_low_rate`."""
+    criteria = log.criteria
+    low_rate_ratio, low_rate_reference = low_rate
+    dip = round(criteria.dip_max_s * criteria.grid_hz)
+    min_samples = round(criteria.min_duration_s / (1.0 / criteria.grid_hz))
     runs: list[Run] = []
-    tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
-    log = _LogContext(
-        name_prefix,
-        file,
-        speeds,
-        reference,
-        engine,
-        pedal_grid,
-        gear_grid,
-        ratio,
-        signals,
-        criteria,
-        (gear, load, throttle),
-        gear_ratios,
-    )
-    min_samples = round(criteria.min_duration_s / step)
     for a, b in stretches:
         if b - a < min_samples:
             continue
         keep = np.ones(b - a, dtype=bool)
-        if ratio is not None:
-            r = ratio[a:b]
+        if log.ratio is not None:
+            r = log.ratio[a:b]
             if np.isfinite(r).sum() > 3:
                 keep = np.abs(r / np.nanmedian(r) - 1.0) <= criteria.ratio_tolerance
                 if low_rate_ratio:
@@ -631,19 +520,7 @@ def find_runs(
                     continue  # the rise of a tip-in: a tip-in run below
                 runs.append(log.run(len(runs) + 1, grid, i0, i1))
                 ends = [float(grid[r]) for _, _, r in tip_ins] + [r.time_s[-1] for r in runs[:-1]]
-                earliest = _latest_before(ends, float(grid[i0]))
-                _add_onset(runs[-1], pedal_samples, ref, criteria, earliest)
-    for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
-        run = log.run(number, grid, s0, release)
-        run.name = f"{name_prefix}_t{number:02d}"
-        run.metadata["kind"] = "tip_in"
-        run.metadata["ramp_s"] = float(grid[ramp_end] - grid[s0])
-        ends = [float(grid[r]) for _, _, r in tip_ins] + [
-            r.time_s[-1] for r in runs if r.metadata.get("kind") != "tip_in"
-        ]
-        earliest = _latest_before(ends, float(grid[s0]))
-        _add_onset(run, pedal_samples, ref, criteria, earliest)  # finer than the grid
-        runs.append(run)
+                runs[-1].metadata["_earliest_s"] = _latest_before(ends, float(grid[i0]))
     return runs
 
 
@@ -709,8 +586,7 @@ class _LogContext:
     """What every run of one log is cut from (``find_runs``): the speeds, the CAN series on the
     detection grid, the manifest's gear, load and throttle."""
 
-    prefix: str
-    file: str
+    facts: LogFacts
     speeds: dict
     reference: str
     engine: Samples  # the CAN engine speed (SPN 190)
@@ -719,8 +595,6 @@ class _LogContext:
     ratio: np.ndarray | None
     signals: pd.DataFrame | None
     criteria: RunCriteria
-    given: tuple  # the manifest's (gear, load, throttle)
-    gear_ratios: dict[int, float] | None
 
     def run(self, number: int, grid: np.ndarray, i0: int, i1: int) -> Run:
         """The run over grid samples ``i0 … i1``."""
@@ -734,15 +608,16 @@ class _LogContext:
 
 
 def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
+    facts = log.facts
     prefix, file, speeds, reference, engine = (
-        log.prefix,
-        log.file,
+        facts.name_prefix,
+        facts.file,
         log.speeds,
         log.reference,
         log.engine,
     )
-    signals, criteria, gear_ratios = log.signals, log.criteria, log.gear_ratios
-    gear, load, throttle = log.given
+    signals, criteria, gear_ratios = log.signals, log.criteria, facts.gear_ratios
+    gear, load, throttle = facts.gear, facts.load, facts.throttle
     warnings: list[str] = []
     metadata: dict = {}
     channels: dict[str, np.ndarray] = {}
@@ -778,7 +653,7 @@ def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
         metadata["pedal_held_pct"] = held
         run_throttle = "wot" if held >= criteria.wot_pct else "pot"
     load_kg = None
-    weight_t, weight = _spn_series(signals, 1760)
+    weight_t, weight = spn_series(signals, 1760)
     if len(weight_t):
         inside = (weight_t >= start) & (weight_t <= end)
         load_kg = float(np.mean(weight[inside] if inside.any() else weight))

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import secrets
 import time
@@ -122,6 +123,47 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return write_atomic(path, text.encode("utf-8"))
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with NaN and infinity as None (JSON has neither), tuples as lists, arrays as
+    lists, keys as text."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if hasattr(value, "tolist"):
+        return json_ready(value.tolist())
+    return value
+
+
+def write_json(path: str | os.PathLike, payload: Any) -> Path:
+    """``payload`` as indented JSON (NaN as null, :func:`json_ready`), written atomically."""
+    text = json.dumps(json_ready(payload), indent=2, allow_nan=False)
+    return write_atomic(path, (text + "\n").encode("utf-8"))
+
+
+def read_toml(path: str | os.PathLike, error: type[Exception], what: str = "file") -> dict:
+    """The table of a TOML file; a problem is an ``error`` naming the file: ``"{what} {path}
+    does not exist"``, not UTF-8 text, or malformed TOML (tomllib's message: line and column).
+    The one TOML reader with errors (parameter sets, targets, manifests, campaigns)."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text ({exc})") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: malformed TOML: {exc}") from None
 
 
 # --- text tables ------------------------------------------------------------------------------

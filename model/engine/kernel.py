@@ -66,9 +66,9 @@ class EngineTables(NamedTuple):
     full_load_peak_pressure: np.ndarray
 
     @property
-    def kernel_args(self):
+    def kernel_args(self) -> EngineKernelArgs:
         """Arguments of :func:`engine_torque` after (theta, omega, alpha, throttle)."""
-        return (
+        return EngineKernelArgs(
             self.angle_step,
             self.speed_grid,
             self.load_grid,
@@ -77,6 +77,19 @@ class EngineTables(NamedTuple):
             self.kinematics,
             self.coefficients,
         )
+
+
+class EngineKernelArgs(NamedTuple):
+    """The table arguments of :func:`engine_torque` after (theta, omega, alpha, throttle),
+    named as its parameters and in their order (the kernel passes them as ``*eng``)."""
+
+    angle_step: float
+    speed_grid: np.ndarray
+    load_grid: np.ndarray
+    gas: np.ndarray
+    ring: np.ndarray
+    kinematics: np.ndarray
+    coefficients: np.ndarray
 
 
 def _speed_grid(engine, step_rpm):
@@ -89,11 +102,37 @@ def _speed_grid(engine, step_rpm):
     return grid[keep]
 
 
+def _angle_grid(angle_step_deg: float) -> tuple[float, np.ndarray]:
+    """(step [rad], crank angles 0, step, ... < 4π of cylinder 1) of the tables."""
+    n_angle = round(720.0 / angle_step_deg)
+    if abs(n_angle * angle_step_deg - 720.0) > 1e-9:
+        raise ValueError(f"720 deg must be a multiple of angle_step_deg, got {angle_step_deg}")
+    step = _CYCLE / n_angle
+    return step, step * np.arange(n_angle)
+
+
+def _coefficients(engine: EngineParameters) -> np.ndarray:
+    """``EngineTables.coefficients``: [m_rec kg, c_rv, c_ps, crank viscous N m s/rad, crank
+    constant N m, omega_s rad/s, front share of the crank friction]."""
+    return np.array(
+        [
+            engine.reciprocating_mass_kg,
+            engine.friction_ring_viscous,
+            engine.friction_skirt_viscous,
+            engine.friction_bearing_viscous + engine.friction_auxiliary_viscous,
+            engine.friction_valve_train + engine.friction_auxiliary,
+            engine.friction_speed_scale,
+            engine.cylinders_front / engine.cylinders,
+        ]
+    )
+
+
 def build_engine_tables(
     engine: EngineParameters,
     pressure_table: PressureTable | None = None,
     angle_step_deg=0.5,
     speed_step_rpm=25.0,
+    cylinder_gas_scale=None,
 ) -> EngineTables:
     """Precompute the tables of the compiled engine model.
 
@@ -115,17 +154,18 @@ def build_engine_tables(
         Crank-angle step [deg]; 720 must be a multiple of it.
     speed_step_rpm : float
         Speed step of the Wiebe grid [rpm].
+    cylinder_gas_scale : sequence of float, optional
+        One factor per cylinder (in cylinder-number order) on its gas torque, normalised to a
+        mean of 1: cylinder-to-cylinder variation of the combustion (injector and charge
+        spread), which a real engine has and the calibration's model does not. Used by the
+        virtual test chain to "measure" trucks with an effect the model lacks (issue 22).
 
     Returns
     -------
     EngineTables
         Plain float64 arrays for :func:`engine_torque` (``tables.kernel_args``).
     """
-    n_angle = round(720.0 / angle_step_deg)
-    if abs(n_angle * angle_step_deg - 720.0) > 1e-9:
-        raise ValueError(f"720 deg must be a multiple of angle_step_deg, got {angle_step_deg}")
-    step = _CYCLE / n_angle
-    theta = step * np.arange(n_angle)
+    step, theta = _angle_grid(angle_step_deg)
     phi = wrap_cycle_angle(theta[:, None] - cylinder_phases(engine))  # (angle, cylinder)
     front = front_cylinder_mask(engine)
     r, l_rod = engine.crank_radius_m, engine.conrod_length_m
@@ -143,6 +183,14 @@ def build_engine_tables(
         phi[None, None], speed_mesh[..., None], load_mesh[..., None], engine, pressure_table
     )  # (load, speed, angle, cylinder)
     gas_cyl = (pressure - engine.crankcase_pressure_pa) * engine.piston_area_m2 * x1
+    if cylinder_gas_scale is not None:
+        scale = np.asarray(cylinder_gas_scale, dtype=float)
+        if scale.shape != (gas_cyl.shape[-1],) or not np.all(np.isfinite(scale) & (scale > 0)):
+            raise ValueError(
+                f"cylinder_gas_scale: expected {gas_cyl.shape[-1]} positive factors, "
+                f"found {scale.tolist()}"
+            )
+        gas_cyl = gas_cyl * (scale / scale.mean())
     ring_load = np.maximum(
         pressure - engine.crankcase_pressure_pa + engine.friction_ring_elastic_pressure, 0.0
     )
@@ -151,17 +199,7 @@ def build_engine_tables(
     ring = np.stack((ring_cyl[..., front].sum(-1), ring_cyl[..., ~front].sum(-1)))
     shapes = np.stack((x2 * x1, x1**2, np.abs(x1) ** 1.5))  # (3, angle, cylinder)
     kinematics = np.stack((shapes[..., front].sum(-1), shapes[..., ~front].sum(-1)))
-    coefficients = np.array(
-        [
-            engine.reciprocating_mass_kg,
-            engine.friction_ring_viscous,
-            engine.friction_skirt_viscous,
-            engine.friction_bearing_viscous + engine.friction_auxiliary_viscous,
-            engine.friction_valve_train + engine.friction_auxiliary,
-            engine.friction_speed_scale,
-            engine.cylinders_front / engine.cylinders,
-        ]
-    )
+    coefficients = _coefficients(engine)
     if pressure_table is None:
         p_int, heat = full_load_charge(speeds, engine)
     else:

@@ -124,6 +124,26 @@ def register(subparsers) -> None:
         "needs speeds sampled above about 2.2 o n/60 Hz at engine speed n: a CAN engine speed "
         "at 100 Hz carries order 3 up to ~900 rpm only, pickup or encoder channels carry all",
     )
+    group.add_argument(
+        "--posterior",
+        action="store_true",
+        help="also sample the free parameters' posterior (emcee over an emulator of the "
+        "corrected surrogate, the unfreed parameters marginalised): posterior.json, "
+        "posterior_samples.npz, a corner plot in the report and the recording",
+    )
+    group.add_argument(
+        "--posterior-steps",
+        type=int,
+        default=3000,
+        metavar="N",
+        help="steps of every walker (default 3000; the first 30 %% are discarded)",
+    )
+    group.add_argument(
+        "--no-nuisance",
+        action="store_true",
+        help="do not propagate the unfreed parameters' priors (the uncertainties then leave "
+        "out everything not freed: for comparison only)",
+    )
     group.add_argument("--resume", action="store_true", help="skip cases finished in --out")
     group.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
     group.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the fit")
@@ -244,7 +264,12 @@ def _cmd_calibrate(args) -> int:
         workers=args.workers,
         resume=args.resume,
         quiet=args.quiet,
+        nuisance=not args.no_nuisance,
+        posterior=args.posterior,
+        posterior_steps=args.posterior_steps,
     )
+    if args.posterior_steps < 100:
+        raise CalibrationError(f"--posterior-steps {args.posterior_steps}: expected >= 100")
     result = calibrate(
         base, targets, args.out, args.free, args.bounds, args.prior, settings, report
     )
@@ -264,21 +289,27 @@ def _cmd_calibrate(args) -> int:
 
 def print_summary(result) -> None:
     """The console summary of a :class:`~torsion.calib.result.CalibrationResult`."""
-    from torsion.calib.campaign import target_label
+    from torsion.calib.writing import target_label
 
     chi2 = result.chi2_per_dof
+    measured = result.get("chi2_per_dof_measurement")
     print(
         f"calibration ({result.method}, {result.fidelity}): cost "
         f"{result.cost_before:.4g} -> {result.cost:.4g}"
         + (f", chi2/dof {chi2:.3g}" if math.isfinite(chi2) else "")
-    )
-    print(f"{'parameter':<42} {'initial':>12} {'calibrated':>12} {'stderr':>10}  unit")
-    for name, p in result.fitted.items():
-        stderr = f"{p.display_stderr:.4g}" if math.isfinite(p.display_stderr) else "-"
-        print(
-            f"{name:<42} {p.display_initial:>12.5g} {p.display_value:>12.5g} {stderr:>10}  "
-            f"{p.display_unit}" + ("  (at a bound)" if p.at_bound else "")
+        + (
+            f" (with the unfreed parameters' spread; {measured:.3g} with the targets' sigmas alone)"
+            if measured is not None and result.get("nuisance")
+            else ""
         )
+    )
+    print(
+        f"{'parameter':<32} {'initial':>10} {'calibrated':>11} {'stderr':>9} "
+        f"{'(meas.':>8} {'model)':>8} {'95 % interval':>21}  unit"
+    )
+    for name, p in result.fitted.items():
+        print(_parameter_line(name, p))
+    _print_identifiability(result)
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
     for c in result.cases:
         unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
@@ -287,6 +318,29 @@ def print_summary(result) -> None:
             f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
             f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
         )
+    posterior = result.get("posterior")
+    if posterior:
+        print(
+            f"posterior ({posterior['walkers']} walkers x {posterior['steps']} steps, "
+            f"{posterior['effective_samples']:.0f} effective samples):"
+        )
+        for name, item in posterior["parameters"].items():
+            p = result.parameters.get(name)
+            scale = p.display_value / p.value if p is not None and p.value else 1.0
+            lo, hi = (v * scale for v in item["interval_95"])
+            print(
+                f"  {name}: mean {item['mean'] * scale:.5g}, sd {item['sd'] * scale:.3g}, "
+                f"95 % credible {lo:.5g} - {hi:.5g} {p.display_unit if p else ''}".rstrip()
+                + f" (autocorrelation {item['autocorrelation_steps']:.0f} steps)"
+            )
+    conditions = result.get("conditions") or {}
+    if conditions:
+        print("the after-fit values refer to:")
+        for name, c in conditions.items():
+            print(f"  {name}: {c['text']}; repeat: {c['repeat']} --params PARAMETERS.toml")
+    misfit = result.get("misfit") or []
+    for text in misfit:
+        print(f"MISFIT: {text}")
     quality = result.quality
     if math.isfinite(quality.chi2_per_dof):
         print(
@@ -295,6 +349,54 @@ def print_summary(result) -> None:
             + "; ".join(
                 f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in quality.worst
             )
+        )
+
+
+def _parameter_line(name, p) -> str:
+    def num(v, width, digits=4):
+        return f"{v:>{width}.{digits}g}" if math.isfinite(v) else f"{'-':>{width}}"
+
+    sd = p.display_stderr
+    interval = (
+        f"{p.display_value - 1.96 * sd:.4g} - {p.display_value + 1.96 * sd:.4g}"
+        if math.isfinite(sd)
+        else "undetermined"
+    )
+    line = (
+        f"{name:<32} {num(p.display_initial, 10, 5)} {num(p.display_value, 11, 5)} "
+        f"{num(sd, 9)} {num(p.display_stderr_measurement, 8, 3)} "
+        f"{num(p.display_stderr_model, 8, 3)} {interval:>21}  {p.display_unit}"
+        + ("  (at a bound)" if p.at_bound else "")
+    )
+    if p.model_sources and math.isfinite(p.display_stderr_model):
+        scale = p.display_value / p.value if p.value else 1.0
+        parts = ", ".join(
+            f"{s['parameter']} {abs(s['shift']) * scale:.3g}" for s in p.model_sources[:3]
+        )
+        line += f"\n{'':<32}   model part mostly from (one sd each): {parts}"
+    return line
+
+
+def _print_identifiability(result) -> None:
+    """Per free parameter: which cases pin it, its correlations, whether it is determined."""
+    ident = result.get("identifiability") or {}
+    if not ident:
+        return
+    print("identifiability (share of each parameter's information; correlations):")
+    for name, item in ident.items():
+        cases = ", ".join(f"{c} {100 * v:.0f} %" for c, v in item["cases"].items() if v >= 0.05)
+        corr = ", ".join(
+            f"{other} {c:+.2f}" for other, c in item["correlations"].items() if abs(c) >= 0.3
+        )
+        rel = item.get("relative_stderr")
+        state = (
+            f"determined to {100 * rel:.2g} %"
+            if item["determined"] and rel is not None
+            else "NOT determined by these targets"
+        )
+        print(
+            f"  {name}: {state}; pinned by {cases or 'no case'}"
+            + (f"; correlated with {corr}" if corr else "")
         )
 
 

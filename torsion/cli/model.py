@@ -138,6 +138,13 @@ def _register_simulate(subparsers) -> None:
         help="throttle ramp time [s] (default 1.5 for a run-up, 0.1 for a tip-in: a pedal "
         "stab that rings the shuffle, as in a tip-in test)",
     )
+    p.add_argument(
+        "--delay",
+        type=float,
+        default=0.0,
+        help="run-up: steady creep before the throttle ramp starts [s] (default 0; "
+        "torsion calibrate names the delay its predictions used)",
+    )
     p.add_argument("--rate", type=float, default=5120.0, help="output sample rate [Hz]")
     p.add_argument(
         "--step",
@@ -264,7 +271,7 @@ def _say(text: str = "") -> None:
 
 # ---- commands ---------------------------------------------------------------------------------
 def cmd_params(args) -> int:
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
 
     params = _parameters(args, args.load)
     rows = params.rows()
@@ -277,15 +284,30 @@ def cmd_params(args) -> int:
             text = f"[{text}]"
         unit = r["unit"]
         note = f"assumed: {r['assumption']}" if r["assumption"] else r["source"]
-        _say(f"{r['key']:<{width}}  {text} {unit}".rstrip() + f"   # {r['meaning']} ({note})")
+        _say(
+            f"{r['key']:<{width}}  {text} {unit}".rstrip()
+            + f"  [{_prior_text(r)}]   # {r['meaning']} ({note})"
+        )
     if args.json:
         write_json(args.json, {"parameter_set": params.meta.get("name"), "parameters": rows})
         _say(f"wrote {args.json}")
     return 0
 
 
+def _prior_text(row) -> str:
+    """The prior of a row: ``sd 5 % catalogue``, ``exact``, or ``sd not stated``."""
+    import math
+
+    sd, basis = row["sd"], row["sd_basis"]
+    if not math.isfinite(sd):
+        return "sd not stated"
+    if sd == 0:
+        return "exact" if basis in ("", "exact") else f"sd 0 {basis}"
+    return f"sd {100 * sd:.3g} % {basis}".rstrip()
+
+
 def cmd_modes(args) -> int:
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
     from torsion.model.powertrain import Powertrain
 
     base = _parameters(args)
@@ -374,7 +396,7 @@ def cmd_campbell(args) -> int:
 
 def _write_outputs(args, result, plot: str) -> int:
     """``--json`` (the result's dict) and ``--plot`` (a figure of ``reports.modal_plots``)."""
-    from torsion.model.io import write_json
+    from torsion.fileio import write_json
 
     if args.json:
         write_json(args.json, result.to_dict())
@@ -502,6 +524,8 @@ def cmd_simulate(args) -> int:
         2 * 3.141592653589793
     )
     tip_in = args.scenario == "tip_in_out"
+    if args.delay < 0:
+        raise ParameterError(f"--delay {args.delay}: expected a time >= 0 s")
     scenario = Scenario(
         kind=args.scenario,
         throttle=_throttle(args.throttle),
@@ -509,6 +533,7 @@ def cmd_simulate(args) -> int:
         end_rpm=args.end_rpm,
         end_time_s=args.end_time,
         ramp_s=args.ramp if args.ramp is not None else TIP_IN_RAMP_S if tip_in else 1.5,
+        delay_s=args.delay,
     )
     sim = Simulator(params, gear, args.step, args.pressure_table)
     progress = _SimulationProgress(
