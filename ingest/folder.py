@@ -229,12 +229,16 @@ def read_sensors(path: str | Path) -> dict[str, int]:
         raise SpeedFileError(f"{path}: not a sensors file ({exc})") from None
 
 
-def write_sensors(path: str | Path, teeth: Mapping[str, int]) -> Path:
-    """Write a run's sensors sidecar (atomic)."""
+def write_sensors(
+    path: str | Path, teeth: Mapping[str, int], content: Mapping | None = None
+) -> Path:
+    """Write a run's sensors sidecar (atomic): ``content`` (the channels' diagnostics,
+    :func:`ingest.diagnostics.run_sensors`, which holds the teeth too) or the teeth alone."""
     from torsion.fileio import write_text_atomic
 
     path = Path(path)
-    write_text_atomic(path, json.dumps({"teeth": dict(teeth)}, indent=1) + "\n")
+    data = dict(content) if content is not None else {"teeth": dict(teeth)}
+    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
     return path
 
 

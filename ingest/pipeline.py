@@ -81,7 +81,8 @@ def _speeds(
         str(m["index"]) for m in manifest.sensors.values() if m.get("index") is not None
     }
     for name, channel in ordered:
-        meta = {**manifest.sensors.get(name, {}), **channel.meta}
+        # the manifest's sensor over the log's own metadata (issue 24: a manifest corrects it)
+        meta = {**channel.meta, **manifest.sensors.get(name, {})}
         channel.meta = meta
         unit = getattr(channel, "unit", "edges")
         if name in index_channels and meta.get("teeth") is None:
@@ -90,7 +91,7 @@ def _speeds(
         try:
             if source and unit == "rpm":
                 # a speed channel is small: join its chunks
-                pieces = [c.data for c in iter_channel_chunks(source, name)]
+                pieces = [c.data for c in iter_channel_chunks(source, _in_log(name, meta))]
                 channel.data = np.concatenate(pieces) if pieces else channel.data
                 speeds[name] = _resampled(channel, rate)
                 continue
@@ -114,7 +115,7 @@ def _speeds(
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
-                        _whole_start(iter_channel_chunks(source, name)),
+                        _whole_start(iter_channel_chunks(source, _in_log(name, meta))),
                         int(meta["teeth"]),
                         out_rate_hz=rate,
                         **options,
@@ -122,6 +123,8 @@ def _speeds(
                 else:
                     result = channel_to_speed(channel, out_rate_hz=rate, **options)
                 warnings += [f"{log.source}: channel {name!r}: {w}" for w in result.warnings]
+                if result.diagnostics is not None:
+                    result.diagnostics.channel = name
                 speeds[name] = result
             elif name.lower() in PEDAL_CHANNELS and unit.strip() == "%":
                 pass  # read as the pedal: ingest.runs.sampled_pedal
@@ -135,6 +138,11 @@ def _speeds(
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+def _in_log(name: str, meta: dict) -> str:
+    """A channel's name in its file (a manifest may have renamed it: ``meta["log_channel"]``)."""
+    return str(meta.get("log_channel", name))
 
 
 def _whole_start(pieces):
@@ -185,7 +193,7 @@ def _engine_channel(channels: dict[str, Any], manifest: Manifest) -> str | None:
     """The channel that turns at engine speed (the flywheel, or an engine-speed signal)."""
     for place in ENGINE_PLACES:
         for name, channel in channels.items():
-            meta = {**manifest.sensors.get(name, {}), **getattr(channel, "meta", {})}
+            meta = {**getattr(channel, "meta", {}), **manifest.sensors.get(name, {})}
             if name == place or meta.get("location") == place:
                 return name
     return None
@@ -333,8 +341,16 @@ def _ingest_file(job: _Job, entry, number: int, used_prefixes: set[str], sink: S
     log, frame_count, warnings = _read_file(
         entry, manifest, job.dbc, job.strict, job.chunk_frames, sink
     )
+    from .manifest import select_channels
+    from .places import choose_places
+
+    warnings += select_channels(log, entry)
     others: dict[str, str] = {}
-    speeds = _speeds(log, manifest, warnings, others)
+    measured = _speeds(log, manifest, warnings, others)
+    metas = {n: {**_sensor_meta(log, n), **manifest.sensors.get(n, {})} for n in measured}
+    diagnostics = {n: s.diagnostics for n, s in measured.items() if getattr(s, "diagnostics", None)}
+    speeds, places = choose_places(measured, metas)  # one channel per place (issue 24)
+    alternates = {n: s for n, s in measured.items() if n not in speeds}
     prefix = _safe_name(entry.path.stem)
     while prefix in used_prefixes:
         prefix += f"_{number}"
@@ -355,7 +371,7 @@ def _ingest_file(job: _Job, entry, number: int, used_prefixes: set[str], sink: S
         pedal=sampled_pedal(log.channels),  # when the bus has no pedal
     )
     apply_overrides(runs, manifest.overrides)
-    _write_runs(out_dir, runs, manifest, log)
+    _write_runs(out_dir, runs, manifest, log, (diagnostics, places, alternates))
     shifts = gear_shifts(run_signals)
     # which channels carry which engine orders (issue 14: say it per file)
     try:
@@ -376,6 +392,8 @@ def _ingest_file(job: _Job, entry, number: int, used_prefixes: set[str], sink: S
         "channels": sorted(log.channels),
         "edge_channels": sorted(log.edges),
         "speed_channels": sorted(speeds),
+        "places": {p: c.to_dict() for p, c in places.items()},
+        "sensor_diagnostics": {n: d.to_dict() for n, d in diagnostics.items()},
         "other_channels": others,
         "signal_rows": sink.rows,
         "runs": [run.name for run in runs],
@@ -484,7 +502,9 @@ def _ingest_into(
     return summary
 
 
-def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
+def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({}, {}, {})) -> None:
+    """Each run's speeds, its sensors sidecar (teeth, diagnostics, places: ``sensors`` =
+    (channel diagnostics, place choices, alternate speeds)) and its places' alternates."""
     from .folder import IngestFolder, write_sensors, write_speed_csv
 
     folder = IngestFolder(out_dir)
@@ -494,16 +514,24 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log) -> None:
         # integer sample indices over the rate: exact multiples of the period
         grid = (round(run.start_s * run.rate_hz) + np.arange(n)) / run.rate_hz
         write_speed_csv(folder.run_csv(run.name), grid, columns)
+        if sensors[2]:  # a place's other channels (ingest.places): on the run's grid, apart
+            from .places import write_alternates
+
+            write_alternates(out_dir / "runs" / "alternates" / f"{run.name}.csv", grid, sensors[2])
         # the pulse sensors' teeth travel with the run: tracking refuses orders above
         # teeth/2 of a channel's own shaft
         teeth = {
             name: int(meta["teeth"])
             for name in run.speeds_rpm
-            if (meta := {**manifest.sensors.get(name, {}), **_sensor_meta(log, name)})
+            if (meta := {**_sensor_meta(log, name), **manifest.sensors.get(name, {})})
             and meta.get("teeth")
         }
         if teeth:
-            write_sensors(folder.sensors_json(run.name), teeth)
+            from .diagnostics import run_sensors
+
+            write_sensors(
+                folder.sensors_json(run.name), teeth, run_sensors(run, teeth, *sensors[:2])
+            )
 
 
 def _json_default(value: Any) -> Any:

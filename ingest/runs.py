@@ -78,6 +78,11 @@ class RunCriteria:
     tip_in_max_s: float = 6.0
     onset_look_back_s: float = 5.0  # run-up: how far before its start the pedal rise is sought
     onset_min_step_pct: float = 20.0  # run-up: the least pedal rise that is an onset
+    # a speed sampled slower than this (J1939's 100 Hz engine speed, 10 Hz output speed) holds
+    # the torsional vibration aliased: through a resonance its swing looks like a dip, so a run
+    # is split by such a speed's dip only when it lasts longer than dip_max_s (issue 24 item 6)
+    low_rate_hz: float = 250.0
+    dip_max_s: float = 3.0
 
 
 def gear_shifts(signals: pd.DataFrame | None) -> pd.DataFrame:
@@ -124,6 +129,31 @@ def _rises(speed: np.ndarray, drop: float) -> list[tuple[int, int]]:
     if peak > start:
         rises.append((start, peak))
     return rises
+
+
+def _bridge_dips(keep: np.ndarray, samples: int) -> np.ndarray:
+    """``keep`` with its runs of False of at most ``samples`` between two True ones set True."""
+    out = keep.copy()
+    for a, b in _stretches(~keep):
+        if 0 < a and b < len(keep) and b - a <= samples:
+            out[a:b] = True
+    return out
+
+
+def _rises_through_dips(speed: np.ndarray, drop: float, samples: int) -> list[tuple[int, int]]:
+    """:func:`_rises`, with two rises joined when the speed between them fell for at most
+    ``samples`` and the second starts no lower than ``drop`` below the first's end (the aliased
+    swing of a low-rate speed through a resonance, not a new run)."""
+    rises = _rises(speed, drop)
+    joined: list[tuple[int, int]] = []
+    for start, end in rises:
+        if joined:
+            s0, e0 = joined[-1]
+            if start - e0 <= samples and speed[start] >= speed[e0] - 4 * drop:
+                joined[-1] = (s0, end)
+                continue
+        joined.append((start, end))
+    return joined
 
 
 def _trim(speed: np.ndarray, start: int, end: int, fraction: float) -> tuple[int, int]:
@@ -366,7 +396,8 @@ def find_runs(
         facts, speeds, reference, engine, pedal_grid, gear_grid, ratio, signals, criteria
     )
     tip_ins = tip_in_events(grid, pedal_grid, criteria) if pedal_grid is not None else []
-    runs = _run_ups(log, grid, speed, _gear_stretches(candidate, gear_grid), tip_ins)
+    low_rate = _low_rate(ref, signals, speeds, criteria)
+    runs = _run_ups(log, grid, speed, _gear_stretches(candidate, gear_grid), tip_ins, low_rate)
     for run in runs:
         _add_onset(run, pedal_samples, ref, criteria, run.metadata.pop("_earliest_s"))
     for number, (s0, ramp_end, release) in enumerate(tip_ins, start=1):
@@ -445,10 +476,23 @@ def _gear_stretches(candidate: np.ndarray, gear_grid) -> list[tuple[int, int]]:
     return stretches
 
 
-def _run_ups(log: _LogContext, grid, speed, stretches, tip_ins) -> list[Run]:
+def _low_rate(ref, signals, speeds: dict, criteria: RunCriteria) -> tuple[bool, bool]:
+    """Whether the drive ratio's output speed and the reference speed are sampled below
+    ``criteria.low_rate_hz`` (their dips may be aliased vibration: ``RunCriteria.dip_max_s``)."""
+    output = series(signals, 191)
+    if "gearbox_output" in speeds:
+        output = Samples(speeds["gearbox_output"].time_s, speeds["gearbox_output"].speed_rpm)
+    slow_output = len(output) >= 2 and output.rate() < criteria.low_rate_hz
+    return slow_output, ref.rate() < criteria.low_rate_hz
+
+
+def _run_ups(log: _LogContext, grid, speed, stretches, tip_ins, low_rate) -> list[Run]:
     """The rises in the stretches that are run-ups (module notes), each with the time after
-    which its pedal onset may lie (``metadata["_earliest_s"]``)."""
+    which its pedal onset may lie (``metadata["_earliest_s"]``); ``low_rate`` (output,
+    reference) from :func:`_low_rate`."""
     criteria = log.criteria
+    low_rate_ratio, low_rate_reference = low_rate
+    dip = round(criteria.dip_max_s * criteria.grid_hz)
     min_samples = round(criteria.min_duration_s / (1.0 / criteria.grid_hz))
     runs: list[Run] = []
     for a, b in stretches:
@@ -459,9 +503,15 @@ def _run_ups(log: _LogContext, grid, speed, stretches, tip_ins) -> list[Run]:
             r = log.ratio[a:b]
             if np.isfinite(r).sum() > 3:
                 keep = np.abs(r / np.nanmedian(r) - 1.0) <= criteria.ratio_tolerance
+                if low_rate_ratio:
+                    keep = _bridge_dips(keep, dip)
         for c, d in _stretches(keep):
             piece = speed[a + c : a + d]
-            for s, e in _rises(piece, criteria.drop_tolerance_rpm):
+            if low_rate_reference:
+                found = _rises_through_dips(piece, criteria.drop_tolerance_rpm, dip)
+            else:
+                found = _rises(piece, criteria.drop_tolerance_rpm)
+            for s, e in found:
                 s, e = _trim(piece, s, e, criteria.plateau_fraction)
                 i0, i1 = a + c + s, a + c + e
                 if i1 - i0 < min_samples or speed[i1] - speed[i0] < criteria.min_rise_rpm:
