@@ -51,9 +51,18 @@ def beyond_sigma(rows, limit: float = TARGET_LIMIT) -> list[str]:
         out.append(
             f"{r['case']}: {r['label']} {z:+.1f} sigma (measured {r['target']:.4g} {r['unit']}, "
             f"predicted {r['after']:.4g}; sigma {r['sigma_total']:.3g} with the unfreed "
-            "parameters' spread)"
+            "parameters' spread)" + _sensor_cause([r])
         )
     return out
+
+
+def _sensor_cause(rows) -> str:
+    """The sensor as the likelier cause, when a row's target came from a channel ingest did
+    not trust (``sensor_note``)."""
+    notes = sorted({r.get("sensor_note") for r in rows if r.get("sensor_note")})
+    if not notes:
+        return ""
+    return "; the sensor is the likelier cause: " + "; ".join(notes) + " (its targets are suspect)"
 
 
 def one_sided(rows, limit: float = SIGN_LIMIT, min_cases: int = MIN_SIGN_CASES) -> list[str]:
@@ -75,7 +84,7 @@ def one_sided(rows, limit: float = SIGN_LIMIT, min_cases: int = MIN_SIGN_CASES) 
         out.append(
             f"{members[0]['label']}: one-sided residuals in all {len(z)} cases ({cases} sigma; "
             f"their mean is {mean_sigma:.1f} sigma off): a bias the fitted parameters do not "
-            "absorb"
+            "absorb" + _sensor_cause(members)
         )
     return out
 

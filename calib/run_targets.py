@@ -107,9 +107,28 @@ class RunTargets:
     shuffle: object = None
     warnings: list[str] = field(default_factory=list)
     error: str = ""
+    # channels whose sensor ingest did not trust (ingest.diagnostics: gaps not found, dropouts
+    # bridged, irregular intervals): channel -> the sentence saying why
+    weak: dict = field(default_factory=dict)
 
     def order_peaks(self, order: float) -> dict:
         return self.peaks.get(order, {})
+
+
+def weak_channels(folder, name: str) -> dict[str, str]:
+    """``{channel: why}`` of the run's channels whose sensor diagnostics fall below
+    :data:`torsion.ingest.diagnostics.WEAK_TRUST` (none for a run without a sidecar, or one
+    written before the diagnostics)."""
+    from torsion.ingest.diagnostics import RunSensors
+    from torsion.ingest.errors import IngestError
+
+    path = getattr(folder, "sensors_json", None)
+    if path is None:
+        return {}
+    try:
+        return RunSensors.load(path(name)).weak()
+    except IngestError:
+        return {}
 
 
 def without_gaps(run, path: str):
@@ -226,6 +245,7 @@ def track_run_targets(folder, row, settings, saved: str | Path | None = None) ->
         duration_s=float(t[-1] - t[0]) if len(t) > 1 else 0.0,
         rpm_step=float(settings.rpm_step),
         warnings=warnings,
+        weak=weak_channels(folder, row.run),
     )
 
 

@@ -87,6 +87,8 @@ class Observation:
     derived: bool = False
     # what sigma is made of: ((part, value), ...) in the observation's unit, added in quadrature
     sigma_parts: tuple = ()
+    # the sensor the target was read from is suspect (ingest's channel diagnostics): why
+    sensor_note: str = ""
 
     @property
     def unit(self) -> str:

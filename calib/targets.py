@@ -259,6 +259,7 @@ def run_up_case(name, members, settings, warnings) -> tuple[Case, list[Observati
     observations = []
     for o in settings.orders:
         observations += _order_observations(name, o, results, source, _combine, warnings)
+    observations = _flag_weak_sensors(name, observations, results, warnings)
     rms = _combine([r.clutch_relative_rms_rpm for r in results], 0.0)
     if rms:
         sigma, parts = add_sigma(
@@ -284,6 +285,29 @@ def run_up_case(name, members, settings, warnings) -> tuple[Case, list[Observati
         **_onset_of(rows),
     )
     return case, observations
+
+
+def _flag_weak_sensors(name, observations, results, warnings) -> list[Observation]:
+    """Targets read from a channel ingest did not trust carry why (``sensor_note``), with one
+    warning per channel: a misfit of theirs names the sensor as the likelier cause."""
+    from dataclasses import replace
+
+    weak: dict[str, str] = {}
+    for r in results:
+        for channel, why in r.weak.items():
+            weak.setdefault(channel, f"run {r.run}: {why}")
+    if not weak:
+        return observations
+    out = []
+    for o in observations:
+        channel = o.location or ("gearbox_input" if o.mode == "clutch" else "")
+        if channel in weak:
+            o = replace(o, sensor_note=weak[channel])
+        out.append(o)
+    for why in weak.values():
+        if any(o.sensor_note == why for o in out):
+            warnings.append(f"case {name}: {why}; its targets are suspect")
+    return out
 
 
 def _case(name, members, **fields) -> Case:

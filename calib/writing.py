@@ -90,6 +90,7 @@ def _observation_rows(run) -> list[dict]:
                 "source": o.source,
                 "sigma_parts": o.sigma_parts,
                 "derived": o.derived,
+                "sensor_note": o.sensor_note,
                 "label": target_label(
                     {
                         "quantity": o.quantity,

@@ -145,3 +145,25 @@ def test_explain_ranks_the_parameter_behind_the_misfit():
     assert math.isclose(
         ranked[0]["chi2_per_dof_before"], float(residual @ residual) / 9, rel_tol=1e-12
     )
+
+
+def test_a_weak_sensor_is_named_as_the_likelier_cause():
+    from torsion.calib.run_targets import RunTargets
+    from torsion.calib.target_types import Observation
+    from torsion.calib.targets import _flag_weak_sensors
+
+    why = "gearbox_input: the 36-1 wheel's gap was found on 68.0% of 215 revolutions"
+    runs = [RunTargets("r1", "r1.csv", weak={"gearbox_input": why})]
+    obs = [
+        Observation("c", "frequency", 45.0, 0.2, "clutch"),
+        Observation("c", "amplitude", 60.0, 2.0, "clutch", "gearbox_input"),
+        Observation("c", "amplitude", 30.0, 1.0, "clutch", "flywheel"),
+    ]
+    warnings: list[str] = []
+    flagged = _flag_weak_sensors("c", obs, runs, warnings)
+    assert [bool(o.sensor_note) for o in flagged] == [True, True, False]
+    assert warnings == [f"case c: run r1: {why}; its targets are suspect"]
+    table = rows([0.2, 5.0])
+    table[1]["sensor_note"] = flagged[1].sensor_note
+    (text,) = beyond_sigma(table)
+    assert "the sensor is the likelier cause: run r1: gearbox_input: the 36-1 wheel" in text
