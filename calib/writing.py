@@ -267,120 +267,139 @@ def _display_value(free, name, value):
 
 
 def write_outputs(run, status: str):
-
-    from .free import apply
-    from .output import write_parameters, write_table
+    """Write the calibration's files as they stand (``status`` running or done): ``cases``,
+    ``convergence``, ``parameters.toml`` and, through :class:`CalibrationResult`,
+    ``calibration.json``; returns the result."""
+    from .output import write_table
 
     out_dir: Path = run.out_dir
     rows = _observation_rows(run)
     write_table(out_dir, "cases", rows, CASE_COLUMNS)
     write_convergence(run)
-    joint = run.joint
-    settings = run.settings
     free = run.free
     result = {
         "status": status,
-        "method": settings.method,
-        "fidelity": settings.fidelity,
-        "seed": settings.seed,
+        "method": run.settings.method,
+        "fidelity": run.settings.fidelity,
+        "seed": run.settings.seed,
         "parameters": _parameter_entries(run),
         "cases": _json_cases(rows),
         "cost_before": float(sum(r["residual_before"] ** 2 for r in rows))
         + _prior_cost(free, [f.initial for f in free]),
     }
-    if joint:
-        result.update(
-            {
-                "cost": joint["cost"],
-                "chi2_per_dof": joint["chi2"] / joint["dof"] if joint["dof"] > 0 else None,
-                "dof": joint["dof"],
-                "stderr_scale": joint["stderr_scale"],
-                "evaluations": joint["evaluations"],
-                "iterations": joint["iterations"],
-                "message": joint["message"],
-                "correlation": {
-                    "parameters": [f.name for f in free],
-                    "matrix": joint["correlation"],
-                },
-                "undetermined": joint["undetermined"],
-            }
-        )
-    result["case_fits"] = [
-        {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
-        for fit in run.case_fits.values()
-    ]
-    result["conditions"] = {m.case.name: case_conditions(m) for m in run.models}
+    if run.joint:
+        result.update(_joint_entries(run.joint, free))
+    result.update(_honesty_entries(run, rows, result))
+    result.update(_run_entries(run, rows))
+    if run.joint:
+        _write_parameters(run, result)
+    calibration = CalibrationResult.from_json_dict(result, out_dir)
+    calibration.write(out_dir)
+    return calibration
+
+
+def _joint_entries(joint: dict, free) -> dict:
+    return {
+        "cost": joint["cost"],
+        "chi2_per_dof": joint["chi2"] / joint["dof"] if joint["dof"] > 0 else None,
+        "dof": joint["dof"],
+        "stderr_scale": joint["stderr_scale"],
+        "evaluations": joint["evaluations"],
+        "iterations": joint["iterations"],
+        "message": joint["message"],
+        "correlation": {"parameters": [f.name for f in free], "matrix": joint["correlation"]},
+        "undetermined": joint["undetermined"],
+    }
+
+
+def _honesty_entries(run, rows, result: dict) -> dict:
+    """The per-case fits, the conditions of the after-fit values, the posterior, the nuisance
+    parameters, the misfit and identifiability (:func:`calib.diagnostics.assess`), the
+    quality block."""
+    out: dict = {
+        "case_fits": [
+            {k: v for k, v in fit.items() if k not in ("history", "before", "after")}
+            for fit in run.case_fits.values()
+        ],
+        "conditions": {m.case.name: case_conditions(m) for m in run.models},
+    }
     if run.posterior:
-        result["posterior"] = run.posterior
-    nuisance = run.nuisance
-    if nuisance:
-        result["nuisance"] = {k: v for k, v in nuisance.items() if k not in ("columns", "used")}
-    if joint:
-        result.update(assess(run, rows, result["parameters"]))
-    result["quality"] = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
-    result["quality"]["misfit"] = result.get("misfit", [])
-    result["quality"]["case_fits_at_bound"] = [
+        out["posterior"] = run.posterior
+    if run.nuisance:
+        out["nuisance"] = {k: v for k, v in run.nuisance.items() if k not in ("columns", "used")}
+    if run.joint:
+        out.update(assess(run, rows, result["parameters"]))
+    quality = fit_quality(rows, result.get("chi2_per_dof"), result["parameters"])
+    quality["misfit"] = out.get("misfit", [])
+    quality["case_fits_at_bound"] = [
         f"{fit['case']}: {name}"
         for fit in run.case_fits.values()
         for name, entry in fit.get("free", {}).items()
         if entry.get("at_bound")
     ]
+    out["quality"] = quality
     if run.outer:
-        outer = run.outer
-        result["outer"] = {k: v for k, v in outer.items() if k not in ("before",)}
-    result.update(
-        {
-            "free": [f.describe() for f in free],
-            "free_dropped": run.dropped,
-            "targets": {
-                "source": run.targets.source,
-                "cases": len(run.models),
-                "observations": len(rows),
-                "unused": [f"{o.case}: {o.label()}" for o in run.unused],
-            },
-            "options": {
-                "population": settings.population,
-                "iterations": settings.iterations,
-                "tracking": settings.tracking,
-                "fits": settings.fits,
-                "case_method": settings.case_method or settings.method,
-                "executor": run.executor_text,
-            },
-            "stderr_note": "Jacobian-based: (J^T J)^-1 of the sigma-weighted residuals, "
-            "scaled by max(1, chi2/dof)"
-            + (
-                "; J of the converged corrected surrogate (linear Jacobian + Broyden slope of "
-                "the nonlinear correction)"
-                if settings.fidelity == "corrected"
-                else ""
-            ),
-            "warnings": run.warnings,
-            "elapsed_s": time.perf_counter() - run.started,
-            "fingerprint": run.fingerprint,
-            "outputs": {
-                "parameters": "parameters.toml",
-                "cases": ["cases.csv", "cases.parquet"],
-                "convergence": "convergence.csv",
-            },
-        }
+        out["outer"] = {k: v for k, v in run.outer.items() if k not in ("before",)}
+    return out
+
+
+def _run_entries(run, rows) -> dict:
+    settings = run.settings
+    return {
+        "free": [f.describe() for f in run.free],
+        "free_dropped": run.dropped,
+        "targets": {
+            "source": run.targets.source,
+            "cases": len(run.models),
+            "observations": len(rows),
+            "unused": [f"{o.case}: {o.label()}" for o in run.unused],
+        },
+        "options": {
+            "population": settings.population,
+            "iterations": settings.iterations,
+            "tracking": settings.tracking,
+            "fits": settings.fits,
+            "case_method": settings.case_method or settings.method,
+            "executor": run.executor_text,
+        },
+        "stderr_note": "Jacobian-based: (J^T C^-1 J)^-1 with C the data covariance (the targets' "
+        "sigmas and the unfreed parameters' one-sd effects: calib.nuisance), scaled by "
+        "max(1, chi2/dof); split into stderr_measurement and stderr_model"
+        + (
+            "; J of the converged corrected surrogate (linear Jacobian + Broyden slope of "
+            "the nonlinear correction)"
+            if settings.fidelity == "corrected"
+            else ""
+        ),
+        "warnings": run.warnings,
+        "elapsed_s": time.perf_counter() - run.started,
+        "fingerprint": run.fingerprint,
+        "outputs": {
+            "parameters": "parameters.toml",
+            "cases": ["cases.csv", "cases.parquet"],
+            "convergence": "convergence.csv",
+        },
+    }
+
+
+def _write_parameters(run, result: dict) -> None:
+    from .free import apply
+    from .output import write_parameters
+
+    settings, free, joint = run.settings, run.free, run.joint
+    calibrated = apply(run.base, free, joint["values"], "torsion calibrate")
+    write_parameters(
+        run.out_dir / "parameters.toml",
+        calibrated,
+        [
+            f"Calibrated by torsion calibrate: method {settings.method}, fidelity "
+            f"{settings.fidelity}, {len(run.models)} case(s), cost "
+            f"{result['cost_before']:.4g} -> {joint['cost']:.4g}.",
+            "Free: " + ", ".join(f.describe() for f in free) + ".",
+            "Load with --params FILE (layered over the preset named in [meta] base).",
+        ],
+        run.base,
     )
-    if joint:
-        calibrated = apply(run.base, free, joint["values"], "torsion calibrate")
-        write_parameters(
-            out_dir / "parameters.toml",
-            calibrated,
-            [
-                f"Calibrated by torsion calibrate: method {settings.method}, fidelity "
-                f"{settings.fidelity}, {len(run.models)} case(s), cost "
-                f"{result['cost_before']:.4g} -> {joint['cost']:.4g}.",
-                "Free: " + ", ".join(f.describe() for f in free) + ".",
-                "Load with --params FILE (layered over the preset named in [meta] base).",
-            ],
-            run.base,
-        )
-    calibration = CalibrationResult.from_json_dict(result, out_dir)
-    calibration.write(out_dir)
-    return calibration
 
 
 QUALITY_LIMIT = 3.0  # χ²/dof above which a fit is flagged
