@@ -1,4 +1,19 @@
-"""The corrected surrogate's outer loop: output space mapping with a Broyden slope."""
+"""The corrected surrogate's outer loop: output space mapping with a Broyden slope.
+
+At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
+the executor; a process pool keeps its workers, and their compiled kernel, across
+iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
+with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
+parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
+a step raises the nonlinear cost; none for a tip-in's shuffle targets, whose correction is
+all but constant). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
+D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
+``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
+least-squares solution. It stops when no parameter moves by more than
+``settings.outer_tolerance`` (relative) or by more than ``OUTER_SIGMA_FRACTION`` of its
+standard error (smaller steps are the noise of tracked predictions), the corrections being
+those of the final point, or after ``settings.outer_iterations`` re-simulations.
+"""
 
 from __future__ import annotations
 
@@ -15,22 +30,8 @@ OUTER_SIGMA_FRACTION = 0.5  # corrected: a step below this share of σ counts as
 
 
 def space_mapping(base, free, models, settings, executor, report) -> dict:
-    """The corrected surrogate's outer loop (output space mapping with a Broyden slope).
-
-    At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
-    the executor; a process pool keeps its workers, and their compiled kernel, across
-    iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
-    with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
-    parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
-    a step raises the nonlinear cost; none for a tip-in's shuffle targets, whose correction is
-    all but constant). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
-    D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
-    ``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
-    least-squares solution. It stops when no parameter moves by more than
-    ``settings.outer_tolerance`` (relative) or by more than ``OUTER_SIGMA_FRACTION`` of its
-    standard error (smaller steps are the noise of tracked predictions), the corrections being
-    those of the final point, or after ``settings.outer_iterations`` re-simulations.
-    """
+    """The corrected surrogate's outer loop (module doc): the final values, corrections
+    installed in ``models``, and the iterations' history."""
     from .predict import correction_task
 
     probe = Objective(base, free, models)
@@ -70,39 +71,14 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
     nl, lin = simulate(x)
     before = nl.copy()
     slope = np.zeros((n_obs, len(free)))
-    # sparse Broyden: a target's slope may only involve parameters the linear model says it
-    # depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
-    # never read as a sensitivity to a parameter it does not see
-    linear = Objective(base, free, models)
-    saved = [(m.corrections, m.slope) for m in models]
-    for m in models:
-        m.corrections, m.slope = None, None
-    jac = linear.prediction_jacobian(linear.z0) / sigma[:, None]
-    for m, (c, sl) in zip(models, saved, strict=True):
-        m.corrections, m.slope = c, sl
-    mask = np.abs(np.nan_to_num(jac)) >= 0.1
-    # a tip-in's shuffle keeps the plain correction: its nonlinear − linear difference hardly
-    # changes with the parameters, and rank-one slopes read from the matrix-pencil estimates'
-    # scatter misled the fit (the sample campaign drifted for six re-simulations, then the
-    # joint fit moved on; with plain corrections it converges in three)
-    plain = np.zeros(n_obs, dtype=bool)
-    for i, m in enumerate(models):
-        if m.case.kind == "tip_in":
-            plain[bounds[i] : bounds[i + 1]] = True
+    mask = _slope_mask(base, free, models, sigma)
+    plain = _plain_rows(models, bounds, n_obs)
     install(x, nl, lin, slope)
     cost = nl_cost(nl)
     change = math.inf
     converged = False
     for k in range(1, max(1, settings.outer_iterations) + 1):
-        obj = Objective(base, free, models)
-        obj.z0 = np.clip(x / reference, obj.lower, obj.upper)
-        outcome = optimise(obj, settings.method, settings.seed, settings.options())
-        x_new = obj.values(outcome.z)
-        change = float(np.max(np.abs(x_new - x) / np.maximum(np.abs(x), 1e-12 * reference)))
-        sd = np.asarray(uncertainty(obj, outcome.z)["stderr"], dtype=float)
-        # a step within a fraction of the standard error is noise of the tracked predictions
-        within = np.abs(x_new - x) <= np.where(np.isfinite(sd), OUTER_SIGMA_FRACTION * sd, 0.0)
-        small = bool(np.all(within | (np.abs(x_new - x) <= settings.outer_tolerance * np.abs(x))))
+        x_new, change, small = _inner_fit(base, free, models, x, settings)
         nl_new, lin_new = simulate(x_new)
         cost_new = nl_cost(nl_new)
         dz = (x_new - x) / reference
@@ -111,29 +87,10 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
         if cost_new > cost * (1 + 1e-6) and k > 1:
             slope[:] = 0.0  # the slope misled this step: back to the plain correction
         elif dz @ dz > 0:
-            update = np.where(ok, mismatch, 0.0) - slope @ dz
-            dzm = mask * dz[None, :]  # each row's own step (its parameters only)
-            norms = np.sum(dzm**2, axis=1)
-            rows = (norms > 0) & ~plain
-            slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
+            _broyden(slope, np.where(ok, mismatch, 0.0), dz, mask, plain)
         x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
         install(x, nl, lin, slope)
-        history.append(
-            {
-                "iteration": k,
-                "values": x.tolist(),
-                "relative_change": change,
-                "cost_nonlinear": cost,
-                "elapsed_s": time.perf_counter() - started,
-            }
-        )
-        text = ", ".join(
-            f"{f.name} {format_value(free, f.name, v)}" for f, v in zip(free, x, strict=True)
-        )
-        report(
-            f"[outer {k}] corrected surrogate: {text}; change {change:.2e}; nonlinear cost "
-            f"{cost:.4g} ({time.perf_counter() - started:.1f} s)"
-        )
+        _log_iteration(history, report, free, k, x, change, cost, started)
         if change < settings.outer_tolerance or small:
             converged = True
             break
@@ -147,3 +104,76 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
         "failed": sorted(failed),
         "elapsed_s": time.perf_counter() - started,
     }
+
+
+def _slope_mask(base, free, models, sigma) -> np.ndarray:
+    """Sparse Broyden: a target's slope may only involve parameters the linear model says it
+    depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
+    never read as a sensitivity to a parameter it does not see."""
+    linear = Objective(base, free, models)
+    saved = [(m.corrections, m.slope) for m in models]
+    for m in models:
+        m.corrections, m.slope = None, None
+    jac = linear.prediction_jacobian(linear.z0) / sigma[:, None]
+    for m, (c, sl) in zip(models, saved, strict=True):
+        m.corrections, m.slope = c, sl
+    return np.abs(np.nan_to_num(jac)) >= 0.1
+
+
+def _plain_rows(models, bounds, n_obs: int) -> np.ndarray:
+    """A tip-in's shuffle keeps the plain correction: its nonlinear − linear difference hardly
+    changes with the parameters, and rank-one slopes read from the matrix-pencil estimates'
+    scatter misled the fit (the sample campaign drifted for six re-simulations, then the joint
+    fit moved on; with plain corrections it converges in three)."""
+    plain = np.zeros(n_obs, dtype=bool)
+    for i, m in enumerate(models):
+        if m.case.kind == "tip_in":
+            plain[bounds[i] : bounds[i + 1]] = True
+    return plain
+
+
+def _inner_fit(base, free, models, x, settings) -> tuple[np.ndarray, float, bool]:
+    """The fit of the current surrogate from ``x``: the new values, the largest relative move,
+    and whether every move is within the tolerance or a fraction of its standard error (the
+    noise of tracked predictions)."""
+    obj = Objective(base, free, models)
+    obj.z0 = np.clip(x / obj.reference, obj.lower, obj.upper)
+    outcome = optimise(obj, settings.method, settings.seed, settings.options())
+    x_new = obj.values(outcome.z)
+    step = np.abs(x_new - x)
+    change = float(np.max(step / np.maximum(np.abs(x), 1e-12 * obj.reference)))
+    sd = np.asarray(uncertainty(obj, outcome.z)["stderr"], dtype=float)
+    within = step <= np.where(np.isfinite(sd), OUTER_SIGMA_FRACTION * sd, 0.0)
+    small = bool(np.all(within | (step <= settings.outer_tolerance * np.abs(x))))
+    return x_new, change, small
+
+
+def _broyden(slope, mismatch, dz, mask, plain) -> None:
+    """Broyden's rank-one update of ``slope`` in place, each row with its own parameters'
+    step only (``mask``), none for the ``plain`` rows."""
+    update = mismatch - slope @ dz
+    dzm = mask * dz[None, :]
+    norms = np.sum(dzm**2, axis=1)
+    rows = (norms > 0) & ~plain
+    slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
+
+
+def _log_iteration(history, report, free, k: int, x, change: float, cost: float, started):
+    """One outer iteration into ``history`` and the progress line."""
+    elapsed = time.perf_counter() - started
+    history.append(
+        {
+            "iteration": k,
+            "values": x.tolist(),
+            "relative_change": change,
+            "cost_nonlinear": cost,
+            "elapsed_s": elapsed,
+        }
+    )
+    text = ", ".join(
+        f"{f.name} {format_value(free, f.name, v)}" for f, v in zip(free, x, strict=True)
+    )
+    report(
+        f"[outer {k}] corrected surrogate: {text}; change {change:.2e}; nonlinear cost "
+        f"{cost:.4g} ({elapsed:.1f} s)"
+    )
