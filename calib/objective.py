@@ -55,9 +55,10 @@ class BaseObjective:
     """Residual bookkeeping shared by every objective: normalised coordinates, bounds, priors,
     the evaluation counter and the best point so far. Subclasses give ``predictions_many``."""
 
-    def _setup(
-        self, names, initial, lower, upper, reference, y, sigma, priors, diff_step, noise=None
-    ):
+    def _setup(self, names, initial, lower, upper, reference, y, sigma, priors):
+        """The coordinates (``reference`` normalises them), bounds, targets and priors; the
+        finite-difference step is ``diff_step`` (set after), the noise none until
+        :meth:`set_noise`."""
         self.names = list(names)
         self.reference = np.asarray(reference, dtype=float)
         self.lower = np.asarray(lower, dtype=float) / self.reference
@@ -66,7 +67,7 @@ class BaseObjective:
         self.y = np.asarray(y, dtype=float)
         self.sigma = np.asarray(sigma, dtype=float)
         self.priors = list(priors)  # (index, (mean, sd)) in values
-        self.diff_step = diff_step
+        self.diff_step = 1e-6
         self.tolerance = 1e-8
         self.evaluations = 0
         self.best_cost = math.inf
@@ -75,7 +76,7 @@ class BaseObjective:
         self.on_evaluation: Callable[[int, float], None] | None = None
         self._last: tuple[bytes, np.ndarray] | None = None
         self.counted = np.ones(len(self.y), dtype=bool)
-        self.set_noise(noise)
+        self.set_noise(None)
 
     def set_noise(self, noise, counted=None) -> None:
         """The data's covariance beyond the independent sigmas: ``noise`` (observations ×
@@ -222,24 +223,12 @@ class FunctionObjective(BaseObjective):
     For closed-form problems and models outside the workbench; evaluated in this process.
     """
 
-    def __init__(
-        self,
-        predict,
-        y,
-        sigma,
-        initial,
-        lower,
-        upper,
-        names=None,
-        priors=(),
-        diff_step=1e-6,
-        noise=None,
-    ):
+    def __init__(self, predict, y, sigma, initial, lower, upper, names=None, priors=()):
         initial = np.asarray(initial, dtype=float)
         reference = np.where(initial != 0, np.abs(initial), 1.0)
         names = names or [f"x{j}" for j in range(len(initial))]
         self._predict = predict
-        self._setup(names, initial, lower, upper, reference, y, sigma, priors, diff_step, noise)
+        self._setup(names, initial, lower, upper, reference, y, sigma, priors)
 
     def predictions_many(self, zs) -> list[np.ndarray]:
         return [np.asarray(self._predict(self.values(z)), dtype=float) for z in zs]
@@ -273,8 +262,8 @@ class Objective(BaseObjective):
             [o.value for o in self.observations],
             [o.sigma for o in self.observations],
             [(j, f.prior) for j, f in enumerate(self.free) if f.prior is not None],
-            DIFF_STEP[self.fidelity],
         )
+        self.diff_step = DIFF_STEP[self.fidelity]
         self.counted = np.array([not o.derived for o in self.observations], dtype=bool)
         blocks = [m.noise for m in self.models]
         if any(b is not None for b in blocks):

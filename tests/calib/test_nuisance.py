@@ -24,15 +24,9 @@ def toy(noise=True):
         return A @ theta
 
     y = A @ THETA
-    return FunctionObjective(
-        predict,
-        y,
-        SIGMA,
-        [1.0, 1.0],
-        [-10.0, -10.0],
-        [10.0, 10.0],
-        noise=B * SD if noise else None,
-    )
+    objective = FunctionObjective(predict, y, SIGMA, [1.0, 1.0], [-10.0, -10.0], [10.0, 10.0])
+    objective.set_noise(B * SD if noise else None)
+    return objective
 
 
 def gls(objective, y):

@@ -17,16 +17,11 @@ PRIOR = (1, (0.6, 0.3))  # a Gaussian prior on the second parameter: mean 0.6, s
 
 
 def toy():
-    return FunctionObjective(
-        lambda x: A @ x,
-        Y,
-        SIGMA,
-        [1.0, 1.0],
-        [-5.0, -5.0],
-        [5.0, 5.0],
-        priors=[PRIOR],
-        noise=B,
+    objective = FunctionObjective(
+        lambda x: A @ x, Y, SIGMA, [1.0, 1.0], [-5.0, -5.0], [5.0, 5.0], priors=[PRIOR]
     )
+    objective.set_noise(B)
+    return objective
 
 
 def analytic():
