@@ -80,7 +80,7 @@ class Settings:
     outer_tolerance: float = 1e-3  # corrected: stop when no parameter moves by more (relative)
     nuisance: bool = True  # propagate the unfreed parameters' priors (calib.nuisance)
     posterior: bool = False  # sample the posterior after the joint fit (calib.posterior)
-    posterior_steps: int = 3000
+    posterior_steps: int = 5000
     posterior_walkers: int | None = None
 
     def options(self) -> dict:

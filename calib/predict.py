@@ -442,9 +442,9 @@ def case_conditions(model: CaseModel) -> dict:
     if case.kind == "tip_in":
         return {
             "kind": "tip_in",
-            "text": f"tip-in from {case.start_rpm:.0f} rpm, pedal ramp {case.ramp_s:g} s",
+            "text": f"tip-in from {case.start_rpm:.0f} rpm, pedal ramp {case.ramp_s:.4g} s",
             "repeat": f"torsion simulate {common} --scenario tip_in_out "
-            f"--start-rpm {case.start_rpm:.0f} --ramp {case.ramp_s:g}",
+            f"--start-rpm {case.start_rpm:.0f} --ramp {case.ramp_s:.4g}",
         }
     scenario, measured = run_up_scenario(case, model.end_rpm)
     pedal = "the measured pedal history" if measured else "a typed target's default pedal"
@@ -455,11 +455,11 @@ def case_conditions(model: CaseModel) -> dict:
         "ramp_s": scenario.ramp_s,
         "delay_s": scenario.delay_s,
         "text": f"run-up from {scenario.start_rpm:.0f} rpm ({pedal}: steady "
-        f"{scenario.delay_s:g} s, ramp {scenario.ramp_s:g} s), tracked from "
+        f"{scenario.delay_s:.4g} s, ramp {scenario.ramp_s:.4g} s), tracked from "
         f"{case.start_rpm:.0f} rpm to {scenario.end_rpm:.0f} rpm",
         "repeat": f"torsion simulate {common} --start-rpm {scenario.start_rpm:.0f} "
-        f"--end-rpm {scenario.end_rpm:.0f} --ramp {scenario.ramp_s:g} "
-        f"--delay {scenario.delay_s:g}",
+        f"--end-rpm {scenario.end_rpm:.0f} --ramp {scenario.ramp_s:.4g} "
+        f"--delay {scenario.delay_s:.4g}",
     }
 
 

@@ -134,9 +134,9 @@ def register(subparsers) -> None:
     group.add_argument(
         "--posterior-steps",
         type=int,
-        default=3000,
+        default=5000,
         metavar="N",
-        help="steps of every walker (default 3000; the first 30 %% are discarded)",
+        help="steps of every walker (default 5000; the first 30 %% are discarded)",
     )
     group.add_argument(
         "--no-nuisance",
