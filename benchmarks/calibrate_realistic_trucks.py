@@ -304,26 +304,15 @@ def verdict(pairs, stiffness, times, posterior_times, controls, speedup, out, tr
         med_sd = statistics.median(r["relative_sd"] for r in stiffness)
         checks.append(("damper stiffness median |error|", med_err, LIMITS["stiffness_error"], "<="))
         checks.append(("damper stiffness median sigma", med_sd, LIMITS["stiffness_sigma"], "<="))
+    control_limits = {
+        "damper.main_stiffness": ("control stiffness |error|", LIMITS["control_stiffness"]),
+        "damper.viscous_damping": ("control damping |error|", LIMITS["control_damping"]),
+    }
     for rows, chi2 in controls:
         for r in rows:
-            if r["parameter"] == "damper.main_stiffness":
-                checks.append(
-                    (
-                        "control stiffness |error|",
-                        abs(r["relative_error"]),
-                        LIMITS["control_stiffness"],
-                        "<=",
-                    )
-                )
-            if r["parameter"] == "damper.viscous_damping":
-                checks.append(
-                    (
-                        "control damping |error|",
-                        abs(r["relative_error"]),
-                        LIMITS["control_damping"],
-                        "<=",
-                    )
-                )
+            if r["parameter"] in control_limits:
+                label, limit = control_limits[r["parameter"]]
+                checks.append((label, abs(r["relative_error"]), limit, "<="))
         checks.append(
             ("control chi2/dof", chi2 if chi2 is not None else math.inf, LIMITS["chi2"], "<=")
         )

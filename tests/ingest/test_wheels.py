@@ -17,6 +17,7 @@ from torsion.ingest.manifest import load_manifest
 from torsion.ingest.speed import edges_to_speed
 from torsion.ingest.wheel_gaps import find_wheel_gaps
 
+from tests.ingest.can_signals import can_only_run_up
 from torsion.sensors import SensorError, load_sensors
 
 SENSORS_TOML = """
@@ -303,46 +304,11 @@ def test_a_can_only_run_up_keeps_its_resonance_band():
     3rd-order resonance's vibration at 820 rpm into a slow swing of the speed ratio."""
     from torsion.ingest.runs import find_runs
 
-    table = _can_only_run_up(output_swing=0.15)
+    table = can_only_run_up(output_swing=0.15)
     runs = find_runs(table, {})
     assert len(runs) == 1
     run = runs[0]
     assert run.metadata["start_rpm"] < 760 and run.metadata["end_rpm"] > 1850
-
-
-def _can_only_run_up(output_swing: float, seed: int = 0):
-    """As ``benchmarks/wheels.py``: a run-up 650 -> 1950 rpm over 12 s, a 3rd-order resonance
-    at 820 rpm (89 rpm peak in the engine speed, ``output_swing`` relative in the output's)."""
-    import pandas as pd
-
-    rng = np.random.default_rng(seed)
-    fs = 3200.0
-    t = np.arange(0.0, 14.0, 1.0 / fs)
-    rpm = np.interp(t, [0.0, 1.0, 13.0, 14.0], [650.0, 650.0, 1950.0, 1950.0])
-    angle = 2 * np.pi * np.cumsum(rpm / 60.0) / fs
-    amplitude = 89.0 / np.sqrt(1.0 + ((rpm - 820.0) / 25.0) ** 2)
-    phase = np.arctan2(1.0, (820.0 - rpm) / 25.0)
-    engine = rpm + amplitude * np.sin(3 * angle - phase)
-    output = rpm / 1.3 * (1.0 + output_swing * amplitude / 89.0 * np.sin(3 * angle - phase - 1))
-    rows = []
-    for spn, period, values in (
-        (190, 0.01, np.round(engine / 0.125) * 0.125),
-        (191, 0.1, np.round(output / 0.125) * 0.125),
-        (91, 0.05, np.where(t > 0.8, 100.0, 0.0)),
-    ):
-        times = np.arange(rng.uniform(0.0, period), t[-1], period)
-        rows.append(
-            pd.DataFrame(
-                {
-                    "time_s": times,
-                    "spn": spn,
-                    "value": np.interp(times, t, values),
-                    "source_address": 0,
-                }
-            )
-        )
-    table = pd.concat(rows, ignore_index=True)
-    return table.sort_values("time_s", kind="stable").reset_index(drop=True)
 
 
 def test_a_real_dip_of_the_can_speed_still_splits_runs():
