@@ -105,14 +105,22 @@ def _repair_edges(times: np.ndarray, tolerance: float | None, max_fill: int, win
     return result, tolerance
 
 
+RESPACE_DEGREE = 5  # of the angle → time polynomial across a span (see _respace)
+
+
 def _respace(times: np.ndarray, spans: list[tuple[int, int]], spacing: np.ndarray) -> None:
     """Place inserted edges by the teeth's pitch and the speed's trend (in place).
 
-    The time of an edge is a smooth function of the shaft angle: a cubic in angle fitted to the
-    three real edges either side of a span (by their pitches) gives the inserted edges, so the
-    speed keeps its slope across a missing-tooth gap or a dropout instead of standing still
-    (constant speed over the span, -0.3 % at each end of a 60-2 gap at 300 rpm/s). Without
-    enough neighbours, the edges divide the span by pitch, evenly in time.
+    The time of an edge is a smooth function of the shaft angle: a quintic in angle fitted to
+    the three real edges either side of a span and its two ends (by their pitches, least
+    squares over eight edges) gives the inserted edges, so the speed keeps its slope across a
+    missing-tooth gap or a dropout instead of standing still (constant speed over the span,
+    -0.3 % at each end of a 60-2 gap at 300 rpm/s), and keeps the vibration inside it: a cubic
+    over the same eight edges (80° on a 36-tooth wheel) flattened a 3rd order, whose cycle is
+    120° there, and cost a 36-1 gearbox-input wheel 0.8 % of its 3rd-order resonance peak in a
+    10th-gear WOT run-up, the quintic 0.24 % (0.08 % of which a wheel without a gap has too;
+    ``tests/ingest/test_wheels_simulated.py``, ``benchmarks/wheels.py``). Without enough
+    neighbours, the edges divide the span by pitch, evenly in time.
     """
     teeth = len(spacing)
     n = len(times)
@@ -131,7 +139,7 @@ def _respace(times: np.ndarray, spans: list[tuple[int, int]], spacing: np.ndarra
             x = np.array([at[j] for j in known]) - at[first]
             y = times[known] - times[first]
             scale = max(float(np.max(np.abs(x))), 1e-12)
-            coef = np.polyfit(x / scale, y, min(3, len(known) - 1))
+            coef = np.polyfit(x / scale, y, min(RESPACE_DEGREE, len(known) - 1))
             placed = times[first] + np.polyval(coef, inner_angle / scale)
             if np.all(np.diff(np.concatenate(([times[first]], placed, [times[idx[-1]]]))) > 0):
                 times[first + 1 : first + pitches] = placed

@@ -6,6 +6,7 @@ figures for 8th, 10th and 12th gear and several wheel realisations."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -24,6 +25,7 @@ RATE_HZ = 2048.0
 WHEELS = {"flywheel": (60, 2), "gearbox_input": (36, 1)}
 
 
+@functools.lru_cache(maxsize=1)
 def _run_up(gear: int):
     params = ParameterSet.preset().with_load("full")
     sim = Simulator(params, gear)
@@ -75,12 +77,8 @@ def test_gaps_are_found_with_five_times_the_sample_datas_errors(gear):
         assert not speed.dropouts_s.size  # no gap taken for a dropout
 
 
-def test_third_order_resonance_from_the_wheels_matches_the_simulation():
-    """5x the sample data's noise and its pitch error (a pitch error at the engine orders'
-    harmonics cannot be told from vibration locked to the angle by any run: it stays, see
-    benchmarks/wheels.py)."""
-    result, record = _run_up(10)
-    speeds = _speeds(result, record, noise=5.0, pitch=1.0)
+def _third_order(speeds: dict, result) -> dict:
+    """The 3rd-order resonance (Vold-Kalman) of each place: ``{place: (pulses, simulation)}``."""
     lo = max(s.time_s[0] for s in speeds.values())
     hi = min(s.time_s[-1] for s in speeds.values())
     grid = np.arange(math.ceil(lo * RATE_HZ), math.floor(hi * RATE_HZ) + 1) / RATE_HZ
@@ -91,7 +89,25 @@ def test_third_order_resonance_from_the_wheels_matches_the_simulation():
         run = Run(label, grid[0], RATE_HZ, data, reference="flywheel")
         tracked = track_run(run, orders=(3,), method="vkf", maps=False)
         found[label] = {p: tracked.channels[p].orders[3.0].resonance for p in data}
-    for place in WHEELS:
-        got, want = found["pulses"][place], found["simulation"][place]
+    return {p: (found["pulses"][p], found["simulation"][p]) for p in speeds}
+
+
+def test_third_order_resonance_from_the_wheels_matches_the_simulation():
+    """5x the sample data's noise and its pitch error (a pitch error at the engine orders'
+    harmonics cannot be told from vibration locked to the angle by any run: it stays, see
+    benchmarks/wheels.py)."""
+    result, record = _run_up(10)
+    for got, want in _third_order(_speeds(result, record, noise=5.0, pitch=1.0), result).values():
         assert got.peak_amplitude_rpm == pytest.approx(want.peak_amplitude_rpm, rel=0.02)
         assert got.frequency_hz == pytest.approx(want.frequency_hz, rel=0.005)
+
+
+def test_a_missing_tooth_keeps_the_vibration_inside_its_gap():
+    """Ideal wheels (no noise, no pitch error): what is left is the chain's own error, and the
+    gap's inserted edge is most of it. A cubic in angle over the gap's eight neighbouring edges
+    (80 deg of a 36-1 wheel, two thirds of a 3rd-order cycle) flattened the vibration there and
+    cost the gearbox input 0.8 % of its peak; the quintic keeps it within 0.4 %."""
+    result, record = _run_up(10)
+    for place, (got, want) in _third_order(_speeds(result, record, 0.0, 0.0), result).items():
+        assert got.peak_amplitude_rpm == pytest.approx(want.peak_amplitude_rpm, rel=0.004), place
+        assert got.frequency_hz == pytest.approx(want.frequency_hz, rel=0.001), place
