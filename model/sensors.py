@@ -43,8 +43,7 @@ def pickup_signal(
     errors: PickupErrors | None = None,
     *,
     missing: int = 0,
-    runout: float = 0.0,
-    runout_phase_rad: float = 0.0,
+    runout: complex = 0.0,
     start_s: float = 0.0,
 ) -> np.ndarray:
     """Voltage of a magnetic pickup [V] sampled at ``rate_hz`` from the shaft angle [rad].
@@ -53,8 +52,9 @@ def pickup_signal(
     absent (a 60−2 trigger wheel is ``teeth=60, missing=2``; the first tooth after the gap has
     its rising zero crossing at angle 0 of each revolution), and over the gap the voltage has no
     positive half-wave (no tooth passes; the negative ones stay, so the edge after the gap has
-    the shape of every other). ``runout`` is the air gap's relative amplitude change,
-    ``1 + runout cos(angle + runout_phase_rad)``. ``amplitude_v`` may vary per sample (an array).
+    the shape of every other). ``runout`` is the air gap's relative amplitude change once per
+    revolution, a phasor: ``1 + |runout| cos(angle + arg(runout))`` (a real number: in phase
+    with angle 0). ``amplitude_v`` may vary per sample (an array).
     ``start_s`` is the time of the first sample (dropout times are absolute).
     """
     errors = errors or PickupErrors()
@@ -72,7 +72,7 @@ def pickup_signal(
         tooth_angle = tooth_angle - (offsets[tooth] * (1 - frac) + offsets[nxt] * frac)
     signal = amplitude_v * (np.abs(speed) / REFERENCE_SPEED) * np.sin(tooth_angle)
     if runout:
-        signal = signal * (1.0 + runout * np.cos(angle + runout_phase_rad))
+        signal = signal * (1.0 + np.real(complex(runout) * np.exp(1j * angle)))
     if missing:
         position = np.floor(tooth_angle / (2 * math.pi)).astype(np.int64) % teeth
         gap = position >= teeth - missing

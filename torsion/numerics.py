@@ -15,12 +15,9 @@ import math
 _RTOL = 4 * 2.220446049250313e-16  # scipy's default: 4 machine epsilons
 
 
-def brentq(f, a, b, args=(), xtol=2e-12, rtol=_RTOL, maxiter=100, full_output=False, disp=True):
-    """A root of ``f`` in ``[a, b]`` (``f(a)`` and ``f(b)`` of opposite signs), as scipy's."""
-    if full_output:
-        from scipy.optimize import brentq as _brentq
-
-        return _brentq(f, a, b, args, xtol, rtol, maxiter, full_output, disp)
+def brentq(f, a, b, args=(), xtol=2e-12, rtol=_RTOL, maxiter=100, disp=True):
+    """A root of ``f`` in ``[a, b]`` (``f(a)`` and ``f(b)`` of opposite signs), as scipy's
+    ``brentq`` (its ``full_output`` left out: for the root's convergence record, call scipy's)."""
     if not isinstance(args, tuple):
         args = (args,)
     if xtol <= 0:

@@ -14,6 +14,7 @@ The NumPy laws are importable from here under their former names.
 from __future__ import annotations
 
 from .damper import (
+    DamperCurve,
     damper_hysteresis,
     damper_spring_torque,
     damper_stiffness,
@@ -31,6 +32,7 @@ from .tyre import tyre_series_damping, tyre_torsional_stiffness
 
 __all__ = [
     "LOG2",
+    "DamperCurve",
     "cardan_speed_ratio",
     "damper_hysteresis",
     "damper_spring_torque",

@@ -17,6 +17,7 @@ Kernel slots of a damper row (``par[i, SLOT]``):
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -217,54 +218,76 @@ def integrate_curve(
 
 
 # ---- NumPy law (the linear model) -----------------------------------------------------------
-def damper_spring_torque(
-    twist, k_pre, k_main, k_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
-):
+class DamperCurve(NamedTuple):
+    """One staged curve of the damper: a value per stage and the stage angles.
+
+    ``pre``, ``main``, ``stop``: the stiffness [N m/rad] of the spring curve, or the loop
+    height [N m] of the hysteresis curve, in the pre-stage (between −``coast_pre`` and
+    +``drive_pre``), the main stage (up to +``drive_stop`` / −``coast_stop``) and the spacer-pin
+    stage beyond. Angles are magnitudes [rad]; transitions are tanh-smoothed with
+    ``sharpness`` [1/rad].
+    """
+
+    pre: float
+    main: float
+    stop: float
+    drive_pre: float
+    drive_stop: float
+    coast_pre: float
+    coast_stop: float
+    sharpness: float
+
+
+def damper_spring_torque(twist, curve: DamperCurve):
     """Spring torque [N m] of the staged clutch damper at ``twist`` [rad] (disc minus hub).
 
-    Study, section "Clutch model" (Figure 4): pre-stage stiffness ``k_pre`` between
+    Study, section "Clutch model" (Figure 4): pre-stage stiffness ``curve.pre`` between
     −``coast_pre`` and +``drive_pre``, main stage up to +``drive_stop`` / −``coast_stop``, then the
-    spacer-pin stage ``k_stop`` (the gearbox input shaft). Angles are magnitudes [rad]; stiffness
-    N m/rad. Transitions are tanh-smoothed with ``sharpness`` [1/rad], so the torque is the
-    integral of a smoothed piecewise-constant stiffness (:func:`damper_stiffness`).
+    spacer-pin stage ``curve.stop`` (the gearbox input shaft), stiffness in N m/rad. The torque is
+    the integral of the smoothed piecewise-constant stiffness (:func:`damper_stiffness`).
     """
-    d1 = k_main - k_pre
-    d2 = k_stop - k_main
+    c = curve
     return (
-        k_pre * twist
-        + d1
-        * (smooth_ramp(twist - drive_pre, sharpness) - smooth_ramp(-twist - coast_pre, sharpness))
-        + d2
-        * (smooth_ramp(twist - drive_stop, sharpness) - smooth_ramp(-twist - coast_stop, sharpness))
+        c.pre * twist
+        + (c.main - c.pre)
+        * (
+            smooth_ramp(twist - c.drive_pre, c.sharpness)
+            - smooth_ramp(-twist - c.coast_pre, c.sharpness)
+        )
+        + (c.stop - c.main)
+        * (
+            smooth_ramp(twist - c.drive_stop, c.sharpness)
+            - smooth_ramp(-twist - c.coast_stop, c.sharpness)
+        )
     )
 
 
-def damper_stiffness(
-    twist, k_pre, k_main, k_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
-):
+def _staged(twist, c: DamperCurve):
+    """The smoothed piecewise-constant value of ``c`` per stage at ``twist``."""
+    return (
+        c.pre
+        + (c.main - c.pre)
+        * (
+            smooth_step(twist - c.drive_pre, c.sharpness)
+            + smooth_step(-twist - c.coast_pre, c.sharpness)
+        )
+        + (c.stop - c.main)
+        * (
+            smooth_step(twist - c.drive_stop, c.sharpness)
+            + smooth_step(-twist - c.coast_stop, c.sharpness)
+        )
+    )
+
+
+def damper_stiffness(twist, curve: DamperCurve):
     """Tangent stiffness d(torque)/d(twist) [N m/rad] of :func:`damper_spring_torque`."""
-    d1 = k_main - k_pre
-    d2 = k_stop - k_main
-    return (
-        k_pre
-        + d1
-        * (smooth_step(twist - drive_pre, sharpness) + smooth_step(-twist - coast_pre, sharpness))
-        + d2
-        * (smooth_step(twist - drive_stop, sharpness) + smooth_step(-twist - coast_stop, sharpness))
-    )
+    return _staged(twist, curve)
 
 
-def damper_hysteresis(
-    twist, h_pre, h_main, h_stop, drive_pre, drive_stop, coast_pre, coast_stop, sharpness
-):
-    """Hysteresis torque [N m] (loop height: twice the friction torque) at ``twist``."""
-    return (
-        h_pre
-        + (h_main - h_pre)
-        * (smooth_step(twist - drive_pre, sharpness) + smooth_step(-twist - coast_pre, sharpness))
-        + (h_stop - h_main)
-        * (smooth_step(twist - drive_stop, sharpness) + smooth_step(-twist - coast_stop, sharpness))
-    )
+def damper_hysteresis(twist, curve: DamperCurve):
+    """Hysteresis torque [N m] (loop height: twice the friction torque) at ``twist``, of the
+    hysteresis curve (:func:`hysteresis_curve`: the loop heights per stage)."""
+    return _staged(twist, curve)
 
 
 def hysteresis_loss_factor(hysteresis, stiffness, amplitude):
@@ -278,9 +301,9 @@ def hysteresis_loss_factor(hysteresis, stiffness, amplitude):
 
 
 # ---- linearisation ----------------------------------------------------------------------------
-def curve_args(e) -> tuple[float, ...]:
-    """The spring curve's arguments of :func:`damper_spring_torque` after the twist."""
-    return (
+def spring_curve(e) -> DamperCurve:
+    """The spring curve of damper element ``e`` (stiffness per stage, N m/rad)."""
+    return DamperCurve(
         e["pre_stiffness"],
         e["main_stiffness"],
         e["stop_stiffness"],
@@ -292,14 +315,21 @@ def curve_args(e) -> tuple[float, ...]:
     )
 
 
+def hysteresis_curve(e) -> DamperCurve:
+    """The hysteresis curve of damper element ``e`` (loop height per stage, N m)."""
+    return spring_curve(e)._replace(
+        pre=e["pre_hysteresis"], main=e["main_hysteresis"], stop=e["stop_hysteresis"]
+    )
+
+
 def operating_twist(e, torque: float) -> float:
     """Twist [rad] of the staged damper spring that carries ``torque`` [N m] (static curve)."""
     from torsion.numerics import brentq
 
-    args = curve_args(e)
+    curve = spring_curve(e)
 
     def residual(phi: float) -> float:
-        return float(damper_spring_torque(phi, *args)) - torque
+        return float(damper_spring_torque(phi, curve)) - torque
 
     lo, hi = -0.2, 0.2
     while residual(lo) > 0:
@@ -313,11 +343,11 @@ def operating_twists(e, torques: np.ndarray) -> np.ndarray:
     """:func:`operating_twist` for many torques at once: the spring curve is monotone, so
     a bracket doubled outwards and bisected to 1e-13 rad (brentq's ``xtol`` 1e-12 in the scalar
     version; the two agree to ~1e-12 rad)."""
-    args = curve_args(e)
+    curve = spring_curve(e)
     torques = np.asarray(torques, dtype=float)
 
     def residual(phi):
-        return damper_spring_torque(phi, *args) - torques
+        return damper_spring_torque(phi, curve) - torques
 
     lo = np.full(torques.shape, -0.2)
     hi = np.full(torques.shape, 0.2)
@@ -338,7 +368,7 @@ def operating_twists(e, torques: np.ndarray) -> np.ndarray:
         r = residual(phi)
         hi = np.where(r > 0, phi, hi)
         lo = np.where(r > 0, lo, phi)
-        step = r / damper_stiffness(phi, *args)
+        step = r / damper_stiffness(phi, curve)
         new = phi - step
         inside = (new >= lo) & (new <= hi)
         new = np.where(inside, new, 0.5 * (lo + hi))
@@ -362,13 +392,9 @@ def linearize(e, context) -> LinearSpring:
     """The tangent stiffness at the twist that carries the mean torque, the viscous damping, and
     the hysteresis as an equivalent loss factor at the context's twist amplitude."""
     twist = operating_twist(e, context.torque)
-    args = curve_args(e)
-    k = float(damper_stiffness(twist, *args))
-    hysteresis = float(
-        damper_hysteresis(
-            twist, e["pre_hysteresis"], e["main_hysteresis"], e["stop_hysteresis"], *args[3:]
-        )
-    )
+    curve = spring_curve(e)
+    k = float(damper_stiffness(twist, curve))
+    hysteresis = float(damper_hysteresis(twist, hysteresis_curve(e)))
     loss = 0.0
     if context.damper_twist_amplitude > 0:
         loss = hysteresis_loss_factor(hysteresis, k, context.damper_twist_amplitude)
@@ -384,13 +410,11 @@ def linearize(e, context) -> LinearSpring:
 def sweep(e, torques, vehicle_speeds, amplitude) -> dict:
     """The tangent stiffness (and loss factor, for a positive ``amplitude``) at each torque."""
     twist = operating_twists(e, torques)
-    args = curve_args(e)
-    k = damper_stiffness(twist, *args)
+    curve = spring_curve(e)
+    k = damper_stiffness(twist, curve)
     columns = {"stiffness": k}
     if amplitude > 0:
-        hysteresis = damper_hysteresis(
-            twist, e["pre_hysteresis"], e["main_hysteresis"], e["stop_hysteresis"], *args[3:]
-        )
+        hysteresis = damper_hysteresis(twist, hysteresis_curve(e))
         columns["loss_factor"] = hysteresis_loss_factor(hysteresis, k, amplitude)
     return columns
 

@@ -265,8 +265,7 @@ def _pickup_run(teeth, missing=0, duration=6.0, seed=4, noise=0.01):
         amplitude_v=gain,
         errors=PickupErrors(noise_rms=noise * amplitude.min(), seed=seed),
         missing=missing,
-        runout=0.2,
-        runout_phase_rad=0.7,
+        runout=0.2 * np.exp(0.7j),
     )
     return t, rpm, angle, volts.astype(np.float32), amplitude
 

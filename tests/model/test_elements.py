@@ -61,9 +61,11 @@ def test_damper_curve_stages_and_continuity():
         -(6.4 * 1.5 + 379 * 7.8) - 3e4 / DEG * 0.01, rel=2e-3
     )
     # the numpy law the linear model differentiates is the same curve
-    args = (*DAMPER_PAR[0, : el_damper.COAST_STOP_ANGLE + 1], DAMPER_PAR[0, el_damper.SMOOTHING])
+    curve = el.DamperCurve(
+        *DAMPER_PAR[0, : el_damper.COAST_STOP_ANGLE + 1], DAMPER_PAR[0, el_damper.SMOOTHING]
+    )
     phis = np.linspace(-12 * DEG, 12 * DEG, 97)
-    assert el.damper_spring_torque(phis, *args) == pytest.approx(
+    assert el.damper_spring_torque(phis, curve) == pytest.approx(
         [torque(p) for p in phis], rel=1e-12, abs=1e-9
     )
 
