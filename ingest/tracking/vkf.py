@@ -41,7 +41,7 @@ cheap.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -88,6 +88,17 @@ class VoldKalmanResult:
     def phase_deg(self) -> np.ndarray:
         """Phase of each order against ``order × θ`` (degrees, −180…180)."""
         return np.rad2deg(np.angle(self.envelope))
+
+    def take(self, rows) -> VoldKalmanResult:
+        """Only the orders at ``rows`` (indices into ``orders``): e.g. the ones of interest of a
+        joint fit whose other orders model neighbours that would otherwise leak into them."""
+        rows = [int(i) for i in rows]
+        return replace(
+            self,
+            orders=tuple(self.orders[i] for i in rows),
+            envelope=self.envelope[rows],
+            bandwidth_hz=self.bandwidth_hz[rows],
+        )
 
 
 def _difference_coefficients(s: int) -> np.ndarray:
@@ -253,7 +264,6 @@ def vold_kalman(
     bandwidth_fraction: float | None = None,
     filter_order: int = DEFAULT_FILTER_ORDER,
     decimate: bool = True,
-    keep: tuple[int, ...] | None = None,
 ) -> VoldKalmanResult:
     """Extract ``orders`` of ``fluctuation`` (rpm) jointly with a 2nd-generation Vold-Kalman filter.
 
@@ -261,19 +271,11 @@ def vold_kalman(
     ``bandwidth_hz`` (full −3 dB width in Hz: one value, one per order, or an array of shape
     ``(len(orders), len(fluctuation))`` varying along the run) or ``bandwidth_fraction`` (full
     width as a fraction of each order's instantaneous frequency). Returns complex envelopes
-    whose modulus is the **peak** amplitude in rpm (RMS = peak / sqrt 2). ``keep`` (indices into
-    ``orders``) returns only those orders (the others are tracked jointly and dropped: they
-    model neighbours that would otherwise leak into the kept ones).
+    whose modulus is the **peak** amplitude in rpm (RMS = peak / sqrt 2); orders tracked only to
+    model their neighbours are dropped with :meth:`VoldKalmanResult.take`.
     """
     orders = tuple(float(o) for o in orders)
-    if not orders:
-        raise TrackingError("give at least one order to the Vold-Kalman filter")
-    if len(set(orders)) != len(orders):
-        raise TrackingError(f"orders must be distinct, found {list(orders)}")
-    if (bandwidth_hz is None) == (bandwidth_fraction is None):
-        raise TrackingError("give the Vold-Kalman band as bandwidth_hz or bandwidth_fraction")
-    if filter_order not in (1, 2, 3):
-        raise TrackingError(f"Vold-Kalman filter order must be 1, 2 or 3, found {filter_order}")
+    _check_orders(orders, bandwidth_hz, bandwidth_fraction, filter_order)
     y = np.asarray(fluctuation, dtype=float)
     angle_rev = np.asarray(angle_rev, dtype=float)
     n_full = len(y)
@@ -283,21 +285,7 @@ def vold_kalman(
         raise TrackingError(f"the run is too short for the Vold-Kalman filter ({n_full} samples)")
     rev_hz = np.abs(np.gradient(angle_rev)) * rate_hz  # reference rev/s at each sample
     order_hz = np.outer(np.abs(orders), rev_hz)  # (K, N)
-    if bandwidth_hz is not None:
-        band = np.broadcast_to(
-            np.asarray(bandwidth_hz, dtype=float).reshape(
-                (-1, 1) if np.ndim(bandwidth_hz) == 1 else np.shape(bandwidth_hz)
-            ),
-            order_hz.shape,
-        )
-    else:
-        if not 0 < bandwidth_fraction < 1:  # type: ignore[operator]
-            raise TrackingError(
-                f"Vold-Kalman bandwidth fraction must be in (0, 1), found {bandwidth_fraction}"
-            )
-        band = np.maximum(order_hz * bandwidth_fraction, 1e-3)
-    if np.any(~np.isfinite(band)) or np.any(band <= 0):
-        raise TrackingError("Vold-Kalman bandwidth must be positive and finite")
+    band = _band(order_hz, bandwidth_hz, bandwidth_fraction)
     f_top = float(np.max(order_hz + band))
     q = max(1, int(rate_hz // (SAMPLES_PER_PERIOD * f_top))) if decimate else 1
     if q > 1:
@@ -325,20 +313,51 @@ def vold_kalman(
             "the Vold-Kalman normal equations are not positive definite (band too narrow for "
             "the float precision, or a non-finite fluctuation)"
         )
-    env_d = (u[:, 0::2] + 1j * u[:, 1::2]).T  # (K, n)
-    if keep is not None:
-        rows = [int(i) for i in keep]
-        env_d, band = env_d[rows], band[rows]
-        orders = tuple(orders[i] for i in rows)
-    if q > 1:
-        t_full = np.arange(n_full, dtype=float)
-        t_d = t_full[::q]
-        env = np.empty((len(orders), n_full), dtype=complex)
-        for i in range(len(orders)):
-            env[i].real = np.interp(t_full, t_d, env_d[i].real)
-            env[i].imag = np.interp(t_full, t_d, env_d[i].imag)
-    else:
-        env = env_d
+    env = _full_rate((u[:, 0::2] + 1j * u[:, 1::2]).T, n_full, q)
     constant = np.all(band == band[:, :1], axis=1)
     bandwidths = np.where(constant, band[:, 0], np.nan)
     return VoldKalmanResult(orders, env, angle_rev, bandwidths, filter_order, q)
+
+
+def _check_orders(orders, bandwidth_hz, bandwidth_fraction, filter_order) -> None:
+    if not orders:
+        raise TrackingError("give at least one order to the Vold-Kalman filter")
+    if len(set(orders)) != len(orders):
+        raise TrackingError(f"orders must be distinct, found {list(orders)}")
+    if (bandwidth_hz is None) == (bandwidth_fraction is None):
+        raise TrackingError("give the Vold-Kalman band as bandwidth_hz or bandwidth_fraction")
+    if filter_order not in (1, 2, 3):
+        raise TrackingError(f"Vold-Kalman filter order must be 1, 2 or 3, found {filter_order}")
+
+
+def _band(order_hz: np.ndarray, bandwidth_hz, bandwidth_fraction) -> np.ndarray:
+    """The full −3 dB band [Hz] of each order at each sample, shape of ``order_hz``."""
+    if bandwidth_hz is not None:
+        band = np.broadcast_to(
+            np.asarray(bandwidth_hz, dtype=float).reshape(
+                (-1, 1) if np.ndim(bandwidth_hz) == 1 else np.shape(bandwidth_hz)
+            ),
+            order_hz.shape,
+        )
+    else:
+        if not 0 < bandwidth_fraction < 1:
+            raise TrackingError(
+                f"Vold-Kalman bandwidth fraction must be in (0, 1), found {bandwidth_fraction}"
+            )
+        band = np.maximum(order_hz * bandwidth_fraction, 1e-3)
+    if np.any(~np.isfinite(band)) or np.any(band <= 0):
+        raise TrackingError("Vold-Kalman bandwidth must be positive and finite")
+    return band
+
+
+def _full_rate(env_d: np.ndarray, n_full: int, q: int) -> np.ndarray:
+    """Envelopes decimated by ``q`` back on the full-rate samples (linear interpolation)."""
+    if q == 1:
+        return env_d
+    t_full = np.arange(n_full, dtype=float)
+    t_d = t_full[::q]
+    env = np.empty((len(env_d), n_full), dtype=complex)
+    for i in range(len(env_d)):
+        env[i].real = np.interp(t_full, t_d, env_d[i].real)
+        env[i].imag = np.interp(t_full, t_d, env_d[i].imag)
+    return env

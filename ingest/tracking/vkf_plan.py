@@ -73,8 +73,7 @@ def vkf_clustered(
             None if band_all is None else band_all[members],
             bandwidth_fraction,
             s.filter_order,
-            keep=tuple(range(len(kept))),
-        )
+        ).take(range(len(kept)))
         env[kept], bands[kept] = vk.envelope, vk.bandwidth_hz
         decimation = max(decimation, vk.decimation)
     return VoldKalmanResult(orders, env, ctx.angle_rev, bands, s.filter_order, decimation)
