@@ -102,10 +102,6 @@ def load_pressure_table(csv_path) -> PressureTable:
         raise PressureTableError(f"{path}: cannot read the pressure table ({error})") from error
     except UnicodeDecodeError as error:
         raise PressureTableError(f"{path}: not a UTF-8 text file ({error})") from error
-
-    def fail(line_no, message):
-        raise PressureTableError(f"{path}, line {line_no}: {message}")
-
     header = None
     header_line = 0
     columns = []  # (speed_rpm, load_pct, factor)
@@ -115,68 +111,21 @@ def load_pressure_table(csv_path) -> PressureTable:
         if not stripped or stripped.startswith("#"):
             continue
         cells = [cell.strip() for cell in next(csv.reader([line]))]
+        where = f"{path}, line {line_no}"
         if header is None:
             header, header_line = cells, line_no
-            if not _ANGLE_HEADER.match(cells[0]):
-                fail(
-                    line_no,
-                    f"column 1: expected the header 'crank angle [deg]', found {cells[0]!r}",
-                )
-            if len(cells) < 2:
-                fail(line_no, "expected at least one pressure column 'p [bar] @ 1000 rpm 100 %'")
-            seen = {}
-            for col, cell in enumerate(cells[1:], start=2):
-                match = _PRESSURE_HEADER.match(cell)
-                if not match:
-                    fail(
-                        line_no,
-                        f"column {col}: expected a header like "
-                        f"'p [bar] @ 1000 rpm 100 %', found {cell!r}",
-                    )
-                key = (float(match["speed"]), float(match["load"]))
-                if key in seen:
-                    fail(
-                        line_no,
-                        f"column {col} ({cell!r}) repeats the operating point of "
-                        f"column {seen[key]}",
-                    )
-                seen[key] = col
-                if key[0] <= 0:
-                    fail(line_no, f"column {col} ({cell!r}): the speed must be > 0 rpm")
-                columns.append((key[0], key[1], _PRESSURE_UNITS[match["unit"].lower()]))
+            columns = _header_columns(cells, where)
             continue
         if len(cells) != len(header):
-            fail(
-                line_no,
-                f"expected {len(header)} cells like the header (line {header_line}), "
-                f"found {len(cells)}",
+            raise PressureTableError(
+                f"{where}: expected {len(header)} cells like the header (line {header_line}), "
+                f"found {len(cells)}"
             )
-        values = []
-        for col, cell in enumerate(cells, start=1):
-            try:
-                value = float(cell)
-            except ValueError:
-                fail(
-                    line_no,
-                    f"column {col} ({header[col - 1]!r}): expected a number, found {cell!r}",
-                )
-            if not math.isfinite(value):
-                fail(
-                    line_no,
-                    f"column {col} ({header[col - 1]!r}): expected a finite number, found {cell!r}",
-                )
-            if col > 1 and value <= 0:
-                fail(
-                    line_no,
-                    f"column {col} ({header[col - 1]!r}): expected an absolute "
-                    f"pressure > 0, found {cell!r}",
-                )
-            values.append(value)
+        values = _row_values(cells, header, where)
         if angles and values[0] <= angles[-1][1]:
-            fail(
-                line_no,
-                f"column 1 ('crank angle [deg]'): angles must increase strictly, found "
-                f"{cells[0]} after {angles[-1][1]:g} (line {angles[-1][0]})",
+            raise PressureTableError(
+                f"{where}: column 1 ('crank angle [deg]'): angles must increase strictly, found "
+                f"{cells[0]} after {angles[-1][1]:g} (line {angles[-1][0]})"
             )
         angles.append((line_no, values[0]))
         rows.append(values[1:])
@@ -188,36 +137,8 @@ def load_pressure_table(csv_path) -> PressureTable:
             f"(line {header_line}), found {len(rows)}"
         )
     angle_deg = np.array([a for _, a in angles])
-    steps = np.diff(angle_deg)
-    gap = angle_deg[0] + 720.0 - angle_deg[-1]
-    if gap <= 0:
-        fail(
-            angles[-1][0],
-            f"column 1: the angles span {angle_deg[-1] - angle_deg[0]:g} deg from "
-            f"line {angles[0][0]}; one cycle is less than 720 deg",
-        )
-    if gap > steps.max() * (1.0 + 1e-9) + 1e-9:
-        fail(
-            angles[-1][0],
-            f"column 1: the angles cover {angle_deg[-1] - angle_deg[0]:g} deg "
-            f"(from {angle_deg[0]:g}); a full 720 deg cycle is needed (gap "
-            f"{gap:g} deg exceeds the largest step {steps.max():g} deg)",
-        )
-    speeds = sorted({c[0] for c in columns})
-    loads = sorted({c[1] for c in columns})
-    index = {(c[0], c[1]): i for i, c in enumerate(columns)}
-    data = np.array(rows)
-    pressure = np.empty((len(loads), len(speeds), len(angle_deg)))
-    for li, load in enumerate(loads):
-        for si, speed in enumerate(speeds):
-            if (speed, load) not in index:
-                fail(
-                    header_line,
-                    f"the (speed, load) grid is incomplete: no column for "
-                    f"{speed:g} rpm {load:g} %; every load is needed at every speed",
-                )
-            i = index[(speed, load)]
-            pressure[li, si] = data[:, i] * columns[i][2]
+    _check_cycle(angle_deg, f"{path}, line {angles[-1][0]}", angles[0][0])
+    speeds, loads, pressure = _pressure_grid(columns, np.array(rows), f"{path}, line {header_line}")
     return PressureTable(
         crank_angle=angle_deg * _DEG,
         speed=np.array(speeds) * _RPM,
@@ -225,6 +146,97 @@ def load_pressure_table(csv_path) -> PressureTable:
         pressure=pressure,
         source=str(path),
     )
+
+
+def _header_columns(cells: list[str], where: str) -> list[tuple[float, float, float]]:
+    """The pressure columns of a header line: ``(speed rpm, load %, unit factor to Pa)``."""
+    if not _ANGLE_HEADER.match(cells[0]):
+        raise PressureTableError(
+            f"{where}: column 1: expected the header 'crank angle [deg]', found {cells[0]!r}"
+        )
+    if len(cells) < 2:
+        raise PressureTableError(
+            f"{where}: expected at least one pressure column 'p [bar] @ 1000 rpm 100 %'"
+        )
+    seen: dict[tuple[float, float], int] = {}
+    columns = []
+    for col, cell in enumerate(cells[1:], start=2):
+        match = _PRESSURE_HEADER.match(cell)
+        if not match:
+            raise PressureTableError(
+                f"{where}: column {col}: expected a header like 'p [bar] @ 1000 rpm 100 %', "
+                f"found {cell!r}"
+            )
+        key = (float(match["speed"]), float(match["load"]))
+        if key in seen:
+            raise PressureTableError(
+                f"{where}: column {col} ({cell!r}) repeats the operating point of column "
+                f"{seen[key]}"
+            )
+        seen[key] = col
+        if key[0] <= 0:
+            raise PressureTableError(f"{where}: column {col} ({cell!r}): the speed must be > 0 rpm")
+        columns.append((key[0], key[1], _PRESSURE_UNITS[match["unit"].lower()]))
+    return columns
+
+
+def _row_values(cells: list[str], header: list[str], where: str) -> list[float]:
+    """The numbers of a data row: finite, the pressures (after column 1) positive."""
+    values = []
+    for col, cell in enumerate(cells, start=1):
+        name = header[col - 1]
+        try:
+            value = float(cell)
+        except ValueError:
+            raise PressureTableError(
+                f"{where}: column {col} ({name!r}): expected a number, found {cell!r}"
+            ) from None
+        if not math.isfinite(value):
+            raise PressureTableError(
+                f"{where}: column {col} ({name!r}): expected a finite number, found {cell!r}"
+            )
+        if col > 1 and value <= 0:
+            raise PressureTableError(
+                f"{where}: column {col} ({name!r}): expected an absolute pressure > 0, "
+                f"found {cell!r}"
+            )
+        values.append(value)
+    return values
+
+
+def _check_cycle(angle_deg: np.ndarray, where: str, first_line: int) -> None:
+    """The angles cover one 720 deg cycle: no gap to the next cycle wider than the largest step."""
+    steps = np.diff(angle_deg)
+    gap = angle_deg[0] + 720.0 - angle_deg[-1]
+    if gap <= 0:
+        raise PressureTableError(
+            f"{where}: column 1: the angles span {angle_deg[-1] - angle_deg[0]:g} deg from "
+            f"line {first_line}; one cycle is less than 720 deg"
+        )
+    if gap > steps.max() * (1.0 + 1e-9) + 1e-9:
+        raise PressureTableError(
+            f"{where}: column 1: the angles cover {angle_deg[-1] - angle_deg[0]:g} deg "
+            f"(from {angle_deg[0]:g}); a full 720 deg cycle is needed (gap "
+            f"{gap:g} deg exceeds the largest step {steps.max():g} deg)"
+        )
+
+
+def _pressure_grid(columns, data: np.ndarray, where: str):
+    """Speeds [rpm], loads [%] and pressures [Pa] ``(load, speed, angle)`` of a full grid."""
+    speeds = sorted({c[0] for c in columns})
+    loads = sorted({c[1] for c in columns})
+    index = {(c[0], c[1]): i for i, c in enumerate(columns)}
+    pressure = np.empty((len(loads), len(speeds), data.shape[0]))
+    for li, load in enumerate(loads):
+        for si, speed in enumerate(speeds):
+            if (speed, load) not in index:
+                raise PressureTableError(
+                    f"{where}: the (speed, load) grid is incomplete: no column for "
+                    f"{speed:g} rpm {load:g} %; every load is needed at every speed"
+                )
+            i = index[(speed, load)]
+            pressure[li, si] = data[:, i] * columns[i][2]
+    return speeds, loads, pressure
 
 
 def _bracket_numpy(grid, x):
