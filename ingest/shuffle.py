@@ -183,10 +183,7 @@ def shuffle_estimate(
     (the spread of estimates when the pedal timing moves by a CAN period). The fit window starts
     at the first extremum of ``d`` after ``step_end_s + settle_s`` (signal-defined).
     """
-    from scipy.signal import butter, resample_poly
-
     c = settings or ShuffleSettings()
-    settle_s, window_s = c.settle_s, c.window_s
     warnings = warnings if warnings is not None else []
     label = f"{where}: " if where else ""
     t = np.asarray(time_s, dtype=float)
@@ -206,34 +203,15 @@ def shuffle_estimate(
         warnings.append(f"{label}no valid {engine}/{wheel} speeds; no shuffle estimate")
         return None
     ratio = float(np.median(n_eng[ok] / n_whl[ok]))
-    eng = np.interp(t, t[ok], n_eng[ok])
-    whl = np.interp(t, t[ok], n_whl[ok])
-    low = butter(6, c.cutoff_hz, fs=rate, output="sos")
-    trend = butter(4, c.trend_cutoff_hz, fs=rate, output="sos")
-    # the wheel side gives the vehicle's trend only: the once-per-revolution pattern of a slow
-    # shaft's wheel (its pitch errors) lies in the shuffle band
-    d = _zero_phase(low, t, eng) - ratio * _zero_phase(trend, t, whl)
-    down = max(1, round(rate / c.fit_rate_hz))
-    d_low = resample_poly(d, 1, down, padtype="line") if down > 1 else d
-    rate_low = rate / down
-    t_low = t[0] + np.arange(len(d_low)) / rate_low
+    t_low, d_low, rate_low = _shuffle_signal(t, n_eng, n_whl, ok, ratio, rate, c)
     stop = t[-1] if stop_s is None else min(stop_s, t[-1])
-    lo = step_end_s + settle_s
-    # signal-defined start: the first extremum of the ringing after the step, so that a measured
-    # tip-in (pedal timing from CAN, tens of ms) and its simulation are cut alike
-    look = np.flatnonzero((t_low >= lo) & (t_low <= lo + 0.6))
-    if len(look) > 3:
-        seg = d_low[look]
-        slope = np.diff(seg)
-        turn = np.flatnonzero(np.sign(slope[1:]) != np.sign(slope[:-1]))
-        if len(turn):
-            lo = float(t_low[look[turn[0] + 1]])
-    estimate, reasons = _fit_window(t_low, d_low, lo, min(stop, lo + window_s), c, label)
-    if reasons and stop > lo + window_s and estimate is not None:
+    lo = _first_extremum(t_low, d_low, step_end_s + c.settle_s)
+    estimate, reasons = _fit_window(t_low, d_low, lo, min(stop, lo + c.window_s), c, label)
+    if reasons and stop > lo + c.window_s and estimate is not None:
         # a slow shuffle holds few cycles in the default window, too few for its consistency
         # check on three quarters of it: once more over five cycles of the first estimate (or
         # half as long again), as far as the held pedal allows
-        longer = min(stop, lo + max(1.5 * window_s, 5.0 / estimate["damped_hz"]))
+        longer = min(stop, lo + max(1.5 * c.window_s, 5.0 / estimate["damped_hz"]))
         again, again_reasons = _fit_window(t_low, d_low, lo, longer, c, label)
         if again is not None and not again_reasons:
             estimate, reasons = again, []
@@ -246,15 +224,47 @@ def shuffle_estimate(
             + "): no shuffle target"
         )
         return None
-    fit, keep = estimate, estimate["keep"]
-    n = int(keep.sum())
+    return _with_sigma(estimate, rate_low, (engine, wheel), ratio)
+
+
+def _shuffle_signal(t, n_eng, n_whl, ok, ratio, rate, c: ShuffleSettings):
+    """The shuffle's signal ``d`` = engine side − ratio × the wheel side's trend, low-passed and
+    resampled to ``c.fit_rate_hz``: ``(time, d, rate)``."""
+    from scipy.signal import butter, resample_poly
+
+    eng = np.interp(t, t[ok], n_eng[ok])
+    whl = np.interp(t, t[ok], n_whl[ok])
+    low = butter(6, c.cutoff_hz, fs=rate, output="sos")
+    trend = butter(4, c.trend_cutoff_hz, fs=rate, output="sos")
+    # the wheel side gives the vehicle's trend only: the once-per-revolution pattern of a slow
+    # shaft's wheel (its pitch errors) lies in the shuffle band
+    d = _zero_phase(low, t, eng) - ratio * _zero_phase(trend, t, whl)
+    down = max(1, round(rate / c.fit_rate_hz))
+    d_low = resample_poly(d, 1, down, padtype="line") if down > 1 else d
+    rate_low = rate / down
+    return t[0] + np.arange(len(d_low)) / rate_low, d_low, rate_low
+
+
+def _first_extremum(t_low, d_low, lo: float) -> float:
+    """Signal-defined start: the first extremum of the ringing in the 0.6 s after ``lo``, so
+    that a measured tip-in (pedal timing from CAN, tens of ms) and its simulation are cut alike
+    (``lo`` itself without one)."""
+    look = np.flatnonzero((t_low >= lo) & (t_low <= lo + 0.6))
+    if len(look) > 3:
+        slope = np.diff(d_low[look])
+        turn = np.flatnonzero(np.sign(slope[1:]) != np.sign(slope[:-1]))
+        if len(turn):
+            return float(t_low[look[turn[0] + 1]])
+    return lo
+
+
+def _with_sigma(fit: dict, rate_low: float, channels, ratio: float) -> ShuffleEstimate:
+    """The estimate with its σ (the Cramér-Rao-like scaling of :func:`shuffle_estimate`)."""
+    n = int(fit["keep"].sum())
     snr = fit["oscillation_rms"] / max(fit["residual_rms"], 1e-12)
     omega = 2 * math.pi * fit["frequency_hz"]
     alpha = fit["damping_ratio"] * omega
-    duration = fit["duration_s"]
-    sig_w = rate_low / (snr * n**1.5) * (1.0 + alpha * duration) * math.sqrt(12.0)
-    sigma_hz = max(0.005 * fit["frequency_hz"], sig_w / (2 * math.pi))
-    sigma_zeta = max(0.08 * fit["damping_ratio"], sig_w / omega)
+    sig_w = rate_low / (snr * n**1.5) * (1.0 + alpha * fit["duration_s"]) * math.sqrt(12.0)
     return ShuffleEstimate(
         frequency_hz=fit["frequency_hz"],
         damped_hz=fit["damped_hz"],
@@ -262,9 +272,9 @@ def shuffle_estimate(
         amplitude_rpm=fit["amplitude"],
         r2=fit["r2"],
         cycles=fit["cycles"],
-        sigma_hz=sigma_hz,
-        sigma_zeta=sigma_zeta,
-        channels=(engine, wheel),
+        sigma_hz=max(0.005 * fit["frequency_hz"], sig_w / (2 * math.pi)),
+        sigma_zeta=max(0.08 * fit["damping_ratio"], sig_w / omega),
+        channels=channels,
         ratio=ratio,
     )
 
