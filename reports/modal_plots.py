@@ -132,8 +132,28 @@ def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     scale = _points_per_pixel(fig)
+    _stack_margin_labels(ax, margin_labels, renderer, scale, gap_px)
+    fig.canvas.draw()
+    taken = [text_box(t, renderer) for t in margin_labels]
+    title = ax.title
+    if title.get_text():
+        taken.append(text_box(title, renderer))
+    dropped = _place_inner_labels(inner_labels, taken, renderer, scale, gap_px)
+    if dropped:
+        ax.text(
+            0.0,
+            -0.12,
+            "not labelled for want of room: " + "; ".join(dropped),
+            transform=ax.transAxes,
+            fontsize=7,
+            color="tab:blue",
+            va="top",
+        )
 
-    # 1. the margin column: a 1-D stacking in display pixels
+
+def _stack_margin_labels(ax, margin_labels, renderer, scale: float, gap_px: float) -> None:
+    """The margin column of :func:`separate_labels`: a 1-D stacking in display pixels (the moved
+    labels replace theirs in ``margin_labels``, with a leader line)."""
     boxes = {id(t): text_box(t, renderer) for t in margin_labels}
     column = sorted(margin_labels, key=lambda t: boxes[id(t)].y0)
     axes_box = ax.get_window_extent(renderer)
@@ -146,7 +166,7 @@ def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -
     for i in range(len(placed_y) - 1, -1, -1):
         ceiling = limit - heights[i] if i == len(placed_y) - 1 else placed_y[i + 1] - heights[i]
         placed_y[i] = min(placed_y[i], ceiling)
-    for i, (text, y, y_wanted) in enumerate(zip(column, placed_y, wanted, strict=True)):
+    for text, y, y_wanted in zip(column, placed_y, wanted, strict=True):
         shift_px = y - y_wanted
         if abs(shift_px) <= 0.5:
             continue
@@ -171,14 +191,10 @@ def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -
         )
         text.remove()
         margin_labels[margin_labels.index(text)] = moved
-        column[i] = moved
-    fig.canvas.draw()
-    taken = [text_box(t, renderer) for t in margin_labels]
-    title = ax.title
-    if title.get_text():
-        taken.append(text_box(title, renderer))
 
-    # 2. the order labels, greedily
+
+def _place_inner_labels(inner_labels, taken, renderer, scale: float, gap_px: float) -> list[str]:
+    """The order labels of :func:`separate_labels`, greedily; returns the names dropped."""
     dropped = []
     for text in inner_labels:
         h_pt = text_box(text, renderer).height * scale + gap_px * scale
@@ -199,16 +215,7 @@ def separate_labels(fig, ax, margin_labels, inner_labels, gap_px: float = 1.0) -
             text.xyann = base
             text.set_visible(False)
             dropped.append(text.get_text())
-    if dropped:
-        ax.text(
-            0.0,
-            -0.12,
-            "not labelled for want of room: " + "; ".join(dropped),
-            transform=ax.transAxes,
-            fontsize=7,
-            color="tab:blue",
-            va="top",
-        )
+    return dropped
 
 
 def plot_order_response(result, path, places=None) -> Path:
