@@ -442,6 +442,9 @@ def _write_manifest(out: Path, files) -> None:
             f'throttle = "{case["throttle"]}"',
             "",
         ]
+    # the simulated run-ups cross each clutch-mode resonance fast: the Vold-Kalman filter finds
+    # every one (the order map's rpm bins smear the fastest), so this campaign states it
+    lines += ["[tracking]", 'method = "vkf"', ""]
     write_atomic(out / "manifest.toml", "\n".join(lines).encode())
 
 

@@ -87,7 +87,8 @@ def test_the_demo_is_torsion_run_on_the_sample_manifest():
         pytest.skip("sample campaign not present")
     plan = demo_plan(SAMPLE)
     assert plan.name == load_plan(SAMPLE / "manifest.toml").name
-    assert plan.tracking == DEFAULT_TRACKING
+    # the sample manifest's [tracking]: the Vold-Kalman filter over the one default set
+    assert plan.tracking == DEFAULT_TRACKING.with_(method="vkf")
     assert plan.calibration.free == (
         "damper.main_stiffness",
         "damper.viscous_damping",

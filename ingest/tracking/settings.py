@@ -7,11 +7,10 @@ again. Fields are the keyword options of :func:`~torsion.ingest.tracking.track.t
 meanings and defaults are documented here, on the class, and ``torsion track``'s options take
 their defaults from it (:data:`DEFAULTS`). The default method is ``"map"``: it needs no
 compiled kernel (``torsion track`` starts without numba) and calibration reads its targets from
-the maps. ``torsion run`` still starts its ``[tracking]`` from ``method="vkf"``
-(``torsion.workflow.campaign.DEFAULT_TRACKING``, every other field the class's): the sample
-campaign's simulated run-ups need the Vold-Kalman filter to find each clutch-mode resonance,
-which the demo's test holds it to. Making ``"map"`` the campaign's default too is one line there
-once the sample manifest states ``[tracking] method = "vkf"``.
+the maps. ``torsion run`` starts its ``[tracking]`` from the same defaults
+(``torsion.workflow.campaign.DEFAULT_TRACKING``); the sample manifest states ``method = "vkf"``:
+its simulated run-ups cross each clutch-mode resonance fast, and the Vold-Kalman filter finds
+every one, which the demo's test holds it to.
 """
 
 from __future__ import annotations

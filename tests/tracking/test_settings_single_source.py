@@ -70,8 +70,8 @@ def test_the_default_method_and_the_campaign_s():
 
     assert TrackingSettings().method == "map"
     assert _track_parser().parse_args(["track", "run.csv"]).method == "map"
-    # torsion run's [tracking] starts from the class's defaults, the method alone set otherwise
-    assert DEFAULT_TRACKING == TrackingSettings().with_(method="vkf")
+    # one default everywhere: torsion run's [tracking] starts from the class's defaults
+    assert DEFAULT_TRACKING == TrackingSettings()
 
 
 def test_every_field_is_documented_on_the_class():

@@ -59,9 +59,9 @@ CALIBRATION_KEYS = {
     "tracking",
     "orders",
 }
-# [tracking] over the tracking defaults, with the Vold-Kalman filter: the one field torsion run
-# sets otherwise than TrackingSettings (whose default is "map"; see its notes)
-DEFAULT_TRACKING = TrackingSettings(method="vkf")
+# [tracking] over the tracking defaults: TrackingSettings' own (the map method), as torsion track
+# and torsion calibrate; the sample manifest states method = "vkf" for its fast run-ups
+DEFAULT_TRACKING = TrackingSettings()
 
 
 _ORDER_HINT = (
