@@ -13,6 +13,10 @@ Prints, each against an independent truth:
   errors and noise) with N seeds.
 * **Duplicates**: a ``torsion simulate --pulses`` log (pickup and ``*_speed`` channel of every
   place) ingested and tracked: the places tracked (target 5).
+* **Noisy slow shafts**: the three 128-tooth shafts behind the gearbox with 0.15 V of noise
+  (``tests/workflow/noisy_shafts.py``) lose pulses for spans; the campaign (one 10th-gear WOT
+  log, its damper at 400 Nm/deg) is ingested and calibrated with the defaults: the NaN rows per
+  channel and the damper stiffness against its truth (target within 3 %).
 * **CAN-only run-up**: a run-up through a 3rd-order resonance seen by J1939's engine speed
   (100 Hz) and output-shaft speed (10 Hz, the resonance's vibration aliased): the runs found
   (target one, covering the resonance).
@@ -203,6 +207,39 @@ def duplicates() -> int:
     return len(tracked.channels)
 
 
+def noisy_slow_shafts() -> float:
+    """The noisy-slow-shaft campaign ingested and calibrated: the damper's relative error."""
+    import contextlib
+    import io
+    import json
+
+    import pandas as pd
+
+    from tests.workflow.noisy_shafts import SLOW, noisy_slow_shaft_campaign
+    from torsion.cli.main import main as torsion
+
+    truth = 400.0
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        manifest = noisy_slow_shaft_campaign(folder, truth)
+        torsion(["ingest", str(manifest), "--out", str(folder / "ingest"), "--quiet"])
+        (run,) = (folder / "ingest" / "runs").glob("*_r01.csv")
+        table = pd.read_csv(run, comment="#")
+        lost = ", ".join(f"{p} {int(table[f'{p} [rpm]'].isna().sum())}" for p in SLOW)
+        args = ["calibrate", str(folder / "ingest"), "--free", "damper.main_stiffness"]
+        with contextlib.redirect_stdout(io.StringIO()):  # its table: the figure below
+            torsion([*args, "--out", str(folder / "cal"), "--quiet"])
+        result = json.loads((folder / "cal" / "calibration.json").read_text())
+    p = result["parameters"]["damper.main_stiffness"]["display"]
+    error = p["value"] / truth - 1
+    print(
+        f"Noisy slow shafts: NaN rows of {len(table)} ({lost}); damper stiffness "
+        f"{p['value']:.1f} +- {p['stderr']:.1f} Nm/deg against the truth {truth:.0f}: "
+        f"{error:+.2%} (target 3 %)"
+    )
+    return error
+
+
 def can_runs() -> int:
     from torsion.ingest.runs import find_runs
 
@@ -232,9 +269,10 @@ def main() -> int:
     )
     print_wheels(plain, pitch=1.0)
     places = duplicates()
+    slow = noisy_slow_shafts()
     runs = can_runs()
     print(f"({time.perf_counter() - started:.0f} s)")
-    return 0 if wheels_ok and places == 5 and runs == 1 else 1
+    return 0 if wheels_ok and places == 5 and abs(slow) <= 0.03 and runs == 1 else 1
 
 
 if __name__ == "__main__":

@@ -49,6 +49,32 @@ def test_simulate_ingest_calibrate_recovers_the_damper(tmp_path):
     assert result["quality"]["chi2_per_dof"] <= 3.0
 
 
+@pytest.mark.slow
+def test_noisy_slow_shafts_lose_signal_and_the_campaign_still_calibrates(tmp_path):
+    """Issue 24: the three 128-tooth shafts behind the gearbox with 0.15 V of noise (their
+    pickups give 0.2-0.7 V at those speeds) lose their pulses for spans: ingest writes NaN
+    there, documented; calibrate uses what is valid (the fit needs the flywheel and the gearbox
+    input only) and finds the damper within 3 % of the truth it was simulated with."""
+    import pandas as pd
+
+    from tests.workflow.noisy_shafts import noisy_slow_shaft_campaign
+
+    manifest = noisy_slow_shaft_campaign(tmp_path, stiffness_nm_deg=400.0)
+    assert main(["ingest", str(manifest), "--out", str(tmp_path / "ingest"), "--quiet"]) == 0
+    (run,) = (tmp_path / "ingest" / "runs").glob("*_r01.csv")
+    lost = pd.read_csv(run, comment="#").isna().sum()
+    for place in ("gearbox_output", "middle_axle", "rear_axle"):
+        assert lost[f"{place} [rpm]"] > 100, place  # the dead end of the issue: NaN rows
+    assert lost["flywheel [rpm]"] == lost["gearbox_input [rpm]"] == 0
+    out = tmp_path / "calibration"
+    args = ["calibrate", str(tmp_path / "ingest"), "--free", "damper.main_stiffness"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    p = json.loads((out / "calibration.json").read_text())["parameters"]["damper.main_stiffness"]
+    value, stderr = p["display"]["value"], p["display"]["stderr"]
+    assert value == pytest.approx(400.0, rel=0.03)
+    assert abs(value - 400.0) < 3 * stderr
+
+
 def test_simulated_tip_in_rings_at_the_shuffle_frequency(tmp_path):
     # `torsion simulate --scenario tip_in_out` with its default ramp is a tip-in test: the
     # pedal stab rings the shuffle, whose frequency the linear model gives (second method)
