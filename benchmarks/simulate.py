@@ -1,16 +1,14 @@
 """Nonlinear simulation speed: a 10 s full-load WOT run-up of the 16-DOF truck in 10th gear.
 
-Targets: issue 16 -- within 4x of a minimal numba RK4 of a 16-DOF spring-damper chain at the
-floor's step (1/51200 s, the former step), measured in the same run, or at most 0.5 s wall (issue
-3: at most 2 s). Prints the run-up's wall and CPU time (best of 3), its ratio to the floor, the
-RK4 steps per second, the batch throughput on all cores, and the ratio against
-``scipy.integrate.solve_ivp`` (RK45) on the same model written as a plain Python right-hand side
-(the kernel's ``.py_func``), measured in the same run over a short span and scaled. CPU times are
-printed beside wall times because the machine is shared: the ratio of CPU times is the steadier.
-
-Measured (2 shared cores, 3 runs of this script): before issue 16's last kernel pass, the whole
-run 0.489-0.491 s, the kernel 0.453 s, 4.51-4.57x the floor; after it, 0.409-0.411 s, the kernel
-0.384-0.385 s, 3.71-3.75x (see the README's Performance table).
+Target: issue 29 -- the kernel within 3x of a minimal numba RK4 of a 16-DOF spring-damper chain
+**at the kernel's own step** (1/25600 s for the study's truck, 256 000 steps), measured in the
+same run: the run-up and the floor are timed alternately, ``REPEATS`` times each, and the min of
+each is compared (the machine is shared; interleaving and the min keep the load out of the
+ratio). Before issue 29 the floor ran at 1/51200 s, twice the kernel's steps, which halved the
+ratio. Also prints the RK4 steps per second, the ratio against ``scipy.integrate.solve_ivp``
+(RK45) on the same model written as a plain Python right-hand side (the kernel's ``.py_func``),
+measured over a short span and scaled, and the batch throughput on all cores. What each element
+costs per step: ``benchmarks/kernel_costs.py``.
 
 Run: python benchmarks/simulate.py
 """
@@ -70,8 +68,12 @@ def _chain_rk4(y0, h, steps, inv_j, k, c, decimate):
     return y, out
 
 
-def floor_times(duration_s: float = 10.0, step_s: float = 1 / 51200, repeats: int = 3):
-    """(wall, CPU) of the minimal 16-DOF RK4 chain over ``duration_s``, best of ``repeats``."""
+REPEATS = 5
+
+
+def floor_chain(duration_s: float, step_s: float):
+    """A timer of the minimal 16-DOF RK4 chain over ``duration_s`` at ``step_s``: a function
+    returning the (wall, CPU) time of one run (compiled or loaded here, outside the timing)."""
     n = 16
     rng = np.random.default_rng(0)
     inv_j = 1.0 / rng.uniform(0.05, 2.0, n)
@@ -82,13 +84,13 @@ def floor_times(duration_s: float = 10.0, step_s: float = 1 / 51200, repeats: in
     y0[0] = 1e-3
     steps = round(duration_s / step_s)
     _chain_rk4(y0, step_s, 10, inv_j, stiffness, damping, 10)
-    walls, cpus = [], []
-    for _ in range(repeats):
+
+    def run():
         t0, c0 = time.perf_counter(), time.process_time()
         _chain_rk4(y0, step_s, steps, inv_j, stiffness, damping, 10)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    return min(walls), min(cpus)
+        return time.perf_counter() - t0, time.process_time() - c0
+
+    return run
 
 
 def main() -> None:
@@ -98,16 +100,20 @@ def main() -> None:
     setup = time.perf_counter() - t0
     scenario = Scenario(kind="run_up", throttle=1.0, end_rpm=1e9, end_time_s=10.0)
     sim.run(Scenario(end_time_s=0.01))  # compile / load the cache
-    walls, cpus, kernels = [], [], []
-    for _ in range(3):
+    floor = floor_chain(10.0, sim.step_s)
+    walls, cpus, kernels, floor_walls, floor_cpus = [], [], [], [], []
+    for _ in range(REPEATS):  # interleaved: the run-up, then the floor
         t0, c0 = time.perf_counter(), time.process_time()
         result = sim.run(scenario)
         cpus.append(time.process_time() - c0)
         walls.append(time.perf_counter() - t0)
         kernels.append(result.wall_time_s)
+        fw, fc = floor()
+        floor_walls.append(fw)
+        floor_cpus.append(fc)
     wall, cpu, kernel = min(walls), min(cpus), min(kernels)
+    floor_wall, floor_cpu = min(floor_walls), min(floor_cpus)
     steps = result.time_s[-1] / sim.step_s
-    floor_wall, floor_cpu = floor_times()
     print(
         f"10 s run-up, 10th gear, full load, WOT: {wall:.3f} s wall, {cpu:.3f} s CPU (whole "
         f"Simulator.run: initial state, kernel, energy balance; the kernel alone {kernel:.3f} s "
@@ -116,9 +122,11 @@ def main() -> None:
         f"energy residual {result.energy_balance['relative_residual']:.1e}"
     )
     print(
-        f"floor (minimal numba RK4, 16-DOF chain, 1/51200 s, 10 s): {floor_wall:.3f} s wall, "
-        f"{floor_cpu:.3f} s CPU; ratio {wall / floor_wall:.2f}x wall, {cpu / floor_cpu:.2f}x CPU "
-        f"(target <= 4x, or <= 0.5 s wall)"
+        f"floor (minimal numba RK4, 16-DOF chain, at the kernel's step 1/{1 / sim.step_s:.0f} s, "
+        f"10 s, {round(10.0 / sim.step_s)} steps): {floor_wall:.3f} s wall, {floor_cpu:.3f} s CPU "
+        f"(min of {REPEATS} interleaved runs); ratio: the kernel {kernel / floor_wall:.2f}x wall, "
+        f"the whole run {wall / floor_wall:.2f}x wall, {cpu / floor_cpu:.2f}x CPU "
+        f"(issue 29: the kernel <= 3x)"
     )
 
     # solve_ivp RK45 calling the right-hand side from Python (one compiled call per

@@ -150,7 +150,8 @@ def _register_simulate(subparsers) -> None:
         "--step",
         type=float,
         default=None,
-        help="RK4 step [s] (default: from the highest natural frequency, 1/51200)",
+        help="RK4 step [s] (default: from the highest natural frequency, on the 51.2 kHz grid: "
+        "1/25600 s for the study's truck)",
     )
     p.add_argument(
         "--pressure-table",
