@@ -305,7 +305,8 @@ class CanFrameStream:
             del raw
             self.frames += len(frames)
             self.chunks += 1
-            self.largest_chunk_bytes = max(self.largest_chunk_bytes, frames_bytes(frames))
+            size = frames_bytes(frames, self._checker.lengths)
+            self.largest_chunk_bytes = max(self.largest_chunk_bytes, size)
             handed = [frames]
             del frames
             yield handed.pop()  # no reference kept here: the consumer may free the chunk
@@ -447,7 +448,16 @@ def _candump_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
         else:
             line = ""
     form = _CandumpL(stream) if "#" in line else _CandumpPlain(stream)
-    return _candump_frames(stream, form)
+    if not VECTORISED_CANDUMP:
+        return _candump_frames(stream, form)
+    from .canblocks import candump_blocks
+
+    return candump_blocks(stream, form, plain=not form.binary)
+
+
+# candump logs parsed in vectorised blocks (:mod:`ingest.canblocks`); False: the line loop
+# :func:`_candump_frames`, the reference the blocks are tested against (frame for frame)
+VECTORISED_CANDUMP = True
 
 
 _CANDUMP_L_FRAME = re.compile(

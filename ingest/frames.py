@@ -4,6 +4,7 @@ chunked readers fill (:mod:`ingest.canlogs`, :mod:`ingest.mf4`, :mod:`ingest.tes
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -31,21 +32,46 @@ def frames_table(
             "is_extended": np.asarray(list(is_extended), dtype=bool),
             "dlc": np.asarray(list(dlc), dtype=np.int64),
             "data": pd.Series(list(data), dtype=object),
-            "channel": pd.Series([str(c) for c in channel], dtype=object),
+            "channel": pd.Series(_names(channel), dtype=object),
         }
     )
 
 
-def frames_bytes(frames: pd.DataFrame) -> int:
+def _names(channel: Iterable[Any]) -> list[str]:
+    """The channels as text, one ``str`` object per distinct name (shared by its rows)."""
+    seen: dict[Any, str] = {}
+    out = []
+    for c in channel:
+        name = seen.get(c)
+        if name is None:
+            name = seen[c] = str(c)
+        out.append(name)
+    return out
+
+
+# a frames table's ``attrs`` key for its data lengths, when its reader knows them (a parser of
+# byte blocks): :class:`FrameChecker` takes them instead of measuring every frame's bytes
+DATA_LENGTHS = "data_lengths"
+
+
+def frames_bytes(frames: pd.DataFrame, lengths: np.ndarray | None = None) -> int:
     """Memory held by a frames table: its arrays, each frame's ``bytes`` object, and each
     distinct channel name once (pandas' deep count would count a shared name per row)."""
-    import sys
-
     size = int(frames.memory_usage(index=False, deep=False).sum())
     data = frames["data"].to_numpy()
-    size += sum(map(sys.getsizeof, data))
-    channels = {id(c): c for c in frames["channel"].to_numpy()}
+    # a bytes object is its header and its bytes: sys.getsizeof(b) == BYTES_HEADER + len(b)
+    lengths = _lengths(data) if lengths is None else lengths
+    size += BYTES_HEADER * len(data) + int(np.sum(lengths))
+    channels = {id(c): c for c in pd.unique(frames["channel"].to_numpy())}
     return size + sum(map(sys.getsizeof, channels.values()))
+
+
+BYTES_HEADER = sys.getsizeof(b"")
+
+
+def _lengths(data: np.ndarray) -> np.ndarray:
+    """len() of every frame's data bytes."""
+    return np.fromiter(map(len, data), np.int64, len(data))
 
 
 def first_values(values: Iterable[Any], fmt: str = "{}", count: int | None = None) -> str:
@@ -70,6 +96,7 @@ class FrameChecker:
         self.backwards = [0, [], []]  # count, first frame numbers, their times
         self.mismatch = [0, [], None]  # count, first times, (DLC, bytes) of the first
         self.duplicates = [0, []]
+        self.lengths: np.ndarray | None = None  # data lengths of the last chunk checked
 
     def check(self, frames: pd.DataFrame) -> pd.DataFrame:
         n = len(frames)
@@ -83,7 +110,10 @@ class FrameChecker:
             room = MAX_LISTED + 1 - len(self.backwards[1])
             self.backwards[1] += (backwards[:room] + self.count + 1).tolist()
             self.backwards[2] += t[backwards[:room]].tolist()
-        lengths = frames["data"].map(len).to_numpy()
+        lengths = frames.attrs.pop(DATA_LENGTHS, None)
+        if lengths is None:
+            lengths = _lengths(frames["data"].to_numpy())
+        self.lengths = lengths
         dlc = frames["dlc"].to_numpy()
         mismatch = np.flatnonzero(lengths != dlc)
         if len(mismatch):
@@ -92,9 +122,8 @@ class FrameChecker:
             self.mismatch[0] += len(mismatch)
             self.mismatch[1] += t[mismatch[: MAX_LISTED + 1]].tolist()
             del self.mismatch[1][MAX_LISTED + 1 :]
-        duplicated = frames.duplicated(subset=["time_s", "arbitration_id", "data", "channel"])
-        if duplicated.any():
-            where = np.flatnonzero(duplicated.to_numpy())
+        where = _duplicated(frames)
+        if len(where):
             self.duplicates[0] += len(where)
             self.duplicates[1] += t[where[: MAX_LISTED + 1]].tolist()
             del self.duplicates[1][MAX_LISTED + 1 :]
@@ -127,6 +156,25 @@ class FrameChecker:
                 f"data), first at t = {first_values(times, '{:.6f} s', count)}"
             )
         return warnings
+
+
+def _duplicated(frames: pd.DataFrame) -> np.ndarray:
+    """Rows (ascending) repeating an earlier row's time, identifier, data and channel: pandas'
+    ``duplicated`` over those columns, hashing the data and channels only of the rows whose time
+    and identifier occur more than once (a duplicate shares both)."""
+    t = frames["time_s"].to_numpy()
+    if len(t) > 1 and np.all(t[1:] >= t[:-1]):
+        # sorted (as logs are): frames of one time are neighbours
+        same = t[1:] == t[:-1]
+        rows = np.flatnonzero(np.concatenate(([False], same)) | np.concatenate((same, [False])))
+    else:
+        keys = frames.duplicated(subset=["time_s", "arbitration_id"], keep=False).to_numpy()
+        rows = np.flatnonzero(keys)
+    if len(rows) == 0:
+        return rows
+    subset = frames.iloc[rows]
+    again = subset.duplicated(subset=["time_s", "arbitration_id", "data", "channel"])
+    return rows[again.to_numpy()]
 
 
 def check_frames(frames: pd.DataFrame, source: str) -> tuple[pd.DataFrame, list[str]]:

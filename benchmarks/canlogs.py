@@ -1,0 +1,141 @@
+"""CAN text-log ingest against python-can's ``LogReader`` (issue 29: >= 10x).
+
+A candump ``-L`` log of ``--mb`` MB (the J1939 bus of ``benchmarks/ingest.py``'s generator) and
+the same frames in plain candump, ASC, TRC and python-can CSV (written by python-can's writers)
+are read three ways, interleaved, ``--repeats`` times each, and the min of each is printed: the
+workbench's reader (``torsion.ingest.read``: the frames table, checked), python-can's
+``can.LogReader`` iterating the file (its messages only, the floor the issue names), and the
+file's bytes read into memory (the machine's floor). The frames of both are compared.
+
+Run: python benchmarks/canlogs.py [--mb 60] [--repeats 5] [--formats log,plain,asc,trc,csv]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from ingest import write_candump  # benchmarks/ingest.py: the generated J1939 bus
+
+
+def _python_can(path: Path) -> int:
+    import can
+
+    n = 0
+    for _ in can.LogReader(str(path)):
+        n += 1
+    return n
+
+
+def _ours(path: Path) -> int:
+    from torsion.ingest import canlogs
+
+    readers = {
+        ".log": canlogs.read_candump,
+        ".asc": canlogs.read_asc,
+        ".trc": canlogs.read_trc,
+        ".csv": canlogs.read_can_csv,
+    }
+    return len(readers[path.suffix](path).can_frames)
+
+
+def _reference(path: Path) -> int:
+    """The line loop the candump readers had before the vectorised blocks."""
+    from torsion.ingest import canlogs
+
+    canlogs.VECTORISED_CANDUMP = False
+    try:
+        return _ours(path)
+    finally:
+        canlogs.VECTORISED_CANDUMP = True
+
+
+def _bytes(path: Path) -> int:
+    return len(path.read_bytes())
+
+
+def _convert(source: Path, folder: Path, fmt: str, frames: int) -> Path:
+    """The candump log's frames in another text format, written by python-can."""
+    import can
+
+    if fmt == "plain":
+        out = folder / "plain.log"
+        with open(source) as src, open(out, "w") as dst:
+            for line in src:
+                stamp, channel, body = line.split()
+                ident, data = body.split("#")
+                pairs = " ".join(data[i : i + 2] for i in range(0, len(data), 2))
+                dst.write(f" {stamp}  {channel}  {ident:>8}   [{len(data) // 2}]  {pairs}\n")
+        return out
+    out = folder / f"log.{fmt}"
+    with can.Logger(str(out)) as writer:
+        for i, msg in enumerate(can.LogReader(str(source))):
+            if i >= frames:
+                break
+            writer.on_message_received(msg)
+    return out
+
+
+def _timed(fn, path: Path) -> float:
+    t0 = time.perf_counter()
+    fn(path)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--mb", type=float, default=60.0)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--formats", default="log,plain,asc,trc,csv")
+    parser.add_argument(
+        "--other-frames",
+        type=int,
+        default=200_000,
+        help="frames in the ASC, TRC and CSV logs (python-can's writers are slow)",
+    )
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        log = folder / "bus.log"
+        frames = write_candump(log, args.mb)
+        _ours(folder.joinpath("bus.log"))  # imports outside the timing
+        _python_can(log)
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"load average at the start: {load:.1f} on {os.cpu_count()} cores")
+        for fmt in args.formats.split(","):
+            path = log if fmt == "log" else _convert(log, folder, fmt, args.other_frames)
+            size = path.stat().st_size
+            # python-can does not read plain candump: there the floor is the former line loop
+            floor, name = (
+                (_reference, "the line loop")
+                if fmt == "plain"
+                else (
+                    _python_can,
+                    "python-can LogReader",
+                )
+            )
+            ours_n, theirs_n = _ours(path), floor(path)
+            best = {"ours": float("inf"), "floor": float("inf"), "bytes": float("inf")}
+            for _ in range(args.repeats):
+                best["ours"] = min(best["ours"], _timed(_ours, path))
+                best["floor"] = min(best["floor"], _timed(floor, path))
+                best["bytes"] = min(best["bytes"], _timed(_bytes, path))
+            mb = size / 1e6
+            print(
+                f"{fmt:5s} {mb:6.1f} MB, {ours_n} frames ({name} {theirs_n}): torsion "
+                f"{best['ours']:.3f} s ({mb / best['ours']:.0f} MB/s); {name} "
+                f"{best['floor']:.3f} s ({mb / best['floor']:.1f} MB/s); reading the file "
+                f"{best['bytes']:.4f} s ({mb / best['bytes']:.0f} MB/s); ratio "
+                f"{best['floor'] / best['ours']:.1f}x {name} (issue 29: >= 10x python-can), "
+                f"{best['ours'] / best['bytes']:.0f}x the file read (min of {args.repeats} "
+                f"interleaved runs)",
+                flush=True,
+            )
+        del frames
+
+
+if __name__ == "__main__":
+    main()
