@@ -107,6 +107,14 @@ def _line_bounds(buf: np.ndarray, plain: bool) -> tuple[np.ndarray, np.ndarray, 
     return starts, ends, nexts
 
 
+def _hex_digits(chars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(values, valid) of hexadecimal digit characters, by arithmetic (no table look-up):
+    0-9 are c - 48, A-F and a-f are (c & 15) + 9."""
+    digit = (chars - np.uint8(48)) < 10
+    letter = ((chars | np.uint8(32)) - np.uint8(97)) < 6
+    return (chars & np.uint8(15)) + np.uint8(9) * (chars >> np.uint8(6)), digit | letter
+
+
 def _window(buf: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
     """(n, width) bytes from each start (``buf`` padded by :data:`PAD` past the block)."""
     return sliding_window_view(buf, width)[start]
@@ -235,7 +243,8 @@ def _bytes_objects(data: np.ndarray, count: np.ndarray) -> list[bytes]:
     whole = (count == width) & (data[:, width - 1] != 0)
     rows = np.flatnonzero(whole)
     if len(rows):
-        out[rows] = np.ascontiguousarray(data[rows]).view(f"S{width}").ravel().tolist()
+        full = np.ascontiguousarray(data if len(rows) == len(count) else data[rows])
+        out[rows] = full.view(f"S{width}").ravel().astype(object)
     rest = np.flatnonzero(~whole)
     if len(rest):
         raw = np.ascontiguousarray(data[rest]).tobytes()
@@ -431,8 +440,8 @@ def _by_layout(lines: np.ndarray, layout, plain: bool, names: dict[bytes, str]):
     value = digits.astype(np.int64) @ weights
     good &= value <= MAX_EXACT
     t = value / (10.0**fraction)
-    hexes = _HEX_VALUE[lines[:, id_cols]]
-    good &= np.all(hexes != 255, axis=1)
+    hexes, valid = _hex_digits(lines[:, id_cols])
+    good &= np.all(valid, axis=1)
     weights = np.int64(16) ** np.arange(len(id_cols) - 1, -1, -1, dtype=np.int64)
     ident = hexes.astype(np.int64) @ weights
     m = lines.shape[0]
@@ -448,11 +457,18 @@ def _by_layout(lines: np.ndarray, layout, plain: bool, names: dict[bytes, str]):
         ident = ident & 0x1FFFFFFF
     data = np.zeros((m, MAX_DATA), np.uint8)
     if pairs:
-        hi = _HEX_VALUE[lines[:, pairs]]
-        lo = _HEX_VALUE[lines[:, [p + 1 for p in pairs]]]
-        good &= np.all((hi != 255) & (lo != 255), axis=1)
-        data[:, : len(pairs)] = (hi << 4) | (lo & 15)
+        a = pairs[0]
+        if pairs == list(range(a, a + 2 * len(pairs), 2)):  # the -L form: one run of digits
+            values, valid = _hex_digits(lines[:, a : a + 2 * len(pairs)])
+            hi, lo = values[:, 0::2], values[:, 1::2]
+        else:
+            hi, valid_hi = _hex_digits(lines[:, pairs])
+            lo, valid = _hex_digits(lines[:, [p + 1 for p in pairs]])
+            valid &= valid_hi
+        good &= np.all(valid, axis=1)
+        data[:, : len(pairs)] = (hi << np.uint8(4)) | lo
     chan = np.ascontiguousarray(lines[:, c0:c1])
+    good &= np.all((chan > 32) & (chan < 127), axis=1)  # printable, no space
     if len(chan) and np.all(chan == chan[0]):
         key = chan[0].tobytes()
         name = names.get(key)
@@ -494,15 +510,19 @@ def _parse_lines(buf, size, starts, ends, plain, names):
         if size_l == 0:
             continue
         lines = _window(buf, starts[group], size_l)
-        classes = _CLASS[lines]
         todo = np.ones(len(group), bool)
         for _ in range(TEMPLATES_PER_LENGTH):
             left = np.flatnonzero(todo)
             if len(left) == 0:
                 break
-            template = classes[left[0]]
+            first = lines[left[0]]
+            template = _CLASS[first]
             layout = _layout(template, plain)
-            match = left[np.all(classes[left] == template, axis=1)]
+            # the lines with the template's separators in the same columns (their other
+            # columns, the fields, are checked digit by digit in _by_layout)
+            separators = np.flatnonzero(template != _C_OTHER)
+            sub = lines if len(left) == len(group) else lines[left]
+            match = left[np.all(sub[:, separators] == first[separators], axis=1)]
             todo[match] = False
             if layout is None:
                 continue

@@ -10,7 +10,11 @@ are lenient (environment notes), so the workbench is strict around them:
   the file, or a last object cut short) is read up to the cut and reported with the byte offset and
   the last good timestamp; a corrupted compressed block is an error naming the block and its offset.
 
-The plain candump text ``(t) can0 18FEF100 [8] 00 11 …`` seen in real truck logs is parsed here.
+candump logs (``-L`` ``(t) can0 ID#DATA`` and the plain ``(t) can0 18FEF100 [8] 00 11 …`` seen
+in real truck logs) are parsed here, in vectorised blocks over byte buffers
+(:mod:`ingest.canblocks`; about 10x python-can's ``LogReader`` on a generated 23 MB ``-L`` log,
+``benchmarks/canlogs.py``), the line loop :func:`_candump_frames` the reference for the lines
+the blocks leave to it.
 Every reader reports non-monotonic timestamps, duplicate frames and a DLC that disagrees with the
 data (:func:`check_frames`).
 """
@@ -475,9 +479,10 @@ class _Malformed(NamedTuple):
 
 
 class _CandumpL:
-    """candump ``-L`` (``(t) can0 ID#DATA``), parsed from bytes (no per-frame python-can objects:
-    about a tenth of the time and memory of python-can's reader). Error frames
-    (``CAN_ERR_FLAG`` in the ID) and remote frames (``ID#R``) are counted and left out."""
+    """candump ``-L`` (``(t) can0 ID#DATA``), one line parsed from bytes (no python-can objects;
+    measured 0.75-1.1x python-can's reader: the speed comes from :mod:`ingest.canblocks`, which
+    hands this parser only the lines off its fast way). Error frames (``CAN_ERR_FLAG`` in the
+    ID) and remote frames (``ID#R``) are counted and left out."""
 
     binary = True
 
