@@ -1,0 +1,116 @@
+"""The sample campaign's MCAP ingest against the decode-and-speed floor (issue 29: <= 2x in
+time and in peak memory).
+
+Both run in fresh processes, alternately, ``--repeats`` times each; the min of each is printed
+(wall time from the process's first import to its end, and its peak resident memory):
+
+- torsion: ``ingest_batch`` of ``sample_data/manifest.toml`` (20 format-2 MCAP logs: pulse
+  trains or counter-card edges of five wheels, and the J1939 frames) into a temporary folder,
+  as ``torsion ingest`` runs it;
+- the floor: every message of the same logs decoded with ``mcap``'s reader (raw chunks by
+  ``np.frombuffer``, JSON frames by ``json.loads``), then each wheel's speed by numpy: rising
+  crossings of the signal's mean (pulse trains) or the edge times, 60 / (teeth dt) [rpm] --
+  no edge refinement, tooth compensation, resampling, CAN decoding or files written.
+
+Run: python benchmarks/campaign_ingest.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MANIFEST = ROOT / "sample_data" / "manifest.toml"
+
+_OURS = """
+import time; t0 = time.perf_counter()
+import json, resource, sys
+from torsion.ingest.manifest import load_manifest
+from torsion.ingest.pipeline import ingest_batch
+ingest_batch(load_manifest(sys.argv[1]), sys.argv[2], progress=False)
+print(json.dumps({"wall": time.perf_counter() - t0,
+                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+"""
+
+_FLOOR = """
+import time; t0 = time.perf_counter()
+import json, resource, struct, sys, tomllib
+from pathlib import Path
+import numpy as np
+from mcap.reader import make_reader
+manifest = Path(sys.argv[1])
+spec = tomllib.loads(manifest.read_text())
+teeth = {s["channel"]: s["teeth"] for s in spec["sensors"]}
+sampled, edges_header = struct.Struct("<4sHHQQdd"), struct.Struct("<4sHHQQ")
+rpm_points = 0
+for entry in spec["files"]:
+    chunks, edges, frames = {}, {}, []
+    with open(manifest.parent / entry["path"], "rb") as handle:
+        for schema, channel, message in make_reader(handle).iter_messages():
+            data = message.data
+            if schema.name == "torsion.SampledChunkRaw":
+                _, _, kind, _, count, start, rate = sampled.unpack_from(data)
+                dtype = "<f4" if kind == 1 else "<f8"
+                x = np.frombuffer(data, dtype, count, sampled.size)
+                chunks.setdefault(channel.metadata["name"], []).append((start, rate, x))
+            elif schema.name == "torsion.EdgeChunkRaw":
+                count = edges_header.unpack_from(data)[4]
+                t = np.frombuffer(data, "<f8", count, edges_header.size)
+                edges.setdefault(channel.metadata["name"], []).append(t)
+            else:
+                frames.append(json.loads(data))
+    for name, parts in chunks.items():
+        start, rate = parts[0][0], parts[0][1]
+        x = np.concatenate([p[2] for p in parts])
+        above = x >= x.mean()
+        up = np.flatnonzero(~above[:-1] & above[1:]) + 1
+        t = start + up / rate
+        rpm = 60.0 / (teeth[name] * np.diff(t))
+        rpm_points += len(rpm)
+    for name, parts in edges.items():
+        t = np.concatenate(parts)
+        rpm = 60.0 / (teeth[name] * np.diff(t))
+        rpm_points += len(rpm)
+print(json.dumps({"wall": time.perf_counter() - t0, "points": rpm_points,
+                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+"""
+
+
+def _run(code: str, *args: str) -> dict:
+    done = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, check=True
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    load = os.getloadavg()[0]
+    print(f"load average at the start: {load:.1f} on {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        _run(_OURS, str(MANIFEST), f"{tmp}/warm")  # kernels compiled, .pyc written
+        ours, floor = [], []
+        for i in range(args.repeats):
+            ours.append(_run(_OURS, str(MANIFEST), f"{tmp}/out{i}"))
+            floor.append(_run(_FLOOR, str(MANIFEST)))
+    wall, rss = min(r["wall"] for r in ours), min(r["rss"] for r in ours)
+    f_wall, f_rss = min(r["wall"] for r in floor), min(r["rss"] for r in floor)
+    print(
+        f"sample campaign (20 MCAP logs) ingest: torsion {wall:.2f} s, peak {rss / 1e6:.0f} MB; "
+        f"floor (mcap decode + numpy speed, {floor[0]['points']} speed points) {f_wall:.2f} s, "
+        f"peak {f_rss / 1e6:.0f} MB; ratio {wall / f_wall:.1f}x the time, "
+        f"{rss / f_rss:.1f}x the memory (issue 29: <= 2x both; min of {args.repeats} "
+        "interleaved fresh processes, imports included)"
+    )
+
+
+if __name__ == "__main__":
+    main()
