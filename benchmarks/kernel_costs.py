@@ -55,7 +55,8 @@ def _loop_shaft(y, dy, n, h, calls, net, eng, trig):
 
 @njit(cache=True)
 def _loop_shaft_stage(y, dy, n, h, calls, net, eng, trig):
-    """The cardans' sin and cos by angle addition from the step's start (stages 2-4)."""
+    """The cardans' sin and cos by angle addition from the step's start (stages 2-4); every
+    fourth call also computes them at a new start (a quarter of that cost is subtracted)."""
     acc = 0.0
     work = np.zeros(n)
     base = y.copy()
@@ -188,6 +189,9 @@ def main() -> None:
             fn(y, dy, n, h, CALLS, net, eng, trig)
             best[name] = min(best[name], (time.perf_counter() - t0) / CALLS * 1e9)
     base = best.pop("none (the loop and the state's advance)")
+    # the angle-addition loop also computes sin and cos once every four calls (its base state)
+    computed = best["shafts, cardans' sin/cos computed (1 of 4 stages)"] - base
+    best["shafts, cardans' sin/cos by angle addition (3 of 4)"] -= 0.25 * computed
     print(f"the study's truck, 10th gear, full load: {n} inertias, {counts}; step {h:.3g} s")
     print(f"per right-hand side, min of {REPEATS} interleaved repeats of {CALLS} calls")
     print("| element | ns per right-hand side | ns per RK4 step (4 right-hand sides) |")
