@@ -28,7 +28,7 @@ import pandas as pd
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .errors import MalformedLineError
-from .frames import DATA_LENGTHS, truncated_message
+from .frames import CHANNEL_NAMES, DATA_LENGTHS, truncated_message
 
 BLOCK_BYTES = 2 << 20  # bytes per block (whole lines; about 45 000 candump lines)
 MIN_BLOCK_BYTES = 64 << 10
@@ -234,13 +234,15 @@ def _payloads(hi, lo, ok, count):
     return np.where(inside, (hi << 4) | (lo & 15), 0).astype(np.uint8)
 
 
-def _bytes_objects(data: np.ndarray, count: np.ndarray) -> list[bytes]:
+def _bytes_objects(data: np.ndarray, count: np.ndarray) -> np.ndarray:
     """One ``bytes`` per row of ``data`` (its first ``count`` bytes). Full rows not ending in a
     zero byte come from numpy's fixed-width bytes in one C call (its ``tolist`` strips trailing
     zeros, so rows ending in one are sliced), the others are sliced."""
     width = data.shape[1]
-    out = np.empty(len(count), object)
     whole = (count == width) & (data[:, width - 1] != 0)
+    if np.all(whole):
+        return np.ascontiguousarray(data).view(f"S{width}").ravel().astype(object)
+    out = np.empty(len(count), object)
     rows = np.flatnonzero(whole)
     if len(rows):
         full = np.ascontiguousarray(data if len(rows) == len(count) else data[rows])
@@ -261,8 +263,11 @@ class Parsed:
 
     FIELDS = ("time_s", "arbitration_id", "is_extended", "dlc", "data", "channel", "lengths")
 
-    def __init__(self, columns: dict[str, np.ndarray]):
+    def __init__(self, columns: dict[str, np.ndarray], names: dict[int, str] | None = None):
         self.columns = columns
+        # the distinct channel objects of the frames (by id; the names the file has shown up
+        # to these frames: a chunk's table is counted with each once, ingest.frames_bytes)
+        self.names = names or {}
 
     def __len__(self) -> int:
         return len(self.columns["time_s"])
@@ -273,7 +278,7 @@ class Parsed:
 
     def take(self, stop: int) -> Parsed:
         """The first ``stop`` frames (removed from this one)."""
-        head = Parsed({k: v[:stop] for k, v in self.columns.items()})
+        head = Parsed({k: v[:stop] for k, v in self.columns.items()}, self.names)
         # the rest copied: the joined arrays go with the head's table
         self.columns = {k: v[stop:].copy() for k, v in self.columns.items()}
         return head
@@ -282,7 +287,9 @@ class Parsed:
     def join(parts: list[Parsed]) -> Parsed:
         if len(parts) == 1:
             return parts[0]
-        return Parsed({f: np.concatenate([p.columns[f] for p in parts]) for f in Parsed.FIELDS})
+        names = {k: v for p in parts for k, v in p.names.items()}
+        columns = {f: np.concatenate([p.columns[f] for p in parts]) for f in Parsed.FIELDS}
+        return Parsed(columns, names)
 
     def table(self) -> pd.DataFrame:
         """The frames table (:func:`ingest.frames.frames_table`'s columns and types), its data
@@ -299,6 +306,7 @@ class Parsed:
             }
         )
         frames.attrs[DATA_LENGTHS] = c["lengths"]
+        frames.attrs[CHANNEL_NAMES] = list(self.names.values())
         return frames
 
 
@@ -554,6 +562,7 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
     limit = stream.chunk_frames or 0
     malformed: list[tuple[int, str]] = []
     names: dict[bytes, str] = {}
+    slow_names: dict[str, str] = {}
     cut = None
     line_number = 0
     position = 0  # byte offset of the block (as the line loop counted it)
@@ -598,13 +607,17 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
             extra[i] = parsed
         line_number += len(starts)
         position += _text_size(raw, plain) if not at_end else 0
-        rows = np.flatnonzero(frame)
-        if len(rows) == 0:
-            continue
-        fast_rows = ok[rows]
-        payload = np.empty(len(rows), object)
-        fr = rows[fast_rows]
-        payload[np.flatnonzero(fast_rows)] = _bytes_objects(data[fr], count[fr])
+        if len(ok) and ok.all():  # every line a frame of the fast way: no selection
+            rows = slice(None)
+            payload = _bytes_objects(data, count)
+        else:
+            rows = np.flatnonzero(frame)
+            if len(rows) == 0:
+                continue
+            fast_rows = ok[rows]
+            payload = np.empty(len(rows), object)
+            fr = rows[fast_rows]
+            payload[np.flatnonzero(fast_rows)] = _bytes_objects(data[fr], count[fr])
         lengths = count[rows]
         part = Parsed(
             {
@@ -615,7 +628,8 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
                 "data": payload,
                 "channel": channel[rows],
                 "lengths": lengths,
-            }
+            },
+            {id(name): name for name in names.values()},
         )
         if extra:
             where = np.searchsorted(rows, np.fromiter(extra, np.int64, len(extra)))
@@ -623,8 +637,10 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
             for j, values in zip(where.tolist(), extra.values(), strict=True):
                 ft, fid, fext, fdlc, fdata, fch = values
                 c["time_s"][j], c["arbitration_id"][j], c["is_extended"][j] = ft, fid, fext
+                fch = slow_names.setdefault(fch, fch)  # one object per name, as the fast way
                 c["dlc"][j], c["data"][j], c["channel"][j] = fdlc, fdata, fch
                 lengths[j] = len(fdata)
+                part.names[id(fch)] = fch
         last = float(part.t[-1])
         pending.append(part)
         held += len(part)

@@ -309,7 +309,7 @@ class CanFrameStream:
             del raw
             self.frames += len(frames)
             self.chunks += 1
-            size = frames_bytes(frames, self._checker.lengths)
+            size = frames_bytes(frames, self._checker.lengths, self._checker.names)
             self.largest_chunk_bytes = max(self.largest_chunk_bytes, size)
             handed = [frames]
             del frames

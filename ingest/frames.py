@@ -52,9 +52,13 @@ def _names(channel: Iterable[Any]) -> list[str]:
 # a frames table's ``attrs`` key for its data lengths, when its reader knows them (a parser of
 # byte blocks): :class:`FrameChecker` takes them instead of measuring every frame's bytes
 DATA_LENGTHS = "data_lengths"
+# ... and the distinct channel name objects its rows hold (for frames_bytes)
+CHANNEL_NAMES = "channel_names"
 
 
-def frames_bytes(frames: pd.DataFrame, lengths: np.ndarray | None = None) -> int:
+def frames_bytes(
+    frames: pd.DataFrame, lengths: np.ndarray | None = None, names: list[str] | None = None
+) -> int:
     """Memory held by a frames table: its arrays, each frame's ``bytes`` object, and each
     distinct channel name once (pandas' deep count would count a shared name per row)."""
     size = int(frames.memory_usage(index=False, deep=False).sum())
@@ -62,8 +66,9 @@ def frames_bytes(frames: pd.DataFrame, lengths: np.ndarray | None = None) -> int
     # a bytes object is its header and its bytes: sys.getsizeof(b) == BYTES_HEADER + len(b)
     lengths = _lengths(data) if lengths is None else lengths
     size += BYTES_HEADER * len(data) + int(np.sum(lengths))
-    channels = {id(c): c for c in pd.unique(frames["channel"].to_numpy())}
-    return size + sum(map(sys.getsizeof, channels.values()))
+    if names is None:
+        names = list({id(c): c for c in pd.unique(frames["channel"].to_numpy())}.values())
+    return size + sum(map(sys.getsizeof, names))
 
 
 BYTES_HEADER = sys.getsizeof(b"")
@@ -97,6 +102,7 @@ class FrameChecker:
         self.mismatch = [0, [], None]  # count, first times, (DLC, bytes) of the first
         self.duplicates = [0, []]
         self.lengths: np.ndarray | None = None  # data lengths of the last chunk checked
+        self.names: list[str] | None = None  # and its distinct channel names, when given
 
     def check(self, frames: pd.DataFrame) -> pd.DataFrame:
         n = len(frames)
@@ -110,6 +116,7 @@ class FrameChecker:
             room = MAX_LISTED + 1 - len(self.backwards[1])
             self.backwards[1] += (backwards[:room] + self.count + 1).tolist()
             self.backwards[2] += t[backwards[:room]].tolist()
+        self.names = frames.attrs.pop(CHANNEL_NAMES, None)
         lengths = frames.attrs.pop(DATA_LENGTHS, None)
         if lengths is None:
             lengths = _lengths(frames["data"].to_numpy())
