@@ -534,7 +534,10 @@ def _parse_lines(buf, size, starts, ends, plain, names):
             todo[match] = False
             if layout is None:
                 continue
-            good, *fields = _by_layout(lines[match], layout, plain, names)
+            whole = len(match) == n  # one layout for the whole block (the common case)
+            good, *fields = _by_layout(lines if whole else lines[match], layout, plain, names)
+            if whole and good.all():
+                return (good, *fields)  # already in line order: nothing to place
             rows = group[match[good]]
             ok[rows] = True
             for out, values in zip(
