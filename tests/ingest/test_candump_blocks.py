@@ -149,3 +149,20 @@ def test_timestamps_are_float_of_the_text(tmp_path):
     path.write_text("".join(f"({s}) can0 123#00\n" for s in stamps))
     frames = canlogs.read_candump(path).can_frames
     assert sorted(frames.time_s.tolist()) == sorted(float(s) for s in stamps)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"",
+        b"   \n\n",
+        b"(1.5) can0 123#00",  # only a line cut short
+        b"(1.5) can0 123#00\r\n(1.6) can0 123#01\r\n",
+        b" (1.5)  can0  123   [1]  00\r (1.6)  can0  123   [1]  01\r",  # lone CRs end lines
+        b"(1.5) can0 123#00\n\n\n(1.5) can0 123#00\n",
+    ],
+)
+def test_small_files_frame_for_frame(tmp_path, body):
+    path = tmp_path / "small.log"
+    path.write_bytes(body)
+    _assert_same(path)
