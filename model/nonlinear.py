@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -789,5 +788,8 @@ def simulate_batch(
     jobs = [(p, g, s, kwargs) for p, g, s in cases]
     if workers == 1 or len(jobs) == 1:
         return [_batch_one(j) for j in jobs]
+    # imported here: multiprocessing is a fifth of a simulation's start-up imports (issue 29)
+    from concurrent.futures import ProcessPoolExecutor
+
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
         return list(pool.map(_batch_one, jobs))
