@@ -12,7 +12,7 @@ are lenient (environment notes), so the workbench is strict around them:
 
 candump logs (``-L`` ``(t) can0 ID#DATA`` and the plain ``(t) can0 18FEF100 [8] 00 11 …`` seen
 in real truck logs) are parsed here, in vectorised blocks over byte buffers
-(:mod:`ingest.canblocks`; about 10x python-can's ``LogReader`` on a generated 23 MB ``-L`` log,
+(:mod:`ingest.canblocks`; 12-19x python-can's ``LogReader`` on generated 23-70 MB ``-L`` logs,
 ``benchmarks/canlogs.py``), the line loop :func:`_candump_frames` the reference for the lines
 the blocks leave to it.
 Every reader reports non-monotonic timestamps, duplicate frames and a DLC that disagrees with the
