@@ -234,7 +234,7 @@ def _payloads(hi, lo, ok, count):
     return np.where(inside, (hi << 4) | (lo & 15), 0).astype(np.uint8)
 
 
-def _bytes_objects(data: np.ndarray, count: np.ndarray) -> np.ndarray:
+def bytes_objects(data: np.ndarray, count: np.ndarray) -> np.ndarray:
     """One ``bytes`` per row of ``data`` (its first ``count`` bytes). Full rows not ending in a
     zero byte come from numpy's fixed-width bytes in one C call (its ``tolist`` strips trailing
     zeros, so rows ending in one are sliced), the others are sliced."""
@@ -612,7 +612,7 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
         position += _text_size(raw, plain) if not at_end else 0
         if len(ok) and ok.all():  # every line a frame of the fast way: no selection
             rows = slice(None)
-            payload = _bytes_objects(data, count)
+            payload = bytes_objects(data, count)
         else:
             rows = np.flatnonzero(frame)
             if len(rows) == 0:
@@ -620,7 +620,7 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
             fast_rows = ok[rows]
             payload = np.empty(len(rows), object)
             fr = rows[fast_rows]
-            payload[np.flatnonzero(fast_rows)] = _bytes_objects(data[fr], count[fr])
+            payload[np.flatnonzero(fast_rows)] = bytes_objects(data[fr], count[fr])
         lengths = count[rows]
         part = Parsed(
             {

@@ -372,9 +372,21 @@ def _bus_frames(mdf: Any, index: int) -> dict[str, Any]:
     count = min(len(time_s), len(raw_id), len(dlc), len(length), len(payload), len(extended))
     if payload.dtype == object:
         data = [bytes(payload[i])[: length[i]] for i in range(count)]
+    elif payload.ndim == 2 and payload.shape[1] > 0 and count > 0:
+        # one bytes object per frame from the byte matrix in bulk (ingest.canblocks)
+        from .canblocks import bytes_objects
+
+        payload = np.ascontiguousarray(payload[:count].astype(np.uint8, copy=False))
+        lengths = np.clip(length[:count], 0, payload.shape[1])
+        data = bytes_objects(payload, lengths).tolist()
     else:
         payload = payload.astype(np.uint8, copy=False)
         data = [payload[i, : length[i]].tobytes() for i in range(count)]
+    # the bus numbers as text, one str per distinct bus
+    buses, which = np.unique(bus[:count], return_inverse=True)
+    names = np.empty(len(buses), dtype=object)
+    names[:] = [str(b) for b in buses]
+    channel = names[which.ravel()].tolist()
     return {
         "time_s": time_s[:count],
         "arbitration_id": raw_id[:count] & 0x1FFFFFFF,
@@ -382,7 +394,7 @@ def _bus_frames(mdf: Any, index: int) -> dict[str, Any]:
         # MF4 stores the DLC code; the frames table keeps the byte count it stands for
         "dlc": np.where(dlc[:count] > 8, length[:count], dlc[:count]),
         "data": data,
-        "channel": [str(c) for c in bus[:count]],
+        "channel": channel,
     }
 
 
