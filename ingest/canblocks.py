@@ -1,9 +1,12 @@
 """candump text logs parsed in vectorised blocks over byte buffers (issue 29).
 
-The file is read in blocks of whole lines (:data:`BLOCK_BYTES`) into one ``uint8`` array each;
-lines, their space-separated tokens and every field of a frame (timestamp, channel, identifier,
-DLC, data bytes) are found and converted with numpy over the whole block: no Python object per
-line, only the ``bytes`` of each frame's data that the frames table holds.
+The file is read in blocks of whole lines (:data:`BLOCK_BYTES`) into one ``uint8`` array each,
+and every field of a frame (timestamp, channel, identifier, DLC, data bytes) is found and
+converted with numpy over the whole block: no Python object per line, only the ``bytes`` of each
+frame's data that the frames table holds. Lines of one length with their separators in the same
+columns (one layout: most lines of a logger's file) become a byte matrix parsed column by column
+(:func:`_by_layout`); the other lines are split into space-separated tokens
+(:func:`_fast_lines`).
 
 A line goes this fast way only when its shape is the plain one of its form, checked byte by byte
 (printable ASCII, the tokens' counts and lengths, hexadecimal digits, a timestamp of at most 18
