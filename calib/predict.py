@@ -472,7 +472,7 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
     settings = tracking_settings(case, orders, tracking)
     measured_end = case.end_rpm > case.start_rpm
     scenario, repeat_pedal = run_up_scenario(case, end_rpm)
-    _, t, speeds = _simulate(params, case, scenario)
+    run, t, speeds = _simulate(params, case, scenario)
     # cut like the measurement: from the measured start (the lead after the pedal onset, or the
     # measured start speed) to the measured end speed
     reference = speeds["flywheel"]
@@ -516,6 +516,7 @@ def simulate_case(params, case: Case, end_rpm: float, orders, tracking: str = "m
         "peaks": peaks,
         "clutch_relative_rms_rpm": tracked.clutch_relative_rms_rpm,
         "sweep_rpm_s": (smooth[i1] - smooth[i0]) / duration if duration > 0 else math.nan,
+        "simulation": run,  # the model.nonlinear.SimulationResult (damper twist, clutch state)
     }
 
 
