@@ -40,8 +40,25 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .design_objective import (
+from .design_defaults import (
+    AGGREGATES,
     CONSTRAINTS,
+    DEFAULT_FACTORS,
+    DESIGN_KEYS,
+    DESIGN_METHODS,
+    END_RPM,
+    EXPLORE_KAPPA,
+    ITERATIONS,
+    PARETO,
+    PENALTY,
+    PLAUSIBLE_MIN,
+    PLAUSIBLE_SD,
+    POPULATION,
+    ROUNDS,
+    STATISTICS,
+    TOLERANCE,
+)
+from .design_objective import (
     PLACE,
     aggregate,
     capacity_margin,
@@ -50,24 +67,6 @@ from .design_objective import (
 )
 from .errors import CalibrationError
 from .free import apply, apply_bounds, parse_free, pretty_unit
-
-DESIGN_KEYS = ("damper.main_stiffness", "damper.main_hysteresis")
-# the study's two variables: main stiffness 0.8-1.2 x (the study's optimum, 42.1 -> 38.13 Hz,
-# is 0.80 x the stiffness of 42.1 Hz: model-reconstruction 3.1), main hysteresis 0.5-2.5 x
-DEFAULT_FACTORS = {"damper.main_stiffness": (0.8, 1.2), "damper.main_hysteresis": (0.5, 2.5)}
-PLAUSIBLE_SD = 4.0  # another variable's default bounds: ± this many prior sd …
-PLAUSIBLE_MIN = 0.2  # … and at least ± 20 %
-DESIGN_METHODS = ("sa", "ga", "pso")
-AGGREGATES = ("worst", "weighted")
-STATISTICS = ("mean", "p90")
-TOLERANCE = 0.05  # surrogate against nonlinear, relative
-PENALTY = 10.0
-EXPLORE_KAPPA = 2.0
-END_RPM = 2000.0  # the study's run-up: 650-2000 rpm
-ROUNDS = 8
-DEFAULTS_TEXT = ", ".join(
-    f"{k} {lo:g}-{hi:g} x" for k, (lo, hi) in DEFAULT_FACTORS.items()
-)  # the help's words (a test checks them against DEFAULT_FACTORS)
 
 
 def default_bounds(p, key: str) -> tuple[float, float]:
@@ -118,13 +117,13 @@ class DesignSettings:
     statistic: str = "mean"
     methods: tuple[str, ...] = DESIGN_METHODS
     seed: int = 0
-    population: int = 30
-    iterations: int = 20
+    population: int = POPULATION
+    iterations: int = ITERATIONS
     initial: int = 0  # Latin-hypercube designs (0: 4 per variable + 4)
     rounds: int = ROUNDS
     tolerance: float = TOLERANCE
     end_rpm: float = END_RPM
-    pareto: int = 4
+    pareto: int = PARETO
 
     def validate(self, base) -> None:
         for m in self.methods:
@@ -469,10 +468,9 @@ def optimize_clutch(base, settings: DesignSettings | None = None, executor=None,
             }
             for c, w in zip(problem.cases, settings.cases, strict=True)
         ],
-        "objective": f"3rd-order peak at {PLACE} of the tracked nonlinear WOT run-up "
-        f"({settings.cases[0][0] if len(settings.cases) == 1 else settings.aggregate} case"
-        + (f", {settings.statistic} of {settings.fleet} trucks" if settings.fleet else "")
-        + ")",
+        "objective": f"3rd-order peak at {PLACE} of the tracked nonlinear run-up"
+        + (f" ({settings.aggregate} case)" if len(settings.cases) > 1 else "")
+        + (f", {settings.statistic} of {settings.fleet} trucks" if settings.fleet else ""),
         "run_up_rpm": [problem.cases[0].start_rpm, settings.end_rpm],
         "constraints": list(settings.constraints),
         "parameters": _design_parameters(free, best["values"]),
@@ -574,3 +572,30 @@ def _design_parameters(free, values) -> dict:
             "at_bound": bool(min(v - f.lower, f.upper - v) <= 0.01 * span),
         }
     return out
+
+
+def peak_map(problem: DesignProblem, n: int = 7) -> dict:
+    """The simulated peak (and margins) on an n × n grid of the first two design variables
+    (the others at their best), to show whether a bound or the mechanism limits the cut."""
+    if len(problem.free) < 2:
+        raise CalibrationError("--map: needs two design variables")
+    best = min(problem.points, key=lambda p: p["score"])["values"]
+    axes = [np.linspace(f.lower, f.upper, n) for f in problem.free[:2]]
+    values = []
+    for b in axes[1]:
+        for a in axes[0]:
+            v = np.array(best, dtype=float)
+            v[0], v[1] = a, b
+            values.append(v)
+    figs = problem.figures(values)
+
+    def grid(name):
+        return np.array([f[name] for f in figs], dtype=float).reshape(n, n).tolist()
+
+    return {
+        "names": [f.name for f in problem.free[:2]],
+        "units": [f.unit for f in problem.free[:2]],
+        "x": [problem.free[0].to_display(v) for v in axes[0]],
+        "y": [problem.free[1].to_display(v) for v in axes[1]],
+        **{name: grid(name) for name in ("peak", "rms", "twist", *CONSTRAINTS)},
+    }

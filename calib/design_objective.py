@@ -34,7 +34,6 @@ from .targets import Case
 
 PLACE = "gearbox_input"
 ORDER = 3.0
-CONSTRAINTS = ("stop", "slip", "capacity")
 METRICS = ("peak", "rms", "twist", "frequency", "critical", "stop", "slip")
 
 

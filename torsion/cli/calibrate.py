@@ -156,46 +156,9 @@ def register(subparsers) -> None:
         description="Design optimisation of the powertrain; see 'torsion optimize clutch -h'.",
     )
     designs = p.add_subparsers(dest="design", metavar="DESIGN")
-    c = designs.add_parser(
-        "clutch",
-        help="minimise the gearbox-input 3rd-order resonance over damper stiffness and hysteresis",
-        description=(
-            "Minimise the 3rd-order resonance peak at the gearbox input over the clutch "
-            "damper's main-stage stiffness and hysteresis (the study's last section), with "
-            "simulated annealing, a genetic algorithm and a particle swarm; reports the "
-            "resonant frequency, the peak and the clutch relative RMS before and after."
-        ),
-    )
-    add_model_options(c, gear=True)
-    c.add_argument(
-        "--throttle", default="wot", help="wot (default), pot or a throttle 0-1 of the run-up"
-    )
-    c.add_argument(
-        "--method",
-        default="all",
-        choices=("all", "sa", "ga", "pso"),
-        help="optimiser(s) (default all three, the best is reported)",
-    )
-    c.add_argument(
-        "--fidelity",
-        default="response",
-        choices=("response", "nonlinear"),
-        help="objective from the steady-state order response (default) or nonlinear run-ups",
-    )
-    c.add_argument(
-        "--bounds",
-        action="append",
-        default=[],
-        metavar="KEY=LO:HI [UNIT]",
-        help="bounds of damper.main_stiffness (default 0.7-1.3 x) and damper.main_hysteresis "
-        "(default 0.5-2.5 x), e.g. 'damper.main_stiffness=250:450 Nm/deg'",
-    )
-    c.add_argument(
-        "--no-check",
-        action="store_true",
-        help="skip the nonlinear run-ups before and after (clutch relative RMS)",
-    )
-    c.add_argument("--out", metavar="DIR", help="write optimization.json and convergence.csv")
+    from torsion.cli.design import add_clutch_parser
+
+    c = add_clutch_parser(designs, add_model_options)
     _add_run_options(c)
     c.set_defaults(func=cmd_optimize_clutch)
     p.set_defaults(func=lambda args: _help(p))
