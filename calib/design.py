@@ -14,10 +14,11 @@ slip margins over the design variables, fitted to the runs made so far.
 
 **Search** (surrogate corrected by nonlinear runs). A Latin hypercube of ``initial`` designs and
 the original are simulated. Each round the study's optimisers (``sa``, ``ga``, ``pso``, the
-study's populations) minimise the emulated penalised objective ``peak × (1 + 10 Σ max(0,
-margin))`` (the capacity margin in closed form); their best (the exploit candidate) and the
-minimum of a lower confidence bound (exploration, ``mean − 2 sd`` of log peak) are simulated,
-added and the emulators refitted. It stops when the exploit candidate's emulated value agrees
+study's populations) minimise the emulated penalised objective — the peak where every margin
+is <= 0, else the largest simulated peak plus ``peak × (1 + 10 Σ max(0, margin))`` (the
+capacity margin in closed form); their best (the exploit candidate) and the minimum of a lower
+confidence bound (exploration, ``exp(mean − 2 sd)`` of log peak) are simulated, added and the
+emulators refitted. It stops when the exploit candidate's emulated value agrees
 with its simulated one within ``tolerance`` (5 %) and improves on the best simulated design by
 less than that, or after ``rounds`` rounds.
 
@@ -221,11 +222,27 @@ class DesignProblem:
         ]
 
     def score(self, fig: dict, weight: float = 1.0, reference=None) -> float:
-        """Penalised objective of simulated figures (module doc)."""
+        """Penalised objective (module doc): the value where feasible; else worse than every
+        simulated design, ``worst + value (1 + PENALTY violation)``, so that the search goes
+        to the constraint's boundary however small the violation (a damper on its stop
+        twists only 0.5 % past the stop angle)."""
         value = _blend(fig["peak"], fig["rms"], weight, reference)
         if not math.isfinite(value):
             return math.inf
-        return value * (1.0 + PENALTY * violation(fig, self.settings.constraints))
+        excess = violation(fig, self.settings.constraints)
+        if excess <= 0:
+            return value
+        worst = _blend(self.worst[0], self.worst[1], weight, reference)
+        return worst + value * (1.0 + PENALTY * excess)
+
+    @property
+    def worst(self) -> tuple[float, float]:
+        """The largest simulated peak and RMS so far."""
+        peaks = [p["figures"]["peak"] for p in self.points]
+        rms = [p["figures"]["rms"] for p in self.points]
+        peaks = [v for v in peaks if math.isfinite(v)] or [1.0]
+        rms = [v for v in rms if math.isfinite(v)] or [1.0]
+        return max(peaks), max(rms)
 
     def simulate(self, us, source: str, round_: int, predicted=None) -> list[dict]:
         values_list = [self.values(u) for u in us]
@@ -239,11 +256,12 @@ class DesignProblem:
                 "source": source,
                 "round": round_,
                 "predicted": None if predicted is None else predicted[j],
-                "score": self.score(fig),
                 "feasible": violation(fig, self.settings.constraints) == 0.0,
             }
             self.points.append(point)
             new.append(point)
+        for p in self.points:  # the worst simulated design moves the infeasible scores
+            p["score"] = self.score(p["figures"])
         return new
 
 

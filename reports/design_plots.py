@@ -77,12 +77,13 @@ def map_figure(peak_map: dict, result: dict | None = None):
         if margin.size and np.nanmin(margin) < 0 < np.nanmax(margin):
             ax.contour(x, y, margin, levels=[0.0], colors=color, linewidths=1.6)
             ax.plot([], [], color=color, label=f"{name} constraint boundary")
-    bad = np.zeros_like(peak, dtype=bool)
+    worst = np.full_like(peak, -np.inf)
     for name in ("stop", "slip", "capacity"):
-        margin = np.asarray(peak_map.get(name, np.zeros_like(peak)), dtype=float)
-        bad |= ~(margin <= 0)
-    if bad.any():
-        ax.contourf(x, y, bad.astype(float), levels=[0.5, 1.5], colors="none", hatches=["//"])
+        margin = np.asarray(peak_map.get(name, np.full_like(peak, -1.0)), dtype=float)
+        worst = np.maximum(worst, np.where(np.isfinite(margin), margin, 1.0))
+    if np.nanmax(worst) > 0:
+        top = float(np.nanmax(worst)) + 1.0
+        ax.contourf(x, y, worst, levels=[0.0, top], colors="none", hatches=["//"])
     if result is not None:
         names = peak_map["names"]
         for key, marker, label in (("before", "s", "original"), ("after", "*", "reported best")):
@@ -96,6 +97,8 @@ def map_figure(peak_map: dict, result: dict | None = None):
                 mec="k",
                 ms=10,
                 label=label,
+                clip_on=False,
+                zorder=5,
             )
     ax.set_xlabel(f"{peak_map['names'][0]} [{peak_map['units'][0]}]")
     ax.set_ylabel(f"{peak_map['names'][1]} [{peak_map['units'][1]}]")

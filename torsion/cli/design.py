@@ -52,7 +52,7 @@ def add_clutch_parser(designs, add_model_options):
         metavar="KEY[=LO:HI UNIT]",
         help=f"a design variable (repeatable; default {', '.join(D.DESIGN_KEYS)}); default "
         f"bounds {D.defaults_text()}, any other parameter ± {D.PLAUSIBLE_SD:g} prior sd "
-        f"(at least ± {100 * D.PLAUSIBLE_MIN:g} %)",
+        f"(at least ± {100 * D.PLAUSIBLE_MIN:g} %%)",
     )
     c.add_argument(
         "--bounds",
