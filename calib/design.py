@@ -15,7 +15,7 @@ slip margins over the design variables, fitted to the runs made so far.
 **Search** (surrogate corrected by nonlinear runs). A Latin hypercube of ``initial`` designs and
 the original are simulated. Each round the study's optimisers (``sa``, ``ga``, ``pso``, the
 study's populations) minimise the emulated penalised objective — the peak where every margin
-is <= 0, else the largest simulated peak plus ``peak × (1 + 10 Σ max(0, margin))`` (the
+(emulated, plus one sd) is <= 0, else the largest simulated peak plus ``peak × (1 + 10 Σ max(0, margin))`` (the
 capacity margin in closed form); their best (the exploit candidate) and the minimum of a lower
 confidence bound (exploration, ``exp(mean − 2 sd)`` of log peak) are simulated, added and the
 emulators refitted. It stops when the exploit candidate's emulated value agrees
@@ -43,6 +43,8 @@ import numpy as np
 
 from .design_defaults import (
     AGGREGATES,
+    CONSTRAINT_KAPPA,
+    CONSTRAINT_NUGGET,
     CONSTRAINTS,
     DEFAULT_FACTORS,
     DESIGN_KEYS,
@@ -290,7 +292,8 @@ class Surrogate:
             if name in problem.settings.constraints:
                 y = np.array([p["figures"][name] for p in good])
                 y = np.clip(y, -1.0, 1.0)
-                self.models[name] = GaussianProcess(problem.settings.seed).fit(x, y)
+                gp = GaussianProcess(problem.settings.seed, nugget_max=CONSTRAINT_NUGGET)
+                self.models[name] = gp.fit(x, y)
 
     def predict(self, u, kappa: float = 0.0) -> dict:
         out = {}
@@ -299,8 +302,8 @@ class Surrogate:
             if name in ("peak", "rms"):
                 out[name] = float(np.exp(mean[0] - (kappa * sd[0] if name == "peak" else 0.0)))
                 out[name + "_sd"] = float(sd[0])
-            else:
-                out[name] = float(mean[0])
+            else:  # a margin, with a confidence allowance
+                out[name] = float(mean[0] + CONSTRAINT_KAPPA * sd[0])
         out["capacity"] = self.problem.capacity(self.problem.values(u))
         return out
 

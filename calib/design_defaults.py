@@ -15,6 +15,8 @@ STATISTICS = ("mean", "p90")
 CONSTRAINTS = ("stop", "slip", "capacity")
 TOLERANCE = 0.05  # surrogate against nonlinear, relative
 PENALTY = 10.0  # penalised objective: peak x (1 + PENALTY x the sum of positive margins)
+CONSTRAINT_KAPPA = 1.0  # a candidate is feasible when every emulated margin + this sd is <= 0
+CONSTRAINT_NUGGET = 1e-3  # margins are interpolated (a nugget this small, relative)
 EXPLORE_KAPPA = 2.0  # exploration candidate: minimum of exp(mean - kappa sd) of log peak
 END_RPM = 2000.0  # the study's run-up: 650-2000 rpm
 ROUNDS = 8

@@ -23,8 +23,9 @@ NUGGET_BOUNDS = (1e-6, 0.3)  # relative to the outputs' standard deviation
 class GaussianProcess:
     """``fit(X, y)`` then ``predict(X) -> (mean, sd)``; ``X`` in the unit cube (n × d)."""
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0, nugget_max: float = NUGGET_BOUNDS[1]):
         self.seed = seed
+        self.nugget_max = nugget_max
         self.x = np.zeros((0, 0))
         self.y = np.zeros(0)
 
@@ -40,9 +41,9 @@ class GaussianProcess:
         self.y = (y - self.mean) / self.scale
         d = self.x.shape[1]
         lo = [math.log(LENGTH_BOUNDS[0])] * d + [math.log(0.05), math.log(NUGGET_BOUNDS[0])]
-        hi = [math.log(LENGTH_BOUNDS[1])] * d + [math.log(20.0), math.log(NUGGET_BOUNDS[1])]
+        hi = [math.log(LENGTH_BOUNDS[1])] * d + [math.log(20.0), math.log(self.nugget_max)]
         rng = np.random.default_rng(self.seed)
-        starts = [np.array([math.log(0.3)] * d + [0.0, math.log(1e-3)])]
+        starts = [np.array([math.log(0.3)] * d + [0.0, math.log(min(1e-3, self.nugget_max))])]
         starts += [rng.uniform(lo, hi) for _ in range(3)]
         best = None
         for start in starts:
