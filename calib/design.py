@@ -14,13 +14,13 @@ slip margins over the design variables, fitted to the runs made so far.
 
 **Search** (surrogate corrected by nonlinear runs). A Latin hypercube of ``initial`` designs and
 the original are simulated. Each round the study's optimisers (``sa``, ``ga``, ``pso``, the
-study's populations) minimise the emulated penalised objective — the peak where every margin
+study's populations) minimise the emulated penalised objective: the peak where every margin
 (emulated, plus one sd) is <= 0, else the largest simulated peak plus ``peak × (1 + 10 Σ
-max(0, margin))`` (the capacity margin in closed form); their best (the exploit candidate) and the minimum of a lower
-confidence bound (exploration, ``exp(mean − 2 sd)`` of log peak) are simulated, added and the
-emulators refitted. It stops when the exploit candidate's emulated value agrees
-with its simulated one within ``tolerance`` (5 %) and improves on the best simulated design by
-less than that, or after ``rounds`` rounds.
+max(0, margin))`` (the capacity margin in closed form). Their best (the exploit candidate) and
+the minimum of a lower confidence bound (exploration, ``exp(mean − 2 sd)`` of log peak) are
+simulated, added and the emulators refitted. It stops when the exploit candidate's emulated
+value agrees with its simulated one within ``tolerance`` (5 %) and improves on the best
+simulated design by less than that, or after ``rounds`` rounds.
 
 **Reported best.** The best *simulated* feasible design: its value is always the nonlinear one.
 Its surrogate value is the emulator's leave-one-out prediction there (or, for a proposed
