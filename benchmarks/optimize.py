@@ -93,7 +93,7 @@ def run_design(name, base, settings, executor):
     )
     v = result["verification"]
     print(
-        f"[{name}] surrogate {v['surrogate_peak_rpm']:.2f} rpm ({v['surrogate']}) vs nonlinear "
+        f"[{name}] surrogate {v['surrogate_peak_rpm']:.2f} rpm (leave-one-out) vs nonlinear "
         f"{v['nonlinear_peak_rpm']:.2f} rpm: {100 * v['disagreement']:.1f} % -> "
         + ("verified" if v["verified"] else "UNVERIFIED")
         + f"; {result['simulations']} run-ups, {time.perf_counter() - started:.0f} s"
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
             statistic="p90",
             seed=args.seed,
             initial=6,
-            rounds=4,
+            rounds=5,
             pareto=0,
             end_rpm=FLEET_END_RPM,
         )

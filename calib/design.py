@@ -23,8 +23,9 @@ value agrees with its simulated one within ``tolerance`` (5 %) and improves on t
 simulated design by less than that, or after ``rounds`` rounds.
 
 **Reported best.** The best *simulated* feasible design: its value is always the nonlinear one.
-Its surrogate value is the emulator's leave-one-out prediction there (or, for a proposed
-candidate, the prediction made before it was simulated); if the two differ by more than
+Its surrogate value is the final emulator's leave-one-out prediction there (fitted to every
+other simulated design; the prediction made before it was simulated is kept beside it); if the
+two differ by more than
 ``tolerance`` the result is marked unverified with a warning, as it is when no simulated design
 is feasible.
 
@@ -177,6 +178,9 @@ class DesignProblem:
     executor: object
     points: list = field(default_factory=list)
     runs: int = 0
+    # the emulated margins' allowance in sd: doubled (to 8) whenever a candidate emulated
+    # feasible is simulated infeasible, so that the search stops probing past the boundary
+    constraint_kappa: float = CONSTRAINT_KAPPA
 
     @property
     def lower(self) -> np.ndarray:
@@ -303,7 +307,7 @@ class Surrogate:
                 out[name] = float(np.exp(mean[0] - (kappa * sd[0] if name == "peak" else 0.0)))
                 out[name + "_sd"] = float(sd[0])
             else:  # a margin, with a confidence allowance
-                out[name] = float(mean[0] + CONSTRAINT_KAPPA * sd[0])
+                out[name] = float(mean[0] + self.problem.constraint_kappa * sd[0])
         out["capacity"] = self.problem.capacity(self.problem.values(u))
         return out
 
@@ -370,6 +374,8 @@ def search(problem: DesignProblem, report) -> dict:
         new = problem.simulate(batch, "candidate", k, preds) if batch else []
         if batch and batch[0] is exploit:
             score = new[0]["score"]
+            if not new[0]["feasible"] and violation(preds[0], s.constraints) == 0:
+                problem.constraint_kappa = min(2.0 * problem.constraint_kappa, 8.0)
         else:  # the exploit candidate was simulated before: its emulated value is a fit value
             near = min(problem.points, key=lambda p: np.max(np.abs(np.asarray(p["u"]) - exploit)))
             score = near["score"]
@@ -428,15 +434,14 @@ def pareto_front(problem: DesignProblem, report) -> list[dict]:
 def _verify(problem: DesignProblem, best: dict) -> dict:
     """The best design's surrogate value against its simulated one (module doc)."""
     s = problem.settings
-    if best["predicted"] is not None:
-        emulated, how = best["predicted"]["peak"], "predicted before it was simulated"
-    else:
-        emulated, how = Surrogate(problem).loo_peak(best), "leave-one-out emulator"
+    emulated = Surrogate(problem).loo_peak(best)
     simulated = best["figures"]["peak"]
     gap = abs(emulated - simulated) / simulated if simulated > 0 else math.inf
+    before = best["predicted"]["peak"] if best["predicted"] is not None else None
     return {
         "surrogate_peak_rpm": emulated,
-        "surrogate": how,
+        "surrogate": "leave-one-out emulator (fitted to every other simulated design)",
+        "predicted_before_simulation_rpm": before,
         "nonlinear_peak_rpm": simulated,
         "disagreement": gap,
         "tolerance": s.tolerance,

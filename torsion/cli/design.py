@@ -279,7 +279,7 @@ def print_design(result: dict) -> None:
             )
     v = result["verification"]
     print(
-        f"verification: surrogate {v['surrogate_peak_rpm']:.2f} rpm ({v['surrogate']}), "
+        f"verification: surrogate {v['surrogate_peak_rpm']:.2f} rpm (leave-one-out), "
         f"nonlinear {v['nonlinear_peak_rpm']:.2f} rpm: differ {100 * v['disagreement']:.1f} % "
         + ("(verified)" if v["verified"] else f"(> {100 * v['tolerance']:g} %: UNVERIFIED)")
     )
