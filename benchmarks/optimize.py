@@ -1,6 +1,7 @@
 """Issue 23 acceptance: the clutch design ranked by the verified run-up.
 
-    python benchmarks/optimize.py [--workers 2] [--trucks 20] [--map 6] [--out DIR] [--seed 0]
+    python benchmarks/optimize.py [--workers 2] [--trucks 20] [--map 6] [--out /tmp/torsion-optimize]
+        [--seed 0]
 
 Every design figure is a tracked nonlinear WOT run-up in 10th gear, full load, 650-2000 rpm
 (:mod:`calib.design`). Printed:
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trucks", type=int, default=20)
     ap.add_argument("--map", type=int, default=6, help="map size (0: no map)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="benchmark-results/optimize")
+    ap.add_argument("--out", default="/tmp/torsion-optimize")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
