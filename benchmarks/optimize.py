@@ -1,7 +1,7 @@
 """Issue 23 acceptance: the clutch design ranked by the verified run-up.
 
-    python benchmarks/optimize.py [--workers 2] [--trucks 20] [--map 6] [--out /tmp/torsion-optimize]
-        [--seed 0]
+    python benchmarks/optimize.py [--workers 2] [--trucks 20] [--map 6] [--seed 0]
+        [--out /tmp/torsion-optimize]
 
 Every design figure is a tracked nonlinear WOT run-up in 10th gear, full load, 650-2000 rpm
 (:mod:`calib.design`). Printed:
