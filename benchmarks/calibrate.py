@@ -227,7 +227,7 @@ def four_runs(folder: Path, baseline: bool = True) -> None:
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
     from torsion.model.params import load_parameters
-    from torsion.sample_data.generate import generate
+    from torsion.sample_data.generate import HiddenTruck, generate
 
     import torsion.cli.main
 
@@ -242,11 +242,7 @@ def four_runs(folder: Path, baseline: bool = True) -> None:
         campaign,
         seed=11,
         quiet=True,
-        truth=truth,
-        halfshaft_factor=1.0,
-        case_list=cases,
-        showcase=False,
-        other_formats=False,
+        truck=HiddenTruck(truth=truth, halfshaft_factor=1.0, cases=cases),
     )
     ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
     free = "damper.main_stiffness,damper.viscous_damping"
@@ -300,18 +296,18 @@ def parallel_lsq(folder: Path, repeat: int = 1) -> None:
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
     from torsion.model.params import load_parameters
-    from torsion.sample_data.generate import generate
+    from torsion.sample_data.generate import HiddenTruck, generate
 
     campaign = folder / "one_run"
     generate(
         campaign,
         seed=5,
         quiet=True,
-        truth={"damper.main_stiffness": "409.3 Nm/deg"},
-        halfshaft_factor=1.0,
-        case_list=[{"gear": 10, "load": "full", "throttle": "wot", "name": "g10_full_wot"}],
-        showcase=False,
-        other_formats=False,
+        truck=HiddenTruck(
+            truth={"damper.main_stiffness": "409.3 Nm/deg"},
+            halfshaft_factor=1.0,
+            cases=[{"gear": 10, "load": "full", "throttle": "wot", "name": "g10_full_wot"}],
+        ),
     )
     ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
     base = load_parameters()

@@ -54,7 +54,7 @@ def run_truck(name: str, factors: dict, out: Path, seed: int, workers: int | Non
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
     from torsion.model.params import load_parameters
-    from torsion.sample_data.generate import generate
+    from torsion.sample_data.generate import HiddenTruck, generate
 
     import torsion.cli.main
 
@@ -66,11 +66,7 @@ def run_truck(name: str, factors: dict, out: Path, seed: int, workers: int | Non
         folder,
         seed=seed,
         quiet=True,
-        truth=truth,
-        halfshaft_factor=halfshafts,
-        case_list=campaign_cases(),
-        showcase=False,
-        other_formats=False,
+        truck=HiddenTruck(truth=truth, halfshaft_factor=halfshafts, cases=campaign_cases()),
     )
     t_generate = time.perf_counter() - t0
     ingest_batch(load_manifest(folder / "manifest.toml"), folder / "ingest", progress=False)

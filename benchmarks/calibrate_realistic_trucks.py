@@ -138,20 +138,20 @@ def measure(folder: Path, values: dict, seed: int, cylinders) -> float:
     """Simulate and ingest one truck's campaign into ``folder``; returns the wall time."""
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
-    from torsion.sample_data.generate import generate
+    from torsion.sample_data.generate import HiddenTruck, generate
 
     started = time.perf_counter()
     generate(
         folder / "truck",
         seed=seed,
         quiet=True,
-        truth=values,
-        halfshaft_factor=1.0,
-        case_list=campaign_cases(),
-        showcase=False,
-        other_formats=False,
-        step_factor=STEP_FACTOR,
-        cylinder_gas_scale=cylinders,
+        truck=HiddenTruck(
+            truth=values,
+            halfshaft_factor=1.0,
+            cases=campaign_cases(),
+            step_factor=STEP_FACTOR,
+            cylinder_gas_scale=cylinders,
+        ),
     )
     ingest_batch(
         load_manifest(folder / "truck" / "manifest.toml"), folder / "ingest", progress=False

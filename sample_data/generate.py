@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -224,32 +225,36 @@ def _can_frames(result, case, params, rng):
     return pd.DataFrame(rows, columns=["time_s", "arbitration_id", "is_extended", "dlc", "data"])
 
 
-def generate(
-    out: Path,
-    seed: int = 2026,
-    quiet: bool = False,
-    truth: dict | None = None,
-    halfshaft_factor: float = HALFSHAFT_FACTOR,
-    case_list: list[dict] | None = None,
-    showcase: bool = True,
-    other_formats: bool = True,
-    step_factor: float = 1.0,
-    cylinder_gas_scale=None,
-) -> dict:
-    """Write the campaign to ``out``; ``truth`` / ``halfshaft_factor`` / ``case_list`` make
-    another hidden truck's campaign (the acceptance scripts), ``showcase`` the pickup voltages of
-    the first run, ``other_formats`` the BLF and CSV copies. ``step_factor`` > 1 simulates with
-    a step that many times finer than the model's default and ``cylinder_gas_scale`` gives the
-    engine cylinder-to-cylinder variation (one factor per cylinder): a truck "measured" with
-    what the calibration's model does not have (issue 22: no inverse crime)."""
-    from torsion.ingest.testlog import write_testlog
-    from torsion.ingest.types import EdgeChannel, SampledChannel, TestLog
-    from torsion.model.nonlinear import Scenario, Simulator
-    from torsion.model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
+@dataclass(frozen=True)
+class HiddenTruck:
+    """Another truck's campaign (the acceptance scripts): its parameters and how it is measured.
 
-    from torsion.fileio import write_atomic
-    from torsion.vocabulary import THROTTLES
+    ``truth`` (parameter key → value, as ``--set``) and ``halfshaft_factor`` the truck;
+    ``cases`` its runs (default: the sample campaign's); ``step_factor`` > 1 simulates with a step
+    that many times finer than the model's default and ``cylinder_gas_scale`` gives the engine
+    cylinder-to-cylinder variation (one factor per cylinder): a truck "measured" with what the
+    calibration's model does not have (issue 22: no inverse crime). ``showcase`` writes the
+    pickup voltages of the first run, ``other_formats`` the BLF and CSV copies.
+    """
 
+    truth: dict | None = None
+    halfshaft_factor: float = HALFSHAFT_FACTOR
+    cases: list[dict] | None = None
+    step_factor: float = 1.0
+    cylinder_gas_scale: tuple[float, ...] | None = None
+    showcase: bool = False
+    other_formats: bool = False
+
+
+SAMPLE_TRUCK = HiddenTruck(showcase=True, other_formats=True)  # the shipped sample campaign
+
+
+def generate(out: Path, seed: int = 2026, quiet: bool = False, truck: HiddenTruck | None = None):
+    """Write the campaign of ``truck`` (default: the sample campaign, :data:`SAMPLE_TRUCK`) to
+    ``out``: one MCAP test log per case, the manifest, ``truth.toml`` and ``cases.json``."""
+    from torsion.model.sensors import DEFAULT_TEETH
+
+    truck = SAMPLE_TRUCK if truck is None else truck
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     rng_wheels = np.random.default_rng(seed)
@@ -258,91 +263,18 @@ def generate(
         p: rng_wheels.normal(0.0, math.radians(TOOTH_SPACING_RMS_DEG), DEFAULT_TEETH[p])
         for p in PLACES
     }
-    base = truth_parameters(truth, halfshaft_factor)
+    base = truth_parameters(truck.truth, truck.halfshaft_factor)
     files, summary = [], []
-    for number, case in enumerate(cases() if case_list is None else case_list):
+    for number, case in enumerate(cases() if truck.cases is None else truck.cases):
         rng = np.random.default_rng(seed + 1 + number)
         params = base.with_load(case["load"])
-        sim = Simulator(params, case["gear"], cylinder_gas_scale=cylinder_gas_scale)
-        if step_factor != 1.0:
-            sim = Simulator(
-                params,
-                case["gear"],
-                step_s=sim.step_s / step_factor,
-                cylinder_gas_scale=cylinder_gas_scale,
-            )
-        record = [sim.net.inertias[sim.net.places[p]].name for p in PLACES]
-        if case.get("kind") == "tip_in":
-            scenario = Scenario(
-                kind="tip_in_out",
-                throttle=THROTTLES[case["throttle"]],
-                start_rpm=TIP_IN_RPM,
-                end_time_s=4.0,
-                ramp_s=0.1,
-                tip_in_s=1.0,
-                tip_out_s=3.0,
-            )
-        else:
-            scenario = Scenario(
-                kind="run_up",
-                throttle=THROTTLES[case["throttle"]],
-                start_rpm=650.0,
-                end_rpm=_end_rpm(params, case["gear"]),
-                end_time_s=14.0,
-                delay_s=1.0,
-            )
-        result = sim.run(scenario, rate_hz=2048.0, record_angles=record)
-        step_rate = result.angle_rate_hz
-        channels, edges = {}, {}
-        pickups = showcase and number == 0
-        for place, inertia in zip(PLACES, record, strict=True):
-            angle = result.angles_rad[inertia]
-            teeth = DEFAULT_TEETH[place]
-            meta = {"location": place, "teeth": teeth, "sensor": "magnetic pickup"}
-            if pickups:
-                dropout = (float(rng.uniform(3.0, 4.0)),) if place == "gearbox_input" else ()
-                volts = pickup_signal(
-                    angle,
-                    step_rate,
-                    teeth,
-                    errors=PickupErrors(
-                        tooth_spacing_rms=math.radians(TOOTH_SPACING_RMS_DEG),
-                        noise_rms=NOISE_RMS_V,
-                        dropouts_s=dropout,
-                        seed=seed + 100 + len(channels),
-                    ),
-                )
-                if place == "gearbox_input":
-                    meta["dropouts_s"] = list(dropout)
-                # the same wheel errors as the edge recordings of the other runs
-                channels[place] = SampledChannel(
-                    place, "V", 0.0, step_rate, volts.astype(np.float32), meta
-                )
-            else:
-                times = _edge_times(angle, step_rate, teeth, offsets[place], rng, EDGE_JITTER_S)
-                edges[place] = EdgeChannel(place, times, {**meta, "sensor": "counter card"})
-        frames = _can_frames(result, case, params, rng)
-        metadata = {
-            "vehicle": "6x4 heavy-duty truck (simulated)",
-            "gear": case["gear"],
-            "load": case["load"],
-            "load_kg": float(params.value("vehicle.mass")),
-            "throttle": case["throttle"],
-            "simulated": True,
-            "seed": seed,
-            "generator": "sample_data/generate.py",
-        }
-        path = out / "logs" / f"{case['name']}.mcap"
-        write_testlog(
-            path,
-            TestLog(
-                source=str(path),
-                channels=channels,
-                edges=edges,
-                can_frames=frames,
-                metadata=metadata,
-            ),
+        result, record = _simulate_case(params, case, truck)
+        channels, edges = _wheel_channels(
+            result, record, offsets, rng, seed, pickups=truck.showcase and number == 0
         )
+        frames = _can_frames(result, case, params, rng)
+        path = out / "logs" / f"{case['name']}.mcap"
+        _write_log(path, channels, edges, frames, _log_metadata(case, params, seed))
         files.append((case, path))
         summary.append(
             {
@@ -358,11 +290,119 @@ def generate(
                 f"{result.place('flywheel')[-1]:4.0f} rpm, {path.stat().st_size / 1e6:.1f} MB",
                 file=sys.stderr,
             )
-        if other_formats and case["name"] == "g10_empty_wot":
+        if truck.other_formats and case["name"] == "g10_empty_wot":
             _other_formats(out, case, result, frames)
     _write_manifest(out, files)
+    _write_truth(out, truck)
+    from torsion.fileio import write_atomic
+
+    write_atomic(out / "cases.json", (json.dumps(summary, indent=2) + "\n").encode())
+    return {"cases": summary}
+
+
+def _simulate_case(params, case: dict, truck: HiddenTruck):
+    """The nonlinear simulation of one case with the shaft angles of every place recorded."""
+    from torsion.model.nonlinear import Scenario, Simulator
+
+    from torsion.vocabulary import THROTTLES
+
+    sim = Simulator(params, case["gear"], cylinder_gas_scale=truck.cylinder_gas_scale)
+    if truck.step_factor != 1.0:
+        sim = Simulator(
+            params,
+            case["gear"],
+            step_s=sim.step_s / truck.step_factor,
+            cylinder_gas_scale=truck.cylinder_gas_scale,
+        )
+    record = [sim.net.inertias[sim.net.places[p]].name for p in PLACES]
+    if case.get("kind") == "tip_in":
+        scenario = Scenario(
+            kind="tip_in_out",
+            throttle=THROTTLES[case["throttle"]],
+            start_rpm=TIP_IN_RPM,
+            end_time_s=4.0,
+            ramp_s=0.1,
+            tip_in_s=1.0,
+            tip_out_s=3.0,
+        )
+    else:
+        scenario = Scenario(
+            kind="run_up",
+            throttle=THROTTLES[case["throttle"]],
+            start_rpm=650.0,
+            end_rpm=_end_rpm(params, case["gear"]),
+            end_time_s=14.0,
+            delay_s=1.0,
+        )
+    return sim.run(scenario, rate_hz=2048.0, record_angles=record), record
+
+
+def _wheel_channels(result, record, offsets, rng, seed: int, pickups: bool):
+    """Each place's wheel: pickup voltages (``pickups``, the showcase run) or edge times of a
+    counter card, with the truck's fixed tooth-position errors: ``(channels, edges)``."""
+    from torsion.ingest.types import EdgeChannel, SampledChannel
+    from torsion.model.sensors import DEFAULT_TEETH, PickupErrors, pickup_signal
+
+    step_rate = result.angle_rate_hz
+    channels, edges = {}, {}
+    for place, inertia in zip(PLACES, record, strict=True):
+        angle = result.angles_rad[inertia]
+        teeth = DEFAULT_TEETH[place]
+        meta = {"location": place, "teeth": teeth, "sensor": "magnetic pickup"}
+        if pickups:
+            dropout = (float(rng.uniform(3.0, 4.0)),) if place == "gearbox_input" else ()
+            volts = pickup_signal(
+                angle,
+                step_rate,
+                teeth,
+                errors=PickupErrors(
+                    tooth_spacing_rms=math.radians(TOOTH_SPACING_RMS_DEG),
+                    noise_rms=NOISE_RMS_V,
+                    dropouts_s=dropout,
+                    seed=seed + 100 + len(channels),
+                ),
+            )
+            if place == "gearbox_input":
+                meta["dropouts_s"] = list(dropout)
+            # the same wheel errors as the edge recordings of the other runs
+            channels[place] = SampledChannel(
+                place, "V", 0.0, step_rate, volts.astype(np.float32), meta
+            )
+        else:
+            times = _edge_times(angle, step_rate, teeth, offsets[place], rng, EDGE_JITTER_S)
+            edges[place] = EdgeChannel(place, times, {**meta, "sensor": "counter card"})
+    return channels, edges
+
+
+def _log_metadata(case: dict, params, seed: int) -> dict:
+    return {
+        "vehicle": "6x4 heavy-duty truck (simulated)",
+        "gear": case["gear"],
+        "load": case["load"],
+        "load_kg": float(params.value("vehicle.mass")),
+        "throttle": case["throttle"],
+        "simulated": True,
+        "seed": seed,
+        "generator": "sample_data/generate.py",
+    }
+
+
+def _write_log(path: Path, channels, edges, frames, metadata: dict) -> None:
+    from torsion.ingest.testlog import write_testlog
+    from torsion.ingest.types import TestLog
+
+    log = TestLog(
+        source=str(path), channels=channels, edges=edges, can_frames=frames, metadata=metadata
+    )
+    write_testlog(path, log)
+
+
+def _write_truth(out: Path, truck: HiddenTruck) -> None:
+    """``truth.toml``: the hidden parameters the campaign was simulated with."""
+    from torsion.fileio import write_atomic
+
     sections: dict[str, list[str]] = {}
-    for key, value in truth_values(None, truth, halfshaft_factor).items():
+    for key, value in truth_values(None, truck.truth, truck.halfshaft_factor).items():
         group, name = key.rsplit(".", 1)
         text = json.dumps(value) if isinstance(value, list) else f'"{value}"'
         sections.setdefault(group, []).append(f"{name} = {text}")
@@ -374,10 +414,7 @@ def generate(
         "",
     ]
     body = [f"[{group}]\n" + "\n".join(lines) + "\n" for group, lines in sections.items()]
-    truth = "\n".join(header + body)
-    write_atomic(out / "truth.toml", truth.encode())
-    write_atomic(out / "cases.json", (json.dumps(summary, indent=2) + "\n").encode())
-    return {"cases": summary}
+    write_atomic(out / "truth.toml", "\n".join(header + body).encode())
 
 
 def _other_formats(out: Path, case: dict, result, frames) -> None:

@@ -28,7 +28,7 @@ def test_default_calibration_recovers_a_hidden_truck(tmp_path):
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
     from torsion.model.params import load_parameters
-    from torsion.sample_data.generate import generate, tip_in_cases
+    from torsion.sample_data.generate import HiddenTruck, generate, tip_in_cases
 
     preset = load_parameters()
     truth = {
@@ -44,11 +44,7 @@ def test_default_calibration_recovers_a_hidden_truck(tmp_path):
         tmp_path / "truck",
         seed=31,
         quiet=True,
-        truth=truth,
-        halfshaft_factor=FACTORS["halfshafts"],
-        case_list=cases,
-        showcase=False,
-        other_formats=False,
+        truck=HiddenTruck(truth=truth, halfshaft_factor=FACTORS["halfshafts"], cases=cases),
     )
     ingest_batch(load_manifest(tmp_path / "truck" / "manifest.toml"), tmp_path / "ingest")
     out = tmp_path / "cal"

@@ -24,7 +24,7 @@ def campaign(tmp_path_factory):
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
     from torsion.model.params import load_parameters
-    from torsion.sample_data.generate import generate
+    from torsion.sample_data.generate import HiddenTruck, generate
 
     root = tmp_path_factory.mktemp("like_for_like")
     preset = load_parameters()
@@ -41,11 +41,7 @@ def campaign(tmp_path_factory):
         root / "truck",
         seed=7,
         quiet=True,
-        truth=truth,
-        halfshaft_factor=1.0,
-        case_list=cases,
-        showcase=False,
-        other_formats=False,
+        truck=HiddenTruck(truth=truth, halfshaft_factor=1.0, cases=cases),
     )
     ingest_batch(load_manifest(root / "truck" / "manifest.toml"), root / "ingest", progress=False)
     return root / "ingest", preset.with_values(truth, "truth")
