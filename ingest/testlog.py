@@ -453,13 +453,9 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
     schemas: dict[int, str] = {}
     topics: dict[int, tuple[str, str]] = {}
     names: dict[int, tuple[str, str]] = {}  # raw channels: id -> (name, unit)
-    sampled: dict[str, list[dict]] = {}
-    edge_chunks: dict[str, list[dict]] = {}
-    frames: list[tuple] = []
     sensors: dict[str, dict] = {}
-    last_time = [-np.inf]
-    skipped: dict[str, int] = {}
-    for record in _records(path, log.warnings, last_time):
+    found = _Messages(samples)
+    for record in _records(path, log.warnings, found.last_time):
         if isinstance(record, Schema):
             schemas[record.id] = record.name
         elif isinstance(record, Channel):
@@ -476,63 +472,16 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
                 sensors[str(values.pop("channel", ""))] = values
         elif isinstance(record, Message):
             topic, schema_name = topics.get(record.channel_id, ("", ""))
-            if schema_name in ("torsion.SampledChunkRaw", "torsion.EdgeChunkRaw"):
-                try:
-                    body = _raw_body(record.data, schema_name, *names[record.channel_id])
-                except ValueError:
-                    skipped[topic] = skipped.get(topic, 0) + 1
-                    continue
-                if schema_name == "torsion.SampledChunkRaw":
-                    if not samples:
-                        body["data"] = b""
-                    sampled.setdefault(body["name"], []).append(body)
-                    end = body["start_s"] + body["sample_count"] / body["rate_hz"]
-                    last_time[0] = max(last_time[0], end)
-                else:
-                    edge_chunks.setdefault(body["name"], []).append(body)
-                    last_time[0] = max(last_time[0], record.log_time / 1e9)
-                continue
-            try:
-                body = json.loads(record.data)
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                skipped[topic] = skipped.get(topic, 0) + 1
-                continue
-            if schema_name == "torsion.SampledChunk":
-                if not samples:
-                    body["data"] = ""  # keep the chunk's header only
-                sampled.setdefault(body["name"], []).append(body)
-                end = body["start_s"] + body["sample_count"] / body["rate_hz"]
-                last_time[0] = max(last_time[0], end)
-            elif schema_name == "torsion.EdgeChunk":
-                edge_chunks.setdefault(body["name"], []).append(body)
-                last_time[0] = max(last_time[0], record.log_time / 1e9)
-            elif isinstance(body, dict) and _looks_like_frame(body):
-                frames.append(_frame_from_json(body, record.log_time))
-                last_time[0] = max(last_time[0], frames[-1][0])
-            else:
-                skipped[topic] = skipped.get(topic, 0) + 1
-    for topic, count in skipped.items():
+            found.add(record, topic, schema_name, names.get(record.channel_id))
+    for topic, count in found.skipped.items():
         log.warnings.append(f"{path}: {count} messages on topic {topic!r} not understood, skipped")
-    for name, chunks in sampled.items():
+    for name, chunks in found.sampled.items():
         meta = sensors.pop(name, {})
         if samples:
             log.channels[name] = _join_sampled(path, name, chunks, meta, log.warnings)
         else:
-            meta.pop("kind", None)
-            first = min(chunks, key=lambda c: c["first_sample"])
-            log.channels[name] = SampledChannel(
-                name=name,
-                unit=first["unit"],
-                start_s=float(first["start_s"]),
-                rate_hz=float(first["rate_hz"]),
-                data=np.empty(0, dtype=np.float32),
-                meta={
-                    **meta,
-                    "streamed_from": str(path),
-                    "samples": int(sum(c["sample_count"] for c in chunks)),
-                },
-            )
-    for name, chunks in edge_chunks.items():
+            log.channels[name] = _streamed_channel(path, name, chunks, meta)
+    for name, chunks in found.edges.items():
         chunks.sort(key=lambda c: c["first_edge"])
         times = [_payload(c["edge_times_s"], "<f8") for c in chunks]
         meta = sensors.pop(name, {})
@@ -540,14 +489,84 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
         log.edges[name] = EdgeChannel(
             name=name, edge_times_s=np.concatenate(times).astype(np.float64), meta=meta
         )
-    if frames:
+    if found.frames:
         from .frames import check_frames, frames_table
 
-        table = frames_table(*zip(*frames, strict=True))
+        table = frames_table(*zip(*found.frames, strict=True))
         table, frame_warnings = check_frames(table, str(path))
         log.can_frames = table
         log.warnings += frame_warnings
     return log
+
+
+class _Messages:
+    """The messages of an MCAP test log, by kind: sampled chunks, edge chunks and CAN frames per
+    channel, the ones not understood counted per topic, and the latest time seen."""
+
+    RAW = ("torsion.SampledChunkRaw", "torsion.EdgeChunkRaw")
+
+    def __init__(self, samples: bool):
+        self.samples = samples
+        self.sampled: dict[str, list[dict]] = {}
+        self.edges: dict[str, list[dict]] = {}
+        self.frames: list[tuple] = []
+        self.skipped: dict[str, int] = {}
+        self.last_time = [-np.inf]
+
+    def add(self, record, topic: str, schema_name: str, name_unit) -> None:
+        if schema_name in self.RAW:
+            try:
+                body = _raw_body(record.data, schema_name, *name_unit)
+            except (ValueError, TypeError):
+                self.skipped[topic] = self.skipped.get(topic, 0) + 1
+                return
+            kind = "sampled" if schema_name == "torsion.SampledChunkRaw" else "edges"
+            self._chunk(kind, body, record.log_time, empty=b"")
+            return
+        try:
+            body = json.loads(record.data)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            self.skipped[topic] = self.skipped.get(topic, 0) + 1
+            return
+        if schema_name == "torsion.SampledChunk":
+            self._chunk("sampled", body, record.log_time, empty="")  # keep the header only
+        elif schema_name == "torsion.EdgeChunk":
+            self._chunk("edges", body, record.log_time, empty="")
+        elif isinstance(body, dict) and _looks_like_frame(body):
+            self.frames.append(_frame_from_json(body, record.log_time))
+            self.last_time[0] = max(self.last_time[0], self.frames[-1][0])
+        else:
+            self.skipped[topic] = self.skipped.get(topic, 0) + 1
+
+    def _chunk(self, kind: str, body: dict, log_time: int, empty) -> None:
+        if kind == "sampled":
+            if not self.samples:
+                body["data"] = empty
+            self.sampled.setdefault(body["name"], []).append(body)
+            end = body["start_s"] + body["sample_count"] / body["rate_hz"]
+        else:
+            self.edges.setdefault(body["name"], []).append(body)
+            end = log_time / 1e9
+        self.last_time[0] = max(self.last_time[0], end)
+
+
+def _streamed_channel(path: Path, name: str, chunks: list[dict], meta: dict) -> SampledChannel:
+    """A sampled channel without its data: read later chunk by chunk (``read_testlog``'s
+    ``samples=False``)."""
+    meta.pop("kind", None)
+    first = min(chunks, key=lambda c: c["first_sample"])
+    return SampledChannel(
+        name=name,
+        unit=first["unit"],
+        start_s=float(first["start_s"]),
+        rate_hz=float(first["rate_hz"]),
+        data=np.empty(0, dtype=np.float32),
+        meta={
+            **meta,
+            "streamed_from": str(path),
+            "samples": int(sum(c["sample_count"] for c in chunks)),
+        },
+    )
 
 
 def _payload(data, dtype: str) -> np.ndarray:
