@@ -184,26 +184,15 @@ def build_engine_tables(
     )  # (load, speed, angle, cylinder)
     gas_cyl = (pressure - engine.crankcase_pressure_pa) * engine.piston_area_m2 * x1
     if cylinder_gas_scale is not None:
-        scale = np.asarray(cylinder_gas_scale, dtype=float)
-        if scale.shape != (gas_cyl.shape[-1],) or not np.all(np.isfinite(scale) & (scale > 0)):
-            raise ValueError(
-                f"cylinder_gas_scale: expected {gas_cyl.shape[-1]} positive factors, "
-                f"found {scale.tolist()}"
-            )
-        gas_cyl = gas_cyl * (scale / scale.mean())
+        gas_cyl = gas_cyl * _cylinder_factors(cylinder_gas_scale, gas_cyl.shape[-1])
     ring_load = np.maximum(
         pressure - engine.crankcase_pressure_pa + engine.friction_ring_elastic_pressure, 0.0
     )
     ring_cyl = engine.friction_ring_mixed * ring_load * ring_shape
-    gas = np.stack((gas_cyl[..., front].sum(-1), gas_cyl[..., ~front].sum(-1)))
-    ring = np.stack((ring_cyl[..., front].sum(-1), ring_cyl[..., ~front].sum(-1)))
     shapes = np.stack((x2 * x1, x1**2, np.abs(x1) ** 1.5))  # (3, angle, cylinder)
-    kinematics = np.stack((shapes[..., front].sum(-1), shapes[..., ~front].sum(-1)))
+    gas, ring, kinematics = (_by_section(a, front) for a in (gas_cyl, ring_cyl, shapes))
     coefficients = _coefficients(engine)
-    if pressure_table is None:
-        p_int, heat = full_load_charge(speeds, engine)
-    else:
-        p_int = heat = np.full(speeds.shape, np.nan)
+    p_int, heat = _full_load_charge(speeds, engine, pressure_table)
     peak = pressure[-1].max(axis=(-2, -1))
     return EngineTables(
         angle_step=float(step),
@@ -217,6 +206,29 @@ def build_engine_tables(
         full_load_heat_release=np.asarray(heat, float),
         full_load_peak_pressure=np.asarray(peak, float),
     )
+
+
+def _cylinder_factors(cylinder_gas_scale, cylinders: int) -> np.ndarray:
+    """``build_engine_tables``' per-cylinder gas-torque factors, normalised to a mean of 1."""
+    scale = np.asarray(cylinder_gas_scale, dtype=float)
+    if scale.shape != (cylinders,) or not np.all(np.isfinite(scale) & (scale > 0)):
+        raise ValueError(
+            f"cylinder_gas_scale: expected {cylinders} positive factors, found {scale.tolist()}"
+        )
+    return scale / scale.mean()
+
+
+def _full_load_charge(speeds, engine, pressure_table):
+    """Full-load intake pressure and heat release per speed (the Wiebe model's; nan for a
+    measured pressure table)."""
+    if pressure_table is None:
+        return full_load_charge(speeds, engine)
+    return np.full(speeds.shape, np.nan), np.full(speeds.shape, np.nan)
+
+
+def _by_section(per_cylinder: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """Sums over the front and the rear crank section's cylinders (the last axis), stacked."""
+    return np.stack((per_cylinder[..., front].sum(-1), per_cylinder[..., ~front].sum(-1)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

@@ -1,4 +1,24 @@
-"""A user-supplied cylinder-pressure table (CSV) instead of the Wiebe model."""
+"""A user-supplied cylinder-pressure table (CSV) instead of the Wiebe model.
+
+Layout (comma-separated, UTF-8; blank lines and lines starting with ``#`` are ignored)::
+
+    # measured on the test bench, 2024-05-03
+    crank angle [deg],p [bar] @ 1000 rpm 0 %,p [bar] @ 1000 rpm 100 %,p [bar] @ 1400 rpm 0 %,...
+    -360,1.02,2.31,1.01,...
+    -359.5,1.02,2.31,1.01,...
+    ...
+    359.5,1.03,2.40,1.02,...
+
+* The header's first cell is ``crank angle [deg]``: the cylinder-local crank angle from firing
+  TDC (negative before TDC); the values may start anywhere (-360 or 0 are usual), must be
+  strictly increasing and cover one 720 deg cycle (the gap from the last angle to the first
+  + 720 deg must not exceed the largest step), and are taken as periodic.
+* Every other header cell is ``p [UNIT] @ SPEED rpm LOAD %`` with UNIT one of Pa, kPa, bar, MPa
+  (absolute pressure). The (speed, load) pairs must form a full grid: every load at every
+  speed, each exactly once. Include 0 % (motored) and 100 % (full load): the throttle is the
+  load fraction and is clamped to the loads of the table, speeds to its speed range.
+* Every data row has one number per header cell; pressures finite and > 0.
+"""
 
 from __future__ import annotations
 
@@ -60,40 +80,11 @@ _PRESSURE_HEADER = re.compile(
 def load_pressure_table(csv_path) -> PressureTable:
     """Read a cylinder-pressure table (pressure vs crank angle per speed and load) from CSV.
 
-    Layout (comma-separated, UTF-8; blank lines and lines starting with ``#`` are ignored)::
-
-        # measured on the test bench, 2024-05-03
-        crank angle [deg],p [bar] @ 1000 rpm 0 %,p [bar] @ 1000 rpm 100 %,p [bar] @ 1400 rpm 0 %,...
-        -360,1.02,2.31,1.01,...
-        -359.5,1.02,2.31,1.01,...
-        ...
-        359.5,1.03,2.40,1.02,...
-
-    * The header's first cell is ``crank angle [deg]``: the cylinder-local crank angle from firing
-      TDC (negative before TDC); the values may start anywhere (-360 or 0 are usual), must be
-      strictly increasing and cover one 720 deg cycle (the gap from the last angle to the first
-      + 720 deg must not exceed the largest step), and are taken as periodic.
-    * Every other header cell is ``p [UNIT] @ SPEED rpm LOAD %`` with UNIT one of Pa, kPa, bar, MPa
-      (absolute pressure). The (speed, load) pairs must form a full grid: every load at every
-      speed, each exactly once. Include 0 % (motored) and 100 % (full load): the throttle is the
-      load fraction and is clamped to the loads of the table, speeds to its speed range.
-    * Every data row has one number per header cell; pressures finite and > 0.
-
-    Parameters
-    ----------
-    csv_path : str or path-like
-        The CSV file.
-
-    Returns
-    -------
-    PressureTable
-        Angles [rad], speeds [rad/s], loads [-], pressures [Pa].
-
-    Raises
-    ------
-    PressureTableError
-        Naming the file, the line (1-based) and the column (1-based and its header) of the first
-        problem, what was expected and what was found.
+    The layout is the module's (comma-separated, UTF-8, ``crank angle [deg]`` then
+    ``p [UNIT] @ SPEED rpm LOAD %`` columns over one 720 deg cycle, a full speed × load grid).
+    Returns a :class:`PressureTable` (angles [rad], speeds [rad/s], loads [-], pressures [Pa]).
+    Raises :class:`PressureTableError` naming the file, the line (1-based) and the column
+    (1-based and its header) of the first problem, what was expected and what was found.
     """
     path = Path(csv_path)
     try:
