@@ -24,6 +24,7 @@ timestamp).
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -564,7 +565,7 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
     """The frames tables of a candump log in chunks, for ``form`` (``canlogs._CandumpL`` or
     ``_CandumpPlain``, whose ``parse`` takes the lines off the fast way); the warnings go to
     ``stream._read_warnings`` as the line loop put them."""
-    path, strict = stream.path, stream.strict
+    path = stream.path
     limit = stream.chunk_frames or 0
     malformed: list[tuple[int, str]] = []
     names: dict[bytes, str] = {}
@@ -587,93 +588,120 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
                 cut_offset = position + _text_size(raw[: starts[-1]], plain)
                 cut = f"line {cut_line}, byte {cut_offset}"
                 starts, ends, nexts = starts[:-1], ends[:-1], nexts[:-1]
-        ok, t, ident, extended, dlc, data, count, channel = _parse_lines(
-            buf, size, starts, ends, plain, names
-        )
-        frame = ok.copy()
-        slow = np.flatnonzero(~ok & (ends > starts))
-        extra = {}
-        for i in slow.tolist():
-            line_raw = raw[starts[i] : nexts[i]]
-            line = line_raw if not plain else line_raw.decode("utf-8", "replace")
-            if not line.strip():
-                continue
-            parsed = form.parse(line)
-            if parsed is None:
-                continue
-            if hasattr(parsed, "reason"):  # canlogs._Malformed
-                number = line_number + i + 1
-                if strict:
-                    text = line if plain else line.decode("utf-8", "replace")
-                    quoted = f": {text.strip()[:80]!r}" if parsed.quote else ""
-                    raise MalformedLineError(f"{path}, line {number}: {parsed.reason}{quoted}")
-                malformed.append((number, parsed.reason))
-                continue
-            frame[i] = True
-            extra[i] = parsed
+        fast = _parse_lines(buf, size, starts, ends, plain, names)
+        lines = _Lines(raw, starts, ends, nexts, line_number)
+        extra = _slow_lines(lines, fast[0], plain, form, stream, malformed)
         line_number += len(starts)
         position += _text_size(raw, plain) if not at_end else 0
-        if len(ok) and ok.all():  # every line a frame of the fast way: no selection
-            rows = slice(None)
-            payload = bytes_objects(data, count)
-        else:
-            rows = np.flatnonzero(frame)
-            if len(rows) == 0:
-                continue
-            fast_rows = ok[rows]
-            payload = np.empty(len(rows), object)
-            fr = rows[fast_rows]
-            payload[np.flatnonzero(fast_rows)] = bytes_objects(data[fr], count[fr])
-        lengths = count[rows]
-        part = Parsed(
-            {
-                "time_s": t[rows],
-                "arbitration_id": ident[rows],
-                "is_extended": extended[rows],
-                "dlc": dlc[rows],
-                "data": payload,
-                "channel": channel[rows],
-                "lengths": lengths,
-            },
-            {id(name): name for name in names.values()},
-        )
-        if extra:
-            where = np.searchsorted(rows, np.fromiter(extra, np.int64, len(extra)))
-            c = part.columns
-            for j, values in zip(where.tolist(), extra.values(), strict=True):
-                ft, fid, fext, fdlc, fdata, fch = values
-                c["time_s"][j], c["arbitration_id"][j], c["is_extended"][j] = ft, fid, fext
-                fch = slow_names.setdefault(fch, fch)  # one object per name, as the fast way
-                c["dlc"][j], c["data"][j], c["channel"][j] = fdlc, fdata, fch
-                lengths[j] = len(fdata)
-                part.names[id(fch)] = fch
+        part = _block_part(fast, extra, names, slow_names)
+        if part is None:
+            continue
         last = float(part.t[-1])
         pending.append(part)
         held += len(part)
         if limit and held > limit:
             joined = Parsed.join(pending)
+            yield from _full_chunks(joined, limit)
             pending = [joined]
-            while True:
-                stop = _chunk_end(joined.t, limit)
-                if stop is None:
-                    break
-                yield joined.take(stop).table()
             held = len(joined)
     if pending:
         joined = Parsed.join(pending)
         if len(joined):
             if limit:
-                while True:
-                    stop = _chunk_end(joined.t, limit)
-                    if stop is None:
-                        break
-                    yield joined.take(stop).table()
+                yield from _full_chunks(joined, limit)
             if len(joined):
                 yield joined.table()
     warnings = form.warnings(path, malformed)
     if cut is not None:
         warnings.append(truncated_message(path, cut, last))
     stream._read_warnings += warnings
+
+
+@dataclass(frozen=True)
+class _Lines:
+    """The lines of one block: its bytes, each line's start, end (before the line end) and
+    the next line's start, and the number of the lines before the block."""
+
+    raw: bytes
+    starts: np.ndarray
+    ends: np.ndarray
+    nexts: np.ndarray
+    before: int
+
+
+def _slow_lines(lines: _Lines, ok: np.ndarray, plain: bool, form, stream, malformed) -> dict:
+    """The lines the fast way did not take, parsed one by one: ``{line index: frame values}``;
+    malformed lines are recorded in ``malformed`` (an error under ``stream.strict``)."""
+    extra = {}
+    for i in np.flatnonzero(~ok & (lines.ends > lines.starts)).tolist():
+        line_raw = lines.raw[lines.starts[i] : lines.nexts[i]]
+        line = line_raw if not plain else line_raw.decode("utf-8", "replace")
+        if not line.strip():
+            continue
+        parsed = form.parse(line)
+        if parsed is None:
+            continue
+        if hasattr(parsed, "reason"):  # canlogs._Malformed
+            number = lines.before + i + 1
+            if stream.strict:
+                text = line if plain else line.decode("utf-8", "replace")
+                quoted = f": {text.strip()[:80]!r}" if parsed.quote else ""
+                raise MalformedLineError(f"{stream.path}, line {number}: {parsed.reason}{quoted}")
+            malformed.append((number, parsed.reason))
+            continue
+        extra[i] = parsed
+    return extra
+
+
+def _block_part(fast, extra: dict, names: dict, slow_names: dict) -> Parsed | None:
+    """One block's frames, the fast way's and the slow lines' in line order (None: none)."""
+    ok, t, ident, extended, dlc, data, count, channel = fast
+    if len(ok) and ok.all() and not extra:  # every line a frame of the fast way: no selection
+        rows = slice(None)
+        payload = bytes_objects(data, count)
+    else:
+        frame = ok.copy()
+        frame[list(extra)] = True
+        rows = np.flatnonzero(frame)
+        if len(rows) == 0:
+            return None
+        fast_rows = ok[rows]
+        payload = np.empty(len(rows), object)
+        fr = rows[fast_rows]
+        payload[np.flatnonzero(fast_rows)] = bytes_objects(data[fr], count[fr])
+    lengths = count[rows]
+    part = Parsed(
+        {
+            "time_s": t[rows],
+            "arbitration_id": ident[rows],
+            "is_extended": extended[rows],
+            "dlc": dlc[rows],
+            "data": payload,
+            "channel": channel[rows],
+            "lengths": lengths,
+        },
+        {id(name): name for name in names.values()},
+    )
+    if extra:
+        where = np.searchsorted(rows, np.fromiter(extra, np.int64, len(extra)))
+        c = part.columns
+        for j, values in zip(where.tolist(), extra.values(), strict=True):
+            ft, fid, fext, fdlc, fdata, fch = values
+            c["time_s"][j], c["arbitration_id"][j], c["is_extended"][j] = ft, fid, fext
+            fch = slow_names.setdefault(fch, fch)  # one object per name, as the fast way
+            c["dlc"][j], c["data"][j], c["channel"][j] = fdlc, fdata, fch
+            lengths[j] = len(fdata)
+            part.names[id(fch)] = fch
+    return part
+
+
+def _full_chunks(joined: Parsed, limit: int) -> Iterator[pd.DataFrame]:
+    """The complete chunks of ``limit`` frames at the head of ``joined`` (taken off it)."""
+    while True:
+        stop = _chunk_end(joined.t, limit)
+        if stop is None:
+            return
+        yield joined.take(stop).table()
 
 
 def _chunk_end(t: np.ndarray, limit: int) -> int | None:
