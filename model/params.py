@@ -296,7 +296,9 @@ class ParameterSet:
             )
             _check_value(param, where)
             parameters[key] = param
-        return cls(parameters, meta, origin)
+        out = cls(parameters, meta, origin)
+        _check_consistency(out, origin)
+        return out
 
     # ---- access ----------------------------------------------------------------------------
     def __contains__(self, key: str) -> bool:
@@ -414,13 +416,26 @@ class ParameterSet:
         _check_value(new, where)
         return new
 
-    def with_values(self, values: Mapping[str, Any], origin: str) -> ParameterSet:
-        """A copy with ``values`` (key -> raw TOML value) applied; the original is unchanged."""
+    def with_values(
+        self, values: Mapping[str, Any], origin: str, *, consistent: bool = True
+    ) -> ParameterSet:
+        """A copy with ``values`` (key -> raw TOML value) applied; the original is unchanged.
+        Each value must lie in its physical range (:mod:`torsion.model.ranges`) and, unless
+        ``consistent`` is false (more overrides follow), the set must keep its rules between
+        keys."""
         params = dict(self._parameters)
         for raw_key, raw in values.items():
             key, index = _split_index(raw_key, origin)
             params[key] = _with_base(self, params)._override(key, raw, origin, index)
-        return ParameterSet(params, self.meta, self.origin)
+        out = ParameterSet(params, self.meta, self.origin)
+        if consistent:
+            _check_consistency(out, origin)
+        return out
+
+    def implausible(self) -> list[str]:
+        """A warning per value that is possible but outside its plausible range (a stiffness of
+        1e-9 Nm/deg): inside the physical range, so not an error."""
+        return [text for p in self if (text := _implausible(p)) is not None]
 
     def with_overrides(self, assignments: Iterable[str], option: str = "--set") -> ParameterSet:
         """Apply ``KEY=VALUE`` strings from the command line."""
@@ -439,7 +454,9 @@ class ParameterSet:
         for key, raw in values.items():
             if isinstance(raw, str) and raw.startswith("*"):
                 raw = out._scaled(key, raw, f"{option} {key}")
-            out = out.with_values({key: raw}, f"option {option} {key}")
+            out = out.with_values({key: raw}, f"option {option} {key}", consistent=False)
+        if values:
+            _check_consistency(out, f"option {option} " + ", ".join(values))
         return out
 
     def _scaled(self, raw_key: str, text: str, where: str) -> Any:
@@ -660,11 +677,37 @@ def physical_sign(key: str) -> str:
     return ""
 
 
+def _scale_of(p: Parameter) -> float:
+    """SI per unit of the unit ``p`` was written in (1 for SI or a plain number)."""
+    if not p.unit:
+        return 1.0
+    try:
+        return float(to_si(1.0, p.unit, p.si_unit))
+    except (UnitError, ValueError):
+        return 1.0
+
+
+def _shown(x: float, p: Parameter) -> str:
+    return f"{x / _scale_of(p):g} {p.unit}".rstrip()
+
+
 def _check_value(p: Parameter, where: str) -> None:
+    """Finite, and inside the key's physical range (:mod:`torsion.model.ranges`): else an error
+    naming the key, the value and the range."""
+    from .ranges import range_of
+
     values = np.atleast_1d(np.asarray(p.value, dtype=float))
     if not np.all(np.isfinite(values)):
         raise ParameterError(f"{where}: expected finite values, found {p.display_value()}")
     sign = physical_sign(p.key)
+    allowed = range_of(p.key, p.si_unit, sign)
+    if allowed is not None:
+        for x in values:
+            if not allowed.contains(float(x)):
+                raise ParameterError(
+                    f"{where}: {p.key} = {_shown(float(x), p)} is outside its physical range: "
+                    f"expected {allowed.describe(_scale_of(p), p.unit)}"
+                )
     if sign == "non-negative" and np.any(values < 0):
         raise ParameterError(
             f"{where}: a loss cannot be negative (it would feed energy in); found "
@@ -679,6 +722,41 @@ def _check_value(p: Parameter, where: str) -> None:
         raise ParameterError(
             f"{where}: expected a positive value ({p.si_unit}), found {p.display_value()} {p.unit}"
         )
+
+
+def _implausible(p: Parameter) -> str | None:
+    from .ranges import range_of
+
+    allowed = range_of(p.key, p.si_unit, physical_sign(p.key))
+    if allowed is None:
+        return None
+    for x in np.atleast_1d(np.asarray(p.value, dtype=float)):
+        if not allowed.is_plausible(float(x)):
+            scale = _scale_of(p)
+            return (
+                f"{p.key} = {_shown(float(x), p)} ({p.origin}) is possible but implausible for "
+                f"a powertrain (usual range {allowed.describe_plausible(scale, p.unit)})"
+            )
+    return None
+
+
+def _check_consistency(params: ParameterSet, where: str) -> None:
+    """The rules between keys (:data:`torsion.model.ranges.CONSISTENCY`) that the set holds."""
+    from .ranges import CONSISTENCY
+
+    for rule in CONSISTENCY:
+        if not all(key in params for key in rule.keys):
+            continue
+        values = {key: params.value(key) for key in rule.keys}
+        if not rule.holds(values):
+            shown = ", ".join(f"{key} = {_shown_value(params.parameter(key))}" for key in rule.keys)
+            raise ParameterError(f"{where}: {shown}: {rule.text}")
+
+
+def _shown_value(p: Parameter) -> str:
+    value = p.display_value()
+    text = f"{[round(v, 6) for v in value]}" if isinstance(value, list) else f"{value:g}"
+    return f"{text} {p.unit}".rstrip()
 
 
 def available_presets() -> list[str]:

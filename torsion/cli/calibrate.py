@@ -223,6 +223,7 @@ def _cmd_calibrate(args) -> int:
         read_targets_toml,
         targets_from_campaign,
     )
+    from torsion.cli.notices import notices_of
     from torsion.model.params import load_parameters
 
     if (args.campaign is None) == (args.targets is None):
@@ -232,6 +233,7 @@ def _cmd_calibrate(args) -> int:
         if value is not None and value < 1:
             raise CalibrationError(f"--{name} {value}: expected a positive number")
     base = load_parameters(args.preset, args.params, args.overrides)
+    notices_of(args).extend(base.implausible())
     report = Reporter(args.quiet)
     orders = as_orders(args.orders)
     if args.targets:

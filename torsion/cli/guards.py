@@ -116,18 +116,147 @@ def _rpm_range(text: str) -> tuple[float, float] | None:
     return lo, hi
 
 
+# the ranges of options every command shares (issue 25: finite, in range, non-empty)
+MAX_ENGINE_RPM = 10000.0  # beyond any reciprocating engine's speed
+MAX_ORDER = 100.0  # engine orders (as calib.target_types.as_orders)
+MAX_DAMPER_AMPLITUDE_DEG = 45.0  # beyond the damper's stops (about 10 deg) the twist is a stop's
+FRAME_RANGE_S = (1e-3, 600.0)  # a map frame: at least a few samples, at most a long log
+REVOLUTIONS_RANGE = (0.5, 1e4)
+BAND_ORDERS_MAX = 10.0
+BAND_HZ_MAX = 2000.0
+
+
+def _in_range(value, option: str, low: float, high: float, unit: str = "", open_low=True) -> None:
+    """``value`` finite and in (low, high] (``open_low``) or [low, high]; else an error."""
+    if value is None:
+        return
+    above = value > low if open_low else value >= low
+    if not (math.isfinite(value) and above and value <= high):
+        left = "(" if open_low else "["
+        raise InputError(
+            f"{option} {value:g}: expected a finite value in {left}{low:g}, {high:g}]"
+            + (f" [{unit}]" if unit else "")
+        )
+
+
+def _number_list(text, option: str, low: float, high: float, unit: str = "") -> list[float]:
+    """A comma-separated list of numbers, non-empty, each finite and in (low, high]."""
+    if text is None:
+        return []
+    parts = [p for p in str(text).replace(";", ",").replace(" ", ",").split(",") if p.strip()]
+    if not parts:
+        raise InputError(f"{option} {text!r}: expected one number or more, e.g. 3,6,9")
+    values = []
+    for part in parts:
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise InputError(
+                f"{option} {text!r}: {part!r} is not a number (expected e.g. 3,6,9)"
+            ) from None
+    for value in values:
+        if not (math.isfinite(value) and low < value <= high):
+            raise InputError(
+                f"{option} {text!r}: {value:g} is outside (0, {high:g}]"
+                + (f" [{unit}]" if unit else "")
+            )
+    return values
+
+
+def _throttle_option(value, option: str = "--throttle") -> None:
+    if value is None:
+        return
+    text = str(value).strip().lower()
+    if text in ("wot", "pot"):
+        return
+    try:
+        number = float(text)
+    except ValueError:
+        raise InputError(f"{option} {value!r}: expected wot, pot or a number 0-1") from None
+    if not (math.isfinite(number) and 0.0 <= number <= 1.0):
+        raise InputError(
+            f"{option} {value!r}: expected a throttle from 0 to 1 (1 = full load), "
+            f"found {number:.4g} ({number:.0%})"
+        )
+
+
+def _band_option(text, option: str, bandwidth: bool = False) -> None:
+    """``--band`` (orders, or Hz with a suffix) and ``--bandwidth`` (Hz, or N% of the order
+    frequency): finite, positive, not wider than the map."""
+    if text is None:
+        return
+    t = str(text).strip().lower().replace(" ", "")
+    if t.endswith("%") and bandwidth:
+        unit, number_text, high = "%", t[:-1], 100.0
+    elif t.endswith("hz"):
+        unit, number_text, high = "Hz", t[:-2], BAND_HZ_MAX
+    elif bandwidth:
+        unit, number_text, high = "Hz", t, BAND_HZ_MAX
+    else:
+        unit, number_text, high = (
+            "orders",
+            t.removesuffix("orders").removesuffix("order"),
+            (BAND_ORDERS_MAX),
+        )
+    try:
+        number = float(number_text)
+    except ValueError:
+        return  # the command's own parser names the format
+    if not (math.isfinite(number) and 0 < number <= high):
+        raise InputError(f"{option} {text!r}: expected a width in (0, {high:g}] {unit}")
+
+
+def _check_shared(args) -> None:
+    """Options several commands share: workers, throttle, orders, speed, load, band."""
+    workers = getattr(args, "workers", None)
+    if isinstance(workers, int | float) and not isinstance(workers, bool) and workers < 1:
+        raise InputError(f"--workers {workers}: expected 1 or more processes")
+    population = getattr(args, "population", None)
+    if isinstance(population, int) and population < 1:
+        raise InputError(f"--population {population}: expected 1 or more")
+    if hasattr(args, "throttle"):
+        _throttle_option(args.throttle)
+    if isinstance(getattr(args, "orders", None), str):
+        _number_list(args.orders, "--orders", 0.0, MAX_ORDER, "engine orders")
+    if isinstance(getattr(args, "natural_frequencies", None), str):
+        _number_list(args.natural_frequencies, "--natural-frequencies", 0.0, 1e5, "Hz")
+    load = getattr(args, "load", None)
+    if isinstance(load, str) and load.strip().lower() not in ("empty", "full", "all"):
+        try:
+            mass = float(load)
+        except ValueError:
+            mass = None  # a quantity ("30 t"): the parameter layer converts and checks it
+        if mass is not None and not (math.isfinite(mass) and 0 < mass <= 1e7):
+            raise InputError(
+                f"--load {load!r}: expected empty, full or a vehicle mass in (0, 1e7] kg"
+            )
+    if hasattr(args, "band"):
+        _band_option(args.band, "--band")
+    if hasattr(args, "bandwidth"):
+        _band_option(args.bandwidth, "--bandwidth", bandwidth=True)
+
+
 def check(args: argparse.Namespace) -> None:
     """Range and size checks of the parsed options of ``args.command``."""
     command = getattr(args, "command", None)
     limits = _limits(args)
+    _check_shared(args)
     if command in ("campbell", "response"):
         _finite_positive(args.rpm_step, "--rpm-step", "rpm")
         span = _rpm_range(args.rpm_range)
         if span is not None:
             lo, hi = span
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise InputError(f"--rpm-range {args.rpm_range!r}: need 0 < LO < HI [rpm]")
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi <= MAX_ENGINE_RPM):
+                raise InputError(
+                    f"--rpm-range {args.rpm_range!r}: need 0 < LO < HI <= {MAX_ENGINE_RPM:g} [rpm]"
+                )
             n = (hi - lo) / args.rpm_step + 1
+            if n < 2:
+                raise InputError(
+                    f"--rpm-step {args.rpm_step:g}: wider than --rpm-range {args.rpm_range} "
+                    f"({hi - lo:g} rpm), so the table would have one speed; give a step of at "
+                    f"most {hi - lo:g} rpm"
+                )
             # per speed: the modes and responses of 16 coordinates, complex, per order
             _budget(
                 f"--rpm-range {args.rpm_range} at --rpm-step {args.rpm_step:g}",
@@ -137,21 +266,27 @@ def check(args: argparse.Namespace) -> None:
                 "narrow the range or give a coarser --rpm-step",
             )
     if command == "modes":
-        _finite_positive(getattr(args, "rpm", None), "--rpm", "rpm")
-        _finite_positive(getattr(args, "damper_amplitude", None), "--damper-amplitude", "deg")
+        _in_range(getattr(args, "rpm", None), "--rpm", 0.0, MAX_ENGINE_RPM, "rpm")
+        _in_range(
+            getattr(args, "damper_amplitude", None),
+            "--damper-amplitude",
+            0.0,
+            MAX_DAMPER_AMPLITUDE_DEG,
+            "deg",
+        )
         torque = getattr(args, "torque", None)
         if torque is not None and not math.isfinite(torque):
             raise InputError(f"--torque {torque}: expected a finite torque [N m]")
     if command == "simulate":
         _check_simulate(args, limits)
     if command == "track":
-        _finite_positive(args.rpm_step, "--rpm-step", "rpm")
-        for option, name, unit in (
-            ("frame", "--frame", "s"),
-            ("resolution", "--resolution", "Hz"),
-            ("revolutions", "--revolutions", "revolutions"),
-        ):
-            _finite_positive(getattr(args, option, None), name, unit)
+        _in_range(args.rpm_step, "--rpm-step", 0.0, TRACK_RPM_SPAN, "rpm")
+        _in_range(getattr(args, "frame", None), "--frame", *FRAME_RANGE_S, "s", open_low=False)
+        low_hz, high_hz = 1.0 / FRAME_RANGE_S[1], 1.0 / FRAME_RANGE_S[0]
+        _in_range(getattr(args, "resolution", None), "--resolution", low_hz, high_hz, "Hz", False)
+        _in_range(
+            getattr(args, "revolutions", None), "--revolutions", *REVOLUTIONS_RANGE, "", False
+        )
         rows = TRACK_RPM_SPAN / args.rpm_step
         _budget(
             f"--rpm-step {args.rpm_step:g} (about {TRACK_RPM_SPAN:g} rpm of engine speed)",
@@ -166,9 +301,10 @@ def _check_simulate(args, limits) -> None:
     _finite_positive(args.rate, "--rate", "Hz")
     _finite_positive(args.step, "--step", "s")
     _finite_positive(args.end_time, "--end-time", "s")
-    _finite_positive(args.end_rpm, "--end-rpm", "rpm")
-    _finite_positive(args.start_rpm, "--start-rpm", "rpm")
+    _in_range(args.end_rpm, "--end-rpm", 0.0, MAX_ENGINE_RPM, "rpm")
+    _in_range(args.start_rpm, "--start-rpm", 0.0, MAX_ENGINE_RPM, "rpm")
     _finite_positive(args.ramp, "--ramp", "s", allow_zero=True)
+    _finite_positive(getattr(args, "delay", None), "--delay", "s", allow_zero=True)
     step_rate = 1.0 / args.step if args.step else SAMPLE_RATE_HZ
     if args.rate > step_rate * (1 + 1e-9):
         raise InputError(

@@ -181,9 +181,12 @@ def _register_simulate(subparsers) -> None:
 
 
 def _parameters(args, load=None):
+    from torsion.cli.notices import notices_of
     from torsion.model.params import load_parameters
 
-    return load_parameters(args.preset, args.params, args.overrides, load)
+    params = load_parameters(args.preset, args.params, args.overrides, load)
+    notices_of(args).extend(params.implausible())
+    return params
 
 
 def _gears(args, params) -> list[int]:
