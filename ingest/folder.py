@@ -523,6 +523,14 @@ def read_speed_table(path: str | Path, reference: str | None = None) -> Run:
     lines = text.splitlines()
     header = _read_header(path, lines)
     body = lines[header.line :]
+    warnings = []
+    if body and text and text[-1] not in "\r\n":
+        # every writer ends its rows with a line break: a cut copy or an interrupted write
+        warnings.append(
+            f"{path}, line {len(lines)}: the last row is cut (the file does not end with a line "
+            "break: truncated?); the row is dropped"
+        )
+        body = body[:-1]
     first_data_line = header.line + 1
     data = _parse_body(path, body, header.delimiter, len(header.names), first_data_line)
     if len(data) < 16:
@@ -556,6 +564,7 @@ def read_speed_table(path: str | Path, reference: str | None = None) -> Run:
         reference=reference,
         source=str(path),
         metadata=metadata,
+        warnings=warnings,
     )
 
 

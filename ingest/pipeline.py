@@ -243,6 +243,25 @@ def _resampled(channel, rate: float) -> _Resampled:
     return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
 
 
+def _unique_files(files: list) -> tuple[list, list[str]]:
+    """The manifest's files with each file once, whatever path names it (``g.mcap``,
+    ``./g.mcap``, a symlink or a hard link: the same device and inode); a warning per repeat."""
+    seen: dict[tuple[int, int], Path] = {}
+    unique, warnings = [], []
+    for entry in files:
+        try:
+            st = entry.path.stat()
+        except OSError:
+            unique.append(entry)  # missing: the reader names it
+            continue
+        first = seen.setdefault((st.st_dev, st.st_ino), entry.path)
+        if first is entry.path:
+            unique.append(entry)
+        else:
+            warnings.append(f"{entry.path}: the same file as {first}, given twice; ingested once")
+    return unique, warnings
+
+
 def ingest_batch(
     manifest: Manifest,
     out_dir: str | Path,
@@ -435,9 +454,10 @@ def _ingest_into(
     all_runs = []
     used_prefixes: set[str] = set()
     started = time.monotonic()
-    total = len(manifest.files)
+    files, summary["warnings"] = _unique_files(manifest.files)
+    total = len(files)
     try:
-        for number, entry in enumerate(manifest.files, start=1):
+        for number, entry in enumerate(files, start=1):
             if progress:
                 print(f"[{number}/{total}] {entry.path.name} …", file=sys.stderr, flush=True)
             sink = SignalSink(out_dir, str(entry.path), schema)

@@ -145,6 +145,17 @@ def _check_values(path: Path, values, parsed) -> None:
         )
 
 
+def partial_last_row(path: str | os.PathLike) -> bool:
+    """The file's last row is cut: it does not end with a line break (every writer ends its
+    rows with one, so a truncated copy or an interrupted write shows this way)."""
+    with open(path, "rb") as handle:
+        handle.seek(0, os.SEEK_END)
+        if handle.tell() == 0:
+            return False
+        handle.seek(-1, os.SEEK_END)
+        return handle.read(1) not in (b"\n", b"\r")
+
+
 def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """A CSV of sampled channels: ``time [s]`` then ``name [unit]`` columns."""
     import pandas as pd
@@ -166,9 +177,18 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
             )
     _check_columns(path, parsed)
     table = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    warnings: list[str] = []
+    if len(table) and partial_last_row(path):
+        message = (
+            f"{path}, line {len(table) + 1}: the last row is cut (the file does not end with a "
+            "line break: truncated?); the row is dropped"
+        )
+        if strict:
+            raise MalformedLineError(message)
+        warnings.append(message)
+        table = table.iloc[:-1]
     values = table.apply(pd.to_numeric, errors="coerce")
     bad_rows = np.flatnonzero(values.isna().any(axis=1).to_numpy())
-    warnings: list[str] = []
     if len(bad_rows):
         lines = bad_rows + 2  # header is line 1
         if strict:

@@ -58,6 +58,8 @@ class Range:
         lo, hi = self.low / scale, self.high / scale
         if self.low == -INF and self.high == INF:
             text = f"{kind}"
+        elif self.high == INF and self.low == 0 and not self.integer:
+            text = "a positive value" if self.open_low else "a non-negative value (zero or more)"
         elif self.high == INF:
             text = f"{kind} {'>' if self.open_low else '>='} {lo:g}{u}"
         elif self.low == -INF:
@@ -160,7 +162,7 @@ RANGES: dict[str, Range] = {
     "transfer.mesh_teeth": _count(1, 1000, (8, 200)),
     "gearbox.mesh_damping_ratio": _non_negative((0.0, 0.5), _LOSS),
     "transfer.mesh_damping_ratio": _non_negative((0.0, 0.5), _LOSS),
-    "mesh.oil_viscosity": _positive((1e-4, 1.0)),
+    "mesh.oil_viscosity": _non_negative((1e-4, 1.0)),  # 0: no squeeze film
     "cardan.joint_angle": Range(0.0, 90 * DEG, open_high=True, plausible=(0.0, 30 * DEG),
                                 why=_ANGLE_RIGHT),
     "driveline.final_drive_ratio": _positive((1.0, 15.0)),

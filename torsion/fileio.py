@@ -10,6 +10,13 @@
   writer is refused), journals every file it writes (``.torsion-journal``: while it exists the
   folder is incomplete), removes files an earlier run of the same stage wrote and this run did
   not, never touches other files, and writes its index ``.torsion-stage.json`` last.
+- A results folder trusts nothing it did not write: the index and the journal record each file
+  with its size and SHA-256; a path read back from them is used only if it lies inside the
+  folder (no ``..``, no symlinked sub-folder on the way), is a regular file with the recorded
+  size and hash, and is none of the command's inputs. Anything else is left alone, with a
+  warning (:data:`STAGE_WARNINGS`). A stage refuses to write through a symlinked sub-folder.
+- Outputs are regular files: an existing device, FIFO, socket or folder as an output path is
+  refused (:func:`check_output_kind`); ``-`` writes the file to the standard output.
 """
 
 from __future__ import annotations
@@ -32,8 +39,15 @@ LOCK_NAME = ".torsion.lock"
 JOURNAL_NAME = ".torsion-journal"
 INDEX_NAME = ".torsion-stage.json"
 
-# suffixes of measured logs: never overwritten by a command without --force
-LOG_SUFFIXES = {".mcap", ".mf4", ".blf", ".asc", ".trc", ".log"}
+# suffixes of measured data, every format ingest reads (ingest/readers.py FORMATS): never
+# overwritten by a command without --force (a speed CSV and an NPZ archive too)
+LOG_SUFFIXES = {".mcap", ".mf4", ".mdf", ".blf", ".asc", ".trc", ".log", ".csv", ".npy", ".npz"}
+STDOUT = "-"  # an output path meaning the standard output
+STDOUT_STREAMS: list = []  # the real standard output while the command's lines go to stderr
+
+# warnings of the results stages of this command (an index entry not trusted …): the command
+# hands them to its notices (torsion.cli.main)
+STAGE_WARNINGS: list[str] = []
 
 # (st_dev, st_ino) -> path of every input of the running command: no atomic write replaces one
 _PROTECTED: dict[tuple[int, int], Path] = {}
@@ -80,13 +94,55 @@ def temp_name(path: Path) -> Path:
     return path.with_name(f".{stem}.{tag}.tmp")
 
 
+def _kind_of(mode: int) -> str | None:
+    """The kind of a non-regular file (``"a FIFO"`` …), None for a regular file."""
+    import stat
+
+    for test, name in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def check_output_kind(path: str | os.PathLike, option: str = "") -> None:
+    """An existing output path (through symlinks) must be a regular file: a device, FIFO,
+    socket or folder is refused (an atomic rename would replace ``/dev/null`` itself)."""
+    if str(path) == STDOUT:
+        return
+    try:
+        st = os.stat(path)
+    except OSError:
+        return  # does not exist (yet), or a dangling symlink: a new file
+    kind = _kind_of(st.st_mode)
+    if kind is not None:
+        name = f"{option} {path}" if option else str(path)
+        raise OutputError(
+            f"{name}: is {kind}; outputs are regular files (give a file name"
+            + (", or - for the standard output)" if kind != "a folder" else " inside it)")
+        )
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path to write; on success it replaces ``path`` in one rename."""
+    """Yield a temporary path to write; on success it replaces ``path`` in one rename.
+
+    ``-`` writes to the standard output instead (through a temporary file)."""
+    if str(path) == STDOUT:
+        yield from _to_stdout()
+        return
     path = Path(path)
     source = _protected_input(path) if _PROTECTED else None
     if source is not None:
         raise OutputError(f"{path}: is the input {source}; refusing to overwrite an input")
+    check_output_kind(path)
+    for stage in _ACTIVE:
+        stage.check_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _journal(path)
     tmp = temp_name(path)
@@ -99,6 +155,27 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+    _journal_done(path)
+
+
+def _to_stdout() -> Iterator[Path]:
+    import shutil
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="torsion-") as folder:
+        tmp = Path(folder) / "output"
+        yield tmp
+        stream = STDOUT_STREAMS[-1] if STDOUT_STREAMS else sys.stdout
+        stream.flush()
+        out = getattr(stream, "buffer", None)
+        with open(tmp, "rb") as handle:
+            if out is not None:
+                shutil.copyfileobj(handle, out)
+                out.flush()
+            else:  # a text stream (captured output)
+                stream.write(handle.read().decode("utf-8", "replace"))
+                stream.flush()
 
 
 def _protected_input(path: Path) -> Path | None:
@@ -110,7 +187,12 @@ def _protected_input(path: Path) -> Path | None:
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename); returns ``path``."""
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename); returns ``path``.
+    ``-``: to the standard output."""
+    if str(path) == STDOUT:
+        with atomic_path(STDOUT) as tmp:
+            tmp.write_bytes(data)
+        return Path(STDOUT)
     path = Path(path)
     with atomic_path(path) as tmp:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
@@ -243,19 +325,9 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def is_measured_log(path: Path) -> bool:
-    """A log a measurement produced: a CAN/test-log suffix, or a CSV that is not a speed CSV."""
-    suffix = path.suffix.lower()
-    if suffix in LOG_SUFFIXES:
-        return True
-    if suffix == ".csv":
-        try:
-            with open(path, encoding="utf-8", errors="replace") as handle:
-                head = handle.readline().strip().lower()
-        except OSError:
-            return False
-        # python-can's CSV log format; the workbench's own CSVs start with "time [s]"
-        return head.startswith("timestamp,arbitration_id")
-    return False
+    """Measured data: a file in a format ingest reads (:data:`LOG_SUFFIXES`: CAN and test logs,
+    MF4, speed and CAN CSV, NumPy arrays)."""
+    return path.suffix.lower() in LOG_SUFFIXES
 
 
 def _files_under(folder: Path, limit: int = 20000) -> Iterator[Path]:
@@ -285,9 +357,15 @@ def check_outputs(
     input_paths = [Path(p) for p in inputs if p is not None and str(p) != ""]
     folders = set(output_folders)
     for option, value in outputs.items():
-        if value is None or str(value) == "":
+        if value is None or str(value) == "" or (str(value) == STDOUT and option not in folders):
             continue
         out = Path(value)
+        if option in folders:
+            if out.exists() and not out.is_dir():
+                raise OutputError(f"{option} {out}: exists and is not a folder")
+            _refuse_input_folder(option, out, input_paths, force)
+        else:
+            check_output_kind(out, option)
         resolved = out.resolve()
         for source in input_paths:
             if not source.exists():
@@ -321,6 +399,20 @@ def check_outputs(
             )
 
 
+def _refuse_input_folder(option: str, out: Path, inputs: list[Path], force: bool) -> None:
+    """A results folder may not be the folder an input file lies in, unless ``force``: the
+    command would write its files (report.html, runs/ …) among the user's."""
+    if force:
+        return
+    resolved = out.resolve()
+    for source in inputs:
+        if source.is_file() and source.resolve().parent == resolved:
+            raise OutputError(
+                f"{option} {out}: is the folder of the input {source}; choose a separate "
+                "results folder (or give --force to write next to the inputs)"
+            )
+
+
 # --- results folders as units of work ---------------------------------------------------------
 
 _ACTIVE: list[Stage] = []
@@ -331,10 +423,33 @@ def _journal(path: Path) -> None:
         stage.record(path)
 
 
+def _journal_done(path: Path) -> None:
+    for stage in _ACTIVE:
+        stage.record_done(path)
+
+
 def will_write(path: str | os.PathLike) -> None:
     """Record in the running stage's journal that ``path`` will be written (before writing its
     temporaries by hand), so that a crash's leftovers are removed by the next run."""
     _journal(Path(path))
+
+
+def file_digest(path: str | os.PathLike) -> tuple[int, str]:
+    """(size in bytes, SHA-256 hex) of a file."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as handle:
+        while block := handle.read(1 << 20):
+            size += len(block)
+            digest.update(block)
+    return size, digest.hexdigest()
+
+
+def _stage_warn(text: str) -> None:
+    if text not in STAGE_WARNINGS:
+        STAGE_WARNINGS.append(text)
 
 
 class Stage:
@@ -346,20 +461,55 @@ class Stage:
         self.name = name
         self.keep_stale = keep_stale
         self.written: set[str] = set()
+        self.records: dict[str, dict] = {}  # rel -> {"size", "sha256"} of the files written
+        self.previous: dict[str, dict] = {}  # rel -> record of the earlier run's trusted files
         self._journal_handle = None
         self._lock_fd: int | None = None
 
-    def record(self, path: Path) -> None:
-        try:
-            rel = path.resolve().relative_to(self.root).as_posix()
-        except ValueError:
-            return  # not inside this stage's folder
-        if rel in self.written or self._journal_handle is None:
+    def _relative(self, path: Path) -> str | None:
+        """``path`` relative to the folder (lexically, symlinks not followed), or None."""
+        absolute = Path(os.path.abspath(path))
+        base = Path(os.path.abspath(self.folder))
+        if absolute == base or not absolute.is_relative_to(base):
+            return None
+        return absolute.relative_to(base).as_posix()
+
+    def check_path(self, path: Path) -> None:
+        """A stage writes through no symlinked sub-folder of its folder (it would write outside
+        it)."""
+        rel = self._relative(path)
+        if rel is None:
             return
-        self.written.add(rel)
-        self._journal_handle.write(rel + "\n")
+        current = Path(os.path.abspath(self.folder))
+        for part in rel.split("/")[:-1]:
+            current = current / part
+            if current.is_symlink():
+                raise OutputError(
+                    f"{current}: a symlinked folder inside the results folder {self.folder}; "
+                    "refusing to write through it (it leads outside the folder): remove the link"
+                )
+
+    def _journal_line(self, entry: dict) -> None:
+        self._journal_handle.write(json.dumps(entry) + "\n")
         self._journal_handle.flush()
         os.fsync(self._journal_handle.fileno())
+
+    def record(self, path: Path) -> None:
+        rel = self._relative(path)
+        if rel is None or rel in self.written or self._journal_handle is None:
+            return  # not inside this stage's folder, or known
+        self.written.add(rel)
+        self._journal_line({"path": rel})
+
+    def record_done(self, path: Path) -> None:
+        """``path`` is written: its size and hash go to the journal (and the index)."""
+        rel = self._relative(path)
+        if rel is None or rel not in self.written or self._journal_handle is None:
+            return
+        with contextlib.suppress(OSError):
+            size, sha = file_digest(path)
+            self.records[rel] = {"size": size, "sha256": sha}
+            self._journal_line({"path": rel, "size": size, "sha256": sha})
 
     # a POSIX record lock: the kernel releases it when the process dies (even under kill -9),
     # and worker processes forked by the stage (a local executor's pool) do not inherit it
@@ -367,7 +517,8 @@ class Stage:
         import fcntl
 
         path = self.folder / LOCK_NAME
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666 & ~_umask())
+        check_output_kind(path)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o666 & ~_umask())
         try:
             fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -387,66 +538,155 @@ class Stage:
         os.write(fd, f"{self.name} pid {os.getpid()}".encode())
         self._lock_fd = fd
 
-    def _previous_files(self) -> set[str]:
-        files: set[str] = set()
+    def _read_previous(self) -> tuple[dict[str, dict], set[str]]:
+        """What the index and the journal say an earlier run of this stage wrote: records with
+        size and hash (trusted after :meth:`_trusted`), and paths announced without one (an
+        interrupted write: only its temporaries are removed)."""
+        records: dict[str, dict] = {}
+        announced: set[str] = set()
         index = self.folder / INDEX_NAME
-        with contextlib.suppress(OSError, ValueError):
-            data = json.loads(index.read_text(encoding="utf-8"))
-            stages = data.get("stages", {})
-            files |= set(stages.get(self.name, {}).get("files", []))
+        with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
+            data = json.loads(_read_small(index))
+            stage = data.get("stages", {}).get(self.name, {})
+            found = stage.get("records", {})
+            if isinstance(found, dict):
+                records.update({str(k): v for k, v in found.items() if isinstance(v, dict)})
+            listed = [str(f) for f in stage.get("files", []) if str(f) not in records]
+            if listed:
+                _stage_warn(
+                    f"{index}: {len(listed)} file(s) listed without a size and hash (not "
+                    f"written by this workbench, e.g. {listed[0]!r}); left alone"
+                )
         journal = self.folder / JOURNAL_NAME
-        with contextlib.suppress(OSError):
-            lines = journal.read_text(encoding="utf-8").splitlines()
+        with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
+            lines = _read_small(journal).splitlines()
             if lines and lines[0].startswith("#"):
                 header = json.loads(lines[0][1:])
                 if header.get("stage") == self.name:
-                    files |= {line for line in lines[1:] if line}
-        return files
+                    for line in lines[1:]:
+                        with contextlib.suppress(ValueError, AttributeError, TypeError):
+                            entry = json.loads(line)
+                            rel = str(entry["path"])
+                            if "sha256" in entry:
+                                records[rel] = {"size": entry["size"], "sha256": entry["sha256"]}
+                            else:
+                                announced.add(rel)
+        return records, announced
+
+    def _trusted(self, rel: str, record: dict | None) -> bool:
+        """``rel`` lies inside the folder (no ``..``, no symlink on the way, itself no symlink),
+        is a regular file of the recorded size and hash, and is none of the inputs."""
+        if not isinstance(rel, str) or not rel or rel.startswith("/") or "\x00" in rel:
+            return False
+        parts = rel.split("/")
+        if any(part in ("", ".", "..") for part in parts):
+            return False
+        current = Path(self.folder)
+        for part in parts:
+            current = current / part
+            if current.is_symlink():
+                return False
+        if not current.resolve().is_relative_to(self.root) or not current.is_file():
+            return False
+        if _PROTECTED:
+            st = current.stat()
+            if (st.st_dev, st.st_ino) in _PROTECTED:
+                return False
+        if record is None:
+            return True  # announced only: its temporaries may go, the file itself stays
+        try:
+            return file_digest(current) == (int(record["size"]), str(record["sha256"]))
+        except (OSError, KeyError, ValueError, TypeError):
+            return False
+
+    def _previous_files(self) -> tuple[dict[str, dict], set[str]]:
+        records, announced = self._read_previous()
+        trusted: dict[str, dict] = {}
+        refused = []
+        for rel, record in records.items():
+            if self._trusted(rel, record):
+                trusted[rel] = record
+            elif (self.folder / rel).exists() or ".." in rel.split("/") or rel.startswith("/"):
+                refused.append(rel)
+        if refused:
+            _stage_warn(
+                f"{self.folder}: {len(refused)} file(s) named by the folder's index or journal "
+                f"are not what this workbench wrote there (outside the folder, changed since, "
+                f"or an input), e.g. {refused[0]!r}; left alone"
+            )
+        temps = {rel for rel in announced if self._inside_lexically(rel)}
+        return trusted, temps
+
+    def _inside_lexically(self, rel: str) -> bool:
+        parts = rel.split("/")
+        if not rel or rel.startswith("/") or any(p in ("", ".", "..") for p in parts):
+            return False
+        current = Path(self.folder)
+        for part in parts[:-1]:
+            current = current / part
+            if current.is_symlink():
+                return False
+        return True
 
     def _remove_orphan_temps(self, files: Iterable[str]) -> None:
         """Temporary files of an interrupted write (``.<name>.<8 hex>.tmp``) of a stage file."""
         for rel in files:
             target = self.folder / rel
             parent = target.parent
-            if not parent.is_dir():
+            if not parent.is_dir() or parent.is_symlink():
                 continue
             prefix = temp_name(target).name[:-13]
             for candidate in parent.glob(".*.tmp"):
                 name = candidate.name
-                if name.startswith(prefix) and len(name) == len(prefix) + 13:
+                if (
+                    name.startswith(prefix)
+                    and len(name) == len(prefix) + 13
+                    and candidate.is_file()
+                    and not candidate.is_symlink()
+                ):
                     with contextlib.suppress(OSError):
                         candidate.unlink()
 
     def open(self) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         self._lock()
-        self.previous = self._previous_files()
-        self._remove_orphan_temps(self.previous)
+        self.previous, announced = self._previous_files()
+        self._remove_orphan_temps(set(self.previous) | announced)
         header = {"stage": self.name, "pid": os.getpid(), "started": time.time()}
         journal = self.folder / JOURNAL_NAME
+        check_output_kind(journal)
+        with contextlib.suppress(FileNotFoundError):
+            if journal.is_symlink():
+                journal.unlink()  # never write through a planted link
         self._journal_handle = open(journal, "w", encoding="utf-8")
         self._journal_handle.write("#" + json.dumps(header) + "\n")
         for rel in sorted(self.previous):
             # earlier files stay listed until the index replaces them: a crash keeps them known
-            self._journal_handle.write(rel + "\n")
+            self._journal_handle.write(json.dumps({"path": rel, **self.previous[rel]}) + "\n")
         self._journal_handle.flush()
         os.fsync(self._journal_handle.fileno())
         self.written = set()
+        self.records = {}
 
     def commit(self) -> None:
-        stale = set() if self.keep_stale else self.previous - self.written
+        stale = set() if self.keep_stale else set(self.previous) - self.written
         for rel in sorted(stale):
-            target = self.folder / rel
+            if not self._trusted(rel, self.previous[rel]):
+                continue  # changed since it was checked: left alone
             with contextlib.suppress(OSError):
-                if target.is_file() or target.is_symlink():
-                    target.unlink()
-        kept = self.written | (self.previous if self.keep_stale else set())
+                (self.folder / rel).unlink()
+        kept = {rel: rec for rel, rec in self.records.items() if rel in self.written}
+        if self.keep_stale:
+            kept = {**{r: v for r, v in self.previous.items() if r not in kept}, **kept}
         index = self.folder / INDEX_NAME
-        data: dict[str, Any] = {"format": 1, "stages": {}}
+        data: dict[str, Any] = {"format": 2, "stages": {}}
         with contextlib.suppress(OSError, ValueError):
-            data = json.loads(index.read_text(encoding="utf-8"))
-        data.setdefault("stages", {})[self.name] = {
+            old = json.loads(_read_small(index))
+            if isinstance(old, dict) and isinstance(old.get("stages"), dict):
+                data = {**old, "format": 2}
+        data["stages"][self.name] = {
             "files": sorted(kept),
+            "records": {rel: kept[rel] for rel in sorted(kept)},
             "completed": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         handle, self._journal_handle = self._journal_handle, None  # the index is not journaled
@@ -461,6 +701,17 @@ class Stage:
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
+
+
+def _read_small(path: Path, limit: int = 64 << 20) -> str:
+    """A regular file's text, at most ``limit`` bytes (an index is never larger)."""
+    if path.is_symlink() or not path.is_file():
+        raise OSError(f"{path}: not a regular file")
+    with open(path, "rb") as handle:
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f"{path}: larger than {limit} bytes")
+    return data.decode("utf-8")
 
 
 @contextlib.contextmanager

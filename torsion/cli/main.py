@@ -49,7 +49,7 @@ FOLDER_OUTPUTS = {
     "calibrate": {"--out"},
     "demo": {"--out"},
     "optimize": {"--out"},
-    "track": {"--plot"},
+    "track": {"--plot", "--out"},
     "run": {"--out"},
 }
 
@@ -84,6 +84,30 @@ def check_io(args: argparse.Namespace) -> None:
     )
     fileio.clear_protected()
     fileio.protect_inputs(inputs)
+
+
+@contextlib.contextmanager
+def _stdout_for_data(args: argparse.Namespace):
+    """An output given as ``-`` goes to the standard output; the command's own lines then go
+    to stderr, so that the data stays clean (``torsion params --json - | jq``)."""
+    from torsion import fileio
+
+    folders = FOLDER_OUTPUTS.get(args.command, ())
+    dashed = [flag for dest, flag in OUTPUT_OPTIONS.items() if str(getattr(args, dest, "")) == "-"]
+    for flag in dashed:
+        if flag in folders:
+            raise fileio.OutputError(f"{flag} -: a results folder cannot be the standard output")
+    if len(dashed) > 1:
+        raise fileio.OutputError(f"{' and '.join(dashed)} -: only one output can be stdout")
+    if not dashed:
+        yield
+        return
+    fileio.STDOUT_STREAMS.append(sys.stdout)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        fileio.STDOUT_STREAMS.pop()
 
 
 def _one_line(exc: BaseException) -> str:
@@ -160,7 +184,11 @@ def main(argv: list[str] | None = None) -> int:
 
         check(args)
         check_io(args)
-        result = args.func(args)
+        with _stdout_for_data(args):
+            result = args.func(args)
+        from torsion import fileio
+
+        args.notices.extend(fileio.STAGE_WARNINGS)  # index entries not trusted, left alone
         emit(args, args.notices)  # after the command's progress and output
     except WarningsAsErrors as exc:
         print(f"torsion {args.command}: error: {_one_line(exc)}", file=sys.stderr)
@@ -203,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         from torsion import fileio
 
         fileio.clear_protected()
+        fileio.STAGE_WARNINGS.clear()
     return int(result or 0)
 
 
