@@ -29,13 +29,13 @@ from collections.abc import Callable, Iterable, Iterator
 from .errors import CalibrationError
 
 
-def warm_worker() -> None:
-    """Local pool worker start-up: the process dies with the command (even after kill -9) and
-    imports the evaluation modules once (a forked worker inherits what the parent imported
-    and the kernels it loaded already)."""
+def warm_worker(parent_pid: int | None = None) -> None:
+    """Local pool worker start-up: the process dies with the command (even after kill -9;
+    ``parent_pid``: the command's pid) and imports the evaluation modules once (a forked worker
+    inherits what the parent imported and the kernels it loaded already)."""
     from torsion.deploy import die_with_parent
 
-    die_with_parent()
+    die_with_parent(parent_pid)
     warm_evaluation(nonlinear=False)
 
 
@@ -138,7 +138,9 @@ class ProcessExecutor:
             from concurrent.futures import ProcessPoolExecutor
 
             # workers end with the command, even when it is killed (kill -9)
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=warm_worker)
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, initializer=warm_worker, initargs=(os.getpid(),)
+            )
         return self._pool
 
     def share(self, data):

@@ -202,17 +202,43 @@ def _walk_records(path, handle, start: int, end: int, id_length: int, groups: di
     return None
 
 
+def _open_quietly(mdf_class, path: Path):
+    """``(MDF, None)``, or ``(None, the problem)`` for a file asammdf cannot open. A half-built
+    MDF object's ``__del__`` fails on a refused file and Python prints that foreign traceback on
+    stderr ("Exception ignored in …"); it is collected here, with such reports of asammdf's
+    own objects silenced (any other unraisable exception is reported as usual)."""
+    import gc
+    import sys
+
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        owner = getattr(unraisable.object, "__module__", "") or ""
+        if not str(owner).startswith("asammdf"):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        try:
+            return mdf_class(str(path)), None
+        except CorruptFileError:
+            raise
+        except Exception as exc:
+            problem = str(exc) or type(exc).__name__
+        gc.collect()  # the half-built object goes now, while its report is silenced
+        return None, problem
+    finally:
+        sys.unraisablehook = previous
+
+
 def read_mf4(path: str | os.PathLike, strict: bool = False) -> TestLog:
     """An MF4 file: CAN bus logging groups become frames, other channels sampled channels."""
     from asammdf import MDF
 
     path = Path(path)
-    try:
-        mdf = MDF(str(path))
-    except CorruptFileError:
-        raise
-    except Exception as exc:
-        raise CorruptFileError(f"{path}: asammdf cannot open the file: {exc}") from exc
+    mdf, problem = _open_quietly(MDF, path)
+    if problem is not None:
+        raise CorruptFileError(f"{path}: asammdf cannot open the file: {problem}") from None
     damaged: list[DamagedBlock] = []
     warnings, truncated_at = check_mf4(path, mdf, damaged)
     if not damaged:

@@ -58,8 +58,10 @@ class Range:
         lo, hi = self.low / scale, self.high / scale
         if self.low == -INF and self.high == INF:
             text = f"{kind}"
-        elif self.high == INF and self.low == 0 and not self.integer:
+        elif self.low == 0 and not self.integer:
             text = "a positive value" if self.open_low else "a non-negative value (zero or more)"
+            if self.high != INF:
+                text += f" {'below' if self.open_high else 'up to'} {hi:g}{u}"
         elif self.high == INF:
             text = f"{kind} {'>' if self.open_low else '>='} {lo:g}{u}"
         elif self.low == -INF:

@@ -178,10 +178,13 @@ def numba_cache_enabled() -> bool:
     return not _CACHE_DISABLED
 
 
-def die_with_parent() -> None:
+def die_with_parent(parent_pid: int | None = None) -> None:
     """In a worker process: end when the parent process dies (Linux ``PR_SET_PDEATHSIG``).
 
     A pool's workers otherwise outlive a command killed with ``kill -9`` and wait forever.
+    ``parent_pid``: the pid of the process that started this one; when the parent is no
+    longer it (it died before the call, and this process was handed to a reaper, which need
+    not be pid 1 in a container), the process ends at once.
     """
     import ctypes
     import signal
@@ -195,5 +198,5 @@ def die_with_parent() -> None:
         libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
     except OSError:  # pragma: no cover - no libc: workers end when their queue closes
         return
-    if os.getppid() == 1:  # the parent died before the call
-        os._exit(1)
+    if os.getppid() == 1 or (parent_pid is not None and os.getppid() != parent_pid):
+        os._exit(1)  # the parent died before the call

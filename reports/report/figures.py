@@ -358,7 +358,14 @@ def render_cases(jobs: Sequence[CaseJob], workers: int | None = None):
         if ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1)
         else "spawn"
     )
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+    from torsion.deploy import die_with_parent
+
+    pool = ProcessPoolExecutor(  # workers end with the command, even when it is killed
+        max_workers=workers,
+        mp_context=multiprocessing.get_context(method),
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
     futures = [pool.submit(render_case, job) for job in jobs]
     return _Pooled(pool, futures, workers)
 

@@ -296,8 +296,8 @@ def test_the_wheel_carries_the_namespace_and_the_sample_campaign(tmp_path):
     import zipfile
 
     build = _pip(["wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp_path)])
-    if build.returncode != 0:
-        pytest.skip(f"cannot build a wheel here: {build.stderr.strip()[-300:]}")
+    # a failed build is a failure: the wheel is what a user installs (issue 25, #13)
+    assert build.returncode == 0, f"cannot build the wheel: {build.stderr.strip()[-600:]}"
     (wheel,) = tmp_path.glob("*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}

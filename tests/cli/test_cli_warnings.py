@@ -72,9 +72,9 @@ def test_a_model_command_prints_its_warning_after_its_output(capsys):
     assert err.startswith("torsion modes: error: 1 warning(s), errors under --strict: mean")
 
 
-@pytest.mark.skipif(not SAMPLE_LOG.is_file(), reason=f"{SAMPLE_LOG} missing")
 def _ingest_process(out, *options):
     """``torsion ingest`` of the sample log in a real process (stderr not a TTY)."""
+    assert SAMPLE_LOG.is_file(), f"{SAMPLE_LOG} missing: the sample campaign is package data"
     argv = [sys.executable, "-m", "torsion.cli.main", "ingest", str(SAMPLE_LOG), "--out", str(out)]
     return subprocess.run([*argv, *options], capture_output=True, text=True, check=False)
 

@@ -256,12 +256,23 @@ def test_out_of_range_and_oversized_work_is_refused_naming_the_option(tmp_path, 
     assert not (tmp_path / "x.csv").exists()
 
 
-def test_an_explicit_rate_is_honoured():
+def test_an_explicit_rate_is_honoured(tmp_path):
     from torsion.cli.guards import SAMPLE_RATE_HZ
+    from torsion.ingest.folder import read_speed_csv
 
-    # 51200 / 10: the sample grid divides exactly, nothing is replaced
-    code, _, _err = run_cli(["simulate", "--rate", str(SAMPLE_RATE_HZ / 10), "--help"])
-    assert code == 0
+    # 51200 / 10: the sample grid divides exactly, nothing is replaced; the written CSV's time
+    # column steps by exactly 1/5120 s (a real run, not --help, which reads no rate)
+    rate = SAMPLE_RATE_HZ / 10
+    out = tmp_path / "sim.csv"
+    argv = ["simulate", "--scenario", "steady", "--end-time", "0.02", "--quiet", "--out", out]
+    code, _, err = run_cli([*argv, "--rate", str(rate)])
+    assert code == 0, err
+    run = read_speed_csv(out)
+    assert run.rate_hz == pytest.approx(rate, rel=1e-9)
+    assert len(run.speeds_rpm["flywheel"]) >= 0.02 * rate
+    for bad in ("0", "-100"):
+        code, _, err = run_cli([*argv[:-1], tmp_path / f"bad{bad}.csv", "--rate", bad])
+        assert code == 2 and "--rate" in err
 
 
 # --- deployment: the numba cache of a read-only install ----------------------------------------

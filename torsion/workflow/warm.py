@@ -91,8 +91,13 @@ def start_warm_kernels(kernels: tuple[str, ...] = KERNELS):
     deploy.prepare_environment()
     if not deploy.numba_cache_enabled():
         return None
+    import os
+
+    # the warm-up ends with the command, even when it is killed (kill -9)
     code = (
         "import os\n"
+        "from torsion.deploy import die_with_parent\n"
+        f"die_with_parent({os.getpid()})\n"
         "os.nice(5) if hasattr(os, 'nice') else None\n"
         "from torsion.workflow.warm import warm_kernels\n"
         f"warm_kernels({tuple(kernels)!r})\n"
