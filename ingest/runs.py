@@ -55,6 +55,10 @@ from .folder import RUNS_COLUMNS
 from .samples import Samples, hold, series, spn_series
 from .types import Run
 
+# the longest run-detection grid (points): 5e7 at 50 Hz is 11.6 days of log, 400 MB of float64;
+# a log whose time spans more (a clock jump to 1e9 s) is refused, naming its span
+MAX_GRID_POINTS = 5e7
+
 
 @dataclass
 class RunCriteria:
@@ -382,6 +386,16 @@ def find_runs(
     if ref is None or len(ref) < 2:
         return []
     step = 1.0 / criteria.grid_hz
+    span = float(ref.last_t - ref.first_t)
+    if not np.isfinite(span) or span * criteria.grid_hz > MAX_GRID_POINTS:
+        from .errors import IngestError
+
+        raise IngestError(
+            f"{facts.file or 'log'}: the reference speed {reference} spans {span:.4g} s "
+            f"({ref.first_t:.6g} to {ref.last_t:.6g} s), beyond the "
+            f"{MAX_GRID_POINTS / criteria.grid_hz / 86400:.3g} days run detection grids; a clock "
+            "jump? cut the log where its time is continuous"
+        )
     grid = np.arange(np.ceil(ref.first_t / step), np.floor(ref.last_t / step) + 1) * step
     if len(grid) < 3:
         return []

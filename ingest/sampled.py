@@ -219,10 +219,73 @@ def read_sampled_csv(path: str | os.PathLike, strict: bool = False) -> TestLog:
     return log
 
 
+# the most a NumPy file may unpack to (bytes): beyond any speed log of a test day
+MAX_NUMPY_BYTES = 4e9
+
+
+def _check_numpy_sizes(path: Path) -> None:
+    """Refuse a NumPy file whose arrays declare more than they hold (an "NPZ bomb": a header
+    promising terabytes, or a tiny archive that inflates beyond :data:`MAX_NUMPY_BYTES`),
+    naming the array, before anything is allocated."""
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    def declared(handle, name: str) -> int:
+        try:
+            version = npformat.read_magic(handle)
+            reader = (
+                npformat.read_array_header_1_0
+                if version == (1, 0)
+                else npformat.read_array_header_2_0
+            )
+            shape, _order, dtype = reader(handle)
+        except (ValueError, OSError, EOFError, SyntaxError):
+            return -1  # not an array header: np.load names the problem
+        count = 1
+        for n in shape:
+            count *= int(n)
+        return count * dtype.itemsize
+
+    def refuse(name: str, claim: float, holds: float) -> None:
+        raise IngestError(
+            f"{path}: array {name!r} declares {claim:.4g} bytes but the file holds {holds:.4g}"
+            f" (a damaged or crafted file; limit {MAX_NUMPY_BYTES:.3g} bytes)"
+        )
+
+    if path.suffix.lower() == ".npy":
+        with open(path, "rb") as handle:
+            claim = declared(handle, path.stem)
+            size = os.fstat(handle.fileno()).st_size
+        if claim > size or claim > MAX_NUMPY_BYTES:
+            refuse(path.stem, claim, size)
+        return
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return  # np.load names the problem
+    with archive:
+        total = 0.0
+        for info in archive.infolist():
+            total += info.file_size
+            if total > MAX_NUMPY_BYTES:
+                refuse(info.filename, total, path.stat().st_size)
+            if not info.filename.endswith(".npy"):
+                continue
+            try:
+                with archive.open(info) as handle:
+                    claim = declared(handle, info.filename)
+            except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError):
+                continue  # np.load names the problem
+            if claim > info.file_size or claim > MAX_NUMPY_BYTES:
+                refuse(info.filename.removesuffix(".npy"), claim, info.file_size)
+
+
 def read_numpy(path: str | os.PathLike, channel_names: list[str] | None = None) -> TestLog:
     """A ``.npy`` or ``.npz`` file (conventions in the module notes)."""
     path = Path(path)
     log = TestLog(source=str(path))
+    _check_numpy_sizes(path)
     try:
         loaded = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:

@@ -145,7 +145,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         stage.check_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _journal(path)
+    _remove_dead_temps(path)
     tmp = temp_name(path)
+    # the temporary exists, held by an open-file lock (flock: kept while its writer lives, even
+    # when the writer opens and closes it by name): a killed writer's temporary is told from a
+    # running one's, and the next write of the same file removes it
+    holder = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+    _flock(holder)
     try:
         yield tmp
         if tmp.exists():
@@ -155,7 +161,44 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+    finally:
+        os.close(holder)
     _journal_done(path)
+
+
+def _flock(fd: int, blocking: bool = True) -> bool:
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+    except OSError:
+        return False
+    return True
+
+
+def _remove_dead_temps(path: Path) -> None:
+    """Temporaries of ``path`` (``.<name>.<8 hex>.tmp``) that no living writer holds: what a
+    killed command left behind."""
+    prefix = temp_name(path).name[:-13]
+    with contextlib.suppress(OSError):
+        candidates = [
+            c
+            for c in path.parent.glob(".*.tmp")
+            if c.name.startswith(prefix) and len(c.name) == len(prefix) + 13
+        ]
+        for candidate in candidates:
+            if candidate.is_symlink() or not candidate.is_file():
+                continue
+            try:
+                fd = os.open(candidate, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
+            except OSError:
+                continue
+            try:
+                if _flock(fd, blocking=False):  # nobody holds it: its writer is gone
+                    with contextlib.suppress(OSError):
+                        candidate.unlink()
+            finally:
+                os.close(fd)
 
 
 def _to_stdout() -> Iterator[Path]:
@@ -195,7 +238,7 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
         return Path(STDOUT)
     path = Path(path)
     with atomic_path(path) as tmp:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
             handle.flush()

@@ -257,8 +257,9 @@ def test_out_of_range_and_oversized_work_is_refused_naming_the_option(tmp_path, 
 
 
 def test_an_explicit_rate_is_honoured(tmp_path):
-    from torsion.cli.guards import SAMPLE_RATE_HZ
     from torsion.ingest.folder import read_speed_csv
+
+    from torsion.cli.guards import SAMPLE_RATE_HZ
 
     # 51200 / 10: the sample grid divides exactly, nothing is replaced; the written CSV's time
     # column steps by exactly 1/5120 s (a real run, not --help, which reads no rate)
