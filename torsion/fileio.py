@@ -145,7 +145,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         stage.check_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _journal(path)
-    _remove_dead_temps(path)
+    if not _ACTIVE:  # a stage removes its own orphans when it opens (its parts share the name)
+        _remove_dead_temps(path)
     tmp = temp_name(path)
     # the temporary exists, held by an open-file lock (flock: kept while its writer lives, even
     # when the writer opens and closes it by name): a killed writer's temporary is told from a

@@ -198,7 +198,10 @@ def _gears(args, params) -> list[int]:
         gear = int(args.gear)
     except ValueError:
         raise ParameterError(f"--gear {args.gear!r}: expected a gear number or 'all'") from None
-    params.gear_index(gear)
+    try:
+        params.gear_index(gear)
+    except ParameterError as exc:
+        raise ParameterError(f"--gear {args.gear}: {exc}") from None
     return [gear]
 
 
