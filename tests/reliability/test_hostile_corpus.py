@@ -60,6 +60,8 @@ def tree_state(folder: Path, skip: str | None = None) -> dict[str, str]:
             st = os.lstat(path)
             if stat.S_ISLNK(st.st_mode):
                 state[rel] = "link->" + os.readlink(path)
+            elif stat.S_ISREG(st.st_mode) and st.st_size > 1e8:  # the sparse huge MCAP
+                state[rel] = f"size {st.st_size} mtime {st.st_mtime_ns}"
             elif stat.S_ISREG(st.st_mode):
                 state[rel] = hashlib.sha256(path.read_bytes()).hexdigest()
             elif stat.S_ISDIR(st.st_mode):
