@@ -951,3 +951,48 @@ def test_kill_simulate_then_rerun_leaves_the_output_whole_and_no_temporaries(tmp
     assert again.returncode == 0, again.stderr
     assert out.read_bytes() == reference
     assert not list(tmp_path.glob(".*.tmp")), list(tmp_path.glob(".*.tmp"))
+
+
+def _kill_parent_and_watch_children(script: str, env: dict | None = None) -> set[int]:
+    """Run ``script`` (it prints ``ready`` once its children run), kill -9 it, and return the
+    children still alive 5 s later."""
+    import signal
+
+    parent = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
+    assert parent.stdout.readline().strip() == "ready"
+    children = _children(parent.pid)
+    assert children, "the script started no child"
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.05)
+    return {p for p in children if _alive(p)}
+
+
+def test_pool_workers_die_with_a_killed_command():
+    # the workers sleep a minute: only their parent's death can end them within 5 s
+    script = (
+        "import time\nfrom torsion.calib.executor import ProcessExecutor\n"
+        "pool = ProcessExecutor(2)\nfutures = pool.submit(time.sleep, [(60,), (60,)])\n"
+        "time.sleep(1.5)\nprint('ready', flush=True)\ntime.sleep(60)\n"
+    )
+    assert not _kill_parent_and_watch_children(script)
+
+
+def test_the_kernel_warm_up_dies_with_a_killed_command(tmp_path):
+    # an empty numba cache: the warm-up compiles for many seconds, unless its parent's death
+    # ends it
+    script = (
+        "import time\nfrom torsion.workflow.warm import start_warm_kernels\n"
+        "child = start_warm_kernels()\nassert child is not None\ntime.sleep(0.5)\n"
+        "print('ready', flush=True)\ntime.sleep(60)\n"
+    )
+    left = _kill_parent_and_watch_children(script, {"NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    assert not left
