@@ -152,7 +152,16 @@ def check_load(value: Any, where: str) -> str | None:
 
     if not math.isfinite(mass) or mass <= 0:
         raise ManifestError(f"{where}: load mass must be positive and finite, found {value!r}")
+    if mass > MAX_VEHICLE_MASS_KG:
+        raise ManifestError(
+            f"{where}: load {value!r}: a vehicle mass of {mass:.4g} kg is outside its physical "
+            f"range (0, {MAX_VEHICLE_MASS_KG:g}] kg"
+        )
     return str(value)
+
+
+# the parameter layer's range of vehicle.mass (model/ranges.py; ingest does not import model)
+MAX_VEHICLE_MASS_KG = 1e7
 
 
 def _check_throttle(value: Any, where: str) -> str | None:

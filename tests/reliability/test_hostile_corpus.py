@@ -236,6 +236,17 @@ for _text, _needle in [
 
 for _load in ("1e30", "-5", "0", "nan", "inf", "1e9 kg", "-3 t"):
     case(f"load-{_load}", ["modes", "--load", _load], fragments=("--load",))
+for _load in ("1e30", "-5", "0", '"1e9"', '"1e9 t"', "nan"):
+    case(
+        f"manifest-load-{_load}",
+        ["ingest", "CASE/m.toml", "--out", "OUT/i"],
+        fragments=("load",),
+        setup=lambda d, v=_load: (
+            shutil.copy(MEASURED_DIR[0] / "speed.csv", d / "run.csv"),
+            (d / "m.toml").write_text(f'[[files]]\npath = "run.csv"\nload = {v}\n'),
+        ),
+        own_inputs=("run.csv", "m.toml"),
+    )
 
 # 6 and 8. option values: finite, in range, non-empty; never an internal error -------------------
 
