@@ -26,8 +26,10 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from torsion.vocabulary import RAD_S_PER_RPM
+
 DEG = math.pi / 180.0
-RPM = 2.0 * math.pi / 60.0
+RPM = RAD_S_PER_RPM
 INF = math.inf
 
 
