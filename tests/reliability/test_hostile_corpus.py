@@ -20,6 +20,7 @@ The kills (7) are in ``test_fault_kill.py`` and at the end of this file.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -1007,3 +1008,58 @@ def test_the_kernel_warm_up_dies_with_a_killed_command(tmp_path):
     )
     left = _kill_parent_and_watch_children(script, {"NUMBA_CACHE_DIR": str(tmp_path / "cache")})
     assert not left
+
+
+@contextlib.contextmanager
+def _small_disk(folder: Path, options: str):
+    """A tmpfs at ``folder`` (``size=…``, ``ro``) when this process may mount one, else skip."""
+    folder.mkdir()
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True
+    )
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode(errors='replace')[:200]}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], capture_output=True)
+
+
+def test_a_read_only_output_disk_fails_cleanly(tmp_path):
+    if os.geteuid() != 0:  # a folder without write permission is read-only to its user
+        disk = tmp_path / "ro"
+        disk.mkdir()
+        disk.chmod(0o555)
+        context = contextlib.nullcontext(disk)
+    else:  # root writes through permissions: a read-only file system
+        context = _small_disk(tmp_path / "ro", "ro,size=1m")
+    run = speed_csv(tmp_path / "run.csv", rows=4096)
+    with context as disk:
+        for argv in (
+            ["params", "--json", disk / "p.json"],
+            ["ingest", run, "--out", disk / "i"],
+            ["track", run, "--json", disk / "t.json"],
+        ):
+            code, out, err = run_cli(argv)
+            assert_no_defect(code, out + err)
+            assert code == 2, (argv, out, err)
+            assert str(disk) in err, err
+        assert not list(disk.iterdir())
+
+
+def test_a_full_output_disk_fails_cleanly_and_leaves_no_temporaries(tmp_path):
+    run = speed_csv(tmp_path / "run.csv", rows=16384)
+    before = hashlib.sha256(run.read_bytes()).hexdigest()
+    with _small_disk(tmp_path / "full", "size=64k") as disk:
+        (disk / "p.json").write_bytes(b"{}\n")
+        for argv in (
+            ["ingest", run, "--out", disk / "i"],
+            ["campbell", "--rpm-step", "1", "--json", disk / "p.json"],
+        ):
+            code, out, err = run_cli(argv)
+            assert_no_defect(code, out + err)
+            assert code in (1, 2), (argv, out, err)
+        assert (disk / "p.json").read_bytes() == b"{}\n"  # the earlier output is whole
+        leftovers = [p for p in disk.rglob(".*.tmp")]
+        assert not leftovers, leftovers
+    assert hashlib.sha256(run.read_bytes()).hexdigest() == before
