@@ -15,12 +15,10 @@ def optimize_clutch_command(args) -> int:
     from torsion.calib.executor import make_executor
     from torsion.calib.output import write_parameters, write_table
     from torsion.calib.targets import parse_throttle
-    from torsion.cli.notices import notices_of
     from torsion.fileio import write_json
     from torsion.model.params import load_parameters
 
     base = load_parameters(args.preset, args.params, args.overrides)
-    notices_of(args).extend(base.implausible())
     try:
         gear = int(args.gear)
     except ValueError:
