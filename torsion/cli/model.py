@@ -182,9 +182,12 @@ def _register_simulate(subparsers) -> None:
 
 
 def _parameters(args, load=None):
+    from torsion.cli.notices import notices_of
     from torsion.model.params import load_parameters
 
-    return load_parameters(args.preset, args.params, args.overrides, load)
+    params = load_parameters(args.preset, args.params, args.overrides, load)
+    notices_of(args).extend(params.implausible())
+    return params
 
 
 def _gears(args, params) -> list[int]:
@@ -196,7 +199,10 @@ def _gears(args, params) -> list[int]:
         gear = int(args.gear)
     except ValueError:
         raise ParameterError(f"--gear {args.gear!r}: expected a gear number or 'all'") from None
-    params.gear_index(gear)
+    try:
+        params.gear_index(gear)
+    except ParameterError as exc:
+        raise ParameterError(f"--gear {args.gear}: {exc}") from None
     return [gear]
 
 
