@@ -29,6 +29,17 @@ def add_clutch_parser(designs, add_model_options):
         ),
     )
     add_model_options(c, gear=True)
+    _add_design_space(c)
+    _add_search_options(c)
+    c.add_argument(
+        "--out", metavar="DIR", help="write optimization.json, designs.csv, figures, parameters"
+    )
+    return c
+
+
+def _add_design_space(c) -> None:
+    """What is designed for: the cases, the variables and their bounds, the constraints and
+    the fleet."""
     c.add_argument(
         "--throttle", default="wot", help="wot (default), pot or a throttle 0-1 of the run-up"
     )
@@ -79,6 +90,10 @@ def add_clutch_parser(designs, add_model_options):
         choices=D.STATISTICS,
         help=f"the fleet's peak: {D.STATISTICS[0]} (default) or 90th percentile",
     )
+
+
+def _add_search_options(c) -> None:
+    """How the design is searched and verified, and what is drawn."""
     c.add_argument(
         "--method",
         default="all",
@@ -119,10 +134,6 @@ def add_clutch_parser(designs, add_model_options):
         metavar="N",
         help="also simulate an N x N map of the peak over the first two variables",
     )
-    c.add_argument(
-        "--out", metavar="DIR", help="write optimization.json, designs.csv, figures, parameters"
-    )
-    return c
 
 
 def parse_cases(args) -> tuple:
@@ -155,9 +166,11 @@ def optimize_clutch_command(args) -> int:
     from torsion.calib.campaign import Reporter
     from torsion.calib.design import DesignSettings, optimize_clutch, peak_map
     from torsion.calib.executor import make_executor
+    from torsion.cli.notices import notices_of
     from torsion.model.params import load_parameters
 
     base = load_parameters(args.preset, args.params, args.overrides)
+    notices_of(args).extend(base.implausible())
     constraints = tuple(
         c.strip() for c in args.constraints.split(",") if c.strip() and c.strip() != "none"
     )
