@@ -373,6 +373,21 @@ def residual_figure(cases: list[dict[str, Any]]) -> dict[str, Any] | None:
     )
 
 
+def warning_groups(texts) -> list[dict]:
+    """The warnings by kind (result, data, note; :mod:`torsion.warning_kinds`), each with its
+    headline ("22 data warnings: tooth spacing 15, …") and its items."""
+    from torsion.warning_kinds import group
+
+    return [
+        {
+            "kind": g.kind,
+            "headline": g.headline(),
+            "entries": [{"category": i.category, "text": i.text} for i in g.items],
+        }
+        for g in group(texts)
+    ]
+
+
 def warnings_section(inputs: ReportInputs, calibration: Section) -> Section:
     """Every warning, by where it arose: ingest, calibration, tracking, the report itself."""
     calib = calibration.view.get("calibration")
@@ -383,5 +398,9 @@ def warnings_section(inputs: ReportInputs, calibration: Section) -> Section:
         "report": list(dict.fromkeys(inputs.warnings)),
     }
     n = sum(len(v) for v in warnings.values())
-    view = {"warnings": warnings}
+    # shown grouped by consequence, as the console and warnings.txt group them
+    texts = [f"{source}: {w}" for source in ("ingest", "calibration") for w in warnings[source]]
+    texts += [f"{w['source']}: {w['text']}" for w in warnings["tracking"]]
+    texts += [f"report: {w}" for w in warnings["report"]]
+    view = {"warnings": warnings, "warning_groups": warning_groups(texts)}
     return Section("warnings", f"Warnings ({n})", "section_warnings.html.j2", view, warnings=n)

@@ -1,6 +1,7 @@
 """The one warnings rule of every command (torsion.cli.notices): on stderr after the progress,
-the first 10 in full, then a count and the file holding the rest; --quiet hides them; --strict
-makes them an error (one line, exit 2)."""
+up to 10 in full, else every result warning in full and one line per kind of the rest with its
+counts and the file holding them all; --quiet hides them; --strict makes them an error (one
+line, exit 2)."""
 
 from __future__ import annotations
 
@@ -25,15 +26,49 @@ def _emit(notices: Notices, **flags) -> str:
     return stream.getvalue()
 
 
-def test_the_first_ten_in_full_then_a_count_and_where():
+def test_ten_in_full_else_the_result_warnings_then_one_line_per_kind(tmp_path):
     notices = Notices()
-    notices.extend([f"run r{i:02d}: a warning" for i in range(13)], where="out/summary.json")
+    notices.extend([f"run r{i:02d}: a warning" for i in range(SHOWN)], where="out/summary.json")
     notices.add("run r00: a warning")  # the same text again: once
     lines = _emit(notices).splitlines()
-    assert lines[0] == "13 warning(s):"
+    assert lines[0] == f"{SHOWN} warning(s):"
     assert lines[1 : 1 + SHOWN] == [f"  warning: run r{i:02d}: a warning" for i in range(SHOWN)]
-    assert lines[-1] == "  … and 3 more in out/summary.json"
-    assert len(lines) == 1 + SHOWN + 1
+    assert lines[-1] == "  (also in out/summary.json)"
+    # more than SHOWN: every result warning in full (a long one wrapped, not cut, its file
+    # relative to the campaign), the rest one line per kind with the counts per category
+    campaign = tmp_path / "campaign"
+    long = (
+        f"calibration: run t08_r01: {campaign}/ingest/runs/t08_r01.csv: shuffle estimate 1.95 Hz "
+        "rejected (" + "not consistent over the window, " * 8 + "): no shuffle target"
+    )
+    notices.extend(
+        [long]
+        + [
+            f"{campaign}/logs/g{i}.mcap: channel 'rear_axle': 3 irregular tooth intervals"
+            for i in (1, 2)
+        ]
+        + [f"{campaign}/logs/g3.mcap: channel 'gearbox_input': 1 missing pulses (dropouts) bridged"]
+        + ["calibration: clutch relative RMS cannot be predicted at fidelity 'modal'"]
+    )
+    notices.relative_to(campaign)
+    printed = _emit(notices)
+    lines = printed.splitlines()
+    assert lines[0] == f"{SHOWN + 5} warning(s):"
+    assert lines[1] == "  1 result warning: targets dropped 1 (each changed a result):"
+    data = next(i for i, line in enumerate(lines) if "data warnings" in line)
+    assert data > 3  # wrapped over several lines
+    assert " ".join(line.strip() for line in lines[2:data]) == "warning: " + long.replace(
+        f"{campaign}/", ""
+    )
+    assert lines[data] == (
+        f"  {SHOWN + 3} data warnings: other {SHOWN}, irregular teeth 2, dropouts 1 — see "
+        "out/summary.json"
+    )
+    assert lines[data + 1] == (
+        "  1 note: targets the fidelity cannot predict 1 — see out/summary.json"
+    )
+    assert len(lines) == data + 2 and max(len(line) for line in lines) <= 160
+    assert str(campaign) not in printed
 
 
 def test_warnings_in_no_file_are_all_printed_quiet_hides_strict_raises():

@@ -33,7 +33,7 @@ def register(subparsers) -> None:
 
 def cmd_demo(args) -> int:
     from torsion.cli.notices import notices_of
-    from torsion.workflow.demo import run_demo
+    from torsion.workflow.demo import run_demo, sample_folder
 
     result = run_demo(
         args.out,
@@ -43,5 +43,7 @@ def cmd_demo(args) -> int:
         workers=args.workers,
         resume=args.resume,
     )
-    notices_of(args).extend(result.warnings, where=result.warnings_file)
+    notices = notices_of(args)
+    notices.extend(result.warnings, where=result.warnings_file)
+    notices.relative_to(result.out, args.sample or sample_folder())  # the campaign's files
     return 0

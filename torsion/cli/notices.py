@@ -2,11 +2,17 @@
 
 A command collects its warnings in ``args.notices`` (a :class:`Notices`, set by
 :func:`torsion.cli.main.main`) and says which file holds all of them (``where``). When the command
-has finished, :func:`emit` prints them on stderr, after the command's progress and output:
+has finished, :func:`emit` prints them on stderr, after the command's progress and output, ranked
+by consequence (:mod:`torsion.warning_kinds`: result, data, note):
 
-- the first :data:`SHOWN` in full (``warning: …``), each text once;
-- then how many more there are and the file that holds them all; a command whose warnings are in
-  no file prints them all;
+- every **result** warning in full (one that changed what was calibrated, simulated or
+  reported), each text once;
+- the others in full too when there are at most :data:`SHOWN` warnings in all; else one line
+  per kind with its count per category ("22 data warnings: tooth spacing 15, sweep rate 5, … —
+  see warnings.txt"); a command whose warnings are in no file prints them all;
+- no line longer than :data:`WIDTH` characters (longer texts wrap, nothing is cut), and the
+  files under the folders the command names (:meth:`Notices.relative_to`: the campaign's)
+  written relative to them;
 - ``--quiet`` prints none of them;
 - ``--strict`` makes them an error: one line naming the count, the first one and the file, exit 2.
 
@@ -16,11 +22,13 @@ Library code never prints: it returns or records its warnings, the command hands
 from __future__ import annotations
 
 import sys
+import textwrap
 from collections.abc import Iterable
 from pathlib import Path
 from typing import IO
 
-SHOWN = 10  # warnings printed in full; the rest are counted and pointed to
+SHOWN = 10  # at most this many warnings in all: every one printed in full
+WIDTH = 160  # characters per printed line at most (longer warnings wrap)
 
 
 class WarningsAsErrors(Exception):
@@ -33,6 +41,7 @@ class Notices:
     def __init__(self) -> None:
         self._items: dict[str, None] = {}
         self.where: list[str] = []  # the files that hold every warning (summary.json, report)
+        self.folders: list[str] = []  # paths under these are printed relative to them
 
     def add(self, text: str) -> None:
         text = " ".join(str(text).split())
@@ -49,6 +58,13 @@ class Notices:
         """Name a file that holds every warning of the command."""
         if str(where) not in self.where:
             self.where.append(str(where))
+
+    def relative_to(self, *folders: str | Path | None) -> None:
+        """Print the paths under ``folders`` (the campaign's folder, the results folder)
+        relative to them."""
+        for folder in folders:
+            if folder is not None and str(Path(folder).resolve()) not in self.folders:
+                self.folders.append(str(Path(folder).resolve()))
 
     @property
     def items(self) -> list[str]:
@@ -80,9 +96,18 @@ def add_options(parser) -> None:
         )
 
 
+def _wrapped(text: str, first: str, stream: IO) -> None:
+    for line in textwrap.wrap(
+        text, WIDTH, initial_indent=first, subsequent_indent="      ", break_on_hyphens=False
+    ):
+        print(line, file=stream)
+
+
 def emit(args, notices: Notices, stream: IO | None = None) -> None:
     """Print ``notices`` by the rule of this module; raise :class:`WarningsAsErrors` under
     ``--strict`` when there is any."""
+    from torsion.warning_kinds import RESULT, group, relative
+
     stream = stream or sys.stderr
     items = notices.items
     if not items:
@@ -93,12 +118,16 @@ def emit(args, notices: Notices, stream: IO | None = None) -> None:
         raise WarningsAsErrors(f"{len(items)} warning(s), errors under --strict: {items[0]}{rest}")
     if getattr(args, "quiet", False):
         return
-    shown = items if not where else items[:SHOWN]
+    every = not where or len(items) <= SHOWN
     print(f"{len(items)} warning(s):", file=stream)
-    for text in shown:
-        print(f"  warning: {text}", file=stream)
-    if len(items) > len(shown):
-        print(f"  … and {len(items) - len(shown)} more in {where}", file=stream)
-    elif where:
+    for kinds in group(relative(t, notices.folders) for t in items):
+        if kinds.kind == RESULT or every:
+            if not every:
+                _wrapped(f"{kinds.headline()} (each changed a result):", "  ", stream)
+            for item in kinds.items:
+                _wrapped(item.text, "  warning: ", stream)
+        else:
+            _wrapped(f"{kinds.headline()} — see {where}", "  ", stream)
+    if where and every:
         print(f"  (also in {where})", file=stream)
     stream.flush()

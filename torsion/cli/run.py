@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 
 def register(subparsers) -> None:
@@ -95,5 +96,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items())
         + (f"; skipped (--resume): {', '.join(result.skipped)}" if result.skipped else "")
     )
-    notices_of(args).extend(result.warnings, where=result.warnings_file)
+    notices = notices_of(args)
+    notices.extend(result.warnings, where=result.warnings_file)
+    notices.relative_to(result.out, Path(args.manifest).parent)  # the campaign's files
     return 0

@@ -5,7 +5,9 @@ the manifest's logs, tracks every run once with one :class:`TrackingSettings` (t
 ``[tracking]`` table over the defaults), calibrates the free parameters the ``[calibration]``
 table names, simulates every measured case under its own conditions (gear, load, throttle, start
 and end speed, duration) with the calibrated parameters, tracks the simulations with the same
-settings, and writes the report and the recording. The results folder is ``docs/results.md``.
+settings, and writes the report and the recording. The results folder is ``docs/results.md``;
+every warning of the run is in its ``warnings.txt``, grouped by consequence
+(:mod:`torsion.warning_kinds`).
 
 Each stage records, when it ends, a ``<stage>/stage.json`` with a fingerprint of what it was made
 from; ``resume=True`` skips a stage whose record matches (a stage that did not finish has no
@@ -458,10 +460,19 @@ def _await_kernels(warming, say) -> None:
 
 
 def _write_warnings(out: Path, warnings: list[str]) -> Path:
+    """Every warning of the run, grouped as the console groups them (torsion.warning_kinds):
+    the result warnings, then the data warnings, then the notes, each group under a ``#`` line
+    with its counts per category, one warning a line, ``[category]`` first."""
     from torsion.fileio import write_text_atomic
+    from torsion.warning_kinds import RESULT, group
 
+    lines = []
+    for kinds in group(warnings):
+        why = " (each changed a result)" if kinds.kind == RESULT else ""
+        lines.append(f"# {kinds.headline()}{why}")
+        lines += [f"[{item.category}] {item.text}" for item in kinds.items]
     path = out / "warnings.txt"
-    write_text_atomic(path, "".join(f"{w}\n" for w in warnings))
+    write_text_atomic(path, "".join(f"{line}\n" for line in lines))
     return path
 
 
