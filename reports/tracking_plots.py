@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from torsion.display import number
+
 
 def _figure(width: float = 8.0, height: float = 5.0):
     from matplotlib.figure import Figure
@@ -60,7 +62,7 @@ def frequency_colormap(
                 ax.text(rpm[1], f_end, f" {o:g}", color="k", fontsize=8, va="center")
         for f in natural_frequencies_hz:
             ax.axhline(f, color="w", lw=0.8, ls=":")
-            ax.text(rpm[0], f, f"{f:g} Hz ", color="w", fontsize=8, va="bottom")
+            ax.text(rpm[0], f, f"{number(f)} Hz ", color="w", fontsize=8, va="bottom")
     ax.set_ylim(0, top)
     ax.set_xlabel(f"{result.reference} speed [rpm]")
     ax.set_ylabel("frequency [Hz]")

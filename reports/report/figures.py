@@ -338,6 +338,58 @@ def residual_plot(labels: Sequence[str], before_pct: Sequence[float], after_pct:
     return png_bytes(fig)
 
 
+def sigma_residual_plot(
+    labels: Sequence[str], before: Sequence[float], after: Sequence[float], band: float = 3.0
+):
+    """Residual of every target before and after the fit, in the target's σ, with the ±``band``
+    σ band the calibration's misfit rule uses (calib.diagnostics)."""
+    fig = _figure(8.0, 0.9 + 0.26 * max(len(labels), 3))
+    ax = fig.add_subplot()
+    y = np.arange(len(labels))
+    ax.axvspan(-band, band, color="C2", alpha=0.12, label=f"±{band:g} σ")
+    ax.plot(before, y, "o", mfc="none", color="0.5", ms=5, label="before")
+    ax.plot(after, y, "o", color="C0", ms=5, label="after")
+    ax.set_yticks(y, labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.axvline(0, color="k", lw=0.6)
+    finite = [abs(v) for v in (*before, *after) if math.isfinite(v)]
+    if finite and max(finite) > 20 * band:
+        ax.set_xscale("symlog", linthresh=band)
+    ax.set_xlabel("residual (model − measured) [σ of the target]")
+    ax.set_title("Residual of every target, in σ")
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return png_bytes(fig)
+
+
+def correlation_plot(names: Sequence[str], matrix) -> bytes:
+    """The free parameters' correlation matrix as a heatmap, each cell labelled."""
+    from torsion.display import number
+
+    m = np.asarray(matrix, dtype=float)
+    n = len(names)
+    size = 1.6 + 0.9 * n
+    fig = _figure(size + 1.6, size)
+    ax = fig.add_subplot()
+    image = ax.imshow(m, cmap="RdBu_r", vmin=-1.0, vmax=1.0)
+    for i in range(n):
+        for j in range(n):
+            ax.text(
+                j,
+                i,
+                number(m[i, j], 2),
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="w" if abs(m[i, j]) > 0.6 else "k",
+            )
+    ax.set_xticks(range(n), names, rotation=30, ha="right", fontsize=7)
+    ax.set_yticks(range(n), names, fontsize=7)
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="correlation")
+    ax.set_title("Correlation of the fitted parameters")
+    return png_bytes(fig)
+
+
 def render_cases(jobs: Sequence[CaseJob], workers: int | None = None):
     """Case figures, in a process pool when ``workers`` > 1. Returns a handle whose
     ``results()`` gives the outputs in job order; the caller draws report-wide figures while

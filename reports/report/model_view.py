@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from torsion.display import number as display_number
+
 from .results import CampaignResults, number
 
 
@@ -70,8 +72,8 @@ def load_parameter_sets(results: CampaignResults, preset: str | None = None) -> 
 
 
 def _display(value: Any, unit: str = "") -> str:
-    """A parameter value as given (6 significant digits), frequencies to 0.01 Hz and speeds to
-    1 rpm (what they mean)."""
+    """A parameter value to 4 significant digits (:mod:`torsion.display`), frequencies to
+    0.01 Hz and speeds to 1 rpm (what they mean)."""
     if isinstance(value, list):
         return ", ".join(_display(v, unit) for v in value)
     if isinstance(value, float):
@@ -79,7 +81,7 @@ def _display(value: Any, unit: str = "") -> str:
             return f"{value:.2f}"
         if unit == "rpm":
             return f"{value:.0f}"
-        return f"{value:.6g}"
+        return display_number(value)
     return str(value)
 
 

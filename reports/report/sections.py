@@ -24,9 +24,11 @@ from .figures import (
     CaseOutput,
     FigurePNG,
     convergence_plot,
+    correlation_plot,
     plain_text,
     render_cases,
     residual_plot,
+    sigma_residual_plot,
     table1_plot,
     via_file,
 )
@@ -45,7 +47,6 @@ from .views import (
     case_verdict,
     colormap_pairs,
     figure_view,
-    num,
     resonance_place,
     resonance_rows,
     settings_text,
@@ -302,7 +303,7 @@ def modal_view(cache: ModelCache, gear: int, load: str | None, warnings: list[st
 def calibration_section(inputs: ReportInputs) -> Section:
     """Fit quality, free parameters, residuals per case, convergence and residual plots."""
     results = inputs.results
-    calibration = calibration_view(results)
+    calibration = calibration_view(results, inputs.sets.initial)
     if calibration is not None:
         if any(series.get("cost") for series in results.convergence.values()):
             # mathtext stays on for the log-scale tick labels; fit names lose their '$'
@@ -320,6 +321,20 @@ def calibration_section(inputs: ReportInputs) -> Section:
         residuals = residual_figure(calibration["cases"])
         if residuals is not None:
             calibration["figures"].append(residuals)
+        if calibration["correlation_names"]:
+            with plain_text():
+                png = correlation_plot(calibration["correlation_names"], calibration["correlation"])
+            calibration["figures"].append(
+                figure_view(
+                    FigurePNG(
+                        "calibration-correlation",
+                        "correlation",
+                        "Correlation of the fitted parameters (from their covariance): near ±1, "
+                        "the targets determine a combination of the two, not each one.",
+                        png,
+                    )
+                )
+            )
         from torsion.reports.posterior_plots import corner_png
 
         corner = corner_png(results.calibration_dir)
@@ -344,33 +359,30 @@ def calibration_section(inputs: ReportInputs) -> Section:
 
 
 def residual_figure(cases: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """Before/after frequency residual of every calibration case (``None``: none finite)."""
-    rows = [c for c in cases if math.isfinite(c["after_pct"])]
+    """The residual of every target before and after the fit, in its σ with the ±3 σ band
+    (in % of the target when the file gives no σ; ``None``: none finite)."""
+    in_sigma = [c for c in cases if math.isfinite(c["z_after"])]
+    rows = in_sigma or [c for c in cases if math.isfinite(c["after_pct"])]
     if not rows:
         return None
-    labels = [
-        ", ".join(
-            x
-            for x in (
-                c["case"] or f"gear {c['gear']}",
-                c["load"] or (num(c["load_kg"], 0) + " kg"),
-                c["quantity"] or c["mode"],
-                c["location"],
-            )
-            if x
-        )
-        for c in rows
-    ]
+    labels = [f"{c['case']}: {c['target']}" for c in rows]
     with plain_text():
-        png = residual_plot(labels, [c["before_pct"] for c in rows], [c["after_pct"] for c in rows])
-    return figure_view(
-        FigurePNG(
-            "calibration-residuals",
-            "residuals",
-            "Frequency residual of every calibration case before and after.",
-            png,
-        )
+        if in_sigma:
+            png = sigma_residual_plot(
+                labels, [c["z_before"] for c in rows], [c["z_after"] for c in rows]
+            )
+        else:
+            png = residual_plot(
+                labels, [c["before_pct"] for c in rows], [c["after_pct"] for c in rows]
+            )
+    caption = (
+        "Residual of every target before and after the fit, in σ of the target (the shaded "
+        "band: ±3 σ, beyond which a target is a misfit)."
+        if in_sigma
+        else "Residual of every target before and after the fit, in % of the target (the "
+        "file gives no σ)."
     )
+    return figure_view(FigurePNG("calibration-residuals", "residuals", caption, png))
 
 
 def warning_groups(texts) -> list[dict]:

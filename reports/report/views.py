@@ -15,7 +15,7 @@ import re
 import struct
 from typing import Any
 
-from torsion.calib.result import CASE_KEYS
+from torsion.display import number as display_number
 
 from .figures import FigurePNG
 from .results import (
@@ -229,7 +229,7 @@ def format_value(value: Any, key: str = "", quantity: str = "", limit: int = 400
         if isinstance(value, int):
             return str(value)
         d = digits_for("", quantity, key)
-        return f"{x:.{d}f}" if d is not None else f"{x:.4g}"
+        return f"{x:.{d}f}" if d is not None else display_number(x)
     if isinstance(value, str):
         text = value
     elif isinstance(value, list | tuple):
@@ -254,128 +254,25 @@ def format_value(value: Any, key: str = "", quantity: str = "", limit: int = 400
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-CASE_KNOWN = CASE_KEYS  # the columns that name a calibration target (calib.result)
+def calibration_view(results: CampaignResults, initial=None) -> dict[str, Any] | None:
+    """The calibration section's data (``None``: the folder has no calibration): the designed
+    parameter and target tables and the verdict (:mod:`.calibration_view`), the misfit,
+    identifiability and posterior (:func:`honesty_view`)."""
+    from .calibration_view import calibration_design
 
-
-def calibration_case(c: dict[str, Any]) -> dict[str, Any]:
-    """One calibration case, in either layout: ``target_hz`` / ``before_hz`` / ``after_hz``
-    (or ``_rpm``), or ``target`` / ``before`` / ``after`` with a ``unit``."""
-    unit = str(c.get("unit") or "")
-    values = {}
-    for what in ("target", "before", "after"):
-        for suffix, suffix_unit in (("_hz", "Hz"), ("_rpm", "rpm"), ("", unit)):
-            if f"{what}{suffix}" in c:
-                values[what] = number(c.get(f"{what}{suffix}"))
-                unit = unit or suffix_unit
-                break
-        else:
-            values[what] = math.nan
-    used = {f"{w}{s}" for w in ("target", "before", "after") for s in ("_hz", "_rpm", "")}
-    used |= {"residual_before", "residual_after"}
-    quantity = str(c.get("quantity") or "")
-    return {
-        **{k: short_text(c.get(k)) for k in CASE_KNOWN},
-        "load_kg": number(c.get("load_kg")),
-        "unit": unit,
-        "digits": digits_for(unit, quantity) if digits_for(unit, quantity) is not None else 3,
-        **values,
-        "before_pct": deviation_pct(values["before"], values["target"]),
-        "after_pct": deviation_pct(values["after"], values["target"]),
-        "residual_before": number(c.get("residual_before")),
-        "residual_after": number(c.get("residual_after")),
-        "rest": {k: v for k, v in c.items() if k not in CASE_KNOWN and k not in used},
-    }
-
-
-def calibration_parameter(key: Any, entry: Any) -> dict[str, Any]:
-    """One free parameter of the calibration: bounds, initial, estimate, standard error."""
-    entry = entry if isinstance(entry, dict) else {"value": entry}
-    # the engineers' unit when the calibration gives one (Nm/deg rather than N*m/rad)
-    shown = entry.get("display") if isinstance(entry.get("display"), dict) else entry
-    bounds = shown.get("bounds") if isinstance(shown.get("bounds"), list) else []
-    lower = number(bounds[0]) if len(bounds) > 0 else math.nan
-    upper = number(bounds[1]) if len(bounds) > 1 else math.nan
-    value, initial, stderr = (number(shown.get(k)) for k in ("value", "initial", "stderr"))
-    at_bound = entry.get("at_bound")
-    if not isinstance(at_bound, bool):
-        at_bound = any(
-            math.isfinite(b) and math.isfinite(value) and math.isclose(value, b, rel_tol=1e-6)
-            for b in (lower, upper)
-        )
-    return {
-        "key": str(key),
-        "unit": str(shown.get("unit") or entry.get("unit") or ""),
-        "stderr_measurement": number(shown.get("stderr_measurement")),
-        "stderr_model": number(shown.get("stderr_model")),
-        "meaning": short_text(entry.get("meaning")),
-        "lower": lower,
-        "upper": upper,
-        "initial": initial,
-        "value": value,
-        "stderr": stderr,
-        "rel_stderr_pct": 100.0 * stderr / abs(value)
-        if math.isfinite(stderr) and value
-        else math.nan,
-        "change_pct": deviation_pct(value, initial),
-        "at_bound": at_bound,
-    }
-
-
-def calibration_cases(results: CampaignResults) -> dict[str, Any]:
-    """The residual table: one row per calibration case, the columns any case fills, and the
-    keys the report does not know (shown as extra columns)."""
-    raw_cases = (results.calibration or {}).get("cases")
-    if not isinstance(raw_cases, list) or not raw_cases:
-        raw_cases = results.calibration_cases
-    cases = [calibration_case(c) for c in raw_cases if isinstance(c, dict)]
-    extra: list[str] = []
-    for case in cases:
-        extra += [k for k in case["rest"] if k not in extra]
-    for case in cases:
-        case["extra"] = [format_value(case["rest"].get(k), k, case["quantity"]) for k in extra]
-    shown_columns = [
-        k for k in CASE_KNOWN if any(c[k] for c in cases) and k not in ("unit", "load_kg")
-    ]
-    return {
-        "cases": cases,
-        "case_columns": shown_columns,
-        "has_sigma_residuals": any(math.isfinite(c["residual_after"]) for c in cases),
-        "extra_columns": extra,
-    }
-
-
-def calibration_view(results: CampaignResults) -> dict[str, Any] | None:
-    """The calibration section's data (``None``: the folder has no calibration)."""
     if not results.has_calibration:
         return None
     calib = results.calibration or {}
-    params = [calibration_parameter(k, e) for k, e in (calib.get("parameters") or {}).items()]
-    other = [
-        (str(k), format_value(v, str(k)))
-        for k, v in calib.items()
-        if k not in ("parameters", "cases", "method", "cost", "warnings", "quality")
-        and k not in HONESTY_KEYS
-    ]
     quality = calib.get("quality") if isinstance(calib.get("quality"), dict) else {}
-    chi2 = number(quality.get("chi2_per_dof", calib.get("chi2_per_dof")))
     worst = quality.get("worst") if isinstance(quality.get("worst"), list) else []
     warnings = calib.get("warnings") if isinstance(calib.get("warnings"), list) else []
     return {
-        "method": short_text(calib.get("method", "")),
-        "cost": number(calib.get("cost")),
-        "parameters": params,
-        **calibration_cases(results),
-        "other": other,
-        # the badge: a fit is trusted when chi2/dof <= 3 and no parameter ends at a bound
-        "chi2_per_dof": chi2,
-        "quality_warning": short_text(quality.get("warning")),
-        "trusted": (not math.isfinite(chi2) or chi2 <= 3.0)
-        and not quality.get("warning")
-        and not any(p["at_bound"] for p in params),
+        **calibration_design(results, initial),
+        "quality_warning": str(quality.get("warning") or ""),
         "worst": [
             {
-                "case": short_text(w.get("case")),
-                "target": short_text(w.get("target")),
+                "case": str(w.get("case") or ""),
+                "target": str(w.get("target") or ""),
                 "residual_sigma": number(w.get("residual_sigma")),
             }
             for w in worst
@@ -448,23 +345,27 @@ def honesty_view(calib: dict[str, Any]) -> dict[str, Any]:
             }
         )
     return {
-        "misfit": [short_text(m, 1000) for m in calib.get("misfit") or []],
+        "misfit": [full_text(m) for m in calib.get("misfit") or []],
         "identifiability": rows,
         "chi2_measurement": number(calib.get("chi2_per_dof_measurement")),
         "nuisance_count": len(propagated),
-        "nuisance_text": short_text(
-            ", ".join(f"{p.get('key')} ({100 * number(p.get('sd')):.3g} %)" for p in propagated),
-            2000,
+        "nuisance_text": ", ".join(
+            f"{p.get('key')} ({display_number(100 * number(p.get('sd')), 3)} %)" for p in propagated
         ),
         "conditions": [
-            (str(k), short_text(v.get("text")), short_text(v.get("repeat")))
+            (str(k), full_text(v.get("text")), full_text(v.get("repeat")))
             for k, v in conditions.items()
             if isinstance(v, dict)
         ],
         "posterior": post_rows,
         "posterior_effective": number(posterior.get("effective_samples")),
-        "posterior_warnings": [short_text(w) for w in posterior.get("warnings") or []],
+        "posterior_warnings": [full_text(w) for w in posterior.get("warnings") or []],
     }
+
+
+def full_text(value: Any) -> str:
+    """A text shown whole (the calibration section cuts nothing)."""
+    return short_text(value, limit=1_000_000)
 
 
 def short_text(value: Any, limit: int = 400) -> str:
@@ -473,7 +374,7 @@ def short_text(value: Any, limit: int = 400) -> str:
     if isinstance(value, str):
         text = value
     elif isinstance(value, float):
-        text = f"{value:.6g}"
+        text = display_number(value)
     else:
         text = json.dumps(value, default=str)
     return text if len(text) <= limit else text[: limit - 1] + "…"
@@ -520,10 +421,10 @@ def num(value: Any, digits: int = 1) -> str:
     return f"{value:.{digits}f}" if math.isfinite(value) else "–"
 
 
-def sig(value: Any, digits: int = 5) -> str:
-    """A number with ``digits`` significant digits (the ``sig`` filter)."""
-    value = number(value)
-    return f"{value:.{digits}g}" if math.isfinite(value) else "–"
+def sig(value: Any, digits: int = 4) -> str:
+    """A number with ``digits`` significant digits (the ``sig`` filter; :mod:`torsion.display`,
+    the formatter of the console and the figure labels)."""
+    return display_number(number(value), digits)
 
 
 def pct(value: Any, digits: int = 2) -> str:

@@ -196,7 +196,8 @@ def test_table1_and_modal_use_the_calibrated_model(context, page):
 def test_parameters_before_and_after_with_changes_highlighted(page, report):
     changed = page.tables["changed-parameters"]
     assert changed[0] == ["key", "before", "after", "change", "meaning"]
-    assert changed[1][:4] == ["damper.main_stiffness", "379 Nm/deg", "331.5 Nm/deg", "-12.5 %"]
+    # every value to 4 significant digits (torsion.display)
+    assert changed[1][:4] == ["damper.main_stiffness", "379.0 Nm/deg", "331.5 Nm/deg", "-12.5 %"]
     assert len(changed) == 2  # only the damper changed
     assert '<tr class="changed"><td class="mono">damper.main_stiffness' in report[1]
     all_rows = page.tables["all-parameters"]
@@ -205,28 +206,47 @@ def test_parameters_before_and_after_with_changes_highlighted(page, report):
 
 def test_calibration_section(page, context):
     calib = context["calibration"]
-    params = {p["key"]: p for p in calib["parameters"]}
+    params = {p["name"]: p for p in calib["parameters"]}
     stiffness = params["damper.main_stiffness"]
-    assert (stiffness["lower"], stiffness["upper"]) == (10000.0, 40000.0)
-    assert stiffness["rel_stderr_pct"] == pytest.approx(100 * 310 / 18994)
+    # 18994 ± 310 N m/rad from 21715: 4 significant digits, the error to the value's decimals
+    assert (stiffness["start"], stiffness["calibrated"]) == ("21720", "18990 ± 310")
+    assert stiffness["change"] == "-12.5 %" and stiffness["bounds"] == "10000 – 40000"
+    assert stiffness["interval"] == "18390 – 19600"  # 18994 ± 1.96 × 310
     assert params["tyre.relaxation_length"]["at_bound"]  # estimate on its lower bound
+    assert not calib["trusted"] and "tyre.relaxation_length ended at a bound" in calib["verdict"]
     table = page.tables["calibration-parameters"]
-    assert table[0][:7] == [
+    assert table[0] == [
         "parameter",
         "unit",
-        "lower bound",
-        "upper bound",
-        "initial",
-        "estimate",
-        "standard error",
+        "start",
+        "calibrated ± σ",
+        "95 % interval",
+        "change",
+        "bounds",
     ]
     cases = page.tables["calibration-cases"]
     header = cases[0]
-    gear10 = dict(zip(header, next(r for r in cases[1:] if r[0] == "10"), strict=True))
-    assert gear10["target"] == "40.00 Hz"
-    # (44.7 - 40) / 40 and (40.3 - 40) / 40
-    assert (gear10["residual before"], gear10["residual after"]) == ("+11.75 %", "+0.75 %")
-    assert ("iterations", "7") in calib["other"] and ("converged", "yes") in calib["other"]
+    assert header == [
+        "case",
+        "target",
+        "measured ± σ",
+        "before",
+        "after",
+        "before [σ]",
+        "after [σ]",
+    ]
+    gear10 = dict(
+        zip(header, next(r for r in cases[1:] if r[0].startswith("gear 10")), strict=True)
+    )
+    assert gear10["target"] == "clutch frequency"
+    assert (gear10["measured ± σ"], gear10["before"], gear10["after"]) == (
+        "40.00 Hz",
+        "44.70 Hz",
+        "40.30 Hz",
+    )
+    facts = dict(calib["facts"])
+    assert facts["fitted by"] == "least_squares (trust region reflective)"
+    assert "iterations" not in page.text("calibration")  # a key of the file, not shown
 
 
 def test_every_ingest_and_tracking_warning_is_carried(page, report):
@@ -393,10 +413,12 @@ def test_numbers_are_rounded_to_what_they_mean(tmp_path):
         dict(zip(header, r, strict=True))["target"]: dict(zip(header, r, strict=True))
         for r in rows[1:]
     }
-    assert by_target["812 rpm"]["after"] == "810 rpm"
-    assert by_target["69.3 rpm"]["after"] == "69.0 rpm"
-    assert by_target["69.3 rpm"]["sigma_rpm"] == "3.5"
-    assert by_target["3.41 Hz"]["after"] == "3.40 Hz"
+    # the calibration section: 4 significant digits, a sigma to the decimals of its value
+    assert by_target["critical speed"]["measured ± σ"] == "812.3 rpm"
+    assert by_target["critical speed"]["after"] == "809.9 rpm"
+    assert by_target["peak at gearbox input"]["measured ± σ"] == "69.35 ± 3.46 rpm"
+    assert by_target["peak at gearbox input"]["after"] == "68.99 rpm"
+    assert by_target["shuffle frequency"]["after"] == "3.399 Hz"
     assert "0.397051681" not in html and "0.397" in page.text("calibration")
     # the resonance and Table-1 tables: speeds to 1 rpm, frequencies to 0.01 Hz, peaks 0.1 rpm
     resonances = next(t for k, t in page.tables.items() if t and t[0][:1] == ["place"])
@@ -418,10 +440,15 @@ def test_damaged_and_extended_calibration_files_are_tolerated(tmp_path):
     data["history"] = {"x": [1, 2, 3]}
     del data["method"]
     (folder / "calibration.json").write_text(json.dumps(data))
-    _, context = build_report(root, workers=1)
+    _html, context = build_report(root, workers=1)
     calib = context["calibration"]
-    assert calib["extra_columns"] == ["weight"] and calib["cases"][0]["extra"] == ["2"]
-    assert ("history", "x: 1, 2, 3") in calib["other"]  # a flat table, not a raw dict
+    text = Page(_html).text("calibration")
+    # keys the section does not know are not shown
+    assert not re.search(r"\bweight\b", text) and not re.search(r"\bhistory\b", text)
+    capacity = next(p for p in calib["parameters"] if p["name"] == "clutch.static_capacity")
+    assert capacity["calibrated"] == "2500"  # a bare number: its value, no error
+    stiffness = next(p for p in calib["parameters"] if p["name"] == "damper.main_stiffness")
+    assert stiffness["calibrated"] == "18990" and stiffness["interval"] == "undetermined"
     (folder / "calibration.json").write_text("{not json")
     (folder / "convergence.csv").write_text("iteration,objective\n0,1.0\n")
     _html, context = build_report(root, workers=1)
@@ -537,18 +564,20 @@ def test_the_calibration_layout_of_calib(tmp_path):
     page = Page(html)
     params = page.tables["calibration-parameters"]
     row = dict(zip(params[0], params[1], strict=True))
-    assert (row["unit"], row["initial"], row["estimate"], row["standard error"]) == (
+    assert (row["unit"], row["start"], row["calibrated ± σ"], row["change"]) == (
         "Nm/deg",
-        "379",
-        "331.5",
-        "5.4",  # a standard error to 2 significant digits
+        "379.0",
+        "331.5 ± 5.4",  # the standard error to the value's decimals
+        "-12.5 %",
     )
-    assert (row["lower bound"], row["upper bound"]) == ("174.5", "698.1")
+    assert row["bounds"] == "174.5 – 698.1" and row["95 % interval"] == "320.9 – 342.1"
+    assert row["parameter"].startswith("damper.main_stiffness")
+    assert "main-stage stiffness" in row["parameter"]  # its meaning beside it
     cases = page.tables["calibration-cases"]
     case = dict(zip(cases[0], cases[1], strict=True))
-    assert case["target"] == "40.00 Hz" and case["after"] == "40.30 Hz"
-    assert (case["before [σ]"], case["after [σ]"]) == ("9.40", "0.60")
-    assert case["location"] == "gearbox_input" and case["sigma_hz"] == "0.50"  # 0.01 Hz
+    assert case["measured ± σ"] == "40.00 ± 0.50 Hz" and case["after"] == "40.30 Hz"
+    assert (case["before [σ]"], case["after [σ]"]) == ("+9.40", "+0.60")
+    assert case["case"] == "g10_full_wot" and case["target"] == "clutch frequency"
     assert "shuffle target not found" in page.text("warnings")
     figures = [a["id"] for t, a in page.tags if t == "figure"]
     assert "calibration-convergence" in figures

@@ -10,6 +10,8 @@ import argparse
 import math
 import sys
 
+from torsion.display import number
+
 
 def _add_run_options(p: argparse.ArgumentParser, population_default: int = 30) -> None:
     group = p.add_argument_group("optimiser and executor")
@@ -307,12 +309,7 @@ def print_summary(result) -> None:
             else ""
         )
     )
-    print(
-        f"{'parameter':<32} {'initial':>10} {'calibrated':>11} {'stderr':>9} "
-        f"{'(meas.':>8} {'model)':>8} {'95 % interval':>21}  unit"
-    )
-    for name, p in result.fitted.items():
-        print(_parameter_line(name, p))
+    print_parameters(result)
     _print_identifiability(result)
     print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
     for c in result.cases:
@@ -345,11 +342,29 @@ def print_summary(result) -> None:
     misfit = result.get("misfit") or []
     for text in misfit:
         print(f"MISFIT: {text}")
+    print_quality(result)
+
+
+def print_parameters(result) -> None:
+    """The calibrated parameters, one a line: start, calibrated, standard error (its
+    measurement and model parts), the 95 % interval, the change from the start and the unit,
+    every number by :mod:`torsion.display` (``torsion calibrate`` and ``torsion run``)."""
+    print(
+        f"{'parameter':<32} {'initial':>10} {'calibrated':>11} {'stderr':>9} "
+        f"{'(meas.':>8} {'model)':>8} {'95 % interval':>21} {'change':>9}  unit"
+    )
+    for name, p in result.fitted.items():
+        print(_parameter_line(name, p))
+
+
+def print_quality(result) -> None:
+    """The fit quality line: χ²/dof against its limit, and the worst targets."""
     quality = result.quality
     if math.isfinite(quality.chi2_per_dof):
         print(
-            f"fit quality: chi2/dof {quality.chi2_per_dof:.3g} (limit {quality.limit:g}); "
-            "worst: "
+            f"fit quality: chi2/dof {number(quality.chi2_per_dof, 3)} (limit {quality.limit:g}"
+            + ("" if quality.acceptable else "; NOT acceptable")
+            + "); worst: "
             + "; ".join(
                 f"{w['case']} {w['target']} {w['residual_sigma']:+.1f} sigma" for w in quality.worst
             )
@@ -357,25 +372,28 @@ def print_summary(result) -> None:
 
 
 def _parameter_line(name, p) -> str:
+    from torsion.display import change
+
     def num(v, width, digits=4):
-        return f"{v:>{width}.{digits}g}" if math.isfinite(v) else f"{'-':>{width}}"
+        return f"{number(v, digits):>{width}}"
 
     sd = p.display_stderr
     interval = (
-        f"{p.display_value - 1.96 * sd:.4g} - {p.display_value + 1.96 * sd:.4g}"
+        f"{number(p.display_value - 1.96 * sd)} - {number(p.display_value + 1.96 * sd)}"
         if math.isfinite(sd)
         else "undetermined"
     )
     line = (
-        f"{name:<32} {num(p.display_initial, 10, 5)} {num(p.display_value, 11, 5)} "
-        f"{num(sd, 9)} {num(p.display_stderr_measurement, 8, 3)} "
-        f"{num(p.display_stderr_model, 8, 3)} {interval:>21}  {p.display_unit}"
+        f"{name:<32} {num(p.display_initial, 10)} {num(p.display_value, 11)} "
+        f"{num(sd, 9, 3)} {num(p.display_stderr_measurement, 8, 3)} "
+        f"{num(p.display_stderr_model, 8, 3)} {interval:>21} "
+        f"{change(p.display_value, p.display_initial):>9}  {p.display_unit}"
         + ("  (at a bound)" if p.at_bound else "")
     )
     if p.model_sources and math.isfinite(p.display_stderr_model):
         scale = p.display_value / p.value if p.value else 1.0
         parts = ", ".join(
-            f"{s['parameter']} {abs(s['shift']) * scale:.3g}" for s in p.model_sources[:3]
+            f"{s['parameter']} {number(abs(s['shift']) * scale, 3)}" for s in p.model_sources[:3]
         )
         line += f"\n{'':<32}   model part mostly from (one sd each): {parts}"
     return line

@@ -78,11 +78,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     stats = result.report
     print(f"campaign:  {plan.name} ({len(result.runs)} runs)")
     if result.calibration is not None:
+        from torsion.cli.calibrate import print_parameters, print_quality
+        from torsion.display import number
+
         c = result.calibration
         print(
             f"calibrate: {', '.join(c.free) or '-'}; χ²/dof "
-            + (f"{c.chi2_per_dof:.3g}" if math.isfinite(c.chi2_per_dof) else "-")
+            + (number(c.chi2_per_dof, 3) if math.isfinite(c.chi2_per_dof) else "-")
+            + f" ({c.folder / 'parameters.toml' if c.folder else 'calibration/parameters.toml'})"
         )
+        print_parameters(c)  # as torsion calibrate prints them
+        print_quality(c)
     elif plan.calibration is None:
         print(
             f"calibrate: none: {args.manifest} has no [calibration] table (add one naming the "

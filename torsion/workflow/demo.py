@@ -296,11 +296,12 @@ def load_parameters_file(path):
 
 
 def _display(params, key, unit):
+    from torsion.display import number
     from torsion.model.units import from_si
 
     p = params.parameter(key)
     value = from_si(float(params.value(key)), p.si_unit, unit) if unit else float(p.value)
-    return f"{value:.4g} {unit}".strip()
+    return f"{number(value)} {unit}".strip()
 
 
 if __name__ == "__main__":  # pragma: no cover
