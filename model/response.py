@@ -140,6 +140,8 @@ def order_response(
                     "place": place,
                     "inertia": places[place],
                     "critical_rpm": at,
+                    # the largest amplitude at an end of the speed range: no resonance inside it
+                    "at_edge": bool(at in (float(rpm[0]), float(rpm[-1]))),
                     "frequency_hz": o * at / 60.0,
                     "peak_amplitude_rpm": amp,
                 }

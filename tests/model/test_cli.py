@@ -94,3 +94,23 @@ def test_console_script_starts():
     assert proc.returncode == 0
     for command in ("params", "modes", "campbell", "response"):
         assert command in proc.stdout
+
+
+def test_response_calls_a_maximum_at_the_range_end_an_edge_maximum(capsys):
+    """The clutch mode's 3rd order crosses at 44.7 Hz x 60 / 3 = 894 rpm in 10th gear (the
+    preset's linear clutch mode, docs/model.md): inside 600-2200 rpm a critical speed there; in
+    600-800 rpm the amplitude only rises to the range's end, which is no critical speed."""
+    from torsion.model.params import load_parameters
+    from torsion.model.powertrain import Powertrain
+
+    clutch_hz = (
+        Powertrain(load_parameters().with_load("full")).modes(10, None).frequency_of("clutch")
+    )
+    argv = ["response", "--gear", "10", "--load", "full", "--orders", "3"]
+    assert main([*argv, "--rpm-range", "600:800"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "gearbox_input" in x)
+    assert line.split()[2] == "800" and "edge maximum" in line
+    assert main([*argv, "--rpm-range", "600:2200"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "gearbox_input" in x)
+    assert "edge maximum" not in line
+    assert float(line.split()[2]) == pytest.approx(clutch_hz * 60 / 3, rel=0.03)

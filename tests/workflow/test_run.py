@@ -9,6 +9,7 @@ carry the 3rd order: the chain ends with a clear message, exit 2 and no tracebac
 from __future__ import annotations
 
 import json
+import math
 import os
 import tomllib
 from pathlib import Path
@@ -93,10 +94,21 @@ def test_run_matches_the_separate_stages_and_resumes(tmp_path, capsys):
 
     # --resume: every stage finished with the same inputs is skipped, results unchanged
     before = (out / "calibration" / "calibration.json").read_bytes()
+    report = (out / "report.html").stat().st_mtime_ns
+    warnings = (out / "warnings.txt").read_text(encoding="utf-8")
     assert main(["run", str(manifest), "--out", str(out), "--no-rrd", "--resume"]) == 0
     printed = capsys.readouterr()
-    assert "skipped (--resume): ingest, track, calibrate, simulate" in printed.out
+    # the report too: made from the same stages, it is not rendered again (issue 27)
+    assert "skipped (--resume): ingest, track, calibrate, simulate, report" in printed.out
     assert (out / "calibration" / "calibration.json").read_bytes() == before
+    assert (out / "report.html").stat().st_mtime_ns == report
+    assert (out / "warnings.txt").read_text(encoding="utf-8") == warnings  # the report's too
+    # torsion run says what it found: each calibrated value with its error, unit and change
+    found = next(line for line in printed.out.splitlines() if line.startswith("damper.main_"))
+    saved = tomllib.loads((out / "calibration" / "parameters.toml").read_text())
+    si = float(saved["damper"]["main_stiffness"].split()[0])  # "23681.27 N*m/rad"
+    assert "Nm/deg" in found and "%" in found and "fit quality: chi2/dof" in printed.out
+    assert float(found.split()[2]) == pytest.approx(si * math.pi / 180, abs=0.05)  # 4 digits
 
 
 def test_can_only_logs_end_with_a_clear_message(tmp_path, capsys):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import re
 import sys
 
 # Packages whose ``cli`` module adds subcommands, in the order of the pipeline.
@@ -86,6 +87,14 @@ def check_io(args: argparse.Namespace) -> None:
     fileio.protect_inputs(inputs)
 
 
+def plain(text: str | None) -> str | None:
+    """A docstring's text as a terminal shows it: ``x`` and :func:`x` (reST markup) as x."""
+    if not text:
+        return text
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return re.sub(r"``([^`]+)``", r"\1", text)
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
     return text
@@ -141,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
         if "max_points" not in dests:
             add_limit_options(sub)
         add_notice_options(sub)  # --quiet, --strict: the one warnings rule (torsion.cli.notices)
+        sub.description = plain(sub.description)  # help is plain text, not reST
         sub.set_defaults(command=name)
     return parser
 

@@ -156,7 +156,7 @@ def _register_simulate(subparsers) -> None:
         "--pressure-table",
         metavar="CSV",
         help="measured cylinder pressure vs crank angle per speed and load instead of the Wiebe "
-        "model (layout: model/engine.py load_pressure_table)",
+        "model (layout: torsion.model.engine.load_pressure_table)",
     )
     p.add_argument(
         "--pulses",
@@ -167,7 +167,8 @@ def _register_simulate(subparsers) -> None:
         "--sensors",
         metavar="TOML",
         help="with --pulses: the wheels and pickups, as a manifest's [[sensors]] tables (teeth, "
-        "missing, pitch_error_deg, noise_v, dropouts_s …; docs/formats.md); default the "
+        "missing, pitch_error_deg, noise_v, dropouts_s …; the schema: torsion.sensors); default "
+        "the "
         "truck's wheels (132/60/128/128/128 teeth, no errors)",
     )
     p.add_argument(
@@ -428,9 +429,11 @@ def cmd_response(args) -> int:
     )
     _say(f"{'order':>5}  {'place':<16} {'critical rpm':>12}  {'frequency':>10}  {'peak':>10}")
     for p in result.peaks:
+        # a maximum at an end of the range is no critical speed: the resonance lies beyond it
+        edge = "  edge maximum (no resonance inside --rpm-range)" if p.get("at_edge") else ""
         _say(
             f"{p['order']:>5g}  {p['place']:<16} {p['critical_rpm']:>12.0f}  "
-            f"{p['frequency_hz']:>7.2f} Hz  {p['peak_amplitude_rpm']:>6.2f} rpm"
+            f"{p['frequency_hz']:>7.2f} Hz  {p['peak_amplitude_rpm']:>6.2f} rpm{edge}"
         )
     return _write_outputs(args, result, "plot_order_response")
 

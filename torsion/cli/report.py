@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 DESCRIPTION = """\
-Render a campaign's results folder (docs/results.md: ingest/, tracking/, simulation/,
+Render a campaign's results folder (as torsion run writes it: ingest/, tracking/, simulation/,
 calibration/, parameters/) as one self-contained HTML validation report (figures inline, no
 network, opens offline in any browser) and optionally a rerun recording of every signal. Parts
 that are missing are missing sections, never errors. Deviations are (simulated - measured) /

@@ -17,7 +17,7 @@ def register(subparsers) -> None:
             "Ingest the manifest's logs, track every run once (the manifest's [tracking] table), "
             "calibrate what its [calibration] table names, simulate every measured case under "
             "its own conditions, track the simulations with the same settings, and write the "
-            "report and the recording into --out (layout: docs/results.md)."
+            "report and the recording into --out (layout: torsion.workflow.campaign)."
         ),
     )
     p.add_argument("manifest", metavar="CAMPAIGN.toml", help="the campaign manifest")

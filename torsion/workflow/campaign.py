@@ -428,24 +428,91 @@ def run_campaign(
             _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
         result.timings["simulate"] = time.perf_counter() - t
 
-    # 5. report and recording; then every warning of the run in one file beside them
-    t = time.perf_counter()
-    say("== report")
-    from torsion.reports.report.html import warning_texts, write_report
+    # 5. report and recording (each skipped under --resume when made from the same stages);
+    # then every warning of the run in one file beside them
+    from torsion import __version__
 
-    # titled by the campaign's name (ingest's summary of the manifest)
-    result.report = write_report(out, out / "report.html", workers=workers, progress=not quiet)
-    result.timings["report"] = time.perf_counter() - t
+    fp_report = _fingerprint(
+        "report", fp_sim, __version__, _files_fingerprint([calibration_dir / "calibration.json"])
+    )
+    t = time.perf_counter()
+    result.report = _report(out, fp_report, resume, workers, quiet, say)
+    if result.report.seconds:
+        result.timings["report"] = time.perf_counter() - t
+    else:
+        result.skipped.append("report")
+    from torsion.reports.report.html import warning_texts
+
     result.warnings = list(dict.fromkeys(result.warnings + warning_texts(result.report.context)))
     result.warnings_file = _write_warnings(out, result.warnings)
     if recording:
         t = time.perf_counter()
-        say("== recording")
-        from torsion.reports.recording import record_results
+        record = out / "recording.stage.json"
+        fp_recording = _fingerprint("recording", fp_report)
+        if not (
+            resume and (out / "recording.rrd").is_file() and _record_matches(record, fp_recording)
+        ):
+            say("== recording")
+            from torsion.reports.recording import record_results
 
-        record_results(out, out / "recording.rrd")
-        result.timings["recording"] = time.perf_counter() - t
+            record_results(out, out / "recording.rrd")
+            _write_record(record, {"fingerprint": fp_recording, "status": "done"})
+            result.timings["recording"] = time.perf_counter() - t
+        else:
+            result.skipped.append("recording")
+            say("== recording: made before from the same results; skipped (--resume)")
     return result
+
+
+def _record_matches(path: Path, fingerprint: str) -> dict | None:
+    """The stage record at ``path`` when it is done with ``fingerprint``, else ``None``."""
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    ok = record.get("fingerprint") == fingerprint and record.get("status") == "done"
+    return record if ok else None
+
+
+def _write_record(path: Path, record: dict) -> None:
+    from torsion.fileio import write_text_atomic
+
+    write_text_atomic(path, json.dumps(record) + "\n")
+
+
+def _report(out: Path, fingerprint: str, resume: bool, workers: int, quiet: bool, say):
+    """Write the report, or under ``resume`` keep the one made from the same stages (its
+    counts and warnings are in ``report.stage.json``)."""
+    from torsion.reports.report.html import ReportStats, write_report
+
+    path, record_path = out / "report.html", out / "report.stage.json"
+    record = _record_matches(record_path, fingerprint) if resume and path.is_file() else None
+    if record is not None:
+        say("== report: made before from the same results; skipped (--resume)")
+        return ReportStats(
+            path=path,
+            cases=int(record["cases"]),
+            figures=int(record["figures"]),
+            bytes=path.stat().st_size,
+            seconds=0.0,
+            warnings=int(record["n_warnings"]),
+            context={"warnings": record["warnings"]},
+        )
+    say("== report")
+    # titled by the campaign's name (ingest's summary of the manifest)
+    stats = write_report(out, path, workers=workers, progress=not quiet)
+    _write_record(
+        record_path,
+        {
+            "status": "done",
+            "fingerprint": fingerprint,
+            "cases": stats.cases,
+            "figures": stats.figures,
+            "n_warnings": stats.warnings,
+            "warnings": stats.context.get("warnings") or {},
+        },
+    )
+    return stats
 
 
 def _await_kernels(warming, say) -> None:

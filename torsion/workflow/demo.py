@@ -6,7 +6,7 @@ corrections, iterated) the damper main stiffness and viscous damping, the half-s
 the tyre relaxation length, to the clutch-mode resonances and gearbox-input peaks of the WOT
 run-ups in gears 8-12 full and 10th empty and the shuffle of every tip-in -> simulate every
 run-up with the calibrated model and track it -> HTML report and rerun recording: that is
-``torsion run`` on the sample manifest (:func:`demo_plan` adds the demo's [calibration]).
+``torsion run`` on the sample manifest, with the demo's own [calibration] (:func:`demo_plan`).
 Prints where they are and a summary: per gear the measured, preset and calibrated resonance;
 per calibrated case the measured and calibrated clutch frequency, shuffle frequency and
 gearbox-input peak with the study's values beside them; the recovered parameters against the
