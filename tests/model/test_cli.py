@@ -114,3 +114,16 @@ def test_response_calls_a_maximum_at_the_range_end_an_edge_maximum(capsys):
     line = next(x for x in capsys.readouterr().out.splitlines() if "gearbox_input" in x)
     assert "edge maximum" not in line
     assert float(line.split()[2]) == pytest.approx(clutch_hz * 60 / 3, rel=0.03)
+
+
+def test_params_prints_the_si_value_beside_the_written_one(capsys):
+    """379 Nm/deg = 379 x 180 / pi = 21715 N m/rad; 650 rpm = 650 x 2 pi / 60 = 68.07 rad/s."""
+    assert main(["params"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()[1:]}
+    stiffness = lines["damper.main_stiffness"]
+    assert "379 Nm/deg" in stiffness
+    si = float(stiffness.split("(SI ")[1].split()[0])
+    assert si == pytest.approx(379 * 180 / math.pi, rel=5e-4)  # 4 significant digits
+    creep = lines["engine.creep_speed"]
+    assert float(creep.split("(SI ")[1].split()[0]) == pytest.approx(650 * math.pi / 30, rel=5e-4)
+    assert "(SI " not in lines["flywheel.inertia"]  # kg m^2 is SI already

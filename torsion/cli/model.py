@@ -287,12 +287,26 @@ def cmd_params(args) -> int:
         note = f"assumed: {r['assumption']}" if r["assumption"] else r["source"]
         _say(
             f"{r['key']:<{width}}  {text} {unit}".rstrip()
+            + _si_text(r)
             + f"  [{_prior_text(r)}]   # {r['meaning']} ({note})"
         )
     if args.json:
         write_json(args.json, {"parameter_set": params.meta.get("name"), "parameters": rows})
         _say(f"wrote {args.json}")
     return 0
+
+
+def _si_text(row) -> str:
+    """`` (SI 21720 N*m/rad)`` when the value is written in another unit than SI."""
+    from torsion.display import number
+
+    si, si_unit = row.get("si_value"), row.get("si_unit") or ""
+    value = row["value"]
+    if isinstance(si, list) or si is None or row["unit"] in ("", si_unit):
+        return ""
+    if isinstance(value, int | float) and float(value) == float(si):
+        return ""  # the same value: only the unit's spelling differs (kg m^2, kg*m^2)
+    return f" (SI {number(si)} {si_unit})".rstrip()
 
 
 def _prior_text(row) -> str:
