@@ -13,3 +13,24 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT]
+
+
+def pytest_runtest_logstart(nodeid, location):
+    """Progress for the slow tests (marked ``slow``, a minute or more each) under ``-q``, where
+    a dot comes only when a test ends: each one's name as it starts."""
+    item = _ITEMS.get(nodeid)
+    reporter = _REPORTER.get("terminal")
+    if item is None or reporter is None or item.get_closest_marker("slow") is None:
+        return
+    if reporter.verbosity <= 0:
+        reporter.ensure_newline()
+        reporter.write_line(f"[slow test] {nodeid} …")
+
+
+_ITEMS: dict = {}
+_REPORTER: dict = {}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    _ITEMS.update({item.nodeid: item for item in items})
+    _REPORTER["terminal"] = config.pluginmanager.get_plugin("terminalreporter")

@@ -1,0 +1,166 @@
+"""The figures the README quotes in its prose, from one generated file: ``docs/figures.json``.
+
+    python tests/readme_figures.py                       # check the README against the file
+    python tests/readme_figures.py --write --demo DIR [--junit FILE]
+                                                         # write the file from a demo's results
+                                                         # folder and a test run's JUnit XML
+
+A figure in the README's prose is marked where it stands, invisible on the rendered page:
+``<!--fig:demo.tyre_relaxation_length-->0.4347 ± 0.0444 m<!--/fig-->``. The check
+(``tests/test_readme_figures.py``) fails when a marked figure differs from the file's text for its
+key, when a key is not in the file, or when a figure of the file is quoted nowhere; so one figure
+cannot stand in two places with two values. ``--write`` computes every figure from the current
+code's outputs (the demo's ``calibration.json``, the sample campaign's ``truth.toml``, the size of
+the demo's folder, the test run's durations), formatted by :mod:`torsion.display`. The console
+examples are checked by ``tests/readme_examples.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+FIGURES = ROOT / "docs" / "figures.json"
+SPAN = re.compile(r"<!--fig:([\w.]+)-->(.*?)<!--/fig-->")
+
+
+def spans(text: str) -> list[tuple[int, str, str]]:
+    """(line number, key, quoted text) of every marked figure."""
+    out = []
+    for number, line in enumerate(text.split("\n"), start=1):
+        out += [(number, m.group(1), m.group(2)) for m in SPAN.finditer(line)]
+    return out
+
+
+def check(text: str, figures: dict, name: str = "README.md") -> list[str]:
+    """What is wrong with the marked figures of ``text`` against ``figures`` (empty: nothing)."""
+    problems = []
+    quoted = set()
+    for number, key, shown in spans(text):
+        quoted.add(key)
+        entry = figures.get(key)
+        if entry is None:
+            problems.append(f"{name} line {number}: figure {key!r} is not in {FIGURES.name}")
+        elif shown != entry["text"]:
+            problems.append(
+                f"{name} line {number}: {key} is quoted as {shown!r}; {FIGURES.name} has "
+                f"{entry['text']!r} ({entry['source']})"
+            )
+    for key in sorted(set(figures) - quoted):
+        problems.append(f"{name}: figure {key!r} of {FIGURES.name} is quoted nowhere")
+    return problems
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
+def demo_figures(demo: Path) -> dict:
+    """The figures of a ``torsion demo`` results folder."""
+    from torsion.model.params import load_parameters
+
+    from torsion.display import number, with_sd
+
+    calibration = json.loads((demo / "calibration" / "calibration.json").read_text("utf-8"))
+    summary = json.loads((demo / "ingest" / "summary.json").read_text("utf-8"))
+    truth = load_parameters(params_file=Path(summary["manifest"]).parent / "truth.toml")
+    source = f"{demo.name}/calibration/calibration.json (torsion demo)"
+    out = {}
+    for key, short in (
+        ("damper.main_stiffness", "damper_main_stiffness"),
+        ("tyre.relaxation_length", "tyre_relaxation_length"),
+    ):
+        shown = calibration["parameters"][key]["display"]
+        unit = shown["unit"]
+        out[f"demo.{short}"] = {
+            "text": with_sd(shown["value"], shown["stderr"], unit),
+            "source": source,
+        }
+        scale = shown["value"] / calibration["parameters"][key]["value"]
+        out[f"demo.{short}_truth"] = {
+            "text": f"{truth.value(key) * scale:.4g} {unit}",  # a given value, as written
+            "source": "sample_data/truth.toml",
+        }
+    size = _folder_bytes(demo)
+    out["demo.results_size"] = {
+        "text": f"{number(size / 1e6, 3)} MB",
+        "source": f"the size of the demo's results folder {demo.name}/",
+    }
+    return out
+
+
+def _slow_tests() -> set[str]:
+    """The node ids of the tests marked slow (pytest's collection)."""
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--collect-only",
+            "-q",
+            "-m",
+            "slow",
+            "-p",
+            "no:cacheprovider",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=False,
+    )
+    return {line.split("[")[0] for line in done.stdout.splitlines() if "::" in line}
+
+
+def tier_figures(junit: Path) -> dict:
+    """The test tiers' durations from one full run's JUnit XML (the suite's wall time, the slow
+    tests' own time; the quick tier is the rest)."""
+    root = ET.parse(junit).getroot()
+    suite = root if root.tag == "testsuite" else root.find("testsuite")
+    total = float(suite.get("time"))
+    slow_ids = _slow_tests()
+    slow = 0.0
+    for case in suite.iter("testcase"):
+        path = case.get("classname", "").replace(".", "/")
+        node = f"{path}.py::{case.get('name', '').split('[')[0]}"
+        if node in slow_ids:
+            slow += float(case.get("time") or 0.0)
+    source = f"{junit.name}: one full run of python -m pytest on 2 cores shared with other work"
+    minutes = lambda s: f"{max(1, math.ceil(s / 60))} min"  # noqa: E731
+    return {
+        "tests.full": {"text": minutes(total), "source": source},
+        "tests.slow": {"text": minutes(slow), "source": source},
+        "tests.quick": {"text": minutes(total - slow), "source": source},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--write", action="store_true", help="write docs/figures.json")
+    parser.add_argument("--demo", type=Path, help="a torsion demo results folder (--write)")
+    parser.add_argument("--junit", type=Path, help="a full test run's JUnit XML (--write)")
+    args = parser.parse_args(argv)
+    figures = json.loads(FIGURES.read_text("utf-8")) if FIGURES.is_file() else {}
+    if args.write:
+        if args.demo:
+            figures.update(demo_figures(args.demo))
+        if args.junit:
+            figures.update(tier_figures(args.junit))
+        FIGURES.write_text(json.dumps(figures, indent=1, ensure_ascii=False) + "\n", "utf-8")
+        print(f"wrote {FIGURES} ({len(figures)} figures)")
+        return 0
+    problems = check(README.read_text("utf-8"), figures)
+    for problem in problems:
+        print(problem, file=sys.stderr)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
