@@ -70,6 +70,44 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
         assert section in html
     assert html.count("<img") >= 14
     assert (out / "recording.rrd").stat().st_size > 0
+    _console_shows_what_changed_a_result(out, capsys)
+    _readme_figures_are_this_codes(out)
+
+
+def _console_shows_what_changed_a_result(out: Path, capsys) -> None:
+    """Issue 27: every warning that changed a result is on screen, no line over 200 characters;
+    --resume skips the report (and every stage before it)."""
+    from torsion.warning_kinds import RESULT, group, relative
+
+    report = (out / "report.html").stat().st_mtime_ns
+    assert main(["demo", "--out", str(out), "--resume", "--no-rrd"]) == 0
+    printed = capsys.readouterr()
+    assert (out / "report.html").stat().st_mtime_ns == report
+    lines = (printed.out + printed.err).splitlines()
+    assert max(len(line) for line in lines) <= 200
+    texts = [w for w in (out / "warnings.txt").read_text(encoding="utf-8").splitlines()]
+    texts = [w.split("] ", 1)[1] for w in texts if w.startswith("[")]
+    results = [g for g in group(texts) if g.kind == RESULT]
+    assert results and results[0].items  # the sample campaign's rejected shuffle estimates
+    screen = " ".join(" ".join(printed.err.split()).split("warning: "))
+    for item in results[0].items:
+        shown = " ".join(relative(item.text, [out.resolve(), SAMPLE.resolve()]).split())
+        assert shown in screen, shown
+
+
+def _readme_figures_are_this_codes(out: Path) -> None:
+    """docs/figures.json's demo figures are what this code's demo gives (the README quotes
+    them; tests/test_readme_figures.py checks the README against the file)."""
+    import importlib.util
+
+    here = Path(__file__).resolve().parent
+    spec = importlib.util.spec_from_file_location("readme_figures", here / "readme_figures.py")
+    figures_module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(figures_module)
+    figures = json.loads(figures_module.FIGURES.read_text(encoding="utf-8"))
+    for key, entry in figures_module.demo_figures(out).items():
+        if key != "demo.results_size":  # the folder's size varies with the recording's
+            assert figures[key]["text"] == entry["text"], key
 
 
 def test_the_demo_is_torsion_run_on_the_sample_manifest():

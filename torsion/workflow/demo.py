@@ -129,7 +129,7 @@ def _print_resonances(out: Path, preset, calibrated, targeted: set) -> None:
     from torsion.model.params import load_mass_kg
     from torsion.model.powertrain import Powertrain
 
-    print(
+    _wrapped(
         "\nclutch-mode resonance [Hz]: measured = 3rd order at the gearbox input of the tracked "
         "run; preset and calibrated = the linear model's clutch mode; simulated = the tracked "
         "nonlinear run-up of the calibrated model"
@@ -179,7 +179,7 @@ def _print_resonances(out: Path, preset, calibrated, targeted: set) -> None:
             f"  {errors}{note}"
         )
     if tip_ins:
-        print(
+        _wrapped(
             "tip-ins (shuffle tests: their shuffle is in the case table below): "
             + ", ".join(tip_ins)
         )
@@ -210,7 +210,11 @@ def _print_outputs(out: Path, stats, timings: dict, total: float) -> None:
     )
     if (out / "recording.rrd").is_file():
         print(f"recording: {out / 'recording.rrd'} (open it with 'rerun {out / 'recording.rrd'}')")
-    print(f"results:   {out}/ (ingest, tracking, calibration, simulation)")
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    print(
+        f"results:   {out}/ ({size / 1e6:.0f} MB: ingest, tracking, calibration, simulation, "
+        "report, recording; delete it when done)"
+    )
     print(
         "time:      "
         + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
@@ -254,7 +258,7 @@ def _print_case_table(path, json) -> None:
     result = json.loads(path.read_text())
     rows = case_table(result)
     quality = result.get("quality") or {}
-    print(
+    _wrapped(
         "\ncalibrated cases: measured / calibrated (the like-for-like nonlinear prediction of "
         "the fitted truck); study = its simulation / its test, 10th gear full load WOT"
     )
@@ -287,6 +291,14 @@ def _print_case_table(path, json) -> None:
             f"fit quality: chi2/dof {quality['chi2_per_dof']:.3g}"
             + (f"  WARNING: {quality['warning']}" if quality.get("warning") else "")
         )
+
+
+def _wrapped(text: str, width: int = 120) -> None:
+    """Prose lines of the summary, wrapped (a terminal's width; the tables stay one a line)."""
+    import textwrap
+
+    lead = "\n" if text.startswith("\n") else ""
+    print(lead + textwrap.fill(text.strip("\n"), width, subsequent_indent="  "))
 
 
 def load_parameters_file(path):
