@@ -72,7 +72,7 @@ def demo_figures(demo: Path) -> dict:
     calibration = json.loads((demo / "calibration" / "calibration.json").read_text("utf-8"))
     summary = json.loads((demo / "ingest" / "summary.json").read_text("utf-8"))
     truth = load_parameters(params_file=Path(summary["manifest"]).parent / "truth.toml")
-    source = f"{demo.name}/calibration/calibration.json (torsion demo)"
+    source = "torsion demo: calibration/calibration.json of its results folder"
     out = {}
     for key, short in (
         ("damper.main_stiffness", "damper_main_stiffness"),
@@ -92,7 +92,7 @@ def demo_figures(demo: Path) -> dict:
     size = _folder_bytes(demo)
     out["demo.results_size"] = {
         "text": f"{number(size / 1e6, 3)} MB",
-        "source": f"the size of the demo's results folder {demo.name}/",
+        "source": "torsion demo: the size of its results folder",
     }
     return out
 
