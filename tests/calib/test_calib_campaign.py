@@ -141,6 +141,7 @@ def response_targets(preset, factor):
     return TargetSet(cases, obs, "response truth")
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_dask_cluster_gives_the_serial_answer(tmp_path, preset, dask_address):
     targets = response_targets(preset, 0.9)
     common = dict(fidelity="response", fits="joint", quiet=True)
@@ -165,6 +166,7 @@ def test_dask_cluster_gives_the_serial_answer(tmp_path, preset, dask_address):
     assert "dask cluster" in on_dask["options"]["executor"]
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_nonlinear_amplitude_fit(tmp_path, preset):
     """One case, one parameter: the lumped damper damping from the gearbox-input peak of a
     simulated run-up of a truth with 60 N m s/rad (the preset has 40)."""

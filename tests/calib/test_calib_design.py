@@ -28,6 +28,7 @@ def gbi_peak(params) -> float:
     return next(p for p in result.peaks if p["place"] == "gearbox_input")["peak_amplitude_rpm"]
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_optimisation_lowers_the_peak_within_bounds(preset):
     settings = DesignSettings(methods=("sa", "ga", "pso"), population=6, iterations=3, check=False)
     result = optimize_clutch(preset, settings, executor=SerialExecutor())

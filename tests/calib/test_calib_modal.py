@@ -59,6 +59,7 @@ def target_set(rows) -> TargetSet:
     return TargetSet(cases, obs, "synthetic")
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_joint_fit_from_a_targets_toml_recovers_the_truth(tmp_path, preset, truth, capsys):
     rows = noisy_rows(truth, [2, 5, 8, 10, 12, 14, 16], seed=11)
     lines = []
@@ -119,6 +120,7 @@ def test_joint_fit_from_a_targets_toml_recovers_the_truth(tmp_path, preset, trut
     assert "parameter" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_standard_errors_cover_the_truth_in_repeated_draws(tmp_path, preset, truth):
     free = ["damper.main_stiffness,halfshafts,tyre.relaxation_length"]
     inside_s = inside_h = 0

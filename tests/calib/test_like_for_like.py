@@ -61,6 +61,7 @@ def test_runs_carry_the_pedal_history(campaign):
     assert np.allclose(runs["onset_rpm"], 650.0, atol=3.0)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_prediction_at_the_truth_matches_the_measurement(campaign):
     from torsion.calib.predict import CaseModel, predict
     from torsion.calib.targets import targets_from_campaign

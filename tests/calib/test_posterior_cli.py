@@ -13,6 +13,7 @@ import torsion.cli.main
 from .conftest import write_campaign
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_posterior_from_a_campaign_folder(tmp_path, capsys):
     folder = write_campaign(
         tmp_path / "ingest", [("r1", 10, "full", 800.0), ("r2", 8, "empty", 940.0)]

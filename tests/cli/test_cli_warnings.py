@@ -114,6 +114,7 @@ def _ingest_process(out, *options):
     return subprocess.run([*argv, *options], capture_output=True, text=True, check=False)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
     """A real process, stderr not a TTY: the progress lines, then the warnings, each once."""
     done = _ingest_process(tmp_path / "a")
@@ -134,6 +135,7 @@ def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
     assert strict.stderr.startswith("torsion ingest: error: ") and strict.stderr.count("\n") == 1
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_report_prints_the_reports_warnings_with_the_file(tmp_path, capsys):
     from tests.reports.campaign import make_campaign
 

@@ -75,6 +75,7 @@ def test_output_that_cannot_be_written_is_an_error():
     assert "could not write the output" in done.stderr
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_profiler_still_writes_its_results(tmp_path):
     # under cProfile (which dumps at teardown) the entry exits the normal way
     stats = tmp_path / "p.out"

@@ -75,6 +75,7 @@ def _plain(table: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_chunked_ingest_equals_the_whole_file(tmp_path):
     from torsion.ingest import j1939
     from torsion.ingest.manifest import manifest_from_files
@@ -167,6 +168,7 @@ def _peak(warm: Path, log: Path, out: Path, chunk: int) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_streamed_ingest_memory_is_bounded_by_the_chunk(tmp_path):
     """Peak allocations (Python and NumPy objects by tracemalloc, Arrow's pool by its high-water
     mark) of a 400 000-frame ingest in 50 000-frame chunks stay under 3x the largest chunk's

@@ -94,6 +94,7 @@ def write_drive_log(path, seconds: float = 66.0):
     return path
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 @pytest.mark.parametrize("chunk", [997, 20_000])
 def test_reduced_run_rows_give_the_whole_files_runs(tmp_path, chunk):
     from torsion.ingest import j1939
@@ -291,6 +292,7 @@ def test_spilled_samples_read_as_the_whole_series_bit_for_bit(tmp_path, monkeypa
     assert not list(tmp_path.iterdir())  # the temporaries are gone
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 @pytest.mark.parametrize("chunk, pedal", [(997, True), (7_919, True), (997, False)])
 def test_many_spill_blocks_and_grid_slices_give_the_whole_files_runs(
     tmp_path, monkeypatch, chunk, pedal

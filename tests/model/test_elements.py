@@ -154,6 +154,7 @@ def test_karnopp_slip_to_stick_capture_conserves_momentum():
         assert dissipated == pytest.approx(0.5 * ja * jb / (ja + jb) * (w_a - w_b) ** 2, rel=1e-6)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_mesh_force_inside_and_outside_the_backlash():
     from torsion.model.nonlinear import compile_network
 

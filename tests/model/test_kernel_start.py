@@ -51,6 +51,7 @@ def _statics_both_ways(params, gear, rpm, monkeypatch):
         ("empty", 8, 1000.0, {"damper.main_stiffness": "15000 N*m/rad"}),
     ],
 )
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_statics_damped_gauss_newton_matches_least_squares(load, gear, rpm, values, monkeypatch):
     from torsion.model.params import load_parameters
 
@@ -132,6 +133,7 @@ def test_gauss_kronrod_against_quad_and_exact_integrals():
     assert integrate_curve(math.sin, 0.0, 0.0) == 0.0
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_one_signature_per_kernel_entry_point():
     """A run-up, a steady run, a tip-in and a run recording angles (pulses), in a fresh process:
     the integrator is compiled for one signature only, the separately compiled helpers for one

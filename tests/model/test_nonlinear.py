@@ -142,6 +142,7 @@ def test_halving_the_step_changes_the_peak_by_less_than_2_percent(preset):
     assert peaks[1] == pytest.approx(peaks[0], rel=0.02)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_linearization_of_the_elements_reproduces_the_linear_modes():
     # Jacobian of the compiled right-hand side at a loaded steady state (damping switched off,
     # constant mesh stiffness) against the linear model's natural frequencies: within 1 %.

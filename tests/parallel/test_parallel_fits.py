@@ -91,6 +91,7 @@ def _same_fit(fit_a, fit_b) -> None:
     assert np.allclose([float(h["cost"]) for h in hb], costs_a, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(tmp_path, preset, short_run_up):
     serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
     pooled = _fit(preset, short_run_up, tmp_path / "pool", "local", 2)
@@ -101,6 +102,7 @@ def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(tmp_path, preset, 
     assert value == pytest.approx(60.0, rel=0.05)
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up):
     import os
 
@@ -199,6 +201,7 @@ def _worker_state() -> dict:
     }
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_dask_workers_are_warmed_up_each_once_by_the_executor(tmp_path, preset, short_run_up):
     """Spawned workers (fresh interpreters) are cold. Connecting warms each worker's evaluation
     imports, sharing a fit that simulates loads the nonlinear part (one pinned task per worker

@@ -278,6 +278,7 @@ def test_numba_cache_falls_back_to_a_writable_folder(tmp_path, monkeypatch):
     assert os.environ["NUMBA_CACHE_DIR"] == chosen
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_numba_runs_uncached_with_a_warning_when_nothing_is_writable(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")

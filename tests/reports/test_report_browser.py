@@ -50,6 +50,7 @@ def chromium():
     return path
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_report_renders_in_headless_chromium(chromium, report):
     stats, _ = report
     screenshot = ARTIFACTS / "report.png"

@@ -158,6 +158,7 @@ def simulation():
     return simulate(load_parameters(load="full"), 10, Scenario(end_rpm=1100))
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_simulation_recording(simulation, tmp_path, rerun_home):
     from torsion.ingest.tracking import track_speeds
 
@@ -240,6 +241,7 @@ def _demo_sized_campaign(root: Path) -> Path:
     return root
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_demo_sized_recording_is_small_readable_and_has_the_umask_mode(tmp_path, rerun_home):
     """Issue 14: the demo's recording was 96 MB (2048 Hz float64) and written 0600. Displayed
     at the tracked orders' rate it stays within 20 MB, and it gets the HTML report's mode."""

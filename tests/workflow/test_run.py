@@ -142,6 +142,7 @@ def test_can_only_logs_end_with_a_clear_message(tmp_path, capsys):
     assert "no target in these runs (run truck_drive_normal_r01: " in err
 
 
+@pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_run_without_calibration_says_so(tmp_path, capsys):
     if not (SAMPLE / "logs" / "g10_full_wot.mcap").is_file():
         pytest.skip("sample campaign not present")
