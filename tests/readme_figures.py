@@ -1,9 +1,9 @@
 """The figures the README quotes in its prose, from one generated file: ``docs/figures.json``.
 
     python tests/readme_figures.py                       # check the README against the file
-    python tests/readme_figures.py --write --demo DIR [--junit FILE]
+    python tests/readme_figures.py --write --demo DIR [--junit FULL.xml --quick-junit QUICK.xml]
                                                          # write the file from a demo's results
-                                                         # folder and a test run's JUnit XML
+                                                         # folder and two test runs' JUnit XML
 
 A figure in the README's prose is marked where it stands, invisible on the rendered page:
 ``<!--fig:demo.tyre_relaxation_length-->0.4347 ± 0.0444 m<!--/fig-->``. The check
@@ -97,47 +97,38 @@ def demo_figures(demo: Path) -> dict:
     return out
 
 
+def _wall_s(junit: Path) -> float:
+    root = ET.parse(junit).getroot()
+    suite = root if root.tag == "testsuite" else root.find("testsuite")
+    return float(suite.get("time"))
+
+
 def _slow_tests() -> set[str]:
-    """The node ids of the tests marked slow (pytest's collection)."""
+    """The node ids (without parameters) of the tests marked slow (pytest's collection)."""
+    argv = [sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "slow"]
     done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pytest",
-            "--collect-only",
-            "-q",
-            "-m",
-            "slow",
-            "-p",
-            "no:cacheprovider",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        check=False,
+        [*argv, "-p", "no:cacheprovider"], capture_output=True, text=True, cwd=ROOT, check=False
     )
     return {line.split("[")[0] for line in done.stdout.splitlines() if "::" in line}
 
 
-def tier_figures(junit: Path) -> dict:
-    """The test tiers' durations from one full run's JUnit XML (the suite's wall time, the slow
-    tests' own time; the quick tier is the rest)."""
-    root = ET.parse(junit).getroot()
+def tier_figures(full: Path, quick: Path) -> dict:
+    """The test tiers' times: the wall time of one full run and of one quick-tier run
+    (``--junitxml``), and the slow tier as its tests' own times in the full run."""
+    root = ET.parse(full).getroot()
     suite = root if root.tag == "testsuite" else root.find("testsuite")
-    total = float(suite.get("time"))
     slow_ids = _slow_tests()
     slow = 0.0
     for case in suite.iter("testcase"):
-        path = case.get("classname", "").replace(".", "/")
-        node = f"{path}.py::{case.get('name', '').split('[')[0]}"
-        if node in slow_ids:
+        node = case.get("classname", "").replace(".", "/") + ".py::" + case.get("name", "")
+        if node.split("[")[0] in slow_ids:
             slow += float(case.get("time") or 0.0)
-    source = f"{junit.name}: one full run of python -m pytest on 2 cores shared with other work"
+    source = f"{full.name}, {quick.name}: python -m pytest on 2 cores shared with other work"
     minutes = lambda s: f"{max(1, math.ceil(s / 60))} min"  # noqa: E731
     return {
-        "tests.full": {"text": minutes(total), "source": source},
+        "tests.full": {"text": minutes(_wall_s(full)), "source": source},
         "tests.slow": {"text": minutes(slow), "source": source},
-        "tests.quick": {"text": minutes(total - slow), "source": source},
+        "tests.quick": {"text": minutes(_wall_s(quick)), "source": source},
     }
 
 
@@ -146,13 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help="write docs/figures.json")
     parser.add_argument("--demo", type=Path, help="a torsion demo results folder (--write)")
     parser.add_argument("--junit", type=Path, help="a full test run's JUnit XML (--write)")
+    parser.add_argument("--quick-junit", type=Path, help="a quick-tier run's JUnit XML (--write)")
     args = parser.parse_args(argv)
     figures = json.loads(FIGURES.read_text("utf-8")) if FIGURES.is_file() else {}
     if args.write:
         if args.demo:
             figures.update(demo_figures(args.demo))
-        if args.junit:
-            figures.update(tier_figures(args.junit))
+        if args.junit and args.quick_junit:
+            figures.update(tier_figures(args.junit, args.quick_junit))
         FIGURES.write_text(json.dumps(figures, indent=1, ensure_ascii=False) + "\n", "utf-8")
         print(f"wrote {FIGURES} ({len(figures)} figures)")
         return 0

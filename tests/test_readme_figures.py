@@ -47,3 +47,9 @@ def test_the_check_fails_when_a_quoted_figure_is_edited():
         assert any("quoted nowhere" in p for p in figures_module.check(dropped, figures))
     unknown = text + "\n<!--fig:demo.no_such_figure-->1 m<!--/fig-->\n"
     assert any("no_such_figure" in p for p in figures_module.check(unknown, figures))
+
+
+def test_the_readme_names_only_what_a_clone_has():
+    """No link or path out of the repository (../shared/… is this machine's, not a clone's)."""
+    text = _module().README.read_text("utf-8")
+    assert "../" not in text

@@ -582,8 +582,9 @@ def test_the_calibration_layout_of_calib(tmp_path):
     figures = [a["id"] for t, a in page.tags if t == "figure"]
     assert "calibration-convergence" in figures
     changed = page.tables["changed-parameters"]
-    # 18994 N m/rad, shown in the unit of the initial set: 18994 π / 180 = 331.508 Nm/deg
-    assert changed[1][:3] == ["damper.main_stiffness", "379 Nm/deg", "331.508 Nm/deg"]
+    # 18994 N m/rad, shown in the unit of the initial set: 18994 π / 180 = 331.508 Nm/deg, to 4
+    # significant digits (torsion.display)
+    assert changed[1][:3] == ["damper.main_stiffness", "379.0 Nm/deg", "331.5 Nm/deg"]
 
 
 @pytest.mark.parametrize(
