@@ -23,7 +23,8 @@ def pytest_runtest_logstart(nodeid, location):
     if item is None or reporter is None or item.get_closest_marker("slow") is None:
         return
     if reporter.verbosity <= 0:
-        reporter.ensure_newline()
+        if getattr(reporter._tw, "width_of_current_line", 0):
+            reporter.write("\n")  # after the dots of the tests before it
         reporter.write_line(f"[slow test] {nodeid} …")
 
 
