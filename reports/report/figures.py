@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from torsion.display import number as display_number
+
 from .results import number, order_cut, places_of, resonance
 
 DPI = 100
@@ -191,7 +193,8 @@ def render_case(job: CaseJob) -> CaseOutput:
                         f"white dashed: orders {', '.join(f'{o:g}' for o in ORDER_LINES)}; "
                         "dotted: model natural frequencies "
                         + ", ".join(
-                            f"{k} {v:.1f} Hz" for k, v in job.natural_frequencies_hz.items()
+                            f"{k} {display_number(v)} Hz"  # as the figure labels them
+                            for k, v in job.natural_frequencies_hz.items()
                         )
                         + "."
                     ),
@@ -364,8 +367,6 @@ def sigma_residual_plot(
 
 def correlation_plot(names: Sequence[str], matrix) -> bytes:
     """The free parameters' correlation matrix as a heatmap, each cell labelled."""
-    from torsion.display import number
-
     m = np.asarray(matrix, dtype=float)
     n = len(names)
     size = 1.6 + 0.9 * n
@@ -377,7 +378,7 @@ def correlation_plot(names: Sequence[str], matrix) -> bytes:
             ax.text(
                 j,
                 i,
-                number(m[i, j], 2),
+                display_number(m[i, j], 2),
                 ha="center",
                 va="center",
                 fontsize=8,
