@@ -157,7 +157,7 @@ def _register_simulate(subparsers) -> None:
         "--pressure-table",
         metavar="CSV",
         help="measured cylinder pressure vs crank angle per speed and load instead of the Wiebe "
-        "model (layout: model/engine.py load_pressure_table)",
+        "model (layout: torsion.model.engine.load_pressure_table)",
     )
     p.add_argument(
         "--pulses",
@@ -168,7 +168,8 @@ def _register_simulate(subparsers) -> None:
         "--sensors",
         metavar="TOML",
         help="with --pulses: the wheels and pickups, as a manifest's [[sensors]] tables (teeth, "
-        "missing, pitch_error_deg, noise_v, dropouts_s …; docs/formats.md); default the "
+        "missing, pitch_error_deg, noise_v, dropouts_s …; the schema: torsion.sensors); default "
+        "the "
         "truck's wheels (132/60/128/128/128 teeth, no errors)",
     )
     p.add_argument(
@@ -293,12 +294,26 @@ def cmd_params(args) -> int:
         note = f"assumed: {r['assumption']}" if r["assumption"] else r["source"]
         _say(
             f"{r['key']:<{width}}  {text} {unit}".rstrip()
+            + _si_text(r)
             + f"  [{_prior_text(r)}]   # {r['meaning']} ({note})"
         )
     if args.json:
         write_json(args.json, {"parameter_set": params.meta.get("name"), "parameters": rows})
         _say(f"wrote {args.json}")
     return 0
+
+
+def _si_text(row) -> str:
+    """`` (SI 21720 N*m/rad)`` when the value is written in another unit than SI."""
+    from torsion.display import number
+
+    si, si_unit = row.get("si_value"), row.get("si_unit") or ""
+    value = row["value"]
+    if isinstance(si, list) or si is None or row["unit"] in ("", si_unit):
+        return ""
+    if isinstance(value, int | float) and float(value) == float(si):
+        return ""  # the same value: only the unit's spelling differs (kg m^2, kg*m^2)
+    return f" (SI {number(si)} {si_unit})".rstrip()
 
 
 def _prior_text(row) -> str:
@@ -435,9 +450,11 @@ def cmd_response(args) -> int:
     )
     _say(f"{'order':>5}  {'place':<16} {'critical rpm':>12}  {'frequency':>10}  {'peak':>10}")
     for p in result.peaks:
+        # a maximum at an end of the range is no critical speed: the resonance lies beyond it
+        edge = "  edge maximum (no resonance inside --rpm-range)" if p.get("at_edge") else ""
         _say(
             f"{p['order']:>5g}  {p['place']:<16} {p['critical_rpm']:>12.0f}  "
-            f"{p['frequency_hz']:>7.2f} Hz  {p['peak_amplitude_rpm']:>6.2f} rpm"
+            f"{p['frequency_hz']:>7.2f} Hz  {p['peak_amplitude_rpm']:>6.2f} rpm{edge}"
         )
     return _write_outputs(args, result, "plot_order_response")
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 
 def register(subparsers) -> None:
@@ -16,7 +17,7 @@ def register(subparsers) -> None:
             "Ingest the manifest's logs, track every run once (the manifest's [tracking] table), "
             "calibrate what its [calibration] table names, simulate every measured case under "
             "its own conditions, track the simulations with the same settings, and write the "
-            "report and the recording into --out (layout: docs/results.md)."
+            "report and the recording into --out (layout: torsion.workflow.campaign)."
         ),
     )
     p.add_argument("manifest", metavar="CAMPAIGN.toml", help="the campaign manifest")
@@ -77,11 +78,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     stats = result.report
     print(f"campaign:  {plan.name} ({len(result.runs)} runs)")
     if result.calibration is not None:
+        from torsion.cli.calibrate import print_parameters, print_quality
+        from torsion.display import number
+
         c = result.calibration
         print(
             f"calibrate: {', '.join(c.free) or '-'}; χ²/dof "
-            + (f"{c.chi2_per_dof:.3g}" if math.isfinite(c.chi2_per_dof) else "-")
+            + (number(c.chi2_per_dof, 3) if math.isfinite(c.chi2_per_dof) else "-")
+            + f" ({c.folder / 'parameters.toml' if c.folder else 'calibration/parameters.toml'})"
         )
+        print_parameters(c)  # as torsion calibrate prints them
+        print_quality(c)
     elif plan.calibration is None:
         print(
             f"calibrate: none: {args.manifest} has no [calibration] table (add one naming the "
@@ -95,5 +102,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items())
         + (f"; skipped (--resume): {', '.join(result.skipped)}" if result.skipped else "")
     )
-    notices_of(args).extend(result.warnings, where=result.warnings_file)
+    notices = notices_of(args)
+    notices.extend(result.warnings, where=result.warnings_file)
+    notices.relative_to(result.out, Path(args.manifest).parent)  # the campaign's files
     return 0
