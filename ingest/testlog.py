@@ -305,6 +305,21 @@ class TestLogWriter:
         )
         _write_frames(self._writer, schema_id, frames)
 
+    def append_frames(self, frames: pd.DataFrame) -> None:
+        """Append CAN frames as they come (one ``/can`` channel for every call)."""
+        if frames is None or not len(frames):
+            return
+        if getattr(self, "_can_channel", None) is None:
+            from mcap.well_known import MessageEncoding, SchemaEncoding
+
+            schema_id = self._writer.register_schema(
+                CAN_SCHEMA["title"], SchemaEncoding.JSONSchema, json.dumps(CAN_SCHEMA).encode()
+            )
+            self._can_channel = self._writer.register_channel(
+                "/can", MessageEncoding.JSON, schema_id
+            )
+        _write_frames(self._writer, None, frames, self._can_channel)
+
     # ---- end
     def close(self) -> Path:
         try:
@@ -353,10 +368,11 @@ def write_testlog(path: str | os.PathLike, testlog: TestLog, payload: str = "raw
     return Path(path)
 
 
-def _write_frames(writer: Any, schema_id: int, frames: pd.DataFrame) -> None:
+def _write_frames(writer: Any, schema_id, frames: pd.DataFrame, channel_id=None) -> None:
     from mcap.well_known import MessageEncoding
 
-    channel_id = writer.register_channel("/can", MessageEncoding.JSON, schema_id)
+    if channel_id is None:
+        channel_id = writer.register_channel("/can", MessageEncoding.JSON, schema_id)
     channels = frames["channel"] if "channel" in frames else [""] * len(frames)
     for t, ident, extended, dlc, data, bus in zip(
         frames["time_s"].to_numpy(dtype=float),

@@ -1,0 +1,88 @@
+"""The order map and order cut as the data arrives: one column per completed rpm increment.
+
+When the reference speed completes an increment of ``step_rpm`` (rising or falling),
+:class:`OrderColumns` takes the last ``revolutions`` revolutions of the reference shaft,
+resamples each channel's speed at ``SAMPLES_PER_REV`` equal steps of the reference angle and
+takes its spectrum over that whole number of revolutions (rectangular window: engine order
+``k`` falls on line ``k × revolutions`` exactly, no leakage for a stationary order; a peak
+amplitude in rpm, ``2 |X| / N``). That column is the order map's, and its value at each
+configured order is the short-window order cut.
+
+Latency of the cut: the estimate stands for the middle of its window, half of ``revolutions``
+revolutions before the increment completed (at 1000 rpm and 8 revolutions: 240 ms) — the
+stated filter window, :meth:`OrderColumns.window_latency_s` — plus the processing time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SAMPLES_PER_REV = 64  # orders up to 32 (the map shows up to max_order)
+
+
+@dataclass
+class OrderColumn:
+    time_s: float  # when the increment completed [s] (data time)
+    rpm: float  # the increment's reference speed [rpm]
+    orders: np.ndarray  # the map's order axis
+    amplitude_rpm: dict  # channel -> amplitude per order [rpm, peak]
+    cut_rpm: dict  # channel -> {order: amplitude [rpm, peak]}
+
+
+class OrderColumns:
+    def __init__(self, reference: str, orders=(3.0,), step_rpm: float = 25.0,
+                 revolutions: int = 8, max_order: float = 12.0):
+        self.reference, self.orders = reference, tuple(float(o) for o in orders)
+        self.step_rpm, self.revolutions, self.max_order = float(step_rpm), int(revolutions), max_order
+        self._last_bin: int | None = None
+
+    @staticmethod
+    def window_latency_s(rpm: float, revolutions: int) -> float:
+        return 0.5 * revolutions * 60.0 / max(rpm, 1.0)
+
+    def update(self, rings: dict, now_s: float) -> list[OrderColumn]:
+        ref = rings.get(self.reference)
+        if ref is None:
+            return []
+        t, rpm = ref.span(now_s - 0.25, now_s)
+        good = np.isfinite(rpm)
+        if good.sum() < 8:
+            return []
+        level = float(np.mean(rpm[good][-max(1, int(0.02 * ref.rate_hz)):]))
+        current = int(np.floor(level / self.step_rpm))
+        if self._last_bin is None:
+            self._last_bin = current
+            return []
+        if current == self._last_bin:
+            return []
+        self._last_bin = current
+        column = self._column(rings, now_s, current * self.step_rpm if level > 0 else level)
+        return [column] if column is not None else []
+
+    def _column(self, rings: dict, now_s: float, at_rpm: float) -> OrderColumn | None:
+        ref = rings[self.reference]
+        seconds = self.revolutions * 60.0 / max(at_rpm, 100.0) * 1.5 + 0.1
+        t, w = ref.span(now_s - seconds, now_s)
+        if len(t) < 16 or not np.all(np.isfinite(w)):
+            return None
+        angle = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) / 60.0 / ref.rate_hz)))
+        if angle[-1] < self.revolutions:
+            return None
+        n = self.revolutions * SAMPLES_PER_REV
+        targets = angle[-1] - self.revolutions + np.arange(n) / SAMPLES_PER_REV
+        at_t = np.interp(targets, angle, t)
+        line = np.arange(n // 2 + 1) / self.revolutions  # engine orders
+        keep = line <= self.max_order
+        amplitudes, cuts = {}, {}
+        for name, ring in rings.items():
+            tc, vc = ring.span(t[0], t[-1])
+            if len(tc) < 16 or not np.all(np.isfinite(vc)):
+                continue
+            x = np.interp(at_t, tc, vc)
+            spectrum = 2.0 * np.abs(np.fft.rfft(x - x.mean())) / n
+            amplitudes[name] = spectrum[keep]
+            cuts[name] = {o: float(spectrum[round(o * self.revolutions)]) for o in self.orders
+                          if round(o * self.revolutions) < len(spectrum)}
+        return OrderColumn(float(now_s), float(at_rpm), line[keep], amplitudes, cuts)

@@ -1,0 +1,448 @@
+"""A live session: sources → one stream → speed, runs, order columns → viewer, log, summary.
+
+:class:`LiveSession` starts the sources, then takes the stream's items in the calling thread
+(:meth:`LiveSession.run`) until every source has ended or :meth:`LiveSession.stop` is called
+(the command line calls it on Ctrl-C and SIGTERM). Per item, in order:
+
+1. the raw item is written to the MCAP test log (``--save``) as it came;
+2. CAN frames are decoded for run detection; pulses and edges feed each channel's
+   :class:`~.speed.LiveSpeed`, whose new speed samples go to the run detector's window, to the
+   viewer (in columns per reference revolution), and to the order columns (one per completed
+   rpm increment: the order map and the short-window cut);
+3. every ``check_s`` of data the run detector runs; a run found in progress starts the model's
+   prediction for its gear and load (worker process); a run completed is tracked offline
+   (:func:`~torsion.ingest.tracking.track.track_run` with the session's
+   :class:`~torsion.ingest.tracking.settings.TrackingSettings`, on speeds computed from the
+   run's buffered edges with the frozen tooth spacing), its resonances kept for the summary and
+   its cut compared with the prediction's band.
+
+The latency of an item is the clock time its value reached the sink minus its ``due_s``.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .clock import SystemClock
+from .stream import EdgesItem, EndItem, FramesItem, LiveQueue, PulsesItem
+
+SPEED_RATE_HZ = 2048.0
+
+
+@dataclass
+class LiveSettings:
+    """How a live session processes its stream (every field has a default).
+
+    sensors: channel → sensor metadata (``teeth``, ``keep_orders``…); a log's own metadata and
+        a manifest's ``[[sensors]]`` are merged over it by the caller.
+    tracking: the :class:`TrackingSettings` of the offline tracking at each run's end (default
+        its defaults, what ``torsion track`` uses).
+    speed_rate_hz: the speed channels' rate [Hz] (the campaign's ``speed_rate_hz``).
+    map_step_rpm, map_revolutions, max_order: the live order map's increment, window and range.
+    band: the prediction's band, a fraction of its amplitude (0.25: ±25 %).
+    check_s: how often (data time) runs are looked for.
+    queue_size: items the stream holds before a real-time source drops (counted).
+    learn_revolutions: revolutions the tooth spacing is learned over before it is frozen.
+    """
+
+    sensors: dict = field(default_factory=dict)
+    tracking: object = None
+    speed_rate_hz: float = SPEED_RATE_HZ
+    map_step_rpm: float = 25.0
+    map_revolutions: int = 8
+    max_order: float = 12.0
+    band: float = 0.25
+    check_s: float = 1.0
+    queue_size: int = 512
+    learn_revolutions: int = 40
+    dbc: object = None
+    params: str | None = None
+    name_prefix: str = "live"
+
+
+@dataclass
+class RunResult:
+    name: str
+    start_s: float
+    end_s: float
+    gear: object
+    load: object
+    throttle: object
+    tracking: object  # TrackingResult
+    warnings: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        out = {"name": self.name, "start_s": self.start_s, "end_s": self.end_s,
+               "gear": self.gear, "load": self.load, "throttle": self.throttle,
+               "channels": {}, "warnings": list(self.warnings)}
+        for name, channel in self.tracking.channels.items():
+            for order, track in channel.orders.items():
+                r = track.resonance
+                out["channels"].setdefault(name, {})[f"{order:g}"] = {
+                    "critical_rpm": float(r.critical_rpm),
+                    "frequency_hz": float(r.frequency_hz),
+                    "peak_amplitude_rpm": float(r.peak_amplitude_rpm),
+                }
+        return out
+
+
+class LiveSession:
+    def __init__(self, sources: list, settings: LiveSettings | None = None, *, clock=None,
+                 save: str | Path | None = None, viewer=None):
+        from torsion.ingest.tracking.settings import TrackingSettings
+
+        self.sources = list(sources)
+        self.settings = s = settings or LiveSettings()
+        self.tracking = s.tracking if s.tracking is not None else TrackingSettings()
+        self.clock = clock or SystemClock()
+        self.queue = LiveQueue(s.queue_size)
+        self.stop_event = threading.Event()
+        self.viewer = viewer
+        self.save_path = Path(save) if save else None
+        self.writer = None
+        self.speeds: dict = {}
+        self.latencies_s: list[float] = []
+        self.runs: list[RunResult] = []
+        self.warnings: list[str] = []
+        self.received: dict[str, int] = {}
+        self.last_time: dict[str, float] = {}
+        self.frames_saved = 0
+        self.columns = 0
+        self.sent_columns = 0
+        self._ended: set[str] = set()
+        self._status_key = None
+        from torsion.ingest.runs import LogFacts
+
+        from .detect import LiveRunDetector
+        from .orders import OrderColumns
+        from .prediction import PredictionWorker
+
+        source = self.sources[0].name if self.sources else "live"
+        self.detector = LiveRunDetector(
+            LogFacts(file=source, name_prefix=s.name_prefix), s.speed_rate_hz, s.dbc,
+            check_s=s.check_s)
+        reference = self.tracking.reference or "flywheel"
+        self.order_columns = OrderColumns(reference, self.tracking.orders, s.map_step_rpm,
+                                          s.map_revolutions, s.max_order)
+        self.predictions = PredictionWorker(s.params, self.tracking)
+        self.prediction_by_run: dict = {}
+
+    # ---- setup
+    def _open_writer(self) -> None:
+        if self.save_path is None:
+            return
+        from torsion.ingest.testlog import TestLogWriter
+
+        channels, edges, metadata = {}, {}, {}
+        for source in self.sources:
+            c, e = source.sensors()
+            channels.update({n: (u, r, st, {**m, **self.settings.sensors.get(n, {})})
+                             for n, (u, r, st, m) in c.items()})
+            edges.update({n: {**m, **self.settings.sensors.get(n, {})} for n, m in e.items()})
+            metadata.update(source.metadata())
+        self.writer = TestLogWriter(self.save_path, metadata, channels, edges)
+
+    def _sensor(self, name: str, meta: dict) -> dict:
+        return {**meta, **self.settings.sensors.get(name, {})}
+
+    def _live_speed(self, name: str):
+        from .speed import LiveSpeed
+
+        if name in self.speeds:
+            return self.speeds[name]
+        meta = {}
+        for source in self.sources:
+            c, e = source.sensors()
+            if name in c:
+                meta = c[name][3]
+            elif name in e:
+                meta = e[name]
+        meta = self._sensor(name, meta)
+        if meta.get("teeth") is None:
+            self.speeds[name] = None
+            self.warnings.append(f"channel {name!r}: no teeth per revolution; no speed")
+            return None
+        ratio = 1.0 if name == (self.tracking.reference or "flywheel") else None
+        self.speeds[name] = LiveSpeed(
+            name, int(meta["teeth"]), self.settings.speed_rate_hz,
+            keep_orders=meta.get("keep_orders"), shaft_ratio=ratio,
+            learn_revolutions=self.settings.learn_revolutions)
+        return self.speeds[name]
+
+    # ---- the loop
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def run(self) -> dict:
+        """Process the stream until every source ends or :meth:`stop`; returns the summary."""
+        self._open_writer()
+        expected = set()
+        try:
+            for source in self.sources:
+                source.start(self.queue, self.clock, self.stop_event)
+                expected |= set(source.end_names()) if hasattr(source, "end_names") else {
+                    source.name}
+            while not expected <= self._ended:
+                if self.stop_event.is_set():
+                    break
+                item = self.queue.get(timeout=0.1)
+                if item is not None:
+                    self._handle(item)
+                self._poll_predictions()
+        finally:
+            self.stop_event.set()
+            for source in self.sources:
+                source.stop()
+            for source in self.sources:
+                source.join(timeout=5.0)
+            while (item := self.queue.get_nowait()) is not None:  # what had arrived
+                self._handle(item, final=True)
+            self._finish()
+        return self.summary()
+
+    def _handle(self, item, final: bool = False) -> None:
+        if isinstance(item, EndItem):
+            self._ended.add(item.source)
+            return
+        self.received[item.source] = self.received.get(item.source, 0) + item.records
+        if isinstance(item, FramesItem):
+            if self.writer is not None:
+                self.writer.append_frames(item.frames)
+                self.frames_saved += len(item.frames)
+            self.detector.add_frames(item.frames)
+            key = "can"
+        elif isinstance(item, PulsesItem):
+            if self.writer is not None:
+                self.writer.append(item.name, item.data)
+            key = item.name
+            if item.unit.strip().lower() in ("rpm", "1/min"):
+                t = item.start_s + np.arange(len(item.data)) / item.rate_hz
+                self._speed_samples(item.name, t, np.asarray(item.data, float))
+            else:
+                speed = self._live_speed(item.name)
+                if speed is not None:
+                    speed.feed_pulses(item.start_s, item.rate_hz, item.data)
+                    self._speed_update(item.name, speed)
+        elif isinstance(item, EdgesItem):
+            if self.writer is not None:
+                self.writer.append_edges(item.name, item.times_s)
+            key = item.name
+            speed = self._live_speed(item.name)
+            if speed is not None:
+                speed.feed_edges(item.times_s)
+                self._speed_update(item.name, speed)
+        else:
+            return
+        self.last_time[key] = max(self.last_time.get(key, -np.inf), item.last_time_s)
+        self._after(item)
+
+    def _speed_update(self, name: str, speed) -> None:
+        update = speed.update()
+        if update is not None:
+            self._speed_samples(name, update.time_s, update.speed_rpm)
+
+    def _speed_samples(self, name: str, t: np.ndarray, v: np.ndarray) -> None:
+        self.detector.add_speed(name, t, v)
+        if self.viewer is not None:
+            ref = self.detector.speeds.get(self.order_columns.reference)
+            rpm = np.nanmean(v) if len(v) and np.isfinite(v).any() else 600.0
+            if ref is not None and ref.first_index is not None:
+                _, recent = ref.span(ref.last_s - 0.05, ref.last_s)
+                if len(recent) and np.isfinite(recent).any():
+                    rpm = float(np.nanmean(recent))
+            self.sent_columns += self.viewer.speed(name, t, v, 60.0 / max(rpm, 60.0))
+
+    def watermark(self) -> float:
+        """The data time every live channel has reached."""
+        return min(self.last_time.values()) if self.last_time else -np.inf
+
+    def _after(self, item) -> None:
+        watermark = self.watermark()
+        for col in self.order_columns.update(self.detector.speeds, watermark):
+            self.columns += 1
+            if self.viewer is not None:
+                self.viewer.column(col, None)
+        for run in self.detector.check(watermark):
+            self._complete(run)
+        self._status(watermark)
+        if self.viewer is not None and isinstance(item, PulsesItem | EdgesItem):
+            health = {"queue_dropped": sum(self.queue.dropped.values())}
+            for name, speed in self.speeds.items():
+                if speed is not None:
+                    health[f"{name}/dropouts"] = speed.dropouts
+            self.viewer.health(item.last_time_s, health)
+        self.latencies_s.append(self.clock.now() - item.due_s)
+
+    def _status(self, watermark: float) -> None:
+        run = self.detector.in_progress
+        if run is None:
+            key = None
+        else:
+            key = (run.gear, run.load, run.throttle)
+        if key == self._status_key:
+            return
+        self._status_key = key
+        if run is None:
+            text = "no run in progress"
+        else:
+            text = (f"run in progress from {run.start_s:.2f} s: gear {run.gear}, load "
+                    f"{run.load}, throttle {run.throttle}")
+            self._predict(run)
+            if self.viewer is not None:
+                self.viewer.reset_map()
+        if self.viewer is not None:
+            self.viewer.status(watermark, text)
+
+    def _conditions(self, run):
+        from .prediction import Conditions
+
+        if run.gear is None:
+            return None
+        teeth = tuple(sorted((n, s.teeth) for n, s in self.speeds.items() if s is not None))
+        load = str(run.load or "full")
+        kg = float(run.load_kg or (48400.0 if load == "full" else 0.0))
+        label = load if load in ("full", "empty") else "full" if kg > 30000 else "empty"
+        throttle = 1.0 if str(run.throttle or "wot") == "wot" else 0.5
+        return Conditions(int(run.gear), label, kg, throttle, float(run.speeds_rpm[
+            run.reference][0]) if run.speeds_rpm else 650.0, teeth)
+
+    def _predict(self, run) -> None:
+        conditions = self._conditions(run)
+        if conditions is not None:
+            self.predictions.request(conditions)
+
+    def _poll_predictions(self) -> None:
+        for key in self.predictions.ready():
+            cut = self.predictions.results.get(key)
+            if cut is None or self.viewer is None:
+                continue
+            reference = self.tracking.reference or "flywheel"
+            order = float(self.tracking.orders[0])
+            if reference in cut and order in cut[reference]:
+                rpm, amp = cut[reference][order]
+                self.viewer.prediction(rpm, amp, self.settings.band)
+
+    # ---- a run's end
+    def run_speeds(self, run):
+        """The run's speeds from its buffered edges (frozen spacing), on its own grid."""
+        from torsion.ingest.types import Run
+
+        t0, t1 = float(run.time_s[0]), float(run.time_s[-1])
+        speeds = {}
+        for name in run.speeds_rpm:
+            live = self.speeds.get(name)
+            if live is None:
+                speeds[name] = run.speeds_rpm[name]  # a speed channel: as it came
+                continue
+            result = live.speed_over(t0 - 1.0, t1 + 1.0, t0, t1 + 0.5 / run.rate_hz)
+            if result is None or len(result.speed_rpm) != len(run.time_s):
+                speeds[name] = run.speeds_rpm[name]
+            else:
+                speeds[name] = result.speed_rpm
+        return Run(name=run.name, start_s=t0, rate_hz=run.rate_hz, speeds_rpm=speeds,
+                   reference=run.reference, gear=run.gear, load=run.load, load_kg=run.load_kg,
+                   throttle=run.throttle, source=run.source, metadata=dict(run.metadata),
+                   warnings=list(run.warnings))
+
+    def _complete(self, run) -> None:
+        from torsion.ingest.tracking.track import track_run
+
+        tracked_run = self.run_speeds(run)
+        try:
+            result = track_run(tracked_run, self.tracking)
+        except Exception as exc:  # a run that cannot be tracked is said, the stream goes on
+            self.warnings.append(f"{run.name}: not tracked: {exc}")
+            return
+        record = RunResult(run.name, float(run.time_s[0]), float(run.time_s[-1]), run.gear,
+                           run.load, run.throttle, result, list(result.warnings))
+        self._compare(record, run)
+        self.runs.append(record)
+        if self.viewer is not None:
+            self.viewer.status(record.end_s, f"{run.name} complete: " + ", ".join(
+                f"{n} order 3 {v['3']['critical_rpm']:.0f} rpm "
+                f"{v['3']['peak_amplitude_rpm']:.1f} rpm"
+                for n, v in record.to_dict()["channels"].items() if "3" in v))
+
+    def _compare(self, record: RunResult, run) -> None:
+        """A warning when the measured cut leaves the prediction's band."""
+        conditions = self._conditions(run)
+        if conditions is None or self.settings.params is None:
+            return
+        key = (conditions.gear, conditions.load, conditions.throttle)
+        self.predictions.wait(600.0)
+        self.predictions.ready()
+        cut = self.predictions.results.get(key)
+        if not cut:
+            return
+        for name, channel in record.tracking.channels.items():
+            for order, track in channel.orders.items():
+                if name not in cut or float(order) not in cut[name]:
+                    continue
+                p_rpm, p_amp = cut[name][float(order)]
+                lo, hi = max(p_rpm.min(), track.rpm.min()), min(p_rpm.max(), track.rpm.max())
+                inside = (track.rpm >= lo) & (track.rpm <= hi)
+                if not inside.any():
+                    continue
+                predicted = np.interp(track.rpm[inside], p_rpm, p_amp)
+                measured = track.amplitude_rpm[inside]
+                band = self.settings.band
+                out = (measured > predicted * (1 + band)) | (measured < predicted * (1 - band))
+                if out.mean() > 0.1:
+                    text = (f"{record.name}: {name} order {order:g}: the measured cut leaves the "
+                            f"prediction's ±{band:.0%} band over {out.mean():.0%} of "
+                            f"{lo:.0f}-{hi:.0f} rpm (largest ratio "
+                            f"{np.nanmax(measured / predicted):.2f})")
+                    record.warnings.append(text)
+                    self.warnings.append(text)
+                    if self.viewer is not None:
+                        self.viewer.status(record.end_s, text, warn=True)
+
+    def _finish(self) -> None:
+        try:
+            for speed in self.speeds.values():
+                if speed is not None:
+                    speed.flush_head()
+                    update = speed.update()
+                    if update is not None:
+                        self.detector.add_speed(speed.name, update.time_s, update.speed_rpm)
+            if self.last_time:
+                for run in self.detector.check(self.watermark(), final=True):
+                    self._complete(run)
+            self._poll_predictions()
+        finally:
+            for source in self.sources:
+                self.warnings += list(getattr(source, "errors", []))
+            self.warnings += self.predictions.errors
+            self.predictions.close()
+            if self.writer is not None:
+                self.writer.close()
+            if self.viewer is not None:
+                self.viewer.close()
+
+    def summary(self) -> dict:
+        lat = np.asarray(self.latencies_s, dtype=float) * 1e3
+        names = {s.name for s in self.sources}
+        dropped = {n: int(self.queue.dropped.get(n, 0)) for n in sorted(names)}
+        return {
+            "runs": [r.to_dict() for r in self.runs],
+            "dropped": dropped,
+            "dropped_records": {n: int(self.queue.dropped_records.get(n, 0)) for n in names},
+            "received": dict(self.received),
+            "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
+            "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
+            "order_cut_window_revolutions": self.settings.map_revolutions,
+            "order_cut_window_latency_ms_at_1000_rpm": 1e3 * self.order_columns.window_latency_s(
+                1000.0, self.settings.map_revolutions),
+            "order_columns": self.columns,
+            "speed_send_columns": self.sent_columns,
+            "tooth_spacing": {n: s.spacing_report for n, s in self.speeds.items()
+                              if s is not None},
+            "frames_saved": self.frames_saved,
+            "saved": str(self.save_path) if self.save_path else None,
+            "tracking": self.tracking.to_table() if hasattr(self.tracking, "to_table") else None,
+            "warnings": self.warnings,
+        }

@@ -1,0 +1,255 @@
+"""Pulses → speed as they arrive: edges on a ring buffer, the tooth spacing learned then frozen.
+
+Per channel, :class:`LiveSpeed` finds the edges of each pulse chunk with the streaming
+:class:`~torsion.ingest.edges.EdgeDetector` (the same detector ``torsion ingest`` streams a
+large file with; its first ``INIT_SAMPLES`` are gathered before it starts, as ingest does), or
+takes the edge times of a counter card, and keeps the last ``ring_s`` seconds of edges in a ring
+buffer (memory bounded whatever the duration). Over the first ``learn_revolutions`` revolutions
+it estimates the tooth spacing (:func:`~torsion.ingest.speed.edges_to_speed`, ingest's own
+estimate, with the sensor's ``keep_orders``) and then freezes it: it is reported in the summary
+and used for every later speed, rolled to each window's first tooth by correlating the window's
+normalised intervals with it (so a dropout before the window does not shift the teeth).
+
+:meth:`LiveSpeed.update` turns the edges that arrived into speed samples on the grid of
+integer multiples of ``1 / rate_hz`` (the campaign's speed rate) — ingest's pulse-to-speed on a
+window reaching ``CONTEXT_REVOLUTIONS`` back, the output starting where the last one stopped and
+ending half a tooth interval before the newest edge. That end is the speed's latency: about one
+tooth interval (under 1 ms on a 132-tooth flywheel at 650 rpm) plus the chunk period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CONTEXT_REVOLUTIONS = 2.0
+LEARN_REVOLUTIONS = 40
+
+
+class EdgeRing:
+    """The last ``capacity`` edge times [s] in a preallocated array; ``total`` ever added."""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._data = np.empty(self.capacity, dtype=np.float64)
+        self.total = 0
+
+    def add(self, times: np.ndarray) -> None:
+        times = np.asarray(times, dtype=np.float64)
+        if len(times) >= self.capacity:
+            times = times[-self.capacity :]
+            self.total += len(times)
+            self._data[:] = times
+            self._start = 0
+            return
+        start = self.total % self.capacity
+        end = start + len(times)
+        if end <= self.capacity:
+            self._data[start:end] = times
+        else:
+            cut = self.capacity - start
+            self._data[start:] = times[:cut]
+            self._data[: end - self.capacity] = times[cut:]
+        self.total += len(times)
+
+    def __len__(self) -> int:
+        return min(self.total, self.capacity)
+
+    def window(self, first_s: float = -np.inf, last_s: float = np.inf) -> np.ndarray:
+        """The edges held with ``first_s <= t <= last_s``, in time order (a copy)."""
+        n = len(self)
+        if n == 0:
+            return np.empty(0)
+        start = (self.total - n) % self.capacity
+        ordered = np.roll(self._data, -start)[:n] if n == self.capacity else (
+            self._data[start : start + n] if start + n <= self.capacity else np.concatenate(
+                (self._data[start:], self._data[: start + n - self.capacity])))
+        lo, hi = np.searchsorted(ordered, first_s), np.searchsorted(ordered, last_s, "right")
+        return ordered[lo:hi].copy()
+
+    def last(self) -> float:
+        return float(self._data[(self.total - 1) % self.capacity]) if self.total else -np.inf
+
+
+def spacing_roll(times: np.ndarray, spacing: np.ndarray) -> int:
+    """The roll of the frozen ``spacing`` (tooth 0 after the learning set's first edge) that
+    fits the window of edges ``times`` best: ``np.roll(spacing, -roll)[j]`` is the pitch after
+    the window's j-th edge. Each interval over the mean of the revolution around it, folded per
+    tooth, is circularly correlated with the spacing (a revolution's mean hides the pitch)."""
+    teeth = len(spacing)
+    intervals = np.diff(times)
+    if len(intervals) < 2 * teeth:
+        return -1
+    kernel = np.ones(teeth) / teeth
+    mean = np.convolve(intervals, kernel, mode="same")
+    valid = slice(teeth // 2, len(intervals) - teeth // 2)
+    ratio = intervals[valid] / mean[valid]
+    index = np.arange(len(intervals))[valid] % teeth
+    folded = np.bincount(index, ratio, teeth) / np.maximum(np.bincount(index, None, teeth), 1)
+    # correlation of folded[j] with spacing[(j + roll) % teeth] for every roll (by FFT)
+    a, b = folded - folded.mean(), spacing - spacing.mean()
+    corr = np.fft.irfft(np.conj(np.fft.rfft(a)) * np.fft.rfft(b), teeth)
+    return int(np.argmax(corr))
+
+
+@dataclass
+class SpeedUpdate:
+    """New speed samples of one channel and what the edge repair found in them."""
+
+    time_s: np.ndarray
+    speed_rpm: np.ndarray
+    dropouts: int = 0
+    extra_pulses: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+
+class LiveSpeed:
+    """One pulse or edge channel's speed, computed as the data arrives (module doc)."""
+
+    def __init__(self, name: str, teeth: int, rate_hz: float, *, keep_orders=None,
+                 shaft_ratio: float | None = None, ring_s: float = 180.0,
+                 learn_revolutions: int = LEARN_REVOLUTIONS, max_edge_rate_hz: float = 20000.0):
+        self.name, self.teeth, self.rate_hz = name, int(teeth), float(rate_hz)
+        self.keep_orders = tuple(keep_orders) if keep_orders else None
+        self.shaft_ratio = shaft_ratio
+        self.learn_revolutions = int(learn_revolutions)
+        self.ring = EdgeRing(int(ring_s * max_edge_rate_hz))
+        self.spacing: np.ndarray | None = None
+        self.spacing_learned_s: tuple[float, float] | None = None
+        self.spacing_report: dict | None = None  # what was learned, and whether it is applied
+        self._learn: list[np.ndarray] = []
+        self._detector = None
+        self._head: list[np.ndarray] = []
+        self._head_start = 0.0
+        self._next_index: int | None = None  # next output sample: index of the rate's grid
+        self.dropouts = 0
+        self.extra_pulses = 0
+
+    # ---- input
+    def feed_pulses(self, start_s: float, rate_hz: float, data: np.ndarray) -> None:
+        from torsion.ingest.edges import INIT_SAMPLES, EdgeDetector
+
+        if self._detector is None:
+            if not self._head:
+                self._head_start, self._head_rate = start_s, rate_hz
+            self._head.append(np.asarray(data))
+            if sum(len(h) for h in self._head) < INIT_SAMPLES:
+                return
+            self._detector = EdgeDetector(rate_hz, self._head_start)
+            data, self._head = np.concatenate(self._head), []
+        self._detector.feed(data)
+        # the new edges leave the detector at once: its own list stays empty (bounded memory)
+        new = self._detector.edge_times_s()
+        self._detector._pieces = []
+        self.feed_edges(new)
+
+    def flush_head(self) -> None:
+        """At the end of a stream shorter than the detector's start: detect what there is."""
+        if self._detector is None and self._head:
+            from torsion.ingest.edges import EdgeDetector
+
+            self._detector = EdgeDetector(self._head_rate, self._head_start)
+            data, self._head = np.concatenate(self._head), []
+            self._detector.feed(data)
+            new = self._detector.edge_times_s()
+            self._detector._pieces = []
+            self.feed_edges(new)
+
+    def feed_edges(self, times: np.ndarray) -> None:
+        times = np.asarray(times, dtype=np.float64)
+        if not len(times):
+            return
+        last = self.ring.last()
+        times = times[times > last]
+        self.ring.add(times)
+        if self.spacing_report is None:
+            self._learn.append(times)
+            count = sum(len(t) for t in self._learn)
+            if count > self.learn_revolutions * self.teeth:
+                self._freeze(np.concatenate(self._learn))
+
+    def _freeze(self, edges: np.ndarray) -> None:
+        from torsion.ingest.speed import edges_to_speed
+
+        edges = edges[: self.learn_revolutions * self.teeth + 1]
+        options = {"keep_orders": self.keep_orders} if self.keep_orders else {}
+        if self.shaft_ratio is not None:
+            options["shaft_ratio"] = self.shaft_ratio
+        result = edges_to_speed(edges, self.teeth, out_rate_hz=self.rate_hz, **options)
+        self._learn = []
+        self.spacing_learned_s = (float(edges[0]), float(edges[-1]))
+        if result.tooth_spacing is None:
+            return
+        # repeatability: the two halves' estimates (same tooth 0); the mean of the halves errs
+        # by about half their difference. A spacing not well above that is noise (vibration
+        # locked to the angle over so few revolutions): learned, reported, not applied.
+        half = (self.learn_revolutions // 2) * self.teeth
+        spread = float(np.std(result.tooth_spacing))
+        first = edges_to_speed(edges[: half + 1], self.teeth, **options).tooth_spacing
+        second = edges_to_speed(edges[half:], self.teeth, **options).tooth_spacing
+        noise = (
+            float(np.sqrt(np.mean((first - second) ** 2)) / 2)
+            if first is not None and second is not None else np.inf
+        )
+        self.spacing_report = {
+            "learned_from_s": list(self.spacing_learned_s),
+            "revolutions": self.learn_revolutions,
+            "pitch_error_rms": spread,
+            "repeatability_rms": noise,
+            "applied": bool(spread > 3.0 * noise),
+            "spacing": [float(v) for v in result.tooth_spacing],
+        }
+        if self.spacing_report["applied"]:
+            self.spacing = np.asarray(result.tooth_spacing, dtype=float)
+
+    # ---- output
+    def speed_over(self, first_s: float, last_s: float, start_s=None, end_s=None):
+        """Ingest's pulse-to-speed of the held edges between ``first_s`` and ``last_s``, with
+        the frozen spacing (uncompensated before it is learned); output limited to
+        ``start_s … end_s``. None when too few edges."""
+        from torsion.ingest.errors import IngestError
+        from torsion.ingest.speed import edges_to_speed
+
+        edges = self.ring.window(first_s, last_s)
+        if len(edges) < 8:
+            return None
+        options: dict = {"out_rate_hz": self.rate_hz, "start_s": start_s, "end_s": end_s}
+        roll = spacing_roll(edges, self.spacing) if self.spacing is not None else -1
+        if roll >= 0:
+            options["tooth_spacing"] = np.roll(self.spacing, -roll)
+        else:
+            options["compensate"] = False
+        try:
+            return edges_to_speed(edges, self.teeth, **options)
+        except IngestError:
+            return None
+
+    def update(self) -> SpeedUpdate | None:
+        """The speed samples the edges received so far allow beyond the last ones given."""
+        last = self.ring.last()
+        if not np.isfinite(last) or len(self.ring) < 2 * self.teeth:
+            return None
+        recent = self.ring.window(last - 1.0, last)
+        interval = float(np.median(np.diff(recent))) if len(recent) > 2 else 0.0
+        end_s = last - 0.5 * interval
+        if self._next_index is None:
+            first_edge = self.ring.window()[0]
+            self._next_index = int(np.ceil(first_edge * self.rate_hz - 1e-9))
+        start_s = self._next_index / self.rate_hz
+        if end_s < start_s:
+            return None
+        context = CONTEXT_REVOLUTIONS * self.teeth * max(interval, 1e-6)
+        result = self.speed_over(start_s - context, last, start_s, end_s)
+        if result is None or not len(result.time_s):
+            return None
+        keep = result.time_s >= start_s - 1e-12
+        t, v = result.time_s[keep], result.speed_rpm[keep]
+        if not len(t):
+            return None
+        self._next_index = round(t[-1] * self.rate_hz) + 1
+        drop = int(np.sum(result.dropouts_s >= start_s)) if len(result.dropouts_s) else 0
+        extra = int(np.sum(result.extra_pulses_s >= start_s)) if len(result.extra_pulses_s) else 0
+        self.dropouts += drop
+        self.extra_pulses += extra
+        return SpeedUpdate(t, v, drop, extra, list(result.warnings))
