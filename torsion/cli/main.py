@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "torsion.cli.report",
     "torsion.cli.run",
     "torsion.cli.demo",
+    "torsion.cli.live",
 )
 
 

@@ -77,6 +77,7 @@ class LiveRunDetector:
         self.check_s, self.end_margin_s, self.window_s = check_s, end_margin_s, window_s
         self.decoder = StreamDecoder(dbc, source=facts.file)
         self._signals: list[pd.DataFrame] = []
+        self._frames: list[pd.DataFrame] = []
         self.speeds: dict[str, SpeedRing] = {}
         self.window_start_s = -np.inf
         self._last_check = -np.inf
@@ -84,7 +85,17 @@ class LiveRunDetector:
         self.in_progress = None  # the run reaching the watermark, if any
 
     def add_frames(self, frames: pd.DataFrame) -> None:
-        signals = self.decoder.decode(frames)
+        """Frames wait here until the next check decodes them together (one decode per check
+        instead of per batch: the decoder's cost is mostly per call)."""
+        self._frames.append(frames)
+
+    def _decode(self) -> None:
+        if not self._frames:
+            return
+        frames = pd.concat(self._frames, ignore_index=True) if len(self._frames) > 1 else (
+            self._frames[0])
+        self._frames = []
+        signals = self.decoder.decode(frames.sort_values("time_s", kind="stable"))
         if len(signals):
             self._signals.append(signals)
 
@@ -114,6 +125,7 @@ class LiveRunDetector:
         if not final and watermark_s - self._last_check < self.check_s:
             return []
         self._last_check = watermark_s
+        self._decode()
         first = max(self.window_start_s, watermark_s - self.window_s)
         self._trim(first)
         speeds = {}

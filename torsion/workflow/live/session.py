@@ -47,6 +47,9 @@ class LiveSettings:
     check_s: how often (data time) runs are looked for.
     queue_size: items the stream holds before a real-time source drops (counted).
     learn_revolutions: revolutions the tooth spacing is learned over before it is frozen.
+    update_s: a channel's speed is computed once this much data [s] waits: fewer, longer
+        pulse-to-speed windows run faster (``--rate max``: 0.5 s), shorter ones add less
+        latency (real time: 0.1 s, one chunk).
     """
 
     sensors: dict = field(default_factory=dict)
@@ -59,6 +62,7 @@ class LiveSettings:
     check_s: float = 1.0
     queue_size: int = 512
     learn_revolutions: int = 40
+    update_s: float = 0.1  # speed computed when this much new data waits (per channel)
     dbc: object = None
     params: str | None = None
     name_prefix: str = "live"
@@ -115,6 +119,8 @@ class LiveSession:
         self.sent_columns = 0
         self._ended: set[str] = set()
         self._status_key = None
+        self._waiting: dict[str, list] = {}
+        self._waiting_from: dict[str, float] = {}
         from torsion.ingest.runs import LogFacts
 
         from .detect import LiveRunDetector
@@ -226,7 +232,7 @@ class LiveSession:
                 speed = self._live_speed(item.name)
                 if speed is not None:
                     speed.feed_pulses(item.start_s, item.rate_hz, item.data)
-                    self._speed_update(item.name, speed)
+                    self._speed_update(item.name, speed, item)
         elif isinstance(item, EdgesItem):
             if self.writer is not None:
                 self.writer.append_edges(item.name, item.times_s)
@@ -234,16 +240,26 @@ class LiveSession:
             speed = self._live_speed(item.name)
             if speed is not None:
                 speed.feed_edges(item.times_s)
-                self._speed_update(item.name, speed)
+                self._speed_update(item.name, speed, item)
         else:
             return
         self.last_time[key] = max(self.last_time.get(key, -np.inf), item.last_time_s)
         self._after(item)
 
-    def _speed_update(self, name: str, speed) -> None:
+    def _speed_update(self, name: str, speed, item) -> None:
+        """Speed once ``update_s`` of data waits; the waiting items' latencies then count."""
+        waiting = self._waiting.setdefault(name, [])
+        waiting.append(item.due_s)
+        first = self._waiting_from.setdefault(name, item.last_time_s)
+        if item.last_time_s - first < self.settings.update_s - 1e-9:
+            return
         update = speed.update()
         if update is not None:
             self._speed_samples(name, update.time_s, update.speed_rpm)
+        now = self.clock.now()
+        self.latencies_s += [now - due for due in waiting]
+        self._waiting[name] = []
+        del self._waiting_from[name]
 
     def _speed_samples(self, name: str, t: np.ndarray, v: np.ndarray) -> None:
         self.detector.add_speed(name, t, v)
@@ -275,7 +291,8 @@ class LiveSession:
                 if speed is not None:
                     health[f"{name}/dropouts"] = speed.dropouts
             self.viewer.health(item.last_time_s, health)
-        self.latencies_s.append(self.clock.now() - item.due_s)
+        if isinstance(item, FramesItem):  # decoded into the run detector: reached the sink
+            self.latencies_s.append(self.clock.now() - item.due_s)
 
     def _status(self, watermark: float) -> None:
         run = self.detector.in_progress

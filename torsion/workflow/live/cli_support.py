@@ -1,0 +1,68 @@
+"""What ``torsion live`` composes from its options: the sources, settings, sinks, summary."""
+
+from __future__ import annotations
+
+import sys
+
+
+def build_session(args, orders, params_file):
+    from torsion.ingest.tracking.track import resolve_settings
+
+    from .clock import SystemClock
+    from .session import LiveSession, LiveSettings
+    from .sources import CanSource, ReplaySource, parse_rate
+    from .viewer import LiveViewer
+
+    sensors, rate_hz, prefix = {}, 2048.0, "live"
+    if args.manifest:
+        from torsion.ingest.manifest import load_manifest
+
+        manifest = load_manifest(args.manifest)
+        sensors = {k: dict(v) for k, v in manifest.sensors.items()}
+        rate_hz = manifest.speed_rate_hz
+    sources = []
+    rate = parse_rate(args.rate)
+    if args.replay:
+        from pathlib import Path
+
+        sources.append(ReplaySource(args.replay, rate=rate, repeat=args.repeat))
+        prefix = Path(args.replay).stem
+    for spec in args.can:
+        options = {"bitrate": args.bitrate} if args.bitrate else {}
+        sources.append(CanSource(spec, **options))
+    tracking = resolve_settings(None, orders=orders, rpm_step=args.rpm_step, method=args.method)
+    settings = LiveSettings(
+        sensors=sensors, tracking=tracking, speed_rate_hz=rate_hz, map_step_rpm=args.map_step,
+        map_revolutions=args.map_revolutions, band=args.band / 100.0, dbc=args.dbc,
+        params=params_file, name_prefix=prefix,
+        update_s=0.5 if (args.replay and rate is None) else 0.1,
+    )
+    viewer = None
+    if args.rrd or args.serve or args.connect or args.spawn:
+        viewer = LiveViewer(args.rrd, args.serve, args.connect, args.spawn)
+        if args.serve:
+            print("serving the recording: connect a viewer with 'rerun --connect'", flush=True)
+    return LiveSession(sources, settings, clock=SystemClock(), save=args.save, viewer=viewer)
+
+
+def write_summary(path, summary):
+    from torsion.fileio import write_json
+
+    return write_json(path, summary)
+
+
+def print_summary(summary: dict, out=sys.stdout) -> None:
+    for run in summary["runs"]:
+        print(f"{run['name']}: {run['start_s']:.2f}-{run['end_s']:.2f} s, gear {run['gear']}, "
+              f"load {run['load']}, throttle {run['throttle']}", file=out)
+        for name, orders in run["channels"].items():
+            for order, r in orders.items():
+                print(f"  {name:15s} order {order}: critical {r['critical_rpm']:.1f} rpm, "
+                      f"{r['frequency_hz']:.2f} Hz, peak {r['peak_amplitude_rpm']:.2f} rpm",
+                      file=out)
+    dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items())
+    p50, p99 = summary["latency_p50_ms"], summary["latency_p99_ms"]
+    latency = f"{p50:.1f} / {p99:.1f} ms" if p50 is not None else "none"
+    print(f"dropped: {dropped or 'none'}; latency p50 / p99: {latency}", file=out)
+    for w in summary["warnings"]:
+        print(f"warning: {w}", file=out)
