@@ -13,6 +13,6 @@ as ``torsion track``. The user's guide: ``docs/live.md``.
 """
 
 from .clock import ManualClock, SystemClock
+from .session import LiveSession, LiveSettings
 
-
-
+__all__ = ["LiveSession", "LiveSettings", "ManualClock", "SystemClock"]

@@ -47,7 +47,7 @@ def predicted_cut(params_path: str, conditions: Conditions, settings) -> dict:
         teeth=conditions.teeth,
     )
     scenario, _ = predict.run_up_scenario(case, predict.MAX_SIMULATED_RPM)
-    _, t, speeds = predict._simulate(params, case, scenario)
+    _, t, speeds = predict._simulate(predict.case_parameters(params, case), case, scenario)
     above = np.flatnonzero(speeds["flywheel"] >= conditions.start_rpm)
     i0 = int(above[0]) if len(above) else 0
     kwargs = settings.kwargs()
