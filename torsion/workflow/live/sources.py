@@ -106,6 +106,19 @@ class FrameListener:
     def received(self) -> int:
         return self._received
 
+    def start_timer(self, stop: threading.Event) -> None:
+        """Flush a batch older than ``BATCH_S`` even when no further frame comes (a quiet bus
+        must not hold its last frames back)."""
+
+        def tick() -> None:
+            while not stop.wait(BATCH_S):
+                with self._lock:
+                    old = bool(self._rows) and self.clock.now() - self._first_s >= BATCH_S
+                if old:
+                    self.flush()
+
+        threading.Thread(target=tick, name="live-frame-flush", daemon=True).start()
+
     def on_error(self, exc: Exception) -> None:  # python-can Listener protocol
         raise exc
 
@@ -139,6 +152,7 @@ class CanSource:
         self._bus = can.Bus(interface=self.interface, channel=self.channel, **self.bus_options)
         self._listener = FrameListener(self.name, out, clock, block=False)
         self._listener.stop_event = stop
+        self._listener.start_timer(stop)
         self._notifier = can.Notifier(self._bus, [self._listener], timeout=0.05)
         self._out, self._clock = out, clock
 
