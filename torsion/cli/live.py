@@ -113,6 +113,8 @@ def run_live(args: argparse.Namespace) -> int:
         session.stop()
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    names = ", ".join(source.name for source in session.sources)
+    print(f"streaming from {names}; Ctrl-C or SIGTERM ends it", flush=True)
     try:
         summary = session.run()
     finally:

@@ -78,11 +78,12 @@ class RunResult:
     throttle: object
     tracking: object  # TrackingResult
     warnings: list = field(default_factory=list)
+    complete: bool = True  # False: the session was stopped before the run's end was seen
 
     def to_dict(self) -> dict:
         out = {"name": self.name, "start_s": self.start_s, "end_s": self.end_s,
                "gear": self.gear, "load": self.load, "throttle": self.throttle,
-               "channels": {}, "warnings": list(self.warnings)}
+               "complete": self.complete, "channels": {}, "warnings": list(self.warnings)}
         for name, channel in self.tracking.channels.items():
             for order, track in channel.orders.items():
                 r = track.resonance
@@ -119,6 +120,7 @@ class LiveSession:
         self.sent_columns = 0
         self._ended: set[str] = set()
         self._status_key = None
+        self._stopped_early = False
         self._waiting: dict[str, list] = {}
         self._waiting_from: dict[str, float] = {}
         from torsion.ingest.runs import LogFacts
@@ -194,6 +196,7 @@ class LiveSession:
                     source.name}
             while not expected <= self._ended:
                 if self.stop_event.is_set():
+                    self._stopped_early = True
                     break
                 item = self.queue.get(timeout=0.1)
                 if item is not None:
@@ -365,7 +368,7 @@ class LiveSession:
                    throttle=run.throttle, source=run.source, metadata=dict(run.metadata),
                    warnings=list(run.warnings))
 
-    def _complete(self, run) -> None:
+    def _complete(self, run, complete: bool = True) -> None:
         from torsion.ingest.tracking.track import track_run
 
         tracked_run = self.run_speeds(run)
@@ -375,7 +378,11 @@ class LiveSession:
             self.warnings.append(f"{run.name}: not tracked: {exc}")
             return
         record = RunResult(run.name, float(run.time_s[0]), float(run.time_s[-1]), run.gear,
-                           run.load, run.throttle, result, list(result.warnings))
+                           run.load, run.throttle, result, list(result.warnings), complete)
+        if not complete:
+            record.warnings.append(
+                f"{run.name}: the session was stopped at {record.end_s:.2f} s, before the run's "
+                "end was seen: tracked up to there")
         self._compare(record, run)
         self.runs.append(record)
         if self.viewer is not None:
@@ -425,10 +432,14 @@ class LiveSession:
                     speed.flush_head()
                     update = speed.update()
                     if update is not None:
-                        self.detector.add_speed(speed.name, update.time_s, update.speed_rpm)
+                        self._speed_samples(speed.name, update.time_s, update.speed_rpm)
             if self.last_time:
+                stopped = self._stopped_early
                 for run in self.detector.check(self.watermark(), final=True):
-                    self._complete(run)
+                    # a run reaching the watermark when stopped was cut by the stop
+                    end = float(run.time_s[-1])
+                    cut = stopped and end >= self.watermark() - self.detector.end_margin_s
+                    self._complete(run, complete=not cut)
             self._poll_predictions()
         finally:
             for source in self.sources:

@@ -71,6 +71,13 @@ class LiveViewer:
         first = pending[0][0][0] if len(pending[0][0]) else 0.0
         if time_s[-1] - first < revolution_s:
             return 0
+        return self._send_speed(name)
+
+    def _send_speed(self, name: str) -> int:
+        rr = self.rr
+        pending = self._pending.get(name) or []
+        if not pending:
+            return 0
         t = np.concatenate([p[0] for p in pending])
         v = np.concatenate([p[1] for p in pending])
         self._pending[name] = []
@@ -120,5 +127,20 @@ class LiveViewer:
         self.rec.log("status", rr.TextLog(text, level=level))
 
     def close(self) -> None:
+        for name in list(self._pending):  # the last, partial revolution
+            self._send_speed(name)
         self.rec.flush()
         self.rec.disconnect()
+
+
+def recording_rows(path) -> dict[str, int]:
+    """Rows logged per entity (static ones left out) of a written recording: what a test or the
+    benchmark checks the recording holds (e.g. the prediction overlay)."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(path)).stream():
+        if chunk.is_static:
+            continue
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    return rows
