@@ -3,7 +3,7 @@
 When the reference speed completes an increment of ``step_rpm`` (rising or falling),
 :class:`OrderColumns` takes the last ``revolutions`` revolutions of the reference shaft,
 resamples each channel's speed at ``SAMPLES_PER_REV`` equal steps of the reference angle and
-takes its spectrum over that whole number of revolutions (rectangular window: engine order
+takes its spectrum (cubic-spline resampling, as the offline order map) over that whole number of revolutions (rectangular window: engine order
 ``k`` falls on line ``k × revolutions`` exactly, no leakage for a stationary order; a peak
 amplitude in rpm, ``2 |X| / N``). That column is the order map's, and its value at each
 configured order is the short-window order cut.
@@ -75,12 +75,17 @@ class OrderColumns:
         at_t = np.interp(targets, angle, t)
         line = np.arange(n // 2 + 1) / self.revolutions  # engine orders
         keep = line <= self.max_order
+        from torsion.dsp import interpolate
+
         amplitudes, cuts = {}, {}
         for name, ring in rings.items():
             tc, vc = ring.span(t[0], t[-1])
             if len(tc) < 16 or not np.all(np.isfinite(vc)):
                 continue
-            x = np.interp(at_t, tc, vc)
+            # a cubic spline through the time samples at the instants of equal reference angle
+            # (as the offline order map resamples; linear interpolation lost 0.8 % at order 6)
+            position = np.clip((at_t - tc[0]) * ring.rate_hz, 0.0, len(tc) - 1.0)
+            x = interpolate.CubicSpline(np.arange(len(tc), dtype=float), vc)(position)
             spectrum = 2.0 * np.abs(np.fft.rfft(x - x.mean())) / n
             amplitudes[name] = spectrum[keep]
             cuts[name] = {o: float(spectrum[round(o * self.revolutions)]) for o in self.orders

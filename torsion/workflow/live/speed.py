@@ -13,8 +13,9 @@ normalised intervals with it (so a dropout before the window does not shift the 
 :meth:`LiveSpeed.update` turns the edges that arrived into speed samples on the grid of
 integer multiples of ``1 / rate_hz`` (the campaign's speed rate) — ingest's pulse-to-speed on a
 window reaching ``CONTEXT_REVOLUTIONS`` back, the output starting where the last one stopped and
-ending half a tooth interval before the newest edge. That end is the speed's latency: about one
-tooth interval (under 1 ms on a 132-tooth flywheel at 650 rpm) plus the chunk period.
+ending ``END_INTERVALS`` tooth intervals before the newest edge. That end is the speed's own
+latency: three tooth intervals (2 ms on a 132-tooth flywheel at 650 rpm), plus the wait for
+``update_s`` of data (:class:`~.session.LiveSettings`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ import numpy as np
 
 CONTEXT_REVOLUTIONS = 2.0
 LEARN_REVOLUTIONS = 40
+# the output stops this many tooth intervals before the newest edge: the spline's natural end
+# condition errs near its last point (0.3 rpm of a 20 rpm order there), not 3 intervals in
+END_INTERVALS = 3.0
 
 
 class EdgeRing:
@@ -232,7 +236,7 @@ class LiveSpeed:
             return None
         recent = self.ring.window(last - 1.0, last)
         interval = float(np.median(np.diff(recent))) if len(recent) > 2 else 0.0
-        end_s = last - 0.5 * interval
+        end_s = last - END_INTERVALS * interval
         if self._next_index is None:
             first_edge = self.ring.window()[0]
             self._next_index = int(np.ceil(first_edge * self.rate_hz - 1e-9))

@@ -1,0 +1,99 @@
+"""The incremental pieces on signals whose answer is known: the edge ring, the tooth-spacing
+roll, the live speed against ingest's speed of the whole record, and the order column's
+amplitude of an analytic order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def _wheel_edges(teeth: int, rpm, duration_s: float, pitch=None, order=0.0, amp_rpm=0.0):
+    """Edge times of a ``teeth`` wheel turning at ``rpm + amp sin(order θ)`` (θ the angle),
+    with relative tooth pitch ``pitch`` (mean 1): the exact inverse of the angle."""
+    pitch = np.ones(teeth) if pitch is None else np.asarray(pitch)
+    revs = rpm / 60.0 * duration_s * 1.2
+    n = int(revs * teeth)
+    angle = np.concatenate(([0.0], np.cumsum(np.tile(pitch, n // teeth + 1)[:n]))) / teeth
+    # dt/dθ = 1 / speed(θ) [rev/s]: integrate on a fine grid of the angle
+    fine = np.linspace(0.0, angle[-1], 50 * len(angle))
+    speed = (rpm + amp_rpm * np.sin(2 * np.pi * order * fine)) / 60.0
+    t = np.concatenate(([0.0], np.cumsum(np.diff(fine) * 0.5 * (1 / speed[1:] + 1 / speed[:-1]))))
+    times = np.interp(angle, fine, t)
+    return times[times <= duration_s]
+
+
+def test_edge_ring_keeps_the_newest_in_order():
+    from torsion.workflow.live.speed import EdgeRing
+
+    ring = EdgeRing(100)
+    values = np.arange(1000.0)
+    for lo in range(0, 1000, 37):
+        ring.add(values[lo : lo + 37])
+    assert ring.total == 1000 and len(ring) == 100
+    assert np.array_equal(ring.window(), values[-100:])
+    assert np.array_equal(ring.window(950.0, 960.0), values[950:961])
+    assert ring.last() == 999.0
+
+
+def test_spacing_roll_finds_the_tooth_after_any_start():
+    from torsion.workflow.live.speed import spacing_roll
+
+    rng = np.random.default_rng(7)
+    teeth = 60
+    pitch = 1 + 0.004 * rng.standard_normal(teeth)
+    pitch /= pitch.mean()
+    edges = _wheel_edges(teeth, 900.0, 3.0, pitch)
+    for start in (0, 1, 17, 59, 60, 301):
+        # the pitch after the window's first edge is tooth start % teeth
+        assert spacing_roll(edges[start : start + 10 * teeth], pitch) == start % teeth
+
+
+def test_live_speed_equals_ingest_speed_of_the_whole_record():
+    """Edges fed in chunks, the tooth spacing learned over 40 revolutions and frozen: spacing
+    and speed agree with ingest's pulse-to-speed of the whole record (its pitch estimate
+    leaves out the kept order 3 and its multiples, as the live one does)."""
+    from torsion.ingest.speed import edges_to_speed
+    from torsion.workflow.live.speed import LiveSpeed
+
+    rng = np.random.default_rng(3)
+    teeth = 132
+    pitch = 1 + 0.003 * rng.standard_normal(teeth)
+    pitch /= pitch.mean()
+    edges = _wheel_edges(teeth, 1200.0, 6.0, pitch, order=3.0, amp_rpm=20.0)
+    live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0)
+    times, speeds = [], []
+    for lo in np.arange(0.0, 6.0, 0.1):
+        live.feed_edges(edges[(edges >= lo) & (edges < lo + 0.1)])
+        update = live.update()
+        if update is not None:
+            times.append(update.time_s)
+            speeds.append(update.speed_rpm)
+    t, v = np.concatenate(times), np.concatenate(speeds)
+    assert np.all(np.diff(np.round(t * 2048)) == 1)  # one grid, no sample twice or missing
+    assert live.spacing_report["applied"]
+    learned = np.asarray(live.spacing_report["spacing"])
+    truth = edges_to_speed(edges, teeth, out_rate_hz=2048.0, keep_orders=(3,), shaft_ratio=1.0)
+    assert np.sqrt(np.mean((learned - truth.tooth_spacing) ** 2)) < 0.05 * np.std(pitch)
+    late = t > live.spacing_learned_s[1] + 0.1
+    expected = np.interp(t[late], truth.time_s, truth.speed_rpm)
+    assert np.max(np.abs(v[late] - expected)) < 0.2  # rpm, of a 20 rpm order-3 fluctuation
+
+
+def test_order_column_reads_an_analytic_order():
+    """Speed 1000 rpm + 12 rpm sin(3 θ) + 5 rpm sin(6 θ): the column's order 3 is 12 rpm
+    (peak), its order 6 is 5 rpm, within 0.5 %."""
+    from torsion.workflow.live.detect import SpeedRing
+    from torsion.workflow.live.orders import OrderColumns
+
+    rate = 2048.0
+    t = np.arange(0, 3.0, 1 / rate)
+    theta = 1000.0 / 60.0 * t  # revolutions (the fluctuation's own angle change is tiny)
+    speed = 1000.0 + 12.0 * np.sin(2 * np.pi * 3 * theta) + 5.0 * np.sin(2 * np.pi * 6 * theta)
+    ring = SpeedRing(rate, 10.0)
+    ring.add(t, speed)
+    columns = OrderColumns("flywheel", orders=(3.0, 6.0), revolutions=8)
+    column = columns._column({"flywheel": ring}, float(t[-1]), 1000.0)
+    assert column.cut_rpm["flywheel"][3.0] == pytest.approx(12.0, rel=5e-3)
+    assert column.cut_rpm["flywheel"][6.0] == pytest.approx(5.0, rel=5e-3)
+    assert OrderColumns.window_latency_s(1000.0, 8) == pytest.approx(0.24)
