@@ -133,10 +133,12 @@ class LiveRunDetector:
             t, v = ring.span(first, watermark_s)
             if len(t) > 16:
                 speeds[name] = _Speeds(t, v, self.rate_hz)
-        if not speeds:
-            return []
-        n = min(len(s.time_s) for s in speeds.values())  # one span for every channel
-        speeds = {k: _Speeds(s.time_s[:n], s.speed_rpm[:n], s.rate_hz) for k, s in speeds.items()}
+        if speeds:
+            n = min(len(s.time_s) for s in speeds.values())  # one span for every channel
+            speeds = {k: _Speeds(s.time_s[:n], s.speed_rpm[:n], s.rate_hz)
+                      for k, s in speeds.items()}
+        elif self.signals() is None:
+            return []  # nothing yet; without pickups the CAN engine speed (SPN 190) is used
         runs = find_runs(self.signals(), speeds, self.facts)
         runs = [r for r in runs if r.metadata.get("kind") != "tip_in"]
         done, self.in_progress = [], None

@@ -111,7 +111,8 @@ class LiveSession:
         self.writer = None
         self.speeds: dict = {}
         self.latencies_s: list[float] = []
-        self.runs: list[RunResult] = []
+        self.runs: list[dict] = []  # RunResult.to_dict() of each run tracked
+        self.last_tracking = None  # the TrackingResult of the last run
         self.warnings: list[str] = []
         self.received: dict[str, int] = {}
         self.last_time: dict[str, float] = {}
@@ -121,6 +122,7 @@ class LiveSession:
         self._ended: set[str] = set()
         self._status_key = None
         self._stopped_early = False
+        self._drawn: set = set()  # predictions drawn in the viewer
         self._waiting: dict[str, list] = {}
         self._waiting_from: dict[str, float] = {}
         from torsion.ingest.runs import LogFacts
@@ -336,8 +338,11 @@ class LiveSession:
             self.predictions.request(conditions)
 
     def _poll_predictions(self) -> None:
-        for key in self.predictions.ready():
-            cut = self.predictions.results.get(key)
+        self.predictions.ready()
+        for key, cut in self.predictions.results.items():
+            if key in self._drawn:
+                continue
+            self._drawn.add(key)
             if cut is None or self.viewer is None:
                 continue
             reference = self.tracking.reference or "flywheel"
@@ -384,12 +389,13 @@ class LiveSession:
                 f"{run.name}: the session was stopped at {record.end_s:.2f} s, before the run's "
                 "end was seen: tracked up to there")
         self._compare(record, run)
-        self.runs.append(record)
+        self.runs.append(record.to_dict())  # the tracking result itself is not kept
+        self.last_tracking = result
         if self.viewer is not None:
             self.viewer.status(record.end_s, f"{run.name} complete: " + ", ".join(
                 f"{n} order 3 {v['3']['critical_rpm']:.0f} rpm "
                 f"{v['3']['peak_amplitude_rpm']:.1f} rpm"
-                for n, v in record.to_dict()["channels"].items() if "3" in v))
+                for n, v in self.runs[-1]["channels"].items() if "3" in v))
 
     def _compare(self, record: RunResult, run) -> None:
         """A warning when the measured cut leaves the prediction's band."""
@@ -430,7 +436,7 @@ class LiveSession:
             for speed in self.speeds.values():
                 if speed is not None:
                     speed.flush_head()
-                    update = speed.update()
+                    update = speed.update(final=True)
                     if update is not None:
                         self._speed_samples(speed.name, update.time_s, update.speed_rpm)
             if self.last_time:
@@ -456,7 +462,7 @@ class LiveSession:
         names = {s.name for s in self.sources}
         dropped = {n: int(self.queue.dropped.get(n, 0)) for n in sorted(names)}
         return {
-            "runs": [r.to_dict() for r in self.runs],
+            "runs": list(self.runs),
             "dropped": dropped,
             "dropped_records": {n: int(self.queue.dropped_records.get(n, 0)) for n in names},
             "received": dict(self.received),

@@ -229,14 +229,16 @@ class LiveSpeed:
         except IngestError:
             return None
 
-    def update(self) -> SpeedUpdate | None:
-        """The speed samples the edges received so far allow beyond the last ones given."""
+    def update(self, final: bool = False) -> SpeedUpdate | None:
+        """The speed samples the edges received so far allow beyond the last ones given
+        (``final``: the stream has ended, the output reaches half an interval from the last
+        edge, as ingest's does)."""
         last = self.ring.last()
         if not np.isfinite(last) or len(self.ring) < 2 * self.teeth:
             return None
         recent = self.ring.window(last - 1.0, last)
         interval = float(np.median(np.diff(recent))) if len(recent) > 2 else 0.0
-        end_s = last - END_INTERVALS * interval
+        end_s = last - (0.5 if final else END_INTERVALS) * interval
         if self._next_index is None:
             first_edge = self.ring.window()[0]
             self._next_index = int(np.ceil(first_edge * self.rate_hz - 1e-9))
