@@ -43,6 +43,9 @@ class OrderColumns:
         return 0.5 * revolutions * 60.0 / max(rpm, 1.0)
 
     def update(self, rings: dict, now_s: float) -> list[OrderColumn]:
+        """A column when the reference's mean over its last revolution has moved a whole
+        ``step_rpm`` from the last column's speed (the order's own fluctuation, 40 rpm at the
+        resonance, does not make columns back and forth)."""
         ref = rings.get(self.reference)
         if ref is None:
             return []
@@ -50,15 +53,17 @@ class OrderColumns:
         good = np.isfinite(rpm)
         if good.sum() < 8:
             return []
-        level = float(np.mean(rpm[good][-max(1, int(0.02 * ref.rate_hz)):]))
-        current = int(np.floor(level / self.step_rpm))
+        recent = rpm[good]
+        one_rev = max(1, int(ref.rate_hz * 60.0 / max(float(recent[-1]), 60.0)))
+        level = float(np.mean(recent[-one_rev:]))
         if self._last_bin is None:
-            self._last_bin = current
+            self._last_bin = int(np.floor(level / self.step_rpm))
             return []
-        if current == self._last_bin:
+        here = int(np.floor(level / self.step_rpm))
+        if abs(level - (self._last_bin + 0.5) * self.step_rpm) < self.step_rpm:
             return []
-        self._last_bin = current
-        column = self._column(rings, now_s, current * self.step_rpm if level > 0 else level)
+        self._last_bin = here
+        column = self._column(rings, now_s, here * self.step_rpm)
         return [column] if column is not None else []
 
     def _column(self, rings: dict, now_s: float, at_rpm: float) -> OrderColumn | None:
