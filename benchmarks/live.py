@@ -25,7 +25,6 @@ root (an installed venv). Timings depend on the machine's load: CPU time is prin
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -39,25 +38,34 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 WOT = ROOT / "sample_data" / "logs" / "g10_full_wot.mcap"
-EXTERNAL = Path(os.environ.get("TORSION_TEST_DATA", "")) if os.environ.get("TORSION_TEST_DATA") else next(
-    (b / "shared" / "data" / "external" for b in (ROOT.parent, ROOT.parent.parent)
-     if (b / "shared" / "data" / "external").is_dir()),
-    ROOT.parent / "shared" / "data" / "external",
+EXTERNAL = (
+    Path(os.environ.get("TORSION_TEST_DATA", ""))
+    if os.environ.get("TORSION_TEST_DATA")
+    else next(
+        (
+            b / "shared" / "data" / "external"
+            for b in (ROOT.parent, ROOT.parent.parent)
+            if (b / "shared" / "data" / "external").is_dir()
+        ),
+        ROOT.parent / "shared" / "data" / "external",
+    )
 )  # beside the clone (or beside the clone a worktree belongs to), as the tests look
 TRUCK = EXTERNAL / "systemscyber" / "truck_drive_normal.log"
 
 
 def sensors() -> dict:
     manifest = tomllib.loads((ROOT / "sample_data" / "manifest.toml").read_text())
-    return {s["channel"]: {k: v for k, v in s.items() if k != "channel"} for s in
-            manifest["sensors"]}
+    return {
+        s["channel"]: {k: v for k, v in s.items() if k != "channel"} for s in manifest["sensors"]
+    }
 
 
 def session(source, clock=None, save=None, viewer=None, update_s=0.5, params=None):
     from torsion.workflow.live import LiveSession, LiveSettings
 
-    settings = LiveSettings(sensors=sensors(), name_prefix=source.path.stem, update_s=update_s,
-                            params=params)
+    settings = LiveSettings(
+        sensors=sensors(), name_prefix=source.path.stem, update_s=update_s, params=params
+    )
     return LiveSession([source], settings, clock=clock, save=save, viewer=viewer)
 
 
@@ -84,6 +92,7 @@ def offline(path: Path, folder: Path):
 
 def equivalence(tmp: Path) -> None:
     from torsion.ingest.testlog import read_testlog
+
     from torsion.workflow.live import ManualClock, SystemClock
     from torsion.workflow.live.sources import ReplaySource
 
@@ -91,8 +100,10 @@ def equivalence(tmp: Path) -> None:
     saved = tmp / "saved.mcap"
     start, cpu = time.perf_counter(), time.process_time()
     summary = session(ReplaySource(WOT, rate=None), ManualClock(), save=saved).run()
-    print(f"replay of {WOT.name} (10.46 s of data): {time.perf_counter() - start:.2f} s wall, "
-          f"{time.process_time() - cpu:.2f} s CPU (imports and kernel loading included)")
+    print(
+        f"replay of {WOT.name} (10.46 s of data): {time.perf_counter() - start:.2f} s wall, "
+        f"{time.process_time() - cpu:.2f} s CPU (imports and kernel loading included)"
+    )
     (tmp / "orig").mkdir()
     runs, tracked = offline(WOT, tmp / "orig")
     worst = 0.0
@@ -100,24 +111,35 @@ def equivalence(tmp: Path) -> None:
         for name, channel in truth.channels.items():
             r = channel.orders[3.0].resonance
             got = live["channels"][name]["3"]
-            diffs = [abs(got[k] / getattr(r, k) - 1) for k in
-                     ("critical_rpm", "frequency_hz", "peak_amplitude_rpm")]
+            diffs = [
+                abs(got[k] / getattr(r, k) - 1)
+                for k in ("critical_rpm", "frequency_hz", "peak_amplitude_rpm")
+            ]
             worst = max(worst, *diffs)
-            print(f"  {name:15s} live {got['critical_rpm']:8.2f} rpm {got['frequency_hz']:6.3f} Hz "
-                  f"{got['peak_amplitude_rpm']:7.3f} rpm | offline {r.critical_rpm:8.2f} "
-                  f"{r.frequency_hz:6.3f} {r.peak_amplitude_rpm:7.3f} | max diff "
-                  f"{100 * max(diffs):.3f} %")
-    print(f"runs live {len(summary['runs'])}, offline {len(runs)}; largest difference "
-          f"{100 * worst:.3f} % (target <= 0.5 %)")
+            print(
+                f"  {name:15s} live {got['critical_rpm']:8.2f} rpm {got['frequency_hz']:6.3f} Hz "
+                f"{got['peak_amplitude_rpm']:7.3f} rpm | offline {r.critical_rpm:8.2f} "
+                f"{r.frequency_hz:6.3f} {r.peak_amplitude_rpm:7.3f} | max diff "
+                f"{100 * max(diffs):.3f} %"
+            )
+    print(
+        f"runs live {len(summary['runs'])}, offline {len(runs)}; largest difference "
+        f"{100 * worst:.3f} % (target <= 0.5 %)"
+    )
     (tmp / "back").mkdir()
-    back_runs, back_tracked = offline(saved, tmp / "back")
-    same = [(round(a.start_s, 9), len(a.time_s)) == (round(b.start_s, 9), len(b.time_s)) and all(
-        np.array_equal(a.speeds_rpm[k], b.speeds_rpm[k]) for k in a.speeds_rpm)
-        for a, b in zip(runs, back_runs, strict=True)]
+    back_runs, _ = offline(saved, tmp / "back")
+    same = [
+        (round(a.start_s, 9), len(a.time_s)) == (round(b.start_s, 9), len(b.time_s))
+        and all(np.array_equal(a.speeds_rpm[k], b.speeds_rpm[k]) for k in a.speeds_rpm)
+        for a, b in zip(runs, back_runs, strict=True)
+    ]
     print(f"saved MCAP ingested again: {len(back_runs)} runs, identical speeds: {all(same)}")
     original, written = read_testlog(WOT), read_testlog(saved)
-    print(f"saved MCAP: frames identical {written.can_frames.equals(original.can_frames)}, "
-          f"samples identical {all(np.array_equal(written.channels[n].data, c.data) for n, c in original.channels.items())}")
+    k = original.channels.items()
+    print(
+        f"saved MCAP: frames identical {written.can_frames.equals(original.can_frames)}, "
+        f"samples identical {all(np.array_equal(written.channels[n].data, c.data) for n, c in k)}"
+    )
     if not TRUCK.is_file():
         print(f"real CAN log not found ({TRUCK}): skipped")
         return
@@ -127,12 +149,17 @@ def equivalence(tmp: Path) -> None:
     start = time.perf_counter()
     truck = session(ReplaySource(TRUCK, rate=None), SystemClock(), save=tmp / "truck.mcap").run()
     back = read_testlog(tmp / "truck.mcap").can_frames
-    same = all(np.array_equal(back[c].to_numpy(), frames[c].to_numpy()) for c in
-               ("time_s", "arbitration_id", "is_extended", "dlc", "channel"))
+    spans = [(r["name"], round(r["start_s"], 2), round(r["end_s"], 2)) for r in truck["runs"]]
+    same = all(
+        np.array_equal(back[c].to_numpy(), frames[c].to_numpy())
+        for c in ("time_s", "arbitration_id", "is_extended", "dlc", "channel")
+    )
     same = same and list(back["data"]) == list(frames["data"])
-    print(f"real CAN log {TRUCK.name}: {len(frames)} frames replayed in "
-          f"{time.perf_counter() - start:.2f} s, back identical: {same}, dropped "
-          f"{truck['dropped']}; runs live {[(r['name'], round(r['start_s'], 2), round(r['end_s'], 2)) for r in truck['runs']]}")
+    print(
+        f"real CAN log {TRUCK.name}: {len(frames)} frames replayed in "
+        f"{time.perf_counter() - start:.2f} s, back identical: {same}, dropped "
+        f"{truck['dropped']}; runs live {spans}"
+    )
 
 
 def latency() -> None:
@@ -141,10 +168,12 @@ def latency() -> None:
 
     print("== 2. real time (--rate 1, wall clock)")
     summary = session(ReplaySource(WOT, rate=1.0), SystemClock(), update_s=0.1).run()
-    print(f"latency p50 {summary['latency_p50_ms']:.1f} ms, p99 {summary['latency_p99_ms']:.1f} "
-          f"ms (target p99 <= 250 ms); excluded: the order cut's window, "
-          f"{summary['order_cut_window_latency_ms_at_1000_rpm']:.0f} ms at 1000 rpm "
-          f"({summary['order_cut_window_revolutions']} revolutions); dropped {summary['dropped']}")
+    print(
+        f"latency p50 {summary['latency_p50_ms']:.1f} ms, p99 {summary['latency_p99_ms']:.1f} "
+        f"ms (target p99 <= 250 ms); excluded: the order cut's window, "
+        f"{summary['order_cut_window_latency_ms_at_1000_rpm']:.0f} ms at 1000 rpm "
+        f"({summary['order_cut_window_revolutions']} revolutions); dropped {summary['dropped']}"
+    )
 
 
 def busy_log(frames_per_s: float = 2000.0):
@@ -158,10 +187,14 @@ def busy_log(frames_per_s: float = 2000.0):
     duration = 535426 / 51200.0
     extra = int(frames_per_s * duration) - len(own)
     t = np.sort(np.random.default_rng(1).uniform(0, duration, extra))
-    filler = frames_table(t, [0x18FF1021] * extra, [True] * extra, [8] * extra,
-                          [bytes(8)] * extra, [""] * extra)
-    log.can_frames = pd.concat([own, filler], ignore_index=True).sort_values(
-        "time_s", kind="stable").reset_index(drop=True)
+    filler = frames_table(
+        t, [0x18FF1021] * extra, [True] * extra, [8] * extra, [bytes(8)] * extra, [""] * extra
+    )
+    log.can_frames = (
+        pd.concat([own, filler], ignore_index=True)
+        .sort_values("time_s", kind="stable")
+        .reset_index(drop=True)
+    )
     return log, duration
 
 
@@ -171,15 +204,17 @@ def throughput() -> None:
 
     print("== 3. throughput (--rate max: 5 pickups at 51.2 kHz + 2000 CAN frames/s)")
     log, duration = busy_log()
-    for attempt in range(2):  # the first pays imports and kernel loading
+    for _ in range(2):  # the first pays imports and kernel loading
         start, cpu = time.perf_counter(), time.process_time()
         summary = session(ReplaySource(WOT, rate=None, log=log), SystemClock()).run()
         wall, used = time.perf_counter() - start, time.process_time() - cpu
     received = summary["received"]["replay:g10_full_wot.mcap"]
-    print(f"{duration:.2f} s of data ({len(log.can_frames)} frames, 5 x 535426 samples) in "
-          f"{wall:.2f} s wall ({used:.2f} s CPU): {duration / wall:.1f}x real time "
-          f"(CPU: {duration / used:.1f}x; target >= 5x); records received {received}; "
-          f"dropped {summary['dropped']} (items), {summary['dropped_records']} (records)")
+    print(
+        f"{duration:.2f} s of data ({len(log.can_frames)} frames, 5 x 535426 samples) in "
+        f"{wall:.2f} s wall ({used:.2f} s CPU): {duration / wall:.1f}x real time "
+        f"(CPU: {duration / used:.1f}x; target >= 5x); records received {received}; "
+        f"dropped {summary['dropped']} (items), {summary['dropped_records']} (records)"
+    )
 
 
 def memory(minutes: float) -> None:
@@ -210,11 +245,13 @@ def memory(minutes: float) -> None:
     watcher.join()
     wall = time.perf_counter() - start
     data_s = repeat * duration
-    print(f"{data_s / 60:.1f} min of data in {wall:.0f} s ({data_s / wall:.1f}x real time), "
-          f"{len(summary['runs'])} runs; peak RSS at 2 min {marks.get('2 min', float('nan')):.0f} "
-          f"MB, at the end {marks['end']:.0f} MB: ratio "
-          f"{marks['end'] / marks.get('2 min', float('nan')):.3f} (target <= 1.2); dropped "
-          f"{summary['dropped']}")
+    print(
+        f"{data_s / 60:.1f} min of data in {wall:.0f} s ({data_s / wall:.1f}x real time), "
+        f"{len(summary['runs'])} runs; peak RSS at 2 min {marks.get('2 min', float('nan')):.0f} "
+        f"MB, at the end {marks['end']:.0f} MB: ratio "
+        f"{marks['end'] / marks.get('2 min', float('nan')):.3f} (target <= 1.2); dropped "
+        f"{summary['dropped']}"
+    )
 
 
 def recording(tmp: Path) -> None:
@@ -225,26 +262,36 @@ def recording(tmp: Path) -> None:
     print("== 5. recording (--rrd, with --params sample_data/truth.toml)")
     rrd = tmp / "live.rrd"
     start = time.perf_counter()
-    summary = session(ReplaySource(WOT, rate=None), SystemClock(), viewer=LiveViewer(str(rrd)),
-                      params=str(ROOT / "sample_data" / "truth.toml")).run()
+    summary = session(
+        ReplaySource(WOT, rate=None),
+        SystemClock(),
+        viewer=LiveViewer(str(rrd)),
+        params=str(ROOT / "sample_data" / "truth.toml"),
+    ).run()
     env = {**os.environ, "HOME": str(tmp)}
     rerun = Path(sys.executable).with_name("rerun")
-    verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True,
-                            text=True, env=env)
+    verify = subprocess.run(
+        [str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, env=env
+    )
     rows = recording_rows(rrd)
-    print(f"written in {time.perf_counter() - start:.1f} s (the prediction simulated in a worker "
-          f"process); rerun rrd verify: rc {verify.returncode} "
-          f"({(verify.stdout + verify.stderr).strip().splitlines()[-1]}); prediction overlay "
-          f"rows {rows.get('/order_cut/prediction', 0)}, band rows "
-          f"{rows.get('/order_cut/band_high', 0)}; order-cut rows "
-          f"{rows.get('/order_cut/flywheel/order_3', 0)}; warnings {summary['warnings']}")
+    print(
+        f"written in {time.perf_counter() - start:.1f} s (the prediction simulated in a worker "
+        f"process); rerun rrd verify: rc {verify.returncode} "
+        f"({(verify.stdout + verify.stderr).strip().splitlines()[-1]}); prediction overlay "
+        f"rows {rows.get('/order_cut/prediction', 0)}, band rows "
+        f"{rows.get('/order_cut/band_high', 0)}; order-cut rows "
+        f"{rows.get('/order_cut/flywheel/order_3', 0)}; warnings {summary['warnings']}"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0)
-    parser.add_argument("--skip", default="", help="comma-separated: equivalence, latency, "
-                        "throughput, memory, recording")
+    parser.add_argument(
+        "--skip",
+        default="",
+        help="comma-separated: equivalence, latency, throughput, memory, recording",
+    )
     args = parser.parse_args()
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     with tempfile.TemporaryDirectory() as folder:

@@ -35,8 +35,9 @@ def external_file(relative: str) -> Path:
 
 def sample_sensors() -> dict:
     manifest = tomllib.loads((SAMPLE / "manifest.toml").read_text())
-    return {s["channel"]: {k: v for k, v in s.items() if k != "channel"} for s in
-            manifest["sensors"]}
+    return {
+        s["channel"]: {k: v for k, v in s.items() if k != "channel"} for s in manifest["sensors"]
+    }
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +48,5 @@ def wot_replay(tmp_path_factory):
 
     saved = tmp_path_factory.mktemp("live") / "saved.mcap"
     settings = LiveSettings(sensors=sample_sensors(), name_prefix="g10_full_wot", update_s=0.5)
-    session = LiveSession([ReplaySource(WOT, rate=None)], settings, clock=ManualClock(),
-                          save=saved)
+    session = LiveSession([ReplaySource(WOT, rate=None)], settings, clock=ManualClock(), save=saved)
     return session.run(), saved

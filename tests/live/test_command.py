@@ -27,19 +27,35 @@ def test_sigterm_ends_cleanly(tmp_path):
     from torsion.ingest.testlog import read_testlog
 
     env = {**os.environ, "HOME": str(tmp_path)}  # rerun keeps its state in HOME
-    command = [sys.executable, "-m", "torsion.cli.main", "live", "--replay", str(WOT),
-               "--rate", "1", "--manifest", str(SAMPLE / "manifest.toml"),
-               "--save", str(tmp_path / "cut.mcap"), "--summary", str(tmp_path / "s.json"),
-               "--rrd", str(tmp_path / "cut.rrd")]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, env=env, cwd=tmp_path)
+    command = [
+        sys.executable,
+        "-m",
+        "torsion.cli.main",
+        "live",
+        "--replay",
+        str(WOT),
+        "--rate",
+        "1",
+        "--manifest",
+        str(SAMPLE / "manifest.toml"),
+        "--save",
+        str(tmp_path / "cut.mcap"),
+        "--summary",
+        str(tmp_path / "s.json"),
+        "--rrd",
+        str(tmp_path / "cut.rrd"),
+    ]
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path
+    )
     try:
         line = process.stdout.readline()
         assert line.startswith("streaming from replay:g10_full_wot.mcap"), (
-            line + process.stderr.read())
+            line + process.stderr.read()
+        )
         time.sleep(3.0)  # data flows at real time
         process.send_signal(signal.SIGTERM)
-        out, err = process.communicate(timeout=120)
+        _, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
             process.kill()
@@ -53,8 +69,13 @@ def test_sigterm_ends_cleanly(tmp_path):
     # stopped after about 3 s of a 10.5 s log: less than the whole
     assert len(log.can_frames) < 1581
     assert len(log.channels["flywheel"].data) < 535426
-    verify = subprocess.run([_rerun_cli(), "rrd", "verify", str(tmp_path / "cut.rrd")],
-                            capture_output=True, text=True, env=env, timeout=120)
+    verify = subprocess.run(
+        [_rerun_cli(), "rrd", "verify", str(tmp_path / "cut.rrd")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert verify.returncode == 0, verify.stderr
 
 
@@ -68,18 +89,26 @@ def test_recording_holds_the_blueprint_views(tmp_path):
     from .conftest import sample_sensors
 
     rrd = tmp_path / "live.rrd"
-    session = LiveSession([ReplaySource(SAMPLE / "logs" / "g10_empty_wot.mcap", rate=None)],
-                          LiveSettings(sensors=sample_sensors(), update_s=0.5),
-                          clock=ManualClock(), viewer=LiveViewer(str(rrd)))
+    session = LiveSession(
+        [ReplaySource(SAMPLE / "logs" / "g10_empty_wot.mcap", rate=None)],
+        LiveSettings(sensors=sample_sensors(), update_s=0.5),
+        clock=ManualClock(),
+        viewer=LiveViewer(str(rrd)),
+    )
     summary = session.run()
     assert summary["speed_send_columns"] > 0 and summary["order_columns"] > 10
     env = {**os.environ, "HOME": str(tmp_path)}
-    verify = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
-                            text=True, env=env, timeout=120)
+    verify = subprocess.run(
+        [_rerun_cli(), "rrd", "verify", str(rrd)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert verify.returncode == 0, verify.stderr
-    from torsion.workflow.live.viewer import recording_rows
-
     from torsion.ingest.testlog import read_testlog
+
+    from torsion.workflow.live.viewer import recording_rows
 
     rows = recording_rows(rrd)
     log = read_testlog(SAMPLE / "logs" / "g10_empty_wot.mcap")

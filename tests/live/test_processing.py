@@ -54,6 +54,7 @@ def test_live_speed_equals_ingest_speed_of_the_whole_record():
     and speed agree with ingest's pulse-to-speed of the whole record (its pitch estimate
     leaves out the kept order 3 and its multiples, as the live one does)."""
     from torsion.ingest.speed import edges_to_speed
+
     from torsion.workflow.live.speed import LiveSpeed
 
     rng = np.random.default_rng(3)

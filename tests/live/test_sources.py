@@ -19,21 +19,30 @@ def _frames(n: int):
     for k in range(n):
         raw = int((800 + 2 * k) / 0.125)
         data = bytes([0xF0, 0x7D, 0x7D, raw & 0xFF, raw >> 8, 0x00, 0xF0, 0xFF])
-        out.append(can.Message(timestamp=1.0 + 0.01 * k, arbitration_id=0x0CF00400,
-                               is_extended_id=True, dlc=8, data=data))
+        out.append(
+            can.Message(
+                timestamp=1.0 + 0.01 * k,
+                arbitration_id=0x0CF00400,
+                is_extended_id=True,
+                dlc=8,
+                data=data,
+            )
+        )
     return out
 
 
 def test_virtual_bus_frames_reach_the_saved_log(tmp_path):
     import can
     from torsion.ingest.testlog import read_testlog
+
     from torsion.workflow.live import LiveSession, ManualClock
     from torsion.workflow.live.sources import CanSource
 
     channel = f"live-test-{id(tmp_path)}"
     clock = ManualClock()
-    session = LiveSession([CanSource(f"virtual:{channel}")], clock=clock,
-                          save=tmp_path / "bus.mcap")
+    session = LiveSession(
+        [CanSource(f"virtual:{channel}")], clock=clock, save=tmp_path / "bus.mcap"
+    )
     result = {}
     worker = threading.Thread(target=lambda: result.update(session.run()))
     worker.start()
@@ -70,13 +79,15 @@ def test_real_can_log_frames_come_back_identical(tmp_path):
     path onto a virtual bus at --rate max, saved as it arrived, read back frame for frame."""
     from torsion.ingest.readers import read
     from torsion.ingest.testlog import read_testlog
+
     from torsion.workflow.live import LiveSession, ManualClock
     from torsion.workflow.live.sources import ReplaySource
 
     path = external_file("systemscyber/truck_drive_normal.log")
     original = read(path).can_frames
-    session = LiveSession([ReplaySource(path, rate=None)], clock=ManualClock(),
-                          save=tmp_path / "truck.mcap")
+    session = LiveSession(
+        [ReplaySource(path, rate=None)], clock=ManualClock(), save=tmp_path / "truck.mcap"
+    )
     summary = session.run()
     assert summary["dropped"] == {"replay:truck_drive_normal.log": 0}
     assert summary["frames_saved"] == len(original) == 19957
@@ -90,6 +101,7 @@ def test_edge_source_replay_gives_every_edge_once():
     """The edge-timestamp interface on a counter-card log (g10_full_pot): chunks in time order,
     every edge once, none outside its chunk."""
     from torsion.ingest.testlog import read_testlog
+
     from torsion.workflow.live.sources import ReplayEdgeSource
 
     log = read_testlog(SAMPLE / "logs" / "g10_full_pot.mcap")

@@ -41,23 +41,48 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     source = parser.add_argument_group("sources")
-    source.add_argument("--can", action="append", metavar="INTERFACE:CHANNEL", default=[],
-                        help="a python-can interface, e.g. socketcan:can0 (repeatable)")
+    source.add_argument(
+        "--can",
+        action="append",
+        metavar="INTERFACE:CHANNEL",
+        default=[],
+        help="a python-can interface, e.g. socketcan:can0 (repeatable)",
+    )
     source.add_argument("--bitrate", type=int, help="bus bitrate [bit/s] for --can")
     source.add_argument("--replay", metavar="LOG", help="replay a log the workbench reads")
-    source.add_argument("--rate", default="1", choices=("1", "10", "max"),
-                        help="replay speed: real time, ten times, or as fast as processed")
-    source.add_argument("--repeat", type=int, default=1, metavar="N",
-                        help="replay the log N times back to back (default 1)")
-    source.add_argument("--manifest", metavar="TOML",
-                        help="a campaign manifest: its [[sensors]] (teeth, keep_orders) and "
-                        "speed_rate_hz over the log's own sensor metadata")
+    source.add_argument(
+        "--rate",
+        default="1",
+        choices=("1", "10", "max"),
+        help="replay speed: real time, ten times, or as fast as processed",
+    )
+    source.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        metavar="N",
+        help="replay the log N times back to back (default 1)",
+    )
+    source.add_argument(
+        "--manifest",
+        metavar="TOML",
+        help="a campaign manifest: its [[sensors]] (teeth, keep_orders) and "
+        "speed_rate_hz over the log's own sensor metadata",
+    )
     source.add_argument("--dbc", metavar="FILE", help="J1939 DBC (default the workbench's)")
     model = parser.add_argument_group("model")
-    model.add_argument("--params", metavar="FILE_OR_DIR",
-                       help="calibrated parameters (a parameters TOML or a calibration folder)")
-    model.add_argument("--band", type=float, default=25.0, metavar="PERCENT",
-                       help="the prediction's band, +/- percent of its amplitude (default 25)")
+    model.add_argument(
+        "--params",
+        metavar="FILE_OR_DIR",
+        help="calibrated parameters (a parameters TOML or a calibration folder)",
+    )
+    model.add_argument(
+        "--band",
+        type=float,
+        default=25.0,
+        metavar="PERCENT",
+        help="the prediction's band, +/- percent of its amplitude (default 25)",
+    )
     out = parser.add_argument_group("sinks")
     out.add_argument("--serve", action="store_true", help="serve a gRPC stream for a viewer")
     out.add_argument("--connect", metavar="URL", help="send to a running rerun viewer")
@@ -68,14 +93,32 @@ def register(subparsers) -> None:
     tracking = parser.add_argument_group("tracking")
     orders = ",".join(f"{o:g}" for o in d.orders)
     tracking.add_argument("--orders", default=orders, help=f"orders to cut (default {orders})")
-    tracking.add_argument("--rpm-step", type=float, default=d.rpm_step,
-                          help=f"rpm increment of the offline tracking (default {d.rpm_step:g})")
-    tracking.add_argument("--method", choices=("map", "vkf"), default=d.method,
-                          help=f"offline tracking method (default {d.method})")
-    tracking.add_argument("--map-step", type=float, default=25.0, metavar="RPM",
-                          help="rpm increment of the live order map (default 25)")
-    tracking.add_argument("--map-revolutions", type=int, default=8, metavar="N",
-                          help="revolutions of the live order cut's window (default 8)")
+    tracking.add_argument(
+        "--rpm-step",
+        type=float,
+        default=d.rpm_step,
+        help=f"rpm increment of the offline tracking (default {d.rpm_step:g})",
+    )
+    tracking.add_argument(
+        "--method",
+        choices=("map", "vkf"),
+        default=d.method,
+        help=f"offline tracking method (default {d.method})",
+    )
+    tracking.add_argument(
+        "--map-step",
+        type=float,
+        default=25.0,
+        metavar="RPM",
+        help="rpm increment of the live order map (default 25)",
+    )
+    tracking.add_argument(
+        "--map-revolutions",
+        type=int,
+        default=8,
+        metavar="N",
+        help="revolutions of the live order cut's window (default 8)",
+    )
     parser.set_defaults(func=run_live)
 
 

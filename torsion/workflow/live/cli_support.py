@@ -32,9 +32,15 @@ def build_session(args, orders, params_file):
         sources.append(CanSource(spec, **options))
     tracking = resolve_settings(None, orders=orders, rpm_step=args.rpm_step, method=args.method)
     settings = LiveSettings(
-        sensors=sensors, tracking=tracking, speed_rate_hz=rate_hz, map_step_rpm=args.map_step,
-        map_revolutions=args.map_revolutions, band=args.band / 100.0, dbc=args.dbc,
-        params=params_file, name_prefix=prefix,
+        sensors=sensors,
+        tracking=tracking,
+        speed_rate_hz=rate_hz,
+        map_step_rpm=args.map_step,
+        map_revolutions=args.map_revolutions,
+        band=args.band / 100.0,
+        dbc=args.dbc,
+        params=params_file,
+        name_prefix=prefix,
         update_s=0.5 if (args.replay and rate is None) else 0.1,
     )
     viewer = None
@@ -53,13 +59,18 @@ def write_summary(path, summary):
 
 def print_summary(summary: dict, out=sys.stdout) -> None:
     for run in summary["runs"]:
-        print(f"{run['name']}: {run['start_s']:.2f}-{run['end_s']:.2f} s, gear {run['gear']}, "
-              f"load {run['load']}, throttle {run['throttle']}", file=out)
+        print(
+            f"{run['name']}: {run['start_s']:.2f}-{run['end_s']:.2f} s, gear {run['gear']}, "
+            f"load {run['load']}, throttle {run['throttle']}",
+            file=out,
+        )
         for name, orders in run["channels"].items():
             for order, r in orders.items():
-                print(f"  {name:15s} order {order}: critical {r['critical_rpm']:.1f} rpm, "
-                      f"{r['frequency_hz']:.2f} Hz, peak {r['peak_amplitude_rpm']:.2f} rpm",
-                      file=out)
+                print(
+                    f"  {name:15s} order {order}: critical {r['critical_rpm']:.1f} rpm, "
+                    f"{r['frequency_hz']:.2f} Hz, peak {r['peak_amplitude_rpm']:.2f} rpm",
+                    file=out,
+                )
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items())
     p50, p99 = summary["latency_p50_ms"], summary["latency_p99_ms"]
     latency = f"{p50:.1f} / {p99:.1f} ms" if p50 is not None else "none"

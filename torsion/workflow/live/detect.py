@@ -53,8 +53,11 @@ class SpeedRing:
     def span(self, first_s: float, last_s: float) -> tuple[np.ndarray, np.ndarray]:
         if self.first_index is None:
             return np.empty(0), np.empty(0)
-        lo = max(int(np.ceil(first_s * self.rate_hz - 1e-9)), self.first_index,
-                 self.end_index - self.capacity)
+        lo = max(
+            int(np.ceil(first_s * self.rate_hz - 1e-9)),
+            self.first_index,
+            self.end_index - self.capacity,
+        )
         hi = min(int(np.floor(last_s * self.rate_hz + 1e-9)) + 1, self.end_index)
         if hi <= lo:
             return np.empty(0), np.empty(0)
@@ -69,8 +72,16 @@ class SpeedRing:
 class LiveRunDetector:
     """Runs found as the data arrives (module doc)."""
 
-    def __init__(self, facts, rate_hz: float, dbc=None, *, check_s: float = 1.0,
-                 end_margin_s: float = 1.0, window_s: float = 120.0):
+    def __init__(
+        self,
+        facts,
+        rate_hz: float,
+        dbc=None,
+        *,
+        check_s: float = 1.0,
+        end_margin_s: float = 1.0,
+        window_s: float = 120.0,
+    ):
         from torsion.ingest.j1939 import StreamDecoder
 
         self.facts, self.rate_hz = facts, float(rate_hz)
@@ -92,8 +103,11 @@ class LiveRunDetector:
     def _decode(self) -> None:
         if not self._frames:
             return
-        frames = pd.concat(self._frames, ignore_index=True) if len(self._frames) > 1 else (
-            self._frames[0])
+        frames = (
+            pd.concat(self._frames, ignore_index=True)
+            if len(self._frames) > 1
+            else (self._frames[0])
+        )
         self._frames = []
         signals = self.decoder.decode(frames.sort_values("time_s", kind="stable"))
         if len(signals):
@@ -108,8 +122,11 @@ class LiveRunDetector:
     def signals(self) -> pd.DataFrame | None:
         if not self._signals:
             return None
-        table = pd.concat(self._signals, ignore_index=True) if len(self._signals) > 1 else (
-            self._signals[0])
+        table = (
+            pd.concat(self._signals, ignore_index=True)
+            if len(self._signals) > 1
+            else (self._signals[0])
+        )
         self._signals = [table]
         return table
 
@@ -135,8 +152,9 @@ class LiveRunDetector:
                 speeds[name] = _Speeds(t, v, self.rate_hz)
         if speeds:
             n = min(len(s.time_s) for s in speeds.values())  # one span for every channel
-            speeds = {k: _Speeds(s.time_s[:n], s.speed_rpm[:n], s.rate_hz)
-                      for k, s in speeds.items()}
+            speeds = {
+                k: _Speeds(s.time_s[:n], s.speed_rpm[:n], s.rate_hz) for k, s in speeds.items()
+            }
         elif self.signals() is None:
             return []  # nothing yet; without pickups the CAN engine speed (SPN 190) is used
         runs = find_runs(self.signals(), speeds, self.facts)

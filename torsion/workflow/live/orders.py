@@ -2,8 +2,9 @@
 
 When the reference speed completes an increment of ``step_rpm`` (rising or falling),
 :class:`OrderColumns` takes the last ``revolutions`` revolutions of the reference shaft,
-resamples each channel's speed at ``SAMPLES_PER_REV`` equal steps of the reference angle and
-takes its spectrum (cubic-spline resampling, as the offline order map) over that whole number of revolutions (rectangular window: engine order
+resamples each channel's speed at ``SAMPLES_PER_REV`` equal steps of the reference angle (by
+cubic spline, as the offline order map does) and takes its spectrum over that whole number of
+revolutions (rectangular window: engine order
 ``k`` falls on line ``k × revolutions`` exactly, no leakage for a stationary order; a peak
 amplitude in rpm, ``2 |X| / N``). That column is the order map's, and its value at each
 configured order is the short-window order cut.
@@ -32,10 +33,20 @@ class OrderColumn:
 
 
 class OrderColumns:
-    def __init__(self, reference: str, orders=(3.0,), step_rpm: float = 25.0,
-                 revolutions: int = 8, max_order: float = 12.0):
+    def __init__(
+        self,
+        reference: str,
+        orders=(3.0,),
+        step_rpm: float = 25.0,
+        revolutions: int = 8,
+        max_order: float = 12.0,
+    ):
         self.reference, self.orders = reference, tuple(float(o) for o in orders)
-        self.step_rpm, self.revolutions, self.max_order = float(step_rpm), int(revolutions), max_order
+        self.step_rpm, self.revolutions, self.max_order = (
+            float(step_rpm),
+            int(revolutions),
+            max_order,
+        )
         self._last_bin: int | None = None
 
     @staticmethod
@@ -49,7 +60,7 @@ class OrderColumns:
         ref = rings.get(self.reference)
         if ref is None:
             return []
-        t, rpm = ref.span(now_s - 0.25, now_s)
+        _, rpm = ref.span(now_s - 0.25, now_s)
         good = np.isfinite(rpm)
         if good.sum() < 8:
             return []
@@ -93,6 +104,9 @@ class OrderColumns:
             x = interpolate.CubicSpline(np.arange(len(tc), dtype=float), vc)(position)
             spectrum = 2.0 * np.abs(np.fft.rfft(x - x.mean())) / n
             amplitudes[name] = spectrum[keep]
-            cuts[name] = {o: float(spectrum[round(o * self.revolutions)]) for o in self.orders
-                          if round(o * self.revolutions) < len(spectrum)}
+            cuts[name] = {
+                o: float(spectrum[round(o * self.revolutions)])
+                for o in self.orders
+                if round(o * self.revolutions) < len(spectrum)
+            }
         return OrderColumn(float(now_s), float(at_rpm), line[keep], amplitudes, cuts)

@@ -53,13 +53,16 @@ def predicted_cut(params_path: str, conditions: Conditions, settings) -> dict:
     kwargs = settings.kwargs()
     kwargs.pop("channels", None)
     reference = kwargs.pop("reference", None) or "flywheel"
-    tracked = track_speeds(t[i0:], {k: v[i0:] for k, v in speeds.items()},
-                           reference=reference, **kwargs)
+    tracked = track_speeds(
+        t[i0:], {k: v[i0:] for k, v in speeds.items()}, reference=reference, **kwargs
+    )
     out: dict = {}
     for place, channel in tracked.channels.items():
         for order, track in channel.orders.items():
             out.setdefault(place, {})[float(order)] = (
-                np.asarray(track.rpm, dtype=float), np.asarray(track.amplitude_rpm, dtype=float))
+                np.asarray(track.rpm, dtype=float),
+                np.asarray(track.amplitude_rpm, dtype=float),
+            )
     return out
 
 
@@ -83,9 +86,11 @@ class PredictionWorker:
             import multiprocessing
 
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                1, mp_context=multiprocessing.get_context("spawn"))
+                1, mp_context=multiprocessing.get_context("spawn")
+            )
         self._futures[key] = self._pool.submit(
-            predicted_cut, self.params_path, conditions, self.settings)
+            predicted_cut, self.params_path, conditions, self.settings
+        )
 
     def ready(self) -> list:
         """The keys whose prediction finished since the last call."""

@@ -81,9 +81,17 @@ class RunResult:
     complete: bool = True  # False: the session was stopped before the run's end was seen
 
     def to_dict(self) -> dict:
-        out = {"name": self.name, "start_s": self.start_s, "end_s": self.end_s,
-               "gear": self.gear, "load": self.load, "throttle": self.throttle,
-               "complete": self.complete, "channels": {}, "warnings": list(self.warnings)}
+        out = {
+            "name": self.name,
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "gear": self.gear,
+            "load": self.load,
+            "throttle": self.throttle,
+            "complete": self.complete,
+            "channels": {},
+            "warnings": list(self.warnings),
+        }
         for name, channel in self.tracking.channels.items():
             for order, track in channel.orders.items():
                 r = track.resonance
@@ -96,8 +104,15 @@ class RunResult:
 
 
 class LiveSession:
-    def __init__(self, sources: list, settings: LiveSettings | None = None, *, clock=None,
-                 save: str | Path | None = None, viewer=None):
+    def __init__(
+        self,
+        sources: list,
+        settings: LiveSettings | None = None,
+        *,
+        clock=None,
+        save: str | Path | None = None,
+        viewer=None,
+    ):
         from torsion.ingest.tracking.settings import TrackingSettings
 
         self.sources = list(sources)
@@ -133,11 +148,15 @@ class LiveSession:
 
         source = self.sources[0].name if self.sources else "live"
         self.detector = LiveRunDetector(
-            LogFacts(file=source, name_prefix=s.name_prefix), s.speed_rate_hz, s.dbc,
-            check_s=s.check_s)
+            LogFacts(file=source, name_prefix=s.name_prefix),
+            s.speed_rate_hz,
+            s.dbc,
+            check_s=s.check_s,
+        )
         reference = self.tracking.reference or "flywheel"
-        self.order_columns = OrderColumns(reference, self.tracking.orders, s.map_step_rpm,
-                                          s.map_revolutions, s.max_order)
+        self.order_columns = OrderColumns(
+            reference, self.tracking.orders, s.map_step_rpm, s.map_revolutions, s.max_order
+        )
         self.predictions = PredictionWorker(s.params, self.tracking)
         self.prediction_by_run: dict = {}
 
@@ -150,8 +169,12 @@ class LiveSession:
         channels, edges, metadata = {}, {}, {}
         for source in self.sources:
             c, e = source.sensors()
-            channels.update({n: (u, r, st, {**m, **self.settings.sensors.get(n, {})})
-                             for n, (u, r, st, m) in c.items()})
+            channels.update(
+                {
+                    n: (u, r, st, {**m, **self.settings.sensors.get(n, {})})
+                    for n, (u, r, st, m) in c.items()
+                }
+            )
             edges.update({n: {**m, **self.settings.sensors.get(n, {})} for n, m in e.items()})
             metadata.update(source.metadata())
         self.writer = TestLogWriter(self.save_path, metadata, channels, edges)
@@ -178,9 +201,13 @@ class LiveSession:
             return None
         ratio = 1.0 if name == (self.tracking.reference or "flywheel") else None
         self.speeds[name] = LiveSpeed(
-            name, int(meta["teeth"]), self.settings.speed_rate_hz,
-            keep_orders=meta.get("keep_orders"), shaft_ratio=ratio,
-            learn_revolutions=self.settings.learn_revolutions)
+            name,
+            int(meta["teeth"]),
+            self.settings.speed_rate_hz,
+            keep_orders=meta.get("keep_orders"),
+            shaft_ratio=ratio,
+            learn_revolutions=self.settings.learn_revolutions,
+        )
         return self.speeds[name]
 
     # ---- the loop
@@ -194,8 +221,9 @@ class LiveSession:
         try:
             for source in self.sources:
                 source.start(self.queue, self.clock, self.stop_event)
-                expected |= set(source.end_names()) if hasattr(source, "end_names") else {
-                    source.name}
+                expected |= (
+                    set(source.end_names()) if hasattr(source, "end_names") else {source.name}
+                )
             while not expected <= self._ended:
                 if self.stop_event.is_set():
                     self._stopped_early = True
@@ -311,8 +339,10 @@ class LiveSession:
         if run is None:
             text = "no run in progress"
         else:
-            text = (f"run in progress from {run.start_s:.2f} s: gear {run.gear}, load "
-                    f"{run.load}, throttle {run.throttle}")
+            text = (
+                f"run in progress from {run.start_s:.2f} s: gear {run.gear}, load "
+                f"{run.load}, throttle {run.throttle}"
+            )
             self._predict(run)
             if self.viewer is not None:
                 self.viewer.reset_map()
@@ -329,8 +359,14 @@ class LiveSession:
         kg = float(run.load_kg or (48400.0 if load == "full" else 0.0))
         label = load if load in ("full", "empty") else "full" if kg > 30000 else "empty"
         throttle = 1.0 if str(run.throttle or "wot") == "wot" else 0.5
-        return Conditions(int(run.gear), label, kg, throttle, float(run.speeds_rpm[
-            run.reference][0]) if run.speeds_rpm else 650.0, teeth)
+        return Conditions(
+            int(run.gear),
+            label,
+            kg,
+            throttle,
+            float(run.speeds_rpm[run.reference][0]) if run.speeds_rpm else 650.0,
+            teeth,
+        )
 
     def _predict(self, run) -> None:
         conditions = self._conditions(run)
@@ -368,10 +404,20 @@ class LiveSession:
                 speeds[name] = run.speeds_rpm[name]
             else:
                 speeds[name] = result.speed_rpm
-        return Run(name=run.name, start_s=t0, rate_hz=run.rate_hz, speeds_rpm=speeds,
-                   reference=run.reference, gear=run.gear, load=run.load, load_kg=run.load_kg,
-                   throttle=run.throttle, source=run.source, metadata=dict(run.metadata),
-                   warnings=list(run.warnings))
+        return Run(
+            name=run.name,
+            start_s=t0,
+            rate_hz=run.rate_hz,
+            speeds_rpm=speeds,
+            reference=run.reference,
+            gear=run.gear,
+            load=run.load,
+            load_kg=run.load_kg,
+            throttle=run.throttle,
+            source=run.source,
+            metadata=dict(run.metadata),
+            warnings=list(run.warnings),
+        )
 
     def _complete(self, run, complete: bool = True) -> None:
         from torsion.ingest.tracking.track import track_run
@@ -382,20 +428,36 @@ class LiveSession:
         except Exception as exc:  # a run that cannot be tracked is said, the stream goes on
             self.warnings.append(f"{run.name}: not tracked: {exc}")
             return
-        record = RunResult(run.name, float(run.time_s[0]), float(run.time_s[-1]), run.gear,
-                           run.load, run.throttle, result, list(result.warnings), complete)
+        record = RunResult(
+            run.name,
+            float(run.time_s[0]),
+            float(run.time_s[-1]),
+            run.gear,
+            run.load,
+            run.throttle,
+            result,
+            list(result.warnings),
+            complete,
+        )
         if not complete:
             record.warnings.append(
                 f"{run.name}: the session was stopped at {record.end_s:.2f} s, before the run's "
-                "end was seen: tracked up to there")
+                "end was seen: tracked up to there"
+            )
         self._compare(record, run)
         self.runs.append(record.to_dict())  # the tracking result itself is not kept
         self.last_tracking = result
         if self.viewer is not None:
-            self.viewer.status(record.end_s, f"{run.name} complete: " + ", ".join(
-                f"{n} order 3 {v['3']['critical_rpm']:.0f} rpm "
-                f"{v['3']['peak_amplitude_rpm']:.1f} rpm"
-                for n, v in self.runs[-1]["channels"].items() if "3" in v))
+            self.viewer.status(
+                record.end_s,
+                f"{run.name} complete: "
+                + ", ".join(
+                    f"{n} order 3 {v['3']['critical_rpm']:.0f} rpm "
+                    f"{v['3']['peak_amplitude_rpm']:.1f} rpm"
+                    for n, v in self.runs[-1]["channels"].items()
+                    if "3" in v
+                ),
+            )
 
     def _compare(self, record: RunResult, run) -> None:
         """A warning when the measured cut leaves the prediction's band."""
@@ -422,10 +484,12 @@ class LiveSession:
                 band = self.settings.band
                 out = (measured > predicted * (1 + band)) | (measured < predicted * (1 - band))
                 if out.mean() > 0.1:
-                    text = (f"{record.name}: {name} order {order:g}: the measured cut leaves the "
-                            f"prediction's ±{band:.0%} band over {out.mean():.0%} of "
-                            f"{lo:.0f}-{hi:.0f} rpm (largest ratio "
-                            f"{np.nanmax(measured / predicted):.2f})")
+                    text = (
+                        f"{record.name}: {name} order {order:g}: the measured cut leaves the "
+                        f"prediction's ±{band:.0%} band over {out.mean():.0%} of "
+                        f"{lo:.0f}-{hi:.0f} rpm (largest ratio "
+                        f"{np.nanmax(measured / predicted):.2f})"
+                    )
                     record.warnings.append(text)
                     self.warnings.append(text)
                     if self.viewer is not None:
@@ -469,12 +533,11 @@ class LiveSession:
             "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
             "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
             "order_cut_window_revolutions": self.settings.map_revolutions,
-            "order_cut_window_latency_ms_at_1000_rpm": 1e3 * self.order_columns.window_latency_s(
-                1000.0, self.settings.map_revolutions),
+            "order_cut_window_latency_ms_at_1000_rpm": 1e3
+            * self.order_columns.window_latency_s(1000.0, self.settings.map_revolutions),
             "order_columns": self.columns,
             "speed_send_columns": self.sent_columns,
-            "tooth_spacing": {n: s.spacing_report for n, s in self.speeds.items()
-                              if s is not None},
+            "tooth_spacing": {n: s.spacing_report for n, s in self.speeds.items() if s is not None},
             "frames_saved": self.frames_saved,
             "saved": str(self.save_path) if self.save_path else None,
             "tracking": self.tracking.to_table() if hasattr(self.tracking, "to_table") else None,

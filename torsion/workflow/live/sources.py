@@ -99,8 +99,9 @@ class FrameListener:
             rows, self._rows = self._rows, []
         if rows:
             table = frames_table(*zip(*rows, strict=True))
-            self.out.put(FramesItem(self.source, table, self.clock.now()), self.block,
-                         self.stop_event)
+            self.out.put(
+                FramesItem(self.source, table, self.clock.now()), self.block, self.stop_event
+            )
 
     @property
     def received(self) -> int:
@@ -216,8 +217,9 @@ class ReplaySource:
 
     kind = "replay"
 
-    def __init__(self, path, rate: float | None = None, chunk_s: float = 0.1, repeat: int = 1,
-                 log=None):
+    def __init__(
+        self, path, rate: float | None = None, chunk_s: float = 0.1, repeat: int = 1, log=None
+    ):
         from torsion.ingest.readers import read
 
         self.path = Path(path)
@@ -225,8 +227,11 @@ class ReplaySource:
         self.rate, self.chunk_s, self.repeat = rate, float(chunk_s), int(repeat)
         self.log = log if log is not None else read(self.path)
         spans = [(c.start_s, c.start_s + c.duration_s) for c in self.log.channels.values()]
-        spans += [(e.edge_times_s[0], e.edge_times_s[-1]) for e in self.log.edges.values()
-                  if len(e.edge_times_s)]
+        spans += [
+            (e.edge_times_s[0], e.edge_times_s[-1])
+            for e in self.log.edges.values()
+            if len(e.edge_times_s)
+        ]
         frames = self.log.can_frames
         if frames is not None and len(frames):
             spans.append((float(frames["time_s"].min()), float(frames["time_s"].max())))
@@ -262,15 +267,22 @@ class ReplaySource:
         started = clock.now()
         self._expected = 1  # end items: one per thread
         self._threads = [
-            threading.Thread(target=self._guard, args=(self._samples, out, clock, stop, started),
-                             name="live-replay-samples", daemon=True)
+            threading.Thread(
+                target=self._guard,
+                args=(self._samples, out, clock, stop, started),
+                name="live-replay-samples",
+                daemon=True,
+            )
         ]
         frames = self.log.can_frames
         if frames is not None and len(frames):
             self._threads.append(
-                threading.Thread(target=self._guard,
-                                 args=(self._frames, out, clock, stop, started),
-                                 name="live-replay-can", daemon=True)
+                threading.Thread(
+                    target=self._guard,
+                    args=(self._frames, out, clock, stop, started),
+                    name="live-replay-can",
+                    daemon=True,
+                )
             )
         for thread in self._threads:
             thread.start()
@@ -302,8 +314,15 @@ class ReplaySource:
                 i1 = min(len(c.data), int(np.ceil((hi - c.start_s) * c.rate_hz - 1e-9)))
                 if i1 <= i0:
                     continue
-                item = PulsesItem(self.name, name, c.unit, c.start_s + offset + i0 / c.rate_hz,
-                                  c.rate_hz, c.data[i0:i1], due)
+                item = PulsesItem(
+                    self.name,
+                    name,
+                    c.unit,
+                    c.start_s + offset + i0 / c.rate_hz,
+                    c.rate_hz,
+                    c.data[i0:i1],
+                    due,
+                )
                 out.put(item, block, stop)
             while pending is not None and pending[0] == index:
                 _, name, times = pending

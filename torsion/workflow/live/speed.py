@@ -66,9 +66,15 @@ class EdgeRing:
         if n == 0:
             return np.empty(0)
         start = (self.total - n) % self.capacity
-        ordered = np.roll(self._data, -start)[:n] if n == self.capacity else (
-            self._data[start : start + n] if start + n <= self.capacity else np.concatenate(
-                (self._data[start:], self._data[: start + n - self.capacity])))
+        ordered = (
+            np.roll(self._data, -start)[:n]
+            if n == self.capacity
+            else (
+                self._data[start : start + n]
+                if start + n <= self.capacity
+                else np.concatenate((self._data[start:], self._data[: start + n - self.capacity]))
+            )
+        )
         lo, hi = np.searchsorted(ordered, first_s), np.searchsorted(ordered, last_s, "right")
         return ordered[lo:hi].copy()
 
@@ -111,9 +117,18 @@ class SpeedUpdate:
 class LiveSpeed:
     """One pulse or edge channel's speed, computed as the data arrives (module doc)."""
 
-    def __init__(self, name: str, teeth: int, rate_hz: float, *, keep_orders=None,
-                 shaft_ratio: float | None = None, ring_s: float = 180.0,
-                 learn_revolutions: int = LEARN_REVOLUTIONS, max_edge_rate_hz: float = 20000.0):
+    def __init__(
+        self,
+        name: str,
+        teeth: int,
+        rate_hz: float,
+        *,
+        keep_orders=None,
+        shaft_ratio: float | None = None,
+        ring_s: float = 180.0,
+        learn_revolutions: int = LEARN_REVOLUTIONS,
+        max_edge_rate_hz: float = 20000.0,
+    ):
         self.name, self.teeth, self.rate_hz = name, int(teeth), float(rate_hz)
         self.keep_orders = tuple(keep_orders) if keep_orders else None
         self.shaft_ratio = shaft_ratio
@@ -194,7 +209,8 @@ class LiveSpeed:
         second = edges_to_speed(edges[half:], self.teeth, **options).tooth_spacing
         noise = (
             float(np.sqrt(np.mean((first - second) ** 2)) / 2)
-            if first is not None and second is not None else np.inf
+            if first is not None and second is not None
+            else np.inf
         )
         self.spacing_report = {
             "learned_from_s": list(self.spacing_learned_s),

@@ -34,8 +34,13 @@ def blueprint():
 
 
 class LiveViewer:
-    def __init__(self, rrd: str | None = None, serve: bool = False, connect: str | None = None,
-                 spawn: bool = False):
+    def __init__(
+        self,
+        rrd: str | None = None,
+        serve: bool = False,
+        connect: str | None = None,
+        spawn: bool = False,
+    ):
         import rerun as rr
 
         self.rr = rr
@@ -55,17 +60,20 @@ class LiveViewer:
         self.rec.send_blueprint(blueprint())
         self._pending: dict[str, list] = {}
         self._map: dict[str, list] = {}
-        for entity, color in (("order_cut/prediction", [200, 120, 40]),
-                              ("order_cut/band_high", [200, 200, 200]),
-                              ("order_cut/band_low", [200, 200, 200])):
-            self.rec.log(entity, rr.SeriesLines(colors=[color], names=[entity.split("/")[-1]]),
-                         static=True)
+        for entity, color in (
+            ("order_cut/prediction", [200, 120, 40]),
+            ("order_cut/band_high", [200, 200, 200]),
+            ("order_cut/band_low", [200, 200, 200]),
+        ):
+            self.rec.log(
+                entity, rr.SeriesLines(colors=[color], names=[entity.split("/")[-1]]), static=True
+            )
 
-    def speed(self, name: str, time_s: np.ndarray, speed_rpm: np.ndarray,
-              revolution_s: float) -> int:
+    def speed(
+        self, name: str, time_s: np.ndarray, speed_rpm: np.ndarray, revolution_s: float
+    ) -> int:
         """Gather speed samples; send them once a reference revolution is complete. Returns
         the number of ``send_columns`` calls made."""
-        rr = self.rr
         pending = self._pending.setdefault(name, [])
         pending.append((time_s, speed_rpm))
         first = pending[0][0][0] if len(pending[0][0]) else 0.0
@@ -109,11 +117,12 @@ class LiveViewer:
     def prediction(self, rpm: np.ndarray, amplitude: np.ndarray, band: float) -> None:
         rr = self.rr
         index = [rr.TimeColumn("engine_rpm", sequence=np.round(rpm).astype(np.int64))]
-        for entity, values in (("order_cut/prediction", amplitude),
-                               ("order_cut/band_high", amplitude * (1 + band)),
-                               ("order_cut/band_low", amplitude * (1 - band))):
-            self.rec.send_columns(entity, indexes=index,
-                                  columns=rr.Scalars.columns(scalars=values))
+        for entity, values in (
+            ("order_cut/prediction", amplitude),
+            ("order_cut/band_high", amplitude * (1 + band)),
+            ("order_cut/band_low", amplitude * (1 - band)),
+        ):
+            self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
 
     def health(self, time_s: float, values: dict) -> None:
         self.rec.set_time("time", duration=time_s)
