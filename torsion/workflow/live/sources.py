@@ -29,6 +29,8 @@ from .stream import EdgesItem, EndItem, FramesItem, LiveQueue, PulsesItem
 RATES = {"1": 1.0, "10": 10.0, "max": None}
 BATCH_FRAMES = 32  # frames per queue item from a bus (16 ms at 2000 frames/s)
 BATCH_S = 0.02  # or this long after the batch's first frame, whichever comes first
+STALL_S = 30.0  # a replay's receiving side without progress this long has stopped
+LEAD_S = 2.0  # at max rate, a replay's chunks run at most this far ahead of its frames
 
 
 def parse_rate(text: str) -> float | None:
@@ -66,6 +68,7 @@ class FrameListener:
             )
         self._lock = threading.Lock()
         self.stop_event: threading.Event | None = None
+        self.delivered_s = -np.inf  # newest frame time put on the stream
 
     # python-can's Listener protocol (duck-typed: can.Listener needs `import can` at import)
     def on_message_received(self, msg) -> None:
@@ -98,6 +101,7 @@ class FrameListener:
         with self._lock:
             rows, self._rows = self._rows, []
         if rows:
+            self.delivered_s = max(self.delivered_s, max(r[0] for r in rows))
             table = frames_table(*zip(*rows, strict=True))
             self.out.put(
                 FramesItem(self.source, table, self.clock.now()), self.block, self.stop_event
@@ -309,6 +313,8 @@ class ReplaySource:
             offset = r * self.duration_s
             due = self._due(clock, started, hi + offset)
             clock.sleep_until(due, stop)
+            if block:
+                self._keep_pace(hi + offset, stop)
             for name, c in self.log.channels.items():
                 i0 = max(0, int(np.ceil((lo - c.start_s) * c.rate_hz - 1e-9)))
                 i1 = min(len(c.data), int(np.ceil((hi - c.start_s) * c.rate_hz - 1e-9)))
@@ -329,6 +335,18 @@ class ReplaySource:
                 if len(times):
                     out.put(EdgesItem(self.name, name, times, due), block, stop)
                 pending = next(edge_chunks, None)
+
+    def _keep_pace(self, until_s: float, stop: threading.Event) -> None:
+        """At max rate, the chunks wait for the frames (a virtual bus is slower than slicing
+        arrays) to stay within LEAD_S of data: the run detector needs both over one span."""
+        import time
+
+        frames = self._threads[1] if len(self._threads) > 1 else None
+        while frames is not None and frames.is_alive() and not stop.is_set():
+            listener = getattr(self, "listener", None)
+            if listener is not None and listener.delivered_s >= until_s - LEAD_S:
+                return
+            time.sleep(0.001)
 
     def _frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         import can
@@ -378,12 +396,16 @@ class ReplaySource:
                 if stop.is_set():
                     break
                 tx.send(message)
-            # wait until the receiving side has every frame sent, then flush its last batch
+            # wait until the receiving side has every frame sent (at max rate it waits for room
+            # on the stream as the session catches up), then flush its last batch; a receiver
+            # stalled for STALL_S, or a stop, leaves frames unreceived: counted as dropped
             import time
 
-            deadline = time.monotonic() + 10.0
-            while listener.received < len(frames) and time.monotonic() < deadline:
-                if stop.is_set():
+            seen, since = -1, time.monotonic()
+            while listener.received < len(frames) and not stop.is_set():
+                if listener.received != seen:
+                    seen, since = listener.received, time.monotonic()
+                elif time.monotonic() - since > STALL_S:
                     break
                 time.sleep(0.002)
         finally:
@@ -391,6 +413,10 @@ class ReplaySource:
             listener.stop()
             tx.shutdown()
             rx.shutdown()
+        lost = len(frames) - listener.received
+        if lost > 0:
+            out.count_dropped(self.name, 0, lost)
+            self.errors.append(f"{self.name}: {lost} frames sent were not received before the end")
         if listener.mismatched:
             self.errors.append(
                 f"{self.name}: {listener.mismatched} frames came back with another identifier"

@@ -29,6 +29,7 @@ LEARN_REVOLUTIONS = 40
 # the output stops this many tooth intervals before the newest edge: the spline's natural end
 # condition errs near its last point (0.3 rpm of a 20 rpm order there), not 3 intervals in
 END_INTERVALS = 3.0
+MAX_RPM = 3000.0  # the ring of edges holds ring_s seconds of a shaft turning this fast
 
 
 class EdgeRing:
@@ -36,7 +37,8 @@ class EdgeRing:
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self._data = np.empty(self.capacity, dtype=np.float64)
+        # written once now, so that the memory is taken at the start, not as the ring fills
+        self._data = np.full(self.capacity, np.nan, dtype=np.float64)
         self.total = 0
 
     def add(self, times: np.ndarray) -> None:
@@ -127,13 +129,14 @@ class LiveSpeed:
         shaft_ratio: float | None = None,
         ring_s: float = 180.0,
         learn_revolutions: int = LEARN_REVOLUTIONS,
-        max_edge_rate_hz: float = 20000.0,
+        max_rpm: float = MAX_RPM,
     ):
         self.name, self.teeth, self.rate_hz = name, int(teeth), float(rate_hz)
         self.keep_orders = tuple(keep_orders) if keep_orders else None
         self.shaft_ratio = shaft_ratio
         self.learn_revolutions = int(learn_revolutions)
-        self.ring = EdgeRing(int(ring_s * max_edge_rate_hz))
+        # ring_s of edges at max_rpm of this shaft (a slower shaft holds more seconds)
+        self.ring = EdgeRing(int(ring_s * max_rpm / 60.0 * self.teeth))
         self.spacing: np.ndarray | None = None
         self.spacing_learned_s: tuple[float, float] | None = None
         self.spacing_report: dict | None = None  # what was learned, and whether it is applied

@@ -115,6 +115,12 @@ class LiveQueue:
                     )
                 return False
 
+    def count_dropped(self, source: str, items: int, records: int) -> None:
+        """Count a loss found outside the queue (frames a bus never delivered)."""
+        with self._lock:
+            self.dropped[source] = self.dropped.get(source, 0) + items
+            self.dropped_records[source] = self.dropped_records.get(source, 0) + records
+
     def get(self, timeout: float = 0.1):
         try:
             return self._queue.get(timeout=timeout)
