@@ -95,6 +95,22 @@ def test_real_can_log_frames_come_back_identical(tmp_path):
     for column in ("time_s", "arbitration_id", "is_extended", "dlc", "channel"):
         assert np.array_equal(back[column].to_numpy(), original[column].to_numpy()), column
     assert list(back["data"]) == list(original["data"])
+    # the runs found as the frames arrived are those `torsion ingest` finds in the saved log
+    # (from the CAN engine speed; order 3 cannot be tracked at its 100 Hz: said, not hidden)
+    import pandas as pd
+    from torsion.ingest.manifest import manifest_from_files
+    from torsion.ingest.pipeline import ingest_batch
+
+    ingest_batch(manifest_from_files([tmp_path / "truck.mcap"]), tmp_path / "ingested")
+    offline = pd.read_csv(tmp_path / "ingested" / "runs.csv")
+    offline = offline[offline["kind"] == "run_up"]
+    live = summary["runs"]
+    assert len(live) == len(offline) == 3
+    for run, (_, row) in zip(live, offline.iterrows(), strict=True):
+        assert run["start_s"] == pytest.approx(row["start_s"], abs=1e-6)
+        assert run["end_s"] == pytest.approx(row["end_s"], abs=1e-6)
+        assert run["gear"] == row["gear"]
+        assert run["channels"] == {} and "not tracked" in run["warnings"][0]
 
 
 def test_edge_source_replay_gives_every_edge_once():

@@ -5,7 +5,8 @@ chunk by chunk) and the live speeds over a sliding window, and every ``check_s``
 ingest's :func:`~torsion.ingest.runs.find_runs` (run start and end from the reference speed and
 the pedal, the gear from ETC2 SPN 523 or the engine-to-output speed ratio, the throttle from
 SPN 91, the load from CVW) for the runs in the window. A run whose end lies ``end_margin_s``
-before the newest data of every source (the watermark) is complete: it is handed on, once, and
+before the newest data of every source (the watermark; ``dip_max_s`` more without pickups,
+whose CAN engine speed's dips are bridged) is complete: it is handed on, once, and
 the window moves past it; a run reaching the watermark is in progress (its gear, load and
 throttle are the live status). The window never holds more than ``window_s`` seconds, so memory
 is bounded; a run longer than that is cut at the window (said in its warnings).
@@ -137,7 +138,7 @@ class LiveRunDetector:
 
     def check(self, watermark_s: float, final: bool = False) -> list:
         """The runs completed by ``watermark_s`` (every run left when ``final``)."""
-        from torsion.ingest.runs import find_runs
+        from torsion.ingest.runs import RunCriteria, find_runs
 
         if not final and watermark_s - self._last_check < self.check_s:
             return []
@@ -158,11 +159,14 @@ class LiveRunDetector:
         elif self.signals() is None:
             return []  # nothing yet; without pickups the CAN engine speed (SPN 190) is used
         runs = find_runs(self.signals(), speeds, self.facts)
+        # without pickups the reference is the CAN engine speed, whose dips up to dip_max_s
+        # are bridged (RunCriteria): a run's end is only sure that much later
+        margin = self.end_margin_s if speeds else self.end_margin_s + RunCriteria().dip_max_s
         runs = [r for r in runs if r.metadata.get("kind") != "tip_in"]
         done, self.in_progress = [], None
         for run in runs:
             end = float(run.time_s[-1])
-            if final or end < watermark_s - self.end_margin_s:
+            if final or end < watermark_s - margin:
                 self.completed += 1
                 run.name = f"{self.facts.name_prefix}_r{self.completed:02d}"
                 done.append(run)

@@ -456,8 +456,22 @@ class LiveSession:
         tracked_run = self.run_speeds(run)
         try:
             result = track_run(tracked_run, self.tracking)
-        except Exception as exc:  # a run that cannot be tracked is said, the stream goes on
-            self.warnings.append(f"{run.name}: not tracked: {exc}")
+        except Exception as exc:  # said, and the run is still listed; the stream goes on
+            text = f"{run.name}: not tracked: {exc}"
+            self.warnings.append(text)
+            self.runs.append(
+                {
+                    "name": run.name,
+                    "start_s": float(run.time_s[0]),
+                    "end_s": float(run.time_s[-1]),
+                    "gear": run.gear,
+                    "load": run.load,
+                    "throttle": run.throttle,
+                    "complete": complete,
+                    "channels": {},
+                    "warnings": [text],
+                }
+            )
             return
         record = RunResult(
             run.name,
