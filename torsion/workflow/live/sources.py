@@ -30,6 +30,7 @@ RATES = {"1": 1.0, "10": 10.0, "max": None}
 BATCH_FRAMES = 32  # frames per queue item from a bus (16 ms at 2000 frames/s)
 BATCH_S = 0.02  # or this long after the batch's first frame, whichever comes first
 STALL_S = 30.0  # a replay's receiving side without progress this long has stopped
+IN_FLIGHT = 4096  # at max rate, frames sent on the virtual bus and not yet received
 LEAD_S = 2.0  # at max rate, a replay's chunks run at most this far ahead of its frames
 
 
@@ -392,9 +393,17 @@ class ReplaySource:
                 # the others by their timestamps' differences (wall time, as a bus would)
                 clock.sleep_until(started, stop)
                 messages = can.MessageSync(messages, timestamps=True, skip=3600.0)
-            for message in messages:
+            import time
+
+            for sent, message in enumerate(messages):
                 if stop.is_set():
                     break
+                # at max rate the bus's queue is unbounded: keep at most IN_FLIGHT frames in it
+                # (memory stays flat however long the replay)
+                while (
+                    self.rate is None and sent - listener.received > IN_FLIGHT and not stop.is_set()
+                ):
+                    time.sleep(0.001)
                 tx.send(message)
             # wait until the receiving side has every frame sent (at max rate it waits for room
             # on the stream as the session catches up), then flush its last batch; a receiver
