@@ -401,9 +401,12 @@ class ReplaySource:
                 # at max rate the bus's queue is unbounded: keep at most IN_FLIGHT frames in it
                 # (memory stays flat however long the replay)
                 while (
-                    self.rate is None and sent - listener.received > IN_FLIGHT and not stop.is_set()
+                    self.rate is None
+                    and sent % 256 == 0
+                    and sent - listener.received > IN_FLIGHT
+                    and not stop.is_set()
                 ):
-                    time.sleep(0.001)
+                    time.sleep(0.005)
                 tx.send(message)
             # wait until the receiving side has every frame sent (at max rate it waits for room
             # on the stream as the session catches up), then flush its last batch; a receiver
