@@ -154,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
             for start, end, command, shown in reversed(examples(text)):
                 if not (args.all or cheap(command)):
                     continue
-                printed = run_example(command, Path(scratch))
+                # each example from a folder of its own, as a reader tries it (an example's
+                # output is not an input to another's, which would need --force)
+                printed = run_example(command, Path(tempfile.mkdtemp(dir=scratch)))
                 if args.write:
                     lines[start + 1 : end] = rewrite(shown, printed)
                 else:
