@@ -108,14 +108,19 @@ def map_figure(peak_map: dict, result: dict | None = None):
     return fig
 
 
-def write_figure(fig, path) -> Path:
-    """``fig`` as a PNG at ``path`` (atomic), closed."""
+def figure_png(fig) -> bytes:
+    """``fig`` as PNG bytes, closed."""
     import io
-
-    from torsion.fileio import write_atomic
 
     plt = _plt()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
     plt.close(fig)
-    return write_atomic(path, buffer.getvalue())
+    return buffer.getvalue()
+
+
+def write_figure(fig, path) -> Path:
+    """``fig`` as a PNG at ``path`` (atomic), closed."""
+    from torsion.fileio import write_atomic
+
+    return write_atomic(path, figure_png(fig))

@@ -140,6 +140,14 @@ def test_optimize_clutch_command(tmp_path, capsys):
     assert result["after"]["peak_rpm"] == pytest.approx(feasible["peak_rpm"].min())
     assert result["verification"]["nonlinear_peak_rpm"] == result["after"]["peak_rpm"]
     assert (out / "pareto.png").stat().st_size > 1000
+    # the design's report: self-contained, the verified peak as the console gives it, no raw key
+    from torsion.display import number
+
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "<script" not in html and "http" not in html.split("</head>")[1]
+    assert html.count("data:image/png;base64,") == 1
+    assert f"<td>{number(result['after']['peak_rpm'])}</td>" in html
+    assert "verified" in html and "peak_rpm" not in html and "clutch_relative" not in html
     assert load_parameters(params_file=out / "parameters.toml").value(
         "damper.main_stiffness"
     ) == pytest.approx(result["parameters"]["damper.main_stiffness"]["value"])

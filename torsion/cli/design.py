@@ -211,10 +211,11 @@ def optimize_clutch_command(args) -> int:
 
 
 def write_design(out: Path, result: dict, calibrated, base) -> None:
-    """optimization.json, designs.csv, pareto.png (and map.png), parameters.toml."""
+    """optimization.json, designs.csv, pareto.png (and map.png), report.html, parameters.toml."""
     from torsion.calib.output import write_parameters, write_table
-    from torsion.fileio import write_json
-    from torsion.reports.design_plots import map_figure, pareto_figure, write_figure
+    from torsion.fileio import write_atomic, write_json
+    from torsion.reports.design_plots import figure_png, map_figure, pareto_figure
+    from torsion.reports.design_report import write_design_report
 
     write_json(out / "optimization.json", result)
     names = list(result["parameters"])
@@ -236,11 +237,23 @@ def write_design(out: Path, result: dict, calibrated, base) -> None:
         )
         rows.append(row)
     write_table(out, "designs", rows, list(rows[0]), parquet=False)
-    write_figure(pareto_figure(result), out / "pareto.png")
-    written = ["optimization.json", "designs.csv", "pareto.png"]
+    figures = {
+        "pareto.png": (
+            "Every simulated design: the gearbox-input peak against the clutch relative speed "
+            "RMS (colour: the largest damper twist), the Pareto front joined",
+            figure_png(pareto_figure(result)),
+        )
+    }
     if "map" in result:
-        write_figure(map_figure(result["map"], result), out / "map.png")
-        written.append("map.png")
+        figures["map.png"] = (
+            "The simulated peak over the first two variables, the constraints' boundaries "
+            "(hatched: infeasible): a bound or the mechanism limits the cut",
+            figure_png(map_figure(result["map"], result)),
+        )
+    for name, (_caption, png) in figures.items():
+        write_atomic(out / name, png)
+    write_design_report(out / "report.html", result, dict(figures.values()))
+    written = ["optimization.json", "designs.csv", *figures, "report.html"]
     write_parameters(
         out / "parameters.toml",
         calibrated,
