@@ -144,7 +144,7 @@ def test_optimize_clutch_command(tmp_path, capsys):
     from torsion.display import number
 
     html = (out / "report.html").read_text(encoding="utf-8")
-    assert "<script" not in html and "http" not in html.split("</head>")[1]
+    assert "<script" not in html and "default-src 'none'" in html
     assert html.count("data:image/png;base64,") == 1
     assert f"<td>{number(result['after']['peak_rpm'])}</td>" in html
     assert "verified" in html and "peak_rpm" not in html and "clutch_relative" not in html
