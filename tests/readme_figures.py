@@ -28,6 +28,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+# the other documents whose figures are marked (checked as the README; a figure of the file
+# must be quoted in one of them or in the README)
+DOCUMENTS = (ROOT / "docs" / "design.md",)
 FIGURES = ROOT / "docs" / "figures.json"
 SPAN = re.compile(r"<!--fig:([\w.]+)-->(.*?)<!--/fig-->")
 
@@ -40,10 +43,33 @@ def spans(text: str) -> list[tuple[int, str, str]]:
     return out
 
 
-def check(text: str, figures: dict, name: str = "README.md") -> list[str]:
-    """What is wrong with the marked figures of ``text`` against ``figures`` (empty: nothing)."""
+def quoted_elsewhere() -> set[str]:
+    """The keys of the figures :data:`DOCUMENTS` quote."""
+    return {key for doc in DOCUMENTS for _n, key, _s in spans(doc.read_text("utf-8"))}
+
+
+def check_all(figures: dict) -> list[str]:
+    """The README's and every other document's marked figures against ``figures``."""
+    problems = check(README.read_text("utf-8"), figures, elsewhere=quoted_elsewhere())
+    for doc in DOCUMENTS:
+        problems += [
+            p
+            for p in check(doc.read_text("utf-8"), figures, f"docs/{doc.name}")
+            if "quoted nowhere" not in p
+        ]
+    return problems
+
+
+def check(
+    text: str,
+    figures: dict,
+    name: str = "README.md",
+    elsewhere: set[str] = frozenset(),
+) -> list[str]:
+    """What is wrong with the marked figures of ``text`` against ``figures`` (empty: nothing);
+    ``elsewhere``: keys another document quotes (not missing from this one)."""
     problems = []
-    quoted = set()
+    quoted = set(elsewhere)
     for number, key, shown in spans(text):
         quoted.add(key)
         entry = figures.get(key)
@@ -97,6 +123,55 @@ def demo_figures(demo: Path) -> dict:
     return out
 
 
+def design_figures(optimize_json: Path) -> dict:
+    """The figures of ``python benchmarks/optimize.py``'s ``optimize.json`` (its runs: the
+    defaults, the issue's wide bounds, the study's ranges, the fleet)."""
+    from torsion.display import change, number
+
+    runs = json.loads(optimize_json.read_text("utf-8"))
+    source = "python benchmarks/optimize.py: optimize.json"
+    out = {}
+
+    def before_after(run: dict, key: str, unit: str) -> str:
+        b, a = run["before"][key], run["after"][key]
+        return f"{number(b)} → {number(a)} {unit} ({change(a, b)})"
+
+    for name in ("default", "wide", "study", "fleet"):
+        run = runs.get(name)
+        if not run:
+            continue
+        design = ", ".join(
+            f"{number(p['display']['value'])} {p['display']['unit']}"
+            for p in run["parameters"].values()
+        )
+        out[f"design.{name}.design"] = {"text": design, "source": source}
+        if name == "fleet":
+            import numpy as np
+
+            for stat, f in (("mean", np.mean), ("p90", lambda x: np.percentile(x, 90))):
+                b = float(f(run["before"]["fleet_peaks_rpm"]))
+                a = float(f(run["after"]["fleet_peaks_rpm"]))
+                out[f"design.fleet.{stat}"] = {
+                    "text": f"{number(b)} → {number(a)} rpm ({change(a, b)})",
+                    "source": source,
+                }
+            continue
+        out[f"design.{name}.peak"] = {
+            "text": before_after(run, "peak_rpm", "rpm"),
+            "source": source,
+        }
+        out[f"design.{name}.rms"] = {
+            "text": before_after(run, "clutch_relative_rms_rpm", "rpm"),
+            "source": source,
+        }
+    if "study" in runs:
+        out["design.study.mode"] = {
+            "text": before_after(runs["study"], "modal_clutch_hz", "Hz"),
+            "source": source,
+        }
+    return out
+
+
 def _wall_s(junit: Path) -> float:
     root = ET.parse(junit).getroot()
     suite = root if root.tag == "testsuite" else root.find("testsuite")
@@ -138,17 +213,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--demo", type=Path, help="a torsion demo results folder (--write)")
     parser.add_argument("--junit", type=Path, help="a full test run's JUnit XML (--write)")
     parser.add_argument("--quick-junit", type=Path, help="a quick-tier run's JUnit XML (--write)")
+    parser.add_argument(
+        "--design", type=Path, help="benchmarks/optimize.py's optimize.json (--write)"
+    )
     args = parser.parse_args(argv)
     figures = json.loads(FIGURES.read_text("utf-8")) if FIGURES.is_file() else {}
     if args.write:
         if args.demo:
             figures.update(demo_figures(args.demo))
+        if args.design:
+            figures.update(design_figures(args.design))
         if args.junit and args.quick_junit:
             figures.update(tier_figures(args.junit, args.quick_junit))
         FIGURES.write_text(json.dumps(figures, indent=1, ensure_ascii=False) + "\n", "utf-8")
         print(f"wrote {FIGURES} ({len(figures)} figures)")
         return 0
-    problems = check(README.read_text("utf-8"), figures)
+    problems = check_all(figures)
     for problem in problems:
         print(problem, file=sys.stderr)
     return 1 if problems else 0

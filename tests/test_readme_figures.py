@@ -23,7 +23,7 @@ def test_the_readme_quotes_the_generated_figures():
     figures = json.loads(figures_module.FIGURES.read_text("utf-8"))
     text = figures_module.README.read_text("utf-8")
     assert figures_module.spans(text), "the README marks no figure"
-    assert figures_module.check(text, figures) == []
+    assert figures_module.check_all(figures) == []
 
 
 def test_the_check_fails_when_a_quoted_figure_is_edited():
@@ -36,17 +36,27 @@ def test_the_check_fails_when_a_quoted_figure_is_edited():
     edited = shown.replace(digit, str((int(digit) + 1) % 10), 1)
     marked = f"<!--fig:{key}-->{shown}<!--/fig-->"
     copy = text.replace(marked, f"<!--fig:{key}-->{edited}<!--/fig-->", 1)
-    problems = figures_module.check(copy, figures)
+    problems = figures_module.check(copy, figures, elsewhere=figures_module.quoted_elsewhere())
     assert len(problems) == 1 and key in problems[0] and repr(edited) in problems[0]
     # the same figure quoted a second time with another value
     twice = text + f"\nagain: <!--fig:{key}-->{edited}<!--/fig-->\n"
-    assert len(figures_module.check(twice, figures)) == 1
+    assert (
+        len(figures_module.check(twice, figures, elsewhere=figures_module.quoted_elsewhere())) == 1
+    )
     # a figure of the file the README no longer quotes, and a key the file does not have
     dropped = text.replace(marked, shown)
     if text.count(marked) == 1:
-        assert any("quoted nowhere" in p for p in figures_module.check(dropped, figures))
+        assert any(
+            "quoted nowhere" in p
+            for p in figures_module.check(
+                dropped, figures, elsewhere=figures_module.quoted_elsewhere()
+            )
+        )
     unknown = text + "\n<!--fig:demo.no_such_figure-->1 m<!--/fig-->\n"
-    assert any("no_such_figure" in p for p in figures_module.check(unknown, figures))
+    assert any(
+        "no_such_figure" in p
+        for p in figures_module.check(unknown, figures, elsewhere=figures_module.quoted_elsewhere())
+    )
 
 
 def test_the_readme_names_only_what_a_clone_has():
