@@ -51,7 +51,48 @@ def _fleet(result: dict) -> list[dict]:
 
 def design_view(result: dict) -> dict:
     """What the template shows, as text (no raw keys, every number formatted once)."""
-    verification = result["verification"]
+    lo, hi = result["run_up_rpm"]
+    fleet = result.get("fleet")
+    cases = ", ".join(
+        f"gear {c['gear']}, {c['load']} load, throttle {number(100 * c['throttle'], 3)} %"
+        + (f" (weight {number(c['weight'])})" if len(result["cases"]) > 1 else "")
+        for c in result["cases"]
+    )
+    return {
+        "objective": result["objective"],
+        "cases": cases,
+        "run_up": f"{number(lo)} – {number(hi)} rpm",
+        "verified": result["verification"]["verified"],
+        "verdict": _verdict(result["verification"]),
+        "rows": _rows(result),
+        "margins": _margins(result),
+        "variables": _variables(result),
+        "front": _front(result),
+        "fleet": _fleet(result),
+        "fleet_text": (
+            f"{fleet['trucks']} trucks drawn from the parameters' priors; designed for their "
+            f"{'90th-percentile' if fleet['statistic'] == 'p90' else fleet['statistic']} peak"
+            if fleet
+            else ""
+        ),
+        "simulations": result["simulations"],
+        "warnings": list(result.get("warnings", [])),
+    }
+
+
+def _verdict(v: dict) -> str:
+    apart = f"{number(100 * v['disagreement'], 2)} %"
+    tolerance = f"tolerance {number(100 * v['tolerance'], 2)} %"
+    if v["verified"]:
+        return (
+            f"verified: the emulator gives {number(v['surrogate_peak_rpm'])} rpm where the "
+            f"nonlinear run-up gives {number(v['nonlinear_peak_rpm'])} rpm ({apart} apart, "
+            f"{tolerance})"
+        )
+    return f"UNVERIFIED: the emulator and the nonlinear run-up disagree by {apart} ({tolerance})"
+
+
+def _rows(result: dict) -> list[dict]:
     rows = []
     for key, label, unit in ROWS:
         b, a = result["before"].get(key), result["after"].get(key)
@@ -65,7 +106,11 @@ def design_view(result: dict) -> dict:
                 "change": change(a, b) if finite else "",
             }
         )
-    margins = [
+    return rows
+
+
+def _margins(result: dict) -> list[dict]:
+    return [
         {
             "label": MARGINS.get(name, name),
             "before": number(result["before"]["margins"].get(name)),
@@ -74,6 +119,9 @@ def design_view(result: dict) -> dict:
         }
         for name in result["constraints"]
     ]
+
+
+def _variables(result: dict) -> list[dict]:
     variables = []
     for name, p in result["parameters"].items():
         shown = p["display"]
@@ -89,7 +137,11 @@ def design_view(result: dict) -> dict:
                 "at_bound": p.get("at_bound", False),
             }
         )
-    front = [
+    return variables
+
+
+def _front(result: dict) -> list[dict]:
+    return [
         {
             "design": ", ".join(number(v) for v in point["display"]),
             "peak": number(point["peak_rpm"]),
@@ -98,42 +150,6 @@ def design_view(result: dict) -> dict:
         }
         for point in result.get("pareto", [])
     ]
-    cases = ", ".join(
-        f"gear {c['gear']}, {c['load']} load, throttle {number(100 * c['throttle'], 3)} %"
-        + (f" (weight {number(c['weight'])})" if len(result["cases"]) > 1 else "")
-        for c in result["cases"]
-    )
-    lo, hi = result["run_up_rpm"]
-    fleet = result.get("fleet")
-    return {
-        "objective": result["objective"],
-        "cases": cases,
-        "run_up": f"{number(lo)} – {number(hi)} rpm",
-        "verified": verification["verified"],
-        "verdict": (
-            f"verified: the emulator gives {number(verification['surrogate_peak_rpm'])} rpm where "
-            f"the nonlinear run-up gives {number(verification['nonlinear_peak_rpm'])} rpm "
-            f"({number(100 * verification['disagreement'], 2)} % apart, tolerance "
-            f"{number(100 * verification['tolerance'], 2)} %)"
-            if verification["verified"]
-            else "UNVERIFIED: the emulator and the nonlinear run-up disagree by "
-            f"{number(100 * verification['disagreement'], 2)} % (tolerance "
-            f"{number(100 * verification['tolerance'], 2)} %)"
-        ),
-        "rows": rows,
-        "margins": margins,
-        "variables": variables,
-        "front": front,
-        "fleet": _fleet(result),
-        "fleet_text": (
-            f"{fleet['trucks']} trucks drawn from the parameters' priors; designed for their "
-            f"{'90th-percentile' if fleet['statistic'] == 'p90' else fleet['statistic']} peak"
-            if fleet
-            else ""
-        ),
-        "simulations": result["simulations"],
-        "warnings": list(result.get("warnings", [])),
-    }
 
 
 def write_design_report(path: Path, result: dict, figures: dict[str, bytes]) -> Path:

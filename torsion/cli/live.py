@@ -40,7 +40,14 @@ def register(subparsers) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    source = parser.add_argument_group("sources")
+    _add_sources(parser.add_argument_group("sources"))
+    _add_model_and_sinks(parser)
+    _add_tracking(parser.add_argument_group("tracking"), d)
+    parser.set_defaults(func=run_live)
+
+
+def _add_sources(source) -> None:
+    """The sources: a bus, or a replayed log with what it needs."""
     source.add_argument(
         "--can",
         action="append",
@@ -70,6 +77,10 @@ def register(subparsers) -> None:
         "speed_rate_hz over the log's own sensor metadata",
     )
     source.add_argument("--dbc", metavar="FILE", help="J1939 DBC (default the workbench's)")
+
+
+def _add_model_and_sinks(parser) -> None:
+    """The model beside the measurement, and where everything goes."""
     model = parser.add_argument_group("model")
     model.add_argument(
         "--params",
@@ -90,7 +101,10 @@ def register(subparsers) -> None:
     out.add_argument("--rrd", metavar="FILE", help="write the recording to FILE.rrd")
     out.add_argument("--save", metavar="FILE.mcap", help="write everything received as a test log")
     out.add_argument("--summary", metavar="FILE.json", help="write the summary JSON at the end")
-    tracking = parser.add_argument_group("tracking")
+
+
+def _add_tracking(tracking, d) -> None:
+    """How the stream is tracked, live and at each run's end (``d``: the tracking defaults)."""
     orders = ",".join(f"{o:g}" for o in d.orders)
     tracking.add_argument("--orders", default=orders, help=f"orders to cut (default {orders})")
     tracking.add_argument(
@@ -119,7 +133,6 @@ def register(subparsers) -> None:
         metavar="N",
         help="revolutions of the live order cut's window (default 8)",
     )
-    parser.set_defaults(func=run_live)
 
 
 def _params_file(path: str | None) -> str | None:

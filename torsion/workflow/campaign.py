@@ -301,66 +301,92 @@ def run_campaign(
     """Run every stage of ``plan`` into ``out``; see the module doc."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from torsion.ingest.manifest import load_manifest
-    from torsion.ingest.pipeline import ingest_batch
-    from torsion.model.params import load_parameters
-
-    out = Path(out)
-    workers = workers or os.cpu_count() or 1
-    result = CampaignResult(out=out, runs=[])
-    manifest = load_manifest(plan.manifest)
-    tracking = plan.tracking.to_dict()
-
-    def stage(name: str, fingerprint: str, folder: Path) -> bool:
-        if resume and _stage_done(folder, fingerprint):
-            result.skipped.append(name)
-            say(f"== {name}: finished before with the same inputs; skipped (--resume)")
-            return False
-        say(f"== {name}")
-        return True
-
+    chain = _Chain(plan, Path(out), resume, workers or os.cpu_count() or 1, quiet, say)
     # the compiled kernels of tracking and simulation, loaded (or, on the first run after an
     # install, compiled: ~9 s of CPU) in the background while ingest reads the logs
     from torsion.workflow.warm import start_warm_kernels
 
     warming = start_warm_kernels(("tracking", "simulate"))
+    chain.ingest()
+    with ProcessPoolExecutor(max_workers=chain.workers) as pool:
+        chain.track(pool)
+        chain.calibrate(pool, warming)
+        chain.simulate(pool)
+    chain.report()
+    if recording:
+        chain.record()
+    return chain.result
 
-    # 1. ingest
-    ingest_dir = out / "ingest"
-    fp_ingest = _fingerprint(_files_fingerprint([plan.manifest, *[f.path for f in manifest.files]]))
-    t = time.perf_counter()
-    if stage("ingest", fp_ingest, ingest_dir):
-        summary = ingest_batch(manifest, ingest_dir, progress=not quiet)
-        _mark_done(ingest_dir, fp_ingest, time.perf_counter() - t)
-    else:
-        summary = json.loads((ingest_dir / "summary.json").read_text(encoding="utf-8"))
-    result.warnings += list(summary.get("warnings", []))  # each names its file already
-    folder = IngestFolder(ingest_dir)
-    result.runs = runs = folder.runs
-    result.timings["ingest"] = time.perf_counter() - t
-    problems = check_runs(runs, folder.runs_csv)
-    result.warnings += problems
-    # every run is tracked once (the report draws each from its saved result); run-ups are
-    # simulated; tip-in tests carry the shuffle, which calibration reads from them itself
-    # (ingest/shuffle.py)
-    run_ups = [r for r in runs if not r.is_tip_in]
-    if not run_ups:
-        raise CampaignError(
-            f"{folder.runs_csv}: only tip-in tests were found; the chain needs "
-            "acceleration run-ups (a held pedal with a rising engine speed)"
-        )
-    usable = [r for r in run_ups if not r.missing_conditions()]
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        # 2. track every run once
-        tracking_dir = out / "tracking"
-        fp_track = _fingerprint(fp_ingest, tracking)
+class _Chain:
+    """One :func:`run_campaign` under way: its stages in order, each recording its fingerprint
+    (what it was made from) so that ``resume`` skips a stage made from the same inputs."""
+
+    def __init__(self, plan, out: Path, resume: bool, workers: int, quiet: bool, say):
+        from torsion.ingest.manifest import load_manifest
+
+        self.plan, self.out, self.resume, self.workers = plan, out, resume, workers
+        self.quiet, self.say = quiet, say
+        self.result = CampaignResult(out=out, runs=[])
+        self.manifest = load_manifest(plan.manifest)
+        self.tracking = plan.tracking.to_dict()
+        self.ingest_dir = out / "ingest"
+        self.tracking_dir = out / "tracking"
+        self.calibration_dir = out / "calibration"
+        self.simulation_dir = out / "simulation"
+        self.params_file = plan.calibration.params if plan.calibration else None
+
+    def stage(self, name: str, fingerprint: str, folder: Path) -> bool:
+        """Whether stage ``name`` runs (not when ``resume`` finds it made from the same)."""
+        if self.resume and _stage_done(folder, fingerprint):
+            self.result.skipped.append(name)
+            self.say(f"== {name}: finished before with the same inputs; skipped (--resume)")
+            return False
+        self.say(f"== {name}")
+        return True
+
+    def ingest(self) -> None:
+        """1. ingest; the runs, and the run-ups that can be simulated (their conditions known)."""
+        from torsion.ingest.pipeline import ingest_batch
+
+        plan, result = self.plan, self.result
+        files = [plan.manifest, *[f.path for f in self.manifest.files]]
+        self.fp_ingest = _fingerprint(_files_fingerprint(files))
         t = time.perf_counter()
-        if stage("track", fp_track, tracking_dir):
+        if self.stage("ingest", self.fp_ingest, self.ingest_dir):
+            summary = ingest_batch(self.manifest, self.ingest_dir, progress=not self.quiet)
+            _mark_done(self.ingest_dir, self.fp_ingest, time.perf_counter() - t)
+        else:
+            summary = json.loads((self.ingest_dir / "summary.json").read_text(encoding="utf-8"))
+        result.warnings += list(summary.get("warnings", []))  # each names its file already
+        self.folder = folder = IngestFolder(self.ingest_dir)
+        result.runs = runs = folder.runs
+        result.timings["ingest"] = time.perf_counter() - t
+        result.warnings += check_runs(runs, folder.runs_csv)
+        # every run is tracked once (the report draws each from its saved result); run-ups are
+        # simulated; tip-in tests carry the shuffle, which calibration reads from them itself
+        # (ingest/shuffle.py)
+        self.run_ups = [r for r in runs if not r.is_tip_in]
+        if not self.run_ups:
+            raise CampaignError(
+                f"{folder.runs_csv}: only tip-in tests were found; the chain needs "
+                "acceleration run-ups (a held pedal with a rising engine speed)"
+            )
+        self.usable = [r for r in self.run_ups if not r.missing_conditions()]
+
+    def track(self, pool) -> None:
+        """2. track every run once."""
+        result, tracking_dir = self.result, self.tracking_dir
+        self.fp_track = _fingerprint(self.fp_ingest, self.tracking)
+        t = time.perf_counter()
+        if self.stage("track", self.fp_track, tracking_dir):
             tracking_dir.mkdir(parents=True, exist_ok=True)
-            jobs = [(folder.run_csv(r.run), tracking_dir / f"{r.run}.json", tracking) for r in runs]
+            jobs = [
+                (self.folder.run_csv(r.run), tracking_dir / f"{r.run}.json", self.tracking)
+                for r in result.runs
+            ]
             failed, untracked = [], set()
-            with Progress("track", len(jobs), quiet) as bar:
+            with Progress("track", len(jobs), self.quiet) as bar:
                 for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
                     name = job[1].stem
                     bar.step(name + (" (not tracked)" if error else ""))
@@ -368,50 +394,62 @@ def run_campaign(
                         failed.append(f"run {name}: not tracked: {error}")
                         untracked.add(name)
             result.warnings += failed
-            if all(r.run in untracked for r in run_ups):
+            if all(r.run in untracked for r in self.run_ups):
                 raise CampaignError(
-                    f"{ingest_dir}: no run could be tracked with orders "
-                    f"{', '.join(f'{o:g}' for o in plan.tracking.orders)}. "
+                    f"{self.ingest_dir}: no run could be tracked with orders "
+                    f"{', '.join(f'{o:g}' for o in self.plan.tracking.orders)}. "
                     + _ORDER_HINT
                     + "\n  "
                     + "\n  ".join(failed[:10])
                 )
-            _mark_done(tracking_dir, fp_track, time.perf_counter() - t)
+            _mark_done(tracking_dir, self.fp_track, time.perf_counter() - t)
         result.timings["track"] = time.perf_counter() - t
 
-        # 3. calibrate
-        calibration_dir = out / "calibration"
-        base_file = plan.calibration.params if plan.calibration else None
-        params_file = base_file
+    def calibrate(self, pool, warming) -> None:
+        """3. calibrate (when the plan has a [calibration] table); the parameter file after."""
+        from torsion.model.params import load_parameters
+
+        plan, result = self.plan, self.result
+        base_file = self.params_file
         if plan.calibration is not None:
-            params_file = calibration_dir / "parameters.toml"
-            fp_cal = _fingerprint(fp_track, plan.calibration, _files_fingerprint([base_file or ""]))
+            self.params_file = self.calibration_dir / "parameters.toml"
+            fp_cal = _fingerprint(
+                self.fp_track, plan.calibration, _files_fingerprint([base_file or ""])
+            )
             t = time.perf_counter()
-            if stage("calibrate", fp_cal, calibration_dir):
-                _await_kernels(warming, say)
+            if self.stage("calibrate", fp_cal, self.calibration_dir):
+                _await_kernels(warming, self.say)
                 result.calibration = _calibrate(
-                    plan, ingest_dir, calibration_dir, pool, say, quiet, workers, tracking_dir
+                    plan,
+                    self.ingest_dir,
+                    self.calibration_dir,
+                    pool,
+                    self.say,
+                    self.quiet,
+                    self.workers,
+                    self.tracking_dir,
                 )
-                _mark_done(calibration_dir, fp_cal, time.perf_counter() - t)
+                _mark_done(self.calibration_dir, fp_cal, time.perf_counter() - t)
             else:
-                result.calibration = CalibrationResult.load(calibration_dir)
+                result.calibration = CalibrationResult.load(self.calibration_dir)
             result.warnings += [f"calibration: {w}" for w in result.calibration.warnings]
             result.timings["calibrate"] = time.perf_counter() - t
-        load_parameters(params_file=params_file)  # a bad parameter file fails here, named
+        load_parameters(params_file=self.params_file)  # a bad parameter file fails here, named
 
-        # 4. simulate every usable case like its run, and track it with the same settings
-        simulation_dir = out / "simulation"
-        fp_sim = _fingerprint(fp_track, _files_fingerprint([params_file or "preset"]))
+    def simulate(self, pool) -> None:
+        """4. simulate every usable case like its run, and track it with the same settings."""
+        result, folder = self.result, self.simulation_dir
+        self.fp_sim = _fingerprint(
+            self.fp_track, _files_fingerprint([self.params_file or "preset"])
+        )
         t = time.perf_counter()
-        if stage("simulate", fp_sim, simulation_dir):
-            simulation_dir.mkdir(parents=True, exist_ok=True)
-            rate = float(manifest.speed_rate_hz)
-            jobs = [
-                (params_file and str(params_file), r, rate, simulation_dir / f"{r.run}.csv")
-                for r in usable
-            ]
+        if self.stage("simulate", self.fp_sim, folder):
+            folder.mkdir(parents=True, exist_ok=True)
+            rate = float(self.manifest.speed_rate_hz)
+            params = self.params_file and str(self.params_file)
+            jobs = [(params, r, rate, folder / f"{r.run}.csv") for r in self.usable]
             simulated = []
-            with Progress("simulate", len(jobs), quiet) as bar:
+            with Progress("simulate", len(jobs), self.quiet) as bar:
                 for job, error in zip(jobs, pool.map(simulate_job, jobs), strict=True):
                     name = job[-1].stem
                     bar.step(name + (" (failed)" if error else ""))
@@ -419,49 +457,60 @@ def run_campaign(
                         result.warnings.append(f"run {name}: not simulated: {error}")
                     else:
                         simulated.append(job)
-            jobs = [(j[-1], j[-1].with_suffix(".json"), tracking) for j in simulated]
-            with Progress("track simulated", len(jobs), quiet) as bar:
+            jobs = [(j[-1], j[-1].with_suffix(".json"), self.tracking) for j in simulated]
+            with Progress("track simulated", len(jobs), self.quiet) as bar:
                 for job, error in zip(jobs, pool.map(track_job, jobs), strict=True):
                     bar.step(job[0].stem + (" (not tracked)" if error else ""))
                     if error:
                         result.warnings.append(f"simulated run {job[0].stem}: not tracked: {error}")
-            _mark_done(simulation_dir, fp_sim, time.perf_counter() - t)
+            _mark_done(folder, self.fp_sim, time.perf_counter() - t)
         result.timings["simulate"] = time.perf_counter() - t
 
-    # 5. report and recording (each skipped under --resume when made from the same stages);
-    # then every warning of the run in one file beside them
-    from torsion import __version__
+    def report(self) -> None:
+        """5. the report (skipped under --resume when made from the same stages); then every
+        warning of the run in one file beside it."""
+        from torsion import __version__
+        from torsion.reports.report.html import warning_texts
 
-    fp_report = _fingerprint(
-        "report", fp_sim, __version__, _files_fingerprint([calibration_dir / "calibration.json"])
-    )
-    t = time.perf_counter()
-    result.report = _report(out, fp_report, resume, workers, quiet, say)
-    if result.report.seconds:
-        result.timings["report"] = time.perf_counter() - t
-    else:
-        result.skipped.append("report")
-    from torsion.reports.report.html import warning_texts
+        result = self.result
+        self.fp_report = _fingerprint(
+            "report",
+            self.fp_sim,
+            __version__,
+            _files_fingerprint([self.calibration_dir / "calibration.json"]),
+        )
+        t = time.perf_counter()
+        result.report = _report(
+            self.out, self.fp_report, self.resume, self.workers, self.quiet, self.say
+        )
+        if result.report.seconds:
+            result.timings["report"] = time.perf_counter() - t
+        else:
+            result.skipped.append("report")
+        texts = warning_texts(result.report.context)
+        result.warnings = list(dict.fromkeys(result.warnings + texts))
+        result.warnings_file = _write_warnings(self.out, result.warnings)
 
-    result.warnings = list(dict.fromkeys(result.warnings + warning_texts(result.report.context)))
-    result.warnings_file = _write_warnings(out, result.warnings)
-    if recording:
+    def record(self) -> None:
+        """The recording (skipped under --resume when made from the same report)."""
+        out, result = self.out, self.result
         t = time.perf_counter()
         record = out / "recording.stage.json"
-        fp_recording = _fingerprint("recording", fp_report)
-        if not (
-            resume and (out / "recording.rrd").is_file() and _record_matches(record, fp_recording)
+        fp_recording = _fingerprint("recording", self.fp_report)
+        if (
+            self.resume
+            and (out / "recording.rrd").is_file()
+            and _record_matches(record, fp_recording)
         ):
-            say("== recording")
-            from torsion.reports.recording import record_results
-
-            record_results(out, out / "recording.rrd")
-            _write_record(record, {"fingerprint": fp_recording, "status": "done"})
-            result.timings["recording"] = time.perf_counter() - t
-        else:
             result.skipped.append("recording")
-            say("== recording: made before from the same results; skipped (--resume)")
-    return result
+            self.say("== recording: made before from the same results; skipped (--resume)")
+            return
+        self.say("== recording")
+        from torsion.reports.recording import record_results
+
+        record_results(out, out / "recording.rrd")
+        _write_record(record, {"fingerprint": fp_recording, "status": "done"})
+        result.timings["recording"] = time.perf_counter() - t
 
 
 def _record_matches(path: Path, fingerprint: str) -> dict | None:
