@@ -308,3 +308,23 @@ def test_a_full_output_disk_fails_cleanly_and_leaves_no_temporaries(tmp_path):
         leftovers = [p for p in disk.rglob(".*.tmp")]
         assert not leftovers, leftovers
     assert hashlib.sha256(run.read_bytes()).hexdigest() == before
+
+
+@pytest.mark.parametrize("name", ["ingest", "tracking", "calibration", "simulation", "report.html"])
+def test_run_refuses_a_symlinked_stage_folder_of_its_results_folder(tmp_path, name):
+    """Issue 25, item 10 for ``torsion run``: a stage folder (or the report) that is a symlink
+    inside ``--out`` would take the stage's writes outside it; refused before any work, and
+    nothing is written where it leads."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    victim = elsewhere / "keep.txt"
+    victim.write_text("mine\n", encoding="utf-8")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).symlink_to(elsewhere if "." not in name else victim)
+    code, _out, err = run_cli(["run", SAMPLE / "manifest.toml", "--out", out, "--no-rrd"])
+    assert code == 2, err
+    assert "symlink inside the results folder" in err and name in err
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["keep.txt"]
+    assert victim.read_text(encoding="utf-8") == "mine\n"
+    assert_no_defect(code, err)

@@ -335,6 +335,21 @@ class _Chain:
         self.calibration_dir = out / "calibration"
         self.simulation_dir = out / "simulation"
         self.params_file = plan.calibration.params if plan.calibration else None
+        for stage_dir in (
+            self.ingest_dir,
+            self.tracking_dir,
+            self.calibration_dir,
+            self.simulation_dir,
+            out / "report.html",
+            out / "recording.rrd",
+        ):
+            if stage_dir.is_symlink():
+                from torsion.errors import OutputError
+
+                raise OutputError(
+                    f"{stage_dir}: a symlink inside the results folder {out}; refusing to write "
+                    "through it (it leads outside the folder): remove the link"
+                )
 
     def stage(self, name: str, fingerprint: str, folder: Path) -> bool:
         """Whether stage ``name`` runs (not when ``resume`` finds it made from the same)."""
