@@ -96,7 +96,8 @@ def test_recording_holds_the_blueprint_views(tmp_path):
         viewer=LiveViewer(str(rrd)),
     )
     summary = session.run()
-    assert summary["speed_send_columns"] > 0 and summary["order_columns"] > 10
+    # one column per 25 rpm the run-up climbs, however the replay's items interleave
+    assert summary["speed_send_columns"] > 0 and summary["order_columns"] > 30
     env = {**os.environ, "HOME": str(tmp_path)}
     verify = subprocess.run(
         [_rerun_cli(), "rrd", "verify", str(rrd)],

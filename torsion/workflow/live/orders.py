@@ -48,34 +48,45 @@ class OrderColumns:
             max_order,
         )
         self._last_bin: int | None = None
+        self._seen_s: float | None = None  # the last reference sample looked at
 
     @staticmethod
     def window_latency_s(rpm: float, revolutions: int) -> float:
         return 0.5 * revolutions * 60.0 / max(rpm, 1.0)
 
     def update(self, rings: dict, now_s: float) -> list[OrderColumn]:
-        """A column when the reference's mean over its last revolution has moved a whole
+        """A column each time the reference's mean over its last revolution has moved a whole
         ``step_rpm`` from the last column's speed (the order's own fluctuation, 40 rpm at the
-        resonance, does not make columns back and forth)."""
+        resonance, does not make columns back and forth). Every sample since the last call is
+        looked at, so the columns are the same however the data arrives (a jump of several
+        increments between two calls gives a column at each, when its speed was reached)."""
         ref = rings.get(self.reference)
         if ref is None:
             return []
-        _, rpm = ref.span(now_s - 0.25, now_s)
+        since = now_s - 0.25 if self._seen_s is None else self._seen_s
+        t, rpm = ref.span(since - 0.5, now_s)  # 0.5 s before: the first revolution's mean
         good = np.isfinite(rpm)
-        if good.sum() < 8:
+        t, rpm = t[good], rpm[good]
+        if len(rpm) < 8:
             return []
-        recent = rpm[good]
-        one_rev = max(1, int(ref.rate_hz * 60.0 / max(float(recent[-1]), 60.0)))
-        level = float(np.mean(recent[-one_rev:]))
-        if self._last_bin is None:
-            self._last_bin = int(np.floor(level / self.step_rpm))
-            return []
-        here = int(np.floor(level / self.step_rpm))
-        if abs(level - (self._last_bin + 0.5) * self.step_rpm) < self.step_rpm:
-            return []
-        self._last_bin = here
-        column = self._column(rings, now_s, here * self.step_rpm)
-        return [column] if column is not None else []
+        one_rev = np.maximum(1, (ref.rate_hz * 60.0 / np.maximum(rpm, 60.0)).astype(np.int64))
+        index = np.arange(len(rpm))
+        first = np.maximum(0, index + 1 - one_rev)
+        total = np.concatenate(([0.0], np.cumsum(rpm)))
+        level = (total[index + 1] - total[first]) / (index + 1 - first)
+        columns = []
+        for i in np.flatnonzero(t > since).tolist():
+            if self._last_bin is None:
+                self._last_bin = int(np.floor(level[i] / self.step_rpm))
+                continue
+            if abs(level[i] - (self._last_bin + 0.5) * self.step_rpm) < self.step_rpm:
+                continue
+            self._last_bin = here = int(np.floor(level[i] / self.step_rpm))
+            column = self._column(rings, float(t[i]), here * self.step_rpm)
+            if column is not None:
+                columns.append(column)
+        self._seen_s = float(t[-1])
+        return columns
 
     def _column(self, rings: dict, now_s: float, at_rpm: float) -> OrderColumn | None:
         ref = rings[self.reference]
