@@ -45,19 +45,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from torsion.calib.design_fleet import HALFSHAFT_KEYS, draw_factors
 
 RUN_UPS = ((8, "full"), (10, "full"), (12, "full"), (10, "empty"))
 TIP_INS = ((10, "full"), (12, "full"))
 FITS = {"default": [], "damper": ["--free", "damper.main_stiffness,damper.viscous_damping"]}
 STEP_FACTOR = 2.0
 CYLINDER_SPREAD = 0.02
-TRUNCATE_SD = 2.0
-HALFSHAFT_KEYS = (
-    "rear_axle.left_halfshaft_stiffness",
-    "rear_axle.right_halfshaft_stiffness",
-    "middle_axle.left_halfshaft_stiffness",
-    "middle_axle.right_halfshaft_stiffness",
-)
 CONTROL = {
     "damper.main_stiffness": 0.10,
     "damper.viscous_damping": 0.30,
@@ -85,20 +79,13 @@ def _raw(p, value) -> object:
 
 def draw_truck(preset, rng) -> tuple[dict, dict]:
     """``(raw values, factors)`` of one hidden truck: every parameter with a prior sd > 0
-    moved by a truncated-Gaussian factor of that sd (the half-shafts by one common factor)."""
-    values, factors = {}, {}
-    shafts = None
-    for p in preset:
-        sd = p.sd
-        if not (math.isfinite(sd) and sd > 0) or p.key == "vehicle.mass":
-            continue
-        draw = float(np.clip(rng.normal(), -TRUNCATE_SD, TRUNCATE_SD))
-        if p.key in HALFSHAFT_KEYS:
-            shafts = draw if shafts is None else shafts
-            draw = shafts
-        factor = 1.0 + sd * draw
-        factors[p.key] = factor
-        values[p.key] = _raw(p, np.asarray(p.value, dtype=float) * factor)
+    moved by a truncated-Gaussian factor of that sd (the half-shafts by one common factor;
+    the rule of :func:`torsion.calib.design_fleet.draw_factors`, the design's fleet)."""
+    factors = draw_factors(preset, rng)
+    values = {
+        key: _raw(preset.parameter(key), np.asarray(preset.value(key), dtype=float) * factor)
+        for key, factor in factors.items()
+    }
     factors["halfshafts"] = factors.get(HALFSHAFT_KEYS[0], 1.0)
     return values, factors
 
