@@ -122,3 +122,27 @@ def test_recording_holds_the_blueprint_views(tmp_path):
         assert 0 < rows[f"/order_cut/{place}/order_3"] <= summary["order_columns"]
         assert rows[f"/health/{place}/dropouts"] > 0
     assert rows["/status"] >= 2  # a run in progress, then complete
+
+
+def test_the_manifest_s_tracking_is_the_run_s_end_tracking_unless_an_option_says_otherwise():
+    """``--manifest`` gives the [tracking] a campaign's ``torsion run`` uses (the sample
+    manifest's Vold-Kalman filter), so a run's end is tracked as the campaign tracks it; an
+    option given on the command line wins; without a manifest, the tracking defaults."""
+    from torsion.ingest.tracking.settings import TrackingSettings
+
+    from torsion.cli.live import _params_file
+    from torsion.cli.main import build_parser
+    from torsion.workflow.live.cli_support import build_session
+
+    log = SAMPLE / "logs" / "g10_full_wot.mcap"
+
+    def tracking(*options):
+        args = build_parser().parse_args(["live", "--replay", str(log), "--rate", "max", *options])
+        orders = None if args.orders is None else tuple(float(o) for o in args.orders.split(","))
+        return build_session(args, orders, _params_file(args.params)).settings.tracking
+
+    manifest = str(SAMPLE / "manifest.toml")
+    assert tracking("--manifest", manifest).method == "vkf"
+    assert tracking("--manifest", manifest, "--method", "map").method == "map"
+    assert tracking("--manifest", manifest, "--orders", "3,6").orders == (3.0, 6.0)
+    assert tracking() == TrackingSettings()

@@ -106,18 +106,20 @@ def _add_model_and_sinks(parser) -> None:
 def _add_tracking(tracking, d) -> None:
     """How the stream is tracked, live and at each run's end (``d``: the tracking defaults)."""
     orders = ",".join(f"{o:g}" for o in d.orders)
-    tracking.add_argument("--orders", default=orders, help=f"orders to cut (default {orders})")
+    tracking.add_argument(
+        "--orders",
+        help=f"orders to cut (default: the --manifest's [tracking], else {orders})",
+    )
     tracking.add_argument(
         "--rpm-step",
         type=float,
-        default=d.rpm_step,
-        help=f"rpm increment of the offline tracking (default {d.rpm_step:g})",
+        help="rpm increment of the offline tracking (default: the --manifest's [tracking], "
+        f"else {d.rpm_step:g})",
     )
     tracking.add_argument(
         "--method",
         choices=("map", "vkf"),
-        default=d.method,
-        help=f"offline tracking method (default {d.method})",
+        help=f"offline tracking method (default: the --manifest's [tracking], else {d.method})",
     )
     tracking.add_argument(
         "--map-step",
@@ -162,7 +164,11 @@ def run_live(args: argparse.Namespace) -> int:
         raise CommandLineError(f"--repeat {args.repeat}: expected 1 or more")
     if not 0 < args.band < 100:
         raise CommandLineError(f"--band {args.band}: expected a percentage between 0 and 100")
-    orders = tuple(float(o) for o in args.orders.replace(";", ",").split(",") if o.strip())
+    orders = (
+        None
+        if args.orders is None
+        else tuple(float(o) for o in args.orders.replace(";", ",").split(",") if o.strip())
+    )
     session = build_session(args, orders, _params_file(args.params))
 
     def stop(signum, frame):  # Ctrl-C, SIGTERM: end cleanly (log closed, recording flushed)

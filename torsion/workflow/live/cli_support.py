@@ -5,6 +5,17 @@ from __future__ import annotations
 import sys
 
 
+def _manifest_tracking(path):
+    """The manifest's ``[tracking]`` over the tracking defaults (as ``torsion run`` reads it),
+    or None without one: the run's end is tracked as the campaign tracks it."""
+    from torsion.errors import InputError
+    from torsion.fileio import read_toml
+    from torsion.ingest.tracking.settings import TrackingSettings
+
+    table = read_toml(path, InputError, "campaign manifest").get("tracking")
+    return None if table is None else TrackingSettings.from_table(table, f"{path}: [tracking]")
+
+
 def build_session(args, orders, params_file):
     from torsion.ingest.tracking.track import resolve_settings
 
@@ -13,13 +24,14 @@ def build_session(args, orders, params_file):
     from .sources import CanSource, ReplaySource, parse_rate
     from .viewer import LiveViewer
 
-    sensors, rate_hz, prefix = {}, 2048.0, "live"
+    sensors, rate_hz, prefix, base = {}, 2048.0, "live", None
     if args.manifest:
         from torsion.ingest.manifest import load_manifest
 
         manifest = load_manifest(args.manifest)
         sensors = {k: dict(v) for k, v in manifest.sensors.items()}
         rate_hz = manifest.speed_rate_hz
+        base = _manifest_tracking(args.manifest)
     sources = []
     rate = parse_rate(args.rate)
     if args.replay:
@@ -30,7 +42,8 @@ def build_session(args, orders, params_file):
     for spec in args.can:
         options = {"bitrate": args.bitrate} if args.bitrate else {}
         sources.append(CanSource(spec, **options))
-    tracking = resolve_settings(None, orders=orders, rpm_step=args.rpm_step, method=args.method)
+    given = {"orders": orders, "rpm_step": args.rpm_step, "method": args.method}
+    tracking = resolve_settings(base, **{k: v for k, v in given.items() if v is not None})
     settings = LiveSettings(
         sensors=sensors,
         tracking=tracking,
