@@ -73,8 +73,11 @@ def write_summary(path, summary):
 def print_summary(summary: dict, out=sys.stdout) -> None:
     for run in summary["runs"]:
         print(
-            f"{run['name']}: {run['start_s']:.2f}-{run['end_s']:.2f} s, gear {run['gear']}, "
-            f"load {run['load']}, throttle {run['throttle']}",
+            f"{run['name']}: {run['start_s']:.2f}-{run['end_s']:.2f} s, "
+            + ", ".join(
+                f"{what} {run[what] if run[what] is not None else 'unknown'}"
+                for what in ("gear", "load", "throttle")
+            ),
             file=out,
         )
         for name, orders in run["channels"].items():
