@@ -5,12 +5,12 @@ Prints, each against an independent truth:
 * **Wheels**: a 60−2 flywheel wheel and a 36−1 gearbox-input wheel with 5× the sample data's
   tooth-spacing error and noise (``sample_data.generate``: 0.01° RMS, 0.01 V), in 8th, 10th and
   12th gear, full load, WOT, simulated by the nonlinear model (the pickups by
-  ``model.sensors.SensorPickup``, the speeds by ingest's own ``pulses_to_speed`` with the options
-  the ingest pipeline gives): the share of revolutions whose gap was found (truth: the
-  revolutions of the simulated shaft angle), and the 3rd-order resonance (Vold-Kalman) of the
-  pulse speeds against that of the same simulation's speed output (targets: gaps >= 99.9 %,
-  peak within 2 %, frequency within 0.5 %). ``--seeds N`` repeats the wheels (their pitch
-  errors and noise) with N seeds.
+  ``model.sensors.SensorPickup``, the speeds by ingest's own ``pulses_to_speed`` with the
+  options the ingest pipeline gives; ``tests/ingest/wheel_runs.py``, shared with the tests): the
+  share of revolutions whose gap was found (truth: the revolutions of the simulated shaft
+  angle), and the 3rd-order resonance (Vold-Kalman) of the pulse speeds against that of the same
+  simulation's speed output (targets: gaps >= 99.9 %, peak within 2 %, frequency within 0.5 %).
+  ``--seeds N`` repeats the wheels (their pitch errors and noise) with N seeds.
 * **Duplicates**: a ``torsion simulate --pulses`` log (pickup and ``*_speed`` channel of every
   place) ingested and tracked: the places tracked (target 5).
 * **Noisy slow shafts**: the three 128-tooth shafts behind the gearbox with 0.15 V of noise
@@ -33,99 +33,32 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from torsion.ingest.speed import pulses_to_speed
 from torsion.ingest.tracking import track_run
-from torsion.ingest.types import Run
 from torsion.model.nonlinear import Scenario, Simulator
 from torsion.model.params import ParameterSet
-from torsion.model.sensors import SensorPickup
 from torsion.sample_data.generate import NOISE_RMS_V, TOOTH_SPACING_RMS_DEG
 
 from tests.ingest.can_signals import can_only_run_up
-from torsion.sensors import Sensor
+from tests.ingest.wheel_runs import run_up, third_order, wheel_sensors, wheel_speeds
 
-RATE_HZ = 2048.0  # speed output rate of the simulation and of the pulse speeds
 FACTOR = 5.0  # the sample data's tooth-spacing error and noise, times this
-WHEELS = {"flywheel": (60, 2), "gearbox_input": (36, 1)}
-
-
-def wheel_sensors(seed: int, factor: float = FACTOR, pitch: float | None = None) -> dict:
-    """The two wheels with ``factor`` x the sample data's noise and ``pitch`` x (default
-    ``factor`` x) its tooth-spacing error."""
-    pitch = factor if pitch is None else pitch
-    return {
-        place: Sensor(
-            channel=place,
-            location=place,
-            teeth=teeth,
-            missing=missing,
-            pitch_error_deg=pitch * TOOTH_SPACING_RMS_DEG,
-            noise_v=factor * NOISE_RMS_V,
-            seed=seed + number,
-        )
-        for number, (place, (teeth, missing)) in enumerate(WHEELS.items())
-    }
-
-
-def simulate(gear: int):
-    """Full-load WOT run-up 650 -> 2000 rpm (or 14 s) with the wheels' shaft angles."""
-    params = ParameterSet.preset().with_load("full")
-    sim = Simulator(params, gear)
-    record = [sim.net.inertias[sim.net.places[p]].name for p in WHEELS]
-    scenario = Scenario(
-        kind="run_up", throttle=1.0, start_rpm=650.0, end_rpm=2000.0, end_time_s=14.0, delay_s=1.0
-    )
-    result = sim.run(scenario, rate_hz=RATE_HZ, record_angles=record)
-    return result, dict(zip(WHEELS, record, strict=True))
-
-
-def pulse_speeds(result, inertias: dict[str, str], sensors: dict[str, Sensor]) -> dict:
-    """Each wheel's speed from its simulated pickup, with the pipeline's options (the flywheel
-    turns at engine speed; the gearbox input's ratio to it is measured)."""
-    out = {}
-    for place, sensor in sensors.items():
-        angle = result.angles_rad[inertias[place]]
-        volts = SensorPickup(sensor).signal(angle, result.angle_rate_hz).astype(np.float32)
-        options = {"shaft_ratio": 1.0} if place == "flywheel" else {}
-        if place != "flywheel":
-            engine = out["flywheel"]
-            options["engine_speed"] = (engine.time_s, engine.speed_rpm)
-        out[place] = pulses_to_speed(
-            volts,
-            result.angle_rate_hz,
-            sensor.teeth,
-            out_rate_hz=RATE_HZ,
-            missing=sensor.missing,
-            **options,
-        )
-        out[place].diagnostics.channel = place
-    return out
-
-
-def third_order(speeds: dict[str, np.ndarray], start_s: float) -> dict:
-    run = Run("wheels", start_s, RATE_HZ, speeds, reference="flywheel")
-    tracked = track_run(run, orders=(3,), method="vkf", maps=False)
-    return {p: tracked.channels[p].orders[3.0].resonance for p in speeds}
 
 
 def wheel_figures(gear: int, seeds: list[int], pitch: float | None = None) -> list[dict]:
-    result, inertias = simulate(gear)
+    """One row per wheel and seed (``pitch`` x the sample data's tooth-spacing error, default
+    ``FACTOR``; ``FACTOR`` x its noise)."""
+    pitch = FACTOR if pitch is None else pitch
+    result, inertias = run_up(gear)
     rows = []
     for seed in seeds:
-        speeds = pulse_speeds(result, inertias, wheel_sensors(seed, pitch=pitch))
-        lo = max(s.time_s[0] for s in speeds.values())
-        hi = min(s.time_s[-1] for s in speeds.values())
-        grid = np.arange(math.ceil(lo * RATE_HZ), math.floor(hi * RATE_HZ) + 1) / RATE_HZ
-        measured = {p: np.interp(grid, s.time_s, s.speed_rpm) for p, s in speeds.items()}
-        truth = {p: np.interp(grid, result.time_s, result.place(p)) for p in speeds}
-        got, want = third_order(measured, grid[0]), third_order(truth, grid[0])
+        speeds = wheel_speeds(result, inertias, wheel_sensors(FACTOR, pitch, seed))
+        resonances = third_order(speeds, result)
         for place, speed in speeds.items():
             angle = result.angles_rad[inertias[place]]
             d = speed.diagnostics
+            got, want = resonances[place]
             rows.append(
                 {
                     "gear": gear,
@@ -136,9 +69,9 @@ def wheel_figures(gear: int, seeds: list[int], pitch: float | None = None) -> li
                     "found": d.gaps_found,
                     "expected": d.gaps_expected,
                     "dropouts": len(speed.dropouts_s),
-                    "peak": got[place].peak_amplitude_rpm / want[place].peak_amplitude_rpm - 1,
-                    "frequency": got[place].frequency_hz / want[place].frequency_hz - 1,
-                    "peak_rpm": (got[place].peak_amplitude_rpm, want[place].peak_amplitude_rpm),
+                    "peak": got.peak_amplitude_rpm / want.peak_amplitude_rpm - 1,
+                    "frequency": got.frequency_hz / want.frequency_hz - 1,
+                    "peak_rpm": (got.peak_amplitude_rpm, want.peak_amplitude_rpm),
                     "snr_db": d.timing_snr_db,
                 }
             )
