@@ -230,11 +230,7 @@ def _check_shared(args) -> None:
             raise InputError(
                 f"--load {load!r}: expected empty, full or a vehicle mass in (0, 1e7] kg"
             )
-    if getattr(args, "command", None) == "live":
-        # live's --band is the prediction's band, +/- percent of its amplitude
-        if not (math.isfinite(args.band) and 0 < args.band <= 100):
-            raise InputError(f"--band {args.band!r}: expected a percentage in (0, 100]")
-    elif hasattr(args, "band"):
+    if hasattr(args, "band"):  # track's band in orders (live's --band is band_pct, its own)
         _band_option(args.band, "--band")
     if hasattr(args, "bandwidth"):
         _band_option(args.bandwidth, "--bandwidth", bandwidth=True)

@@ -89,6 +89,7 @@ def _add_model_and_sinks(parser) -> None:
     )
     model.add_argument(
         "--band",
+        dest="band_pct",
         type=float,
         default=25.0,
         metavar="PERCENT",
@@ -162,8 +163,8 @@ def run_live(args: argparse.Namespace) -> int:
         raise CommandLineError("give a source: --can INTERFACE:CHANNEL or --replay LOG")
     if args.repeat < 1:
         raise CommandLineError(f"--repeat {args.repeat}: expected 1 or more")
-    if not 0 < args.band < 100:
-        raise CommandLineError(f"--band {args.band}: expected a percentage between 0 and 100")
+    if not 0 < args.band_pct < 100:
+        raise CommandLineError(f"--band {args.band_pct}: expected a percentage between 0 and 100")
     orders = (
         None
         if args.orders is None

@@ -50,7 +50,7 @@ def build_session(args, orders, params_file):
         speed_rate_hz=rate_hz,
         map_step_rpm=args.map_step,
         map_revolutions=args.map_revolutions,
-        band=args.band / 100.0,
+        band=args.band_pct / 100.0,
         dbc=args.dbc,
         params=params_file,
         name_prefix=prefix,
