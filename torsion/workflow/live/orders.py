@@ -75,16 +75,22 @@ class OrderColumns:
         total = np.concatenate(([0.0], np.cumsum(rpm)))
         level = (total[index + 1] - total[first]) / (index + 1 - first)
         columns = []
-        for i in np.flatnonzero(t > since).tolist():
-            if self._last_bin is None:
-                self._last_bin = int(np.floor(level[i] / self.step_rpm))
-                continue
-            if abs(level[i] - (self._last_bin + 0.5) * self.step_rpm) < self.step_rpm:
-                continue
+        i = int(np.searchsorted(t, since, side="right"))  # the first sample not looked at
+        if self._last_bin is None and i < len(level):
+            self._last_bin = int(np.floor(level[i] / self.step_rpm))
+            i += 1
+        while i < len(level):
+            # the next sample a whole step from the last column's bin centre (vectorised: the
+            # bin changes only at a column)
+            far = np.abs(level[i:] - (self._last_bin + 0.5) * self.step_rpm) >= self.step_rpm
+            if not far.any():
+                break
+            i += int(np.argmax(far))
             self._last_bin = here = int(np.floor(level[i] / self.step_rpm))
             column = self._column(rings, float(t[i]), here * self.step_rpm)
             if column is not None:
                 columns.append(column)
+            i += 1
         self._seen_s = float(t[-1])
         return columns
 
