@@ -414,7 +414,11 @@ def pareto_front(problem: DesignProblem, report) -> list[dict]:
             u, _ = _minimise(problem, surrogate, "pso", s, weight=float(t), reference=reference)
             if _fresh(problem, u) and all(np.max(np.abs(u - b)) > 1e-3 for b in batch):
                 batch.append(u)
-        report(f"simulating {len(batch)} trade-off designs (peak against clutch RMS)")
+        known = s.pareto - len(batch)
+        report(
+            f"simulating {len(batch)} trade-off designs (peak against clutch RMS)"
+            + (f"; {known} of the {s.pareto} fall on designs already simulated" if known else "")
+        )
         problem.simulate(batch, "pareto", -1, [None] * len(batch))
     feasible = [p for p in problem.points if p["feasible"] and np.isfinite(p["figures"]["rms"])]
     front = []

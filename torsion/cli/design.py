@@ -260,7 +260,7 @@ def write_design(out: Path, result: dict, calibrated, base) -> None:
         ["Clutch damper designed by torsion optimize clutch (verified nonlinear run-ups)."],
         base,
     )
-    print(f"wrote {', '.join(str(out / w) for w in written)}, parameters.toml")
+    print(f"wrote {', '.join(str(out / w) for w in [*written, 'parameters.toml'])}")
 
 
 def _row(label, before, after, unit, digits=2, change=True):
