@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .edge_refine import EdgeRefiner
 from .errors import IngestError
 
 DEFAULT_HYSTERESIS = 0.2  # half-width of the hysteresis band, as a fraction of the half-range
@@ -131,6 +132,7 @@ class EdgeDetector:
         lower: float | None = None,
         upper: float | None = None,
         hysteresis: float = DEFAULT_HYSTERESIS,
+        refine: bool = True,
     ):
         if not rate_hz > 0:
             raise IngestError(f"sample rate must be positive, got {rate_hz!r} Hz")
@@ -143,6 +145,8 @@ class EdgeDetector:
         self._last_edge = np.nan
         self._samples = 0
         self._pieces: list[np.ndarray] = []
+        self._refiner = EdgeRefiner() if refine else None
+        self._level = np.nan  # the centre level the edges cross
 
     def feed(self, chunk: np.ndarray) -> None:
         chunk = np.asarray(chunk)
@@ -174,7 +178,14 @@ class EdgeDetector:
             float(self._samples),
             out,
         )
-        self._pieces.append(out[:count].copy())
+        self._level = level
+        self._keep(chunk, out[:count])
+
+    def _keep(self, chunk: np.ndarray, edges: np.ndarray) -> None:
+        """The chunk's edges (refined when complete) kept; the sample count moves on."""
+        if self._refiner is not None:
+            edges = self._refiner.feed(chunk, self._samples, self._level, edges)
+        self._pieces.append(edges.copy())
         self._samples += len(chunk)
 
     def _feed_adaptive(self, chunk: np.ndarray) -> None:
@@ -206,10 +217,21 @@ class EdgeDetector:
             float(self._samples),
             out,
         )
-        self._pieces.append(out[:count].copy())
-        self._samples += len(chunk)
+        self._level = self._centre
+        self._keep(chunk, out[:count])
+
+    def take_edges(self) -> np.ndarray:
+        """The edges [s] complete since the last call, handed out and forgotten (a live
+        stream's bounded memory); :meth:`edge_times_s` at the end gives the rest."""
+        samples = np.concatenate(self._pieces) if self._pieces else np.empty(0)
+        self._pieces = []
+        return self.start_s + samples / self.rate_hz
 
     def edge_times_s(self) -> np.ndarray:
+        """Every edge so far [s]; the last few wait for the samples after them until the
+        stream ends, so this also finishes the stream's refinement."""
+        if self._refiner is not None:
+            self._pieces.append(self._refiner.finish(self._level))
         samples = np.concatenate(self._pieces) if self._pieces else np.empty(0)
         return self.start_s + samples / self.rate_hz
 

@@ -162,21 +162,20 @@ class LiveSpeed:
             data, self._head = np.concatenate(self._head), []
         self._detector.feed(data)
         # the new edges leave the detector at once: its own list stays empty (bounded memory)
-        new = self._detector.edge_times_s()
-        self._detector._pieces = []
-        self.feed_edges(new)
+        self.feed_edges(self._detector.take_edges())
 
     def flush_head(self) -> None:
-        """At the end of a stream shorter than the detector's start: detect what there is."""
+        """At the end of the stream: detect what a stream shorter than the detector's start
+        holds, and hand out the last edges, which waited for the samples after them."""
         if self._detector is None and self._head:
             from torsion.ingest.edges import EdgeDetector
 
             self._detector = EdgeDetector(self._head_rate, self._head_start)
             data, self._head = np.concatenate(self._head), []
             self._detector.feed(data)
-            new = self._detector.edge_times_s()
+        if self._detector is not None:
+            self.feed_edges(self._detector.edge_times_s())
             self._detector._pieces = []
-            self.feed_edges(new)
 
     def feed_edges(self, times: np.ndarray) -> None:
         times = np.asarray(times, dtype=np.float64)
