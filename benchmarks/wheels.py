@@ -46,14 +46,16 @@ from tests.ingest.wheel_runs import run_up, third_order, wheel_sensors, wheel_sp
 FACTOR = 5.0  # the sample data's tooth-spacing error and noise, times this
 
 
-def wheel_figures(gear: int, seeds: list[int], pitch: float | None = None) -> list[dict]:
+def wheel_figures(
+    gear: int, seeds: list[int], pitch: float | None = None, measured: bool = False
+) -> list[dict]:
     """One row per wheel and seed (``pitch`` x the sample data's tooth-spacing error, default
-    ``FACTOR``; ``FACTOR`` x its noise)."""
+    ``FACTOR``; ``FACTOR`` x its noise; ``measured``: the wheels' tooth spacing given)."""
     pitch = FACTOR if pitch is None else pitch
     result, inertias = run_up(gear)
     rows = []
     for seed in seeds:
-        speeds = wheel_speeds(result, inertias, wheel_sensors(FACTOR, pitch, seed))
+        speeds = wheel_speeds(result, inertias, wheel_sensors(FACTOR, pitch, seed), measured)
         resonances = third_order(speeds, result)
         for place, speed in speeds.items():
             angle = result.angles_rad[inertias[place]]
@@ -78,10 +80,11 @@ def wheel_figures(gear: int, seeds: list[int], pitch: float | None = None) -> li
     return rows
 
 
-def print_wheels(rows: list[dict], pitch: float = FACTOR) -> bool:
+def print_wheels(rows: list[dict], pitch: float = FACTOR, how: str = "") -> bool:
     print(
         f"Wheels ({pitch:g}x the sample data's tooth-spacing error "
-        f"{TOOTH_SPACING_RMS_DEG:g} deg, {FACTOR:g}x its noise {NOISE_RMS_V:g} V), full load, WOT:"
+        f"{TOOTH_SPACING_RMS_DEG:g} deg, {FACTOR:g}x its noise {NOISE_RMS_V:g} V), full load, WOT"
+        f"{how}:"
     )
     print(
         f"{'gear':>4} {'seed':>4} {'place':<14} {'wheel':<5} {'gaps found':>16} {'of revs':>8} "
@@ -191,20 +194,26 @@ def main() -> int:
     args = parser.parse_args()
     started = time.perf_counter()
     seeds = list(range(3, 3 + args.seeds))
-    rows, plain = [], []
+    rows, plain, given = [], [], []
     for gear in args.gears:
         rows += wheel_figures(gear, seeds)
         plain += wheel_figures(gear, seeds, pitch=1.0)
-    wheels_ok = print_wheels(rows)
+        given += wheel_figures(gear, seeds, measured=True)
+    own_ok = print_wheels(rows, how=", tooth spacing estimated from the run")
     print(
         "  (the wheels' pitch error at the engine orders' harmonics stays in the speed: a run "
-        "cannot tell it from vibration locked to the angle; below, the sample data's pitch error)"
+        "cannot tell it from vibration locked to the angle; below, the wheels' measured spacing "
+        "given, then the sample data's pitch error)"
     )
-    print_wheels(plain, pitch=1.0)
+    wheels_ok = print_wheels(
+        given, how=", the wheels' measured tooth spacing ([[sensors]] tooth_spacing)"
+    )
+    print_wheels(plain, pitch=1.0, how=", tooth spacing estimated from the run")
     places = duplicates()
     slow = noisy_slow_shafts()
     runs = can_runs()
     print(f"({time.perf_counter() - started:.0f} s)")
+    print(f"  the run's own estimate met both targets: {'yes' if own_ok else 'no'}")
     return 0 if wheels_ok and places == 5 and abs(slow) <= 0.03 and runs == 1 else 1
 
 

@@ -327,7 +327,9 @@ def load_manifest(path: str | Path) -> Manifest:
     for key in ("name", "vehicle", "description", "dbc"):
         if key in campaign:
             _string(campaign[key], f"{path}: [campaign]", key)
-    specs = parse_sensors(_tables(data, "sensors", str(path)), str(path), ManifestError)
+    specs = parse_sensors(
+        _tables(data, "sensors", str(path)), str(path), ManifestError, base=path.parent
+    )
     sensors = {name: spec.meta() for name, spec in specs.items()}
     entries = _tables(data, "files", str(path))
     if not entries:

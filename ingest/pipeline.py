@@ -107,6 +107,8 @@ def _speeds(
                 options = {k: meta[k] for k in ("keep_orders", "compensate") if k in meta}
                 if "calibration_s" in meta:
                     options["calibration_s"] = tuple(meta["calibration_s"])
+                if meta.get("tooth_spacing") is not None:
+                    options["tooth_spacing"] = np.asarray(meta["tooth_spacing"], dtype=float)
                 options.update(_shaft_options(name, meta, engine, speeds))
                 if meta.get("missing"):
                     options["missing"] = int(meta["missing"])

@@ -55,9 +55,11 @@ from .errors import IngestError, OrderLimitError
 from .tooth_spacing import (  # noqa: F401  (re-exported: their home is ingest.tooth_spacing)
     DEFAULT_MAX_ENGINE_ORDER,
     _engine_keep,
+    align_measured,
     engine_harmonics,
     estimate_tooth_spacing,
     inseparable_orders,
+    measured_positions,
     order_leak,
     shaft_ratio_from_engine,
 )
@@ -132,8 +134,14 @@ class SpeedSettings:
         rate, which keeps every order up to teeth/2. Output instants are integer multiples of
         1/out_rate_hz, so channels resampled at one rate share their time base.
     compensate : estimate and remove tooth-spacing (pitch) errors.
-    tooth_spacing : known relative pitch per tooth (mean 1), tooth 0 following the first edge;
-        overrides the estimate.
+    tooth_spacing : the wheel's measured pitch per tooth (any unit, taken relative to its mean):
+        ``teeth`` values, or ``teeth - missing`` on a missing-tooth wheel (the gap as one), from
+        the reference tooth (the first after the gap, or at the index pulse); without a
+        reference it is placed where it correlates best with the run's own pattern
+        (:func:`ingest.tooth_spacing.align_measured`). It replaces the estimate, which cannot
+        tell a pitch error from vibration at an engine order.
+    spacing_offset : the position in ``tooth_spacing`` of the pitch after the first edge, when
+        its placement is known (a live stream's rolled spacing); overrides the placement.
     calibration_s : (start, end) [s] of the segment the pitch is estimated from (default all).
     keep_orders : shaft orders (with their multiples) left out of the estimated compensation,
         because vibration locked to the shaft angle at them is real (see
@@ -161,6 +169,7 @@ class SpeedSettings:
     out_rate_hz: float | None = None
     compensate: bool = True
     tooth_spacing: np.ndarray | None = None
+    spacing_offset: int | None = None
     calibration_s: tuple[float, float] | None = None
     keep_orders: tuple[float, ...] | None = None
     shaft_ratio: float | None = None
@@ -219,7 +228,8 @@ def edges_to_speed(
     if spans:
         _respace(times, spans, np.ones(teeth))  # follow the speed's trend
     _repair_warnings(repair, tolerance, warnings)
-    spacing = _pitch(times, teeth, spans, synthetic, s, warnings)
+    reference = _reference_edge(times, wheel, index_s)
+    spacing = _pitch(times, teeth, spans, synthetic, s, warnings, reference)
     lost = sorted(repair.gaps + (wheel.missed_s if wheel is not None else []))
     out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s)
     reference_s = wheel.reference_s if wheel is not None else None
@@ -244,6 +254,27 @@ def edges_to_speed(
         reference_tooth=reference_tooth,
         diagnostics=channel_diagnostics(times, teeth, missing, spacing, repair, wheel),
     )
+
+
+def _order_harmonics(orders, teeth: int) -> tuple[int, ...]:
+    """Harmonics of a ``teeth`` wheel's pattern that the shaft orders ``orders`` and their
+    multiples fall on."""
+    if not orders:
+        return ()
+    return tuple(
+        m
+        for m in range(1, teeth // 2 + 1)
+        if any(abs(m / o - round(m / o)) < 1e-9 for o in orders if o > 0)
+    )
+
+
+def _reference_edge(times: np.ndarray, wheel, index_s) -> int | None:
+    """Index of the first reference tooth's edge: after a missing-tooth gap, or the first edge
+    at or after an index pulse (None without either)."""
+    marks = wheel.reference_s if wheel is not None else index_s
+    if marks is None or not len(marks):
+        return None
+    return int(np.searchsorted(times, marks[0] - 1e-9))
 
 
 class _WheelFill:
@@ -303,15 +334,12 @@ def _pitch(
     synthetic: np.ndarray,
     s: SpeedSettings,
     warnings: list[str],
+    reference: int | None = None,
 ) -> np.ndarray | None:
-    """Relative pitch per tooth (given, estimated or ``None``); the edges inserted in ``spans``
-    (dropouts, a wheel's gaps) are re-spaced by the estimated pitch (in place)."""
-    if s.tooth_spacing is not None:
-        spacing = np.asarray(s.tooth_spacing, dtype=np.float64)
-        if spacing.shape != (teeth,):
-            raise IngestError(f"tooth_spacing must hold {teeth} values, got {spacing.shape}")
-        return spacing / spacing.mean()
-    if not (s.compensate and teeth > 1):
+    """Relative pitch per tooth (measured, estimated or ``None``) for interval ``j`` at
+    ``[j % teeth]``; the edges inserted in ``spans`` (dropouts, a wheel's gaps) are re-spaced by
+    it (in place). ``reference``: the index of the edge a measured spacing starts at."""
+    if s.tooth_spacing is None and not (s.compensate and teeth > 1):
         return None
     # intervals touching an inserted edge carry no pitch information
     weights = ~(synthetic[:-1] | synthetic[1:])
@@ -321,9 +349,20 @@ def _pitch(
     keep_harmonics = _engine_keep(
         times, teeth, s.keep_orders, s.shaft_ratio, s.engine_speed, s.max_engine_order, warnings
     )
-    spacing = estimate_tooth_spacing(
-        times, teeth, weights, s.keep_orders, keep_harmonics, allow_unmeasured=s.missing > 0
-    )
+    spacing = None
+    if s.tooth_spacing is not None:
+        positions = measured_positions(s.tooth_spacing, teeth, s.missing)
+        if s.spacing_offset is not None:
+            spacing = np.roll(positions, -int(s.spacing_offset))
+        else:
+            vibration = keep_harmonics or _order_harmonics(s.keep_orders, teeth)
+            spacing = align_measured(
+                positions, times, weights, reference, vibration, warnings, s.missing > 0
+            )
+    if spacing is None and s.compensate and teeth > 1:
+        spacing = estimate_tooth_spacing(
+            times, teeth, weights, s.keep_orders, keep_harmonics, allow_unmeasured=s.missing > 0
+        )
     if spacing is not None and spans:
         _respace(times, spans, spacing)
     if spacing is None:

@@ -258,3 +258,97 @@ def _engine_keep(
             f"window without engine vibration, to separate them"
         )
     return tuple(sorted(found))
+
+
+ALIGN_MIN_CORRELATION = 0.5  # below it a measured spacing is not placed by the data alone
+
+
+def measured_positions(values, teeth: int, missing: int = 0) -> np.ndarray:
+    """A measured tooth spacing as the relative pitch (mean 1) of each of the ``teeth``
+    positions from the reference tooth: ``teeth`` values as they are, or on a missing-tooth
+    wheel ``teeth - missing`` values, the last the gap, shared evenly by its positions."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim != 1 or not np.all(np.isfinite(values)) or not np.all(values > 0):
+        raise IngestError("tooth_spacing must be positive numbers, one per tooth pitch")
+    if len(values) == teeth:
+        positions = values.copy()
+    elif missing and len(values) == teeth - missing:
+        positions = np.empty(teeth)
+        positions[: teeth - missing - 1] = values[:-1]
+        positions[teeth - missing - 1 :] = values[-1] / (missing + 1)
+    else:
+        counts = f"{teeth} or {teeth - missing}" if missing else f"{teeth}"
+        raise IngestError(
+            f"tooth_spacing holds {len(values)} pitches; the wheel has {counts} "
+            f"({teeth} teeth{f', {missing} missing' if missing else ''})"
+        )
+    return positions / positions.mean()
+
+
+def _roll_correlations(folded: np.ndarray, positions: np.ndarray, keep) -> np.ndarray:
+    """Correlation coefficient of the run's per-tooth pattern ``folded`` (interval index mod
+    teeth) with ``np.roll(positions, r)`` for every roll ``r``, the harmonics ``keep`` (engine
+    orders: vibration in the run's pattern) left out of both."""
+    teeth = len(positions)
+    a, b = np.fft.rfft(folded - folded.mean()), np.fft.rfft(positions - positions.mean())
+    for m in keep or ():
+        if 0 < m < len(a):
+            a[m] = b[m] = 0.0
+    a[0] = b[0] = 0.0
+    # sum_i a[i] b[(i - r) mod n] for every r, by the circular cross-correlation theorem
+    corr = np.fft.irfft(a * np.conj(b), teeth)
+    weight = np.ones(len(a))
+    weight[1 : (teeth + 1) // 2] = 2.0  # rfft bins stand for two of the full spectrum
+    norm = np.sqrt(np.sum(weight * np.abs(a) ** 2) * np.sum(weight * np.abs(b) ** 2)) / teeth
+    return corr / norm if norm > 0 else np.zeros(teeth)
+
+
+def align_measured(
+    positions: np.ndarray,
+    times: np.ndarray,
+    weights: np.ndarray | None,
+    reference: int | None,
+    keep_harmonics,
+    warnings: list[str],
+    allow_unmeasured: bool = False,
+) -> np.ndarray:
+    """The measured ``positions`` (from :func:`measured_positions`) placed on the edges: the
+    pitch of interval ``j`` is ``result[j % teeth]``.
+
+    With a ``reference`` (the index of the edge of the first tooth: after a missing-tooth gap,
+    or at an index pulse) the pattern starts there, and a warning says when the run's own
+    pattern fits another roll clearly better (a spacing measured from another tooth, or of
+    another wheel). Without one it is placed where it correlates best with the run's pattern
+    (the harmonics ``keep_harmonics``, which carry engine orders, left out); a correlation below
+    ``ALIGN_MIN_CORRELATION`` cannot place it, and the run's estimate is used instead (None)."""
+    teeth = len(positions)
+    run = estimate_tooth_spacing(times, teeth, weights, allow_unmeasured=allow_unmeasured)
+    corr = _roll_correlations(run, positions, keep_harmonics) if run is not None else None
+    if reference is not None:
+        roll = int(reference) % teeth
+        if corr is not None:
+            best = int(np.argmax(corr))
+            if best != roll and corr[best] > max(2.0 * corr[roll], ALIGN_MIN_CORRELATION):
+                warnings.append(
+                    f"the measured tooth_spacing fits this run best {(best - roll) % teeth} "
+                    f"teeth on from the reference (correlation {corr[best]:.2f} against "
+                    f"{corr[roll]:.2f}): check that it starts at the first tooth after the "
+                    "gap or the index pulse, and that it is this wheel's"
+                )
+        return np.roll(positions, roll)
+    if corr is None:
+        warnings.append(
+            "the measured tooth_spacing cannot be placed on this wheel without a reference "
+            "(too few revolutions): not used"
+        )
+        return None
+    best = int(np.argmax(corr))
+    if corr[best] < ALIGN_MIN_CORRELATION:
+        warnings.append(
+            f"the measured tooth_spacing matches this run's tooth pattern at best by "
+            f"{corr[best]:.2f} (below {ALIGN_MIN_CORRELATION:g}), so it cannot be placed on a "
+            "wheel without a reference mark: the spacing estimated from the run is used instead "
+            "(give an index channel, or check that the spacing is this wheel's)"
+        )
+        return None
+    return np.roll(positions, best)

@@ -63,8 +63,7 @@ def pickup_signal(
     tooth_angle = teeth * angle
     if errors.tooth_spacing_rms > 0:
         # each tooth's edge position off by a fixed amount: a periodic phase error per revolution
-        offsets = rng.normal(0.0, errors.tooth_spacing_rms * teeth, teeth)
-        offsets -= offsets.mean()
+        offsets = _tooth_offsets(rng, errors.tooth_spacing_rms, teeth)
         tooth = np.floor(tooth_angle / (2 * math.pi)).astype(np.int64) % teeth
         frac = tooth_angle / (2 * math.pi) - np.floor(tooth_angle / (2 * math.pi))
         # blend the offset of this tooth and the next so the phase stays continuous
@@ -103,6 +102,12 @@ def index_signal(
     return np.where(phase < width_rev, amplitude_v, 0.0)
 
 
+def _tooth_offsets(rng: np.random.Generator, rms_rad: float, teeth: int) -> np.ndarray:
+    """Each tooth's edge offset in tooth-phase units (``teeth`` x the shaft angle [rad])."""
+    offsets = rng.normal(0.0, rms_rad * teeth, teeth)
+    return offsets - offsets.mean()
+
+
 NOISE_BLOCK = 65_536  # samples of pickup noise drawn per seed: the same whatever the chunking
 
 
@@ -125,6 +130,18 @@ class SensorPickup:
             dropouts_s=tuple(sensor.dropouts_s),
             seed=sensor.seed,
         )
+
+    def tooth_spacing(self) -> np.ndarray:
+        """The wheel's true pitch of each tooth position relative to the mean, from the first
+        tooth after the gap (the edge at shaft angle 0): what a wheel measured on a dividing
+        head gives, for ``[[sensors]] tooth_spacing``."""
+        teeth = self.sensor.teeth
+        if not self.errors.tooth_spacing_rms > 0:
+            return np.ones(teeth)
+        rng = np.random.default_rng(self.errors.seed)
+        offsets = _tooth_offsets(rng, self.errors.tooth_spacing_rms, teeth)
+        # the edge of tooth k lies at tooth phase 2 pi k + offsets[k]
+        return 1.0 + (np.roll(offsets, -1) - offsets) / (2.0 * math.pi)
 
     def noise(self, first: int, count: int) -> np.ndarray:
         """The noise [V] of samples ``first`` … ``first + count - 1``."""

@@ -19,6 +19,12 @@ Keys of a ``[[sensors]]`` table (all but ``channel`` optional):
 ``keep_orders``     shaft orders left out of that compensation (list)
 ``calibration_s``   [start, end] s of the segment the tooth spacing is estimated from
 ``shaft_ratio``     this shaft's speed / the engine's (for the spacing estimate)
+``tooth_spacing``   the wheel's measured pitch of each tooth (any unit: it is taken relative
+                    to its mean), from the reference (the first tooth after a gap, or the
+                    index pulse): ``teeth`` values, or ``teeth - missing`` on a missing-tooth
+                    wheel (the gap as one pitch); a list, or a text file of numbers (a path
+                    relative to the TOML file). It replaces the estimate from the run (which
+                    cannot tell a pitch error from vibration at an engine order)
 ``alternate``       true: this channel is the alternate of its place (another one is used)
 ``pitch_error_deg`` simulation: RMS error of each tooth's angular position [deg]
 ``noise_v``         simulation: RMS additive noise [V] (at 1 V amplitude at 1000 rpm)
@@ -57,6 +63,7 @@ class Sensor:
     keep_orders: tuple[float, ...] | None = None
     calibration_s: tuple[float, float] | None = None
     shaft_ratio: float | None = None
+    tooth_spacing: tuple[float, ...] | None = None
     alternate: bool = False
     pitch_error_deg: float = 0.0
     noise_v: float = 0.0
@@ -94,6 +101,7 @@ INGEST_KEYS = (
     "keep_orders",
     "calibration_s",
     "shaft_ratio",
+    "tooth_spacing",
     "alternate",
 )
 SIMULATION_KEYS = ("pitch_error_deg", "noise_v", "dropouts_s", "amplitude_v", "runout", "seed")
@@ -179,6 +187,51 @@ def _tooth_options(table: dict, where: str, error: type[Exception]) -> dict[str,
     return out
 
 
+def _spacing_values(text: str, source: str, error: type[Exception]) -> list[float]:
+    """Numbers of a tooth-spacing file: separated by commas, spaces or lines; ``#`` comments."""
+    values: list[float] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        for item in line.split("#", 1)[0].replace(",", " ").split():
+            try:
+                values.append(float(item))
+            except ValueError:
+                raise error(f"{source}, line {number}: expected a number, found {item!r}") from None
+    return values
+
+
+def _tooth_spacing(
+    table: dict, teeth: int | None, missing: int, where: str, base: Path | None, error
+) -> tuple[float, ...] | None:
+    """The measured pitches of ``tooth_spacing``, checked: ``teeth`` (or ``teeth - missing``)
+    positive numbers."""
+    value = table.get("tooth_spacing")
+    if value is None:
+        return None
+    source = where
+    if isinstance(value, str):
+        path = Path(value)
+        if not path.is_absolute() and base is not None:
+            path = base / path
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise error(f"{where}: tooth_spacing: cannot read {path}: {exc}") from exc
+        source = str(path)
+        value = _spacing_values(text, source, error)
+    if not isinstance(value, list) or not all(_real(v) and v > 0 for v in value):
+        raise error(f"{source}: tooth_spacing must be positive numbers, one per tooth pitch")
+    if teeth is None:
+        return tuple(float(v) for v in value)  # the log's teeth: checked by ingest
+    allowed = {teeth, teeth - missing} if missing else {teeth}
+    if len(value) not in allowed:
+        counts = " or ".join(str(n) for n in sorted(allowed, reverse=True))
+        raise error(
+            f"{source}: tooth_spacing holds {len(value)} pitches; the {teeth}"
+            f"{f'-{missing}' if missing else ''} wheel has {counts}"
+        )
+    return tuple(float(v) for v in value)
+
+
 def _simulation_options(table: dict, where: str, error: type[Exception]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, unit in (("pitch_error_deg", "deg"), ("noise_v", "V"), ("runout", "")):
@@ -202,9 +255,12 @@ def _simulation_options(table: dict, where: str, error: type[Exception]) -> dict
     return out
 
 
-def parse_sensor(table: Any, where: str, error: type[Exception] = SensorError) -> Sensor:
+def parse_sensor(
+    table: Any, where: str, error: type[Exception] = SensorError, base: Path | None = None
+) -> Sensor:
     """One ``[[sensors]]`` table checked and read; ``error`` (a class) is raised with a message
-    naming ``where`` (file and table) and the key."""
+    naming ``where`` (file and table) and the key; ``base`` is the folder file paths in the
+    table are relative to."""
     import difflib
 
     if not isinstance(table, dict):
@@ -226,20 +282,21 @@ def parse_sensor(table: Any, where: str, error: type[Exception] = SensorError) -
         teeth=teeth,
         missing=missing,
         index=index,
+        tooth_spacing=_tooth_spacing(table, teeth, missing, where, base, error),
         **_tooth_options(table, where, error),
         **_simulation_options(table, where, error),
     )
 
 
 def parse_sensors(
-    tables: Any, where: str, error: type[Exception] = SensorError
+    tables: Any, where: str, error: type[Exception] = SensorError, base: Path | None = None
 ) -> dict[str, Sensor]:
     """A list of ``[[sensors]]`` tables, by channel (a channel given twice is an error)."""
     if not isinstance(tables, list):
         raise error(f"{where}: [[sensors]] must be an array of tables, found {tables!r}")
     out: dict[str, Sensor] = {}
     for number, table in enumerate(tables, start=1):
-        sensor = parse_sensor(table, f"{where}: sensors[{number}]", error)
+        sensor = parse_sensor(table, f"{where}: sensors[{number}]", error, base)
         if sensor.channel in out:
             raise error(f"{where}: sensors[{number}]: channel {sensor.channel!r} given twice")
         out[sensor.channel] = sensor
@@ -257,4 +314,4 @@ def load_sensors(path: str | Path) -> dict[str, Sensor]:
         raise SensorError(f"{path}: cannot read the sensors file: {exc}") from exc
     if "sensors" not in data:
         raise SensorError(f"{path}: no [[sensors]] tables")
-    return parse_sensors(data["sensors"], str(path))
+    return parse_sensors(data["sensors"], str(path), base=path.parent)

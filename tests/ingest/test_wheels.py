@@ -258,6 +258,40 @@ rename = { rear_axle = "rear_axle_pickup", rear_axle_speed = "rear_axle" }
     assert any("read as 'rear_axle_pickup'" in w for w in entry["warnings"])
 
 
+def test_a_measured_tooth_spacing_in_the_manifest_removes_the_wheels_pitch_error(
+    pulses_log, tmp_path
+):
+    """The 60-2 flywheel's pitches as a dividing head measures them (a file the manifest names):
+    the ingested speed comes closer to the simulation's own speed (the log's `flywheel_speed`)
+    than with the run's estimate, which keeps the pitch error at the engine orders (compared
+    below 100 Hz, the low shaft orders, where the pickup's noise is small)."""
+    from scipy.signal import butter, sosfiltfilt
+    from torsion.ingest.testlog import read_testlog
+    from torsion.ingest.tracking.io import load_run
+    from torsion.model.sensors import SensorPickup
+
+    from torsion.sensors import Sensor
+
+    wheel = Sensor("flywheel", "flywheel", teeth=60, missing=2, pitch_error_deg=0.05, seed=0)
+    pitches = SensorPickup(wheel).tooth_spacing() * 6.0  # degrees, from the first tooth
+    (tmp_path / "flywheel.txt").write_text("\n".join(f"{p:.6f}" for p in pitches))
+    text = '[[sensors]]\nchannel = "flywheel"\ntooth_spacing = "flywheel.txt"\n'
+    text += '[[files]]\npath = "LOG"\n'
+    log = read_testlog(pulses_log).channels["flywheel_speed"]
+    true_t = log.start_s + np.arange(len(log.data)) / log.rate_hz
+    errors = []
+    for name, manifest in (("own", None), ("measured", text)):
+        summary = _ingest(pulses_log, tmp_path / name, manifest)
+        run = load_run(tmp_path / name / "runs" / f"{summary['files'][0]['runs'][0]}.csv")
+        t = run.time_s
+        inner = (t > t[0] + 0.2) & (t < t[-1] - 0.2)
+        diff = run.speeds_rpm["flywheel"] - np.interp(t, true_t, log.data)
+        low = sosfiltfilt(butter(4, 100.0, fs=run.rate_hz, output="sos"), diff)[inner]
+        errors.append(float(np.sqrt(np.mean((low - low.mean()) ** 2))))
+    own, measured = errors
+    assert measured < 0.6 * own, (own, measured)
+
+
 def test_a_span_without_signal_is_a_documented_gap(tmp_path):
     """A noisy 128-tooth shaft that loses its pulses for 0.2 s: the run's NaN rows lie in the
     sidecar's documented spans, and a warning says so."""

@@ -13,8 +13,8 @@ import pytest
 from tests.ingest.wheel_runs import run_up, third_order, wheel_sensors, wheel_speeds
 
 
-def _speeds(result, record, noise: float, pitch: float):
-    return wheel_speeds(result, record, wheel_sensors(noise, pitch))
+def _speeds(result, record, noise: float, pitch: float, seed: int = 3, measured: bool = False):
+    return wheel_speeds(result, record, wheel_sensors(noise, pitch, seed), measured)
 
 
 @pytest.mark.parametrize("gear", [8, 12])
@@ -35,6 +35,20 @@ def test_third_order_resonance_from_the_wheels_matches_the_simulation():
     benchmarks/wheels.py)."""
     result, record = run_up(10)
     for got, want in third_order(_speeds(result, record, noise=5.0, pitch=1.0), result).values():
+        assert got.peak_amplitude_rpm == pytest.approx(want.peak_amplitude_rpm, rel=0.02)
+        assert got.frequency_hz == pytest.approx(want.frequency_hz, rel=0.005)
+
+
+def test_five_times_the_pitch_error_with_the_wheels_measured_spacing():
+    """Issue 24's 5x case in 8th gear, the flywheel's seed whose run estimate misses both
+    targets (its pitch error at the 3rd harmonic stays: -2.4 % peak, -0.6 % frequency): with the
+    wheels' measured tooth spacing both wheels meet them."""
+    result, record = run_up(8)
+    own = third_order(_speeds(result, record, 5.0, 5.0, seed=4), result)
+    got, want = own["flywheel"]
+    assert abs(got.peak_amplitude_rpm / want.peak_amplitude_rpm - 1) > 0.02  # the limit shown
+    given = third_order(_speeds(result, record, 5.0, 5.0, seed=4, measured=True), result)
+    for got, want in given.values():
         assert got.peak_amplitude_rpm == pytest.approx(want.peak_amplitude_rpm, rel=0.02)
         assert got.frequency_hz == pytest.approx(want.frequency_hz, rel=0.005)
 

@@ -54,15 +54,20 @@ def wheel_sensors(noise: float, pitch: float, seed: int = 3) -> dict[str, Sensor
     }
 
 
-def wheel_speeds(result, record: dict, sensors: dict[str, Sensor]) -> dict:
+def wheel_speeds(result, record: dict, sensors: dict[str, Sensor], measured: bool = False) -> dict:
     """Each wheel's speed from its simulated pickup, with the pipeline's options (the flywheel
-    turns at engine speed; the gearbox input's ratio to it is measured)."""
+    turns at engine speed; the gearbox input's ratio to it is measured); ``measured``: with
+    each wheel's true tooth spacing given (``[[sensors]] tooth_spacing``, as a dividing head
+    measures it), instead of the run's estimate."""
     out = {}
     for place, sensor in sensors.items():
-        volts = SensorPickup(sensor).signal(result.angles_rad[record[place]], result.angle_rate_hz)
+        pickup = SensorPickup(sensor)
+        volts = pickup.signal(result.angles_rad[record[place]], result.angle_rate_hz)
         options = {"shaft_ratio": 1.0} if place == "flywheel" else {}
         if place != "flywheel":
             options["engine_speed"] = (out["flywheel"].time_s, out["flywheel"].speed_rpm)
+        if measured:
+            options["tooth_spacing"] = pickup.tooth_spacing()
         out[place] = pulses_to_speed(
             volts.astype(np.float32),
             result.angle_rate_hz,

@@ -239,7 +239,7 @@ class LiveSpeed:
         options: dict = {"out_rate_hz": self.rate_hz, "start_s": start_s, "end_s": end_s}
         roll = spacing_roll(edges, self.spacing) if self.spacing is not None else -1
         if roll >= 0:
-            options["tooth_spacing"] = np.roll(self.spacing, -roll)
+            options["tooth_spacing"], options["spacing_offset"] = self.spacing, roll
         else:
             options["compensate"] = False
         try:
