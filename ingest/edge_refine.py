@@ -33,98 +33,60 @@ FLANK_SHARE = 0.5  # the flank: samples within this share of the half-range abou
 FLANK_SAMPLES = 8192  # the signal's shape is judged on this many first samples
 
 
-@njit(cache=True, nogil=True)
-def _solve4(a, b):
-    """``a x = b`` for a 4×4 system by Gaussian elimination with partial pivoting (in place);
-    returns False when singular."""
-    n = 4
-    for col in range(n):
-        piv = col
-        for r in range(col + 1, n):
-            if abs(a[r, col]) > abs(a[piv, col]):
-                piv = r
-        if abs(a[piv, col]) < 1e-300:
-            return False
-        if piv != col:
-            for c in range(n):
-                a[col, c], a[piv, c] = a[piv, c], a[col, c]
-            b[col], b[piv] = b[piv], b[col]
-        for r in range(col + 1, n):
-            f = a[r, col] / a[col, col]
-            for c in range(col, n):
-                a[r, c] -= f * a[col, c]
-            b[r] -= f * b[col]
-    for r in range(n - 1, -1, -1):
-        s = b[r]
-        for c in range(r + 1, n):
-            s -= a[r, c] * b[c]
-        b[r] = s / a[r, r]
-    return True
+def _projectors() -> np.ndarray:
+    """``[k]``: the least-squares projector (4 x 2k, zero-padded) onto a cubic in
+    ``u = i / k`` over the samples ``i = -k + 1 … k`` about the sample below a crossing."""
+    out = np.zeros((MAX_HALF_WIDTH + 1, 4, 2 * MAX_HALF_WIDTH))
+    for k in range(3, MAX_HALF_WIDTH + 1):  # 2k >= 6 samples: a cubic with noise to average
+        u = np.arange(-k + 1, k + 1) / k
+        out[k, :, : 2 * k] = np.linalg.pinv(np.vander(u, 4, increasing=True))
+    return out
+
+
+PROJECTORS = _projectors()
 
 
 @njit(cache=True, nogil=True)
-def refine_edges(x, first_index, centre, fraction, edges, periods, out):
+def refine_edges(x, first_index, centre, fraction, edges, periods, projectors, out):
     """Refined edge times (in samples, absolute) of ``edges`` (linear times, absolute samples),
     from the buffer ``x`` whose first sample has absolute index ``first_index``; ``periods`` are
     the local tooth periods [samples], ``fraction`` the window's half-width in periods (see
-    :func:`flank_fraction`). Edges whose window leaves the buffer keep what fits."""
-    a = np.empty((4, 4))
-    b = np.empty(4)
-    powers = np.empty(7)
+    :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
+    whole in the buffer, or too narrow for a cubic, keeps its linear time."""
     n_x = x.shape[0]
     for j in range(edges.shape[0]):
         c = edges[j]
         out[j] = c
         i0 = int(np.floor(c)) - first_index  # the sample below the crossing, in the buffer
-        if i0 < 0 or i0 + 1 >= n_x:
-            continue
         k = int(periods[j] * fraction + 0.5)
-        if k < 1:
-            k = 1
         if k > MAX_HALF_WIDTH:
             k = MAX_HALF_WIDTH
-        lo = max(i0 - k + 1, 0)
-        hi = min(i0 + k, n_x - 1)
-        start, end = lo, hi
-        count = end - start + 1
-        if count < 5:
-            continue  # the two-sample (linear) time is the fit of so few samples
-        # cubic in u = (i - i0) / k, normal equations
-        for p in range(4):
-            b[p] = 0.0
-            for q in range(4):
-                a[p, q] = 0.0
-        for i in range(start, end + 1):
-            u = (i - i0) / k
-            y = x[i] - centre
-            pw = 1.0
-            for p in range(7):
-                powers[p] = pw
-                pw *= u
-            for p in range(4):
-                b[p] += y * powers[p]
-                for q in range(4):
-                    a[p, q] += powers[p + q]
-        if not _solve4(a, b):
+        if k < 3 or i0 - k + 1 < 0 or i0 + k >= n_x:
             continue
+        b0 = b1 = b2 = b3 = 0.0
+        base = i0 - k + 1
+        for m in range(2 * k):
+            y = x[base + m] - centre
+            b0 += projectors[k, 0, m] * y
+            b1 += projectors[k, 1, m] * y
+            b2 += projectors[k, 2, m] * y
+            b3 += projectors[k, 3, m] * y
         z = (c - first_index - i0) / k
         ok = False
         for _ in range(6):
-            f = b[0] + z * (b[1] + z * (b[2] + z * b[3]))
-            df = b[1] + z * (2.0 * b[2] + z * 3.0 * b[3])
+            f = b0 + z * (b1 + z * (b2 + z * b3))
+            df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
             if not df > 0.0:
-                ok = False
                 break
             step = f / df
             z -= step
-            ok = abs(step) < 1e-9
-            if ok:
+            if abs(step) < 1e-9:
+                ok = True
                 break
-        root = i0 + z * k
         # noise crossing the level twice moves the linear time by a sample or more: the fit
-        # may move it back, within its window and its flank
-        if ok and start <= root <= end and abs(root - (c - first_index)) <= 0.5 * k + 1.0:
-            out[j] = first_index + root
+        # may move it back, within its window
+        if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
+            out[j] = first_index + i0 + z * k
     return out
 
 
@@ -206,7 +168,9 @@ class EdgeRefiner:
         periods = np.fmin(before, after)  # fmin: a missing neighbour (NaN) gives the other
         periods = np.where(np.isfinite(periods), periods, 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION)
         out = np.empty(n)
-        refine_edges(buffer, first, float(centre), self.fraction or 0.0, raw[:n], periods, out)
+        refine_edges(
+            buffer, first, float(centre), self.fraction or 0.0, raw[:n], periods, PROJECTORS, out
+        )
         return out
 
     def _keep(self, buffer, first, start):
