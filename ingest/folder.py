@@ -23,8 +23,8 @@ channels whole asks :meth:`~torsion.ingest.types.Run.require_finite`. Everything
 a missing unit, a cell that is not a number, an infinite value, a short row, time that is not a
 finite number, does not increase, or is not uniformly sampled each stop reading with the file,
 line and column in the message. :func:`read_speed_csv` is the same reader refusing any gap.
-:func:`write_speed_csv` and :func:`open_speed_csv` are the one writer (``%.17g`` by default,
-every float64 bit; a simulation writes ``digits=9``).
+:func:`write_speed_csv` and :func:`open_speed_csv` are the one writer (by default every float64
+exactly, as its shortest round-trip text; a simulation writes ``digits=9``, ``%.9g``).
 """
 
 from __future__ import annotations
@@ -580,7 +580,8 @@ def write_speed_csv(
     path: str | Path, time_s: np.ndarray, columns: Mapping[str, np.ndarray], digits: int = 17
 ) -> Path:
     """Write ``time [s]`` and ``name [unit]`` columns (``columns`` maps "name [unit]" to arrays)
-    atomically; ``digits`` significant digits (17: every float64 bit). NaN is written ``nan``."""
+    atomically; ``digits`` significant digits (17: every float64 bit, as the shortest text that
+    reads back as the same float64). NaN is written ``nan``."""
     with open_speed_csv(path, list(columns), digits) as write:
         write(time_s, list(columns.values()))
     return Path(path)
@@ -592,18 +593,44 @@ def open_speed_csv(
 ) -> Iterator[Callable[[np.ndarray, Sequence[np.ndarray]], None]]:
     """A speed CSV written as it goes: yields ``write(time_s, columns)`` appending rows (the
     columns in the order of ``names``, each "name [unit]"); the file appears, whole, when the
-    block ends without an error (atomic)."""
+    block ends without an error (atomic).
+
+    ``digits`` 17 (the default) writes every float64 exactly, each number as the shortest text
+    that reads back as the same float64 (as ``repr``: ``674.1327130705268`` where ``%.17g``
+    writes ``674.13271307052685``), formatted by pyarrow's CSV writer in
+    C: about 4x faster than ``%``-formatting 17 digits in Python, which took a fifth of the
+    sample campaign's ingest (issue 29). Other ``digits`` write ``%.<digits>g``.
+    """
     from torsion.fileio import atomic_path, write_csv_rows
 
-    fmt = f"%.{int(digits)}g"
+    digits = int(digits)
+    fmt = f"%.{digits}g"
     with atomic_path(Path(path)) as tmp, open(tmp, "w", newline="") as handle:
         handle.write(",".join(["time [s]", *names]) + "\n")
 
         def write(time_s: np.ndarray, columns: Sequence[np.ndarray]) -> None:
-            matrix = np.column_stack(
-                [np.asarray(time_s, dtype=np.float64)]
-                + [np.asarray(v, dtype=np.float64) for v in columns]
-            )
-            write_csv_rows(handle, matrix, fmt)
+            values = [np.asarray(time_s, dtype=np.float64)] + [
+                np.asarray(v, dtype=np.float64) for v in columns
+            ]
+            if digits >= 17:
+                handle.flush()
+                handle.buffer.write(_exact_csv_rows(values))
+                return
+            write_csv_rows(handle, np.column_stack(values), fmt)
 
         yield write
+
+
+def _exact_csv_rows(values: Sequence[np.ndarray]) -> memoryview:
+    """Rows of the equal-length float64 ``values`` as CSV text (no header), each number the
+    shortest text that reads back as the same float64; ``nan``, ``inf``, ``-inf`` as such."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    lengths = {len(v) for v in values}
+    if len(lengths) > 1:
+        raise ValueError(f"speed CSV columns of different lengths: {sorted(lengths)}")
+    table = pa.table({f"c{i}": pa.array(v) for i, v in enumerate(values)})
+    sink = pa.BufferOutputStream()
+    pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False))
+    return memoryview(sink.getvalue())

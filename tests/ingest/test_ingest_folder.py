@@ -164,3 +164,22 @@ def test_saved_tracking_is_reused_for_its_settings_only(tmp_path):
     # scalloping and the sweep's smear)
     peak = float(np.nanmax(result.order("flywheel", 3.0).amplitude_rpm))
     assert peak == pytest.approx(5.0, rel=0.01)
+
+
+def test_exact_writer_gives_back_every_float64_as_savetxt_does(tmp_path):
+    """The default writer's shortest round-trip text against numpy.savetxt's %.17g (the second
+    method): every value, awkward ones included, reads back as the same float64 bit for bit."""
+    rng = np.random.default_rng(29)
+    t = 0.25 + np.arange(4000) / 2048.0
+    speeds = rng.normal(1200.0, 300.0, 4000) * 10.0 ** rng.integers(-300, 300, 4000)
+    speeds[:8] = [np.nan, 5e-324, -0.0, 1e16, 1e22, 0.1, 2048.0 / 3, 123456789012345678.0]
+    path = write_speed_csv(tmp_path / "exact.csv", t, {"flywheel [rpm]": speeds})
+    text = path.read_text().splitlines()
+    assert text[0] == "time [s],flywheel [rpm]"
+    back = np.loadtxt(path, delimiter=",", skiprows=1)
+    reference = tmp_path / "savetxt.csv"
+    np.savetxt(reference, np.column_stack([t, speeds]), delimiter=",", fmt="%.17g")
+    old = np.loadtxt(reference, delimiter=",")
+    assert np.array_equal(back.view(np.int64), old.view(np.int64))  # bit for bit, NaN included
+    assert np.array_equal(back[:, 1].view(np.int64), speeds.view(np.int64))
+    assert text[1].split(",")[1] == "nan" and len(text) == 4001
