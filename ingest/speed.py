@@ -457,10 +457,45 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
     """Cubic spline through ``(middle, values)`` at ``out_time`` (clamped to the ends)."""
     if len(middle) < 4:
         return np.interp(out_time, middle, values)
-    from scipy.interpolate import CubicSpline
+    return natural_spline(middle, values, np.clip(out_time, middle[0], middle[-1]))
 
-    spline = CubicSpline(middle, values, bc_type="natural", extrapolate=False)
-    return spline(np.clip(out_time, middle[0], middle[-1]))
+
+def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The natural cubic spline through ``(x, y)`` (``x`` increasing, at least 3 points) at
+    ``at`` (inside ``[x[0], x[-1]]``): the numbers of ``scipy.interpolate.CubicSpline(x, y,
+    bc_type="natural")(at)``, computed as it does (the knot slopes from the same tridiagonal
+    system by LAPACK's ``gtsv``, the same Hermite coefficients, each piece summed as
+    ``_ppoly.evaluate`` sums it), without importing :mod:`scipy.interpolate` (0.3-0.5 s and
+    20 MB of a fresh ingest, issue 29). Checked against scipy in ``tests/ingest/test_speed.py``.
+    """
+    from scipy.linalg import solve_banded  # gtsv; scipy.linalg is light beside interpolate
+
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n = len(x)
+    dx = np.diff(x)
+    slope = np.diff(y) / dx
+    # the knot slopes s: the tridiagonal system of CubicSpline, natural ends (y'' = 0)
+    band = np.zeros((3, n))
+    band[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
+    band[0, 2:] = dx[:-1]
+    band[-1, :-2] = dx[1:]
+    rhs = np.empty(n)
+    rhs[1:-1] = 3 * (dx[1:] * slope[:-1] + dx[:-1] * slope[1:])
+    band[1, 0], band[0, 1] = 2 * dx[0], dx[0]
+    rhs[0] = -0.5 * 0.0 * dx[0] ** 2 + 3 * (y[1] - y[0])
+    band[1, -1], band[-1, -2] = 2 * dx[-1], dx[-1]
+    rhs[-1] = 0.5 * 0.0 * dx[-1] ** 2 + 3 * (y[-1] - y[-2])
+    s = solve_banded(
+        (1, 1), band, rhs[:, None], overwrite_ab=True, overwrite_b=True, check_finite=False
+    )[:, 0]
+    # CubicHermiteSpline's coefficients, highest power first
+    t = (s[:-1] + s[1:] - 2 * slope) / dx
+    c0, c1 = t / dx, (slope - s[:-1]) / dx - t
+    piece = np.clip(np.searchsorted(x, at, side="right") - 1, 0, n - 2)
+    h = at - x[piece]
+    h2 = h * h
+    return y[:-1][piece] + s[:-1][piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
 
 
 def pulses_to_speed(

@@ -432,3 +432,21 @@ def test_warns_only_when_an_engine_order_cannot_be_separated_from_a_pitch_harmon
     measured = abs(pattern[9]) / (a * teeth / 2)
     assert measured == pytest.approx(order_leak(0.05, revolutions), abs=0.03)
     assert 0.2 < measured < 0.4
+
+
+def test_natural_spline_gives_scipys_numbers():
+    """ingest.speed.natural_spline against scipy's CubicSpline(bc_type="natural") (the second
+    method): the same float64s, bit for bit, on uneven knots, at the knots and between."""
+    from scipy.interpolate import CubicSpline
+    from torsion.ingest.speed import natural_spline
+
+    rng = np.random.default_rng(29)
+    for n in (3, 4, 17, 3000):
+        x = np.cumsum(rng.uniform(0.1, 2.0, n)) * 1e-3
+        y = rng.normal(1000.0, 50.0, n)
+        at = np.concatenate([rng.uniform(x[0], x[-1], 2000), x])
+        expected = CubicSpline(x, y, bc_type="natural", extrapolate=False)(at)
+        assert np.array_equal(natural_spline(x, y, at), expected)
+    # a natural spline of a straight line is that line
+    x = np.array([0.0, 0.3, 1.1, 2.0, 2.2])
+    assert np.allclose(natural_spline(x, 5.0 - 2.0 * x, np.array([0.7, 2.1])), [3.6, 0.8])
