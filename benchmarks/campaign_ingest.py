@@ -7,10 +7,16 @@ Both run in fresh processes, alternately, ``--repeats`` times each; the min of e
 - torsion: ``ingest_batch`` of ``sample_data/manifest.toml`` (20 format-2 MCAP logs: pulse
   trains or counter-card edges of five wheels, and the J1939 frames) into a temporary folder,
   as ``torsion ingest`` runs it;
-- the floor: every message of the same logs decoded with ``mcap``'s reader (raw chunks by
-  ``np.frombuffer``, JSON frames by ``json.loads``), then each wheel's speed by numpy: rising
-  crossings of the signal's mean (pulse trains) or the edge times, 60 / (teeth dt) [rpm] --
-  no edge refinement, tooth compensation, resampling, CAN decoding or files written.
+- the floor: the same work done the shortest way numpy allows. Every message of the same logs
+  decoded with ``mcap``'s reader (raw chunks by ``np.frombuffer``, JSON CAN frames by
+  ``json.loads``); each wheel's edges (pulse trains: the rising crossings of the signal's
+  mid-range, refined to a sub-sample time by linear interpolation, as the workbench's edges are;
+  counter cards: the edge times as recorded), its speed 60 / (teeth dt) [rpm] at the intervals'
+  middles, resampled (``np.interp``) onto the campaign's grid (``speed_rate_hz``, 2048 Hz): the
+  same output columns at the same rate; those columns written, one float64 ``.npy`` per log (the
+  fastest writer numpy has). Not done by the floor: the envelope-following trigger, dropout and
+  extra-pulse repair, tooth-spacing compensation, the cubic resampling, J1939 decoding and
+  ``signals.parquet``, run detection, the CSV text and the results folder's journal.
 
 Run: python benchmarks/campaign_ingest.py [--repeats 5]
 """
@@ -44,39 +50,49 @@ import json, resource, struct, sys, tomllib
 from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
-manifest = Path(sys.argv[1])
+manifest, out = Path(sys.argv[1]), Path(sys.argv[2])
+out.mkdir(parents=True, exist_ok=True)
 spec = tomllib.loads(manifest.read_text())
+rate = spec["campaign"]["speed_rate_hz"]
 teeth = {s["channel"]: s["teeth"] for s in spec["sensors"]}
 sampled, edges_header = struct.Struct("<4sHHQQdd"), struct.Struct("<4sHHQQ")
 rpm_points = 0
+
+def crossings(start, rate_hz, x):
+    low, high = np.percentile(x[::16], [1.0, 99.0])
+    centre = 0.5 * (low + high)
+    above = x >= centre
+    up = np.flatnonzero(~above[:-1] & above[1:])
+    a, b = x[up].astype(np.float64), x[up + 1].astype(np.float64)
+    return start + (up + (centre - a) / (b - a)) / rate_hz
+
 for entry in spec["files"]:
     chunks, edges, frames = {}, {}, []
     with open(manifest.parent / entry["path"], "rb") as handle:
         for schema, channel, message in make_reader(handle).iter_messages():
             data = message.data
             if schema.name == "torsion.SampledChunkRaw":
-                _, _, kind, _, count, start, rate = sampled.unpack_from(data)
+                _, _, kind, _, count, start, rate_hz = sampled.unpack_from(data)
                 dtype = "<f4" if kind == 1 else "<f8"
                 x = np.frombuffer(data, dtype, count, sampled.size)
-                chunks.setdefault(channel.metadata["name"], []).append((start, rate, x))
+                chunks.setdefault(channel.metadata["name"], []).append((start, rate_hz, x))
             elif schema.name == "torsion.EdgeChunkRaw":
                 count = edges_header.unpack_from(data)[4]
                 t = np.frombuffer(data, "<f8", count, edges_header.size)
                 edges.setdefault(channel.metadata["name"], []).append(t)
             else:
                 frames.append(json.loads(data))
-    for name, parts in chunks.items():
-        start, rate = parts[0][0], parts[0][1]
-        x = np.concatenate([p[2] for p in parts])
-        above = x >= x.mean()
-        up = np.flatnonzero(~above[:-1] & above[1:]) + 1
-        t = start + up / rate
+    times = {n: crossings(p[0][0], p[0][1], np.concatenate([c[2] for c in p]))
+             for n, p in chunks.items()}
+    times.update({n: np.concatenate(p) for n, p in edges.items()})
+    columns = []
+    for name, t in times.items():
         rpm = 60.0 / (teeth[name] * np.diff(t))
-        rpm_points += len(rpm)
-    for name, parts in edges.items():
-        t = np.concatenate(parts)
-        rpm = 60.0 / (teeth[name] * np.diff(t))
-        rpm_points += len(rpm)
+        grid = np.arange(np.ceil(t[0] * rate), np.floor(t[-1] * rate) + 1) / rate
+        columns.append((grid, np.interp(grid, 0.5 * (t[:-1] + t[1:]), rpm)))
+        rpm_points += len(grid)
+    written = np.concatenate([c for pair in columns for c in pair])
+    np.save(out / (Path(entry["path"]).stem + ".npy"), written)
 print(json.dumps({"wall": time.perf_counter() - t0, "points": rpm_points,
                   "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 """
@@ -97,19 +113,22 @@ def main() -> None:
     print(f"load average at the start: {load:.1f} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         _run(_OURS, str(MANIFEST), f"{tmp}/warm")  # kernels compiled, .pyc written
+        _run(_FLOOR, str(MANIFEST), f"{tmp}/floor_warm")
         ours, floor = [], []
         for i in range(args.repeats):
             ours.append(_run(_OURS, str(MANIFEST), f"{tmp}/out{i}"))
-            floor.append(_run(_FLOOR, str(MANIFEST)))
+            floor.append(_run(_FLOOR, str(MANIFEST), f"{tmp}/floor{i}"))
     wall, rss = min(r["wall"] for r in ours), min(r["rss"] for r in ours)
     f_wall, f_rss = min(r["wall"] for r in floor), min(r["rss"] for r in floor)
     print(
         f"sample campaign (20 MCAP logs) ingest: torsion {wall:.2f} s, peak {rss / 1e6:.0f} MB; "
-        f"floor (mcap decode + numpy speed, {floor[0]['points']} speed points) {f_wall:.2f} s, "
+        f"floor (mcap decode + numpy edges, rpm at {floor[0]['points']} points of the 2048 Hz "
+        f"grid, written as .npy) {f_wall:.2f} s, "
         f"peak {f_rss / 1e6:.0f} MB; ratio {wall / f_wall:.1f}x the time, "
         f"{rss / f_rss:.1f}x the memory (issue 29: <= 2x both; min of {args.repeats} "
         "interleaved fresh processes, imports included)"
     )
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
