@@ -7,6 +7,15 @@ per-edge Python speed loop, timed on a 0.5 s slice and scaled to the full length
 Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5]``. The issue asks for at most
 0.5 s for the whole run (2.56 M samples).
 
+It also prints one channel's pulses -> speed (10 s at 51.2 kHz, 120 teeth, 800 -> 2200 rpm)
+against a numpy floor measured in the same run, min of ``--repeats`` interleaved calls (issue 29:
+within 2x). The floor does the same work the shortest way: the rising crossings of the signal's
+mid-range refined to a sub-sample time by linear interpolation (the workbench's edge time), the
+speed 60 / (teeth dt) [rpm] at the intervals' middles, resampled by ``np.interp`` onto the same
+output grid (the same rate the workbench chose). What the floor leaves out: the
+envelope-following trigger, dropout and extra-pulse repair, tooth-spacing compensation, the
+fourth-order cell-average correction and the cubic spline, the diagnostics.
+
 ``--candump-mb N`` (default 200; 0 skips it) also prints the peak memory (maximum resident set
 size, from ``wait4``) of a CAN ingest (``ingest_batch``, streamed in ``--chunk-frames`` chunks)
 of a generated candump log of about N MB, with its ratio to the file size and to the largest
@@ -54,6 +63,52 @@ def baseline(signal: np.ndarray, rate_hz: float, teeth: int) -> np.ndarray:
     return np.array([60.0 / teeth / (b - a) for a, b in pairwise(edges)])
 
 
+def numpy_floor(signal: np.ndarray, rate_hz: float, teeth: int, out_rate_hz: float):
+    """Pulses -> speed the shortest numpy way: interpolated rising crossings of the mid-range,
+    60 / (teeth dt) at the intervals' middles, linear resampling onto ``out_rate_hz``'s grid."""
+    low, high = np.percentile(signal[::16], [1.0, 99.0])
+    centre = 0.5 * (low + high)
+    above = signal >= centre
+    up = np.flatnonzero(~above[:-1] & above[1:])
+    a, b = signal[up].astype(np.float64), signal[up + 1].astype(np.float64)
+    t = (up + (centre - a) / (b - a)) / rate_hz
+    rpm = 60.0 / (teeth * np.diff(t))
+    grid = np.arange(np.ceil(t[0] * out_rate_hz), np.floor(t[-1] * out_rate_hz) + 1) / out_rate_hz
+    return grid, np.interp(grid, 0.5 * (t[:-1] + t[1:]), rpm)
+
+
+def one_channel_ratio(rate_hz: float, seconds: float, repeats: int) -> None:
+    """One channel's pulses -> speed against :func:`numpy_floor`, min of interleaved calls."""
+    import os
+
+    from torsion.ingest.speed import pulses_to_speed
+
+    teeth = 120
+    signal = pulse_train(rate_hz, seconds, teeth, 800, 2200, seed=29)
+    result = pulses_to_speed(signal, rate_hz, teeth)  # warm: numba cache loaded
+    grid, floor_rpm = numpy_floor(signal, rate_hz, teeth, result.rate_hz)
+    ours, floor = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        pulses_to_speed(signal, rate_hz, teeth)
+        ours.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        numpy_floor(signal, rate_hz, teeth, result.rate_hz)
+        floor.append(time.perf_counter() - start)
+    inside = (grid >= result.time_s[0]) & (grid <= result.time_s[-1])
+    common = np.interp(grid[inside], result.time_s, result.speed_rpm)
+    differs = np.max(np.abs(common - floor_rpm[inside]))
+    print(
+        f"pulses -> speed, one channel, {seconds:g} s at {rate_hz:g} Hz ({len(signal):,} samples, "
+        f"{teeth} teeth): torsion {min(ours) * 1e3:.2f} ms (edge refinement, repair, tooth-spacing "
+        f"compensation, cubic resampling, diagnostics); numpy floor {min(floor) * 1e3:.2f} ms "
+        f"(interpolated crossings, rpm, linear resampling onto the same {result.rate_hz:g} Hz "
+        f"grid, {len(grid):,} points); ratio {min(ours) / min(floor):.1f}x (issue 29: <= 2x; min "
+        f"of {repeats} interleaved; load average {os.getloadavg()[0]:.1f}); the two speeds differ "
+        f"by at most {differs:.2f} rpm"
+    )
+
+
 def main() -> None:
     from torsion.ingest.speed import pulses_to_speed
 
@@ -64,7 +119,9 @@ def main() -> None:
     parser.add_argument("--candump-mb", type=float, default=200.0)
     parser.add_argument("--chunk-frames", type=int, default=0, help="0: the default chunk")
     parser.add_argument("--baseline-mb", type=float, default=20.0)
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved calls of the ratio")
     args = parser.parse_args()
+    one_channel_ratio(args.rate, args.seconds, args.repeats)
     if args.candump_mb > 0:
         candump_memory(args.candump_mb, args.chunk_frames, args.baseline_mb)
     plan = [(120, 800, 2200), (60, 800, 2200), (60, 200, 700), (40, 70, 250), (40, 70, 250)]

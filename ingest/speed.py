@@ -366,8 +366,10 @@ def _resampled_speed(
     # cell-average correction and a cubic spline between middles keep what a boxcar over one
     # pitch and a linear interpolation took (-1.6 % and -0.8 % at shaft order 9 of 128 teeth).
     speed = _speed_segments(out_time, middle, interval_speed, gaps)
-    index = np.clip(np.searchsorted(times, out_time, side="right") - 1, 0, len(intervals) - 1)
-    short = intervals[index] < period
+    short = np.zeros(0, dtype=bool)
+    if intervals.min() < period:  # else no output period holds a whole interval
+        index = np.searchsorted(times, out_time, side="right") - 1
+        short = intervals[np.clip(index, 0, len(intervals) - 1)] < period
     if short.any():
         # decimation: the angle change over one output period (boxcar average)
         lo = np.clip(out_time[short] - period / 2, times[0], times[-1])

@@ -664,7 +664,7 @@ def _join_sampled(path, name, chunks, meta, warnings) -> SampledChannel:
         unit=first["unit"],
         start_s=float(first["start_s"]),
         rate_hz=float(first["rate_hz"]),
-        data=data.astype(np.float32),
+        data=data.astype(np.float32, copy=False),  # a float32 channel is not copied again
         meta=meta,
     )
 
