@@ -60,10 +60,11 @@ def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, perio
     crossing of the (fixed) centre level, which does not depend on the amplitude.
     """
     count = 0
+    decay = 1.0 - 1.0 / (DECAY_PERIODS * period)  # recomputed only when the period changes
     for i in range(x.shape[0]):
         value = x[i]
         a = abs(value - centre)
-        decayed = env * (1.0 - 1.0 / (DECAY_PERIODS * period))
+        decayed = env * decay
         env = a if a > decayed else decayed
         amp = env if env > floor else floor
         if previous < centre <= value:
@@ -78,6 +79,7 @@ def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, perio
                         interval = last_cross - last_edge
                         # follow speed changes, but a missing-tooth gap widens it only a little
                         period = interval if interval < 1.5 * period else 1.5 * period
+                        decay = 1.0 - 1.0 / (DECAY_PERIODS * period)
                     last_edge = last_cross
         elif value <= centre - h * amp:
             state = 0
