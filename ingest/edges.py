@@ -4,20 +4,33 @@ A Schmitt trigger with hysteresis fires when the signal rises through the upper 
 having fallen below the lower one; the edge time is the sub-sample (linear) interpolation of the
 last upward crossing of the centre level, which for a pickup signal symmetric about that level
 does not depend on its amplitude. The loops are small compiled kernels fed chunk by chunk
-(:class:`EdgeDetector`), so a channel larger than memory streams through.
+(:class:`EdgeDetector`), so a channel larger than memory streams through. numba is imported and
+the kernels loaded on the first pulse signal, not with the module: an ingest of counter-card
+edges or speed channels never loads it (0.5 s and 60 MB of a fresh process, issue 29).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .errors import IngestError
 
 DEFAULT_HYSTERESIS = 0.2  # half-width of the hysteresis band, as a fraction of the half-range
 
 
-@njit(cache=True, nogil=True)
+_COMPILED: dict = {}  # the compiled kernels, made on first use (numba is imported only then)
+
+
+def _kernel(python_function):
+    """The compiled (numba, cached on disk) form of one of this module's kernels."""
+    name = python_function.__name__
+    if name not in _COMPILED:
+        from numba import njit
+
+        _COMPILED[name] = njit(cache=True, nogil=True)(python_function)
+    return _COMPILED[name]
+
+
 def _schmitt_edges(x, lower, upper, level, state, previous, last_cross, first_index, out):
     """Rising edges of ``x`` (Schmitt trigger); returns count and the trigger state to carry on.
 
@@ -47,7 +60,6 @@ INIT_SAMPLES = 8192  # the adaptive detector's start values come from this many 
 FLOOR_FRACTION = 0.005  # the local amplitude never counts below this part of the first one
 
 
-@njit(cache=True, nogil=True)
 def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, period, last_edge,
                     first_index, out):  # fmt: skip
     """Rising edges of ``x`` with thresholds that follow the signal's envelope.
@@ -165,7 +177,7 @@ class EdgeDetector:
             self._state = 1 if chunk[0] >= level else 0
             self._previous = float(chunk[0])
         out = np.empty(len(chunk) // 2 + 2, dtype=np.float64)
-        count, self._state, self._previous, self._last_cross = _schmitt_edges(
+        count, self._state, self._previous, self._last_cross = _kernel(_schmitt_edges)(
             chunk,
             float(self.lower),
             float(self.upper),
@@ -194,7 +206,7 @@ class EdgeDetector:
             self._env,
             self._period,
             self._last_edge,
-        ) = _adaptive_edges(
+        ) = _kernel(_adaptive_edges)(
             chunk,
             float(self._centre),
             float(ADAPTIVE_HYSTERESIS),
