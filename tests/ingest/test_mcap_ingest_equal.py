@@ -143,3 +143,27 @@ def test_sample_logs_ingest_as_before_the_speed_ups(tmp_path, monkeypatch):
     assert old_cells == [f"{float(c):.17g}" for c in old_cells]
     assert [float(c) for c in new_cells] == [float(c) for c in old_cells]
     assert sum(map(len, new_cells)) < sum(map(len, old_cells))
+
+
+def test_an_ingest_of_edge_logs_loads_no_numba_nor_scipy_interpolate(tmp_path):
+    """numba comes with the first pulse signal (ingest.edges), scipy.interpolate not at all (the
+    spline is ingest.speed.natural_spline): a fresh process ingesting a counter-card log has
+    neither, and gives its run."""
+    import json
+    import subprocess
+    import sys
+
+    code = f"""
+import json, sys
+from torsion.ingest.manifest import load_manifest
+from torsion.ingest.pipeline import ingest_batch
+manifest = load_manifest({str(SAMPLE)!r})
+manifest.files = [f for f in manifest.files if f.path.name == "t10_full_tipin.mcap"]
+summary = ingest_batch(manifest, {str(tmp_path / "out")!r}, progress=False)
+print(json.dumps([summary["runs"], "numba" in sys.modules, "scipy.interpolate" in sys.modules]))
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+    )
+    runs, numba, interpolate = json.loads(done.stdout.strip().splitlines()[-1])
+    assert runs == 1 and not numba and not interpolate
