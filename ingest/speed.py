@@ -494,10 +494,24 @@ def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     # CubicHermiteSpline's coefficients, highest power first
     t = (s[:-1] + s[1:] - 2 * slope) / dx
     c0, c1 = t / dx, (slope - s[:-1]) / dx - t
-    piece = np.clip(np.searchsorted(x, at, side="right") - 1, 0, n - 2)
+    piece = _pieces(x, np.asarray(at, dtype=np.float64))
     h = at - x[piece]
     h2 = h * h
     return y[:-1][piece] + s[:-1][piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
+
+
+def _pieces(x: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The piece of each of ``at``: ``i`` with ``x[i] <= at < x[i+1]`` (the last piece from
+    ``x[-2]`` to ``x[-1]`` inclusive; the end pieces outside), as ``np.searchsorted(x, at,
+    "right") - 1`` clipped to ``0 … n-2``, in half its time on sorted ``at``: ``np.interp`` onto
+    the knot numbers finds each one from the last (a binary search with a guess), its floor is
+    the piece or, rounded up at a knot, the next one, put back by one comparison."""
+    n = len(x)
+    piece = np.interp(at, x, np.arange(n, dtype=np.float64)).astype(np.intp)
+    np.clip(piece, 0, n - 2, out=piece)
+    piece -= at < x[piece]
+    np.maximum(piece, 0, out=piece)
+    return piece
 
 
 def pulses_to_speed(
