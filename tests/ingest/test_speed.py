@@ -450,3 +450,24 @@ def test_natural_spline_gives_scipys_numbers():
     # a natural spline of a straight line is that line
     x = np.array([0.0, 0.3, 1.1, 2.0, 2.2])
     assert np.allclose(natural_spline(x, 5.0 - 2.0 * x, np.array([0.7, 2.1])), [3.6, 0.8])
+
+
+def test_spline_pieces_are_searchsorteds():
+    """ingest.speed._pieces against np.searchsorted (the second method) on sorted and unsorted
+    points, at the knots, one float either side of them and outside the knots."""
+    from torsion.ingest.speed import _pieces
+
+    rng = np.random.default_rng(29)
+    for n in (3, 5, 1000, 30000):
+        x = np.cumsum(rng.uniform(0.001, 2.0, n)) * 1e-4
+        at = np.concatenate(
+            [
+                rng.uniform(x[0] - 1e-3, x[-1] + 1e-3, 5000),
+                x,
+                np.nextafter(x, -np.inf),
+                np.nextafter(x, np.inf),
+            ]
+        )
+        for points in (at, np.sort(at)):
+            expected = np.clip(np.searchsorted(x, points, side="right") - 1, 0, n - 2)
+            assert np.array_equal(_pieces(x, points), expected)
