@@ -25,7 +25,8 @@ two-sample time; with the fit by at most 0.25 %.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .lazy_jit import compiled
 
 WINDOW_FRACTION = 0.2  # half-width of the fit window, in tooth periods
 MAX_HALF_WIDTH = 32  # samples each way at most
@@ -46,7 +47,6 @@ def _projectors() -> np.ndarray:
 PROJECTORS = _projectors()
 
 
-@njit(cache=True, nogil=True)
 def refine_edges(x, first_index, centre, fraction, edges, periods, projectors, out):
     """Refined edge times (in samples, absolute) of ``edges`` (linear times, absolute samples),
     from the buffer ``x`` whose first sample has absolute index ``first_index``; ``periods`` are
@@ -168,7 +168,7 @@ class EdgeRefiner:
         periods = np.fmin(before, after)  # fmin: a missing neighbour (NaN) gives the other
         periods = np.where(np.isfinite(periods), periods, 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION)
         out = np.empty(n)
-        refine_edges(
+        compiled(refine_edges)(
             buffer, first, float(centre), self.fraction or 0.0, raw[:n], periods, PROJECTORS, out
         )
         return out

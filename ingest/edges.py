@@ -15,21 +15,9 @@ import numpy as np
 
 from .edge_refine import EdgeRefiner
 from .errors import IngestError
+from .lazy_jit import compiled as _kernel
 
 DEFAULT_HYSTERESIS = 0.2  # half-width of the hysteresis band, as a fraction of the half-range
-
-
-_COMPILED: dict = {}  # the compiled kernels, made on first use (numba is imported only then)
-
-
-def _kernel(python_function):
-    """The compiled (numba, cached on disk) form of one of this module's kernels."""
-    name = python_function.__name__
-    if name not in _COMPILED:
-        from numba import njit
-
-        _COMPILED[name] = njit(cache=True, nogil=True)(python_function)
-    return _COMPILED[name]
 
 
 def _schmitt_edges(x, lower, upper, level, state, previous, last_cross, first_index, out):
