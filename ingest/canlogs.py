@@ -252,6 +252,10 @@ def _csv_kind_factory() -> Callable[[str], str | None]:
     return kind
 
 
+def _trc_kind_factory() -> Callable[[str], str | None]:
+    return _trc_kind
+
+
 def _trc_kind(line: str) -> str | None:
     text = line.strip()
     if not text or text.startswith(";"):
@@ -357,11 +361,11 @@ def _format_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     if suffix == ".trc":
         import can
 
-        return _text_chunks(stream, can.TRCReader, _trc_kind)
+        return _vectorised(stream, "trc", can.TRCReader, _trc_kind_factory)
     if suffix == ".csv":
         import can
 
-        return _text_chunks(stream, can.CSVReader, _csv_kind_factory())
+        return _vectorised(stream, "csv", can.CSVReader, _csv_kind_factory)
     raise ValueError(f"{stream.path}: not a CAN frame log (.log, .blf, .asc, .trc, .csv)")
 
 
@@ -418,10 +422,36 @@ def _text_chunks(
 def _asc_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     import can
 
-    classify = AscAudit()
-    return _text_chunks(
-        stream, can.ASCReader, classify, front=lambda: classify.report(stream.source)
-    )
+    return _vectorised(stream, "asc", can.ASCReader, AscAudit)
+
+
+# ASC, TRC and CSV logs parsed in vectorised blocks (:mod:`ingest.textblocks`); False: python-can's
+# readers through the line audit (:func:`_text_chunks`), the reference the blocks are tested
+# against (frame for frame) and the way for files the blocks do not take
+VECTORISED_TEXT = True
+
+
+def _vectorised(stream: CanFrameStream, form: str, reader_class, make_kind):
+    """The chunks of a text log: the vectorised blocks, or the reference way whole."""
+
+    def setup():
+        kind = make_kind()
+        front = (lambda: kind.report(stream.source)) if isinstance(kind, AscAudit) else None
+        return kind, front
+
+    if VECTORISED_TEXT:
+        from . import textblocks
+
+        forms = {"asc": textblocks.AscForm, "trc": textblocks.TrcForm, "csv": textblocks.CsvForm}
+        kind, front = setup()
+        try:
+            return textblocks.text_blocks(stream, forms[form], reader_class, kind, front)
+        except textblocks.Fallback:
+            stream.error_times.clear()
+            stream.remote = 0
+            stream.last_time = None
+    kind, front = setup()
+    return _text_chunks(stream, reader_class, kind, front=front)
 
 
 def read_asc(path: str | os.PathLike, strict: bool = False) -> TestLog:
