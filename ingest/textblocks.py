@@ -241,6 +241,8 @@ def decimals(tok, k: int, ok: np.ndarray, dot_required: bool) -> np.ndarray:
     if len(rows) != len(ok):
         chars = chars[rows]
     dot = chars == ord(".")
+    if not isinstance(tok, GroupTokens):  # tokens of other lengths: the dot within each
+        dot &= np.arange(chars.shape[1]) < length[rows][:, None]
     dot_at = np.where(dot.any(axis=1), dot.argmax(axis=1), -1)
     key = length[rows] * 32 + dot_at + 1
     for layout in np.unique(key).tolist():
