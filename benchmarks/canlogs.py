@@ -1,13 +1,16 @@
-"""CAN text-log ingest against python-can's ``LogReader`` (issue 29: >= 10x).
+"""CAN log ingest against python-can's ``LogReader`` (issue 29: >= 10x).
 
 A candump ``-L`` log of ``--mb`` MB (the J1939 bus of ``benchmarks/ingest.py``'s generator) and
-the same frames in plain candump, ASC, TRC and python-can CSV (written by python-can's writers)
-are read three ways, interleaved, ``--repeats`` times each, and the min of each is printed: the
-workbench's reader (``torsion.ingest.read``: the frames table, checked), python-can's
-``can.LogReader`` iterating the file (its messages only, the floor the issue names), and the
-file's bytes read into memory (the machine's floor). The frames of both are compared.
+the same frames in plain candump, and (its first ``--other-frames`` frames) in ASC, TRC, python-can
+CSV and BLF (written by python-can's writers), are read three ways, interleaved, ``--repeats``
+times each, and the min of each is printed: the workbench's reader (``ingest.canlogs``: the
+frames table, checked), python-can's ``can.LogReader`` iterating the same file (its messages
+only, the floor the issue names; plain candump, which python-can does not read: the line loop
+the reader had before), and the file's bytes read into memory (the machine's floor). Each line
+gives the ratio and the load average.
 
-Run: python benchmarks/canlogs.py [--mb 60] [--repeats 5] [--formats log,plain,asc,trc,csv]
+Run: python benchmarks/canlogs.py [--mb 60] [--repeats 5]
+     [--format asc|trc|csv|candump|blf|all, or a comma list; candump is -L and plain]
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ def _ours(path: Path) -> int:
         ".asc": canlogs.read_asc,
         ".trc": canlogs.read_trc,
         ".csv": canlogs.read_can_csv,
+        ".blf": canlogs.read_blf,
     }
     return len(readers[path.suffix](path).can_frames)
 
@@ -79,6 +83,23 @@ def _convert(source: Path, folder: Path, fmt: str, frames: int) -> Path:
     return out
 
 
+FORMATS = {"candump": ["log", "plain"], "asc": ["asc"], "trc": ["trc"], "csv": ["csv"]}
+FORMATS["blf"] = ["blf"]
+
+
+def _formats(text: str) -> list[str]:
+    """The formats of ``--format``: names of FORMATS (``all``: every one), comma separated."""
+    names = list(FORMATS) if text == "all" else text.split(",")
+    unknown = [n for n in names if n not in FORMATS]
+    if unknown:
+        raise SystemExit(f"--format: unknown {unknown} (known: {', '.join(FORMATS)}, all)")
+    return [fmt for name in names for fmt in FORMATS[name]]
+
+
+def _load() -> float:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
 def _timed(fn, path: Path) -> float:
     t0 = time.perf_counter()
     fn(path)
@@ -89,7 +110,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--mb", type=float, default=60.0)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--formats", default="log,plain,asc,trc,csv")
+    parser.add_argument("--format", default="all", help="asc|trc|csv|candump|blf|all, or a list")
     parser.add_argument(
         "--other-frames",
         type=int,
@@ -103,9 +124,8 @@ def main() -> None:
         frames = write_candump(log, args.mb)
         _ours(folder.joinpath("bus.log"))  # imports outside the timing
         _python_can(log)
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        print(f"load average at the start: {load:.1f} on {os.cpu_count()} cores")
-        for fmt in args.formats.split(","):
+        print(f"load average at the start: {_load():.1f} on {os.cpu_count()} cores")
+        for fmt in _formats(args.format):
             path = log if fmt == "log" else _convert(log, folder, fmt, args.other_frames)
             size = path.stat().st_size
             # python-can does not read plain candump: there the floor is the former line loop
@@ -131,7 +151,7 @@ def main() -> None:
                 f"{best['bytes']:.4f} s ({mb / best['bytes']:.0f} MB/s); ratio "
                 f"{best['floor'] / best['ours']:.1f}x {name} (issue 29: >= 10x python-can), "
                 f"{best['ours'] / best['bytes']:.0f}x the file read (min of {args.repeats} "
-                f"interleaved runs)",
+                f"interleaved runs; load average {_load():.1f})",
                 flush=True,
             )
         del frames

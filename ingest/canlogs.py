@@ -1,11 +1,15 @@
 """CAN bus logs → :class:`ingest.types.TestLog` with a frames table.
 
-python-can's readers do the parsing of ASC, BLF, TRC, python-can CSV and candump ``-L`` files; they
-are lenient (environment notes), so the workbench is strict around them:
+python-can's readers are the reference for ASC, BLF, TRC and python-can CSV files; they are lenient
+(environment notes), so the workbench is strict around them:
 
 - text formats are read through a line audit that passes only well-formed lines to python-can and
   counts the others with their line numbers (an error under ``strict``), so a bad hex ID no longer
-  stops reading with a bare ``ValueError``;
+  stops reading with a bare ``ValueError``. ASC, TRC and CSV are parsed in vectorised blocks
+  (:mod:`ingest.textblocks`): their plain data frame lines by numpy, every other line through the
+  audit and python-can's own handling of the line, in file order; :func:`_text_chunks` (python-can
+  iterating the audit) is the reference they are tested against, and reads the files the blocks
+  decline (an ASC file in decimal, a header beyond the first block);
 - a BLF file's object structure is walked first: a truncated file (header ``file_size`` larger than
   the file, or a last object cut short) is read up to the cut and reported with the byte offset and
   the last good timestamp; a corrupted compressed block is an error naming the block and its offset.
