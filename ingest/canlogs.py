@@ -689,12 +689,29 @@ def read_blf(path: str | os.PathLike, strict: bool = False) -> TestLog:
 
 
 def _blf_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    path = stream.path
+    info = _blf_structure(path)
+    if VECTORISED_BLF:
+        from .blfbulk import Declined, blf_bulk_chunks
+
+        try:
+            return blf_bulk_chunks(stream, info)
+        except Declined:
+            pass
+    return _blf_python_can(stream, info)
+
+
+# BLF CAN messages read in bulk (:mod:`ingest.blfbulk`); False: python-can's BLFReader
+# (:func:`_blf_python_can`), the reference the bulk way is tested against
+VECTORISED_BLF = True
+
+
+def _blf_python_can(stream: CanFrameStream, info: dict[str, Any]) -> Iterator[pd.DataFrame]:
     import zlib
 
     import can
 
     path = stream.path
-    info = _blf_structure(path)
     batch = FrameBatch(stream.chunk_frames)
     messages = 0
     reader = can.BLFReader(str(path))
