@@ -44,6 +44,7 @@ from .frames import truncated_message
 
 _SPACE, _COMMA, _NL, _CR = 32, 44, 10, 13
 MAX_STAMP = 24  # characters of a timestamp token on the fast way
+HEADER_LINES = 512  # lines of the first block searched for the end of the header
 
 
 class Tokens:
@@ -774,7 +775,7 @@ class _Run:
 
     def first_block(self, raw: bytes, at_end: bool) -> list:
         buf, size, starts, ends, nexts = self._split(raw, at_end)
-        head = zip(starts[:64].tolist(), nexts[:64].tolist(), strict=True)
+        head = zip(starts[:HEADER_LINES].tolist(), nexts[:HEADER_LINES].tolist(), strict=True)
         texts = [raw[a:b].decode("utf-8", "surrogateescape") for a, b in head]
         # the header: python-can's header parser reads the audited lines up to its end
         probe = self.form.probe(self.kind)
