@@ -61,14 +61,20 @@ def blf_bulk_chunks(stream, info: dict[str, Any]) -> Iterator[pd.DataFrame]:
     return _chunks(stream, info)
 
 
+GROUP_BYTES = 1 << 20  # inflated bytes of the containers walked together (a container: ~128 kB)
+
+
 def _chunks(stream, info) -> Iterator[pd.DataFrame]:
+    """Containers are walked in groups of about GROUP_BYTES joined (python-can joins each to the
+    tail of the one before: the same objects); an object python-can cannot find is named by the
+    container whose bytes python-can was parsing when it looked for it."""
     import can
 
     reader = can.BLFReader(str(stream.path))
     reader.stop()
     run = _Run(stream, _Names(), None)
-    counted = [0]  # messages python-can would have yielded
-    tail = b""
+    state = {"counted": [0], "tail": b""}  # messages python-can would have yielded; the tail
+    group: list[tuple[bytes, int, int]] = []  # (inflated bytes, container number, its offset)
     with open(stream.path, "rb") as handle:
         for number, (offset, size, kind) in enumerate(info["containers"], start=1):
             if kind != LOG_CONTAINER:
@@ -79,18 +85,37 @@ def _chunks(stream, info) -> Iterator[pd.DataFrame]:
             try:
                 data = body[16:] if method == 0 else zlib.decompressobj().decompress(body[16:])
             except zlib.error as exc:
-                raise _corrupted(stream, number, offset, exc, counted[0]) from exc
-            data = tail + data if tail else data
-            try:
-                part, tail = _container(data, reader, counted, run.form.names)
-            except can.io.blf.BLFParseError as exc:
-                # the messages before the object python-can cannot find count, as that way
-                for _ in run.chunker([exc.part]):
-                    pass
-                raise _corrupted(stream, number, offset, exc, counted[0]) from exc
-            yield from run.chunker([part])
+                yield from _walk(group, state, reader, run, stream)  # the containers before
+                raise _corrupted(stream, number, offset, exc, state["counted"][0]) from exc
+            group.append((data, number, offset))
+            if sum(len(g[0]) for g in group) >= GROUP_BYTES:
+                yield from _walk(group, state, reader, run, stream)
+                group = []
+    yield from _walk(group, state, reader, run, stream)
     yield from run.chunker(None)
-    _finish(stream, info, counted[0], reader.start_timestamp)
+    _finish(stream, info, state["counted"][0], reader.start_timestamp)
+
+
+def _walk(group, state, reader, run, stream) -> Iterator[pd.DataFrame]:
+    """The chunks of a group of inflated containers, joined to the tail before them."""
+    import can
+
+    if not group:
+        return
+    tail = state["tail"]
+    data = b"".join([tail] + [g[0] for g in group])
+    try:
+        part, state["tail"] = _container(data, reader, state["counted"], run.form.names)
+    except can.io.blf.BLFParseError as exc:
+        # the messages before the object python-can cannot find count, as that way
+        for _ in run.chunker([exc.part]):
+            pass
+        # python-can looks for it in the bytes of the first container that reach 8 past it
+        ends = len(tail) + np.cumsum([len(g[0]) for g in group])
+        where = min(int(np.searchsorted(ends, exc.pos + 8)), len(group) - 1)
+        _, number, offset = group[where]
+        raise _corrupted(stream, number, offset, exc, state["counted"][0]) from exc
+    yield from run.chunker([part])
 
 
 def _corrupted(stream, number: int, offset: int, exc: Exception, messages: int):
@@ -129,6 +154,7 @@ def _container(data: bytes, reader, counted: list[int], names: dict):
             import can
 
             exc = can.io.blf.BLFParseError("Could not find next object")
+            exc.pos = pos
             exc.part = _rows(buf, segments, reader.start_timestamp, counted, names)
             raise exc
         if found + BASE > end:
