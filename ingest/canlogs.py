@@ -1,11 +1,15 @@
 """CAN bus logs → :class:`ingest.types.TestLog` with a frames table.
 
-python-can's readers do the parsing of ASC, BLF, TRC, python-can CSV and candump ``-L`` files; they
-are lenient (environment notes), so the workbench is strict around them:
+python-can's readers are the reference for ASC, BLF, TRC and python-can CSV files; they are lenient
+(environment notes), so the workbench is strict around them:
 
 - text formats are read through a line audit that passes only well-formed lines to python-can and
   counts the others with their line numbers (an error under ``strict``), so a bad hex ID no longer
-  stops reading with a bare ``ValueError``;
+  stops reading with a bare ``ValueError``. ASC, TRC and CSV are parsed in vectorised blocks
+  (:mod:`ingest.textblocks`): their plain data frame lines by numpy, every other line through the
+  audit and python-can's own handling of the line, in file order; :func:`_text_chunks` (python-can
+  iterating the audit) is the reference they are tested against, and reads the files the blocks
+  decline (an ASC file in decimal, a header beyond the first block);
 - a BLF file's object structure is walked first: a truncated file (header ``file_size`` larger than
   the file, or a last object cut short) is read up to the cut and reported with the byte offset and
   the last good timestamp; a corrupted compressed block is an error naming the block and its offset.
@@ -252,6 +256,10 @@ def _csv_kind_factory() -> Callable[[str], str | None]:
     return kind
 
 
+def _trc_kind_factory() -> Callable[[str], str | None]:
+    return _trc_kind
+
+
 def _trc_kind(line: str) -> str | None:
     text = line.strip()
     if not text or text.startswith(";"):
@@ -357,11 +365,11 @@ def _format_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     if suffix == ".trc":
         import can
 
-        return _text_chunks(stream, can.TRCReader, _trc_kind)
+        return _vectorised(stream, "trc", can.TRCReader, _trc_kind_factory)
     if suffix == ".csv":
         import can
 
-        return _text_chunks(stream, can.CSVReader, _csv_kind_factory())
+        return _vectorised(stream, "csv", can.CSVReader, _csv_kind_factory)
     raise ValueError(f"{stream.path}: not a CAN frame log (.log, .blf, .asc, .trc, .csv)")
 
 
@@ -418,10 +426,36 @@ def _text_chunks(
 def _asc_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
     import can
 
-    classify = AscAudit()
-    return _text_chunks(
-        stream, can.ASCReader, classify, front=lambda: classify.report(stream.source)
-    )
+    return _vectorised(stream, "asc", can.ASCReader, AscAudit)
+
+
+# ASC, TRC and CSV logs parsed in vectorised blocks (:mod:`ingest.textblocks`); False: python-can's
+# readers through the line audit (:func:`_text_chunks`), the reference the blocks are tested
+# against (frame for frame) and the way for files the blocks do not take
+VECTORISED_TEXT = True
+
+
+def _vectorised(stream: CanFrameStream, form: str, reader_class, make_kind):
+    """The chunks of a text log: the vectorised blocks, or the reference way whole."""
+
+    def setup():
+        kind = make_kind()
+        front = (lambda: kind.report(stream.source)) if isinstance(kind, AscAudit) else None
+        return kind, front
+
+    if VECTORISED_TEXT:
+        from . import textblocks
+
+        forms = {"asc": textblocks.AscForm, "trc": textblocks.TrcForm, "csv": textblocks.CsvForm}
+        kind, front = setup()
+        try:
+            return textblocks.text_blocks(stream, forms[form], reader_class, kind, front)
+        except textblocks.Fallback:
+            stream.error_times.clear()
+            stream.remote = 0
+            stream.last_time = None
+    kind, front = setup()
+    return _text_chunks(stream, reader_class, kind, front=front)
 
 
 def read_asc(path: str | os.PathLike, strict: bool = False) -> TestLog:
@@ -655,12 +689,29 @@ def read_blf(path: str | os.PathLike, strict: bool = False) -> TestLog:
 
 
 def _blf_chunks(stream: CanFrameStream) -> Iterator[pd.DataFrame]:
+    path = stream.path
+    info = _blf_structure(path)
+    if VECTORISED_BLF:
+        from .blfbulk import Declined, blf_bulk_chunks
+
+        try:
+            return blf_bulk_chunks(stream, info)
+        except Declined:
+            pass
+    return _blf_python_can(stream, info)
+
+
+# BLF CAN messages read in bulk (:mod:`ingest.blfbulk`); False: python-can's BLFReader
+# (:func:`_blf_python_can`), the reference the bulk way is tested against
+VECTORISED_BLF = True
+
+
+def _blf_python_can(stream: CanFrameStream, info: dict[str, Any]) -> Iterator[pd.DataFrame]:
     import zlib
 
     import can
 
     path = stream.path
-    info = _blf_structure(path)
     batch = FrameBatch(stream.chunk_frames)
     messages = 0
     reader = can.BLFReader(str(path))
