@@ -211,7 +211,7 @@ def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
 # No reference counting (``_nrt=False``): every function it calls is inlined into it and no array
 # is allocated inside (the caller passes ``scratch``), so the arrays' reference-count updates,
 # about 130 atomic operations per right-hand side, are not compiled in at all.
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"nsz", "arcp", "contract", "reassoc"})
 def integrate(
     y,
     carry,

@@ -114,7 +114,16 @@ def evaluate(y, n, idx, par, torque):
         phi = y[a] - y[b]
         rate = y[n + a] - y[n + b]
         tq_spring, _, height = spring(phi, par, i)
-        friction = 0.5 * height * math.tanh(rate * par[i, INV_SPEED_SCALE])
+        x = rate * par[i, INV_SPEED_SCALE]
+        # tanh saturated beyond |x| > 20, where it is ±1 exactly (1 − 8.5e-18 rounds to 1): the
+        # call skipped in about half of a run-up's right-hand sides, the result bit for bit
+        if x > 20.0:
+            sign = 1.0
+        elif x < -20.0:
+            sign = -1.0
+        else:
+            sign = math.tanh(x)
+        friction = 0.5 * height * sign
         c = par[i, VISCOUS_DAMPING]
         tq = tq_spring + friction + c * rate
         torque[a] -= tq

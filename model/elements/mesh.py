@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .base import (
     ElementType,
     LinearSpring,
@@ -30,7 +32,7 @@ from .base import (
     gear_speed_ratio,
 )
 from .jit import compiled_law
-from .smooth import smooth_ramp, smooth_ramp_step, smooth_step
+from .smooth import smooth_step, tabulated_ramp_step
 
 RADIUS_FROM = 0  # base radius r_a [m]
 RADIUS_TO = 1  # base radius r_b [m]
@@ -52,7 +54,12 @@ WAVE_SHIFT = 15  # exp(−sharpness (ε − ⌊ε⌋)), the shift between the wa
 INV_WAVE_SHIFT = 16  # exp(+sharpness (ε − ⌊ε⌋)) = 1 / WAVE_SHIFT
 INV_BACKLASH_SHARPNESS = 17  # 1 / BACKLASH_SHARPNESS [m] (0 without backlash)
 SQUEEZE_AT_FLOOR = 18  # μ B H³ / FILM_FLOOR³, the squeeze damping at the floored film [N s/m]
-WIDTH = 19
+WAVE_SLOPE = 19  # PER_PAIR · WAVE_POINTS · PHASE_PER_RAD: d k/d θ_a per unit of a cell's t
+# the stiffness wave tabulated over one mesh period (:func:`wave_table`): from slot WAVE_TABLE,
+# 4 cubic coefficients per cell, WAVE_POINTS cells of the wave's offset d in [-1/2, 1/2)
+WAVE_TABLE = 20
+WAVE_POINTS = 1024
+WIDTH = WAVE_TABLE + 4 * WAVE_POINTS
 
 WAVE_SHARPNESS_DEFAULT = 50.0
 
@@ -98,7 +105,64 @@ def pack(values: dict, inertia_from: float, inertia_to: float, floor_step_s: flo
     row[INV_BACKLASH_SHARPNESS] = 1.0 / row[BACKLASH_SHARPNESS] if half > 0 else 0.0
     floor = row[FILM_FLOOR]
     row[SQUEEZE_AT_FLOOR] = row[SQUEEZE] / (floor * floor * floor) if floor > 0 else 0.0
+    row[WAVE_SLOPE] = row[PER_PAIR] * WAVE_POINTS * row[PHASE_PER_RAD]
+    row[WAVE_TABLE:] = wave_table(row[EXTRA_PAIR], row[WAVE_SHARPNESS]).ravel().tolist()
     return row
+
+
+def square_wave(d, extra, sharp):
+    """The smoothed tooth-pair wave of :func:`_wave` (its ``square``, between 0 and 1 pair on
+    top of the whole pairs) and its derivative d square / d d, at offsets ``d`` in [-1/2, 1/2]
+    of a mesh period from the middle of the extra pair's contact (NumPy, exact tanh)."""
+    d = np.asarray(d, dtype=float)
+    a = np.tanh(sharp * (d + 0.5 * extra))
+    b = np.tanh(sharp * (d - 0.5 * extra))
+    return 0.5 * (a - b), 0.5 * sharp * ((1.0 - a * a) - (1.0 - b * b))
+
+
+def wave_table(extra, sharp, points=WAVE_POINTS) -> np.ndarray:
+    """(points, 4) cubic coefficients of the wave over d in [-1/2, 1/2): cell j spans
+    [-1/2 + j/points, -1/2 + (j+1)/points], square = c0 + t (c1 + t (c2 + t c3)) at its fraction
+    t; the cubic Hermite interpolant of the wave's values and slopes at the cells' ends (C¹, the
+    wave's own kink at d = ±1/2 at the table's ends). Its error is below 3e-8 of a tooth pair's
+    stiffness for the default sharpness (50 per period, 1024 cells; ``tests/model``), and
+    the kernel takes d k/d θ from the same cubic, so the mesh stays conservative."""
+    if extra <= 0.0:
+        return np.zeros((points, 4))
+    nodes = -0.5 + np.arange(points + 1) / points
+    f, slope = square_wave(nodes, extra, sharp)
+    g = slope / points  # slopes per unit of a cell's fraction t
+    f0, f1, g0, g1 = f[:-1], f[1:], g[:-1], g[1:]
+    return np.stack((f0, g0, 3.0 * (f1 - f0) - 2.0 * g0 - g1, 2.0 * (f0 - f1) + g0 + g1), axis=1)
+
+
+@compiled_law(inline="always")
+def tabulated_wave(theta_a, par, i):
+    """(k, d k/d θ_a) of mesh row ``i`` from its tabulated wave (:func:`wave_table`): the
+    kernel's stiffness, a cell look-up and a cubic instead of :func:`_wave`'s exponential."""
+    extra = par[i, EXTRA_PAIR]
+    if extra <= 0.0:
+        return par[i, STIFFNESS], 0.0
+    phase = par[i, PHASE_PER_RAD] * theta_a
+    d = phase - math.floor(phase) - 0.5 * extra
+    if d >= 0.5:
+        d -= 1.0
+    elif d < -0.5:
+        d += 1.0
+    u = (d + 0.5) * WAVE_POINTS
+    j = int(u)
+    if j >= WAVE_POINTS:  # d a rounding below 1/2
+        j = WAVE_POINTS - 1
+    elif j < 0:
+        j = 0
+    t = u - j
+    at = WAVE_TABLE + 4 * j
+    c1 = par[i, at + 1]
+    c2 = par[i, at + 2]
+    c3 = par[i, at + 3]
+    square = par[i, at] + t * (c1 + t * (c2 + t * c3))
+    dsquare = c1 + t * (2.0 * c2 + 3.0 * t * c3)
+    return par[i, PER_PAIR] * (par[i, WHOLE_PAIRS] + square), par[i, WAVE_SLOPE] * dsquare
 
 
 @compiled_law(inline="always")
@@ -164,22 +228,12 @@ def evaluate(y, n, idx, par, torque):
         delta = ra * y[a] - rb * y[b]
         rate = ra * y[n + a] - rb * y[n + b]
         half = par[i, HALF_BACKLASH]
-        kmesh, dk = _wave(
-            y[a],
-            par[i, WHOLE_PAIRS],
-            par[i, EXTRA_PAIR],
-            par[i, PER_PAIR],
-            par[i, PHASE_PER_RAD],
-            par[i, STIFFNESS],
-            par[i, WAVE_SHARPNESS],
-            par[i, WAVE_SHIFT],
-            par[i, INV_WAVE_SHIFT],
-        )
+        kmesh, dk = tabulated_wave(y[a], par, i)
         if half > 0.0:
             sb = par[i, BACKLASH_SHARPNESS]
             inv_sb = par[i, INV_BACKLASH_SHARPNESS]
-            r1, s1 = smooth_ramp_step(delta - half, sb, inv_sb)
-            r2, s2 = smooth_ramp_step(-delta - half, sb, inv_sb)
+            r1, s1 = tabulated_ramp_step(delta - half, sb, inv_sb)
+            r2, s2 = tabulated_ramp_step(-delta - half, sb, inv_sb)
             fb = r1 - r2
             contact = s1 + s2
         else:
@@ -208,22 +262,16 @@ def energy(y, idx, par) -> float:
     for (a, b), p in zip(idx, par, strict=True):
         delta = p[RADIUS_FROM] * y[a] - p[RADIUS_TO] * y[b]
         half = p[HALF_BACKLASH]
-        # the kernel's own call, from Python (the compiled _wave is inlined into the kernel and
+        # the kernel's own call, from Python (the compiled law is inlined into the kernel and
         # is not compiled on its own: no extra compile for an energy check)
-        kmesh, _ = _wave.py_func(
-            y[a],
-            p[WHOLE_PAIRS],
-            p[EXTRA_PAIR],
-            p[PER_PAIR],
-            p[PHASE_PER_RAD],
-            p[STIFFNESS],
-            p[WAVE_SHARPNESS],
-            p[WAVE_SHIFT],
-            p[INV_WAVE_SHIFT],
-        )
+        kmesh, _ = tabulated_wave.py_func(float(y[a]), p[None, :], 0)
         if half > 0:
             sb = p[BACKLASH_SHARPNESS]
-            fb = smooth_ramp.py_func(delta - half, sb) - smooth_ramp.py_func(-delta - half, sb)
+            # the kernel's tabulated ramp (tabulated_ramp_step), the same potential its force has
+            inv_sb = p[INV_BACKLASH_SHARPNESS]
+            r1, _ = tabulated_ramp_step.py_func(delta - half, sb, inv_sb)
+            r2, _ = tabulated_ramp_step.py_func(-delta - half, sb, inv_sb)
+            fb = r1 - r2
         else:
             fb = delta
         total += 0.5 * kmesh * fb * fb
