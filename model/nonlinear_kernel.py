@@ -18,10 +18,13 @@ this module evaluates them grouped by type, each group a structure of arrays (``
   conserved) so sticking does not rely on landing in the band;
 - the engine torque comes from the compiled engine tables, the turbocharger's charge lag from two
   states;
-- the cardan joints' sin and cos of their input angle (the costliest part of a right-hand side)
-  are computed at the step's derivative and carried to the three RK4 stages by angle addition
-  (:func:`torsion.model.elements.shaft.sin_cos_near`), and no division of loop invariants sits
-  on the torques' critical path (reciprocals instead): issue 16, the run-up within 4x the floor.
+- what is not physics is kept out of the right-hand side (issue 29): the cardan joints' lead,
+  the meshes' stiffness wave and backlash ramps come from cubic tables of their laws (no sin,
+  cos, exp or log1p per call; :func:`torsion.model.elements.shaft.tabulated_cardan`,
+  ``mesh.tabulated_wave``, ``smooth.tabulated_ramp_step``), no division of loop invariants sits
+  on the torques' critical path (reciprocals instead), and the integrator is compiled with
+  fastmath's reassociation, contraction and reciprocals but not its no-NaN / no-inf
+  assumptions (the divergence check needs them).
 
 State y = [θ (n), ω (n), u (tyres), ω_charge, load, energies (6)]; the energies are integrated with
 the motion so that the energy balance can be checked: engine work, clutch friction, viscous, mesh
@@ -76,10 +79,7 @@ def rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_l
     """dy/dt of the network; ``out`` receives [engine total, clutch torque, damper twist].
     ``work`` is a preallocated torque buffer of n values (no allocation per call)."""
     engine = EngineKernelArgs(*eng)  # a plain tuple of the engine tables too (tests)
-    _rhs(
-        t, y, dy, net, engine, clutch_mode, throttle, engine_on, external, charge_lag, out, work,
-        y, work, 0,
-    )  # fmt: skip
+    _rhs(t, y, dy, net, engine, clutch_mode, throttle, engine_on, external, charge_lag, out, work)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
@@ -96,13 +96,8 @@ def _rhs(
     charge_lag,
     out,
     work,
-    base,
-    trig,
-    trig_mode,
 ):
-    """:func:`rhs`, with the cardan joints' sin and cos of the state ``base`` kept in ``trig``
-    (``trig_mode`` 1) or taken from it for an RK4 stage near it (2), see
-    :func:`torsion.model.elements.shaft.evaluate`; 0: neither."""
+    """:func:`rhs` with the engine tables as their named tuple."""
     inertia = net.inertia
     n = inertia.shape[0]
     nt = net.tyre.idx.shape[0]
@@ -113,7 +108,7 @@ def _rhs(
     load_state = lag_state + 1  # the load (charge) fraction, following the throttle
     dy[lag_state] = 0.0
     dy[load_state] = 0.0
-    p_visc = shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, torque, base, trig, trig_mode)
+    p_visc = shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, torque)
     p_visc += mesh.evaluate(y, n, net.mesh.idx, net.mesh.par, torque)
     v_damper, p_hyst, twist = damper.evaluate(y, n, net.damper.idx, net.damper.par, torque)
     p_visc += v_damper
@@ -204,7 +199,7 @@ def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
         y0.astype(np.float64).copy(),
         np.zeros(3 * ny + N_SCALARS),
         np.zeros(N_INTS, np.int64),
-        np.zeros((7, ny)),
+        np.zeros((6, ny)),
     )
 
 
@@ -239,7 +234,7 @@ def integrate(
 ):
     """Fixed-step RK4 from the state (y, carry, ints) until the engine reaches ``end_speed`` or
     ``t_end``, or until an output buffer is full (then call again with the same state: y, carry,
-    ints and scratch, which keeps the step's cardan sin and cos).
+    ints and scratch).
 
     Outputs: every ``out_dt`` a row of ``rows`` (time, ω of every inertia, throttle, engine
     torque, clutch torque, damper twist, clutch stuck flag); every ``angle_dt`` the angles of the
@@ -284,9 +279,6 @@ def integrate(
     tmp = scratch[3]
     out = scratch[4, :3]
     work = scratch[5, :n]
-    # sin and cos of the cardan joints' input angles at the step's start (sin θ_j at j, cos θ_j
-    # at n + j): computed at the step's derivative, reused by its three stages
-    trig = scratch[6, : 2 * n]
     n_rows = 0
     n_angles = 0
     n_out_rows = rows.shape[0]
@@ -384,7 +376,6 @@ def integrate(
         dst = fr
         te = t
         m = mode
-        trig_mode = 1  # at the state y: the cardans' sin and cos kept for the stages
         if job == J_DERIVATIVE:
             if governor[0] > 0.0:
                 error = governor[1] - y[n + engine]
@@ -399,28 +390,22 @@ def integrate(
             src = tmp
             dst = k2
             te = t + 0.5 * h
-            trig_mode = 2
         elif job == J_K3:
             for j in range(ny):
                 tmp[j] = y[j] + 0.5 * h * k2[j]
             src = tmp
             dst = k3
             te = t + 0.5 * h
-            trig_mode = 2
         elif job == J_K4:
             for j in range(ny):
                 tmp[j] = y[j] + h * k3[j]
             src = tmp
             dst = k4
             te = t + h
-            trig_mode = 2
         elif job == J_CAPTURE:
             dst = k2
             m = STUCK
-        _rhs(
-            te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work,
-            y, trig, trig_mode,
-        )  # fmt: skip
+        _rhs(te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work)
         # ---- what follows it
         if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:
             # the stuck clutch breaks loose: the step's derivative again, slipping
@@ -507,7 +492,7 @@ class Derivative:
         self.ny = ny
         self.carry = np.zeros(3 * ny + N_SCALARS)
         self.ints = np.zeros(N_INTS, np.int64)
-        self.scratch = np.zeros((7, ny))
+        self.scratch = np.zeros((6, ny))
         self.rows = np.zeros((1, n_inertias + ROW_EXTRA))
         self.closed = (np.array([0.0]), np.array([0.0]))
         self.governor = np.zeros(5)

@@ -33,7 +33,14 @@ CARDAN_ANGLE = 2  # β [rad] of the joint at the input, 0 for none
 # derived (set by :func:`pack`)
 COS_CARDAN = 3  # cos β
 SIN2_CARDAN = 4  # sin² β
-WIDTH = 5
+# the joint's lead δ(θ) tabulated over its period π (:func:`cardan_table`): from slot
+# CARDAN_TABLE, 4 cubic coefficients per cell, CARDAN_CELLS cells (zeros for no joint)
+CARDAN_TABLE = 5
+CARDAN_CELLS = 256
+WIDTH = CARDAN_TABLE + 4 * CARDAN_CELLS
+_CELLS_PER_PERIOD = float(CARDAN_CELLS)
+_INV_PI = 1.0 / math.pi
+_SLOPE_SCALE = CARDAN_CELLS / math.pi  # d t/d θ of a cell's fraction t
 
 
 def pack(values: dict) -> list[float]:
@@ -44,7 +51,52 @@ def pack(values: dict) -> list[float]:
     row[CARDAN_ANGLE] = values.get("cardan_angle", 0.0)
     row[COS_CARDAN] = math.cos(row[CARDAN_ANGLE])
     row[SIN2_CARDAN] = math.sin(row[CARDAN_ANGLE]) ** 2
+    if row[CARDAN_ANGLE] != 0.0:
+        table = cardan_table(row[COS_CARDAN], row[SIN2_CARDAN])
+        row[CARDAN_TABLE:] = table.ravel().tolist()
     return row
+
+
+def cardan_lead(theta, c, sb2):
+    """The joint's lead δ = θ' − θ and speed ratio dθ'/dθ = 1 + dδ/dθ at input angles
+    ``theta`` (NumPy, exact: atan2 of :func:`_cardan_sc`'s fraction)."""
+    s = np.sin(theta)
+    co = np.cos(theta)
+    delta = np.arctan2(s * co * (1.0 - c), c * co * co + s * s)
+    return delta, c / (1.0 - sb2 * co * co)
+
+
+def cardan_table(c, sb2, cells=CARDAN_CELLS) -> np.ndarray:
+    """(cells, 4) cubic coefficients of the lead δ over θ in [0, π) (its period): cell j spans
+    [j, j + 1] π/cells, δ = c0 + t (c1 + t (c2 + t c3)) at its fraction t; the cubic Hermite
+    interpolant of δ and its slope (ratio − 1) at the cells' ends. The kernel takes the speed
+    ratio from the same cubic's derivative, so the joint stays conservative; error below 1e-12
+    rad in δ and 2e-10 in the ratio at 3 deg, 1e-11 rad and 2e-9 at 10 deg (``tests/model``)."""
+    theta = np.arange(cells + 1) * (math.pi / cells)
+    f, ratio = cardan_lead(theta, c, sb2)
+    f[-1] = f[0]  # δ(π) = δ(0) = 0 exactly
+    g = (ratio - 1.0) * (math.pi / cells)
+    f0, f1, g0, g1 = f[:-1], f[1:], g[:-1], g[1:]
+    return np.stack((f0, g0, 3.0 * (f1 - f0) - 2.0 * g0 - g1, 2.0 * (f0 - f1) + g0 + g1), axis=1)
+
+
+@compiled_law(inline="always")
+def tabulated_cardan(theta, par, i):
+    """(δ, dθ'/dθ) of shaft row ``i``'s joint from its table (:func:`cardan_table`): a cell
+    look-up and a cubic instead of sin, cos and two divisions."""
+    phase = theta * _INV_PI
+    u = (phase - math.floor(phase)) * _CELLS_PER_PERIOD
+    j = int(u)
+    if j >= CARDAN_CELLS:  # a rounding below the period's end
+        j = CARDAN_CELLS - 1
+    t = u - j
+    at = CARDAN_TABLE + 4 * j
+    c1 = par[i, at + 1]
+    c2 = par[i, at + 2]
+    c3 = par[i, at + 3]
+    delta = par[i, at] + t * (c1 + t * (c2 + t * c3))
+    ratio = 1.0 + (c1 + t * (2.0 * c2 + 3.0 * t * c3)) * _SLOPE_SCALE
+    return delta, ratio
 
 
 @compiled_law(inline="always")
@@ -58,19 +110,6 @@ def cardan_offset(theta, beta):
 @compiled_law(inline="always")
 def _cardan(theta, c, sb2):
     return _cardan_sc(math.sin(theta), math.cos(theta), c, sb2)
-
-
-@compiled_law(inline="always")
-def sin_cos_near(s0, c0, d):
-    """(sin, cos) of θ0 + d from s0 = sin θ0, c0 = cos θ0 by angle addition, for |d| < 0.03:
-    sin d and cos d by their Taylor series, the omitted terms (d⁹/9!, d¹⁰/10!) below 6e-20, so
-    within an ulp or two of sin and cos themselves at a fraction of their cost."""
-    d2 = d * d
-    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
-    cd = 1.0 - d2 * 0.5 * (
-        1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0)))
-    )
-    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
 
 
 @compiled_law(inline="always")
@@ -92,38 +131,22 @@ def _cardan_sc(s, co, c, sb2):
 
 
 @compiled_law(inline="always")
-def evaluate(y, n, idx, par, torque, base, trig, trig_mode):
-    """Add every shaft's torques to ``torque``; returns the viscous power.
-
-    The cardan joints need sin and cos of their input angle, the costliest part of a shaft:
-    ``trig_mode`` 0 computes them; 1 computes them and keeps them in ``trig`` (sin θ_j at j,
-    cos θ_j at n + j) for the state ``base``; 2 takes them from ``trig`` by angle addition
-    (:func:`sin_cos_near`) when y is an RK4 stage near ``base`` (the step's start), which
-    spares three of the four sin/cos pairs of a step. Far from ``base`` (|Δθ| >= 0.03 rad) they
-    are computed."""
+def evaluate(y, n, idx, par, torque):
+    """Add every shaft's torques to ``torque``; returns the viscous power. A cardan joint's lead
+    and speed ratio come from its table (:func:`tabulated_cardan`)."""
     p_visc = 0.0
     for i in range(idx.shape[0]):
         a = idx[i, 0]
         b = idx[i, 1]
         k = par[i, STIFFNESS]
         c = par[i, DAMPING]
-        beta = par[i, CARDAN_ANGLE]
-        if beta == 0.0:
+        if par[i, CARDAN_ANGLE] == 0.0:
             twist = y[a] - y[b]
             rate = y[n + a] - y[n + b]
             tq = k * twist + c * rate
             torque[a] -= tq
         else:
-            d = y[a] - base[a]  # exact: y[a] is base[a] plus a stage increment, rounded
-            if trig_mode == 2 and abs(d) < 0.03:
-                s, co = sin_cos_near(trig[a], trig[n + a], d)
-            else:
-                s = math.sin(y[a])
-                co = math.cos(y[a])
-                if trig_mode == 1:
-                    trig[a] = s
-                    trig[n + a] = co
-            delta, ratio = _cardan_sc(s, co, par[i, COS_CARDAN], par[i, SIN2_CARDAN])
+            delta, ratio = tabulated_cardan(y[a], par, i)
             twist = y[a] + delta - y[b]
             rate = y[n + a] * ratio - y[n + b]
             tq = k * twist + c * rate
@@ -136,15 +159,12 @@ def evaluate(y, n, idx, par, torque, base, trig, trig_mode):
 def energy(y, idx, par) -> float:
     """Stored energy ½ k (θ'_a − θ_b)² of every shaft [J]."""
     total = 0.0
-    for (a, b), p in zip(idx, par, strict=True):
-        # the kernel's own law, from Python (no compile of the inlined _cardan_sc on its own)
+    for i, (a, b) in enumerate(idx):
+        # the kernel's own law, from Python (no compile of the inlined law on its own)
         delta = 0.0
-        if p[CARDAN_ANGLE] != 0.0:
-            theta = float(y[a])
-            delta, _ = _cardan_sc.py_func(
-                math.sin(theta), math.cos(theta), p[COS_CARDAN], p[SIN2_CARDAN]
-            )
-        total += 0.5 * p[STIFFNESS] * (y[a] + delta - y[b]) ** 2
+        if par[i, CARDAN_ANGLE] != 0.0:
+            delta, _ = tabulated_cardan.py_func(float(y[a]), par, i)
+        total += 0.5 * par[i, STIFFNESS] * (y[a] + delta - y[b]) ** 2
     return total
 
 
