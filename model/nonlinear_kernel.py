@@ -139,10 +139,10 @@ def _rhs(
             eng.angle_step,
             eng.speed_grid,
             eng.load_grid,
-            eng.gas,
-            eng.ring,
-            eng.kinematics,
+            eng.cells,
+            eng.cell_kinematics,
             eng.coefficients,
+            eng.speed_inv_step,
         )
         torque[a] += front
         torque[b] += rear

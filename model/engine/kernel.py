@@ -52,6 +52,15 @@ class EngineTables(NamedTuple):
         Calibrated WOT heat release per cylinder and cycle [J] (NaN for a pressure table).
     full_load_peak_pressure : numpy.ndarray
         Peak cylinder pressure at WOT at the speed grid [Pa abs].
+    cells : numpy.ndarray
+        ``gas`` and ``ring`` packed for the compiled kernel, shape (load, speed, angle, 4): the
+        front and rear gas torque, then the front and rear ring-friction magnitude, so that one
+        table point's four values sit in one 32-byte block (:func:`pack_cells`).
+    cell_kinematics : numpy.ndarray
+        ``kinematics`` packed the same way, shape (angle, 8): x'' x', x'^2, |x'|^1.5 of the
+        front, then of the rear section, and two zeros (one 64-byte line per angle).
+    speed_inv_step : numpy.ndarray
+        1 / (speed_grid[i + 1] − speed_grid[i]) [s/rad] (no division in the kernel's look-up).
     """
 
     angle_step: float
@@ -64,6 +73,9 @@ class EngineTables(NamedTuple):
     full_load_intake_pressure: np.ndarray
     full_load_heat_release: np.ndarray
     full_load_peak_pressure: np.ndarray
+    cells: np.ndarray
+    cell_kinematics: np.ndarray
+    speed_inv_step: np.ndarray
 
     @property
     def kernel_args(self) -> EngineKernelArgs:
@@ -72,10 +84,10 @@ class EngineTables(NamedTuple):
             self.angle_step,
             self.speed_grid,
             self.load_grid,
-            self.gas,
-            self.ring,
-            self.kinematics,
+            self.cells,
+            self.cell_kinematics,
             self.coefficients,
+            self.speed_inv_step,
         )
 
 
@@ -86,10 +98,23 @@ class EngineKernelArgs(NamedTuple):
     angle_step: float
     speed_grid: np.ndarray
     load_grid: np.ndarray
-    gas: np.ndarray
-    ring: np.ndarray
-    kinematics: np.ndarray
+    cells: np.ndarray
+    cell_kinematics: np.ndarray
     coefficients: np.ndarray
+    speed_inv_step: np.ndarray
+
+
+def pack_cells(gas: np.ndarray, ring: np.ndarray, kinematics: np.ndarray):
+    """(cells, cell_kinematics) of :class:`EngineTables` from its ``gas``, ``ring`` (section,
+    load, speed, angle) and ``kinematics`` (section, 3, angle): what the kernel reads at one
+    table point side by side, a few cache lines per evaluation instead of one per section,
+    table and corner (issue 29)."""
+    cells = np.stack((gas[0], gas[1], ring[0], ring[1]), axis=-1)
+    n_angle = kinematics.shape[2]
+    packed = np.zeros((n_angle, 8))
+    packed[:, 0:3] = kinematics[0].T
+    packed[:, 3:6] = kinematics[1].T
+    return np.ascontiguousarray(cells, dtype=np.float64), packed
 
 
 def _speed_grid(engine, step_rpm):
@@ -113,7 +138,8 @@ def _angle_grid(angle_step_deg: float) -> tuple[float, np.ndarray]:
 
 def _coefficients(engine: EngineParameters) -> np.ndarray:
     """``EngineTables.coefficients``: [m_rec kg, c_rv, c_ps, crank viscous N m s/rad, crank
-    constant N m, omega_s rad/s, front share of the crank friction]."""
+    constant N m, omega_s rad/s, front share of the crank friction, 1/omega_s s/rad]; the
+    speed grid's (cells − 1)/(last − first) [s/rad] is appended by :func:`build_engine_tables`."""
     return np.array(
         [
             engine.reciprocating_mass_kg,
@@ -123,6 +149,7 @@ def _coefficients(engine: EngineParameters) -> np.ndarray:
             engine.friction_valve_train + engine.friction_auxiliary,
             engine.friction_speed_scale,
             engine.cylinders_front / engine.cylinders,
+            1.0 / engine.friction_speed_scale,
         ]
     )
 
@@ -191,20 +218,28 @@ def build_engine_tables(
     ring_cyl = engine.friction_ring_mixed * ring_load * ring_shape
     shapes = np.stack((x2 * x1, x1**2, np.abs(x1) ** 1.5))  # (3, angle, cylinder)
     gas, ring, kinematics = (_by_section(a, front) for a in (gas_cyl, ring_cyl, shapes))
-    coefficients = _coefficients(engine)
+    span = speeds[-1] - speeds[0] if len(speeds) > 1 else 0.0
+    coefficients = np.append(_coefficients(engine), (len(speeds) - 1) / span if span > 0 else 0.0)
     p_int, heat = _full_load_charge(speeds, engine, pressure_table)
     peak = pressure[-1].max(axis=(-2, -1))
+    gas, ring, kinematics = (
+        np.ascontiguousarray(a, dtype=np.float64) for a in (gas, ring, kinematics)
+    )
+    cells, cell_kinematics = pack_cells(gas, ring, kinematics)
     return EngineTables(
         angle_step=float(step),
         speed_grid=np.ascontiguousarray(speeds, dtype=np.float64),
         load_grid=np.ascontiguousarray(loads, dtype=np.float64),
-        gas=np.ascontiguousarray(gas, dtype=np.float64),
-        ring=np.ascontiguousarray(ring, dtype=np.float64),
-        kinematics=np.ascontiguousarray(kinematics, dtype=np.float64),
+        gas=gas,
+        ring=ring,
+        kinematics=kinematics,
         coefficients=coefficients,
         full_load_intake_pressure=np.asarray(p_int, float),
         full_load_heat_release=np.asarray(heat, float),
         full_load_peak_pressure=np.asarray(peak, float),
+        cells=cells,
+        cell_kinematics=cell_kinematics,
+        speed_inv_step=np.ascontiguousarray(1.0 / np.diff(speeds), dtype=np.float64),
     )
 
 
@@ -231,7 +266,7 @@ def _by_section(per_cylinder: np.ndarray, front: np.ndarray) -> np.ndarray:
     return np.stack((per_cylinder[..., front].sum(-1), per_cylinder[..., ~front].sum(-1)))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _bracket(grid, x):
     """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
     n = grid.shape[0]
@@ -253,24 +288,44 @@ def _bracket(grid, x):
     return i, i + 1, (x - grid[i]) / (grid[i + 1] - grid[i])
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _trilinear(table, section, l0, l1, s0, s1, i0, i1, fl, fs, fa):
-    """Trilinear interpolation of table[section, load, speed, angle] (no allocation)."""
-    a00 = table[section, l0, s0, i0] + fa * (
-        table[section, l0, s0, i1] - table[section, l0, s0, i0]
-    )
-    a01 = table[section, l0, s1, i0] + fa * (
-        table[section, l0, s1, i1] - table[section, l0, s1, i0]
-    )
-    a10 = table[section, l1, s0, i0] + fa * (
-        table[section, l1, s0, i1] - table[section, l1, s0, i0]
-    )
-    a11 = table[section, l1, s1, i0] + fa * (
-        table[section, l1, s1, i1] - table[section, l1, s1, i0]
-    )
-    low = a00 + fs * (a01 - a00)
-    high = a10 + fs * (a11 - a10)
-    return low + fl * (high - low)
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _bracket_speed(grid, inv_step, guess_scale, x):
+    """:func:`_bracket` of the speed grid without a division: the uniform guess scaled by
+    ``guess_scale`` = (n − 1)/(last − first), the fraction by the cell's ``inv_step``."""
+    n = grid.shape[0]
+    if n == 1 or x <= grid[0]:
+        return 0, min(1, n - 1), 0.0
+    if x >= grid[n - 1]:
+        return n - 2, n - 1, 1.0
+    i = int((x - grid[0]) * guess_scale)
+    if i > n - 2:
+        i = n - 2
+    while i > 0 and grid[i] > x:
+        i -= 1
+    while grid[i + 1] <= x:
+        i += 1
+    return i, i + 1, (x - grid[i]) * inv_step[i]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _bilinear(cells, load, s0, s1, i0, i1, fs, fa, k):
+    """Value ``k`` of the packed cells at one load, interpolated in speed and angle."""
+    a0 = cells[load, s0, i0, k] + fa * (cells[load, s0, i1, k] - cells[load, s0, i0, k])
+    a1 = cells[load, s1, i0, k] + fa * (cells[load, s1, i1, k] - cells[load, s1, i0, k])
+    return a0 + fs * (a1 - a0)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, k):
+    """Trilinear interpolation of value ``k`` of the packed cells[load, speed, angle, k] (no
+    allocation); at a load on the grid (full load, motored: fl 1 or 0) the other load's
+    corners are not read."""
+    if fl == 1.0:
+        return _bilinear(cells, l1, s0, s1, i0, i1, fs, fa, k)
+    low = _bilinear(cells, l0, s0, s1, i0, i1, fs, fa, k)
+    if fl == 0.0:
+        return low
+    return low + fl * (_bilinear(cells, l1, s0, s1, i0, i1, fs, fa, k) - low)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
@@ -282,10 +337,10 @@ def engine_torque(
     angle_step,
     speed_grid,
     load_grid,
-    gas,
-    ring,
-    kinematics,
+    cells,
+    cell_kinematics,
     coefficients,
+    speed_inv_step,
 ):
     """Engine torque on the front (J1) and rear (J2) crank sections, compiled (numba) [N m].
 
@@ -308,8 +363,8 @@ def engine_torque(
         Crank angular acceleration [rad/s^2].
     throttle : float
         Throttle / load fraction [-] (0 motored, 1 full load).
-    angle_step, speed_grid, load_grid, gas, ring, kinematics, coefficients
-        ``EngineTables.kernel_args`` from :func:`build_engine_tables`.
+    angle_step, speed_grid, load_grid, cells, cell_kinematics, coefficients, speed_inv_step
+        ``EngineTables.kernel_args`` from :func:`build_engine_tables` (the packed tables).
 
     Returns
     -------
@@ -321,7 +376,7 @@ def engine_torque(
     Reconstruction section 5 (T_e = sum_i (T_g,i + T_j,i) - T_f, applied to J1/J2);
     Rezeka & Henein (1984), SAE 840179.
     """
-    n_angle = gas.shape[3]
+    n_angle = cells.shape[2]
     cycle = angle_step * n_angle
     # reciprocals of loop invariants (hoisted out of the integrator's loop): no division on the
     # way from the crank angle to the torque; a wrap landing a rounding off the cycle's ends is
@@ -336,14 +391,14 @@ def engine_torque(
     i1 = i0 + 1
     if i1 == n_angle:
         i1 = 0
-    s0, s1, fs = _bracket(speed_grid, omega_rad_s)
+    s0, s1, fs = _bracket_speed(speed_grid, speed_inv_step, coefficients[8], omega_rad_s)
     l0, l1, fl = _bracket(load_grid, throttle)
     m_rec = coefficients[0]
     c_rv = coefficients[1]
     c_ps = coefficients[2]
     # tanh of the speed over its scale (1 rad/s): saturated beyond 20, where tanh is ±1 exactly
     # (1 − 8.5e-18 at 20 rounds to 1): the call skipped whenever the engine turns
-    ratio = omega_rad_s * (1.0 / coefficients[5])
+    ratio = omega_rad_s * coefficients[7]
     if ratio > 20.0:
         sign = 1.0
     elif ratio < -20.0:
@@ -356,18 +411,14 @@ def engine_torque(
     root_speed = math.sqrt(speed)
     out0 = 0.0
     out1 = 0.0
+    kin = cell_kinematics
     for section in range(2):
-        total = _trilinear(gas, section, l0, l1, s0, s1, i0, i1, fl, fs, fa)
-        total -= sign * _trilinear(ring, section, l0, l1, s0, s1, i0, i1, fl, fs, fa)
-        k_acc = kinematics[section, 0, i0] + fa * (
-            kinematics[section, 0, i1] - kinematics[section, 0, i0]
-        )
-        k_sq = kinematics[section, 1, i0] + fa * (
-            kinematics[section, 1, i1] - kinematics[section, 1, i0]
-        )
-        k_15 = kinematics[section, 2, i0] + fa * (
-            kinematics[section, 2, i1] - kinematics[section, 2, i0]
-        )
+        total = _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, section)
+        total -= sign * _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, 2 + section)
+        at = 3 * section
+        k_acc = kin[i0, at] + fa * (kin[i1, at] - kin[i0, at])
+        k_sq = kin[i0, at + 1] + fa * (kin[i1, at + 1] - kin[i0, at + 1])
+        k_15 = kin[i0, at + 2] + fa * (kin[i1, at + 2] - kin[i0, at + 2])
         total -= m_rec * (omega_rad_s * omega_rad_s * k_acc + alpha_rad_s2 * k_sq)
         total -= sign * (c_rv * root_speed * k_15 + c_ps * speed * k_sq)
         if section == 0:

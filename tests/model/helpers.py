@@ -37,15 +37,18 @@ def modes(net: Network, torque: float = 0.0, speed: float = 0.0):
 def dummy_engine_args():
     """Engine table arguments for kernel runs with the engine switched off."""
     import numpy as np
+    from torsion.model.engine.kernel import EngineKernelArgs
 
-    return (
-        1.0,
-        np.array([0.0, 1.0]),
-        np.array([0.0, 1.0]),
-        np.zeros((2, 2, 2, 2)),
-        np.zeros((2, 2, 2, 2)),
-        np.zeros((2, 3, 2)),
-        np.zeros(7),
+    return tuple(
+        EngineKernelArgs(
+            angle_step=1.0,
+            speed_grid=np.array([0.0, 1.0]),
+            load_grid=np.array([0.0, 1.0]),
+            cells=np.zeros((2, 2, 2, 4)),
+            cell_kinematics=np.zeros((2, 8)),
+            coefficients=np.zeros(9),
+            speed_inv_step=np.ones(1),
+        )
     )
 
 
