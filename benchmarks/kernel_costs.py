@@ -8,21 +8,34 @@ backlash and stiffness waves, engine tables) see the states of a run. The loop w
 ``REPEATS`` interleaved repeats. The whole kernel's step (``Simulator.run`` of a 10 s WOT run-up,
 four right-hand sides per step plus the step's own work) is printed beside the sum.
 
+Second table, the costs inside the kernel: the same 10 s run-up's integrator (CPU time) with one
+element type switched off by its data -- the cardan joints straightened (angle 0), the meshes'
+stiffness wave and backlash removed (a linear spring each), the damper's row removed, the engine
+off -- against the whole, and the skeleton with all of them and the tyres, road load and clutch
+off; the floor of ``benchmarks/simulate.py`` (a minimal 16-DOF RK4 chain at the same step)
+interleaved with them. Each figure is the min of ``REPEATS`` interleaved runs.
+
 Run: python benchmarks/kernel_costs.py
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from numba import njit
-from torsion.model import nonlinear_kernel as kern  # noqa: F401  (compiles the laws)
+from torsion.model import nonlinear_kernel as kern
 from torsion.model.elements import clutch, damper, mesh, road, shaft, tyre
 from torsion.model.engine import engine_torque
 from torsion.model.linear import RPM
 from torsion.model.nonlinear import Scenario, Simulator
 from torsion.model.params import ParameterSet
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from simulate import floor_chain
 
 CALLS = 200_000
 REPEATS = 5
@@ -35,7 +48,7 @@ def _advance(y, n, h):
 
 
 @njit(cache=True)
-def _loop_none(y, dy, n, h, calls, net, eng, trig):
+def _loop_none(y, dy, n, h, calls, net, eng):
     acc = 0.0
     for _ in range(calls):
         _advance(y, n, h)
@@ -44,33 +57,17 @@ def _loop_none(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_shaft(y, dy, n, h, calls, net, eng, trig):
+def _loop_shaft(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
         _advance(y, n, h)
-        acc += shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, work, y, trig, 1)
+        acc += shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, work)
     return acc + work[0]
 
 
 @njit(cache=True)
-def _loop_shaft_stage(y, dy, n, h, calls, net, eng, trig):
-    """The cardans' sin and cos by angle addition from the step's start (stages 2-4); every
-    fourth call also computes them at a new start (a quarter of that cost is subtracted)."""
-    acc = 0.0
-    work = np.zeros(n)
-    base = y.copy()
-    for i in range(calls):
-        _advance(y, n, h)
-        if i % 4 == 0:
-            base[:] = y
-            shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, work, base, trig, 1)
-        acc += shaft.evaluate(y, n, net.shaft.idx, net.shaft.par, work, base, trig, 2)
-    return acc + work[0]
-
-
-@njit(cache=True)
-def _loop_mesh(y, dy, n, h, calls, net, eng, trig):
+def _loop_mesh(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
@@ -80,7 +77,7 @@ def _loop_mesh(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_damper(y, dy, n, h, calls, net, eng, trig):
+def _loop_damper(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
@@ -91,7 +88,7 @@ def _loop_damper(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_tyre(y, dy, n, h, calls, net, eng, trig):
+def _loop_tyre(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
@@ -101,7 +98,7 @@ def _loop_tyre(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_road(y, dy, n, h, calls, net, eng, trig):
+def _loop_road(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
@@ -111,7 +108,7 @@ def _loop_road(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_clutch(y, dy, n, h, calls, net, eng, trig):
+def _loop_clutch(y, dy, n, h, calls, net, eng):
     acc = 0.0
     work = np.zeros(n)
     for _ in range(calls):
@@ -122,7 +119,7 @@ def _loop_clutch(y, dy, n, h, calls, net, eng, trig):
 
 
 @njit(cache=True)
-def _loop_engine(y, dy, n, h, calls, net, eng, trig):
+def _loop_engine(y, dy, n, h, calls, net, eng):
     acc = 0.0
     a = net.engine_idx[0]
     for _ in range(calls):
@@ -135,10 +132,10 @@ def _loop_engine(y, dy, n, h, calls, net, eng, trig):
             eng.angle_step,
             eng.speed_grid,
             eng.load_grid,
-            eng.gas,
-            eng.ring,
-            eng.kinematics,
+            eng.cells,
+            eng.cell_kinematics,
             eng.coefficients,
+            eng.speed_inv_step,
         )
         acc += front + rear
     return acc
@@ -146,8 +143,7 @@ def _loop_engine(y, dy, n, h, calls, net, eng, trig):
 
 LOOPS = {
     "none (the loop and the state's advance)": _loop_none,
-    "shafts, cardans' sin/cos computed (1 of 4 stages)": _loop_shaft,
-    "shafts, cardans' sin/cos by angle addition (3 of 4)": _loop_shaft_stage,
+    "shafts (2 with cardan joints, tabulated)": _loop_shaft,
     "gear meshes": _loop_mesh,
     "torsional dampers": _loop_damper,
     "tyres": _loop_tyre,
@@ -166,6 +162,86 @@ def kernel_step_ns(sim: Simulator) -> float:
     return best / (result.time_s[-1] / sim.step_s) * 1e9
 
 
+def _empty(rows):
+    return type(rows)(
+        np.zeros((0, *rows.idx.shape[1:]), np.int64), np.zeros((0, rows.par.shape[1]))
+    )
+
+
+def _switched_off(net, off: tuple[str, ...]):
+    """The kernel's ``net`` with the element types in ``off`` switched off by their data."""
+    if "cardans" in off:
+        par = net.shaft.par.copy()
+        par[:, shaft.CARDAN_ANGLE] = 0.0
+        net = net._replace(shaft=type(net.shaft)(net.shaft.idx, par))
+    if "meshes" in off:
+        par = net.mesh.par.copy()
+        par[:, mesh.EXTRA_PAIR] = 0.0
+        par[:, mesh.HALF_BACKLASH] = 0.0
+        net = net._replace(mesh=type(net.mesh)(net.mesh.idx, par))
+    for kind, group in (("damper", "damper"), ("tyres", "tyre"), ("road", "road_load")):
+        if kind in off:
+            net = net._replace(**{group: _empty(getattr(net, group))})
+    if "clutch" in off:
+        net = net._replace(clutch=_empty(net.clutch))
+    return net
+
+
+VARIANTS = {
+    "the whole kernel": (),
+    "without the cardan joints' lead": ("cardans",),
+    "without the meshes' wave and backlash": ("meshes",),
+    "without the damper": ("damper",),
+    "without the engine torque": ("engine",),
+    "skeleton: linear shafts and meshes, tyres, road, clutch, integrator": (
+        "cardans", "meshes", "damper", "engine",
+    ),
+    "skeleton without tyres, road load, clutch": (
+        "cardans", "meshes", "damper", "engine", "tyres", "road", "clutch",
+    ),
+}  # fmt: skip
+
+
+def in_kernel(sim: Simulator) -> None:
+    """The second table: CPU ns per RK4 step of the run-up's kernel, element types switched off."""
+    scenario = Scenario(kind="run_up", throttle=1.0, end_rpm=1e9, end_time_s=10.0)
+    steps = round(10.0 / sim.step_s)
+    floor = floor_chain(10.0, sim.step_s)
+
+    def run(off):
+        r = sim._prepare(scenario, 5120.0, (), 51200.0, 2.0)
+        settings = list(r.settings)
+        settings[1] = _switched_off(settings[1], off)
+        settings[7] = "engine" not in off  # engine_on
+        c0 = time.process_time()
+        while True:
+            kern.integrate(r.y, r.carry, r.ints, r.scratch, *settings)
+            if r.ints[kern.STATUS] != kern.RUNNING:
+                return time.process_time() - c0
+
+    best = dict.fromkeys(VARIANTS, np.inf)
+    floor_best = np.inf
+    for _ in range(REPEATS):
+        for name, off in VARIANTS.items():
+            best[name] = min(best[name], run(off))
+        floor_best = min(floor_best, floor()[1])
+    whole = best["the whole kernel"] / steps * 1e9
+    print(f"\ninside the kernel: CPU ns per RK4 step, min of {REPEATS} interleaved 10 s run-ups")
+    print("| kernel | ns per step | the element's share (whole − without) |")
+    print("|---|---|---|")
+    for name, value in best.items():
+        ns = value / steps * 1e9
+        share = (
+            ""
+            if name.startswith(("the whole", "skeleton"))
+            else f"{whole - ns:.0f} ns, {(whole - ns) / whole:.0%}"
+        )
+        print(f"| {name} | {ns:.0f} | {share} |")
+    floor_ns = floor_best / steps * 1e9
+    print(f"| the floor: minimal 16-DOF RK4 chain, same step | {floor_ns:.0f} | |")
+    print(f"ratio whole/floor (CPU): {whole / floor_ns:.2f}; load average {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     params = ParameterSet.preset().with_load("full")
     sim = Simulator(params, 10)
@@ -178,20 +254,16 @@ def main() -> None:
     counts = {g: getattr(net, g).idx.shape[0] for g in ("shaft", "mesh", "damper", "tyre")}
     counts["cardans"] = int(np.count_nonzero(net.shaft.par[:, shaft.CARDAN_ANGLE]))
     dy = np.zeros_like(y0)
-    trig = np.zeros(2 * n)
     for fn in LOOPS.values():
-        fn(y0.copy(), dy, n, h, 10, net, eng, trig)
+        fn(y0.copy(), dy, n, h, 10, net, eng)
     best = dict.fromkeys(LOOPS, np.inf)
     for _ in range(REPEATS):
         for name, fn in LOOPS.items():
             y = y0.copy()
             t0 = time.perf_counter()
-            fn(y, dy, n, h, CALLS, net, eng, trig)
+            fn(y, dy, n, h, CALLS, net, eng)
             best[name] = min(best[name], (time.perf_counter() - t0) / CALLS * 1e9)
     base = best.pop("none (the loop and the state's advance)")
-    # the angle-addition loop also computes sin and cos once every four calls (its base state)
-    computed = best["shafts, cardans' sin/cos computed (1 of 4 stages)"] - base
-    best["shafts, cardans' sin/cos by angle addition (3 of 4)"] -= 0.25 * computed
     print(f"the study's truck, 10th gear, full load: {n} inertias, {counts}; step {h:.3g} s")
     print(f"per right-hand side, min of {REPEATS} interleaved repeats of {CALLS} calls")
     print("| element | ns per right-hand side | ns per RK4 step (4 right-hand sides) |")
@@ -199,12 +271,7 @@ def main() -> None:
     per_step = 0.0
     for name, ns in best.items():
         ns -= base
-        if name.startswith("shafts, cardans' sin/cos computed"):
-            step = ns
-        elif name.startswith("shafts, cardans' sin/cos by"):
-            step = 3 * ns
-        else:
-            step = 4 * ns
+        step = 4 * ns
         per_step += step
         print(f"| {name} | {ns:.1f} | {step:.1f} |")
     whole = kernel_step_ns(sim)
@@ -212,6 +279,7 @@ def main() -> None:
     print(f"| the whole kernel (10 s WOT run-up, min of 3) | | {whole:.0f} |")
     rest = whole - per_step
     print(f"| the rest: stages, dense output, divergence check, clutch logic | | {rest:.0f} |")
+    in_kernel(sim)
 
 
 if __name__ == "__main__":
