@@ -266,7 +266,7 @@ def _by_section(per_cylinder: np.ndarray, front: np.ndarray) -> np.ndarray:
     return np.stack((per_cylinder[..., front].sum(-1), per_cylinder[..., ~front].sum(-1)))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _bracket(grid, x):
     """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
     n = grid.shape[0]
@@ -308,24 +308,43 @@ def _bracket_speed(grid, inv_step, guess_scale, x):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def _bilinear(cells, load, s0, s1, i0, i1, fs, fa, k):
-    """Value ``k`` of the packed cells at one load, interpolated in speed and angle."""
-    a0 = cells[load, s0, i0, k] + fa * (cells[load, s0, i1, k] - cells[load, s0, i0, k])
-    a1 = cells[load, s1, i0, k] + fa * (cells[load, s1, i1, k] - cells[load, s1, i0, k])
-    return a0 + fs * (a1 - a0)
+def _bilinear(cells, load, s0, s1, i0, i1, fs, fa):
+    """The four packed values (gas front, gas rear, ring front, ring rear) at one load,
+    interpolated in speed and angle."""
+    a = cells[load, s0, i0]
+    b = cells[load, s0, i1]
+    c = cells[load, s1, i0]
+    d = cells[load, s1, i1]
+    low0 = a[0] + fa * (b[0] - a[0])
+    low1 = a[1] + fa * (b[1] - a[1])
+    low2 = a[2] + fa * (b[2] - a[2])
+    low3 = a[3] + fa * (b[3] - a[3])
+    high0 = c[0] + fa * (d[0] - c[0])
+    high1 = c[1] + fa * (d[1] - c[1])
+    high2 = c[2] + fa * (d[2] - c[2])
+    high3 = c[3] + fa * (d[3] - c[3])
+    return (
+        low0 + fs * (high0 - low0),
+        low1 + fs * (high1 - low1),
+        low2 + fs * (high2 - low2),
+        low3 + fs * (high3 - low3),
+    )
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
-def _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, k):
-    """Trilinear interpolation of value ``k`` of the packed cells[load, speed, angle, k] (no
-    allocation); at a load on the grid (full load, motored: fl 1 or 0) the other load's
-    corners are not read."""
+# Not inlined: one compiled copy of the table look-up (inlined, its three cases would each be a
+# copy in the kernel, about 1.5 s of its cold compile).
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _table_point(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa):
+    """Trilinear interpolation of the packed cells[load, speed, angle, 4]: (gas front, gas rear,
+    ring front, ring rear); at a load on the grid (full load, motored: fl 1 or 0) the other
+    load's corners are not read."""
     if fl == 1.0:
-        return _bilinear(cells, l1, s0, s1, i0, i1, fs, fa, k)
-    low = _bilinear(cells, l0, s0, s1, i0, i1, fs, fa, k)
+        return _bilinear(cells, l1, s0, s1, i0, i1, fs, fa)
+    g0, g1, r0, r1 = _bilinear(cells, l0, s0, s1, i0, i1, fs, fa)
     if fl == 0.0:
-        return low
-    return low + fl * (_bilinear(cells, l1, s0, s1, i0, i1, fs, fa, k) - low)
+        return g0, g1, r0, r1
+    h0, h1, q0, q1 = _bilinear(cells, l1, s0, s1, i0, i1, fs, fa)
+    return g0 + fl * (h0 - g0), g1 + fl * (h1 - g1), r0 + fl * (q0 - r0), r1 + fl * (q1 - r1)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
@@ -412,9 +431,9 @@ def engine_torque(
     out0 = 0.0
     out1 = 0.0
     kin = cell_kinematics
+    g0, g1, r0, r1 = _table_point(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa)
     for section in range(2):
-        total = _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, section)
-        total -= sign * _trilinear(cells, l0, l1, s0, s1, i0, i1, fl, fs, fa, 2 + section)
+        total = g0 - sign * r0 if section == 0 else g1 - sign * r1
         at = 3 * section
         k_acc = kin[i0, at] + fa * (kin[i1, at] - kin[i0, at])
         k_sq = kin[i0, at + 1] + fa * (kin[i1, at + 1] - kin[i0, at + 1])

@@ -157,11 +157,14 @@ print(json.dumps({
     "integrate": len(k.integrate.signatures),
     "spring": len(damper.spring.signatures),
     "bracket": len(ek._bracket.signatures),
-    "trilinear": len(ek._trilinear.signatures),
+    "table_point": len(ek._table_point.signatures),
     "rhs": len(k.rhs.signatures),
     "wave": len(mesh._wave.signatures),
     "cardan": len(shaft._cardan.signatures),
     "smooth": len(smooth.smooth_ramp_step.signatures),
+    "tabulated wave": len(mesh.tabulated_wave.signatures),
+    "tabulated cardan": len(shaft.tabulated_cardan.signatures),
+    "tabulated ramp": len(smooth.tabulated_ramp_step.signatures),
 }))
 """
     out = subprocess.run(
@@ -171,5 +174,13 @@ print(json.dumps({
     assert counts.pop("integrate") == 1
     assert counts.pop("spring") == 1  # also called from Python, by the damper's energy
     # compiled with the integrator (0 when it was loaded from the cache, which holds them)
-    assert counts.pop("bracket") <= 1 and counts.pop("trilinear") <= 1
-    assert counts == {"rhs": 0, "wave": 0, "cardan": 0, "smooth": 0}
+    assert counts.pop("bracket") <= 1 and counts.pop("table_point") <= 1
+    assert counts == {
+        "rhs": 0,
+        "wave": 0,
+        "cardan": 0,
+        "smooth": 0,
+        "tabulated wave": 0,
+        "tabulated cardan": 0,
+        "tabulated ramp": 0,
+    }
