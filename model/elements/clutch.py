@@ -19,7 +19,10 @@ from .jit import compiled_law
 CAPACITY = 0  # static torque capacity [N m]
 KINETIC_RATIO = 1  # kinetic over static friction [-]
 STICK_BAND = 2  # Karnopp band of relative speed [rad/s]
-WIDTH = 3
+# derived (set by :func:`pack` from the two inertias)
+SHARE_FROM = 3  # J_a / (J_a + J_b)
+SHARE_TO = 4  # J_b / (J_a + J_b)
+WIDTH = 5
 
 # modes (a float in the kernel: the sign of the kinetic torque)
 STUCK = 0.0
@@ -27,11 +30,14 @@ SLIP_FORWARD = 1.0  # input side faster than the output side
 SLIP_BACKWARD = -1.0
 
 
-def pack(values: dict) -> list[float]:
+def pack(values: dict, inertias) -> list[float]:
+    """The kernel row of a resolved clutch's SI ``values`` between inertias [J_a, J_b]."""
     row = [0.0] * WIDTH
     row[CAPACITY] = values["static_capacity"]
     row[KINETIC_RATIO] = values["kinetic_ratio"]
     row[STICK_BAND] = values["stick_speed_band"]
+    row[SHARE_FROM] = inertias[0] / (inertias[0] + inertias[1])
+    row[SHARE_TO] = inertias[1] / (inertias[0] + inertias[1])
     return row
 
 
@@ -50,11 +56,9 @@ def evaluate(y, n, inertia, idx, par, torque, mode):
         a = idx[i, 0]
         b = idx[i, 1]
         if mode == STUCK:
-            # the torque that gives both sides the same acceleration
-            ja = inertia[a]
-            jb = inertia[b]
-            # (the reciprocal depends on the inertias only: off the torques' critical path)
-            clutch_torque = (jb * torque[a] - ja * torque[b]) * (1.0 / (ja + jb))
+            # the torque that gives both sides the same acceleration, (J_b T_a − J_a T_b)/(J_a +
+            # J_b), from the inertias' shares (precomputed: no division per call)
+            clutch_torque = par[i, SHARE_TO] * torque[a] - par[i, SHARE_FROM] * torque[b]
         else:
             # kinetic friction in the direction fixed for the whole step (a sign taken from the
             # RK4 stages would cancel itself when the relative speed crosses zero)
@@ -81,6 +85,6 @@ ELEMENT = ElementType(
         "stick_speed_band": Property("rad/s", default=0.01),
     },
     constraint=constraint,
-    kernel_row=lambda values, inertias, step_s: pack(values),
+    kernel_row=lambda values, inertias, step_s: pack(values, inertias),
     width=WIDTH,
 )

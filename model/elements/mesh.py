@@ -4,7 +4,10 @@ Law (study, "Gear mesh model"; reconstruction 4): potential ½ k(φ) f_b(δ)² w
 δ = r_a θ_a − r_b θ_b, f_b the tanh-smoothed backlash dead zone, k(φ) the time-varying mesh
 stiffness (a smoothed rectangular wave between ⌊ε⌋ and ⌊ε⌋+1 tooth pairs, mean = the table
 value) of the mesh phase φ = z θ_a/2π; mesh damping c δ̇ in contact, oil squeeze μ B H³ δ̇ / h³
-inside the backlash (film h = b/2 − |δ|, floored). Linearised (``model.linear``): k r² at the mean
+inside the backlash (film h = b/2 − |δ|, floored). The kernel evaluates k(φ) and f_b from
+cubic tables of these laws (:func:`tabulated_wave`, ``smooth.tabulated_ramp_step``; within
+3e-8 of a tooth pair's stiffness and 4e-10/sharpness of the ramp), with their slopes from
+the same cubics, so the mesh stays conservative. Linearised (``model.linear``): k r² at the mean
 stiffness, past the backlash.
 
 Properties: stiffness [N/m] on the line of action; base_radius_from and base_radius_to [m] (or

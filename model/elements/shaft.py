@@ -3,6 +3,8 @@
 Law (study, "Cardan joint model"; reconstruction 6): T = k (θ_b − θ'_a) + c (ω_b − ω'_a), with
 θ'_a = θ_a + Δ(θ_a) the output angle of a cardan joint of bending angle β (Δ = 0 for β = 0).
 The torque on the input is T dθ'_a/dθ_a (virtual work), so the joint is conservative.
+The kernel takes Δ and dθ'_a/dθ_a = 1 + dΔ/dθ_a from a cubic table of Δ over its period π
+(:func:`tabulated_cardan`; within 1e-12 rad at 3 deg).
 Energy: ½ k (θ'_a − θ_b)². Linearised (``model.linear``): the spring k and damper c.
 
 Properties: stiffness [N m/rad]; damping [N m s/rad] or damping_ratio (of the two inertias'
