@@ -311,24 +311,19 @@ def _bracket_speed(grid, inv_step, guess_scale, x):
 def _bilinear(cells, load, s0, s1, i0, i1, fs, fa):
     """The four packed values (gas front, gas rear, ring front, ring rear) at one load,
     interpolated in speed and angle."""
-    a = cells[load, s0, i0]
-    b = cells[load, s0, i1]
-    c = cells[load, s1, i0]
-    d = cells[load, s1, i1]
-    low0 = a[0] + fa * (b[0] - a[0])
-    low1 = a[1] + fa * (b[1] - a[1])
-    low2 = a[2] + fa * (b[2] - a[2])
-    low3 = a[3] + fa * (b[3] - a[3])
-    high0 = c[0] + fa * (d[0] - c[0])
-    high1 = c[1] + fa * (d[1] - c[1])
-    high2 = c[2] + fa * (d[2] - c[2])
-    high3 = c[3] + fa * (d[3] - c[3])
     return (
-        low0 + fs * (high0 - low0),
-        low1 + fs * (high1 - low1),
-        low2 + fs * (high2 - low2),
-        low3 + fs * (high3 - low3),
+        _bilinear_one(cells, load, s0, s1, i0, i1, fs, fa, 0),
+        _bilinear_one(cells, load, s0, s1, i0, i1, fs, fa, 1),
+        _bilinear_one(cells, load, s0, s1, i0, i1, fs, fa, 2),
+        _bilinear_one(cells, load, s0, s1, i0, i1, fs, fa, 3),
     )
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _bilinear_one(cells, load, s0, s1, i0, i1, fs, fa, k):
+    low = cells[load, s0, i0, k] + fa * (cells[load, s0, i1, k] - cells[load, s0, i0, k])
+    high = cells[load, s1, i0, k] + fa * (cells[load, s1, i1, k] - cells[load, s1, i0, k])
+    return low + fs * (high - low)
 
 
 # Not inlined: one compiled copy of the table look-up (inlined, its three cases would each be a
