@@ -24,7 +24,9 @@ RPM = math.pi / 30.0
 
 
 @njit(cache=True)
-def _torque_loop(calls, angle_step, speed_grid, load_grid, gas, ring, kinematics, coefficients):
+def _torque_loop(
+    calls, angle_step, speed_grid, load_grid, cells, cell_kinematics, coefficients, inv_step
+):
     """Sweep the crank angle and speed as a run-up would; return a checksum (keeps the work)."""
     total = 0.0
     theta = 0.0
@@ -40,10 +42,10 @@ def _torque_loop(calls, angle_step, speed_grid, load_grid, gas, ring, kinematics
             angle_step,
             speed_grid,
             load_grid,
-            gas,
-            ring,
-            kinematics,
+            cells,
+            cell_kinematics,
             coefficients,
+            inv_step,
         )
         total += front + rear
     return total
