@@ -96,9 +96,27 @@ def _add_model_and_sinks(parser) -> None:
         help="the prediction's band, +/- percent of its amplitude (default 25)",
     )
     out = parser.add_argument_group("sinks")
-    out.add_argument("--serve", action="store_true", help="serve a gRPC stream for a viewer")
-    out.add_argument("--connect", metavar="URL", help="send to a running rerun viewer")
-    out.add_argument("--spawn", action="store_true", help="start a rerun viewer")
+    out.add_argument(
+        "--serve",
+        action="store_true",
+        help="serve a gRPC stream on --port that a viewer can connect to at any time "
+        "(rerun rerun+http://HOST:PORT/proxy); after a replay's end it keeps serving until "
+        "Ctrl-C or SIGTERM",
+    )
+    out.add_argument(
+        "--connect",
+        metavar="URL",
+        help="send to a running rerun viewer or gRPC server, rerun+http://HOST:PORT/proxy",
+    )
+    out.add_argument(
+        "--spawn", action="store_true", help="start the rerun viewer on --port (needs a display)"
+    )
+    out.add_argument(
+        "--port",
+        type=int,
+        default=9876,
+        help="port of the --serve server or of the --spawn viewer (default 9876)",
+    )
     out.add_argument("--rrd", metavar="FILE", help="write the recording to FILE.rrd")
     out.add_argument("--save", metavar="FILE.mcap", help="write everything received as a test log")
     out.add_argument("--summary", metavar="FILE.json", help="write the summary JSON at the end")
@@ -156,6 +174,7 @@ def _params_file(path: str | None) -> str | None:
 
 def run_live(args: argparse.Namespace) -> int:
     import signal
+    import threading
 
     from torsion.workflow.live.cli_support import build_session, print_summary, write_summary
 
@@ -163,6 +182,8 @@ def run_live(args: argparse.Namespace) -> int:
         raise CommandLineError("give a source: --can INTERFACE:CHANNEL or --replay LOG")
     if args.repeat < 1:
         raise CommandLineError(f"--repeat {args.repeat}: expected 1 or more")
+    if not 0 < args.port < 65536:
+        raise CommandLineError(f"--port {args.port}: expected 1 to 65535")
     if not 0 < args.band_pct < 100:
         raise CommandLineError(f"--band {args.band_pct}: expected a percentage between 0 and 100")
     orders = (
@@ -172,7 +193,10 @@ def run_live(args: argparse.Namespace) -> int:
     )
     session = build_session(args, orders, _params_file(args.params))
 
+    signalled = threading.Event()
+
     def stop(signum, frame):  # Ctrl-C, SIGTERM: end cleanly (log closed, recording flushed)
+        signalled.set()
         session.stop()
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -180,10 +204,26 @@ def run_live(args: argparse.Namespace) -> int:
     print(f"streaming from {names}; Ctrl-C or SIGTERM ends it", flush=True)
     try:
         summary = session.run()
+        if args.summary:
+            print(f"wrote {write_summary(args.summary, summary)}")
+        print_summary(summary)
+        serving = session.viewer is not None and session.viewer.serving
+        if serving and not signalled.is_set():
+            _serve_until_stopped(session.viewer.url, signalled)
     finally:
+        if session.viewer is not None:
+            session.viewer.shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    if args.summary:
-        print(f"wrote {write_summary(args.summary, summary)}")
-    print_summary(summary)
     return 0
+
+
+def _serve_until_stopped(url: str, signalled) -> None:
+    """After a replay's end, --serve keeps the recording for viewers connecting later."""
+    print(
+        f"the stream has ended; still serving {url} for a viewer to connect to: Ctrl-C or "
+        "SIGTERM ends it",
+        flush=True,
+    )
+    while not signalled.wait(0.5):
+        pass

@@ -58,9 +58,14 @@ def build_session(args, orders, params_file):
     )
     viewer = None
     if args.rrd or args.serve or args.connect or args.spawn:
-        viewer = LiveViewer(args.rrd, args.serve, args.connect, args.spawn)
+        viewer = LiveViewer(args.rrd, args.serve, args.connect, args.spawn, port=args.port)
         if args.serve:
-            print("serving the recording: connect a viewer with 'rerun --connect'", flush=True)
+            print(
+                f"serving the recording at {viewer.url} (every interface): connect a viewer "
+                f"with 'rerun {viewer.url}', from another machine with this one's name for "
+                "127.0.0.1",
+                flush=True,
+            )
     return LiveSession(sources, settings, clock=SystemClock(), save=args.save, viewer=viewer)
 
 

@@ -566,7 +566,10 @@ class LiveSession:
             if self.writer is not None:
                 self.writer.close()
             if self.viewer is not None:
-                self.viewer.close()
+                try:
+                    self.viewer.close()
+                except RuntimeError as exc:  # a viewer gone away: said; the summary still made
+                    self.warnings.append(f"viewer: the recording was not all sent: {exc}")
 
     def summary(self) -> dict:
         lat = np.asarray(self.latencies_s, dtype=float) * 1e3
