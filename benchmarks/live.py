@@ -13,8 +13,9 @@
 3. Throughput: 5 pickup channels at 51.2 kHz plus 2,000 CAN frames/s (the log's 151 frames/s
    and filler frames of a proprietary PGN) at --rate max: data seconds per wall second (target
    >= 5x), drops reported.
-4. Memory: a long replay at max rate (the WOT log back to back, ``--minutes``, default 30):
-   peak RSS when the data reached 2 min and at the end (target ratio <= 1.2).
+4. Memory: a long replay at max rate in a process of its own (the WOT log looped back to back,
+   ``--minutes``, default 30): the peak RSS (the kernel's high-water mark) when the data
+   reached 2 min and at the end (target ratio <= 1.2).
 5. Recording: the WOT replay with ``--params`` (sample_data/truth.toml standing in for a
    calibration) into ``--rrd``: ``rerun rrd verify`` and the prediction overlay's rows.
 
@@ -217,25 +218,33 @@ def throughput() -> None:
     )
 
 
-def memory(minutes: float) -> None:
+def peak_rss_mb() -> float:
+    """The process's peak resident size so far (the kernel's high-water mark, VmHWM)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def memory_child(minutes: float) -> None:
+    """The long replay in this (fresh) process; prints one JSON line of what it measured."""
+    import json
+
     from torsion.workflow.live import SystemClock
     from torsion.workflow.live.sources import ReplaySource
 
-    print(f"== 4. memory ({minutes:g} min replay at max rate)")
     duration = 535426 / 51200.0
     repeat = int(np.ceil(minutes * 60.0 / duration))
     live = session(ReplaySource(WOT, rate=None, repeat=repeat), SystemClock())
-    marks = {}
+    marks: dict = {"start": peak_rss_mb()}
     done = threading.Event()
 
     def watch() -> None:
-        peak = 0.0
-        while not done.wait(0.5):
-            peak = max(peak, rss_mb())
+        while not done.wait(0.2):
             reached = live.watermark()
-            if "2 min" not in marks and reached >= 120.0:
-                marks["2 min"] = peak
-        marks["end"] = max(peak, rss_mb())
+            for label, at_s in (("2 min", 120.0), ("10 min", 600.0)):
+                if label not in marks and reached >= at_s:
+                    marks[label] = peak_rss_mb()
 
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
@@ -243,14 +252,46 @@ def memory(minutes: float) -> None:
     summary = live.run()
     done.set()
     watcher.join()
-    wall = time.perf_counter() - start
-    data_s = repeat * duration
+    marks["end"] = peak_rss_mb()
+    record = {
+        "data_s": repeat * duration,
+        "repeat": repeat,
+        "wall_s": time.perf_counter() - start,
+        "runs": len(summary["runs"]),
+        "dropped": summary["dropped"],
+        "peak_rss_mb": marks,
+        "rss_now_mb": rss_mb(),
+    }
+    print(json.dumps(record))
+
+
+def memory(minutes: float) -> None:
+    """Peak RSS of a long replay, in a process of its own (the other sections' memory is not
+    in it): the WOT log looped ``repeat`` times back to back (ReplaySource(repeat=...)), at
+    max rate, no viewer."""
+    import json
+
+    print(f"== 4. memory ({minutes:g} min of data: the WOT log looped, max rate)")
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    child = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--memory-child", str(minutes)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    if child.returncode != 0:
+        print(f"memory child failed (rc {child.returncode}): {child.stderr.strip()[-2000:]}")
+        return
+    r = json.loads(child.stdout.strip().splitlines()[-1])
+    peak = r["peak_rss_mb"]
+    two, end = peak.get("2 min", float("nan")), peak["end"]
     print(
-        f"{data_s / 60:.1f} min of data in {wall:.0f} s ({data_s / wall:.1f}x real time), "
-        f"{len(summary['runs'])} runs; peak RSS at 2 min {marks.get('2 min', float('nan')):.0f} "
-        f"MB, at the end {marks['end']:.0f} MB: ratio "
-        f"{marks['end'] / marks.get('2 min', float('nan')):.3f} (target <= 1.2); dropped "
-        f"{summary['dropped']}"
+        f"{r['data_s'] / 60:.1f} min of data ({r['repeat']} x the 10.46 s log) in "
+        f"{r['wall_s']:.0f} s ({r['data_s'] / r['wall_s']:.1f}x real time), {r['runs']} runs; "
+        f"peak RSS: at the start {peak['start']:.0f} MB, at 2 min {two:.0f} MB, at 10 min "
+        f"{peak.get('10 min', float('nan')):.0f} MB, at {r['data_s'] / 60:.0f} min {end:.0f} MB; "
+        f"ratio {end / two:.3f} (target <= 1.2); RSS at the end {r['rss_now_mb']:.0f} MB; "
+        f"dropped {r['dropped']}; load average after: {os.getloadavg()[0]:.2f}"
     )
 
 
@@ -287,12 +328,16 @@ def recording(tmp: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--memory-child", type=float, help=argparse.SUPPRESS)
     parser.add_argument(
         "--skip",
         default="",
         help="comma-separated: equivalence, latency, throughput, memory, recording",
     )
     args = parser.parse_args()
+    if args.memory_child:
+        memory_child(args.memory_child)
+        return
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     with tempfile.TemporaryDirectory() as folder:
         tmp = Path(folder)

@@ -98,3 +98,37 @@ def test_order_column_reads_an_analytic_order():
     assert column.cut_rpm["flywheel"][3.0] == pytest.approx(12.0, rel=5e-3)
     assert column.cut_rpm["flywheel"][6.0] == pytest.approx(5.0, rel=5e-3)
     assert OrderColumns.window_latency_s(1000.0, 8) == pytest.approx(0.24)
+
+
+def test_edge_ring_window_of_a_wrapped_ring_is_the_span_asked_for():
+    """Every span of a ring that has wrapped (its newest edges at the array's start) equals
+    the same span of the edges themselves."""
+    from torsion.workflow.live.speed import EdgeRing
+
+    values = np.cumsum(np.random.default_rng(5).uniform(0.5, 1.5, 1000))
+    for capacity in (37, 100, 999):
+        ring = EdgeRing(capacity)
+        for lo in range(0, 1000, 13):
+            ring.add(values[lo : lo + 13])
+            held = values[max(0, min(lo + 13, 1000) - capacity) : lo + 13]
+            for a, b in ((-np.inf, np.inf), (held[0] + 3.5, held[-1] - 2.0), (held[-1] + 1, 9e9)):
+                assert np.array_equal(ring.window(a, b), held[(held >= a) & (held <= b)])
+
+
+def test_latency_percentiles_from_the_bounded_histogram():
+    """p50 and p99 of 100,000 log-normal latencies, added in chunks, equal numpy's
+    nearest-rank percentiles within the histogram's stated 0.05 %; its size stays fixed."""
+    from torsion.workflow.live.stream import LatencyHistogram
+
+    latencies = np.random.default_rng(1).lognormal(np.log(0.05), 1.0, 100_001)
+    histogram = LatencyHistogram()
+    size = histogram.counts.nbytes
+    for chunk in np.array_split(latencies, 37):
+        histogram.add(chunk)
+    assert len(histogram) == len(latencies) and histogram.counts.nbytes == size
+    for q in (1, 50, 99, 100):
+        exact = np.percentile(latencies, q, method="inverted_cdf")
+        assert histogram.percentile(q) == pytest.approx(exact, rel=5e-4), q
+    zero = LatencyHistogram()
+    zero.add(np.zeros(10))  # an injected clock: no time passes
+    assert zero.percentile(99) == 0.0 and LatencyHistogram().percentile(50) is None

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .clock import SystemClock
-from .stream import EdgesItem, EndItem, FramesItem, LiveQueue, PulsesItem
+from .stream import EdgesItem, EndItem, FramesItem, LatencyHistogram, LiveQueue, PulsesItem
 
 SPEED_RATE_HZ = 2048.0
 
@@ -143,7 +143,7 @@ class LiveSession:
         self.save_path = Path(save) if save else None
         self.writer = None
         self.speeds: dict = {}
-        self.latencies_s: list[float] = []
+        self.latencies = LatencyHistogram()  # bounded, whatever the session's length
         self.runs: list[dict] = []  # RunResult.to_dict() of each run tracked
         self.last_tracking = None  # the TrackingResult of the last run
         self.warnings: list[str] = []
@@ -308,7 +308,7 @@ class LiveSession:
         if update is not None:
             self._speed_samples(name, update.time_s, update.speed_rpm)
         now = self.clock.now()
-        self.latencies_s += [now - due for due in waiting]
+        self.latencies.add([now - due for due in waiting])
         self._waiting[name] = []
         del self._waiting_from[name]
 
@@ -343,7 +343,7 @@ class LiveSession:
                     health[f"{name}/dropouts"] = speed.dropouts
             self.viewer.health(item.last_time_s, health)
         if isinstance(item, FramesItem):  # decoded into the run detector: reached the sink
-            self.latencies_s.append(self.clock.now() - item.due_s)
+            self.latencies.add(self.clock.now() - item.due_s)
 
     def _status(self, watermark: float) -> None:
         run = self.detector.in_progress
@@ -572,7 +572,7 @@ class LiveSession:
                     self.warnings.append(f"viewer: the recording was not all sent: {exc}")
 
     def summary(self) -> dict:
-        lat = np.asarray(self.latencies_s, dtype=float) * 1e3
+        p50, p99 = self.latencies.percentile(50), self.latencies.percentile(99)
         names = {s.name for s in self.sources}
         dropped = {n: int(self.queue.dropped.get(n, 0)) for n in sorted(names)}
         return {
@@ -580,8 +580,8 @@ class LiveSession:
             "dropped": dropped,
             "dropped_records": {n: int(self.queue.dropped_records.get(n, 0)) for n in names},
             "received": dict(self.received),
-            "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
-            "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
+            "latency_p50_ms": None if p50 is None else 1e3 * p50,
+            "latency_p99_ms": None if p99 is None else 1e3 * p99,
             "order_cut_window_revolutions": self.settings.map_revolutions,
             "order_cut_window_latency_ms_at_1000_rpm": 1e3
             * self.order_columns.window_latency_s(1000.0, self.settings.map_revolutions),

@@ -63,22 +63,25 @@ class EdgeRing:
         return min(self.total, self.capacity)
 
     def window(self, first_s: float = -np.inf, last_s: float = np.inf) -> np.ndarray:
-        """The edges held with ``first_s <= t <= last_s``, in time order (a copy)."""
+        """The edges held with ``first_s <= t <= last_s``, in time order (a copy of those
+        only: a full ring is two sorted segments, searched in place, never copied whole)."""
         n = len(self)
         if n == 0:
             return np.empty(0)
         start = (self.total - n) % self.capacity
-        ordered = (
-            np.roll(self._data, -start)[:n]
-            if n == self.capacity
-            else (
-                self._data[start : start + n]
-                if start + n <= self.capacity
-                else np.concatenate((self._data[start:], self._data[: start + n - self.capacity]))
-            )
-        )
-        lo, hi = np.searchsorted(ordered, first_s), np.searchsorted(ordered, last_s, "right")
-        return ordered[lo:hi].copy()
+        if start + n <= self.capacity:
+            segments = (self._data[start : start + n],)
+        else:  # the oldest edges at the end of the array, the newest from its start
+            segments = (self._data[start:], self._data[: start + n - self.capacity])
+        pieces = []
+        for segment in segments:
+            lo = np.searchsorted(segment, first_s)
+            hi = np.searchsorted(segment, last_s, "right")
+            if hi > lo:
+                pieces.append(segment[lo:hi])
+        if not pieces:
+            return np.empty(0)
+        return pieces[0].copy() if len(pieces) == 1 else np.concatenate(pieces)
 
     def last(self) -> float:
         return float(self._data[(self.total - 1) % self.capacity]) if self.total else -np.inf

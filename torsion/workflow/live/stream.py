@@ -132,3 +132,47 @@ class LiveQueue:
             return self._queue.get_nowait()
         except queue.Empty:
             return None
+
+
+class LatencyHistogram:
+    """Latencies [s] counted in bins, so that a session of any length keeps the same few
+    hundred kilobytes (a list of every item's latency grows with the session: 3 MB per
+    30 minutes of five pickups, without end on a bus).
+
+    Bin 0 holds ``[0, floor_s)``; bin ``k >= 1`` holds ``[floor_s r^(k-1), floor_s r^k)`` with
+    ``r = 1 + resolution``, up to ``ceiling_s`` (larger values go to the last bin). A
+    percentile is the nearest rank's bin, given as its geometric centre, within the exact
+    smallest and largest latency: within ``resolution / 2`` of the exact nearest-rank
+    percentile (0.05 % by default).
+    """
+
+    def __init__(self, floor_s: float = 1e-6, ceiling_s: float = 1e4, resolution: float = 1e-3):
+        self.floor_s, self.ratio = float(floor_s), 1.0 + float(resolution)
+        self.bins = int(np.ceil(np.log(ceiling_s / floor_s) / np.log(self.ratio))) + 2
+        self.counts = np.zeros(self.bins, dtype=np.int64)
+        self.count = 0
+        self.min_s, self.max_s = np.inf, -np.inf
+
+    def add(self, latencies_s) -> None:
+        values = np.maximum(np.atleast_1d(np.asarray(latencies_s, dtype=float)), 0.0)
+        if not len(values):
+            return
+        with np.errstate(divide="ignore"):
+            index = np.floor(np.log(values / self.floor_s) / np.log(self.ratio)) + 1
+        index = np.clip(np.nan_to_num(index, neginf=0.0), 0, self.bins - 1).astype(np.int64)
+        np.add.at(self.counts, index, 1)
+        self.count += len(values)
+        self.min_s = min(self.min_s, float(values.min()))
+        self.max_s = max(self.max_s, float(values.max()))
+
+    def __len__(self) -> int:
+        return self.count
+
+    def percentile(self, q: float) -> float | None:
+        """The ``q`` th percentile [s] (nearest rank), None before any latency."""
+        if not self.count:
+            return None
+        rank = max(1, int(np.ceil(q / 100.0 * self.count)))
+        k = int(np.searchsorted(np.cumsum(self.counts), rank))
+        centre = 0.0 if k == 0 else self.floor_s * self.ratio ** (k - 0.5)
+        return float(min(max(centre, self.min_s), self.max_s))
