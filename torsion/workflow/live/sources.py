@@ -31,7 +31,7 @@ BATCH_FRAMES = 32  # frames per queue item from a bus (16 ms at 2000 frames/s)
 BATCH_S = 0.02  # or this long after the batch's first frame, whichever comes first
 STALL_S = 30.0  # a replay's receiving side without progress this long has stopped
 IN_FLIGHT = 4096  # at max rate, frames sent on the virtual bus and not yet received
-LEAD_S = 2.0  # at max rate, a replay's chunks run at most this far ahead of its frames
+LEAD_S = 2.0  # at max rate, a replay's chunks and its frames run at most this far apart
 
 
 def parse_rate(text: str) -> float | None:
@@ -249,6 +249,8 @@ class ReplaySource:
         )
         self._threads: list[threading.Thread] = []
         self._bus_pair = None
+        self._samples_next_s = self.start_s  # data time of the next chunk the replay puts
+        self._frames_waiting = False  # the frames wait for the chunks (max rate)
         self.errors: list[str] = []
 
     def sensors(self) -> tuple[dict, dict]:
@@ -301,6 +303,12 @@ class ReplaySource:
             out.put(EndItem(f"{self.name}:{work.__name__.strip('_')}", clock.now()))
 
     def _samples(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
+        try:
+            self._put_samples(out, clock, stop, started)
+        finally:
+            self._samples_next_s = np.inf  # the frames need not wait for chunks any more
+
+    def _put_samples(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         block = self.rate is None
         per = int(np.ceil(self.duration_s / self.chunk_s))
         edge_chunks = self.edge_source.chunks()
@@ -339,15 +347,37 @@ class ReplaySource:
 
     def _keep_pace(self, until_s: float, stop: threading.Event) -> None:
         """At max rate, the chunks wait for the frames (a virtual bus is slower than slicing
-        arrays) to stay within LEAD_S of data: the run detector needs both over one span."""
+        arrays) to stay within LEAD_S of data: the run detector needs both over one span.
+        The frames wait for the chunks in turn (:meth:`_frames_keep_pace`); while they do, the
+        chunks go on, so neither waits for the other at once."""
         import time
 
+        self._samples_next_s = until_s
         frames = self._threads[1] if len(self._threads) > 1 else None
         while frames is not None and frames.is_alive() and not stop.is_set():
             listener = getattr(self, "listener", None)
             if listener is not None and listener.delivered_s >= until_s - LEAD_S:
                 return
+            if self._frames_waiting:
+                return
             time.sleep(0.001)
+
+    def _frames_keep_pace(self, time_s: float, stop: threading.Event) -> None:
+        """At max rate, the frames wait for the chunks to stay within LEAD_S of data. Without
+        it, the frames ran ahead as far as the stream's queue let them (512 items of 32
+        frames: 108 s of the sample log's 151 frames/s), and the run detector held, decoded
+        and searched their signals every second: the resident size grew with that lead, to
+        about 1.6 times its 2-minute value over the first 5 minutes of a long replay."""
+        import time
+
+        if time_s <= self._samples_next_s + LEAD_S:
+            return
+        self._frames_waiting = True
+        try:
+            while time_s > self._samples_next_s + LEAD_S and not stop.is_set():
+                time.sleep(0.001)
+        finally:
+            self._frames_waiting = False
 
     def _frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         import can
@@ -407,6 +437,8 @@ class ReplaySource:
                     and not stop.is_set()
                 ):
                     time.sleep(0.005)
+                if self.rate is None:
+                    self._frames_keep_pace(message.timestamp + self.start_s, stop)
                 tx.send(message)
             # wait until the receiving side has every frame sent (at max rate it waits for room
             # on the stream as the session catches up), then flush its last batch; a receiver
