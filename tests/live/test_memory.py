@@ -1,13 +1,14 @@
-"""Bounded memory: what a live session keeps does not grow with the runs it has seen.
+"""Bounded memory: what a live session keeps does not grow with the runs it has seen, and a
+replay's frames do not run ahead of its pickup chunks.
 
 The long replay of ``benchmarks/live.py`` (30 minutes of data, 173 runs) measures the resident
 size; here a shorter one of the same kind (the sample WOT log looped, one run per loop, at
 max rate with an injected clock) counts, with ``tracemalloc``, the bytes still allocated at
-each run's end that were allocated after the first runs: the per-run records of the summary
-are all that may stay (about 2 kB a run). A buffer kept per run (a run's tracking result or
-speeds: hundreds of kB), a list of every item's latency (16 kB a run) or a history of order
-columns would fail it.
-"""
+each run's end that were allocated after the first runs. The items in flight on the stream
+make that vary by a few hundred kB from run to run, so the bound per run (400 kB) catches a
+run's buffers kept (its five speeds alone are 0.8 MB), not small records; the latencies, once
+a list of every item's (16 kB a run), are a fixed-size histogram (tests/live/test_processing.py).
+The growth the benchmark measured came from the frames running ahead: checked directly."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import pytest
 
 from .conftest import WOT, sample_sensors
 
-RUNS = 6
+RUNS = 6  # measured (2 cores, loaded): 33 s; retained 5.69, 5.84, 5.91, 5.93 MB after runs 3-6
 WARM = 2  # runs before tracing starts: caches, kernels, the first prediction of each kind
 
 
@@ -27,7 +28,7 @@ WARM = 2  # runs before tracing starts: caches, kernels, the first prediction of
 def test_retained_bytes_do_not_grow_with_the_runs_and_frames_keep_pace():
     """One replay of RUNS loops: (1) the bytes allocated after the warm runs and still held at
     each later run's end grow by less than one run's kept buffers per run; (2) the frames and
-    the pickup chunks reach the session within LEAD_S (+ one chunk) of data of each other: the
+    the pickup chunks reach the session within twice LEAD_S of data of each other (batching): the
     frames running ahead of the chunks was the resident growth of a long replay (the run
     detector holding and searching their signals; up to 108 s of them in the queue)."""
     from torsion.workflow.live import LiveSession, LiveSettings, ManualClock
@@ -64,11 +65,10 @@ def test_retained_bytes_do_not_grow_with_the_runs_and_frames_keep_pace():
         tracemalloc.stop()
     assert len(summary["runs"]) == RUNS  # one run per loop of the log
     assert summary["dropped"] == {source.name: 0}
-    assert lead["largest"] <= LEAD_S + source.chunk_s + 0.1, lead
+    assert lead["largest"] <= 2 * LEAD_S, lead  # measured 2.3 s; before: 10 s at the start
     assert len(retained) == RUNS - WARM
     # least squares over the later runs: what stays per run, against a run's speeds kept
     # (5 channels x 10 s x 2048 Hz x 8 B = 0.8 MB) or its tracking result. The bytes in flight
     # at a run's end (the queue's items) vary by a few hundred kB from run to run
     per_run = np.polyfit(np.arange(len(retained)), retained, 1)[0]
-    print("retained", retained, "per run", per_run, "lead", lead)
     assert per_run < 4e5, retained

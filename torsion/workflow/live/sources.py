@@ -102,11 +102,12 @@ class FrameListener:
         with self._lock:
             rows, self._rows = self._rows, []
         if rows:
-            self.delivered_s = max(self.delivered_s, max(r[0] for r in rows))
             table = frames_table(*zip(*rows, strict=True))
             self.out.put(
                 FramesItem(self.source, table, self.clock.now()), self.block, self.stop_event
             )
+            # once on the stream (a replay's chunks keep pace with what is there)
+            self.delivered_s = max(self.delivered_s, max(r[0] for r in rows))
 
     @property
     def received(self) -> int:
@@ -251,6 +252,10 @@ class ReplaySource:
         self._bus_pair = None
         self._samples_next_s = self.start_s  # data time of the next chunk the replay puts
         self._frames_waiting = False  # the frames wait for the chunks (max rate)
+        self._frames_sent = 0  # frames sent on the virtual bus so far
+        # set when the frames' thread has sent its last frame (or has none): until then the
+        # chunks keep pace with it, also before it has started running
+        self._frames_done = threading.Event()
         self.errors: list[str] = []
 
     def sensors(self) -> tuple[dict, dict]:
@@ -282,7 +287,10 @@ class ReplaySource:
             )
         ]
         frames = self.log.can_frames
-        if frames is not None and len(frames):
+        self._frames_done.clear()
+        if frames is None or not len(frames):
+            self._frames_done.set()
+        else:
             self._threads.append(
                 threading.Thread(
                     target=self._guard,
@@ -353,12 +361,14 @@ class ReplaySource:
         import time
 
         self._samples_next_s = until_s
-        frames = self._threads[1] if len(self._threads) > 1 else None
-        while frames is not None and frames.is_alive() and not stop.is_set():
+        while not self._frames_done.is_set() and not stop.is_set():
             listener = getattr(self, "listener", None)
             if listener is not None and listener.delivered_s >= until_s - LEAD_S:
                 return
-            if self._frames_waiting:
+            # the frames wait for the chunks, and every frame sent has been received (only a
+            # partial batch is held back): the chunks go on, or each would wait for the other
+            waiting = self._frames_waiting and listener is not None
+            if waiting and listener.received >= self._frames_sent:
                 return
             time.sleep(0.001)
 
@@ -380,6 +390,12 @@ class ReplaySource:
             self._frames_waiting = False
 
     def _frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
+        try:
+            self._send_frames(out, clock, stop, started)
+        finally:
+            self._frames_done.set()
+
+    def _send_frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         import can
 
         frames = self.log.can_frames.sort_values("time_s", kind="stable")
@@ -440,6 +456,7 @@ class ReplaySource:
                 if self.rate is None:
                     self._frames_keep_pace(message.timestamp + self.start_s, stop)
                 tx.send(message)
+                self._frames_sent = sent + 1
             # wait until the receiving side has every frame sent (at max rate it waits for room
             # on the stream as the session catches up), then flush its last batch; a receiver
             # stalled for STALL_S, or a stop, leaves frames unreceived: counted as dropped
