@@ -168,7 +168,14 @@ def latency() -> None:
     from torsion.workflow.live.sources import ReplaySource
 
     print("== 2. real time (--rate 1, wall clock)")
+    from torsion.workflow.live import ManualClock
+
+    # imports and the kernels' loading first (a replay at max rate), not inside the real time
+    session(ReplaySource(WOT, rate=None), ManualClock()).run()
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    cpu = time.process_time()
     summary = session(ReplaySource(WOT, rate=1.0), SystemClock(), update_s=0.1).run()
+    print(f"CPU time of the 10.46 s real-time replay: {time.process_time() - cpu:.2f} s")
     print(
         f"latency p50 {summary['latency_p50_ms']:.1f} ms, p99 {summary['latency_p99_ms']:.1f} "
         f"ms (target p99 <= 250 ms); excluded: the order cut's window, "
@@ -204,6 +211,7 @@ def throughput() -> None:
     from torsion.workflow.live.sources import ReplaySource
 
     print("== 3. throughput (--rate max: 5 pickups at 51.2 kHz + 2000 CAN frames/s)")
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
     log, duration = busy_log()
     for _ in range(2):  # the first pays imports and kernel loading
         start, cpu = time.perf_counter(), time.process_time()

@@ -253,6 +253,7 @@ class ReplaySource:
         self._samples_next_s = self.start_s  # data time of the next chunk the replay puts
         self._frames_waiting = False  # the frames wait for the chunks (max rate)
         self._frames_sent = 0  # frames sent on the virtual bus so far
+        self._pace = threading.Condition()  # notified when the chunks move on
         # set when the frames' thread has sent its last frame (or has none): until then the
         # chunks keep pace with it, also before it has started running
         self._frames_done = threading.Event()
@@ -314,7 +315,12 @@ class ReplaySource:
         try:
             self._put_samples(out, clock, stop, started)
         finally:
-            self._samples_next_s = np.inf  # the frames need not wait for chunks any more
+            self._chunks_reach(np.inf)  # the frames need not wait for chunks any more
+
+    def _chunks_reach(self, time_s: float) -> None:
+        with self._pace:
+            self._samples_next_s = time_s
+            self._pace.notify_all()
 
     def _put_samples(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         block = self.rate is None
@@ -360,7 +366,7 @@ class ReplaySource:
         chunks go on, so neither waits for the other at once."""
         import time
 
-        self._samples_next_s = until_s
+        self._chunks_reach(until_s)
         while not self._frames_done.is_set() and not stop.is_set():
             listener = getattr(self, "listener", None)
             if listener is not None and listener.delivered_s >= until_s - LEAD_S:
@@ -378,16 +384,15 @@ class ReplaySource:
         frames: 108 s of the sample log's 151 frames/s), and the run detector held, decoded
         and searched their signals every second: the resident size grew with that lead, to
         about 1.6 times its 2-minute value over the first 5 minutes of a long replay."""
-        import time
-
         if time_s <= self._samples_next_s + LEAD_S:
             return
-        self._frames_waiting = True
-        try:
-            while time_s > self._samples_next_s + LEAD_S and not stop.is_set():
-                time.sleep(0.001)
-        finally:
-            self._frames_waiting = False
+        with self._pace:
+            self._frames_waiting = True
+            try:
+                while time_s > self._samples_next_s + LEAD_S and not stop.is_set():
+                    self._pace.wait(0.05)
+            finally:
+                self._frames_waiting = False
 
     def _frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         try:
