@@ -213,16 +213,26 @@ def throughput() -> None:
     print("== 3. throughput (--rate max: 5 pickups at 51.2 kHz + 2000 CAN frames/s)")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     log, duration = busy_log()
-    for _ in range(2):  # the first pays imports and kernel loading
+    session(ReplaySource(WOT, rate=None, log=log), SystemClock()).run()  # imports, kernels
+    walls, cpus, dropped, dropped_records = [], [], {}, {}
+    for _ in range(5):  # the min of 5: the machine is shared
         start, cpu = time.perf_counter(), time.process_time()
         summary = session(ReplaySource(WOT, rate=None, log=log), SystemClock()).run()
-        wall, used = time.perf_counter() - start, time.process_time() - cpu
+        walls.append(time.perf_counter() - start)
+        cpus.append(time.process_time() - cpu)
+        for name, count in summary["dropped"].items():
+            dropped[name] = dropped.get(name, 0) + count
+        for name, count in summary["dropped_records"].items():
+            dropped_records[name] = dropped_records.get(name, 0) + count
+    wall, used = min(walls), min(cpus)
     received = summary["received"]["replay:g10_full_wot.mcap"]
     print(
         f"{duration:.2f} s of data ({len(log.can_frames)} frames, 5 x 535426 samples) in "
-        f"{wall:.2f} s wall ({used:.2f} s CPU): {duration / wall:.1f}x real time "
-        f"(CPU: {duration / used:.1f}x; target >= 5x); records received {received}; "
-        f"dropped {summary['dropped']} (items), {summary['dropped_records']} (records)"
+        f"{wall:.2f} s wall ({used:.2f} s CPU), min of 5 (walls "
+        f"{', '.join(f'{w:.2f}' for w in walls)} s): {duration / wall:.1f}x real time "
+        f"(CPU: {duration / used:.1f}x; target >= 5x); records received {received} per run; "
+        f"dropped over the 5 runs {dropped} (items), {dropped_records} (records); load average "
+        f"after: {os.getloadavg()[0]:.2f}"
     )
 
 
