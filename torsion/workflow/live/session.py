@@ -36,8 +36,9 @@ SPEED_RATE_HZ = 2048.0
 def release_memory() -> None:
     """Give the heap's free pages back to the system after a run's tracking: its arrays,
     freed, stay in glibc's per-thread arenas and in pyarrow's pool otherwise, and the resident
-    size of a session that runs for hours creeps up by fragmentation (measured: +45 % over a
-    30-minute replay without this, benchmarks/live.py)."""
+    size of a session that runs for hours creeps up by fragmentation. (The larger growth once
+    measured over a 30-minute replay, 1.6 times, was a replay's frames running ahead of its
+    pickup chunks: ``ReplaySource._frames_keep_pace``.)"""
     import ctypes
     import sys
 
