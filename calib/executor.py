@@ -19,14 +19,71 @@ cluster's workers by one task pinned to each: the evaluation modules as soon as 
 connects, and scipy.signal, scipy.optimize and the kernels from numba's cache when a fit that
 simulates shares its data, before its scatter (a worker that is warm already returns at once).
 Functions and items must be picklable (module-level functions of :mod:`calib`).
+
+Every task is timed where it runs (:class:`TaskTime`: when the caller submitted it, when a
+worker started and finished it, which process, when the caller had its result), in the
+executor's ``timeline``: :func:`timeline_summary` splits a stretch of wall time into the
+workers' busy time, the caller's serial work between batches (surrogate fits, optimiser
+steps), dispatch and return latency, and the tail of a batch when one worker waits for the
+other (imbalance), so a benchmark measures where a fit's remainder goes.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 
 from .errors import CalibrationError
+
+
+@dataclass(frozen=True)
+class TaskTime:
+    """One task's times (``time.time()`` seconds, one clock on one machine): ``submitted`` and
+    ``received`` in the caller, ``started`` and ``finished`` in the worker (process ``pid``);
+    ``name`` the function's."""
+
+    name: str
+    submitted: float
+    started: float
+    finished: float
+    received: float
+    pid: int
+
+    @property
+    def seconds(self) -> float:
+        return self.finished - self.started
+
+
+def timed_call(fn: Callable, *args):
+    """Worker entry of every task: ``fn(*args)`` with the worker's start and finish times."""
+    started = time.time()
+    out = fn(*args)
+    return out, os.getpid(), started, time.time()
+
+
+class _Handle:
+    """A submitted task: ``result()`` waits for it (once) and records its :class:`TaskTime`."""
+
+    __slots__ = ("_done", "_future", "_name", "_submitted", "_timeline", "_value")
+
+    def __init__(self, future, name: str, submitted: float, timeline: list):
+        self._future, self._name, self._submitted = future, name, submitted
+        self._timeline, self._done, self._value = timeline, False, None
+
+    def result(self):
+        if not self._done:
+            out, pid, started, finished = self._future.result()
+            self._timeline.append(
+                TaskTime(self._name, self._submitted, started, finished, time.time(), pid)
+            )
+            self._value, self._done, self._future = out, True, None
+        return self._value
+
+
+def _name(fn: Callable) -> str:
+    return getattr(fn, "__name__", type(fn).__name__)
 
 
 def warm_worker(parent_pid: int | None = None) -> None:
@@ -90,14 +147,20 @@ def _needs_kernel(data) -> bool:
 class _Deferred:
     """A serial executor's handle: the call runs when its result is asked for (once)."""
 
-    __slots__ = ("_args", "_done", "_fn", "_value")
+    __slots__ = ("_args", "_done", "_fn", "_submitted", "_timeline", "_value")
 
-    def __init__(self, fn: Callable, args: tuple):
+    def __init__(self, fn: Callable, args: tuple, timeline: list | None = None):
         self._fn, self._args, self._done, self._value = fn, args, False, None
+        self._submitted, self._timeline = time.time(), timeline
 
     def result(self):
         if not self._done:
-            self._value = self._fn(*self._args)
+            name = _name(self._fn)
+            self._value, pid, started, finished = timed_call(self._fn, *self._args)
+            if self._timeline is not None:
+                self._timeline.append(
+                    TaskTime(name, self._submitted, started, finished, finished, pid)
+                )
             self._done, self._fn, self._args = True, None, ()
         return self._value
 
@@ -106,18 +169,24 @@ class SerialExecutor:
     kind = "serial"
     workers = 1
 
+    @property
+    def timeline(self) -> list[TaskTime]:
+        if "_timeline" not in self.__dict__:
+            self._timeline: list[TaskTime] = []
+        return self._timeline
+
     def map(self, fn: Callable, items: Iterable) -> list:
-        return [fn(item) for item in items]
+        return [h.result() for h in self.submit(fn, [(item,) for item in items])]
 
     def as_completed(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
         for i, item in enumerate(items):
-            yield i, fn(item)
+            yield i, self.submit(fn, [(item,)])[0].result()
 
     def share(self, data):
         return data
 
     def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
-        return [_Deferred(fn, tuple(args)) for args in calls]
+        return [_Deferred(fn, tuple(args), self.timeline) for args in calls]
 
     def close(self) -> None:
         pass
@@ -132,6 +201,7 @@ class ProcessExecutor:
     def __init__(self, workers: int | None = None):
         self.workers = max(1, workers or os.cpu_count() or 1)
         self._pool = None
+        self.timeline: list[TaskTime] = []
 
     def _get(self):
         if self._pool is None:
@@ -147,22 +217,27 @@ class ProcessExecutor:
         return data  # pickled with each task: a few tens of kB, well under a millisecond
 
     def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
-        pool = self._get()
-        return [pool.submit(fn, *args) for args in calls]
+        pool, name = self._get(), _name(fn)
+        out = []
+        for args in calls:
+            submitted = time.time()
+            out.append(_Handle(pool.submit(timed_call, fn, *args), name, submitted, self.timeline))
+        return out
 
     def map(self, fn: Callable, items: Iterable) -> list:
         items = list(items)
         if len(items) <= 1:
-            return [fn(item) for item in items]
-        return list(self._get().map(fn, items))
+            return [_Deferred(fn, (item,), self.timeline).result() for item in items]
+        return [h.result() for h in self.submit(fn, [(item,) for item in items])]
 
     def as_completed(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
         from concurrent.futures import as_completed
 
-        items = list(items)
-        futures = {self._get().submit(fn, item): i for i, item in enumerate(items)}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        handles = self.submit(fn, [(item,) for item in list(items)])
+        index = {h._future: i for i, h in enumerate(handles)}
+        for future in as_completed(list(index)):
+            i = index[future]
+            yield i, handles[i].result()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -194,6 +269,7 @@ class DaskExecutor:
         self.workers = max(1, sum(threads.values()))
         self._warm: list = []
         self._warming = warm
+        self.timeline: list[TaskTime] = []
         if warm:
             self._warm_up(nonlinear=False)
 
@@ -217,8 +293,7 @@ class DaskExecutor:
         return [float(f.result()) for f in self._warm]
 
     def map(self, fn: Callable, items: Iterable) -> list:
-        futures = self.client.map(fn, list(items), pure=False)
-        return self.client.gather(futures)
+        return [h.result() for h in self.submit(fn, [(item,) for item in items])]
 
     def share(self, data):
         """``data`` scattered to every worker once; tasks given the future receive the data.
@@ -228,15 +303,21 @@ class DaskExecutor:
         return self.client.scatter([data], broadcast=True, hash=False)[0]
 
     def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
-        return [self.client.submit(fn, *args, pure=False) for args in calls]
+        name, out = _name(fn), []
+        for args in calls:
+            submitted = time.time()
+            future = self.client.submit(timed_call, fn, *args, pure=False)
+            out.append(_Handle(future, name, submitted, self.timeline))
+        return out
 
     def as_completed(self, fn: Callable, items: Iterable) -> Iterator[tuple[int, object]]:
         from distributed import as_completed
 
-        futures = self.client.map(fn, list(items), pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        for future in as_completed(futures):
-            yield index[future.key], future.result()
+        handles = self.submit(fn, [(item,) for item in list(items)])
+        index = {h._future.key: i for i, h in enumerate(handles)}
+        for future in as_completed([h._future for h in handles]):
+            i = index[future.key]
+            yield i, handles[i].result()
 
     def close(self) -> None:
         self._warm = []
@@ -244,6 +325,56 @@ class DaskExecutor:
 
     def describe(self) -> str:
         return f"dask cluster at {self.address} ({self.workers} threads)"
+
+
+def timeline_summary(tasks: list[TaskTime], start: float, end: float, workers: int) -> dict:
+    """Where the wall time from ``start`` to ``end`` (``time.time()``) went, from the tasks'
+    times: ``all_busy`` (every worker running a task), ``partly_busy`` (some running, others
+    idle: ``queued`` of it with a submitted task not started yet, the scheduler's or pool's
+    latency; ``imbalance`` the rest, a batch's tail or a task submitted late), ``latency``
+    (no task running but some under way: sent, or finished and not yet received), ``serial``
+    (no task under way: the caller's own work, its surrogate fits and optimiser steps).
+    ``task_s``: the tasks' summed run time; ``ideal_s``: ``serial + task_s / workers``, the
+    wall time with no latency or imbalance. Seconds."""
+    events = []
+    for t in tasks:
+        a, b = max(t.started, start), min(t.finished, end)
+        if b > a:
+            events += [(a, 0, 1), (b, 0, -1)]
+        a, b = max(t.submitted, start), min(t.received, end)
+        if b > a:
+            events += [(a, 1, 1), (b, 1, -1)]
+        a, b = max(t.submitted, start), min(t.started, end)
+        if b > a:
+            events += [(a, 2, 1), (b, 2, -1)]
+    events.sort()
+    out = dict.fromkeys(("all_busy", "queued", "imbalance", "latency", "serial"), 0.0)
+    running = outstanding = waiting = 0
+    last = start
+    for when, kind, step in [*events, (end, 3, 0)]:
+        span = when - last
+        if span > 0:
+            if running >= workers:
+                out["all_busy"] += span
+            elif running > 0:
+                out["queued" if waiting > 0 else "imbalance"] += span
+            elif outstanding > 0:
+                out["latency"] += span
+            else:
+                out["serial"] += span
+        last = when
+        if kind == 0:
+            running += step
+        elif kind == 1:
+            outstanding += step
+        elif kind == 2:
+            waiting += step
+    out["partly_busy"] = out["queued"] + out["imbalance"]
+    out["task_s"] = sum(t.seconds for t in tasks)
+    out["tasks"] = len(tasks)
+    out["wall_s"] = end - start
+    out["ideal_s"] = out["serial"] + out["task_s"] / max(1, workers)
+    return out
 
 
 def local_cluster(workers: int = 2, start_method: str | None = None, dashboard: bool = True):
