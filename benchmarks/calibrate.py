@@ -221,31 +221,42 @@ def nonlinear_swarm(folder: Path, population: int, iterations: int) -> None:
     )
 
 
-def four_runs(folder: Path, baseline: bool = True) -> None:
-    import json
+FOUR_RUN_TRUTH = {"damper.main_stiffness": "409.3 Nm/deg", "damper.viscous_damping": "24 N*m*s/rad"}
+FOUR_RUN_FREE = "damper.main_stiffness,damper.viscous_damping"
 
+
+def four_run_campaign(folder: Path) -> Path:
+    """Issue 11's four-run campaign of a hidden truck (the damper stiffness +8 %, its viscous
+    damping -20 %): generated, ingested; returns the campaign folder (ingest folder inside)."""
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
-    from torsion.model.params import load_parameters
     from torsion.sample_data.generate import HiddenTruck, generate
 
-    import torsion.cli.main
-
-    preset = load_parameters()
-    truth = {"damper.main_stiffness": "409.3 Nm/deg", "damper.viscous_damping": "24 N*m*s/rad"}
     cases = [
         {"gear": g, "load": load, "throttle": "wot", "name": f"g{g:02d}_{load}_wot"}
         for g, load in ((8, "full"), (10, "full"), (12, "full"), (10, "empty"))
     ]
     campaign = folder / "four"
-    generate(
-        campaign,
-        seed=11,
-        quiet=True,
-        truck=HiddenTruck(truth=truth, halfshaft_factor=1.0, cases=cases),
-    )
-    ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
-    free = "damper.main_stiffness,damper.viscous_damping"
+    if not (campaign / "ingest").is_dir():
+        generate(
+            campaign,
+            seed=11,
+            quiet=True,
+            truck=HiddenTruck(truth=FOUR_RUN_TRUTH, halfshaft_factor=1.0, cases=cases),
+        )
+        ingest_batch(load_manifest(campaign / "manifest.toml"), campaign / "ingest", progress=False)
+    return campaign
+
+
+def four_runs(folder: Path, baseline: bool = True) -> None:
+    import json
+
+    from torsion.model.params import load_parameters
+
+    import torsion.cli.main
+
+    campaign = four_run_campaign(folder)
+    free = FOUR_RUN_FREE
     workers = os.cpu_count() or 1
 
     def fit(name, extra):
@@ -286,7 +297,6 @@ def four_runs(folder: Path, baseline: bool = True) -> None:
             f"stiffness {100 * (bp['damper.main_stiffness']['value'] / k_true - 1):+.2f} %, "
             f"viscous damping {100 * (bp['damper.viscous_damping']['value'] / c_true - 1):+.2f} %"
         )
-    del preset
 
 
 def parallel_lsq(folder: Path, repeat: int = 1) -> None:
@@ -451,10 +461,177 @@ def parallel_lsq(folder: Path, repeat: int = 1) -> None:
     )
 
 
+def _captured_fit(base, targets, folder: Path, executor: str, workers):
+    """The default four-run fit (corrected surrogate, both fits, nuisance) timed, with its
+    executor kept open for the timeline: ``(seconds, result, executor, start, end)``."""
+    import torsion.calib.executor as executors
+    from torsion.calib.campaign import Settings, calibrate
+
+    made = []
+    make = executors.make_executor
+
+    def keep(spec, n=None):
+        made.append(make(spec, n))
+        return made[-1]
+
+    executors.make_executor = keep
+    try:
+        settings = Settings(executor=executor, workers=workers, quiet=True)
+        start = time.time()
+        t0 = time.perf_counter()
+        result = calibrate(base, targets, folder, [FOUR_RUN_FREE], settings=settings)
+        seconds = time.perf_counter() - t0
+        end = time.time()
+    finally:
+        executors.make_executor = make
+    return seconds, result, made[0], start, end
+
+
+def _room(base, targets) -> float:
+    """How many of this fit's simulations the machine runs side by side now (2 on an idle
+    2-core one, 1 when other work fills it): twice one like-for-like run's time (the longest
+    case) over the time of two at once, on a warm 2-worker pool."""
+    from torsion.calib.executor import ProcessExecutor
+    from torsion.calib.free import parse_free, start_vector
+    from torsion.calib.predict import CaseModel, case_parameters, correction_task
+    from torsion.calib.schedule import expected_seconds
+
+    free = parse_free([FOUR_RUN_FREE], base)
+    models = []
+    for case in targets.cases:
+        m = CaseModel(case, targets.of_case(case.name), "corrected")
+        m.prepare(case_parameters(base, case))
+        models.append(m)
+    model = max(models, key=expected_seconds)
+    call = ((base, free, start_vector(free), model),)
+    pool = ProcessExecutor(2)
+    try:
+        [h.result() for h in pool.submit(correction_task, [call] * 2)]  # warm both
+        singles, pairs = [], []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            pool.submit(correction_task, [call])[0].result()
+            singles.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            [h.result() for h in pool.submit(correction_task, [call] * 2)]
+            pairs.append(time.perf_counter() - t0)
+        return 2.0 * min(singles) / min(pairs)
+    finally:
+        pool.close()
+
+
+def _where(serial, parallel, workers: int = 2) -> dict:
+    """Where a parallel fit's time goes against the serial fit's, from the tasks' timestamps
+    (:func:`calib.executor.timeline_summary`): the serial fit is ``S1 + W1`` (its own work and
+    its tasks'); the parallel one ``S2 + latency + idle + W2 / n`` exactly. Against the ideal
+    ``S1 + W1 / n`` the remainder is: the caller's own work (``S1``, which does not shrink,
+    plus ``S2 - S1``), latency (sending tasks, results back), idle workers (a batch's tail,
+    queued tasks) and contention (``(W2 - W1) / n``: the tasks slower side by side)."""
+    s1, s2 = serial["serial"] + serial["latency"], parallel["serial"]
+    return {
+        "bound": (s1 + serial["task_s"]) / (s1 + serial["task_s"] / workers),
+        "ideal_s": s1 + serial["task_s"] / workers,
+        "serial_s": s1,
+        "serial_extra_s": s2 - s1,
+        "latency_s": parallel["latency"],
+        "idle_s": parallel["idle_s"],
+        "contention_s": (parallel["task_s"] - serial["task_s"]) / workers,
+        "tasks": parallel["tasks"],
+    }
+
+
+def parallel_four(folder: Path, repeat: int = 5) -> None:
+    """Issue 29 item 4: the default four-run, two-parameter fit on 1 worker, 2 local workers
+    and a dask LocalCluster of 2 workers (started before the fit, not counted; its warm-up is),
+    interleaved ``repeat`` times, with the room the machine had and where the time went."""
+    import statistics
+
+    from torsion.calib.executor import local_cluster, timeline_summary
+    from torsion.calib.targets import targets_from_campaign
+    from torsion.model.params import load_parameters
+
+    campaign = four_run_campaign(folder)
+    base = load_parameters()
+    targets = targets_from_campaign(campaign / "ingest", base)  # tracked once, before timing
+    os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(folder / "dask"))
+    value = "damper.main_stiffness"
+    rows, results = [], []
+    for k in range(repeat):
+        load_before = os.getloadavg()[0]
+        room = _room(base, targets)
+        one_s, one, ex1, a1, b1 = _captured_fit(base, targets, folder / f"p1_{k}", "local", 1)
+        two_s, two, ex2, a2, b2 = _captured_fit(base, targets, folder / f"p2_{k}", "local", 2)
+        cluster = local_cluster(2, "fork", dashboard=False)
+        try:
+            address = cluster.scheduler_address.removeprefix("tcp://")
+            dask_s, on_dask, exd, ad, bd = _captured_fit(
+                base, targets, folder / f"pd_{k}", f"dask://{address}", None
+            )
+        finally:
+            cluster.close()
+        room = 0.5 * (room + _room(base, targets))
+        load_after = os.getloadavg()[0]
+        t1 = timeline_summary(ex1.timeline, a1, b1, 1)
+        t2 = timeline_summary(ex2.timeline, a2, b2, 2)
+        td = timeline_summary(exd.timeline, ad, bd, 2)
+        rows.append(
+            {
+                "one": one_s,
+                "two": two_s,
+                "dask": dask_s,
+                "room": room,
+                "loads": (load_before, load_after),
+                "local": _where(t1, t2),
+                "on_dask": _where(t1, td),
+            }
+        )
+        results.append((one, two, on_dask))
+        print(
+            f"  run {k + 1}/{repeat}: 1 worker {one_s:.1f} s, 2 local workers {two_s:.1f} s "
+            f"({one_s / two_s:.2f}x), dask 2 workers {dask_s:.1f} s ({one_s / dask_s:.2f}x); "
+            f"room {room:.2f} simulations side by side (2 when idle); load average "
+            f"{load_before:.1f} -> {load_after:.1f} on {os.cpu_count()} cores",
+            flush=True,
+        )
+    same = all(
+        r[value]["value"] == one["parameters"][value]["value"]
+        and r["damper.viscous_damping"]["value"]
+        == one["parameters"]["damper.viscous_damping"]["value"]
+        for one, *others in results
+        for r in (o["parameters"] for o in others)
+    )
+    local = [r["one"] / r["two"] for r in rows]
+    on_dask = [r["one"] / r["dask"] for r in rows]
+    rooms = [r["room"] for r in rows]
+    print(
+        f"default four-run two-parameter fit (corrected surrogate, nuisance, per-case and "
+        f"joint fits; the tracking done before): median of {repeat} interleaved runs: 2 local "
+        f"workers {statistics.median(local):.2f}x (best {max(local):.2f}x), dask "
+        f"LocalCluster 2 workers {statistics.median(on_dask):.2f}x (best {max(on_dask):.2f}x) "
+        f"the 1-worker fit (median {statistics.median(r['one'] for r in rows):.1f} s); target "
+        f">= 1.8x; the machine's room: median {statistics.median(rooms):.2f} of 2 "
+        f"simulations side by side; results identical to the last digit: {same}"
+    )
+    for label, key in (("2 local workers", "local"), ("dask, 2 workers", "on_dask")):
+        w = [r[key] for r in rows]
+        med = {f: statistics.median(x[f] for x in w) for f in w[0]}
+        print(
+            f"  {label}, where the time goes (medians, from every task's timestamps): the "
+            f"fit's own bound {med['bound']:.2f}x (its serial part {med['serial_s']:.1f} s: "
+            f"surrogate fits, optimiser steps, writing; ideal {med['ideal_s']:.1f} s); beyond "
+            f"it: contention {med['contention_s']:+.1f} s (tasks slower side by side), idle "
+            f"workers {med['idle_s']:.2f} s (batch tails, queues), latency "
+            f"{med['latency_s']:.2f} s (dispatch and results), the caller's own work slower "
+            f"{med['serial_extra_s']:+.2f} s; {med['tasks']:.0f} tasks"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 6 x 3 swarm instead of 30 x 20")
-    parser.add_argument("--only", choices=("four-runs", "parallel"), help="only this figure")
+    parser.add_argument(
+        "--only", choices=("four-runs", "parallel", "parallel-four"), help="only this figure"
+    )
     parser.add_argument("--no-baseline", action="store_true", help="four-runs: no baseline fit")
     parser.add_argument(
         "--repeat", type=int, default=1, help="parallel: repeat the 1/2/dask fits this many times"
@@ -464,6 +641,9 @@ def main() -> None:
         folder = Path(tmp)
         if args.only == "parallel":
             parallel_lsq(folder, args.repeat)
+            return
+        if args.only == "parallel-four":
+            parallel_four(folder, args.repeat)
             return
         four_runs(folder, baseline=not args.no_baseline)
         if args.only:

@@ -51,6 +51,7 @@ from .optimizers import METHODS, optimise
 from .outer import space_mapping
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
 from .result import CalibrationResult
+from .schedule import CorrectionRuns
 from .targets import TargetSet
 from .writing import (
     format_value,
@@ -295,6 +296,11 @@ class CalibrationRun:
     nuisance: dict | None = None
     posterior: dict | None = None
     warm: dict | None = None
+    runs: CorrectionRuns | None = None  # the like-for-like runs, each simulated once
+
+    def __post_init__(self) -> None:
+        if self.runs is None:
+            self.runs = CorrectionRuns(self.executor, self.base)
 
     @property
     def state_dir(self) -> Path:
@@ -317,6 +323,7 @@ class CalibrationRun:
                 self.settings.fidelity,
                 self.executor,
                 self.report,
+                self.runs if self.settings.fidelity == "corrected" else None,
             )
             for key in self.nuisance["unstated"]:
                 self.warnings.append(f"{key}: no prior sd in the parameter set; taken as exact")
@@ -373,7 +380,7 @@ class CalibrationRun:
             self.before = joint.predictions(joint.z0)
             return joint
         self.outer = space_mapping(
-            self.base, self.free, self.models, self.settings, self.executor, self.report
+            self.base, self.free, self.models, self.settings, self.executor, self.report, self.runs
         )
         joint = self.objective()
         values = np.asarray(self.outer["values"])

@@ -334,8 +334,10 @@ def timeline_summary(tasks: list[TaskTime], start: float, end: float, workers: i
     latency; ``imbalance`` the rest, a batch's tail or a task submitted late), ``latency``
     (no task running but some under way: sent, or finished and not yet received), ``serial``
     (no task under way: the caller's own work, its surrogate fits and optimiser steps).
-    ``task_s``: the tasks' summed run time; ``ideal_s``: ``serial + task_s / workers``, the
-    wall time with no latency or imbalance. Seconds."""
+    ``task_s``: the tasks' summed run time, ``partly_task_s`` the part of it run while some
+    workers were idle; ``idle_s``: the workers' idle share of ``partly_busy``
+    (``partly_busy − partly_task_s / workers``), so that ``wall = serial + latency + idle_s +
+    task_s / workers`` exactly; ``ideal_s``: ``serial + task_s / workers``. Seconds."""
     events = []
     for t in tasks:
         a, b = max(t.started, start), min(t.finished, end)
@@ -348,7 +350,8 @@ def timeline_summary(tasks: list[TaskTime], start: float, end: float, workers: i
         if b > a:
             events += [(a, 2, 1), (b, 2, -1)]
     events.sort()
-    out = dict.fromkeys(("all_busy", "queued", "imbalance", "latency", "serial"), 0.0)
+    names = ("all_busy", "queued", "imbalance", "latency", "serial", "partly_task_s")
+    out = dict.fromkeys(names, 0.0)
     running = outstanding = waiting = 0
     last = start
     for when, kind, step in [*events, (end, 3, 0)]:
@@ -358,6 +361,7 @@ def timeline_summary(tasks: list[TaskTime], start: float, end: float, workers: i
                 out["all_busy"] += span
             elif running > 0:
                 out["queued" if waiting > 0 else "imbalance"] += span
+                out["partly_task_s"] += span * running
             elif outstanding > 0:
                 out["latency"] += span
             else:
@@ -371,6 +375,7 @@ def timeline_summary(tasks: list[TaskTime], start: float, end: float, workers: i
             waiting += step
     out["partly_busy"] = out["queued"] + out["imbalance"]
     out["task_s"] = sum(t.seconds for t in tasks)
+    out["idle_s"] = out["partly_busy"] - out["partly_task_s"] / max(1, workers)
     out["tasks"] = len(tasks)
     out["wall_s"] = end - start
     out["ideal_s"] = out["serial"] + out["task_s"] / max(1, workers)

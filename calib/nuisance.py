@@ -121,12 +121,15 @@ def _shift(nuisance: Nuisance) -> tuple[FreeParameter, float]:
     return nuisance.as_free(), 1.0 + nuisance.sd
 
 
-def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bool, report=None):
+def noise_columns(
+    base, free, values, models, nuisances, executor, nonlinear: bool, report=None, runs=None
+):
     """Per case model, the one-sd effect of every nuisance parameter on its predictions
     (observations × nuisances), and the nuisances as used (the method of each decided: a
     parameter the fidelity's own predictions do not see is simulated when ``nonlinear``).
 
-    ``values``: the free parameters' values at which the effects are read."""
+    ``values``: the free parameters' values at which the effects are read; ``runs``: the
+    calibration's :class:`calib.schedule.CorrectionRuns` (see :func:`simulated_columns`)."""
     from .predict import evaluate_task
 
     values = [float(v) for v in values]
@@ -143,7 +146,8 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     else:
         # one task per parameter (all its cases: a few tens of milliseconds each, most of it
         # the engine's order torques when an engine parameter moves), spread over the workers
-        run = executor.map if getattr(executor, "workers", 1) > 1 else _serial_map
+        spread = getattr(executor, "workers", 1) > 1 or getattr(executor, "kind", "") == "serial"
+        run = executor.map if spread else _serial_map  # the serial executor times its tasks
         results = run(
             linear_columns_task,
             [(base, free, values, models, None)]
@@ -160,9 +164,10 @@ def noise_columns(base, free, values, models, nuisances, executor, nonlinear: bo
     if nonlinear and nuisances:
         unseen = _unseen(columns, reference, len(nuisances))
         if unseen:
-            for j, column in simulated_columns(
-                base, free, values, models, [nuisances[j] for j in unseen], executor, report
-            ).items():
+            simulated = simulated_columns(
+                base, free, values, models, [nuisances[j] for j in unseen], executor, report, runs
+            )
+            for j, column in simulated.items():
                 for i in range(len(models)):
                     columns[i][:, unseen[j]] = column[i]
                 nu = nuisances[unseen[j]]
@@ -214,22 +219,30 @@ def representatives(models) -> list[int]:
     return out
 
 
-def simulated_columns(base, free, values, models, nuisances, executor, report=None) -> dict:
+def simulated_columns(
+    base, free, values, models, nuisances, executor, report=None, memo=None
+) -> dict:
     """One-sd effects of ``nuisances`` by like-for-like nonlinear predictions: ``{index in
     nuisances: [column per model]}``. Screened first on :func:`representatives` (half the
     ``MIN_EFFECT`` there, else the effect is taken as nil everywhere), then run on the other
-    cases for those that pass; every batch of runs goes to the executor at once."""
-    from .predict import correction_task
+    cases for those that pass; every batch of runs goes to the executor at once, longest
+    first. ``memo``: the calibration's :class:`calib.schedule.CorrectionRuns`, shared with the
+    corrected surrogate's outer loop: the first batch then holds every case's run at
+    ``values`` (the outer loop's first iterate, simulated once for both)."""
+    from .schedule import CorrectionRuns
+
+    shared = memo is not None
+    memo = memo if shared else CorrectionRuns(executor, base)
 
     def runs(pairs):
         calls = []
         for j, i in pairs:
             if j is None:
-                calls.append((base, free, values, models[i]))
+                calls.append((free, values, models[i]))
             else:
                 f, factor = _shift(nuisances[j])
-                calls.append((base, [*free, f], [*values, factor], models[i]))
-        results = executor.map(correction_task, calls)
+                calls.append(([*free, f], [*values, factor], models[i]))
+        results = memo.run(calls)
         return {pair: np.asarray(r[0], dtype=float) for pair, r in zip(pairs, results, strict=True)}
 
     screen = representatives(models) if len(models) > 2 else list(range(len(models)))
@@ -240,9 +253,11 @@ def simulated_columns(base, free, values, models, nuisances, executor, report=No
             f"nuisance: {len(nuisances)} parameter(s) the linear model does not see ({names}): "
             f"screened on {len(screen)} case(s) by {len(nuisances) * len(screen)} simulation(s) "
             f"on {executor.describe()}"
+            + (f" (with the {len(rest)} other cases' runs at the start)" if shared and rest else "")
         )
     first = runs(
-        [(None, i) for i in screen] + [(j, i) for j in range(len(nuisances)) for i in screen]
+        [(None, i) for i in (range(len(models)) if shared else screen)]
+        + [(j, i) for j in range(len(nuisances)) for i in screen]
     )
     sigma = {i: np.array([o.sigma for o in models[i].observations]) for i in range(len(models))}
     effect = {
@@ -326,10 +341,11 @@ def split_covariance(objective, jac: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def install(base, free, models, fidelity: str, executor, report=None) -> dict:
+def install(base, free, models, fidelity: str, executor, report=None, runs=None) -> dict:
     """Compute the nuisance columns at the free parameters' start and give each case model its
     block (``CaseModel.noise``): every objective built from them is then whitened by ``C``.
-    Returns what was done (for ``calibration.json``)."""
+    Returns what was done (for ``calibration.json``). ``runs``: the calibration's
+    :class:`calib.schedule.CorrectionRuns`, its simulations shared with the outer loop."""
     import time
 
     from .free import start_vector
@@ -345,6 +361,7 @@ def install(base, free, models, fidelity: str, executor, report=None) -> dict:
         executor,
         nonlinear=fidelity in ("corrected", "nonlinear"),
         report=report,
+        runs=runs,
     )
     columns, used, negligible = keep_effective(columns, models, used)
     sigma_all = np.concatenate([[o.sigma for o in m.observations] for m in models])

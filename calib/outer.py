@@ -29,11 +29,14 @@ from .writing import format_value
 OUTER_SIGMA_FRACTION = 0.5  # corrected: a step below this share of σ counts as converged
 
 
-def space_mapping(base, free, models, settings, executor, report) -> dict:
+def space_mapping(base, free, models, settings, executor, report, runs=None) -> dict:
     """The corrected surrogate's outer loop (module doc): the final values, corrections
-    installed in ``models``, and the iterations' history."""
-    from .predict import correction_task
+    installed in ``models``, and the iterations' history. ``runs``: the calibration's
+    :class:`calib.schedule.CorrectionRuns` (the nuisance stage's runs at the start values are
+    the first iterate's); the cases of an iterate go to the executor longest first."""
+    from .schedule import CorrectionRuns
 
+    runs = runs if runs is not None else CorrectionRuns(executor, base)
     probe = Objective(base, free, models)
     reference = probe.reference
     x = probe.values(probe.z0)
@@ -46,7 +49,7 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
     sigma = probe.sigma
 
     def simulate(values):
-        results = executor.map(correction_task, [(base, free, values, m) for m in models])
+        results = runs.run([(free, values, m) for m in models])
         nl = np.concatenate([r[0] for r in results]) if results else np.zeros(0)
         lin = np.concatenate([r[1] for r in results]) if results else np.zeros(0)
         return nl, lin
