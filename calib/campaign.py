@@ -51,7 +51,7 @@ from .optimizers import METHODS, optimise
 from .outer import space_mapping
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
 from .result import CalibrationResult
-from .schedule import CorrectionRuns
+from .schedule import CorrectionRuns, surrogate_on_workers
 from .targets import TargetSet
 from .writing import (
     format_value,
@@ -227,7 +227,11 @@ def calibrate(
     base, free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
-    parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
+    parallel = (
+        settings.fidelity in ("response", "nonlinear")
+        or executor.kind == "dask"
+        or (settings.fidelity == "corrected" and surrogate_on_workers(models, executor))
+    )
     try:
         run = CalibrationRun(
             base=base,
@@ -412,7 +416,11 @@ class CalibrationRun:
             (self.base, self.free, m, method, settings.seed, settings.options(), self.warm)
             for m in todo
         ]
-        spread = self.parallel or getattr(self.executor, "workers", 1) > 1
+        spread = (
+            self.parallel
+            or getattr(self.executor, "workers", 1) > 1
+            or getattr(self.executor, "kind", "") == "serial"  # the serial executor times tasks
+        )
         runner = self.executor if spread and len(tasks) > 1 else None
         iterator = (
             runner.as_completed(fit_case_task, tasks)

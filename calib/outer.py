@@ -81,7 +81,7 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
     change = math.inf
     converged = False
     for k in range(1, max(1, settings.outer_iterations) + 1):
-        x_new, change, small = _inner_fit(base, free, models, x, settings)
+        x_new, change, small = _inner_fit(base, free, models, x, settings, executor)
         nl_new, lin_new = simulate(x_new)
         cost_new = nl_cost(nl_new)
         dz = (x_new - x) / reference
@@ -135,11 +135,15 @@ def _plain_rows(models, bounds, n_obs: int) -> np.ndarray:
     return plain
 
 
-def _inner_fit(base, free, models, x, settings) -> tuple[np.ndarray, float, bool]:
+def _inner_fit(base, free, models, x, settings, executor=None) -> tuple[np.ndarray, float, bool]:
     """The fit of the current surrogate from ``x``: the new values, the largest relative move,
     and whether every move is within the tolerance or a fraction of its standard error (the
-    noise of tracked predictions)."""
-    obj = Objective(base, free, models)
+    noise of tracked predictions). Its evaluations go to the executor's workers, one task per
+    case, when they are worth shipping (:func:`calib.schedule.surrogate_on_workers`)."""
+    from .schedule import surrogate_on_workers
+
+    parallel = executor is not None and surrogate_on_workers(models, executor)
+    obj = Objective(base, free, models, executor if parallel else None, parallel)
     obj.z0 = np.clip(x / obj.reference, obj.lower, obj.upper)
     outcome = optimise(obj, settings.method, settings.seed, settings.options())
     x_new = obj.values(outcome.z)

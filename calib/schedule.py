@@ -8,6 +8,11 @@ Two rules, both measured by the executor's timeline (:func:`calib.executor.timel
   simulated time of the case, from its measured run), the longest first (list scheduling after
   Graham, "Bounds on multiprocessing timing anomalies", SIAM J. Appl. Math. 17 (1969) 416:
   within 4/3 of the best schedule). The results come back in the callers' order.
+- **Surrogate steps on the workers.** A corrected surrogate's evaluation with amplitude
+  targets solves the order response of every case (10-25 ms a case, against about a
+  millisecond to ship the case models and return the numbers): its fits' evaluations go to
+  the workers, one task per case (:func:`surrogate_on_workers`). Frequencies alone (a modal
+  solve, about a millisecond) stay in the calling process.
 - **Never twice.** The simulations are deterministic: a run asked for again with the same
   parameter values, free set and case (the nuisance stage's reference runs at the start values
   are the corrected surrogate's first iterate) is taken from :class:`CorrectionRuns` instead of
@@ -24,6 +29,14 @@ def expected_seconds(model) -> float:
     run-up's measured duration plus the pedal's lead and ramp, a tip-in's hold and ramp."""
     case = model.case
     return float(case.duration_s + case.onset_lead_s + case.ramp_s)
+
+
+def surrogate_on_workers(models, executor) -> bool:
+    """Whether a surrogate (corrected) objective's evaluations are worth a worker each: more
+    than one worker, and an order response to solve (an amplitude target)."""
+    if getattr(executor, "workers", 1) < 2:
+        return False
+    return any(o.quantity == "amplitude" for m in models for o in m.observations)
 
 
 def longest_first(costs) -> list[int]:
