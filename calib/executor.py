@@ -56,10 +56,47 @@ class TaskTime:
         return self.finished - self.started
 
 
+_SHARED: dict[tuple, object] = {}  # the data of the last few shares, unpickled in this process
+_SHARED_KEEP = 4
+_share_count = iter(range(1, 1 << 62))
+
+
+class Shared:
+    """Data every task of a fit needs, on a local pool: pickled once in the calling process,
+    unpickled once per worker (kept there for the share's next tasks); each task carries
+    the bytes (a few tens of kB through the pipe) instead of pickling the objects anew."""
+
+    __slots__ = ("blob", "key")
+
+    def __init__(self, data):
+        import pickle
+
+        self.key = (os.getpid(), next(_share_count))
+        self.blob = pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)
+        _SHARED[self.key] = data  # this process has it already
+
+    def __getstate__(self):
+        return self.key, self.blob
+
+    def __setstate__(self, state):
+        self.key, self.blob = state
+
+    def get(self):
+        data = _SHARED.get(self.key)
+        if data is None:
+            import pickle
+
+            data = _SHARED[self.key] = pickle.loads(self.blob)
+            while len(_SHARED) > _SHARED_KEEP:
+                _SHARED.pop(next(iter(_SHARED)))
+        return data
+
+
 def timed_call(fn: Callable, *args):
-    """Worker entry of every task: ``fn(*args)`` with the worker's start and finish times."""
+    """Worker entry of every task: ``fn(*args)`` (a :class:`Shared` argument given as its
+    data) with the worker's start and finish times."""
     started = time.time()
-    out = fn(*args)
+    out = fn(*(a.get() if isinstance(a, Shared) else a for a in args))
     return out, os.getpid(), started, time.time()
 
 
@@ -214,7 +251,9 @@ class ProcessExecutor:
         return self._pool
 
     def share(self, data):
-        return data  # pickled with each task: a few tens of kB, well under a millisecond
+        """``data`` pickled once (:class:`Shared`): each worker unpickles it at its first
+        task of the share."""
+        return Shared(data)
 
     def submit(self, fn: Callable, calls: Iterable[tuple]) -> list:
         pool, name = self._get(), _name(fn)
