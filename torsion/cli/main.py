@@ -25,6 +25,36 @@ COMMAND_MODULES = (
     "torsion.cli.live",
 )
 
+# the module that registers each command: a command's parser needs its own module only, so
+# `torsion simulate` does not import the other commands' modules and their defaults (checked
+# against the modules' registrations by tests/cli/test_lazy_commands.py)
+COMMANDS = {
+    "params": "torsion.cli.model",
+    "modes": "torsion.cli.model",
+    "campbell": "torsion.cli.model",
+    "simulate": "torsion.cli.model",
+    "response": "torsion.cli.model",
+    "ingest": "torsion.cli.ingest",
+    "track": "torsion.cli.track",
+    "calibrate": "torsion.cli.calibrate",
+    "optimize": "torsion.cli.calibrate",
+    "report": "torsion.cli.report",
+    "run": "torsion.cli.run",
+    "demo": "torsion.cli.demo",
+    "live": "torsion.cli.live",
+}
+TOP_FLAGS = ("--debug",)  # the top-level options that may stand before the command
+
+
+def command_of(argv: list[str]) -> str | None:
+    """The command ``argv`` names (its first word after the top-level flags), or None (help,
+    --version, no command, or a word that is no command: the full parser answers those)."""
+    for word in argv:
+        if word in TOP_FLAGS:
+            continue
+        return word if word in COMMANDS else None
+    return None
+
 
 # options naming what a command reads and what it writes (the check that no output is an input)
 INPUT_OPTIONS = (
@@ -143,7 +173,9 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``torsion`` parser: every command's, or with ``command`` only the module that
+    registers it (the other commands are then unknown to it)."""
     parser = argparse.ArgumentParser(
         prog="torsion",
         description="Torsional-vibration workbench: test logs to calibrated powertrain models.",
@@ -153,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--debug", action="store_true", help="show the full traceback when a command fails"
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for name in (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -181,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(command_of(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
