@@ -91,6 +91,9 @@ KERNEL_SOURCES = (
     ("torsion", "dsp.py"),
 )
 STAMP_NAME = "torsion-kernel-sources.sha256"
+# beside the stamp: each source's path, size and modification time when the stamp was last
+# found right; while they are the same, no source is read or hashed at start-up
+SIGNATURE_NAME = "torsion-kernel-sources.stat"
 
 
 def _package_folders(package: str) -> list[Path]:
@@ -121,15 +124,33 @@ def kernel_fingerprint(sources: list[Path] | None = None) -> str:
     return digest.hexdigest()
 
 
+def source_signature(sources: list[Path]) -> str:
+    """The sources' paths, sizes and modification times (ns), one line each: what a start-up
+    compares before it reads and hashes them (:data:`SIGNATURE_NAME`)."""
+    lines = []
+    for path in sources:
+        st = path.stat()
+        lines.append(f"{path}\t{st.st_size}\t{st.st_mtime_ns}")
+    return "\n".join(lines) + "\n"
+
+
+def _write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    partial.write_text(text, encoding="utf-8")
+    os.replace(partial, path)
+
+
 def drop_stale_kernels() -> int:
     """Remove numba's cached kernels when any of their sources changed since they were made
     (an upgrade or an edit of an element file, which numba itself does not see); returns how
     many cache files went. The fingerprint of the sources is kept beside the cache
     (:data:`STAMP_NAME`); only numba's index and data files of the kernel sources' modules are
-    removed. A cache that cannot be written is left alone."""
+    removed. A cache that cannot be written is left alone. The sources are read and hashed only
+    when their paths, sizes or modification times differ from the last check's
+    (:data:`SIGNATURE_NAME`): a start-up with nothing changed stats them and reads one file."""
     try:
         sources = kernel_sources()
-        stamp_text = kernel_fingerprint(sources)
         root = os.environ.get("NUMBA_CACHE_DIR")
         if root:
             stamp = Path(root) / STAMP_NAME
@@ -139,7 +160,14 @@ def drop_stale_kernels() -> int:
             stamp = Path(__file__).resolve().parent / "__pycache__" / STAMP_NAME
             folders = sorted({p.parent / "__pycache__" for p in sources})
             pattern = "{stem}.*.nb[ic]"
+        signature_file = stamp.with_name(SIGNATURE_NAME)
+        signature = source_signature(sources)
+        if stamp.is_file() and signature_file.is_file():
+            if signature_file.read_text(encoding="utf-8") == signature:
+                return 0
+        stamp_text = kernel_fingerprint(sources)
         if stamp.is_file() and stamp.read_text(encoding="ascii").strip() == stamp_text:
+            _write_text(signature_file, signature)  # touched, not changed
             return 0
         stems = {p.stem for p in sources}
         removed = 0
@@ -150,10 +178,8 @@ def drop_stale_kernels() -> int:
                 for cached in folder.glob(pattern.format(stem=stem)):
                     cached.unlink(missing_ok=True)
                     removed += 1
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        partial = stamp.with_name(f".{STAMP_NAME}.{os.getpid()}.tmp")
-        partial.write_text(stamp_text + "\n", encoding="ascii")
-        os.replace(partial, stamp)
+        _write_text(stamp, stamp_text + "\n")
+        _write_text(signature_file, signature)
         return removed
     except OSError:  # a read-only cache: numba's own checks still apply
         return 0

@@ -43,3 +43,31 @@ def test_stale_cache_dropped_once_other_modules_kept(tmp_path, monkeypatch):
         f.write_bytes(b"x")
     assert deploy.drop_stale_kernels() == 0
     assert all(f.exists() for f in ours)
+
+
+def test_unchanged_sources_are_not_read_again_and_an_edit_is_seen(tmp_path, monkeypatch):
+    """A start-up whose sources have the signature (path, size, mtime) of the last check reads
+    none of them; an edited source (a new size and time) is hashed and its kernels dropped."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    source = tmp_path / "src" / "shaft.py"
+    source.parent.mkdir()
+    source.write_text("STIFFNESS = 1.0\n")
+    monkeypatch.setattr(deploy, "kernel_sources", lambda: [source])
+    cached = tmp_path / "cache" / "elements" / "shaft.evaluate-40.py311.nbi"
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(b"x")
+    assert deploy.drop_stale_kernels() == 1  # no stamp yet: a new cache
+    cached.write_bytes(b"x")
+    stamp = tmp_path / "cache" / deploy.STAMP_NAME
+    expected = hashlib.sha256(b"shaft.py" + source.read_bytes()).hexdigest()
+    assert stamp.read_text().strip() == expected
+
+    hashed = []
+    real = deploy.kernel_fingerprint
+    monkeypatch.setattr(deploy, "kernel_fingerprint", lambda s=None: hashed.append(1) or real(s))
+    assert deploy.drop_stale_kernels() == 0 and cached.exists()
+    assert hashed == []  # the signature matched: nothing read or hashed
+    source.write_text("STIFFNESS = 2.0  # edited\n")
+    assert deploy.drop_stale_kernels() == 1 and not cached.exists()
+    assert hashed == [1]
+    assert stamp.read_text().strip() == real([source])
