@@ -77,6 +77,28 @@ def import_time_us(module: str) -> int:
     return -1
 
 
+def own_imports(argv: list[str], repeat: int) -> tuple[int, float]:
+    """The workbench's own modules a fresh command imports and their summed ``-X importtime``
+    self times (s; the median over ``repeat`` runs): what is ours of a start-up's imports."""
+    totals, count = [], 0
+    for _ in range(repeat):
+        out = subprocess.run(
+            [sys.executable, "-X", "importtime", *argv],
+            env=_env(),
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        own = []
+        for line in out.stderr.splitlines():
+            parts = [p.strip() for p in line.removeprefix("import time:").split("|")]
+            if len(parts) == 3 and parts[0].isdigit() and parts[2].startswith("torsion"):
+                own.append(int(parts[0]))
+        totals.append(sum(own) / 1e6)
+        count = len(own)
+    return count, statistics.median(totals)
+
+
 SIM_PARTS = """
 import json, time
 T = time.perf_counter
@@ -150,6 +172,10 @@ def main() -> None:
         track_numba_s = wall([py, "-c", numba_track], args.repeat)
         sim_s = wall([*torsion, *simulate, "--out", str(folder / "cli.csv")], args.repeat)
         cli_us = import_time_us("torsion.cli.main")
+        own_count, own_s = own_imports(
+            ["-m", "torsion.cli.main", *simulate, "--out", str(folder / "own.csv"), "--force"],
+            args.repeat,
+        )
         track_mods = loaded_modules(
             "import contextlib, io\nimport torsion.cli.main as m\n"
             "with contextlib.redirect_stdout(io.StringIO()):\n"
@@ -191,6 +217,10 @@ def main() -> None:
         f"{parts['numpy']:.3f} s, its target initialisation {parts['target']:.3f} s, the cached "
         f"integrator's load {parts['load']:.3f} s; the CLI overhead without it "
         f"{overhead - numba_start:.3f} s"
+    )
+    print(
+        f"  the workbench's own imports in that command: {own_count} modules, "
+        f"{own_s:.3f} s of -X importtime self time (numpy, numba, scipy not counted)"
     )
 
 
