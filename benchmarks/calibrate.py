@@ -561,7 +561,7 @@ def parallel_four(folder: Path, repeat: int = 5) -> None:
         room = _room(base, targets)
         one_s, one, ex1, a1, b1 = _captured_fit(base, targets, folder / f"p1_{k}", "local", 1)
         two_s, two, ex2, a2, b2 = _captured_fit(base, targets, folder / f"p2_{k}", "local", 2)
-        cluster = local_cluster(2, "fork", dashboard=False)
+        cluster = local_cluster(2, "fork")
         try:
             address = cluster.scheduler_address.removeprefix("tcp://")
             dask_s, on_dask, exd, ad, bd = _captured_fit(
