@@ -227,11 +227,10 @@ def calibrate(
     base, free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
-    parallel = (
-        settings.fidelity in ("response", "nonlinear")
-        or executor.kind == "dask"
-        or (settings.fidelity == "corrected" and surrogate_on_workers(models, executor))
-    )
+    if settings.fidelity == "corrected":  # the surrogate's evaluations (calib.schedule)
+        parallel = surrogate_on_workers(models, executor)
+    else:
+        parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
     try:
         run = CalibrationRun(
             base=base,

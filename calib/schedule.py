@@ -10,9 +10,10 @@ Two rules, both measured by the executor's timeline (:func:`calib.executor.timel
   within 4/3 of the best schedule). The results come back in the callers' order.
 - **Surrogate steps on the workers.** A corrected surrogate's evaluation with amplitude
   targets solves the order response of every case (10-25 ms a case, against about a
-  millisecond to ship the case models and return the numbers): its fits' evaluations go to
-  the workers, one task per case (:func:`surrogate_on_workers`). Frequencies alone (a modal
-  solve, about a millisecond) stay in the calling process.
+  millisecond to ship the case models and return the numbers): on a local pool its fits'
+  evaluations go to the workers, one task per case (:func:`surrogate_on_workers`).
+  Frequencies alone (a modal solve, about a millisecond) stay in the calling process, and so
+  does every surrogate evaluation on dask.
 - **Never twice.** The simulations are deterministic: a run asked for again with the same
   parameter values, free set and case (the nuisance stage's reference runs at the start values
   are the corrected surrogate's first iterate) is taken from :class:`CorrectionRuns` instead of
@@ -32,9 +33,11 @@ def expected_seconds(model) -> float:
 
 
 def surrogate_on_workers(models, executor) -> bool:
-    """Whether a surrogate (corrected) objective's evaluations are worth a worker each: more
-    than one worker, and an order response to solve (an amplitude target)."""
-    if getattr(executor, "workers", 1) < 2:
+    """Whether a surrogate (corrected) objective's evaluations are worth a worker each: a
+    local pool of more than one worker, and an order response to solve (an amplitude target).
+    Not on dask: a task's round trip through the scheduler (several ms, more on a loaded
+    machine, where the scheduler competes with the workers) eats what the workers gain."""
+    if getattr(executor, "kind", "") != "local" or getattr(executor, "workers", 1) < 2:
         return False
     return any(o.quantity == "amplitude" for m in models for o in m.observations)
 
