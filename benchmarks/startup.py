@@ -143,7 +143,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         run_csv = folder / "run10.csv"
-        simulate = ["simulate", "--gear", "10", "--end-time", "10"]
+        # --force: each timed run writes over the last one's CSV (a measured log otherwise)
+        simulate = ["simulate", "--gear", "10", "--end-time", "10", "--force"]
         import torsion.cli.main as cli
 
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -173,7 +174,7 @@ def main() -> None:
         sim_s = wall([*torsion, *simulate, "--out", str(folder / "cli.csv")], args.repeat)
         cli_us = import_time_us("torsion.cli.main")
         own_count, own_s = own_imports(
-            ["-m", "torsion.cli.main", *simulate, "--out", str(folder / "own.csv"), "--force"],
+            ["-m", "torsion.cli.main", *simulate, "--out", str(folder / "own.csv")],
             args.repeat,
         )
         track_mods = loaded_modules(
