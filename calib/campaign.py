@@ -51,6 +51,7 @@ from .optimizers import METHODS, optimise
 from .outer import space_mapping
 from .predict import FIDELITIES, CaseModel, case_parameters, supports
 from .result import CalibrationResult
+from .schedule import CorrectionRuns, surrogate_on_workers
 from .targets import TargetSet
 from .writing import (
     format_value,
@@ -226,7 +227,10 @@ def calibrate(
     base, free, user_free, start_warnings = _free_set(base, targets, free_texts, bounds, priors)
     warnings += start_warnings
     executor = make_executor(settings.executor, settings.workers)
-    parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
+    if settings.fidelity == "corrected":  # the surrogate's evaluations (calib.schedule)
+        parallel = surrogate_on_workers(models, executor)
+    else:
+        parallel = settings.fidelity in ("response", "nonlinear") or executor.kind == "dask"
     try:
         run = CalibrationRun(
             base=base,
@@ -295,6 +299,11 @@ class CalibrationRun:
     nuisance: dict | None = None
     posterior: dict | None = None
     warm: dict | None = None
+    runs: CorrectionRuns | None = None  # the like-for-like runs, each simulated once
+
+    def __post_init__(self) -> None:
+        if self.runs is None:
+            self.runs = CorrectionRuns(self.executor, self.base)
 
     @property
     def state_dir(self) -> Path:
@@ -317,6 +326,7 @@ class CalibrationRun:
                 self.settings.fidelity,
                 self.executor,
                 self.report,
+                self.runs if self.settings.fidelity == "corrected" else None,
             )
             for key in self.nuisance["unstated"]:
                 self.warnings.append(f"{key}: no prior sd in the parameter set; taken as exact")
@@ -373,7 +383,7 @@ class CalibrationRun:
             self.before = joint.predictions(joint.z0)
             return joint
         self.outer = space_mapping(
-            self.base, self.free, self.models, self.settings, self.executor, self.report
+            self.base, self.free, self.models, self.settings, self.executor, self.report, self.runs
         )
         joint = self.objective()
         values = np.asarray(self.outer["values"])
@@ -405,7 +415,11 @@ class CalibrationRun:
             (self.base, self.free, m, method, settings.seed, settings.options(), self.warm)
             for m in todo
         ]
-        spread = self.parallel or getattr(self.executor, "workers", 1) > 1
+        spread = (
+            self.parallel
+            or getattr(self.executor, "workers", 1) > 1
+            or getattr(self.executor, "kind", "") == "serial"  # the serial executor times tasks
+        )
         runner = self.executor if spread and len(tasks) > 1 else None
         iterator = (
             runner.as_completed(fit_case_task, tasks)

@@ -29,11 +29,14 @@ from .writing import format_value
 OUTER_SIGMA_FRACTION = 0.5  # corrected: a step below this share of σ counts as converged
 
 
-def space_mapping(base, free, models, settings, executor, report) -> dict:
+def space_mapping(base, free, models, settings, executor, report, runs=None) -> dict:
     """The corrected surrogate's outer loop (module doc): the final values, corrections
-    installed in ``models``, and the iterations' history."""
-    from .predict import correction_task
+    installed in ``models``, and the iterations' history. ``runs``: the calibration's
+    :class:`calib.schedule.CorrectionRuns` (the nuisance stage's runs at the start values are
+    the first iterate's); the cases of an iterate go to the executor longest first."""
+    from .schedule import CorrectionRuns
 
+    runs = runs if runs is not None else CorrectionRuns(executor, base)
     probe = Objective(base, free, models)
     reference = probe.reference
     x = probe.values(probe.z0)
@@ -46,7 +49,7 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
     sigma = probe.sigma
 
     def simulate(values):
-        results = executor.map(correction_task, [(base, free, values, m) for m in models])
+        results = runs.run([(free, values, m) for m in models])
         nl = np.concatenate([r[0] for r in results]) if results else np.zeros(0)
         lin = np.concatenate([r[1] for r in results]) if results else np.zeros(0)
         return nl, lin
@@ -78,7 +81,7 @@ def space_mapping(base, free, models, settings, executor, report) -> dict:
     change = math.inf
     converged = False
     for k in range(1, max(1, settings.outer_iterations) + 1):
-        x_new, change, small = _inner_fit(base, free, models, x, settings)
+        x_new, change, small = _inner_fit(base, free, models, x, settings, executor)
         nl_new, lin_new = simulate(x_new)
         cost_new = nl_cost(nl_new)
         dz = (x_new - x) / reference
@@ -132,11 +135,15 @@ def _plain_rows(models, bounds, n_obs: int) -> np.ndarray:
     return plain
 
 
-def _inner_fit(base, free, models, x, settings) -> tuple[np.ndarray, float, bool]:
+def _inner_fit(base, free, models, x, settings, executor=None) -> tuple[np.ndarray, float, bool]:
     """The fit of the current surrogate from ``x``: the new values, the largest relative move,
     and whether every move is within the tolerance or a fraction of its standard error (the
-    noise of tracked predictions)."""
-    obj = Objective(base, free, models)
+    noise of tracked predictions). Its evaluations go to the executor's workers, one task per
+    case, when they are worth shipping (:func:`calib.schedule.surrogate_on_workers`)."""
+    from .schedule import surrogate_on_workers
+
+    parallel = executor is not None and surrogate_on_workers(models, executor)
+    obj = Objective(base, free, models, executor if parallel else None, parallel)
     obj.z0 = np.clip(x / obj.reference, obj.lower, obj.upper)
     outcome = optimise(obj, settings.method, settings.seed, settings.options())
     x_new = obj.values(outcome.z)
