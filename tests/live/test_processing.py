@@ -132,3 +132,50 @@ def test_latency_percentiles_from_the_bounded_histogram():
     zero = LatencyHistogram()
     zero.add(np.zeros(10))  # an injected clock: no time passes
     assert zero.percentile(99) == 0.0 and LatencyHistogram().percentile(50) is None
+
+
+def _gap_wheel_edges(teeth: int, missing: int, pitch, seconds: float = 6.0):
+    """A missing-tooth wheel's edges: the gap's positions removed (tooth 0 at angle 0)."""
+    edges = _wheel_edges(teeth, 1200.0, seconds, pitch, order=3.0, amp_rpm=20.0)
+    return edges[np.arange(len(edges)) % teeth < teeth - missing]
+
+
+@pytest.mark.parametrize("given", [False, True])
+def test_live_speed_of_a_missing_tooth_wheel_equals_ingest(given):
+    """A 60-2 wheel fed in chunks: its gap is each window's reference, not a dropout; learned
+    (or given: the wheel's measured spacing) and frozen, the speed equals ingest's of the whole
+    record."""
+    from torsion.ingest.speed import edges_to_speed
+
+    from torsion.workflow.live.speed import LiveSpeed
+
+    rng = np.random.default_rng(5)
+    teeth, missing = 60, 2
+    pitch = 1 + 0.003 * rng.standard_normal(teeth)
+    pitch /= pitch.mean()
+    edges = _gap_wheel_edges(teeth, missing, pitch)
+    extra = {"tooth_spacing": pitch} if given else {}
+    live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0,
+                     missing=missing, **extra)  # fmt: skip
+    times, speeds = [], []
+    for lo in np.arange(0.0, 6.0, 0.1):
+        live.feed_edges(edges[(edges >= lo) & (edges < lo + 0.1)])
+        update = live.update()
+        if update is not None:
+            times.append(update.time_s)
+            speeds.append(update.speed_rpm)
+    t, v = np.concatenate(times), np.concatenate(speeds)
+    assert np.all(np.diff(np.round(t * 2048)) == 1)
+    assert live.spacing_report["applied"] and live.spacing_report.get("given", False) == given
+    assert live.dropouts == 0
+    truth = edges_to_speed(edges, teeth, out_rate_hz=2048.0, keep_orders=(3,), shaft_ratio=1.0,
+                           missing=missing, **extra)  # fmt: skip
+    late = t > live.spacing_learned_s[1] + 0.1
+    expected = np.interp(t[late], truth.time_s, truth.speed_rpm)
+    assert np.max(np.abs(v[late] - expected)) < 0.2  # rpm, of a 20 rpm order-3 fluctuation
+    if given:  # and it is the true speed: the measured pitches removed from it
+        full = _wheel_edges(teeth, 1200.0, 6.0, pitch, order=3.0, amp_rpm=20.0)
+        angle = np.concatenate(([0.0], np.cumsum(np.tile(pitch, len(full) // teeth + 1))))
+        theta = np.interp(t[late], full, angle[: len(full)] / teeth)  # revolutions
+        true = 1200.0 + 20.0 * np.sin(2 * np.pi * 3.0 * theta)
+        assert np.sqrt(np.mean((v[late] - true) ** 2)) < 0.1

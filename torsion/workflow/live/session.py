@@ -225,6 +225,8 @@ class LiveSession:
             self.settings.speed_rate_hz,
             keep_orders=meta.get("keep_orders"),
             shaft_ratio=ratio,
+            missing=int(meta.get("missing") or 0),
+            tooth_spacing=meta.get("tooth_spacing"),
             learn_revolutions=self.settings.learn_revolutions,
         )
         return self.speeds[name]

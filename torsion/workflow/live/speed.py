@@ -130,6 +130,8 @@ class LiveSpeed:
         *,
         keep_orders=None,
         shaft_ratio: float | None = None,
+        missing: int = 0,
+        tooth_spacing=None,
         ring_s: float = 180.0,
         learn_revolutions: int = LEARN_REVOLUTIONS,
         max_rpm: float = MAX_RPM,
@@ -137,10 +139,15 @@ class LiveSpeed:
         self.name, self.teeth, self.rate_hz = name, int(teeth), float(rate_hz)
         self.keep_orders = tuple(keep_orders) if keep_orders else None
         self.shaft_ratio = shaft_ratio
+        self.missing = int(missing or 0)
+        # the wheel's measured spacing (from its reference tooth), placed on the learning edges
+        self.given = None if tooth_spacing is None else np.asarray(tooth_spacing, dtype=float)
         self.learn_revolutions = int(learn_revolutions)
         # ring_s of edges at max_rpm of this shaft (a slower shaft holds more seconds)
         self.ring = EdgeRing(int(ring_s * max_rpm / 60.0 * self.teeth))
         self.spacing: np.ndarray | None = None
+        # a missing-tooth wheel's spacing from the first tooth after its gap: placed by the gap
+        self.positions: np.ndarray | None = None
         self.spacing_learned_s: tuple[float, float] | None = None
         self.spacing_report: dict | None = None  # what was learned, and whether it is applied
         self._learn: list[np.ndarray] = []
@@ -190,25 +197,40 @@ class LiveSpeed:
         if self.spacing_report is None:
             self._learn.append(times)
             count = sum(len(t) for t in self._learn)
-            if count > self.learn_revolutions * self.teeth:
+            if count > self.learn_revolutions * (self.teeth - self.missing):
                 self._freeze(np.concatenate(self._learn))
 
     def _freeze(self, edges: np.ndarray) -> None:
         from torsion.ingest.speed import edges_to_speed
 
-        edges = edges[: self.learn_revolutions * self.teeth + 1]
+        edges = edges[: self.learn_revolutions * (self.teeth - self.missing) + 1]
         options = {"keep_orders": self.keep_orders} if self.keep_orders else {}
         if self.shaft_ratio is not None:
             options["shaft_ratio"] = self.shaft_ratio
-        result = edges_to_speed(edges, self.teeth, out_rate_hz=self.rate_hz, **options)
+        if self.missing:
+            options["missing"] = self.missing
+        given = {"tooth_spacing": self.given} if self.given is not None else {}
+        result = edges_to_speed(edges, self.teeth, out_rate_hz=self.rate_hz, **options, **given)
         self._learn = []
         self.spacing_learned_s = (float(edges[0]), float(edges[-1]))
         if result.tooth_spacing is None:
             return
+        notes = [w for w in result.warnings if "tooth_spacing" in w]
+        if self.given is not None and not any("cannot be placed" in w for w in notes):
+            # the measured spacing, placed on these edges: applied as it is
+            self.spacing_report = {
+                "learned_from_s": list(self.spacing_learned_s),
+                "given": True,
+                "applied": True,
+                "spacing": [float(v) for v in result.tooth_spacing],
+                "warnings": notes,
+            }
+            self._apply(result)
+            return
         # repeatability: the two halves' estimates (same tooth 0); the mean of the halves errs
         # by about half their difference. A spacing not well above that is noise (vibration
         # locked to the angle over so few revolutions): learned, reported, not applied.
-        half = (self.learn_revolutions // 2) * self.teeth
+        half = (self.learn_revolutions // 2) * (self.teeth - self.missing)  # whole revolutions
         spread = float(np.std(result.tooth_spacing))
         first = edges_to_speed(edges[: half + 1], self.teeth, **options).tooth_spacing
         second = edges_to_speed(edges[half:], self.teeth, **options).tooth_spacing
@@ -225,8 +247,21 @@ class LiveSpeed:
             "applied": bool(spread > 3.0 * noise),
             "spacing": [float(v) for v in result.tooth_spacing],
         }
+        if self.given is not None:
+            self.spacing_report["given"] = False  # it did not fit the wheel: the warning says
+            self.spacing_report["warnings"] = notes
         if self.spacing_report["applied"]:
-            self.spacing = np.asarray(result.tooth_spacing, dtype=float)
+            self._apply(result)
+
+    def _apply(self, result) -> None:
+        """Use the frozen spacing: from the reference tooth on a missing-tooth wheel (its gap
+        places it in every window), else from the learning set's first edge (rolled onto each
+        window by :func:`spacing_roll`)."""
+        spacing = np.asarray(result.tooth_spacing, dtype=float)
+        if self.missing and result.reference_tooth is not None:
+            self.positions = np.roll(spacing, -int(result.reference_tooth))
+        elif not self.missing:
+            self.spacing = spacing
 
     # ---- output
     def speed_over(self, first_s: float, last_s: float, start_s=None, end_s=None):
@@ -240,6 +275,17 @@ class LiveSpeed:
         if len(edges) < 8:
             return None
         options: dict = {"out_rate_hz": self.rate_hz, "start_s": start_s, "end_s": end_s}
+        if self.missing:
+            # the gap is each window's reference: the spacing from it is placed by it
+            options["missing"] = self.missing
+            if self.positions is not None:
+                options["tooth_spacing"] = self.positions
+            else:
+                options["compensate"] = False
+            try:
+                return edges_to_speed(edges, self.teeth, **options)
+            except IngestError:
+                return None
         roll = spacing_roll(edges, self.spacing) if self.spacing is not None else -1
         if roll >= 0:
             options["tooth_spacing"], options["spacing_offset"] = self.spacing, roll
