@@ -17,14 +17,40 @@ import numpy as np
 
 from .errors import IngestError
 
+MEDIAN_BLOCK = 65_536  # intervals per block of the running median (a block's windows copied)
+
 
 def _running_median(values: np.ndarray, size: int) -> np.ndarray:
-    from scipy.ndimage import median_filter
+    """The running median of ``size`` neighbours, as ``scipy.ndimage.median_filter(values,
+    size=size, mode="nearest")`` gives it: the element of rank ``size // 2`` of the window
+    ``values[i - size // 2 : i - size // 2 + size]``, the ends repeated beyond the edges.
 
+    numpy's sort of each window puts the same element there (a median of an odd window is one
+    of its values, an even one the upper middle, as scipy's rank; sorting the short rows is
+    faster than partitioning them), so the repair decides exactly as before,
+    without scipy.ndimage's import (0.1-0.9 s and 6-20 MB of a fresh ingest, issue 29;
+    ``tests/ingest/test_running_median.py`` compares the two). Windows are copied a block of
+    :data:`MEDIAN_BLOCK` at a time, so memory stays bounded on an hour's edges. A NaN interval
+    (never one of sorted edge times) is left to scipy, whose order of NaNs numpy's is not.
+    """
     size = min(size, len(values) - (1 - len(values) % 2))
     if size < 3:
         return np.full(len(values), np.median(values))
-    return median_filter(values, size=size, mode="nearest")
+    values = np.asarray(values)
+    if np.isnan(values).any():
+        from scipy.ndimage import median_filter
+
+        return median_filter(values, size=size, mode="nearest")
+    half = size // 2
+    padded = np.concatenate(
+        (np.full(half, values[0]), values, np.full(size - 1 - half, values[-1]))
+    )
+    out = np.empty(len(values), dtype=values.dtype)
+    for first in range(0, len(values), MEDIAN_BLOCK):
+        last = min(first + MEDIAN_BLOCK, len(values))
+        windows = np.lib.stride_tricks.sliding_window_view(padded[first : last + size - 1], size)
+        out[first:last] = np.sort(windows, axis=1)[:, half]
+    return out
 
 
 @dataclass
