@@ -109,6 +109,15 @@ def _signal_spn(signal: Any) -> int | None:
 @lru_cache(maxsize=1)
 def _workbench_spn_by_layout() -> dict[tuple[int, int, int], int]:
     """(PGN, start bit, length) → SPN of the workbench DBC, for DBCs without SPN attributes."""
+    shipped = _shipped_plans()
+    if shipped is not None:
+        by_pgn, _ = shipped
+        return {
+            (pgn, plan.start, plan.length): plan.spn
+            for pgn, (_, plans) in by_pgn.items()
+            for plan in plans
+            if plan.spn is not None
+        }
     db = load_dbc(None)
     table = {}
     for message in db.messages:
@@ -118,6 +127,103 @@ def _workbench_spn_by_layout() -> dict[tuple[int, int, int], int]:
             if spn is not None:
                 table[(pgn, signal.start, signal.length)] = spn
     return table
+
+
+WORKBENCH_PLANS = "j1939_workbench.plans.json"
+PLANS_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class _MessageShape:
+    """What decoding reads of a DBC message (a cantools ``Message`` has the same attributes)."""
+
+    name: str
+    frame_id: int
+    length: int
+    is_extended_frame: bool
+
+
+def _vectorised(plan: _SignalPlan) -> bool:
+    """Decoded by numpy alone (:func:`_decode_group`), never by cantools' per-frame path."""
+    return plan.little_endian and not plan.signed
+
+
+def plans_record(dbc_path: str | Path) -> dict[str, Any]:
+    """The decoding plans of a DBC, as cantools reads it, JSON-ready (with the DBC's SHA-256):
+    what ``j1939_workbench.plans.json`` holds for the shipped DBC, so that a decode with it does
+    not import cantools (0.3-0.6 s and 26-100 MB of a fresh ingest: its ``tester`` imports
+    python-can and asammdf; issue 29). ``tests/ingest/test_j1939_plans.py`` checks the shipped
+    file against this."""
+    import hashlib
+
+    dbc_path = Path(dbc_path)
+    by_pgn, by_standard_id = _message_plans(_load_dbc_cached(str(dbc_path.resolve())))
+
+    def group(key: int, message, plans: list[_SignalPlan]) -> list:
+        shape = [message.name, message.frame_id, message.length, message.is_extended_frame]
+        fields_ = ("name", "spn", "unit", "start", "length", "little_endian", "signed")
+        rows = [[getattr(p, f) for f in fields_] + [p.scale, p.offset] for p in plans]
+        return [key, shape, rows]
+
+    return {
+        "format": PLANS_FORMAT,
+        "dbc": dbc_path.name,
+        "dbc_sha256": hashlib.sha256(dbc_path.read_bytes()).hexdigest(),
+        "by_pgn": [group(k, *v) for k, v in by_pgn.items()],
+        "by_standard_id": [group(k, *v) for k, v in by_standard_id.items()],
+    }
+
+
+def write_workbench_plans(path: str | Path | None = None) -> Path:
+    """Write the shipped DBC's plans (:func:`plans_record`) to ``path`` (default: beside it)."""
+    import json
+
+    target = Path(path) if path else workbench_dbc_path().with_name(WORKBENCH_PLANS)
+    record = plans_record(workbench_dbc_path())
+    target.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    return target
+
+
+@lru_cache(maxsize=1)
+def _shipped_plans() -> tuple[dict, dict] | None:
+    """The workbench DBC's plans from its shipped JSON, or None (the file missing, of another
+    format, made from other DBC bytes, or with a signal only cantools decodes)."""
+    import hashlib
+    import json
+
+    dbc = workbench_dbc_path()
+    try:
+        record = json.loads(dbc.with_name(WORKBENCH_PLANS).read_text(encoding="utf-8"))
+        if record.get("format") != PLANS_FORMAT:
+            return None
+        if record.get("dbc_sha256") != hashlib.sha256(dbc.read_bytes()).hexdigest():
+            return None
+
+        def groups(rows: list) -> dict:
+            out = {}
+            for key, shape, signals in rows:
+                plans = [_SignalPlan(*row, cantools_signal=None) for row in signals]
+                if not all(_vectorised(p) for p in plans):
+                    raise ValueError("a signal needs cantools")
+                out[int(key)] = (_MessageShape(*shape), plans)
+            return out
+
+        return groups(record["by_pgn"]), groups(record["by_standard_id"])
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return None
+
+
+def decoding_plans(dbc: Any = None) -> tuple[dict, dict]:
+    """Decoding plans keyed by PGN and by standard identifier (:func:`_message_plans`): of the
+    workbench DBC (``None`` or its path) from its shipped JSON when it matches the DBC, without
+    cantools; of any other DBC through cantools."""
+    if dbc is None or (
+        isinstance(dbc, str | Path) and Path(dbc).resolve() == workbench_dbc_path().resolve()
+    ):
+        shipped = _shipped_plans()
+        if shipped is not None:
+            return shipped
+    return _message_plans(load_dbc(dbc))
 
 
 def _message_plans(db: Any) -> tuple[dict[int, tuple[Any, list[_SignalPlan]]], dict]:
@@ -474,8 +580,7 @@ class StreamDecoder:
     """
 
     def __init__(self, dbc: Any = None, source: str = "") -> None:
-        self.db = load_dbc(dbc)
-        self.by_pgn, self.by_standard_id = _message_plans(self.db)
+        self.by_pgn, self.by_standard_id = decoding_plans(dbc)
         self.transport = TransportReassembler(source)
 
     def decode(self, frames_df: pd.DataFrame) -> pd.DataFrame:
