@@ -533,10 +533,13 @@ class Stage:
                     "refusing to write through it (it leads outside the folder): remove the link"
                 )
 
-    def _journal_line(self, entry: dict) -> None:
+    def _journal_line(self, entry: dict, durable: bool = True) -> None:
+        """One journal line, flushed (a killed process's line is in the kernel's cache, read by
+        the next run); ``durable`` also fsyncs it, for a crash of the machine."""
         self._journal_handle.write(json.dumps(entry) + "\n")
         self._journal_handle.flush()
-        os.fsync(self._journal_handle.fileno())
+        if durable:
+            os.fsync(self._journal_handle.fileno())
 
     def record(self, path: Path) -> None:
         rel = self._relative(path)
@@ -553,7 +556,11 @@ class Stage:
         with contextlib.suppress(OSError):
             size, sha = file_digest(path)
             self.records[rel] = {"size": size, "sha256": sha}
-            self._journal_line({"path": rel, "size": size, "sha256": sha})
+            # flushed, not fsynced (one fsync per file written: its announcement, issue 29):
+            # a machine crash that loses this line leaves the file announced only, which the
+            # next run neither trusts nor removes, and rewrites; the index, written last by
+            # write_atomic (fsynced), is what records a finished stage's files durably
+            self._journal_line({"path": rel, "size": size, "sha256": sha}, durable=False)
 
     # a POSIX record lock: the kernel releases it when the process dies (even under kill -9),
     # and worker processes forked by the stage (a local executor's pool) do not inherit it
