@@ -11,13 +11,45 @@ dropouts.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import IngestError
+from .lazy_jit import compiled as _kernel
 
-MEDIAN_BLOCK = 65_536  # intervals per block of the running median (a block's windows copied)
+MEDIAN_BLOCK = 65_536  # intervals per block of the numpy running median (its windows copied)
+
+
+def _sliding_median(padded, size, out):
+    """``out[i]``: the element of rank ``size // 2`` of ``padded[i : i + size]`` (no NaN), a
+    sorted window slid one value at a time: the leaving value found and the entering one
+    shifted into place (``size`` steps at most per output)."""
+    half = size // 2
+    window = np.sort(padded[:size])
+    n = out.shape[0]
+    for i in range(n):
+        out[i] = window[half]
+        if i + 1 == n:
+            break
+        old, new = padded[i], padded[i + size]
+        j = 0
+        while window[j] != old:
+            j += 1
+        if new > old:
+            while j + 1 < size and window[j + 1] < new:
+                window[j] = window[j + 1]
+                j += 1
+        else:
+            while j > 0 and window[j - 1] > new:
+                window[j] = window[j - 1]
+                j -= 1
+        window[j] = new
+
+
+def _numba_loaded() -> bool:
+    return "numba" in sys.modules
 
 
 def _running_median(values: np.ndarray, size: int) -> np.ndarray:
@@ -25,13 +57,15 @@ def _running_median(values: np.ndarray, size: int) -> np.ndarray:
     size=size, mode="nearest")`` gives it: the element of rank ``size // 2`` of the window
     ``values[i - size // 2 : i - size // 2 + size]``, the ends repeated beyond the edges.
 
-    numpy's sort of each window puts the same element there (a median of an odd window is one
-    of its values, an even one the upper middle, as scipy's rank; sorting the short rows is
-    faster than partitioning them), so the repair decides exactly as before,
+    Both ways here pick that same element (a median of an odd window is one of its values, an
+    even one the upper middle, as scipy's rank), so the repair decides exactly as before,
     without scipy.ndimage's import (0.1-0.9 s and 6-20 MB of a fresh ingest, issue 29;
-    ``tests/ingest/test_running_median.py`` compares the two). Windows are copied a block of
-    :data:`MEDIAN_BLOCK` at a time, so memory stays bounded on an hour's edges. A NaN interval
-    (never one of sorted edge times) is left to scipy, whose order of NaNs numpy's is not.
+    ``tests/ingest/test_running_median.py`` compares them with scipy). When numba is loaded
+    already (a pulse signal's edges loaded it) a compiled sliding window (:func:`_sliding_median`,
+    0.2 ms for 30 000 intervals); otherwise numpy sorts each window, a block of
+    :data:`MEDIAN_BLOCK` at a time (memory stays bounded on an hour's edges; 2 ms), and numba is
+    not imported for it. A NaN interval (never one of sorted edge times) is left to scipy, whose
+    order of NaNs neither way follows.
     """
     size = min(size, len(values) - (1 - len(values) % 2))
     if size < 3:
@@ -46,6 +80,9 @@ def _running_median(values: np.ndarray, size: int) -> np.ndarray:
         (np.full(half, values[0]), values, np.full(size - 1 - half, values[-1]))
     )
     out = np.empty(len(values), dtype=values.dtype)
+    if _numba_loaded() and values.dtype == np.float64:
+        _kernel(_sliding_median)(padded, size, out)
+        return out
     for first in range(0, len(values), MEDIAN_BLOCK):
         last = min(first + MEDIAN_BLOCK, len(values))
         windows = np.lib.stride_tricks.sliding_window_view(padded[first : last + size - 1], size)

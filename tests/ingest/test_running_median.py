@@ -37,9 +37,16 @@ def _sequences(rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
     }
 
 
+@pytest.fixture(params=["numpy", "numba"])
+def way(request, monkeypatch):
+    """Each test both ways: numpy's sorted windows, and the compiled sliding window."""
+    monkeypatch.setattr(edge_repair, "_numba_loaded", lambda: request.param == "numba")
+    return request.param
+
+
 @pytest.mark.parametrize("size", [3, 4, 5, 8, 9, 10, 31])
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 8, 9, 10, 33, 1000])
-def test_running_median_is_scipys(n, size):
+def test_running_median_is_scipys(n, size, way):
     rng = np.random.default_rng(n * 100 + size)
     for name, values in _sequences(rng, n).items():
         ours, theirs = _running_median(values, size), _scipy(values, size)
@@ -47,7 +54,7 @@ def test_running_median_is_scipys(n, size):
         assert np.array_equal(ours, theirs), (name, n, size)
 
 
-def test_blocks_join_seamlessly(monkeypatch):
+def test_blocks_join_seamlessly(monkeypatch, way):
     """Across the block boundaries the windows overlap as in one pass."""
     monkeypatch.setattr(edge_repair, "MEDIAN_BLOCK", 7)
     rng = np.random.default_rng(5)
@@ -56,12 +63,12 @@ def test_blocks_join_seamlessly(monkeypatch):
             assert np.array_equal(_running_median(values, size), _scipy(values, size))
 
 
-def test_nan_goes_to_scipy():
+def test_nan_goes_to_scipy(way):
     values = np.array([1.0, np.nan, 3.0, 2.0, 5.0, 4.0, np.nan, 1.0])
     assert np.array_equal(_running_median(values, 3), _scipy(values, 3), equal_nan=True)
 
 
-def test_repair_decisions_unchanged(monkeypatch):
+def test_repair_decisions_unchanged(monkeypatch, way):
     """The whole repair on pulse trains with dropouts and extra pulses: the same edges, spans
     and reports with scipy's filter as with numpy's."""
     rng = np.random.default_rng(11)
