@@ -17,6 +17,9 @@ Both run in fresh processes, alternately, ``--repeats`` times each; the min of e
   fastest writer numpy has). Not done by the floor: the envelope-following trigger, dropout and
   extra-pulse repair, tooth-spacing compensation, the cubic resampling, J1939 decoding and
   ``signals.parquet``, run detection, the CSV text and the results folder's journal.
+- the libraries' start alone, in a third fresh process per round: what the ingest imports
+  (numpy, mcap, pandas with pyarrow, scipy.linalg) and numba with its edge kernels loaded from
+  the cache, no work: the part of the ratio that is start-up, not ingest.
 
 Run: python benchmarks/campaign_ingest.py [--repeats 5]
 """
@@ -98,6 +101,19 @@ print(json.dumps({"wall": time.perf_counter() - t0, "points": rpm_points,
 """
 
 
+_LIBRARIES = """
+import time; t0 = time.perf_counter()
+import json, resource
+import numpy as np
+import mcap.reader, pandas, pyarrow.parquet, scipy.linalg
+t1 = time.perf_counter()
+from torsion.ingest.edges import detect_edges
+detect_edges(np.sin(np.arange(20000) * 0.3).astype(np.float32), 51200.0)
+print(json.dumps({"wall": time.perf_counter() - t0, "imports": t1 - t0,
+                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+"""
+
+
 def _run(code: str, *args: str) -> dict:
     done = subprocess.run(
         [sys.executable, "-c", code, *args], capture_output=True, text=True, check=True
@@ -114,10 +130,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         _run(_OURS, str(MANIFEST), f"{tmp}/warm")  # kernels compiled, .pyc written
         _run(_FLOOR, str(MANIFEST), f"{tmp}/floor_warm")
-        ours, floor = [], []
+        ours, floor, libraries = [], [], []
         for i in range(args.repeats):
             ours.append(_run(_OURS, str(MANIFEST), f"{tmp}/out{i}"))
             floor.append(_run(_FLOOR, str(MANIFEST), f"{tmp}/floor{i}"))
+            libraries.append(_run(_LIBRARIES))
     wall, rss = min(r["wall"] for r in ours), min(r["rss"] for r in ours)
     f_wall, f_rss = min(r["wall"] for r in floor), min(r["rss"] for r in floor)
     print(
@@ -127,6 +144,15 @@ def main() -> None:
         f"peak {f_rss / 1e6:.0f} MB; ratio {wall / f_wall:.1f}x the time, "
         f"{rss / f_rss:.1f}x the memory (issue 29: <= 2x both; min of {args.repeats} "
         "interleaved fresh processes, imports included)"
+    )
+    l_wall, l_rss = min(r["wall"] for r in libraries), min(r["rss"] for r in libraries)
+    l_imports = min(r["imports"] for r in libraries)
+    print(
+        f"of it the libraries' start alone (a fresh process importing numpy, mcap, pandas, "
+        f"pyarrow.parquet and scipy.linalg: {l_imports:.2f} s; then numba and the edge kernels "
+        f"loaded from the cache by one small pulse train): {l_wall:.2f} s, peak "
+        f"{l_rss / 1e6:.0f} MB = {l_wall / f_wall:.1f}x the floor's time, "
+        f"{l_rss / f_rss:.1f}x its memory before any work"
     )
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 

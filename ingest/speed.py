@@ -231,7 +231,10 @@ def edges_to_speed(
     reference = _reference_edge(times, wheel, index_s)
     spacing = _pitch(times, teeth, spans, synthetic, s, warnings, reference)
     lost = sorted(repair.gaps + (wheel.missed_s if wheel is not None else []))
-    out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s)
+    # half the median interval: how far a span without speed reaches past its edges (computed
+    # once for the resampling and the diagnostics)
+    half = 0.5 * float(np.median(np.diff(times)))
+    out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s, half)
     reference_s = wheel.reference_s if wheel is not None else None
     reference_tooth = None
     if index_s is not None:
@@ -252,7 +255,7 @@ def edges_to_speed(
         warnings=warnings,
         reference_s=reference_s,
         reference_tooth=reference_tooth,
-        diagnostics=channel_diagnostics(times, teeth, missing, spacing, repair, wheel),
+        diagnostics=channel_diagnostics(times, teeth, missing, spacing, repair, wheel, half),
     )
 
 
@@ -378,8 +381,10 @@ def _resampled_speed(
     spacing: np.ndarray | None,
     gaps: list[tuple[float, float]],
     s: SpeedSettings,
+    half: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges."""
+    """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges;
+    ``half``: half the median interval (computed here when not given)."""
     per_tooth = spacing[np.arange(len(times) - 1) % teeth] if spacing is not None else 1.0
     pitch = 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
     angle = np.concatenate(([0.0], np.cumsum(pitch)))
@@ -428,19 +433,23 @@ def _resampled_speed(
             )
         sos = butter(4, lowpass_hz, fs=out_rate_hz, output="sos")
         speed_rpm = sosfiltfilt(sos, speed_rpm)
-    half = 0.5 * float(np.median(intervals))
+    if half is None:
+        half = 0.5 * float(np.median(intervals))
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
     return out_time, speed_rpm, out_rate_hz
 
 
-def channel_diagnostics(times, teeth, missing, spacing, repair, wheel) -> ChannelDiagnostics:
+def channel_diagnostics(
+    times, teeth, missing, spacing, repair, wheel, half: float | None = None
+) -> ChannelDiagnostics:
     """The spans and counts of :class:`ingest.diagnostics.ChannelDiagnostics` from the repair
     of the edges and, for a missing-tooth wheel, its gaps (the channel name is set by the
-    caller that knows it)."""
+    caller that knows it); ``half``: half the median interval (computed here when not given)."""
     # a span without speed reaches half an interval past its edges (see _resampled_speed)
-    half = 0.5 * float(np.median(np.diff(times)))
+    if half is None:
+        half = 0.5 * float(np.median(np.diff(times)))
     spans = [Span("signal_lost", a - half, b + half) for a, b in repair.gaps]
     spans += [Span("dropout", t, t) for t in repair.dropouts]
     spans += [Span("extra_pulse", t, t) for t in repair.extras]
