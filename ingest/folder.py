@@ -614,16 +614,18 @@ def open_speed_csv(
             ]
             if digits >= 17:
                 handle.flush()
-                handle.buffer.write(_exact_csv_rows(values))
+                _write_exact_csv_rows(values, handle.buffer)
                 return
             write_csv_rows(handle, np.column_stack(values), fmt)
 
         yield write
 
 
-def _exact_csv_rows(values: Sequence[np.ndarray]) -> memoryview:
-    """Rows of the equal-length float64 ``values`` as CSV text (no header), each number the
-    shortest text that reads back as the same float64; ``nan``, ``inf``, ``-inf`` as such."""
+def _write_exact_csv_rows(values: Sequence[np.ndarray], stream) -> None:
+    """Rows of the equal-length float64 ``values`` as CSV text (no header) written to the binary
+    ``stream``, each number the shortest text that reads back as the same float64; ``nan``,
+    ``inf``, ``-inf`` as such. pyarrow writes a batch of rows at a time into the file: the text
+    of a whole run is never held in memory (13 MB of the sample campaign's peak, issue 29)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -631,6 +633,4 @@ def _exact_csv_rows(values: Sequence[np.ndarray]) -> memoryview:
     if len(lengths) > 1:
         raise ValueError(f"speed CSV columns of different lengths: {sorted(lengths)}")
     table = pa.table({f"c{i}": pa.array(v) for i, v in enumerate(values)})
-    sink = pa.BufferOutputStream()
-    pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False))
-    return memoryview(sink.getvalue())
+    pacsv.write_csv(table, stream, pacsv.WriteOptions(include_header=False))

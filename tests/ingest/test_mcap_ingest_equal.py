@@ -122,12 +122,12 @@ def _ingest_before(out: Path, names: list[str], monkeypatch) -> Path:
             lambda x, y, at: CubicSpline(x, y, bc_type="natural", extrapolate=False)(at),
         )
 
-        def savetxt_rows(values):
+        def savetxt_rows(values, stream):
             text = io.StringIO()
             fileio.write_csv_rows(text, np.column_stack(values), "%.17g")
-            return text.getvalue().encode()
+            stream.write(text.getvalue().encode())
 
-        patch.setattr(folder, "_exact_csv_rows", savetxt_rows)
+        patch.setattr(folder, "_write_exact_csv_rows", savetxt_rows)
         return _ingest(out, names)
 
 
