@@ -398,7 +398,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
 
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
     from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.stream_reader import StreamReader
 
     with open(path, "rb") as handle:
         reader = StreamReader(handle, emit_chunks=True, validate_crcs=True)
@@ -427,7 +427,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
             if isinstance(record, Chunk):
                 chunk_number += 1
                 try:
-                    inner = breakup_chunk(record, validate_crc=True)
+                    inner = _chunk_records(record)
                 except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
                     last = f"{last_time[0]:.6f} s" if np.isfinite(last_time[0]) else "none"
                     warnings.append(
@@ -443,6 +443,65 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
             else:
                 yield record
             offset = end
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_records(chunk) -> list:
+    """The records of an MCAP chunk, as ``mcap.stream_reader.breakup_chunk(chunk,
+    validate_crc=True)`` gives them, its messages read by one ``struct`` call each instead of
+    five reads of a stream (a third of a sample log's read, issue 29). Schemas and channels are
+    mcap's own reads; a chunk this walk cannot read whole (an unknown compression, a bad CRC,
+    a record cut short) is given to ``breakup_chunk``, so its records or its error are mcap's."""
+    import zlib
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise ValueError(f"compression {chunk.compression!r}")
+        if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise ValueError("CRC mismatch")
+        records: list = []
+        end, pos = len(data), 0
+        while pos < end:
+            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+            body = pos + _RECORD_HEAD.size
+            if opcode == 0x05 and length >= _MESSAGE_HEAD.size:  # Message
+                channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+                if body + length > end:
+                    raise ValueError("a message cut short")  # mcap's own read decides
+                payload = data[body + _MESSAGE_HEAD.size : body + length]
+                records.append(Message(channel_id, log_time, payload, publish_time, sequence))
+                pos = body + length
+            elif opcode in (0x03, 0x04):  # Schema, Channel: read as mcap reads them
+                stream = ReadDataStream(BytesIO(data[body:]))
+                records.append((Schema if opcode == 0x03 else Channel).read(stream))
+                pos = body + stream.count
+            elif opcode == 0x05:
+                raise ValueError("a message shorter than its header")
+            else:
+                if body + length > end:
+                    raise ValueError("a record cut short")
+                pos = body + length
+        return records
+    except Exception:
+        return breakup_chunk(chunk, validate_crc=True)
 
 
 def _truncated(path: Path, offset: int, warnings: list[str], last_time: list[float]) -> None:
