@@ -26,6 +26,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -579,6 +580,7 @@ class _Messages:
     channel, the ones not understood counted per topic, and the latest time seen."""
 
     RAW = ("torsion.SampledChunkRaw", "torsion.EdgeChunkRaw")
+    JSON_CHUNKS = ("torsion.SampledChunk", "torsion.EdgeChunk")
 
     def __init__(self, samples: bool):
         self.samples = samples
@@ -598,6 +600,12 @@ class _Messages:
             kind = "sampled" if schema_name == "torsion.SampledChunkRaw" else "edges"
             self._chunk(kind, body, record.log_time, empty=b"")
             return
+        if schema_name not in self.JSON_CHUNKS:
+            frame = _written_frame(record.data)
+            if frame is not None:  # the workbench's own frame text: read without json
+                self.frames.append(frame)
+                self.last_time[0] = max(self.last_time[0], frame[0])
+                return
         try:
             body = json.loads(record.data)
         except (json.JSONDecodeError, UnicodeDecodeError):
@@ -674,6 +682,37 @@ def _raw_body(data: bytes, schema_name: str, name: str, unit: str) -> dict:
         raise ValueError("not a raw edge chunk")
     times = np.frombuffer(data, dtype="<f8", count=count, offset=RAW_EDGES_HEADER.size)
     return {"name": name, "first_edge": first, "edge_count": count, "edge_times_s": times}
+
+
+_NUMBER = rb"(-?(?:0|[1-9][0-9]{0,17})(?:\.[0-9]{1,40})?(?:[eE][-+]?[0-9]{1,4})?)"
+_INTEGER = rb"(0|[1-9][0-9]{0,17})"
+# a CAN frame exactly as the workbench writes it (``_write_frames``): JSON whose every value this
+# pattern pins down (numbers of JSON's grammar, short enough for float() and int(); upper-case
+# hex; a channel name of printable ASCII without quotes or escapes)
+_WRITTEN_FRAME = re.compile(
+    rb'\{"time_s": ' + _NUMBER + rb', "arbitration_id": ' + _INTEGER
+    + rb', "is_extended": (true|false), "dlc": ' + _INTEGER
+    + rb', "data": "((?:[0-9A-F]{2})*)", "channel": "([ !#-\[\]-~]*)"\}'
+)  # fmt: skip
+
+
+def _written_frame(data: bytes) -> tuple | None:
+    """The frame tuple of :func:`_frame_from_json` for a message in the workbench's own frame
+    text, read by one regular expression (half the time of ``json.loads`` and the dict, issue
+    29): the same numbers, since ``json`` reads those very texts with ``float`` and ``int``;
+    None for any other text (read by ``json``)."""
+    match = _WRITTEN_FRAME.fullmatch(data)
+    if match is None:
+        return None
+    time_s, ident, extended, dlc, payload, channel = match.groups()
+    return (
+        float(time_s),
+        int(ident) & 0x1FFFFFFF,
+        extended == b"true",
+        int(dlc),
+        bytes.fromhex(payload.decode("ascii")),
+        channel.decode("ascii"),
+    )
 
 
 def _looks_like_frame(body: dict) -> bool:

@@ -5,6 +5,7 @@ and the same records or the same error on chunks with bytes changed, lost or cut
 from __future__ import annotations
 
 import io
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -95,3 +96,56 @@ def test_damaged_chunks_give_mcaps_records_or_error(compression):
         assert ours == theirs, (trial, how)
         kinds.add(ours[0] if ours[0] == "records" else ours[1])
     assert "records" in kinds and len(kinds) >= 2  # some read, some refused
+
+
+def _json_frame(data: bytes, log_time: int = 0):
+    from torsion.ingest.testlog import _frame_from_json
+
+    return _frame_from_json(json.loads(data), log_time)
+
+
+def test_written_frames_read_as_json_reads_them():
+    """The workbench's frame text read without json: the same tuples as json.loads and
+    ``_frame_from_json`` on every frame of a sample log; other texts are left to json."""
+    from mcap.records import Message
+    from torsion.ingest.testlog import _records, _written_frame
+
+    path = ROOT / "sample_data" / "logs" / "t10_full_tipin.mcap"
+    frames = [
+        r.data
+        for r in _records(path, [], [-np.inf])
+        if isinstance(r, Message) and r.data.startswith(b"{")
+    ]
+    assert len(frames) > 500
+    for data in frames:
+        assert _written_frame(data) == _json_frame(data)
+
+    def text(time_s="0.5", ident="217056256", extended="true", dlc="8", data="FF00A1", bus=""):
+        return (
+            f'{{"time_s": {time_s}, "arbitration_id": {ident}, "is_extended": {extended}, '
+            f'"dlc": {dlc}, "data": "{data}", "channel": "{bus}"}}'
+        )
+
+    variants = {
+        "integer time": text(time_s="3"),
+        "exponent time": text(time_s="-1.25e-3"),
+        "negative zero": text(time_s="-0.0"),
+        "empty data": text(data="", dlc="0"),
+        "standard id": text(ident="291", extended="false"),
+        "a channel": text(bus="can1 [x]"),
+    }
+    for name, variant in variants.items():
+        data = variant.encode()
+        assert _written_frame(data) is not None, name
+        assert _written_frame(data) == _json_frame(data), name
+    left_to_json = [
+        text(data="0a"),  # lower-case hex
+        text(bus="c\\u00e9"),  # an escape
+        text().replace(", ", ",  ", 1),  # other spacing
+        text(time_s="NaN"),
+        text(time_s="1" * 30),  # past the digits the pattern takes
+        text(extended="1"),
+        text() + " ",
+    ]
+    for text in left_to_json:
+        assert _written_frame(text.encode()) is None, text
