@@ -47,6 +47,42 @@ def signals_schema():
     return pa.schema(fields).with_metadata(metadata)
 
 
+def _arrow_table(signals, file: str, schema):
+    """The Arrow table of a signals table (:data:`ingest.j1939.SIGNAL_COLUMNS`, the text columns
+    categorical) and its ``file`` column, in ``schema``: what ``pa.Table.from_pandas`` makes of
+    it, built from the columns' arrays (a categorical's codes and categories as a dictionary
+    array, the nullable SPN with its mask, a float's NaN as null) in a third of its time (issue
+    29)."""
+    import pandas as pd
+    import pyarrow as pa
+
+    def text(codes: np.ndarray, categories) -> pa.DictionaryArray:
+        codes = np.asarray(codes, dtype=np.int32)
+        words = pa.array(list(categories), type=pa.string())
+        nulls = codes < 0
+        indices = pa.array(codes, mask=nulls) if nulls.any() else pa.array(codes)
+        return pa.DictionaryArray.from_arrays(indices, words)
+
+    arrays = []
+    for field in schema:
+        if field.name == "file":
+            arrays.append(text(np.zeros(len(signals), dtype=np.int32), [file]))
+            continue
+        column = signals[field.name]
+        if isinstance(column.dtype, pd.CategoricalDtype):
+            arrays.append(text(column.cat.codes.to_numpy(), column.cat.categories))
+        elif isinstance(column.dtype, pd.Int64Dtype):
+            missing = column.isna().to_numpy()
+            values = column.to_numpy(dtype=np.int64, na_value=0)
+            arrays.append(
+                pa.array(values, type=field.type, mask=missing if missing.any() else None)
+            )
+        else:
+            # NaN as null, as from_pandas takes a float column
+            arrays.append(pa.array(column.to_numpy(), type=field.type, from_pandas=True))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
 class RunSignals:
     """The run-detection rows of one streamed file, as ``ingest.runs`` reads them
     (``samples.series`` / ``samples.spn_series``): ``series(spn)`` gives the ``samples.Samples``
@@ -110,7 +146,6 @@ class SignalSink:
 
     def add(self, signals) -> None:
         import pandas as pd
-        import pyarrow as pa
         import pyarrow.parquet as pq
 
         if len(signals) == 0:
@@ -146,10 +181,6 @@ class SignalSink:
         for column in ("signal", "role", "unit"):
             if not isinstance(signals[column].dtype, pd.CategoricalDtype):
                 signals[column] = signals[column].astype(str).astype("category")
-        file_column = pd.Categorical.from_codes(
-            np.zeros(len(signals), dtype=np.int32), categories=[self.file]
-        )
-        signals = signals.assign(file=file_column)
         if self.writer is None:
             from torsion.fileio import temp_name, will_write
 
@@ -160,10 +191,9 @@ class SignalSink:
         # converted and written a quarter at a time: Arrow's copy stays a fraction of a chunk
         step = max(SLICE_ROWS, -(-len(signals) // 4))
         for first in range(0, len(signals), step):
-            piece = signals.iloc[first : first + step]
-            table = pa.Table.from_pandas(piece, schema=self.schema, preserve_index=False)
+            table = _arrow_table(signals.iloc[first : first + step], self.file, self.schema)
             self.writer.write_table(table)
-            del table, piece
+            del table
 
     def run_signals(self) -> RunSignals:
         """What ingest.runs reads of :data:`RUN_SPNS` (see there): per SPN the series of the
