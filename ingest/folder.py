@@ -234,11 +234,13 @@ def write_sensors(
 ) -> Path:
     """Write a run's sensors sidecar (atomic): ``content`` (the channels' diagnostics,
     :func:`ingest.diagnostics.run_sensors`, which holds the teeth too) or the teeth alone."""
-    from torsion.fileio import write_text_atomic
+    from torsion.fileio import atomic_path
 
     path = Path(path)
     data = dict(content) if content is not None else {"teeth": dict(teeth)}
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    # written as the run CSVs are (atomic, the journal's one fsync per file; issue 29)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
     return path
 
 
