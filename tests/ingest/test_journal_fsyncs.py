@@ -54,3 +54,21 @@ def test_an_interrupted_run_keeps_its_records(tmp_path, fsyncs):
         _write(tmp_path, "a.csv", "1\n")
     assert (tmp_path / "a.csv").exists() and not (tmp_path / "b.csv").exists()
     assert not (tmp_path / fileio.JOURNAL_NAME).exists()
+
+
+def test_an_ingest_fsyncs_once_per_file(tmp_path, fsyncs):
+    """A sample log's ingest: its run CSV, sensors sidecar, runs.csv, signals.parquet and
+    summary.json are each fsynced once (their announcements), with the header and the index."""
+    from pathlib import Path
+
+    from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.pipeline import ingest_batch
+
+    manifest = load_manifest(Path(__file__).resolve().parents[2] / "sample_data" / "manifest.toml")
+    manifest.files = [f for f in manifest.files if f.path.name == "t10_full_tipin.mcap"]
+    ingest_batch(manifest, tmp_path / "out", progress=False)
+    index = json.loads((tmp_path / "out" / fileio.INDEX_NAME).read_text())
+    written = index["stages"]["ingest"]["records"]
+    assert len(written) >= 5 and any(name.endswith(".sensors.json") for name in written)
+    assert fsyncs.count(fileio.JOURNAL_NAME) == 1 + len(written)
+    assert len(fsyncs) == 1 + len(written) + 1
