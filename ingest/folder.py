@@ -234,11 +234,13 @@ def write_sensors(
 ) -> Path:
     """Write a run's sensors sidecar (atomic): ``content`` (the channels' diagnostics,
     :func:`ingest.diagnostics.run_sensors`, which holds the teeth too) or the teeth alone."""
-    from torsion.fileio import write_text_atomic
+    from torsion.fileio import atomic_path
 
     path = Path(path)
     data = dict(content) if content is not None else {"teeth": dict(teeth)}
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    # written as the run CSVs are (atomic, the journal's one fsync per file; issue 29)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
     return path
 
 
@@ -614,16 +616,18 @@ def open_speed_csv(
             ]
             if digits >= 17:
                 handle.flush()
-                handle.buffer.write(_exact_csv_rows(values))
+                _write_exact_csv_rows(values, handle.buffer)
                 return
             write_csv_rows(handle, np.column_stack(values), fmt)
 
         yield write
 
 
-def _exact_csv_rows(values: Sequence[np.ndarray]) -> memoryview:
-    """Rows of the equal-length float64 ``values`` as CSV text (no header), each number the
-    shortest text that reads back as the same float64; ``nan``, ``inf``, ``-inf`` as such."""
+def _write_exact_csv_rows(values: Sequence[np.ndarray], stream) -> None:
+    """Rows of the equal-length float64 ``values`` as CSV text (no header) written to the binary
+    ``stream``, each number the shortest text that reads back as the same float64; ``nan``,
+    ``inf``, ``-inf`` as such. pyarrow writes a batch of rows at a time into the file: the text
+    of a whole run is never held in memory (13 MB of the sample campaign's peak, issue 29)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -631,6 +635,4 @@ def _exact_csv_rows(values: Sequence[np.ndarray]) -> memoryview:
     if len(lengths) > 1:
         raise ValueError(f"speed CSV columns of different lengths: {sorted(lengths)}")
     table = pa.table({f"c{i}": pa.array(v) for i, v in enumerate(values)})
-    sink = pa.BufferOutputStream()
-    pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False))
-    return memoryview(sink.getvalue())
+    pacsv.write_csv(table, stream, pacsv.WriteOptions(include_header=False))

@@ -26,6 +26,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -398,7 +399,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
 
     from mcap.exceptions import EndOfFile, InvalidMagic, McapError
     from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.stream_reader import StreamReader
 
     with open(path, "rb") as handle:
         reader = StreamReader(handle, emit_chunks=True, validate_crcs=True)
@@ -427,7 +428,7 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
             if isinstance(record, Chunk):
                 chunk_number += 1
                 try:
-                    inner = breakup_chunk(record, validate_crc=True)
+                    inner = _chunk_records(record)
                 except Exception as exc:  # zstd/lz4 errors, CRC mismatch: lose this chunk only
                     last = f"{last_time[0]:.6f} s" if np.isfinite(last_time[0]) else "none"
                     warnings.append(
@@ -443,6 +444,65 @@ def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterato
             else:
                 yield record
             offset = end
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_records(chunk) -> list:
+    """The records of an MCAP chunk, as ``mcap.stream_reader.breakup_chunk(chunk,
+    validate_crc=True)`` gives them, its messages read by one ``struct`` call each instead of
+    five reads of a stream (a third of a sample log's read, issue 29). Schemas and channels are
+    mcap's own reads; a chunk this walk cannot read whole (an unknown compression, a bad CRC,
+    a record cut short) is given to ``breakup_chunk``, so its records or its error are mcap's."""
+    import zlib
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise ValueError(f"compression {chunk.compression!r}")
+        if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise ValueError("CRC mismatch")
+        records: list = []
+        end, pos = len(data), 0
+        while pos < end:
+            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+            body = pos + _RECORD_HEAD.size
+            if opcode == 0x05 and length >= _MESSAGE_HEAD.size:  # Message
+                channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+                if body + length > end:
+                    raise ValueError("a message cut short")  # mcap's own read decides
+                payload = data[body + _MESSAGE_HEAD.size : body + length]
+                records.append(Message(channel_id, log_time, payload, publish_time, sequence))
+                pos = body + length
+            elif opcode in (0x03, 0x04):  # Schema, Channel: read as mcap reads them
+                stream = ReadDataStream(BytesIO(data[body:]))
+                records.append((Schema if opcode == 0x03 else Channel).read(stream))
+                pos = body + stream.count
+            elif opcode == 0x05:
+                raise ValueError("a message shorter than its header")
+            else:
+                if body + length > end:
+                    raise ValueError("a record cut short")
+                pos = body + length
+        return records
+    except Exception:
+        return breakup_chunk(chunk, validate_crc=True)
 
 
 def _truncated(path: Path, offset: int, warnings: list[str], last_time: list[float]) -> None:
@@ -520,6 +580,7 @@ class _Messages:
     channel, the ones not understood counted per topic, and the latest time seen."""
 
     RAW = ("torsion.SampledChunkRaw", "torsion.EdgeChunkRaw")
+    JSON_CHUNKS = ("torsion.SampledChunk", "torsion.EdgeChunk")
 
     def __init__(self, samples: bool):
         self.samples = samples
@@ -539,6 +600,12 @@ class _Messages:
             kind = "sampled" if schema_name == "torsion.SampledChunkRaw" else "edges"
             self._chunk(kind, body, record.log_time, empty=b"")
             return
+        if schema_name not in self.JSON_CHUNKS:
+            frame = _written_frame(record.data)
+            if frame is not None:  # the workbench's own frame text: read without json
+                self.frames.append(frame)
+                self.last_time[0] = max(self.last_time[0], frame[0])
+                return
         try:
             body = json.loads(record.data)
         except (json.JSONDecodeError, UnicodeDecodeError):
@@ -615,6 +682,37 @@ def _raw_body(data: bytes, schema_name: str, name: str, unit: str) -> dict:
         raise ValueError("not a raw edge chunk")
     times = np.frombuffer(data, dtype="<f8", count=count, offset=RAW_EDGES_HEADER.size)
     return {"name": name, "first_edge": first, "edge_count": count, "edge_times_s": times}
+
+
+_NUMBER = rb"(-?(?:0|[1-9][0-9]{0,17})(?:\.[0-9]{1,40})?(?:[eE][-+]?[0-9]{1,4})?)"
+_INTEGER = rb"(0|[1-9][0-9]{0,17})"
+# a CAN frame exactly as the workbench writes it (``_write_frames``): JSON whose every value this
+# pattern pins down (numbers of JSON's grammar, short enough for float() and int(); upper-case
+# hex; a channel name of printable ASCII without quotes or escapes)
+_WRITTEN_FRAME = re.compile(
+    rb'\{"time_s": ' + _NUMBER + rb', "arbitration_id": ' + _INTEGER
+    + rb', "is_extended": (true|false), "dlc": ' + _INTEGER
+    + rb', "data": "((?:[0-9A-F]{2})*)", "channel": "([ !#-\[\]-~]*)"\}'
+)  # fmt: skip
+
+
+def _written_frame(data: bytes) -> tuple | None:
+    """The frame tuple of :func:`_frame_from_json` for a message in the workbench's own frame
+    text, read by one regular expression (half the time of ``json.loads`` and the dict, issue
+    29): the same numbers, since ``json`` reads those very texts with ``float`` and ``int``;
+    None for any other text (read by ``json``)."""
+    match = _WRITTEN_FRAME.fullmatch(data)
+    if match is None:
+        return None
+    time_s, ident, extended, dlc, payload, channel = match.groups()
+    return (
+        float(time_s),
+        int(ident) & 0x1FFFFFFF,
+        extended == b"true",
+        int(dlc),
+        bytes.fromhex(payload.decode("ascii")),
+        channel.decode("ascii"),
+    )
 
 
 def _looks_like_frame(body: dict) -> bool:
