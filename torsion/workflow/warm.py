@@ -69,6 +69,8 @@ def _warm_edges() -> None:
     for dtype in (np.float32, np.float64):
         for limits in ({}, {"lower": -0.5, "upper": 0.5}):
             speed.EdgeDetector(1000.0, **limits).feed(wave.astype(dtype))
+    # the edge repair's compiled running median (numba is loaded now)
+    speed.edges_to_speed(np.cumsum(np.full(200, 0.01)), 10)
 
 
 def _warm_simulate() -> None:
