@@ -23,6 +23,18 @@ def _wheel_edges(teeth: int, rpm, duration_s: float, pitch=None, order=0.0, amp_
     return times[times <= duration_s]
 
 
+def _fed_in_chunks(live, edges: np.ndarray, seconds: float = 6.0, chunk_s: float = 0.1):
+    """(time, speed) a :class:`LiveSpeed` gives when ``edges`` arrive ``chunk_s`` at a time."""
+    times, speeds = [], []
+    for lo in np.arange(0.0, seconds, chunk_s):
+        live.feed_edges(edges[(edges >= lo) & (edges < lo + chunk_s)])
+        update = live.update()
+        if update is not None:
+            times.append(update.time_s)
+            speeds.append(update.speed_rpm)
+    return np.concatenate(times), np.concatenate(speeds)
+
+
 def test_edge_ring_keeps_the_newest_in_order():
     from torsion.workflow.live.speed import EdgeRing
 
@@ -63,14 +75,7 @@ def test_live_speed_equals_ingest_speed_of_the_whole_record():
     pitch /= pitch.mean()
     edges = _wheel_edges(teeth, 1200.0, 6.0, pitch, order=3.0, amp_rpm=20.0)
     live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0)
-    times, speeds = [], []
-    for lo in np.arange(0.0, 6.0, 0.1):
-        live.feed_edges(edges[(edges >= lo) & (edges < lo + 0.1)])
-        update = live.update()
-        if update is not None:
-            times.append(update.time_s)
-            speeds.append(update.speed_rpm)
-    t, v = np.concatenate(times), np.concatenate(speeds)
+    t, v = _fed_in_chunks(live, edges)
     assert np.all(np.diff(np.round(t * 2048)) == 1)  # one grid, no sample twice or missing
     assert live.spacing_report["applied"]
     learned = np.asarray(live.spacing_report["spacing"])
@@ -157,14 +162,7 @@ def test_live_speed_of_a_missing_tooth_wheel_equals_ingest(given):
     extra = {"tooth_spacing": pitch} if given else {}
     live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0,
                      missing=missing, **extra)  # fmt: skip
-    times, speeds = [], []
-    for lo in np.arange(0.0, 6.0, 0.1):
-        live.feed_edges(edges[(edges >= lo) & (edges < lo + 0.1)])
-        update = live.update()
-        if update is not None:
-            times.append(update.time_s)
-            speeds.append(update.speed_rpm)
-    t, v = np.concatenate(times), np.concatenate(speeds)
+    t, v = _fed_in_chunks(live, edges)
     assert np.all(np.diff(np.round(t * 2048)) == 1)
     assert live.spacing_report["applied"] and live.spacing_report.get("given", False) == given
     assert live.dropouts == 0
