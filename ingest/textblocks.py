@@ -20,6 +20,7 @@ python-can does not read, or a column layout not planned here are read the refer
 from __future__ import annotations
 
 import io
+import os
 import re
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -45,6 +46,16 @@ from .frames import truncated_message
 _SPACE, _COMMA, _NL, _CR = 32, 44, 10, 13
 MAX_STAMP = 24  # characters of a timestamp token on the fast way
 HEADER_LINES = 512  # lines of the first block searched for the end of the header
+# files of at least this many bytes are parsed by the compiled scanner (:mod:`ingest.textscan`,
+# numba); smaller ones by the numpy parsers here, which do not load numba (its 0.5 s start)
+COMPILED_MIN_BYTES = 4 << 20
+
+
+def _scanner():
+    """The compiled line parsers (numba is imported here, on first use)."""
+    from . import textscan
+
+    return textscan
 
 
 class Tokens:
@@ -428,10 +439,38 @@ class Fast:
         self.count = np.zeros(n, np.int64)
         self.channel = np.empty(n, object)
 
+    FIELDS = ("ok", "t", "ident", "extended", "dlc", "data", "count", "channel")
+
+    def head(self, n: int) -> Fast:
+        """The values of the first ``n`` lines (with their bounds, from the scanner)."""
+        out = Fast(0)
+        for name in (*self.FIELDS, "starts", "ends", "nexts"):
+            if hasattr(self, name):
+                setattr(out, name, getattr(self, name)[:n])
+        return out
+
     def put(self, rows: np.ndarray, other: Fast) -> None:
         """``other``'s values (of the lines ``rows``) into these."""
         for name in ("ok", "t", "ident", "extended", "dlc", "data", "count", "channel"):
             getattr(self, name)[rows] = getattr(other, name)
+
+    @staticmethod
+    def scanned(kernel, buf, lone_cr: bool, capacity: int, extra=()) -> tuple[Fast, np.ndarray]:
+        """(values, channel numbers) of the lines of ``buf`` by a scanner of
+        :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``)."""
+        scan = _scanner()
+        bounds = np.empty((3, capacity), np.int64)
+        values = np.empty((6, capacity), np.int64)
+        t = np.empty(capacity)
+        data = np.zeros((capacity, MAX_DATA), np.uint8)
+        tables = (scan.POW10, scan.HEX, scan.B64)
+        n = kernel(buf, lone_cr, bounds, values, t, data, tables, *extra)
+        out = Fast(0)
+        out.starts, out.ends, out.nexts = bounds[0, :n], bounds[1, :n], bounds[2, :n]
+        out.ok = values[0, :n].astype(bool)
+        out.t, out.ident, out.extended = t[:n], values[1, :n], values[2, :n].astype(bool)
+        out.dlc, out.count, out.data = values[3, :n], values[4, :n], data[:n]
+        return out, values[5, :n]
 
     def values(self):
         return (
@@ -448,6 +487,9 @@ class Fast:
 
 class _Form:
     """What the forms share: the header lines' audit."""
+
+    def compiled_ok(self) -> bool:
+        return True
 
     def probe(self, kind):
         """The audit's verdict on a line without its counting (for finding the header)."""
@@ -526,6 +568,12 @@ class AscForm(_Form):
             return r._process_classic_can_frame(rest, kwargs)
         return r._process_fd_can_frame(rest, kwargs)
 
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        fast, channel = Fast.scanned(_scanner().asc_lines, buf, lone_cr, capacity)
+        fast.channel = channel_objects(np.where(fast.ok, channel, 0), self.names)
+        return fast
+
     def fast_rows(self, tok, ok) -> Fast:
         out = Fast(len(ok))
         ok &= tok.count >= 6
@@ -588,6 +636,12 @@ class CsvForm(_Form):
             dlc=int(dlc),
             data=self.b64decode(data),
         )
+
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        fast, _ = Fast.scanned(_scanner().csv_lines, buf, lone_cr, capacity)
+        fast.channel = np.full(len(fast.ok), self.names.setdefault("", ""), object)
+        return fast
 
     def fast_rows(self, tok, ok) -> Fast:
         out = Fast(len(ok))
@@ -662,6 +716,25 @@ class TrcForm(_Form):
         if text.startswith(";") or len(text) == 0:
             return None
         return self.reader._parse_line(text)
+
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        lay = self.layout
+        v2 = lay.get("v2", False)
+        columns = [lay["O"], lay["T"] if v2 else lay["dir"], lay["B"], lay["I"], lay["L"], lay["D"]]
+        layout = [-1 if c is None else c for c in columns]
+        layout += [int(v2), int(lay["start"] is not None)]
+        start = 0.0 if lay["start"] is None else float(lay["start"])
+        kernel = _scanner().trc_lines
+        extra = (np.array(layout, np.int64), start)
+        fast, channel = Fast.scanned(kernel, buf, lone_cr, capacity, extra)
+        fast.channel = channel_objects(np.where(fast.ok, channel, 1), self.names)
+        return fast
+
+    def compiled_ok(self) -> bool:
+        """Whether every column of the layout is among the tokens the scanner keeps."""
+        lay = self.layout
+        return max(v for v in lay.values() if isinstance(v, int)) + MAX_DATA <= 16
 
     def fast_rows(self, tok, ok) -> Fast:
         lay = self.layout
@@ -757,24 +830,36 @@ class _Run:
         self.gaps: list[tuple[int, float]] = []  # (frames before, time) of non-frame messages
         self.held = 0
         self.frames_out = 0  # frames handed out in chunks
+        self.compiled = _file_size(stream.path) >= COMPILED_MIN_BYTES
 
     # --- lines
-    def _split(self, raw: bytes, at_end: bool):
+    def _split(self, raw: bytes, at_end: bool, parse: bool):
+        """The block's lines (and, ``parse`` and compiled, their fast values: the scanner finds
+        the lines as it parses them)."""
         size = len(raw)
         buf = np.frombuffer(raw + bytes(PAD), np.uint8)
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
-        lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
+        fast = None
+        if parse and self.compiled:
+            lines, crs = _scanner().terminators(buf[:size])
+            lone_cr = bool(crs) and raw.count(b"\r") != raw.count(b"\r\n")
+            fast = self.form.compiled_rows(buf[:size], lone_cr, lines + crs + 1)
+            starts, ends, nexts = fast.starts, fast.ends, fast.nexts
+        else:
+            lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
+            starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
         self.lone_cr = lone_cr
-        starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
         if at_end and len(starts):
             tail = raw[starts[-1] :].decode("utf-8", "surrogateescape")
             if not tail.endswith(("\n", "\r")) and tail.strip():
                 self.cut = (self.line_number + len(starts), self.position + int(starts[-1]))
                 starts, ends, nexts = starts[:-1], ends[:-1], nexts[:-1]
-        return buf, size, starts, ends, nexts
+                if fast is not None:
+                    fast = fast.head(len(starts))
+        return buf, size, starts, ends, nexts, fast
 
     def first_block(self, raw: bytes, at_end: bool) -> list:
-        buf, size, starts, ends, nexts = self._split(raw, at_end)
+        buf, size, starts, ends, nexts, _ = self._split(raw, at_end, False)
         head = zip(starts[:HEADER_LINES].tolist(), nexts[:HEADER_LINES].tolist(), strict=True)
         texts = [raw[a:b].decode("utf-8", "surrogateescape") for a, b in head]
         # the header: python-can's header parser reads the audited lines up to its end
@@ -791,12 +876,17 @@ class _Run:
             raise Fallback from exc
         if not self.form.fast_ok():
             raise Fallback
+        self.compiled &= self.form.compiled_ok()
         head = [(last, m) for _, m in head]
-        return self._parse(raw, buf, size, starts, ends, nexts, last + 1, head, at_end)
+        fast = None
+        if self.compiled and len(starts):
+            fast = self.form.compiled_rows(buf[:size], self.lone_cr, len(starts) + 1)
+            fast = fast.head(len(starts))
+        return self._parse(raw, starts, nexts, last + 1, head, fast, buf, size, ends)
 
     def block(self, raw: bytes, at_end: bool) -> list:
-        buf, size, starts, ends, nexts = self._split(raw, at_end)
-        return self._parse(raw, buf, size, starts, ends, nexts, 0, [], at_end)
+        buf, size, starts, ends, nexts, fast = self._split(raw, at_end, True)
+        return self._parse(raw, starts, nexts, 0, [], fast, buf, size, ends)
 
     def _audit(self, text: str, i: int) -> str | None:
         """The line audit of one line: None (passes) or the reason (counted; strict: error)."""
@@ -811,12 +901,12 @@ class _Run:
         self.malformed.append((number, reason))
         return reason
 
-    def _parse(self, raw, buf, size, starts, ends, nexts, skip, head, at_end) -> list:
+    def _parse(self, raw, starts, nexts, skip, head, fast, buf, size, ends) -> list:
         n = len(starts)
-        if n:
+        if fast is None and n:
             self.form.lone_cr = self.lone_cr
             fast = fast_lines(self.form, buf, size, starts, ends)
-        else:
+        elif fast is None:
             fast = Fast(0)
         fast.ok[:skip] = False
         messages = list(head)
@@ -945,6 +1035,13 @@ class _Run:
             f"{self.stream.path}: {len(numbers)} malformed lines skipped, first at line "
             f"{first_values(numbers)} ({self.malformed[0][1]})"
         ]
+
+
+def _file_size(path) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
 
 
 def _last_time(fast: Fast, messages: list, before: int, default):
