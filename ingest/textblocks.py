@@ -460,7 +460,7 @@ class Fast:
         :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``)."""
         scan = _scanner()
         bounds = np.empty((3, capacity), np.int64)
-        values = np.empty((6, capacity), np.int64)
+        values = np.empty((7, capacity), np.int64)
         t = np.empty(capacity)
         data = np.zeros((capacity, MAX_DATA), np.uint8)
         tables = (scan.POW10, scan.HEX, scan.B64)
@@ -661,6 +661,11 @@ class CsvForm(_Form):
         return out
 
 
+# the roles of a TRC line's tokens before its data, for the compiled scanner
+# (``ingest.textscan.trc_lines``: the token checked as a message number, a time offset, ...)
+TRC_ROLES = {"other": 0, "number": 1, "O": 2, "DT": 3, "dir": 4, "B": 5, "I": 6, "L": 7}
+
+
 class TrcForm(_Form):
     """PEAK TRC 1.0, 1.1, 1.3 (fields by position) and 2.0, 2.1 (by ``$COLUMNS``): data frames
     (2.x type ``DT``, 1.1/1.3 ``Rx``/``Tx``) with 0-8 data bytes of two digits each."""
@@ -717,24 +722,33 @@ class TrcForm(_Form):
             return None
         return self.reader._parse_line(text)
 
-    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
-        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+    def _roles(self) -> list[int] | None:
+        """The role of each token before the data (:data:`TRC_ROLES`), then
+        1 for 2.x, 1 when a start time is added; None when a token has two roles or the data
+        start before the fourth token (the numpy parsers take those)."""
         lay = self.layout
         v2 = lay.get("v2", False)
-        columns = [lay["O"], lay["T"] if v2 else lay["dir"], lay["B"], lay["I"], lay["L"], lay["D"]]
-        layout = [-1 if c is None else c for c in columns]
-        layout += [int(v2), int(lay["start"] is not None)]
-        start = 0.0 if lay["start"] is None else float(lay["start"])
-        kernel = _scanner().trc_lines
-        extra = (np.array(layout, np.int64), start)
-        fast, channel = Fast.scanned(kernel, buf, lone_cr, capacity, extra)
-        fast.channel = channel_objects(np.where(fast.ok, channel, 1), self.names)
-        return fast
+        named = {"O": lay["O"], "DT" if v2 else "dir": lay["T"] if v2 else lay["dir"]}
+        named.update(B=lay["B"], I=lay["I"], L=lay["L"])
+        at = {name: k for name, k in named.items() if k is not None}
+        end = lay["D"]
+        if end < 4 or len(set(at.values())) < len(at) or not all(0 < k < end for k in at.values()):
+            return None
+        roles = [TRC_ROLES["number"]] + [TRC_ROLES["other"]] * (end - 1)
+        for name, k in at.items():
+            roles[k] = TRC_ROLES[name]
+        return [*roles, int(v2), int(lay["start"] is not None)]
 
     def compiled_ok(self) -> bool:
-        """Whether every column of the layout is among the tokens the scanner keeps."""
-        lay = self.layout
-        return max(v for v in lay.values() if isinstance(v, int)) + MAX_DATA <= 16
+        return self._roles() is not None
+
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        start = self.layout["start"]
+        extra = (np.array(self._roles(), np.int64), 0.0 if start is None else float(start))
+        fast, channel = Fast.scanned(_scanner().trc_lines, buf, lone_cr, capacity, extra)
+        fast.channel = channel_objects(np.where(fast.ok, channel, 1), self.names)
+        return fast
 
     def fast_rows(self, tok, ok) -> Fast:
         lay = self.layout
@@ -841,9 +855,9 @@ class _Run:
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
         fast = None
         if parse and self.compiled:
-            lines, crs = _scanner().terminators(buf[:size])
-            lone_cr = bool(crs) and raw.count(b"\r") != raw.count(b"\r\n")
-            fast = self.form.compiled_rows(buf[:size], lone_cr, lines + crs + 1)
+            feeds, lone = _scanner().terminators(buf[:size])
+            lone_cr = bool(lone)
+            fast = self.form.compiled_rows(buf[:size], lone_cr, feeds + lone + 1)
             starts, ends, nexts = fast.starts, fast.ends, fast.nexts
         else:
             lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
@@ -876,7 +890,7 @@ class _Run:
             raise Fallback from exc
         if not self.form.fast_ok():
             raise Fallback
-        self.compiled &= self.form.compiled_ok()
+        self.compiled = self.compiled and self.form.compiled_ok()
         head = [(last, m) for _, m in head]
         fast = None
         if self.compiled and len(starts):

@@ -21,7 +21,6 @@ from numba import njit
 MAX_DATA = 8
 MAX_STAMP = 24
 MAX_EXACT = 2**53
-MAX_TOKENS = 16  # tokens of a line remembered (the fields of a frame and its data bytes)
 _SPACE, _COMMA, _NL, _CR = 32, 44, 10, 13
 
 POW10 = np.array([10.0**k for k in range(23)])
@@ -39,71 +38,71 @@ _JIT = {"cache": True, "nogil": True}
 
 @njit(**_JIT)
 def terminators(buf):
-    """(line feeds, carriage returns) in the block: an upper bound of its lines."""
+    """(line feeds, lone carriage returns) of the block: its lines end at the line feeds and,
+    when it has a lone carriage return (one not followed by a line feed), at those too."""
+    size = len(buf)
     n_nl = 0
     n_cr = 0
-    for i in range(len(buf)):
+    n_crlf = 0
+    for i in range(size - 1):
         c = buf[i]
         n_nl += c == _NL
         n_cr += c == _CR
-    return n_nl, n_cr
+        n_crlf += (c == _CR) & (buf[i + 1] == _NL)
+    if size:
+        n_nl += buf[size - 1] == _NL
+        n_cr += buf[size - 1] == _CR
+    return n_nl, n_cr - n_crlf
 
 
 @njit(**_JIT)
-def _line(buf, p, lone_cr):
-    """(content end, next start, printable) of the line from ``p``, as
-    ``canblocks._line_bounds`` ends it: at a line feed, and with ``lone_cr`` also at a carriage
-    return not followed by one; the content without the \\n, \\r\\n or lone \\r. Printable:
-    space to ~ only."""
+def _finish(buf, i, lone_cr):
+    """(content end, next start, printable) of the rest of a line from ``i``: it ends at a line
+    feed, and with ``lone_cr`` also at a carriage return not followed by one, as
+    ``canblocks._line_bounds`` ends lines; the content is without the \\n, \\r\\n or lone \\r;
+    printable: space to ~ only."""
     size = len(buf)
     good = True
-    i = p
     while i < size:
         c = buf[i]
         if c >= 32 and c <= 126:
             i += 1
             continue
         if c == _NL:
-            end = i - 1 if i > p and buf[i - 1] == _CR else i
-            return end, i + 1, good
-        if c == _CR and lone_cr and (i + 1 == size or buf[i + 1] != _NL):
             return i, i + 1, good
-        if c != _CR or i + 1 == size or buf[i + 1] != _NL:
-            good = False
+        if c == _CR:
+            if i + 1 < size and buf[i + 1] == _NL:
+                return i, i + 2, good
+            if lone_cr:
+                return i, i + 1, good
+        good = False
         i += 1
-    end = size - 1 if size > p and buf[size - 1] == _CR else size
-    return end, size, good
+    return size, size, good
 
 
 @njit(**_JIT)
-def _split(buf, s, e, sep, ts, te):
-    """Tokens of ``buf[s:e]`` (space: runs of non-spaces; comma: every field, empty ones kept)
-    into ``ts``/``te`` (the first MAX_TOKENS); returns how many there are."""
-    count = 0
-    if sep == _SPACE:
-        i = s
-        while i < e:
-            while i < e and buf[i] == _SPACE:
-                i += 1
-            if i >= e:
-                break
-            a = i
-            while i < e and buf[i] != _SPACE:
-                i += 1
-            if count < MAX_TOKENS:
-                ts[count] = a
-                te[count] = i
-            count += 1
-        return count
-    a = s
-    for i in range(s, e + 1):
-        if i == e or buf[i] == sep:
-            if count < MAX_TOKENS:
-                ts[count] = a
-                te[count] = i
-            count += 1
-            a = i + 1
-    return count
+def _word(buf, i):
+    """(start, end) of the next space-separated token from ``i``: spaces skipped, then the
+    printable non-spaces (start == end: none before the line's end or a control byte)."""
+    size = len(buf)
+    while i < size and buf[i] == _SPACE:
+        i += 1
+    a = i
+    while i < size and buf[i] > 32 and buf[i] <= 126:
+        i += 1
+    return a, i
+
+
+@njit(**_JIT)
+def _field(buf, i):
+    """End of the comma-separated field from ``i``: the next comma or control byte."""
+    size = len(buf)
+    while i < size:
+        c = buf[i]
+        if c == _COMMA or c < 32 or c > 126:
+            return i
+        i += 1
+    return i
 
 
 @njit(**_JIT)
@@ -114,26 +113,23 @@ def _decimal(buf, s, e, dot_required, pow10):
     if size < 1 or size > MAX_STAMP:
         return False, 0.0
     dot = -1
+    value = np.int64(0)
     for i in range(s, e):
-        if buf[i] == 46:
+        c = buf[i]
+        if c == 46 and dot < 0:
             dot = i - s
-            break
+            continue
+        d = np.int64(c) - 48
+        if d < 0 or d > 9:
+            return False, 0.0
+        value = value * 10 + d
     if dot < 0:
         if dot_required:
             return False, 0.0
     elif dot == 0 or dot > size - 2:
         return False, 0.0
-    digits = size if dot < 0 else size - 1
-    if digits > 18:
+    if (size if dot < 0 else size - 1) > 18:
         return False, 0.0
-    value = np.int64(0)
-    for i in range(s, e):
-        if i - s == dot:
-            continue
-        d = np.int64(buf[i]) - 48
-        if d < 0 or d > 9:
-            return False, 0.0
-        value = value * 10 + d
     if value > MAX_EXACT:
         return False, 0.0
     if dot < 0:
@@ -180,151 +176,176 @@ def _is(buf, s, e, a, b):
 
 
 @njit(**_JIT)
-def _pairs(buf, ts, te, first, count, data, row, hexv):
-    """Data bytes of the ``count`` tokens from ``first``, each two hexadecimal digits."""
-    for j in range(count):
-        s = ts[first + j]
-        if te[first + j] - s != 2:
-            return False
-        hi = hexv[buf[s]]
-        lo = hexv[buf[s + 1]]
-        if hi == 255 or lo == 255:
-            return False
-        data[row, j] = (hi << 4) | lo
-    return True
+def _pair(buf, a, b, hexv):
+    """Value of a token of two hexadecimal digits (-1: not)."""
+    if b - a != 2:
+        return -1
+    hi = hexv[buf[a]]
+    lo = hexv[buf[a + 1]]
+    if hi == 255 or lo == 255:
+        return -1
+    return (np.int64(hi) << 4) | np.int64(lo)
 
 
 @njit(**_JIT)
 def asc_lines(buf, lone_cr, bounds, values, t, data, tables):
-    """ASC: ``t channel ID[x] Rx|Tx d DLC b0 … b(DLC-1) [anything]``, DLC 0-8."""
+    """ASC: ``t channel ID[x] Rx|Tx d DLC b0 … b(DLC-1) [anything]``, DLC 0-8. Returns the
+    number of lines (their bounds in ``bounds``, ``values[0]`` 1 where a line is a frame)."""
     pow10, hexv, _ = tables
-    ts = np.empty(MAX_TOKENS, np.int64)
-    te = np.empty(MAX_TOKENS, np.int64)
+    size = len(buf)
     p = 0
     row = -1
-    while p < len(buf) or row < 0:
+    while p < size or row < 0:
         row += 1
-        s = p
-        e, p, good = _line(buf, p, lone_cr)
-        bounds[0, row], bounds[1, row], bounds[2, row] = s, e, p
-        values[0, row] = 0
-        if e <= s or not good:
-            continue
-        n = _split(buf, s, e, _SPACE, ts, te)
-        if n < 6:
-            continue
-        good, stamp = _decimal(buf, ts[0], te[0], True, pow10)
+        values[0, row] = _asc_line(buf, p, row, values, t, data, pow10, hexv)
+        e, nxt, good = _finish(buf, values[6, row], lone_cr)
         if not good:
-            continue
-        good, ch = _uint(buf, ts[1], te[1], 3)
-        if not good:
-            continue
-        a, b = ts[2], te[2]
-        ext = b - a > 1 and (buf[b - 1] | 32) == 120  # x or X
-        good, value = _hexint(buf, a, b - 1 if ext else b, hexv)
-        if not good:
-            continue
-        first = buf[ts[3]] | 32
-        if te[3] - ts[3] != 2 or (first != 114 and first != 116) or (buf[ts[3] + 1] | 32) != 120:
-            continue  # rx, tx in any case
-        if not (_is(buf, ts[4], te[4], 100, -1) or _is(buf, ts[4], te[4], 68, -1)):
-            continue  # d or D
-        good, length = _uint(buf, ts[5], te[5], 1)
-        if not good or length > MAX_DATA or n < 6 + length:
-            continue
-        if not _pairs(buf, ts, te, 6, length, data, row, hexv):
-            continue
-        values[0, row] = 1
-        t[row] = stamp
-        values[1, row] = value
-        values[2, row] = ext
-        values[3, row] = length
-        values[4, row] = length
-        values[5, row] = ch - 1
+            values[0, row] = 0
+        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        p = nxt
     return row + 1
 
 
 @njit(**_JIT)
-def trc_lines(buf, lone_cr, bounds, values, t, data, tables, layout, start):
-    """TRC by the columns of ``layout`` (O, dir, B, I, L, D, v2, has_start; -1: none): data
-    frames (2.x type ``DT``, 1.1/1.3 ``Rx``/``Tx``) with 0-8 data bytes of two digits each."""
-    col_o, col_dir, col_b = layout[0], layout[1], layout[2]
-    col_i, col_l, col_d = layout[3], layout[4], layout[5]
-    v2 = layout[6] == 1
-    has_start = layout[7] == 1
-    least = max(4, col_d)
+def _asc_line(buf, p, row, values, t, data, pow10, hexv):
+    """1 and the frame's values if the line from ``p`` is of the fast shape (its rest from
+    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
+    values[6, row] = p
+    a, b = _word(buf, p)
+    good, stamp = _decimal(buf, a, b, True, pow10)
+    if not good:
+        return 0
+    a, b = _word(buf, b)
+    good, ch = _uint(buf, a, b, 3)
+    if not good:
+        return 0
+    a, b = _word(buf, b)
+    ext = b - a > 1 and (buf[b - 1] | 32) == 120  # x or X
+    good, value = _hexint(buf, a, b - 1 if ext else b, hexv)
+    if not good:
+        return 0
+    a, b = _word(buf, b)
+    first = buf[a] | 32 if b > a else 0
+    if b - a != 2 or (first != 114 and first != 116) or (buf[a + 1] | 32) != 120:
+        return 0  # rx, tx in any case
+    a, b = _word(buf, b)
+    if not (_is(buf, a, b, 100, -1) or _is(buf, a, b, 68, -1)):
+        return 0  # d or D
+    a, b = _word(buf, b)
+    good, length = _uint(buf, a, b, 1)
+    if not good or length > MAX_DATA:
+        return 0
+    for j in range(length):
+        a, b = _word(buf, b)
+        byte = _pair(buf, a, b, hexv)
+        if byte < 0:
+            return 0
+        data[row, j] = byte
+    values[6, row] = b
+    t[row] = stamp
+    values[1, row] = value
+    values[2, row] = ext
+    values[3, row] = length
+    values[4, row] = length
+    values[5, row] = ch - 1
+    return 1
+
+
+@njit(**_JIT)
+def trc_lines(buf, lone_cr, bounds, values, t, data, tables, roles, start):
+    """TRC by the column ``roles`` (of each token before the data, as
+    :data:`ingest.textblocks.TRC_ROLES` numbers them; the last two entries: 1 for a 2.x file, 1
+    when ``start`` is added to the times): data frames (2.x type ``DT``, 1.1/1.3 ``Rx``/``Tx``)
+    with 0-8 data bytes of two digits each."""
     pow10, hexv, _ = tables
-    ts = np.empty(MAX_TOKENS, np.int64)
-    te = np.empty(MAX_TOKENS, np.int64)
+    size = len(buf)
     p = 0
     row = -1
-    while p < len(buf) or row < 0:
+    while p < size or row < 0:
         row += 1
-        s = p
-        e, p, good = _line(buf, p, lone_cr)
-        bounds[0, row], bounds[1, row], bounds[2, row] = s, e, p
-        values[0, row] = 0
-        if e <= s or not good:
-            continue
-        n = _split(buf, s, e, _SPACE, ts, te)
-        if n < least:
-            continue
-        # the audit: the first token is a message number ("1" or "1)")
-        a, b = ts[0], te[0]
-        if b - a >= 1 and buf[b - 1] == 41:
-            b -= 1
-        good, _ = _uint(buf, a, b, 10)
+        values[0, row] = _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start)
+        e, nxt, good = _finish(buf, values[6, row], lone_cr)
         if not good:
-            continue
-        good, stamp = _decimal(buf, ts[col_o], te[col_o], False, pow10)
-        if not good:
-            continue
-        stamp = stamp / 1000.0
-        if has_start:
-            stamp = stamp + start
-        if v2:
-            if not _is(buf, ts[col_dir], te[col_dir], 68, 84):  # DT (col_dir: the T column)
-                continue
-        elif col_dir >= 0:
-            a, b = ts[col_dir], te[col_dir]
-            if not (_is(buf, a, b, 82, 120) or _is(buf, a, b, 84, 120)):
-                continue  # Rx, Tx
-        ch = 1
-        if col_b >= 0:
-            good, ch = _uint(buf, ts[col_b], te[col_b], 3)
-            if not good:
-                continue
-        width = te[col_i] - ts[col_i]
-        good, value = _hexint(buf, ts[col_i], te[col_i], hexv)
-        if not good:
-            continue
-        if not v2 and width == 8 and value == 0xFFFFFFFF:
-            continue  # 1.0: bus information
-        good, length = _uint(buf, ts[col_l], te[col_l], 1)
-        if not good or length > MAX_DATA:
-            continue
-        data_tokens = n - col_d
-        if v2:
-            # all the tokens after the last column are the data (bytearray.fromhex)
-            got = data_tokens if length > 0 else 0
-            if length > 0 and data_tokens < 1:
-                continue
-        else:
-            got = length
-            if data_tokens < length or (length == 0 and data_tokens != 0):
-                continue  # not "RTR"
-        if got > MAX_DATA or col_d + got > MAX_TOKENS:
-            continue
-        if not _pairs(buf, ts, te, col_d, got, data, row, hexv):
-            continue
-        values[0, row] = 1
-        t[row] = stamp
-        values[1, row] = value
-        values[2, row] = width > 4
-        values[3, row] = length
-        values[4, row] = got
-        values[5, row] = ch
+            values[0, row] = 0
+        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        p = nxt
     return row + 1
+
+
+@njit(**_JIT)
+def _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start):
+    """1 and the frame's values if the line from ``p`` is of the fast shape (its rest from
+    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
+    values[6, row] = p
+    columns = len(roles) - 2
+    v2 = roles[columns] == 1
+    stamp, ch, value, width, length = 0.0, 1, 0, 0, 0
+    b = p
+    for k in range(columns):
+        a, b = _word(buf, b)
+        if a == b:
+            return 0
+        role = roles[k]
+        if role == 1:  # the audit: the first token is a message number ("1" or "1)")
+            good, _ = _uint(buf, a, b - 1 if buf[b - 1] == 41 else b, 10)
+        elif role == 2:
+            good, stamp = _decimal(buf, a, b, False, pow10)
+            stamp = stamp / 1000.0
+            if roles[columns + 1] == 1:
+                stamp = stamp + start
+        elif role == 3:
+            good = _is(buf, a, b, 68, 84)  # DT
+        elif role == 4:
+            good = _is(buf, a, b, 82, 120) or _is(buf, a, b, 84, 120)  # Rx, Tx
+        elif role == 5:
+            good, ch = _uint(buf, a, b, 3)
+        elif role == 6:
+            width = b - a
+            good, value = _hexint(buf, a, b, hexv)
+            if not v2 and width == 8 and value == 0xFFFFFFFF:
+                return 0  # 1.0: bus information
+        elif role == 7:
+            good, length = _uint(buf, a, b, 1)
+            good = good and length <= MAX_DATA
+        else:
+            good = True
+        if not good:
+            return 0
+    got = 0
+    if v2 and length > 0:
+        # all the tokens after the last column are the data (bytearray.fromhex)
+        while True:
+            a, c = _word(buf, b)
+            if a == c:
+                break
+            byte = _pair(buf, a, c, hexv)
+            if byte < 0 or got == MAX_DATA:
+                return 0
+            data[row, got] = byte
+            got += 1
+            b = c
+        if got == 0:
+            return 0
+    elif not v2:
+        for j in range(length):
+            a, b = _word(buf, b)
+            byte = _pair(buf, a, b, hexv)
+            if byte < 0:
+                return 0
+            data[row, j] = byte
+        got = length
+        if length == 0:
+            a, c = _word(buf, b)
+            if a != c:
+                return 0  # "RTR" and the like
+    values[6, row] = b
+    t[row] = stamp
+    values[1, row] = value
+    values[2, row] = width > 4
+    values[3, row] = length
+    values[4, row] = got
+    values[5, row] = ch
+    return 1
 
 
 @njit(**_JIT)
@@ -366,47 +387,67 @@ def _base64(buf, s, e, data, row, b64):
 def csv_lines(buf, lone_cr, bounds, values, t, data, tables):
     """python-can CSV: ``t,ID,0|1,0,0,DLC,base64`` (t ``D.F`` or ``D``, ID ``0x``-hex)."""
     pow10, hexv, b64 = tables
-    ts = np.empty(MAX_TOKENS, np.int64)
-    te = np.empty(MAX_TOKENS, np.int64)
+    size = len(buf)
     p = 0
     row = -1
-    while p < len(buf) or row < 0:
+    while p < size or row < 0:
         row += 1
-        s = p
-        e, p, good = _line(buf, p, lone_cr)
-        bounds[0, row], bounds[1, row], bounds[2, row] = s, e, p
-        values[0, row] = 0
-        if e <= s or not good:
-            continue
-        if _split(buf, s, e, _COMMA, ts, te) != 7:
-            continue
-        good, stamp = _decimal(buf, ts[0], te[0], False, pow10)
+        values[0, row] = _csv_line(buf, p, row, values, t, data, pow10, hexv, b64)
+        e, nxt, good = _finish(buf, values[6, row], lone_cr)
         if not good:
-            continue
-        a, b = ts[1], te[1]
-        if b - a > 2 and buf[a] == 48 and buf[a + 1] == 120:  # 0x
-            a += 2
-        good, value = _hexint(buf, a, b, hexv)
-        if not good:
-            continue
-        if _is(buf, ts[2], te[2], 49, -1):
-            ext = True
-        elif _is(buf, ts[2], te[2], 48, -1):
-            ext = False
-        else:
-            continue
-        if not (_is(buf, ts[3], te[3], 48, -1) and _is(buf, ts[4], te[4], 48, -1)):
-            continue  # remote, error: 0 (the reference counts the others)
-        good, length = _uint(buf, ts[5], te[5], 2)
-        if not good:
-            continue
-        got = _base64(buf, ts[6], te[6], data, row, b64)
-        if got < 0:
-            continue
-        values[0, row] = 1
-        t[row] = stamp
-        values[1, row] = value
-        values[2, row] = ext
-        values[3, row] = length
-        values[4, row] = got
+            values[0, row] = 0
+        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        p = nxt
     return row + 1
+
+
+@njit(**_JIT)
+def _csv_line(buf, p, row, values, t, data, pow10, hexv, b64):
+    """1 and the frame's values if the line from ``p`` is of the fast shape (its end from
+    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
+    values[6, row] = p
+    size = len(buf)
+    a = p
+    b = _field(buf, a)
+    if b >= size or buf[b] != _COMMA:
+        return 0
+    good, stamp = _decimal(buf, a, b, False, pow10)
+    if not good:
+        return 0
+    a = b + 1
+    b = _field(buf, a)
+    if b >= size or buf[b] != _COMMA:
+        return 0
+    if b - a > 2 and buf[a] == 48 and buf[a + 1] == 120:  # 0x
+        good, value = _hexint(buf, a + 2, b, hexv)
+    else:
+        good, value = _hexint(buf, a, b, hexv)
+    if not good:
+        return 0
+    # extended 0|1, remote 0, error 0 (the reference counts the others)
+    if b + 6 >= size or (buf[b + 1] != 48 and buf[b + 1] != 49) or buf[b + 2] != _COMMA:
+        return 0
+    ext = buf[b + 1] == 49
+    if buf[b + 3] != 48 or buf[b + 4] != _COMMA or buf[b + 5] != 48 or buf[b + 6] != _COMMA:
+        return 0
+    a = b + 7
+    b = _field(buf, a)
+    if b >= size or buf[b] != _COMMA:
+        return 0
+    good, length = _uint(buf, a, b, 2)
+    if not good:
+        return 0
+    a = b + 1
+    b = _field(buf, a)
+    if b < size and buf[b] == _COMMA:
+        return 0  # an eighth field
+    got = _base64(buf, a, b, data, row, b64)
+    if got < 0:
+        return 0
+    values[6, row] = b
+    t[row] = stamp
+    values[1, row] = value
+    values[2, row] = ext
+    values[3, row] = length
+    values[4, row] = got
+    return 1

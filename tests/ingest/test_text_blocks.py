@@ -20,10 +20,12 @@ from .conftest import external_file
 pytest.importorskip("can")
 
 
-def _read(path, vectorised: bool, **kwargs):
-    """(tables, warnings, error text) of a text log read one way."""
-    saved = canlogs.VECTORISED_TEXT
+def _read(path, vectorised: bool, compiled: bool = False, **kwargs):
+    """(tables, warnings, error text) of a text log read one way: the reference, the numpy
+    parsers, or (``compiled``) the compiled scanner whatever the file's size."""
+    saved = canlogs.VECTORISED_TEXT, textblocks.COMPILED_MIN_BYTES
     canlogs.VECTORISED_TEXT = vectorised
+    textblocks.COMPILED_MIN_BYTES = 0 if compiled else 1 << 62
     try:
         stream = canlogs.CanFrameStream(path, **kwargs)
         try:
@@ -34,7 +36,7 @@ def _read(path, vectorised: bool, **kwargs):
             return None, None, f"{type(exc).__name__}: {exc}"
         return tables, stream.warnings, None
     finally:
-        canlogs.VECTORISED_TEXT = saved
+        canlogs.VECTORISED_TEXT, textblocks.COMPILED_MIN_BYTES = saved
 
 
 def _bytes_out(text):
@@ -49,8 +51,15 @@ def _bytes_out(text):
 
 
 def _assert_same(path, **kwargs):
+    """The numpy parsers' and the compiled scanner's frames, warnings and errors are the
+    reference's; returns the scanner's tables."""
+    _assert_same_way(path, False, **kwargs)
+    return _assert_same_way(path, True, **kwargs)
+
+
+def _assert_same_way(path, compiled: bool, **kwargs):
     old_tables, old_warnings, old_error = _read(path, False, **kwargs)
-    new_tables, new_warnings, new_error = _read(path, True, **kwargs)
+    new_tables, new_warnings, new_error = _read(path, True, compiled, **kwargs)
     old_error, old_warnings = _bytes_out(old_error), _bytes_out(old_warnings)
     new_error, new_warnings = _bytes_out(new_error), _bytes_out(new_warnings)
     assert new_error == old_error
@@ -101,14 +110,19 @@ def test_real_asc_logs_frame_for_frame(relative):
 CASES = [("log.asc", "2.1"), ("log.csv", "2.1"), ("log.trc", "2.1"), ("log.trc", "1.0")]
 
 
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize(("name", "version"), CASES)
-def test_generated_logs_against_the_messages_written(tmp_path, monkeypatch, name, version):
+def test_generated_logs_against_the_messages_written(
+    tmp_path, monkeypatch, name, version, compiled
+):
     """The frames python-can's writer was given, and the reference's frames, bit for bit; every
-    data frame line the fast way (python-can sees the header and the error and remote frames)."""
+    data frame line the fast way (python-can sees the header and the error and remote frames),
+    the numpy parsers' and the compiled scanner's."""
     msgs = can_text_logs.messages(6000, seed=1, fd=name.endswith(".asc"))
     path = can_text_logs.write(tmp_path / name, msgs, version)
     frames, errors, remote = can_text_logs.expected(msgs, path.suffix, version)
-    tables = _assert_same(path)
+    tables = _assert_same_way(path, compiled)
+    monkeypatch.setattr(textblocks, "COMPILED_MIN_BYTES", 0 if compiled else 1 << 62)
     counted = _Counted(monkeypatch)
     tables = list(canlogs.CanFrameStream(path))
     got = pd.concat(tables, ignore_index=True)
