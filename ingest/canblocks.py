@@ -239,9 +239,10 @@ def _payloads(hi, lo, ok, count):
 
 
 def bytes_objects(data: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """One ``bytes`` per row of ``data`` (its first ``count`` bytes). Full rows not ending in a
-    zero byte come from numpy's fixed-width bytes in one C call (its ``tolist`` strips trailing
-    zeros, so rows ending in one are sliced), the others are sliced."""
+    """One ``bytes`` per row of ``data`` (its first ``count`` bytes), in C calls only: full rows
+    not ending in a zero byte from numpy's fixed-width bytes (``S``; its conversion strips
+    trailing zeros), the other rows of each length from raw fixed-width records (``V``: kept
+    whole, a little slower)."""
     width = data.shape[1]
     whole = (count == width) & (data[:, width - 1] != 0)
     if np.all(whole):
@@ -252,12 +253,14 @@ def bytes_objects(data: np.ndarray, count: np.ndarray) -> np.ndarray:
         full = np.ascontiguousarray(data if len(rows) == len(count) else data[rows])
         out[rows] = full.view(f"S{width}").ravel().astype(object)
     rest = np.flatnonzero(~whole)
-    if len(rest):
-        raw = np.ascontiguousarray(data[rest]).tobytes()
-        out[rest] = [
-            raw[o : o + c]
-            for o, c in zip(range(0, len(raw), width), count[rest].tolist(), strict=True)
-        ]
+    lengths = count[rest]
+    for size in np.unique(lengths).tolist():
+        rows = rest[lengths == size]
+        if size == 0:
+            out[rows] = [b""] * len(rows)
+            continue
+        part = np.ascontiguousarray(data[rows, :size])
+        out[rows] = part.view(f"V{size}").ravel().astype(object)
     return out
 
 
@@ -299,15 +302,17 @@ class Parsed:
         """The frames table (:func:`ingest.frames.frames_table`'s columns and types), its data
         lengths in ``attrs`` for the checker."""
         c = self.columns
+        # the arrays as they are (no copy into pandas' consolidated blocks: 4 ms a 200 000)
         frames = pd.DataFrame(
             {
                 "time_s": c["time_s"],
                 "arbitration_id": c["arbitration_id"],
                 "is_extended": c["is_extended"],
                 "dlc": c["dlc"],
-                "data": pd.Series(c["data"], dtype=object),
-                "channel": pd.Series(c["channel"], dtype=object),
-            }
+                "data": pd.Series(c["data"], dtype=object, copy=False),
+                "channel": pd.Series(c["channel"], dtype=object, copy=False),
+            },
+            copy=False,
         )
         frames.attrs[DATA_LENGTHS] = c["lengths"]
         frames.attrs[CHANNEL_NAMES] = list(self.names.values())

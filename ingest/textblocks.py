@@ -458,18 +458,17 @@ class Fast:
     def scanned(kernel, buf, lone_cr: bool, capacity: int, extra=()) -> tuple[Fast, np.ndarray]:
         """(values, channel numbers) of the lines of ``buf`` by a scanner of
         :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``)."""
-        scan = _scanner()
         bounds = np.empty((3, capacity), np.int64)
-        values = np.empty((7, capacity), np.int64)
-        t = np.empty(capacity)
-        data = np.zeros((capacity, MAX_DATA), np.uint8)
-        tables = (scan.POW10, scan.HEX, scan.B64)
-        n = kernel(buf, lone_cr, bounds, values, t, data, tables, *extra)
+        values = np.zeros((6, capacity), np.int64)
+        t = np.zeros(capacity)
+        words = np.zeros(capacity, np.uint64)  # the data bytes, little-endian
+        n = kernel(buf, lone_cr, bounds, values, t, words, *extra)
         out = Fast(0)
         out.starts, out.ends, out.nexts = bounds[0, :n], bounds[1, :n], bounds[2, :n]
         out.ok = values[0, :n].astype(bool)
         out.t, out.ident, out.extended = t[:n], values[1, :n], values[2, :n].astype(bool)
-        out.dlc, out.count, out.data = values[3, :n], values[4, :n], data[:n]
+        out.dlc, out.count = values[3, :n], values[4, :n]
+        out.data = words[:n].astype("<u8", copy=False).view(np.uint8).reshape(n, MAX_DATA)
         return out, values[5, :n]
 
     def values(self):

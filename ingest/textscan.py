@@ -23,6 +23,7 @@ MAX_STAMP = 24
 MAX_EXACT = 2**53
 _SPACE, _COMMA, _NL, _CR = 32, 44, 10, 13
 
+# tables compiled into the kernels (numba freezes global arrays as constants)
 POW10 = np.array([10.0**k for k in range(23)])
 HEX = np.full(256, 255, np.uint8)
 for _i, _c in enumerate(b"0123456789abcdef"):
@@ -106,7 +107,7 @@ def _field(buf, i):
 
 
 @njit(**_JIT)
-def _decimal(buf, s, e, dot_required, pow10):
+def _decimal(buf, s, e, dot_required):
     """(ok, value) of a ``\\d+(\\.\\d+)?`` token (``dot_required``: ``\\d+\\.\\d+``) of at most
     18 digits and integer at most 2**53, ``float(token)`` exactly."""
     size = e - s
@@ -134,7 +135,7 @@ def _decimal(buf, s, e, dot_required, pow10):
         return False, 0.0
     if dot < 0:
         return True, value / 1.0
-    return True, value / pow10[size - 1 - dot]
+    return True, value / POW10[size - 1 - dot]
 
 
 @njit(**_JIT)
@@ -153,14 +154,14 @@ def _uint(buf, s, e, most):
 
 
 @njit(**_JIT)
-def _hexint(buf, s, e, hexv):
+def _hexint(buf, s, e):
     """(ok, value) of a token of 1 to 8 hexadecimal digits."""
     size = e - s
     if size < 1 or size > 8:
         return False, 0
     value = 0
     for i in range(s, e):
-        d = hexv[buf[i]]
+        d = HEX[buf[i]]
         if d == 255:
             return False, 0
         value = value * 16 + np.int64(d)
@@ -176,107 +177,162 @@ def _is(buf, s, e, a, b):
 
 
 @njit(**_JIT)
-def _pair(buf, a, b, hexv):
+def _pair(buf, a, b):
     """Value of a token of two hexadecimal digits (-1: not)."""
     if b - a != 2:
         return -1
-    hi = hexv[buf[a]]
-    lo = hexv[buf[a + 1]]
+    hi = HEX[buf[a]]
+    lo = HEX[buf[a + 1]]
     if hi == 255 or lo == 255:
         return -1
     return (np.int64(hi) << 4) | np.int64(lo)
 
 
 @njit(**_JIT)
-def asc_lines(buf, lone_cr, bounds, values, t, data, tables):
+def _pairs(buf, b, count):
+    """(ok, end, data word) of ``count`` tokens from ``b`` of two hexadecimal digits each, the
+    bytes in a word (little-endian: byte j at bits 8j)."""
+    word = np.uint64(0)
+    for j in range(count):
+        a, b = _word(buf, b)
+        byte = _pair(buf, a, b)
+        if byte < 0:
+            return False, b, word
+        word |= np.uint64(byte) << np.uint64(8 * j)
+    return True, b, word
+
+
+@njit(**_JIT)
+def _base64(buf, s, e):
+    """(bytes, data word) of a base64 token as ``base64.b64decode`` gives them (bytes -1: not of
+    the fast shape: length a multiple of 4 up to 12, ``=`` only as the last one or two
+    characters)."""
+    size = e - s
+    word = np.uint64(0)
+    if size % 4 != 0 or size > 12:
+        return -1, word
+    if size == 0:
+        return 0, word
+    pad = 0
+    if buf[e - 1] == 61:
+        pad = 1
+        if buf[e - 2] == 61:
+            pad = 2
+    got = 3 * size // 4 - pad
+    if got > MAX_DATA:
+        return -1, word
+    body = e - pad
+    k = 0
+    for g in range(s, e, 4):
+        group = 0
+        for i in range(g, g + 4):
+            v = np.int64(B64[buf[i]]) if i < body else 0
+            if v > 63:
+                return -1, word
+            group = (group << 6) | v
+        stop = min(3, got - k)
+        for j in range(stop):
+            byte = (group >> (16 - 8 * j)) & 255
+            word |= np.uint64(byte) << np.uint64(8 * (k + j))
+        k += 3
+    return got, word
+
+
+@njit(**_JIT)
+def _store(row, bounds, values, t, data, printable, line, ends):
+    """A line's bounds and values (``line``: ok, stamp, identifier, extended, DLC, bytes,
+    channel, data word; a frame if ok and the line ``printable``) into the arrays; ``ends``:
+    its start, content end and next start."""
+    ok, stamp, ident, ext, dlc, count, channel, word = line
+    bounds[0, row], bounds[1, row], bounds[2, row] = ends
+    ok = ok if printable else 0
+    values[0, row] = ok
+    if ok:
+        t[row] = stamp
+        values[1, row] = ident
+        values[2, row] = ext
+        values[3, row] = dlc
+        values[4, row] = count
+        values[5, row] = channel
+        data[row] = word
+
+
+@njit(**_JIT)
+def asc_lines(buf, lone_cr, bounds, values, t, data):
     """ASC: ``t channel ID[x] Rx|Tx d DLC b0 … b(DLC-1) [anything]``, DLC 0-8. Returns the
-    number of lines (their bounds in ``bounds``, ``values[0]`` 1 where a line is a frame)."""
-    pow10, hexv, _ = tables
+    number of lines (their bounds in ``bounds``, ``values[0]`` 1 where a line is a frame, its
+    data bytes in ``data`` (one word a line, little-endian)."""
     size = len(buf)
     p = 0
     row = -1
     while p < size or row < 0:
         row += 1
-        values[0, row] = _asc_line(buf, p, row, values, t, data, pow10, hexv)
-        e, nxt, good = _finish(buf, values[6, row], lone_cr)
-        if not good:
-            values[0, row] = 0
-        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        rest, line = _asc_line(buf, p)
+        e, nxt, good = _finish(buf, rest, lone_cr)
+        _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
     return row + 1
 
 
+_NO_LINE = (0, 0.0, 0, 0, 0, 0, 0, np.uint64(0))
+
+
 @njit(**_JIT)
-def _asc_line(buf, p, row, values, t, data, pow10, hexv):
-    """1 and the frame's values if the line from ``p`` is of the fast shape (its rest from
-    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
-    values[6, row] = p
+def _asc_line(buf, p):
+    """(where its rest starts, the line's values (:func:`_store`)): ok 1 if the line from
+    ``p`` is of the fast shape (its rest still to be checked by :func:`_finish`)."""
     a, b = _word(buf, p)
-    good, stamp = _decimal(buf, a, b, True, pow10)
+    good, stamp = _decimal(buf, a, b, True)
     if not good:
-        return 0
+        return p, _NO_LINE
     a, b = _word(buf, b)
     good, ch = _uint(buf, a, b, 3)
     if not good:
-        return 0
+        return p, _NO_LINE
     a, b = _word(buf, b)
     ext = b - a > 1 and (buf[b - 1] | 32) == 120  # x or X
-    good, value = _hexint(buf, a, b - 1 if ext else b, hexv)
+    good, value = _hexint(buf, a, b - 1 if ext else b)
     if not good:
-        return 0
+        return p, _NO_LINE
     a, b = _word(buf, b)
     first = buf[a] | 32 if b > a else 0
     if b - a != 2 or (first != 114 and first != 116) or (buf[a + 1] | 32) != 120:
-        return 0  # rx, tx in any case
+        return p, _NO_LINE  # rx, tx in any case
     a, b = _word(buf, b)
     if not (_is(buf, a, b, 100, -1) or _is(buf, a, b, 68, -1)):
-        return 0  # d or D
+        return p, _NO_LINE  # d or D
     a, b = _word(buf, b)
     good, length = _uint(buf, a, b, 1)
     if not good or length > MAX_DATA:
-        return 0
-    for j in range(length):
-        a, b = _word(buf, b)
-        byte = _pair(buf, a, b, hexv)
-        if byte < 0:
-            return 0
-        data[row, j] = byte
-    values[6, row] = b
-    t[row] = stamp
-    values[1, row] = value
-    values[2, row] = ext
-    values[3, row] = length
-    values[4, row] = length
-    values[5, row] = ch - 1
-    return 1
+        return p, _NO_LINE
+    good, b, word = _pairs(buf, b, length)
+    if not good:
+        return p, _NO_LINE
+    return b, (1, stamp, value, int(ext), length, length, ch - 1, word)
 
 
 @njit(**_JIT)
-def trc_lines(buf, lone_cr, bounds, values, t, data, tables, roles, start):
+def trc_lines(buf, lone_cr, bounds, values, t, data, roles, start):
     """TRC by the column ``roles`` (of each token before the data, as
     :data:`ingest.textblocks.TRC_ROLES` numbers them; the last two entries: 1 for a 2.x file, 1
     when ``start`` is added to the times): data frames (2.x type ``DT``, 1.1/1.3 ``Rx``/``Tx``)
     with 0-8 data bytes of two digits each."""
-    pow10, hexv, _ = tables
     size = len(buf)
     p = 0
     row = -1
     while p < size or row < 0:
         row += 1
-        values[0, row] = _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start)
-        e, nxt, good = _finish(buf, values[6, row], lone_cr)
-        if not good:
-            values[0, row] = 0
-        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        rest, line = _trc_line(buf, p, roles, start)
+        e, nxt, good = _finish(buf, rest, lone_cr)
+        _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
     return row + 1
 
 
 @njit(**_JIT)
-def _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start):
-    """1 and the frame's values if the line from ``p`` is of the fast shape (its rest from
-    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
-    values[6, row] = p
+def _trc_line(buf, p, roles, start):
+    """(where its rest starts, the line's values (:func:`_store`)): ok 1 if the line from
+    ``p`` is of the fast shape (its rest still to be checked by :func:`_finish`)."""
     columns = len(roles) - 2
     v2 = roles[columns] == 1
     stamp, ch, value, width, length = 0.0, 1, 0, 0, 0
@@ -284,12 +340,12 @@ def _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start):
     for k in range(columns):
         a, b = _word(buf, b)
         if a == b:
-            return 0
+            return p, _NO_LINE
         role = roles[k]
         if role == 1:  # the audit: the first token is a message number ("1" or "1)")
             good, _ = _uint(buf, a, b - 1 if buf[b - 1] == 41 else b, 10)
         elif role == 2:
-            good, stamp = _decimal(buf, a, b, False, pow10)
+            good, stamp = _decimal(buf, a, b, False)
             stamp = stamp / 1000.0
             if roles[columns + 1] == 1:
                 stamp = stamp + start
@@ -301,153 +357,98 @@ def _trc_line(buf, p, row, values, t, data, pow10, hexv, roles, start):
             good, ch = _uint(buf, a, b, 3)
         elif role == 6:
             width = b - a
-            good, value = _hexint(buf, a, b, hexv)
-            if not v2 and width == 8 and value == 0xFFFFFFFF:
-                return 0  # 1.0: bus information
+            good, value = _hexint(buf, a, b)
+            good = good and (v2 or width != 8 or value != 0xFFFFFFFF)  # 1.0: bus information
         elif role == 7:
             good, length = _uint(buf, a, b, 1)
             good = good and length <= MAX_DATA
         else:
             good = True
         if not good:
-            return 0
+            return p, _NO_LINE
     got = 0
+    word = np.uint64(0)
     if v2 and length > 0:
         # all the tokens after the last column are the data (bytearray.fromhex)
         while True:
             a, c = _word(buf, b)
             if a == c:
                 break
-            byte = _pair(buf, a, c, hexv)
+            byte = _pair(buf, a, c)
             if byte < 0 or got == MAX_DATA:
-                return 0
-            data[row, got] = byte
+                return p, _NO_LINE
+            word |= np.uint64(byte) << np.uint64(8 * got)
             got += 1
             b = c
         if got == 0:
-            return 0
+            return p, _NO_LINE
     elif not v2:
-        for j in range(length):
-            a, b = _word(buf, b)
-            byte = _pair(buf, a, b, hexv)
-            if byte < 0:
-                return 0
-            data[row, j] = byte
+        good, b, word = _pairs(buf, b, length)
+        if not good:
+            return p, _NO_LINE
         got = length
         if length == 0:
             a, c = _word(buf, b)
             if a != c:
-                return 0  # "RTR" and the like
-    values[6, row] = b
-    t[row] = stamp
-    values[1, row] = value
-    values[2, row] = width > 4
-    values[3, row] = length
-    values[4, row] = got
-    values[5, row] = ch
-    return 1
+                return p, _NO_LINE  # "RTR" and the like
+    return b, (1, stamp, value, int(width > 4), length, got, ch, word)
 
 
 @njit(**_JIT)
-def _base64(buf, s, e, data, row, b64):
-    """Bytes of a base64 token as ``base64.b64decode`` gives them (-1: not of the fast shape:
-    length a multiple of 4 up to 12, ``=`` only as the last one or two characters)."""
-    size = e - s
-    if size % 4 != 0 or size > 12:
-        return -1
-    if size == 0:
-        return 0
-    pad = 0
-    if buf[e - 1] == 61:
-        pad = 1
-        if buf[e - 2] == 61:
-            pad = 2
-    got = 3 * size // 4 - pad
-    if got > MAX_DATA:
-        return -1
-    k = 0
-    for g in range(s, e, 4):
-        word = 0
-        for j in range(4):
-            i = g + j
-            v = 0
-            if i < e - pad:
-                v = b64[buf[i]]
-                if v == 255:
-                    return -1
-            word = (word << 6) | v
-        for j in range(3):
-            if k < got:
-                data[row, k] = (word >> (16 - 8 * j)) & 255
-            k += 1
-    return got
-
-
-@njit(**_JIT)
-def csv_lines(buf, lone_cr, bounds, values, t, data, tables):
+def csv_lines(buf, lone_cr, bounds, values, t, data):
     """python-can CSV: ``t,ID,0|1,0,0,DLC,base64`` (t ``D.F`` or ``D``, ID ``0x``-hex)."""
-    pow10, hexv, b64 = tables
     size = len(buf)
     p = 0
     row = -1
     while p < size or row < 0:
         row += 1
-        values[0, row] = _csv_line(buf, p, row, values, t, data, pow10, hexv, b64)
-        e, nxt, good = _finish(buf, values[6, row], lone_cr)
-        if not good:
-            values[0, row] = 0
-        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        rest, line = _csv_line(buf, p)
+        e, nxt, good = _finish(buf, rest, lone_cr)
+        _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
     return row + 1
 
 
 @njit(**_JIT)
-def _csv_line(buf, p, row, values, t, data, pow10, hexv, b64):
-    """1 and the frame's values if the line from ``p`` is of the fast shape (its end from
-    ``values[6, row]`` still to be checked by :func:`_finish`), else 0."""
-    values[6, row] = p
+def _csv_line(buf, p):
+    """(where its rest starts, the line's values (:func:`_store`)): ok 1 if the line from
+    ``p`` is of the fast shape (its end still to be checked by :func:`_finish`)."""
     size = len(buf)
     a = p
     b = _field(buf, a)
     if b >= size or buf[b] != _COMMA:
-        return 0
-    good, stamp = _decimal(buf, a, b, False, pow10)
+        return p, _NO_LINE
+    good, stamp = _decimal(buf, a, b, False)
     if not good:
-        return 0
+        return p, _NO_LINE
     a = b + 1
     b = _field(buf, a)
     if b >= size or buf[b] != _COMMA:
-        return 0
+        return p, _NO_LINE
     if b - a > 2 and buf[a] == 48 and buf[a + 1] == 120:  # 0x
-        good, value = _hexint(buf, a + 2, b, hexv)
+        good, value = _hexint(buf, a + 2, b)
     else:
-        good, value = _hexint(buf, a, b, hexv)
+        good, value = _hexint(buf, a, b)
     if not good:
-        return 0
+        return p, _NO_LINE
     # extended 0|1, remote 0, error 0 (the reference counts the others)
     if b + 6 >= size or (buf[b + 1] != 48 and buf[b + 1] != 49) or buf[b + 2] != _COMMA:
-        return 0
-    ext = buf[b + 1] == 49
+        return p, _NO_LINE
+    ext = int(buf[b + 1] == 49)
     if buf[b + 3] != 48 or buf[b + 4] != _COMMA or buf[b + 5] != 48 or buf[b + 6] != _COMMA:
-        return 0
+        return p, _NO_LINE
     a = b + 7
     b = _field(buf, a)
     if b >= size or buf[b] != _COMMA:
-        return 0
+        return p, _NO_LINE
     good, length = _uint(buf, a, b, 2)
     if not good:
-        return 0
+        return p, _NO_LINE
     a = b + 1
     b = _field(buf, a)
     if b < size and buf[b] == _COMMA:
-        return 0  # an eighth field
-    got = _base64(buf, a, b, data, row, b64)
+        return p, _NO_LINE  # an eighth field
+    got, word = _base64(buf, a, b)
     if got < 0:
-        return 0
-    values[6, row] = b
-    t[row] = stamp
-    values[1, row] = value
-    values[2, row] = ext
-    values[3, row] = length
-    values[4, row] = got
-    return 1
+        return p, _NO_LINE
+    return b, (1, stamp, value, ext, length, got, 0, word)
