@@ -850,10 +850,12 @@ class _Run:
         """The block's lines (and, ``parse`` and compiled, their fast values: the scanner finds
         the lines as it parses them)."""
         size = len(raw)
-        buf = np.frombuffer(raw + bytes(PAD), np.uint8)
+        compiled = parse and self.compiled
+        # the numpy parsers read fixed-width windows: zero bytes after the block
+        buf = np.frombuffer(raw if compiled else raw + bytes(PAD), np.uint8)
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
         fast = None
-        if parse and self.compiled:
+        if compiled:
             feeds, lone = _scanner().terminators(buf[:size])
             lone_cr = bool(lone)
             fast = self.form.compiled_rows(buf[:size], lone_cr, feeds + lone + 1)
@@ -1048,6 +1050,21 @@ class _Run:
             f"{self.stream.path}: {len(numbers)} malformed lines skipped, first at line "
             f"{first_values(numbers)} ({self.malformed[0][1]})"
         ]
+
+
+def warm_scanners() -> None:
+    """Compile (or load from numba's cache) the scanners of :mod:`ingest.textscan` for the
+    argument types the reading gives them (``torsion.workflow.warm``)."""
+    scan = _scanner()
+    buf = np.frombuffer(b"1.5,0x1,0,0,0,1,AA==\n", np.uint8)
+    scan.terminators(buf)
+    roles = np.array([1, 2, 6, 7, 0, 0], np.int64)
+    for kernel, extra in (
+        (scan.asc_lines, ()),
+        (scan.csv_lines, ()),
+        (scan.trc_lines, (roles, 0.0)),
+    ):
+        Fast.scanned(kernel, buf, False, 2, extra)
 
 
 def _file_size(path) -> int:

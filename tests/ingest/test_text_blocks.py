@@ -318,3 +318,89 @@ def test_mutated_logs_as_the_reference(tmp_path, name, version):
         path.write_bytes(bytes(data))
         for kwargs in ({}, {"strict": True}, {"chunk_frames": 17}):
             _assert_same(path, **kwargs)
+
+
+def _scanned_csv(stamps: list[str], datas: list[str]) -> textblocks.Fast:
+    """The compiled scanner's values of CSV lines with these timestamps and base64 data."""
+    text = "".join(f"{t},0x1,0,0,0,1,{d}\n" for t, d in zip(stamps, datas, strict=True))
+    scan = textblocks._scanner()
+    buf = np.frombuffer(text.encode(), np.uint8)
+    fast, _ = textblocks.Fast.scanned(scan.csv_lines, buf, False, len(stamps) + 1)
+    return fast
+
+
+def test_compiled_timestamps_are_float_of_the_text():
+    """The scanner's ``D.F`` and ``D`` timestamps are the doubles float() gives, bit for bit,
+    up to 18 digits (hard cases to round: long fractions, and a digit more than a double
+    holds); longer or larger ones are left to the reference."""
+    rng = np.random.default_rng(7)
+    texts = []
+    for _ in range(6000):
+        digits = int(rng.integers(1, 20))
+        whole_digits = int(rng.integers(1, digits + 1))
+        number = "".join(str(d) for d in rng.integers(0, 10, digits))
+        whole, frac = number[:whole_digits], number[whole_digits:]
+        texts.append(whole + ("." + frac if frac else ""))
+    texts += ["0.1", "0.3", "1e3", "1.", ".5", "1..2", "9007199254740993", "9007199254740992"]
+    fast = _scanned_csv(texts, ["AA=="] * len(texts))
+    exact = np.array(
+        [
+            re.fullmatch(r"\d+(\.\d+)?", x) is not None
+            and len(x.replace(".", "")) <= 18
+            and int(x.replace(".", "")) <= 2**53
+            for x in texts
+        ]
+    )
+    assert exact.mean() > 0.5
+    assert (fast.ok == exact).all()
+    expected = np.array([float(x) for x, good in zip(texts, fast.ok, strict=True) if good])
+    assert fast.t[fast.ok].tobytes() == expected.tobytes()
+
+
+def test_compiled_base64_as_b64decode():
+    rng = np.random.default_rng(8)
+    texts = [base64.b64encode(bytes(rng.integers(0, 256, n, dtype=np.uint8))) for n in range(9)]
+    texts += [b"AB==", b"AAB=", b"QUJD", b"", b"A===", b"=AAA", b"AA=A", b"AAAAA", b"AA*A"]
+    texts += [base64.b64encode(bytes(9))]  # more than 8 bytes: the reference
+    fast = _scanned_csv(["1.0"] * len(texts), [x.decode() for x in texts])
+    for i, text in enumerate(texts):
+        if fast.ok[i]:
+            assert bytes(fast.data[i, : fast.count[i]]) == base64.b64decode(text), text
+    assert fast.ok[:13].all()
+    assert not fast.ok[13:].any()
+
+
+def _trc_1x(version: str, rng, count: int) -> str:
+    """A PEAK TRC 1.1 or 1.3 log (fields by position) with some lines the fast way declines."""
+    lines = [f";$FILEVERSION={version}", ";$STARTTIME=45000.5123456789", ";   a comment"]
+    for i in range(count):
+        ident = f"{int(rng.integers(0, 0x7FF)):04X}"
+        if rng.random() < 0.5:
+            ident = f"{int(rng.integers(0, 0x1FFFFFFF)):08X}"
+        dlc = int(rng.integers(0, 9))
+        data = " ".join(f"{int(b):02X}" for b in rng.integers(0, 256, dlc))
+        kind = "Rx" if rng.random() < 0.8 else "Tx"
+        offset = f"{i * 1.7 + float(rng.random()):.1f}"
+        if rng.random() < 0.02:
+            data, kind = "RTR", "Rx"
+        if rng.random() < 0.02:
+            kind = "Error"
+        if version == "1.1":
+            lines.append(f"{i + 1:6d}) {offset:>11} {kind:<4} {ident:>8}  {dlc}  {data}")
+        else:
+            bus = int(rng.integers(1, 3))
+            lines.append(f"{i + 1:6d}) {offset:>11} {bus} {kind:<4} {ident:>8} -  {dlc}  {data}")
+    return "\r\n".join(lines) + "\r\n"
+
+
+@pytest.mark.parametrize("version", ["1.1", "1.3"])
+def test_trc_1x_logs_as_the_reference(tmp_path, version):
+    rng = np.random.default_rng(9)
+    path = tmp_path / f"v{version}.trc"
+    path.write_text(_trc_1x(version, rng, 3000), newline="")
+    tables = _assert_same(path)
+    frames = pd.concat(tables)
+    assert len(frames) > 2500
+    if version == "1.3":
+        assert set(frames.channel) == {"1", "2"}
+    _assert_same(path, chunk_frames=100)

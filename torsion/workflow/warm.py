@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from torsion import deploy
 
-KERNELS = ("tracking", "edges", "simulate")  # the order :func:`warm_kernels` takes them in
+KERNELS = ("tracking", "edges", "simulate", "canlogs")  # the order :func:`warm_kernels` takes
 
 
 def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
@@ -21,6 +21,7 @@ def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
       low-pass recursion of its path (``torsion.dsp``);
     - ``"edges"``: the pulse edge detectors (``ingest.speed``), fixed and adaptive thresholds,
       for float32 and float64 samples (whichever the logs hold);
+    - ``"canlogs"``: the line scanners of the ASC, TRC and CSV logs (``ingest.textscan``);
     - ``"simulate"``: the nonlinear integrator (``model.nonlinear_kernel.integrate``, with the
       element and engine functions it calls), through a 10 ms run of the preset in 10th gear.
 
@@ -77,7 +78,18 @@ def _warm_simulate() -> None:
     warm_kernel()
 
 
-_WARM_UPS = {"tracking": _warm_tracking, "edges": _warm_edges, "simulate": _warm_simulate}
+def _warm_canlogs() -> None:
+    from torsion.ingest import textblocks
+
+    textblocks.warm_scanners()
+
+
+_WARM_UPS = {
+    "tracking": _warm_tracking,
+    "edges": _warm_edges,
+    "simulate": _warm_simulate,
+    "canlogs": _warm_canlogs,
+}
 
 
 def start_warm_kernels(kernels: tuple[str, ...] = KERNELS):
