@@ -95,6 +95,15 @@ def _word(buf, i):
 
 
 @njit(**_JIT)
+def _skip(buf, i):
+    """The first non-space from ``i``."""
+    size = len(buf)
+    while i < size and buf[i] == _SPACE:
+        i += 1
+    return i
+
+
+@njit(**_JIT)
 def _field(buf, i):
     """End of the comma-separated field from ``i``: the next comma or control byte."""
     size = len(buf)
@@ -107,35 +116,85 @@ def _field(buf, i):
 
 
 @njit(**_JIT)
-def _decimal(buf, s, e, dot_required):
-    """(ok, value) of a ``\\d+(\\.\\d+)?`` token (``dot_required``: ``\\d+\\.\\d+``) of at most
-    18 digits and integer at most 2**53, ``float(token)`` exactly."""
-    size = e - s
-    if size < 1 or size > MAX_STAMP:
-        return False, 0.0
+def _ends(buf, i, sep):
+    """Whether a token ends at ``i``: at a comma (``sep`` comma), or (space) at a space, a
+    control byte or the block's end."""
+    if sep == _COMMA:
+        return i < len(buf) and buf[i] == _COMMA
+    return i >= len(buf) or buf[i] <= 32 or buf[i] > 126
+
+
+@njit(**_JIT)
+def _decimal_at(buf, s, dot_required, sep):
+    """(ok, value, end) of a ``\\d+(\\.\\d+)?`` token from ``s`` (``dot_required``:
+    ``\\d+\\.\\d+``) ending at a ``sep`` (:func:`_ends`), of at most 18 digits and integer at
+    most 2**53: ``float(token)`` exactly, read in the one pass that finds its end."""
+    size = len(buf)
+    i = s
     dot = -1
     value = np.int64(0)
-    for i in range(s, e):
-        c = buf[i]
-        if c == 46 and dot < 0:
+    while i < size:
+        d = np.int64(buf[i]) - 48
+        if d >= 0 and d <= 9:
+            if i - s > 19:
+                return False, 0.0, i  # too long (18 digits and a dot at most)
+            value = value * 10 + d
+        elif d == -2 and dot < 0:  # the dot
             dot = i - s
-            continue
-        d = np.int64(c) - 48
-        if d < 0 or d > 9:
-            return False, 0.0
-        value = value * 10 + d
+        else:
+            break
+        i += 1
+    if not _ends(buf, i, sep):
+        return False, 0.0, i
+    length = i - s
+    if length < 1:
+        return False, 0.0, i
     if dot < 0:
         if dot_required:
-            return False, 0.0
-    elif dot == 0 or dot > size - 2:
-        return False, 0.0
-    if (size if dot < 0 else size - 1) > 18:
-        return False, 0.0
-    if value > MAX_EXACT:
-        return False, 0.0
+            return False, 0.0, i
+    elif dot == 0 or dot > length - 2:
+        return False, 0.0, i
+    if (length if dot < 0 else length - 1) > 18 or value > MAX_EXACT:
+        return False, 0.0, i
     if dot < 0:
-        return True, value / 1.0
-    return True, value / POW10[size - 1 - dot]
+        return True, value / 1.0, i
+    return True, value / POW10[length - 1 - dot], i
+
+
+@njit(**_JIT)
+def _hex_at(buf, s):
+    """(digits, value, end) of the run of at most 9 hexadecimal digits from ``s`` (the caller
+    checks what ends it)."""
+    size = len(buf)
+    i = s
+    value = 0
+    while i < size and i - s < 9:
+        d = HEX[buf[i]]
+        if d == 255:
+            break
+        value = value * 16 + np.int64(d)
+        i += 1
+    return i - s, value, i
+
+
+@njit(**_JIT)
+def _pairs_at(buf, i, count):
+    """(ok, end, data word) of ``count`` space-separated tokens from ``i`` of two hexadecimal
+    digits each, the bytes in a word (little-endian: byte j at bits 8j)."""
+    size = len(buf)
+    word = np.uint64(0)
+    for j in range(count):
+        while i < size and buf[i] == _SPACE:
+            i += 1
+        if i + 1 >= size:
+            return False, i, word
+        hi = HEX[buf[i]]
+        lo = HEX[buf[i + 1]]
+        if hi == 255 or lo == 255 or not _ends(buf, i + 2, _SPACE):
+            return False, i, word
+        word |= np.uint64((np.int64(hi) << 4) | np.int64(lo)) << np.uint64(8 * j)
+        i += 2
+    return True, i, word
 
 
 @njit(**_JIT)
@@ -150,21 +209,6 @@ def _uint(buf, s, e, most):
         if d < 0 or d > 9:
             return False, 0
         value = value * 10 + d
-    return True, value
-
-
-@njit(**_JIT)
-def _hexint(buf, s, e):
-    """(ok, value) of a token of 1 to 8 hexadecimal digits."""
-    size = e - s
-    if size < 1 or size > 8:
-        return False, 0
-    value = 0
-    for i in range(s, e):
-        d = HEX[buf[i]]
-        if d == 255:
-            return False, 0
-        value = value * 16 + np.int64(d)
     return True, value
 
 
@@ -186,20 +230,6 @@ def _pair(buf, a, b):
     if hi == 255 or lo == 255:
         return -1
     return (np.int64(hi) << 4) | np.int64(lo)
-
-
-@njit(**_JIT)
-def _pairs(buf, b, count):
-    """(ok, end, data word) of ``count`` tokens from ``b`` of two hexadecimal digits each, the
-    bytes in a word (little-endian: byte j at bits 8j)."""
-    word = np.uint64(0)
-    for j in range(count):
-        a, b = _word(buf, b)
-        byte = _pair(buf, a, b)
-        if byte < 0:
-            return False, b, word
-        word |= np.uint64(byte) << np.uint64(8 * j)
-    return True, b, word
 
 
 @njit(**_JIT)
@@ -281,20 +311,18 @@ _NO_LINE = (0, 0.0, 0, 0, 0, 0, 0, np.uint64(0))
 def _asc_line(buf, p):
     """(where its rest starts, the line's values (:func:`_store`)): ok 1 if the line from
     ``p`` is of the fast shape (its rest still to be checked by :func:`_finish`)."""
-    a, b = _word(buf, p)
-    good, stamp = _decimal(buf, a, b, True)
+    good, stamp, b = _decimal_at(buf, _skip(buf, p), True, _SPACE)
     if not good:
         return p, _NO_LINE
     a, b = _word(buf, b)
     good, ch = _uint(buf, a, b, 3)
     if not good:
         return p, _NO_LINE
-    a, b = _word(buf, b)
-    ext = b - a > 1 and (buf[b - 1] | 32) == 120  # x or X
-    good, value = _hexint(buf, a, b - 1 if ext else b)
-    if not good:
+    digits, value, b = _hex_at(buf, _skip(buf, b))
+    ext = b < len(buf) and (buf[b] | 32) == 120  # x or X
+    if digits < 1 or digits > 8 or not _ends(buf, b + ext, _SPACE):
         return p, _NO_LINE
-    a, b = _word(buf, b)
+    a, b = _word(buf, b + ext)
     first = buf[a] | 32 if b > a else 0
     if b - a != 2 or (first != 114 and first != 116) or (buf[a + 1] | 32) != 120:
         return p, _NO_LINE  # rx, tx in any case
@@ -305,7 +333,7 @@ def _asc_line(buf, p):
     good, length = _uint(buf, a, b, 1)
     if not good or length > MAX_DATA:
         return p, _NO_LINE
-    good, b, word = _pairs(buf, b, length)
+    good, b, word = _pairs_at(buf, b, length)
     if not good:
         return p, _NO_LINE
     return b, (1, stamp, value, int(ext), length, length, ch - 1, word)
@@ -345,7 +373,7 @@ def _trc_line(buf, p, roles, start):
         if role == 1:  # the audit: the first token is a message number ("1" or "1)")
             good, _ = _uint(buf, a, b - 1 if buf[b - 1] == 41 else b, 10)
         elif role == 2:
-            good, stamp = _decimal(buf, a, b, False)
+            good, stamp, _ = _decimal_at(buf, a, False, _SPACE)
             stamp = stamp / 1000.0
             if roles[columns + 1] == 1:
                 stamp = stamp + start
@@ -356,8 +384,8 @@ def _trc_line(buf, p, roles, start):
         elif role == 5:
             good, ch = _uint(buf, a, b, 3)
         elif role == 6:
-            width = b - a
-            good, value = _hexint(buf, a, b)
+            width, value, end = _hex_at(buf, a)
+            good = end == b and 1 <= width <= 8
             good = good and (v2 or width != 8 or value != 0xFFFFFFFF)  # 1.0: bus information
         elif role == 7:
             good, length = _uint(buf, a, b, 1)
@@ -383,7 +411,7 @@ def _trc_line(buf, p, roles, start):
         if got == 0:
             return p, _NO_LINE
     elif not v2:
-        good, b, word = _pairs(buf, b, length)
+        good, b, word = _pairs_at(buf, b, length)
         if not good:
             return p, _NO_LINE
         got = length
@@ -414,22 +442,14 @@ def _csv_line(buf, p):
     """(where its rest starts, the line's values (:func:`_store`)): ok 1 if the line from
     ``p`` is of the fast shape (its end still to be checked by :func:`_finish`)."""
     size = len(buf)
-    a = p
-    b = _field(buf, a)
-    if b >= size or buf[b] != _COMMA:
-        return p, _NO_LINE
-    good, stamp = _decimal(buf, a, b, False)
+    good, stamp, b = _decimal_at(buf, p, False, _COMMA)
     if not good:
         return p, _NO_LINE
     a = b + 1
-    b = _field(buf, a)
-    if b >= size or buf[b] != _COMMA:
-        return p, _NO_LINE
-    if b - a > 2 and buf[a] == 48 and buf[a + 1] == 120:  # 0x
-        good, value = _hexint(buf, a + 2, b)
-    else:
-        good, value = _hexint(buf, a, b)
-    if not good:
+    if a + 2 < size and buf[a] == 48 and buf[a + 1] == 120:  # 0x (before 1 digit or more)
+        a += 2
+    digits, value, b = _hex_at(buf, a)
+    if digits < 1 or digits > 8 or not _ends(buf, b, _COMMA):
         return p, _NO_LINE
     # extended 0|1, remote 0, error 0 (the reference counts the others)
     if b + 6 >= size or (buf[b + 1] != 48 and buf[b + 1] != 49) or buf[b + 2] != _COMMA:
