@@ -462,8 +462,9 @@ class Fast:
         values = np.zeros((6, capacity), np.int64)
         t = np.zeros(capacity)
         words = np.zeros(capacity, np.uint64)  # the data bytes, little-endian
-        n = kernel(buf, lone_cr, bounds, values, t, words, *extra)
+        n, lone = kernel(buf, lone_cr, bounds, values, t, words, *extra)
         out = Fast(0)
+        out.lone = lone  # a lone carriage return met (read again with lone_cr)
         out.starts, out.ends, out.nexts = bounds[0, :n], bounds[1, :n], bounds[2, :n]
         out.ok = values[0, :n].astype(bool)
         out.t, out.ident, out.extended = t[:n], values[1, :n], values[2, :n].astype(bool)
@@ -856,9 +857,14 @@ class _Run:
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
         fast = None
         if compiled:
-            feeds, lone = _scanner().terminators(buf[:size])
-            lone_cr = bool(lone)
-            fast = self.form.compiled_rows(buf[:size], lone_cr, feeds + lone + 1)
+            # lines end at line feeds, unless a lone carriage return ends some (then, read
+            # again, at those too): as many lines as line feeds, and one
+            lone_cr = False
+            fast = self.form.compiled_rows(buf, False, int(np.count_nonzero(buf == _NL)) + 1)
+            if fast.lone:
+                lone_cr = True
+                capacity = int(np.count_nonzero(buf == _NL)) + raw.count(b"\r") + 1
+                fast = self.form.compiled_rows(buf, True, capacity)
             starts, ends, nexts = fast.starts, fast.ends, fast.nexts
         else:
             lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
@@ -1057,7 +1063,6 @@ def warm_scanners() -> None:
     argument types the reading gives them (``torsion.workflow.warm``)."""
     scan = _scanner()
     buf = np.frombuffer(b"1.5,0x1,0,0,0,1,AA==\n", np.uint8)
-    scan.terminators(buf)
     roles = np.array([1, 2, 6, 7, 0, 0], np.int64)
     for kernel, extra in (
         (scan.asc_lines, ()),

@@ -38,47 +38,31 @@ _JIT = {"cache": True, "nogil": True}
 
 
 @njit(**_JIT)
-def terminators(buf):
-    """(line feeds, lone carriage returns) of the block: its lines end at the line feeds and,
-    when it has a lone carriage return (one not followed by a line feed), at those too."""
-    size = len(buf)
-    n_nl = 0
-    n_cr = 0
-    n_crlf = 0
-    for i in range(size - 1):
-        c = buf[i]
-        n_nl += c == _NL
-        n_cr += c == _CR
-        n_crlf += (c == _CR) & (buf[i + 1] == _NL)
-    if size:
-        n_nl += buf[size - 1] == _NL
-        n_cr += buf[size - 1] == _CR
-    return n_nl, n_cr - n_crlf
-
-
-@njit(**_JIT)
 def _finish(buf, i, lone_cr):
-    """(content end, next start, printable) of the rest of a line from ``i``: it ends at a line
-    feed, and with ``lone_cr`` also at a carriage return not followed by one, as
+    """(content end, next start, printable, lone) of the rest of a line from ``i``: it ends at a
+    line feed, and with ``lone_cr`` also at a carriage return not followed by one, as
     ``canblocks._line_bounds`` ends lines; the content is without the \\n, \\r\\n or lone \\r;
-    printable: space to ~ only."""
+    printable: space to ~ only; lone: a lone carriage return met (without ``lone_cr``: the block
+    is to be read again with it)."""
     size = len(buf)
     good = True
+    lone = False
     while i < size:
         c = buf[i]
         if c >= 32 and c <= 126:
             i += 1
             continue
         if c == _NL:
-            return i, i + 1, good
+            return i, i + 1, good, lone
         if c == _CR:
             if i + 1 < size and buf[i + 1] == _NL:
-                return i, i + 2, good
+                return i, i + 2, good, lone
             if lone_cr:
-                return i, i + 1, good
+                return i, i + 1, good, lone
+            lone = True
         good = False
         i += 1
-    return size, size, good
+    return size, size, good, lone
 
 
 @njit(**_JIT)
@@ -291,17 +275,20 @@ def _store(row, bounds, values, t, data, printable, line, ends):
 def asc_lines(buf, lone_cr, bounds, values, t, data):
     """ASC: ``t channel ID[x] Rx|Tx d DLC b0 … b(DLC-1) [anything]``, DLC 0-8. Returns the
     number of lines (their bounds in ``bounds``, ``values[0]`` 1 where a line is a frame, its
-    data bytes in ``data`` (one word a line, little-endian)."""
+    data bytes in ``data``: one word a line, little-endian) and whether a lone carriage return
+    was met (:func:`_finish`)."""
     size = len(buf)
     p = 0
     row = -1
+    lone_seen = False
     while p < size or row < 0:
         row += 1
         rest, line = _asc_line(buf, p)
-        e, nxt, good = _finish(buf, rest, lone_cr)
+        e, nxt, good, lone = _finish(buf, rest, lone_cr)
+        lone_seen |= lone
         _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
-    return row + 1
+    return row + 1, lone_seen
 
 
 _NO_LINE = (0, 0.0, 0, 0, 0, 0, 0, np.uint64(0))
@@ -348,13 +335,15 @@ def trc_lines(buf, lone_cr, bounds, values, t, data, roles, start):
     size = len(buf)
     p = 0
     row = -1
+    lone_seen = False
     while p < size or row < 0:
         row += 1
         rest, line = _trc_line(buf, p, roles, start)
-        e, nxt, good = _finish(buf, rest, lone_cr)
+        e, nxt, good, lone = _finish(buf, rest, lone_cr)
+        lone_seen |= lone
         _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
-    return row + 1
+    return row + 1, lone_seen
 
 
 @njit(**_JIT)
@@ -428,13 +417,15 @@ def csv_lines(buf, lone_cr, bounds, values, t, data):
     size = len(buf)
     p = 0
     row = -1
+    lone_seen = False
     while p < size or row < 0:
         row += 1
         rest, line = _csv_line(buf, p)
-        e, nxt, good = _finish(buf, rest, lone_cr)
+        e, nxt, good, lone = _finish(buf, rest, lone_cr)
+        lone_seen |= lone
         _store(row, bounds, values, t, data, good, line, (p, e, nxt))
         p = nxt
-    return row + 1
+    return row + 1, lone_seen
 
 
 @njit(**_JIT)
