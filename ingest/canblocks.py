@@ -658,12 +658,15 @@ def _slow_lines(lines: _Lines, ok: np.ndarray, plain: bool, form, stream, malfor
     return extra
 
 
-def _block_part(fast, extra: dict, names: dict, slow_names: dict) -> Parsed | None:
-    """One block's frames, the fast way's and the slow lines' in line order (None: none)."""
+def _block_part(fast, extra: dict, names: dict, slow_names: dict, copy=False) -> Parsed | None:
+    """One block's frames, the fast way's and the slow lines' in line order (None: none);
+    ``copy``: the fast way's arrays are to be reused (the part holds copies, never views)."""
     ok, t, ident, extended, dlc, data, count, channel = fast
     if len(ok) and ok.all() and not extra:  # every line a frame of the fast way: no selection
         rows = slice(None)
         payload = bytes_objects(data, count)
+        if copy:
+            t, ident, extended, dlc, count = (a.copy() for a in (t, ident, extended, dlc, count))
     else:
         frame = ok.copy()
         frame[list(extra)] = True

@@ -455,15 +455,28 @@ class Fast:
             getattr(self, name)[rows] = getattr(other, name)
 
     @staticmethod
-    def scanned(kernel, buf, lone_cr: bool, capacity: int, extra=()) -> tuple[Fast, np.ndarray]:
+    def scanned(
+        kernel, buf, lone_cr: bool, capacity: int, extra=(), scratch: dict | None = None
+    ) -> tuple[Fast, np.ndarray]:
         """(values, channel numbers) of the lines of ``buf`` by a scanner of
-        :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``)."""
-        bounds = np.empty((3, capacity), np.int64)
-        values = np.zeros((6, capacity), np.int64)
-        t = np.zeros(capacity)
-        words = np.zeros(capacity, np.uint64)  # the data bytes, little-endian
+        :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``). With
+        ``scratch`` (a run's), the scanner's arrays are reused block after block (fresh memory
+        costs its page faults, about as much as the scan): the values are views of them, valid
+        until the next block (``Fast.scratch``)."""
+        if scratch is not None and scratch.get("capacity", 0) >= capacity:
+            bounds, values, t, words = scratch["arrays"]
+        else:
+            if scratch is not None:
+                capacity = max(capacity, int(1.25 * scratch.get("capacity", 0)))
+            bounds = np.empty((3, capacity), np.int64)
+            values = np.zeros((6, capacity), np.int64)
+            t = np.zeros(capacity)
+            words = np.zeros(capacity, np.uint64)  # the data bytes, little-endian
+            if scratch is not None:
+                scratch["capacity"], scratch["arrays"] = capacity, (bounds, values, t, words)
         n, lone = kernel(buf, lone_cr, bounds, values, t, words, *extra)
         out = Fast(0)
+        out.scratch = scratch is not None
         out.lone = lone  # a lone carriage return met (read again with lone_cr)
         out.starts, out.ends, out.nexts = bounds[0, :n], bounds[1, :n], bounds[2, :n]
         out.ok = values[0, :n].astype(bool)
@@ -486,7 +499,9 @@ class Fast:
 
 
 class _Form:
-    """What the forms share: the header lines' audit."""
+    """What the forms share: the header lines' audit, the compiled scanner's arrays."""
+
+    scratch: dict | None = None  # set per run: the scanner's arrays, reused block after block
 
     def compiled_ok(self) -> bool:
         return True
@@ -570,7 +585,9 @@ class AscForm(_Form):
 
     def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
         """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
-        fast, channel = Fast.scanned(_scanner().asc_lines, buf, lone_cr, capacity)
+        fast, channel = Fast.scanned(
+            _scanner().asc_lines, buf, lone_cr, capacity, scratch=self.scratch
+        )
         fast.channel = channel_objects(np.where(fast.ok, channel, 0), self.names)
         return fast
 
@@ -639,7 +656,7 @@ class CsvForm(_Form):
 
     def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
         """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
-        fast, _ = Fast.scanned(_scanner().csv_lines, buf, lone_cr, capacity)
+        fast, _ = Fast.scanned(_scanner().csv_lines, buf, lone_cr, capacity, scratch=self.scratch)
         fast.channel = np.full(len(fast.ok), self.names.setdefault("", ""), object)
         return fast
 
@@ -746,7 +763,8 @@ class TrcForm(_Form):
         """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
         start = self.layout["start"]
         extra = (np.array(self._roles(), np.int64), 0.0 if start is None else float(start))
-        fast, channel = Fast.scanned(_scanner().trc_lines, buf, lone_cr, capacity, extra)
+        kernel = _scanner().trc_lines
+        fast, channel = Fast.scanned(kernel, buf, lone_cr, capacity, extra, self.scratch)
         fast.channel = channel_objects(np.where(fast.ok, channel, 1), self.names)
         return fast
 
@@ -845,6 +863,7 @@ class _Run:
         self.held = 0
         self.frames_out = 0  # frames handed out in chunks
         self.compiled = _file_size(stream.path) >= COMPILED_MIN_BYTES
+        form.scratch = {}
 
     # --- lines
     def _split(self, raw: bytes, at_end: bool, parse: bool):
@@ -866,6 +885,8 @@ class _Run:
                 capacity = int(np.count_nonzero(buf == _NL)) + raw.count(b"\r") + 1
                 fast = self.form.compiled_rows(buf, True, capacity)
             starts, ends, nexts = fast.starts, fast.ends, fast.nexts
+        elif self.compiled:  # the lines only (the first block: its header is read first)
+            starts, ends, nexts, lone_cr = _compiled_lines(buf[:size], raw)
         else:
             lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
             starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
@@ -995,7 +1016,8 @@ class _Run:
             stream.last_time = last
         if not ok.any() and not extra:
             return None
-        return _block_part(fast.values(), extra, self.form.names, self.slow_names)
+        reused = getattr(fast, "scratch", False)
+        return _block_part(fast.values(), extra, self.form.names, self.slow_names, reused)
 
     def chunker(self, parts) -> Iterator[pd.DataFrame]:
         """Chunks as :class:`ingest.frames.FrameBatch` cut them: full, and at the first message
@@ -1058,11 +1080,29 @@ class _Run:
         ]
 
 
+def _compiled_lines(buf: np.ndarray, raw: bytes):
+    """(starts, ends, nexts, lone_cr) of a block's lines by the compiled scanner, as
+    :func:`ingest.canblocks._line_bounds` finds them."""
+    scan = _scanner()
+    lone_cr = False
+    capacity = int(np.count_nonzero(buf == _NL)) + 1
+    bounds = np.empty((3, capacity), np.int64)
+    n, lone = scan.lines(buf, False, bounds)
+    if lone:
+        lone_cr = True
+        capacity += raw.count(b"\r")
+        bounds = np.empty((3, capacity), np.int64)
+        n, _ = scan.lines(buf, True, bounds)
+    return bounds[0, :n], bounds[1, :n], bounds[2, :n], lone_cr
+
+
 def warm_scanners() -> None:
     """Compile (or load from numba's cache) the scanners of :mod:`ingest.textscan` for the
     argument types the reading gives them (``torsion.workflow.warm``)."""
     scan = _scanner()
-    buf = np.frombuffer(b"1.5,0x1,0,0,0,1,AA==\n", np.uint8)
+    raw = b"1.5,0x1,0,0,0,1,AA==\n"
+    buf = np.frombuffer(raw, np.uint8)
+    _compiled_lines(buf, raw)
     roles = np.array([1, 2, 6, 7, 0, 0], np.int64)
     for kernel, extra in (
         (scan.asc_lines, ()),

@@ -253,6 +253,23 @@ def _base64(buf, s, e):
 
 
 @njit(**_JIT)
+def lines(buf, lone_cr, bounds):
+    """The bounds of the lines of ``buf`` only (as the scanners find them); returns their
+    number and whether a lone carriage return was met."""
+    size = len(buf)
+    p = 0
+    row = -1
+    lone_seen = False
+    while p < size or row < 0:
+        row += 1
+        e, nxt, _, lone = _finish(buf, p, lone_cr)
+        lone_seen |= lone
+        bounds[0, row], bounds[1, row], bounds[2, row] = p, e, nxt
+        p = nxt
+    return row + 1, lone_seen
+
+
+@njit(**_JIT)
 def _store(row, bounds, values, t, data, printable, line, ends):
     """A line's bounds and values (``line``: ok, stamp, identifier, extended, DLC, bytes,
     channel, data word; a frame if ok and the line ``printable``) into the arrays; ``ends``:
