@@ -825,7 +825,8 @@ def text_blocks(stream, form_class, reader_class, kind: Callable[[str], str | No
     reader = reader_class(io.StringIO(""))
     form = form_class(reader)
     run = _Run(stream, form, kind)
-    blocks = _blocks(stream.path, True, block_bytes(stream.chunk_frames))
+    size = block_bytes(stream.chunk_frames)
+    blocks = _reused_blocks(stream.path, size) if run.compiled else _blocks(stream.path, True, size)
     first = next(blocks, None)
     if first is None:
         raise Fallback
@@ -872,7 +873,7 @@ class _Run:
         size = len(raw)
         compiled = parse and self.compiled
         # the numpy parsers read fixed-width windows: zero bytes after the block
-        buf = np.frombuffer(raw if compiled else raw + bytes(PAD), np.uint8)
+        buf = np.frombuffer(raw if compiled else bytes(raw) + bytes(PAD), np.uint8)
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
         fast = None
         if compiled:
@@ -882,17 +883,18 @@ class _Run:
             fast = self.form.compiled_rows(buf, False, int(np.count_nonzero(buf == _NL)) + 1)
             if fast.lone:
                 lone_cr = True
-                capacity = int(np.count_nonzero(buf == _NL)) + raw.count(b"\r") + 1
+                capacity = int(np.count_nonzero(buf == _NL) + np.count_nonzero(buf == _CR)) + 1
                 fast = self.form.compiled_rows(buf, True, capacity)
             starts, ends, nexts = fast.starts, fast.ends, fast.nexts
         elif self.compiled:  # the lines only (the first block: its header is read first)
-            starts, ends, nexts, lone_cr = _compiled_lines(buf[:size], raw)
+            starts, ends, nexts, lone_cr = _compiled_lines(buf[:size])
         else:
-            lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
+            text = bytes(raw)
+            lone_cr = text.count(b"\r") != text.count(b"\r\n")
             starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
         self.lone_cr = lone_cr
         if at_end and len(starts):
-            tail = raw[starts[-1] :].decode("utf-8", "surrogateescape")
+            tail = str(raw[starts[-1] :], "utf-8", "surrogateescape")
             if not tail.endswith(("\n", "\r")) and tail.strip():
                 self.cut = (self.line_number + len(starts), self.position + int(starts[-1]))
                 starts, ends, nexts = starts[:-1], ends[:-1], nexts[:-1]
@@ -903,7 +905,7 @@ class _Run:
     def first_block(self, raw: bytes, at_end: bool) -> list:
         buf, size, starts, ends, nexts, _ = self._split(raw, at_end, False)
         head = zip(starts[:HEADER_LINES].tolist(), nexts[:HEADER_LINES].tolist(), strict=True)
-        texts = [raw[a:b].decode("utf-8", "surrogateescape") for a, b in head]
+        texts = [str(raw[a:b], "utf-8", "surrogateescape") for a, b in head]
         # the header: python-can's header parser reads the audited lines up to its end
         probe = self.form.probe(self.kind)
         passed = [i for i, text in enumerate(texts) if probe(text) is None]
@@ -955,7 +957,7 @@ class _Run:
         stop = n
         for i in np.flatnonzero(~fast.ok[skip:]).tolist():
             i += skip
-            text = raw[starts[i] : nexts[i]].decode("utf-8", "surrogateescape")
+            text = str(raw[starts[i] : nexts[i]], "utf-8", "surrogateescape")
             if self._audit(text, i) is not None:
                 continue
             try:
@@ -1080,7 +1082,7 @@ class _Run:
         ]
 
 
-def _compiled_lines(buf: np.ndarray, raw: bytes):
+def _compiled_lines(buf: np.ndarray):
     """(starts, ends, nexts, lone_cr) of a block's lines by the compiled scanner, as
     :func:`ingest.canblocks._line_bounds` finds them."""
     scan = _scanner()
@@ -1090,7 +1092,7 @@ def _compiled_lines(buf: np.ndarray, raw: bytes):
     n, lone = scan.lines(buf, False, bounds)
     if lone:
         lone_cr = True
-        capacity += raw.count(b"\r")
+        capacity += int(np.count_nonzero(buf == _CR))
         bounds = np.empty((3, capacity), np.int64)
         n, _ = scan.lines(buf, True, bounds)
     return bounds[0, :n], bounds[1, :n], bounds[2, :n], lone_cr
@@ -1102,7 +1104,7 @@ def warm_scanners() -> None:
     scan = _scanner()
     raw = b"1.5,0x1,0,0,0,1,AA==\n"
     buf = np.frombuffer(raw, np.uint8)
-    _compiled_lines(buf, raw)
+    _compiled_lines(buf)
     roles = np.array([1, 2, 6, 7, 0, 0], np.int64)
     for kernel, extra in (
         (scan.asc_lines, ()),
@@ -1110,6 +1112,35 @@ def warm_scanners() -> None:
         (scan.trc_lines, (roles, 0.0)),
     ):
         Fast.scanned(kernel, buf, False, 2, extra)
+
+
+def _reused_blocks(path, size: int) -> Iterator[tuple[memoryview, bool]]:
+    """:func:`ingest.canblocks._blocks` (plain: a lone carriage return ends a line too) read
+    into one buffer, reused: each block a view of it, valid until the next is asked for (fresh
+    memory for every block costs its page faults, a third of the compiled scan)."""
+    buf = bytearray(size)
+    have = 0  # the bytes after the last block's end, moved to the front
+    with open(path, "rb") as handle:
+        while True:
+            if len(buf) - have < size:  # a line longer than a block: room for one more read
+                buf = buf[:have] + bytearray(size + len(buf))
+            got = handle.readinto(memoryview(buf)[have : have + size])
+            if not got:
+                if have:
+                    yield memoryview(bytes(buf[:have])), True
+                return
+            total = have + got
+            end = buf.rfind(b"\n", 0, total)
+            # a lone \r ends a line too, but not one that may be the \r of a \r\n to come
+            end_cr = buf.rfind(b"\r", 0, total - 1)
+            if end_cr > end and buf[end_cr + 1] != _NL:
+                end = end_cr
+            if end < 0:
+                have = total
+                continue
+            yield memoryview(buf)[: end + 1], False
+            have = total - (end + 1)
+            buf[:have] = buf[end + 1 : total]
 
 
 def _file_size(path) -> int:
