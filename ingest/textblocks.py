@@ -49,6 +49,9 @@ HEADER_LINES = 512  # lines of the first block searched for the end of the heade
 # files of at least this many bytes are parsed by the compiled scanner (:mod:`ingest.textscan`,
 # numba); smaller ones by the numpy parsers here, which do not load numba (its 0.5 s start)
 COMPILED_MIN_BYTES = 4 << 20
+# bytes per block of the compiled scanner: with its arrays (about twice the text) a block stays
+# in the processor's cache (2 MB blocks measured 5-15 % slower)
+COMPILED_BLOCK_BYTES = 1 << 20
 
 
 def _scanner():
@@ -826,7 +829,10 @@ def text_blocks(stream, form_class, reader_class, kind: Callable[[str], str | No
     form = form_class(reader)
     run = _Run(stream, form, kind)
     size = block_bytes(stream.chunk_frames)
-    blocks = _reused_blocks(stream.path, size) if run.compiled else _blocks(stream.path, True, size)
+    if run.compiled:
+        blocks = _reused_blocks(stream.path, min(size, COMPILED_BLOCK_BYTES))
+    else:
+        blocks = _blocks(stream.path, True, size)
     first = next(blocks, None)
     if first is None:
         raise Fallback
