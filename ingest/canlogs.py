@@ -5,8 +5,10 @@ python-can's readers are the reference for ASC, BLF, TRC and python-can CSV file
 
 - text formats are read through a line audit that passes only well-formed lines to python-can and
   counts the others with their line numbers (an error under ``strict``), so a bad hex ID no longer
-  stops reading with a bare ``ValueError``. ASC, TRC and CSV are parsed in vectorised blocks
-  (:mod:`ingest.textblocks`): their plain data frame lines by numpy, every other line through the
+  stops reading with a bare ``ValueError``. ASC, TRC and CSV are parsed in blocks
+  (:mod:`ingest.textblocks`): their plain data frame lines by a compiled scanner (files of 4 MB or
+  more, :mod:`ingest.textscan`; 10-25x python-can's ``LogReader``, ``benchmarks/canlogs.py``) or
+  numpy, every other line through the
   audit and python-can's own handling of the line, in file order; :func:`_text_chunks` (python-can
   iterating the audit) is the reference they are tested against, and reads the files the blocks
   decline (an ASC file in decimal, a header beyond the first block);

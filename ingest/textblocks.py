@@ -1,5 +1,10 @@
 """Vector ASC, PEAK TRC and python-can CSV logs parsed in vectorised blocks (issue 29).
 
+A file of :data:`COMPILED_MIN_BYTES` or more goes the fast way by the compiled scanners of
+:mod:`ingest.textscan` (the same rules, one pass over each block's bytes, 1 MB blocks read into
+one reused buffer, the scanner's arrays reused); a smaller one by the numpy parsers below, so
+that reading it never loads numba.
+
 As :mod:`ingest.canblocks` does for candump: the file is read in blocks of whole lines, each an
 ``uint8`` array, split into tokens (space-separated; commas for CSV) and every field of a frame
 converted with numpy over the whole block. A line goes this fast way only when its shape is the
