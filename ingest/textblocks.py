@@ -44,6 +44,7 @@ from .canblocks import (
     _printable,
     _window,
     block_bytes,
+    bytes_objects,
 )
 from .errors import MalformedLineError
 from .frames import truncated_message
@@ -875,6 +876,7 @@ class _Run:
         self.held = 0
         self.frames_out = 0  # frames handed out in chunks
         self.compiled = _file_size(stream.path) >= COMPILED_MIN_BYTES
+        self.whole: _Whole | None = None  # the frames of a file read whole
         form.scratch = {}
 
     # --- lines
@@ -1029,6 +1031,9 @@ class _Run:
             stream.last_time = last
         if not ok.any() and not extra:
             return None
+        if self.whole is not None and not extra and ok.all():
+            self.whole.add_fast(fast, self.form.names, self.position)
+            return None  # in place already
         reused = getattr(fast, "scratch", False)
         return _block_part(fast.values(), extra, self.form.names, self.slow_names, reused)
 
@@ -1036,13 +1041,16 @@ class _Run:
         """Chunks as :class:`ingest.frames.FrameBatch` cut them: full, and at the first message
         (a frame, or an error or remote frame) whose time differs from the last frame's."""
         limit = self.stream.chunk_frames or 0
+        if not limit:
+            yield from self._whole_file(parts)
+            return
         if parts is not None:
             for fast, messages in parts:
                 part = self._part(fast, messages)
                 if part is not None:
                     self.pending.append(part)
                     self.held += len(part)
-            if not limit or self.held <= limit:
+            if self.held <= limit:
                 return
         if not self.pending:
             return
@@ -1058,6 +1066,20 @@ class _Run:
         if parts is None and len(joined):
             self.pending = []
             yield joined.table()
+
+    def _whole_file(self, parts) -> Iterator[pd.DataFrame]:
+        """The file read whole (no chunks): the blocks' frames written into arrays for the whole
+        file (:class:`_Whole`), no join; the table at the end."""
+        if self.whole is None:
+            self.whole = _Whole(_file_size(self.stream.path))
+        if parts is not None:
+            for fast, messages in parts:
+                part = self._part(fast, messages)
+                if part is not None:
+                    self.whole.add(part, self.position)
+            return
+        if self.whole.n:
+            yield self.whole.parsed().table()
 
     def _chunk_end(self, t: np.ndarray, limit: int) -> int | None:
         if len(t) < limit:
@@ -1123,6 +1145,68 @@ def warm_scanners() -> None:
         (scan.trc_lines, (roles, 0.0)),
     ):
         Fast.scanned(kernel, buf, False, 2, extra)
+
+
+_WHOLE_DTYPES = {
+    "time_s": np.float64,
+    "arbitration_id": np.int64,
+    "is_extended": bool,
+    "dlc": np.int64,
+    "data": object,
+    "channel": object,
+    "lengths": np.int64,
+}
+
+
+class _Whole:
+    """The frames of a file read whole, block after block, in arrays sized for the file (by the
+    frames per byte so far; grown when short): the columns of :class:`ingest.canblocks.Parsed`
+    with no part of each block to join (fresh memory costs its page faults)."""
+
+    def __init__(self, file_size: int) -> None:
+        self.file_size = file_size
+        self.n = 0
+        self.columns: dict[str, np.ndarray] | None = None
+        self.names: dict[int, str] = {}
+
+    def _room(self, k: int, position: int) -> slice:
+        """The rows for ``k`` more frames (``position``: bytes read so far)."""
+        need = self.n + k
+        size = 0 if self.columns is None else len(self.columns["time_s"])
+        if need > size:
+            rate = need / max(position, 1)  # frames per byte so far
+            size = max(need, int(1.03 * rate * self.file_size) + 1024, int(1.5 * size))
+            old = self.columns
+            self.columns = {f: np.empty(size, d) for f, d in _WHOLE_DTYPES.items()}
+            if old is not None:
+                for f, column in old.items():
+                    self.columns[f][: self.n] = column[: self.n]
+        rows = slice(self.n, need)
+        self.n = need
+        return rows
+
+    def add_fast(self, fast: Fast, names: dict, position: int) -> None:
+        """A block whose every line is a frame of the fast way."""
+        rows = self._room(len(fast.ok), position)
+        c = self.columns
+        c["time_s"][rows], c["arbitration_id"][rows] = fast.t, fast.ident
+        c["is_extended"][rows], c["dlc"][rows], c["lengths"][rows] = (
+            fast.extended,
+            fast.dlc,
+            fast.count,
+        )
+        c["data"][rows] = bytes_objects(fast.data, fast.count)
+        c["channel"][rows] = fast.channel
+        self.names.update({id(name): name for name in names.values()})
+
+    def add(self, part: Parsed, position: int) -> None:
+        rows = self._room(len(part), position)
+        for f in _WHOLE_DTYPES:
+            self.columns[f][rows] = part.columns[f]
+        self.names.update(part.names)
+
+    def parsed(self) -> Parsed:
+        return Parsed({f: column[: self.n] for f, column in self.columns.items()}, self.names)
 
 
 def _reused_blocks(path, size: int) -> Iterator[tuple[memoryview, bool]]:

@@ -404,3 +404,27 @@ def test_trc_1x_logs_as_the_reference(tmp_path, version):
     if version == "1.3":
         assert set(frames.channel) == {"1", "2"}
     _assert_same(path, chunk_frames=100)
+
+
+def test_whole_file_arrays_grow(tmp_path, monkeypatch):
+    """A file read whole goes into arrays sized by the frames per byte of its first blocks: a
+    long header makes them short, and they grow (the same frames as the reference)."""
+    msgs = can_text_logs.messages(3000, seed=12, remote=False, errors=False)
+    path = can_text_logs.write(tmp_path / "log.trc", msgs, "2.1")
+    lines = path.read_bytes().splitlines(keepends=True)
+    header = [b";   " + b"x" * 70 + b"\r\n"] * 150
+    path.write_bytes(b"".join(lines[:3] + header + lines[3:]))
+    monkeypatch.setattr(canblocks, "BLOCK_BYTES", 16000)
+    monkeypatch.setattr(canblocks, "MIN_BLOCK_BYTES", 16000)
+    grown = []
+    room = textblocks._Whole._room
+
+    def watched(self, k, position):
+        size = 0 if self.columns is None else len(self.columns["time_s"])
+        grown.append(self.n + k > size and self.columns is not None)
+        return room(self, k, position)
+
+    monkeypatch.setattr(textblocks._Whole, "_room", watched)
+    tables = _assert_same(path)
+    assert sum(map(len, tables)) == 3000
+    assert any(grown)
