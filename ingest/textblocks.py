@@ -834,6 +834,7 @@ def text_blocks(stream, form_class, reader_class, kind: Callable[[str], str | No
     reader = reader_class(io.StringIO(""))
     form = form_class(reader)
     run = _Run(stream, form, kind)
+    run.whole_file = True
     size = block_bytes(stream.chunk_frames)
     if run.compiled:
         blocks = _reused_blocks(stream.path, min(size, COMPILED_BLOCK_BYTES))
@@ -877,6 +878,8 @@ class _Run:
         self.frames_out = 0  # frames handed out in chunks
         self.compiled = _file_size(stream.path) >= COMPILED_MIN_BYTES
         self.whole: _Whole | None = None  # the frames of a file read whole
+        # the text logs' runs (``position``: the bytes read): a file read whole goes into _Whole
+        self.whole_file = False
         form.scratch = {}
 
     # --- lines
@@ -1041,7 +1044,7 @@ class _Run:
         """Chunks as :class:`ingest.frames.FrameBatch` cut them: full, and at the first message
         (a frame, or an error or remote frame) whose time differs from the last frame's."""
         limit = self.stream.chunk_frames or 0
-        if not limit:
+        if not limit and self.whole_file:
             yield from self._whole_file(parts)
             return
         if parts is not None:
@@ -1050,7 +1053,7 @@ class _Run:
                 if part is not None:
                     self.pending.append(part)
                     self.held += len(part)
-            if self.held <= limit:
+            if not limit or self.held <= limit:
                 return
         if not self.pending:
             return
@@ -1175,7 +1178,8 @@ class _Whole:
         size = 0 if self.columns is None else len(self.columns["time_s"])
         if need > size:
             rate = need / max(position, 1)  # frames per byte so far
-            size = max(need, int(1.03 * rate * self.file_size) + 1024, int(1.5 * size))
+            guess = min(int(1.03 * rate * self.file_size), 16 * need, self.file_size // 8)
+            size = max(need, guess + 1024, int(1.5 * size))
             old = self.columns
             self.columns = {f: np.empty(size, d) for f, d in _WHOLE_DTYPES.items()}
             if old is not None:
