@@ -1,5 +1,10 @@
 """Vector ASC, PEAK TRC and python-can CSV logs parsed in vectorised blocks (issue 29).
 
+A file of :data:`COMPILED_MIN_BYTES` or more goes the fast way by the compiled scanners of
+:mod:`ingest.textscan` (the same rules, one pass over each block's bytes, 1 MB blocks read into
+one reused buffer, the scanner's arrays reused); a smaller one by the numpy parsers below, so
+that reading it never loads numba.
+
 As :mod:`ingest.canblocks` does for candump: the file is read in blocks of whole lines, each an
 ``uint8`` array, split into tokens (space-separated; commas for CSV) and every field of a frame
 converted with numpy over the whole block. A line goes this fast way only when its shape is the
@@ -20,6 +25,7 @@ python-can does not read, or a column layout not planned here are read the refer
 from __future__ import annotations
 
 import io
+import os
 import re
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -38,6 +44,7 @@ from .canblocks import (
     _printable,
     _window,
     block_bytes,
+    bytes_objects,
 )
 from .errors import MalformedLineError
 from .frames import truncated_message
@@ -45,6 +52,19 @@ from .frames import truncated_message
 _SPACE, _COMMA, _NL, _CR = 32, 44, 10, 13
 MAX_STAMP = 24  # characters of a timestamp token on the fast way
 HEADER_LINES = 512  # lines of the first block searched for the end of the header
+# files of at least this many bytes are parsed by the compiled scanner (:mod:`ingest.textscan`,
+# numba); smaller ones by the numpy parsers here, which do not load numba (its 0.5 s start)
+COMPILED_MIN_BYTES = 4 << 20
+# bytes per block of the compiled scanner: with its arrays (about twice the text) a block stays
+# in the processor's cache (2 MB blocks measured 5-15 % slower)
+COMPILED_BLOCK_BYTES = 1 << 20
+
+
+def _scanner():
+    """The compiled line parsers (numba is imported here, on first use)."""
+    from . import textscan
+
+    return textscan
 
 
 class Tokens:
@@ -428,10 +448,51 @@ class Fast:
         self.count = np.zeros(n, np.int64)
         self.channel = np.empty(n, object)
 
+    FIELDS = ("ok", "t", "ident", "extended", "dlc", "data", "count", "channel")
+
+    def head(self, n: int) -> Fast:
+        """The values of the first ``n`` lines (with their bounds, from the scanner)."""
+        out = Fast(0)
+        for name in (*self.FIELDS, "starts", "ends", "nexts"):
+            if hasattr(self, name):
+                setattr(out, name, getattr(self, name)[:n])
+        return out
+
     def put(self, rows: np.ndarray, other: Fast) -> None:
         """``other``'s values (of the lines ``rows``) into these."""
         for name in ("ok", "t", "ident", "extended", "dlc", "data", "count", "channel"):
             getattr(self, name)[rows] = getattr(other, name)
+
+    @staticmethod
+    def scanned(
+        kernel, buf, lone_cr: bool, capacity: int, extra=(), scratch: dict | None = None
+    ) -> tuple[Fast, np.ndarray]:
+        """(values, channel numbers) of the lines of ``buf`` by a scanner of
+        :mod:`ingest.textscan` (the lines' bounds as ``starts``, ``ends``, ``nexts``). With
+        ``scratch`` (a run's), the scanner's arrays are reused block after block (fresh memory
+        costs its page faults, about as much as the scan): the values are views of them, valid
+        until the next block (``Fast.scratch``)."""
+        if scratch is not None and scratch.get("capacity", 0) >= capacity:
+            bounds, values, t, words = scratch["arrays"]
+        else:
+            if scratch is not None:
+                capacity = max(capacity, int(1.25 * scratch.get("capacity", 0)))
+            bounds = np.empty((3, capacity), np.int64)
+            values = np.zeros((6, capacity), np.int64)
+            t = np.zeros(capacity)
+            words = np.zeros(capacity, np.uint64)  # the data bytes, little-endian
+            if scratch is not None:
+                scratch["capacity"], scratch["arrays"] = capacity, (bounds, values, t, words)
+        n, lone = kernel(buf, lone_cr, bounds, values, t, words, *extra)
+        out = Fast(0)
+        out.scratch = scratch is not None
+        out.lone = lone  # a lone carriage return met (read again with lone_cr)
+        out.starts, out.ends, out.nexts = bounds[0, :n], bounds[1, :n], bounds[2, :n]
+        out.ok = values[0, :n].astype(bool)
+        out.t, out.ident, out.extended = t[:n], values[1, :n], values[2, :n].astype(bool)
+        out.dlc, out.count = values[3, :n], values[4, :n]
+        out.data = words[:n].astype("<u8", copy=False).view(np.uint8).reshape(n, MAX_DATA)
+        return out, values[5, :n]
 
     def values(self):
         return (
@@ -447,7 +508,12 @@ class Fast:
 
 
 class _Form:
-    """What the forms share: the header lines' audit."""
+    """What the forms share: the header lines' audit, the compiled scanner's arrays."""
+
+    scratch: dict | None = None  # set per run: the scanner's arrays, reused block after block
+
+    def compiled_ok(self) -> bool:
+        return True
 
     def probe(self, kind):
         """The audit's verdict on a line without its counting (for finding the header)."""
@@ -526,6 +592,14 @@ class AscForm(_Form):
             return r._process_classic_can_frame(rest, kwargs)
         return r._process_fd_can_frame(rest, kwargs)
 
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        fast, channel = Fast.scanned(
+            _scanner().asc_lines, buf, lone_cr, capacity, scratch=self.scratch
+        )
+        fast.channel = channel_objects(np.where(fast.ok, channel, 0), self.names)
+        return fast
+
     def fast_rows(self, tok, ok) -> Fast:
         out = Fast(len(ok))
         ok &= tok.count >= 6
@@ -589,6 +663,12 @@ class CsvForm(_Form):
             data=self.b64decode(data),
         )
 
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        fast, _ = Fast.scanned(_scanner().csv_lines, buf, lone_cr, capacity, scratch=self.scratch)
+        fast.channel = np.full(len(fast.ok), self.names.setdefault("", ""), object)
+        return fast
+
     def fast_rows(self, tok, ok) -> Fast:
         out = Fast(len(ok))
         ok &= tok.count == 7
@@ -605,6 +685,11 @@ class CsvForm(_Form):
         out.data, out.count = data, count
         out.channel = np.full(len(ok), self.names.setdefault("", ""), object)
         return out
+
+
+# the roles of a TRC line's tokens before its data, for the compiled scanner
+# (``ingest.textscan.trc_lines``: the token checked as a message number, a time offset, ...)
+TRC_ROLES = {"other": 0, "number": 1, "O": 2, "DT": 3, "dir": 4, "B": 5, "I": 6, "L": 7}
 
 
 class TrcForm(_Form):
@@ -663,6 +748,35 @@ class TrcForm(_Form):
             return None
         return self.reader._parse_line(text)
 
+    def _roles(self) -> list[int] | None:
+        """The role of each token before the data (:data:`TRC_ROLES`), then
+        1 for 2.x, 1 when a start time is added; None when a token has two roles or the data
+        start before the fourth token (the numpy parsers take those)."""
+        lay = self.layout
+        v2 = lay.get("v2", False)
+        named = {"O": lay["O"], "DT" if v2 else "dir": lay["T"] if v2 else lay["dir"]}
+        named.update(B=lay["B"], I=lay["I"], L=lay["L"])
+        at = {name: k for name, k in named.items() if k is not None}
+        end = lay["D"]
+        if end < 4 or len(set(at.values())) < len(at) or not all(0 < k < end for k in at.values()):
+            return None
+        roles = [TRC_ROLES["number"]] + [TRC_ROLES["other"]] * (end - 1)
+        for name, k in at.items():
+            roles[k] = TRC_ROLES[name]
+        return [*roles, int(v2), int(lay["start"] is not None)]
+
+    def compiled_ok(self) -> bool:
+        return self._roles() is not None
+
+    def compiled_rows(self, buf, lone_cr: bool, capacity: int) -> Fast:
+        """:meth:`fast_rows` by the compiled scanner (the same rules), the lines found by it."""
+        start = self.layout["start"]
+        extra = (np.array(self._roles(), np.int64), 0.0 if start is None else float(start))
+        kernel = _scanner().trc_lines
+        fast, channel = Fast.scanned(kernel, buf, lone_cr, capacity, extra, self.scratch)
+        fast.channel = channel_objects(np.where(fast.ok, channel, 1), self.names)
+        return fast
+
     def fast_rows(self, tok, ok) -> Fast:
         lay = self.layout
         v2 = lay.get("v2", False)
@@ -720,7 +834,12 @@ def text_blocks(stream, form_class, reader_class, kind: Callable[[str], str | No
     reader = reader_class(io.StringIO(""))
     form = form_class(reader)
     run = _Run(stream, form, kind)
-    blocks = _blocks(stream.path, True, block_bytes(stream.chunk_frames))
+    run.whole_file = True
+    size = block_bytes(stream.chunk_frames)
+    if run.compiled:
+        blocks = _reused_blocks(stream.path, min(size, COMPILED_BLOCK_BYTES))
+    else:
+        blocks = _blocks(stream.path, True, size)
     first = next(blocks, None)
     if first is None:
         raise Fallback
@@ -757,26 +876,52 @@ class _Run:
         self.gaps: list[tuple[int, float]] = []  # (frames before, time) of non-frame messages
         self.held = 0
         self.frames_out = 0  # frames handed out in chunks
+        self.compiled = _file_size(stream.path) >= COMPILED_MIN_BYTES
+        self.whole: _Whole | None = None  # the frames of a file read whole
+        # the text logs' runs (``position``: the bytes read): a file read whole goes into _Whole
+        self.whole_file = False
+        form.scratch = {}
 
     # --- lines
-    def _split(self, raw: bytes, at_end: bool):
+    def _split(self, raw: bytes, at_end: bool, parse: bool):
+        """The block's lines (and, ``parse`` and compiled, their fast values: the scanner finds
+        the lines as it parses them)."""
         size = len(raw)
-        buf = np.frombuffer(raw + bytes(PAD), np.uint8)
+        compiled = parse and self.compiled
+        # the numpy parsers read fixed-width windows: zero bytes after the block
+        buf = np.frombuffer(raw if compiled else bytes(raw) + bytes(PAD), np.uint8)
         # a lone carriage return ends a line too (text mode); without one, lines end at \n
-        lone_cr = raw.count(b"\r") != raw.count(b"\r\n")
+        fast = None
+        if compiled:
+            # lines end at line feeds, unless a lone carriage return ends some (then, read
+            # again, at those too): as many lines as line feeds, and one
+            lone_cr = False
+            fast = self.form.compiled_rows(buf, False, int(np.count_nonzero(buf == _NL)) + 1)
+            if fast.lone:
+                lone_cr = True
+                capacity = int(np.count_nonzero(buf == _NL) + np.count_nonzero(buf == _CR)) + 1
+                fast = self.form.compiled_rows(buf, True, capacity)
+            starts, ends, nexts = fast.starts, fast.ends, fast.nexts
+        elif self.compiled:  # the lines only (the first block: its header is read first)
+            starts, ends, nexts, lone_cr = _compiled_lines(buf[:size])
+        else:
+            text = bytes(raw)
+            lone_cr = text.count(b"\r") != text.count(b"\r\n")
+            starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
         self.lone_cr = lone_cr
-        starts, ends, nexts = _line_bounds(buf[:size], lone_cr)
         if at_end and len(starts):
-            tail = raw[starts[-1] :].decode("utf-8", "surrogateescape")
+            tail = str(raw[starts[-1] :], "utf-8", "surrogateescape")
             if not tail.endswith(("\n", "\r")) and tail.strip():
                 self.cut = (self.line_number + len(starts), self.position + int(starts[-1]))
                 starts, ends, nexts = starts[:-1], ends[:-1], nexts[:-1]
-        return buf, size, starts, ends, nexts
+                if fast is not None:
+                    fast = fast.head(len(starts))
+        return buf, size, starts, ends, nexts, fast
 
     def first_block(self, raw: bytes, at_end: bool) -> list:
-        buf, size, starts, ends, nexts = self._split(raw, at_end)
+        buf, size, starts, ends, nexts, _ = self._split(raw, at_end, False)
         head = zip(starts[:HEADER_LINES].tolist(), nexts[:HEADER_LINES].tolist(), strict=True)
-        texts = [raw[a:b].decode("utf-8", "surrogateescape") for a, b in head]
+        texts = [str(raw[a:b], "utf-8", "surrogateescape") for a, b in head]
         # the header: python-can's header parser reads the audited lines up to its end
         probe = self.form.probe(self.kind)
         passed = [i for i, text in enumerate(texts) if probe(text) is None]
@@ -791,12 +936,17 @@ class _Run:
             raise Fallback from exc
         if not self.form.fast_ok():
             raise Fallback
+        self.compiled = self.compiled and self.form.compiled_ok()
         head = [(last, m) for _, m in head]
-        return self._parse(raw, buf, size, starts, ends, nexts, last + 1, head, at_end)
+        fast = None
+        if self.compiled and len(starts):
+            fast = self.form.compiled_rows(buf[:size], self.lone_cr, len(starts) + 1)
+            fast = fast.head(len(starts))
+        return self._parse(raw, starts, nexts, last + 1, head, fast, buf, size, ends)
 
     def block(self, raw: bytes, at_end: bool) -> list:
-        buf, size, starts, ends, nexts = self._split(raw, at_end)
-        return self._parse(raw, buf, size, starts, ends, nexts, 0, [], at_end)
+        buf, size, starts, ends, nexts, fast = self._split(raw, at_end, True)
+        return self._parse(raw, starts, nexts, 0, [], fast, buf, size, ends)
 
     def _audit(self, text: str, i: int) -> str | None:
         """The line audit of one line: None (passes) or the reason (counted; strict: error)."""
@@ -811,19 +961,19 @@ class _Run:
         self.malformed.append((number, reason))
         return reason
 
-    def _parse(self, raw, buf, size, starts, ends, nexts, skip, head, at_end) -> list:
+    def _parse(self, raw, starts, nexts, skip, head, fast, buf, size, ends) -> list:
         n = len(starts)
-        if n:
+        if fast is None and n:
             self.form.lone_cr = self.lone_cr
             fast = fast_lines(self.form, buf, size, starts, ends)
-        else:
+        elif fast is None:
             fast = Fast(0)
         fast.ok[:skip] = False
         messages = list(head)
         stop = n
         for i in np.flatnonzero(~fast.ok[skip:]).tolist():
             i += skip
-            text = raw[starts[i] : nexts[i]].decode("utf-8", "surrogateescape")
+            text = str(raw[starts[i] : nexts[i]], "utf-8", "surrogateescape")
             if self._audit(text, i) is not None:
                 continue
             try:
@@ -884,12 +1034,19 @@ class _Run:
             stream.last_time = last
         if not ok.any() and not extra:
             return None
-        return _block_part(fast.values(), extra, self.form.names, self.slow_names)
+        if self.whole is not None and not extra and ok.all():
+            self.whole.add_fast(fast, self.form.names, self.position)
+            return None  # in place already
+        reused = getattr(fast, "scratch", False)
+        return _block_part(fast.values(), extra, self.form.names, self.slow_names, reused)
 
     def chunker(self, parts) -> Iterator[pd.DataFrame]:
         """Chunks as :class:`ingest.frames.FrameBatch` cut them: full, and at the first message
         (a frame, or an error or remote frame) whose time differs from the last frame's."""
         limit = self.stream.chunk_frames or 0
+        if not limit and self.whole_file:
+            yield from self._whole_file(parts)
+            return
         if parts is not None:
             for fast, messages in parts:
                 part = self._part(fast, messages)
@@ -912,6 +1069,20 @@ class _Run:
         if parts is None and len(joined):
             self.pending = []
             yield joined.table()
+
+    def _whole_file(self, parts) -> Iterator[pd.DataFrame]:
+        """The file read whole (no chunks): the blocks' frames written into arrays for the whole
+        file (:class:`_Whole`), no join; the table at the end."""
+        if self.whole is None:
+            self.whole = _Whole(_file_size(self.stream.path))
+        if parts is not None:
+            for fast, messages in parts:
+                part = self._part(fast, messages)
+                if part is not None:
+                    self.whole.add(part, self.position)
+            return
+        if self.whole.n:
+            yield self.whole.parsed().table()
 
     def _chunk_end(self, t: np.ndarray, limit: int) -> int | None:
         if len(t) < limit:
@@ -945,6 +1116,137 @@ class _Run:
             f"{self.stream.path}: {len(numbers)} malformed lines skipped, first at line "
             f"{first_values(numbers)} ({self.malformed[0][1]})"
         ]
+
+
+def _compiled_lines(buf: np.ndarray):
+    """(starts, ends, nexts, lone_cr) of a block's lines by the compiled scanner, as
+    :func:`ingest.canblocks._line_bounds` finds them."""
+    scan = _scanner()
+    lone_cr = False
+    capacity = int(np.count_nonzero(buf == _NL)) + 1
+    bounds = np.empty((3, capacity), np.int64)
+    n, lone = scan.lines(buf, False, bounds)
+    if lone:
+        lone_cr = True
+        capacity += int(np.count_nonzero(buf == _CR))
+        bounds = np.empty((3, capacity), np.int64)
+        n, _ = scan.lines(buf, True, bounds)
+    return bounds[0, :n], bounds[1, :n], bounds[2, :n], lone_cr
+
+
+def warm_scanners() -> None:
+    """Compile (or load from numba's cache) the scanners of :mod:`ingest.textscan` for the
+    argument types the reading gives them (``torsion.workflow.warm``)."""
+    scan = _scanner()
+    raw = b"1.5,0x1,0,0,0,1,AA==\n"
+    buf = np.frombuffer(raw, np.uint8)
+    _compiled_lines(buf)
+    roles = np.array([1, 2, 6, 7, 0, 0], np.int64)
+    for kernel, extra in (
+        (scan.asc_lines, ()),
+        (scan.csv_lines, ()),
+        (scan.trc_lines, (roles, 0.0)),
+    ):
+        Fast.scanned(kernel, buf, False, 2, extra)
+
+
+_WHOLE_DTYPES = {
+    "time_s": np.float64,
+    "arbitration_id": np.int64,
+    "is_extended": bool,
+    "dlc": np.int64,
+    "data": object,
+    "channel": object,
+    "lengths": np.int64,
+}
+
+
+class _Whole:
+    """The frames of a file read whole, block after block, in arrays sized for the file (by the
+    frames per byte so far; grown when short): the columns of :class:`ingest.canblocks.Parsed`
+    with no part of each block to join (fresh memory costs its page faults)."""
+
+    def __init__(self, file_size: int) -> None:
+        self.file_size = file_size
+        self.n = 0
+        self.columns: dict[str, np.ndarray] | None = None
+        self.names: dict[int, str] = {}
+
+    def _room(self, k: int, position: int) -> slice:
+        """The rows for ``k`` more frames (``position``: bytes read so far)."""
+        need = self.n + k
+        size = 0 if self.columns is None else len(self.columns["time_s"])
+        if need > size:
+            rate = need / max(position, 1)  # frames per byte so far
+            guess = min(int(1.03 * rate * self.file_size), 16 * need, self.file_size // 8)
+            size = max(need, guess + 1024, int(1.5 * size))
+            old = self.columns
+            self.columns = {f: np.empty(size, d) for f, d in _WHOLE_DTYPES.items()}
+            if old is not None:
+                for f, column in old.items():
+                    self.columns[f][: self.n] = column[: self.n]
+        rows = slice(self.n, need)
+        self.n = need
+        return rows
+
+    def add_fast(self, fast: Fast, names: dict, position: int) -> None:
+        """A block whose every line is a frame of the fast way."""
+        rows = self._room(len(fast.ok), position)
+        c = self.columns
+        c["time_s"][rows], c["arbitration_id"][rows] = fast.t, fast.ident
+        c["is_extended"][rows], c["dlc"][rows], c["lengths"][rows] = (
+            fast.extended,
+            fast.dlc,
+            fast.count,
+        )
+        c["data"][rows] = bytes_objects(fast.data, fast.count)
+        c["channel"][rows] = fast.channel
+        self.names.update({id(name): name for name in names.values()})
+
+    def add(self, part: Parsed, position: int) -> None:
+        rows = self._room(len(part), position)
+        for f in _WHOLE_DTYPES:
+            self.columns[f][rows] = part.columns[f]
+        self.names.update(part.names)
+
+    def parsed(self) -> Parsed:
+        return Parsed({f: column[: self.n] for f, column in self.columns.items()}, self.names)
+
+
+def _reused_blocks(path, size: int) -> Iterator[tuple[memoryview, bool]]:
+    """:func:`ingest.canblocks._blocks` (plain: a lone carriage return ends a line too) read
+    into one buffer, reused: each block a view of it, valid until the next is asked for (fresh
+    memory for every block costs its page faults, a third of the compiled scan)."""
+    buf = bytearray(size)
+    have = 0  # the bytes after the last block's end, moved to the front
+    with open(path, "rb") as handle:
+        while True:
+            if len(buf) - have < size:  # a line longer than a block: room for one more read
+                buf = buf[:have] + bytearray(size + len(buf))
+            got = handle.readinto(memoryview(buf)[have : have + size])
+            if not got:
+                if have:
+                    yield memoryview(bytes(buf[:have])), True
+                return
+            total = have + got
+            end = buf.rfind(b"\n", 0, total)
+            # a lone \r ends a line too, but not one that may be the \r of a \r\n to come
+            end_cr = buf.rfind(b"\r", 0, total - 1)
+            if end_cr > end and buf[end_cr + 1] != _NL:
+                end = end_cr
+            if end < 0:
+                have = total
+                continue
+            yield memoryview(buf)[: end + 1], False
+            have = total - (end + 1)
+            buf[:have] = buf[end + 1 : total]
+
+
+def _file_size(path) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
 
 
 def _last_time(fast: Fast, messages: list, before: int, default):
