@@ -3,6 +3,7 @@ with the messages written kept as the independent truth of what a reader must re
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +115,35 @@ def expected(msgs, suffix: str, trc_version: str = "2.1"):
             channel = "1" if trc_version == "1.0" else str(m.channel + 1)
         frames.append((t, m.arbitration_id, m.is_extended_id, len(m.data), bytes(m.data), channel))
     return frames, errors, remote
+
+
+@contextlib.contextmanager
+def switched(*settings):
+    """Module attributes set for a block and restored after it: ``(module, name, value)``."""
+    saved = [(module, name, getattr(module, name)) for module, name, _ in settings]
+    try:
+        for module, name, value in settings:
+            setattr(module, name, value)
+        yield
+    finally:
+        for module, name, value in saved:
+            setattr(module, name, value)
+
+
+def read_one_way(path, errors: tuple, *settings, catch_all: bool = True, **kwargs):
+    """(tables, warnings, metadata, error text) of a CAN log read by ``CanFrameStream`` with
+    the reader switches ``settings`` (see :func:`switched`); an error of ``errors`` gives its
+    text, any other (python-can's own, the same every way) ``Type: text`` when ``catch_all``."""
+    from torsion.ingest import canlogs
+
+    with switched(*settings):
+        stream = canlogs.CanFrameStream(path, **kwargs)
+        try:
+            tables = list(stream)
+        except errors as exc:
+            return None, None, None, str(exc)
+        except Exception as exc:
+            if not catch_all:
+                raise
+            return None, None, None, f"{type(exc).__name__}: {exc}"
+        return tables, stream.warnings, stream.metadata, None

@@ -18,19 +18,9 @@ can = pytest.importorskip("can")
 
 def _read(path, bulk: bool, **kwargs):
     """(tables, warnings, metadata, error text) of a BLF log read one way."""
-    saved = canlogs.VECTORISED_BLF
-    canlogs.VECTORISED_BLF = bulk
-    try:
-        stream = canlogs.CanFrameStream(path, **kwargs)
-        try:
-            tables = list(stream)
-        except CorruptFileError as exc:
-            return None, None, None, str(exc)
-        except Exception as exc:  # python-can's own, the same both ways
-            return None, None, None, f"{type(exc).__name__}: {exc}"
-        return tables, stream.warnings, stream.metadata, None
-    finally:
-        canlogs.VECTORISED_BLF = saved
+    return can_text_logs.read_one_way(
+        path, (CorruptFileError,), (canlogs, "VECTORISED_BLF", bulk), **kwargs
+    )
 
 
 def _assert_same(path, **kwargs):

@@ -9,22 +9,20 @@ import pytest
 from torsion.ingest import canblocks, canlogs
 from torsion.ingest.errors import MalformedLineError
 
+from . import can_text_logs
 from .conftest import external_file
 
 
 def _read(path, vectorised: bool, **kwargs):
     """(tables, warnings, error text) of a candump log read one way."""
-    saved = canlogs.VECTORISED_CANDUMP
-    canlogs.VECTORISED_CANDUMP = vectorised
-    try:
-        stream = canlogs.CanFrameStream(path, **kwargs)
-        try:
-            tables = list(stream)
-        except MalformedLineError as exc:
-            return None, None, str(exc)
-        return tables, stream.warnings, None
-    finally:
-        canlogs.VECTORISED_CANDUMP = saved
+    tables, warnings, _, error = can_text_logs.read_one_way(
+        path,
+        (MalformedLineError,),
+        (canlogs, "VECTORISED_CANDUMP", vectorised),
+        catch_all=False,
+        **kwargs,
+    )
+    return tables, warnings, error
 
 
 def _assert_same(path, **kwargs):

@@ -23,20 +23,14 @@ pytest.importorskip("can")
 def _read(path, vectorised: bool, compiled: bool = False, **kwargs):
     """(tables, warnings, error text) of a text log read one way: the reference, the numpy
     parsers, or (``compiled``) the compiled scanner whatever the file's size."""
-    saved = canlogs.VECTORISED_TEXT, textblocks.COMPILED_MIN_BYTES
-    canlogs.VECTORISED_TEXT = vectorised
-    textblocks.COMPILED_MIN_BYTES = 0 if compiled else 1 << 62
-    try:
-        stream = canlogs.CanFrameStream(path, **kwargs)
-        try:
-            tables = list(stream)
-        except MalformedLineError as exc:
-            return None, None, str(exc)
-        except Exception as exc:  # python-can's own, the same both ways
-            return None, None, f"{type(exc).__name__}: {exc}"
-        return tables, stream.warnings, None
-    finally:
-        canlogs.VECTORISED_TEXT, textblocks.COMPILED_MIN_BYTES = saved
+    tables, warnings, _, error = can_text_logs.read_one_way(
+        path,
+        (MalformedLineError,),
+        (canlogs, "VECTORISED_TEXT", vectorised),
+        (textblocks, "COMPILED_MIN_BYTES", 0 if compiled else 1 << 62),
+        **kwargs,
+    )
+    return tables, warnings, error
 
 
 def _bytes_out(text):
