@@ -145,7 +145,7 @@ class EdgeRefiner:
         ready = complete & (has_next | (below + READY_AFTER < end))
         # the ready edges are a prefix (time order)
         n = int(np.argmin(ready)) if not ready.all() else len(raw)
-        done = self._refine(buffer, first, centre, raw, n, end_known=False)
+        done = self._refine(buffer, first, centre, raw, n)
         self._pending = raw[n:]
         if n:
             self._before = float(raw[n - 1])
@@ -156,9 +156,10 @@ class EdgeRefiner:
     def finish(self, centre: float) -> np.ndarray:
         """The edges still pending, refined with the samples there are."""
         raw, self._pending = self._pending, np.empty(0)
-        return self._refine(self._tail, self._tail_first, centre, raw, len(raw), end_known=True)
+        return self._refine(self._tail, self._tail_first, centre, raw, len(raw))
 
-    def _refine(self, buffer, first, centre, raw, n, end_known):
+    def _refine(self, buffer, first, centre, raw, n):
+        """The first ``n`` edges of ``raw`` refined in ``buffer`` (first sample ``first``)."""
         if n == 0:
             return np.empty(0)
         previous = np.concatenate(([self._before], raw[: n - 1]))
