@@ -3,7 +3,9 @@
 A Schmitt trigger with hysteresis fires when the signal rises through the upper threshold after
 having fallen below the lower one; the edge time is the sub-sample (linear) interpolation of the
 last upward crossing of the centre level, which for a pickup signal symmetric about that level
-does not depend on its amplitude. The loops are small compiled kernels fed chunk by chunk
+does not depend on its amplitude; :class:`EdgeDetector` then refines it by a least-squares cubic
+through the flank's samples (:mod:`ingest.edge_refine`; ``refine=False`` keeps the linear time).
+The loops are small compiled kernels fed chunk by chunk
 (:class:`EdgeDetector`), so a channel larger than memory streams through. numba is imported and
 the kernels loaded on the first pulse signal, not with the module: an ingest of counter-card
 edges or speed channels never loads it (0.5 s and 60 MB of a fresh process, issue 29).
