@@ -185,11 +185,12 @@ def clutch_frequency(result, target_hz: float | None = None) -> float:
     return float(result.frequencies_hz[pick])
 
 
-def modal_result(params, case: Case):
-    """The linear model's modes for ``case`` (``params`` carry the load)."""
+def modal_result(params, case: Case, train=None):
+    """The linear model's modes for ``case`` (``params`` carry the load; ``train``: their
+    :func:`powertrain`, when the caller has built it)."""
     from torsion.model.linear import RPM
 
-    train = powertrain(params)
+    train = train if train is not None else powertrain(params)
     return train.modes(case.gear, train.operating_point(case.rpm * RPM, case.throttle))
 
 
@@ -242,14 +243,16 @@ def _cached_excitation(train, params, throttle: float):
     return excite
 
 
-def response_peaks(params, case: Case, orders) -> tuple[dict, float, float]:
+def response_peaks(params, case: Case, orders, modes=None) -> tuple[dict, float, float]:
     """Order-response resonances {(order, place): (critical rpm, frequency Hz, peak rpm)} on a
-    5 rpm lattice around the modal crossing, and the modal (clutch, shuffle) frequencies."""
-    from torsion.model.linear import RPM
+    5 rpm lattice around the modal crossing, and the modal (clutch, shuffle) frequencies.
+    ``modes``: :func:`modal_result` of the same ``params`` and ``case`` when the caller has it
+    (a surrogate evaluation needs both; the modal solve is a third of its time)."""
     from torsion.model.response import order_response
 
     train = powertrain(params)
-    modes = train.modes(case.gear, train.operating_point(case.rpm * RPM, case.throttle))
+    if modes is None:
+        modes = modal_result(params, case, train)
     f_clutch, f_shuffle = clutch_frequency(modes), modes.frequency_of("shuffle")
     if not math.isfinite(f_clutch):
         return {}, f_clutch, f_shuffle
@@ -529,7 +532,7 @@ def linear_predictions(params, model: CaseModel) -> np.ndarray:
     shuffle_i = result.index_of("shuffle")
     peaks = {}
     if any(o.quantity == "amplitude" for o in obs):
-        peaks = response_peaks(params, case, model.orders)[0]
+        peaks = response_peaks(params, case, model.orders, modes=result)[0]
     for i, o in enumerate(obs):
         if o.quantity == "frequency":
             if o.mode == "shuffle":
