@@ -90,7 +90,9 @@ def one_sided(rows, limit: float = SIGN_LIMIT, min_cases: int = MIN_SIGN_CASES) 
 
 
 def case_disagreement(case_fits: dict, p_limit: float = AGREE_P) -> list[str]:
-    from scipy.stats import chi2
+    # chi2's survival function from scipy.special (what scipy.stats.chi2.sf calls): importing
+    # scipy.stats costs 0.7 s, a tenth of a warm calibration's own serial part
+    from scipy.special import chdtrc
 
     values: dict[str, list] = {}
     for case, fit in case_fits.items():
@@ -108,7 +110,7 @@ def case_disagreement(case_fits: dict, p_limit: float = AGREE_P) -> list[str]:
         mean = float(np.sum(w * v) / np.sum(w))
         z = (v - mean) / s
         stat = float(np.sum(z**2))
-        p = float(chi2.sf(stat, len(items) - 1))
+        p = float(chdtrc(len(items) - 1, stat))
         if p >= p_limit:
             continue
         worst = sorted(zip(items, z, strict=True), key=lambda t: -abs(t[1]))[:3]

@@ -121,6 +121,9 @@ def test_case_fits_that_disagree():
     fits["c"] = {"free": {"k": {"value": 110.0, "stderr": 1.0}}}
     (text,) = case_disagreement(fits)
     assert text.startswith("k: the per-case fits disagree") and "c +" in text
+    # chi2 on 2 dof has the survival function exp(-x / 2) in closed form
+    z = np.array([100.0, 101.0, 110.0]) - 311.0 / 3.0
+    assert f"p = {np.exp(-0.5 * np.sum(z**2)):.2g};" in text
 
 
 def test_explain_ranks_the_parameter_behind_the_misfit():
