@@ -555,6 +555,11 @@ def parallel_four(folder: Path, repeat: int = 5) -> None:
     targets = targets_from_campaign(campaign / "ingest", base)  # tracked once, before timing
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(folder / "dask"))
     value = "damper.main_stiffness"
+    # one untimed fit first: the 1-worker fit runs in this process, and the first fit of a
+    # process pays its lazy imports and kernel loads (1-3 s), which the later fits, and the
+    # pools forked from this process, do not
+    warm_s = _captured_fit(base, targets, folder / "warm", "local", 1)[0]
+    print(f"  warm-up fit (not counted): {warm_s:.1f} s on 1 worker", flush=True)
     rows, results = [], []
     for k in range(repeat):
         load_before = os.getloadavg()[0]
