@@ -76,6 +76,12 @@ def _fit(preset, targets, folder, executor, workers=None):
     return result, convergence
 
 
+@pytest.fixture(scope="module")
+def serial_fit(tmp_path_factory, preset, short_run_up):
+    """The serial fit, the truth both parallel fits are compared with (computed once)."""
+    return _fit(preset, short_run_up, tmp_path_factory.mktemp("serial"), "serial")
+
+
 def _same_fit(fit_a, fit_b) -> None:
     (a, ha), (b, hb) = fit_a, fit_b
     va = a["parameters"]["damper.viscous_damping"]
@@ -92,8 +98,10 @@ def _same_fit(fit_a, fit_b) -> None:
 
 
 @pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
-def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(tmp_path, preset, short_run_up):
-    serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
+def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(
+    tmp_path, preset, short_run_up, serial_fit
+):
+    serial = serial_fit
     pooled = _fit(preset, short_run_up, tmp_path / "pool", "local", 2)
     _same_fit(serial, pooled)
     assert "2 workers" in pooled[0]["options"]["executor"]
@@ -103,13 +111,13 @@ def test_nonlinear_lsq_on_two_local_workers_is_the_serial_fit(tmp_path, preset, 
 
 
 @pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
-def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up):
+def test_nonlinear_lsq_on_dask_is_the_serial_fit(tmp_path, preset, short_run_up, serial_fit):
     import os
 
     os.environ.setdefault("DASK_TEMPORARY_DIRECTORY", str(tmp_path / "dask"))
     from torsion.calib.executor import local_cluster
 
-    serial = _fit(preset, short_run_up, tmp_path / "serial", "serial")
+    serial = serial_fit
     cluster = local_cluster(2)
     try:
         address = cluster.scheduler_address.removeprefix("tcp://")
