@@ -13,12 +13,15 @@
   values are JSON-encoded text, so numbers and strings round-trip with their types.
 
 JSON messages use JSON schemas, so Foxglove, ``mcap`` tools and ``rerun mcap convert`` read them;
-the raw messages carry their layout as the schema text. :class:`TestLogWriter` writes a log as
-the data comes (bounded memory for any duration); :func:`write_testlog` writes a whole one. A
-write is atomic (temporary file, then ``os.replace``). Reading is a single forward pass (what
-``mcap``'s ``NonSeekingReader`` does), so a truncated file yields everything before the cut, with
-a warning naming the file and the last good timestamp; a corrupted chunk is an error naming the
-chunk and its byte offset.
+the raw messages carry their layout as the schema text (both: :mod:`ingest.testlog_format`).
+
+This module reads the format: :func:`read_testlog` a whole log, :func:`iter_channel_chunks` one
+channel chunk by chunk. Reading is a single forward pass (what ``mcap``'s ``NonSeekingReader``
+does), so a truncated file yields everything before the cut, with a warning naming the file and
+the last good timestamp; a corrupted chunk is an error naming the chunk and its byte offset.
+Writing is :mod:`ingest.testlog_writer` (its :class:`TestLogWriter` writes a log as the data
+comes, in bounded memory; :func:`write_testlog` a whole one; atomically), whose names, and the
+format's, are importable from here too.
 """
 
 from __future__ import annotations
@@ -33,102 +36,29 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from .errors import CorruptFileError, IngestError
+
+# the format's names and the writer's, importable from here as before the split (issue 29)
+from .testlog_format import (
+    CAN_SCHEMA,
+    EDGE_SCHEMA,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    PROFILE,
+    RAW_EDGES_HEADER,
+    RAW_EDGES_LAYOUT,
+    RAW_ENCODING,
+    RAW_FLOAT32,
+    RAW_FLOAT64,
+    RAW_MAGIC_EDGES,
+    RAW_MAGIC_SAMPLED,
+    RAW_SAMPLED_HEADER,
+    RAW_SAMPLED_LAYOUT,
+    SAMPLED_SCHEMA,
+)
+from .testlog_writer import CHUNK_EDGES, CHUNK_SAMPLES, TestLogWriter, write_testlog
 from .types import EdgeChannel, SampledChannel, TestLog
-
-FORMAT_NAME = "torsion-testlog"
-FORMAT_VERSION = "2"  # 2: raw binary sample and edge payloads; 1: base64 in JSON (still read)
-PROFILE = "torsion"
-CHUNK_SAMPLES = 65536  # samples per sampled-channel message (1.28 s at 51.2 kHz, 256 KiB)
-CHUNK_EDGES = 32768
-
-SAMPLED_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "torsion.SampledChunk",
-    "description": "A contiguous chunk of a uniformly sampled channel.",
-    "type": "object",
-    "properties": {
-        "name": {"type": "string", "description": "channel name, e.g. flywheel"},
-        "unit": {"type": "string", "description": "unit of the samples: V, rpm, deg …"},
-        "start_s": {"type": "number", "description": "time of this chunk's first sample [s]"},
-        "rate_hz": {"type": "number", "description": "sample rate [Hz]"},
-        "first_sample": {"type": "integer", "description": "index of the first sample"},
-        "sample_count": {"type": "integer"},
-        "data": {
-            "type": "string",
-            "contentEncoding": "base64",
-            "description": "samples as little-endian IEEE 754 float32",
-        },
-    },
-    "required": ["name", "unit", "start_s", "rate_hz", "first_sample", "sample_count", "data"],
-}
-
-EDGE_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "torsion.EdgeChunk",
-    "description": "Edge timestamps of a counter-type encoder card, one per tooth edge.",
-    "type": "object",
-    "properties": {
-        "name": {"type": "string"},
-        "first_edge": {"type": "integer"},
-        "edge_count": {"type": "integer"},
-        "edge_times_s": {
-            "type": "string",
-            "contentEncoding": "base64",
-            "description": "edge times [s] as little-endian IEEE 754 float64",
-        },
-    },
-    "required": ["name", "first_edge", "edge_count", "edge_times_s"],
-}
-
-CAN_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "torsion.CanFrame",
-    "description": "One CAN data frame.",
-    "type": "object",
-    "properties": {
-        "time_s": {"type": "number", "description": "receive time [s]"},
-        "arbitration_id": {"type": "integer", "description": "11- or 29-bit identifier"},
-        "is_extended": {"type": "boolean"},
-        "dlc": {"type": "integer", "description": "data length [bytes]"},
-        "data": {"type": "string", "description": "data bytes as hexadecimal text"},
-        "channel": {"type": "string", "description": "bus / interface name"},
-    },
-    "required": ["time_s", "arbitration_id", "is_extended", "dlc", "data"],
-}
-
-
-# Raw binary payloads (format version 2). Message encoding and schema encoding "torsion.raw"; the
-# schema data is the layout below as UTF-8 text; the channel's MCAP metadata holds name and unit.
-RAW_ENCODING = "torsion.raw"
-RAW_MAGIC_SAMPLED = b"TSC2"
-RAW_MAGIC_EDGES = b"TEC2"
-RAW_SAMPLED_HEADER = struct.Struct("<4sHHQQdd")  # 40 bytes
-RAW_EDGES_HEADER = struct.Struct("<4sHHQQ")  # 24 bytes
-RAW_FLOAT32, RAW_FLOAT64 = 1, 2
-RAW_SAMPLED_LAYOUT = (
-    "torsion.SampledChunkRaw v2, little-endian: magic 4s 'TSC2', version u16 (2), sample type "
-    "u16 (1 float32, 2 float64), first_sample u64, sample_count u64, start_s f64, rate_hz f64 "
-    "(40 bytes), then sample_count samples. Channel metadata: name, unit."
-)
-RAW_EDGES_LAYOUT = (
-    "torsion.EdgeChunkRaw v2, little-endian: magic 4s 'TEC2', version u16 (2), reserved u16 (0), "
-    "first_edge u64, edge_count u64 (24 bytes), then edge_count float64 edge times [s]. Channel "
-    "metadata: name."
-)
-
-
-def _log_time(time_s: float) -> int:
-    return max(0, round(time_s * 1e9))
-
-
-def _encode_metadata(values: dict[str, Any]) -> dict[str, str]:
-    try:
-        return {str(k): json.dumps(v) for k, v in values.items()}
-    except TypeError as exc:
-        raise IngestError(f"metadata must be JSON-serialisable: {exc}") from exc
 
 
 def _decode_metadata(values: dict[str, str]) -> dict[str, Any]:
@@ -139,258 +69,6 @@ def _decode_metadata(values: dict[str, str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             decoded[key] = text  # written by another tool: keep the text
     return decoded
-
-
-class TestLogWriter:
-    """Write an MCAP test log as the data comes: metadata and channels first, then samples and
-    edges appended in pieces of any length (written in chunks of :data:`CHUNK_SAMPLES`), so the
-    memory does not grow with the duration. Atomic: the file appears at ``path`` on
-    :meth:`close` (a temporary file until then; removed if the writer is abandoned by an error).
-
-    ``channels``: name -> (unit, rate_hz, start_s, sensor meta); ``edges``: name -> sensor meta.
-    ``payload``: ``"raw"`` (format version 2, the default) or ``"json"`` (version 1).
-    """
-
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        metadata: dict[str, Any],
-        channels: dict[str, tuple[str, float, float, dict]],
-        edges: dict[str, dict] | None = None,
-        payload: str = "raw",
-    ):
-        from mcap.well_known import MessageEncoding, SchemaEncoding
-        from mcap.writer import CompressionType, Writer
-
-        if payload not in ("raw", "json"):
-            raise IngestError(f"test-log payload {payload!r}: expected raw or json")
-        self.path = Path(path)
-        self.payload = payload
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        from torsion.fileio import temp_name
-
-        self._handle = open(temp_name(self.path), "xb")  # closed in close() or _abandon()
-        try:
-            # zstd chunks (raw float samples compress little, but CAN frames and metadata do)
-            self._writer = writer = Writer(self._handle, compression=CompressionType.ZSTD)
-            writer.start(profile=PROFILE, library="torsion-workbench")
-            # Metadata first, so that a file cut short still carries it.
-            version = FORMAT_VERSION if payload == "raw" else "1"
-            writer.add_metadata("torsion.format", {"format": FORMAT_NAME, "version": version})
-            writer.add_metadata("torsion.test", _encode_metadata(metadata))
-            edges = edges or {}
-            for kind, table in (
-                ("sampled", {n: c[3] for n, c in channels.items()}),
-                ("edges", edges),
-            ):
-                for name, meta in table.items():
-                    record = {"channel": name, "kind": kind, **meta}
-                    writer.add_metadata("torsion.sensor", _encode_metadata(record))
-            if payload == "raw":
-                sampled_schema = writer.register_schema(
-                    "torsion.SampledChunkRaw", RAW_ENCODING, RAW_SAMPLED_LAYOUT.encode()
-                )
-                edge_schema = writer.register_schema(
-                    "torsion.EdgeChunkRaw", RAW_ENCODING, RAW_EDGES_LAYOUT.encode()
-                )
-                encoding = RAW_ENCODING
-            else:
-
-                def schema(definition: dict) -> int:
-                    return writer.register_schema(
-                        definition["title"],
-                        SchemaEncoding.JSONSchema,
-                        json.dumps(definition).encode(),
-                    )
-
-                sampled_schema, edge_schema = schema(SAMPLED_SCHEMA), schema(EDGE_SCHEMA)
-                encoding = MessageEncoding.JSON
-            self._channels = {}
-            for name, (unit, rate_hz, start_s, _) in channels.items():
-                channel_id = writer.register_channel(
-                    f"/channels/{name}", encoding, sampled_schema, {"name": name, "unit": unit}
-                )
-                self._channels[name] = [channel_id, unit, float(rate_hz), float(start_s), 0, []]
-            self._edges = {}
-            for name in edges:
-                channel_id = writer.register_channel(
-                    f"/edges/{name}", encoding, edge_schema, {"name": name}
-                )
-                self._edges[name] = [channel_id, 0, []]
-            self._schema = schema if payload == "json" else None
-        except BaseException:
-            self._abandon()
-            raise
-
-    # ---- data
-    def append(self, name: str, samples: np.ndarray) -> None:
-        """Append samples to sampled channel ``name`` (written out in full chunks)."""
-        state = self._channels[name]
-        state[5].append(np.ascontiguousarray(samples, dtype="<f4"))
-        if sum(len(p) for p in state[5]) >= CHUNK_SAMPLES:
-            self._flush_channel(name, final=False)
-
-    def append_edges(self, name: str, times_s: np.ndarray) -> None:
-        state = self._edges[name]
-        state[2].append(np.ascontiguousarray(times_s, dtype="<f8"))
-        if sum(len(p) for p in state[2]) >= CHUNK_EDGES:
-            self._flush_edges(name, final=False)
-
-    def _flush_channel(self, name: str, final: bool) -> None:
-        channel_id, unit, rate, start, written, pending = self._channels[name]
-        data = np.concatenate(pending) if pending else np.empty(0, "<f4")
-        cut = len(data) if final else len(data) - len(data) % CHUNK_SAMPLES
-        # an empty channel still gets one (empty) message, so that it exists in the file
-        stop = 1 if final and written == 0 and cut == 0 else cut
-        for first in range(0, stop, CHUNK_SAMPLES):
-            piece = data[first : min(first + CHUNK_SAMPLES, cut)]
-            index = written + first
-            start_s = start if index == 0 else start + index / rate
-            stamp = _log_time(start_s)
-            if self.payload == "raw":
-                header = RAW_SAMPLED_HEADER.pack(
-                    RAW_MAGIC_SAMPLED, 2, RAW_FLOAT32, index, len(piece), start_s, rate
-                )
-                message = header + piece.tobytes()
-            else:
-                message = json.dumps(
-                    {
-                        "name": name,
-                        "unit": unit,
-                        "start_s": start_s,
-                        "rate_hz": rate,
-                        "first_sample": index,
-                        "sample_count": len(piece),
-                        "data": base64.b64encode(piece.tobytes()).decode("ascii"),
-                    }
-                ).encode()
-            self._writer.add_message(channel_id, stamp, message, stamp)
-        self._channels[name][4] = written + cut
-        self._channels[name][5] = [data[cut:]] if cut < len(data) else []
-
-    def _flush_edges(self, name: str, final: bool) -> None:
-        channel_id, written, pending = self._edges[name]
-        times = np.concatenate(pending) if pending else np.empty(0, "<f8")
-        cut = len(times) if final else len(times) - len(times) % CHUNK_EDGES
-        stop = 1 if final and written == 0 and cut == 0 else cut
-        for first in range(0, stop, CHUNK_EDGES):
-            piece = times[first : min(first + CHUNK_EDGES, cut)]
-            index = written + first
-            stamp = _log_time(float(piece[0])) if len(piece) else 0
-            if self.payload == "raw":
-                message = (
-                    RAW_EDGES_HEADER.pack(RAW_MAGIC_EDGES, 2, 0, index, len(piece))
-                    + piece.tobytes()
-                )
-            else:
-                message = json.dumps(
-                    {
-                        "name": name,
-                        "first_edge": index,
-                        "edge_count": len(piece),
-                        "edge_times_s": base64.b64encode(piece.tobytes()).decode("ascii"),
-                    }
-                ).encode()
-            self._writer.add_message(channel_id, stamp, message, stamp)
-        self._edges[name][1] = written + cut
-        self._edges[name][2] = [times[cut:]] if cut < len(times) else []
-
-    def can_frames(self, frames: pd.DataFrame) -> None:
-        """Write CAN frames (JSON ``torsion.CanFrame`` messages, in either payload)."""
-        if frames is None or not len(frames):
-            return
-        from mcap.well_known import SchemaEncoding
-
-        schema_id = self._writer.register_schema(
-            CAN_SCHEMA["title"], SchemaEncoding.JSONSchema, json.dumps(CAN_SCHEMA).encode()
-        )
-        _write_frames(self._writer, schema_id, frames)
-
-    def append_frames(self, frames: pd.DataFrame) -> None:
-        """Append CAN frames as they come (one ``/can`` channel for every call)."""
-        if frames is None or not len(frames):
-            return
-        if getattr(self, "_can_channel", None) is None:
-            from mcap.well_known import MessageEncoding, SchemaEncoding
-
-            schema_id = self._writer.register_schema(
-                CAN_SCHEMA["title"], SchemaEncoding.JSONSchema, json.dumps(CAN_SCHEMA).encode()
-            )
-            self._can_channel = self._writer.register_channel(
-                "/can", MessageEncoding.JSON, schema_id
-            )
-        _write_frames(self._writer, None, frames, self._can_channel)
-
-    # ---- end
-    def close(self) -> Path:
-        try:
-            for name in self._channels:
-                self._flush_channel(name, final=True)
-            for name in self._edges:
-                self._flush_edges(name, final=True)
-            self._writer.finish()
-            self._handle.close()
-            umask = os.umask(0)  # the temporary file is 0600; give it a normal file's permissions
-            os.umask(umask)
-            os.chmod(self._handle.name, 0o666 & ~umask)
-            os.replace(self._handle.name, self.path)
-        except BaseException:
-            self._abandon()
-            raise
-        return self.path
-
-    def _abandon(self) -> None:
-        self._handle.close()
-        Path(self._handle.name).unlink(missing_ok=True)
-
-    def __enter__(self) -> TestLogWriter:
-        return self
-
-    def __exit__(self, kind, value, traceback) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self._abandon()
-
-
-def write_testlog(path: str | os.PathLike, testlog: TestLog, payload: str = "raw") -> Path:
-    """Write a :class:`TestLog` as an MCAP test log, atomically. Returns the path.
-    ``payload``: ``"raw"`` binary samples (format version 2) or ``"json"`` (version 1)."""
-    channels = {
-        name: (c.unit, c.rate_hz, c.start_s, c.meta) for name, c in testlog.channels.items()
-    }
-    edges = {name: e.meta for name, e in testlog.edges.items()}
-    with TestLogWriter(path, testlog.metadata, channels, edges, payload) as writer:
-        for name, channel in testlog.channels.items():
-            writer.append(name, channel.data)
-        for name, edge in testlog.edges.items():
-            writer.append_edges(name, edge.edge_times_s)
-        writer.can_frames(testlog.can_frames)
-    return Path(path)
-
-
-def _write_frames(writer: Any, schema_id, frames: pd.DataFrame, channel_id=None) -> None:
-    from mcap.well_known import MessageEncoding
-
-    if channel_id is None:
-        channel_id = writer.register_channel("/can", MessageEncoding.JSON, schema_id)
-    channels = frames["channel"] if "channel" in frames else [""] * len(frames)
-    for t, ident, extended, dlc, data, bus in zip(
-        frames["time_s"].to_numpy(dtype=float),
-        frames["arbitration_id"].to_numpy(dtype=np.int64),
-        frames["is_extended"].to_numpy(dtype=bool),
-        frames["dlc"].to_numpy(dtype=np.int64),
-        frames["data"],
-        channels,
-        strict=True,
-    ):
-        text = (
-            f'{{"time_s": {float(t)!r}, "arbitration_id": {int(ident)}, '
-            f'"is_extended": {"true" if extended else "false"}, "dlc": {int(dlc)}, '
-            f'"data": "{bytes(data).hex().upper()}", "channel": {json.dumps(str(bus))}}}'
-        )
-        stamp = _log_time(float(t))
-        writer.add_message(channel_id, stamp, text.encode(), stamp)
 
 
 def _records(path: Path, warnings: list[str], last_time: list[float]) -> Iterator[Any]:
@@ -800,3 +478,28 @@ def iter_channel_chunks(path: str | os.PathLike, name: str) -> Iterator[SampledC
             data = _payload(body["data"], body.get("dtype", "<f4"))
             expected += len(data)
             yield SampledChannel(name, body["unit"], body["start_s"], body["rate_hz"], data)
+
+
+__all__ = [
+    "CAN_SCHEMA",
+    "CHUNK_EDGES",
+    "CHUNK_SAMPLES",
+    "EDGE_SCHEMA",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "PROFILE",
+    "RAW_EDGES_HEADER",
+    "RAW_EDGES_LAYOUT",
+    "RAW_ENCODING",
+    "RAW_FLOAT32",
+    "RAW_FLOAT64",
+    "RAW_MAGIC_EDGES",
+    "RAW_MAGIC_SAMPLED",
+    "RAW_SAMPLED_HEADER",
+    "RAW_SAMPLED_LAYOUT",
+    "SAMPLED_SCHEMA",
+    "TestLogWriter",
+    "iter_channel_chunks",
+    "read_testlog",
+    "write_testlog",
+]

@@ -69,13 +69,18 @@ def test_streamed_and_in_memory_mcap_agree_within_0_01_rpm(tmp_path, monkeypatch
     The second method is the in-memory ingest of the same file."""
     if not SAMPLE.is_file():
         pytest.skip(f"sample log {SAMPLE} not present")
-    import torsion.ingest.testlog as testlog
+    import torsion.ingest.testlog_writer as testlog_writer
     from torsion.ingest.manifest import load_manifest
     from torsion.ingest.pipeline import ingest_batch
+    from torsion.ingest.testlog import iter_channel_chunks
 
     log = read_testlog(SAMPLE)
-    monkeypatch.setattr(testlog, "CHUNK_SAMPLES", message_samples)
-    small = testlog.write_testlog(tmp_path / "small_messages.mcap", log)
+    monkeypatch.setattr(testlog_writer, "CHUNK_SAMPLES", message_samples)
+    small = testlog_writer.write_testlog(tmp_path / "small_messages.mcap", log)
+    # the messages are of the size the test is about (the writer reads its own module's limit)
+    name = next(iter(log.channels))
+    sizes = [len(piece.data) for piece in iter_channel_chunks(small, name)]
+    assert max(sizes) == min(message_samples, len(log.channels[name].data))
     manifest = tmp_path / "m.toml"
     results = {}
     for limit in (0.0, 1e6):
