@@ -28,9 +28,11 @@ WARM = 2  # runs before tracing starts: caches, kernels, the first prediction of
 def test_retained_bytes_do_not_grow_with_the_runs_and_frames_keep_pace():
     """One replay of RUNS loops: (1) the bytes allocated after the warm runs and still held at
     each later run's end grow by less than one run's kept buffers per run; (2) the frames and
-    the pickup chunks reach the session within twice LEAD_S of data of each other (batching): the
-    frames running ahead of the chunks was the resident growth of a long replay (the run
-    detector holding and searching their signals; up to 108 s of them in the queue)."""
+    the pickup chunks reach the session within what the pacing guarantees (``Pacing``): LEAD_S
+    of data, plus the largest gap between two frames of the log (the chunks cannot wait for
+    frames the bus never had; the loop's seam counted) and one sample. The frames running ahead
+    of the chunks was the resident growth of a long replay (the run detector holding and
+    searching their signals; up to 108 s of them in the queue)."""
     from torsion.workflow.live import LiveSession, LiveSettings, ManualClock
     from torsion.workflow.live.sources import LEAD_S, ReplaySource
     from torsion.workflow.live.stream import FramesItem, PulsesItem
@@ -65,9 +67,15 @@ def test_retained_bytes_do_not_grow_with_the_runs_and_frames_keep_pace():
         tracemalloc.stop()
     assert len(summary["runs"]) == RUNS  # one run per loop of the log
     assert summary["dropped"] == {source.name: 0}
-    # measured 2.3 s on a quiet machine, 8.2 s once on a loaded CI clone (the chunks go on while
-    # the frames wait, so that neither waits for the other); before the pacing: 50-108 s
-    assert lead["largest"] <= 8 * LEAD_S, lead
+    # the design's bound, from the log itself: 2 s + 10 ms + 20 us for the sample log. Measured
+    # 2.00-2.01 s, also with two busy processes beside it on 2 cores. Before: 2.1 s, 4.4 s with
+    # two busy processes, 8.2 s once on a loaded CI clone (each side waited only while the other
+    # did not); before any pacing: 50-108 s
+    times = np.sort(source.log.can_frames["time_s"].to_numpy(dtype=float))
+    seam = times[0] + source.duration_s - times[-1]  # from one loop's last frame to the next's
+    frame_gap = max(float(np.diff(times).max()), seam)
+    sample = max(1.0 / c.rate_hz for c in source.log.channels.values())
+    assert lead["largest"] <= LEAD_S + frame_gap + sample + 1e-9, (lead, frame_gap)
     assert len(retained) == RUNS - WARM
     # least squares over the later runs: what stays per run, against a run's speeds kept
     # (5 channels x 10 s x 2048 Hz x 8 B = 0.8 MB) or its tracking result. The bytes in flight

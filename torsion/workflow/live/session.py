@@ -38,7 +38,7 @@ def release_memory() -> None:
     freed, stay in glibc's per-thread arenas and in pyarrow's pool otherwise, and the resident
     size of a session that runs for hours creeps up by fragmentation. (The larger growth once
     measured over a 30-minute replay, 1.6 times, was a replay's frames running ahead of its
-    pickup chunks: ``ReplaySource._frames_keep_pace``.)"""
+    pickup chunks: ``Pacing`` in ``sources.py``.)"""
     import ctypes
     import sys
 

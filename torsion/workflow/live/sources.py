@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -68,8 +69,12 @@ class FrameListener:
                 else np.full(len(original), "", dtype=object)
             )
         self._lock = threading.Lock()
+        # one flush at a time (the notifier's, the timer's, the replay's): batches reach the
+        # stream in the order received
+        self._flush_lock = threading.Lock()
+        self.delivered = 0  # frames put on the stream
         self.stop_event: threading.Event | None = None
-        self.delivered_s = -np.inf  # newest frame time put on the stream
+        self.pacing: Pacing | None = None  # a replay at max rate: told where the frames stand
 
     # python-can's Listener protocol (duck-typed: can.Listener needs `import can` at import)
     def on_message_received(self, msg) -> None:
@@ -99,15 +104,20 @@ class FrameListener:
     def flush(self) -> None:
         from torsion.ingest.frames import frames_table
 
-        with self._lock:
-            rows, self._rows = self._rows, []
-        if rows:
+        with self._flush_lock:
+            with self._lock:
+                rows, self._rows = self._rows, []
+            if not rows:
+                return
             table = frames_table(*zip(*rows, strict=True))
             self.out.put(
                 FramesItem(self.source, table, self.clock.now()), self.block, self.stop_event
             )
-            # once on the stream (a replay's chunks keep pace with what is there)
-            self.delivered_s = max(self.delivered_s, max(r[0] for r in rows))
+            self.delivered += len(rows)
+            if self.pacing is not None and self._original is not None:
+                # once on the stream: the frames stand at the first one not yet there
+                done = self.delivered >= len(self._time)
+                self.pacing.reach("frames", np.inf if done else float(self._time[self.delivered]))
 
     @property
     def received(self) -> int:
@@ -213,6 +223,61 @@ class ReplayEdgeSource(EdgeSource):
                     yield r * per + k, name, piece + offset
 
 
+class Pacing:
+    """A replay's two sides at max rate, its CAN frames and its chunks (pickup pulses, speeds,
+    edges), kept within ``lead_s`` of data of each other on the stream, by construction.
+
+    Each side says where it stands, :meth:`reach`: the time of its first datum not yet on the
+    stream (the frames: the next frame not yet put; the chunks: the next chunk's start), and
+    :meth:`end` once it has no more. Before it puts data up to ``time_s`` a side waits
+    (:meth:`wait`) until ``time_s`` is at most ``lead_s`` past where the other side stands.
+
+    - The bound: what a side puts is at most ``lead_s`` past the other side's position then, and
+      everything of the other side before that position was on the stream already (a FIFO
+      queue: taken off it first). Frames run ahead of the chunks by at most ``lead_s`` (plus one
+      sample); the chunks ahead of the frames by at most ``lead_s`` plus the gap between two
+      frames of the log (where the bus had none, nothing can be put).
+    - No deadlock: both sides wait when a chunk ``[lo, lo + chunk_s)`` waits for frames standing
+      at ``f`` (``lo + chunk_s > f + lead_s``) while the frame at ``f`` waits for the chunks
+      standing at ``lo`` (``f > lo + lead_s``): then ``chunk_s > 2 lead_s``, which ``lead_s >=
+      chunk_s`` rules out. The frames' position is where they stand only when every frame sent
+      is on the stream: before it waits, the frames' side has the listener put its partial
+      batch. An ended side (or a stop) releases the other.
+
+    (Before, each side waited only while the other was not waiting: under load the chunks went
+    on past frames that were waiting but not yet scheduled, 4.4 s of data apart on this machine
+    with two busy processes beside it and 8.2 s once on a loaded CI machine.)
+    """
+
+    SIDES = ("frames", "chunks")
+
+    def __init__(self, lead_s: float, frames_s: float, chunks_s: float):
+        self.lead_s = float(lead_s)
+        self._at = {"frames": float(frames_s), "chunks": float(chunks_s)}
+        self._changed = threading.Condition()
+
+    def reach(self, side: str, time_s: float) -> None:
+        with self._changed:
+            self._at[side] = float(time_s)
+            self._changed.notify_all()
+
+    def end(self, side: str) -> None:
+        self.reach(side, np.inf)
+
+    def allows(self, side: str, time_s: float) -> bool:
+        """Whether ``side`` may put data up to ``time_s`` now."""
+        other = "chunks" if side == "frames" else "frames"
+        with self._changed:
+            return time_s <= self._at[other] + self.lead_s
+
+    def wait(self, side: str, time_s: float, stop: threading.Event) -> None:
+        """Until ``side`` may put data up to ``time_s`` (or ``stop``)."""
+        other = "chunks" if side == "frames" else "frames"
+        with self._changed:
+            while time_s > self._at[other] + self.lead_s and not stop.is_set():
+                self._changed.wait(0.05)  # notified on every move; the timeout sees a stop
+
+
 class ReplaySource:
     """A log replayed at ``rate`` (1, 10, or None = max) — see the module doc.
 
@@ -250,13 +315,9 @@ class ReplaySource:
         )
         self._threads: list[threading.Thread] = []
         self._bus_pair = None
-        self._samples_next_s = self.start_s  # data time of the next chunk the replay puts
-        self._frames_waiting = False  # the frames wait for the chunks (max rate)
-        self._frames_sent = 0  # frames sent on the virtual bus so far
-        self._pace = threading.Condition()  # notified when the chunks move on
-        # set when the frames' thread has sent its last frame (or has none): until then the
-        # chunks keep pace with it, also before it has started running
-        self._frames_done = threading.Event()
+        # at max rate (made in start): the frames and the chunks keep pace with each other, also
+        # before either thread has started running
+        self.pacing: Pacing | None = None
         self.errors: list[str] = []
 
     def sensors(self) -> tuple[dict, dict]:
@@ -288,10 +349,11 @@ class ReplaySource:
             )
         ]
         frames = self.log.can_frames
-        self._frames_done.clear()
-        if frames is None or not len(frames):
-            self._frames_done.set()
-        else:
+        has_frames = frames is not None and len(frames) > 0
+        first_frame_s = float(frames["time_s"].min()) if has_frames else np.inf
+        lead_s = max(LEAD_S, self.chunk_s)  # no deadlock: see Pacing
+        self.pacing = Pacing(lead_s, first_frame_s, self.start_s) if self.rate is None else None
+        if has_frames:
             self._threads.append(
                 threading.Thread(
                     target=self._guard,
@@ -315,15 +377,12 @@ class ReplaySource:
         try:
             self._put_samples(out, clock, stop, started)
         finally:
-            self._chunks_reach(np.inf)  # the frames need not wait for chunks any more
-
-    def _chunks_reach(self, time_s: float) -> None:
-        with self._pace:
-            self._samples_next_s = time_s
-            self._pace.notify_all()
+            if self.pacing is not None:
+                self.pacing.end("chunks")  # the frames need not wait for chunks any more
 
     def _put_samples(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         block = self.rate is None
+        pacing = self.pacing
         per = int(np.ceil(self.duration_s / self.chunk_s))
         edge_chunks = self.edge_source.chunks()
         pending = next(edge_chunks, None)
@@ -336,8 +395,10 @@ class ReplaySource:
             offset = r * self.duration_s
             due = self._due(clock, started, hi + offset)
             clock.sleep_until(due, stop)
-            if block:
-                self._keep_pace(hi + offset, stop)
+            if pacing is not None:
+                # every chunk before this one is on the stream
+                pacing.reach("chunks", lo + offset)
+                pacing.wait("chunks", hi + offset, stop)
             for name, c in self.log.channels.items():
                 i0 = max(0, int(np.ceil((lo - c.start_s) * c.rate_hz - 1e-9)))
                 i1 = min(len(c.data), int(np.ceil((hi - c.start_s) * c.rate_hz - 1e-9)))
@@ -359,121 +420,39 @@ class ReplaySource:
                     out.put(EdgesItem(self.name, name, times, due), block, stop)
                 pending = next(edge_chunks, None)
 
-    def _keep_pace(self, until_s: float, stop: threading.Event) -> None:
-        """At max rate, the chunks wait for the frames (a virtual bus is slower than slicing
-        arrays) to stay within LEAD_S of data: the run detector needs both over one span.
-        The frames wait for the chunks in turn (:meth:`_frames_keep_pace`); while they do, the
-        chunks go on, so neither waits for the other at once."""
-        import time
-
-        self._chunks_reach(until_s)
-        while not self._frames_done.is_set() and not stop.is_set():
-            listener = getattr(self, "listener", None)
-            if listener is not None and listener.delivered_s >= until_s - LEAD_S:
-                return
-            # the frames wait for the chunks, and every frame sent has been received (only a
-            # partial batch is held back): the chunks go on, or each would wait for the other
-            waiting = self._frames_waiting and listener is not None
-            if waiting and listener.received >= self._frames_sent:
-                return
-            time.sleep(0.001)
-
-    def _frames_keep_pace(self, time_s: float, stop: threading.Event) -> None:
-        """At max rate, the frames wait for the chunks to stay within LEAD_S of data. Without
-        it, the frames ran ahead as far as the stream's queue let them (512 items of 32
-        frames: 108 s of the sample log's 151 frames/s), and the run detector held, decoded
-        and searched their signals every second: the resident size grew with that lead, to
-        about 1.6 times its 2-minute value over the first 5 minutes of a long replay."""
-        if time_s <= self._samples_next_s + LEAD_S:
-            return
-        with self._pace:
-            self._frames_waiting = True
-            try:
-                while time_s > self._samples_next_s + LEAD_S and not stop.is_set():
-                    self._pace.wait(0.05)
-            finally:
-                self._frames_waiting = False
-
     def _frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         try:
             self._send_frames(out, clock, stop, started)
         finally:
-            self._frames_done.set()
+            if self.pacing is not None:
+                self.pacing.end("frames")  # the chunks need not wait for frames any more
 
     def _send_frames(self, out: LiveQueue, clock, stop: threading.Event, started: float) -> None:
         import can
 
-        frames = self.log.can_frames.sort_values("time_s", kind="stable")
-        if self.repeat > 1:
-            import pandas as pd
-
-            copies = []
-            for r in range(self.repeat):
-                copy = frames.copy()
-                copy["time_s"] = copy["time_s"] + r * self.duration_s
-                copies.append(copy)
-            frames = pd.concat(copies, ignore_index=True)
+        frames = self._frames_table()
         channel = f"torsion-live-{id(self)}"
         tx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
         rx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
         listener = FrameListener(self.name, out, clock, block=self.rate is None, original=frames)
         listener.stop_event = stop
+        listener.pacing = self.pacing
         self.listener = listener
         notifier = can.Notifier(rx, [listener], timeout=0.05)
         try:
-            scale = 1.0 if self.rate is None else 1.0 / self.rate
-            messages = (
-                can.Message(
-                    timestamp=(t - self.start_s) * scale,
-                    arbitration_id=int(i),
-                    is_extended_id=bool(x),
-                    dlc=int(d),
-                    data=bytes(b),
-                )
-                for t, i, x, d, b in zip(
-                    frames["time_s"].to_numpy(float),
-                    frames["arbitration_id"].to_numpy(np.int64),
-                    frames["is_extended"].to_numpy(bool),
-                    frames["dlc"].to_numpy(np.int64),
-                    frames["data"],
-                    strict=True,
-                )
-            )
+            messages = self._messages(frames)
             if self.rate is not None:
                 # the first message's timestamp is when the replay started: MessageSync paces
                 # the others by their timestamps' differences (wall time, as a bus would)
                 clock.sleep_until(started, stop)
                 messages = can.MessageSync(messages, timestamps=True, skip=3600.0)
-            import time
-
             for sent, message in enumerate(messages):
                 if stop.is_set():
                     break
-                # at max rate the bus's queue is unbounded: keep at most IN_FLIGHT frames in it
-                # (memory stays flat however long the replay)
-                while (
-                    self.rate is None
-                    and sent % 256 == 0
-                    and sent - listener.received > IN_FLIGHT
-                    and not stop.is_set()
-                ):
-                    time.sleep(0.005)
-                if self.rate is None:
-                    self._frames_keep_pace(message.timestamp + self.start_s, stop)
+                if self.pacing is not None:
+                    self._hold_frames(listener, sent, message.timestamp + self.start_s, stop)
                 tx.send(message)
-                self._frames_sent = sent + 1
-            # wait until the receiving side has every frame sent (at max rate it waits for room
-            # on the stream as the session catches up), then flush its last batch; a receiver
-            # stalled for STALL_S, or a stop, leaves frames unreceived: counted as dropped
-            import time
-
-            seen, since = -1, time.monotonic()
-            while listener.received < len(frames) and not stop.is_set():
-                if listener.received != seen:
-                    seen, since = listener.received, time.monotonic()
-                elif time.monotonic() - since > STALL_S:
-                    break
-                time.sleep(0.002)
+            self._await_received(listener, len(frames), stop)
         finally:
             notifier.stop()
             listener.stop()
@@ -487,6 +466,72 @@ class ReplaySource:
             self.errors.append(
                 f"{self.name}: {listener.mismatched} frames came back with another identifier"
             )
+
+    def _frames_table(self):
+        """The frames sent, in time order, the log's ``repeat`` times back to back."""
+        frames = self.log.can_frames.sort_values("time_s", kind="stable")
+        if self.repeat == 1:
+            return frames
+        import pandas as pd
+
+        copies = []
+        for r in range(self.repeat):
+            copy = frames.copy()
+            copy["time_s"] = copy["time_s"] + r * self.duration_s
+            copies.append(copy)
+        return pd.concat(copies, ignore_index=True)
+
+    def _messages(self, frames) -> Iterator:
+        """The frames as python-can messages, timestamps from the replay's start (scaled by
+        the rate)."""
+        import can
+
+        scale = 1.0 if self.rate is None else 1.0 / self.rate
+        for t, i, x, d, b in zip(
+            frames["time_s"].to_numpy(float),
+            frames["arbitration_id"].to_numpy(np.int64),
+            frames["is_extended"].to_numpy(bool),
+            frames["dlc"].to_numpy(np.int64),
+            frames["data"],
+            strict=True,
+        ):
+            yield can.Message(
+                timestamp=(t - self.start_s) * scale,
+                arbitration_id=int(i),
+                is_extended_id=bool(x),
+                dlc=int(d),
+                data=bytes(b),
+            )
+
+    def _hold_frames(self, listener, sent: int, time_s: float, stop: threading.Event) -> None:
+        """At max rate, before the frame of data time ``time_s`` (``sent`` before it) goes on
+        the virtual bus: at most IN_FLIGHT frames in the bus's queue, which is unbounded (the
+        memory stays flat however long the replay), and the frames within the lead of the
+        chunks (:class:`Pacing`)."""
+        if sent % 256 == 0:
+            while sent - listener.received > IN_FLIGHT and not stop.is_set():
+                time.sleep(0.005)
+        if self.pacing.allows("frames", time_s):
+            return
+        # every frame sent on the stream first (the listener's partial batch too): then the
+        # frames stand at this one, and the chunks may go on up to it (no deadlock)
+        while listener.received < sent and not stop.is_set():
+            time.sleep(0.0005)
+        listener.flush()
+        self.pacing.wait("frames", time_s, stop)
+
+    @staticmethod
+    def _await_received(listener, total: int, stop: threading.Event) -> None:
+        """Until the receiving side has every frame sent (at max rate it waits for room on the
+        stream as the session catches up); a receiver stalled for STALL_S, or a stop, leaves
+        frames unreceived: counted as dropped."""
+        seen, since = -1, time.monotonic()
+        while listener.received < total and not stop.is_set():
+            if listener.received != seen:
+                seen, since = listener.received, time.monotonic()
+            elif time.monotonic() - since > STALL_S:
+                break
+            time.sleep(0.002)
 
     def join(self, timeout: float | None = None) -> None:
         for thread in self._threads:
