@@ -105,6 +105,74 @@ def test_order_column_reads_an_analytic_order():
     assert OrderColumns.window_latency_s(1000.0, 8) == pytest.approx(0.24)
 
 
+def _run_up(rate: float, amplitudes: dict):
+    """1 s at 650 rpm, then a ramp to 2000 rpm over 8 s, with ``amp sin(3 θ)`` per channel (θ
+    the angle of the shared ramp, in revolutions): (time, {channel: speed})."""
+    t = np.arange(0.0, 9.0, 1 / rate)
+    ramp = np.where(t < 1.0, 650.0, 650.0 + (2000.0 - 650.0) * (t - 1.0) / 8.0)
+    theta = np.concatenate(([0.0], np.cumsum(0.5 * (ramp[1:] + ramp[:-1]) / 60.0 / rate)))
+    return t, {n: ramp + a * np.sin(2 * np.pi * 3 * theta) for n, a in amplitudes.items()}
+
+
+def _columns_as_fed(t, speeds, rate, watermarks, lags):
+    """The columns of :class:`OrderColumns` when the speeds reach each watermark in turn, the
+    second channel ``lag`` seconds behind it (as a channel whose speed waits for update_s),
+    then all of them and a final update."""
+    from torsion.workflow.live.detect import SpeedRing
+    from torsion.workflow.live.orders import OrderColumns
+
+    rings = {name: SpeedRing(rate, 20.0) for name in speeds}
+    filled = dict.fromkeys(speeds, 0)
+    columns = OrderColumns("flywheel", orders=(3.0,), revolutions=8, hold_s=0.75)
+    found = []
+
+    def fill(name, until_s):
+        stop = int(np.searchsorted(t, until_s, side="right"))
+        if stop > filled[name]:
+            rings[name].add(t[filled[name] : stop], speeds[name][filled[name] : stop])
+            filled[name] = stop
+
+    for watermark, lag in zip(watermarks, lags, strict=True):
+        fill("flywheel", watermark)
+        fill("gearbox_input", watermark - lag)
+        found += columns.update(rings, watermark)
+    for name in speeds:
+        fill(name, t[-1])
+    found += columns.update(rings, float(t[-1]), final=True)
+    return [(c.time_s, c.rpm, c.cut_rpm) for c in found]
+
+
+def test_order_columns_do_not_depend_on_how_the_data_arrived():
+    """A run-up 650 -> 2000 rpm whose speeds arrive three ways: every 50 ms with the second
+    channel up to 0.5 s behind the reference (its speed not yet computed), every 0.7 s (the
+    first update later: where the bins start must not move), and all at once at the end. The
+    columns are the same, value for value; their number is the closed form (the level starts
+    in the 650 rpm bin, a column at each 25 rpm boundary crossed after its first half: 687.5,
+    712.5, ... 1987.5 rpm, 53 columns named 675 ... 1975 rpm); each reads the order's 20 and
+    5 rpm (peak) within the leak of the ramp's trend into order 3 (a rise R over the window's
+    8 revolutions: R / (pi 24) on line 24, 1.6 rpm at 675 rpm) and 2 %. Before,
+    where the first update fell moved the first column, and a channel behind the reference
+    was read clipped to where its speed ended (up to 60 % off in a replay)."""
+    rate = 2048.0
+    t, speeds = _run_up(rate, {"flywheel": 20.0, "gearbox_input": 5.0})
+    fine = np.arange(0.3, 9.0, 0.05)
+    lags = 0.5 * np.abs(np.sin(np.arange(len(fine))))  # 0 to 0.5 s, varying
+    coarse = np.arange(1.7, 9.0, 0.7)
+    ways = [
+        _columns_as_fed(t, speeds, rate, fine, lags),
+        _columns_as_fed(t, speeds, rate, coarse, np.zeros(len(coarse))),
+        _columns_as_fed(t, speeds, rate, [], []),
+    ]
+    assert ways[0] == ways[1] == ways[2]
+    rpms = [rpm for _, rpm, _ in ways[0]]
+    assert rpms == [25.0 * k for k in range(27, 80)]  # 675 ... 1975 rpm: 53 columns
+    for _, rpm, cut in ways[0]:
+        rise = (2000.0 - 650.0) / 8.0 * 8 * 60.0 / rpm  # over the window's 8 revolutions
+        for name, amplitude in (("flywheel", 20.0), ("gearbox_input", 5.0)):
+            leak = rise / (np.pi * 24) + 0.02 * amplitude
+            assert abs(cut[name][3.0] - amplitude) <= leak, (rpm, name, cut[name][3.0])
+
+
 def test_edge_ring_window_of_a_wrapped_ring_is_the_span_asked_for():
     """Every span of a ring that has wrapped (its newest edges at the array's start) equals
     the same span of the edges themselves."""

@@ -11,7 +11,16 @@ configured order is the short-window order cut.
 
 Latency of the cut: the estimate stands for the middle of its window, half of ``revolutions``
 revolutions before the increment completed (at 1000 rpm and 8 revolutions: 240 ms) — the
-stated filter window, :meth:`OrderColumns.window_latency_s` — plus the processing time.
+stated filter window, :meth:`OrderColumns.window_latency_s` — plus the processing time, plus
+``hold_s`` of data: a column is taken once every channel's speed has reached its time.
+
+The columns do not depend on how the data arrived (its chunking, or which source was ahead
+when): where they are is found on the reference's samples, every one looked at once from the
+ring's first, each level a mean over one whole revolution behind it; what they hold is taken
+when the data stream (the session's watermark) has passed them by ``hold_s``, longer than any
+channel's speed lags its data, so every channel's speed over the window is there. A channel
+whose speed does not cover a column's window is left out of it (not clipped). What does vary
+with the chunking is the speeds themselves, by their windows' ends (``docs/live.md``).
 """
 
 from __future__ import annotations
@@ -40,8 +49,11 @@ class OrderColumns:
         step_rpm: float = 25.0,
         revolutions: int = 8,
         max_order: float = 12.0,
+        hold_s: float = 0.75,
     ):
         self.reference, self.orders = reference, tuple(float(o) for o in orders)
+        self.hold_s = float(hold_s)
+        self._pending: list[tuple[float, float]] = []  # (time, rpm) of columns not yet taken
         self.step_rpm, self.revolutions, self.max_order = (
             float(step_rpm),
             int(revolutions),
@@ -54,31 +66,52 @@ class OrderColumns:
     def window_latency_s(rpm: float, revolutions: int) -> float:
         return 0.5 * revolutions * 60.0 / max(rpm, 1.0)
 
-    def update(self, rings: dict, now_s: float) -> list[OrderColumn]:
-        """A column each time the reference's mean over its last revolution has moved a whole
-        ``step_rpm`` from the last column's speed (the order's own fluctuation, 40 rpm at the
-        resonance, does not make columns back and forth). Every sample since the last call is
-        looked at, so the columns are the same however the data arrives (a jump of several
-        increments between two calls gives a column at each, when its speed was reached)."""
+    def update(self, rings: dict, now_s: float, final: bool = False) -> list[OrderColumn]:
+        """The columns whose time the data (``now_s``, the watermark) has passed by ``hold_s``
+        (``final``: all found). A column each time the reference's mean over its last
+        revolution has moved a whole ``step_rpm`` from the last column's speed (the order's own
+        fluctuation, 40 rpm at the resonance, does not make columns back and forth). Every
+        sample since the last call is looked at, so the columns are the same however the data
+        arrives (a jump of several increments between two calls gives a column at each, when
+        its speed was reached)."""
+        self._find(rings, now_s)
+        columns = []
+        while self._pending and (final or self._pending[0][0] <= now_s - self.hold_s):
+            at_s, at_rpm = self._pending.pop(0)
+            column = self._column(rings, at_s, at_rpm)
+            if column is not None:
+                columns.append(column)
+        return columns
+
+    def _find(self, rings: dict, now_s: float) -> None:
+        """The columns' times and speeds among the reference's samples up to ``now_s`` not
+        looked at yet, into ``_pending``."""
         ref = rings.get(self.reference)
-        if ref is None:
-            return []
-        since = now_s - 0.25 if self._seen_s is None else self._seen_s
-        t, rpm = ref.span(since - 0.5, now_s)  # 0.5 s before: the first revolution's mean
+        if ref is None or ref.first_index is None:
+            return
+        starting = self._seen_s is None
+        # from the ring's first sample; after, 1 s before the last one looked at (a whole
+        # revolution down to 60 rpm) for the first new sample's mean
+        since = ref.first_index / ref.rate_hz if starting else self._seen_s
+        t, rpm = ref.span(since - (0.0 if starting else 1.0), now_s)
         good = np.isfinite(rpm)
         t, rpm = t[good], rpm[good]
         if len(rpm) < 8:
-            return []
+            return
         one_rev = np.maximum(1, (ref.rate_hz * 60.0 / np.maximum(rpm, 60.0)).astype(np.int64))
         index = np.arange(len(rpm))
         first = np.maximum(0, index + 1 - one_rev)
         total = np.concatenate(([0.0], np.cumsum(rpm)))
         level = (total[index + 1] - total[first]) / (index + 1 - first)
-        columns = []
-        i = int(np.searchsorted(t, since, side="right"))  # the first sample not looked at
-        if self._last_bin is None and i < len(level):
+        if starting:  # the first sample with a whole revolution behind it starts the bins
+            whole = np.flatnonzero(index + 1 >= one_rev)
+            if not len(whole):
+                return
+            i = int(whole[0])
             self._last_bin = int(np.floor(level[i] / self.step_rpm))
             i += 1
+        else:
+            i = int(np.searchsorted(t, since, side="right"))  # the first sample not looked at
         while i < len(level):
             # the next sample a whole step from the last column's bin centre (vectorised: the
             # bin changes only at a column)
@@ -87,12 +120,9 @@ class OrderColumns:
                 break
             i += int(np.argmax(far))
             self._last_bin = here = int(np.floor(level[i] / self.step_rpm))
-            column = self._column(rings, float(t[i]), here * self.step_rpm)
-            if column is not None:
-                columns.append(column)
+            self._pending.append((float(t[i]), here * self.step_rpm))
             i += 1
         self._seen_s = float(t[-1])
-        return columns
 
     def _column(self, rings: dict, now_s: float, at_rpm: float) -> OrderColumn | None:
         ref = rings[self.reference]
@@ -115,6 +145,8 @@ class OrderColumns:
             tc, vc = ring.span(t[0], t[-1])
             if len(tc) < 16 or not np.all(np.isfinite(vc)):
                 continue
+            if tc[0] > at_t[0] + 0.5 / ring.rate_hz or tc[-1] < at_t[-1] - 0.5 / ring.rate_hz:
+                continue  # the channel's speed does not cover the window: left out
             # a cubic spline through the time samples at the instants of equal reference angle
             # (as the offline order map resamples; linear interpolation lost 0.8 % at order 6)
             position = np.clip((at_t - tc[0]) * ring.rate_hz, 0.0, len(tc) - 1.0)

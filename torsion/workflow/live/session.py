@@ -173,8 +173,17 @@ class LiveSession:
             check_s=s.check_s,
         )
         reference = self.tracking.reference or "flywheel"
+        # a column is taken once every channel's speed has reached it: a speed lags its data by
+        # up to update_s (computed once that much waits) and 3 tooth intervals (measured
+        # 0.511 s at update_s 0.5, 0.111 s at 0.1); 0.25 s more covers 3 teeth of a 36-tooth
+        # wheel down to 20 rpm
         self.order_columns = OrderColumns(
-            reference, self.tracking.orders, s.map_step_rpm, s.map_revolutions, s.max_order
+            reference,
+            self.tracking.orders,
+            s.map_step_rpm,
+            s.map_revolutions,
+            s.max_order,
+            hold_s=s.update_s + 0.25,
         )
         self.predictions = PredictionWorker(s.params, self.tracking)
         self.prediction_by_run: dict = {}
@@ -332,10 +341,7 @@ class LiveSession:
 
     def _after(self, item) -> None:
         watermark = self.watermark()
-        for col in self.order_columns.update(self.detector.speeds, watermark):
-            self.columns += 1
-            if self.viewer is not None:
-                self.viewer.column(col, None)
+        self._columns(watermark)
         for run in self.detector.check(watermark):
             self._complete(run)
         self._status(watermark)
@@ -347,6 +353,12 @@ class LiveSession:
             self.viewer.health(item.last_time_s, health)
         if isinstance(item, FramesItem):  # decoded into the run detector: reached the sink
             self.latencies.add(self.clock.now() - item.due_s)
+
+    def _columns(self, watermark: float, final: bool = False) -> None:
+        for col in self.order_columns.update(self.detector.speeds, watermark, final):
+            self.columns += 1
+            if self.viewer is not None:
+                self.viewer.column(col, None)
 
     def _status(self, watermark: float) -> None:
         run = self.detector.in_progress
@@ -554,6 +566,7 @@ class LiveSession:
                     if update is not None:
                         self._speed_samples(speed.name, update.time_s, update.speed_rpm)
             if self.last_time:
+                self._columns(self.watermark(), final=True)  # those held, and the last speeds'
                 stopped = self._stopped_early
                 for run in self.detector.check(self.watermark(), final=True):
                     # a run reaching the watermark when stopped was cut by the stop
