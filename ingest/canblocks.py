@@ -586,9 +586,10 @@ def candump_blocks(stream, form, plain: bool) -> Iterator[pd.DataFrame]:
         buf = np.frombuffer(raw + bytes(PAD), np.uint8)
         starts, ends, nexts = _line_bounds(buf[:size], plain)
         if at_end and len(starts):
-            # the last piece: cut short when it has no line end and is not blank
+            # the last piece: cut short when it has no line end (blank or not: a cut in a
+            # line's leading spaces loses the record as surely as one in its digits)
             tail = raw[starts[-1] :]
-            if not tail.endswith((b"\n", b"\r")) and tail.strip():
+            if tail and not tail.endswith((b"\n", b"\r")):
                 cut_line = line_number + len(starts)
                 cut_offset = position + _text_size(raw[: starts[-1]], plain)
                 cut = f"line {cut_line}, byte {cut_offset}"

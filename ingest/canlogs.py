@@ -88,7 +88,7 @@ class LineAudit:
         for line in self._file:
             self.offset = position
             position += len(line.encode("utf-8", "surrogateescape"))
-            if not line.endswith(("\n", "\r")) and line.strip():
+            if not line.endswith(("\n", "\r")):  # blank or not: cut short
                 self.cut = (self.line_number + 1, self.offset)
                 return
             yield line
@@ -608,7 +608,7 @@ def _candump_frames(stream: CanFrameStream, form) -> Iterator[pd.DataFrame]:
         for number, line in enumerate(handle, start=1):
             size = len(line) if binary else len(line.encode("utf-8", "replace"))
             offset, position = position, position + size
-            if not line.endswith(ends) and line.strip():
+            if not line.endswith(ends):  # blank or not
                 cut = f"line {number}, byte {offset}"  # the last record, cut short
                 break
             if not line.strip():

@@ -178,7 +178,7 @@ class _Run:
         self.lone_cr = lone_cr
         if at_end and len(starts):
             tail = str(raw[starts[-1] :], "utf-8", "surrogateescape")
-            if not tail.endswith(("\n", "\r")) and tail.strip():
+            if tail and not tail.endswith(("\n", "\r")):  # blank or not: cut short
                 self.cut = (self.line_number + len(starts), self.position + int(starts[-1]))
                 starts, ends, nexts = starts[:-1], ends[:-1], nexts[:-1]
                 if fast is not None:

@@ -101,3 +101,31 @@ def test_strict_truncated_npz_is_a_message_not_a_traceback(tmp_path):
     code, out, err = run_cli(["ingest", tmp_path / "cut.npz", "--out", tmp_path / "o", "--strict"])
     assert code in (1, 2) and "Traceback" not in err
     assert "cut.npz" in err + out
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("suffix", TEXT_FORMATS)
+def test_a_cut_anywhere_in_a_line_warns(tmp_path, monkeypatch, suffix, compiled):
+    """Every cut inside one line, its leading spaces included (a cut there loses the record as
+    surely as one in its digits; it once passed silently), keeps the records before it and
+    names that line; on the numpy path and on the compiled scanner's (forced for a small
+    file by its size threshold)."""
+    import torsion.ingest.textblocks as textblocks
+
+    if compiled:
+        if suffix == ".log":
+            pytest.skip("candump has no compiled scanner")
+        monkeypatch.setattr(textblocks, "COMPILED_MIN_BYTES", 0)
+    whole = write_can_log(tmp_path / f"whole{suffix}", count=24)
+    text = whole.read_text()
+    lines = text.splitlines(keepends=True)
+    middle = max(i for i, line in enumerate(lines) if "cf00400" in line.lower()) - 3
+    start = sum(len(line) for line in lines[:middle])
+    kept = _frame_lines_before(text, start + 1)
+    broken = tmp_path / f"cut{suffix}"
+    for k in range(1, len(lines[middle]) - 1):
+        broken.write_text(text[: start + k])
+        log = ingest.read(broken)
+        assert len(log.can_frames) == kept, k
+        warning = [w for w in log.warnings if "truncated" in w]
+        assert len(warning) == 1 and f"line {middle + 1}," in warning[0], (k, log.warnings)
