@@ -1,10 +1,11 @@
-"""Compiled single-pass line parsers of :mod:`ingest.textblocks` (issue 29): one loop over a
+"""Compiled single-pass line parsers of the CAN text logs (issue 29; driven by
+:mod:`ingest.textblocks`, their formats in :mod:`ingest.textforms`): one loop over a
 block's bytes finds the lines, and one over each line its fields, checked byte by byte against
 the plain data frame of its format and converted into preallocated arrays. A line that is not of
 that shape is flagged (``ok`` False) and goes the reference way, exactly as from the numpy
-parsers, whose rules these follow one for one (``textblocks.AscForm.fast_rows`` …).
+parsers, whose rules these follow one for one (``textforms.AscForm.fast_rows`` …).
 
-This module imports numba: :mod:`ingest.textblocks` imports it only when it parses a block of a
+This module imports numba: :mod:`ingest.textforms` imports it only when it parses a block of a
 large file (:data:`ingest.textblocks.COMPILED_MIN_BYTES`), so a small log never loads numba.
 
 Timestamps are ``float(token)`` bit for bit: a ``D.F`` token of at most 18 digits whose integer
@@ -346,7 +347,7 @@ def _asc_line(buf, p):
 @njit(**_JIT)
 def trc_lines(buf, lone_cr, bounds, values, t, data, roles, start):
     """TRC by the column ``roles`` (of each token before the data, as
-    :data:`ingest.textblocks.TRC_ROLES` numbers them; the last two entries: 1 for a 2.x file, 1
+    :data:`ingest.textforms.TRC_ROLES` numbers them; the last two entries: 1 for a 2.x file, 1
     when ``start`` is added to the times): data frames (2.x type ``DT``, 1.1/1.3 ``Rx``/``Tx``)
     with 0-8 data bytes of two digits each."""
     size = len(buf)
