@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from .speed_kernels import kernel, numba_loaded
+
 WEAK_TRUST = 0.95  # below this share of good revolutions a channel's targets are suspect
 KINDS = ("gap_not_found", "signal_lost", "dropout", "extra_pulse", "retimed", "irregular")
 NO_SPEED = ("gap_not_found", "signal_lost")  # kinds whose span has no speed (NaN)
@@ -175,11 +177,22 @@ def timing_snr_db(times: np.ndarray, teeth: int, spacing: np.ndarray | None) -> 
     pitch-normalised edge times over sqrt(20)."""
     if len(times) < 16:
         return None
-    intervals = np.diff(times)
-    if spacing is not None:
-        intervals = intervals / spacing[np.arange(len(intervals)) % teeth]
-    third = np.diff(intervals, 2)
-    noise = 1.4826 * float(np.median(np.abs(third - np.median(third)))) / np.sqrt(20.0)
+    times = np.asarray(times)
+    if numba_loaded() and times.dtype == np.float64 and times.ndim == 1:
+        # the same numbers in one compiled pass (ingest.speed_kernels.snr_spread)
+        intervals = np.empty(len(times) - 1)
+        use = spacing is not None
+        pitch = np.ascontiguousarray(spacing, dtype=np.float64) if use else np.ones(1)
+        spread = kernel("snr_spread")(
+            times, pitch, int(teeth), use, intervals, np.empty(len(times) - 3)
+        )
+        noise = 1.4826 * float(spread) / np.sqrt(20.0)
+    else:
+        intervals = np.diff(times)
+        if spacing is not None:
+            intervals = intervals / spacing[np.arange(len(intervals)) % teeth]
+        third = np.diff(intervals, 2)
+        noise = 1.4826 * float(np.median(np.abs(third - np.median(third)))) / np.sqrt(20.0)
     mean = float(np.mean(intervals))
     if not noise > 0:
         return None

@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import IngestError
 from .lazy_jit import compiled as _kernel
+from .speed_kernels import median_abs_deviation
 
 MEDIAN_BLOCK = 65_536  # intervals per block of the numpy running median (its windows copied)
 
@@ -118,7 +119,7 @@ def _repair_edges(times: np.ndarray, tolerance: float | None, max_fill: int, win
     intervals = np.diff(times)
     q = intervals / _running_median(intervals, window)
     if tolerance is None:
-        spread = 1.4826 * np.median(np.abs(q - 1.0))
+        spread = 1.4826 * median_abs_deviation(q, 1.0)
         tolerance = float(np.clip(8.0 * spread, 0.1, 0.4))
     irregular = np.abs(q - 1.0) > tolerance
     result = _Repair(times, np.zeros(len(times), bool), [], [], [], [], [], [])

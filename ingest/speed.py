@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from . import speed_kernels
 from .diagnostics import ChannelDiagnostics, Span, timing_snr_db
 from .edge_repair import _check_index, _repair_edges, _repair_warnings, _respace, _sorted_edges
 from .edges import (  # noqa: F401  (the edge detectors: their home is ingest.edges)
@@ -52,6 +53,7 @@ from .edges import (  # noqa: F401  (the edge detectors: their home is ingest.ed
     detect_edges,
 )
 from .errors import IngestError, OrderLimitError
+from .speed_kernels import numba_loaded
 from .tooth_spacing import (  # noqa: F401  (re-exported: their home is ingest.tooth_spacing)
     DEFAULT_MAX_ENGINE_ORDER,
     _engine_keep,
@@ -233,7 +235,7 @@ def edges_to_speed(
     lost = sorted(repair.gaps + (wheel.missed_s if wheel is not None else []))
     # half the median interval: how far a span without speed reaches past its edges (computed
     # once for the resampling and the diagnostics)
-    half = 0.5 * float(np.median(np.diff(times)))
+    half = 0.5 * float(speed_kernels.median(np.diff(times)))
     out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s, half)
     reference_s = wheel.reference_s if wheel is not None else None
     reference_tooth = None
@@ -385,9 +387,9 @@ def _resampled_speed(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges;
     ``half``: half the median interval (computed here when not given)."""
-    per_tooth = spacing[np.arange(len(times) - 1) % teeth] if spacing is not None else 1.0
+    # spacing[j % teeth] for every interval j
+    per_tooth = np.resize(spacing, len(times) - 1) if spacing is not None else 1.0
     pitch = 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
-    angle = np.concatenate(([0.0], np.cumsum(pitch)))
 
     intervals = np.diff(times)
     interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
@@ -416,6 +418,7 @@ def _resampled_speed(
         short = intervals[np.clip(index, 0, len(intervals) - 1)] < period
     if short.any():
         # decimation: the angle change over one output period (boxcar average)
+        angle = np.concatenate(([0.0], np.cumsum(pitch)))
         lo = np.clip(out_time[short] - period / 2, times[0], times[-1])
         hi = np.clip(out_time[short] + period / 2, times[0], times[-1])
         speed[short] = (np.interp(hi, times, angle) - np.interp(lo, times, angle)) / np.maximum(
@@ -434,7 +437,7 @@ def _resampled_speed(
         sos = butter(4, lowpass_hz, fs=out_rate_hz, output="sos")
         speed_rpm = sosfiltfilt(sos, speed_rpm)
     if half is None:
-        half = 0.5 * float(np.median(intervals))
+        half = 0.5 * float(speed_kernels.median(intervals))
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
@@ -507,7 +510,22 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
     """Cubic spline through ``(middle, values)`` at ``out_time`` (clamped to the ends)."""
     if len(middle) < 4:
         return np.interp(out_time, middle, values)
+    if numba_loaded():  # one compiled pass, clamping included (ingest.speed_kernels)
+        out = _compiled_spline(middle, values, out_time, middle[0], middle[-1])
+        if out is not None:
+            return out
     return natural_spline(middle, values, np.clip(out_time, middle[0], middle[-1]))
+
+
+def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf) -> np.ndarray | None:
+    """:func:`ingest.speed_kernels.spline_at` (None: a singular system, left to numpy)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    at = np.ascontiguousarray(at, dtype=np.float64)
+    out = np.empty(len(at))
+    if speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), out):
+        return out
+    return None
 
 
 def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -516,8 +534,15 @@ def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     bc_type="natural")(at)``, computed as it does (the knot slopes from the same tridiagonal
     system by LAPACK's ``gtsv``, the same Hermite coefficients, each piece summed as
     ``_ppoly.evaluate`` sums it), without importing :mod:`scipy.interpolate` (0.3-0.5 s and
-    20 MB of a fresh ingest, issue 29). Checked against scipy in ``tests/ingest/test_speed.py``.
+    20 MB of a fresh ingest, issue 29); once numba is loaded, in one compiled pass
+    (:func:`ingest.speed_kernels.spline_at`). Checked against scipy in ``tests/ingest/test_speed.py``
+    and ``tests/ingest/test_speed_kernels.py``.
     """
+    if numba_loaded() and len(x) >= 3:
+        # the same numbers in one compiled pass (ingest.speed_kernels.spline_at)
+        out = _compiled_spline(x, y, at)
+        if out is not None:
+            return out
     from scipy.linalg import solve_banded  # gtsv; scipy.linalg is light beside interpolate
 
     x = np.asarray(x, dtype=np.float64)

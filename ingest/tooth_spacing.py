@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import IngestError
+from .speed_kernels import kernel, numba_loaded
 
 ENGINE_ORDER_STEP = 0.5  # a four-stroke engine excites every half order of its crankshaft
 DEFAULT_MAX_ENGINE_ORDER = 12.0  # engine orders of interest: half orders up to this one
@@ -167,6 +168,21 @@ def estimate_tooth_spacing(
     n, count = teeth, len(intervals)
     if count < 3 * n + n:
         return None
+    if numba_loaded() and intervals.dtype == np.float64 and intervals.ndim == 1:
+        # the same sums in one compiled pass (ingest.speed_kernels.tooth_sums)
+        sums, counts = np.empty(n), np.empty(n, dtype=np.int64)
+        use = weights is not None
+        flags = np.ascontiguousarray(weights > 0) if use else np.ones(1, dtype=bool)
+        kernel("tooth_sums")(intervals, int(n), flags, use, sums, counts)
+    else:
+        sums, counts = _tooth_sums(intervals, n, weights)
+    return _spacing_from_sums(sums, counts, n, keep_orders, keep_harmonics, allow_unmeasured)
+
+
+def _tooth_sums(intervals: np.ndarray, n: int, weights) -> tuple[np.ndarray, np.ndarray]:
+    """Per tooth (interval index mod ``n``): the sum of each usable interval over the mean
+    interval of the revolution centred on it, and their count (numpy)."""
+    count = len(intervals)
     cumulative = np.concatenate(([0.0], np.cumsum(intervals)))
     # revolution time of the N intervals starting at interval i: exact whatever the pitch errors
     revolution = cumulative[n:] - cumulative[:-n]  # index i = window [i, i + n)
@@ -188,6 +204,13 @@ def estimate_tooth_spacing(
     tooth = k % n
     sums = np.bincount(tooth[usable], weights=ratio[usable], minlength=n)
     counts = np.bincount(tooth[usable], minlength=n)
+    return sums, counts
+
+
+def _spacing_from_sums(sums, counts, n, keep_orders, keep_harmonics, allow_unmeasured):
+    """The relative pitch per tooth from :func:`_tooth_sums`, the harmonics ``keep_orders``
+    and ``keep_harmonics`` left out (see :func:`estimate_tooth_spacing`); None when a tooth
+    has fewer than three ratios (without ``allow_unmeasured``) or none has."""
     measured = counts >= 3
     if not measured.any() or (not allow_unmeasured and not measured.all()):
         return None
