@@ -535,8 +535,8 @@ def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     system by LAPACK's ``gtsv``, the same Hermite coefficients, each piece summed as
     ``_ppoly.evaluate`` sums it), without importing :mod:`scipy.interpolate` (0.3-0.5 s and
     20 MB of a fresh ingest, issue 29); once numba is loaded, in one compiled pass
-    (:func:`ingest.speed_kernels.spline_at`). Checked against scipy in ``tests/ingest/test_speed.py``
-    and ``tests/ingest/test_speed_kernels.py``.
+    (:func:`ingest.speed_kernels.spline_at`). Checked against scipy in
+    ``tests/ingest/test_speed.py`` and ``tests/ingest/test_speed_kernels.py``.
     """
     if numba_loaded() and len(x) >= 3:
         # the same numbers in one compiled pass (ingest.speed_kernels.spline_at)
