@@ -387,17 +387,22 @@ def _resampled_speed(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges;
     ``half``: half the median interval (computed here when not given)."""
-    # spacing[j % teeth] for every interval j
-    per_tooth = np.resize(spacing, len(times) - 1) if spacing is not None else 1.0
-    pitch = 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
-
-    intervals = np.diff(times)
-    interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
-    middle = 0.5 * (times[:-1] + times[1:])
+    # without a signal loss and with numba loaded, the middles and point speeds in one
+    # compiled pass (ingest.speed_kernels.interval_speeds: the same numbers)
+    fused = not gaps and len(times) > 4 and numba_loaded() and times.dtype == np.float64
+    if fused:
+        middle, point, shortest = _point_speeds(times, teeth, spacing)
+        intervals = None
+    else:
+        pitch = _pitches(times, teeth, spacing)
+        intervals = np.diff(times)
+        interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
+        middle = 0.5 * (times[:-1] + times[1:])
+        shortest = np.min(intervals)
 
     out_rate_hz = s.out_rate_hz
     if out_rate_hz is None:
-        highest = 1.0 / np.min(intervals)
+        highest = 1.0 / shortest
         out_rate_hz = float(2.0 ** np.ceil(np.log2(highest)))
     out_rate_hz = float(out_rate_hz)
     if not out_rate_hz > 0:
@@ -411,9 +416,14 @@ def _resampled_speed(
     # The mean speed of an interval is the speed at its middle to second order; the fourth-order
     # cell-average correction and a cubic spline between middles keep what a boxcar over one
     # pitch and a linear interpolation took (-1.6 % and -0.8 % at shaft order 9 of 128 teeth).
-    speed = _speed_segments(out_time, middle, interval_speed, gaps)
+    if fused:
+        speed = _speed_at(out_time, middle, point)
+    else:
+        speed = _speed_segments(out_time, middle, interval_speed, gaps)
     short = np.zeros(0, dtype=bool)
-    if intervals.min() < period:  # else no output period holds a whole interval
+    if shortest < period:  # else no output period holds a whole interval
+        if intervals is None:
+            pitch, intervals = _pitches(times, teeth, spacing), np.diff(times)
         index = np.searchsorted(times, out_time, side="right") - 1
         short = intervals[np.clip(index, 0, len(intervals) - 1)] < period
     if short.any():
@@ -437,11 +447,31 @@ def _resampled_speed(
         sos = butter(4, lowpass_hz, fs=out_rate_hz, output="sos")
         speed_rpm = sosfiltfilt(sos, speed_rpm)
     if half is None:
-        half = 0.5 * float(speed_kernels.median(intervals))
+        half = 0.5 * float(speed_kernels.median(np.diff(times)))
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
     return out_time, speed_rpm, out_rate_hz
+
+
+def _pitches(times: np.ndarray, teeth: int, spacing: np.ndarray | None) -> np.ndarray:
+    """The angle [rad] of each edge interval ``j``: 2π/teeth times ``spacing[j % teeth]``."""
+    # spacing[j % teeth] for every interval j
+    per_tooth = np.resize(spacing, len(times) - 1) if spacing is not None else 1.0
+    return 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
+
+
+def _point_speeds(times: np.ndarray, teeth: int, spacing: np.ndarray | None):
+    """The intervals' middles, the speeds there (:func:`_point_values` of their means [rad/s])
+    and the shortest interval [s], by :func:`ingest.speed_kernels.interval_speeds`."""
+    count = len(times) - 1
+    middle, point = np.empty(count), np.empty(count)
+    use = spacing is not None
+    pitch = np.ascontiguousarray(spacing, dtype=np.float64) if use else np.ones(1)
+    shortest = speed_kernels.kernel("interval_speeds")(
+        times, pitch, use, int(teeth), 2.0 * np.pi / teeth, middle, point
+    )
+    return middle, point, shortest
 
 
 def channel_diagnostics(
@@ -511,19 +541,22 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
     if len(middle) < 4:
         return np.interp(out_time, middle, values)
     if numba_loaded():  # one compiled pass, clamping included (ingest.speed_kernels)
-        out = _compiled_spline(middle, values, out_time, middle[0], middle[-1])
+        out = _compiled_spline(middle, values, out_time, middle[0], middle[-1], True)
         if out is not None:
             return out
     return natural_spline(middle, values, np.clip(out_time, middle[0], middle[-1]))
 
 
-def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf) -> np.ndarray | None:
-    """:func:`ingest.speed_kernels.spline_at` (None: a singular system, left to numpy)."""
+def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndarray | None:
+    """:func:`ingest.speed_kernels.spline_at` (None: a singular system, left to numpy);
+    ``ascending``: ``at`` is sorted (None: find out)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     at = np.ascontiguousarray(at, dtype=np.float64)
+    if ascending is None:
+        ascending = bool(np.all(at[1:] >= at[:-1]))  # False with a NaN
     out = np.empty(len(at))
-    if speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), out):
+    if speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), ascending, out):
         return out
     return None
 

@@ -7,6 +7,7 @@ the same order as the numpy code it stands in for, so its numbers are the same t
 - :func:`spline_at`: ``ingest.speed.natural_spline`` (scipy's ``CubicSpline(bc_type="natural")``):
   the tridiagonal system solved as LAPACK's ``gtsv`` solves it (partial pivoting: the natural
   end rows are not always dominant), each output's piece found by walking the sorted outputs;
+- :func:`interval_speeds`: the intervals' middles and point speeds of ``_resampled_speed``;
 - :func:`median_of`: ``np.median`` (the middle element, or the mean of the two middle ones,
   found by a histogram selection on a copy; NaN when any value is NaN), also of absolute
   deviations;
@@ -40,35 +41,40 @@ def kernel(name: str):
     return compiled(getattr(function, "py_func", function), helpers)
 
 
-def spline_at(x, y, at, lo, hi, out):
+def spline_at(x, y, at, lo, hi, ascending, out):
     """``out[j]``: the natural cubic spline through ``(x, y)`` at ``min(max(at[j], lo), hi)``
     (``lo``/``hi`` = -inf/inf: no clipping), as ``ingest.speed.natural_spline`` computes it.
-    Returns False (``out`` unfinished) when the system is singular (``gtsv``'s ``info > 0``)."""
+    ``ascending``: ``at`` is sorted, so each piece is evaluated as soon as its slopes are known,
+    in the back substitution's pass (whose divisions' latency the evaluation fills). Returns
+    False (``out`` unfinished) when the system is singular (``gtsv``'s ``info > 0``)."""
     n = x.shape[0]
     dx = np.empty(n - 1)
     slope = np.empty(n - 1)
-    for i in range(n - 1):
-        dx[i] = x[i + 1] - x[i]
-        slope[i] = (y[i + 1] - y[i]) / dx[i]
-    # the tridiagonal system of CubicSpline with natural ends: diagonal d, super du, sub dl
+    # the tridiagonal system of CubicSpline with natural ends: diagonal d, super du, sub dl;
+    # each row built just before it is eliminated
     d = np.empty(n)
     du = np.empty(n - 1)
     dl = np.empty(n - 1)
     b = np.empty(n)
+    dx[0] = x[1] - x[0]
+    slope[0] = (y[1] - y[0]) / dx[0]
     d[0], du[0] = 2 * dx[0], dx[0]
     b[0] = -0.0 + 3 * (y[1] - y[0])
-    for i in range(1, n - 1):
-        d[i] = 2 * (dx[i - 1] + dx[i])
-        b[i] = 3 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
-        du[i] = dx[i - 1]
-        dl[i - 1] = dx[i]
-    dl[n - 2] = dx[n - 2]
-    d[n - 1] = 2 * dx[n - 2]
-    b[n - 1] = 0.0 + 3 * (y[n - 1] - y[n - 2])
     # LAPACK's dgtsv for one right-hand side: Gaussian elimination with partial pivoting (a
     # row interchange where the natural end's row is not dominant), dl becoming the second
     # superdiagonal
     for i in range(n - 1):
+        if i + 1 < n - 1:  # row i + 1, an inner row
+            dx[i + 1] = x[i + 2] - x[i + 1]
+            slope[i + 1] = (y[i + 2] - y[i + 1]) / dx[i + 1]
+            d[i + 1] = 2 * (dx[i] + dx[i + 1])
+            b[i + 1] = 3 * (dx[i + 1] * slope[i] + dx[i] * slope[i + 1])
+            du[i + 1] = dx[i]
+            dl[i] = dx[i + 1]
+        else:  # the last row, natural end
+            d[n - 1] = 2 * dx[n - 2]
+            b[n - 1] = 0.0 + 3 * (y[n - 1] - y[n - 2])
+            dl[n - 2] = dx[n - 2]
         if abs(d[i]) >= abs(dl[i]):
             if d[i] == 0.0:
                 return False
@@ -92,21 +98,39 @@ def spline_at(x, y, at, lo, hi, out):
         return False
     s = b
     s[n - 1] = b[n - 1] / d[n - 1]
-    s[n - 2] = (b[n - 2] - du[n - 2] * s[n - 1]) / d[n - 2]
-    for i in range(n - 3, -1, -1):
-        s[i] = (b[i] - du[i] * s[i + 1] - dl[i] * s[i + 2]) / d[i]
-    # Hermite coefficients (highest power first: c0 h^3 + c1 h^2 + s h + y), as in natural_spline
-    c0 = dx  # reused in place: dx[i] is read before c0[i] is written
-    c1 = slope
-    for i in range(n - 1):
+    j = at.shape[0] - 1  # (ascending) the last output not evaluated yet
+    for i in range(n - 2, -1, -1):
+        if i == n - 2:
+            s[i] = (b[i] - du[i] * s[i + 1]) / d[i]
+        else:
+            s[i] = (b[i] - du[i] * s[i + 1] - dl[i] * s[i + 2]) / d[i]
+        # Hermite coefficients (highest power first: c0 h^3 + c1 h^2 + s h + y), as in
+        # natural_spline; kept in dx (c0) and slope (c1) for the pass over unsorted outputs
         t = (s[i] + s[i + 1] - 2 * slope[i]) / dx[i]
-        c1[i] = (slope[i] - s[i]) / dx[i] - t
-        c0[i] = t / dx[i]
+        c1 = (slope[i] - s[i]) / dx[i] - t
+        c0 = t / dx[i]
+        if not ascending:
+            dx[i], slope[i] = c0, c1
+            continue
+        xi, yi, si = x[i], y[i], s[i]
+        while j >= 0:  # the outputs in this piece: at or after x[i] (all the rest in piece 0)
+            a = at[j]
+            a = lo if a < lo else a  # np.clip(at, lo, hi)
+            a = hi if a > hi else a
+            if i > 0 and a < xi:
+                break
+            h = a - xi
+            h2 = h * h
+            out[j] = yi + si * h + c1 * h2 + c0 * (h2 * h)
+            j -= 1
+    if ascending:
+        return True
+    c0, c1 = dx, slope
     piece = 0
     last = n - 2
     for j in range(at.shape[0]):
         a = at[j]
-        a = lo if a < lo else a  # np.clip(at, lo, hi)
+        a = lo if a < lo else a
         a = hi if a > hi else a
         # np.searchsorted(x, a, "right") - 1 clipped to 0 ... n - 2, from the last piece
         while piece < last and x[piece + 1] <= a:
@@ -117,6 +141,28 @@ def spline_at(x, y, at, lo, hi, out):
         h2 = h * h
         out[j] = y[piece] + s[piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
     return True
+
+
+def interval_speeds(times, spacing, use_spacing, teeth, scale, middle, values):
+    """The middles of the edge intervals and the speeds there to fourth order, as
+    ``ingest.speed._resampled_speed`` and ``_point_values`` compute them: each interval's mean
+    speed ``scale * spacing[j % teeth] / interval`` (``scale`` without ``use_spacing``), less
+    a 24th of its second difference (the ends kept). Returns the shortest interval."""
+    count = times.shape[0] - 1
+    shortest = np.inf
+    for j in range(count):
+        interval = times[j + 1] - times[j]
+        shortest = interval if interval < shortest else shortest
+        pitch = scale * spacing[j % teeth] if use_spacing else scale
+        middle[j] = 0.5 * (times[j] + times[j + 1])
+        values[j] = pitch / interval  # the means, corrected below
+    if count >= 3:
+        before, here = values[0], values[1]
+        for j in range(1, count - 1):
+            after = values[j + 1]
+            values[j] = here - (after - 2.0 * here + before) / 24.0
+            before, here = here, after
+    return shortest
 
 
 def _select(a, lo, hi, k):
