@@ -47,18 +47,35 @@ def _projectors() -> np.ndarray:
 PROJECTORS = _projectors()
 
 
-def refine_edges(x, first_index, centre, fraction, edges, periods, projectors, out):
-    """Refined edge times (in samples, absolute) of ``edges`` (linear times, absolute samples),
-    from the buffer ``x`` whose first sample has absolute index ``first_index``; ``periods`` are
-    the local tooth periods [samples], ``fraction`` the window's half-width in periods (see
+FAR = 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION  # the period of an edge without neighbours
+
+
+def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, out):
+    """Refined edge times (in samples, absolute) of the first ``n`` of ``raw`` (linear times,
+    absolute samples), from the buffer ``x`` whose first sample has absolute index
+    ``first_index``; ``before`` is the edge before ``raw[0]`` (NaN: none). Each edge's local
+    tooth period [samples] is the shorter of its intervals to its neighbours (one missing: the
+    other; both: :data:`FAR`); ``fraction`` the window's half-width in periods (see
     :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
     whole in the buffer, or too narrow for a cubic, keeps its linear time."""
     n_x = x.shape[0]
-    for j in range(edges.shape[0]):
-        c = edges[j]
+    for j in range(n):
+        c = raw[j]
         out[j] = c
+        previous = before if j == 0 else raw[j - 1]
+        following = raw[j + 1] if j + 1 < raw.shape[0] else np.nan
+        gap_before, gap_after = c - previous, following - c
+        # np.fmin: a missing neighbour (NaN) gives the other
+        if gap_before != gap_before:
+            period = gap_after
+        elif gap_after != gap_after:
+            period = gap_before
+        else:
+            period = gap_before if gap_before < gap_after else gap_after
+        if not np.isfinite(period):
+            period = FAR
         i0 = int(np.floor(c)) - first_index  # the sample below the crossing, in the buffer
-        k = int(periods[j] * fraction + 0.5)
+        k = int(period * fraction + 0.5)
         if k > MAX_HALF_WIDTH:
             k = MAX_HALF_WIDTH
         if k < 3 or i0 - k + 1 < 0 or i0 + k >= n_x:
@@ -139,12 +156,12 @@ class EdgeRefiner:
         if len(raw) == 0:
             self._keep(buffer, first, end - MAX_HALF_WIDTH - 2)
             return raw
-        below = np.floor(raw)
-        has_next = np.arange(len(raw)) < len(raw) - 1
-        complete = below + MAX_HALF_WIDTH + 1 < end
-        ready = complete & (has_next | (below + READY_AFTER < end))
-        # the ready edges are a prefix (time order)
-        n = int(np.argmin(ready)) if not ready.all() else len(raw)
+        # the ready edges, a prefix (time order): their windows whole in the buffer
+        # (floor(edge) + MAX_HALF_WIDTH + 1 < end), and the next edge come or, for the last,
+        # READY_AFTER samples
+        n = int(np.searchsorted(raw, end - MAX_HALF_WIDTH - 1, side="left"))
+        if n == len(raw) and not np.floor(raw[-1]) + READY_AFTER < end:
+            n -= 1
         done = self._refine(buffer, first, centre, raw, n)
         self._pending = raw[n:]
         if n:
@@ -162,15 +179,17 @@ class EdgeRefiner:
         """The first ``n`` edges of ``raw`` refined in ``buffer`` (first sample ``first``)."""
         if n == 0:
             return np.empty(0)
-        previous = np.concatenate(([self._before], raw[: n - 1]))
-        following = raw[1 : n + 1] if n < len(raw) else np.concatenate((raw[1:n], [np.nan]))
-        before = raw[:n] - previous
-        after = following - raw[:n]
-        periods = np.fmin(before, after)  # fmin: a missing neighbour (NaN) gives the other
-        periods = np.where(np.isfinite(periods), periods, 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION)
         out = np.empty(n)
         compiled(refine_edges)(
-            buffer, first, float(centre), self.fraction or 0.0, raw[:n], periods, PROJECTORS, out
+            buffer,
+            first,
+            float(centre),
+            self.fraction or 0.0,
+            np.ascontiguousarray(raw, dtype=np.float64),
+            n,
+            float(self._before),
+            PROJECTORS,
+            out,
         )
         return out
 
