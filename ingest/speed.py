@@ -548,7 +548,8 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
 
 
 def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndarray | None:
-    """:func:`ingest.speed_kernels.spline_at` (None: a singular system, left to numpy);
+    """:func:`ingest.speed_kernels.spline_at` (None: a singular system or a repeated knot,
+    left to numpy);
     ``ascending``: ``at`` is sorted (None: find out)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
@@ -556,9 +557,11 @@ def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndar
     if ascending is None:
         ascending = bool(np.all(at[1:] >= at[:-1]))  # False with a NaN
     out = np.empty(len(at))
-    if speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), ascending, out):
-        return out
-    return None
+    try:
+        done = speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), ascending, out)
+    except ZeroDivisionError:  # a repeated knot
+        return None
+    return out if done else None
 
 
 def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:

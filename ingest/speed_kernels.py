@@ -28,9 +28,13 @@ import numpy as np
 from .lazy_jit import compiled
 
 
+USE_KERNELS = True  # False: the numpy paths even with numba loaded (the tests compare both)
+
+
 def numba_loaded() -> bool:
-    """True when numba is imported already (then the compiled kernels cost no import)."""
-    return "numba" in sys.modules
+    """True when numba is imported already (then the compiled kernels cost no import) and
+    :data:`USE_KERNELS` is set."""
+    return USE_KERNELS and "numba" in sys.modules
 
 
 def kernel(name: str):
