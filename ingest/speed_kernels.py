@@ -27,7 +27,6 @@ import numpy as np
 
 from .lazy_jit import compiled
 
-
 USE_KERNELS = True  # False: the numpy paths even with numba loaded (the tests compare both)
 
 

@@ -275,7 +275,8 @@ class _OldRefiner(edge_refine.EdgeRefiner):
         periods = np.fmin(raw[:n] - previous, following - raw[:n])
         far = 2.0 * edge_refine.MAX_HALF_WIDTH / edge_refine.WINDOW_FRACTION
         periods = np.where(np.isfinite(periods), periods, far)
-        return _old_refine(buffer, first, centre, self.fraction or 0.0, raw[:n], periods, np.empty(n))
+        fraction = self.fraction or 0.0
+        return _old_refine(buffer, first, centre, fraction, raw[:n], periods, np.empty(n))
 
 
 def _pulses(rng, n: int, dtype) -> np.ndarray:
