@@ -107,17 +107,18 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
     return out
 
 
-def flank_fraction(x: np.ndarray, centre: float) -> float:
+def flank_fraction(x: np.ndarray, centre: float, limits: tuple | None = None) -> float:
     """Half-width of the fit window in tooth periods for this signal's pulse shape.
 
     The share of samples within ``FLANK_SHARE`` of the half-range (1st-99th percentile) about the
     centre measures how much of a period the flanks take: a third for a sine, whose fit window
     is then ``WINDOW_FRACTION`` (0.2 periods); a steep pulse (a Hall sensor's square wave) has
-    next to none, and its edges keep the linear time."""
+    next to none, and its edges keep the linear time. ``limits``: the head's 1st and 99th
+    percentiles when known (the adaptive trigger's start takes them from the same samples)."""
     head = np.asarray(x[:FLANK_SAMPLES], dtype=np.float64)
     if len(head) < 16:
         return 0.0
-    low, high = np.percentile(head, [1.0, 99.0])
+    low, high = np.percentile(head, [1.0, 99.0]) if limits is None else limits
     half = 0.5 * float(high - low)
     if not half > 0:
         return 0.0

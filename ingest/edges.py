@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .edge_refine import EdgeRefiner
+from .edge_refine import FLANK_SAMPLES, EdgeRefiner, flank_fraction
 from .errors import IngestError
 from .lazy_jit import compiled as _kernel
 
@@ -90,10 +90,17 @@ def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, perio
     return count, state, previous, last_cross, env, period, last_edge
 
 
-def _adaptive_start(x: np.ndarray) -> tuple[float, float, float]:
-    """Centre, first envelope and first tooth period (samples) from the signal's first samples."""
+def _head_limits(x: np.ndarray) -> tuple[float, float]:
+    """The 1st and 99th percentiles of the signal's first ``INIT_SAMPLES`` samples."""
+    low, high = np.percentile(np.asarray(x[:INIT_SAMPLES], dtype=np.float64), [1.0, 99.0])
+    return low, high
+
+
+def _adaptive_start(x: np.ndarray, limits: tuple | None = None) -> tuple[float, float, float]:
+    """Centre, first envelope and first tooth period (samples) from the signal's first samples
+    (``limits``: their :func:`_head_limits` when known)."""
     head = np.asarray(x[:INIT_SAMPLES], dtype=np.float64)
-    low, high = np.percentile(head, [1.0, 99.0])
+    low, high = np.percentile(head, [1.0, 99.0]) if limits is None else limits
     if not high > low:
         raise IngestError(
             "the pulse signal is flat (1st and 99th percentiles equal): no pulses to detect"
@@ -194,8 +201,12 @@ class EdgeDetector:
 
     def _feed_adaptive(self, chunk: np.ndarray) -> None:
         if self._samples == 0:
-            self._centre, self._env, self._period = _adaptive_start(chunk)
+            limits = _head_limits(chunk)
+            self._centre, self._env, self._period = _adaptive_start(chunk, limits)
             self._floor = FLOOR_FRACTION * self._env
+            if self._refiner is not None and FLANK_SAMPLES == INIT_SAMPLES:
+                # the pulse shape from the same samples' percentiles (computed once)
+                self._refiner.fraction = flank_fraction(chunk, self._centre, limits)
             self._state = 1 if chunk[0] >= self._centre else 0
             self._previous = float(chunk[0])
         out = np.empty(len(chunk) // 2 + 2, dtype=np.float64)

@@ -153,10 +153,12 @@ def interval_speeds(times, spacing, use_spacing, teeth, scale, middle, values):
     a 24th of its second difference (the ends kept). Returns the shortest interval."""
     count = times.shape[0] - 1
     shortest = np.inf
+    tooth = 0  # j % teeth
     for j in range(count):
         interval = times[j + 1] - times[j]
         shortest = interval if interval < shortest else shortest
-        pitch = scale * spacing[j % teeth] if use_spacing else scale
+        pitch = scale * spacing[tooth] if use_spacing else scale
+        tooth = tooth + 1 if tooth + 1 < teeth else 0
         middle[j] = 0.5 * (times[j] + times[j + 1])
         values[j] = pitch / interval  # the means, corrected below
     if count >= 3:
@@ -300,7 +302,9 @@ def tooth_sums(intervals, teeth, weights, use_weights, sums, counts):
         sums[i] = 0.0
         counts[i] = 0
     odd = n % 2 == 1
+    tooth = -1  # k % n
     for k in range(count):
+        tooth = tooth + 1 if tooth + 1 < n else 0
         if odd:
             start = k - (n - 1) // 2
             if start < 0 or start + n > count:
@@ -316,11 +320,9 @@ def tooth_sums(intervals, teeth, weights, use_weights, sums, counts):
         if use_weights and not weights[k]:
             continue
         ratio = intervals[k] * n / centred
-        if not np.isfinite(ratio):
-            continue
-        tooth = k % n
-        sums[tooth] += ratio
-        counts[tooth] += 1
+        if np.isfinite(ratio):
+            sums[tooth] += ratio
+            counts[tooth] += 1
 
 
 def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
@@ -328,10 +330,12 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
     ``intervals`` (filled: the edge intervals, over ``spacing[j % teeth]`` when
     ``use_spacing``) as ``timing_snr_db`` computes them; ``work``: scratch, ``len(times) - 3``."""
     count = times.shape[0] - 1
+    tooth = 0  # j % teeth
     for j in range(count):
         v = times[j + 1] - times[j]
         if use_spacing:
-            v = v / spacing[j % teeth]
+            v = v / spacing[tooth]
+        tooth = tooth + 1 if tooth + 1 < teeth else 0
         intervals[j] = v
     m = count - 2
     for j in range(m):
