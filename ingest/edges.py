@@ -18,6 +18,7 @@ import numpy as np
 from .edge_refine import FLANK_SAMPLES, EdgeRefiner, flank_fraction
 from .errors import IngestError
 from .lazy_jit import compiled as _kernel
+from .speed_kernels import percentiles
 
 DEFAULT_HYSTERESIS = 0.2  # half-width of the hysteresis band, as a fraction of the half-range
 
@@ -91,8 +92,9 @@ def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, perio
 
 
 def _head_limits(x: np.ndarray) -> tuple[float, float]:
-    """The 1st and 99th percentiles of the signal's first ``INIT_SAMPLES`` samples."""
-    low, high = np.percentile(np.asarray(x[:INIT_SAMPLES], dtype=np.float64), [1.0, 99.0])
+    """The 1st and 99th percentiles of the signal's first ``INIT_SAMPLES`` samples (numpy's
+    numbers, by a compiled selection: :func:`ingest.speed_kernels.percentiles`)."""
+    low, high = percentiles(x[:INIT_SAMPLES], (1.0, 99.0))
     return low, high
 
 
@@ -200,6 +202,7 @@ class EdgeDetector:
         self._samples += len(chunk)
 
     def _feed_adaptive(self, chunk: np.ndarray) -> None:
+        adaptive = _kernel(_adaptive_edges)  # imports numba: the start's selection uses it
         if self._samples == 0:
             limits = _head_limits(chunk)
             self._centre, self._env, self._period = _adaptive_start(chunk, limits)
@@ -218,7 +221,7 @@ class EdgeDetector:
             self._env,
             self._period,
             self._last_edge,
-        ) = _kernel(_adaptive_edges)(
+        ) = adaptive(
             chunk,
             float(self._centre),
             float(ADAPTIVE_HYSTERESIS),

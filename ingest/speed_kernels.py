@@ -286,6 +286,17 @@ def median_of(values, centre, absolute, work):
     return _median_in_place(work, n)
 
 
+def ranks_of(values, n, k0, k1, work):
+    """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``values[:n]`` as
+    float64 (NaN, NaN when one is NaN); ``work``: scratch, ``n`` long."""
+    for i in range(n):
+        v = np.float64(values[i])
+        if v != v:
+            return np.nan, np.nan
+        work[i] = v
+    return _rank(work, n, k0, k1)
+
+
 def tooth_sums(intervals, teeth, weights, use_weights, sums, counts):
     """The per-tooth sums of ``interval * teeth / (mean interval of the revolution centred on
     it)`` and their counts over the usable intervals, as ``estimate_tooth_spacing`` adds them
@@ -353,6 +364,7 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
 _HELPERS = {
     "median_of": (_select, _rank, _median_in_place),
     "snr_spread": (_select, _rank, _median_in_place),
+    "ranks_of": (_select, _rank),
 }
 
 
@@ -370,3 +382,32 @@ def median_abs_deviation(values: np.ndarray, centre: float) -> float:
     if numba_loaded() and values.dtype == np.float64 and values.ndim == 1 and len(values):
         return kernel("median_of")(values, float(centre), True, np.empty(len(values)))
     return np.median(np.abs(values - centre))
+
+
+def percentiles(values: np.ndarray, q: tuple[float, ...]) -> list[float]:
+    """``np.percentile(np.asarray(values, np.float64), q)`` (1-D, linear interpolation), its
+    order statistics by :func:`ranks_of` once numba is loaded, and numpy's arithmetic on them
+    (the virtual index ``(n - 1) q / 100``, its floor and the two-sided lerp): the same
+    numbers."""
+    values = np.asarray(values)
+    n = len(values)
+    if not (numba_loaded() and values.ndim == 1 and n and values.dtype.kind == "f"):
+        return list(np.percentile(np.asarray(values, dtype=np.float64), q))
+    select = kernel("ranks_of")
+    work = np.empty(n)
+    out = []
+    for quantile in np.true_divide(q, 100):
+        virtual = float((n - 1) * quantile)
+        if virtual >= n - 1:  # numpy takes the last (largest) element
+            below = above = select(values, n, n - 1, n - 1, work)[0]
+            gamma = virtual + 1.0  # as numpy's (its indexes set to -1)
+        else:
+            previous = np.floor(virtual)
+            below, above = select(values, n, int(previous), int(previous) + 1, work)
+            gamma = virtual - previous
+        diff = above - below
+        value = below + diff * gamma
+        if gamma >= 0.5:
+            value = above - diff * (1 - gamma)
+        out.append(float(value))
+    return out

@@ -117,6 +117,25 @@ def test_the_compiled_median_is_numpys():
     assert _same(speed_kernels.median(with_nan[:50]), np.median(with_nan[:50]))
 
 
+def test_the_compiled_percentiles_are_numpys():
+    rng = np.random.default_rng(8)
+    for n in [*range(1, 200), 1000, 8191, 8192]:
+        for values in (
+            rng.normal(size=n),
+            rng.integers(0, 3, n).astype(np.float64),  # ties
+            np.sin(np.arange(n) * 0.37) + 1e-3 * rng.normal(size=n),  # a pickup's head
+            np.where(rng.random(n) < 0.5, 0.0, 2.0),
+        ):
+            for dtype in (np.float32, np.float64):
+                x = values.astype(dtype)
+                q = (1.0, 99.0) if n % 3 else (0.0, 37.5, 50.0, 100.0)
+                expected = np.percentile(np.asarray(x, dtype=np.float64), q)
+                assert _same(speed_kernels.percentiles(x, q), expected), (n, dtype, q)
+    with_nan = rng.normal(size=50)
+    with_nan[7] = np.nan
+    assert np.isnan(speed_kernels.percentiles(with_nan, (1.0, 99.0))).all()
+
+
 # ----------------------------------------------------------------------------------------------
 # edges -> speed: every kernel against its numpy path, through the whole chain
 
