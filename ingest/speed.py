@@ -410,8 +410,14 @@ def _resampled_speed(
     first = times[0] if s.start_s is None else max(times[0], s.start_s)
     last = times[-1] if s.end_s is None else min(times[-1], s.end_s)
     i0, i1 = int(np.ceil(first * out_rate_hz - 1e-9)), int(np.floor(last * out_rate_hz + 1e-9))
-    out_time = np.arange(i0, i1 + 1) / out_rate_hz
     period = 1.0 / out_rate_hz
+    plain = s.lowpass_hz is None and not shortest < period  # no decimation nor low-pass
+    if fused and plain:
+        # the grid, the spline on it and rpm in one compiled pass: the same numbers
+        done = _grid_speed_rpm(middle, point, i0, i1 + 1 - i0, out_rate_hz, True)
+        if done is not None:
+            return done[0], done[1], out_rate_hz
+    out_time = np.arange(i0, i1 + 1) / out_rate_hz
 
     # The mean speed of an interval is the speed at its middle to second order; the fourth-order
     # cell-average correction and a cubic spline between middles keep what a boxcar over one
@@ -558,10 +564,28 @@ def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndar
         ascending = bool(np.all(at[1:] >= at[:-1]))  # False with a NaN
     out = np.empty(len(at))
     try:
-        done = speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), ascending, out)
+        done = speed_kernels.kernel("spline_at")(
+            x, y, at, float(lo), float(hi), ascending, 0, 0.0, False, out
+        )
     except ZeroDivisionError:  # a repeated knot
         return None
     return out if done else None
+
+
+def _grid_speed_rpm(middle, values, first: int, count: int, rate: float, to_rpm: bool):
+    """The output grid ``np.arange(first, first + count) / rate`` and the spline through
+    ``(middle, values)`` on it, clamped to the middles (rpm with ``to_rpm``), in one compiled
+    pass (:func:`ingest.speed_kernels.spline_at`); None when that cannot be done."""
+    if len(middle) < 4 or count < 1:
+        return None
+    out_time, out = np.empty(count), np.empty(count)
+    try:
+        done = speed_kernels.kernel("spline_at")(
+            middle, values, out_time, middle[0], middle[-1], True, first, rate, to_rpm, out
+        )
+    except ZeroDivisionError:  # a repeated knot
+        return None
+    return (out_time, out) if done else None
 
 
 def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:

@@ -44,12 +44,15 @@ def kernel(name: str):
     return compiled(getattr(function, "py_func", function), helpers)
 
 
-def spline_at(x, y, at, lo, hi, ascending, out):
+def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
     """``out[j]``: the natural cubic spline through ``(x, y)`` at ``min(max(at[j], lo), hi)``
     (``lo``/``hi`` = -inf/inf: no clipping), as ``ingest.speed.natural_spline`` computes it.
     ``ascending``: ``at`` is sorted, so each piece is evaluated as soon as its slopes are known,
-    in the back substitution's pass (whose divisions' latency the evaluation fills). Returns
-    False (``out`` unfinished) when the system is singular (``gtsv``'s ``info > 0``)."""
+    in the back substitution's pass (whose divisions' latency the evaluation fills). With
+    ``rate > 0`` the outputs are the grid ``at[j] = (first + j) / rate`` (``at`` written, as
+    ``np.arange(first, first + len(at)) / rate``; ascending); ``to_rpm``: ``out`` in rpm, as
+    ``out * 60.0 / (2.0 * np.pi)``. Returns False (``out`` unfinished) when the system is
+    singular (``gtsv``'s ``info > 0``)."""
     n = x.shape[0]
     dx = np.empty(n - 1)
     slope = np.empty(n - 1)
@@ -117,14 +120,19 @@ def spline_at(x, y, at, lo, hi, ascending, out):
             continue
         xi, yi, si = x[i], y[i], s[i]
         while j >= 0:  # the outputs in this piece: at or after x[i] (all the rest in piece 0)
-            a = at[j]
+            if rate > 0.0:
+                a = (first + j) / rate
+                at[j] = a
+            else:
+                a = at[j]
             a = lo if a < lo else a  # np.clip(at, lo, hi)
             a = hi if a > hi else a
             if i > 0 and a < xi:
                 break
             h = a - xi
             h2 = h * h
-            out[j] = yi + si * h + c1 * h2 + c0 * (h2 * h)
+            value = yi + si * h + c1 * h2 + c0 * (h2 * h)
+            out[j] = value * 60.0 / (2.0 * np.pi) if to_rpm else value
             j -= 1
     if ascending:
         return True
@@ -142,7 +150,8 @@ def spline_at(x, y, at, lo, hi, ascending, out):
             piece -= 1
         h = a - x[piece]
         h2 = h * h
-        out[j] = y[piece] + s[piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
+        value = y[piece] + s[piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
+        out[j] = value * 60.0 / (2.0 * np.pi) if to_rpm else value
     return True
 
 
