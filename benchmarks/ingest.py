@@ -4,12 +4,13 @@ Prints the time of the workbench's path (numba edge kernel + vectorized speed) a
 against a baseline measured in the same run: a plain per-sample Python Schmitt trigger with a
 per-edge Python speed loop, timed on a 0.5 s slice and scaled to the full length.
 
-Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5]``. The issue asks for at most
-0.5 s for the whole run (2.56 M samples).
+Run: ``python benchmarks/ingest.py [--seconds 10] [--channels 5] [--repeats 15] [--steps]``. The
+issue asks for at most 0.5 s for the whole run (2.56 M samples).
 
 It also prints one channel's pulses -> speed (10 s at 51.2 kHz, 120 teeth, 800 -> 2200 rpm)
 against a numpy floor measured in the same run, min of ``--repeats`` interleaved calls (issue 29:
-within 2x). The floor does the same work the shortest way: the rising crossings of the signal's
+within 2x; ``--steps`` adds the time of each step, interleaved with the floor). The floor does
+the same work the shortest way: the rising crossings of the signal's
 mid-range refined to a sub-sample time by linear interpolation (the workbench's edge time), the
 speed 60 / (teeth dt) [rpm] at the intervals' middles, resampled by ``np.interp`` onto the same
 output grid (the same rate the workbench chose). What the floor leaves out: the
@@ -87,26 +88,90 @@ def one_channel_ratio(rate_hz: float, seconds: float, repeats: int) -> None:
     signal = pulse_train(rate_hz, seconds, teeth, 800, 2200, seed=29)
     result = pulses_to_speed(signal, rate_hz, teeth)  # warm: numba cache loaded
     grid, floor_rpm = numpy_floor(signal, rate_hz, teeth, result.rate_hz)
-    ours, floor = [], []
+    ours, floor = [], []  # (wall, CPU) of each call
     for _ in range(repeats):
-        start = time.perf_counter()
-        pulses_to_speed(signal, rate_hz, teeth)
-        ours.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        numpy_floor(signal, rate_hz, teeth, result.rate_hz)
-        floor.append(time.perf_counter() - start)
+        ours.append(_timed(lambda: pulses_to_speed(signal, rate_hz, teeth)))
+        floor.append(_timed(lambda: numpy_floor(signal, rate_hz, teeth, result.rate_hz)))
     inside = (grid >= result.time_s[0]) & (grid <= result.time_s[-1])
     common = np.interp(grid[inside], result.time_s, result.speed_rpm)
     differs = np.max(np.abs(common - floor_rpm[inside]))
+    wall, cpu = (min(t[0] for t in ours), min(t[1] for t in ours))
+    floor_wall, floor_cpu = (min(t[0] for t in floor), min(t[1] for t in floor))
     print(
         f"pulses -> speed, one channel, {seconds:g} s at {rate_hz:g} Hz ({len(signal):,} samples, "
-        f"{teeth} teeth): torsion {min(ours) * 1e3:.2f} ms (edge refinement, repair, tooth-spacing "
-        f"compensation, cubic resampling, diagnostics); numpy floor {min(floor) * 1e3:.2f} ms "
+        f"{teeth} teeth): torsion {wall * 1e3:.2f} ms (edge refinement, repair, tooth-spacing "
+        f"compensation, cubic resampling, diagnostics); numpy floor {floor_wall * 1e3:.2f} ms "
         f"(interpolated crossings, rpm, linear resampling onto the same {result.rate_hz:g} Hz "
-        f"grid, {len(grid):,} points); ratio {min(ours) / min(floor):.1f}x (issue 29: <= 2x; min "
+        f"grid, {len(grid):,} points); ratio {wall / floor_wall:.1f}x (issue 29: <= 2x; min "
         f"of {repeats} interleaved; load average {os.getloadavg()[0]:.1f}); the two speeds differ "
         f"by at most {differs:.2f} rpm"
     )
+    print(
+        f"  the same calls' CPU time (the thread's, which a loaded machine's preemptions do not "
+        f"count): torsion {cpu * 1e3:.2f} ms, floor {floor_cpu * 1e3:.2f} ms, ratio "
+        f"{cpu / floor_cpu:.2f}x"
+    )
+
+
+def _timed(call) -> tuple[float, float]:
+    """Wall and thread CPU time [s] of ``call()``."""
+    wall, cpu = time.perf_counter(), time.thread_time()
+    call()
+    return time.perf_counter() - wall, time.thread_time() - cpu
+
+
+def step_table(rate_hz: float, seconds: float, repeats: int) -> None:
+    """The one channel's pulses -> speed step by step (min of ``repeats`` calls each), with
+    the floor of the same run: where the ratio's remainder goes."""
+    import os
+
+    from torsion.ingest import speed
+    from torsion.ingest.diagnostics import timing_snr_db
+    from torsion.ingest.edge_repair import _repair_edges
+    from torsion.ingest.edges import EdgeDetector, detect_edges
+    from torsion.ingest.tooth_spacing import estimate_tooth_spacing
+
+    teeth = 120
+    signal = pulse_train(rate_hz, seconds, teeth, 800, 2200, seed=29)
+    result = speed.pulses_to_speed(signal, rate_hz, teeth)
+    edges = detect_edges(signal, rate_hz)
+    times, spacing = result.edge_times_s, result.tooth_spacing
+
+    def trigger():
+        detector = EdgeDetector(rate_hz, refine=False)
+        detector.feed(signal)
+        return detector.edge_times_s()
+
+    steps = {
+        "numpy floor (the whole of its work)": lambda: numpy_floor(
+            signal, rate_hz, teeth, result.rate_hz
+        ),
+        "pulses -> speed (the whole)": lambda: speed.pulses_to_speed(signal, rate_hz, teeth),
+        "edges: the envelope-following trigger alone": trigger,
+        "edges: trigger + flank refinement": lambda: detect_edges(signal, rate_hz),
+        "edges -> speed (the whole)": lambda: speed.edges_to_speed(edges, teeth),
+        "  repair (running median, spread, runs)": lambda: _repair_edges(edges, None, 4, 9),
+        "  tooth-spacing estimate": lambda: estimate_tooth_spacing(times, teeth),
+        "  resampling (point speeds, spline, grid, rpm)": lambda: speed._resampled_speed(
+            times, teeth, spacing, [], speed.SpeedSettings(), 0.0
+        ),
+        "  timing SNR (diagnostics)": lambda: timing_snr_db(times, teeth, spacing),
+    }
+    wall, cpu = dict.fromkeys(steps, np.inf), dict.fromkeys(steps, np.inf)
+    for _ in range(repeats):  # interleaved: every step once per round
+        for name, step in steps.items():
+            w, c = _timed(step)
+            wall[name], cpu[name] = min(wall[name], w), min(cpu[name], c)
+    floor = "numpy floor (the whole of its work)"
+    print(
+        f"steps, min of {repeats} interleaved rounds (load average {os.getloadavg()[0]:.1f}), "
+        "wall and thread CPU time:"
+    )
+    for name in steps:
+        print(
+            f"  {name:48s} {wall[name] * 1e3:6.3f} ms {wall[name] / wall[floor]:5.2f}x | CPU "
+            f"{cpu[name] * 1e3:6.3f} ms {cpu[name] / cpu[floor]:5.2f}x the floor"
+        )
 
 
 def main() -> None:
@@ -119,9 +184,12 @@ def main() -> None:
     parser.add_argument("--candump-mb", type=float, default=200.0)
     parser.add_argument("--chunk-frames", type=int, default=0, help="0: the default chunk")
     parser.add_argument("--baseline-mb", type=float, default=20.0)
-    parser.add_argument("--repeats", type=int, default=7, help="interleaved calls of the ratio")
+    parser.add_argument("--repeats", type=int, default=15, help="interleaved calls of the ratio")
+    parser.add_argument("--steps", action="store_true", help="also the per-step table")
     args = parser.parse_args()
     one_channel_ratio(args.rate, args.seconds, args.repeats)
+    if args.steps:
+        step_table(args.rate, args.seconds, args.repeats)
     if args.candump_mb > 0:
         candump_memory(args.candump_mb, args.chunk_frames, args.baseline_mb)
     plan = [(120, 800, 2200), (60, 800, 2200), (60, 200, 700), (40, 70, 250), (40, 70, 250)]
