@@ -104,6 +104,9 @@ def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
         return False
     s = b
     s[n - 1] = b[n - 1] / d[n - 1]
+    if rate > 0.0:  # the grid first: a loop of divisions alone runs in vector registers
+        for j in range(at.shape[0]):
+            at[j] = (first + j) / rate
     j = at.shape[0] - 1  # (ascending) the last output not evaluated yet
     for i in range(n - 2, -1, -1):
         if i == n - 2:
@@ -120,11 +123,7 @@ def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
             continue
         xi, yi, si = x[i], y[i], s[i]
         while j >= 0:  # the outputs in this piece: at or after x[i] (all the rest in piece 0)
-            if rate > 0.0:
-                a = (first + j) / rate
-                at[j] = a
-            else:
-                a = at[j]
+            a = at[j]
             a = lo if a < lo else a  # np.clip(at, lo, hi)
             a = hi if a > hi else a
             if i > 0 and a < xi:
