@@ -50,31 +50,6 @@ PROJECTORS = _projectors()
 FAR = 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION  # the period of an edge without neighbours
 
 
-def _newton_step(b0, b1, b2, b3, z, active):
-    """One Newton step towards the root of ``b0 + b1 z + b2 z² + b3 z³`` (an edge's fitted
-    flank minus the centre level): the new ``z``, whether to go on, whether it converged. An
-    inactive edge (or one whose flank does not rise at ``z``) stays as it is."""
-    f = b0 + z * (b1 + z * (b2 + z * b3))
-    df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
-    go = active and df > 0.0
-    step = f / (df if go else 1.0)
-    moved = z - step if go else z
-    converged = go and abs(step) < 1e-9
-    return moved, go and not converged, converged
-
-
-def _place(raw, j, k, z, converged, first_index, out):
-    """Edge ``j``'s refined time from its root ``z`` (in half-windows ``k`` about the sample
-    below its crossing), when the fit converged within its window."""
-    if converged:
-        c = raw[j]
-        i0 = int(np.floor(c)) - first_index
-        # noise crossing the level twice moves the linear time by a sample or more: the fit
-        # may move it back, within its window
-        if abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
-            out[j] = first_index + i0 + z * k
-
-
 def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, out):
     """Refined edge times (in samples, absolute) of the first ``n`` of ``raw`` (linear times,
     absolute samples), from the buffer ``x`` whose first sample has absolute index
@@ -82,17 +57,8 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
     tooth period [samples] is the shorter of its intervals to its neighbours (one missing: the
     other; both: :data:`FAR`); ``fraction`` the window's half-width in periods (see
     :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
-    whole in the buffer, or too narrow for a cubic, keeps its linear time.
-
-    First each edge's cubic is fitted (its four coefficients kept), then the roots are found
-    by Newton's method four edges at a time in step (each edge's own steps, stopped where it
-    stops alone), so that the four chains of dependent divisions overlap."""
+    whole in the buffer, or too narrow for a cubic, keeps its linear time."""
     n_x = x.shape[0]
-    coef = np.zeros((n + 4, 4))
-    start = np.zeros(n + 4)  # each fitted edge's first z
-    edge = np.zeros(n + 4, dtype=np.int64)
-    half = np.ones(n + 4, dtype=np.int64)
-    fitted = 0
     for j in range(n):
         c = raw[j]
         out[j] = c
@@ -122,32 +88,22 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
             b1 += projectors[k, 1, m] * y
             b2 += projectors[k, 2, m] * y
             b3 += projectors[k, 3, m] * y
-        coef[fitted, 0], coef[fitted, 1], coef[fitted, 2], coef[fitted, 3] = b0, b1, b2, b3
-        start[fitted] = (c - first_index - i0) / k
-        edge[fitted], half[fitted] = j, k
-        fitted += 1
-    for g in range(0, fitted, 4):
-        za, zb, zc, zd = start[g], start[g + 1], start[g + 2], start[g + 3]
-        aa, ab, ac, ad = True, g + 1 < fitted, g + 2 < fitted, g + 3 < fitted
-        oa = ob = oc = od = False
+        z = (c - first_index - i0) / k
+        ok = False
         for _ in range(6):
-            za, aa, ca = _newton_step(coef[g, 0], coef[g, 1], coef[g, 2], coef[g, 3], za, aa)
-            zb, ab, cb = _newton_step(
-                coef[g + 1, 0], coef[g + 1, 1], coef[g + 1, 2], coef[g + 1, 3], zb, ab
-            )
-            zc, ac, cc = _newton_step(
-                coef[g + 2, 0], coef[g + 2, 1], coef[g + 2, 2], coef[g + 2, 3], zc, ac
-            )
-            zd, ad, cd = _newton_step(
-                coef[g + 3, 0], coef[g + 3, 1], coef[g + 3, 2], coef[g + 3, 3], zd, ad
-            )
-            oa, ob, oc, od = oa or ca, ob or cb, oc or cc, od or cd
-            if not (aa or ab or ac or ad):
+            f = b0 + z * (b1 + z * (b2 + z * b3))
+            df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
+            if not df > 0.0:
                 break
-        _place(raw, edge[g], half[g], za, oa, first_index, out)
-        _place(raw, edge[g + 1], half[g + 1], zb, ob, first_index, out)
-        _place(raw, edge[g + 2], half[g + 2], zc, oc, first_index, out)
-        _place(raw, edge[g + 3], half[g + 3], zd, od, first_index, out)
+            step = f / df
+            z -= step
+            if abs(step) < 1e-9:
+                ok = True
+                break
+        # noise crossing the level twice moves the linear time by a sample or more: the fit
+        # may move it back, within its window
+        if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
+            out[j] = first_index + i0 + z * k
     return out
 
 
@@ -225,7 +181,7 @@ class EdgeRefiner:
         if n == 0:
             return np.empty(0)
         out = np.empty(n)
-        compiled(refine_edges, (_newton_step, _place))(
+        compiled(refine_edges)(
             buffer,
             first,
             float(centre),

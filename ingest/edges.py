@@ -94,7 +94,7 @@ def _adaptive_edges(x, centre, h, floor, state, previous, last_cross, env, perio
 def _head_limits(x: np.ndarray) -> tuple[float, float]:
     """The 1st and 99th percentiles of the signal's first ``INIT_SAMPLES`` samples (numpy's
     numbers, by a compiled selection: :func:`ingest.speed_kernels.percentiles`)."""
-    low, high = percentiles(x[:INIT_SAMPLES], (1.0, 99.0))
+    low, high = percentiles(np.asarray(x[:INIT_SAMPLES], dtype=np.float64), (1.0, 99.0))
     return low, high
 
 

@@ -554,19 +554,19 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
 
 
 def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndarray | None:
-    """:func:`ingest.speed_kernels.spline_at` (None: a singular system or a repeated knot,
-    left to numpy);
+    """:func:`ingest.speed_kernels.spline_at` (None: unsorted outputs, a singular system or a
+    repeated knot, left to numpy);
     ``ascending``: ``at`` is sorted (None: find out)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     at = np.ascontiguousarray(at, dtype=np.float64)
     if ascending is None:
         ascending = bool(np.all(at[1:] >= at[:-1]))  # False with a NaN
+    if not ascending:  # the kernel walks sorted outputs only
+        return None
     out = np.empty(len(at))
     try:
-        done = speed_kernels.kernel("spline_at")(
-            x, y, at, float(lo), float(hi), ascending, 0, 0.0, False, out
-        )
+        done = speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), 0, 0.0, False, out)
     except ZeroDivisionError:  # a repeated knot
         return None
     return out if done else None
@@ -581,7 +581,7 @@ def _grid_speed_rpm(middle, values, first: int, count: int, rate: float, to_rpm:
     out_time, out = np.empty(count), np.empty(count)
     try:
         done = speed_kernels.kernel("spline_at")(
-            middle, values, out_time, middle[0], middle[-1], True, first, rate, to_rpm, out
+            middle, values, out_time, middle[0], middle[-1], first, rate, to_rpm, out
         )
     except ZeroDivisionError:  # a repeated knot
         return None

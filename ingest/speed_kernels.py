@@ -6,7 +6,8 @@ the same order as the numpy code it stands in for, so its numbers are the same t
 
 - :func:`spline_at`: ``ingest.speed.natural_spline`` (scipy's ``CubicSpline(bc_type="natural")``):
   the tridiagonal system solved as LAPACK's ``gtsv`` solves it (partial pivoting: the natural
-  end rows are not always dominant), each output's piece found by walking the sorted outputs;
+  end rows are not always dominant), the sorted outputs of each piece evaluated in the back
+  substitution's pass;
 - :func:`interval_speeds`: the intervals' middles and point speeds of ``_resampled_speed``;
 - :func:`median_of`: ``np.median`` (the middle element, or the mean of the two middle ones,
   found by a histogram selection on a copy; NaN when any value is NaN), also of absolute
@@ -44,13 +45,13 @@ def kernel(name: str):
     return compiled(getattr(function, "py_func", function), helpers)
 
 
-def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
+def spline_at(x, y, at, lo, hi, first, rate, to_rpm, out):
     """``out[j]``: the natural cubic spline through ``(x, y)`` at ``min(max(at[j], lo), hi)``
     (``lo``/``hi`` = -inf/inf: no clipping), as ``ingest.speed.natural_spline`` computes it.
-    ``ascending``: ``at`` is sorted, so each piece is evaluated as soon as its slopes are known,
-    in the back substitution's pass (whose divisions' latency the evaluation fills). With
+    ``at`` is sorted, so each piece is evaluated as soon as its slopes are known, in the back
+    substitution's pass (whose divisions' latency the evaluation fills). With
     ``rate > 0`` the outputs are the grid ``at[j] = (first + j) / rate`` (``at`` written, as
-    ``np.arange(first, first + len(at)) / rate``; ascending); ``to_rpm``: ``out`` in rpm, as
+    ``np.arange(first, first + len(at)) / rate``); ``to_rpm``: ``out`` in rpm, as
     ``out * 60.0 / (2.0 * np.pi)``. Returns False (``out`` unfinished) when the system is
     singular (``gtsv``'s ``info > 0``)."""
     n = x.shape[0]
@@ -107,20 +108,17 @@ def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
     if rate > 0.0:  # the grid first: a loop of divisions alone runs in vector registers
         for j in range(at.shape[0]):
             at[j] = (first + j) / rate
-    j = at.shape[0] - 1  # (ascending) the last output not evaluated yet
+    j = at.shape[0] - 1  # the last output not evaluated yet
     for i in range(n - 2, -1, -1):
         if i == n - 2:
             s[i] = (b[i] - du[i] * s[i + 1]) / d[i]
         else:
             s[i] = (b[i] - du[i] * s[i + 1] - dl[i] * s[i + 2]) / d[i]
         # Hermite coefficients (highest power first: c0 h^3 + c1 h^2 + s h + y), as in
-        # natural_spline; kept in dx (c0) and slope (c1) for the pass over unsorted outputs
+        # natural_spline
         t = (s[i] + s[i + 1] - 2 * slope[i]) / dx[i]
         c1 = (slope[i] - s[i]) / dx[i] - t
         c0 = t / dx[i]
-        if not ascending:
-            dx[i], slope[i] = c0, c1
-            continue
         xi, yi, si = x[i], y[i], s[i]
         while j >= 0:  # the outputs in this piece: at or after x[i] (all the rest in piece 0)
             a = at[j]
@@ -133,24 +131,6 @@ def spline_at(x, y, at, lo, hi, ascending, first, rate, to_rpm, out):
             value = yi + si * h + c1 * h2 + c0 * (h2 * h)
             out[j] = value * 60.0 / (2.0 * np.pi) if to_rpm else value
             j -= 1
-    if ascending:
-        return True
-    c0, c1 = dx, slope
-    piece = 0
-    last = n - 2
-    for j in range(at.shape[0]):
-        a = at[j]
-        a = lo if a < lo else a
-        a = hi if a > hi else a
-        # np.searchsorted(x, a, "right") - 1 clipped to 0 ... n - 2, from the last piece
-        while piece < last and x[piece + 1] <= a:
-            piece += 1
-        while piece > 0 and x[piece] > a:
-            piece -= 1
-        h = a - x[piece]
-        h2 = h * h
-        value = y[piece] + s[piece] * h + c1[piece] * h2 + c0[piece] * (h2 * h)
-        out[j] = value * 60.0 / (2.0 * np.pi) if to_rpm else value
     return True
 
 

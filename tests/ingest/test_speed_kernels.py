@@ -56,11 +56,13 @@ def test_the_compiled_spline_gives_scipys_numbers(n, kind):
         y = rng.normal(1000.0, 50.0, n) * 10.0 ** rng.uniform(-3, 3)
         inside = rng.uniform(x[0], x[-1], 3 * n)
         at = np.concatenate([inside, x, np.nextafter(x, -np.inf)[1:], np.nextafter(x, np.inf)[:-1]])
-        for points in (at, np.sort(at)):
-            expected = CubicSpline(x, y, bc_type="natural", extrapolate=False)(points)
-            for ascending in (None, False) if points is at else (None, True, False):
-                got = _compiled_spline(x, y, points, ascending=ascending)
-                assert _same(got, expected), (n, kind, trial, ascending)
+        spline = CubicSpline(x, y, bc_type="natural", extrapolate=False)
+        points = np.sort(at)
+        for ascending in (None, True):
+            got = _compiled_spline(x, y, points, ascending=ascending)
+            assert _same(got, spline(points)), (n, kind, trial, ascending)
+        assert _compiled_spline(x, y, at) is None  # unsorted: the numpy path's
+        assert _same(natural_spline(x, y, at), spline(at))
 
 
 def test_the_compiled_spline_clamps_as_np_clip_and_matches_the_numpy_path(numpy_paths):
