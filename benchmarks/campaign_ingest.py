@@ -18,8 +18,9 @@ Both run in fresh processes, alternately, ``--repeats`` times each; the min of e
   extra-pulse repair, tooth-spacing compensation, the cubic resampling, J1939 decoding and
   ``signals.parquet``, run detection, the CSV text and the results folder's journal.
 - the libraries' start alone, in a third fresh process per round: what the ingest imports
-  (numpy, mcap, pandas with pyarrow, scipy.linalg) and numba with its edge kernels loaded from
-  the cache, no work: the part of the ratio that is start-up, not ingest.
+  (numpy, mcap, pandas with pyarrow, scipy.linalg) and numba with its pulse kernels (edges and
+  speed) loaded from the cache by one small pulse train, no work: the part of the ratio that is
+  start-up, not ingest.
 
 Run: python benchmarks/campaign_ingest.py [--repeats 5]
 """
@@ -107,8 +108,8 @@ import json, resource
 import numpy as np
 import mcap.reader, pandas, pyarrow.parquet, scipy.linalg
 t1 = time.perf_counter()
-from torsion.ingest.edges import detect_edges
-detect_edges(np.sin(np.arange(20000) * 0.3).astype(np.float32), 51200.0)
+from torsion.ingest.speed import pulses_to_speed
+pulses_to_speed(np.sin(np.arange(20000) * 0.3).astype(np.float32), 51200.0, 10)
 print(json.dumps({"wall": time.perf_counter() - t0, "imports": t1 - t0,
                   "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 """
@@ -149,7 +150,7 @@ def main() -> None:
     l_imports = min(r["imports"] for r in libraries)
     print(
         f"of it the libraries' start alone (a fresh process importing numpy, mcap, pandas, "
-        f"pyarrow.parquet and scipy.linalg: {l_imports:.2f} s; then numba and the edge kernels "
+        f"pyarrow.parquet and scipy.linalg: {l_imports:.2f} s; then numba and the pulse kernels "
         f"loaded from the cache by one small pulse train): {l_wall:.2f} s, peak "
         f"{l_rss / 1e6:.0f} MB = {l_wall / f_wall:.1f}x the floor's time, "
         f"{l_rss / f_rss:.1f}x its memory before any work"
