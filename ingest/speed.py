@@ -555,8 +555,7 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
 
 def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndarray | None:
     """:func:`ingest.speed_kernels.spline_at` (None: unsorted outputs, a singular system or a
-    repeated knot, left to numpy);
-    ``ascending``: ``at`` is sorted (None: find out)."""
+    repeated knot, left to numpy); ``ascending``: ``at`` is sorted (None: find out)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     at = np.ascontiguousarray(at, dtype=np.float64)
