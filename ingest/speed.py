@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from . import speed_kernels
 from .diagnostics import ChannelDiagnostics, Span, timing_snr_db
 from .edge_repair import _check_index, _repair_edges, _repair_warnings, _respace, _sorted_edges
 from .edges import (  # noqa: F401  (the edge detectors: their home is ingest.edges)
@@ -52,6 +53,7 @@ from .edges import (  # noqa: F401  (the edge detectors: their home is ingest.ed
     detect_edges,
 )
 from .errors import IngestError, OrderLimitError
+from .speed_kernels import numba_loaded
 from .tooth_spacing import (  # noqa: F401  (re-exported: their home is ingest.tooth_spacing)
     DEFAULT_MAX_ENGINE_ORDER,
     _engine_keep,
@@ -233,7 +235,7 @@ def edges_to_speed(
     lost = sorted(repair.gaps + (wheel.missed_s if wheel is not None else []))
     # half the median interval: how far a span without speed reaches past its edges (computed
     # once for the resampling and the diagnostics)
-    half = 0.5 * float(np.median(np.diff(times)))
+    half = 0.5 * float(speed_kernels.median(np.diff(times)))
     out_time, speed_rpm, rate = _resampled_speed(times, teeth, spacing, lost, s, half)
     reference_s = wheel.reference_s if wheel is not None else None
     reference_tooth = None
@@ -385,17 +387,22 @@ def _resampled_speed(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Output instants, speed [rpm] (NaN in signal losses) and rate [Hz] from the edges;
     ``half``: half the median interval (computed here when not given)."""
-    per_tooth = spacing[np.arange(len(times) - 1) % teeth] if spacing is not None else 1.0
-    pitch = 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
-    angle = np.concatenate(([0.0], np.cumsum(pitch)))
-
-    intervals = np.diff(times)
-    interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
-    middle = 0.5 * (times[:-1] + times[1:])
+    # without a signal loss and with numba loaded, the middles and point speeds in one
+    # compiled pass (ingest.speed_kernels.interval_speeds: the same numbers)
+    fused = not gaps and len(times) > 4 and numba_loaded() and times.dtype == np.float64
+    if fused:
+        middle, point, shortest = _point_speeds(times, teeth, spacing)
+        intervals = None
+    else:
+        pitch = _pitches(times, teeth, spacing)
+        intervals = np.diff(times)
+        interval_speed = pitch / intervals  # mean angular speed over each interval [rad/s]
+        middle = 0.5 * (times[:-1] + times[1:])
+        shortest = np.min(intervals)
 
     out_rate_hz = s.out_rate_hz
     if out_rate_hz is None:
-        highest = 1.0 / np.min(intervals)
+        highest = 1.0 / shortest
         out_rate_hz = float(2.0 ** np.ceil(np.log2(highest)))
     out_rate_hz = float(out_rate_hz)
     if not out_rate_hz > 0:
@@ -403,19 +410,31 @@ def _resampled_speed(
     first = times[0] if s.start_s is None else max(times[0], s.start_s)
     last = times[-1] if s.end_s is None else min(times[-1], s.end_s)
     i0, i1 = int(np.ceil(first * out_rate_hz - 1e-9)), int(np.floor(last * out_rate_hz + 1e-9))
-    out_time = np.arange(i0, i1 + 1) / out_rate_hz
     period = 1.0 / out_rate_hz
+    plain = s.lowpass_hz is None and not shortest < period  # no decimation nor low-pass
+    if fused and plain:
+        # the grid, the spline on it and rpm in one compiled pass: the same numbers
+        done = _grid_speed_rpm(middle, point, i0, i1 + 1 - i0, out_rate_hz, True)
+        if done is not None:
+            return done[0], done[1], out_rate_hz
+    out_time = np.arange(i0, i1 + 1) / out_rate_hz
 
     # The mean speed of an interval is the speed at its middle to second order; the fourth-order
     # cell-average correction and a cubic spline between middles keep what a boxcar over one
     # pitch and a linear interpolation took (-1.6 % and -0.8 % at shaft order 9 of 128 teeth).
-    speed = _speed_segments(out_time, middle, interval_speed, gaps)
+    if fused:
+        speed = _speed_at(out_time, middle, point)
+    else:
+        speed = _speed_segments(out_time, middle, interval_speed, gaps)
     short = np.zeros(0, dtype=bool)
-    if intervals.min() < period:  # else no output period holds a whole interval
+    if shortest < period:  # else no output period holds a whole interval
+        if intervals is None:
+            pitch, intervals = _pitches(times, teeth, spacing), np.diff(times)
         index = np.searchsorted(times, out_time, side="right") - 1
         short = intervals[np.clip(index, 0, len(intervals) - 1)] < period
     if short.any():
         # decimation: the angle change over one output period (boxcar average)
+        angle = np.concatenate(([0.0], np.cumsum(pitch)))
         lo = np.clip(out_time[short] - period / 2, times[0], times[-1])
         hi = np.clip(out_time[short] + period / 2, times[0], times[-1])
         speed[short] = (np.interp(hi, times, angle) - np.interp(lo, times, angle)) / np.maximum(
@@ -434,11 +453,31 @@ def _resampled_speed(
         sos = butter(4, lowpass_hz, fs=out_rate_hz, output="sos")
         speed_rpm = sosfiltfilt(sos, speed_rpm)
     if half is None:
-        half = 0.5 * float(np.median(intervals))
+        half = 0.5 * float(speed_kernels.median(np.diff(times)))
     for gap_start, gap_end in gaps:
         # also the half intervals at both ends, interpolated towards the gap's mean speed
         speed_rpm[(out_time > gap_start - half) & (out_time < gap_end + half)] = np.nan
     return out_time, speed_rpm, out_rate_hz
+
+
+def _pitches(times: np.ndarray, teeth: int, spacing: np.ndarray | None) -> np.ndarray:
+    """The angle [rad] of each edge interval ``j``: 2π/teeth times ``spacing[j % teeth]``."""
+    # spacing[j % teeth] for every interval j
+    per_tooth = np.resize(spacing, len(times) - 1) if spacing is not None else 1.0
+    return 2.0 * np.pi / teeth * np.broadcast_to(per_tooth, (len(times) - 1,))
+
+
+def _point_speeds(times: np.ndarray, teeth: int, spacing: np.ndarray | None):
+    """The intervals' middles, the speeds there (:func:`_point_values` of their means [rad/s])
+    and the shortest interval [s], by :func:`ingest.speed_kernels.interval_speeds`."""
+    count = len(times) - 1
+    middle, point = np.empty(count), np.empty(count)
+    use = spacing is not None
+    pitch = np.ascontiguousarray(spacing, dtype=np.float64) if use else np.ones(1)
+    shortest = speed_kernels.kernel("interval_speeds")(
+        times, pitch, use, int(teeth), 2.0 * np.pi / teeth, middle, point
+    )
+    return middle, point, shortest
 
 
 def channel_diagnostics(
@@ -507,7 +546,45 @@ def _speed_at(out_time: np.ndarray, middle: np.ndarray, values: np.ndarray) -> n
     """Cubic spline through ``(middle, values)`` at ``out_time`` (clamped to the ends)."""
     if len(middle) < 4:
         return np.interp(out_time, middle, values)
+    if numba_loaded():  # one compiled pass, clamping included (ingest.speed_kernels)
+        out = _compiled_spline(middle, values, out_time, middle[0], middle[-1], True)
+        if out is not None:
+            return out
     return natural_spline(middle, values, np.clip(out_time, middle[0], middle[-1]))
+
+
+def _compiled_spline(x, y, at, lo=-np.inf, hi=np.inf, ascending=None) -> np.ndarray | None:
+    """:func:`ingest.speed_kernels.spline_at` (None: unsorted outputs, a singular system or a
+    repeated knot, left to numpy); ``ascending``: ``at`` is sorted (None: find out)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    at = np.ascontiguousarray(at, dtype=np.float64)
+    if ascending is None:
+        ascending = bool(np.all(at[1:] >= at[:-1]))  # False with a NaN
+    if not ascending:  # the kernel walks sorted outputs only
+        return None
+    out = np.empty(len(at))
+    try:
+        done = speed_kernels.kernel("spline_at")(x, y, at, float(lo), float(hi), 0, 0.0, False, out)
+    except ZeroDivisionError:  # a repeated knot
+        return None
+    return out if done else None
+
+
+def _grid_speed_rpm(middle, values, first: int, count: int, rate: float, to_rpm: bool):
+    """The output grid ``np.arange(first, first + count) / rate`` and the spline through
+    ``(middle, values)`` on it, clamped to the middles (rpm with ``to_rpm``), in one compiled
+    pass (:func:`ingest.speed_kernels.spline_at`); None when that cannot be done."""
+    if len(middle) < 4 or count < 1:
+        return None
+    out_time, out = np.empty(count), np.empty(count)
+    try:
+        done = speed_kernels.kernel("spline_at")(
+            middle, values, out_time, middle[0], middle[-1], first, rate, to_rpm, out
+        )
+    except ZeroDivisionError:  # a repeated knot
+        return None
+    return (out_time, out) if done else None
 
 
 def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -516,8 +593,15 @@ def natural_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     bc_type="natural")(at)``, computed as it does (the knot slopes from the same tridiagonal
     system by LAPACK's ``gtsv``, the same Hermite coefficients, each piece summed as
     ``_ppoly.evaluate`` sums it), without importing :mod:`scipy.interpolate` (0.3-0.5 s and
-    20 MB of a fresh ingest, issue 29). Checked against scipy in ``tests/ingest/test_speed.py``.
+    20 MB of a fresh ingest, issue 29); once numba is loaded, in one compiled pass
+    (:func:`ingest.speed_kernels.spline_at`). Checked against scipy in
+    ``tests/ingest/test_speed.py`` and ``tests/ingest/test_speed_kernels.py``.
     """
+    if numba_loaded() and len(x) >= 3:
+        # the same numbers in one compiled pass (ingest.speed_kernels.spline_at)
+        out = _compiled_spline(x, y, at)
+        if out is not None:
+            return out
     from scipy.linalg import solve_banded  # gtsv; scipy.linalg is light beside interpolate
 
     x = np.asarray(x, dtype=np.float64)
