@@ -26,6 +26,8 @@ import sys
 
 import numpy as np
 
+from torsion.vocabulary import rpm_from_rad_s
+
 from .lazy_jit import compiled
 
 USE_KERNELS = True  # False: the numpy paths even with numba loaded (the tests compare both)
@@ -51,9 +53,9 @@ def spline_at(x, y, at, lo, hi, first, rate, to_rpm, out):
     ``at`` is sorted, so each piece is evaluated as soon as its slopes are known, in the back
     substitution's pass (whose divisions' latency the evaluation fills). With
     ``rate > 0`` the outputs are the grid ``at[j] = (first + j) / rate`` (``at`` written, as
-    ``np.arange(first, first + len(at)) / rate``); ``to_rpm``: ``out`` in rpm, as
-    ``out * 60.0 / (2.0 * np.pi)``. Returns False (``out`` unfinished) when the system is
-    singular (``gtsv``'s ``info > 0``)."""
+    ``np.arange(first, first + len(at)) / rate``); ``to_rpm``: ``out`` in rpm
+    (``torsion.vocabulary.rpm_from_rad_s``, compiled with it: the same arithmetic). Returns
+    False (``out`` unfinished) when the system is singular (``gtsv``'s ``info > 0``)."""
     n = x.shape[0]
     dx = np.empty(n - 1)
     slope = np.empty(n - 1)
@@ -129,7 +131,7 @@ def spline_at(x, y, at, lo, hi, first, rate, to_rpm, out):
             h = a - xi
             h2 = h * h
             value = yi + si * h + c1 * h2 + c0 * (h2 * h)
-            out[j] = value * 60.0 / (2.0 * np.pi) if to_rpm else value
+            out[j] = rpm_from_rad_s(value) if to_rpm else value
             j -= 1
     return True
 
@@ -350,6 +352,7 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
 
 
 _HELPERS = {
+    "spline_at": (rpm_from_rad_s,),
     "median_of": (_select, _rank, _median_in_place),
     "snr_spread": (_select, _rank, _median_in_place),
     "ranks_of": (_select, _rank),
