@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 from torsion.model import nonlinear_kernel as kern
+from torsion.model import specialised_kernel
 from torsion.model.elements import clutch, damper, mesh, road, shaft, tyre
 from torsion.model.engine import engine_torque
 from torsion.model.linear import RPM
@@ -37,6 +38,7 @@ from torsion.model.params import ParameterSet
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from simulate import floor_chain
 
+SPECIALISED = "--generic" not in sys.argv
 CALLS = 200_000
 REPEATS = 5
 
@@ -213,9 +215,12 @@ def in_kernel(sim: Simulator) -> None:
         settings = list(r.settings)
         settings[1] = _switched_off(settings[1], off)
         settings[7] = "engine" not in off  # engine_on
+        integrate = specialised_kernel.integrator(settings[1]) if SPECIALISED else kern.integrate
+        integrate(r.y, r.carry, r.ints, r.scratch, *settings[:-2], 0.0, settings[-1])  # compile
+        r = sim._prepare(scenario, 5120.0, (), 51200.0, 2.0)
         c0 = time.process_time()
         while True:
-            kern.integrate(r.y, r.carry, r.ints, r.scratch, *settings)
+            integrate(r.y, r.carry, r.ints, r.scratch, *settings)
             if r.ints[kern.STATUS] != kern.RUNNING:
                 return time.process_time() - c0
 

@@ -62,14 +62,15 @@ class CompiledNetwork:
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def kernel_net(self, without: tuple[str, ...] = ()) -> KernelNetwork:
-        """The kernel's ``net`` (see :mod:`torsion.model.nonlinear_kernel`); ``without`` leaves
-        element types out (the statics have no ``"clutch"`` and no ``"road_load"``)."""
+        """The kernel's ``net`` (see :mod:`torsion.model.nonlinear_kernel`); ``without`` switches
+        element types off (the statics have no ``"clutch"`` and no ``"road_load"``): their rows
+        stay, zeroed, so that the network keeps its topology and its specialised kernel
+        (:mod:`torsion.model.specialised_kernel`). A zeroed row of these types adds a torque and
+        a power of exactly zero (no capacity, no shares; no lever, no force)."""
         groups = {}
         for kind, rows in self.rows.items():
             if kind in without:
-                rows = ElementRows(
-                    np.zeros((0, *rows.idx.shape[1:]), np.int64), np.zeros((0, rows.par.shape[1]))
-                )
+                rows = ElementRows(rows.idx, np.zeros_like(rows.par))
             groups[kind] = rows
         return KernelNetwork(
             inertia=self.inertia,

@@ -560,14 +560,16 @@ class Simulator:
         import time
 
         from . import nonlinear_kernel as k
+        from .specialised_kernel import integrator
 
+        integrate = integrator(run.settings[1])  # generated for the network's topology
         wall = 0.0
         names = self.net.inertia_names
         last = None
         y, carry, ints = run.y, run.carry, run.ints
         while True:
             t0 = time.perf_counter()
-            k.integrate(y, carry, ints, run.scratch, *run.settings)
+            integrate(y, carry, ints, run.scratch, *run.settings)
             wall += time.perf_counter() - t0
             n_rows, n_angles = int(ints[k.N_ROWS]), int(ints[k.N_ANGLES])
             if n_rows or n_angles:

@@ -192,6 +192,13 @@ def _hermite(s, span, y0, f0, y1, f1):
     )
 
 
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _sizes(net, y):
+    """(inertias, state values, tyres): read from the arrays here; constants in a kernel
+    specialised to its network (:mod:`torsion.model.specialised_kernel`)."""
+    return net.inertia.shape[0], y.shape[0], net.tyre.idx.shape[0]
+
+
 def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(y, carry, ints, scratch) for :func:`integrate`, starting at t = 0 from ``y0``."""
     ny = y0.shape[0]
@@ -255,9 +262,7 @@ def integrate(
     clutch_idx = net.clutch.idx
     clutch_par = net.clutch.par
     damper_idx = net.damper.idx
-    n = inertia.shape[0]
-    ny = y.shape[0]
-    nt = net.tyre.idx.shape[0]
+    n, ny, nt = _sizes(net, y)
     has_clutch = clutch_idx.shape[0] > 0
     has_damper = damper_idx.shape[0] > 0
     ca = clutch_idx[0, 0] if has_clutch else 0
@@ -490,6 +495,7 @@ class Derivative:
 
     def __init__(self, ny: int, n_inertias: int):
         self.ny = ny
+        self.kernel = (None, None)  # (the net, its integrator)
         self.carry = np.zeros(3 * ny + N_SCALARS)
         self.ints = np.zeros(N_INTS, np.int64)
         self.scratch = np.zeros((6, ny))
@@ -504,7 +510,11 @@ class Derivative:
         eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
         self.carry[:] = 0.0
         self.ints[:] = 0
-        integrate(
+        if self.kernel[0] is not net:
+            from .specialised_kernel import integrator
+
+            self.kernel = (net, integrator(net))
+        self.kernel[1](
             y,
             self.carry,
             self.ints,

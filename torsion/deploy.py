@@ -82,6 +82,19 @@ def prepare_environment() -> str | None:
     return None
 
 
+def generated_kernel_dir() -> Path | None:
+    """The folder of the kernels generated per network (:mod:`torsion.model.specialised_kernel`):
+    ``generated`` in ``NUMBA_CACHE_DIR`` when set, else in the first writable folder of
+    :func:`numba_cache_candidates`; None when none is writable or caching is off."""
+    if _CACHE_DISABLED:
+        return None
+    roots = [Path(os.environ["NUMBA_CACHE_DIR"])] if os.environ.get("NUMBA_CACHE_DIR") else []
+    for root in roots or numba_cache_candidates():
+        if _writable(root / "generated"):
+            return root / "generated"
+    return None
+
+
 # The sources of every cached kernel: numba checks only the file of the function it caches, but
 # a kernel inlines the element and engine functions (and freezes the constants) of these files.
 KERNEL_SOURCES = (

@@ -1,0 +1,401 @@
+"""The kernel specialised to a network's topology: generated source, compiled and cached (issue 29).
+
+The generic kernel (:mod:`torsion.model.nonlinear_kernel`) loops over each element type's rows
+and gathers every inertia through the rows' index arrays (``net.shaft.idx[i, 0]``), sums the
+torques in a buffer and reads and writes the state through arrays that may alias, so the
+compiler keeps every value in memory. This module writes the right-hand side of one network
+**topology** as straight Python source -- one block per element row, the inertias' indices and
+the parameter rows as constants, the angles, speeds and torques as local variables -- and
+compiles it with the generic integrator's own source (:func:`~torsion.model.nonlinear_kernel.
+integrate`, copied unchanged; only its ``_rhs`` and ``_sizes`` are this network's).
+
+The topology (:func:`topology`) is what the generated source depends on: the number of
+inertias, each element row's inertias, and per row which parts of its law are present (a
+cardan joint, a mesh's stiffness wave, backlash, squeeze film), not the parameter values:
+the sixteen gears and both loads of the study's truck share one compiled kernel. The source is
+written once to a file named by a hash of itself and of the element, engine and kernel sources
+it inlines (:func:`kernel_module`), in the folder :func:`torsion.deploy.generated_kernel_dir`
+gives, imported from there and compiled with ``cache=True``: a second process loads the
+compiled kernel from numba's cache. The parameters stay in the ``net`` arrays.
+
+The generated right-hand side performs the generic one's operations in the same order (the same
+torque sums, element by element); the two kernels agree to rounding (``tests/model``:
+``test_specialised_kernel.py``). When no folder is writable, the generic kernel runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .elements import clutch, damper, mesh, road, shaft, tyre
+
+# the version of the generated source's layout (part of the file's hash)
+LAYOUT = 1
+_MODULES: dict[tuple, object] = {}
+
+
+def topology(net) -> tuple:
+    """What the generated kernel of ``net`` (a :class:`~torsion.model.compiled_network.
+    KernelNetwork`) depends on: the counts, each row's inertias and the parts of its law present
+    (zero or not: a cardan angle; a mesh's extra contact pair, backlash, squeeze film)."""
+    sp, mp = net.shaft.par, net.mesh.par
+    cardans = tuple(bool(sp[i, shaft.CARDAN_ANGLE] != 0.0) for i in range(sp.shape[0]))
+    meshes = tuple(
+        (
+            bool(mp[i, mesh.EXTRA_PAIR] > 0.0),
+            bool(mp[i, mesh.HALF_BACKLASH] > 0.0),
+            bool(mp[i, mesh.SQUEEZE] > 0.0 and mp[i, mesh.HALF_BACKLASH] > 0.0),
+        )
+        for i in range(mp.shape[0])
+    )
+    return (
+        int(net.inertia.shape[0]),
+        _pairs(net.shaft.idx),
+        cardans,
+        _pairs(net.mesh.idx),
+        meshes,
+        _pairs(net.damper.idx),
+        _pairs(net.tyre.idx),
+        tuple(int(a) for a in net.road_load.idx),
+        _pairs(net.clutch.idx),
+        (int(net.engine_idx[0]), int(net.engine_idx[1])),
+    )
+
+
+def _pairs(idx) -> tuple:
+    return tuple((int(a), int(b)) for a, b in np.asarray(idx).reshape(-1, 2))
+
+
+# ---- the generated right-hand side ----------------------------------------------------------
+def _shaft_block(i: int, a: int, b: int, cardan: bool) -> list[str]:
+    k, c = f"sp[{i}, {shaft.STIFFNESS}]", f"sp[{i}, {shaft.DAMPING}]"
+    lines = [f"# shaft {i}: {a} -> {b}"]
+    if cardan:
+        lines += [
+            f"delta, ratio = tabulated_cardan(th{a}, sp, {i})",
+            f"rate = w{a} * ratio - w{b}",
+            f"tq = {k} * (th{a} + delta - th{b}) + {c} * rate",
+            f"T{a} -= tq * ratio",
+        ]
+    else:
+        lines += [
+            f"rate = w{a} - w{b}",
+            f"tq = {k} * (th{a} - th{b}) + {c} * rate",
+            f"T{a} -= tq",
+        ]
+    return [*lines, f"T{b} += tq", f"p_visc += {c} * rate * rate"]
+
+
+def _mesh_block(i: int, a: int, b: int, parts: tuple[bool, bool, bool]) -> list[str]:
+    wave, backlash, squeeze = parts
+    m = mesh
+
+    def p(slot):
+        return f"mp[{i}, {slot}]"
+
+    lines = [
+        f"# mesh {i}: {a} -> {b}",
+        f"ra = {p(m.RADIUS_FROM)}",
+        f"rb = {p(m.RADIUS_TO)}",
+        f"c = {p(m.DAMPING)}",
+        f"delta = ra * th{a} - rb * th{b}",
+        f"rate = ra * w{a} - rb * w{b}",
+    ]
+    if wave:
+        lines.append(f"kmesh, dk = tabulated_wave(th{a}, mp, {i})")
+    else:
+        lines += [f"kmesh = {p(m.STIFFNESS)}", "dk = 0.0"]
+    if backlash:
+        lines += [
+            f"half = {p(m.HALF_BACKLASH)}",
+            f"sb = {p(m.BACKLASH_SHARPNESS)}",
+            f"inv_sb = {p(m.INV_BACKLASH_SHARPNESS)}",
+            "r1, s1 = tabulated_ramp_step(delta - half, sb, inv_sb)",
+            "r2, s2 = tabulated_ramp_step(-delta - half, sb, inv_sb)",
+            "fb = r1 - r2",
+            "contact = s1 + s2",
+        ]
+    else:
+        lines += ["fb = delta", "contact = 1.0"]
+    lines += [
+        "force = kmesh * fb * contact + c * contact * rate",
+        "p_mesh += c * contact * rate * rate",
+    ]
+    if squeeze:
+        lines += [
+            "if contact != 1.0:",
+            "    film = half - abs(delta)",
+            f"    if film < {p(m.FILM_FLOOR)}:",
+            f"        c_sq = {p(m.SQUEEZE_AT_FLOOR)} * (1.0 - contact)",
+            "    else:",
+            f"        c_sq = {p(m.SQUEEZE)} / (film * film * film) * (1.0 - contact)",
+            "    force += c_sq * rate",
+            "    p_mesh += c_sq * rate * rate",
+        ]
+    return [*lines, f"T{a} -= force * ra + 0.5 * dk * fb * fb", f"T{b} += force * rb"]
+
+
+def _damper_block(i: int, a: int, b: int) -> list[str]:
+    d = damper
+    return [
+        f"# damper {i}: {a} -> {b}",
+        f"phi = th{a} - th{b}",
+        f"rate = w{a} - w{b}",
+        f"tq_spring, _, height = spring(phi, dp, {i})",
+        f"x = rate * dp[{i}, {d.INV_SPEED_SCALE}]",
+        "if x > 20.0:",
+        "    sign = 1.0",
+        "elif x < -20.0:",
+        "    sign = -1.0",
+        "else:",
+        "    sign = math.tanh(x)",
+        "friction = 0.5 * height * sign",
+        f"c = dp[{i}, {d.VISCOUS_DAMPING}]",
+        "tq = tq_spring + friction + c * rate",
+        f"T{a} -= tq",
+        f"T{b} += tq",
+        "v_damper += c * rate * rate",
+        "p_hyst += friction * rate",
+        "twist = phi",
+    ]
+
+
+def _tyre_block(i: int, a: int, b: int, n: int) -> list[str]:
+    t = tyre
+    return [
+        f"# tyre {i}: {a} -> {b}",
+        f"lever = tp[{i}, {t.LEVER}]",
+        f"inv_sigma = tp[{i}, {t.INV_RELAXATION}]",
+        f"u = y[{2 * n + i}]",
+        f"v = w{b} * lever",
+        f"force = tp[{i}, {t.FORCE_PER_SLIP}] * u",
+        f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - abs(v) * u * inv_sigma",
+        f"T{a} -= force * lever",
+        f"T{b} += force * lever",
+        "p_tyre += force * abs(v) * u * inv_sigma",
+    ]
+
+
+def _road_block(i: int, a: int) -> list[str]:
+    r = road
+    return [
+        f"# road load {i}: at {a}",
+        f"lever = rp[{i}, {r.LEVER}]",
+        f"v = w{a} * lever",
+        f"rolling = rp[{i}, {r.ROLLING_FORCE}] * (2.0 * smooth_step(v, 100.0) - 1.0)",
+        f"f = rolling + rp[{i}, {r.GRADE_FORCE}] + rp[{i}, {r.DRAG}] * v * abs(v)",
+        f"T{a} -= f * lever",
+        "p_road += f * v",
+    ]
+
+
+def _engine_block(a: int, b: int, n: int, nt: int) -> list[str]:
+    lag, load = 2 * n + nt, 2 * n + nt + 1
+    return [
+        "if engine_on:",
+        f"    omega_charge = w{a}",
+        "    load = throttle",
+        "    if charge_lag > 0.0:",
+        f"        omega_charge = y[{lag}]",
+        f"        load = y[{load}]",
+        "        inv_lag = 1.0 / charge_lag",
+        f"        dy[{lag}] = (w{a} - omega_charge) * inv_lag",
+        f"        dy[{load}] = (throttle - load) * inv_lag",
+        "    front, rear = engine_torque(",
+        f"        th{a}, omega_charge, 0.0, load, eng.angle_step, eng.speed_grid, eng.load_grid,",
+        "        eng.cells, eng.cell_kinematics, eng.coefficients, eng.speed_inv_step,",
+        "    )",
+        f"    T{a} += front",
+        f"    T{b} += rear",
+        f"    p_engine += front * w{a} + rear * w{b}",
+        "    total_engine = front + rear",
+    ]
+
+
+def _clutch_block(a: int, b: int) -> list[str]:
+    c = clutch
+    return [
+        f"# clutch: {a} -> {b}",
+        "if clutch_mode == 0.0:  # stuck",
+        f"    clutch_torque = cp[0, {c.SHARE_TO}] * T{a} - cp[0, {c.SHARE_FROM}] * T{b}",
+        "else:",
+        f"    clutch_torque = cp[0, {c.CAPACITY}] * cp[0, {c.KINETIC_RATIO}] * clutch_mode",
+        f"    p_clutch += clutch_torque * (w{a} - w{b})",
+        f"T{a} -= clutch_torque",
+        f"T{b} += clutch_torque",
+    ]
+
+
+def rhs_source(topo: tuple) -> str:
+    """The right-hand side ``_rhs`` of the generic kernel's signature for topology ``topo``."""
+    n, shafts, cardans, meshes, mesh_parts, dampers, tyres, roads, clutches, engine = topo
+    nt = len(tyres)
+    body = ["sp = net.shaft.par", "mp = net.mesh.par", "dp = net.damper.par"]
+    body += ["tp = net.tyre.par", "rp = net.road_load.par", "cp = net.clutch.par"]
+    body += ["inv = net.inv_inertia"]
+    body += [f"th{j} = y[{j}]" for j in range(n)]
+    body += [f"w{j} = y[{n + j}]" for j in range(n)]
+    body += [f"T{j} = external[{j}]" for j in range(n)]
+    body += [f"dy[{2 * n + nt}] = 0.0", f"dy[{2 * n + nt + 1}] = 0.0"]
+    body += ["p_visc = 0.0", "p_mesh = 0.0", "v_damper = 0.0", "p_hyst = 0.0", "twist = 0.0"]
+    body += ["p_tyre = 0.0", "p_road = 0.0", "p_engine = 0.0", "total_engine = 0.0"]
+    body += ["clutch_torque = 0.0", "p_clutch = 0.0"]
+    for i, ((a, b), cardan) in enumerate(zip(shafts, cardans, strict=True)):
+        body += _shaft_block(i, a, b, cardan)
+    for i, ((a, b), parts) in enumerate(zip(meshes, mesh_parts, strict=True)):
+        body += _mesh_block(i, a, b, parts)
+    body.append("p_visc += p_mesh")
+    for i, (a, b) in enumerate(dampers):
+        body += _damper_block(i, a, b)
+    body.append("p_visc += v_damper")
+    for i, (a, b) in enumerate(tyres):
+        body += _tyre_block(i, a, b, n)
+    for i, a in enumerate(roads):
+        body += _road_block(i, a)
+    body += _engine_block(*engine, n, nt)
+    for a, b in clutches:
+        body += _clutch_block(a, b)
+    body += [f"p_engine += external[{j}] * w{j}" for j in range(n)]
+    for j in range(n):
+        body += [f"dy[{j}] = w{j}", f"dy[{n + j}] = T{j} * inv[{j}]"]
+    base = 2 * n + nt + 2
+    for k, name in enumerate(("p_engine", "p_clutch", "p_visc", "p_hyst", "p_road", "p_tyre")):
+        body.append(f"dy[{base + k}] = {name}")
+    body += ["out[0] = total_engine", "out[1] = clutch_torque", "out[2] = twist"]
+    head = (
+        '@njit(cache=True, error_model="numpy", _nrt=False, inline="always")\n'
+        "def _rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, "
+        "out, work):\n"
+    )
+    return head + "".join(f"    {line}\n" for line in body)
+
+
+_HEADER = '''"""Generated by torsion.model.specialised_kernel (layout {layout}) for the topology
+{topo!r}
+Do not edit: the file is named by the hash of its content and of the sources it inlines."""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from torsion.model import nonlinear_kernel as _generic  # compiles the element laws first
+from torsion.model.elements.clutch import SLIP_BACKWARD, SLIP_FORWARD, STUCK
+from torsion.model.elements import clutch
+from torsion.model.elements.damper import spring
+from torsion.model.elements.mesh import tabulated_wave
+from torsion.model.elements.shaft import tabulated_cardan
+from torsion.model.elements.smooth import smooth_step, tabulated_ramp_step
+from torsion.model.engine import engine_torque
+from torsion.model.nonlinear_kernel import (
+    CL_LEFT, CL_RIGHT, DIVERGED, ENG_LEFT, ENG_RIGHT, FINISHED_SPEED, FINISHED_TIME, I_ANGLE,
+    I_OUT, INTEGRAL, J_BREAKOUT, J_CAPTURE, J_DERIVATIVE, J_K2, J_K3, J_K4, J_OUTPUT, MODE,
+    N_ANGLES, N_ROWS, PH_DERIVATIVE, PH_OUTPUT, PHASE, RUNNING, STATUS, STEP, STUCK_LEFT,
+    SWAPPED, T_LEFT, T_RIGHT, THR_LEFT, THR_RIGHT, _hermite, _throttle_at,
+)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _sizes(net, y):
+    return {n}, {ny}, {nt}
+
+
+'''
+
+
+def module_source(topo: tuple) -> str:
+    """The generated module of topology ``topo``: its ``_sizes``, its ``_rhs`` and the generic
+    integrator's source."""
+    from . import nonlinear_kernel as generic
+
+    n, nt = topo[0], len(topo[6])
+    ny = 2 * n + nt + 2 + generic.N_ENERGY
+    header = _HEADER.format(layout=LAYOUT, topo=topo, n=n, ny=ny, nt=nt)
+    integrate = inspect.getsource(generic.integrate.py_func)
+    return header + rhs_source(topo) + "\n\n" + integrate
+
+
+# the sources a generated kernel inlines besides its own file: a change of any gives a new file
+_INLINED = (
+    "nonlinear_kernel.py",
+    "specialised_kernel.py",
+    "elements/shaft.py",
+    "elements/mesh.py",
+    "elements/damper.py",
+    "elements/tyre.py",
+    "elements/road.py",
+    "elements/clutch.py",
+    "elements/smooth.py",
+    "engine/kernel.py",
+)
+
+
+def _source_hash(text: str) -> str:
+    digest = hashlib.sha256(text.encode())
+    here = Path(__file__).resolve().parent
+    for name in _INLINED:
+        digest.update(name.encode())
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()[:20]
+
+
+def kernel_module(net):
+    """The compiled module of ``net``'s topology (``integrate``, ``_rhs``), generated and
+    written on first need, or None when no folder for it is writable (the generic kernel
+    then runs)."""
+    topo = topology(net)
+    module = _MODULES.get(topo)
+    if module is not None:
+        return module
+    from torsion.deploy import generated_kernel_dir
+
+    folder = generated_kernel_dir()
+    if folder is None:
+        return None
+    text = module_source(topo)
+    name = f"torsion_kernel_{_source_hash(text)}"
+    path = folder / f"{name}.py"
+    if not path.is_file():
+        try:
+            _write_once(path, text)
+        except OSError:
+            return None
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _MODULES[topo] = module
+    return module
+
+
+def _write_once(path: Path, text: str) -> None:
+    """Write ``path`` unless it exists: a temporary file hard-linked into place, so that a
+    second process writing the same file neither overwrites it (numba's cache is keyed by the
+    file's modification time) nor sees it half written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    partial.write_text(text, encoding="utf-8")
+    try:
+        os.link(partial, path)
+    except FileExistsError:
+        pass
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+def integrator(net):
+    """The integrator for ``net``: the specialised one (:func:`kernel_module`), else the
+    generic :func:`torsion.model.nonlinear_kernel.integrate`."""
+    module = kernel_module(net)
+    if module is None:
+        from .nonlinear_kernel import integrate
+
+        return integrate
+    return module.integrate
