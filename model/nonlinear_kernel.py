@@ -193,6 +193,22 @@ def _hermite(s, span, y0, f0, y1, f1):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _stage_rhs(
+    t, y, slope, coef, tmp, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag,
+    out, work,
+):  # fmt: skip
+    """:func:`_rhs` at the stage state y + ``coef`` ``slope`` (y itself for ``coef`` 0), built in
+    ``tmp`` but for the energies, which no right-hand side reads. A kernel specialised to its
+    network reads the stage state into its locals instead (no ``tmp``)."""
+    src = y
+    if coef != 0.0:
+        for j in range(y.shape[0] - N_ENERGY):
+            tmp[j] = y[j] + coef * slope[j]
+        src = tmp
+    _rhs(t, src, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _sizes(net, y):
     """(inertias, state values, tyres): read from the arrays here; constants in a kernel
     specialised to its network (:mod:`torsion.model.specialised_kernel`)."""
@@ -376,8 +392,9 @@ def integrate(
             carry[sc + STUCK_LEFT] = 1.0 if mode == STUCK else 0.0
             rel_before = y[n + ca] - y[n + cb] if has_clutch else 0.0
             job = J_K2
-        # ---- one right-hand side
-        src = y
+        # ---- one right-hand side, at the stage state y + coef * slope
+        slope = fl
+        coef = 0.0
         dst = fr
         te = t
         m = mode
@@ -390,27 +407,26 @@ def integrate(
                 thr = _throttle_at(t, sched_t, sched_v)
             carry[sc + THR_RIGHT] = thr
         elif job == J_K2:
-            for j in range(ny):
-                tmp[j] = y[j] + 0.5 * h * fl[j]
-            src = tmp
+            coef = 0.5 * h
             dst = k2
             te = t + 0.5 * h
         elif job == J_K3:
-            for j in range(ny):
-                tmp[j] = y[j] + 0.5 * h * k2[j]
-            src = tmp
+            slope = k2
+            coef = 0.5 * h
             dst = k3
             te = t + 0.5 * h
         elif job == J_K4:
-            for j in range(ny):
-                tmp[j] = y[j] + h * k3[j]
-            src = tmp
+            slope = k3
+            coef = h
             dst = k4
             te = t + h
         elif job == J_CAPTURE:
             dst = k2
             m = STUCK
-        _rhs(te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work)
+        _stage_rhs(
+            te, y, slope, coef, tmp, dst, net, eng, m, thr, engine_on, external, charge_lag, out,
+            work,
+        )  # fmt: skip
         # ---- what follows it
         if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:
             # the stuck clutch breaks loose: the step's derivative again, slipping
@@ -444,13 +460,13 @@ def integrate(
             # ---- divergence
             # y − y is NaN (not 0) for a NaN or infinite y: one branch-free pass finds either,
             # an OR of flags rather than a chain of additions (it vectorises)
-            poison = False
-            too_fast = False
-            for j in range(ny):
-                poison |= y[j] - y[j] != 0.0
+            # the speeds alone, one comparison each (false for NaN): a NaN or an infinity
+            # anywhere in the state reaches the speeds through the torques within the step
+            # after, and the powers integrated are finite while the speeds are
+            diverged = False
             for j in range(n):
-                too_fast |= abs(y[n + j]) > speed_limit
-            if poison or too_fast:
+                diverged |= not abs(y[n + j]) <= speed_limit
+            if diverged:
                 status = DIVERGED
                 ints[PHASE] = PH_DERIVATIVE
                 break

@@ -142,28 +142,35 @@ def _mesh_block(i: int, a: int, b: int, parts: tuple[bool, bool, bool]) -> list[
     return [*lines, f"T{a} -= force * ra + 0.5 * dk * fb * fb", f"T{b} += force * rb"]
 
 
-def _damper_block(i: int, a: int, b: int) -> list[str]:
-    d = damper
+def _damper_call(i: int, a: int, b: int) -> list[str]:
+    """Damper row ``i``'s calls (its spring curve and the friction's tanh): made before the
+    other rows' values are live (a call spills every live register)."""
     return [
-        f"# damper {i}: {a} -> {b}",
-        f"phi = th{a} - th{b}",
-        f"rate = w{a} - w{b}",
-        f"tq_spring, _, height = spring(phi, dp, {i})",
-        f"x = rate * dp[{i}, {d.INV_SPEED_SCALE}]",
+        f"# damper {i}: {a} -> {b}, its calls",
+        f"phi{i} = th{a} - th{b}",
+        f"rate{i} = w{a} - w{b}",
+        f"spring{i}, _, height = spring(phi{i}, dp, {i})",
+        f"x = rate{i} * dp[{i}, {damper.INV_SPEED_SCALE}]",
         "if x > 20.0:",
         "    sign = 1.0",
         "elif x < -20.0:",
         "    sign = -1.0",
         "else:",
         "    sign = math.tanh(x)",
-        "friction = 0.5 * height * sign",
-        f"c = dp[{i}, {d.VISCOUS_DAMPING}]",
-        "tq = tq_spring + friction + c * rate",
+        f"friction{i} = 0.5 * height * sign",
+    ]
+
+
+def _damper_block(i: int, a: int, b: int) -> list[str]:
+    return [
+        f"# damper {i}: {a} -> {b}",
+        f"c = dp[{i}, {damper.VISCOUS_DAMPING}]",
+        f"tq = spring{i} + friction{i} + c * rate{i}",
         f"T{a} -= tq",
         f"T{b} += tq",
-        "v_damper += c * rate * rate",
-        "p_hyst += friction * rate",
-        "twist = phi",
+        f"v_damper += c * rate{i} * rate{i}",
+        f"p_hyst += friction{i} * rate{i}",
+        f"twist = phi{i}",
     ]
 
 
@@ -173,7 +180,7 @@ def _tyre_block(i: int, a: int, b: int, n: int) -> list[str]:
         f"# tyre {i}: {a} -> {b}",
         f"lever = tp[{i}, {t.LEVER}]",
         f"inv_sigma = tp[{i}, {t.INV_RELAXATION}]",
-        f"u = y[{2 * n + i}]",
+        f"u = y[{2 * n + i}] + coef * slope[{2 * n + i}]",
         f"v = w{b} * lever",
         f"force = tp[{i}, {t.FORCE_PER_SLIP}] * u",
         f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - abs(v) * u * inv_sigma",
@@ -196,15 +203,22 @@ def _road_block(i: int, a: int) -> list[str]:
     ]
 
 
-def _engine_block(a: int, b: int, n: int, nt: int) -> list[str]:
+def _engine_call(a: int, n: int, nt: int) -> list[str]:
+    """The engine torque (its table look-ups are calls): first, like the dampers' calls."""
     lag, load = 2 * n + nt, 2 * n + nt + 1
     return [
+        "# the engine, its calls",
+        f"dy[{lag}] = 0.0",
+        f"dy[{load}] = 0.0",
+        "front = 0.0",
+        "rear = 0.0",
+        "total_engine = 0.0",
         "if engine_on:",
         f"    omega_charge = w{a}",
         "    load = throttle",
         "    if charge_lag > 0.0:",
-        f"        omega_charge = y[{lag}]",
-        f"        load = y[{load}]",
+        f"        omega_charge = y[{lag}] + coef * slope[{lag}]",
+        f"        load = y[{load}] + coef * slope[{load}]",
         "        inv_lag = 1.0 / charge_lag",
         f"        dy[{lag}] = (w{a} - omega_charge) * inv_lag",
         f"        dy[{load}] = (throttle - load) * inv_lag",
@@ -212,10 +226,17 @@ def _engine_block(a: int, b: int, n: int, nt: int) -> list[str]:
         f"        th{a}, omega_charge, 0.0, load, eng.angle_step, eng.speed_grid, eng.load_grid,",
         "        eng.cells, eng.cell_kinematics, eng.coefficients, eng.speed_inv_step,",
         "    )",
+        "    total_engine = front + rear",
+    ]
+
+
+def _engine_block(a: int, b: int) -> list[str]:
+    return [
+        "# the engine",
+        "if engine_on:",
         f"    T{a} += front",
         f"    T{b} += rear",
         f"    p_engine += front * w{a} + rear * w{b}",
-        "    total_engine = front + rear",
     ]
 
 
@@ -233,19 +254,39 @@ def _clutch_block(a: int, b: int) -> list[str]:
     ]
 
 
+def _loads(states, n: int) -> list[str]:
+    """The stage state's angles and speeds of the inertias ``states`` into their locals."""
+    lines = []
+    for j in states:
+        lines += [
+            f"th{j} = y[{j}] + coef * slope[{j}]",
+            f"w{j} = y[{n + j}] + coef * slope[{n + j}]",
+        ]
+    return lines
+
+
 def rhs_source(topo: tuple) -> str:
-    """The right-hand side ``_rhs`` of the generic kernel's signature for topology ``topo``."""
+    """``_stage_rhs`` (the generic kernel's signature) for topology ``topo``.
+
+    The calls come first (the engine's table look-ups, the dampers' spring curve and tanh),
+    while few values are live, their results kept in locals; then the other inertias' states
+    are read and the torques summed in the generic kernel's order (each inertia's external
+    torque, shafts, meshes, dampers, tyres, road loads, engine, clutch), so that the sums are
+    the generic kernel's."""
     n, shafts, cardans, meshes, mesh_parts, dampers, tyres, roads, clutches, engine = topo
     nt = len(tyres)
     body = ["sp = net.shaft.par", "mp = net.mesh.par", "dp = net.damper.par"]
     body += ["tp = net.tyre.par", "rp = net.road_load.par", "cp = net.clutch.par"]
     body += ["inv = net.inv_inertia"]
-    body += [f"th{j} = y[{j}]" for j in range(n)]
-    body += [f"w{j} = y[{n + j}]" for j in range(n)]
+    early = sorted({engine[0], *(j for pair in dampers for j in pair)})
+    body += _loads(early, n)
+    body += _engine_call(engine[0], n, nt)
+    for i, (a, b) in enumerate(dampers):
+        body += _damper_call(i, a, b)
+    body += _loads([j for j in range(n) if j not in early], n)
     body += [f"T{j} = external[{j}]" for j in range(n)]
-    body += [f"dy[{2 * n + nt}] = 0.0", f"dy[{2 * n + nt + 1}] = 0.0"]
     body += ["p_visc = 0.0", "p_mesh = 0.0", "v_damper = 0.0", "p_hyst = 0.0", "twist = 0.0"]
-    body += ["p_tyre = 0.0", "p_road = 0.0", "p_engine = 0.0", "total_engine = 0.0"]
+    body += ["p_tyre = 0.0", "p_road = 0.0", "p_engine = 0.0"]
     body += ["clutch_torque = 0.0", "p_clutch = 0.0"]
     for i, ((a, b), cardan) in enumerate(zip(shafts, cardans, strict=True)):
         body += _shaft_block(i, a, b, cardan)
@@ -259,7 +300,7 @@ def rhs_source(topo: tuple) -> str:
         body += _tyre_block(i, a, b, n)
     for i, a in enumerate(roads):
         body += _road_block(i, a)
-    body += _engine_block(*engine, n, nt)
+    body += _engine_block(*engine)
     for a, b in clutches:
         body += _clutch_block(a, b)
     body += [f"p_engine += external[{j}] * w{j}" for j in range(n)]
@@ -271,8 +312,8 @@ def rhs_source(topo: tuple) -> str:
     body += ["out[0] = total_engine", "out[1] = clutch_torque", "out[2] = twist"]
     head = (
         '@njit(cache=True, error_model="numpy", _nrt=False, inline="always")\n'
-        "def _rhs(t, y, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, "
-        "out, work):\n"
+        "def _stage_rhs(t, y, slope, coef, tmp, dy, net, eng, clutch_mode, throttle, engine_on,"
+        " external, charge_lag, out, work):\n"
     )
     return head + "".join(f"    {line}\n" for line in body)
 
