@@ -575,10 +575,13 @@ def integrate_all(
     external=None,
     charge_lag=0.0,
     speed_limit=1e9,
+    specialised=False,
 ):
     """Plain-Python driver of :func:`integrate` for tests and small studies: runs to the end and
     returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step);
-    ``throttle`` = (schedule times, values), default closed."""
+    ``throttle`` = (schedule times, values), default closed. ``specialised``: the kernel
+    generated for ``net``'s topology (:mod:`torsion.model.specialised_kernel`, as the
+    simulator runs it) instead of this generic one."""
     n = net.inertia.shape[0]
     eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
     throttle = throttle or (np.array([0.0]), np.array([0.0]))
@@ -612,8 +615,13 @@ def integrate_all(
         float(speed_limit),
         np.zeros(1),
     )
+    kernel = integrate
+    if specialised:
+        from .specialised_kernel import integrator
+
+        kernel = integrator(net)
     while True:
-        integrate(y, carry, ints, scratch, *args)
+        kernel(y, carry, ints, scratch, *args)
         chunks.append(rows[: ints[N_ROWS]].copy())
         if ints[STATUS] != RUNNING:
             break
