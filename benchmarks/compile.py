@@ -52,7 +52,7 @@ class Listener(event.Listener):
     def on_end(self, ev):
         d = ev.data["dispatcher"]
         name = d.py_func.__module__ + "." + d.py_func.__qualname__
-        if name.startswith("torsion."):
+        if name.startswith(("torsion.", "torsion_kernel_")):  # the generated kernels too
             compiled[name] = compiled.get(name, 0) + 1
 
 

@@ -34,33 +34,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .elements import clutch, damper, mesh, road, shaft, tyre
+from .elements import clutch, damper, road, shaft, tyre
 
 # the version of the generated source's layout (part of the file's hash)
-LAYOUT = 1
+LAYOUT = 2
 _MODULES: dict[tuple, object] = {}
 
 
 def topology(net) -> tuple:
     """What the generated kernel of ``net`` (a :class:`~torsion.model.compiled_network.
-    KernelNetwork`) depends on: the counts, each row's inertias and the parts of its law present
-    (zero or not: a cardan angle; a mesh's extra contact pair, backlash, squeeze film)."""
-    sp, mp = net.shaft.par, net.mesh.par
+    KernelNetwork`) depends on: the counts, each row's inertias and which shafts have a cardan
+    joint (a non-zero angle)."""
+    sp = net.shaft.par
     cardans = tuple(bool(sp[i, shaft.CARDAN_ANGLE] != 0.0) for i in range(sp.shape[0]))
-    meshes = tuple(
-        (
-            bool(mp[i, mesh.EXTRA_PAIR] > 0.0),
-            bool(mp[i, mesh.HALF_BACKLASH] > 0.0),
-            bool(mp[i, mesh.SQUEEZE] > 0.0 and mp[i, mesh.HALF_BACKLASH] > 0.0),
-        )
-        for i in range(mp.shape[0])
-    )
     return (
         int(net.inertia.shape[0]),
         _pairs(net.shaft.idx),
         cardans,
         _pairs(net.mesh.idx),
-        meshes,
         _pairs(net.damper.idx),
         _pairs(net.tyre.idx),
         tuple(int(a) for a in net.road_load.idx),
@@ -93,63 +84,41 @@ def _shaft_block(i: int, a: int, b: int, cardan: bool) -> list[str]:
     return [*lines, f"T{b} += tq", f"p_visc += {c} * rate * rate"]
 
 
-def _mesh_block(i: int, a: int, b: int, parts: tuple[bool, bool, bool]) -> list[str]:
-    wave, backlash, squeeze = parts
-    m = mesh
+def _mesh_call(i: int, a: int, b: int, rows: int) -> list[str]:
+    """Mesh row ``i``'s law (:func:`torsion.model.elements.mesh.row_law`, a call: one compiled
+    copy for every mesh), made before the other rows' values are live."""
+    return [
+        f"# mesh {i}: {a} -> {b}, its law",
+        f"taken{i}, given{i}, contact{i}, squeeze{i} = mesh_row(",
+        f"    th{a}, th{b}, w{a}, w{b}, mp, {_row_index(i, rows, 'mp')}",
+        ")",
+    ]
 
-    def p(slot):
-        return f"mp[{i}, {slot}]"
 
-    lines = [
+def _mesh_block(i: int, a: int, b: int) -> list[str]:
+    return [
         f"# mesh {i}: {a} -> {b}",
-        f"ra = {p(m.RADIUS_FROM)}",
-        f"rb = {p(m.RADIUS_TO)}",
-        f"c = {p(m.DAMPING)}",
-        f"delta = ra * th{a} - rb * th{b}",
-        f"rate = ra * w{a} - rb * w{b}",
+        f"p_mesh += contact{i}",
+        f"p_mesh += squeeze{i}",
+        f"T{a} -= taken{i}",
+        f"T{b} += given{i}",
     ]
-    if wave:
-        lines.append(f"kmesh, dk = tabulated_wave(th{a}, mp, {i})")
-    else:
-        lines += [f"kmesh = {p(m.STIFFNESS)}", "dk = 0.0"]
-    if backlash:
-        lines += [
-            f"half = {p(m.HALF_BACKLASH)}",
-            f"sb = {p(m.BACKLASH_SHARPNESS)}",
-            f"inv_sb = {p(m.INV_BACKLASH_SHARPNESS)}",
-            "r1, s1 = tabulated_ramp_step(delta - half, sb, inv_sb)",
-            "r2, s2 = tabulated_ramp_step(-delta - half, sb, inv_sb)",
-            "fb = r1 - r2",
-            "contact = s1 + s2",
-        ]
-    else:
-        lines += ["fb = delta", "contact = 1.0"]
-    lines += [
-        "force = kmesh * fb * contact + c * contact * rate",
-        "p_mesh += c * contact * rate * rate",
-    ]
-    if squeeze:
-        lines += [
-            "if contact != 1.0:",
-            "    film = half - abs(delta)",
-            f"    if film < {p(m.FILM_FLOOR)}:",
-            f"        c_sq = {p(m.SQUEEZE_AT_FLOOR)} * (1.0 - contact)",
-            "    else:",
-            f"        c_sq = {p(m.SQUEEZE)} / (film * film * film) * (1.0 - contact)",
-            "    force += c_sq * rate",
-            "    p_mesh += c_sq * rate * rate",
-        ]
-    return [*lines, f"T{a} -= force * ra + 0.5 * dk * fb * fb", f"T{b} += force * rb"]
 
 
-def _damper_call(i: int, a: int, b: int) -> list[str]:
+def _row_index(i: int, rows: int, par: str) -> str:
+    """Row ``i`` of ``rows`` as an expression numba types as an integer, not as the literal
+    ``i`` (a compiled law called with a literal is compiled again for each value)."""
+    return f"{par}.shape[0] - {rows - i}"
+
+
+def _damper_call(i: int, a: int, b: int, rows: int) -> list[str]:
     """Damper row ``i``'s calls (its spring curve and the friction's tanh): made before the
     other rows' values are live (a call spills every live register)."""
     return [
         f"# damper {i}: {a} -> {b}, its calls",
         f"phi{i} = th{a} - th{b}",
         f"rate{i} = w{a} - w{b}",
-        f"spring{i}, _, height = spring(phi{i}, dp, {i})",
+        f"spring{i}, _, height = spring(phi{i}, dp, {_row_index(i, rows, 'dp')})",
         f"x = rate{i} * dp[{i}, {damper.INV_SPEED_SCALE}]",
         "if x > 20.0:",
         "    sign = 1.0",
@@ -273,16 +242,18 @@ def rhs_source(topo: tuple) -> str:
     are read and the torques summed in the generic kernel's order (each inertia's external
     torque, shafts, meshes, dampers, tyres, road loads, engine, clutch), so that the sums are
     the generic kernel's."""
-    n, shafts, cardans, meshes, mesh_parts, dampers, tyres, roads, clutches, engine = topo
+    n, shafts, cardans, meshes, dampers, tyres, roads, clutches, engine = topo
     nt = len(tyres)
     body = ["sp = net.shaft.par", "mp = net.mesh.par", "dp = net.damper.par"]
     body += ["tp = net.tyre.par", "rp = net.road_load.par", "cp = net.clutch.par"]
     body += ["inv = net.inv_inertia"]
-    early = sorted({engine[0], *(j for pair in dampers for j in pair)})
+    early = sorted({engine[0], *(j for pair in dampers + meshes for j in pair)})
     body += _loads(early, n)
     body += _engine_call(engine[0], n, nt)
     for i, (a, b) in enumerate(dampers):
-        body += _damper_call(i, a, b)
+        body += _damper_call(i, a, b, len(dampers))
+    for i, (a, b) in enumerate(meshes):
+        body += _mesh_call(i, a, b, len(meshes))
     body += _loads([j for j in range(n) if j not in early], n)
     body += [f"T{j} = external[{j}]" for j in range(n)]
     body += ["p_visc = 0.0", "p_mesh = 0.0", "v_damper = 0.0", "p_hyst = 0.0", "twist = 0.0"]
@@ -290,8 +261,8 @@ def rhs_source(topo: tuple) -> str:
     body += ["clutch_torque = 0.0", "p_clutch = 0.0"]
     for i, ((a, b), cardan) in enumerate(zip(shafts, cardans, strict=True)):
         body += _shaft_block(i, a, b, cardan)
-    for i, ((a, b), parts) in enumerate(zip(meshes, mesh_parts, strict=True)):
-        body += _mesh_block(i, a, b, parts)
+    for i, (a, b) in enumerate(meshes):
+        body += _mesh_block(i, a, b)
     body.append("p_visc += p_mesh")
     for i, (a, b) in enumerate(dampers):
         body += _damper_block(i, a, b)
@@ -331,7 +302,7 @@ from torsion.model import nonlinear_kernel as _generic  # compiles the element l
 from torsion.model.elements.clutch import SLIP_BACKWARD, SLIP_FORWARD, STUCK
 from torsion.model.elements import clutch
 from torsion.model.elements.damper import spring
-from torsion.model.elements.mesh import tabulated_wave
+from torsion.model.elements.mesh import row_law as mesh_row
 from torsion.model.elements.shaft import tabulated_cardan
 from torsion.model.elements.smooth import smooth_step, tabulated_ramp_step
 from torsion.model.engine import engine_torque
@@ -356,7 +327,7 @@ def module_source(topo: tuple) -> str:
     integrator's source."""
     from . import nonlinear_kernel as generic
 
-    n, nt = topo[0], len(topo[6])
+    n, nt = topo[0], len(topo[5])
     ny = 2 * n + nt + 2 + generic.N_ENERGY
     header = _HEADER.format(layout=LAYOUT, topo=topo, n=n, ny=ny, nt=nt)
     integrate = inspect.getsource(generic.integrate.py_func)

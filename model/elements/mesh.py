@@ -219,43 +219,62 @@ def _wave(theta_a, whole, extra, per_pair, per_rad, k_mean, sharp, shift, inv_sh
 
 
 @compiled_law(inline="always")
+def _row(theta_a, theta_b, omega_a, omega_b, par, i):
+    """Mesh row ``i`` at the angles and speeds of its two inertias: (torque taken from a, torque
+    given to b, contact damping power, squeeze power)."""
+    ra = par[i, RADIUS_FROM]
+    rb = par[i, RADIUS_TO]
+    c = par[i, DAMPING]
+    delta = ra * theta_a - rb * theta_b
+    rate = ra * omega_a - rb * omega_b
+    half = par[i, HALF_BACKLASH]
+    kmesh, dk = tabulated_wave(theta_a, par, i)
+    if half > 0.0:
+        sb = par[i, BACKLASH_SHARPNESS]
+        inv_sb = par[i, INV_BACKLASH_SHARPNESS]
+        r1, s1 = tabulated_ramp_step(delta - half, sb, inv_sb)
+        r2, s2 = tabulated_ramp_step(-delta - half, sb, inv_sb)
+        fb = r1 - r2
+        contact = s1 + s2
+    else:
+        fb = delta
+        contact = 1.0
+    force = kmesh * fb * contact + c * contact * rate
+    p_contact = c * contact * rate * rate
+    p_squeeze = 0.0
+    squeeze = par[i, SQUEEZE]
+    if squeeze > 0.0 and half > 0.0 and contact != 1.0:
+        # (in full contact the squeeze term is c_sq (1 − contact) = 0: skipped)
+        film = half - abs(delta)
+        if film < par[i, FILM_FLOOR]:
+            c_sq = par[i, SQUEEZE_AT_FLOOR] * (1.0 - contact)
+        else:
+            c_sq = squeeze / (film * film * film) * (1.0 - contact)
+        force += c_sq * rate
+        p_squeeze = c_sq * rate * rate
+    return force * ra + 0.5 * dk * fb * fb, force * rb, p_contact, p_squeeze
+
+
+@compiled_law()
+def row_law(theta_a, theta_b, omega_a, omega_b, par, i):
+    """:func:`_row` compiled once, not inlined: the kernel specialised to a network
+    (:mod:`torsion.model.specialised_kernel`) calls it for each of its meshes (one compiled
+    copy of the law instead of one inlined per mesh: compile time)."""
+    return _row(theta_a, theta_b, omega_a, omega_b, par, i)
+
+
+@compiled_law(inline="always")
 def evaluate(y, n, idx, par, torque):
     """Add every mesh's torques to ``torque``; returns the viscous and squeeze power."""
     p_visc = 0.0
     for i in range(idx.shape[0]):
         a = idx[i, 0]
         b = idx[i, 1]
-        ra = par[i, RADIUS_FROM]
-        rb = par[i, RADIUS_TO]
-        c = par[i, DAMPING]
-        delta = ra * y[a] - rb * y[b]
-        rate = ra * y[n + a] - rb * y[n + b]
-        half = par[i, HALF_BACKLASH]
-        kmesh, dk = tabulated_wave(y[a], par, i)
-        if half > 0.0:
-            sb = par[i, BACKLASH_SHARPNESS]
-            inv_sb = par[i, INV_BACKLASH_SHARPNESS]
-            r1, s1 = tabulated_ramp_step(delta - half, sb, inv_sb)
-            r2, s2 = tabulated_ramp_step(-delta - half, sb, inv_sb)
-            fb = r1 - r2
-            contact = s1 + s2
-        else:
-            fb = delta
-            contact = 1.0
-        force = kmesh * fb * contact + c * contact * rate
-        p_visc += c * contact * rate * rate
-        squeeze = par[i, SQUEEZE]
-        if squeeze > 0.0 and half > 0.0 and contact != 1.0:
-            # (in full contact the squeeze term is c_sq (1 − contact) = 0: skipped)
-            film = half - abs(delta)
-            if film < par[i, FILM_FLOOR]:
-                c_sq = par[i, SQUEEZE_AT_FLOOR] * (1.0 - contact)
-            else:
-                c_sq = squeeze / (film * film * film) * (1.0 - contact)
-            force += c_sq * rate
-            p_visc += c_sq * rate * rate
-        torque[a] -= force * ra + 0.5 * dk * fb * fb
-        torque[b] += force * rb
+        taken, given, p_contact, p_squeeze = _row(y[a], y[b], y[n + a], y[n + b], par, i)
+        p_visc += p_contact
+        p_visc += p_squeeze
+        torque[a] -= taken
+        torque[b] += given
     return p_visc
 
 

@@ -136,9 +136,10 @@ def test_gauss_kronrod_against_quad_and_exact_integrals():
 @pytest.mark.slow  # 10 s or more on 2 shared cores (issue 27's quick tier)
 def test_one_signature_per_kernel_entry_point():
     """A run-up, a steady run, a tip-in and a run recording angles (pulses), in a fresh process:
-    the integrator is compiled for one signature only, the separately compiled helpers for one
-    each, and the right-hand side and the element helpers inlined into the integrator are not
-    compiled on their own (no duplicate specialisation)."""
+    the integrator (the one specialised to the truck's topology, the same for every gear and
+    load) is compiled for one signature only and the generic one not at all, the separately
+    compiled helpers for one each, and the right-hand side and the element helpers inlined into
+    the integrator are not compiled on their own (no duplicate specialisation)."""
     code = """
 import json
 from torsion.model import nonlinear_kernel as k
@@ -146,6 +147,7 @@ from torsion.model.elements import damper, mesh, shaft, smooth
 from torsion.model.engine import kernel as ek
 from torsion.model.nonlinear import Scenario, Simulator
 from torsion.model.params import ParameterSet
+from torsion.model.specialised_kernel import integrator
 
 sim = Simulator(ParameterSet.preset().with_load("full"), 10)
 sim.run(Scenario(kind="run_up", end_time_s=0.05))
@@ -154,7 +156,8 @@ sim.run(Scenario(kind="tip_in_out", tip_in_s=0.01, tip_out_s=0.03, ramp_s=0.01, 
 sim.run(Scenario(kind="run_up", end_time_s=0.02), record_angles=["flywheel"])
 Simulator(ParameterSet.preset().with_load("empty"), 3).run(Scenario(end_time_s=0.02))
 print(json.dumps({
-    "integrate": len(k.integrate.signatures),
+    "integrate": len(integrator(sim.compiled.kernel_net()).signatures),
+    "generic integrate": len(k.integrate.signatures),
     "spring": len(damper.spring.signatures),
     "bracket": len(ek._bracket.signatures),
     "table_point": len(ek._table_point.signatures),
@@ -176,6 +179,7 @@ print(json.dumps({
     # compiled with the integrator (0 when it was loaded from the cache, which holds them)
     assert counts.pop("bracket") <= 1 and counts.pop("table_point") <= 1
     assert counts == {
+        "generic integrate": 0,
         "rhs": 0,
         "wave": 0,
         "cardan": 0,
