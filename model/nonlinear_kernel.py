@@ -30,6 +30,11 @@ State y = [θ (n), ω (n), u (tyres), ω_charge, load, energies (6)]; the energi
 the motion so that the energy balance can be checked: engine work, clutch friction, viscous, mesh
 and squeeze damping, damper hysteresis, driving resistance, tyre relaxation dissipation.
 
+The simulator runs this integrator specialised to its network's topology
+(:mod:`torsion.model.specialised_kernel`: a generated ``_stage_rhs`` and ``_sizes`` with this
+module's integrator source); this generic kernel is the reference it is tested against and
+the fallback without a writable cache folder.
+
 Outputs come from the integrator's dense output, independent of the step: speeds and angles by
 cubic Hermite interpolation between the step ends (states and their derivatives, which RK4 has at
 hand), torques and throttle linearly. The integrator is resumable: it fills fixed-size output
@@ -502,9 +507,11 @@ class Derivative:
     first job is the derivative at the current state; an end time of zero stops it there).
 
     The statics of the initial state call it a few hundred times. Going through the integrator
-    rather than a separately compiled :func:`rhs` means one compiled entry point: :func:`rhs`
-    is inlined into :func:`integrate` and is not compiled on its own (about a third of the cold
-    compile time, issue 16). The result is the same right-hand side call, bit for bit:
+    (the one specialised to ``net``'s topology, :mod:`torsion.model.specialised_kernel`, the
+    simulator's) rather than a separately compiled :func:`rhs` means one compiled entry point:
+    :func:`rhs` is inlined into :func:`integrate` and is not compiled on its own (about a third
+    of the cold compile time, issue 16). The result is the same right-hand side call, bit for
+    bit (in the generic kernel):
     ``rhs(0, y, dy, net, eng, STUCK, 0, engine_on, external, charge_lag, ...)``, with the
     clutch stuck (``clutch_stuck0``) and a closed throttle.
     """

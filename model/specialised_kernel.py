@@ -2,25 +2,30 @@
 
 The generic kernel (:mod:`torsion.model.nonlinear_kernel`) loops over each element type's rows
 and gathers every inertia through the rows' index arrays (``net.shaft.idx[i, 0]``), sums the
-torques in a buffer and reads and writes the state through arrays that may alias, so the
-compiler keeps every value in memory. This module writes the right-hand side of one network
-**topology** as straight Python source -- one block per element row, the inertias' indices and
-the parameter rows as constants, the angles, speeds and torques as local variables -- and
-compiles it with the generic integrator's own source (:func:`~torsion.model.nonlinear_kernel.
-integrate`, copied unchanged; only its ``_rhs`` and ``_sizes`` are this network's).
+torques in a buffer and builds each RK4 stage's state in another, so the compiler keeps every
+value in memory. This module writes the right-hand side of one network **topology** as straight
+Python source -- one block per element row, the inertias' indices as constants, the stage
+state's angles and speeds and the torques as local variables (no gathers, no torque or stage
+buffer) -- and compiles it with the generic integrator's own source
+(:func:`~torsion.model.nonlinear_kernel.integrate`, copied unchanged: only its ``_stage_rhs``
+and ``_sizes`` are this network's).
+
+A call spills every live register, so the calls come first, while few values are live: the
+engine's table look-ups, each damper's spring curve and friction tanh, each mesh's law
+(:func:`torsion.model.elements.mesh.row_law`: one compiled copy for every mesh, not one inlined
+per mesh, for the cold compile). The torques are then summed in the generic kernel's order.
 
 The topology (:func:`topology`) is what the generated source depends on: the number of
-inertias, each element row's inertias, and per row which parts of its law are present (a
-cardan joint, a mesh's stiffness wave, backlash, squeeze film), not the parameter values:
-the sixteen gears and both loads of the study's truck share one compiled kernel. The source is
-written once to a file named by a hash of itself and of the element, engine and kernel sources
-it inlines (:func:`kernel_module`), in the folder :func:`torsion.deploy.generated_kernel_dir`
-gives, imported from there and compiled with ``cache=True``: a second process loads the
-compiled kernel from numba's cache. The parameters stay in the ``net`` arrays.
+inertias, each element row's inertias and which shafts have a cardan joint, not the parameter
+values: the sixteen gears and both loads of the study's truck share one compiled kernel. The
+source is written once to a file named by a hash of itself and of the element, engine and
+kernel sources it inlines (:func:`kernel_module`), in the folder
+:func:`torsion.deploy.generated_kernel_dir` gives, imported from there and compiled with
+``cache=True``: a second process loads the compiled kernel from numba's cache. The parameters
+stay in the ``net`` arrays.
 
-The generated right-hand side performs the generic one's operations in the same order (the same
-torque sums, element by element); the two kernels agree to rounding (``tests/model``:
-``test_specialised_kernel.py``). When no folder is writable, the generic kernel runs.
+The two kernels agree to rounding (``tests/model/test_specialised_kernel.py``). When no folder
+is writable, the generic kernel runs.
 """
 
 from __future__ import annotations
