@@ -377,19 +377,29 @@ def kernel_module(net):
     if folder is None:
         return None
     text = module_source(topo)
-    name = f"torsion_kernel_{_source_hash(text)}"
+    family = f"torsion_kernel_{hashlib.sha256(repr(topo).encode()).hexdigest()[:12]}"
+    name = f"{family}_{_source_hash(text)}"
     path = folder / f"{name}.py"
     if not path.is_file():
         try:
             _write_once(path, text)
         except OSError:
             return None
+        _drop_older(folder, family, name)
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
     _MODULES[topo] = module
     return module
+
+
+def _drop_older(folder: Path, family: str, keep: str) -> None:
+    """Remove the kernels of the same topology generated from older sources (their files and
+    numba's cache of them): an upgrade or an edit of an element leaves no stale kernel behind."""
+    for old in [*folder.glob(f"{family}_*.py"), *folder.glob(f"__pycache__/{family}_*")]:
+        if not old.name.startswith(keep):
+            old.unlink(missing_ok=True)
 
 
 def _write_once(path: Path, text: str) -> None:

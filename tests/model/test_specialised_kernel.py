@@ -133,3 +133,22 @@ def test_the_generated_file_is_written_once(tmp_path):
     assert path.read_text() == "A = 1\n"
     assert path.stat().st_mtime_ns == stamp
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_an_older_kernel_of_the_topology_is_dropped(tmp_path):
+    """A kernel generated from older sources (same topology, another source hash) goes, with
+    numba's cache of it; other topologies' kernels stay."""
+    family, other = "torsion_kernel_aaaaaaaaaaaa", "torsion_kernel_bbbbbbbbbbbb"
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    files = [
+        tmp_path / f"{family}_old.py",
+        cache / f"{family}_old.integrate-1.py312.nbi",
+        tmp_path / f"{family}_new.py",
+        cache / f"{family}_new.integrate-1.py312.nbi",
+        tmp_path / f"{other}_old.py",
+    ]
+    for path in files:
+        path.write_text("")
+    sk._drop_older(tmp_path, family, f"{family}_new")
+    assert [p.exists() for p in files] == [False, False, True, True, True]
