@@ -377,6 +377,8 @@ def kernel_module(net):
     if folder is None:
         return None
     text = module_source(topo)
+    if not _defines_integrate(text):
+        return None
     family = f"torsion_kernel_{hashlib.sha256(repr(topo).encode()).hexdigest()[:12]}"
     name = f"{family}_{_source_hash(text)}"
     path = folder / f"{name}.py"
@@ -392,6 +394,19 @@ def kernel_module(net):
     spec.loader.exec_module(module)
     _MODULES[topo] = module
     return module
+
+
+def _defines_integrate(text: str) -> bool:
+    """Whether the generated ``text`` parses and defines ``integrate`` (``inspect`` reads the
+    generic integrator's source from its file: a file changed on disk since its import, by an
+    upgrade under a running process, gives other lines; the generic kernel then runs)."""
+    import ast
+
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return False
+    return any(isinstance(n, ast.FunctionDef) and n.name == "integrate" for n in tree.body)
 
 
 def _drop_older(folder: Path, family: str, keep: str) -> None:

@@ -152,3 +152,10 @@ def test_an_older_kernel_of_the_topology_is_dropped(tmp_path):
         path.write_text("")
     sk._drop_older(tmp_path, family, f"{family}_new")
     assert [p.exists() for p in files] == [False, False, True, True, True]
+
+
+def test_a_source_that_does_not_define_the_integrator_is_refused():
+    net = Simulator(ParameterSet.preset().with_load("full"), 10).compiled.kernel_net()
+    assert sk._defines_integrate(sk.module_source(sk.topology(net)))
+    assert not sk._defines_integrate("def integrate(:\n")
+    assert not sk._defines_integrate("def rhs():\n    pass\n")
