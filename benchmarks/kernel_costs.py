@@ -13,9 +13,13 @@ element type switched off by its data -- the cardan joints straightened (angle 0
 stiffness wave and backlash removed (a linear spring each), the damper's row removed, the engine
 off -- against the whole, and the skeleton with all of them and the tyres, road load and clutch
 off; the floor of ``benchmarks/simulate.py`` (a minimal 16-DOF RK4 chain at the same step)
-interleaved with them. Each figure is the min of ``REPEATS`` interleaved runs.
+interleaved with them. Each figure is the min of ``REPEATS`` interleaved runs. The second table
+times the kernel the simulator runs, the one specialised to the network's topology
+(:mod:`torsion.model.specialised_kernel`; the variants without the cardan joints or the damper
+are other topologies, each generated and compiled once, before its timing), or with
+``--generic`` the generic kernel (``model/nonlinear_kernel.py``).
 
-Run: python benchmarks/kernel_costs.py
+Run: python benchmarks/kernel_costs.py [--generic]
 """
 
 from __future__ import annotations
@@ -231,7 +235,8 @@ def in_kernel(sim: Simulator) -> None:
             best[name] = min(best[name], run(off))
         floor_best = min(floor_best, floor()[1])
     whole = best["the whole kernel"] / steps * 1e9
-    print(f"\ninside the kernel: CPU ns per RK4 step, min of {REPEATS} interleaved 10 s run-ups")
+    which = "the specialised kernel" if SPECIALISED else "the generic kernel"
+    print(f"\ninside {which}: CPU ns per RK4 step, min of {REPEATS} interleaved 10 s run-ups")
     print("| kernel | ns per step | the element's share (whole − without) |")
     print("|---|---|---|")
     for name, value in best.items():
