@@ -5,7 +5,9 @@ Target: issue 29 -- the kernel within 3x of a minimal numba RK4 of a 16-DOF spri
 same run: the run-up and the floor are timed alternately, ``REPEATS`` times each, and the min of
 each is compared (the machine is shared; interleaving and the min keep the load out of the
 ratio). Before issue 29 the floor ran at 1/51200 s, twice the kernel's steps, which halved the
-ratio. Also prints the RK4 steps per second, the ratio against ``scipy.integrate.solve_ivp``
+ratio. The kernel is the one the simulator runs, specialised to the truck's topology
+(``model/specialised_kernel.py``; loaded from its cache, or generated and compiled, before the
+timing). Also prints the RK4 steps per second, the ratio against ``scipy.integrate.solve_ivp``
 (RK45) on the same model written as a plain Python right-hand side (the kernel's ``.py_func``),
 measured over a short span and scaled, and the batch throughput on all cores. What each element
 costs per step: ``benchmarks/kernel_costs.py``.
