@@ -30,6 +30,11 @@ State y = [θ (n), ω (n), u (tyres), ω_charge, load, energies (6)]; the energi
 the motion so that the energy balance can be checked: engine work, clutch friction, viscous, mesh
 and squeeze damping, damper hysteresis, driving resistance, tyre relaxation dissipation.
 
+The simulator runs this integrator specialised to its network's topology
+(:mod:`torsion.model.specialised_kernel`: a generated ``_stage_rhs`` and ``_sizes`` with this
+module's integrator source); this generic kernel is the reference it is tested against and
+the fallback without a writable cache folder.
+
 Outputs come from the integrator's dense output, independent of the step: speeds and angles by
 cubic Hermite interpolation between the step ends (states and their derivatives, which RK4 has at
 hand), torques and throttle linearly. The integrator is resumable: it fills fixed-size output
@@ -192,6 +197,29 @@ def _hermite(s, span, y0, f0, y1, f1):
     )
 
 
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _stage_rhs(
+    t, y, slope, coef, tmp, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag,
+    out, work,
+):  # fmt: skip
+    """:func:`_rhs` at the stage state y + ``coef`` ``slope`` (y itself for ``coef`` 0), built in
+    ``tmp`` but for the energies, which no right-hand side reads. A kernel specialised to its
+    network reads the stage state into its locals instead (no ``tmp``)."""
+    src = y
+    if coef != 0.0:
+        for j in range(y.shape[0] - N_ENERGY):
+            tmp[j] = y[j] + coef * slope[j]
+        src = tmp
+    _rhs(t, src, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag, out, work)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _sizes(net, y):
+    """(inertias, state values, tyres): read from the arrays here; constants in a kernel
+    specialised to its network (:mod:`torsion.model.specialised_kernel`)."""
+    return net.inertia.shape[0], y.shape[0], net.tyre.idx.shape[0]
+
+
 def new_state(y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(y, carry, ints, scratch) for :func:`integrate`, starting at t = 0 from ``y0``."""
     ny = y0.shape[0]
@@ -255,9 +283,7 @@ def integrate(
     clutch_idx = net.clutch.idx
     clutch_par = net.clutch.par
     damper_idx = net.damper.idx
-    n = inertia.shape[0]
-    ny = y.shape[0]
-    nt = net.tyre.idx.shape[0]
+    n, ny, nt = _sizes(net, y)
     has_clutch = clutch_idx.shape[0] > 0
     has_damper = damper_idx.shape[0] > 0
     ca = clutch_idx[0, 0] if has_clutch else 0
@@ -371,8 +397,9 @@ def integrate(
             carry[sc + STUCK_LEFT] = 1.0 if mode == STUCK else 0.0
             rel_before = y[n + ca] - y[n + cb] if has_clutch else 0.0
             job = J_K2
-        # ---- one right-hand side
-        src = y
+        # ---- one right-hand side, at the stage state y + coef * slope
+        slope = fl
+        coef = 0.0
         dst = fr
         te = t
         m = mode
@@ -385,27 +412,26 @@ def integrate(
                 thr = _throttle_at(t, sched_t, sched_v)
             carry[sc + THR_RIGHT] = thr
         elif job == J_K2:
-            for j in range(ny):
-                tmp[j] = y[j] + 0.5 * h * fl[j]
-            src = tmp
+            coef = 0.5 * h
             dst = k2
             te = t + 0.5 * h
         elif job == J_K3:
-            for j in range(ny):
-                tmp[j] = y[j] + 0.5 * h * k2[j]
-            src = tmp
+            slope = k2
+            coef = 0.5 * h
             dst = k3
             te = t + 0.5 * h
         elif job == J_K4:
-            for j in range(ny):
-                tmp[j] = y[j] + h * k3[j]
-            src = tmp
+            slope = k3
+            coef = h
             dst = k4
             te = t + h
         elif job == J_CAPTURE:
             dst = k2
             m = STUCK
-        _rhs(te, src, dst, net, eng, m, thr, engine_on, external, charge_lag, out, work)
+        _stage_rhs(
+            te, y, slope, coef, tmp, dst, net, eng, m, thr, engine_on, external, charge_lag, out,
+            work,
+        )  # fmt: skip
         # ---- what follows it
         if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:
             # the stuck clutch breaks loose: the step's derivative again, slipping
@@ -439,13 +465,13 @@ def integrate(
             # ---- divergence
             # y − y is NaN (not 0) for a NaN or infinite y: one branch-free pass finds either,
             # an OR of flags rather than a chain of additions (it vectorises)
-            poison = False
-            too_fast = False
-            for j in range(ny):
-                poison |= y[j] - y[j] != 0.0
+            # the speeds alone, one comparison each (false for NaN): a NaN or an infinity
+            # anywhere in the state reaches the speeds through the torques within the step
+            # after, and the powers integrated are finite while the speeds are
+            diverged = False
             for j in range(n):
-                too_fast |= abs(y[n + j]) > speed_limit
-            if poison or too_fast:
+                diverged |= not abs(y[n + j]) <= speed_limit
+            if diverged:
                 status = DIVERGED
                 ints[PHASE] = PH_DERIVATIVE
                 break
@@ -481,15 +507,18 @@ class Derivative:
     first job is the derivative at the current state; an end time of zero stops it there).
 
     The statics of the initial state call it a few hundred times. Going through the integrator
-    rather than a separately compiled :func:`rhs` means one compiled entry point: :func:`rhs`
-    is inlined into :func:`integrate` and is not compiled on its own (about a third of the cold
-    compile time, issue 16). The result is the same right-hand side call, bit for bit:
+    (the one specialised to ``net``'s topology, :mod:`torsion.model.specialised_kernel`, the
+    simulator's) rather than a separately compiled :func:`rhs` means one compiled entry point:
+    :func:`rhs` is inlined into :func:`integrate` and is not compiled on its own (about a third
+    of the cold compile time, issue 16). The result is the same right-hand side call, bit for
+    bit (in the generic kernel):
     ``rhs(0, y, dy, net, eng, STUCK, 0, engine_on, external, charge_lag, ...)``, with the
     clutch stuck (``clutch_stuck0``) and a closed throttle.
     """
 
     def __init__(self, ny: int, n_inertias: int):
         self.ny = ny
+        self.kernel = (None, None)  # (the net, its integrator)
         self.carry = np.zeros(3 * ny + N_SCALARS)
         self.ints = np.zeros(N_INTS, np.int64)
         self.scratch = np.zeros((6, ny))
@@ -504,7 +533,11 @@ class Derivative:
         eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
         self.carry[:] = 0.0
         self.ints[:] = 0
-        integrate(
+        if self.kernel[0] is not net:
+            from .specialised_kernel import integrator
+
+            self.kernel = (net, integrator(net))
+        self.kernel[1](
             y,
             self.carry,
             self.ints,
@@ -549,10 +582,13 @@ def integrate_all(
     external=None,
     charge_lag=0.0,
     speed_limit=1e9,
+    specialised=False,
 ):
     """Plain-Python driver of :func:`integrate` for tests and small studies: runs to the end and
     returns (rows, status, t_last, y_last), rows every ``out_dt`` (default: every step);
-    ``throttle`` = (schedule times, values), default closed."""
+    ``throttle`` = (schedule times, values), default closed. ``specialised``: the kernel
+    generated for ``net``'s topology (:mod:`torsion.model.specialised_kernel`, as the
+    simulator runs it) instead of this generic one."""
     n = net.inertia.shape[0]
     eng = EngineKernelArgs(*eng)  # one compiled signature, whatever tuple the caller gives
     throttle = throttle or (np.array([0.0]), np.array([0.0]))
@@ -586,8 +622,13 @@ def integrate_all(
         float(speed_limit),
         np.zeros(1),
     )
+    kernel = integrate
+    if specialised:
+        from .specialised_kernel import integrator
+
+        kernel = integrator(net)
     while True:
-        integrate(y, carry, ints, scratch, *args)
+        kernel(y, carry, ints, scratch, *args)
         chunks.append(rows[: ints[N_ROWS]].copy())
         if ints[STATUS] != RUNNING:
             break
