@@ -382,16 +382,19 @@ def kernel_module(net):
     family = f"torsion_kernel_{hashlib.sha256(repr(topo).encode()).hexdigest()[:12]}"
     name = f"{family}_{_source_hash(text)}"
     path = folder / f"{name}.py"
-    if not path.is_file():
-        try:
+    try:
+        if not path.is_file():
             _write_once(path, text)
-        except OSError:
-            return None
-        _drop_older(folder, family, name)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
+            _drop_older(folder, family, name)
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    except (OSError, ImportError, SyntaxError):
+        # the file could not be written or read back (a full disk, a folder cleaned under
+        # this process): the generic kernel runs, with the same numbers
+        sys.modules.pop(name, None)
+        return None
     _MODULES[topo] = module
     return module
 

@@ -84,14 +84,22 @@ def prepare_environment() -> str | None:
 
 def generated_kernel_dir() -> Path | None:
     """The folder of the kernels generated per network (:mod:`torsion.model.specialised_kernel`):
-    ``generated`` in ``NUMBA_CACHE_DIR`` when set, else in the first writable folder of
-    :func:`numba_cache_candidates`; None when none is writable or caching is off."""
+    ``generated/<install>`` in ``NUMBA_CACHE_DIR`` when set, else in the first writable folder
+    of :func:`numba_cache_candidates`; None when none is writable or caching is off.
+
+    ``<install>`` is a hash of this package's folder: two installs (a release and a checkout,
+    two venvs) share the user's cache folder but never each other's generated files, so the
+    removal of a topology's older kernels (generated from other sources) cannot remove a file
+    another install's process is loading."""
     if _CACHE_DISABLED:
         return None
+    import hashlib
+
+    install = hashlib.sha256(str(Path(__file__).resolve().parent).encode()).hexdigest()[:12]
     roots = [Path(os.environ["NUMBA_CACHE_DIR"])] if os.environ.get("NUMBA_CACHE_DIR") else []
     for root in roots or numba_cache_candidates():
-        if _writable(root / "generated"):
-            return root / "generated"
+        if _writable(root / "generated" / install):
+            return root / "generated" / install
     return None
 
 

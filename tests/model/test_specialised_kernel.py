@@ -159,3 +159,33 @@ def test_a_source_that_does_not_define_the_integrator_is_refused():
     assert sk._defines_integrate(sk.module_source(sk.topology(net)))
     assert not sk._defines_integrate("def integrate(:\n")
     assert not sk._defines_integrate("def rhs():\n    pass\n")
+
+
+def test_two_installs_never_share_a_generated_folder(tmp_path, monkeypatch):
+    """Two installs (two venvs, a release and a checkout) share the user's cache but not its
+    generated kernels: one dropping its older kernels cannot remove the other's."""
+    import torsion.deploy as deploy
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    here = deploy.generated_kernel_dir()
+    assert here.parent == tmp_path / "generated" and here.is_dir()
+    monkeypatch.setattr(deploy, "__file__", str(tmp_path / "elsewhere" / "torsion" / "deploy.py"))
+    other = deploy.generated_kernel_dir()
+    assert other.parent == here.parent and other != here
+
+
+def test_a_generated_file_that_cannot_be_read_leaves_the_generic_kernel(tmp_path, monkeypatch):
+    """A generated file that vanishes or cannot be imported (a folder cleaned under the process,
+    a full disk): the generic integrator runs, with the same numbers."""
+    import torsion.deploy as deploy
+
+    net = Simulator(ParameterSet.preset().with_load("empty"), 3).compiled.kernel_net()
+    monkeypatch.setattr(sk, "_MODULES", {})
+    monkeypatch.setattr(deploy, "generated_kernel_dir", lambda: tmp_path)
+
+    def lost(path, text):  # written, then removed before it is read
+        raise FileNotFoundError(path)
+
+    monkeypatch.setattr(sk, "_write_once", lost)
+    assert sk.kernel_module(net) is None
+    assert sk.integrator(net) is k.integrate
