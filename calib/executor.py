@@ -150,7 +150,6 @@ def warm_evaluation(nonlinear: bool = True) -> float:
     todo = [p for p in (("imports", "nonlinear") if nonlinear else ("imports",)) if p not in _WARM]
     if not todo:
         return 0.0
-    import sys
     import time
 
     t0 = time.perf_counter()
@@ -163,9 +162,9 @@ def warm_evaluation(nonlinear: bool = True) -> float:
         import scipy.signal  # noqa: F401
         from torsion.model.nonlinear import Scenario, simulate
         from torsion.model.params import load_parameters
+        from torsion.model.specialised_kernel import kernel_loaded
 
-        kernel = sys.modules.get("torsion.model.nonlinear_kernel")
-        if not getattr(getattr(kernel, "integrate", None), "signatures", None):  # not loaded
+        if not kernel_loaded():
             scenario = Scenario("run_up", 1.0, 800.0, 900.0, end_time_s=0.05, ramp_s=0.0)
             simulate(load_parameters(), 10, scenario, rate_hz=1024.0)
         _WARM["nonlinear"] = time.perf_counter() - t0

@@ -444,3 +444,13 @@ def integrator(net):
 
         return integrate
     return module.integrate
+
+
+def kernel_loaded() -> bool:
+    """Whether this process has an integrator compiled or loaded from numba's cache: one
+    generated for a topology (:func:`kernel_module`) or the generic one (a worker's warm-up
+    asks, so that it simulates only when nothing is loaded yet)."""
+    from . import nonlinear_kernel
+
+    modules = [*_MODULES.values(), nonlinear_kernel]
+    return any(getattr(getattr(m, "integrate", None), "signatures", None) for m in modules)

@@ -201,11 +201,11 @@ def _worker_state() -> dict:
     """What a worker has loaded: the imports of an evaluation and the compiled kernel."""
     import sys
 
-    kernel = sys.modules.get("torsion.model.nonlinear_kernel")
+    kernel = sys.modules.get("torsion.model.specialised_kernel")
     return {
         "scipy.signal": "scipy.signal" in sys.modules,
         "scipy.optimize": "scipy.optimize" in sys.modules,
-        "kernel": bool(getattr(getattr(kernel, "integrate", None), "signatures", None)),
+        "kernel": bool(kernel and kernel.kernel_loaded()),
     }
 
 
