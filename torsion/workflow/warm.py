@@ -22,8 +22,9 @@ def warm_kernels(kernels: tuple[str, ...] = KERNELS) -> dict[str, float]:
     - ``"edges"``: the pulse edge detectors (``ingest.speed``), fixed and adaptive thresholds,
       for float32 and float64 samples (whichever the logs hold);
     - ``"canlogs"``: the line scanners of the ASC, TRC and CSV logs (``ingest.textscan``);
-    - ``"simulate"``: the nonlinear integrator (``model.nonlinear_kernel.integrate``, with the
-      element and engine functions it calls), through a 10 ms run of the preset in 10th gear.
+    - ``"simulate"``: the nonlinear integrator generated for the preset's network topology
+      (``model.specialised_kernel``: every gear and load of the study's truck), with the element
+      and engine functions it calls, through a 10 ms run of the preset in 10th gear.
 
     Safe in a background process while another uses the same cache: numba writes its cache
     files whole (write, then rename), and a process that finds no entry compiles for itself.
