@@ -203,17 +203,35 @@ def _print_recovered(sample: Path, preset, calibrated) -> None:
             print(f"{key:<{width}} {shown[0]:>16} {shown[1]:>16} {shown[2]:>16} {error:>+7.1f}%")
 
 
+OUTPUT_LINE = 120  # a longer "label path (note)" line puts its note on the next line
+
+
+def _print_output(label: str, path: str, note: str) -> None:
+    """``label: path (note)``, the note on a line of its own when a long path (an absolute
+    ``--out``) would make the line longer than :data:`OUTPUT_LINE` characters."""
+    line = f"{label + ':':<11}{path} ({note})"
+    if len(line) <= OUTPUT_LINE:
+        print(line)
+    else:
+        print(f"{label + ':':<11}{path}\n{'':<11}({note})")
+
+
 def _print_outputs(out: Path, stats, timings: dict, total: float) -> None:
-    print(
-        f"\nreport:    {stats.path} ({stats.cases} cases, {stats.figures} figures, "
-        f"{stats.bytes / 1e6:.1f} MB)"
+    print()
+    _print_output(
+        "report",
+        str(stats.path),
+        f"{stats.cases} cases, {stats.figures} figures, {stats.bytes / 1e6:.1f} MB",
     )
     if (out / "recording.rrd").is_file():
-        print(f"recording: {out / 'recording.rrd'} (open it with 'rerun {out / 'recording.rrd'}')")
+        recording = out / "recording.rrd"
+        _print_output("recording", str(recording), f"open it with 'rerun {recording}'")
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-    print(
-        f"results:   {out}/ ({size / 1e6:.0f} MB: ingest, tracking, calibration, simulation, "
-        "report, recording; delete it when done)"
+    _print_output(
+        "results",
+        f"{out}/",
+        f"{size / 1e6:.0f} MB: ingest, tracking, calibration, simulation, report, recording; "
+        "delete it when done",
     )
     print(
         "time:      "
