@@ -207,12 +207,27 @@ def tier_figures(full: Path, quick: Path) -> dict:
     }
 
 
+def tier_walls(quick: Path, slow: Path) -> dict:
+    """The test tiers' times as the README runs them: the wall time of the quick tier's run and
+    of the slow tier's (``--junitxml`` of each; on two processes the slow tests' own times add
+    up to about twice the wall), the full run their sum."""
+    quick_s, slow_s = _wall_s(quick), _wall_s(slow)
+    source = f"{quick.name}, {slow.name}: the README's two pytest runs (-n 2) on 2 cores"
+    minutes = lambda s: f"{max(1, math.ceil(s / 60))} min"  # noqa: E731
+    return {
+        "tests.full": {"text": minutes(quick_s + slow_s), "source": source},
+        "tests.slow": {"text": minutes(slow_s), "source": source},
+        "tests.quick": {"text": minutes(quick_s), "source": source},
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--write", action="store_true", help="write docs/figures.json")
     parser.add_argument("--demo", type=Path, help="a torsion demo results folder (--write)")
     parser.add_argument("--junit", type=Path, help="a full test run's JUnit XML (--write)")
     parser.add_argument("--quick-junit", type=Path, help="a quick-tier run's JUnit XML (--write)")
+    parser.add_argument("--slow-junit", type=Path, help="a slow-tier run's JUnit XML (--write)")
     parser.add_argument(
         "--design", type=Path, help="benchmarks/optimize.py's optimize.json (--write)"
     )
@@ -225,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             figures.update(design_figures(args.design))
         if args.junit and args.quick_junit:
             figures.update(tier_figures(args.junit, args.quick_junit))
+        elif args.slow_junit and args.quick_junit:
+            figures.update(tier_walls(args.quick_junit, args.slow_junit))
         FIGURES.write_text(json.dumps(figures, indent=1, ensure_ascii=False) + "\n", "utf-8")
         print(f"wrote {FIGURES} ({len(figures)} figures)")
         return 0
