@@ -17,10 +17,19 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT]
 
 def pytest_runtest_logstart(nodeid, location):
     """Progress for the slow tests (marked ``slow``, a minute or more each) under ``-q``, where
-    a dot comes only when a test ends: each one's name as it starts."""
+    a dot comes only when a test ends: each one's name as it starts. Under pytest-xdist the
+    controlling process, which prints, collects no items: there a run of ``-m slow`` names
+    every test."""
     item = _ITEMS.get(nodeid)
-    reporter = _REPORTER.get("terminal")
-    if item is None or reporter is None or item.get_closest_marker("slow") is None:
+    config = _REPORTER.get("config")
+    reporter = config.pluginmanager.get_plugin("terminalreporter") if config else None
+    if reporter is None:
+        return
+    if item is not None:
+        slow = item.get_closest_marker("slow") is not None
+    else:
+        slow = (getattr(config.option, "markexpr", "") or "").strip() == "slow"
+    if not slow:
         return
     if reporter.verbosity <= 0:
         if getattr(reporter._tw, "width_of_current_line", 0):
@@ -32,6 +41,9 @@ _ITEMS: dict = {}
 _REPORTER: dict = {}
 
 
+def pytest_configure(config):
+    _REPORTER["config"] = config
+
+
 def pytest_collection_modifyitems(session, config, items):
     _ITEMS.update({item.nodeid: item for item in items})
-    _REPORTER["terminal"] = config.pluginmanager.get_plugin("terminalreporter")
