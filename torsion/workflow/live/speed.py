@@ -282,15 +282,12 @@ class LiveSpeed:
                 options["tooth_spacing"] = self.positions
             else:
                 options["compensate"] = False
-            try:
-                return edges_to_speed(edges, self.teeth, **options)
-            except IngestError:
-                return None
-        roll = spacing_roll(edges, self.spacing) if self.spacing is not None else -1
-        if roll >= 0:
-            options["tooth_spacing"], options["spacing_offset"] = self.spacing, roll
         else:
-            options["compensate"] = False
+            roll = spacing_roll(edges, self.spacing) if self.spacing is not None else -1
+            if roll >= 0:
+                options["tooth_spacing"], options["spacing_offset"] = self.spacing, roll
+            else:
+                options["compensate"] = False
         try:
             return edges_to_speed(edges, self.teeth, **options)
         except IngestError:
