@@ -67,14 +67,14 @@ def test_live_speed_equals_ingest_speed_of_the_whole_record():
     leaves out the kept order 3 and its multiples, as the live one does)."""
     from torsion.ingest.speed import edges_to_speed
 
-    from torsion.workflow.live.speed import LiveSpeed
+    from torsion.workflow.live.speed import LiveSpeed, LiveWheel
 
     rng = np.random.default_rng(3)
     teeth = 132
     pitch = 1 + 0.003 * rng.standard_normal(teeth)
     pitch /= pitch.mean()
     edges = _wheel_edges(teeth, 1200.0, 6.0, pitch, order=3.0, amp_rpm=20.0)
-    live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0)
+    live = LiveSpeed("flywheel", LiveWheel(teeth, keep_orders=(3,), shaft_ratio=1.0), 2048.0)
     t, v = _fed_in_chunks(live, edges)
     assert np.all(np.diff(np.round(t * 2048)) == 1)  # one grid, no sample twice or missing
     assert live.spacing_report["applied"]
@@ -220,7 +220,7 @@ def test_live_speed_of_a_missing_tooth_wheel_equals_ingest(given):
     record."""
     from torsion.ingest.speed import edges_to_speed
 
-    from torsion.workflow.live.speed import LiveSpeed
+    from torsion.workflow.live.speed import LiveSpeed, LiveWheel
 
     rng = np.random.default_rng(5)
     teeth, missing = 60, 2
@@ -228,8 +228,8 @@ def test_live_speed_of_a_missing_tooth_wheel_equals_ingest(given):
     pitch /= pitch.mean()
     edges = _gap_wheel_edges(teeth, missing, pitch)
     extra = {"tooth_spacing": pitch} if given else {}
-    live = LiveSpeed("flywheel", teeth, 2048.0, keep_orders=(3,), shaft_ratio=1.0,
-                     missing=missing, **extra)  # fmt: skip
+    meta = {"teeth": teeth, "missing": missing, "keep_orders": [3], **extra}
+    live = LiveSpeed("flywheel", LiveWheel.from_meta(meta, shaft_ratio=1.0), 2048.0)
     t, v = _fed_in_chunks(live, edges)
     assert np.all(np.diff(np.round(t * 2048)) == 1)
     assert live.spacing_report["applied"] and live.spacing_report.get("given", False) == given

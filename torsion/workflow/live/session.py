@@ -211,7 +211,7 @@ class LiveSession:
         return {**meta, **self.settings.sensors.get(name, {})}
 
     def _live_speed(self, name: str):
-        from .speed import LiveSpeed
+        from .speed import LiveSpeed, LiveWheel
 
         if name in self.speeds:
             return self.speeds[name]
@@ -230,12 +230,8 @@ class LiveSession:
         ratio = 1.0 if name == (self.tracking.reference or "flywheel") else None
         self.speeds[name] = LiveSpeed(
             name,
-            int(meta["teeth"]),
+            LiveWheel.from_meta(meta, shaft_ratio=ratio),
             self.settings.speed_rate_hz,
-            keep_orders=meta.get("keep_orders"),
-            shaft_ratio=ratio,
-            missing=int(meta.get("missing") or 0),
-            tooth_spacing=meta.get("tooth_spacing"),
             learn_revolutions=self.settings.learn_revolutions,
         )
         return self.speeds[name]

@@ -119,29 +119,62 @@ class SpeedUpdate:
     warnings: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class LiveWheel:
+    """One pulse wheel as the stream's speed needs it (a channel's ``[[sensors]]`` metadata).
+
+    teeth : teeth per revolution of the full wheel; missing : teeth missing (a 60−2 wheel:
+    ``teeth=60, missing=2``); keep_orders : shaft orders left out of the estimated tooth
+    spacing; shaft_ratio : this shaft's speed over the engine's, when known; tooth_spacing : the
+    wheel's measured pitch per tooth from its reference tooth (it replaces the estimate).
+    """
+
+    teeth: int
+    missing: int = 0
+    keep_orders: tuple[float, ...] | None = None
+    shaft_ratio: float | None = None
+    tooth_spacing: tuple[float, ...] | None = None
+
+    @classmethod
+    def from_meta(cls, meta: dict, shaft_ratio: float | None = None) -> LiveWheel:
+        """The wheel of a channel's sensor metadata (``teeth`` required)."""
+        spacing = meta.get("tooth_spacing")
+        orders = meta.get("keep_orders")
+        return cls(
+            teeth=int(meta["teeth"]),
+            missing=int(meta.get("missing") or 0),
+            keep_orders=tuple(orders) if orders else None,
+            shaft_ratio=shaft_ratio,
+            tooth_spacing=None if spacing is None else tuple(float(v) for v in spacing),
+        )
+
+
 class LiveSpeed:
-    """One pulse or edge channel's speed, computed as the data arrives (module doc)."""
+    """One pulse or edge channel's speed, computed as the data arrives (module doc).
+
+    ``wheel`` describes the pulse wheel (:class:`LiveWheel`); ``rate_hz`` is the output grid's
+    rate [Hz]; the ring of edges holds ``ring_s`` seconds of the shaft at ``max_rpm``; the tooth
+    spacing is learned over ``learn_revolutions`` revolutions, then frozen.
+    """
 
     def __init__(
         self,
         name: str,
-        teeth: int,
+        wheel: LiveWheel,
         rate_hz: float,
         *,
-        keep_orders=None,
-        shaft_ratio: float | None = None,
-        missing: int = 0,
-        tooth_spacing=None,
         ring_s: float = 180.0,
         learn_revolutions: int = LEARN_REVOLUTIONS,
         max_rpm: float = MAX_RPM,
     ):
-        self.name, self.teeth, self.rate_hz = name, int(teeth), float(rate_hz)
-        self.keep_orders = tuple(keep_orders) if keep_orders else None
-        self.shaft_ratio = shaft_ratio
-        self.missing = int(missing or 0)
+        self.name, self.wheel, self.rate_hz = name, wheel, float(rate_hz)
+        self.teeth = int(wheel.teeth)
+        self.keep_orders = tuple(wheel.keep_orders) if wheel.keep_orders else None
+        self.shaft_ratio = wheel.shaft_ratio
+        self.missing = int(wheel.missing or 0)
         # the wheel's measured spacing (from its reference tooth), placed on the learning edges
-        self.given = None if tooth_spacing is None else np.asarray(tooth_spacing, dtype=float)
+        spacing = wheel.tooth_spacing
+        self.given = None if spacing is None else np.asarray(spacing, dtype=float)
         self.learn_revolutions = int(learn_revolutions)
         # ring_s of edges at max_rpm of this shaft (a slower shaft holds more seconds)
         self.ring = EdgeRing(int(ring_s * max_rpm / 60.0 * self.teeth))
