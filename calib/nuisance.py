@@ -56,6 +56,20 @@ class Nuisance:
         )
 
 
+@dataclass(frozen=True)
+class Point:
+    """Where the nuisance effects are read: the parameter set, the free parameters and their
+    values (one per free parameter, in its own unit)."""
+
+    base: object
+    free: list
+    values: tuple
+
+    @classmethod
+    def at(cls, base, free, values) -> Point:
+        return cls(base, list(free), tuple(float(v) for v in values))
+
+
 def sets_keys(free: list[FreeParameter]) -> set[str]:
     return {k for f in free for k in f.keys}
 
@@ -122,17 +136,17 @@ def _shift(nuisance: Nuisance) -> tuple[FreeParameter, float]:
 
 
 def noise_columns(
-    base, free, values, models, nuisances, executor, nonlinear: bool, report=None, runs=None
+    point: Point, models, nuisances, executor, *, nonlinear: bool, report=None, runs=None
 ):
     """Per case model, the one-sd effect of every nuisance parameter on its predictions
     (observations × nuisances), and the nuisances as used (the method of each decided: a
     parameter the fidelity's own predictions do not see is simulated when ``nonlinear``).
 
-    ``values``: the free parameters' values at which the effects are read; ``runs``: the
-    calibration's :class:`calib.schedule.CorrectionRuns` (see :func:`simulated_columns`)."""
+    ``point``: where the effects are read (:class:`Point`); ``runs``: the calibration's
+    :class:`calib.schedule.CorrectionRuns` (see :func:`simulated_columns`)."""
     from .predict import evaluate_task
 
-    values = [float(v) for v in values]
+    base, free, values = point.base, point.free, list(point.values)
     # the fidelity's own predictions (the linear model's for the corrected surrogate: about a
     # millisecond a case, cheaper here than shipped to a worker; the nonlinear fidelity's on
     # the executor)
@@ -165,7 +179,7 @@ def noise_columns(
         unseen = _unseen(columns, reference, len(nuisances))
         if unseen:
             simulated = simulated_columns(
-                base, free, values, models, [nuisances[j] for j in unseen], executor, report, runs
+                point, models, [nuisances[j] for j in unseen], executor, report, runs
             )
             for j, column in simulated.items():
                 for i in range(len(models)):
@@ -219,18 +233,18 @@ def representatives(models) -> list[int]:
     return out
 
 
-def simulated_columns(
-    base, free, values, models, nuisances, executor, report=None, memo=None
-) -> dict:
-    """One-sd effects of ``nuisances`` by like-for-like nonlinear predictions: ``{index in
-    nuisances: [column per model]}``. Screened first on :func:`representatives` (half the
-    ``MIN_EFFECT`` there, else the effect is taken as nil everywhere), then run on the other
-    cases for those that pass; every batch of runs goes to the executor at once, longest
-    first. ``memo``: the calibration's :class:`calib.schedule.CorrectionRuns`, shared with the
-    corrected surrogate's outer loop: the first batch then holds every case's run at
-    ``values`` (the outer loop's first iterate, simulated once for both)."""
+def simulated_columns(point: Point, models, nuisances, executor, report=None, memo=None) -> dict:
+    """One-sd effects of ``nuisances`` by like-for-like nonlinear predictions at ``point``
+    (:class:`Point`): ``{index in nuisances: [column per model]}``. Screened first on
+    :func:`representatives` (half the ``MIN_EFFECT`` there, else the effect is taken as nil
+    everywhere), then run on the other cases for those that pass; every batch of runs goes to
+    the executor at once, longest first. ``memo``: the calibration's
+    :class:`calib.schedule.CorrectionRuns`, shared with the corrected surrogate's outer loop:
+    the first batch then holds every case's run at ``values`` (the outer loop's first iterate,
+    simulated once for both)."""
     from .schedule import CorrectionRuns
 
+    base, free, values = point.base, point.free, list(point.values)
     shared = memo is not None
     memo = memo if shared else CorrectionRuns(executor, base)
 
@@ -353,9 +367,7 @@ def install(base, free, models, fidelity: str, executor, report=None, runs=None)
     started = time.perf_counter()
     nuisances, unstated = nuisance_parameters(base, free)
     columns, used = noise_columns(
-        base,
-        free,
-        start_vector(free),
+        Point.at(base, free, start_vector(free)),
         models,
         nuisances,
         executor,

@@ -145,7 +145,7 @@ def test_the_outer_loop_starts_from_the_nuisance_stages_runs(two_cases):
     screen), and the loop's result equals one that simulated it again."""
     from torsion.calib.campaign import Reporter, Settings
     from torsion.calib.free import parse_free, start_vector
-    from torsion.calib.nuisance import Nuisance, simulated_columns
+    from torsion.calib.nuisance import Nuisance, Point, simulated_columns
     from torsion.calib.outer import space_mapping
     from torsion.calib.predict import CaseModel, case_parameters
     from torsion.calib.schedule import CorrectionRuns
@@ -168,9 +168,8 @@ def test_the_outer_loop_starts_from_the_nuisance_stages_runs(two_cases):
     nuisance = [Nuisance("engine.charge_time_constant", 0.3, "test")]
     shared, fresh = models(), models()
     runs = CorrectionRuns(executor, preset)
-    columns = simulated_columns(
-        preset, free, start_vector(free), shared, nuisance, executor, None, runs
-    )
+    at = Point.at(preset, free, start_vector(free))
+    columns = simulated_columns(at, shared, nuisance, executor, None, runs)
     assert runs.simulated == 2 * len(shared)  # every case at the start, and its screen
     outer = space_mapping(preset, free, shared, settings, executor, quiet, runs)
     assert runs.reused == len(shared)  # the start runs, taken from the nuisance stage
@@ -181,5 +180,5 @@ def test_the_outer_loop_starts_from_the_nuisance_stages_runs(two_cases):
     for a, b in zip(shared, fresh, strict=True):
         assert np.array_equal(a.corrections, b.corrections)
     # and the stage's columns are those of a stage with runs of its own
-    alone = simulated_columns(preset, free, start_vector(free), fresh, nuisance, executor)
+    alone = simulated_columns(at, fresh, nuisance, executor)
     assert all(np.array_equal(a, b) for a, b in zip(columns[0], alone[0], strict=True))
