@@ -506,6 +506,61 @@ def log_modal(rec, modal, root: str) -> list[str]:
     return paths
 
 
+def _record_case(rec, case, colormap_places, max_rate_hz) -> list[str]:
+    """One case's measured and simulated speeds, tracking, colormaps and metadata under
+    ``/cases/{run}``; returns its warnings."""
+    from torsion.ingest.tracking.io import read_speed_csv
+
+    from .report.figures import tracked_for_figures
+
+    warnings = []
+    root = f"cases/{part(case.run)}"
+    for kind, csv_path, tracking in (
+        ("measured", case.measured_csv, case.measured),
+        ("simulated", case.simulated_csv, case.simulated),
+    ):
+        if tracking is not None:
+            log_tracking(rec, root, kind, tracking)
+            warnings += [
+                f"{kind} tracking of {case.run}: {w}" for w in tracking.get("warnings") or []
+            ]
+        if csv_path is None:
+            continue
+        try:
+            run = read_speed_csv(csv_path, reference=(tracking or {}).get("reference"))
+            log_speeds(
+                rec,
+                root,
+                kind,
+                run.time_s,
+                run.speeds_rpm,
+                run.reference,
+                max_rate_hz,
+                orders=tracked_orders(tracking),
+            )
+            mapped = tracked_for_figures(str(csv_path), tracking, list(colormap_places))
+            log_colormaps(rec, root, kind, mapped, colormap_places)
+        except (ValueError, OSError) as exc:
+            warnings.append(f"{csv_path}: not recorded: {exc}")
+    _text(rec, f"{root}/metadata", _case_metadata(case))
+    return warnings
+
+
+def _case_metadata(case) -> dict:
+    """What a case's ``metadata`` text holds: its run, gear, load, files and tracking set-up."""
+    return {
+        "run": case.run,
+        "gear": case.gear,
+        "load": case.load,
+        "throttle": case.throttle,
+        "runs.csv": case.row,
+        "measured_csv": str(case.measured_csv or ""),
+        "simulated_csv": str(case.simulated_csv or ""),
+        "measured_tracking": {k: (case.measured or {}).get(k) for k in ("reference", "settings")},
+        "simulated_tracking": {k: (case.simulated or {}).get(k) for k in ("reference", "settings")},
+    }
+
+
 def record_results(
     results_dir: str | Path,
     path: str | Path,
@@ -517,9 +572,7 @@ def record_results(
     speeds, fluctuations, order cuts, colormaps and metadata; the modal results of the model
     (``/modal/…``); the calibration (``/calibration/…``); every warning (``/warnings``)."""
     import rerun as rr
-    from torsion.ingest.tracking.io import read_speed_csv
 
-    from .report.figures import tracked_for_figures
     from .report.model_view import ModelCache, focus_gear, load_parameter_sets
     from .report.results import campaign_name, load_results
     from .report.views import summary_warnings as _summary_warnings
@@ -529,54 +582,7 @@ def record_results(
     name = campaign_name(results) or Path(results_dir).resolve().name
     with _recording(path, f"campaign {name}") as rec:
         for case in results.cases:
-            root = f"cases/{part(case.run)}"
-            for kind, csv_path, tracking in (
-                ("measured", case.measured_csv, case.measured),
-                ("simulated", case.simulated_csv, case.simulated),
-            ):
-                if tracking is not None:
-                    log_tracking(rec, root, kind, tracking)
-                    warnings += [
-                        f"{kind} tracking of {case.run}: {w}"
-                        for w in tracking.get("warnings") or []
-                    ]
-                if csv_path is None:
-                    continue
-                try:
-                    run = read_speed_csv(csv_path, reference=(tracking or {}).get("reference"))
-                    log_speeds(
-                        rec,
-                        root,
-                        kind,
-                        run.time_s,
-                        run.speeds_rpm,
-                        run.reference,
-                        max_rate_hz,
-                        orders=tracked_orders(tracking),
-                    )
-                    mapped = tracked_for_figures(str(csv_path), tracking, list(colormap_places))
-                    log_colormaps(rec, root, kind, mapped, colormap_places)
-                except (ValueError, OSError) as exc:
-                    warnings.append(f"{csv_path}: not recorded: {exc}")
-            _text(
-                rec,
-                f"{root}/metadata",
-                {
-                    "run": case.run,
-                    "gear": case.gear,
-                    "load": case.load,
-                    "throttle": case.throttle,
-                    "runs.csv": case.row,
-                    "measured_csv": str(case.measured_csv or ""),
-                    "simulated_csv": str(case.simulated_csv or ""),
-                    "measured_tracking": {
-                        k: (case.measured or {}).get(k) for k in ("reference", "settings")
-                    },
-                    "simulated_tracking": {
-                        k: (case.simulated or {}).get(k) for k in ("reference", "settings")
-                    },
-                },
-            )
+            warnings += _record_case(rec, case, colormap_places, max_rate_hz)
         sets = load_parameter_sets(results, preset)
         warnings += sets.warnings
         cache = ModelCache(sets.model)
