@@ -128,14 +128,36 @@ def tracked_for_figures(
 
 def render_case(job: CaseJob) -> CaseOutput:
     """The colormaps and order-cut comparison of one case; problems become warnings."""
-    from torsion.reports.tracking_plots import frequency_colormap
-
     warnings: list[str] = []
-    figures: list[FigurePNG] = []
     trackings: dict[str, dict[str, Any] | None] = {
         "measured": job.measured,
         "simulated": job.simulated,
     }
+    results = _tracked_runs(job, trackings, warnings)
+    figures = _colormaps(job, results, warnings)
+    if trackings["measured"] or trackings["simulated"]:
+        with plain_text():
+            png = cut_comparison(
+                trackings["measured"], trackings["simulated"], job.order, job.label
+            )
+        figures.append(
+            FigurePNG(
+                id=f"order-{job.order}-cuts",
+                title=f"order {job.order} cuts",
+                caption=(
+                    f"Order {job.order} cut of every instrumented place against engine speed: "
+                    "measured solid, simulated dashed, resonance peaks marked."
+                ),
+                png=png,
+            )
+        )
+    return CaseOutput(job.run, figures, trackings["measured"], trackings["simulated"], warnings)
+
+
+def _tracked_runs(job: CaseJob, trackings: dict, warnings: list[str]) -> dict[str, Any]:
+    """The measured and simulated runs tracked for the figures (``{kind: result}``); a run
+    without a tracking JSON is tracked here with default settings, its JSON put in
+    ``trackings``."""
     results: dict[str, Any] = {}
     saved = {"measured": job.measured_json, "simulated": job.simulated_json}
     for kind, csv_path in (("measured", job.measured_csv), ("simulated", job.simulated_csv)):
@@ -158,6 +180,12 @@ def render_case(job: CaseJob) -> CaseOutput:
                 f"{kind} run {job.run!r} had no tracking JSON: tracked by the report from "
                 f"{csv_path} with default settings (order 3, 5 rpm steps, Hanning, peak)"
             )
+    return results
+
+
+def _colormaps(job: CaseJob, results: dict[str, Any], warnings: list[str]) -> list[FigurePNG]:
+    """The frequency-rpm colormap of every colormap place and tracked run."""
+    from torsion.reports.tracking_plots import frequency_colormap
 
     rpm_top = max(
         (float(np.max(r.reference_rpm)) for r in results.values() if len(r.reference_rpm)),
@@ -165,6 +193,12 @@ def render_case(job: CaseJob) -> CaseOutput:
     )
     top_hz = 1.15 * max(ORDER_LINES) * rpm_top / 60.0
     natural = [f for f in job.natural_frequencies_hz.values() if math.isfinite(f)]
+    lines = ", ".join(f"{o:g}" for o in ORDER_LINES)
+    frequencies = ", ".join(
+        f"{k} {display_number(v)} Hz"  # as the figure labels them
+        for k, v in job.natural_frequencies_hz.items()
+    )
+    figures: list[FigurePNG] = []
     for place in job.colormap_places:
         for kind, result in results.items():
             if place not in result.channels:
@@ -190,34 +224,13 @@ def render_case(job: CaseJob) -> CaseOutput:
                     title=f"{place}: {kind}",
                     caption=(
                         f"{kind.capitalize()} frequency–rpm colormap of {place} ({job.label}); "
-                        f"white dashed: orders {', '.join(f'{o:g}' for o in ORDER_LINES)}; "
-                        "dotted: model natural frequencies "
-                        + ", ".join(
-                            f"{k} {display_number(v)} Hz"  # as the figure labels them
-                            for k, v in job.natural_frequencies_hz.items()
-                        )
-                        + "."
+                        f"white dashed: orders {lines}; dotted: model natural frequencies "
+                        f"{frequencies}."
                     ),
                     png=png,
                 )
             )
-    if trackings["measured"] or trackings["simulated"]:
-        with plain_text():
-            png = cut_comparison(
-                trackings["measured"], trackings["simulated"], job.order, job.label
-            )
-        figures.append(
-            FigurePNG(
-                id=f"order-{job.order}-cuts",
-                title=f"order {job.order} cuts",
-                caption=(
-                    f"Order {job.order} cut of every instrumented place against engine speed: "
-                    "measured solid, simulated dashed, resonance peaks marked."
-                ),
-                png=png,
-            )
-        )
-    return CaseOutput(job.run, figures, trackings["measured"], trackings["simulated"], warnings)
+    return figures
 
 
 def cut_comparison(
