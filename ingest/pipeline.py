@@ -104,16 +104,7 @@ def _speeds(
                         "revolution in the manifest or sensor metadata; no speed computed"
                     )
                     continue
-                options = {k: meta[k] for k in ("keep_orders", "compensate") if k in meta}
-                if "calibration_s" in meta:
-                    options["calibration_s"] = tuple(meta["calibration_s"])
-                if meta.get("tooth_spacing") is not None:
-                    options["tooth_spacing"] = np.asarray(meta["tooth_spacing"], dtype=float)
-                options.update(_shaft_options(name, meta, engine, speeds))
-                if meta.get("missing"):
-                    options["missing"] = int(meta["missing"])
-                if meta.get("index") is not None:
-                    options["index_times_s"] = _index_edges(log, str(meta["index"]), name)
+                options = _pulse_options(log, name, meta, engine, speeds)
                 if source:
                     # larger than memory: edges from one chunk at a time
                     result = stream_speed(
@@ -140,6 +131,23 @@ def _speeds(
         except IngestError as exc:
             warnings.append(f"{log.source}: channel {name!r}: no speed: {exc}")
     return speeds
+
+
+def _pulse_options(log, name: str, meta: dict, engine, speeds: dict) -> dict[str, Any]:
+    """The pulse-to-speed options of channel ``name`` from its sensor metadata: kept orders,
+    compensation and its window, measured tooth spacing, the shaft's ratio to the engine, the
+    missing teeth, the index pulse's edges."""
+    options = {k: meta[k] for k in ("keep_orders", "compensate") if k in meta}
+    if "calibration_s" in meta:
+        options["calibration_s"] = tuple(meta["calibration_s"])
+    if meta.get("tooth_spacing") is not None:
+        options["tooth_spacing"] = np.asarray(meta["tooth_spacing"], dtype=float)
+    options.update(_shaft_options(name, meta, engine, speeds))
+    if meta.get("missing"):
+        options["missing"] = int(meta["missing"])
+    if meta.get("index") is not None:
+        options["index_times_s"] = _index_edges(log, str(meta["index"]), name)
+    return options
 
 
 def _in_log(name: str, meta: dict) -> str:
@@ -437,7 +445,6 @@ def _ingest_into(
     chunk_frames: int,
 ) -> dict[str, Any]:
     from . import j1939
-    from .orders import reach_summary
     from .runs import runs_table
 
     (out_dir / "runs").mkdir(exist_ok=True)
@@ -472,31 +479,15 @@ def _ingest_into(
                 summary["files"].append(record)
                 summary["warnings"] += warnings
                 if progress:
-                    print(
-                        f"[{number}/{total}] {entry.path.name}: {len(runs)} runs, "
-                        f"{len(warnings)} warnings ({time.monotonic() - started:.1f} s)",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                    print("      " + reach_summary(entry.path.name, reach), file=sys.stderr)
-                    if others:
-                        listed = ", ".join(f"{k} [{v}]" for k, v in sorted(others.items()))
-                        print(
-                            f"      {entry.path.name}: other channels (in the log, not used "
-                            f"for runs): {listed}",
-                            file=sys.stderr,
-                        )
+                    done = f"[{number}/{total}] {entry.path.name}"
+                    _print_file_done(done, entry.path.name, runs, warnings, reach, others, started)
             except BaseException as exc:  # one bad file never stops the batch
                 sink.discard()
                 if not isinstance(exc, Exception):
                     raise
                 if strict and not isinstance(exc, (ValueError, OSError)):
                     raise
-                failure = {"file": str(entry.path), "error": f"{type(exc).__name__}: {exc}"}
-                summary["failures"].append(failure)
-                reason = str(exc)
-                reason = reason.removeprefix(f"{entry.path}: ")  # (the error names the file)
-                summary["warnings"].append(f"{entry.path}: not ingested: {reason}")
+                _record_failure(summary, entry.path, exc)
                 if progress:
                     print(f"[{number}/{total}] {entry.path.name}: FAILED: {exc}", file=sys.stderr)
 
@@ -522,6 +513,32 @@ def _ingest_into(
 
     _atomic_write(out_dir / "summary.json", write_summary)
     return summary
+
+
+def _print_file_done(head: str, name: str, runs, warnings, reach, others, started) -> None:
+    """One ingested file's progress lines: runs, warnings, time so far, order reach, the
+    channels kept but not used."""
+    from .orders import reach_summary
+
+    print(
+        f"{head}: {len(runs)} runs, {len(warnings)} warnings ({time.monotonic() - started:.1f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
+    print("      " + reach_summary(name, reach), file=sys.stderr)
+    if others:
+        listed = ", ".join(f"{k} [{v}]" for k, v in sorted(others.items()))
+        print(
+            f"      {name}: other channels (in the log, not used for runs): {listed}",
+            file=sys.stderr,
+        )
+
+
+def _record_failure(summary: dict, path: Path, exc: Exception) -> None:
+    """A file that could not be ingested: its error in ``failures``, a warning naming it."""
+    summary["failures"].append({"file": str(path), "error": f"{type(exc).__name__}: {exc}"})
+    reason = str(exc).removeprefix(f"{path}: ")  # (the error names the file)
+    summary["warnings"].append(f"{path}: not ingested: {reason}")
 
 
 def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({}, {}, {})) -> None:
