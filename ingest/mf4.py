@@ -108,23 +108,11 @@ def check_mf4(path: Path, mdf: Any, damaged: list[DamagedBlock] | None = None):
                     truncated_at = block if truncated_at is None else min(truncated_at, block)
                     continue
                 if kind == b"##DZ":
-                    handle.seek(block + 24)
-                    info = handle.read(_DZ_INFO.size)
-                    _, _, _, _, original_size, zip_size = _DZ_INFO.unpack(info)
-                    if block + 24 + _DZ_INFO.size + zip_size > size:
+                    checked = _inflate_check(handle, block, size)
+                    if checked is None:  # its compressed bytes run past the end of the file
                         truncated_at = block if truncated_at is None else min(truncated_at, block)
                         continue
-                    compressed = handle.read(zip_size)
-                    reason = None
-                    try:
-                        inflated = zlib.decompress(compressed)
-                        if len(inflated) != original_size:
-                            reason = (
-                                f"inflates to {len(inflated)} bytes, its header says "
-                                f"{original_size}"
-                            )
-                    except zlib.error as exc:
-                        reason = f"is corrupted: {exc}"
+                    original_size, zip_size, reason = checked
                     if reason is not None:
                         text = (
                             f"{path}: compressed data block {number} (DZ block at byte {block}) "
@@ -166,6 +154,25 @@ def check_mf4(path: Path, mdf: Any, damaged: list[DamagedBlock] | None = None):
                     if cut is not None:
                         truncated_at = cut
     return warnings, truncated_at
+
+
+def _inflate_check(handle, block: int, size: int) -> tuple[int, int, str | None] | None:
+    """A DZ block at byte ``block`` inflated: ``(original size, compressed size, what is wrong
+    or None)``; None when its compressed bytes run past the file's ``size``."""
+    handle.seek(block + 24)
+    info = handle.read(_DZ_INFO.size)
+    _, _, _, _, original_size, zip_size = _DZ_INFO.unpack(info)
+    if block + 24 + _DZ_INFO.size + zip_size > size:
+        return None
+    compressed = handle.read(zip_size)
+    reason = None
+    try:
+        inflated = zlib.decompress(compressed)
+        if len(inflated) != original_size:
+            reason = f"inflates to {len(inflated)} bytes, its header says {original_size}"
+    except zlib.error as exc:
+        reason = f"is corrupted: {exc}"
+    return original_size, zip_size, reason
 
 
 def _walk_records(path, handle, start: int, end: int, id_length: int, groups: dict) -> int | None:
