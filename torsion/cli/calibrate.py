@@ -61,6 +61,20 @@ def register(subparsers) -> None:
     p.add_argument("--targets", metavar="FILE.toml", help="targets typed in a TOML ([[target]])")
     add_model_options(p, gear=False)
     group = p.add_argument_group("calibration")
+    _add_parameter_options(group)
+    _add_method_options(group)
+    _add_posterior_options(group)
+    group.add_argument("--resume", action="store_true", help="skip cases finished in --out")
+    group.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
+    group.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the fit")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_calibrate)
+
+    _register_optimize(subparsers)
+
+
+def _add_parameter_options(group) -> None:
+    """What is fitted: the free parameters, their bounds and priors."""
     group.add_argument(
         "--free",
         action="append",
@@ -85,6 +99,10 @@ def register(subparsers) -> None:
         metavar="KEY=MEAN±SD [UNIT]",
         help="Gaussian prior, e.g. 'damper.main_stiffness=379±20 Nm/deg' or '…=379+-5%%'",
     )
+
+
+def _add_method_options(group) -> None:
+    """How it is fitted: the optimisers, the fidelity, the fits, the tracking and orders."""
     group.add_argument(
         "--method", default="lsq", choices=("lsq", "de", "anneal", "pso"), help="optimiser"
     )
@@ -126,6 +144,10 @@ def register(subparsers) -> None:
         "needs speeds sampled above about 2.2 o n/60 Hz at engine speed n: a CAN engine speed "
         "at 100 Hz carries order 3 up to ~900 rpm only, pickup or encoder channels carry all",
     )
+
+
+def _add_posterior_options(group) -> None:
+    """The posterior sample and the unfreed parameters' propagation."""
     group.add_argument(
         "--posterior",
         action="store_true",
@@ -146,11 +168,10 @@ def register(subparsers) -> None:
         help="do not propagate the unfreed parameters' priors (the uncertainties then leave "
         "out everything not freed: for comparison only)",
     )
-    group.add_argument("--resume", action="store_true", help="skip cases finished in --out")
-    group.add_argument("--out", required=True, metavar="DIR", help="results folder (created)")
-    group.add_argument("--rrd", metavar="FILE", help="also write a rerun recording of the fit")
-    _add_run_options(p)
-    p.set_defaults(func=cmd_calibrate)
+
+
+def _register_optimize(subparsers) -> None:
+    from torsion.cli.model import add_model_options
 
     p = subparsers.add_parser(
         "optimize",
