@@ -266,7 +266,7 @@ def _by_section(per_cylinder: np.ndarray, front: np.ndarray) -> np.ndarray:
     return np.stack((per_cylinder[..., front].sum(-1), per_cylinder[..., ~front].sum(-1)))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _bracket(grid, x):
     """Lower index, upper index and fraction of x in an increasing grid, x clamped."""
     n = grid.shape[0]
