@@ -157,10 +157,14 @@ def _tyre_block(i: int, a: int, b: int, n: int) -> list[str]:
         f"u = y[{2 * n + i}] + coef * slope[{2 * n + i}]",
         f"v = w{b} * lever",
         f"force = tp[{i}, {t.FORCE_PER_SLIP}] * u",
-        f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - abs(v) * u * inv_sigma",
-        f"T{a} -= force * lever",
-        f"T{b} += force * lever",
-        "p_tyre += force * abs(v) * u * inv_sigma",
+        # the slip's relaxation rate once (its loss power the force times it: the generic
+        # kernel's product in another order, within a rounding)
+        "relax = abs(v) * u * inv_sigma",
+        f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - relax",
+        "arm = force * lever",
+        f"T{a} -= arm",
+        f"T{b} += arm",
+        "p_tyre += force * relax",
     ]
 
 
