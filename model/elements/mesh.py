@@ -147,18 +147,21 @@ def tabulated_wave(theta_a, par, i):
     if extra <= 0.0:
         return par[i, STIFFNESS], 0.0
     phase = par[i, PHASE_PER_RAD] * theta_a
-    d = phase - math.floor(phase) - 0.5 * extra
+    # float floors (np.floor, np.trunc: the values of math.floor and int, without the int ->
+    # float round trip on the way to the fraction)
+    d = phase - np.floor(phase) - 0.5 * extra
     if d >= 0.5:
         d -= 1.0
     elif d < -0.5:
         d += 1.0
     u = (d + 0.5) * WAVE_POINTS
-    j = int(u)
-    if j >= WAVE_POINTS:  # d a rounding below 1/2
-        j = WAVE_POINTS - 1
-    elif j < 0:
-        j = 0
-    t = u - j
+    cell = np.trunc(u)
+    if cell >= WAVE_POINTS:  # d a rounding below 1/2
+        cell = WAVE_POINTS - 1.0
+    elif cell < 0.0:
+        cell = 0.0
+    t = u - cell
+    j = int(cell)
     at = WAVE_TABLE + 4 * j
     c1 = par[i, at + 1]
     c2 = par[i, at + 2]

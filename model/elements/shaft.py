@@ -87,11 +87,14 @@ def tabulated_cardan(theta, par, i):
     """(δ, dθ'/dθ) of shaft row ``i``'s joint from its table (:func:`cardan_table`): a cell
     look-up and a cubic instead of sin, cos and two divisions."""
     phase = theta * _INV_PI
-    u = (phase - math.floor(phase)) * _CELLS_PER_PERIOD
-    j = int(u)
-    if j >= CARDAN_CELLS:  # a rounding below the period's end
-        j = CARDAN_CELLS - 1
-    t = u - j
+    # the cell and its fraction from float floors (np.floor, np.trunc: no int -> float round
+    # trip on the way to the fraction; the same values as math.floor and int)
+    u = (phase - np.floor(phase)) * _CELLS_PER_PERIOD
+    cell = np.trunc(u)
+    if cell >= CARDAN_CELLS:  # a rounding below the period's end
+        cell = CARDAN_CELLS - 1.0
+    t = u - cell
+    j = int(cell)
     at = CARDAN_TABLE + 4 * j
     c1 = par[i, at + 1]
     c2 = par[i, at + 2]

@@ -80,10 +80,11 @@ def tabulated_ramp_step(x, s, inv_s):
         return 0.5 * (x + (-z - LOG2) * inv_s), 0.0
     az = abs(z)
     u = az * SOFTPLUS_CELLS_PER_UNIT
-    j = int(u)
-    if j >= _SOFTPLUS_CELLS:
-        j = _SOFTPLUS_CELLS - 1
-    t = u - j
+    cell = np.trunc(u)  # int(u) as a float: the fraction without an int -> float round trip
+    if cell >= _SOFTPLUS_CELLS:
+        cell = _SOFTPLUS_CELLS - 1.0
+    t = u - cell
+    j = int(cell)
     c1 = SOFTPLUS[j, 1]
     c2 = SOFTPLUS[j, 2]
     c3 = SOFTPLUS[j, 3]

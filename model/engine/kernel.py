@@ -396,12 +396,15 @@ def engine_torque(
     # way from the crank angle to the torque; a wrap landing a rounding off the cycle's ends is
     # harmless (the tables are periodic, the fraction then a rounding outside [0, 1])
     inv_step = 1.0 / angle_step
-    wrapped = theta_rad - cycle * math.floor(theta_rad * (inv_step / n_angle))
+    # float floors (np.floor, np.trunc: math.floor's and int's values without their int ->
+    # float round trips on the way to the fraction)
+    wrapped = theta_rad - cycle * np.floor(theta_rad * (inv_step / n_angle))
     u = wrapped * inv_step
-    i0 = int(u)
-    if i0 >= n_angle:
-        i0 = n_angle - 1
-    fa = u - i0
+    cell = np.trunc(u)
+    if cell >= n_angle:
+        cell = n_angle - 1.0
+    fa = u - cell
+    i0 = int(cell)
     i1 = i0 + 1
     if i1 == n_angle:
         i1 = 0
