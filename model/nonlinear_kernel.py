@@ -200,12 +200,11 @@ def _hermite(s, span, y0, f0, y1, f1):
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _stage_rhs(
     t, y, slope, coef, tmp, dy, net, eng, clutch_mode, throttle, engine_on, external, charge_lag,
-    out, work, has_external,
+    out, work,
 ):  # fmt: skip
     """:func:`_rhs` at the stage state y + ``coef`` ``slope`` (y itself for ``coef`` 0), built in
     ``tmp`` but for the energies, which no right-hand side reads. A kernel specialised to its
-    network reads the stage state into its locals instead (no ``tmp``) and reads ``external``
-    only when ``has_external`` (a non-zero external torque; the generic kernel reads it always)."""
+    network reads the stage state into its locals instead (no ``tmp``)."""
     src = y
     if coef != 0.0:
         for j in range(y.shape[0] - N_ENERGY):
@@ -318,12 +317,6 @@ def integrate(
         if has_clutch and not clutch_stuck0:
             mode = SLIP_FORWARD if y[n + ca] >= y[n + cb] else SLIP_BACKWARD
     rel_before = 0.0
-    # whether any external torque is non-zero (none in run-ups): the specialised right-hand
-    # side then skips their loads and products (adding zeros changes no sum)
-    has_external = False
-    for j in range(n):
-        if external[j] != 0.0:
-            has_external = True
     status = ints[STATUS]
     # One call site of the (inlined) right-hand side: each pass of the loop is one job.
     job = J_DERIVATIVE if ints[PHASE] == PH_DERIVATIVE else J_OUTPUT
@@ -437,7 +430,7 @@ def integrate(
             m = STUCK
         _stage_rhs(
             te, y, slope, coef, tmp, dst, net, eng, m, thr, engine_on, external, charge_lag, out,
-            work, has_external,
+            work,
         )  # fmt: skip
         # ---- what follows it
         if job == J_DERIVATIVE and has_clutch and mode == STUCK and abs(out[1]) > capacity:

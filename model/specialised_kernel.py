@@ -42,7 +42,7 @@ import numpy as np
 from .elements import clutch, damper, road, shaft, tyre
 
 # the version of the generated source's layout (part of the file's hash)
-LAYOUT = 3
+LAYOUT = 2
 _MODULES: dict[tuple, object] = {}
 
 
@@ -157,14 +157,10 @@ def _tyre_block(i: int, a: int, b: int, n: int) -> list[str]:
         f"u = y[{2 * n + i}] + coef * slope[{2 * n + i}]",
         f"v = w{b} * lever",
         f"force = tp[{i}, {t.FORCE_PER_SLIP}] * u",
-        # the slip's relaxation rate once (its loss power the force times it: the generic
-        # kernel's product in another order, within a rounding)
-        "relax = abs(v) * u * inv_sigma",
-        f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - relax",
-        "arm = force * lever",
-        f"T{a} -= arm",
-        f"T{b} += arm",
-        "p_tyre += force * relax",
+        f"dy[{2 * n + i}] = lever * (w{a} - w{b}) - abs(v) * u * inv_sigma",
+        f"T{a} -= force * lever",
+        f"T{b} += force * lever",
+        "p_tyre += force * abs(v) * u * inv_sigma",
     ]
 
 
@@ -264,12 +260,7 @@ def rhs_source(topo: tuple) -> str:
     for i, (a, b) in enumerate(meshes):
         body += _mesh_call(i, a, b, len(meshes))
     body += _loads([j for j in range(n) if j not in early], n)
-    # the external torques (zero in run-ups): read only when the integrator found one
-    # non-zero (``has_external``, once per call); 0.0 otherwise, the same sums bit for bit
-    body.append("if has_external:")
-    body += [f"    T{j} = external[{j}]" for j in range(n)]
-    body.append("else:")
-    body += [f"    T{j} = 0.0" for j in range(n)]
+    body += [f"T{j} = external[{j}]" for j in range(n)]
     body += ["p_visc = 0.0", "p_mesh = 0.0", "v_damper = 0.0", "p_hyst = 0.0", "twist = 0.0"]
     body += ["p_tyre = 0.0", "p_road = 0.0", "p_engine = 0.0"]
     body += ["clutch_torque = 0.0", "p_clutch = 0.0"]
@@ -288,8 +279,7 @@ def rhs_source(topo: tuple) -> str:
     body += _engine_block(*engine)
     for a, b in clutches:
         body += _clutch_block(a, b)
-    body.append("if has_external:")
-    body += [f"    p_engine += external[{j}] * w{j}" for j in range(n)]
+    body += [f"p_engine += external[{j}] * w{j}" for j in range(n)]
     for j in range(n):
         body += [f"dy[{j}] = w{j}", f"dy[{n + j}] = T{j} * inv[{j}]"]
     base = 2 * n + nt + 2
@@ -299,7 +289,7 @@ def rhs_source(topo: tuple) -> str:
     head = (
         '@njit(cache=True, error_model="numpy", _nrt=False, inline="always")\n'
         "def _stage_rhs(t, y, slope, coef, tmp, dy, net, eng, clutch_mode, throttle, engine_on,"
-        " external, charge_lag, out, work, has_external):\n"
+        " external, charge_lag, out, work):\n"
     )
     return head + "".join(f"    {line}\n" for line in body)
 
