@@ -164,3 +164,49 @@ def test_a_nan_or_inf_state_is_caught_under_fastmath(bad):
         speed_limit=math.inf,
     )
     assert status == k.DIVERGED
+
+
+def _cell_by_int(u: float, cells: int) -> tuple[int, float]:
+    """A table's cell and fraction the way the kernel took them before issue 29's round 3:
+    ``int`` (truncation) and ``u − j``, clamped to the last cell (the second method)."""
+    j = min(int(u), cells - 1)
+    return max(j, 0), u - max(min(int(u), cells - 1), 0)
+
+
+def test_the_float_floor_cells_are_the_int_cells_bit_for_bit():
+    """The laws take a table's cell and fraction from ``np.floor`` / ``np.trunc`` (no int ->
+    float round trip): the compiled laws give the int-based look-up's values exactly, at
+    random states and where it matters, on cell and period boundaries and a rounding off them."""
+    par_mesh = mesh_row(0.78)
+    par_cardan = np.array([shaft.pack({"stiffness": 1e4, "damping": 1.0, "cardan_angle": 0.1})])
+    per_rad = par_mesh[0, mesh.PHASE_PER_RAD]
+    edges = np.array([0.0, 1.0, 7.0, -3.0, 0.5, 1023.0 / 1024.0])
+    nudged = np.concatenate([edges + d for d in (0.0, 1e-15, -1e-15, 1e-12, -1e-12)])
+    wave_thetas = np.concatenate([RNG.uniform(-40.0, 40.0, 500), nudged / per_rad])
+    extra = par_mesh[0, mesh.EXTRA_PAIR]
+    for t in wave_thetas:
+        phase = per_rad * t
+        d = phase - math.floor(phase) - 0.5 * extra
+        d = d - 1.0 if d >= 0.5 else (d + 1.0 if d < -0.5 else d)
+        j, frac = _cell_by_int((d + 0.5) * mesh.WAVE_POINTS, mesh.WAVE_POINTS)
+        c = par_mesh[0, mesh.WAVE_TABLE + 4 * j : mesh.WAVE_TABLE + 4 * j + 4]
+        square = c[0] + frac * (c[1] + frac * (c[2] + frac * c[3]))
+        k_ref = par_mesh[0, mesh.PER_PAIR] * (par_mesh[0, mesh.WHOLE_PAIRS] + square)
+        assert mesh.tabulated_wave(t, par_mesh, 0)[0] == k_ref
+    cardan_thetas = np.concatenate([RNG.uniform(-300.0, 300.0, 500), nudged * math.pi])
+    for t in cardan_thetas:
+        phase = t * (1.0 / math.pi)  # the law's product by 1/π
+        j, frac = _cell_by_int((phase - math.floor(phase)) * shaft.CARDAN_CELLS, shaft.CARDAN_CELLS)
+        c = par_cardan[0, shaft.CARDAN_TABLE + 4 * j : shaft.CARDAN_TABLE + 4 * j + 4]
+        delta = c[0] + frac * (c[1] + frac * (c[2] + frac * c[3]))
+        assert shaft.tabulated_cardan(t, par_cardan, 0)[0] == delta
+    s = 5e5
+    for x in np.concatenate([RNG.uniform(-22.0, 22.0, 500), np.arange(0, 1281) / 64.0]) / s:
+        z = s * x
+        if abs(z) > 20.0:
+            continue
+        j, frac = _cell_by_int(abs(z) * smooth.SOFTPLUS_CELLS_PER_UNIT, smooth.SOFTPLUS.shape[0])
+        c = smooth.SOFTPLUS[j]
+        f = c[0] + frac * (c[1] + frac * (c[2] + frac * c[3]))
+        ramp = 0.5 * (x + (abs(z) + f - smooth.LOG2) * (1.0 / s))
+        assert smooth.tabulated_ramp_step(x, s, 1.0 / s)[0] == ramp
