@@ -50,18 +50,20 @@ PROJECTORS = _projectors()
 FAR = 2.0 * MAX_HALF_WIDTH / WINDOW_FRACTION  # the period of an edge without neighbours
 
 
-def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, out):
-    """Refined edge times (in samples, absolute) of the first ``n`` of ``raw`` (linear times,
-    absolute samples), from the buffer ``x`` whose first sample has absolute index
-    ``first_index``; ``before`` is the edge before ``raw[0]`` (NaN: none). Each edge's local
-    tooth period [samples] is the shorter of its intervals to its neighbours (one missing: the
-    other; both: :data:`FAR`); ``fraction`` the window's half-width in periods (see
-    :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
-    whole in the buffer, or too narrow for a cubic, keeps its linear time."""
+BLOCK = 256  # edges fitted, then solved, then written together (refine_edges)
+NEWTON_STEPS = 6  # at most
+IN_STEP = 3  # of them taken for a block's edges together, without a branch (most need 3)
+
+
+def _fit_block(x, first_index, centre, fraction, raw, start, m, before, projectors, fits, at):
+    """The least-squares cubics (``fits[0:4, jj]``, in ``u = i / k``) of edges ``start`` …
+    ``start + m - 1`` of ``raw`` and their linear times in ``u`` (``fits[4, jj]``); ``at[0,
+    jj]``: the half-width ``k`` (0: the edge keeps its linear time), ``at[1, jj]`` the sample
+    below the crossing, in the buffer."""
     n_x = x.shape[0]
-    for j in range(n):
+    for jj in range(m):
+        j = start + jj
         c = raw[j]
-        out[j] = c
         previous = before if j == 0 else raw[j - 1]
         following = raw[j + 1] if j + 1 < raw.shape[0] else np.nan
         gap_before, gap_after = c - previous, following - c
@@ -79,31 +81,99 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
         if k > MAX_HALF_WIDTH:
             k = MAX_HALF_WIDTH
         if k < 3 or i0 - k + 1 < 0 or i0 + k >= n_x:
+            at[0, jj] = 0
+            for r in range(5):
+                fits[r, jj] = 0.0
             continue
         b0 = b1 = b2 = b3 = 0.0
         base = i0 - k + 1
-        for m in range(2 * k):
-            y = x[base + m] - centre
-            b0 += projectors[k, 0, m] * y
-            b1 += projectors[k, 1, m] * y
-            b2 += projectors[k, 2, m] * y
-            b3 += projectors[k, 3, m] * y
-        z = (c - first_index - i0) / k
-        ok = False
-        for _ in range(6):
+        for m_ in range(2 * k):
+            y = x[base + m_] - centre
+            b0 += projectors[k, 0, m_] * y
+            b1 += projectors[k, 1, m_] * y
+            b2 += projectors[k, 2, m_] * y
+            b3 += projectors[k, 3, m_] * y
+        fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj] = b0, b1, b2, b3
+        fits[4, jj] = (c - first_index - i0) / k
+        at[0, jj], at[1, jj] = k, i0
+
+
+def _newton_block(fits, m, roots, state):
+    """``IN_STEP`` Newton steps on each of the ``m`` cubics of ``fits`` from its linear time,
+    all of them taken (no branch: the loop runs in vector registers), bookkept as the steps
+    one by one would stop: the first step below 1e-9 gives the root (``roots[0, jj]``,
+    ``state[jj]`` 1), a flank not rising first ends it (0); undecided (2): ``roots[1, jj]``
+    the last step's point, to go on from."""
+    for jj in range(m):
+        b0, b1, b2, b3, z = fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj], fits[4, jj]
+        root = z
+        done = False
+        going = True  # neither stopped nor converged yet
+        for _ in range(IN_STEP):
             f = b0 + z * (b1 + z * (b2 + z * b3))
             df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
-            if not df > 0.0:
-                break
-            step = f / df
-            z -= step
-            if abs(step) < 1e-9:
-                ok = True
-                break
-        # noise crossing the level twice moves the linear time by a sample or more: the fit
-        # may move it back, within its window
-        if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
-            out[j] = first_index + i0 + z * k
+            rising = df > 0.0
+            step = f / (df if rising else 1.0)
+            z = z - step
+            small = abs(step) < 1e-9
+            take = going & rising & small
+            root = z if take else root
+            done = done | take
+            going = going & rising & (not small)
+        roots[0, jj], roots[1, jj] = root, z
+        state[jj] = 1 if done else (2 if going else 0)
+
+
+_newton_block.jit_options = {"error_model": "numpy"}  # the guarded division vectorises
+
+
+def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, out):
+    """Refined edge times (in samples, absolute) of the first ``n`` of ``raw`` (linear times,
+    absolute samples), from the buffer ``x`` whose first sample has absolute index
+    ``first_index``; ``before`` is the edge before ``raw[0]`` (NaN: none). Each edge's local
+    tooth period [samples] is the shorter of its intervals to its neighbours (one missing: the
+    other; both: :data:`FAR`); ``fraction`` the window's half-width in periods (see
+    :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
+    whole in the buffer, or too narrow for a cubic, keeps its linear time.
+
+    A block of edges at a time: their cubics (:func:`_fit_block`), then their first Newton
+    steps together (:func:`_newton_block`: the chains of divisions of many edges overlap),
+    then each edge's last steps, if any, and its time: the numbers of one edge after the other
+    (``tests/ingest/test_speed_kernels.py``)."""
+    fits = np.empty((5, BLOCK))
+    at = np.empty((2, BLOCK), dtype=np.int64)
+    roots = np.empty((2, BLOCK))
+    state = np.empty(BLOCK, dtype=np.int64)
+    for start in range(0, n, BLOCK):
+        m = min(BLOCK, n - start)
+        _fit_block(x, first_index, centre, fraction, raw, start, m, before, projectors, fits, at)
+        _newton_block(fits, m, roots, state)
+        for jj in range(m):
+            j = start + jj
+            c = raw[j]
+            out[j] = c
+            k = at[0, jj]
+            if k == 0:
+                continue
+            ok = state[jj] == 1
+            z = roots[0, jj]
+            if state[jj] == 2:  # the steps after IN_STEP, one by one
+                b0, b1, b2, b3, z = fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj], roots[1, jj]
+                for _ in range(NEWTON_STEPS - IN_STEP):
+                    f = b0 + z * (b1 + z * (b2 + z * b3))
+                    df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
+                    if not df > 0.0:
+                        break
+                    step = f / df
+                    z -= step
+                    if abs(step) < 1e-9:
+                        ok = True
+                        break
+            i0 = at[1, jj]
+            # noise crossing the level twice moves the linear time by a sample or more: the fit
+            # may move it back, within its window
+            if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
+                out[j] = first_index + i0 + z * k
     return out
 
 
@@ -181,7 +251,7 @@ class EdgeRefiner:
         if n == 0:
             return np.empty(0)
         out = np.empty(n)
-        compiled(refine_edges)(
+        compiled(refine_edges, (_fit_block, _newton_block))(
             buffer,
             first,
             float(centre),

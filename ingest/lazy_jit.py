@@ -12,7 +12,7 @@ def compiled(python_function, helpers=()):
 
     ``helpers``: the module-level functions it calls (each calling only those before it), put
     in its module compiled, under their names, so that the compiled function can call them.
-    A function's ``jit_options`` attribute (a dict) adds to numba's options (e.g.
+    A function's (or helper's) ``jit_options`` attribute (a dict) adds to numba's options (e.g.
     ``error_model="numpy"``: divisions unchecked, so loops of them vectorise)."""
     key = (python_function.__module__, python_function.__qualname__)
     if key not in _COMPILED:
@@ -21,7 +21,8 @@ def compiled(python_function, helpers=()):
         namespace = python_function.__globals__
         for helper in helpers:
             if not hasattr(namespace[helper.__name__], "py_func"):
-                namespace[helper.__name__] = njit(cache=True, nogil=True)(helper)
+                options = getattr(helper, "jit_options", {})
+                namespace[helper.__name__] = njit(cache=True, nogil=True, **options)(helper)
         options = getattr(python_function, "jit_options", {})
         _COMPILED[key] = njit(cache=True, nogil=True, **options)(python_function)
     return _COMPILED[key]
