@@ -347,7 +347,7 @@ def _select(a, lo, hi, k):
 RANK_BINS = 1024  # buckets of the histogram selection (_rank)
 
 
-def _rank(work, n, k0, k1):
+def _rank_buckets(work, n, k0, k1):
     """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``work[:n]`` (no NaN;
     ``work`` rearranged): a histogram of the values' range finds the buckets holding those
     ranks, their elements are kept and bucketed again, until a few are left to sort (a
@@ -408,6 +408,44 @@ def _rank(work, n, k0, k1):
     return work[k0], work[k1]
 
 
+SAMPLE = 1024  # the elements a rank's bracket is taken from (_rank)
+SAMPLED_FROM = 4096  # fewer elements: _rank_buckets on them all
+SAMPLE_SPREAD = 3.0  # the bracket: this many standard deviations of a sample rank each way
+
+
+def _rank(work, n, k0, k1):
+    """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``work[:n]`` (no NaN),
+    :func:`_rank_buckets`' values: an element of a given rank is one value whichever way it is
+    found. From ``SAMPLED_FROM`` elements on, a bracket first: two elements of a sorted sample
+    of ``SAMPLE`` about the ranks, then one pass without a branch counting the elements below
+    it and copying those inside (about a tenth of them); when the ranks fall inside, the
+    buckets select among those, else among them all."""
+    if n < SAMPLED_FROM:
+        return _rank_buckets(work, n, k0, k1)
+    sample = np.empty(SAMPLE)
+    for j in range(SAMPLE):
+        sample[j] = work[(j * n) // SAMPLE]
+    sample.sort()
+    q = (k0 + 0.5) / n
+    spread = int(SAMPLE_SPREAD * np.sqrt(SAMPLE * q * (1.0 - q))) + 2
+    low_at = int(q * SAMPLE) - spread
+    high_at = int(q * SAMPLE) + 1 + spread
+    if low_at < 0 or high_at >= SAMPLE:  # a rank near an end: no bracket
+        return _rank_buckets(work, n, k0, k1)
+    low, high = sample[low_at], sample[high_at]
+    inside = np.empty(n)
+    below = 0
+    m = 0
+    for i in range(n):
+        v = work[i]
+        below += v < low
+        inside[m] = v
+        m += (v >= low) & (v <= high)
+    if below <= k0 and k1 < below + m:
+        return _rank_buckets(inside, m, k0 - below, k1 - below)
+    return _rank_buckets(work, n, k0, k1)
+
+
 def _median_in_place(work, n):
     """``np.median(work[:n])`` (no NaN), ``work`` rearranged."""
     half = n // 2
@@ -421,22 +459,32 @@ def median_of(values, centre, absolute, work):
     """``np.median(values)``, or with ``absolute`` ``np.median(np.abs(values - centre))``
     (float64, at least one value; NaN when one is NaN); ``work``: scratch, as long."""
     n = values.shape[0]
-    for i in range(n):
-        v = values[i]
-        if v != v:
-            return np.nan
-        work[i] = abs(v - centre) if absolute else v
+    nan = False
+    if absolute:  # two loops without a branch (they vectorise), the NaN test after
+        for i in range(n):
+            v = values[i]
+            nan |= v != v
+            work[i] = abs(v - centre)
+    else:
+        for i in range(n):
+            v = values[i]
+            nan |= v != v
+            work[i] = v
+    if nan:
+        return np.nan
     return _median_in_place(work, n)
 
 
 def ranks_of(values, n, k0, k1, work):
     """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``values[:n]`` as
     float64 (NaN, NaN when one is NaN); ``work``: scratch, ``n`` long."""
+    nan = False
     for i in range(n):
         v = np.float64(values[i])
-        if v != v:
-            return np.nan, np.nan
+        nan |= v != v
         work[i] = v
+    if nan:
+        return np.nan, np.nan
     return _rank(work, n, k0, k1)
 
 
@@ -507,9 +555,9 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
 _HELPERS = {
     "spline_at": (rpm_from_rad_s,),
     "spline_grid": (rpm_from_rad_s, _eliminate, _substitute, _near),
-    "median_of": (_select, _rank, _median_in_place),
-    "snr_spread": (_select, _rank, _median_in_place),
-    "ranks_of": (_select, _rank),
+    "median_of": (_select, _rank_buckets, _rank, _median_in_place),
+    "snr_spread": (_select, _rank_buckets, _rank, _median_in_place),
+    "ranks_of": (_select, _rank_buckets, _rank),
 }
 
 
