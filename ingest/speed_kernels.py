@@ -540,17 +540,24 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
         tooth = tooth + 1 if tooth + 1 < teeth else 0
         intervals[j] = v
     m = count - 2
-    for j in range(m):
+    nan = False
+    for j in range(m):  # without a branch (vectorised), the NaN test after
         v = (intervals[j + 2] - intervals[j + 1]) - (intervals[j + 1] - intervals[j])
-        if v != v:
-            return np.nan
+        nan |= v != v
         work[j] = v
+    if nan:
+        return np.nan
     centre = _median_in_place(work, m)
     for j in range(m):  # the differences again: the selection rearranged them
         v = (intervals[j + 2] - intervals[j + 1]) - (intervals[j + 1] - intervals[j])
         work[j] = abs(v - centre)
     return _median_in_place(work, m)
 
+
+# divisions unchecked (by sorted edges' intervals and positive pitches, never zero), so that
+# their loops vectorise: the same quotients
+for _function in (snr_spread, tooth_sums, interval_speeds):
+    _function.jit_options = {"error_model": "numpy"}
 
 _HELPERS = {
     "spline_at": (rpm_from_rad_s,),
