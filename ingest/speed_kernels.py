@@ -413,15 +413,49 @@ SAMPLED_FROM = 4096  # fewer elements: _rank_buckets on them all
 SAMPLE_SPREAD = 3.0  # the bracket: this many standard deviations of a sample rank each way
 
 
+EXTREME = 128  # a rank this near an end: the smallest (or largest) kept in order (_rank)
+
+
+def _smallest(work, n, t, sign, kept):
+    """``kept[:t]``: the ``t`` smallest of ``sign * work[:n]`` in order (an insertion where
+    one is smaller than the largest kept: rare after the first ones)."""
+    for i in range(t):
+        v = sign * work[i]
+        j = i - 1
+        while j >= 0 and kept[j] > v:
+            kept[j + 1] = kept[j]
+            j -= 1
+        kept[j + 1] = v
+    last = kept[t - 1]
+    for i in range(t, n):
+        v = sign * work[i]
+        if v < last:
+            j = t - 2
+            while j >= 0 and kept[j] > v:
+                kept[j + 1] = kept[j]
+                j -= 1
+            kept[j + 1] = v
+            last = kept[t - 1]
+
+
 def _rank(work, n, k0, k1):
     """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``work[:n]`` (no NaN),
     :func:`_rank_buckets`' values: an element of a given rank is one value whichever way it is
-    found. From ``SAMPLED_FROM`` elements on, a bracket first: two elements of a sorted sample
-    of ``SAMPLE`` about the ranks, then one pass without a branch counting the elements below
-    it and copying those inside (about a tenth of them); when the ranks fall inside, the
-    buckets select among those, else among them all."""
+    found. From ``SAMPLED_FROM`` elements on, a rank within ``EXTREME`` of an end by keeping
+    that many smallest (or largest: :func:`_smallest`); any other in a bracket first: two
+    elements of a sorted sample of ``SAMPLE`` about the ranks, then one pass without a branch
+    counting the elements below it and copying those inside (about a tenth of them); when the
+    ranks fall inside, the buckets select among those, else among them all."""
     if n < SAMPLED_FROM:
         return _rank_buckets(work, n, k0, k1)
+    if k1 < EXTREME:  # a low percentile
+        kept = np.empty(k1 + 1)
+        _smallest(work, n, k1 + 1, 1.0, kept)
+        return kept[k0], kept[k1]
+    if n - 1 - k0 < EXTREME:  # a high one: the smallest of the negated values
+        kept = np.empty(n - k0)
+        _smallest(work, n, n - k0, -1.0, kept)
+        return -kept[n - 1 - k0], -kept[n - 1 - k1]
     sample = np.empty(SAMPLE)
     for j in range(SAMPLE):
         sample[j] = work[(j * n) // SAMPLE]
@@ -562,9 +596,9 @@ for _function in (snr_spread, tooth_sums, interval_speeds):
 _HELPERS = {
     "spline_at": (rpm_from_rad_s,),
     "spline_grid": (rpm_from_rad_s, _eliminate, _substitute, _near),
-    "median_of": (_select, _rank_buckets, _rank, _median_in_place),
-    "snr_spread": (_select, _rank_buckets, _rank, _median_in_place),
-    "ranks_of": (_select, _rank_buckets, _rank),
+    "median_of": (_select, _rank_buckets, _smallest, _rank, _median_in_place),
+    "snr_spread": (_select, _rank_buckets, _smallest, _rank, _median_in_place),
+    "ranks_of": (_select, _rank_buckets, _smallest, _rank),
 }
 
 
