@@ -177,7 +177,7 @@ def spline_grid(x, y, lo, hi, first, rate, to_rpm, at, out):
     unfinished: :func:`spline_at` then)."""
     n = x.shape[0]
     rows = (n - 1) // SEGMENTS  # rows per segment, both ways
-    if rows < SEGMENT_ROWS:
+    if rows < SEGMENT_ROWS or at.shape[0] < 2:
         return False
     dx = np.empty(n - 1)
     slope = np.empty(n - 1)
@@ -266,12 +266,16 @@ def spline_grid(x, y, lo, hi, first, rate, to_rpm, at, out):
     # starts[j]: the pieces 1 … n - 2 starting at output j (the first at or after the knot)
     starts = np.zeros(count + 1, dtype=np.int32)
     for i in range(1, n - 1):
-        j = int(np.ceil((x[i] - at[0]) * rate)) if count else 0
-        j = 0 if j < 0 else (count if j > count else j)
-        while j > 0 and at[j - 1] >= x[i]:
-            j -= 1
-        while j < count and at[j] < x[i]:
-            j += 1
+        xi = x[i]
+        j = int(np.ceil((xi - at[0]) * rate))  # about: then made exact (a step each way)
+        j = 1 if j < 1 else (count - 1 if j > count - 1 else j)
+        j = j - 1 if at[j - 1] >= xi else j
+        j = j + 1 if at[j] < xi else j
+        if (j > 0 and at[j - 1] >= xi) or (j < count and at[j] < xi):  # further: walk
+            while j > 0 and at[j - 1] >= xi:
+                j -= 1
+            while j < count and at[j] < xi:
+                j += 1
         starts[j] += 1
     i = 0
     for j in range(count):
@@ -281,8 +285,10 @@ def spline_grid(x, y, lo, hi, first, rate, to_rpm, at, out):
         a = hi if a > hi else a
         h = a - x[i]
         h2 = h * h
-        value = y[i] + s[i] * h + c1[i] * h2 + c0[i] * (h2 * h)
-        out[j] = rpm_from_rad_s(value) if to_rpm else value
+        out[j] = y[i] + s[i] * h + c1[i] * h2 + c0[i] * (h2 * h)
+    if to_rpm:  # in a loop of its own, whose divisions vectorise
+        for j in range(count):
+            out[j] = rpm_from_rad_s(out[j])
     return True
 
 
