@@ -265,18 +265,20 @@ def spline_grid(x, y, lo, hi, first, rate, to_rpm, at, out):
     # the piece of each output, spline_at's: the last one starting at or before it (clamped);
     # starts[j]: the pieces 1 … n - 2 starting at output j (the first at or after the knot)
     starts = np.zeros(count + 1, dtype=np.int32)
+    exact = True  # every knot's output from the grid's arithmetic (checked, without a branch)
     for i in range(1, n - 1):
         xi = x[i]
-        j = int(np.ceil((xi - at[0]) * rate))  # about: then made exact (a step each way)
+        j = int(np.ceil((xi - at[0]) * rate))
         j = 1 if j < 1 else (count - 1 if j > count - 1 else j)
-        j = j - 1 if at[j - 1] >= xi else j
-        j = j + 1 if at[j] < xi else j
-        if (j > 0 and at[j - 1] >= xi) or (j < count and at[j] < xi):  # further: walk
-            while j > 0 and at[j - 1] >= xi:
-                j -= 1
-            while j < count and at[j] < xi:
-                j += 1
+        exact &= (at[j - 1] < xi) & (at[j] >= xi)
         starts[j] += 1
+    if not exact:  # a knot beyond the outputs, or rounding: the walk
+        starts[:] = 0
+        j = 0
+        for i in range(1, n - 1):
+            while j < count and at[j] < x[i]:
+                j += 1
+            starts[j] += 1
     i = 0
     for j in range(count):
         i += starts[j]

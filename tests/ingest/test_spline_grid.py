@@ -89,3 +89,15 @@ def test_what_the_segments_refuse_goes_to_the_one_chain():
     speed_kernels.kernel("spline_at")(wild, y, np.empty(count), wild[0], wild[-1], first, RATE,
                                       True, old)  # fmt: skip
     assert done is not None and np.array_equal(done[1], old)
+
+
+def test_outputs_over_part_of_the_knots_find_their_pieces_by_the_walk():
+    rng = np.random.default_rng(4)
+    x, y = _speed_knots(rng, 6000, 0.05)
+    first = int(np.ceil(x[2000] * RATE))  # knots before and after the outputs
+    count = int(np.floor(x[4000] * RATE)) - first + 1
+    at, out = np.empty(count), np.empty(count)
+    grid = speed_kernels.kernel("spline_grid")
+    assert grid(x, y, x[0], x[-1], first, RATE, False, at, out)
+    truth = CubicSpline(x, y, bc_type="natural")(at)
+    np.testing.assert_allclose(out, truth, rtol=1e-12, atol=0)
