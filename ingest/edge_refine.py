@@ -55,49 +55,6 @@ NEWTON_STEPS = 6  # at most
 IN_STEP = 3  # of them taken for a block's edges together, without a branch (most need 3)
 
 
-def _fit_block(x, first_index, centre, fraction, raw, start, m, before, projectors, fits, at):
-    """The least-squares cubics (``fits[0:4, jj]``, in ``u = i / k``) of edges ``start`` …
-    ``start + m - 1`` of ``raw`` and their linear times in ``u`` (``fits[4, jj]``); ``at[0,
-    jj]``: the half-width ``k`` (0: the edge keeps its linear time), ``at[1, jj]`` the sample
-    below the crossing, in the buffer."""
-    n_x = x.shape[0]
-    for jj in range(m):
-        j = start + jj
-        c = raw[j]
-        previous = before if j == 0 else raw[j - 1]
-        following = raw[j + 1] if j + 1 < raw.shape[0] else np.nan
-        gap_before, gap_after = c - previous, following - c
-        # np.fmin: a missing neighbour (NaN) gives the other
-        if gap_before != gap_before:
-            period = gap_after
-        elif gap_after != gap_after:
-            period = gap_before
-        else:
-            period = gap_before if gap_before < gap_after else gap_after
-        if not np.isfinite(period):
-            period = FAR
-        i0 = int(np.floor(c)) - first_index  # the sample below the crossing, in the buffer
-        k = int(period * fraction + 0.5)
-        if k > MAX_HALF_WIDTH:
-            k = MAX_HALF_WIDTH
-        if k < 3 or i0 - k + 1 < 0 or i0 + k >= n_x:
-            at[0, jj] = 0
-            for r in range(5):
-                fits[r, jj] = 0.0
-            continue
-        b0 = b1 = b2 = b3 = 0.0
-        base = i0 - k + 1
-        for m_ in range(2 * k):
-            y = x[base + m_] - centre
-            b0 += projectors[k, 0, m_] * y
-            b1 += projectors[k, 1, m_] * y
-            b2 += projectors[k, 2, m_] * y
-            b3 += projectors[k, 3, m_] * y
-        fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj] = b0, b1, b2, b3
-        fits[4, jj] = (c - first_index - i0) / k
-        at[0, jj], at[1, jj] = k, i0
-
-
 def _newton_block(fits, m, roots, state):
     """``IN_STEP`` Newton steps on each of the ``m`` cubics of ``fits`` from its linear time,
     all of them taken (no branch: the loop runs in vector registers), bookkept as the steps
@@ -136,17 +93,52 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
     :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
     whole in the buffer, or too narrow for a cubic, keeps its linear time.
 
-    A block of edges at a time: their cubics (:func:`_fit_block`), then their first Newton
+    A block of edges at a time: their cubics, then their first Newton
     steps together (:func:`_newton_block`: the chains of divisions of many edges overlap),
     then each edge's last steps, if any, and its time: the numbers of one edge after the other
     (``tests/ingest/test_speed_kernels.py``)."""
-    fits = np.empty((5, BLOCK))
-    at = np.empty((2, BLOCK), dtype=np.int64)
+    n_x = x.shape[0]
+    fits = np.empty((5, BLOCK))  # each edge's cubic (in u = i / k) and linear time in u
+    at = np.empty((2, BLOCK), dtype=np.int64)  # its half-width k (0: kept), sample below
     roots = np.empty((2, BLOCK))
     state = np.empty(BLOCK, dtype=np.int64)
     for start in range(0, n, BLOCK):
         m = min(BLOCK, n - start)
-        _fit_block(x, first_index, centre, fraction, raw, start, m, before, projectors, fits, at)
+        for jj in range(m):  # the cubics
+            j = start + jj
+            c = raw[j]
+            previous = before if j == 0 else raw[j - 1]
+            following = raw[j + 1] if j + 1 < raw.shape[0] else np.nan
+            gap_before, gap_after = c - previous, following - c
+            # np.fmin: a missing neighbour (NaN) gives the other
+            if gap_before != gap_before:
+                period = gap_after
+            elif gap_after != gap_after:
+                period = gap_before
+            else:
+                period = gap_before if gap_before < gap_after else gap_after
+            if not np.isfinite(period):
+                period = FAR
+            i0 = int(np.floor(c)) - first_index  # the sample below the crossing, in the buffer
+            k = int(period * fraction + 0.5)
+            if k > MAX_HALF_WIDTH:
+                k = MAX_HALF_WIDTH
+            if k < 3 or i0 - k + 1 < 0 or i0 + k >= n_x:
+                at[0, jj] = 0
+                for r in range(5):
+                    fits[r, jj] = 0.0
+                continue
+            b0 = b1 = b2 = b3 = 0.0
+            base = i0 - k + 1
+            for i in range(2 * k):
+                y = x[base + i] - centre
+                b0 += projectors[k, 0, i] * y
+                b1 += projectors[k, 1, i] * y
+                b2 += projectors[k, 2, i] * y
+                b3 += projectors[k, 3, i] * y
+            fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj] = b0, b1, b2, b3
+            fits[4, jj] = (c - first_index - i0) / k
+            at[0, jj], at[1, jj] = k, i0
         _newton_block(fits, m, roots, state)
         for jj in range(m):
             j = start + jj
@@ -251,7 +243,7 @@ class EdgeRefiner:
         if n == 0:
             return np.empty(0)
         out = np.empty(n)
-        compiled(refine_edges, (_fit_block, _newton_block))(
+        compiled(refine_edges, (_newton_block,))(
             buffer,
             first,
             float(centre),
