@@ -55,13 +55,14 @@ NEWTON_STEPS = 6  # at most
 IN_STEP = 3  # of them taken for a block's edges together, without a branch (most need 3)
 
 
-def _newton_block(fits, m, roots, state):
-    """``IN_STEP`` Newton steps on each of the ``m`` cubics of ``fits`` from its linear time,
-    all of them taken (no branch: the loop runs in vector registers), bookkept as the steps
-    one by one would stop: the first step below 1e-9 gives the root (``roots[0, jj]``,
-    ``state[jj]`` 1), a flank not rising first ends it (0); undecided (2): ``roots[1, jj]``
-    the last step's point, to go on from."""
-    for jj in range(m):
+def _solve_block(fits, at, raw, start, m, first_index, roots, state, out):
+    """The times of the block's edges ``start`` … ``start + m - 1`` from their cubics
+    (``fits``, ``at``: see :func:`refine_edges`) and their linear times: ``IN_STEP`` Newton
+    steps of every edge, all of them taken (no branch: the loop runs in vector registers),
+    bookkept as the steps one by one would stop (the first step below 1e-9 gives the root, a
+    flank not rising first ends it; ``state`` 1 and 0, 2 undecided), then each undecided
+    edge's remaining steps and every edge's time. Not the signal's type: compiled once."""
+    for jj in range(m):  # IN_STEP steps of every edge, bookkept as one by one (no branch)
         b0, b1, b2, b3, z = fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj], fits[4, jj]
         root = z
         done = False
@@ -79,9 +80,32 @@ def _newton_block(fits, m, roots, state):
             going = going & rising & (not small)
         roots[0, jj], roots[1, jj] = root, z
         state[jj] = 1 if done else (2 if going else 0)
-
-
-_newton_block.jit_options = {"error_model": "numpy"}  # the guarded division vectorises
+    for jj in range(m):
+        j = start + jj
+        c = raw[j]
+        out[j] = c
+        k = at[0, jj]
+        if k == 0:
+            continue
+        ok = state[jj] == 1
+        z = roots[0, jj]
+        if state[jj] == 2:  # the steps after IN_STEP, one by one
+            b0, b1, b2, b3, z = fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj], roots[1, jj]
+            for _ in range(NEWTON_STEPS - IN_STEP):
+                f = b0 + z * (b1 + z * (b2 + z * b3))
+                df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
+                if not df > 0.0:
+                    break
+                step = f / df
+                z -= step
+                if abs(step) < 1e-9:
+                    ok = True
+                    break
+        i0 = at[1, jj]
+        # noise crossing the level twice moves the linear time by a sample or more: the fit
+        # may move it back, within its window
+        if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
+            out[j] = first_index + i0 + z * k
 
 
 def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, out):
@@ -93,9 +117,9 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
     :func:`flank_fraction`), ``projectors`` :data:`PROJECTORS`. An edge whose window is not
     whole in the buffer, or too narrow for a cubic, keeps its linear time.
 
-    A block of edges at a time: their cubics, then their first Newton
-    steps together (:func:`_newton_block`: the chains of divisions of many edges overlap),
-    then each edge's last steps, if any, and its time: the numbers of one edge after the other
+    A block of edges at a time: their cubics, then (:func:`_solve_block`) their first Newton
+    steps together, whose chains of divisions overlap, then each edge's last steps, if any,
+    and its time: the numbers of one edge after the other
     (``tests/ingest/test_speed_kernels.py``)."""
     n_x = x.shape[0]
     fits = np.empty((5, BLOCK))  # each edge's cubic (in u = i / k) and linear time in u
@@ -139,33 +163,7 @@ def refine_edges(x, first_index, centre, fraction, raw, n, before, projectors, o
             fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj] = b0, b1, b2, b3
             fits[4, jj] = (c - first_index - i0) / k
             at[0, jj], at[1, jj] = k, i0
-        _newton_block(fits, m, roots, state)
-        for jj in range(m):
-            j = start + jj
-            c = raw[j]
-            out[j] = c
-            k = at[0, jj]
-            if k == 0:
-                continue
-            ok = state[jj] == 1
-            z = roots[0, jj]
-            if state[jj] == 2:  # the steps after IN_STEP, one by one
-                b0, b1, b2, b3, z = fits[0, jj], fits[1, jj], fits[2, jj], fits[3, jj], roots[1, jj]
-                for _ in range(NEWTON_STEPS - IN_STEP):
-                    f = b0 + z * (b1 + z * (b2 + z * b3))
-                    df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
-                    if not df > 0.0:
-                        break
-                    step = f / df
-                    z -= step
-                    if abs(step) < 1e-9:
-                        ok = True
-                        break
-            i0 = at[1, jj]
-            # noise crossing the level twice moves the linear time by a sample or more: the fit
-            # may move it back, within its window
-            if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
-                out[j] = first_index + i0 + z * k
+        _solve_block(fits, at, raw, start, m, first_index, roots, state, out)
     return out
 
 
@@ -243,7 +241,7 @@ class EdgeRefiner:
         if n == 0:
             return np.empty(0)
         out = np.empty(n)
-        compiled(refine_edges, (_newton_block,))(
+        compiled(refine_edges, (_solve_block,))(
             buffer,
             first,
             float(centre),

@@ -194,7 +194,7 @@ def _select(a, lo, hi, k):
 RANK_BINS = 1024  # buckets of the histogram selection (_rank)
 
 
-def _rank_buckets(work, n, k0, k1):
+def _rank(work, n, k0, k1):
     """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``work[:n]`` (no NaN;
     ``work`` rearranged): a histogram of the values' range finds the buckets holding those
     ranks, their elements are kept and bucketed again, until a few are left to sort (a
@@ -253,80 +253,6 @@ def _rank_buckets(work, n, k0, k1):
             j -= 1
         work[j + 1] = v
     return work[k0], work[k1]
-
-
-SAMPLE = 1024  # the elements a rank's bracket is taken from (_rank)
-SAMPLED_FROM = 4096  # fewer elements: _rank_buckets on them all
-SAMPLE_SPREAD = 3.0  # the bracket: this many standard deviations of a sample rank each way
-
-
-EXTREME = 128  # a rank this near an end: the smallest (or largest) kept in order (_rank)
-
-
-def _smallest(work, n, t, sign, kept):
-    """``kept[:t]``: the ``t`` smallest of ``sign * work[:n]`` in order (an insertion where
-    one is smaller than the largest kept: rare after the first ones)."""
-    for i in range(t):
-        v = sign * work[i]
-        j = i - 1
-        while j >= 0 and kept[j] > v:
-            kept[j + 1] = kept[j]
-            j -= 1
-        kept[j + 1] = v
-    last = kept[t - 1]
-    for i in range(t, n):
-        v = sign * work[i]
-        if v < last:
-            j = t - 2
-            while j >= 0 and kept[j] > v:
-                kept[j + 1] = kept[j]
-                j -= 1
-            kept[j + 1] = v
-            last = kept[t - 1]
-
-
-def _rank(work, n, k0, k1):
-    """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``work[:n]`` (no NaN),
-    :func:`_rank_buckets`' values: an element of a given rank is one value whichever way it is
-    found. From ``SAMPLED_FROM`` elements on, a rank within ``EXTREME`` of an end by keeping
-    that many smallest (or largest: :func:`_smallest`); any other in a bracket first: two
-    elements of a sample of ``SAMPLE`` about the ranks (selected as well), then one pass
-    without a branch counting the elements below it and copying those inside (about a tenth
-    of them); when the ranks fall inside, the buckets select among those, else among them
-    all."""
-    if n < SAMPLED_FROM:
-        return _rank_buckets(work, n, k0, k1)
-    if k1 < EXTREME:  # a low percentile
-        kept = np.empty(k1 + 1)
-        _smallest(work, n, k1 + 1, 1.0, kept)
-        return kept[k0], kept[k1]
-    if n - 1 - k0 < EXTREME:  # a high one: the smallest of the negated values
-        kept = np.empty(n - k0)
-        _smallest(work, n, n - k0, -1.0, kept)
-        return -kept[n - 1 - k0], -kept[n - 1 - k1]
-    q = (k0 + 0.5) / n
-    spread = int(SAMPLE_SPREAD * np.sqrt(SAMPLE * q * (1.0 - q))) + 2
-    low_at = int(q * SAMPLE) - spread
-    high_at = int(q * SAMPLE) + 1 + spread
-    if low_at < 0 or high_at >= SAMPLE:  # a rank near an end: no bracket
-        return _rank_buckets(work, n, k0, k1)
-    sample = np.empty(SAMPLE)
-    for j in range(SAMPLE):
-        sample[j] = work[(j * n) // SAMPLE]
-    low = _rank_buckets(sample, sample.shape[0], low_at, low_at)[0]
-    for j in range(SAMPLE):  # again: the selection rearranged them
-        sample[j] = work[(j * n) // SAMPLE]
-    high = _rank_buckets(sample, sample.shape[0], high_at, high_at)[0]
-    inside = np.empty(n)
-    below = m = n - n  # counts (not literal zeros: one signature of _rank_buckets)
-    for i in range(n):
-        v = work[i]
-        below += v < low
-        inside[m] = v
-        m += (v >= low) & (v <= high)
-    if below <= k0 and k1 < below + m:
-        return _rank_buckets(inside, m, k0 - below, k1 - below)
-    return _rank_buckets(work, n, k0, k1)
 
 
 def _median_in_place(work, n):
@@ -437,16 +363,11 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
     return _median_in_place(work, m)
 
 
-# divisions unchecked (by sorted edges' intervals and positive pitches, never zero), so that
-# their loops vectorise: the same quotients
-for _function in (snr_spread, tooth_sums, interval_speeds):
-    _function.jit_options = {"error_model": "numpy"}
-
 _HELPERS = {
     "spline_at": (rpm_from_rad_s,),
-    "median_of": (_select, _rank_buckets, _smallest, _rank, _median_in_place),
-    "snr_spread": (_select, _rank_buckets, _smallest, _rank, _median_in_place),
-    "ranks_of": (_select, _rank_buckets, _smallest, _rank),
+    "median_of": (_select, _rank, _median_in_place),
+    "snr_spread": (_select, _rank, _median_in_place),
+    "ranks_of": (_select, _rank),
 }
 
 

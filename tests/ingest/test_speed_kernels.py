@@ -119,33 +119,6 @@ def test_the_compiled_median_is_numpys():
     assert _same(speed_kernels.median(with_nan[:50]), np.median(with_nan[:50]))
 
 
-def test_the_bracketed_selection_gives_every_rank_of_a_sort():
-    """``_rank`` from SAMPLED_FROM elements on (the ends' ranks by the smallest or largest kept,
-    the others by a bracket from a sample), against np.sort: where the sample misleads it (the
-    sampled positions alone large, or alone small), on sorted and reversed values (every one an
-    insertion) and where ties straddle the bracket's ends."""
-    rng = np.random.default_rng(12)
-    select = speed_kernels.kernel("ranks_of")
-    for n in (speed_kernels.SAMPLED_FROM, 5003, 30_000):
-        stride = np.zeros(n, dtype=bool)  # the positions sampled
-        stride[np.arange(speed_kernels.SAMPLE) * n // speed_kernels.SAMPLE] = True
-        for values in (
-            rng.normal(size=n),
-            np.sort(rng.normal(size=n))[::-1].copy(),
-            np.sort(rng.normal(size=n)),
-            np.where(stride, 1e3, rng.normal(size=n)),  # the sample says: all large
-            np.where(stride, -1e3, rng.normal(size=n)),
-            rng.integers(0, 5, n).astype(np.float64),  # ties at the bracket's ends
-            np.round(rng.normal(size=n), 1) + 0.0,  # ties (no -0.0: its rank is 0.0s)
-        ):
-            ordered = np.sort(values)
-            near = speed_kernels.EXTREME  # the ends' ranks: the smallest or largest kept
-            for k0 in (0, 1, near - 2, near - 1, n // 3, n // 2, n - near - 1, n - near, n - 2):
-                for k1 in (k0, k0 + 1):
-                    got = select(values, n, k0, k1, np.empty(n))
-                    assert _same(got, (ordered[k0], ordered[k1])), (n, k0, k1)
-
-
 def test_the_compiled_percentiles_are_numpys():
     rng = np.random.default_rng(8)
     for n in [*range(1, 200), 1000, 8191, 8192]:
