@@ -58,8 +58,9 @@ IN_STEP = 3  # of them taken for a block's edges together, without a branch (mos
 def _solve_block(fits, at, raw, start, m, first_index, roots, state, out):
     """The times of the block's edges ``start`` … ``start + m - 1`` from their cubics
     (``fits``, ``at``: see :func:`refine_edges`) and their linear times: ``IN_STEP`` Newton
-    steps of every edge, all of them taken (no branch: the loop runs in vector registers),
-    bookkept as the steps one by one would stop (the first step below 1e-9 gives the root, a
+    steps of every edge, all of them taken (no branch but the division's zero test, never
+    taken: the chains of divisions of successive edges overlap), bookkept as the steps one by
+    one would stop (the first step below 1e-9 gives the root, a
     flank not rising first ends it; ``state`` 1 and 0, 2 undecided), then each undecided
     edge's remaining steps and every edge's time. Not the signal's type: compiled once."""
     for jj in range(m):  # IN_STEP steps of every edge, bookkept as one by one (no branch)

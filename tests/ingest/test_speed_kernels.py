@@ -300,6 +300,56 @@ class _OldRefiner(edge_refine.EdgeRefiner):
         return _old_refine(buffer, first, centre, fraction, raw[:n], periods, np.empty(n))
 
 
+def test_the_block_s_newton_steps_stop_where_the_steps_one_by_one_stopped():
+    """``_solve_block`` against the old loop on cubics whose roots take 1 … 6 steps or none
+    (a flank not rising on the way, no convergence in 6), and roots beyond their window."""
+    rng = np.random.default_rng(21)
+    m = 4000
+    fits = np.empty((5, m))
+    fits[0] = rng.normal(0.0, 1.0, m) * 10.0 ** rng.uniform(-6, 0, m)
+    fits[1] = rng.normal(1.0, 0.8, m)  # some flanks falling, some flat
+    fits[2] = rng.normal(0.0, 1.0, m)
+    fits[3] = rng.normal(0.0, 2.0, m) * (rng.random(m) < 0.5)
+    fits[4] = rng.uniform(0.0, 1.0 / 3.0, m)
+    falling = np.arange(m) % 3 == 0  # a falling flank at the start, a rising one further on
+    fits[0, falling] = rng.normal(0.0, 1.0, falling.sum())
+    fits[1, falling] = rng.normal(-0.2, 0.3, falling.sum())
+    fits[3, falling] = rng.uniform(1.0, 3.0, falling.sum())
+    # falling at the linear time, whose (unguarded) step lands on the rising root z = 0.5: the
+    # steps stop at the first, the root is not taken
+    fits[:, 1::50] = np.array([-0.5, -0.05, 0.0, 4.2, 0.0])[:, None]
+    k = rng.integers(3, 9, m)
+    k[::17] = 0  # kept linear
+    at = np.stack([k, rng.integers(10, 1000, m)]).astype(np.int64)
+    raw = at[1] + fits[4] * np.maximum(k, 1) + 5.0  # first_index 5
+    solve = speed_kernels.compiled(edge_refine._solve_block)
+    out = np.empty(m)
+    solve(fits, at, raw, 0, m, 5, np.empty((2, m)), np.empty(m, dtype=np.int64), out)
+    expected = raw.copy()
+    steps = np.zeros(m, dtype=int)
+    for j in range(m):
+        if k[j] == 0:
+            continue
+        b0, b1, b2, b3, z = fits[:, j]
+        ok = False
+        for step_count in range(1, 7):
+            f = b0 + z * (b1 + z * (b2 + z * b3))
+            df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
+            if not df > 0.0:
+                break
+            step = f / df
+            z -= step
+            if abs(step) < 1e-9:
+                ok, steps[j] = True, step_count
+                break
+        if ok and abs(z * k[j] - (raw[j] - 5 - at[1, j])) <= 0.5 * k[j] + 1.0:
+            expected[j] = 5 + at[1, j] + z * k[j]
+    assert _same(out, expected)
+    counts = np.bincount(steps, minlength=7)
+    assert counts[4:].sum() > 20 and counts[1:4].sum() > 20 and (steps == 0).sum() > 300, counts
+    assert (out != raw).sum() > m // 3
+
+
 def _pulses(rng, n: int, dtype) -> np.ndarray:
     t = np.arange(n) / 51_200.0
     rpm = 800.0 + 1400.0 * t / t[-1]
