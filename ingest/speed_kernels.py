@@ -268,22 +268,32 @@ def median_of(values, centre, absolute, work):
     """``np.median(values)``, or with ``absolute`` ``np.median(np.abs(values - centre))``
     (float64, at least one value; NaN when one is NaN); ``work``: scratch, as long."""
     n = values.shape[0]
-    for i in range(n):
-        v = values[i]
-        if v != v:
-            return np.nan
-        work[i] = abs(v - centre) if absolute else v
+    nan = False
+    if absolute:  # two loops without a branch (they vectorise), the NaN test after
+        for i in range(n):
+            v = values[i]
+            nan |= v != v
+            work[i] = abs(v - centre)
+    else:
+        for i in range(n):
+            v = values[i]
+            nan |= v != v
+            work[i] = v
+    if nan:
+        return np.nan
     return _median_in_place(work, n)
 
 
 def ranks_of(values, n, k0, k1, work):
     """The elements of rank ``k0`` and ``k1`` (``k0 <= k1 <= k0 + 1``) of ``values[:n]`` as
     float64 (NaN, NaN when one is NaN); ``work``: scratch, ``n`` long."""
+    nan = False
     for i in range(n):
         v = np.float64(values[i])
-        if v != v:
-            return np.nan, np.nan
+        nan |= v != v
         work[i] = v
+    if nan:
+        return np.nan, np.nan
     return _rank(work, n, k0, k1)
 
 
@@ -339,11 +349,13 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
         tooth = tooth + 1 if tooth + 1 < teeth else 0
         intervals[j] = v
     m = count - 2
-    for j in range(m):
+    nan = False
+    for j in range(m):  # without a branch (vectorised), the NaN test after
         v = (intervals[j + 2] - intervals[j + 1]) - (intervals[j + 1] - intervals[j])
-        if v != v:
-            return np.nan
+        nan |= v != v
         work[j] = v
+    if nan:
+        return np.nan
     centre = _median_in_place(work, m)
     for j in range(m):  # the differences again: the selection rearranged them
         v = (intervals[j + 2] - intervals[j + 1]) - (intervals[j + 1] - intervals[j])
