@@ -12,6 +12,8 @@ def compiled(python_function, helpers=()):
 
     ``helpers``: the module-level functions it calls (each calling only those before it), put
     in its module compiled, under their names, so that the compiled function can call them."""
+    if hasattr(python_function, "py_func"):  # compiled already, as an earlier kernel's helper
+        return python_function
     key = (python_function.__module__, python_function.__qualname__)
     if key not in _COMPILED:
         from numba import njit
