@@ -136,6 +136,167 @@ def spline_at(x, y, at, lo, hi, first, rate, to_rpm, out):
     return True
 
 
+SEGMENTS = 4  # the segmented solve's independent chains (spline_grid)
+WARM_UP = 48  # rows a segment's chain runs before its own: its start's error shrinks below 2⁻⁴⁸
+SEGMENT_ROWS = 256  # fewer rows per segment: spline_at's one chain
+JUNCTION = 1e-13  # a warmed-up chain's value at its first row, relative: else spline_at's
+
+
+def _eliminate(r, n, dx, diag, rhs, d, b):
+    """Row ``r`` of the spline's system eliminated with row ``r - 1``'s (``d``, ``b``: its
+    diagonal and right-hand side after elimination) as ``gtsv`` does without a row
+    interchange; also whether gtsv would keep the rows (the pivot no smaller than the sub)."""
+    sub = dx[r] if r < n - 1 else dx[n - 2]  # row r's subdiagonal
+    sup = dx[r - 2] if r >= 2 else dx[0]  # row r - 1's superdiagonal
+    fact = sub / d
+    return diag[r] - fact * sup, rhs[r] - fact * b, abs(d) >= abs(sub)
+
+
+def _substitute(r, dx, b, d, s):
+    """The knot slope of row ``r`` from the next one's, ``s``, by back substitution."""
+    sup = dx[r - 1] if r >= 1 else dx[0]
+    return (b[r] - sup * s) / d[r]
+
+
+def _near(a, b, scale):
+    return abs(a - b) <= JUNCTION * (abs(b) + scale)
+
+
+def spline_grid(x, y, lo, hi, first, rate, to_rpm, at, out):
+    """:func:`spline_at` on the grid ``at[j] = (first + j) / rate`` (written), clamped to
+    ``[lo, hi]``, in rpm with ``to_rpm``, its tridiagonal system solved in ``SEGMENTS``
+    independent chains: each segment of rows is eliminated forward, then substituted back,
+    from ``WARM_UP`` rows before it, started as though the system began there; on a
+    diagonally dominant system (no row interchange: the knots of a speed, near uniform) a
+    start's error shrinks by at least half a row, so a warmed-up chain reaches its first row
+    with the neighbouring segment's own value to rounding, checked there (``JUNCTION``). The
+    divisions of the two recurrences, one after the other in ``gtsv``, then overlap. The slopes
+    are those of ``gtsv`` to rounding (the first segment's the same bits), the pieces and
+    their evaluation are :func:`spline_at`'s. Returns False when a row interchange would be
+    needed, a knot repeats, a junction disagrees or the system is too short to split (``out``
+    unfinished: :func:`spline_at` then)."""
+    n = x.shape[0]
+    rows = (n - 1) // SEGMENTS  # rows per segment, both ways
+    if rows < SEGMENT_ROWS or at.shape[0] < 2:
+        return False
+    dx = np.empty(n - 1)
+    slope = np.empty(n - 1)
+    for i in range(n - 1):
+        dx[i] = x[i + 1] - x[i]
+    for i in range(n - 1):
+        if not dx[i] > 0.0:  # a repeated knot (or NaN)
+            return False
+    for i in range(n - 1):
+        slope[i] = (y[i + 1] - y[i]) / dx[i]
+    diag = np.empty(n)
+    b = np.empty(n)  # the right-hand side, eliminated, then the knot slopes
+    diag[0] = 2 * dx[0]
+    b[0] = -0.0 + 3 * (y[1] - y[0])
+    for i in range(1, n - 1):
+        diag[i] = 2 * (dx[i - 1] + dx[i])
+        b[i] = 3 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
+    diag[n - 1] = 2 * dx[n - 2]
+    b[n - 1] = 0.0 + 3 * (y[n - 1] - y[n - 2])
+    d = np.empty(n)  # the diagonal eliminated
+    d[0] = diag[0]
+    # forward: segment k eliminates rows 1 + k rows ... (the last one to n - 1)
+    r1, r2, r3 = 1 + rows, 1 + 2 * rows, 1 + 3 * rows
+    w1, w2, w3 = r1 - WARM_UP, r2 - WARM_UP, r3 - WARM_UP
+    d1, b1, d2, b2, d3, b3 = diag[w1], b[w1], diag[w2], b[w2], diag[w3], b[w3]
+    ok = True
+    for j in range(1, WARM_UP):
+        d1, b1, o1 = _eliminate(w1 + j, n, dx, diag, b, d1, b1)
+        d2, b2, o2 = _eliminate(w2 + j, n, dx, diag, b, d2, b2)
+        d3, b3, o3 = _eliminate(w3 + j, n, dx, diag, b, d3, b3)
+        ok = ok & o1 & o2 & o3
+    e1, f1, e2, f2, e3, f3 = d1, b1, d2, b2, d3, b3  # the warmed-up rows r_k - 1
+    d0, b0 = d[0], b[0]
+    for j in range(rows):
+        d0, b0, o0 = _eliminate(1 + j, n, dx, diag, b, d0, b0)
+        d1, b1, o1 = _eliminate(r1 + j, n, dx, diag, b, d1, b1)
+        d2, b2, o2 = _eliminate(r2 + j, n, dx, diag, b, d2, b2)
+        d3, b3, o3 = _eliminate(r3 + j, n, dx, diag, b, d3, b3)
+        ok = ok & o0 & o1 & o2 & o3
+        d[1 + j], b[1 + j], d[r1 + j], b[r1 + j] = d0, b0, d1, b1
+        d[r2 + j], b[r2 + j], d[r3 + j], b[r3 + j] = d2, b2, d3, b3
+    for r in range(1 + 4 * rows, n):  # the last segment's remainder
+        d3, b3, o3 = _eliminate(r, n, dx, diag, b, d3, b3)
+        ok = ok & o3
+        d[r], b[r] = d3, b3
+    if not ok:
+        return False
+    scale = abs(y[r1]) + abs(y[r2]) + abs(y[r3])
+    for e, f, r in ((e1, f1, r1), (e2, f2, r2), (e3, f3, r3)):
+        if not (_near(e, d[r - 1], 0.0) and _near(f, b[r - 1], scale)):
+            return False
+    # back: segment k substitutes rows k rows ... down (the top one from n - 2)
+    t1, t2, t3 = n - 1 - rows, n - 1 - 2 * rows, n - 1 - 3 * rows  # the segments' top rows + 1
+    s0 = b[n - 1] / d[n - 1]
+    s1, s2, s3 = slope[t1 + WARM_UP - 1], slope[t2 + WARM_UP - 1], slope[t3 + WARM_UP - 1]
+    for j in range(WARM_UP - 1, -1, -1):
+        s1 = _substitute(t1 + j, dx, b, d, s1)
+        s2 = _substitute(t2 + j, dx, b, d, s2)
+        s3 = _substitute(t3 + j, dx, b, d, s3)
+    e1, e2, e3 = s1, s2, s3  # the warmed-up slopes at rows t_k
+    b[n - 1] = s0
+    for j in range(1, rows + 1):
+        s0 = _substitute(n - 1 - j, dx, b, d, s0)
+        s1 = _substitute(t1 - j, dx, b, d, s1)
+        s2 = _substitute(t2 - j, dx, b, d, s2)
+        s3 = _substitute(t3 - j, dx, b, d, s3)
+        b[n - 1 - j], b[t1 - j], b[t2 - j], b[t3 - j] = s0, s1, s2, s3
+    for r in range(t3 - rows - 1, -1, -1):  # the last segment's remainder
+        s3 = _substitute(r, dx, b, d, s3)
+        b[r] = s3
+    for e, r in ((e1, t1), (e2, t2), (e3, t3)):
+        if not _near(e, b[r], abs(y[r]) / dx[r]):
+            return False
+    if d[n - 1] == 0.0:
+        return False
+    s = b
+    c0, c1 = diag, d  # reused: the Hermite coefficients, as spline_at computes them
+    for i in range(n - 1):
+        t = (s[i] + s[i + 1] - 2 * slope[i]) / dx[i]
+        c1[i] = (slope[i] - s[i]) / dx[i] - t
+        c0[i] = t / dx[i]
+    count = at.shape[0]
+    for j in range(count):
+        at[j] = (first + j) / rate
+    # the piece of each output, spline_at's: the last one starting at or before it (clamped);
+    # starts[j]: the pieces 1 … n - 2 starting at output j (the first at or after the knot)
+    starts = np.zeros(count + 1, dtype=np.int32)
+    exact = True  # every knot's output from the grid's arithmetic (checked, without a branch)
+    for i in range(1, n - 1):
+        xi = x[i]
+        j = int(np.ceil((xi - at[0]) * rate))
+        j = 1 if j < 1 else (count - 1 if j > count - 1 else j)
+        exact &= (at[j - 1] < xi) & (at[j] >= xi)
+        starts[j] += 1
+    if not exact:  # a knot beyond the outputs, or rounding: the walk
+        starts[:] = 0
+        j = 0
+        for i in range(1, n - 1):
+            while j < count and at[j] < x[i]:
+                j += 1
+            starts[j] += 1
+    i = 0
+    for j in range(count):
+        i += starts[j]
+        a = at[j]
+        a = lo if a < lo else a  # np.clip(at, lo, hi)
+        a = hi if a > hi else a
+        h = a - x[i]
+        h2 = h * h
+        out[j] = y[i] + s[i] * h + c1[i] * h2 + c0[i] * (h2 * h)
+    if to_rpm:  # in a loop of its own, whose divisions vectorise
+        for j in range(count):
+            out[j] = rpm_from_rad_s(out[j])
+    return True
+
+
+spline_grid.jit_options = {"error_model": "numpy"}  # its divisions by checked values vectorise
+
+
 def interval_speeds(times, spacing, use_spacing, teeth, scale, middle, values):
     """The middles of the edge intervals and the speeds there to fourth order, as
     ``ingest.speed._resampled_speed`` and ``_point_values`` compute them: each interval's mean
@@ -365,6 +526,7 @@ def snr_spread(times, spacing, teeth, use_spacing, intervals, work):
 
 _HELPERS = {
     "spline_at": (rpm_from_rad_s,),
+    "spline_grid": (rpm_from_rad_s, _eliminate, _substitute, _near),
     "median_of": (_select, _rank, _median_in_place),
     "snr_spread": (_select, _rank, _median_in_place),
     "ranks_of": (_select, _rank),
