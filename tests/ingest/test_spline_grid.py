@@ -101,3 +101,57 @@ def test_outputs_over_part_of_the_knots_find_their_pieces_by_the_walk():
     assert grid(x, y, x[0], x[-1], first, RATE, False, at, out)
     truth = CubicSpline(x, y, bc_type="natural")(at)
     np.testing.assert_allclose(out, truth, rtol=1e-12, atol=0)
+
+
+def _uneven(rng, n):
+    """Knots whose spacing varies by a factor of about 20 from one to the next (log-normal)."""
+    return np.cumsum(3e-4 * rng.lognormal(0.0, 1.0, n)) + 0.01
+
+
+def _gap(rng, n, missing=2):
+    """Near-uniform knots with a gap of ``missing`` intervals (a dropout), no NaN in it."""
+    x, _ = _speed_knots(rng, n, 0.02)
+    return np.concatenate([x[: n // 2], x[n // 2 + missing :]])
+
+
+def _wide_gap(rng, n):
+    """A gap of 300 intervals (from 3 on, a spacing about 4x its neighbours'): its row asks gtsv
+    for an interchange, the one chain's path."""
+    return _gap(rng, n, 300)
+
+
+def _two_scales(rng, n):
+    """Near-uniform knots whose spacing halves abruptly in the middle."""
+    dx = np.where(np.arange(n) < n // 2, 4e-4, 2e-4) * (1.0 + 0.01 * rng.standard_normal(n))
+    return np.cumsum(dx) + 0.01
+
+
+@pytest.mark.parametrize(
+    ("make", "segmented"), [(_uneven, None), (_gap, True), (_wide_gap, False), (_two_scales, True)]
+)
+def test_adversarial_knots_either_match_scipy_or_are_refused(make, segmented):
+    rng = np.random.default_rng(17)
+    x = make(rng, 6000)
+    y = 150.0 + 80.0 * np.sin(np.linspace(0.0, 9.0, len(x))) + rng.normal(0.0, 0.5, len(x))
+    done, at, out, at_old, old = _both(x, y, to_rpm=False)
+    if segmented is not None:
+        assert done == segmented
+    truth = CubicSpline(x, y, bc_type="natural")(np.clip(at_old, x[0], x[-1]))
+    np.testing.assert_allclose(old, truth, rtol=1e-12, atol=0)
+    if done:
+        assert np.array_equal(at, at_old)
+        np.testing.assert_allclose(out, old, rtol=1e-12, atol=0)
+    first, count = _grid(x)
+    grid_time, grid = _grid_speed_rpm(x, y, first, count, RATE, False)
+    assert np.array_equal(grid_time, at_old)
+    np.testing.assert_allclose(grid, truth, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_two_or_three_knots_are_refused(n):
+    x = np.array([0.01, 0.0104, 0.0109])[:n]
+    y = np.array([150.0, 152.0, 151.0])[:n]
+    first, count = _grid(x)
+    at, out = np.empty(count), np.empty(count)
+    assert not speed_kernels.kernel("spline_grid")(x, y, x[0], x[-1], first, RATE, True, at, out)
+    assert _grid_speed_rpm(x, y, first, count, RATE, True) is None  # the caller's fallback
