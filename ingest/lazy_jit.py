@@ -11,9 +11,7 @@ def compiled(python_function, helpers=()):
     """The compiled (numba ``njit``, cached on disk, no GIL) form of ``python_function``.
 
     ``helpers``: the module-level functions it calls (each calling only those before it), put
-    in its module compiled, under their names, so that the compiled function can call them.
-    A function's (or helper's) ``jit_options`` attribute (a dict) adds to numba's options (e.g.
-    ``error_model="numpy"``: divisions unchecked, so loops of them vectorise)."""
+    in its module compiled, under their names, so that the compiled function can call them."""
     if hasattr(python_function, "py_func"):  # compiled already, as an earlier kernel's helper
         return python_function
     key = (python_function.__module__, python_function.__qualname__)
@@ -23,8 +21,6 @@ def compiled(python_function, helpers=()):
         namespace = python_function.__globals__
         for helper in helpers:
             if not hasattr(namespace[helper.__name__], "py_func"):
-                options = getattr(helper, "jit_options", {})
-                namespace[helper.__name__] = njit(cache=True, nogil=True, **options)(helper)
-        options = getattr(python_function, "jit_options", {})
-        _COMPILED[key] = njit(cache=True, nogil=True, **options)(python_function)
+                namespace[helper.__name__] = njit(cache=True, nogil=True)(helper)
+        _COMPILED[key] = njit(cache=True, nogil=True)(python_function)
     return _COMPILED[key]

@@ -578,14 +578,6 @@ def _grid_speed_rpm(middle, values, first: int, count: int, rate: float, to_rpm:
     if len(middle) < 4 or count < 1:
         return None
     out_time, out = np.empty(count), np.empty(count)
-    try:  # the system solved in segments (near-uniform knots), else in one chain
-        done = speed_kernels.kernel("spline_grid")(
-            middle, values, middle[0], middle[-1], first, rate, to_rpm, out_time, out
-        )
-    except ZeroDivisionError:
-        done = False
-    if done:
-        return out_time, out
     try:
         done = speed_kernels.kernel("spline_at")(
             middle, values, out_time, middle[0], middle[-1], first, rate, to_rpm, out
