@@ -242,21 +242,25 @@ def _old_refine(x, first_index, centre, fraction, edges, periods, out):
             b1 += projectors[k, 1, m] * y[m]
             b2 += projectors[k, 2, m] * y[m]
             b3 += projectors[k, 3, m] * y[m]
-        z = (c - first_index - i0) / k
-        ok = False
-        for _ in range(6):
-            f = b0 + z * (b1 + z * (b2 + z * b3))
-            df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
-            if not df > 0.0:
-                break
-            step = f / df
-            z -= step
-            if abs(step) < 1e-9:
-                ok = True
-                break
-        if ok and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
+        z, steps = _old_newton(b0, b1, b2, b3, (c - first_index - i0) / k)
+        if steps and abs(z * k - (c - first_index - i0)) <= 0.5 * k + 1.0:
             out[j] = first_index + i0 + z * k
     return out
+
+
+def _old_newton(b0, b1, b2, b3, z):
+    """The old loop's Newton root of the cubic from ``z``: ``(z, steps)``, steps 0 when it
+    stopped without converging (a flank not rising, or 6 steps)."""
+    for step_count in range(1, 7):
+        f = b0 + z * (b1 + z * (b2 + z * b3))
+        df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
+        if not df > 0.0:
+            break
+        step = f / df
+        z -= step
+        if abs(step) < 1e-9:
+            return z, step_count
+    return z, 0
 
 
 class _OldRefiner(edge_refine.EdgeRefiner):
@@ -330,19 +334,8 @@ def test_the_block_s_newton_steps_stop_where_the_steps_one_by_one_stopped():
     for j in range(m):
         if k[j] == 0:
             continue
-        b0, b1, b2, b3, z = fits[:, j]
-        ok = False
-        for step_count in range(1, 7):
-            f = b0 + z * (b1 + z * (b2 + z * b3))
-            df = b1 + z * (2.0 * b2 + z * 3.0 * b3)
-            if not df > 0.0:
-                break
-            step = f / df
-            z -= step
-            if abs(step) < 1e-9:
-                ok, steps[j] = True, step_count
-                break
-        if ok and abs(z * k[j] - (raw[j] - 5 - at[1, j])) <= 0.5 * k[j] + 1.0:
+        z, steps[j] = _old_newton(*fits[:, j])
+        if steps[j] and abs(z * k[j] - (raw[j] - 5 - at[1, j])) <= 0.5 * k[j] + 1.0:
             expected[j] = 5 + at[1, j] + z * k[j]
     assert _same(out, expected)
     counts = np.bincount(steps, minlength=7)
