@@ -182,6 +182,7 @@ def usable_runs(ingest, params, only, warnings: list[str]) -> list[UsableRun]:
     from torsion.model.params import load_mass_kg
 
     usable = []
+    before = len(warnings)
     for row in ingest.runs:
         where = f"{ingest.runs_csv}, line {row.line} (run {row.run!r})"
         if row.gear is None:
@@ -210,10 +211,31 @@ def usable_runs(ingest, params, only, warnings: list[str]) -> list[UsableRun]:
             continue
         usable.append(UsableRun(row, row.gear, load, load_kg, throttle))
     if not usable:
-        raise TargetError(
-            f"{ingest.runs_csv}: no run with gear, load and throttle to calibrate against"
-        )
+        raise TargetError(_no_usable_run(ingest, warnings[before:]))
     return usable
+
+
+# how a user gives a condition the logs do not carry (docs/formats.md, the campaign manifest)
+_SUPPLY = {
+    "no gear": "a gear: `gear = N` per file in the manifest's [[files]] or [[runs]], or "
+    "[campaign.gear_ratios]",
+    "no load": 'a load: `load = "full"` (or "empty", a mass) in the manifest\'s [campaign], '
+    "[[files]] or [[runs]], then ingest again",
+}
+
+
+def _no_usable_run(ingest, skipped: list[str]) -> str:
+    """The error when every run was skipped: each run's reason (the first few), and how to give
+    what the logs lack."""
+    head = f"{ingest.runs_csv}: no run with gear, load and throttle to calibrate against"
+    if not ingest.runs:
+        return f"{head}: the ingest found no acceleration run"
+    if not skipped:
+        return f"{head}: no run matched the selection"
+    shown = "; ".join(skipped[:3]) + (f"; and {len(skipped) - 3} more" if len(skipped) > 3 else "")
+    hints = [how for reason, how in _SUPPLY.items() if any(reason in s for s in skipped)]
+    give = f". Give {' and '.join(hints)}" if hints else ""
+    return f"{head} ({len(skipped)} of {len(ingest.runs)} skipped): {shown}{give}"
 
 
 def group_runs(usable, results, warnings, progress=None) -> dict[str, list]:

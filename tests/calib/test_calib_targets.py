@@ -292,3 +292,41 @@ def test_run_throttle_is_the_pedal_the_driver_held(row, expected):
     from torsion.calib.targets import run_throttle
 
     assert run_throttle(row, "runs.csv") == pytest.approx(expected)
+
+
+class _Ingest:
+    """The part of an ingest folder ``usable_runs`` reads."""
+
+    def __init__(self, rows, folder):
+        self.runs, self.runs_csv = rows, folder / "runs.csv"
+
+    def run_csv(self, run):
+        return self.runs_csv.parent / "runs" / f"{run}.csv"
+
+
+def test_every_run_skipped_says_why_and_how_to_give_it(tmp_path):
+    """A campaign whose runs all lack the load: the error names each run, its line and the
+    missing condition, and how to give a load (the warnings are not lost with the error)."""
+    from torsion.calib.errors import TargetError
+    from torsion.calib.targets import usable_runs
+    from torsion.ingest.folder import RunRow
+    from torsion.model.params import load_parameters
+
+    rows = [RunRow(run=f"log_r0{k}", gear=10, throttle="wot", line=k + 1) for k in (1, 2)]
+    warnings: list[str] = []
+    with pytest.raises(TargetError) as err:
+        usable_runs(_Ingest(rows, tmp_path), load_parameters(), None, warnings)
+    text = str(err.value)
+    assert "(2 of 2 skipped)" in text
+    assert "line 2 (run 'log_r01'): no load" in text and "line 3 (run 'log_r02'): no load" in text
+    assert 'load = "full"' in text and "no gear" not in text
+    assert len(warnings) == 2
+
+
+def test_no_run_at_all_is_said(tmp_path):
+    from torsion.calib.errors import TargetError
+    from torsion.calib.targets import usable_runs
+    from torsion.model.params import load_parameters
+
+    with pytest.raises(TargetError, match="found no acceleration run"):
+        usable_runs(_Ingest([], tmp_path), load_parameters(), None, [])
