@@ -5,6 +5,7 @@ place (issue 25: "physics validated once, in the parameter layer"), called by
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -101,8 +102,25 @@ def implausible(p: Parameter) -> str | None:
             return (
                 f"{p.key} = {_shown(float(x), p)} ({p.origin}) is possible but implausible for "
                 f"a powertrain (usual range {allowed.describe_plausible(scale, p.unit)})"
+                + _angle_unit_hint(float(x), p, allowed)
             )
     return None
+
+
+def _angle_unit_hint(x: float, p: Parameter, allowed) -> str:
+    """``; per degree, not per radian?`` when the value is plausible read with the other angle
+    unit (a stiffness typed ``400 Nm/rad`` meant as ``400 Nm/deg`` is 57 times too soft)."""
+    per_rad = "/rad" in p.si_unit
+    times_rad = "rad" in p.si_unit and not per_rad
+    if not (per_rad or times_rad):
+        return ""
+    deg = math.pi / 180.0
+    for factor, typed, meant in ((1 / deg, "rad", "deg"), (deg, "deg", "rad")):
+        if per_rad and allowed.is_plausible(x * factor):
+            return f"; was the value meant per {meant}, not per {typed}?"
+        if times_rad and allowed.is_plausible(x / factor):
+            return f"; was the value meant in {meant}, not {typed}?"
+    return ""
 
 
 def check_consistency(params: ParameterSet, where: str) -> None:

@@ -149,6 +149,11 @@ RANGES: dict[str, Range] = {
     "clutch.kinetic_ratio": Range(0.0, 1.0, open_low=True, plausible=(0.5, 1.0),
                                   why="sliding friction is at most the sticking friction"),
     "clutch.stick_speed_band": _positive(),
+    # a clutch damper's stages in Nm/deg: a car's main stage from about 10, a truck's to a few
+    # thousand; the stop (spacer pin) about the input shaft's stiffness
+    "damper.pre_stiffness": _positive((0.1 / DEG, 200.0 / DEG)),
+    "damper.main_stiffness": _positive((10.0 / DEG, 5000.0 / DEG)),
+    "damper.stop_stiffness": _positive((500.0 / DEG, 1e6 / DEG)),
     "damper.drive_pre_angle": _non_negative(high=90 * DEG),
     "damper.coast_pre_angle": _non_negative(high=90 * DEG),
     "damper.drive_stop_angle": _positive((1 * DEG, 45 * DEG), high=90 * DEG),

@@ -101,3 +101,23 @@ def test_implausible_values_are_warned_not_refused():
     soft = PRESET.with_overrides(["damper.main_stiffness=1e-9 Nm/deg"])
     (warning,) = soft.implausible()
     assert "damper.main_stiffness" in warning and "implausible" in warning
+
+
+def test_a_stiffness_typed_per_radian_for_per_degree_is_flagged():
+    """400 Nm/rad for the damper's 400 Nm/deg is 57 times too soft: a warning that asks about
+    the unit; the same number per degree is plausible and silent."""
+    slip = PRESET.with_overrides(["damper.main_stiffness=400 Nm/rad"])
+    (warning,) = slip.implausible()
+    assert "damper.main_stiffness" in warning and "meant per deg, not per rad" in warning
+    assert not PRESET.with_overrides(["damper.main_stiffness=400 Nm/deg"]).implausible()
+    # far outside with either unit: implausible, without a unit question
+    (far,) = PRESET.with_overrides(["damper.main_stiffness=1e-9 Nm/deg"]).implausible()
+    assert "meant per" not in far
+
+
+def test_prior_draws_of_the_damper_stages_stay_plausible():
+    for key in ("damper.pre_stiffness", "damper.main_stiffness", "damper.stop_stiffness"):
+        p = PRESET.parameter(key)
+        r = _range(p)
+        for f in (0.8, 1.25):  # beyond the prior's ±2 sd of 7.5 %
+            assert r.is_plausible(float(p.value) * f), key
