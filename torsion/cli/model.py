@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .values import quantity, throttle
+
 
 def add_model_options(parser: argparse.ArgumentParser, gear: bool = True) -> None:
     """Options every model command takes: which parameter set, overrides, gear and load."""
@@ -41,25 +43,26 @@ def add_operating_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("operating point")
     group.add_argument(
         "--rpm",
-        type=float,
+        type=quantity("rpm", positive=True),
         default=1000.0,
         help="engine speed of the linearization [rpm] (default 1000)",
     )
     group.add_argument(
         "--throttle",
-        type=float,
+        type=throttle,
         default=1.0,
-        help="throttle 0-1: mean torque = throttle x full-load torque (default 1)",
+        help="throttle 0-1, wot, pot or a percentage: mean torque = throttle x full-load torque "
+        "(default 1)",
     )
     group.add_argument(
         "--torque",
-        type=float,
+        type=quantity("N*m"),
         default=None,
         help="mean torque through the clutch [N m] (overrides --throttle)",
     )
     group.add_argument(
         "--damper-amplitude",
-        type=float,
+        type=quantity("deg", positive=True),
         default=1.9,
         metavar="DEG",
         help="twist amplitude at which the damper hysteresis becomes a loss factor "
@@ -85,9 +88,18 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("campbell", help="natural frequencies vs engine speed, with orders")
     add_model_options(p)
-    p.add_argument("--throttle", type=float, default=1.0, help="throttle 0-1 (default 1)")
-    p.add_argument("--rpm-range", default="600:2200", help="LO:HI engine speed [rpm]")
-    p.add_argument("--rpm-step", type=float, default=10.0, help="engine speed step [rpm]")
+    p.add_argument(
+        "--throttle", type=throttle, default=1.0, help="throttle 0-1, wot or pot (default 1)"
+    )
+    p.add_argument(
+        "--rpm-range", default="600:2200", help="LO:HI engine speed [rpm] (default 600:2200)"
+    )
+    p.add_argument(
+        "--rpm-step",
+        type=quantity("rpm", positive=True),
+        default=10.0,
+        help="engine speed step [rpm] (default 10)",
+    )
     p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
     p.add_argument("--json", metavar="FILE", help="write the Campbell data and crossings as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the Campbell diagram")
@@ -99,9 +111,18 @@ def register(subparsers) -> None:
         "response", help="steady-state forced response to engine orders vs engine speed"
     )
     add_model_options(p)
-    p.add_argument("--throttle", type=float, default=1.0, help="throttle 0-1 (default 1)")
-    p.add_argument("--rpm-range", default="600:2200", help="LO:HI engine speed [rpm]")
-    p.add_argument("--rpm-step", type=float, default=5.0, help="engine speed step [rpm]")
+    p.add_argument(
+        "--throttle", type=throttle, default=1.0, help="throttle 0-1, wot or pot (default 1)"
+    )
+    p.add_argument(
+        "--rpm-range", default="600:2200", help="LO:HI engine speed [rpm] (default 600:2200)"
+    )
+    p.add_argument(
+        "--rpm-step",
+        type=quantity("rpm", positive=True),
+        default=5.0,
+        help="engine speed step [rpm] (default 5)",
+    )
     p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
     p.add_argument("--json", metavar="FILE", help="write the response curves and peaks as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the order responses")
@@ -116,7 +137,7 @@ def _register_simulate(subparsers) -> None:
         "simulate", help="nonlinear run-up (or steady / tip-in) simulation of the 16-DOF model"
     )
     add_model_options(p)
-    p.add_argument("--throttle", default="wot", help="wot | pot | 0-1 (default wot)")
+    p.add_argument("--throttle", type=throttle, default="wot", help="wot | pot | 0-1 (default wot)")
     p.add_argument(
         "--scenario",
         default="run_up",
@@ -125,30 +146,45 @@ def _register_simulate(subparsers) -> None:
     )
     p.add_argument(
         "--start-rpm",
-        type=float,
+        type=quantity("rpm", positive=True),
         default=None,
         help="engine speed at the start [rpm] (default: creep speed, 650)",
     )
-    p.add_argument("--end-rpm", type=float, default=2000.0, help="run-up end speed [rpm]")
-    p.add_argument("--end-time", type=float, default=20.0, help="longest simulated time [s]")
+    p.add_argument(
+        "--end-rpm",
+        type=quantity("rpm", positive=True),
+        default=2000.0,
+        help="run-up end speed [rpm] (default 2000)",
+    )
+    p.add_argument(
+        "--end-time",
+        type=quantity("s", positive=True),
+        default=20.0,
+        help="longest simulated time [s] (default 20)",
+    )
     p.add_argument(
         "--ramp",
-        type=float,
+        type=quantity("s", non_negative=True),
         default=None,
         help="throttle ramp time [s] (default 1.5 for a run-up, 0.1 for a tip-in: a pedal "
         "stab that rings the shuffle, as in a tip-in test)",
     )
     p.add_argument(
         "--delay",
-        type=float,
+        type=quantity("s", non_negative=True),
         default=0.0,
         help="run-up: steady creep before the throttle ramp starts [s] (default 0; "
         "torsion calibrate names the delay its predictions used)",
     )
-    p.add_argument("--rate", type=float, default=5120.0, help="output sample rate [Hz]")
+    p.add_argument(
+        "--rate",
+        type=quantity("Hz", positive=True),
+        default=5120.0,
+        help="output sample rate [Hz] (default 5120)",
+    )
     p.add_argument(
         "--step",
-        type=float,
+        type=quantity("s", positive=True),
         default=None,
         help="RK4 step [s] (default: from the highest natural frequency, on the 51.2 kHz grid: "
         "1/25600 s for the study's truck)",
@@ -459,21 +495,6 @@ def cmd_response(args) -> int:
     return _write_outputs(args, result, "plot_order_response")
 
 
-def _throttle(text: str) -> float:
-    from torsion.model.errors import ParameterError
-    from torsion.vocabulary import THROTTLES
-
-    if str(text).lower() in THROTTLES:
-        return THROTTLES[str(text).lower()]
-    try:
-        value = float(text)
-    except ValueError:
-        raise ParameterError(f"--throttle {text!r}: expected wot, pot or a number 0-1") from None
-    if not 0.0 <= value <= 1.0:
-        raise ParameterError(f"--throttle {text!r}: expected 0-1")
-    return value
-
-
 class _SimulationProgress:
     """Simulated time as a progress bar (torsion.progress: a bar in a terminal, a line per
     tenth of the run in a log)."""
@@ -552,7 +573,7 @@ def cmd_simulate(args) -> int:
         raise ParameterError(f"--delay {args.delay}: expected a time >= 0 s")
     scenario = Scenario(
         kind=args.scenario,
-        throttle=_throttle(args.throttle),
+        throttle=args.throttle,
         start_rpm=start,
         end_rpm=args.end_rpm,
         end_time_s=args.end_time,
