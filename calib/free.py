@@ -252,7 +252,10 @@ def apply_bounds(free: list[FreeParameter], texts) -> list[FreeParameter]:
         else:
             lo, hi = _to_si(f, lo, unit, "--bounds", text), _to_si(f, hi, unit, "--bounds", text)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise CalibrationError(f"--bounds {text!r}: need LO < HI, found {lo:g} and {hi:g}")
+            raise CalibrationError(
+                f"--bounds {text!r}: need LO < HI, found {match.group('lo')} and "
+                f"{match.group('hi')}{' ' + unit if unit else ''}"
+            )
         positive = f.kind == "scale" or _is_positive(f)
         if positive and lo <= 0:
             raise CalibrationError(f"--bounds {text!r}: {f.name} must stay positive (LO > 0)")

@@ -50,3 +50,38 @@ def test_a_campaign_manifest_problem_names_the_file(tmp_path):
     bad.write_bytes(b'[campaign]\nname = "\xff"\n')
     with pytest.raises(CampaignError, match=r"bad\.toml: not UTF-8 text"):
         load_plan(bad)
+
+
+@pytest.mark.parametrize(
+    ("tables", "words"),
+    [
+        ('[tracking]\nmethod = "vfk"\n', r"\[tracking\]: unknown tracking method 'vfk'"),
+        (
+            '[calibration]\nfree = ["damper.main_stifness"]\n',
+            r"\[calibration\] free: damper\.main_stifness: .*did you mean damper\.main_stiffness",
+        ),
+        (
+            '[calibration]\nfree = ["damper.main_stiffness"]\n'
+            'bounds = ["damper.main_stiffness=500:250 Nm/deg"]\n',
+            r"\[calibration\] bounds: .*need LO < HI, found 500 and 250 Nm/deg",
+        ),
+        ('[calibration]\ntracking = "fft"\n', r"\[calibration\] tracking: unknown tracking method"),
+    ],
+)
+def test_a_campaign_plan_is_checked_before_any_work(tmp_path, tables, words):
+    """A typo in [tracking] or [calibration] is found when the manifest is read, naming the
+    manifest and the table, not after ingest and tracking (torsion run)."""
+    from torsion.workflow.campaign import CampaignError, load_plan
+
+    manifest = tmp_path / "campaign.toml"
+    manifest.write_text('[campaign]\nname = "x"\n' + tables, encoding="utf-8")
+    with pytest.raises(CampaignError, match=r"campaign\.toml: " + words):
+        load_plan(manifest)
+
+
+def test_the_order_hint_follows_the_orders():
+    from torsion.workflow.campaign import _order_hint
+
+    assert "3rd order" in _order_hint((3.0,)) and "torsion run --orders" in _order_hint((3.0,))
+    low = _order_hint((0.5,))
+    assert "Order 0.5" in low and "3rd" not in low and "lower orders" not in low

@@ -66,13 +66,26 @@ CALIBRATION_KEYS = {
 DEFAULT_TRACKING = TrackingSettings()
 
 
-_ORDER_HINT = (
-    "Engine-order resonances (the 3rd order's clutch mode near 40-50 Hz) need pickup or encoder "
-    "speed channels (declare them in the manifest's [[sensors]]): a CAN engine speed, sent about "
-    "every 10-20 ms, cannot carry them. Check the ingest warnings (which channels carry which "
-    "orders), or track and calibrate lower orders: torsion run --orders, or [tracking] orders "
-    "and [calibration] orders in the manifest."
-)
+def _order_hint(orders) -> str:
+    """What to check when no run carries the tracked ``orders`` (engine orders)."""
+    named = ", ".join(f"{o:g}" for o in orders)
+    low = all(o < 1.0 for o in orders)
+    what = (
+        "The 3rd order's clutch mode (near 40-50 Hz) and the other engine-order resonances need"
+        if not low
+        else f"Order {named} at these speeds needs"
+    )
+    return (
+        f"{what} pickup or encoder speed channels (declare them in the manifest's [[sensors]]): a "
+        "CAN engine speed, sent about every 10-20 ms, carries only low orders. Check the ingest "
+        "warnings (which channels carry which orders)"
+        + (
+            ", or track and calibrate lower orders: torsion run --orders, or [tracking] orders "
+            "and [calibration] orders in the manifest."
+            if not low
+            else "."
+        )
+    )
 
 
 class CampaignError(ValueError):
@@ -181,7 +194,54 @@ def load_plan(manifest_path: str | Path) -> CampaignPlan:
             orders=_orders(table.get("orders", 3.0), f"{where} orders"),
         )
     name = str((data.get("campaign") or {}).get("name") or path.stem)
-    return CampaignPlan(path, name, tracking, calibration)
+    plan = CampaignPlan(path, name, tracking, calibration)
+    _check_plan(plan)
+    return plan
+
+
+def _check_plan(plan: CampaignPlan) -> None:
+    """What the manifest's [tracking] and [calibration] ask for, checked before any work: the
+    tracking settings as tracking checks them, the free parameters, bounds and priors against
+    the calibration's parameter set (a typo found after ingest and tracking costs minutes)."""
+    from torsion.calib.errors import CalibrationError
+    from torsion.ingest.tracking.errors import TrackingError
+    from torsion.ingest.tracking.track import resolve_settings
+    from torsion.model.errors import ParameterError
+
+    where = f"{plan.manifest}: [tracking]"
+    try:
+        resolve_settings(plan.tracking)
+    except TrackingError as exc:
+        raise CampaignError(f"{where}: {exc}") from None
+    cal = plan.calibration
+    if cal is None:
+        return
+    where = f"{plan.manifest}: [calibration]"
+    try:
+        resolve_settings(plan.tracking.with_(method=cal.tracking or plan.tracking.method))
+    except TrackingError as exc:
+        raise CampaignError(f"{where} tracking: {exc}") from None
+    from torsion.calib.free import apply_bounds, apply_priors, parse_free
+    from torsion.model.params import load_parameters
+
+    try:
+        base = load_parameters(params_file=cal.params) if cal.params else load_parameters()
+    except ParameterError as exc:
+        raise CampaignError(f"{where} params: {exc}") from None
+    if not cal.free:  # the defaults of torsion calibrate: bounds and priors are checked then
+        return
+    key = "free"
+    try:
+        free = parse_free(cal.free, base)
+        key = "bounds"
+        apply_bounds(free, cal.bounds)
+        key = "priors"
+        apply_priors(free, cal.priors)
+    except (CalibrationError, ParameterError) as exc:
+        text = str(exc)
+        for option in ("--free", "--bounds", "--priors"):
+            text = text.removeprefix(f"{option}: ").removeprefix(f"{option} ")
+        raise CampaignError(f"{where} {key}: {text}") from None
 
 
 def _fingerprint(*parts: Any) -> str:
@@ -412,10 +472,10 @@ class _Chain:
             if all(r.run in untracked for r in self.run_ups):
                 raise CampaignError(
                     f"{self.ingest_dir}: no run could be tracked with orders "
-                    f"{', '.join(f'{o:g}' for o in self.plan.tracking.orders)}. "
-                    + _ORDER_HINT
-                    + "\n  "
+                    f"{', '.join(f'{o:g}' for o in self.plan.tracking.orders)}:\n  "
                     + "\n  ".join(failed[:10])
+                    + "\n"
+                    + _order_hint(self.plan.tracking.orders)
                 )
             _mark_done(tracking_dir, self.fp_track, time.perf_counter() - t)
         result.timings["track"] = time.perf_counter() - t
@@ -651,7 +711,9 @@ def _calibrate(
                 f"(runs with targets: {', '.join(names) or 'none'})"
             )
     if not targets.observations:
-        raise CampaignError(f"{ingest_dir}: no calibration target in these runs. " + _ORDER_HINT)
+        raise CampaignError(
+            f"{ingest_dir}: no calibration target in these runs. " + _order_hint(cal.orders)
+        )
     settings = Settings(
         method=cal.method,
         fidelity=cal.fidelity,
