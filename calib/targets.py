@@ -154,6 +154,13 @@ def _ingest_folder(folder: Path):
     for candidate in (folder, folder / "ingest"):
         if IngestFolder.is_one(candidate):
             return IngestFolder(candidate)
+    if not folder.exists():
+        raise TargetError(f"{folder}: no such folder (give the output folder of 'torsion ingest')")
+    if not folder.is_dir():
+        raise TargetError(
+            f"{folder}: a file, not a folder (give the output folder of 'torsion ingest', "
+            "not a log or a manifest)"
+        )
     raise TargetError(
         f"{folder}: not a campaign folder: expected runs.csv and runs/<run>.csv as written by "
         "'torsion ingest --out DIR' (or a results folder holding ingest/)"

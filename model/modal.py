@@ -90,7 +90,9 @@ class ModalResult:
         return {
             "network": net.name,
             "gear": net.gear,
-            "engine_speed_rpm": op.engine_speed * 60.0 / (2.0 * math.pi),
+            # 12 digits: the rpm the user gave back as given (1000, not 999.9999999999999 from
+            # its round trip through rad/s)
+            "engine_speed_rpm": float(f"{op.engine_speed * 60.0 / (2.0 * math.pi):.12g}"),
             "torque_nm": op.torque,
             "vehicle_speed_kmh": self.model.vehicle_speed * 3.6,
             "states": dict(self.model.states),

@@ -679,12 +679,22 @@ def load_mass_kg(params: ParameterSet, load: str | float) -> float:
             try:
                 mass, _ = quantity_to_si(text, "kg")
             except UnitError as exc:
-                raise ParameterError(
-                    f"--load {text!r}: expected 'empty', 'full' or a mass in kg ({exc})"
-                ) from None
+                raise ParameterError(_load_message(text, exc)) from None
     if not math.isfinite(mass) or mass <= 0:
         raise ParameterError(f"--load {load!r}: expected a positive vehicle mass in kg")
     return mass
+
+
+def _load_message(text: str, exc: Exception) -> str:
+    """Why ``text`` is not a load: a word like ``fulll`` gets a suggestion, a number with a unit
+    of another kind the unit's reason."""
+    import difflib
+
+    base = f"--load {text!r}: expected 'empty', 'full' or a mass such as 30000 (kg) or '30 t'"
+    if not any(c.isdigit() for c in text):
+        close = difflib.get_close_matches(text.lower(), ["empty", "full"], n=1)
+        return base + (f"; did you mean {close[0]!r}?" if close else "")
+    return f"{base} ({exc})"
 
 
 def load_parameters(

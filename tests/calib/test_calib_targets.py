@@ -330,3 +330,18 @@ def test_no_run_at_all_is_said(tmp_path):
 
     with pytest.raises(TargetError, match="found no acceleration run"):
         usable_runs(_Ingest([], tmp_path), load_parameters(), None, [])
+
+
+def test_a_missing_or_wrong_campaign_folder_is_named_for_what_it_is(tmp_path):
+    from torsion.calib.errors import TargetError
+    from torsion.calib.targets import targets_from_campaign
+    from torsion.model.params import load_parameters
+
+    with pytest.raises(TargetError, match="nope: no such folder"):
+        targets_from_campaign(tmp_path / "nope", load_parameters())
+    log = tmp_path / "log.mcap"
+    log.write_bytes(b"x")
+    with pytest.raises(TargetError, match=r"log\.mcap: a file, not a folder"):
+        targets_from_campaign(log, load_parameters())
+    with pytest.raises(TargetError, match="not a campaign folder"):
+        targets_from_campaign(tmp_path, load_parameters())

@@ -76,6 +76,8 @@ def test_campbell_json_and_plot(tmp_path):
         (["modes", "--load", "heavy"], "--load"),
         (["modes", "--params", "/nonexistent.toml"], "does not exist"),
         (["campbell", "--orders", "x"], "--orders"),
+        (["modes", "--load", "fulll"], "did you mean 'full'?"),
+        (["modes", "--load", "30 s"], "unit 's' has dimension"),
     ],
 )
 def test_errors_are_messages_not_tracebacks(argv, fragment, capsys):
@@ -127,3 +129,12 @@ def test_params_prints_the_si_value_beside_the_written_one(capsys):
     creep = lines["engine.creep_speed"]
     assert float(creep.split("(SI ")[1].split()[0]) == pytest.approx(650 * math.pi / 30, rel=5e-4)
     assert "(SI " not in lines["flywheel.inertia"]  # kg m^2 is SI already
+
+
+def test_modes_json_gives_the_engine_speed_as_given(tmp_path):
+    """1000 rpm goes to rad/s and back: the JSON says 1000, not 999.9999999999999."""
+    out = tmp_path / "m.json"
+    assert run("modes", "--rpm", "1000", "--json", str(out)) == 0
+    assert json.loads(out.read_text())["engine_speed_rpm"] == 1000.0
+    assert run("modes", "--rpm", "104.71975511965977 rad/s", "--json", str(out)) == 0
+    assert json.loads(out.read_text())["engine_speed_rpm"] == 1000.0  # 1000 x 2 pi / 60
