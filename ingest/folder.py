@@ -7,7 +7,9 @@ Layout of an ingest folder (``docs/formats.md``):
   :class:`RunRow` records, typed, each knowing its line;
 - ``runs/<run>.csv``: the run's speeds, a speed CSV (below), read by :meth:`IngestFolder.run`;
 - ``runs/<run>.sensors.json``: ``{"teeth": {"<place>": N}}``, the pulse sensors' teeth, when
-  the run's speeds came from pulses (tracking refuses orders above teeth/2 of a shaft);
+  the run's speeds came from pulses (tracking refuses orders above teeth/2 of a shaft), and
+  ``"source_rate_hz": {"<channel>": Hz}`` when a channel came slower than the run's grid (a CAN
+  engine speed: tracking refuses orders above 45 % of that rate);
 - ``signals.parquet`` and ``summary.json``: the decoded CAN signals and what ingest did.
 
 A campaign keeps the saved tracking of each run beside the ingest folder, in
@@ -227,6 +229,27 @@ def read_sensors(path: str | Path) -> dict[str, int]:
         return {str(k): int(v) for k, v in data["teeth"].items()}
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise SpeedFileError(f"{path}: not a sensors file ({exc})") from None
+
+
+def read_source_rates(path: str | Path) -> dict[str, float]:
+    """Each channel's source rate [Hz] from a run's sensors sidecar (``source_rate_hz``: the
+    CAN signal's message rate, a sampled channel's logger rate, when below the run's grid);
+    ``{}`` without a sidecar or that entry. A sidecar that is not one raises
+    :class:`SpeedFileError`."""
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        rates = {str(k): float(v) for k, v in (data.get("source_rate_hz") or {}).items()}
+    except (ValueError, TypeError, AttributeError) as exc:
+        raise SpeedFileError(f"{path}: not a sensors file ({exc})") from None
+    bad = [k for k, v in rates.items() if not (np.isfinite(v) and v > 0)]
+    if bad:
+        raise SpeedFileError(
+            f"{path}: source_rate_hz of {bad[0]!r} is {rates[bad[0]]!r}, expected a positive rate"
+        )
+    return rates
 
 
 def write_sensors(
@@ -514,7 +537,8 @@ def read_speed_table(path: str | Path, reference: str | None = None) -> Run:
 
     The run's reference is ``reference``, else ``flywheel`` when present, else the first speed
     column. ``metadata["gaps"]`` maps each channel with a NaN to where its first one is
-    (``"line L, column C"``), ``metadata["teeth"]`` the sensors sidecar's teeth. Raises
+    (``"line L, column C"``), ``metadata["teeth"]`` the sensors sidecar's teeth and
+    ``metadata["source_rate_hz"]`` its channels' source rates (:func:`read_source_rates`). Raises
     :class:`SpeedFileError` naming the file, line and column of any other problem.
     """
     path = Path(path)
@@ -555,9 +579,13 @@ def read_speed_table(path: str | Path, reference: str | None = None) -> Run:
     metadata: dict = {"comments": header.comments} if header.comments else {}
     if gaps:
         metadata["gaps"] = gaps
-    teeth = read_sensors(path.with_name(f"{path.stem}.sensors.json"))
+    sidecar = path.with_name(f"{path.stem}.sensors.json")
+    teeth = read_sensors(sidecar)
     if teeth:  # written by `torsion ingest`: teeth of the pulse sensors
         metadata["teeth"] = teeth
+    source_rates = read_source_rates(sidecar)
+    if source_rates:  # written by `torsion ingest`: CAN message rates below the grid's
+        metadata["source_rate_hz"] = source_rates
     return Run(
         name=path.stem,
         start_s=float(time_s[0]),

@@ -241,8 +241,12 @@ def _shaft_options(name: str, meta: dict, engine: str | None, speeds: dict) -> d
 
 
 class _Resampled:
-    def __init__(self, time_s, speed_rpm, rate_hz):
+    """A sampled speed channel on the campaign's grid (``rate_hz``); ``source_rate_hz`` the
+    logger's own rate, which bounds the orders it carries when below the grid's."""
+
+    def __init__(self, time_s, speed_rpm, rate_hz, source_rate_hz=None):
         self.time_s, self.speed_rpm, self.rate_hz = time_s, speed_rpm, rate_hz
+        self.source_rate_hz = source_rate_hz
 
 
 def _resampled(channel, rate: float) -> _Resampled:
@@ -250,7 +254,10 @@ def _resampled(channel, rate: float) -> _Resampled:
     t = channel.time_s
     i0, i1 = int(np.ceil(t[0] * rate - 1e-9)), int(np.floor(t[-1] * rate + 1e-9))
     grid = np.arange(i0, i1 + 1) / rate
-    return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
+    own = float(getattr(channel, "rate_hz", 0.0) or 0.0)
+    return _Resampled(
+        grid, np.interp(grid, t, channel.data.astype(np.float64)), rate, own if own > 0 else None
+    )
 
 
 def _unique_files(files: list) -> tuple[list, list[str]]:
@@ -565,12 +572,16 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({},
             if (meta := {**_sensor_meta(log, name), **manifest.sensors.get(name, {})})
             and meta.get("teeth")
         }
-        if teeth:
+        # and each channel's source rate (a CAN signal's message rate, a sampled channel's
+        # logger rate): tracking refuses orders above 45 % of it, whatever the run's grid
+        source_rates = run.metadata.get("source_rate_hz") or {}
+        if teeth or source_rates:
             from .diagnostics import run_sensors
 
-            write_sensors(
-                folder.sensors_json(run.name), teeth, run_sensors(run, teeth, *sensors[:2])
-            )
+            content = run_sensors(run, teeth, *sensors[:2])
+            if source_rates:
+                content["source_rate_hz"] = dict(source_rates)
+            write_sensors(folder.sensors_json(run.name), teeth, content)
 
 
 def _json_default(value: Any) -> Any:

@@ -52,7 +52,7 @@ import numpy as np
 import pandas as pd
 
 from .folder import RUNS_COLUMNS
-from .samples import Samples, hold, series, spn_series
+from .samples import Samples, hold, sample_rate, series, spn_series
 from .types import Run
 
 # the longest run-detection grid (points): 5e7 at 50 Hz is 11.6 days of log, 400 MB of float64;
@@ -621,6 +621,14 @@ class _LogContext:
         )
 
 
+def _message_rate(samples, start_s: float, end_s: float) -> float:
+    """The rate [Hz] at which ``samples`` (a CAN signal) came over ``start_s … end_s`` (1 / the
+    median interval, :func:`sample_rate`); over the whole log when the span holds fewer than
+    two messages."""
+    rate = sample_rate(samples.within(start_s, end_s)[0])
+    return rate if rate > 0 else float(samples.rate())
+
+
 def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
     facts = log.facts
     prefix, file, speeds, reference, engine = (
@@ -641,10 +649,20 @@ def _make_run(log: _LogContext, number, start, end, pedal, gears, ratio) -> Run:
         rate = criteria.can_rate_hz
     i0, i1 = int(np.ceil(start * rate - 1e-9)), int(np.floor(end * rate + 1e-9))
     t = np.arange(i0, i1 + 1) / rate
+    source_rates: dict[str, float] = {}
     for name, result in speeds.items():
         channels[name] = np.interp(t, result.time_s, result.speed_rpm, left=np.nan, right=np.nan)
+        # a sampled rpm channel logged slower than the grid carries only its logger's rate
+        own = getattr(result, "source_rate_hz", None)
+        if own and own < rate * (1 - 1e-9):
+            source_rates[name] = float(own)
     if reference == "engine_speed" and len(engine):
         channels["engine_speed"] = engine.interp(t)
+        # the run's grid is `rate`, but the CAN signal carries only its own message rate
+        # (EEC1 every 10 to 20 ms): tracking checks orders against this one
+        source_rates["engine_speed"] = _message_rate(engine, float(t[0]), float(t[-1]))
+    if source_rates:
+        metadata["source_rate_hz"] = source_rates
     reference_speed = channels[reference]
 
     run_gear = gear

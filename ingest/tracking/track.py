@@ -129,6 +129,12 @@ class _Context:
         return self.settings.orders
 
     @property
+    def information_rate_hz(self) -> float:
+        """The rate of the slowest information tracked: the run's sample rate, or a tracked
+        channel's lower source rate (:func:`_check_rate_limits`)."""
+        return min([self.fs, *_source_rates(self.run, [self.reference, *self.names]).values()])
+
+    @property
     def rpm_min(self) -> float:
         return float(np.min(self.ref_rpm))
 
@@ -186,12 +192,7 @@ def _prepare(run: Run, s: TrackingSettings) -> _Context:
         )
     rpm_min, rpm_max = float(np.min(ref_rpm)), float(np.max(ref_rpm))
     _check_order_limits(run, names, reference, s.orders, ref_rpm)
-    top = max(s.orders) * rpm_max / 60.0
-    if top >= 0.45 * fs:
-        raise TrackingError(
-            f"order {order_key(max(s.orders))} reaches {top:.1f} Hz at {rpm_max:.0f} rpm, above "
-            f"45 % of the sample rate {fs:g} Hz: choose lower orders or a faster-sampled run"
-        )
+    _check_rate_limits(run, [reference, *names], s.orders, rpm_max, fs)
     lowest_hz = min(s.orders) * rpm_min / 60.0
     if s.trend_cutoff_hz > 0.5 * lowest_hz:
         warnings.append(
@@ -482,6 +483,35 @@ def track_run(
         warnings=list(run.warnings) + ctx.warnings,
         tracking=s,
     )
+
+
+def _source_rates(run: Run, names) -> dict[str, float]:
+    """The source rates [Hz] ingest recorded for those of ``names`` that have one."""
+    sources = run.metadata.get("source_rate_hz") or {}
+    return {n: float(sources[n]) for n in dict.fromkeys(names) if n in sources}
+
+
+def _check_rate_limits(run: Run, names, orders, rpm_max: float, fs: float) -> None:
+    """Refuse orders above 45 % of the rate of the slowest information among ``names``: the
+    run's sample rate ``fs``, or a channel's own source rate (``metadata["source_rate_hz"]``,
+    written by ingest: a CAN engine speed sent every 20 ms is put on the run's 100 Hz grid but
+    carries only 50 Hz, and an order above 22.5 Hz in it is an alias, not a resonance)."""
+    top = max(orders) * rpm_max / 60.0
+    own = _source_rates(run, names)
+    slowest = min(own, key=own.get) if own else None
+    if slowest is not None and own[slowest] < fs and top >= 0.45 * own[slowest]:
+        raise TrackingError(
+            f"run {run.name!r}: order {order_key(max(orders))} reaches {top:.1f} Hz at "
+            f"{rpm_max:.0f} rpm, above 45 % of the {own[slowest]:.4g} Hz source rate of channel "
+            f"{slowest!r} (resampled onto the run's {fs:g} Hz grid, it holds only aliases above "
+            f"{0.45 * own[slowest]:.4g} Hz); choose orders up to "
+            f"{0.45 * own[slowest] * 60.0 / rpm_max:.3g}, or channels sampled faster"
+        )
+    if top >= 0.45 * fs:
+        raise TrackingError(
+            f"order {order_key(max(orders))} reaches {top:.1f} Hz at {rpm_max:.0f} rpm, above "
+            f"45 % of the sample rate {fs:g} Hz: choose lower orders or a faster-sampled run"
+        )
 
 
 def _check_order_limits(run: Run, names, reference: str, orders, ref_rpm) -> None:

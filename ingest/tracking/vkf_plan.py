@@ -152,7 +152,7 @@ def vkf_plan(ctx: _Context) -> VkfPlan:
     distinguishable = math.sqrt(alpha) <= half * rev_min
     joint: list[float] = []
     if s.joint_neighbours and distinguishable:
-        top_hz = 0.45 * ctx.fs
+        top_hz = 0.45 * ctx.information_rate_hz  # no neighbour beyond a channel's own rate
         for o in s.orders:
             for nb in (o - half, o + half):
                 nb = round(nb, 9)
