@@ -10,7 +10,8 @@ engine speed, at any speed.
 
 :func:`order_reach` gives that per channel; :func:`reach_summary` one line per file for the
 console and ``summary.json``; :func:`reach_warning` says when no channel of a file carries an
-order over the speed range it reaches.
+order over the speed range it reaches. A file whose engine speed stays below ``RUNNING_MIN_RPM``
+(100 rpm) has no reach: its ``max_order`` is None in ``summary.json``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ from .samples import sample_rate, series
 
 TRACKING_LIMIT = 0.45  # highest order frequency the tracker takes, as a fraction of the rate
 DEFAULT_ORDER = 3.0  # the six-cylinder four-stroke engine's firing order
+# below this top speed the engine did not run (a starter cranks a diesel at 150-250 rpm, it
+# idles at 500 rpm and more): an order reach at 0 rpm would be an order of infinity
+RUNNING_MIN_RPM = 100.0
 
 
 @dataclass(frozen=True)
@@ -37,9 +41,17 @@ class OrderReach:
     shaft_ratio: float | None = None  # shaft speed / engine speed
 
     @property
+    def engine_ran(self) -> bool:
+        """Whether the file's top engine speed is a running engine's (``RUNNING_MIN_RPM``)."""
+        return self.top_rpm >= RUNNING_MIN_RPM
+
+    @property
     def rate_order_limit(self) -> float:
-        """Highest engine order the sample rate carries at ``top_rpm``."""
-        return TRACKING_LIMIT * self.rate_hz * 60.0 / max(self.top_rpm, 1e-9)
+        """Highest engine order the sample rate carries at ``top_rpm`` (NaN when the engine
+        did not run: no order reach)."""
+        if not self.engine_ran:
+            return math.nan
+        return TRACKING_LIMIT * self.rate_hz * 60.0 / self.top_rpm
 
     @property
     def teeth_order_limit(self) -> float:
@@ -50,6 +62,9 @@ class OrderReach:
 
     @property
     def max_order(self) -> float:
+        """Highest engine order carried at ``top_rpm``; NaN when the engine did not run."""
+        if not self.engine_ran:
+            return math.nan
         return min(self.rate_order_limit, self.teeth_order_limit)
 
     def max_rpm(self, order: float) -> float:
@@ -81,6 +96,11 @@ def reach_summary(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
     if not reaches:
         return f"{path}: no speed channel (no engine order can be tracked)"
     top = max(r.top_rpm for r in reaches)
+    if top < RUNNING_MIN_RPM:
+        return (
+            f"{path}: the engine did not run (top engine speed {top:.0f} rpm, below "
+            f"{RUNNING_MIN_RPM:.0f} rpm): no order reach"
+        )
     ranked = sorted(reaches, key=lambda r: -r.max_order)
     parts = ", ".join(
         f"{r.channel} {r.max_order:.3g}"
@@ -107,6 +127,8 @@ def reach_warning(path: str, reaches: list[OrderReach], order: float = DEFAULT_O
     if not reaches:
         return None
     top = max(r.top_rpm for r in reaches)
+    if top < RUNNING_MIN_RPM:
+        return None  # no speed range to carry an order over (reach_summary says so)
     best = max(reaches, key=lambda r: r.max_rpm(order))
     if best.max_rpm(order) >= top:
         return None

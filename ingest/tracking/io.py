@@ -78,6 +78,9 @@ def run_from_testlog(path: str | Path, reference: str | None = None) -> Run:
     if reference is None:
         reference = "flywheel" if "flywheel" in data else next(iter(data))
     meta = dict(log.metadata)
+    slower = {n: float(c.rate_hz) for n, c in speeds.items() if float(c.rate_hz) < rate_hz}
+    if slower:  # interpolated, they still carry only their own rate (tracking checks it)
+        meta["source_rate_hz"] = slower
     return Run(
         name=path.stem,
         start_s=start_s,
