@@ -78,3 +78,30 @@ def test_a_single_sample_has_no_rate_and_says_so():
     assert best in warning
     assert "0 Hz" not in warning
     assert "engine_speed (CAN) 0 (no sample rate)" in reach_summary("candump.log", [one])
+
+
+def test_an_engine_that_did_not_run_has_no_order_reach():
+    # below RUNNING_MIN_RPM (100 rpm) the order limit 0.45 f_s 60 / n has no meaning (n -> 0)
+    stopped = order_reach("engine_speed (CAN)", 10.0, 0.0)
+    assert stopped.to_dict()["max_order"] is None
+    line = reach_summary("tp.MF4", [stopped])
+    assert line == "tp.MF4: the engine did not run (top engine speed 0 rpm, below 100 rpm): " + (
+        "no order reach"
+    )
+    assert reach_warning("tp.MF4", [stopped]) is None
+    cranking = order_reach("engine_speed (CAN)", 10.0, 150.0)  # a starter's speed: a reach
+    assert cranking.max_order == pytest.approx(0.45 * 10 * 60 / 150)
+
+
+def test_a_real_log_of_a_stopped_engine_says_so(tp_mf4, tmp_path, capsys):
+    # the CSS Electronics transport-protocol MF4 holds EEC1 at 10 Hz with 0 rpm throughout
+    import json
+
+    from torsion.cli.main import main
+
+    assert main(["ingest", str(tp_mf4), "--out", str(tmp_path / "out")]) == 0
+    assert "the engine did not run (top engine speed 0 rpm" in capsys.readouterr().err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    (reach,) = summary["files"][0]["order_reach"]
+    assert summary["files"][0]["ranges"]["engine_speed [rpm]"] == [0.0, 0.0]
+    assert reach["top_rpm"] == 0.0 and reach["max_order"] is None

@@ -55,8 +55,9 @@ def _profile(t: np.ndarray):
     return rpm, pedal, gear, clutch, shifting.astype(int), 1 - clutch, np.where(shifting, 40.0, 0.0)
 
 
-def write_drive_log(path, seconds: float = 66.0):
-    """A candump ``-L`` log of the drive of :func:`_profile`: EEC1 (engine speed) and EEC2
+def write_drive_log(path, seconds: float = 66.0, engine_period_ms: int = 10):
+    """A candump ``-L`` log of the drive of :func:`_profile`: EEC1 (engine speed, every
+    ``engine_period_ms``, a multiple of 10) and EEC2
     (pedal) at 100 Hz from the engine (0x00), EEC1 also at 20 Hz from a second source (0x01,
     with other values: run detection reads the source sending the most), ETC1 (engaged, shift in
     process, output shaft speed, clutch slip) and CCVS1 (clutch switch) at 100 Hz, ETC2 (current
@@ -69,7 +70,7 @@ def write_drive_log(path, seconds: float = 66.0):
     for k in range(n):
         slot = k % 10
         time = 1_700_000_000.0 + t[k]
-        if slot == 0:
+        if slot == 0 and k % engine_period_ms == 0:
             raw = round(rpm[k] / 0.125)
             body = f"0CF00400#FF7D7D{raw & 0xFF:02X}{raw >> 8:02X}FFFFFF"
         elif slot == 1:
