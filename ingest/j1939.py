@@ -582,6 +582,9 @@ class StreamDecoder:
     def __init__(self, dbc: Any = None, source: str = "") -> None:
         self.by_pgn, self.by_standard_id = decoding_plans(dbc)
         self.transport = TransportReassembler(source)
+        self.frames = 0  # frames fed
+        self.matched = 0  # of them, frames (or transported messages) the DBC holds a message of
+        self.pgns: set[int] = set()  # PGNs of the extended frames and transported messages seen
 
     def decode(self, frames_df: pd.DataFrame) -> pd.DataFrame:
         if frames_df is None or len(frames_df) == 0:
@@ -593,12 +596,15 @@ class StreamDecoder:
         datas = frames_df["data"].to_numpy()
         pgn = np.where(extended, pgn_from_id(ident), -1)
         source_address = np.where(extended, ident & 0xFF, -1)
+        self.frames += len(ident)
+        self.pgns.update(int(v) for v in np.unique(pgn[extended]))
 
         pieces: list[_Piece] = []
         for group_pgn, (message, plans) in by_pgn.items():
             selected = np.flatnonzero(pgn == group_pgn)
             if len(selected) == 0:
                 continue
+            self.matched += len(selected)
             pieces += _decode_group(
                 message,
                 plans,
@@ -610,6 +616,7 @@ class StreamDecoder:
             )
         for frame_id, (message, plans) in by_standard_id.items():
             selected = np.flatnonzero(~extended & (ident == frame_id))
+            self.matched += len(selected)
             if len(selected):
                 pieces += _decode_group(
                     message,
@@ -625,9 +632,11 @@ class StreamDecoder:
         groups: dict[int, list[TransportMessage]] = {}
         for item in transported:
             groups.setdefault(item.pgn, []).append(item)
+        self.pgns.update(groups)
         for group_pgn, items in groups.items():
             if group_pgn not in by_pgn:
                 continue
+            self.matched += len(items)
             message, plans = by_pgn[group_pgn]
             pieces += _decode_group(
                 message,
@@ -644,6 +653,62 @@ class StreamDecoder:
 
     def finish(self) -> list[str]:
         return self.transport.finish()
+
+    def coverage_warnings(self, source: str, dbc: str | Path, needed=None) -> list[str]:
+        """What a user DBC ``dbc`` missed of the log ``source``: none of its frames decoded,
+        or a quantity run detection reads (``needed``, default ``ingest.spill.RUN_SPNS``) whose
+        PGN the log carries and the workbench DBC decodes, but ``dbc`` does not."""
+        if not self.frames:
+            return []
+        if not self.matched:
+            return [
+                f"{source}: the DBC {dbc} decodes none of the log's {self.frames} frames "
+                f"(PGNs in the log: {_pgn_list(self.pgns)}): no signals, no runs; give a DBC "
+                "with these messages, or none for the workbench's J1939 DBC"
+            ]
+        if needed is None:
+            from .spill import RUN_SPNS as needed
+        workbench, _ = decoding_plans(None)
+        have = {p.spn for _, plans in self.by_pgn.values() for p in plans if p.spn is not None}
+        missing = []
+        for spn in needed:
+            pgns = [
+                pgn
+                for pgn, (_, plans) in workbench.items()
+                if pgn in self.pgns and any(p.spn == spn for p in plans)
+            ]
+            if pgns and spn not in have:
+                message, plans = workbench[pgns[0]]
+                name = next(p.name for p in plans if p.spn == spn)
+                what = RUN_QUANTITIES.get(spn, name)
+                missing.append(f"{what} (SPN {spn} {name}, PGN 0x{pgns[0]:04X} {message.name})")
+        if not missing:
+            return []
+        return [
+            f"{source}: the log carries what runs are cut by, but the DBC {dbc} does not decode "
+            f"it (the workbench's J1939 DBC does): {'; '.join(missing)}; runs are cut without "
+            "it: add the signals to the DBC, or ingest without --dbc"
+        ]
+
+
+# the quantities run detection reads (ingest.runs), by SPN, as a warning names them
+RUN_QUANTITIES = {
+    190: "the engine speed",
+    91: "the accelerator pedal",
+    191: "the output-shaft speed",
+    1760: "the vehicle weight",
+    523: "the current gear",
+    574: "the shift-in-process state",
+    598: "the clutch switch",
+    522: "the clutch slip",
+    560: "the driveline-engaged state",
+}
+
+
+def _pgn_list(pgns, most: int = 8) -> str:
+    listed = sorted(pgns)
+    text = ", ".join(f"0x{p:04X}" for p in listed[:most])
+    return (text + f" and {len(listed) - most} more" if len(listed) > most else text) or "none"
 
 
 def decode(

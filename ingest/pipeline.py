@@ -306,6 +306,7 @@ def ingest_batch(
 
     out_dir = Path(out_dir)
     _check_outputs(manifest, out_dir)
+    _check_dbcs(manifest, dbc)
     chunk = DEFAULT_CHUNK_FRAMES if chunk_frames is None else int(chunk_frames)
     if chunk < 1:
         raise IngestError(f"chunk_frames = {chunk_frames}: expected a positive number of frames")
@@ -333,6 +334,7 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
             sink.add(signals)
             del signals
         warnings = list(chunks.warnings) + decoder.finish() + sink.run_row_warnings()
+        warnings += _dbc_coverage(decoder, entry, entry.dbc or dbc)
         sink.largest_chunk_bytes += chunks.largest_chunk_bytes
         sink.chunks = chunks.chunks
         log = TestLog(source=str(entry.path), metadata=dict(chunks.metadata), warnings=warnings)
@@ -346,13 +348,32 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
     warnings = list(log.warnings)
     frames = 0 if log.can_frames is None else len(log.can_frames)
     if frames:
-        sink.add(
-            j1939.decode(
-                log.can_frames, entry.dbc or dbc, warnings=warnings, source=str(entry.path)
-            )
-        )
+        decoder = j1939.StreamDecoder(entry.dbc or dbc, source=str(entry.path))
+        sink.add(decoder.decode(log.can_frames))  # what j1939.decode does, its decoder kept
+        warnings += decoder.finish()
+        warnings += _dbc_coverage(decoder, entry, entry.dbc or dbc)
     log.can_frames = None  # decoded: the frames are not needed any more
     return log, frames, warnings
+
+
+def _dbc_coverage(decoder, entry, dbc) -> list[str]:
+    """A user DBC's gaps on this log (:meth:`ingest.j1939.StreamDecoder.coverage_warnings`);
+    none for the workbench's own DBC."""
+    from . import j1939
+
+    if dbc is None or Path(dbc).resolve() == j1939.workbench_dbc_path().resolve():
+        return []
+    return decoder.coverage_warnings(str(entry.path), dbc)
+
+
+def _check_dbcs(manifest: Manifest, dbc) -> None:
+    """Parse every DBC the batch uses once, before any file: an unreadable one fails the
+    batch up front (naming the DBC and cantools' reason), not each log file."""
+    from . import j1939
+
+    for path in dict.fromkeys([dbc or manifest.dbc, *(e.dbc for e in manifest.files)]):
+        if path is not None:
+            j1939.load_dbc(path)
 
 
 @dataclass(frozen=True)
