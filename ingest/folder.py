@@ -8,8 +8,8 @@ Layout of an ingest folder (``docs/formats.md``):
 - ``runs/<run>.csv``: the run's speeds, a speed CSV (below), read by :meth:`IngestFolder.run`;
 - ``runs/<run>.sensors.json``: ``{"teeth": {"<place>": N}}``, the pulse sensors' teeth, when
   the run's speeds came from pulses (tracking refuses orders above teeth/2 of a shaft), and
-  ``"source_rate_hz": {"<channel>": Hz}`` when a channel came slower than the run's grid (a CAN
-  engine speed: tracking refuses orders above 45 % of that rate);
+  ``"source_rate_hz": {"<channel>": Hz}``: a CAN engine speed's message rate, a sampled rpm
+  channel's logger rate when below the run's grid (tracking refuses orders above 45 % of it);
 - ``signals.parquet`` and ``summary.json``: the decoded CAN signals and what ingest did.
 
 A campaign keeps the saved tracking of each run beside the ingest folder, in
@@ -233,7 +233,7 @@ def read_sensors(path: str | Path) -> dict[str, int]:
 
 def read_source_rates(path: str | Path) -> dict[str, float]:
     """Each channel's source rate [Hz] from a run's sensors sidecar (``source_rate_hz``: the
-    CAN signal's message rate, a sampled channel's logger rate, when below the run's grid);
+    CAN signal's message rate; a sampled channel's logger rate, when below the run's grid);
     ``{}`` without a sidecar or that entry. A sidecar that is not one raises
     :class:`SpeedFileError`."""
     path = Path(path)
