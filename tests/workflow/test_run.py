@@ -126,17 +126,24 @@ def test_can_only_logs_end_with_a_clear_message(tmp_path, capsys):
     assert rc == 2
     assert "Traceback" not in err
     assert "pickup or encoder" in err and "truck_drive_normal_r01" in err
-    # --orders: the campaign's orders, tracked and calibrated; order 1 is tracked from the
-    # 50 Hz CAN engine speed, and the chain still ends with a message naming what is missing
+    # --orders: the campaign's orders, tracked and calibrated. Order 1 reaches 28 Hz at the
+    # runs' 1700 rpm, beyond 45 % of the 50 Hz CAN engine speed (EEC1 every 20 ms): refused,
+    # naming that rate; order 0.5 is tracked from it, and the chain still ends with a message
+    # naming what is missing
+    args = ["run", str(manifest), "--no-rrd", "--quiet", "--orders"]
+    rc = main([*args, "1", "--out", str(tmp_path / "one")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err and "pickup or encoder" in err
+    assert "source rate of channel 'engine_speed'" in err
     out = tmp_path / "low"
-    rc = main(["run", str(manifest), "--out", str(out), "--no-rrd", "--quiet", "--orders", "1"])
+    rc = main([*args, "0.5", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err and "pickup or encoder" in err
     saved = out / "tracking" / "truck_drive_normal_r01.json"
     tracked = json.loads(saved.read_text(encoding="utf-8"))
-    assert tracked["settings"]["tracking"]["orders"] == [1.0]
+    assert tracked["settings"]["tracking"]["orders"] == [0.5]
     # calibrate alone says why there is no target, run by run
-    args = ["calibrate", str(out / "ingest"), "--orders", "1", "--out", str(tmp_path / "c")]
+    args = ["calibrate", str(out / "ingest"), "--orders", "0.5", "--out", str(tmp_path / "c")]
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "no target in these runs (run truck_drive_normal_r01: " in err
