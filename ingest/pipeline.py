@@ -241,8 +241,12 @@ def _shaft_options(name: str, meta: dict, engine: str | None, speeds: dict) -> d
 
 
 class _Resampled:
-    def __init__(self, time_s, speed_rpm, rate_hz):
+    """A sampled speed channel on the campaign's grid (``rate_hz``); ``source_rate_hz`` the
+    logger's own rate, which bounds the orders it carries when below the grid's."""
+
+    def __init__(self, time_s, speed_rpm, rate_hz, source_rate_hz=None):
         self.time_s, self.speed_rpm, self.rate_hz = time_s, speed_rpm, rate_hz
+        self.source_rate_hz = source_rate_hz
 
 
 def _resampled(channel, rate: float) -> _Resampled:
@@ -250,7 +254,10 @@ def _resampled(channel, rate: float) -> _Resampled:
     t = channel.time_s
     i0, i1 = int(np.ceil(t[0] * rate - 1e-9)), int(np.floor(t[-1] * rate + 1e-9))
     grid = np.arange(i0, i1 + 1) / rate
-    return _Resampled(grid, np.interp(grid, t, channel.data.astype(np.float64)), rate)
+    own = float(getattr(channel, "rate_hz", 0.0) or 0.0)
+    return _Resampled(
+        grid, np.interp(grid, t, channel.data.astype(np.float64)), rate, own if own > 0 else None
+    )
 
 
 def _unique_files(files: list) -> tuple[list, list[str]]:
@@ -299,6 +306,7 @@ def ingest_batch(
 
     out_dir = Path(out_dir)
     _check_outputs(manifest, out_dir)
+    _check_dbcs(manifest, dbc)
     chunk = DEFAULT_CHUNK_FRAMES if chunk_frames is None else int(chunk_frames)
     if chunk < 1:
         raise IngestError(f"chunk_frames = {chunk_frames}: expected a positive number of frames")
@@ -326,6 +334,7 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
             sink.add(signals)
             del signals
         warnings = list(chunks.warnings) + decoder.finish() + sink.run_row_warnings()
+        warnings += _dbc_coverage(decoder, entry, entry.dbc or dbc)
         sink.largest_chunk_bytes += chunks.largest_chunk_bytes
         sink.chunks = chunks.chunks
         log = TestLog(source=str(entry.path), metadata=dict(chunks.metadata), warnings=warnings)
@@ -339,13 +348,32 @@ def _read_file(entry, manifest, dbc, strict, chunk_frames, sink):
     warnings = list(log.warnings)
     frames = 0 if log.can_frames is None else len(log.can_frames)
     if frames:
-        sink.add(
-            j1939.decode(
-                log.can_frames, entry.dbc or dbc, warnings=warnings, source=str(entry.path)
-            )
-        )
+        decoder = j1939.StreamDecoder(entry.dbc or dbc, source=str(entry.path))
+        sink.add(decoder.decode(log.can_frames))  # what j1939.decode does, its decoder kept
+        warnings += decoder.finish()
+        warnings += _dbc_coverage(decoder, entry, entry.dbc or dbc)
     log.can_frames = None  # decoded: the frames are not needed any more
     return log, frames, warnings
+
+
+def _dbc_coverage(decoder, entry, dbc) -> list[str]:
+    """A user DBC's gaps on this log (:meth:`ingest.j1939.StreamDecoder.coverage_warnings`);
+    none for the workbench's own DBC."""
+    from . import j1939
+
+    if dbc is None or Path(dbc).resolve() == j1939.workbench_dbc_path().resolve():
+        return []
+    return decoder.coverage_warnings(str(entry.path), dbc)
+
+
+def _check_dbcs(manifest: Manifest, dbc) -> None:
+    """Parse every DBC the batch uses once, before any file: an unreadable one fails the
+    batch up front (naming the DBC and cantools' reason), not each log file."""
+    from . import j1939
+
+    for path in dict.fromkeys([dbc or manifest.dbc, *(e.dbc for e in manifest.files)]):
+        if path is not None:
+            j1939.load_dbc(path)
 
 
 @dataclass(frozen=True)
@@ -565,12 +593,16 @@ def _write_runs(out_dir: Path, runs: list, manifest: Manifest, log, sensors=({},
             if (meta := {**_sensor_meta(log, name), **manifest.sensors.get(name, {})})
             and meta.get("teeth")
         }
-        if teeth:
+        # and each channel's source rate (a CAN signal's message rate, a sampled channel's
+        # logger rate): tracking refuses orders above 45 % of it, whatever the run's grid
+        source_rates = run.metadata.get("source_rate_hz") or {}
+        if teeth or source_rates:
             from .diagnostics import run_sensors
 
-            write_sensors(
-                folder.sensors_json(run.name), teeth, run_sensors(run, teeth, *sensors[:2])
-            )
+            content = run_sensors(run, teeth, *sensors[:2])
+            if source_rates:
+                content["source_rate_hz"] = dict(source_rates)
+            write_sensors(folder.sensors_json(run.name), teeth, content)
 
 
 def _json_default(value: Any) -> Any:
