@@ -192,7 +192,9 @@ def _prepare(run: Run, s: TrackingSettings) -> _Context:
         )
     rpm_min, rpm_max = float(np.min(ref_rpm)), float(np.max(ref_rpm))
     _check_order_limits(run, names, reference, s.orders, ref_rpm)
-    _check_rate_limits(run, [reference, *names], s.orders, rpm_max, fs)
+    # the tracked channels only: the reference gives the speed axis, its trend below
+    # trend_cutoff_hz, which a slow CAN engine speed carries (a pickup tracked against it is fine)
+    _check_rate_limits(run, names, s.orders, rpm_max, fs)
     lowest_hz = min(s.orders) * rpm_min / 60.0
     if s.trend_cutoff_hz > 0.5 * lowest_hz:
         warnings.append(

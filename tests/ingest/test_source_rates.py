@@ -68,3 +68,16 @@ def test_the_command_line_refuses_and_names_the_rate(can_run, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "50 Hz source rate of channel 'engine_speed'" in err
+
+
+def test_a_slow_reference_does_not_limit_a_fast_channel(can_run):
+    """The reference gives the speed axis only (its trend below 2 Hz): a channel sampled at the
+    grid's rate tracked against a 50 Hz CAN engine speed keeps the grid's limit."""
+    run = load_run(can_run)
+    run.speeds_rpm["pickup"] = run.speeds_rpm["engine_speed"].copy()  # no source rate: the grid's
+    got = track_run(
+        run, orders=(1.2,), method="map", reference="engine_speed", channels=("pickup",)
+    )
+    assert "pickup" in got.channels
+    with pytest.raises(TrackingError, match=r"50 Hz source rate"):
+        track_run(run, orders=(1.2,), method="map", reference="engine_speed")
