@@ -24,10 +24,11 @@ def build_session(args, orders, params_file):
     from .sources import CanSource, ReplaySource, parse_rate
     from .viewer import LiveViewer
 
-    sensors, rate_hz, prefix, base = {}, 2048.0, "live", None
-    if args.manifest:
-        from torsion.ingest.manifest import load_manifest
+    from torsion.ingest.manifest import Manifest, load_manifest
 
+    # without a manifest, the speed rate `torsion ingest` gives plain files
+    sensors, rate_hz, prefix, base = {}, Manifest(None, []).speed_rate_hz, "live", None
+    if args.manifest:
         manifest = load_manifest(args.manifest)
         sensors = {k: dict(v) for k, v in manifest.sensors.items()}
         rate_hz = manifest.speed_rate_hz
@@ -75,6 +76,21 @@ def write_summary(path, summary):
     return write_json(path, summary)
 
 
+def _resonance_text(r: dict) -> str:
+    """One cut's resonance as ``torsion track`` says it: a cut that is no resonance (its
+    critical speed and frequency NaN) as ``-`` with its maximum and where it lies."""
+    if r.get("resonance", True):
+        return (
+            f"critical {r['critical_rpm']:.1f} rpm, {r['frequency_hz']:.2f} Hz, "
+            f"peak {r['peak_amplitude_rpm']:.2f} rpm"
+        )
+    peak = r.get("max_amplitude_rpm", r["peak_amplitude_rpm"])
+    return (
+        f"critical - rpm, - Hz, peak {peak:.2f} rpm, no resonance "
+        f"(max at {r.get('max_at_rpm', float('nan')):.0f} rpm)"
+    )
+
+
 def print_summary(summary: dict, out=sys.stdout) -> None:
     for run in summary["runs"]:
         print(
@@ -87,11 +103,7 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
         )
         for name, orders in run["channels"].items():
             for order, r in orders.items():
-                print(
-                    f"  {name:15s} order {order}: critical {r['critical_rpm']:.1f} rpm, "
-                    f"{r['frequency_hz']:.2f} Hz, peak {r['peak_amplitude_rpm']:.2f} rpm",
-                    file=out,
-                )
+                print(f"  {name:15s} order {order}: {_resonance_text(r)}", file=out)
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items())
     p50, p99 = summary["latency_p50_ms"], summary["latency_p99_ms"]
     latency = f"{p50:.1f} / {p99:.1f} ms" if p50 is not None else "none"

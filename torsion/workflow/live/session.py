@@ -113,11 +113,10 @@ class RunResult:
         }
         for name, channel in self.tracking.channels.items():
             for order, track in channel.orders.items():
-                r = track.resonance
+                # the resonance keys of `torsion track --json` (no resonance: its maximum)
+                values = track.resonance.to_json_dict()
                 out["channels"].setdefault(name, {})[f"{order:g}"] = {
-                    "critical_rpm": float(r.critical_rpm),
-                    "frequency_hz": float(r.frequency_hz),
-                    "peak_amplitude_rpm": float(r.peak_amplitude_rpm),
+                    k: v if isinstance(v, bool) else float(v) for k, v in values.items()
                 }
         return out
 
@@ -227,14 +226,51 @@ class LiveSession:
             self.speeds[name] = None
             self.warnings.append(f"channel {name!r}: no teeth per revolution; no speed")
             return None
-        ratio = 1.0 if name == (self.tracking.reference or "flywheel") else None
-        self.speeds[name] = LiveSpeed(
+        engine = self.engine_channel()
+        ratio = 1.0 if name == engine else None
+        speed = LiveSpeed(
             name,
             LiveWheel.from_meta(meta, shaft_ratio=ratio),
             self.settings.speed_rate_hz,
             learn_revolutions=self.settings.learn_revolutions,
         )
-        return self.speeds[name]
+        if name == engine and meta.get("shaft_ratio") is None:
+            speed.ratio_from = "engine"
+        elif engine is not None:
+            speed.engine_speed = self._engine_speed
+        self.speeds[name] = speed
+        return speed
+
+    def engine_channel(self) -> str | None:
+        """The channel turning at engine speed, by ingest's rule (its name or ``location``:
+        flywheel, engine, engine_speed), else the tracking's reference when one is given."""
+        if not hasattr(self, "_engine"):
+            from types import SimpleNamespace
+
+            from torsion.ingest.pipeline import _engine_channel
+
+            channels = {}
+            for source in self.sources:
+                c, e = source.sensors()
+                channels.update({n: SimpleNamespace(meta=m[3]) for n, m in c.items()})
+                channels.update({n: SimpleNamespace(meta=m) for n, m in e.items()})
+            found = _engine_channel(channels, SimpleNamespace(sensors=self.settings.sensors))
+            self._engine = found or self.tracking.reference
+        return self._engine
+
+    def _engine_speed(self, first_s: float, last_s: float):
+        """The engine's speed between ``first_s`` and ``last_s`` as (time_s, rpm), from its
+        pulses' edges (or its speed channel); None while it has none there."""
+        engine = self.engine_channel()
+        live = self.speeds.get(engine)
+        if live is not None:
+            result = live.speed_over(first_s - 1.0, last_s + 1.0)
+            return None if result is None else (result.time_s, result.speed_rpm)
+        ring = self.detector.speeds.get(engine)
+        if ring is None:
+            return None
+        t, v = ring.span(first_s, last_s)
+        return (t, v) if len(t) > 1 else None
 
     # ---- the loop
     def stop(self) -> None:
@@ -571,6 +607,9 @@ class LiveSession:
                     self._complete(run, complete=not cut)
             self._poll_predictions()
         finally:
+            for speed in self.speeds.values():
+                if speed is not None:
+                    self.warnings += speed.warnings
             for source in self.sources:
                 self.warnings += list(getattr(source, "errors", []))
             self.warnings += self.predictions.errors

@@ -137,9 +137,12 @@ class LiveWheel:
 
     @classmethod
     def from_meta(cls, meta: dict, shaft_ratio: float | None = None) -> LiveWheel:
-        """The wheel of a channel's sensor metadata (``teeth`` required)."""
+        """The wheel of a channel's sensor metadata (``teeth`` required); its ``shaft_ratio``
+        (the log's or the manifest's) over the one given, as ingest takes it."""
         spacing = meta.get("tooth_spacing")
         orders = meta.get("keep_orders")
+        if meta.get("shaft_ratio") is not None:
+            shaft_ratio = float(meta["shaft_ratio"])
         return cls(
             teeth=int(meta["teeth"]),
             missing=int(meta.get("missing") or 0),
@@ -171,6 +174,11 @@ class LiveSpeed:
         self.teeth = int(wheel.teeth)
         self.keep_orders = tuple(wheel.keep_orders) if wheel.keep_orders else None
         self.shaft_ratio = wheel.shaft_ratio
+        self.ratio_from = None if wheel.shaft_ratio is None else "given"
+        # (first_s, last_s) -> (time_s, engine rpm) or None: the engine's speed the shaft ratio
+        # is measured against when it is not given (set by the session, as ingest measures it)
+        self.engine_speed = None
+        self.warnings: list[str] = []  # the session's, once each (the learning's)
         self.missing = int(wheel.missing or 0)
         # the wheel's measured spacing (from its reference tooth), placed on the learning edges
         spacing = wheel.tooth_spacing
@@ -238,6 +246,7 @@ class LiveSpeed:
 
         edges = edges[: self.learn_revolutions * (self.teeth - self.missing) + 1]
         options = {"keep_orders": self.keep_orders} if self.keep_orders else {}
+        self._measure_ratio(edges)
         if self.shaft_ratio is not None:
             options["shaft_ratio"] = self.shaft_ratio
         if self.missing:
@@ -272,12 +281,27 @@ class LiveSpeed:
             if first is not None and second is not None
             else np.inf
         )
+        applied = bool(spread > 3.0 * noise)
+        # the engine orders are left out of the estimate only where they fall on this shaft
+        # (ingest's rule: keep_orders, or the shaft's ratio to the engine); without either,
+        # any harmonic of the pattern may be an engine order taken for pitch error
+        unknown = not self.keep_orders and self.shaft_ratio is None and self.given is None
+        if unknown and applied:
+            applied = False
+            self.warnings.append(
+                f"channel {self.name!r}: its shaft's speed ratio to the engine is not known (no "
+                "shaft_ratio or keep_orders in the sensor metadata or the manifest, and no "
+                "engine pickup to measure it against), so its learned tooth spacing (rms pitch "
+                f"error {spread:.3g}) may be engine orders taken for pitch error: not applied"
+            )
         self.spacing_report = {
             "learned_from_s": list(self.spacing_learned_s),
             "revolutions": self.learn_revolutions,
             "pitch_error_rms": spread,
             "repeatability_rms": noise,
-            "applied": bool(spread > 3.0 * noise),
+            "shaft_ratio": self.shaft_ratio,
+            "shaft_ratio_from": self.ratio_from,
+            "applied": applied,
             "spacing": [float(v) for v in result.tooth_spacing],
         }
         if self.given is not None:
@@ -285,6 +309,22 @@ class LiveSpeed:
             self.spacing_report["warnings"] = notes
         if self.spacing_report["applied"]:
             self._apply(result)
+
+    def _measure_ratio(self, edges: np.ndarray) -> None:
+        """Without a given ratio (and kept orders, which override it): this shaft's speed over
+        the engine's, measured over the learning edges with ingest's
+        :func:`~torsion.ingest.tooth_spacing.shaft_ratio_from_engine` (one revolution holds
+        ``teeth - missing`` intervals)."""
+        if self.shaft_ratio is not None or self.keep_orders or self.engine_speed is None:
+            return
+        from torsion.ingest.tooth_spacing import shaft_ratio_from_engine
+
+        engine = self.engine_speed(float(edges[0]), float(edges[-1]))
+        if engine is None:
+            return
+        ratio = shaft_ratio_from_engine(edges, self.teeth - self.missing, *engine)
+        if ratio is not None and ratio > 0:
+            self.shaft_ratio, self.ratio_from = ratio, "measured"
 
     def _apply(self, result) -> None:
         """Use the frozen spacing: from the reference tooth on a missing-tooth wheel (its gap
