@@ -176,7 +176,13 @@ def run_live(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from torsion.workflow.live.cli_support import build_session, print_summary, write_summary
+    from torsion.cli.notices import notices_of
+    from torsion.workflow.live.cli_support import (
+        build_session,
+        print_summary,
+        summary_warnings,
+        write_summary,
+    )
 
     if not args.can and not args.replay:
         raise CommandLineError("give a source: --can INTERFACE:CHANNEL or --replay LOG")
@@ -207,8 +213,15 @@ def run_live(args: argparse.Namespace) -> int:
         if args.summary:
             print(f"wrote {write_summary(args.summary, summary)}")
         print_summary(summary)
+        # on stderr at the end, grouped by kind as every command's (torsion.cli.notices)
+        notices_of(args).extend(summary_warnings(summary), where=args.summary)
         serving = session.viewer is not None and session.viewer.serving
         if serving and not signalled.is_set():
+            # the warnings now, not after the wait for viewers
+            from torsion.cli.notices import Notices, emit
+
+            emit(args, notices_of(args))
+            args.notices = Notices()
             _serve_until_stopped(session.viewer.url, signalled)
     finally:
         if session.viewer is not None:

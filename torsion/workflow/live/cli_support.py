@@ -17,14 +17,13 @@ def _manifest_tracking(path):
 
 
 def build_session(args, orders, params_file):
+    from torsion.ingest.manifest import Manifest, load_manifest
     from torsion.ingest.tracking.track import resolve_settings
 
     from .clock import SystemClock
     from .session import LiveSession, LiveSettings
     from .sources import CanSource, ReplaySource, parse_rate
     from .viewer import LiveViewer
-
-    from torsion.ingest.manifest import Manifest, load_manifest
 
     # without a manifest, the speed rate `torsion ingest` gives plain files
     sensors, rate_hz, prefix, base = {}, Manifest(None, []).speed_rate_hz, "live", None
@@ -84,9 +83,8 @@ def _resonance_text(r: dict) -> str:
             f"critical {r['critical_rpm']:.1f} rpm, {r['frequency_hz']:.2f} Hz, "
             f"peak {r['peak_amplitude_rpm']:.2f} rpm"
         )
-    peak = r.get("max_amplitude_rpm", r["peak_amplitude_rpm"])
     return (
-        f"critical - rpm, - Hz, peak {peak:.2f} rpm, no resonance "
+        f"critical - rpm, - Hz, peak {r['peak_amplitude_rpm']:.2f} rpm, no resonance "
         f"(max at {r.get('max_at_rpm', float('nan')):.0f} rpm)"
     )
 
@@ -104,9 +102,26 @@ def print_summary(summary: dict, out=sys.stdout) -> None:
         for name, orders in run["channels"].items():
             for order, r in orders.items():
                 print(f"  {name:15s} order {order}: {_resonance_text(r)}", file=out)
+        if run.get("prediction"):
+            print(f"  prediction: {run['prediction']}", file=out)
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items())
     p50, p99 = summary["latency_p50_ms"], summary["latency_p99_ms"]
     latency = f"{p50:.1f} / {p99:.1f} ms" if p50 is not None else "none"
     print(f"dropped: {dropped or 'none'}; latency p50 / p99: {latency}", file=out)
-    for w in summary["warnings"]:
-        print(f"warning: {w}", file=out)
+    prediction = summary.get("prediction")
+    if prediction is not None:
+        ran = ", ".join(prediction["ran"]) or "none"
+        missed = [*prediction["failed"], *prediction["not_finished"]]
+        rest = f"; failed or not finished: {', '.join(missed)}" if missed else ""
+        print(f"model prediction ({prediction['params']}): ran for {ran}{rest}", file=out)
+
+
+def summary_warnings(summary: dict) -> list[str]:
+    """The session's warnings, then each run's own (named by the run), each once: what the
+    command hands to the one warnings rule (``torsion.cli.notices``), as ``torsion ingest``
+    does."""
+    texts = list(summary["warnings"])
+    for run in summary["runs"]:
+        for w in run.get("warnings", ()):
+            texts.append(w if w.startswith(run["name"]) else f"{run['name']}: {w}")
+    return list(dict.fromkeys(texts))

@@ -92,6 +92,11 @@ class PredictionWorker:
             predicted_cut, self.params_path, conditions, self.settings
         )
 
+    @property
+    def requested(self) -> list:
+        """The (gear, load, throttle) keys asked for, in order."""
+        return list(self._futures)
+
     def ready(self) -> list:
         """The keys whose prediction finished since the last call."""
         done = []

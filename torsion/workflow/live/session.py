@@ -31,6 +31,7 @@ from .clock import SystemClock
 from .stream import EdgesItem, EndItem, FramesItem, LatencyHistogram, LiveQueue, PulsesItem
 
 SPEED_RATE_HZ = 2048.0
+PREDICTION_WAIT_S = 600.0  # at a run's end, the longest wait for the model's prediction
 
 
 def release_memory() -> None:
@@ -98,6 +99,7 @@ class RunResult:
     tracking: object  # TrackingResult
     warnings: list = field(default_factory=list)
     complete: bool = True  # False: the session was stopped before the run's end was seen
+    prediction: str | None = None  # with --params: whether the model's prediction ran
 
     def to_dict(self) -> dict:
         out = {
@@ -111,6 +113,8 @@ class RunResult:
             "channels": {},
             "warnings": list(self.warnings),
         }
+        if self.prediction is not None:
+            out["prediction"] = self.prediction
         for name, channel in self.tracking.channels.items():
             for order, track in channel.orders.items():
                 # the resonance keys of `torsion track --json` (no resonance: its maximum)
@@ -146,7 +150,10 @@ class LiveSession:
         self.latencies = LatencyHistogram()  # bounded, whatever the session's length
         self.runs: list[dict] = []  # RunResult.to_dict() of each run tracked
         self.last_tracking = None  # the TrackingResult of the last run
-        self.warnings: list[str] = []
+        # the readers' warnings of replayed logs first, as ingest gives them
+        self.warnings: list[str] = [
+            w for x in self.sources for w in getattr(x, "read_warnings", [])
+        ]
         self.received: dict[str, int] = {}
         self.last_time: dict[str, float] = {}
         self.frames_saved = 0
@@ -554,16 +561,34 @@ class LiveSession:
 
     def _compare(self, record: RunResult, run) -> None:
         """A warning when the measured cut leaves the prediction's band."""
+        if self.settings.params is None:
+            return
         conditions = self._conditions(run)
-        if conditions is None or self.settings.params is None:
+        if conditions is None:
+            record.prediction = "not run: the run's gear is not known"
             return
         key = (conditions.gear, conditions.load, conditions.throttle)
+        what = f"gear {key[0]}, load {key[1]}, throttle {key[2]:g}"
         self.predictions.request(conditions)  # when the run in progress did not name them
-        self.predictions.wait(600.0)
+        self.predictions.wait(PREDICTION_WAIT_S)
         self.predictions.ready()
-        cut = self.predictions.results.get(key)
-        if not cut:
+        if key not in self.predictions.results:
+            record.prediction = f"not run: {what} not ready after {PREDICTION_WAIT_S:.0f} s"
             return
+        cut = self.predictions.results[key]
+        if cut is None:
+            record.prediction = f"failed for {what} (see the warnings)"
+            return
+        compared = [
+            (name, order)
+            for name, channel in record.tracking.channels.items()
+            for order in channel.orders
+            if name in cut and float(order) in cut[name]
+        ]
+        if not compared:
+            record.prediction = f"ran for {what}; no tracked order to compare with"
+            return
+        before = len(record.warnings)
         for name, channel in record.tracking.channels.items():
             for order, track in channel.orders.items():
                 if name not in cut or float(order) not in cut[name]:
@@ -588,6 +613,13 @@ class LiveSession:
                     self.warnings.append(text)
                     if self.viewer is not None:
                         self.viewer.status(record.end_s, text, warn=True)
+        left = len(record.warnings) - before
+        band = f"±{self.settings.band:.0%} band"
+        record.prediction = f"ran for {what}: " + (
+            f"{left} of {len(compared)} cuts leave its {band}"
+            if left
+            else f"{len(compared)} cuts within its {band}"
+        )
 
     def _finish(self) -> None:
         try:
@@ -622,6 +654,23 @@ class LiveSession:
                 except RuntimeError as exc:  # a viewer gone away: said; the summary still made
                     self.warnings.append(f"viewer: the recording was not all sent: {exc}")
 
+    def _prediction_summary(self) -> dict | None:
+        """With ``--params``: the conditions simulated, and those that failed or never ran."""
+        if self.settings.params is None:
+            return None
+        results = self.predictions.results
+
+        def name(key):
+            return f"gear {key[0]}, load {key[1]}, throttle {key[2]:g}"
+
+        requested = self.predictions.requested
+        return {
+            "params": str(self.settings.params),
+            "ran": [name(k) for k in requested if results.get(k) is not None],
+            "failed": [name(k) for k in requested if k in results and results[k] is None],
+            "not_finished": [name(k) for k in requested if k not in results],
+        }
+
     def summary(self) -> dict:
         p50, p99 = self.latencies.percentile(50), self.latencies.percentile(99)
         names = {s.name for s in self.sources}
@@ -642,5 +691,6 @@ class LiveSession:
             "frames_saved": self.frames_saved,
             "saved": str(self.save_path) if self.save_path else None,
             "tracking": self.tracking.to_table() if hasattr(self.tracking, "to_table") else None,
+            "prediction": self._prediction_summary(),
             "warnings": self.warnings,
         }

@@ -319,6 +319,8 @@ class ReplaySource:
         # before either thread has started running
         self.pacing: Pacing | None = None
         self.errors: list[str] = []
+        # what the reader found (truncation, damage, error frames…): ingest's own warnings
+        self.read_warnings: list[str] = list(self.log.warnings)
 
     def sensors(self) -> tuple[dict, dict]:
         """(sampled channels: name → (unit, rate, start, meta), edge channels: name → meta),
@@ -439,6 +441,7 @@ class ReplaySource:
         listener.pacing = self.pacing
         self.listener = listener
         notifier = can.Notifier(rx, [listener], timeout=0.05)
+        sent = 0
         try:
             messages = self._messages(frames)
             if self.rate is not None:
@@ -446,25 +449,43 @@ class ReplaySource:
                 # the others by their timestamps' differences (wall time, as a bus would)
                 clock.sleep_until(started, stop)
                 messages = can.MessageSync(messages, timestamps=True, skip=3600.0)
-            for sent, message in enumerate(messages):
+            for message in messages:
                 if stop.is_set():
                     break
                 if self.pacing is not None:
                     self._hold_frames(listener, sent, message.timestamp + self.start_s, stop)
                 tx.send(message)
-            self._await_received(listener, len(frames), stop)
+                sent += 1
+            self._await_received(listener, sent, stop)
         finally:
             notifier.stop()
             listener.stop()
             tx.shutdown()
             rx.shutdown()
-        lost = len(frames) - listener.received
-        if lost > 0:
-            out.count_dropped(self.name, 0, lost)
-            self.errors.append(f"{self.name}: {lost} frames sent were not received before the end")
+        self._say_unreceived(out, len(frames), sent, listener.received, stop.is_set())
         if listener.mismatched:
             self.errors.append(
                 f"{self.name}: {listener.mismatched} frames came back with another identifier"
+            )
+
+    def _say_unreceived(self, out, total: int, sent: int, received: int, stopped: bool) -> None:
+        """What of the log's ``total`` frames did not reach the session: those not replayed
+        before a stop (Ctrl-C, SIGTERM) are not losses; frames sent but not received are,
+        counted in ``dropped_records``, unless the stop came while they were on the bus."""
+        in_flight = sent - received
+        if stopped:
+            parts = [f"{total - sent} of its {total} frames not replayed"] if sent < total else []
+            if in_flight > 0:
+                parts.append(f"{in_flight} sent were still on the bus, not received")
+            if parts:
+                self.errors.append(
+                    f"{self.name}: stopped before the end of the log: " + "; ".join(parts)
+                )
+            return
+        if in_flight > 0:
+            out.count_dropped(self.name, 0, in_flight)
+            self.errors.append(
+                f"{self.name}: {in_flight} frames sent were not received before the end"
             )
 
     def _frames_table(self):
