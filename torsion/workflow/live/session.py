@@ -53,6 +53,13 @@ def release_memory() -> None:
         pyarrow.default_memory_pool().release_unused()
 
 
+def conditions_text(key: tuple) -> str:
+    """A prediction's (gear, load, throttle) in words: a load that is a mass in kg."""
+    gear, load, throttle = key
+    load = f"{load} kg" if str(load).replace(".", "", 1).isdigit() else load
+    return f"gear {gear}, load {load}, throttle {'wot' if throttle >= 1 else f'{throttle:g}'}"
+
+
 @dataclass
 class LiveSettings:
     """How a live session processes its stream (every field has a default).
@@ -568,7 +575,7 @@ class LiveSession:
             record.prediction = "not run: the run's gear is not known"
             return
         key = (conditions.gear, conditions.load, conditions.throttle)
-        what = f"gear {key[0]}, load {key[1]}, throttle {key[2]:g}"
+        what = conditions_text(key)
         self.predictions.request(conditions)  # when the run in progress did not name them
         self.predictions.wait(PREDICTION_WAIT_S)
         self.predictions.ready()
@@ -658,11 +665,7 @@ class LiveSession:
         """With ``--params``: the conditions simulated, and those that failed or never ran."""
         if self.settings.params is None:
             return None
-        results = self.predictions.results
-
-        def name(key):
-            return f"gear {key[0]}, load {key[1]}, throttle {key[2]:g}"
-
+        results, name = self.predictions.results, conditions_text
         requested = self.predictions.requested
         return {
             "params": str(self.settings.params),
