@@ -53,7 +53,7 @@ def test_sigterm_ends_cleanly(tmp_path):
         assert line.startswith("streaming from replay:g10_full_wot.mcap"), (
             line + process.stderr.read()
         )
-        time.sleep(3.0)  # data flows at real time
+        time.sleep(5.0)  # data flows at real time: the run (from about 2 s) is in progress
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=120)
     finally:
@@ -66,8 +66,20 @@ def test_sigterm_ends_cleanly(tmp_path):
     log = read_testlog(tmp_path / "cut.mcap")
     assert log.warnings == []  # closed properly: not truncated
     assert len(log.can_frames) == summary["frames_saved"] > 0
-    # stopped after about 3 s of a 10.5 s log: less than the whole
+    # stopped after about 5 s of a 10.5 s log: less than the whole
     assert len(log.can_frames) < 1581
+    # the frames after the stop were never sent: said so, not as frames lost (dropped 0)
+    (said,) = [w for w in summary["warnings"] if "not replayed" in w]
+    unsent = int(said.split("stopped before the end of the log: ")[1].split(" of its 1581")[0])
+    in_flight = int(said.split("; ")[1].split(" sent")[0]) if "; " in said else 0
+    assert unsent + in_flight == 1581 - summary["frames_saved"]
+    assert "were not received" not in " ".join(summary["warnings"])
+    # the session's and the run's warnings on the console too, not only in the summary
+    text = " ".join(err.split())
+    assert "frames not replayed" in text
+    run_warnings = [w for run in summary["runs"] for w in run["warnings"]]
+    assert any("before the run's end was seen" in w for w in run_warnings)
+    assert all(" ".join(w.split()) in text for w in run_warnings) and "(also in" in text
     assert len(log.channels["flywheel"].data) < 535426
     verify = subprocess.run(
         [_rerun_cli(), "rrd", "verify", str(tmp_path / "cut.rrd")],

@@ -28,6 +28,11 @@ def test_prediction_of_the_true_truck_holds_the_measurement(tmp_path):
     measured cut (no warning), and the recording holds the overlay."""
     summary, rows = _replay(tmp_path, SAMPLE / "truth.toml")
     assert not [w for w in summary["warnings"] if "band" in w]
+    # the summary says that the prediction ran, and what it found
+    conditions = "gear 10, load full, throttle wot"
+    assert summary["prediction"]["ran"] == [conditions]
+    assert summary["prediction"]["failed"] == summary["prediction"]["not_finished"] == []
+    assert summary["runs"][0]["prediction"] == f"ran for {conditions}: 5 cuts within its ±25% band"
     assert rows["/order_cut/prediction"] > 200  # 5 rpm steps from about 690 to 1985 rpm
     assert rows["/order_cut/band_high"] == rows["/order_cut/prediction"]
 
@@ -42,3 +47,5 @@ def test_a_stiffer_damper_leaves_the_band_with_a_warning(tmp_path):
     warnings = [w for w in summary["warnings"] if "prediction's ±25% band" in w]
     assert warnings and "flywheel order 3" in " ".join(warnings)
     assert summary["runs"][0]["warnings"]
+    said = f"{len(warnings)} of 5 cuts leave its ±25% band"
+    assert summary["runs"][0]["prediction"].endswith(said)
