@@ -29,7 +29,7 @@ def test_prediction_of_the_true_truck_holds_the_measurement(tmp_path):
     summary, rows = _replay(tmp_path, SAMPLE / "truth.toml")
     assert not [w for w in summary["warnings"] if "band" in w]
     # the summary says that the prediction ran, and what it found
-    conditions = "gear 10, load full, throttle wot"
+    conditions = "gear 10, load 48400 kg, throttle wot"  # the log's load_kg
     assert summary["prediction"]["ran"] == [conditions]
     assert summary["prediction"]["failed"] == summary["prediction"]["not_finished"] == []
     assert summary["runs"][0]["prediction"] == f"ran for {conditions}: 5 cuts within its ±25% band"
