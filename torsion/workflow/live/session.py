@@ -31,6 +31,7 @@ from .clock import SystemClock
 from .stream import EdgesItem, EndItem, FramesItem, LatencyHistogram, LiveQueue, PulsesItem
 
 SPEED_RATE_HZ = 2048.0
+PREDICTION_WAIT_S = 600.0  # at a run's end, the longest wait for the model's prediction
 
 
 def release_memory() -> None:
@@ -50,6 +51,13 @@ def release_memory() -> None:
     pyarrow = sys.modules.get("pyarrow")
     if pyarrow is not None:
         pyarrow.default_memory_pool().release_unused()
+
+
+def conditions_text(key: tuple) -> str:
+    """A prediction's (gear, load, throttle) in words: a load that is a mass in kg."""
+    gear, load, throttle = key
+    load = f"{load} kg" if str(load).replace(".", "", 1).isdigit() else load
+    return f"gear {gear}, load {load}, throttle {'wot' if throttle >= 1 else f'{throttle:g}'}"
 
 
 @dataclass
@@ -98,6 +106,7 @@ class RunResult:
     tracking: object  # TrackingResult
     warnings: list = field(default_factory=list)
     complete: bool = True  # False: the session was stopped before the run's end was seen
+    prediction: str | None = None  # with --params: whether the model's prediction ran
 
     def to_dict(self) -> dict:
         out = {
@@ -111,13 +120,14 @@ class RunResult:
             "channels": {},
             "warnings": list(self.warnings),
         }
+        if self.prediction is not None:
+            out["prediction"] = self.prediction
         for name, channel in self.tracking.channels.items():
             for order, track in channel.orders.items():
-                r = track.resonance
+                # the resonance keys of `torsion track --json` (no resonance: its maximum)
+                values = track.resonance.to_json_dict()
                 out["channels"].setdefault(name, {})[f"{order:g}"] = {
-                    "critical_rpm": float(r.critical_rpm),
-                    "frequency_hz": float(r.frequency_hz),
-                    "peak_amplitude_rpm": float(r.peak_amplitude_rpm),
+                    k: v if isinstance(v, bool) else float(v) for k, v in values.items()
                 }
         return out
 
@@ -147,7 +157,10 @@ class LiveSession:
         self.latencies = LatencyHistogram()  # bounded, whatever the session's length
         self.runs: list[dict] = []  # RunResult.to_dict() of each run tracked
         self.last_tracking = None  # the TrackingResult of the last run
-        self.warnings: list[str] = []
+        # the readers' warnings of replayed logs first, as ingest gives them
+        self.warnings: list[str] = [
+            w for x in self.sources for w in getattr(x, "read_warnings", [])
+        ]
         self.received: dict[str, int] = {}
         self.last_time: dict[str, float] = {}
         self.frames_saved = 0
@@ -227,14 +240,51 @@ class LiveSession:
             self.speeds[name] = None
             self.warnings.append(f"channel {name!r}: no teeth per revolution; no speed")
             return None
-        ratio = 1.0 if name == (self.tracking.reference or "flywheel") else None
-        self.speeds[name] = LiveSpeed(
+        engine = self.engine_channel()
+        ratio = 1.0 if name == engine else None
+        speed = LiveSpeed(
             name,
             LiveWheel.from_meta(meta, shaft_ratio=ratio),
             self.settings.speed_rate_hz,
             learn_revolutions=self.settings.learn_revolutions,
         )
-        return self.speeds[name]
+        if name == engine and meta.get("shaft_ratio") is None:
+            speed.ratio_from = "engine"
+        elif engine is not None:
+            speed.engine_speed = self._engine_speed
+        self.speeds[name] = speed
+        return speed
+
+    def engine_channel(self) -> str | None:
+        """The channel turning at engine speed, by ingest's rule (its name or ``location``:
+        flywheel, engine, engine_speed), else the tracking's reference when one is given."""
+        if not hasattr(self, "_engine"):
+            from types import SimpleNamespace
+
+            from torsion.ingest.pipeline import _engine_channel
+
+            channels = {}
+            for source in self.sources:
+                c, e = source.sensors()
+                channels.update({n: SimpleNamespace(meta=m[3]) for n, m in c.items()})
+                channels.update({n: SimpleNamespace(meta=m) for n, m in e.items()})
+            found = _engine_channel(channels, SimpleNamespace(sensors=self.settings.sensors))
+            self._engine = found or self.tracking.reference
+        return self._engine
+
+    def _engine_speed(self, first_s: float, last_s: float):
+        """The engine's speed between ``first_s`` and ``last_s`` as (time_s, rpm), from its
+        pulses' edges (or its speed channel); None while it has none there."""
+        engine = self.engine_channel()
+        live = self.speeds.get(engine)
+        if live is not None:
+            result = live.speed_over(first_s - 1.0, last_s + 1.0)
+            return None if result is None else (result.time_s, result.speed_rpm)
+        ring = self.detector.speeds.get(engine)
+        if ring is None:
+            return None
+        t, v = ring.span(first_s, last_s)
+        return (t, v) if len(t) > 1 else None
 
     # ---- the loop
     def stop(self) -> None:
@@ -518,16 +568,34 @@ class LiveSession:
 
     def _compare(self, record: RunResult, run) -> None:
         """A warning when the measured cut leaves the prediction's band."""
+        if self.settings.params is None:
+            return
         conditions = self._conditions(run)
-        if conditions is None or self.settings.params is None:
+        if conditions is None:
+            record.prediction = "not run: the run's gear is not known"
             return
         key = (conditions.gear, conditions.load, conditions.throttle)
+        what = conditions_text(key)
         self.predictions.request(conditions)  # when the run in progress did not name them
-        self.predictions.wait(600.0)
+        self.predictions.wait(PREDICTION_WAIT_S)
         self.predictions.ready()
-        cut = self.predictions.results.get(key)
-        if not cut:
+        if key not in self.predictions.results:
+            record.prediction = f"not run: {what} not ready after {PREDICTION_WAIT_S:.0f} s"
             return
+        cut = self.predictions.results[key]
+        if cut is None:
+            record.prediction = f"failed for {what} (see the warnings)"
+            return
+        compared = [
+            (name, order)
+            for name, channel in record.tracking.channels.items()
+            for order in channel.orders
+            if name in cut and float(order) in cut[name]
+        ]
+        if not compared:
+            record.prediction = f"ran for {what}; no tracked order to compare with"
+            return
+        before = len(record.warnings)
         for name, channel in record.tracking.channels.items():
             for order, track in channel.orders.items():
                 if name not in cut or float(order) not in cut[name]:
@@ -552,6 +620,13 @@ class LiveSession:
                     self.warnings.append(text)
                     if self.viewer is not None:
                         self.viewer.status(record.end_s, text, warn=True)
+        left = len(record.warnings) - before
+        band = f"±{self.settings.band:.0%} band"
+        record.prediction = f"ran for {what}: " + (
+            f"{left} of {len(compared)} cuts leave its {band}"
+            if left
+            else f"{len(compared)} cuts within its {band}"
+        )
 
     def _finish(self) -> None:
         try:
@@ -571,6 +646,9 @@ class LiveSession:
                     self._complete(run, complete=not cut)
             self._poll_predictions()
         finally:
+            for speed in self.speeds.values():
+                if speed is not None:
+                    self.warnings += speed.warnings
             for source in self.sources:
                 self.warnings += list(getattr(source, "errors", []))
             self.warnings += self.predictions.errors
@@ -582,6 +660,19 @@ class LiveSession:
                     self.viewer.close()
                 except RuntimeError as exc:  # a viewer gone away: said; the summary still made
                     self.warnings.append(f"viewer: the recording was not all sent: {exc}")
+
+    def _prediction_summary(self) -> dict | None:
+        """With ``--params``: the conditions simulated, and those that failed or never ran."""
+        if self.settings.params is None:
+            return None
+        results, name = self.predictions.results, conditions_text
+        requested = self.predictions.requested
+        return {
+            "params": str(self.settings.params),
+            "ran": [name(k) for k in requested if results.get(k) is not None],
+            "failed": [name(k) for k in requested if k in results and results[k] is None],
+            "not_finished": [name(k) for k in requested if k not in results],
+        }
 
     def summary(self) -> dict:
         p50, p99 = self.latencies.percentile(50), self.latencies.percentile(99)
@@ -603,5 +694,6 @@ class LiveSession:
             "frames_saved": self.frames_saved,
             "saved": str(self.save_path) if self.save_path else None,
             "tracking": self.tracking.to_table() if hasattr(self.tracking, "to_table") else None,
+            "prediction": self._prediction_summary(),
             "warnings": self.warnings,
         }
