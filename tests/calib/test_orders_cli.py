@@ -43,3 +43,24 @@ def test_run_orders_without_a_calibration_table_says_so(tmp_path, capsys):
     rc = main(["run", str(manifest), "--out", str(tmp_path / "o"), "--orders", "1.5"])
     err = capsys.readouterr().err
     assert rc == 2 and "[calibration]" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (["--free", "damper.main_stifness"], "did you mean damper.main_stiffness"),
+        (
+            ["--free", "damper.main_stiffness", "--bounds", "damper.main_stiffness=500:250 Nm/deg"],
+            "need LO < HI, found 500 and 250 Nm/deg",
+        ),
+        (["--posterior-steps", "10"], "--posterior-steps 10"),
+    ],
+)
+def test_option_typos_are_refused_before_the_campaign_is_read(tmp_path, capsys, extra, words):
+    """The folder is not a campaign at all: the option's error comes first, so a typo costs no
+    tracking."""
+    from torsion.cli.main import main
+
+    assert main(["calibrate", str(tmp_path), "--out", str(tmp_path / "cal"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "not a campaign folder" not in err

@@ -218,8 +218,15 @@ def _cmd_calibrate(args) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise CalibrationError(f"--{name} {value}: expected a positive number")
+    if args.posterior_steps < 100:
+        raise CalibrationError(f"--posterior-steps {args.posterior_steps}: expected >= 100")
     base = load_parameters(args.preset, args.params, args.overrides)
     notices_of(args).extend(base.implausible())
+    if args.free:  # a typo in --free, --bounds or --prior refused before any tracking
+        from torsion.calib.free import apply_bounds, apply_priors, parse_free
+
+        free = parse_free(args.free, base)
+        apply_priors(apply_bounds(free, args.bounds), args.prior)
     report = Reporter(args.quiet)
     orders = as_orders(args.orders)
     if args.targets:
@@ -260,8 +267,6 @@ def _cmd_calibrate(args) -> int:
         posterior=args.posterior,
         posterior_steps=args.posterior_steps,
     )
-    if args.posterior_steps < 100:
-        raise CalibrationError(f"--posterior-steps {args.posterior_steps}: expected >= 100")
     result = calibrate(
         base, targets, args.out, args.free, args.bounds, args.prior, settings, report
     )
