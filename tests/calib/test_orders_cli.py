@@ -64,3 +64,29 @@ def test_option_typos_are_refused_before_the_campaign_is_read(tmp_path, capsys, 
     assert main(["calibrate", str(tmp_path), "--out", str(tmp_path / "cal"), *extra]) == 2
     err = capsys.readouterr().err
     assert words in err and "not a campaign folder" not in err
+
+
+def test_the_cases_table_stays_aligned_and_a_ratio_has_no_unit(capsys):
+    from torsion.cli.calibrate import _print_cases
+
+    cases = [
+        {
+            "case": "g10_full_wot",
+            "unit": "Hz",
+            "target_hz": 42.1,
+            "before_hz": 40.0,
+            "after_hz": 42.0,
+        },
+        {
+            "case": "g10_48400kg_throttle73pct_long_name",
+            "unit": "1",
+            "target_ratio": 0.12,
+            "before_ratio": 0.1,
+            "after_ratio": 0.119,
+        },
+    ]
+    _print_cases(cases, lambda c: "clutch mode" if c["unit"] == "Hz" else "damping ratio")
+    head, first, second = capsys.readouterr().out.splitlines()
+    end = head.index("measured") + len("measured")  # the values right-aligned under it
+    assert first.index("42.10") + 5 == second.index("0.12") + 4 == end
+    assert first.endswith("  Hz") and second.endswith("0.12")  # no "1" for a ratio

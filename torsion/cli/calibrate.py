@@ -302,14 +302,7 @@ def print_summary(result) -> None:
     )
     print_parameters(result)
     _print_identifiability(result)
-    print(f"{'case':<18} {'target':<34} {'measured':>10} {'before':>10} {'after':>10}")
-    for c in result.cases:
-        unit = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
-        label = target_label(c)
-        print(
-            f"{c['case']:<18} {label:<34} {c[f'target_{unit}']:>7.2f} {c['unit']:<3}"
-            f"{c[f'before_{unit}']:>9.2f} {c[f'after_{unit}']:>10.2f}"
-        )
+    _print_cases(result.cases, target_label)
     posterior = result.get("posterior")
     if posterior:
         print(
@@ -334,6 +327,28 @@ def print_summary(result) -> None:
     for text in misfit:
         print(f"MISFIT: {text}")
     print_quality(result)
+
+
+def _print_cases(cases, target_label) -> None:
+    """The targets before and after, one a line, the columns as wide as their longest entry
+    (a case named after a long log stays aligned); a ratio (damping) has no unit."""
+    rows = []
+    for c in cases:
+        key = {"Hz": "hz", "1": "ratio"}.get(c["unit"], "rpm")
+        unit = "" if c["unit"] == "1" else c["unit"]
+        values = (c[f"target_{key}"], c[f"before_{key}"], c[f"after_{key}"])
+        rows.append((c["case"], target_label(c), *(f"{v:.2f}" for v in values), unit))
+    wide_case = max([4, *(len(r[0]) for r in rows)])
+    wide_label = max([6, *(len(r[1]) for r in rows)])
+    print(
+        f"{'case':<{wide_case}} {'target':<{wide_label}} {'measured':>10} {'before':>10} "
+        f"{'after':>10}  unit"
+    )
+    for case, label, target, before, after, unit in rows:
+        print(
+            f"{case:<{wide_case}} {label:<{wide_label}} {target:>10} {before:>10} {after:>10}"
+            f"  {unit}".rstrip()
+        )
 
 
 def print_parameters(result) -> None:
