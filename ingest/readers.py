@@ -106,7 +106,7 @@ class FrameChunks:
 
         self.path = Path(path)
         if not self.path.is_file():
-            raise IngestError(f"{self.path}: file not found")
+            raise IngestError(not_a_file(self.path))
         self.strict = strict
         self.stream = CanFrameStream(path, strict, chunk_frames)
 
@@ -128,13 +128,26 @@ def read_chunks(
     return FrameChunks(path, strict, chunk_frames)
 
 
+def not_a_file(path: Path) -> str:
+    """Why ``path`` cannot be read as a log: missing, or a folder (its logs or a manifest are
+    what ingest takes)."""
+    if path.is_dir():
+        return (
+            f"{path}: a folder, not a log file: give its logs ({path}/*.mcap, …) or a campaign "
+            "manifest (.toml)"
+        )
+    if not path.exists():
+        return f"{path}: no such file"
+    return f"{path}: not a regular file"
+
+
 def _kind(path: Path) -> str:
     return FORMATS.get(path.suffix.lower(), "log").split(" (")[0]
 
 
 def _read(path: Path, strict: bool, channel_names: list[str] | None) -> TestLog:
     if not path.is_file():
-        raise IngestError(f"{path}: file not found")
+        raise IngestError(not_a_file(path))
     suffix = path.suffix.lower()
     if suffix == ".mcap":
         from .testlog import read_testlog

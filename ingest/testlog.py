@@ -202,7 +202,9 @@ def read_testlog(path: str | os.PathLike, samples: bool = True) -> TestLog:
 
     path = Path(path)
     if not path.is_file():
-        raise IngestError(f"{path}: file not found")
+        from .readers import not_a_file
+
+        raise IngestError(not_a_file(Path(path)))
     log = TestLog(source=str(path))
     schemas: dict[int, str] = {}
     topics: dict[int, tuple[str, str]] = {}

@@ -34,6 +34,10 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run_ingest)
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def _failure_text(failure: dict) -> str:
     """What went wrong with one file, without its name twice: a message that names the file
     (the workbench's errors do) is shown without the exception's class."""
@@ -55,6 +59,11 @@ def run_ingest(args: argparse.Namespace) -> int:
     manifests = [p for p in args.inputs if Path(p).suffix.lower() == ".toml"]
     if manifests and len(args.inputs) > 1:
         raise IngestError("give either one manifest (.toml) or log files, not both")
+    if not manifests and not any(Path(p).is_file() for p in args.inputs):
+        # nothing to ingest at all: a usage error before any output folder is made
+        from torsion.ingest.readers import not_a_file
+
+        raise IngestError("; ".join(not_a_file(Path(p)) for p in args.inputs))
     manifest = load_manifest(manifests[0]) if manifests else manifest_from_files(args.inputs)
     if args.dbc and not Path(args.dbc).is_file():
         raise IngestError(f"--dbc {args.dbc}: file not found")
@@ -63,10 +72,17 @@ def run_ingest(args: argparse.Namespace) -> int:
     )
     read = len(summary["files"])
     print(
-        f"ingested {read} of {read + len(summary['failures'])} files: {summary['runs']} runs, "
-        f"{len(summary['warnings'])} warnings -> {args.out}"
+        f"ingested {read} of {read + len(summary['failures'])} files: "
+        f"{_count(summary['runs'], 'run')}, {_count(len(summary['warnings']), 'warning')} "
+        f"-> {args.out}"
     )
     for failure in summary["failures"]:
         print(f"  failed: {failure['file']}: {_failure_text(failure)}")
-    notices_of(args).extend(summary["warnings"], where=Path(args.out) / "summary.json")
+    # a failed file is listed above: its "not ingested" warning (kept in summary.json) is not
+    # printed a third time
+    failed = tuple(f"{failure['file']}: not ingested: " for failure in summary["failures"])
+    shown = [w for w in summary["warnings"] if not str(w).startswith(failed)] if failed else None
+    notices_of(args).extend(
+        summary["warnings"] if shown is None else shown, where=Path(args.out) / "summary.json"
+    )
     return 1 if summary["failures"] else 0
