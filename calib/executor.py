@@ -31,6 +31,7 @@ other (imbalance), so a benchmark measures where a fit's remainder goes.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -124,12 +125,13 @@ def _name(fn: Callable) -> str:
 
 
 def warm_worker(parent_pid: int | None = None) -> None:
-    """Local pool worker start-up: the process dies with the command (even after kill -9;
-    ``parent_pid``: the command's pid) and imports the evaluation modules once (a forked worker
-    inherits what the parent imported and the kernels it loaded already)."""
-    from torsion.deploy import die_with_parent
+    """Local pool worker start-up: the process ignores Ctrl-C (the command decides: a worker
+    dying of SIGINT inside the pool's queue lock would hang the command), dies with the command
+    (even after kill -9; ``parent_pid``: the command's pid) and imports the evaluation modules
+    once (a forked worker inherits what the parent imported and the kernels it loaded already)."""
+    from torsion.deploy import pool_worker_start
 
-    die_with_parent(parent_pid)
+    pool_worker_start(parent_pid)
     warm_evaluation(nonlinear=False)
 
 
@@ -278,9 +280,14 @@ class ProcessExecutor:
             yield i, handles[i].result()
 
     def close(self) -> None:
+        """End the pool: wait for the running tasks; called while a KeyboardInterrupt
+        propagates (a ``finally`` after Ctrl-C), cancel the pending ones and end the workers
+        after a short grace (:func:`torsion.deploy.close_pool`)."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+            from torsion.deploy import close_pool
+
+            pool, self._pool = self._pool, None
+            close_pool(pool, interrupted=isinstance(sys.exc_info()[1], KeyboardInterrupt))
 
     def describe(self) -> str:
         return f"local process pool ({self.workers} workers)"

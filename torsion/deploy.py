@@ -247,3 +247,49 @@ def die_with_parent(parent_pid: int | None = None) -> None:
         return
     if os.getppid() == 1 or (parent_pid is not None and os.getppid() != parent_pid):
         os._exit(1)  # the parent died before the call
+
+
+def pool_worker_start(parent_pid: int | None = None) -> None:
+    """A process pool worker's start-up: it ignores SIGINT and dies with its parent.
+
+    Ctrl-C in a terminal sends SIGINT to every process of the group; a worker that took it
+    could die inside the pool's queue lock, and the parent, joining its workers, would wait
+    forever. The parent decides instead (:func:`close_pool`)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
+
+
+POOL_GRACE_S = 2.0  # how long an interrupted command waits for its workers before ending them
+
+
+def close_pool(pool, interrupted: bool, grace_s: float = POOL_GRACE_S) -> None:
+    """Shut down a :class:`concurrent.futures.ProcessPoolExecutor`.
+
+    Normally: wait for the running tasks (pending ones are cancelled). ``interrupted`` (a
+    KeyboardInterrupt): cancel the pending tasks, give the running ones ``grace_s`` seconds,
+    then terminate (SIGTERM, then SIGKILL) the workers still alive, so that no exit handler
+    waits on a stuck worker and no worker outlives the command."""
+    if not interrupted:
+        pool.shutdown(wait=True, cancel_futures=True)
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    end_processes(processes, grace_s)
+
+
+def end_processes(processes, grace_s: float = POOL_GRACE_S) -> None:
+    """Wait up to ``grace_s`` seconds in all for ``processes`` (multiprocessing processes) to
+    end, then terminate (SIGTERM, then SIGKILL) those still alive."""
+    import time
+
+    deadline = time.monotonic() + grace_s
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+    for ending in ("terminate", "kill"):
+        alive = [p for p in processes if p.is_alive()]
+        for process in alive:
+            getattr(process, ending)()
+        for process in alive:
+            process.join(1.0)

@@ -424,15 +424,20 @@ def render_cases(jobs: Sequence[CaseJob], workers: int | None = None):
         if ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1)
         else "spawn"
     )
-    from torsion.deploy import die_with_parent
+    from torsion.deploy import close_pool, pool_worker_start
 
-    pool = ProcessPoolExecutor(  # workers end with the command, even when it is killed
+    # workers ignore Ctrl-C (the command decides) and end with it, even when it is killed
+    pool = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=multiprocessing.get_context(method),
-        initializer=die_with_parent,
+        initializer=pool_worker_start,
         initargs=(os.getpid(),),
     )
-    futures = [pool.submit(render_case, job) for job in jobs]
+    try:
+        futures = [pool.submit(render_case, job) for job in jobs]
+    except BaseException:
+        close_pool(pool, interrupted=True)
+        raise
     return _Pooled(pool, futures, workers)
 
 
@@ -450,6 +455,9 @@ class _Serial:
                 progress.step(job.run)
         return out
 
+    def close(self, interrupted: bool = False) -> None:
+        pass
+
 
 class _Pooled:
     def __init__(self, pool, futures, workers: int):
@@ -462,11 +470,23 @@ class _Pooled:
         case is drawn, in the order they finish."""
         from concurrent.futures import as_completed
 
+        from torsion.deploy import close_pool
+
         try:
             if progress is not None:
                 for future in as_completed(self.futures):
                     future.result()
                     progress.step()
             return [f.result() for f in self.futures]
+        except KeyboardInterrupt:
+            close_pool(self.pool, interrupted=True)  # cancel, a short grace, then end them
+            raise
         finally:
-            self.pool.shutdown(wait=True, cancel_futures=True)
+            close_pool(self.pool, interrupted=False)  # a closed pool: returns at once
+
+    def close(self, interrupted: bool = False) -> None:
+        """End the pool without its results (the caller failed or was interrupted before
+        asking for them)."""
+        from torsion.deploy import close_pool
+
+        close_pool(self.pool, interrupted)

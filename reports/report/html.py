@@ -95,8 +95,12 @@ def build_report(
     # the case figures go to the process pool first: they are the expensive part;
     # meanwhile the report-wide sections are computed in this process
     pending = submit_case_figures(inputs, workers)
-    modal = modal_section(inputs)
-    calibration = calibration_section(inputs)
+    try:
+        modal = modal_section(inputs)
+        calibration = calibration_section(inputs)
+    except BaseException as exc:  # the pool ends with the failure (Ctrl-C: without waiting)
+        pending.close(interrupted=isinstance(exc, KeyboardInterrupt))
+        raise
     cases = collect_cases(inputs, pending, progress)
 
     report = Report(

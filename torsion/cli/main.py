@@ -260,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("torsion: interrupted", file=sys.stderr)
+        end_children()
         return 130
     except Exception as exc:  # a defect: one short line, the traceback only under --debug
         if args.debug:
@@ -277,6 +278,19 @@ def main(argv: list[str] | None = None) -> int:
         fileio.clear_protected()
         fileio.STAGE_WARNINGS.clear()
     return int(result or 0)
+
+
+def end_children(grace_s: float | None = None) -> None:
+    """After Ctrl-C: end the worker processes still alive (a pool the command did not close),
+    after a short grace, so that the exit handlers (which join every child) do not wait on one
+    and none outlives the command. Pools close themselves first (torsion.deploy.close_pool)."""
+    if "multiprocessing" not in sys.modules:
+        return
+    import multiprocessing
+
+    from torsion.deploy import POOL_GRACE_S, end_processes
+
+    end_processes(multiprocessing.active_children(), POOL_GRACE_S if grace_s is None else grace_s)
 
 
 def console() -> None:
