@@ -5,7 +5,9 @@
   give under the process's umask (not ``mkstemp``'s 0600).
 - :func:`check_outputs`: an output option that resolves (through symlinks and hard links) to one
   of the command's inputs is refused, naming both; an existing measured log is never overwritten
-  unless ``force``.
+  unless ``force``; an output that cannot be written (:func:`check_writable`: its folder is
+  read-only, a file, not creatable) is refused before any work. An error of the atomic writer
+  names the file asked for, never its hidden temporary.
 - :func:`results_stage`: a stage (ingest, calibrate …) holds a lock on its folder (a second
   writer is refused), journals every file it writes (``.torsion-journal``: while it exists the
   folder is incomplete), removes files an earlier run of the same stage wrote and this run did
@@ -143,21 +145,23 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     check_output_kind(path)
     for stage in _ACTIVE:
         stage.check_path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _journal(path)
-    if not _ACTIVE:  # a stage removes its own orphans when it opens (its parts share the name)
-        _remove_dead_temps(path)
     tmp = temp_name(path)
-    # the temporary exists, held by an open-file lock (flock: kept while its writer lives, even
-    # when the writer opens and closes it by name): a killed writer's temporary is told from a
-    # running one's, and the next write of the same file removes it
-    holder = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+    with _naming(path, tmp):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _journal(path)
+        if not _ACTIVE:  # a stage removes its own orphans when it opens (its parts share the name)
+            _remove_dead_temps(path)
+        # the temporary exists, held by an open-file lock (flock: kept while its writer lives,
+        # even when the writer opens and closes it by name): a killed writer's temporary is told
+        # from a running one's, and the next write of the same file removes it
+        holder = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
     _flock(holder)
     try:
-        yield tmp
-        if tmp.exists():
-            os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        with _naming(path, tmp):
+            yield tmp
+            if tmp.exists():
+                os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
@@ -165,6 +169,18 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         os.close(holder)
     _journal_done(path)
+
+
+@contextlib.contextmanager
+def _naming(path: Path, tmp: Path) -> Iterator[None]:
+    """An OSError about the hidden temporary ``tmp`` (or with no file named) names the file the
+    user asked for, ``path``, instead; same type and errno (callers may catch it)."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename not in (None, str(tmp), tmp) or exc.errno is None:
+            raise
+        raise type(exc)(exc.errno, exc.strerror, str(path)) from None
 
 
 def _flock(fd: int, blocking: bool = True) -> bool:
@@ -441,6 +457,35 @@ def check_outputs(
                 f"{option} {out}: the file exists and is a measured log; refusing to overwrite "
                 "it (give --force to replace it)"
             )
+        check_writable(out, option, folder=option in folders)
+
+
+def check_writable(path: str | os.PathLike, option: str = "", folder: bool = False) -> None:
+    """Before any work: the output ``path`` (a file, or with ``folder`` a folder) can be
+    written. Its folder, or the nearest existing one above it that would hold the folders to
+    create, must be a folder in which a file can be made: a temporary file is created there
+    and removed (which catches permissions, read-only mounts and a full inode table alike).
+    Else an :class:`OutputError` naming ``option`` and the path as given, and the reason."""
+    if str(path) == STDOUT or str(path) == "":
+        return
+    target = Path(path)
+    name = f"{option} {path}" if option else str(path)
+    where = target if folder else target.parent
+    while not os.path.lexists(where) and where != where.parent:
+        where = where.parent
+    if not where.is_dir():
+        what = "is not a folder" if where.exists() else "is a dangling symlink"
+        raise OutputError(f"{name}: cannot write there: {where} {what}")
+    probe = where / f".torsion-probe.{secrets.token_hex(4)}.tmp"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        inside = "inside it" if where == target else f"in the folder {where}"
+        raise OutputError(f"{name}: cannot write {inside} ({reason})") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        probe.unlink()
 
 
 def _refuse_input_folder(option: str, out: Path, inputs: list[Path], force: bool) -> None:

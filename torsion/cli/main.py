@@ -74,7 +74,13 @@ OUTPUT_OPTIONS = {
     "plot": "--plot",
     "html": "--html",
     "rrd": "--rrd",
+    "summary": "--summary",
 }
+# outputs checked only for being writable (a test log written by live: its own rules)
+WRITE_ONLY_OPTIONS = {"save": "--save"}
+# outputs a command writes when their option is not given: command -> (the option, the input
+# folder it then goes in, its name there)
+DEFAULT_OUTPUTS = {"report": ("html", "results_dir", "report.html")}
 # outputs that are folders, per command (the others are files)
 FOLDER_OUTPUTS = {
     "ingest": {"--out"},
@@ -99,7 +105,9 @@ def _inputs(args: argparse.Namespace) -> list[str]:
 
 
 def check_io(args: argparse.Namespace) -> None:
-    """No output option of the command may name (or hard-link to) one of its inputs."""
+    """No output option of the command may name (or hard-link to) one of its inputs, and every
+    output must be writable (checked before any work: its folder exists or can be made, and
+    takes a new file)."""
     from torsion import fileio
 
     outputs = {
@@ -114,6 +122,16 @@ def check_io(args: argparse.Namespace) -> None:
         force=getattr(args, "force", False),
         output_folders=FOLDER_OUTPUTS.get(args.command, ()),
     )
+    for dest, flag in WRITE_ONLY_OPTIONS.items():
+        if getattr(args, dest, None):
+            fileio.check_writable(getattr(args, dest), flag)
+    default = DEFAULT_OUTPUTS.get(args.command)
+    if default and not getattr(args, default[0], None) and getattr(args, default[1], None):
+        from pathlib import Path
+
+        folder = Path(getattr(args, default[1]))
+        if folder.is_dir():  # else the command names the missing input
+            fileio.check_writable(folder / default[2], f"--{default[0]} (default)")
     fileio.clear_protected()
     fileio.protect_inputs(inputs)
 
