@@ -86,7 +86,11 @@ def test_a_worker_survives_sigint_and_finishes_its_task(tmp_path):
         time.sleep(0.3)
         for pid in pids:
             os.kill(pid, signal.SIGINT)
-        assert handle.result() == str(tmp_path / "m")
+        try:
+            value = handle.result()
+        except KeyboardInterrupt:  # the worker took the SIGINT and sent it back
+            pytest.fail("the worker was interrupted by SIGINT")
+        assert value == str(tmp_path / "m")
     finally:
         executor.close()
 
