@@ -793,5 +793,18 @@ def simulate_batch(
     # imported here: multiprocessing is a fifth of a simulation's start-up imports (issue 29)
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return list(pool.map(_batch_one, jobs))
+    from torsion.deploy import close_pool, pool_worker_start
+
+    # workers ignore Ctrl-C (this process decides) and end with it
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)),
+        initializer=pool_worker_start,
+        initargs=(os.getpid(),),
+    )
+    try:
+        results = list(pool.map(_batch_one, jobs))
+    except BaseException as exc:
+        close_pool(pool, interrupted=isinstance(exc, KeyboardInterrupt))
+        raise
+    close_pool(pool, interrupted=False)
+    return results
