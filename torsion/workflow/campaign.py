@@ -308,10 +308,20 @@ def run_campaign(
 
     warming = start_warm_kernels(("tracking", "simulate"))
     chain.ingest()
-    with ProcessPoolExecutor(max_workers=chain.workers) as pool:
+    from torsion.deploy import close_pool, pool_worker_start
+
+    # workers ignore Ctrl-C (this process decides: cancel, a short grace, then end them)
+    pool = ProcessPoolExecutor(
+        max_workers=chain.workers, initializer=pool_worker_start, initargs=(os.getpid(),)
+    )
+    try:
         chain.track(pool)
         chain.calibrate(pool, warming)
         chain.simulate(pool)
+    except BaseException as exc:
+        close_pool(pool, interrupted=isinstance(exc, KeyboardInterrupt))
+        raise
+    close_pool(pool, interrupted=False)
     chain.report()
     if recording:
         chain.record()
