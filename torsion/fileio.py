@@ -173,14 +173,21 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 @contextlib.contextmanager
 def _naming(path: Path, tmp: Path) -> Iterator[None]:
-    """An OSError about the hidden temporary ``tmp`` (or with no file named) names the file the
-    user asked for, ``path``, instead; same type and errno (callers may catch it)."""
+    """An OSError about the hidden temporary ``tmp`` (or a write error naming no file: a full
+    disk, a quota, a read-only file system) names the file the user asked for, ``path``,
+    instead; same type and errno (callers may catch it)."""
     try:
         yield
     except OSError as exc:
-        if exc.filename not in (None, str(tmp), tmp) or exc.errno is None:
+        about_tmp = exc.filename in (str(tmp), tmp) or (
+            exc.filename is None and exc.errno in _WRITE_ERRNOS
+        )
+        if not about_tmp or exc.errno is None:
             raise
         raise type(exc)(exc.errno, exc.strerror, str(path)) from None
+
+
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO}
 
 
 def _flock(fd: int, blocking: bool = True) -> bool:

@@ -155,6 +155,10 @@ def test_an_error_while_writing_the_temporary_names_the_target(tmp_path):
     assert caught.value.errno == errno.ENOSPC
     assert caught.value.filename == str(target)
     assert os.listdir(tmp_path) == []  # the temporary removed, no target made
+    # the same from a file object's write, which names no file
+    with pytest.raises(OSError) as caught, fileio.atomic_path(target):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert caught.value.filename == str(target)
     # an error about another file is left as it was
     other = tmp_path / "input.csv"
     with pytest.raises(FileNotFoundError) as caught, fileio.atomic_path(target):
