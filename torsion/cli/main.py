@@ -74,7 +74,13 @@ OUTPUT_OPTIONS = {
     "plot": "--plot",
     "html": "--html",
     "rrd": "--rrd",
+    "summary": "--summary",
 }
+# outputs checked only for being writable (a test log written by live: its own rules)
+WRITE_ONLY_OPTIONS = {"save": "--save"}
+# outputs a command writes when their option is not given: command -> (the option, the input
+# folder it then goes in, its name there)
+DEFAULT_OUTPUTS = {"report": ("html", "results_dir", "report.html")}
 # outputs that are folders, per command (the others are files)
 FOLDER_OUTPUTS = {
     "ingest": {"--out"},
@@ -99,7 +105,9 @@ def _inputs(args: argparse.Namespace) -> list[str]:
 
 
 def check_io(args: argparse.Namespace) -> None:
-    """No output option of the command may name (or hard-link to) one of its inputs."""
+    """No output option of the command may name (or hard-link to) one of its inputs, and every
+    output must be writable (checked before any work: its folder exists or can be made, and
+    takes a new file)."""
     from torsion import fileio
 
     outputs = {
@@ -114,6 +122,16 @@ def check_io(args: argparse.Namespace) -> None:
         force=getattr(args, "force", False),
         output_folders=FOLDER_OUTPUTS.get(args.command, ()),
     )
+    for dest, flag in WRITE_ONLY_OPTIONS.items():
+        if getattr(args, dest, None):
+            fileio.check_writable(getattr(args, dest), flag)
+    default = DEFAULT_OUTPUTS.get(args.command)
+    if default and not getattr(args, default[0], None) and getattr(args, default[1], None):
+        from pathlib import Path
+
+        folder = Path(getattr(args, default[1]))
+        if folder.is_dir():  # else the command names the missing input
+            fileio.check_writable(folder / default[2], f"--{default[0]} (default)")
     fileio.clear_protected()
     fileio.protect_inputs(inputs)
 
@@ -260,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("torsion: interrupted", file=sys.stderr)
+        end_children()
         return 130
     except Exception as exc:  # a defect: one short line, the traceback only under --debug
         if args.debug:
@@ -277,6 +296,19 @@ def main(argv: list[str] | None = None) -> int:
         fileio.clear_protected()
         fileio.STAGE_WARNINGS.clear()
     return int(result or 0)
+
+
+def end_children(grace_s: float | None = None) -> None:
+    """After Ctrl-C: end the worker processes still alive (a pool the command did not close),
+    after a short grace, so that the exit handlers (which join every child) do not wait on one
+    and none outlives the command. Pools close themselves first (torsion.deploy.close_pool)."""
+    if "multiprocessing" not in sys.modules:
+        return
+    import multiprocessing
+
+    from torsion.deploy import POOL_GRACE_S, end_processes
+
+    end_processes(multiprocessing.active_children(), POOL_GRACE_S if grace_s is None else grace_s)
 
 
 def console() -> None:
