@@ -308,7 +308,8 @@ class DaskExecutor:
             self.client = Client(address, timeout=timeout_s)
         except (OSError, TimeoutError) as exc:
             raise CalibrationError(
-                f"--executor dask://{address}: cannot connect to a dask scheduler there ({exc})"
+                f"--executor dask://{address.removeprefix('tcp://')}: cannot connect to a dask "
+                f"scheduler there ({exc})"
             ) from None
         threads = self.client.nthreads()
         self.workers = max(1, sum(threads.values()))
