@@ -127,7 +127,7 @@ def test_ingest_prints_its_warnings_after_its_progress(tmp_path):
     assert n == len(warnings) == len(set(warnings)) and 0 < n <= SHOWN
     assert err[-1] == f"  (also in {tmp_path / 'a' / 'summary.json'})"
     # the summary line on stdout says the same count
-    assert f"{n} warnings" in done.stdout
+    assert f"{n} warning{'' if n == 1 else 's'} ->" in done.stdout
     quiet = _ingest_process(tmp_path / "b", "--quiet")
     assert quiet.returncode == 0 and quiet.stderr == ""
     strict = _ingest_process(tmp_path / "c", "--strict", "--quiet")
