@@ -374,7 +374,17 @@ class ParameterSet:
             fields = {}
         # a list of plain numbers is in the unit the base set writes that list in
         unit = fields.get("unit", base.unit if isinstance(raw, list) else None)
-        value, _, written = _convert(raw, base.si_unit, unit, where)
+        try:
+            value, _, written = _convert(raw, base.si_unit, unit, where)
+        except ParameterError as exc:
+            if "has no unit" in str(exc) and base.unit and base.unit != base.si_unit:
+                # the unit the set writes it in, which `torsion params` lists
+                shown = f"{raw:g}" if isinstance(raw, float) else str(raw)
+                raise ParameterError(
+                    f'{where}: {shown} has no unit; write it with one, like "{shown} {base.unit}"'
+                    f' (the unit `torsion params` lists) or "{shown} {base.si_unit}"'
+                ) from None
+            raise
         if index is not None:
             if base.per != "gear":
                 raise ParameterError(f"{where}: [{index}] given but {key} is not a per-gear value")

@@ -121,3 +121,12 @@ def test_prior_draws_of_the_damper_stages_stay_plausible():
         r = _range(p)
         for f in (0.8, 1.25):  # beyond the prior's ±2 sd of 7.5 %
             assert r.is_plausible(float(p.value) * f), key
+
+
+def test_a_value_without_its_unit_is_refused_naming_the_listed_unit():
+    from torsion.model.errors import ParameterError
+
+    with pytest.raises(
+        ParameterError, match=r'400 has no unit; write it with one, like "400 Nm/deg"'
+    ):
+        PRESET.with_overrides(["damper.main_stiffness=400"])
