@@ -95,7 +95,10 @@ def resolve_settings(settings: Any = None, **overrides: Any) -> TrackingSettings
     if s.method == "map" and not s.maps:
         raise TrackingError("method 'map' cuts orders from the maps: maps=False is not possible")
     if s.frame_s is not None and s.resolution_hz is not None:
-        raise TrackingError("give the frequency-map frame as frame_s or resolution_hz, not both")
+        raise TrackingError(
+            "give the frequency map's frame as a length (--frame, frame_s) or as a resolution "
+            "(--resolution, resolution_hz), not both"
+        )
     if s.resolution_hz is not None and s.resolution_hz <= 0:
         raise TrackingError(f"resolution must be positive, found {s.resolution_hz:g} Hz")
     if s.bandwidth_hz is not None and s.bandwidth_fraction is not None:

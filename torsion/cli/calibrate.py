@@ -104,7 +104,11 @@ def _add_parameter_options(group) -> None:
 def _add_method_options(group) -> None:
     """How it is fitted: the optimisers, the fidelity, the fits, the tracking and orders."""
     group.add_argument(
-        "--method", default="lsq", choices=("lsq", "de", "anneal", "pso"), help="optimiser"
+        "--method",
+        default="lsq",
+        choices=("lsq", "de", "anneal", "pso"),
+        help="optimiser: least squares, differential evolution, annealing, particle swarm "
+        "(default lsq)",
     )
     group.add_argument(
         "--case-method",

@@ -220,7 +220,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             sub.add_argument(
                 "--force",
                 action="store_true",
-                help="overwrite an existing measured log (MCAP, MF4, BLF, ASC, TRC, .log, CAN CSV)",
+                help="write --out even where a measured log (MCAP, MF4, BLF, ASC, TRC, .log, "
+                "CAN CSV) of that name is: it is overwritten (outputs of earlier runs are "
+                "replaced without it)",
             )
         if "max_points" not in dests:
             add_limit_options(sub)

@@ -73,7 +73,11 @@ def add_operating_options(parser: argparse.ArgumentParser) -> None:
 def register(subparsers) -> None:
     p = subparsers.add_parser("params", help="list every parameter with value, unit and source")
     add_model_options(p, gear=False)
-    p.add_argument("--load", default=None, help="empty | full | mass in kg")
+    p.add_argument(
+        "--load",
+        default=None,
+        help="empty | full | mass in kg (default: the set's own vehicle.mass)",
+    )
     p.add_argument("--json", metavar="FILE", help="write the list as JSON")
     p.set_defaults(func=cmd_params)
 

@@ -85,7 +85,13 @@ def register(subparsers) -> None:
 
 def _add_processing_options(group, d) -> None:
     """The map and Vold-Kalman settings (defaults: ``d``, the TrackingSettings defaults)."""
-    group.add_argument("--frame", type=float, metavar="S", help="frequency-map frame length [s]")
+    group.add_argument(
+        "--frame",
+        type=float,
+        metavar="S",
+        help="frequency-map frame length [s] (default: the frame over which the reference "
+        "moves by 40 rpm at the run's sweep rate)",
+    )
     group.add_argument(
         "--resolution", type=float, metavar="HZ", help="frequency-map resolution [Hz] (1/frame)"
     )
@@ -139,7 +145,7 @@ def _add_processing_options(group, d) -> None:
         "--direction",
         choices=("auto", "up", "down"),
         default=d.direction,
-        help="run-up or run-down",
+        help="run-up or run-down (default auto: from the reference's trend)",
     )
     group.add_argument(
         "--natural-frequencies",
