@@ -543,13 +543,18 @@ def _ingest_into(
     return summary
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def _print_file_done(head: str, name: str, runs, warnings, reach, others, started) -> None:
     """One ingested file's progress lines: runs, warnings, time so far, order reach, the
     channels kept but not used."""
     from .orders import reach_summary
 
     print(
-        f"{head}: {len(runs)} runs, {len(warnings)} warnings ({time.monotonic() - started:.1f} s)",
+        f"{head}: {_count(len(runs), 'run')}, {_count(len(warnings), 'warning')} "
+        f"({time.monotonic() - started:.1f} s since the start)",
         file=sys.stderr,
         flush=True,
     )
