@@ -70,6 +70,23 @@ def add_operating_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_sweep_options(p: argparse.ArgumentParser, rpm_step: float) -> None:
+    """The options of a sweep over engine speed (campbell, response)."""
+    p.add_argument(
+        "--throttle", type=throttle, default=1.0, help="throttle 0-1, wot or pot (default 1)"
+    )
+    p.add_argument(
+        "--rpm-range", default="600:2200", help="LO:HI engine speed [rpm] (default 600:2200)"
+    )
+    p.add_argument(
+        "--rpm-step",
+        type=quantity("rpm", positive=True),
+        default=rpm_step,
+        help=f"engine speed step [rpm] (default {rpm_step:g})",
+    )
+    p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("params", help="list every parameter with value, unit and source")
     add_model_options(p, gear=False)
@@ -92,19 +109,7 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("campbell", help="natural frequencies vs engine speed, with orders")
     add_model_options(p)
-    p.add_argument(
-        "--throttle", type=throttle, default=1.0, help="throttle 0-1, wot or pot (default 1)"
-    )
-    p.add_argument(
-        "--rpm-range", default="600:2200", help="LO:HI engine speed [rpm] (default 600:2200)"
-    )
-    p.add_argument(
-        "--rpm-step",
-        type=quantity("rpm", positive=True),
-        default=10.0,
-        help="engine speed step [rpm] (default 10)",
-    )
-    p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
+    _add_sweep_options(p, rpm_step=10.0)
     p.add_argument("--json", metavar="FILE", help="write the Campbell data and crossings as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the Campbell diagram")
     p.set_defaults(func=cmd_campbell)
@@ -115,19 +120,7 @@ def register(subparsers) -> None:
         "response", help="steady-state forced response to engine orders vs engine speed"
     )
     add_model_options(p)
-    p.add_argument(
-        "--throttle", type=throttle, default=1.0, help="throttle 0-1, wot or pot (default 1)"
-    )
-    p.add_argument(
-        "--rpm-range", default="600:2200", help="LO:HI engine speed [rpm] (default 600:2200)"
-    )
-    p.add_argument(
-        "--rpm-step",
-        type=quantity("rpm", positive=True),
-        default=5.0,
-        help="engine speed step [rpm] (default 5)",
-    )
-    p.add_argument("--orders", default="3,6,9", help="engine orders (default 3,6,9)")
+    _add_sweep_options(p, rpm_step=5.0)
     p.add_argument("--json", metavar="FILE", help="write the response curves and peaks as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw the order responses")
     p.set_defaults(func=cmd_response)
