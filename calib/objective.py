@@ -346,9 +346,6 @@ class Objective(BaseObjective):
         out = []
         for x in xs:
             parts = self._parts(x)
-            if any(m.slope for m in self.models):
-                z_of = {f.name: v / f.reference for f, v in zip(self.free, x, strict=True)}
-                parts = [p + m.slope_term(z_of) for p, m in zip(parts, self.models, strict=True)]
             out.append(np.concatenate(parts) if parts else np.zeros(0))
         return out
 

@@ -1,18 +1,24 @@
-"""The corrected surrogate's outer loop: output space mapping with a Broyden slope.
+"""The corrected surrogate's outer loop: output space mapping with plain corrections.
 
 At the iterate ``x_k`` every case is simulated like its measurement (one task per case on
 the executor; a process pool keeps its workers, and their compiled kernel, across
-iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case,
-with a first-order term ``D_k (z − z_k)``: ``D`` estimates how the mismatch changes with the
-parameters, by Broyden's rank-one update from successive iterates (``D_0 = 0``; reset when
-a step raises the nonlinear cost; none for a tip-in's shuffle targets, whose correction is
-all but constant). ``x_{k+1}`` minimises the χ² of ``linear(x) + c_k +
-D_k (z − z_k)``. At ``x_k`` the surrogate equals the nonlinear prediction, and its Jacobian
-``J_linear + D`` approaches the nonlinear one, so the fixed point is the nonlinear
-least-squares solution. It stops when no parameter moves by more than
-``settings.outer_tolerance`` (relative) or by more than ``OUTER_SIGMA_FRACTION`` of its
-standard error (smaller steps are the noise of tracked predictions), the corrections being
-those of the final point, or after ``settings.outer_iterations`` re-simulations.
+iterations) and its correction ``c_k = nonlinear(x_k) − linear(x_k)`` stored with the case.
+``x_{k+1}`` minimises the χ² of ``linear(x) + c_k``. At ``x_k`` the surrogate equals the
+nonlinear prediction; its Jacobian is the linear model's (the correction taken as locally
+constant: it is the nonlinear model's departure from the linear one, which changes slowly with
+the parameters). It stops when no parameter moves by more than ``settings.outer_tolerance``
+(relative) or by more than ``OUTER_SIGMA_FRACTION`` of its standard error (smaller steps are the
+noise of tracked predictions), the corrections being those of the final point, or after
+``settings.outer_iterations`` re-simulations.
+
+Until 2026-12-24 a first-order term ``D (z − z_k)`` was added, ``D`` estimated by Broyden's
+rank-one updates from successive iterates. Its secants mix every parameter's step, and for a
+parameter the targets barely see they put a sensitivity the model does not have into ``D``: on
+the sample campaign the half-shafts came back 12 % low, "determined to 1.2 %", 17 standard
+errors from the truth, because ``D`` gave the part-throttle clutch frequencies a slope to them
+six times the linear (and the nonlinear) model's. With plain corrections the same campaign
+gives 0.85 ± 0.078 against the truth 0.90, and the hidden trucks of issue 11 stay within
+0.8 %, 1.5 % and 2.5 % (``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -38,15 +44,11 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
 
     runs = runs if runs is not None else CorrectionRuns(executor, base)
     probe = Objective(base, free, models)
-    reference = probe.reference
     x = probe.values(probe.z0)
-    names = [f.name for f in free]
     sizes = [len(m.observations) for m in models]
     bounds = np.cumsum([0, *sizes])
     history, failed = [], set()
     started = time.perf_counter()
-    n_obs = len(probe.y)
-    sigma = probe.sigma
 
     def simulate(values):
         results = runs.run([(free, values, m) for m in models])
@@ -54,8 +56,7 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
         lin = np.concatenate([r[1] for r in results]) if results else np.zeros(0)
         return nl, lin
 
-    def install(values, nl, lin, slope):
-        z = values / reference
+    def install(nl, lin):
         corr = nl - lin
         for i, model in enumerate(models):
             part = slice(bounds[i], bounds[i + 1])
@@ -64,8 +65,6 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
             if bad.any():
                 failed.add(model.case.name)
             model.corrections = np.where(bad, 0.0, c)
-            model.slope = {n: slope[part, j].copy() for j, n in enumerate(names)}
-            model.anchor = {n: float(z[j]) for j, n in enumerate(names)}
 
     def nl_cost(nl):
         r = probe.data_residuals(nl)
@@ -73,26 +72,15 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
 
     nl, lin = simulate(x)
     before = nl.copy()
-    slope = np.zeros((n_obs, len(free)))
-    mask = _slope_mask(base, free, models, sigma)
-    plain = _plain_rows(models, bounds, n_obs)
-    install(x, nl, lin, slope)
+    install(nl, lin)
     cost = nl_cost(nl)
     change = math.inf
     converged = False
     for k in range(1, max(1, settings.outer_iterations) + 1):
         x_new, change, small = _inner_fit(base, free, models, x, settings, executor)
         nl_new, lin_new = simulate(x_new)
-        cost_new = nl_cost(nl_new)
-        dz = (x_new - x) / reference
-        mismatch = (nl_new - lin_new) - (nl - lin)
-        ok = np.isfinite(mismatch)
-        if cost_new > cost * (1 + 1e-6) and k > 1:
-            slope[:] = 0.0  # the slope misled this step: back to the plain correction
-        elif dz @ dz > 0:
-            _broyden(slope, np.where(ok, mismatch, 0.0), dz, mask, plain)
-        x, nl, lin, cost = x_new, nl_new, lin_new, cost_new
-        install(x, nl, lin, slope)
+        x, nl, lin, cost = x_new, nl_new, lin_new, nl_cost(nl_new)
+        install(nl, lin)
         _log_iteration(history, report, free, k, x, change, cost, started)
         if change < settings.outer_tolerance or small:
             converged = True
@@ -107,32 +95,6 @@ def space_mapping(base, free, models, settings, executor, report, runs=None) -> 
         "failed": sorted(failed),
         "elapsed_s": time.perf_counter() - started,
     }
-
-
-def _slope_mask(base, free, models, sigma) -> np.ndarray:
-    """Sparse Broyden: a target's slope may only involve parameters the linear model says it
-    depends on (a 100 % change moves it by >= 0.1 sigma), so noise of a tracked prediction is
-    never read as a sensitivity to a parameter it does not see."""
-    linear = Objective(base, free, models)
-    saved = [(m.corrections, m.slope) for m in models]
-    for m in models:
-        m.corrections, m.slope = None, None
-    jac = linear.prediction_jacobian(linear.z0) / sigma[:, None]
-    for m, (c, sl) in zip(models, saved, strict=True):
-        m.corrections, m.slope = c, sl
-    return np.abs(np.nan_to_num(jac)) >= 0.1
-
-
-def _plain_rows(models, bounds, n_obs: int) -> np.ndarray:
-    """A tip-in's shuffle keeps the plain correction: its nonlinear − linear difference hardly
-    changes with the parameters, and rank-one slopes read from the matrix-pencil estimates'
-    scatter misled the fit (the sample campaign drifted for six re-simulations, then the joint
-    fit moved on; with plain corrections it converges in three)."""
-    plain = np.zeros(n_obs, dtype=bool)
-    for i, m in enumerate(models):
-        if m.case.kind == "tip_in":
-            plain[bounds[i] : bounds[i + 1]] = True
-    return plain
 
 
 def _inner_fit(base, free, models, x, settings, executor=None) -> tuple[np.ndarray, float, bool]:
@@ -153,16 +115,6 @@ def _inner_fit(base, free, models, x, settings, executor=None) -> tuple[np.ndarr
     within = step <= np.where(np.isfinite(sd), OUTER_SIGMA_FRACTION * sd, 0.0)
     small = bool(np.all(within | (step <= settings.outer_tolerance * np.abs(x))))
     return x_new, change, small
-
-
-def _broyden(slope, mismatch, dz, mask, plain) -> None:
-    """Broyden's rank-one update of ``slope`` in place, each row with its own parameters'
-    step only (``mask``), none for the ``plain`` rows."""
-    update = mismatch - slope @ dz
-    dzm = mask * dz[None, :]
-    norms = np.sum(dzm**2, axis=1)
-    rows = (norms > 0) & ~plain
-    slope[rows] += update[rows, None] * dzm[rows] / norms[rows, None]
 
 
 def _log_iteration(history, report, free, k: int, x, change: float, cost: float, started):

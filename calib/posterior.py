@@ -9,7 +9,7 @@ Birge ratio squared, as it widens the least-squares stderr (never narrowed).
 It is sampled over an **emulator** of the calibration's predictions, not the predictions
 themselves: a full quadratic in the free parameters per prediction, fitted by least squares to
 the corrected surrogate (the linear model plus the like-for-like nonlinear corrections of the
-last outer iteration, with their Broyden slopes) at design points spread over ±``SPAN_SD``
+last outer iteration) at design points spread over ±``SPAN_SD``
 standard errors about the fit (``DESIGN_PER_COEFFICIENT`` points per coefficient, evaluated
 concurrently on the calibration's executor), then refitted where the posterior lives (design
 points drawn from a pilot chain's samples). Its own error stays in the likelihood: a quarter of

@@ -88,23 +88,9 @@ class CaseModel:
     end_rpm: float = 0.0  # nonlinear: end of the simulated run-up (set by ``prepare``)
     orders: tuple[float, ...] = field(default=(3.0,))
     corrections: np.ndarray | None = None  # corrected: nonlinear − linear, per observation
-    # corrected, first order: d(nonlinear − linear)/dz per free parameter name (a Broyden
-    # estimate, one column per name) about the anchor z (normalised values of the last iterate)
-    slope: dict | None = None
-    anchor: dict | None = None
     # one-sd effects of the unfreed (nuisance) parameters on each observation (observations ×
     # nuisance parameters, the same columns in every case; calib.nuisance), or None
     noise: np.ndarray | None = None
-
-    def slope_term(self, z_of: dict) -> np.ndarray:
-        """``Σ_j slope_j (z_j − anchor_j)``; ``z_of`` gives each free parameter's normalised
-        value (a parameter not free here sits at its initial value, z = 1)."""
-        out = np.zeros(len(self.observations))
-        if not self.slope:
-            return out
-        for name, column in self.slope.items():
-            out += np.asarray(column) * (z_of.get(name, 1.0) - self.anchor[name])
-        return out
 
     def prepare(self, params) -> None:
         """Fix the simulated run-up's end: the measured run's end (like for like), or where the

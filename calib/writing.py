@@ -366,8 +366,8 @@ def _run_entries(run, rows) -> dict:
         "sigmas and the unfreed parameters' one-sd effects: calib.nuisance), scaled by "
         "max(1, chi2/dof); split into stderr_measurement and stderr_model"
         + (
-            "; J of the converged corrected surrogate (linear Jacobian + Broyden slope of "
-            "the nonlinear correction)"
+            "; J of the converged corrected surrogate (the linear model's Jacobian, its "
+            "nonlinear correction held at the final point's)"
             if settings.fidelity == "corrected"
             else ""
         ),
