@@ -68,6 +68,10 @@ def test_demo_recovers_the_hidden_parameters_and_reports(tmp_path, capsys):
     html = (out / "report.html").read_text()
     for section in ("Summary", "Resonance per gear", "Modal", "Calibration", "Warnings"):
         assert section in html
+    # the per-gear resonance table holds the run-ups; a tip-in's cut is no clutch-mode resonance
+    table1 = html[html.index('id="table1-table"') :]
+    table1 = table1[: table1.index("</table>")]
+    assert "g10_full_wot_r01" in table1 and "tipin" not in table1
     assert html.count("<img") >= 14
     assert (out / "recording.rrd").stat().st_size > 0
     _console_shows_what_changed_a_result(out, capsys)

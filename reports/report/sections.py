@@ -120,7 +120,10 @@ def collect_cases(inputs: ReportInputs, pending, progress: bool = False) -> Case
         case.measured, case.simulated = out.measured, out.simulated
         view = case_view(inputs, case, out)
         views.cases.append(view)
-        views.table1.append(table1_row(inputs, case, view))
+        # a tip-in's order cut is no clutch-mode run-up resonance (it sweeps too fast through
+        # the clutch mode: its "peak" is the pedal stab's); its shuffle is in the case tables
+        if str(case.row.get("kind", "run_up")) != "tip_in":
+            views.table1.append(table1_row(inputs, case, view))
     return views
 
 
@@ -223,7 +226,8 @@ def cases_section(inputs: ReportInputs, views: CaseViews) -> Section:
 
 
 def table1_section(views: CaseViews) -> Section:
-    """The study's Table 1: resonant frequency per gear, measured, model and simulated."""
+    """The study's Table 1: resonant frequency per gear, measured, model and simulated (the
+    run-ups: a tip-in's cut is not a clutch-mode resonance)."""
     rows = views.table1
     figure = None
     if any(math.isfinite(r["measured_hz"]) or math.isfinite(r["model_hz"]) for r in rows):
