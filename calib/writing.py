@@ -407,9 +407,11 @@ QUALITY_LIMIT = 3.0  # χ²/dof above which a fit is flagged
 
 def fit_quality(rows, chi2_per_dof, parameters) -> dict:
     """``{"chi2_per_dof", "warning", "worst", "at_bound"}``: the fit's honesty block (the report
-    shows a badge from it). ``worst``: the three targets with the largest |residual| after."""
+    shows a badge from it). ``worst``: the three counted targets with the largest |residual|
+    after (a derived one, the critical speed of a resonance whose frequency is a target, is the
+    same measurement: not listed beside it)."""
     ranked = sorted(
-        (r for r in rows if math.isfinite(r["residual_after"])),
+        (r for r in rows if math.isfinite(r["residual_after"]) and not r.get("derived")),
         key=lambda r: -abs(r["residual_after"]),
     )
     worst = [

@@ -345,3 +345,25 @@ def test_a_missing_or_wrong_campaign_folder_is_named_for_what_it_is(tmp_path):
         targets_from_campaign(log, load_parameters())
     with pytest.raises(TargetError, match="not a campaign folder"):
         targets_from_campaign(tmp_path, load_parameters())
+
+
+def test_the_worst_targets_leave_out_derived_ones():
+    """A resonance's critical speed is its frequency again (60 f / order): the fit quality's
+    worst targets list the frequency, not both."""
+    from torsion.calib.writing import fit_quality
+
+    def row(case, quantity, residual, derived=False):
+        return {"case": case, "quantity": quantity, "mode": "clutch", "order": 3.0,
+                "location": "", "target": 1.0, "after": 1.0, "unit": "Hz",
+                "residual_after": residual, "derived": derived}  # fmt: skip
+
+    rows = [
+        row("g08", "frequency", 1.4),
+        row("g08", "critical_speed", 1.4, derived=True),
+        row("g10", "frequency", -0.9),
+        row("g12", "frequency", 0.2),
+    ]
+    worst = fit_quality(rows, 0.5, {})["worst"]
+    assert [(w["case"], w["residual_sigma"]) for w in worst] == [
+        ("g08", 1.4), ("g10", -0.9), ("g12", 0.2)
+    ]  # fmt: skip
