@@ -49,6 +49,7 @@ RULES: tuple[tuple[str, str, str], ...] = (
     (DATA, "reference marks", r"index pulse|reference mark|no gap found"),
     (DATA, "unreadable records", r"malformed|not understood|skipped|transport protocol"),
     (DATA, "order reach", r"carries engine order|order reach|cannot carry"),
+    (DATA, "orders not separated", r"not separated by the order map"),
 )
 _COMPILED = tuple((kind, category, re.compile(p, re.I)) for kind, category, p in RULES)
 OTHER = "other"

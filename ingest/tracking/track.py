@@ -23,6 +23,7 @@ energy-corrected lines (Parseval), see :mod:`.spectrum`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -261,6 +262,8 @@ def _setup_maps(ctx: _Context, lowest_hz: float) -> None:
     top_order = s.max_map_order or max(12.0, 1.5 * max(s.orders))
     spr = samples_per_rev_for(top_order, ctx.rpm_min, ctx.rpm_max)
     ctx.frame_s, ctx.frame_revolutions, ctx.samples_per_rev = frame_s, revolutions, spr
+    if s.method == "map" and s.cut_from == "order":
+        ctx.warnings += _shared_bands(s.orders, revolutions, s.band_orders)
     ctx.info.update(
         frame_s=float(round(frame_s * fs) / fs),
         resolution_hz=float(fs / round(frame_s * fs)),
@@ -269,6 +272,25 @@ def _setup_maps(ctx: _Context, lowest_hz: float) -> None:
         samples_per_rev=spr,
         cut_from=s.cut_from,
     )
+
+
+def _shared_bands(orders, revolutions: float, band_orders: float | None) -> list[str]:
+    """A warning for each pair of ``orders`` the order map does not separate: one inside the
+    other's cut band (default two lines either side, the window's main lobe, of an order map of
+    ``revolutions``-revolution blocks: 1/revolutions order per line), so that its cut holds the
+    other order's amplitude too (the 3rd and 3.5th orders in 2-revolution blocks)."""
+    half = 0.5 * band_orders if band_orders is not None else 2.0 / revolutions
+    ordered = sorted(float(o) for o in orders)
+    out = []
+    for a, b in itertools.pairwise(ordered):
+        if b - a <= half + 1e-9:
+            out.append(
+                f"orders {a:g} and {b:g} are not separated by the order map: each lies in the "
+                f"other's cut band (±{half:.3g} order: {revolutions:g}-revolution blocks, "
+                f"1/{revolutions:g} order per line), so each cut holds both; use --method vkf, "
+                f"or longer blocks (--revolutions {math.floor(2.0 / (b - a)) + 1:d} or more)"
+            )
+    return out
 
 
 def _channel_maps(ctx: _Context, name: str, x: np.ndarray) -> ChannelTracking:

@@ -71,3 +71,24 @@ def test_half_orders_are_mapped_onto_the_reference_shaft():
     assert vkf["engine_ratio"] == pytest.approx(3.0, rel=1e-3)
     assert vkf["engine_half_order"] == pytest.approx(1.5, rel=1e-3)
     assert np.allclose(vkf["joint_orders"], [7.5, 10.5], atol=0.01)
+
+
+def test_the_order_map_says_when_two_orders_share_its_cut():
+    """2-revolution blocks resolve 0.5 order per line and cut ±1 order: orders 3 and 3.5 land in
+    one another's band, and the 3.5th order's cut shows the 3rd's peak (its own component is 40 %
+    of it); the map says so and points to VKF or longer blocks. Longer blocks separate them,
+    silently."""
+    run = _run(3.0, True)
+    short = track_run(run, orders=(3, 3.5), method="map", frame_revolutions=2)
+    a = short.order("gearbox_input", 3).amplitude_rpm
+    b = short.order("gearbox_input", 3.5).amplitude_rpm
+    assert np.max(b) > 0.8 * np.max(a)  # the 3rd order's peak in the 3.5th's cut
+    (warning,) = [w for w in short.warnings if "not separated" in w]
+    assert "orders 3 and 3.5" in warning and "--revolutions 5" in warning
+    long = track_run(run, orders=(3, 3.5), method="map", frame_revolutions=8)
+    assert not [w for w in long.warnings if "not separated" in w]
+    c = long.order("gearbox_input", 3).amplitude_rpm
+    d = long.order("gearbox_input", 3.5).amplitude_rpm
+    assert np.max(d) < 0.6 * np.max(c)  # separated: the 3.5th order's own 40 %
+    far = track_run(run, orders=(1.5, 3), method="map", frame_revolutions=2)
+    assert not [w for w in far.warnings if "not separated" in w]
