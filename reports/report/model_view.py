@@ -81,6 +81,8 @@ def _display(value: Any, unit: str = "") -> str:
             return f"{value:.2f}"
         if unit == "rpm":
             return f"{value:.0f}"
+        if not unit and value.is_integer() and abs(value) < 1e6:
+            return str(int(value))  # a count (cylinders, a firing order), not 6.000
         return display_number(value)
     return str(value)
 

@@ -161,3 +161,10 @@ def test_a_tip_in_case_says_what_it_is():
     assert verdict["status"] == "incomplete" and verdict["text"].startswith("tip-in test")
     run_up = Case(run="g10_full_wot_r01", gear=10, load="full", row={"kind": "run_up"})
     assert case_verdict(run_up, 8.0, 20.0)["text"] == "no measured tracking"
+
+
+def test_counts_read_as_integers_and_measures_to_four_digits():
+    from torsion.reports.report.model_view import _display
+
+    assert _display(6.0) == "6" and _display([1.0, 5.0, 3.0]) == "1, 5, 3"
+    assert _display(379.0, "Nm/deg") == "379.0" and _display(0.43472) == "0.4347"

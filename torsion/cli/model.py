@@ -396,11 +396,20 @@ def _modes_payload(item) -> dict:
     }
 
 
+def _load_text(load, mass: float) -> str:
+    """``full (48400 kg)``, or ``48400 kg`` alone for a load given as its mass."""
+    try:
+        same = abs(float(load) - mass) < 0.5
+    except (TypeError, ValueError):
+        same = False
+    return f"{mass:.0f} kg" if same else f"{load} ({mass:.0f} kg)"
+
+
 def _print_modes(load, gear, mass, result) -> None:
     model = result.model
     op = model.operating_point
     _say(
-        f"{model.network.name}: gear {gear}, load {load} ({mass:.0f} kg), engine "
+        f"{model.network.name}: gear {gear}, load {_load_text(load, mass)}, engine "
         f"{op.engine_speed * 60 / 6.283185307:.0f}"
         f" rpm, mean torque {op.torque:.0f} N m, vehicle {model.vehicle_speed * 3.6:.1f} km/h"
     )
@@ -439,7 +448,7 @@ def cmd_campbell(args) -> int:
         _orders(args.orders),
         args.throttle,
     )
-    _say(f"{train.network.name}: gear {gear}, load {args.load} ({result.load_kg:.0f} kg)")
+    _say(f"{train.network.name}: gear {gear}, load {_load_text(args.load, result.load_kg)}")
     _say(f"{'order':<26} {'mode':>4}  {'kind':<12} {'rpm':>7}  {'frequency':>10}")
     for c in result.crossings:
         _say(
@@ -603,7 +612,7 @@ def cmd_simulate(args) -> int:
     progress.close()
     balance = result.energy_balance
     _say(
-        f"{sim.net.name}: gear {gear}, load {args.load} ({result.load_kg:.0f} kg), "
+        f"{sim.net.name}: gear {gear}, load {_load_text(args.load, result.load_kg)}, "
         f"throttle {scenario.throttle:.0%}: {result.status} at t = {result.time_s[-1]:.2f} s, "
         f"engine {result.place('engine_front')[-1]:.0f} rpm"
     )
