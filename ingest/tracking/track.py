@@ -135,8 +135,9 @@ class _Context:
     @property
     def information_rate_hz(self) -> float:
         """The rate of the slowest information tracked: the run's sample rate, or a tracked
-        channel's lower source rate (:func:`_check_rate_limits`)."""
-        return min([self.fs, *_source_rates(self.run, [self.reference, *self.names]).values()])
+        channel's lower source rate (:func:`_check_rate_limits`: not the reference's, whose
+        speed axis is a trend)."""
+        return min([self.fs, *_source_rates(self.run, self.names).values()])
 
     @property
     def rpm_min(self) -> float:
