@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from torsion import fileio
+from torsion import fileio, output_checks
 from torsion.cli import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -128,12 +128,12 @@ def test_the_default_report_html_is_checked_too(tmp_path, capsys, no_work):
 
 def test_writable_outputs_pass_and_leave_nothing(tmp_path):
     out = tmp_path / "new" / "deeper"
-    fileio.check_writable(out / "x.csv", "--out")
-    fileio.check_writable(out, "--out", folder=True)
+    output_checks.check_writable(out / "x.csv", "--out")
+    output_checks.check_writable(out, "--out", folder=True)
     assert sorted(os.listdir(tmp_path)) == []  # no folder made, no probe left
-    fileio.check_writable(tmp_path / "x.csv", "--out")
+    output_checks.check_writable(tmp_path / "x.csv", "--out")
     assert os.listdir(tmp_path) == []
-    fileio.check_writable("-", "--json")  # the standard output
+    output_checks.check_writable("-", "--json")  # the standard output
 
 
 def test_the_writers_error_names_the_target_not_its_temporary():

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from torsion import fileio
+from torsion import fileio, output_checks
 
 from .helpers import SAMPLE, assert_clean_failure, run_cli, speed_csv, tree_snapshot, write_can_log
 
@@ -81,8 +81,8 @@ def test_check_outputs_names_both_paths(tmp_path):
     a = tmp_path / "a.csv"
     a.write_text("time [s],x [rpm]\n0,1\n")
     with pytest.raises(fileio.OutputError, match=r"--json .*a\.csv.*input .*a\.csv"):
-        fileio.check_outputs({"--json": a}, [a])
-    fileio.check_outputs({"--json": tmp_path / "b.json"}, [a])  # another file: fine
+        output_checks.check_outputs({"--json": a}, [a])
+    output_checks.check_outputs({"--json": tmp_path / "b.json"}, [a])  # another file: fine
 
 
 # --- pt 2: results folders as units of work ---------------------------------------------------

@@ -108,7 +108,7 @@ def check_io(args: argparse.Namespace) -> None:
     """No output option of the command may name (or hard-link to) one of its inputs, and every
     output must be writable (checked before any work: its folder exists or can be made, and
     takes a new file)."""
-    from torsion import fileio
+    from torsion import fileio, output_checks
 
     outputs = {
         flag: getattr(args, dest)
@@ -116,7 +116,7 @@ def check_io(args: argparse.Namespace) -> None:
         if getattr(args, dest, None)
     }
     inputs = _inputs(args)
-    fileio.check_outputs(
+    output_checks.check_outputs(
         outputs,
         inputs,
         force=getattr(args, "force", False),
@@ -124,14 +124,14 @@ def check_io(args: argparse.Namespace) -> None:
     )
     for dest, flag in WRITE_ONLY_OPTIONS.items():
         if getattr(args, dest, None):
-            fileio.check_writable(getattr(args, dest), flag)
+            output_checks.check_writable(getattr(args, dest), flag)
     default = DEFAULT_OUTPUTS.get(args.command)
     if default and not getattr(args, default[0], None) and getattr(args, default[1], None):
         from pathlib import Path
 
         folder = Path(getattr(args, default[1]))
         if folder.is_dir():  # else the command names the missing input
-            fileio.check_writable(folder / default[2], f"--{default[0]} (default)")
+            output_checks.check_writable(folder / default[2], f"--{default[0]} (default)")
     fileio.clear_protected()
     fileio.protect_inputs(inputs)
 
